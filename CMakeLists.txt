@@ -1,0 +1,70 @@
+cmake_minimum_required(VERSION 3.25)
+project(VolVault VERSION 0.1.0 LANGUAGES C)
+
+set(CMAKE_C_STANDARD 11)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+option(VV_WERROR "Treat warnings as errors" ON)
+option(VV_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+
+add_compile_options(-Wall -Wextra -Wshadow -Wstrict-prototypes)
+if(VV_WERROR)
+  add_compile_options(-Werror)
+endif()
+if(VV_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(TIFF REQUIRED)
+
+function(vv_find_lib var name header)
+  find_library(${var}_LIB NAMES ${name})
+  find_path(${var}_INC NAMES ${header})
+  if(NOT ${var}_LIB OR NOT ${var}_INC)
+    message(FATAL_ERROR "${name} not found (header ${header}); install the Debian package named in README.md")
+  endif()
+endfunction()
+vv_find_lib(BDB "db-5.3;db" db.h)
+vv_find_lib(LZO lzo2 lzo/lzo1x.h)
+vv_find_lib(TEEM teem teem/nrrd.h)
+vv_find_lib(NIFTI niftiio nifti/nifti1_io.h)
+vv_find_lib(ZNZ znz nifti/znzlib.h)
+vv_find_lib(JANSSON jansson jansson.h)
+
+add_library(volvault_core STATIC
+  common/common_error.c
+  common/common_util.c
+  store/store_record.c
+  store/store_meta.c
+  store/store_bdb.c
+  store/store_region.c
+  preprocess/reader.c
+  preprocess/reader_nrrd.c
+  preprocess/reader_nifti.c
+  preprocess/reader_tiff.c
+  preprocess/labels.c
+  preprocess/pyramid.c
+  preprocess/gradient.c
+  preprocess/ingest.c
+  datasets/phantom.c
+)
+target_include_directories(volvault_core PUBLIC common store preprocess datasets
+  PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI_INC}/nifti)
+target_compile_definitions(volvault_core PRIVATE _FILE_OFFSET_BITS=64 _DEFAULT_SOURCE)
+target_link_libraries(volvault_core PUBLIC
+  ${BDB_LIB} ${LZO_LIB} ${TEEM_LIB} ${NIFTI_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
+  TIFF::TIFF ZLIB::ZLIB Threads::Threads m)
+
+add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c)
+target_link_libraries(volvault PRIVATE volvault_core)
+
+enable_testing()
+add_subdirectory(tests)
+add_subdirectory(bench)

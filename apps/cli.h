@@ -1,0 +1,43 @@
+/* Shared by the volvault subcommands: option scanning and the command table. */
+#ifndef VV_APPS_CLI_H
+#define VV_APPS_CLI_H
+
+#include <stdint.h>
+
+typedef struct vv_cmd {
+    const char *name;
+    const char *summary;
+    const char *usage; /* full help text */
+    int (*run)(int argc, char **argv);
+} vv_cmd;
+
+/* Option scanner over argv[1..]: `--name value`, `--name=value` and flags. */
+typedef struct vv_args {
+    int argc;
+    char **argv;
+    int i;
+    const char *cmd;
+    const char *value; /* value of the last matched option */
+    int bad;           /* an error line was printed */
+} vv_args;
+
+void vv_args_init(vv_args *a, int argc, char **argv, const char *cmd);
+/* Next argument or NULL at the end. */
+const char *vv_args_next(vv_args *a);
+/* Is arg the option name? For options with values, fetches the value into a->value. */
+int vv_args_flag(vv_args *a, const char *arg, const char *name);
+int vv_args_opt(vv_args *a, const char *arg, const char *name);
+/* Prints "volvault CMD: message" and sets a->bad. Returns 2. */
+int vv_args_fail(vv_args *a, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+/* Value parsers that report bad values by option name. */
+int vv_args_u64(vv_args *a, const char *name, uint64_t lo, uint64_t hi, uint64_t *out);
+int vv_args_size(vv_args *a, const char *name, uint64_t *out);
+
+int vv_cmd_ingest(int argc, char **argv);
+int vv_cmd_info(int argc, char **argv);
+int vv_cmd_extract(int argc, char **argv);
+int vv_cmd_phantom(int argc, char **argv);
+
+extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usage_phantom[];
+
+#endif

@@ -1,0 +1,239 @@
+/* volvault ingest, volvault phantom. */
+#include <stdio.h>
+#include <string.h>
+
+#include "cli.h"
+#include "vv_datasets.h"
+#include "vv_preprocess.h"
+
+const char vv_usage_ingest[] =
+    "usage: volvault ingest INPUT -o STORE [options]\n"
+    "\n"
+    "Reads INPUT once, slab by slab, and writes a compressed multiresolution brick octree\n"
+    "(LZO1X-1 bricks in Berkeley DB). The store is built as STORE.partial and renamed to STORE\n"
+    "only when complete.\n"
+    "\n"
+    "INPUT formats: NRRD (.nrrd, .nhdr; raw or gzip), NIfTI-1 (.nii, .nii.gz), MetaImage\n"
+    "(.mhd, .mha), TIFF slices (a folder, a quoted glob, or a multi-page .tif), or raw:\n"
+    "  --dims X,Y,Z          raw voxels per axis\n"
+    "  --type T              raw voxel type: u8 u16 i16 u16be i16be f32 (also u32 i32 f64)\n"
+    "  --header-bytes N      bytes to skip at the start of a raw file (default 0)\n"
+    "  --spacing A,B,C       voxel size (overrides the header; default 1,1,1)\n"
+    "  --unit U              spacing unit (default mm)\n"
+    "\n"
+    "Channels:\n"
+    "  --labels FILE         segmentation on the same grid (u8/u16; u32 and i16 if ids fit\n"
+    "                        in 16 bits). Raw label files take the scan's --dims and\n"
+    "                        --labels-type T (default u8).\n"
+    "  --labels2 FILE        a second segmentation, for comparisons (--labels2-type T)\n"
+    "  --label-names FILE    label table: lines 'id name [r g b]' (MRIcron .txt files work);\n"
+    "                        a .lut beside it with the same stem gives colours\n"
+    "  --label-lut FILE      colours from an MRIcron/ImageJ .lut (768 bytes)\n"
+    "  --gradients           add the gradient channel (5x5x5 Sobel at level 0, packed\n"
+    "                        8:8:8 direction + 8-bit magnitude); reads the scan twice\n"
+    "\n"
+    "Values: u8 and u16 scans are stored as they are. Signed, 32-bit and float scans are\n"
+    "mapped to u16 from their range (one extra pass), exactly when the range spans at most\n"
+    "65536 integers; the scale and offset are recorded so values show in original units.\n"
+    "  --window LO,HI        map [LO,HI] to 0..65535 instead (no extra pass)\n"
+    "\n"
+    "Layout and resources:\n"
+    "  --brick N             brick payload edge (default 32)\n"
+    "  --apron N             replicated border voxels per side (default 1)\n"
+    "  --memory SIZE         memory budget (default 512M); the need is about\n"
+    "                        X*Y*(B+2A+1)*bytes*4/3 per channel plus 60 MiB, and a budget\n"
+    "                        below it is refused with the minimum named\n"
+    "  --threads N           compression workers (default: number of CPUs)\n"
+    "  --force               replace an existing STORE (once the new one is complete)\n"
+    "  --quiet               no progress bar\n";
+
+const char vv_usage_phantom[] =
+    "usage: volvault phantom --size N|X,Y,Z -o PREFIX [--seed S] [--noise SD] [--quiet]\n"
+    "\n"
+    "Writes a deterministic CT-like 16-bit head phantom (soft tissue, bone shell, brain,\n"
+    "ventricles, a branching vessel tree, noise of SD units, default 20) and its u8 label\n"
+    "volume, streamed slice by slice:\n"
+    "  PREFIX.raw, PREFIX.nhdr                 u16 little-endian values and NRRD header\n"
+    "  PREFIX-labels.raw, PREFIX-labels.nhdr   u8 labels (0 air, 1 soft tissue, 2 bone,\n"
+    "                                          3 brain, 4 vessel, 5 ventricle)\n"
+    "  PREFIX-labels.txt                       the label table with colours\n";
+
+static int parse_raw(vv_args *a, const char *arg, vv_reader_desc *rd, int *matched)
+{
+    *matched = 1;
+    if (vv_args_opt(a, arg, "--dims")) {
+        if (a->value && vv_parse_u64s(a->value, rd->dims, 3) != VV_OK)
+            return vv_args_fail(a, "--dims wants X,Y,Z, got '%s'", a->value);
+        rd->raw = 1;
+    } else if (vv_args_opt(a, arg, "--type")) {
+        if (a->value && vv_reader_parse_raw_type(a->value, &rd->type, &rd->big_endian))
+            return vv_args_fail(a, "--type: unknown voxel type '%s' (u8 u16 i16 u16be i16be f32)",
+                                a->value);
+        rd->raw = 1;
+    } else if (vv_args_opt(a, arg, "--header-bytes")) {
+        return vv_args_u64(a, "--header-bytes", 0, UINT64_MAX / 2, &rd->header_bytes);
+    } else if (vv_args_opt(a, arg, "--spacing")) {
+        if (a->value && (vv_parse_doubles(a->value, rd->spacing, 3) != VV_OK ||
+                         !(rd->spacing[0] > 0 && rd->spacing[1] > 0 && rd->spacing[2] > 0)))
+            return vv_args_fail(a, "--spacing wants three positive numbers A,B,C, got '%s'",
+                                a->value);
+    } else if (vv_args_opt(a, arg, "--unit")) {
+        rd->unit = a->value;
+    } else {
+        *matched = 0;
+    }
+    return 0;
+}
+
+static int label_desc(vv_args *a, vv_reader_desc *ld, const vv_reader_desc *scan,
+                      const char *type)
+{
+    if (ld->path == NULL)
+        return 0;
+    size_t n = strlen(ld->path);
+    if (n > 4 && strcmp(ld->path + n - 4, ".raw") == 0) {
+        ld->raw = 1;
+        memcpy(ld->dims, scan->dims, sizeof ld->dims);
+        memcpy(ld->spacing, scan->spacing, sizeof ld->spacing);
+        if (vv_reader_parse_raw_type(type ? type : "u8", &ld->type, &ld->big_endian))
+            return vv_args_fail(a, "unknown label voxel type '%s'", type);
+        if (!scan->raw)
+            return vv_args_fail(a, "%s: a raw label file needs a raw scan's --dims", ld->path);
+    }
+    return 0;
+}
+
+int vv_cmd_ingest(int argc, char **argv)
+{
+    vv_args a;
+    vv_args_init(&a, argc, argv, "ingest");
+    vv_ingest_desc d = {0};
+    const char *ltype = NULL, *l2type = NULL, *arg;
+    uint64_t v;
+    while ((arg = vv_args_next(&a)) != NULL && !a.bad) {
+        int matched;
+        parse_raw(&a, arg, &d.scalar, &matched);
+        if (matched)
+            continue;
+        if (vv_args_opt(&a, arg, "-o") || vv_args_opt(&a, arg, "--output"))
+            d.out = a.value;
+        else if (vv_args_opt(&a, arg, "--labels"))
+            d.labels.path = a.value;
+        else if (vv_args_opt(&a, arg, "--labels2"))
+            d.labels2.path = a.value;
+        else if (vv_args_opt(&a, arg, "--labels-type"))
+            ltype = a.value;
+        else if (vv_args_opt(&a, arg, "--labels2-type"))
+            l2type = a.value;
+        else if (vv_args_opt(&a, arg, "--label-names"))
+            d.label_names = a.value;
+        else if (vv_args_opt(&a, arg, "--label-lut"))
+            d.label_lut = a.value;
+        else if (vv_args_flag(&a, arg, "--gradients"))
+            d.gradients = 1;
+        else if (vv_args_flag(&a, arg, "--force"))
+            d.force = 1;
+        else if (vv_args_flag(&a, arg, "--quiet"))
+            d.quiet = 1;
+        else if (vv_args_opt(&a, arg, "--window")) {
+            if (a.value && (vv_parse_doubles(a.value, d.window, 2) != VV_OK ||
+                            !(d.window[1] > d.window[0])))
+                vv_args_fail(&a, "--window wants LO,HI with LO < HI, got '%s'", a.value);
+            d.have_window = 1;
+        } else if (vv_args_opt(&a, arg, "--brick")) {
+            if (vv_args_u64(&a, "--brick", 4, 256, &v) == 0)
+                d.brick = (uint32_t)v;
+        } else if (vv_args_opt(&a, arg, "--apron")) {
+            if (vv_args_u64(&a, "--apron", 0, 4, &v) == 0) {
+                d.apron = (uint32_t)v;
+                d.apron_set = 1;
+            }
+        } else if (vv_args_opt(&a, arg, "--threads")) {
+            if (vv_args_u64(&a, "--threads", 1, 256, &v) == 0)
+                d.threads = (int)v;
+        } else if (vv_args_opt(&a, arg, "--memory")) {
+            vv_args_size(&a, "--memory", &d.memory_bytes);
+        } else if (arg[0] == '-' && arg[1] != '\0') {
+            vv_args_fail(&a, "unknown option %s (see 'volvault help ingest')", arg);
+        } else if (d.scalar.path == NULL) {
+            d.scalar.path = arg;
+        } else {
+            vv_args_fail(&a, "more than one input given ('%s' and '%s')", d.scalar.path, arg);
+        }
+    }
+    if (a.bad)
+        return 2;
+    if (d.scalar.path == NULL)
+        return vv_args_fail(&a, "no input given (see 'volvault help ingest')");
+    if (d.out == NULL)
+        return vv_args_fail(&a, "no output store given (-o STORE)");
+    if (d.scalar.raw && (d.scalar.type == VV_TYPE_UNKNOWN || d.scalar.dims[0] == 0))
+        return vv_args_fail(&a, "%s: a raw file needs both --dims and --type", d.scalar.path);
+    if (label_desc(&a, &d.labels, &d.scalar, ltype) || label_desc(&a, &d.labels2, &d.scalar, l2type))
+        return 2;
+    vv_error err = {0};
+    vv_ingest_report rep;
+    if (vv_ingest_run(&d, &rep, &err) != VV_OK) {
+        vv_log_error("ingest %s", err.msg);
+        return 1;
+    }
+    char b1[32], b2[32], b3[32];
+    printf("ingested %s -> %s: %d levels, %llu bricks, %s read, store %s, %.2f s (%.0f MB/s), "
+           "peak RSS %s\n",
+           d.scalar.path, d.out, rep.levels, (unsigned long long)rep.bricks_written,
+           vv_format_bytes(b1, sizeof b1, rep.input_bytes),
+           vv_format_bytes(b2, sizeof b2, rep.store_bytes), rep.seconds,
+           rep.seconds > 0 ? (double)rep.input_bytes / rep.seconds / 1e6 : 0.0,
+           vv_format_bytes(b3, sizeof b3, rep.peak_rss));
+    return 0;
+}
+
+int vv_cmd_phantom(int argc, char **argv)
+{
+    vv_args a;
+    vv_args_init(&a, argc, argv, "phantom");
+    vv_phantom_desc d = {0};
+    const char *arg;
+    int have_size = 0;
+    while ((arg = vv_args_next(&a)) != NULL && !a.bad) {
+        if (vv_args_opt(&a, arg, "--size")) {
+            if (a.value == NULL)
+                break;
+            if (vv_parse_u64s(a.value, d.dims, 3) != VV_OK) {
+                if (vv_parse_u64s(a.value, d.dims, 1) != VV_OK) {
+                    vv_args_fail(&a, "--size wants N or X,Y,Z, got '%s'", a.value);
+                    break;
+                }
+                d.dims[1] = d.dims[2] = d.dims[0];
+            }
+            have_size = 1;
+        } else if (vv_args_opt(&a, arg, "-o") || vv_args_opt(&a, arg, "--output")) {
+            d.prefix = a.value;
+        } else if (vv_args_opt(&a, arg, "--seed")) {
+            uint64_t s;
+            if (vv_args_u64(&a, "--seed", 0, UINT32_MAX, &s) == 0)
+                d.seed = (uint32_t)s;
+        } else if (vv_args_opt(&a, arg, "--noise")) {
+            if (a.value && (vv_parse_doubles(a.value, &d.noise, 1) != VV_OK || d.noise < 0))
+                vv_args_fail(&a, "--noise wants a non-negative number, got '%s'", a.value);
+        } else if (vv_args_flag(&a, arg, "--quiet")) {
+            d.quiet = 1;
+        } else {
+            vv_args_fail(&a, "unknown argument %s (see 'volvault help phantom')", arg);
+        }
+    }
+    if (a.bad)
+        return 2;
+    if (!have_size || d.prefix == NULL)
+        return vv_args_fail(&a, "needs --size and -o PREFIX");
+    vv_error err = {0};
+    double t0 = vv_now();
+    if (vv_phantom_write(&d, &err) != VV_OK) {
+        vv_log_error("phantom: %s", err.msg);
+        return 1;
+    }
+    printf("phantom %llux%llux%llu -> %s.nhdr, %s-labels.nhdr (%.1f s)\n",
+           (unsigned long long)d.dims[0], (unsigned long long)d.dims[1],
+           (unsigned long long)d.dims[2], d.prefix, d.prefix, vv_now() - t0);
+    return 0;
+}

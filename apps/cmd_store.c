@@ -1,0 +1,463 @@
+/* volvault info, volvault extract. */
+#include <errno.h>
+#include <jansson.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cli.h"
+#include "vv_store.h"
+
+const char vv_usage_info[] =
+    "usage: volvault info STORE [--json]\n"
+    "\n"
+    "Prints the grid, spacing and unit, brick size and apron, every channel with its stored\n"
+    "and source types, value mapping and range, per-level brick counts (stored, uniform,\n"
+    "absent) and sizes (raw against stored), a histogram summary and the label table.\n"
+    "  --json    the same as one JSON object on stdout\n";
+
+const char vv_usage_extract[] =
+    "usage: volvault extract STORE -o OUT.raw|OUT.nrrd [options]\n"
+    "\n"
+    "Writes a box of one channel at one level, read brick by brick. At level 0 the output is\n"
+    "bit-exact against the ingested input (in the input's voxel type; little-endian).\n"
+    "  --channel C       scalar (default), label, label2 or gradient\n"
+    "  --level L         pyramid level (default 0)\n"
+    "  --box X0,Y0,Z0,X1,Y1,Z1   voxel box at that level, X1 Y1 Z1 exclusive (default all)\n"
+    "  --stored          write the stored values (u8/u16) instead of the input's type\n"
+    "  --force           overwrite OUT\n";
+
+static int open_complete(const char *path, vv_store **s)
+{
+    vv_error err = {0};
+    if (vv_store_open(s, path, VV_STORE_RDONLY, 0, &err) != VV_OK) {
+        vv_log_error("%s", err.msg);
+        return 1;
+    }
+    if (!vv_store_meta_get(*s)->complete) {
+        vv_log_error("%s: incomplete ingest of %s; run the ingest again", path,
+                     vv_store_meta_get(*s)->ch[VV_CH_SCALAR].source);
+        vv_store_close(*s);
+        return 1;
+    }
+    return 0;
+}
+
+/* Percentile of a histogram, in stored units. */
+static double percentile(const uint64_t *h, size_t n, uint64_t total, double q)
+{
+    uint64_t want = (uint64_t)ceil(q * (double)total), acc = 0;
+    for (size_t i = 0; i < n; i++) {
+        acc += h[i];
+        if (acc >= want && acc > 0)
+            return (double)i;
+    }
+    return (double)(n - 1);
+}
+
+typedef struct hist_summary {
+    int have;
+    double p01, p50, p99, mean;
+    uint64_t distinct;
+} hist_summary;
+
+static hist_summary summarise(vv_store *s, int c)
+{
+    hist_summary hs = {0};
+    uint64_t *h = calloc(65536, sizeof *h);
+    vv_error err = {0};
+    if (h && vv_store_histogram_get(s, c, h, 65536, &err) == VV_OK) {
+        uint64_t total = 0;
+        double sum = 0;
+        for (size_t i = 0; i < 65536; i++) {
+            total += h[i];
+            sum += (double)h[i] * (double)i;
+            hs.distinct += h[i] != 0;
+        }
+        if (total) {
+            hs.have = 1;
+            hs.p01 = percentile(h, 65536, total, 0.01);
+            hs.p50 = percentile(h, 65536, total, 0.50);
+            hs.p99 = percentile(h, 65536, total, 0.99);
+            hs.mean = sum / (double)total;
+        }
+    }
+    free(h);
+    return hs;
+}
+
+static int info_json(vv_store *s)
+{
+    const vv_store_meta *m = vv_store_meta_get(s);
+    json_t *o = json_object();
+    json_object_set_new(o, "store", json_string(vv_store_path(s)));
+    json_object_set_new(o, "state", json_string(m->state));
+    json_object_set_new(o, "dims", json_pack("[III]", (json_int_t)m->dims[0],
+                                             (json_int_t)m->dims[1], (json_int_t)m->dims[2]));
+    json_object_set_new(o, "spacing",
+                        json_pack("[fff]", m->spacing[0], m->spacing[1], m->spacing[2]));
+    json_object_set_new(o, "unit", json_string(m->unit));
+    json_object_set_new(o, "brick", json_integer(m->brick));
+    json_object_set_new(o, "apron", json_integer(m->apron));
+    json_object_set_new(o, "levels", json_integer(m->levels));
+    json_t *chs = json_array();
+    for (int c = 0; c < VV_CH_COUNT; c++) {
+        const vv_channel_info *ci = &m->ch[c];
+        if (!ci->present)
+            continue;
+        json_t *co = json_object();
+        json_object_set_new(co, "name", json_string(vv_channel_name(c)));
+        json_object_set_new(co, "type", json_string(vv_type_name(ci->type)));
+        json_object_set_new(co, "source_type", json_string(vv_type_name(ci->source_type)));
+        json_object_set_new(co, "source", json_string(ci->source));
+        json_object_set_new(co, "scale", json_real(ci->scale));
+        json_object_set_new(co, "offset", json_real(ci->offset));
+        json_object_set_new(co, "min", json_integer(ci->vmin));
+        json_object_set_new(co, "max", json_integer(ci->vmax));
+        if (c == VV_CH_GRADIENT)
+            json_object_set_new(co, "gradient_max", json_real(ci->gradient_max));
+        uint64_t raw = 0, db = 0;
+        json_t *lv = json_array();
+        for (int l = 0; l < ci->levels; l++) {
+            const vv_level_info *li = &ci->level[l];
+            raw += li->raw_bytes;
+            db += li->db_bytes;
+            json_array_append_new(
+                lv, json_pack("{s:[III],s:[iii],s:I,s:I,s:I,s:I,s:I}", "dims",
+                              (json_int_t)li->dims[0], (json_int_t)li->dims[1],
+                              (json_int_t)li->dims[2], "grid", li->grid[0], li->grid[1],
+                              li->grid[2], "stored", (json_int_t)li->stored, "uniform",
+                              (json_int_t)li->uniform, "absent", (json_int_t)li->absent,
+                              "raw_bytes", (json_int_t)li->raw_bytes, "db_bytes",
+                              (json_int_t)li->db_bytes));
+        }
+        json_object_set_new(co, "levels", lv);
+        json_object_set_new(co, "raw_bytes", json_integer((json_int_t)raw));
+        json_object_set_new(co, "db_bytes", json_integer((json_int_t)db));
+        hist_summary hs = summarise(s, c);
+        if (hs.have)
+            json_object_set_new(co, "histogram",
+                                json_pack("{s:f,s:f,s:f,s:f,s:I}", "p01", hs.p01, "p50", hs.p50,
+                                          "p99", hs.p99, "mean", hs.mean, "distinct",
+                                          (json_int_t)hs.distinct));
+        json_array_append_new(chs, co);
+    }
+    json_object_set_new(o, "channels", chs);
+    json_t *labels = json_array();
+    for (size_t i = 0; i < m->label_count; i++) {
+        const vv_label *lb = &m->labels[i];
+        json_t *e = json_pack("{s:i,s:s}", "id", (int)lb->id, "name", lb->name);
+        if (lb->has_rgb)
+            json_object_set_new(e, "rgb", json_pack("[iii]", lb->rgb[0], lb->rgb[1], lb->rgb[2]));
+        json_array_append_new(labels, e);
+    }
+    json_object_set_new(o, "labels", labels);
+    char *text = json_dumps(o, JSON_INDENT(2));
+    puts(text);
+    free(text);
+    json_decref(o);
+    return 0;
+}
+
+static void info_text(vv_store *s)
+{
+    const vv_store_meta *m = vv_store_meta_get(s);
+    char b1[32], b2[32];
+    printf("store      %s (%s)\n", vv_store_path(s), m->state);
+    printf("grid       %llu x %llu x %llu voxels, spacing %g x %g x %g %s\n",
+           (unsigned long long)m->dims[0], (unsigned long long)m->dims[1],
+           (unsigned long long)m->dims[2], m->spacing[0], m->spacing[1], m->spacing[2], m->unit);
+    printf("bricks     %u^3 + apron %u (%u^3 voxels each), %d levels\n", m->brick, m->apron,
+           m->brick + 2 * m->apron, m->levels);
+    uint64_t all_raw = 0, all_db = 0;
+    for (int c = 0; c < VV_CH_COUNT; c++) {
+        const vv_channel_info *ci = &m->ch[c];
+        if (!ci->present)
+            continue;
+        printf("\nchannel %s: %s from %s %s", vv_channel_name(c), vv_type_name(ci->type),
+               vv_type_name(ci->source_type), ci->source);
+        if (c == VV_CH_SCALAR)
+            printf(", value = stored * %g + %g, stored range %u..%u", ci->scale, ci->offset,
+                   ci->vmin, ci->vmax);
+        else if (c == VV_CH_GRADIENT)
+            printf(", max magnitude %g (kernel units)", ci->gradient_max);
+        else
+            printf(", ids %u..%u", ci->vmin, ci->vmax);
+        printf("\n  level  dims              grid        stored  uniform   absent  raw        "
+               "stored     ratio\n");
+        for (int l = 0; l < ci->levels; l++) {
+            const vv_level_info *li = &ci->level[l];
+            char dims[40], grid[32];
+            snprintf(dims, sizeof dims, "%llux%llux%llu", (unsigned long long)li->dims[0],
+                     (unsigned long long)li->dims[1], (unsigned long long)li->dims[2]);
+            snprintf(grid, sizeof grid, "%ux%ux%u", li->grid[0], li->grid[1], li->grid[2]);
+            printf("  %-5d  %-16s  %-10s %7llu  %7llu  %7llu  %-10s %-10s %5.2f\n", l, dims, grid,
+                   (unsigned long long)li->stored, (unsigned long long)li->uniform,
+                   (unsigned long long)li->absent, vv_format_bytes(b1, sizeof b1, li->raw_bytes),
+                   vv_format_bytes(b2, sizeof b2, li->db_bytes),
+                   li->db_bytes ? (double)li->raw_bytes / (double)li->db_bytes : 0.0);
+            all_raw += li->raw_bytes;
+            all_db += li->db_bytes;
+        }
+        hist_summary hs = summarise(s, c);
+        if (hs.have && c == VV_CH_SCALAR)
+            printf("  histogram: p1 %g, median %g, p99 %g, mean %.1f (original units)\n",
+                   hs.p01 * ci->scale + ci->offset, hs.p50 * ci->scale + ci->offset,
+                   hs.p99 * ci->scale + ci->offset, hs.mean * ci->scale + ci->offset);
+        else if (hs.have)
+            printf("  %llu distinct ids\n", (unsigned long long)hs.distinct);
+    }
+    printf("\ntotal      %s of bricks stored as %s (ratio %.2f)\n",
+           vv_format_bytes(b1, sizeof b1, all_raw), vv_format_bytes(b2, sizeof b2, all_db),
+           all_db ? (double)all_raw / (double)all_db : 0.0);
+    if (m->label_count) {
+        printf("labels     %zu entries:", m->label_count);
+        for (size_t i = 0; i < m->label_count && i < 12; i++)
+            printf(" %u=%s", m->labels[i].id, m->labels[i].name);
+        printf("%s\n", m->label_count > 12 ? " ..." : "");
+    }
+}
+
+int vv_cmd_info(int argc, char **argv)
+{
+    vv_args a;
+    vv_args_init(&a, argc, argv, "info");
+    const char *path = NULL, *arg;
+    int json = 0;
+    while ((arg = vv_args_next(&a)) != NULL && !a.bad) {
+        if (vv_args_flag(&a, arg, "--json"))
+            json = 1;
+        else if (arg[0] == '-')
+            vv_args_fail(&a, "unknown option %s", arg);
+        else if (path == NULL)
+            path = arg;
+        else
+            vv_args_fail(&a, "one store at a time");
+    }
+    if (a.bad)
+        return 2;
+    if (path == NULL)
+        return vv_args_fail(&a, "no store given");
+    vv_store *s;
+    vv_error err = {0};
+    if (vv_store_open(&s, path, VV_STORE_RDONLY, 0, &err) != VV_OK) {
+        vv_log_error("%s", err.msg);
+        return 1;
+    }
+    if (json)
+        info_json(s);
+    else
+        info_text(s);
+    vv_store_close(s);
+    return 0;
+}
+
+/* Converts n stored voxels to the input's type, in place into out. */
+static void to_source(const vv_channel_info *ci, const void *in, void *out, size_t n)
+{
+    for (size_t i = 0; i < n; i++) {
+        double st = ci->type == VV_TYPE_U8 ? ((const uint8_t *)in)[i] : ((const uint16_t *)in)[i];
+        double v = st * ci->scale + ci->offset;
+        switch (ci->source_type) {
+        case VV_TYPE_U8:
+            ((uint8_t *)out)[i] = (uint8_t)lround(v);
+            break;
+        case VV_TYPE_I8:
+            ((int8_t *)out)[i] = (int8_t)lround(v);
+            break;
+        case VV_TYPE_U16:
+            ((uint16_t *)out)[i] = (uint16_t)lround(v);
+            break;
+        case VV_TYPE_I16:
+            ((int16_t *)out)[i] = (int16_t)lround(v);
+            break;
+        case VV_TYPE_U32:
+            ((uint32_t *)out)[i] = (uint32_t)llround(v);
+            break;
+        case VV_TYPE_I32:
+            ((int32_t *)out)[i] = (int32_t)llround(v);
+            break;
+        case VV_TYPE_F32:
+            ((float *)out)[i] = (float)v;
+            break;
+        default:
+            ((double *)out)[i] = v;
+            break;
+        }
+    }
+}
+
+static const char *nrrd_type(vv_type t)
+{
+    switch (t) {
+    case VV_TYPE_U8:
+        return "uchar";
+    case VV_TYPE_I8:
+        return "signed char";
+    case VV_TYPE_U16:
+        return "ushort";
+    case VV_TYPE_I16:
+        return "short";
+    case VV_TYPE_U32:
+        return "uint";
+    case VV_TYPE_I32:
+        return "int";
+    case VV_TYPE_F32:
+        return "float";
+    default:
+        return "double";
+    }
+}
+
+static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
+                         const uint64_t hi[3], int stored, const char *out, vv_args *a)
+{
+    const vv_store_meta *m = vv_store_meta_get(s);
+    const vv_channel_info *ci = &m->ch[ch];
+    /* Labels and scalars go back to the input's type; the packed gradient stays u32. */
+    int convert = !stored && ch != VV_CH_GRADIENT && ci->source_type != ci->type;
+    if (!stored && ch != VV_CH_GRADIENT && ch != VV_CH_SCALAR) {
+        /* label ids are stored as they are: only the container type differs */
+    }
+    vv_type ot = convert ? ci->source_type : ci->type;
+    size_t svs = vv_type_size(ci->type), ovs = vv_type_size(ot);
+    uint64_t ox = hi[0] - lo[0], oy = hi[1] - lo[1];
+    size_t n = out ? strlen(out) : 0;
+    int nrrd = n > 5 && strcmp(out + n - 5, ".nrrd") == 0;
+    char tmp[4096];
+    snprintf(tmp, sizeof tmp, "%s.tmp", out);
+    FILE *f = fopen(tmp, "wb");
+    if (f == NULL) {
+        vv_log_error("extract: %s: cannot create: %s", out, strerror(errno));
+        return 1;
+    }
+    int rc = 0;
+    if (nrrd) {
+        double scale = (double)(1u << level);
+        fprintf(f,
+                "NRRD0004\ntype: %s\ndimension: 3\nsizes: %llu %llu %llu\n"
+                "spacings: %.17g %.17g %.17g\nencoding: raw\nendian: little\n\n",
+                nrrd_type(ot), (unsigned long long)ox, (unsigned long long)oy,
+                (unsigned long long)(hi[2] - lo[2]), m->spacing[0] * scale,
+                m->spacing[1] * scale, m->spacing[2] * scale);
+    }
+    uint64_t slab = m->brick;
+    uint8_t *buf = malloc(ox * oy * slab * svs);
+    uint8_t *conv = convert ? malloc(ox * oy * slab * ovs) : NULL;
+    if (buf == NULL || (convert && conv == NULL)) {
+        vv_log_error("extract: out of memory for a %llux%llu slab", (unsigned long long)ox,
+                     (unsigned long long)oy);
+        rc = 1;
+    }
+    for (uint64_t z = lo[2]; rc == 0 && z < hi[2]; z += slab) {
+        uint64_t l2[3] = {lo[0], lo[1], z}, h2[3] = {hi[0], hi[1], z + slab < hi[2] ? z + slab : hi[2]};
+        vv_error err = {0};
+        if (vv_store_region_read(s, ch, level, l2, h2, buf, &err) != VV_OK) {
+            vv_log_error("extract: %s: %s", vv_store_path(s), err.msg);
+            rc = 1;
+            break;
+        }
+        size_t count = ox * oy * (h2[2] - z);
+        if (convert)
+            to_source(ci, buf, conv, count);
+        if (fwrite(convert ? conv : buf, convert ? ovs : svs, count, f) != count) {
+            vv_log_error("extract: %s: write failed: %s", out, strerror(errno));
+            rc = 1;
+        }
+    }
+    free(buf);
+    free(conv);
+    if (fclose(f) != 0 && rc == 0) {
+        vv_log_error("extract: %s: write failed: %s", out, strerror(errno));
+        rc = 1;
+    }
+    if (rc == 0 && rename(tmp, out) != 0) {
+        vv_log_error("extract: %s: cannot rename into place: %s", out, strerror(errno));
+        rc = 1;
+    }
+    if (rc != 0)
+        remove(tmp);
+    else
+        printf("extracted %s level %d box %llu,%llu,%llu..%llu,%llu,%llu (%s) -> %s\n",
+               vv_channel_name(ch), level, (unsigned long long)lo[0], (unsigned long long)lo[1],
+               (unsigned long long)lo[2], (unsigned long long)hi[0], (unsigned long long)hi[1],
+               (unsigned long long)hi[2], vv_type_name(ot), out);
+    (void)a;
+    return rc;
+}
+
+int vv_cmd_extract(int argc, char **argv)
+{
+    vv_args a;
+    vv_args_init(&a, argc, argv, "extract");
+    const char *path = NULL, *out = NULL, *arg;
+    int ch = VV_CH_SCALAR, stored = 0, have_box = 0, force = 0;
+    uint64_t level = 0, box[6];
+    while ((arg = vv_args_next(&a)) != NULL && !a.bad) {
+        if (vv_args_opt(&a, arg, "--channel")) {
+            if (a.value && (ch = vv_channel_parse(a.value)) < 0)
+                vv_args_fail(&a, "--channel wants scalar, label, label2 or gradient, got '%s'",
+                             a.value);
+        } else if (vv_args_opt(&a, arg, "--level")) {
+            vv_args_u64(&a, "--level", 0, VV_MAX_LEVELS - 1, &level);
+        } else if (vv_args_opt(&a, arg, "--box")) {
+            if (a.value && vv_parse_u64s(a.value, box, 6) != VV_OK)
+                vv_args_fail(&a, "--box wants X0,Y0,Z0,X1,Y1,Z1, got '%s'", a.value);
+            have_box = 1;
+        } else if (vv_args_opt(&a, arg, "-o") || vv_args_opt(&a, arg, "--output")) {
+            out = a.value;
+        } else if (vv_args_flag(&a, arg, "--stored")) {
+            stored = 1;
+        } else if (vv_args_flag(&a, arg, "--force")) {
+            force = 1;
+        } else if (arg[0] == '-') {
+            vv_args_fail(&a, "unknown option %s (see 'volvault help extract')", arg);
+        } else if (path == NULL) {
+            path = arg;
+        } else {
+            vv_args_fail(&a, "one store at a time");
+        }
+    }
+    if (a.bad)
+        return 2;
+    if (path == NULL || out == NULL)
+        return vv_args_fail(&a, "needs STORE and -o OUT");
+    FILE *probe = force ? NULL : fopen(out, "rb");
+    if (probe) {
+        fclose(probe);
+        return vv_args_fail(&a, "%s already exists (use --force)", out);
+    }
+    vv_store *s;
+    if (open_complete(path, &s))
+        return 1;
+    const vv_store_meta *m = vv_store_meta_get(s);
+    int rc = 1;
+    if (!m->ch[ch].present) {
+        vv_log_error("extract: %s has no %s channel", path, vv_channel_name(ch));
+    } else if ((int)level >= m->ch[ch].levels) {
+        vv_log_error("extract: %s: channel %s has levels 0..%d", path, vv_channel_name(ch),
+                     m->ch[ch].levels - 1);
+    } else {
+        const vv_level_info *li = &m->ch[ch].level[level];
+        uint64_t lo[3] = {0, 0, 0}, hi[3] = {li->dims[0], li->dims[1], li->dims[2]};
+        int ok = 1;
+        if (have_box) {
+            for (int k = 0; k < 3; k++) {
+                lo[k] = box[k];
+                hi[k] = box[k + 3];
+                if (lo[k] >= hi[k] || hi[k] > li->dims[k])
+                    ok = 0;
+            }
+        }
+        if (!ok)
+            vv_log_error("extract: --box must lie in level %llu's %llux%llux%llu with X0<X1, "
+                         "Y0<Y1, Z0<Z1",
+                         (unsigned long long)level, (unsigned long long)li->dims[0],
+                         (unsigned long long)li->dims[1], (unsigned long long)li->dims[2]);
+        else
+            rc = extract_write(s, ch, (int)level, lo, hi, stored, out, &a);
+    }
+    vv_store_close(s);
+    return rc;
+}

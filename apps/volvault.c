@@ -1,0 +1,155 @@
+/* volvault: the command-line program. Each subcommand lives in its own file. */
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cli.h"
+#include "vv_common.h"
+
+static int cmd_help(int argc, char **argv);
+
+static const vv_cmd commands[] = {
+    {"ingest", "turn a scan (and its segmentations) into a store", vv_usage_ingest,
+     vv_cmd_ingest},
+    {"info", "describe a store: grid, levels, bricks, sizes, histogram, labels", vv_usage_info,
+     vv_cmd_info},
+    {"extract", "write a box of one channel and level as raw or NRRD", vv_usage_extract,
+     vv_cmd_extract},
+    {"phantom", "generate the procedural CT-like phantom and its labels", vv_usage_phantom,
+     vv_cmd_phantom},
+    {"help", "show help for a command", "usage: volvault help [COMMAND]\n", cmd_help},
+};
+#define NCOMMANDS (sizeof commands / sizeof commands[0])
+
+static void overview(FILE *f)
+{
+    fprintf(f, "VolVault %s - out-of-core multiresolution volume store\n\n"
+               "usage: volvault COMMAND [ARGS]\n       volvault --version\n\ncommands:\n",
+            VV_VERSION_STRING);
+    for (size_t i = 0; i < NCOMMANDS; i++)
+        fprintf(f, "  %-10s %s\n", commands[i].name, commands[i].summary);
+    fprintf(f, "\nRun 'volvault help COMMAND' for its options.\n");
+}
+
+static const vv_cmd *find(const char *name)
+{
+    for (size_t i = 0; i < NCOMMANDS; i++)
+        if (strcmp(commands[i].name, name) == 0)
+            return &commands[i];
+    return NULL;
+}
+
+static int cmd_help(int argc, char **argv)
+{
+    if (argc < 2) {
+        overview(stdout);
+        return 0;
+    }
+    const vv_cmd *c = find(argv[1]);
+    if (c == NULL) {
+        vv_log_error("help: unknown command '%s' (see 'volvault help')", argv[1]);
+        return 2;
+    }
+    fputs(c->usage, stdout);
+    return 0;
+}
+
+void vv_args_init(vv_args *a, int argc, char **argv, const char *cmd)
+{
+    memset(a, 0, sizeof *a);
+    a->argc = argc;
+    a->argv = argv;
+    a->i = 1;
+    a->cmd = cmd;
+}
+
+const char *vv_args_next(vv_args *a)
+{
+    return a->i < a->argc ? a->argv[a->i++] : NULL;
+}
+
+int vv_args_flag(vv_args *a, const char *arg, const char *name)
+{
+    (void)a;
+    return strcmp(arg, name) == 0;
+}
+
+int vv_args_opt(vv_args *a, const char *arg, const char *name)
+{
+    size_t n = strlen(name);
+    if (strncmp(arg, name, n) != 0)
+        return 0;
+    if (arg[n] == '=') {
+        a->value = arg + n + 1;
+        return 1;
+    }
+    if (arg[n] != '\0')
+        return 0;
+    if (a->i >= a->argc) {
+        vv_args_fail(a, "option %s needs a value", name);
+        a->value = NULL;
+        return 1;
+    }
+    a->value = a->argv[a->i++];
+    return 1;
+}
+
+int vv_args_fail(vv_args *a, const char *fmt, ...)
+{
+    if (a->bad)
+        return 2;
+    char msg[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    vv_log_error("%s: %s", a->cmd, msg);
+    a->bad = 1;
+    return 2;
+}
+
+int vv_args_u64(vv_args *a, const char *name, uint64_t lo, uint64_t hi, uint64_t *out)
+{
+    uint64_t v;
+    if (a->value == NULL || vv_parse_u64s(a->value, &v, 1) != VV_OK || v < lo || v > hi)
+        return vv_args_fail(a, "%s wants a whole number from %llu to %llu, got '%s'", name,
+                            (unsigned long long)lo, (unsigned long long)hi,
+                            a->value ? a->value : "");
+    *out = v;
+    return 0;
+}
+
+int vv_args_size(vv_args *a, const char *name, uint64_t *out)
+{
+    if (a->value == NULL || vv_parse_size(a->value, out) != VV_OK)
+        return vv_args_fail(a, "%s wants a size such as 512M or 2G, got '%s'", name,
+                            a->value ? a->value : "");
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    vv_log_set_program("volvault");
+    if (argc < 2) {
+        overview(stderr);
+        return 2;
+    }
+    if (strcmp(argv[1], "--version") == 0 || strcmp(argv[1], "version") == 0) {
+        printf("volvault %s\n", VV_VERSION_STRING);
+        return 0;
+    }
+    if (strcmp(argv[1], "--help") == 0 || strcmp(argv[1], "-h") == 0)
+        return cmd_help(1, argv);
+    const vv_cmd *c = find(argv[1]);
+    if (c == NULL) {
+        vv_log_error("unknown command '%s' (see 'volvault help')", argv[1]);
+        return 2;
+    }
+    for (int i = 2; i < argc; i++)
+        if (strcmp(argv[i], "--help") == 0 || strcmp(argv[i], "-h") == 0) {
+            fputs(c->usage, stdout);
+            return 0;
+        }
+    return c->run(argc - 1, argv + 1);
+}

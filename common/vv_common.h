@@ -1,0 +1,136 @@
+/*
+ * vv_common.h - error values, logging, progress, voxel types and small helpers shared by
+ * every VolVault module. Knows nothing of stores, images or GL.
+ */
+#ifndef VV_COMMON_H
+#define VV_COMMON_H
+
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define VV_VERSION_STRING "0.1.0"
+
+/* Error codes: one table yields the enum, vv_strerror() and vv_errname(). */
+#define VV_ERRNO_MAP(X)                                                                        \
+    X(OK, 0, "success")                                                                        \
+    X(EINVAL, -1, "invalid argument")                                                          \
+    X(EIO, -2, "input/output error")                                                           \
+    X(ENOMEM, -3, "out of memory")                                                             \
+    X(EFORMAT, -4, "bad file format")                                                          \
+    X(ECORRUPT, -5, "corrupt data")                                                            \
+    X(ENOTFOUND, -6, "not found")                                                              \
+    X(EEXIST, -7, "already exists")                                                            \
+    X(ERANGE, -8, "value out of range")                                                        \
+    X(EDB, -9, "database error")                                                               \
+    X(ECODEC, -10, "codec error")                                                              \
+    X(EINCOMPLETE, -11, "incomplete store")                                                    \
+    X(EUNSUPPORTED, -12, "unsupported")                                                        \
+    X(EMISMATCH, -13, "mismatch")                                                              \
+    X(EBUDGET, -14, "memory budget too small")
+
+enum {
+#define VV__ERR_ENUM(name, val, text) VV_##name = (val),
+    VV_ERRNO_MAP(VV__ERR_ENUM)
+#undef VV__ERR_ENUM
+};
+
+/* Caller-owned error record. The first failure sticks; layers may prefix context. */
+typedef struct vv_error {
+    int code;      /* VV_OK or a negative VV_E... value */
+    int sys;       /* errno, Berkeley DB or library code behind it, 0 if none */
+    char msg[512]; /* one line, no trailing newline */
+} vv_error;
+
+/* Text of an error code ("corrupt data") and its symbolic name ("VV_ECORRUPT"). */
+const char *vv_strerror(int code);
+const char *vv_errname(int code);
+
+/* Records a failure in err (when err is non-NULL and holds none yet) and returns code. */
+int vv_error_set(vv_error *err, int code, int sys, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+/* Prepends "context: " to the message of a recorded failure; no-op when there is none. */
+void vv_error_prefix(vv_error *err, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+/* Resets err to VV_OK. */
+void vv_error_clear(vv_error *err);
+
+/* Voxel types as read from files. Stored channels use U8, U16 and U32 only. */
+typedef enum vv_type {
+    VV_TYPE_UNKNOWN = 0,
+    VV_TYPE_U8,
+    VV_TYPE_I8,
+    VV_TYPE_U16,
+    VV_TYPE_I16,
+    VV_TYPE_U32,
+    VV_TYPE_I32,
+    VV_TYPE_F32,
+    VV_TYPE_F64
+} vv_type;
+
+/* Bytes per voxel of a type (0 for unknown). */
+size_t vv_type_size(vv_type t);
+/* Lower-case name ("u16"), "unknown" for an unknown type. */
+const char *vv_type_name(vv_type t);
+/* Parses a name given by vv_type_name(); VV_TYPE_UNKNOWN when it is none. */
+vv_type vv_type_parse(const char *name);
+/* Non-zero for the signed and floating-point types. */
+int vv_type_is_signed(vv_type t);
+/* Value of voxel i of a buffer of type t, as a double. */
+double vv_type_get(vv_type t, const void *buf, size_t i);
+
+/* CRC32C (Castagnoli) of a buffer, continuing from crc (start with 0). Hardware when the
+ * CPU has SSE4.2, else a table. */
+uint32_t vv_crc32c(uint32_t crc, const void *buf, size_t len);
+
+/* 3D Morton code: bit i of x goes to bit 3i, of y to 3i+1, of z to 3i+2 (16 bits each). */
+uint64_t vv_morton3(uint32_t x, uint32_t y, uint32_t z);
+void vv_morton3_decode(uint64_t m, uint32_t *x, uint32_t *y, uint32_t *z);
+
+/* Big-endian stores and loads. */
+void vv_be32_put(uint8_t *p, uint32_t v);
+uint32_t vv_be32_get(const uint8_t *p);
+void vv_be64_put(uint8_t *p, uint64_t v);
+uint64_t vv_be64_get(const uint8_t *p);
+
+/* Monotonic seconds. */
+double vv_now(void);
+/* Peak resident set size of this process in bytes (0 when unknown). */
+uint64_t vv_peak_rss_bytes(void);
+/* Number of online CPUs (at least 1). */
+int vv_cpu_count(void);
+
+/* Parses "512", "64K", "512M", "1G", "1.5G" into bytes; VV_EINVAL on bad text. */
+int vv_parse_size(const char *text, uint64_t *out);
+/* Parses "a,b,c" into n numbers (n <= 6); VV_EINVAL when the count or a number is wrong. */
+int vv_parse_doubles(const char *text, double *out, int n);
+int vv_parse_u64s(const char *text, uint64_t *out, int n);
+/* Formats a byte count as "1.50 GiB" into buf. */
+const char *vv_format_bytes(char *buf, size_t cap, uint64_t bytes);
+
+/* Logging to stderr: a program-wide prefix ("volvault") and a verbosity level. */
+void vv_log_set_program(const char *name);
+void vv_log_set_verbose(int level);
+int vv_log_verbose(void);
+void vv_log_info(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+void vv_log_debug(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+/* Prints "PROGRAM: message" as one line on stderr. */
+void vv_log_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+
+/* Progress bar on stderr when it is a terminal (percent, MB/s, ETA); silent otherwise.
+ * Not thread safe: update it from one thread. */
+typedef struct vv_progress {
+    const char *label;
+    uint64_t total;
+    uint64_t done;
+    double t_start;
+    double t_last;
+    int tty;
+    int shown;
+} vv_progress;
+
+void vv_progress_begin(vv_progress *p, const char *label, uint64_t total_bytes);
+void vv_progress_update(vv_progress *p, uint64_t done_bytes);
+/* Erases the bar (if drawn); the caller prints its own summary line. */
+void vv_progress_end(vv_progress *p);
+
+#endif /* VV_COMMON_H */

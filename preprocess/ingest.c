@@ -1,0 +1,844 @@
+/* Streaming ingest: reader -> per-level bricker (this thread) -> N compress workers -> one
+ * Berkeley DB writer in batched transactions. Memory is bounded by the sliding windows of the
+ * level streams and the two bounded queues, independent of the volume's depth. */
+#define _GNU_SOURCE
+#include "ingest_private.h"
+
+#include <errno.h>
+#include <ftw.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#define BATCH_RECORDS 256
+#define BATCH_BYTES (32u << 20)
+#define DB_CACHE_BYTES (32u << 20)
+#define HIST_BINS 65536
+
+/* ---- bounded queue ---------------------------------------------------------------------- */
+
+typedef struct job {
+    vv_brick_key key;
+    void *voxels;
+    vv_type type;
+    uint8_t *rec;
+    size_t rec_len;
+    vv_brick_header hdr;
+} job;
+
+typedef struct queue {
+    pthread_mutex_t mu;
+    pthread_cond_t not_empty, not_full;
+    job **items;
+    size_t cap, head, count;
+    int closed;
+} queue;
+
+static int queue_init(queue *q, size_t cap)
+{
+    memset(q, 0, sizeof *q);
+    q->items = calloc(cap, sizeof *q->items);
+    q->cap = cap;
+    pthread_mutex_init(&q->mu, NULL);
+    pthread_cond_init(&q->not_empty, NULL);
+    pthread_cond_init(&q->not_full, NULL);
+    return q->items ? 0 : -1;
+}
+
+static void queue_free(queue *q)
+{
+    free(q->items);
+    pthread_mutex_destroy(&q->mu);
+    pthread_cond_destroy(&q->not_empty);
+    pthread_cond_destroy(&q->not_full);
+}
+
+static void queue_push(queue *q, job *j)
+{
+    pthread_mutex_lock(&q->mu);
+    while (q->count == q->cap)
+        pthread_cond_wait(&q->not_full, &q->mu);
+    q->items[(q->head + q->count++) % q->cap] = j;
+    pthread_cond_signal(&q->not_empty);
+    pthread_mutex_unlock(&q->mu);
+}
+
+static job *queue_pop(queue *q)
+{
+    pthread_mutex_lock(&q->mu);
+    while (q->count == 0 && !q->closed)
+        pthread_cond_wait(&q->not_empty, &q->mu);
+    job *j = NULL;
+    if (q->count) {
+        j = q->items[q->head];
+        q->head = (q->head + 1) % q->cap;
+        q->count--;
+        pthread_cond_signal(&q->not_full);
+    }
+    pthread_mutex_unlock(&q->mu);
+    return j;
+}
+
+static void queue_close(queue *q)
+{
+    pthread_mutex_lock(&q->mu);
+    q->closed = 1;
+    pthread_cond_broadcast(&q->not_empty);
+    pthread_mutex_unlock(&q->mu);
+}
+
+/* ---- value mapping ---------------------------------------------------------------------- */
+
+typedef enum { MAP_IDENT, MAP_SHIFT, MAP_LINEAR } map_kind;
+
+typedef struct source {
+    const char *role; /* "scan", "labels", "labels2" */
+    int channel;
+    vv_reader *r;
+    const vv_volume_info *info;
+    vv_type stored;
+    map_kind map;
+    double lo, hi;   /* MAP_SHIFT: lo is the shift; MAP_LINEAR: [lo, hi] -> [0, 65535] */
+    void *native;    /* one slice in the file's type */
+    void *conv;      /* one slice in the stored type */
+    vv__lstream *ls;
+} source;
+
+typedef struct ingest {
+    const vv_ingest_desc *d;
+    vv_store *store;
+    vv_store_meta meta;
+    uint32_t B, A;
+    size_t brick_voxels;
+    source src[3];
+    int nsrc;
+    vv__grad *grad;
+    vv__lstream *grad_ls;
+    uint32_t *grad_slice;
+    double grad_max;
+    queue work, done;
+    int threads;
+    pthread_t *workers;
+    pthread_t writer;
+    uint64_t (*hist)[VV_CH_COUNT][HIST_BINS]; /* per worker */
+    pthread_mutex_t err_mu;
+    vv_error err;
+    int failed;
+    uint64_t written;
+} ingest;
+
+static void fail_with(ingest *g, const vv_error *e)
+{
+    pthread_mutex_lock(&g->err_mu);
+    if (!g->failed) {
+        g->err = *e;
+        __atomic_store_n(&g->failed, 1, __ATOMIC_RELEASE);
+    }
+    pthread_mutex_unlock(&g->err_mu);
+}
+
+static int has_failed(ingest *g)
+{
+    return __atomic_load_n(&g->failed, __ATOMIC_ACQUIRE);
+}
+
+/* Converts one slice of a source into its stored type. */
+static int convert_slice(source *s, uint64_t n, uint64_t z, vv_error *err)
+{
+    vv_type t = s->info->type;
+    if (s->map == MAP_IDENT) {
+        memcpy(s->conv, s->native, n * vv_type_size(t));
+        return VV_OK;
+    }
+    int is_label = s->channel != VV_CH_SCALAR;
+    for (uint64_t i = 0; i < n; i++) {
+        double v = vv_type_get(t, s->native, i);
+        double o;
+        if (is_label) {
+            if (v < 0 || v > 65535 || v != floor(v)) {
+                uint64_t nx = s->info->dims[0];
+                return vv_error_set(err, VV_ERANGE, 0,
+                                    "label %.0f at voxel (%llu,%llu,%llu) does not fit in 16 bits",
+                                    v,
+                                    (unsigned long long)(i % nx), (unsigned long long)(i / nx),
+                                    (unsigned long long)z);
+            }
+            o = v;
+        } else if (s->map == MAP_SHIFT) {
+            o = v - s->lo;
+        } else {
+            o = isnan(v) ? 0 : floor((v - s->lo) / (s->hi - s->lo) * 65535.0 + 0.5);
+        }
+        o = o < 0 ? 0 : o > 65535 ? 65535 : o;
+        if (s->stored == VV_TYPE_U8)
+            ((uint8_t *)s->conv)[i] = (uint8_t)o;
+        else
+            ((uint16_t *)s->conv)[i] = (uint16_t)o;
+    }
+    return VV_OK;
+}
+
+static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_error *err)
+{
+    const vv_volume_info *in = s->info;
+    uint64_t n = in->dims[0] * in->dims[1];
+    double lo = INFINITY, hi = -INFINITY;
+    for (uint64_t z = 0; z < in->dims[2]; z++) {
+        int rc = vv_reader_read(s->r, s->native, 1, err);
+        if (rc != VV_OK)
+            return rc;
+        for (uint64_t i = 0; i < n; i++) {
+            double v = vv_type_get(in->type, s->native, i);
+            if (isnan(v))
+                continue;
+            lo = v < lo ? v : lo;
+            hi = v > hi ? v : hi;
+        }
+        *done += n * vv_type_size(in->type);
+        if (!g->d->quiet)
+            vv_progress_update(p, *done);
+    }
+    if (!(lo <= hi))
+        lo = hi = 0;
+    s->lo = lo;
+    s->hi = hi;
+    return vv_reader_rewind(s->r, err);
+}
+
+static int grad_max_cb(void *ctx, uint64_t z, const int32_t *gx, const int32_t *gy,
+                       const int32_t *gz)
+{
+    (void)z;
+    ingest *g = ctx;
+    size_t n = g->meta.dims[0] * g->meta.dims[1];
+    double m2 = g->grad_max * g->grad_max;
+    for (size_t i = 0; i < n; i++) {
+        double v = (double)gx[i] * gx[i] + (double)gy[i] * gy[i] + (double)gz[i] * gz[i];
+        if (v > m2)
+            m2 = v;
+    }
+    g->grad_max = sqrt(m2);
+    return VV_OK;
+}
+
+static int grad_out_cb(void *ctx, uint64_t z, const int32_t *gx, const int32_t *gy,
+                       const int32_t *gz)
+{
+    (void)z;
+    ingest *g = ctx;
+    size_t n = g->meta.dims[0] * g->meta.dims[1];
+    for (size_t i = 0; i < n; i++) {
+        int32_t v[3] = {gx[i], gy[i], gz[i]};
+        g->grad_slice[i] = vv_gradient_pack(v, g->grad_max);
+    }
+    return vv__lstream_push(g->grad_ls, g->grad_slice);
+}
+
+/* ---- pipeline --------------------------------------------------------------------------- */
+
+static int on_brick(void *ctx, int channel, int level, uint32_t bx, uint32_t by, uint32_t bz,
+                    void *buf)
+{
+    ingest *g = ctx;
+    if (has_failed(g)) {
+        free(buf);
+        return VV_EIO;
+    }
+    job *j = calloc(1, sizeof *j);
+    if (j == NULL) {
+        free(buf);
+        return VV_ENOMEM;
+    }
+    j->key = (vv_brick_key){(uint32_t)channel, (uint32_t)level, bx, by, bz};
+    j->voxels = buf;
+    j->type = g->meta.ch[channel].type;
+    queue_push(&g->work, j);
+    return VV_OK;
+}
+
+typedef struct worker_arg {
+    ingest *g;
+    int index;
+} worker_arg;
+
+static void histogram_core(ingest *g, int w, const job *j)
+{
+    const vv_store_meta *m = &g->meta;
+    uint64_t *h = g->hist[w][j->key.channel];
+    const uint32_t S = g->B + 2 * g->A;
+    uint32_t n[3], o[3] = {j->key.x, j->key.y, j->key.z};
+    for (int a = 0; a < 3; a++) {
+        uint64_t left = m->dims[a] - (uint64_t)o[a] * g->B;
+        n[a] = left < g->B ? (uint32_t)left : g->B;
+    }
+    for (uint32_t k = 0; k < n[2]; k++)
+        for (uint32_t jj = 0; jj < n[1]; jj++) {
+            size_t base = ((size_t)(k + g->A) * S + (jj + g->A)) * S + g->A;
+            if (j->type == VV_TYPE_U8) {
+                const uint8_t *v = (const uint8_t *)j->voxels + base;
+                for (uint32_t i = 0; i < n[0]; i++)
+                    h[v[i]]++;
+            } else {
+                const uint16_t *v = (const uint16_t *)j->voxels + base;
+                for (uint32_t i = 0; i < n[0]; i++)
+                    h[v[i]]++;
+            }
+        }
+}
+
+static void *worker_main(void *arg)
+{
+    worker_arg *wa = arg;
+    ingest *g = wa->g;
+    void *wrk = malloc(vv_brick_workmem_bytes(g->brick_voxels * 4));
+    job *j;
+    while ((j = queue_pop(&g->work)) != NULL) {
+        if (!has_failed(g) && wrk != NULL) {
+            if (j->key.level == 0 && j->key.channel != VV_CH_GRADIENT)
+                histogram_core(g, wa->index, j);
+            size_t raw = g->brick_voxels * vv_type_size(j->type);
+            size_t cap = vv_brick_encode_bound(raw);
+            j->rec = malloc(cap);
+            vv_error e = {0};
+            if (j->rec == NULL)
+                vv_error_set(&e, VV_ENOMEM, 0, "out of memory");
+            else
+                vv_brick_encode(j->rec, cap, &j->rec_len, j->voxels, g->brick_voxels, j->type,
+                                wrk, &j->hdr, &e);
+            if (e.code != VV_OK)
+                fail_with(g, &e);
+        } else if (wrk == NULL) {
+            vv_error e = {0};
+            vv_error_set(&e, VV_ENOMEM, 0, "out of memory");
+            fail_with(g, &e);
+        }
+        free(j->voxels);
+        j->voxels = NULL;
+        queue_push(&g->done, j);
+    }
+    free(wrk);
+    return NULL;
+}
+
+static void *writer_main(void *arg)
+{
+    ingest *g = arg;
+    vv_error e = {0};
+    size_t batch_n = 0, batch_bytes = 0;
+    job *j;
+    while ((j = queue_pop(&g->done)) != NULL) {
+        if (!has_failed(g) && j->rec) {
+            vv_level_info *li = &g->meta.ch[j->key.channel].level[j->key.level];
+            if ((j->hdr.flags & VV_BRICK_FLAG_UNIFORM) && j->hdr.vmin == 0) {
+                /* All background: left out of the database (counted as absent at the end). */
+            } else {
+                if (batch_n == 0 && vv_store_txn_begin(g->store, &e) != VV_OK) {
+                    fail_with(g, &e);
+                } else if (vv_store_record_put(g->store, &j->key, j->rec, j->rec_len, &e) !=
+                           VV_OK) {
+                    fail_with(g, &e);
+                } else {
+                    if (j->hdr.flags & VV_BRICK_FLAG_UNIFORM)
+                        li->uniform++;
+                    else
+                        li->stored++;
+                    li->raw_bytes += j->hdr.raw_bytes;
+                    li->db_bytes += j->rec_len;
+                    g->written++;
+                    batch_n++;
+                    batch_bytes += j->rec_len;
+                    if (batch_n >= BATCH_RECORDS || batch_bytes >= BATCH_BYTES) {
+                        if (vv_store_txn_commit(g->store, &e) != VV_OK)
+                            fail_with(g, &e);
+                        batch_n = batch_bytes = 0;
+                    }
+                }
+            }
+        }
+        free(j->rec);
+        free(j);
+    }
+    if (batch_n && !has_failed(g) && vv_store_txn_commit(g->store, &e) != VV_OK)
+        fail_with(g, &e);
+    return NULL;
+}
+
+/* ---- setup ------------------------------------------------------------------------------ */
+
+static int open_source(ingest *g, source *s, const vv_reader_desc *rd, const char *role,
+                       int channel, vv_error *err)
+{
+    s->role = role;
+    s->channel = channel;
+    int rc = vv_reader_open(&s->r, rd, err);
+    if (rc != VV_OK)
+        return rc;
+    s->info = vv_reader_info(s->r);
+    vv_type t = s->info->type;
+    int label = channel != VV_CH_SCALAR;
+    if (label && (t == VV_TYPE_F32 || t == VV_TYPE_F64))
+        return vv_error_set(err, VV_EUNSUPPORTED, 0,
+                            "%s: label volumes must hold integers, this one is %s", rd->path,
+                            vv_type_name(t));
+    if (t == VV_TYPE_U8 && !(g->d->have_window && !label)) {
+        s->stored = VV_TYPE_U8;
+        s->map = MAP_IDENT;
+    } else if (t == VV_TYPE_U16 && !(g->d->have_window && !label)) {
+        s->stored = VV_TYPE_U16;
+        s->map = MAP_IDENT;
+    } else {
+        s->stored = VV_TYPE_U16;
+        s->map = label ? MAP_SHIFT : MAP_LINEAR;
+        s->lo = 0;
+        if (!label && g->d->have_window) {
+            s->lo = g->d->window[0];
+            s->hi = g->d->window[1];
+            if (!(s->hi > s->lo))
+                return vv_error_set(err, VV_EINVAL, 0, "--window needs lo < hi");
+        }
+    }
+    size_t slice = s->info->dims[0] * s->info->dims[1];
+    s->native = malloc(slice * vv_type_size(t));
+    s->conv = malloc(slice * vv_type_size(s->stored));
+    if (s->native == NULL || s->conv == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    return VV_OK;
+}
+
+/* After a range pass: pick exact integer shifts when the range fits 16 bits. */
+static void finish_mapping(source *s)
+{
+    if (s->channel != VV_CH_SCALAR || s->map != MAP_LINEAR)
+        return;
+    vv_type t = s->info->type;
+    int integer = t == VV_TYPE_I8 || t == VV_TYPE_I16 || t == VV_TYPE_U32 || t == VV_TYPE_I32 ||
+                  t == VV_TYPE_U8 || t == VV_TYPE_U16;
+    if (integer && s->hi - s->lo <= 65535.0) {
+        s->map = MAP_SHIFT;
+    } else if (!(s->hi > s->lo)) {
+        s->map = MAP_SHIFT; /* constant volume: everything maps to 0 */
+    }
+}
+
+uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *info)
+{
+    uint32_t B = d->brick ? d->brick : 32;
+    uint32_t A = d->apron_set ? d->apron : 1;
+    int levels = vv_store_levels_for(info->dims, B);
+    uint64_t slice = info->dims[0] * info->dims[1];
+    size_t vs = info->type == VV_TYPE_U8 ? 1 : 2;
+    int inputs = 1 + (d->labels.path != NULL) + (d->labels2.path != NULL);
+    uint64_t need = (uint64_t)inputs * (vv__lstream_bytes(info->dims, vs, B, A, levels) +
+                                        slice * (8 + vs));
+    if (d->gradients)
+        need += vv__grad_bytes(info->dims) + vv__lstream_bytes(info->dims, 4, B, A, 1) + slice * 4;
+    int threads = d->threads > 0 ? d->threads : vv_cpu_count();
+    uint64_t S = B + 2 * A;
+    uint64_t qcap = 4 * (uint64_t)threads + 8;
+    need += 2 * qcap * vv_brick_encode_bound(S * S * S * 4) + DB_CACHE_BYTES + (16u << 20) +
+            (uint64_t)threads * ((uint64_t)VV_CH_COUNT * HIST_BINS * 8 + (64u << 10));
+    return need;
+}
+
+static int rm_entry(const char *path, const struct stat *sb, int flag, struct FTW *ftw)
+{
+    (void)sb;
+    (void)flag;
+    (void)ftw;
+    return remove(path);
+}
+
+static void remove_tree(const char *path)
+{
+    nftw(path, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
+}
+
+static uint64_t dir_bytes(const char *path, const char *name)
+{
+    char p[4096];
+    snprintf(p, sizeof p, "%s/%s", path, name);
+    struct stat st;
+    return stat(p, &st) == 0 ? (uint64_t)st.st_size : 0;
+}
+
+static const char *base_name(const char *p)
+{
+    const char *s = strrchr(p, '/');
+    return s ? s + 1 : p;
+}
+
+static int check_grids(const source *a, const source *b, vv_error *err)
+{
+    for (int k = 0; k < 3; k++)
+        if (a->info->dims[k] != b->info->dims[k])
+            return vv_error_set(err, VV_EMISMATCH, 0,
+                                "%s grid %llux%llux%llu does not match the scan's %llux%llux%llu",
+                                b->role,
+                                (unsigned long long)b->info->dims[0],
+                                (unsigned long long)b->info->dims[1],
+                                (unsigned long long)b->info->dims[2],
+                                (unsigned long long)a->info->dims[0],
+                                (unsigned long long)a->info->dims[1],
+                                (unsigned long long)a->info->dims[2]);
+    return VV_OK;
+}
+
+static int setup(ingest *g, const char *partial, vv_error *err)
+{
+    const vv_ingest_desc *d = g->d;
+    int rc = open_source(g, &g->src[0], &d->scalar, "scan", VV_CH_SCALAR, err);
+    g->nsrc = 1;
+    if (rc == VV_OK && d->labels.path) {
+        rc = open_source(g, &g->src[1], &d->labels, "labels", VV_CH_LABEL, err);
+        g->nsrc = 2;
+        if (rc == VV_OK && (rc = check_grids(&g->src[0], &g->src[1], err)) != VV_OK)
+            vv_error_prefix(err, "%s", d->labels.path);
+    }
+    if (rc == VV_OK && d->labels2.path) {
+        rc = open_source(g, &g->src[g->nsrc], &d->labels2, "labels2", VV_CH_LABEL2, err);
+        g->nsrc++;
+        if (rc == VV_OK && (rc = check_grids(&g->src[0], &g->src[g->nsrc - 1], err)) != VV_OK)
+            vv_error_prefix(err, "%s", d->labels2.path);
+    }
+    if (rc != VV_OK)
+        return rc;
+    const vv_volume_info *in = g->src[0].info;
+    vv_store_meta *m = &g->meta;
+    memset(m, 0, sizeof *m);
+    m->format_version = VV_STORE_FORMAT_VERSION;
+    memcpy(m->dims, in->dims, sizeof m->dims);
+    memcpy(m->spacing, in->spacing, sizeof m->spacing);
+    snprintf(m->unit, sizeof m->unit, "%s", in->unit);
+    m->brick = g->B;
+    m->apron = g->A;
+    m->levels = vv_store_levels_for(m->dims, g->B);
+    for (int k = 0; k < 3; k++)
+        if ((m->dims[k] + g->B - 1) / g->B > 65535)
+            return vv_error_set(err, VV_ERANGE, 0, "%s: %llu voxels on axis %d need more than "
+                                "65535 bricks; use a larger --brick",
+                                d->scalar.path, (unsigned long long)m->dims[k], k);
+    snprintf(m->state, sizeof m->state, "ingesting");
+    vv_store_meta_layout(m);
+    uint64_t need = vv_ingest_memory_need(d, in);
+    uint64_t budget = d->memory_bytes ? d->memory_bytes : (512u << 20);
+    if (need > budget) {
+        char a[32], b[32];
+        return vv_error_set(err, VV_EBUDGET, 0,
+                            "%s: a %llux%llu grid needs at least %s of --memory (given %s)",
+                            d->scalar.path, (unsigned long long)in->dims[0],
+                            (unsigned long long)in->dims[1], vv_format_bytes(a, sizeof a, need),
+                            vv_format_bytes(b, sizeof b, budget));
+    }
+    if (d->label_names) {
+        rc = vv_label_table_read(d->label_names, d->label_lut, &m->labels, &m->label_count, err);
+        if (rc != VV_OK)
+            return rc;
+    }
+    for (int i = 0; i < g->nsrc; i++) {
+        source *s = &g->src[i];
+        vv_channel_info *ci = &m->ch[s->channel];
+        ci->present = 1;
+        ci->type = s->stored;
+        ci->source_type = s->info->type;
+        ci->levels = m->levels;
+        snprintf(ci->source, sizeof ci->source, "%s", base_name(s->r ? d->scalar.path : ""));
+    }
+    snprintf(m->ch[VV_CH_SCALAR].source, sizeof m->ch[0].source, "%s", base_name(d->scalar.path));
+    if (d->labels.path)
+        snprintf(m->ch[VV_CH_LABEL].source, sizeof m->ch[0].source, "%s",
+                 base_name(d->labels.path));
+    if (d->labels2.path)
+        snprintf(m->ch[VV_CH_LABEL2].source, sizeof m->ch[0].source, "%s",
+                 base_name(d->labels2.path));
+    if (d->gradients) {
+        vv_channel_info *ci = &m->ch[VV_CH_GRADIENT];
+        ci->present = 1;
+        ci->type = VV_TYPE_U32;
+        ci->source_type = in->type;
+        ci->levels = 1;
+        ci->scale = 1.0;
+        snprintf(ci->source, sizeof ci->source, "%s", base_name(d->scalar.path));
+    }
+    rc = vv_store_open(&g->store, partial, VV_STORE_CREATE, DB_CACHE_BYTES, err);
+    if (rc != VV_OK)
+        return rc;
+    return vv_store_meta_put(g->store, m, err);
+}
+
+static int run_passes(ingest *g, vv_progress *p, vv_error *err)
+{
+    const vv_ingest_desc *d = g->d;
+    source *sc = &g->src[0];
+    const vv_volume_info *in = sc->info;
+    uint64_t n = in->dims[0] * in->dims[1];
+    uint64_t done = 0;
+    int rc = VV_OK;
+    if (sc->map == MAP_LINEAR && !d->have_window)
+        rc = range_pass(g, sc, p, &done, err);
+    if (rc != VV_OK)
+        return rc;
+    finish_mapping(sc);
+    vv_channel_info *ci = &g->meta.ch[VV_CH_SCALAR];
+    double fs = in->scale, fo = in->offset;
+    if (sc->map == MAP_IDENT) {
+        ci->scale = fs;
+        ci->offset = fo;
+    } else if (sc->map == MAP_SHIFT) {
+        ci->scale = fs;
+        ci->offset = fs * sc->lo + fo;
+    } else {
+        double sl = (sc->hi - sc->lo) / 65535.0;
+        ci->scale = fs * sl;
+        ci->offset = fs * sc->lo + fo;
+    }
+    for (int i = 1; i < g->nsrc; i++) {
+        g->meta.ch[g->src[i].channel].scale = 1.0;
+        g->meta.ch[g->src[i].channel].offset = 0.0;
+    }
+    size_t svs = vv_type_size(sc->stored);
+    if (d->gradients) {
+        g->grad = vv__grad_create(in->dims, svs, grad_max_cb, g);
+        if (g->grad == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        for (uint64_t z = 0; z < in->dims[2] && rc == VV_OK; z++) {
+            rc = vv_reader_read(sc->r, sc->native, 1, err);
+            if (rc == VV_OK)
+                rc = convert_slice(sc, n, z, err);
+            if (rc == VV_OK)
+                rc = vv__grad_push(g->grad, sc->conv);
+            done += n * vv_type_size(in->type);
+            if (!d->quiet)
+                vv_progress_update(p, done);
+        }
+        vv__grad_destroy(g->grad);
+        g->grad = NULL;
+        if (rc == VV_OK)
+            rc = vv_reader_rewind(sc->r, err);
+        if (rc != VV_OK)
+            return rc;
+        g->meta.ch[VV_CH_GRADIENT].gradient_max = g->grad_max;
+        g->grad = vv__grad_create(in->dims, svs, grad_out_cb, g);
+        g->grad_slice = malloc(n * 4);
+        g->grad_ls = vv__lstream_create(VV_CH_GRADIENT, in->dims, 4, g->B, g->A, 1,
+                                        VV__REDUCE_NONE, on_brick, g);
+        if (!g->grad || !g->grad_slice || !g->grad_ls)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    for (int i = 0; i < g->nsrc; i++) {
+        source *s = &g->src[i];
+        s->ls = vv__lstream_create(s->channel, in->dims, vv_type_size(s->stored), g->B, g->A,
+                                   g->meta.levels,
+                                   s->channel == VV_CH_SCALAR ? VV__REDUCE_AVERAGE
+                                                              : VV__REDUCE_MODE,
+                                   on_brick, g);
+        if (s->ls == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    for (uint64_t z = 0; z < in->dims[2]; z++) {
+        for (int i = 0; i < g->nsrc && rc == VV_OK; i++) {
+            source *s = &g->src[i];
+            rc = vv_reader_read(s->r, s->native, 1, err);
+            if (rc == VV_OK)
+                rc = convert_slice(s, n, z, err);
+            if (rc != VV_OK) {
+                vv_error_prefix(err, "%s", i == 0 ? d->scalar.path
+                                           : s->channel == VV_CH_LABEL ? d->labels.path
+                                                                       : d->labels2.path);
+                break;
+            }
+            if ((rc = vv__lstream_push(s->ls, s->conv)) != VV_OK)
+                break;
+            if (s->channel == VV_CH_SCALAR && g->grad)
+                rc = vv__grad_push(g->grad, s->conv);
+            done += n * vv_type_size(s->info->type);
+        }
+        if (rc != VV_OK || has_failed(g))
+            break;
+        if (!d->quiet)
+            vv_progress_update(p, done);
+    }
+    if (rc != VV_OK && err->code == VV_OK)
+        vv_error_set(err, rc, 0, "ingest stopped: %s", vv_strerror(rc));
+    return rc;
+}
+
+static int finish_meta(ingest *g, vv_error *err)
+{
+    vv_store_meta *m = &g->meta;
+    for (int c = 0; c < VV_CH_COUNT; c++) {
+        vv_channel_info *ci = &m->ch[c];
+        if (!ci->present)
+            continue;
+        for (int l = 0; l < ci->levels; l++) {
+            vv_level_info *li = &ci->level[l];
+            uint64_t total = (uint64_t)li->grid[0] * li->grid[1] * li->grid[2];
+            li->absent = total - li->stored - li->uniform;
+        }
+    }
+    int rc = vv_store_txn_begin(g->store, err);
+    for (int c = 0; c < VV_CH_COUNT && rc == VV_OK; c++) {
+        if (!m->ch[c].present || c == VV_CH_GRADIENT)
+            continue;
+        uint64_t *h = calloc(HIST_BINS, sizeof *h);
+        if (h == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        for (int w = 0; w < g->threads; w++)
+            for (int i = 0; i < HIST_BINS; i++)
+                h[i] += g->hist[w][c][i];
+        int lo = 0, hi = HIST_BINS - 1;
+        while (lo < HIST_BINS - 1 && h[lo] == 0)
+            lo++;
+        while (hi > 0 && h[hi] == 0)
+            hi--;
+        m->ch[c].vmin = (uint32_t)(lo <= hi ? lo : 0);
+        m->ch[c].vmax = (uint32_t)(lo <= hi ? hi : 0);
+        size_t bins = m->ch[c].type == VV_TYPE_U8 ? 256 : HIST_BINS;
+        rc = vv_store_histogram_put(g->store, c, h, bins, err);
+        free(h);
+    }
+    snprintf(m->state, sizeof m->state, "complete");
+    m->complete = 1;
+    if (rc == VV_OK)
+        rc = vv_store_meta_put(g->store, m, err);
+    if (rc == VV_OK)
+        rc = vv_store_txn_commit(g->store, err);
+    return rc;
+}
+
+static int place_store(const char *partial, const char *out, int force, vv_error *err)
+{
+    struct stat st;
+    char old[4096] = "";
+    if (stat(out, &st) == 0) {
+        if (!force)
+            return vv_error_set(err, VV_EEXIST, 0, "%s already exists (use --force)", out);
+        snprintf(old, sizeof old, "%s.old-%ld", out, (long)getpid());
+        if (rename(out, old) != 0)
+            return vv_error_set(err, VV_EIO, errno, "%s: cannot move aside: %s", out,
+                                strerror(errno));
+    }
+    if (rename(partial, out) != 0) {
+        int e = errno;
+        if (old[0])
+            rename(old, out);
+        return vv_error_set(err, VV_EIO, e, "%s: cannot rename into place: %s", out,
+                            strerror(e));
+    }
+    if (old[0])
+        remove_tree(old);
+    return VV_OK;
+}
+
+int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
+{
+    memset(rep, 0, sizeof *rep);
+    double t0 = vv_now();
+    if (d->out == NULL)
+        return vv_error_set(err, VV_EINVAL, 0, "no output store given (-o STORE)");
+    struct stat st;
+    if (!d->force && stat(d->out, &st) == 0)
+        return vv_error_set(err, VV_EEXIST, 0, "%s already exists (use --force to replace it)",
+                            d->out);
+    ingest *g = calloc(1, sizeof *g);
+    if (g == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    g->d = d;
+    g->B = d->brick ? d->brick : 32;
+    g->A = d->apron_set ? d->apron : 1;
+    if (g->B < 4 || g->B > 256 || g->A > 4 || g->A * 2 > g->B) {
+        free(g);
+        return vv_error_set(err, VV_EINVAL, 0, "--brick must be 4..256 and --apron 0..4");
+    }
+    uint64_t S = g->B + 2 * g->A;
+    g->brick_voxels = (size_t)(S * S * S);
+    g->threads = d->threads > 0 ? d->threads : vv_cpu_count();
+    pthread_mutex_init(&g->err_mu, NULL);
+    char *partial = NULL;
+    if (asprintf(&partial, "%s.partial", d->out) < 0) {
+        free(g);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    if (stat(partial, &st) == 0)
+        remove_tree(partial); /* left by an interrupted run of ours */
+    int started = 0, rc = setup(g, partial, err);
+    vv_progress prog;
+    if (rc == VV_OK) {
+        const vv_volume_info *in = g->src[0].info;
+        uint64_t one = 0;
+        for (int i = 0; i < g->nsrc; i++)
+            one += in->dims[0] * in->dims[1] * in->dims[2] * vv_type_size(g->src[i].info->type);
+        int passes_extra = (g->src[0].map == MAP_LINEAR && !d->have_window) + d->gradients;
+        rep->input_bytes = one;
+        rep->memory_need = vv_ingest_memory_need(d, in);
+        vv_progress_begin(&prog, "ingest", one + (uint64_t)passes_extra *
+                                                     in->dims[0] * in->dims[1] * in->dims[2] *
+                                                     vv_type_size(in->type));
+        size_t qcap = 4 * (size_t)g->threads + 8;
+        g->hist = calloc((size_t)g->threads, sizeof *g->hist);
+        g->workers = calloc((size_t)g->threads, sizeof *g->workers);
+        worker_arg *wa = calloc((size_t)g->threads, sizeof *wa);
+        if (!g->hist || !g->workers || !wa || queue_init(&g->work, qcap) ||
+            queue_init(&g->done, qcap)) {
+            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        } else {
+            started = 1;
+            pthread_create(&g->writer, NULL, writer_main, g);
+            for (int i = 0; i < g->threads; i++) {
+                wa[i] = (worker_arg){g, i};
+                pthread_create(&g->workers[i], NULL, worker_main, &wa[i]);
+            }
+            rc = run_passes(g, &prog, err);
+            queue_close(&g->work);
+            for (int i = 0; i < g->threads; i++)
+                pthread_join(g->workers[i], NULL);
+            queue_close(&g->done);
+            pthread_join(g->writer, NULL);
+        }
+        free(wa);
+        if (!d->quiet)
+            vv_progress_end(&prog);
+        if (g->failed) {
+            vv_error_clear(err);
+            *err = g->err;
+            rc = err->code ? err->code : VV_EIO;
+            vv_error_prefix(err, "%s", d->out);
+        }
+        if (rc == VV_OK)
+            rc = finish_meta(g, err);
+    }
+    rep->bricks_written = g->written;
+    rep->levels = g->meta.levels;
+    vv_store_close(g->store);
+    if (rc == VV_OK) {
+        rep->store_bytes = dir_bytes(partial, "bricks.db") + dir_bytes(partial, "meta.db");
+        rc = place_store(partial, d->out, d->force, err);
+    }
+    if (rc != VV_OK)
+        remove_tree(partial);
+    for (int i = 0; i < g->nsrc; i++) {
+        vv_reader_close(g->src[i].r);
+        free(g->src[i].native);
+        free(g->src[i].conv);
+        vv__lstream_destroy(g->src[i].ls);
+    }
+    vv__grad_destroy(g->grad);
+    vv__lstream_destroy(g->grad_ls);
+    free(g->grad_slice);
+    if (started) {
+        queue_free(&g->work);
+        queue_free(&g->done);
+    }
+    free(g->hist);
+    free(g->workers);
+    vv_store_meta_free(&g->meta);
+    pthread_mutex_destroy(&g->err_mu);
+    free(partial);
+    free(g);
+    rep->seconds = vv_now() - t0;
+    rep->peak_rss = vv_peak_rss_bytes();
+    return rc;
+}

@@ -1,0 +1,86 @@
+/* Private to preprocess/: reader internals, the byte stream, the pyramid level streams. */
+#ifndef VV_PREPROCESS_PRIVATE_H
+#define VV_PREPROCESS_PRIVATE_H
+
+#include <zlib.h>
+
+#include "vv_preprocess.h"
+
+/* A sequential byte source: a plain file from an offset, or a gzip/zlib stream whose
+ * decompressed bytes are skipped up to an offset. */
+typedef struct vv__stream {
+    char *path;
+    int fd;
+    uint64_t file_offset; /* where the data (or the compressed stream) starts */
+    int compressed;
+    uint64_t skip;        /* decompressed bytes to drop before the data */
+    z_stream zs;
+    int zinit;
+    uint8_t *in;
+    size_t in_cap;
+    uint64_t got; /* data bytes delivered since the start */
+} vv__stream;
+
+int vv__stream_open(vv__stream *st, const char *path, uint64_t file_offset, int compressed,
+                    uint64_t skip, vv_error *err);
+/* Reads exactly n bytes; a short file is VV_EIO "data ends after N bytes". */
+int vv__stream_read(vv__stream *st, void *buf, size_t n, vv_error *err);
+int vv__stream_rewind(vv__stream *st, vv_error *err);
+void vv__stream_close(vv__stream *st);
+
+typedef struct vv__tiff_stack vv__tiff_stack;
+
+struct vv_reader {
+    vv_volume_info info;
+    char *path;
+    int swap;            /* data byte order differs from the host's */
+    vv__stream st;       /* all formats but TIFF */
+    vv__tiff_stack *tiff; /* TIFF slices */
+    uint64_t next_z;
+};
+
+/* Format openers fill r->info, r->swap and open r->st (or r->tiff). */
+int vv__reader_open_raw(vv_reader *r, const vv_reader_desc *d, vv_error *err);
+int vv__reader_open_nrrd(vv_reader *r, const char *path, vv_error *err);
+int vv__reader_open_nifti(vv_reader *r, const char *path, vv_error *err);
+int vv__reader_open_mhd(vv_reader *r, const char *path, vv_error *err);
+int vv__reader_open_tiff(vv_reader *r, const char *path, vv_error *err);
+int vv__tiff_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
+void vv__tiff_close(vv_reader *r);
+
+/* Checks dims and type from a header: each >= 1, product <= VV_MAX_VOXELS. */
+int vv__check_dims(const uint64_t dims[3], vv_type type, const char *path, vv_error *err);
+/* Checks that a plain data file holds need bytes from offset (exact: no more either). */
+int vv__check_file_size(const char *path, uint64_t offset, uint64_t need, int exact,
+                        vv_error *err);
+/* Resolves name relative to the folder of header_path (malloc'd). */
+char *vv__path_relative(const char *header_path, const char *name);
+
+/* One pyramid level of one channel, fed whole z-slices in order. It keeps a ring of B + 2A
+ * slices, emits each brick row (with apron, clamped at the volume border) as soon as its last
+ * slice arrives, and feeds the next level 2x2x2-reduced slices. */
+typedef struct vv__lstream vv__lstream;
+
+typedef enum { VV__REDUCE_NONE = 0, VV__REDUCE_AVERAGE, VV__REDUCE_MODE } vv__reduce;
+
+/* Receives a finished brick: buf holds (B+2A)^3 voxels and is owned by the callee. */
+typedef int (*vv__brick_fn)(void *ctx, int channel, int level, uint32_t bx, uint32_t by,
+                            uint32_t bz, void *buf);
+
+/* Creates the chain for levels 0..levels-1 of a channel whose level 0 has dims. */
+vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
+                                uint32_t A, int levels, vv__reduce reduce, vv__brick_fn fn,
+                                void *ctx);
+/* Pushes the next level-0 slice (dims[0] * dims[1] voxels). */
+int vv__lstream_push(vv__lstream *ls, const void *slice);
+void vv__lstream_destroy(vv__lstream *ls);
+/* Bytes the chain holds. */
+uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uint32_t A,
+                           int levels);
+/* Reduces two slices (b may be NULL at an odd end) of nx * ny voxels into one of
+ * ceil(nx/2) * ceil(ny/2): average rounds half up; mode takes the most frequent value, ties to
+ * the smallest. Exposed for the tests' naive pyramid. */
+void vv__reduce_slices(const void *a, const void *b, void *out, uint64_t nx, uint64_t ny,
+                       size_t vsize, vv__reduce reduce);
+
+#endif

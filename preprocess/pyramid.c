@@ -1,0 +1,265 @@
+/* Streaming bricker and pyramid: one sliding window of slices per level and channel.
+ * Level l+1 is the 2x2x2 reduction of level l (box average rounded half up for scalars, the
+ * most frequent label for labels, ties to the smallest id; edges with fewer than 8 children
+ * use those present), as in ALGORITHMS.md "Levels of detail". */
+#include "preprocess_private.h"
+
+#include <stdlib.h>
+#include <string.h>
+
+struct vv__lstream {
+    int channel;
+    int level;
+    uint64_t dims[3];
+    size_t vsize;
+    uint32_t B, A, R; /* brick, apron, ring slices = B + 2A */
+    uint32_t grid[3];
+    vv__reduce reduce;
+    size_t slice_bytes;
+    uint8_t *ring;
+    uint8_t *down;
+    uint64_t next_z;
+    uint32_t next_row;
+    vv__lstream *child;
+    vv__brick_fn fn;
+    void *ctx;
+};
+
+static uint32_t value_at(const uint8_t *p, size_t vsize, uint64_t i)
+{
+    return vsize == 1 ? p[i] : vsize == 2 ? ((const uint16_t *)p)[i] : ((const uint32_t *)p)[i];
+}
+
+static void value_put(uint8_t *p, size_t vsize, uint64_t i, uint32_t v)
+{
+    if (vsize == 1)
+        p[i] = (uint8_t)v;
+    else if (vsize == 2)
+        ((uint16_t *)p)[i] = (uint16_t)v;
+    else
+        ((uint32_t *)p)[i] = v;
+}
+
+static uint32_t mode_of(uint32_t *v, int n)
+{
+    for (int i = 1; i < n; i++) {
+        uint32_t x = v[i];
+        int j = i - 1;
+        while (j >= 0 && v[j] > x) {
+            v[j + 1] = v[j];
+            j--;
+        }
+        v[j + 1] = x;
+    }
+    /* Sorted ascending: the first run of the greatest length is the smallest id among ties. */
+    uint32_t best = v[0];
+    int best_n = 0;
+    for (int i = 0; i < n;) {
+        int j = i;
+        while (j < n && v[j] == v[i])
+            j++;
+        if (j - i > best_n) {
+            best_n = j - i;
+            best = v[i];
+        }
+        i = j;
+    }
+    return best;
+}
+
+static void reduce_avg16_interior(const uint16_t *a, const uint16_t *b, uint16_t *o, uint64_t nx,
+                                  uint64_t y, uint64_t ox_end)
+{
+    const uint16_t *a0 = a + 2 * y * nx, *a1 = a0 + nx, *b0 = b + 2 * y * nx, *b1 = b0 + nx;
+    for (uint64_t x = 0; x < ox_end; x++) {
+        uint64_t i = 2 * x;
+        uint32_t s = (uint32_t)a0[i] + a0[i + 1] + a1[i] + a1[i + 1] + b0[i] + b0[i + 1] + b1[i] +
+                     b1[i + 1];
+        o[x] = (uint16_t)((s + 4) >> 3);
+    }
+}
+
+void vv__reduce_slices(const void *a, const void *b, void *out, uint64_t nx, uint64_t ny,
+                       size_t vsize, vv__reduce reduce)
+{
+    uint64_t ox = (nx + 1) / 2, oy = (ny + 1) / 2;
+    const uint8_t *src[2] = {a, b};
+    int ns = b ? 2 : 1;
+    for (uint64_t y = 0; y < oy; y++) {
+        uint64_t x_start = 0;
+        int full_y = 2 * y + 1 < ny;
+        if (reduce == VV__REDUCE_AVERAGE && vsize == 2 && ns == 2 && full_y) {
+            x_start = nx / 2; /* every output x below nx/2 has two x children */
+            reduce_avg16_interior(a, b, (uint16_t *)out + y * ox, nx, y, x_start);
+        }
+        for (uint64_t x = x_start; x < ox; x++) {
+            uint32_t v[8];
+            int n = 0;
+            for (int s = 0; s < ns; s++)
+                for (uint64_t yy = 2 * y; yy < 2 * y + 2 && yy < ny; yy++)
+                    for (uint64_t xx = 2 * x; xx < 2 * x + 2 && xx < nx; xx++)
+                        v[n++] = value_at(src[s], vsize, yy * nx + xx);
+            uint32_t r;
+            if (reduce == VV__REDUCE_MODE) {
+                r = mode_of(v, n);
+            } else {
+                uint64_t sum = 0;
+                for (int i = 0; i < n; i++)
+                    sum += v[i];
+                r = (uint32_t)((sum + (uint64_t)n / 2) / (uint64_t)n);
+            }
+            value_put(out, vsize, y * ox + x, r);
+        }
+    }
+}
+
+static uint64_t level_dim(uint64_t d, int level)
+{
+    for (int k = 0; k < level; k++)
+        d = (d + 1) / 2;
+    return d;
+}
+
+uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uint32_t A,
+                           int levels)
+{
+    uint64_t total = 0;
+    for (int l = 0; l < levels; l++) {
+        uint64_t nx = level_dim(dims[0], l), ny = level_dim(dims[1], l);
+        uint64_t nz = level_dim(dims[2], l);
+        uint64_t r = B + 2 * A;
+        if (r > nz)
+            r = nz;
+        total += nx * ny * vsize * (r + 1); /* ring and the reduced slice for the next level */
+    }
+    return total;
+}
+
+vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
+                                uint32_t A, int levels, vv__reduce reduce, vv__brick_fn fn,
+                                void *ctx)
+{
+    vv__lstream *head = NULL, **link = &head;
+    for (int l = 0; l < levels; l++) {
+        vv__lstream *ls = calloc(1, sizeof *ls);
+        if (ls == NULL)
+            goto fail;
+        *link = ls;
+        link = &ls->child;
+        ls->channel = channel;
+        ls->level = l;
+        for (int a = 0; a < 3; a++) {
+            ls->dims[a] = level_dim(dims[a], l);
+            ls->grid[a] = (uint32_t)((ls->dims[a] + B - 1) / B);
+        }
+        ls->vsize = vsize;
+        ls->B = B;
+        ls->A = A;
+        ls->R = B + 2 * A;
+        if (ls->R > ls->dims[2])
+            ls->R = (uint32_t)ls->dims[2];
+        ls->reduce = reduce;
+        ls->fn = fn;
+        ls->ctx = ctx;
+        ls->slice_bytes = ls->dims[0] * ls->dims[1] * vsize;
+        ls->ring = malloc(ls->slice_bytes * ls->R);
+        if (ls->ring == NULL)
+            goto fail;
+        if (l + 1 < levels) {
+            ls->down = malloc(level_dim(dims[0], l + 1) * level_dim(dims[1], l + 1) * vsize);
+            if (ls->down == NULL)
+                goto fail;
+        }
+    }
+    return head;
+fail:
+    vv__lstream_destroy(head);
+    return NULL;
+}
+
+void vv__lstream_destroy(vv__lstream *ls)
+{
+    while (ls) {
+        vv__lstream *next = ls->child;
+        free(ls->ring);
+        free(ls->down);
+        free(ls);
+        ls = next;
+    }
+}
+
+static const uint8_t *slot(const vv__lstream *ls, uint64_t z)
+{
+    return ls->ring + (z % ls->R) * ls->slice_bytes;
+}
+
+static int64_t clampi(int64_t v, int64_t hi)
+{
+    return v < 0 ? 0 : v > hi ? hi : v;
+}
+
+static int emit_row(vv__lstream *ls, uint32_t bz)
+{
+    const int64_t S = ls->B + 2 * (int64_t)ls->A;
+    const int64_t nx = (int64_t)ls->dims[0], ny = (int64_t)ls->dims[1];
+    const int64_t nz = (int64_t)ls->dims[2];
+    const size_t vs = ls->vsize;
+    for (uint32_t by = 0; by < ls->grid[1]; by++) {
+        for (uint32_t bx = 0; bx < ls->grid[0]; bx++) {
+            uint8_t *buf = malloc((size_t)(S * S * S) * vs);
+            if (buf == NULL)
+                return VV_ENOMEM;
+            int64_t x0 = (int64_t)bx * ls->B - ls->A;
+            int fast = x0 >= 0 && x0 + S <= nx;
+            uint8_t *o = buf;
+            for (int64_t k = 0; k < S; k++) {
+                const uint8_t *src = slot(ls, (uint64_t)clampi((int64_t)bz * ls->B - ls->A + k,
+                                                               nz - 1));
+                for (int64_t j = 0; j < S; j++) {
+                    int64_t yy = clampi((int64_t)by * ls->B - ls->A + j, ny - 1);
+                    const uint8_t *row = src + (size_t)(yy * nx) * vs;
+                    if (fast) {
+                        memcpy(o, row + (size_t)x0 * vs, (size_t)S * vs);
+                    } else {
+                        for (int64_t i = 0; i < S; i++)
+                            memcpy(o + (size_t)i * vs, row + (size_t)clampi(x0 + i, nx - 1) * vs,
+                                   vs);
+                    }
+                    o += (size_t)S * vs;
+                }
+            }
+            int rc = ls->fn(ls->ctx, ls->channel, ls->level, bx, by, bz, buf);
+            if (rc != VV_OK)
+                return rc;
+        }
+    }
+    return VV_OK;
+}
+
+int vv__lstream_push(vv__lstream *ls, const void *slice)
+{
+    uint64_t z = ls->next_z++;
+    memcpy(ls->ring + (z % ls->R) * ls->slice_bytes, slice, ls->slice_bytes);
+    int rc = VV_OK;
+    if (ls->child) {
+        if (z % 2 == 1 || z + 1 == ls->dims[2]) {
+            const uint8_t *a = z % 2 == 1 ? slot(ls, z - 1) : slot(ls, z);
+            const uint8_t *b = z % 2 == 1 ? slot(ls, z) : NULL;
+            vv__reduce_slices(a, b, ls->down, ls->dims[0], ls->dims[1], ls->vsize, ls->reduce);
+            rc = vv__lstream_push(ls->child, ls->down);
+            if (rc != VV_OK)
+                return rc;
+        }
+    }
+    while (ls->next_row < ls->grid[2]) {
+        uint64_t last = (uint64_t)ls->next_row * ls->B + ls->B + ls->A - 1;
+        if (last >= ls->dims[2])
+            last = ls->dims[2] - 1;
+        if (z < last)
+            break;
+        rc = emit_row(ls, ls->next_row++);
+        if (rc != VV_OK)
+            return rc;
+    }
+    return VV_OK;
+}

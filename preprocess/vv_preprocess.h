@@ -1,0 +1,115 @@
+/*
+ * vv_preprocess.h - volume readers and the streaming ingest into a store.
+ *
+ * Readers deliver whole z-slices in the file's voxel type, host byte order, front to back.
+ * Ingest reads its inputs once (twice with --gradients or a float/signed scan without a
+ * window: a first pass finds the value or gradient range), slab by slab, and never holds more
+ * than a few brick rows per pyramid level in memory.
+ */
+#ifndef VV_PREPROCESS_H
+#define VV_PREPROCESS_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "vv_common.h"
+#include "vv_store.h"
+
+typedef struct vv_reader vv_reader;
+
+/* What to open. For a raw file, dims and type are required; the other formats read them from
+ * their headers and treat these fields as unset. */
+typedef struct vv_reader_desc {
+    const char *path;     /* file, or a folder or glob of TIFF slices */
+    int raw;              /* non-zero: headerless raw file */
+    uint64_t dims[3];     /* raw: voxels per axis */
+    vv_type type;         /* raw: voxel type */
+    int big_endian;       /* raw: data is big-endian (u16be, i16be) */
+    uint64_t header_bytes; /* raw: bytes to skip at the start */
+    double spacing[3];    /* raw: voxel size, 0 = 1 */
+    const char *unit;     /* raw: spacing unit, NULL = "mm" */
+} vv_reader_desc;
+
+typedef struct vv_volume_info {
+    uint64_t dims[3];
+    vv_type type;
+    double spacing[3];
+    char unit[16];
+    double scale;  /* original value = file value * scale + offset (NIfTI scl_slope) */
+    double offset;
+    char format[16]; /* "raw", "nrrd", "nifti", "metaimage", "tiff" */
+} vv_volume_info;
+
+/* Largest voxel count a header may declare (2^40, 2 TiB of u16). */
+#define VV_MAX_VOXELS (1ULL << 40)
+
+/* Parses a raw type name as the ingest command takes it: u8, u16, i16, u16be, i16be, f32
+ * (and u32, i32, f64, u16le...). */
+int vv_reader_parse_raw_type(const char *text, vv_type *type, int *big_endian);
+
+/* Opens a volume; the format comes from desc->raw or the file name (.nrrd .nhdr .nii
+ * .nii.gz .mhd .mha .tif .tiff, a folder, or a glob). Header sizes are checked before any
+ * allocation and against the data file's size. Errors name the file. */
+int vv_reader_open(vv_reader **out, const vv_reader_desc *desc, vv_error *err);
+const vv_volume_info *vv_reader_info(const vv_reader *r);
+/* Reads the next n z-slices into buf (n * dims[0] * dims[1] voxels of info->type).
+ * VV_EIO with "data ends after ..." when the file is short. */
+int vv_reader_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
+/* Goes back to slice 0. */
+int vv_reader_rewind(vv_reader *r, vv_error *err);
+void vv_reader_close(vv_reader *r);
+
+/* Label table from a text file ("id name [r g b]" per line; tab or space separated; '#'
+ * comments) and, optionally, an ImageJ/MRIcron .lut (768 bytes: 256 reds, greens, blues).
+ * When lut_path is NULL, a .lut with the text file's stem is used if present. The returned
+ * array is malloc'd. */
+int vv_label_table_read(const char *txt_path, const char *lut_path, vv_label **out,
+                        size_t *count, vv_error *err);
+
+typedef struct vv_ingest_desc {
+    vv_reader_desc scalar;
+    vv_reader_desc labels;  /* used when labels.path != NULL */
+    vv_reader_desc labels2; /* used when labels2.path != NULL */
+    const char *label_names; /* label table text file, or NULL */
+    const char *label_lut;   /* .lut colours, or NULL */
+    const char *out;         /* store directory */
+    int force;               /* replace an existing store (only once the new one is complete) */
+    uint32_t brick;          /* 0 = 32 */
+    uint32_t apron;          /* default 1 (use apron_set to give 0) */
+    int apron_set;
+    uint64_t memory_bytes;   /* 0 = 512 MiB */
+    int threads;             /* compress workers; 0 = number of CPUs */
+    int gradients;           /* add the gradient channel */
+    int have_window;         /* map [window[0], window[1]] of a signed/float scan to u16 */
+    double window[2];
+    int quiet;               /* no progress bar */
+} vv_ingest_desc;
+
+typedef struct vv_ingest_report {
+    double seconds;
+    uint64_t input_bytes;    /* bytes of voxels read (one pass) */
+    uint64_t store_bytes;    /* size of the store's database files */
+    uint64_t bricks_written; /* records put, all channels and levels */
+    uint64_t peak_rss;
+    uint64_t memory_need;    /* the bound computed for this grid */
+    int levels;
+} vv_ingest_report;
+
+/* Memory an ingest of this grid needs: the sliding windows of every level and channel, the
+ * brick queues and the database cache. */
+uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *info);
+
+/* Runs an ingest. The store is built as OUT.partial and renamed to OUT when complete; on
+ * failure the partial store is removed and nothing at OUT changes. */
+int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err);
+
+/* Gradient of one voxel position from a 5x5x5 neighbourhood (Sobel-like: smoothing
+ * [1 4 6 4 1] across, derivative [-1 -2 0 2 1] along), in kernel units, clamped at borders.
+ * vol is u16 or u8 (vsize 1 or 2). Exposed for tests. */
+void vv_gradient_at(const void *vol, size_t vsize, const uint64_t dims[3], int64_t x, int64_t y,
+                    int64_t z, int32_t g[3]);
+/* Packs a gradient: three direction bytes (n + 1) / 2 * 255 and a magnitude byte scaled by
+ * max_mag, as x | y << 8 | z << 16 | m << 24. */
+uint32_t vv_gradient_pack(const int32_t g[3], double max_mag);
+
+#endif /* VV_PREPROCESS_H */

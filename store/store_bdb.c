@@ -1,0 +1,390 @@
+/* The Berkeley DB side of a store: environment, databases, batch transactions, gets, puts
+ * and cursors. Berkeley DB errors are translated here, keeping their code and text. */
+#include "store_private.h"
+
+#include <errno.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#define META_DB_FILE "meta.db"
+#define BRICK_DB_FILE "bricks.db"
+/* Brick records are tens of KiB and live on overflow pages, each record on its own chain:
+ * small pages waste least at the end of a chain (see docs/BENCHMARKS.md, page size). */
+#define BRICK_PAGE_BYTES 4096
+
+static int db_fail(vv_error *err, int dbrc, const char *what)
+{
+    int code = dbrc == ENOENT ? VV_ENOTFOUND : VV_EDB;
+    if (dbrc == ENOSPC)
+        return vv_error_set(err, VV_EIO, dbrc, "%s: no space left on device", what);
+    return vv_error_set(err, code, dbrc, "%s: %s", what, db_strerror(dbrc));
+}
+
+const char *vv_store_path(const vv_store *s)
+{
+    return s->path;
+}
+
+static int meta_load(vv_store *s, vv_error *err)
+{
+    DBT key = {0}, val = {0};
+    key.data = "meta";
+    key.size = 4;
+    val.flags = DB_DBT_MALLOC;
+    int rc = s->meta_db->get(s->meta_db, NULL, &key, &val, 0);
+    if (rc == DB_NOTFOUND)
+        return vv_error_set(err, VV_EFORMAT, 0, "store has no meta record");
+    if (rc != 0)
+        return db_fail(err, rc, "reading meta");
+    rc = vv__meta_from_json(&s->meta, val.data, val.size, err);
+    free(val.data);
+    if (rc == VV_OK)
+        s->have_meta = 1;
+    return rc;
+}
+
+int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_bytes,
+                  vv_error *err)
+{
+    *out = NULL;
+    struct stat st;
+    int create = (flags & VV_STORE_CREATE) != 0;
+    int write = create || (flags & VV_STORE_RDWR);
+    if (create) {
+        if (stat(path, &st) == 0)
+            return vv_error_set(err, VV_EEXIST, 0, "%s already exists", path);
+        if (mkdir(path, 0755) != 0)
+            return vv_error_set(err, VV_EIO, errno, "cannot create %s: %s", path,
+                                strerror(errno));
+    } else {
+        char probe[4096];
+        snprintf(probe, sizeof probe, "%s/" BRICK_DB_FILE, path);
+        if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode))
+            return vv_error_set(err, VV_ENOTFOUND, errno, "%s is not a store directory", path);
+        if (stat(probe, &st) != 0)
+            return vv_error_set(err, VV_ENOTFOUND, errno, "%s is not a VolVault store (no %s)",
+                                path, BRICK_DB_FILE);
+    }
+    vv_store *s = calloc(1, sizeof *s);
+    if (s == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    s->path = strdup(path);
+    s->flags = flags;
+    pthread_mutex_init(&s->lock, NULL);
+    int rc = db_env_create(&s->env, 0);
+    if (rc != 0) {
+        db_fail(err, rc, "creating environment");
+        goto fail;
+    }
+    if (cache_bytes == 0)
+        cache_bytes = 64u << 20;
+    s->env->set_cachesize(s->env, (u_int32_t)(cache_bytes >> 30),
+                          (u_int32_t)(cache_bytes & ((1u << 30) - 1)), 1);
+    /* Large log buffer and no sync at each commit: a batch is durable once the log is
+     * flushed at close or the next checkpoint; recovery brings the store back to the last
+     * flushed commit. */
+    s->env->set_lg_bsize(s->env, 8u << 20);
+    s->env->set_lg_max(s->env, 16u << 20);
+    s->env->set_flags(s->env, DB_TXN_WRITE_NOSYNC, 1);
+    s->env->log_set_config(s->env, DB_LOG_AUTO_REMOVE, 1);
+    u_int32_t env_flags =
+        DB_CREATE | DB_INIT_MPOOL | DB_INIT_TXN | DB_INIT_LOG | DB_INIT_LOCK | DB_THREAD;
+    if (write)
+        env_flags |= DB_RECOVER;
+    rc = s->env->open(s->env, path, env_flags, 0644);
+    if (rc != 0) {
+        db_fail(err, rc, "opening environment");
+        goto fail;
+    }
+    u_int32_t db_flags = DB_THREAD | DB_AUTO_COMMIT | (create ? DB_CREATE : 0) |
+                         (write ? 0 : DB_RDONLY);
+    if ((rc = db_create(&s->meta_db, s->env, 0)) != 0 ||
+        (rc = s->meta_db->open(s->meta_db, NULL, META_DB_FILE, NULL, DB_BTREE, db_flags,
+                               0644)) != 0) {
+        db_fail(err, rc, "opening " META_DB_FILE);
+        goto fail;
+    }
+    if ((rc = db_create(&s->brick_db, s->env, 0)) != 0) {
+        db_fail(err, rc, "creating brick database handle");
+        goto fail;
+    }
+    if (create) {
+        const char *ps = getenv("VV_PAGE_BYTES"); /* for page-size experiments (bench/) */
+        s->brick_db->set_pagesize(s->brick_db, ps ? (u_int32_t)atoi(ps) : BRICK_PAGE_BYTES);
+    }
+    rc = s->brick_db->open(s->brick_db, NULL, BRICK_DB_FILE, NULL, DB_BTREE, db_flags, 0644);
+    if (rc != 0) {
+        db_fail(err, rc, "opening " BRICK_DB_FILE);
+        goto fail;
+    }
+    if (!create && meta_load(s, err) != VV_OK)
+        goto fail;
+    *out = s;
+    return VV_OK;
+fail:
+    vv_error_prefix(err, "store %s", path);
+    vv_store_close(s);
+    return err ? err->code : VV_EDB;
+}
+
+void vv_store_close(vv_store *s)
+{
+    if (s == NULL)
+        return;
+    if (s->batch)
+        s->batch->abort(s->batch);
+    if (s->brick_db)
+        s->brick_db->close(s->brick_db, 0);
+    if (s->meta_db)
+        s->meta_db->close(s->meta_db, 0);
+    if (s->env) {
+        if (s->flags & (VV_STORE_RDWR | VV_STORE_CREATE)) {
+            s->env->log_flush(s->env, NULL);
+            s->env->txn_checkpoint(s->env, 0, 0, DB_FORCE);
+        }
+        s->env->close(s->env, 0);
+    }
+    vv_store_meta_free(&s->meta);
+    pthread_mutex_destroy(&s->lock);
+    free(s->path);
+    free(s);
+}
+
+const vv_store_meta *vv_store_meta_get(const vv_store *s)
+{
+    return s->have_meta ? &s->meta : NULL;
+}
+
+int vv_store_meta_put(vv_store *s, const vv_store_meta *m, vv_error *err)
+{
+    char *text = vv__meta_to_json(m);
+    if (text == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "cannot serialise meta");
+    DBT key = {0}, val = {0};
+    key.data = "meta";
+    key.size = 4;
+    val.data = text;
+    val.size = (u_int32_t)strlen(text);
+    int rc = s->meta_db->put(s->meta_db, s->batch, &key, &val, 0);
+    free(text);
+    if (rc != 0)
+        return db_fail(err, rc, "writing meta");
+    vv_store_meta copy;
+    if (vv_store_meta_copy(&copy, m) != VV_OK)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    vv_store_meta_free(&s->meta);
+    s->meta = copy;
+    s->have_meta = 1;
+    return VV_OK;
+}
+
+int vv_store_txn_begin(vv_store *s, vv_error *err)
+{
+    if (s->batch)
+        return vv_error_set(err, VV_EINVAL, 0, "a batch transaction is already open");
+    int rc = s->env->txn_begin(s->env, NULL, &s->batch, 0);
+    if (rc != 0) {
+        s->batch = NULL;
+        return db_fail(err, rc, "beginning transaction");
+    }
+    return VV_OK;
+}
+
+int vv_store_txn_commit(vv_store *s, vv_error *err)
+{
+    if (s->batch == NULL)
+        return VV_OK;
+    int rc = s->batch->commit(s->batch, 0);
+    s->batch = NULL;
+    if (rc != 0)
+        return db_fail(err, rc, "committing transaction");
+    return VV_OK;
+}
+
+size_t vv_store_brick_voxels(const vv_store *s)
+{
+    size_t side = s->meta.brick + 2 * s->meta.apron;
+    return side * side * side;
+}
+
+int vv_store_record_put(vv_store *s, const vv_brick_key *k, const uint8_t *rec, size_t len,
+                        vv_error *err)
+{
+    uint8_t kb[8];
+    vv_brick_key_pack(k, kb);
+    DBT key = {0}, val = {0};
+    key.data = kb;
+    key.size = 8;
+    val.data = (void *)rec;
+    val.size = (u_int32_t)len;
+    int rc = s->brick_db->put(s->brick_db, s->batch, &key, &val, 0);
+    if (rc != 0)
+        return db_fail(err, rc, "writing brick");
+    return VV_OK;
+}
+
+static int channel_type(const vv_store *s, int channel, vv_type *t, vv_error *err)
+{
+    if (channel < 0 || channel >= VV_CH_COUNT || !s->meta.ch[channel].present)
+        return vv_error_set(err, VV_ENOTFOUND, 0, "store has no %s channel",
+                            vv_channel_name(channel));
+    *t = s->meta.ch[channel].type;
+    return VV_OK;
+}
+
+int vv_store_brick_put(vv_store *s, const vv_brick_key *k, const void *voxels, vv_error *err)
+{
+    vv_type t = VV_TYPE_UNKNOWN;
+    int rc = channel_type(s, (int)k->channel, &t, err);
+    if (rc != VV_OK)
+        return rc;
+    size_t n = vv_store_brick_voxels(s);
+    size_t cap = vv_brick_encode_bound(n * vv_type_size(t));
+    uint8_t *rec = malloc(cap);
+    void *wrk = malloc(vv_brick_workmem_bytes(vv_store_brick_voxels(s) * vv_type_size(t)));
+    size_t len = 0;
+    vv_brick_header h;
+    if (rec == NULL || wrk == NULL)
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    else
+        rc = vv_brick_encode(rec, cap, &len, voxels, n, t, wrk, &h, err);
+    if (rc == VV_OK && (h.flags & VV_BRICK_FLAG_UNIFORM) && h.vmin == 0) {
+        uint8_t kb[8];
+        vv_brick_key_pack(k, kb);
+        DBT key = {0};
+        key.data = kb;
+        key.size = 8;
+        int dr = s->brick_db->del(s->brick_db, s->batch, &key, 0);
+        if (dr != 0 && dr != DB_NOTFOUND)
+            rc = db_fail(err, dr, "deleting brick");
+    } else if (rc == VV_OK) {
+        rc = vv_store_record_put(s, k, rec, len, err);
+    }
+    free(rec);
+    free(wrk);
+    return rc;
+}
+
+int vv_store_brick_get(vv_store *s, const vv_brick_key *k, void *out, size_t cap,
+                       vv_brick_header *hdr, vv_error *err)
+{
+    vv_type t = VV_TYPE_UNKNOWN;
+    int rc = channel_type(s, (int)k->channel, &t, err);
+    if (rc != VV_OK)
+        return rc;
+    size_t raw = vv_store_brick_voxels(s) * vv_type_size(t);
+    if (cap < raw)
+        return vv_error_set(err, VV_EINVAL, 0, "brick buffer of %zu bytes, need %zu", cap, raw);
+    uint8_t kb[8];
+    vv_brick_key_pack(k, kb);
+    DBT key = {0}, val = {0};
+    key.data = kb;
+    key.size = 8;
+    val.flags = DB_DBT_MALLOC;
+    rc = s->brick_db->get(s->brick_db, NULL, &key, &val, 0);
+    if (rc == DB_NOTFOUND) {
+        memset(out, 0, raw);
+        if (hdr) {
+            memset(hdr, 0, sizeof *hdr);
+            hdr->type = t;
+            hdr->raw_bytes = (uint32_t)raw;
+            hdr->state = VV_BRICK_ABSENT;
+        }
+        return VV_OK;
+    }
+    if (rc != 0)
+        return db_fail(err, rc, "reading brick");
+    vv_brick_header h;
+    rc = vv_brick_decode(val.data, val.size, out, cap, &h, err);
+    free(val.data);
+    if (rc == VV_OK && (h.type != t || h.raw_bytes != raw))
+        rc = vv_error_set(err, VV_ECORRUPT, 0, "brick holds %u bytes of %s, expected %zu of %s",
+                          h.raw_bytes, vv_type_name(h.type), raw, vv_type_name(t));
+    if (rc != VV_OK) {
+        vv_error_prefix(err, "%s level %u brick (%u,%u,%u)", vv_channel_name((int)k->channel),
+                        k->level, k->x, k->y, k->z);
+        return rc;
+    }
+    if (hdr)
+        *hdr = h;
+    return VV_OK;
+}
+
+int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn fn, void *ctx,
+                        vv_error *err)
+{
+    DBC *cur = NULL;
+    int rc = s->brick_db->cursor(s->brick_db, NULL, &cur, 0);
+    if (rc != 0)
+        return db_fail(err, rc, "opening cursor");
+    vv_brick_key k0 = {.channel = (uint32_t)channel, .level = (uint32_t)level};
+    uint8_t kb[8];
+    vv_brick_key_pack(&k0, kb);
+    DBT key = {0}, val = {0};
+    uint8_t kbuf[8];
+    memcpy(kbuf, kb, 8);
+    key.data = kbuf;
+    key.size = 8;
+    key.ulen = 8;
+    key.flags = DB_DBT_USERMEM;
+    val.flags = DB_DBT_REALLOC;
+    int out = VV_OK;
+    rc = cur->get(cur, &key, &val, DB_SET_RANGE);
+    while (rc == 0) {
+        if (key.size != 8 || memcmp(kbuf, kb, 2) != 0)
+            break;
+        vv_brick_key k;
+        vv_brick_key_unpack(kbuf, &k);
+        out = fn(ctx, &k, val.data, val.size);
+        if (out != VV_OK)
+            break;
+        rc = cur->get(cur, &key, &val, DB_NEXT);
+    }
+    if (out == VV_OK && rc != 0 && rc != DB_NOTFOUND)
+        out = db_fail(err, rc, "walking bricks");
+    free(val.data);
+    cur->close(cur);
+    return out;
+}
+
+int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_t n,
+                           vv_error *err)
+{
+    uint8_t *buf = malloc(n * 8);
+    if (buf == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    for (size_t i = 0; i < n; i++)
+        vv_be64_put(buf + 8 * i, bins[i]);
+    char name[32];
+    snprintf(name, sizeof name, "hist:%s", vv_channel_name(channel));
+    DBT key = {0}, val = {0};
+    key.data = name;
+    key.size = (u_int32_t)strlen(name);
+    val.data = buf;
+    val.size = (u_int32_t)(n * 8);
+    int rc = s->meta_db->put(s->meta_db, s->batch, &key, &val, 0);
+    free(buf);
+    return rc ? db_fail(err, rc, "writing histogram") : VV_OK;
+}
+
+int vv_store_histogram_get(vv_store *s, int channel, uint64_t *bins, size_t n, vv_error *err)
+{
+    char name[32];
+    snprintf(name, sizeof name, "hist:%s", vv_channel_name(channel));
+    DBT key = {0}, val = {0};
+    key.data = name;
+    key.size = (u_int32_t)strlen(name);
+    val.flags = DB_DBT_MALLOC;
+    int rc = s->meta_db->get(s->meta_db, NULL, &key, &val, 0);
+    if (rc == DB_NOTFOUND)
+        return vv_error_set(err, VV_ENOTFOUND, 0, "no %s histogram", vv_channel_name(channel));
+    if (rc != 0)
+        return db_fail(err, rc, "reading histogram");
+    memset(bins, 0, n * sizeof *bins);
+    size_t have = val.size / 8;
+    for (size_t i = 0; i < n && i < have; i++)
+        bins[i] = vv_be64_get((const uint8_t *)val.data + 8 * i);
+    free(val.data);
+    return VV_OK;
+}

@@ -1,0 +1,310 @@
+/* Brick keys and brick records: header layout, LZO1X-1 payloads, CRC32C checks. */
+#include "vv_store.h"
+
+#include <lzo/lzo1x.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Record header, big-endian:
+ *  0  'V' 'V' 'B' version   4  codec   5  voxel type   6  flags   7  reserved (0)
+ *     flags: 1 uniform (no payload, min == max is the value), 2 byte-plane shuffled payload
+ *  8  raw bytes            12  payload bytes          16  CRC32C of the raw bytes
+ * 20  min                  24  max                    28  CRC32C of bytes 0..27 */
+static const uint8_t record_magic[3] = {'V', 'V', 'B'};
+#define RECORD_VERSION 1
+
+const char *vv_channel_name(int channel)
+{
+    switch (channel) {
+    case VV_CH_SCALAR:
+        return "scalar";
+    case VV_CH_LABEL:
+        return "label";
+    case VV_CH_GRADIENT:
+        return "gradient";
+    case VV_CH_LABEL2:
+        return "label2";
+    default:
+        return "unknown";
+    }
+}
+
+int vv_channel_parse(const char *name)
+{
+    for (int c = 0; c < VV_CH_COUNT; c++)
+        if (strcmp(name, vv_channel_name(c)) == 0)
+            return c;
+    return -1;
+}
+
+void vv_brick_key_pack(const vv_brick_key *k, uint8_t out[8])
+{
+    uint64_t m = vv_morton3(k->x, k->y, k->z) & 0xffffffffffffULL;
+    uint64_t v = ((uint64_t)(k->channel & 0xff) << 56) | ((uint64_t)(k->level & 0xff) << 48) | m;
+    vv_be64_put(out, v);
+}
+
+void vv_brick_key_unpack(const uint8_t in[8], vv_brick_key *k)
+{
+    uint64_t v = vv_be64_get(in);
+    k->channel = (uint32_t)(v >> 56);
+    k->level = (uint32_t)((v >> 48) & 0xff);
+    vv_morton3_decode(v & 0xffffffffffffULL, &k->x, &k->y, &k->z);
+}
+
+static int lzo_ready;
+
+static int lzo_start(vv_error *err)
+{
+    if (__atomic_load_n(&lzo_ready, __ATOMIC_ACQUIRE))
+        return VV_OK;
+    if (lzo_init() != LZO_E_OK)
+        return vv_error_set(err, VV_ECODEC, 0, "LZO library failed to initialise");
+    __atomic_store_n(&lzo_ready, 1, __ATOMIC_RELEASE);
+    return VV_OK;
+}
+
+size_t vv_brick_encode_bound(size_t raw_bytes)
+{
+    return VV_BRICK_HEADER_BYTES + raw_bytes + raw_bytes / 16 + 64 + 3;
+}
+
+size_t vv_brick_workmem_bytes(size_t raw_bytes)
+{
+    return LZO1X_1_MEM_COMPRESS + raw_bytes;
+}
+
+/* Byte-plane shuffle: all low bytes, then the next bytes, ... CT and MRI values vary in their
+ * low byte and hardly in the high one, so the planes separate noise from redundancy and LZO
+ * finds long matches in the high plane (about 1.5x smaller records on noisy CT). */
+static void shuffle(uint8_t *dst, const uint8_t *src, size_t count, size_t size)
+{
+    for (size_t b = 0; b < size; b++) {
+        uint8_t *d = dst + b * count;
+        const uint8_t *s = src + b;
+        for (size_t i = 0; i < count; i++)
+            d[i] = s[i * size];
+    }
+}
+
+static void unshuffle(uint8_t *dst, const uint8_t *src, size_t count, size_t size)
+{
+    for (size_t b = 0; b < size; b++) {
+        const uint8_t *s = src + b * count;
+        uint8_t *d = dst + b;
+        for (size_t i = 0; i < count; i++)
+            d[i * size] = s[i];
+    }
+}
+
+static void range_of(const void *voxels, size_t count, vv_type type, uint32_t *lo, uint32_t *hi)
+{
+    uint32_t mn = UINT32_MAX, mx = 0;
+    if (type == VV_TYPE_U8) {
+        const uint8_t *v = voxels;
+        uint8_t a = 255, b = 0;
+        for (size_t i = 0; i < count; i++) {
+            a = v[i] < a ? v[i] : a;
+            b = v[i] > b ? v[i] : b;
+        }
+        mn = a;
+        mx = b;
+    } else if (type == VV_TYPE_U16) {
+        const uint16_t *v = voxels;
+        uint16_t a = 65535, b = 0;
+        for (size_t i = 0; i < count; i++) {
+            a = v[i] < a ? v[i] : a;
+            b = v[i] > b ? v[i] : b;
+        }
+        mn = a;
+        mx = b;
+    } else {
+        const uint32_t *v = voxels;
+        for (size_t i = 0; i < count; i++) {
+            mn = v[i] < mn ? v[i] : mn;
+            mx = v[i] > mx ? v[i] : mx;
+        }
+    }
+    if (count == 0)
+        mn = mx = 0;
+    *lo = mn;
+    *hi = mx;
+}
+
+static void header_write(uint8_t *out, const vv_brick_header *h)
+{
+    memcpy(out, record_magic, 3);
+    out[3] = RECORD_VERSION;
+    out[4] = (uint8_t)h->codec;
+    out[5] = (uint8_t)h->type;
+    out[6] = (uint8_t)h->flags;
+    out[7] = 0;
+    vv_be32_put(out + 8, h->raw_bytes);
+    vv_be32_put(out + 12, h->payload_bytes);
+    vv_be32_put(out + 16, h->crc);
+    vv_be32_put(out + 20, h->vmin);
+    vv_be32_put(out + 24, h->vmax);
+    vv_be32_put(out + 28, vv_crc32c(0, out, 28));
+}
+
+int vv_brick_encode(uint8_t *out, size_t cap, size_t *out_len, const void *voxels, size_t count,
+                    vv_type type, void *workmem, vv_brick_header *hdr, vv_error *err)
+{
+    if (type != VV_TYPE_U8 && type != VV_TYPE_U16 && type != VV_TYPE_U32)
+        return vv_error_set(err, VV_EINVAL, 0, "brick type %s cannot be stored",
+                            vv_type_name(type));
+    size_t raw = count * vv_type_size(type);
+    if (raw > UINT32_MAX || cap < vv_brick_encode_bound(raw))
+        return vv_error_set(err, VV_EINVAL, 0, "brick of %zu bytes does not fit its buffer", raw);
+    int rc = lzo_start(err);
+    if (rc != VV_OK)
+        return rc;
+    vv_brick_header h = {0};
+    h.type = type;
+    h.raw_bytes = (uint32_t)raw;
+    h.crc = vv_crc32c(0, voxels, raw);
+    range_of(voxels, count, type, &h.vmin, &h.vmax);
+    if (h.vmin == h.vmax) {
+        h.codec = VV_CODEC_NONE;
+        h.flags = VV_BRICK_FLAG_UNIFORM;
+        h.payload_bytes = 0;
+    } else {
+        lzo_uint clen = 0;
+        const uint8_t *src = voxels;
+        size_t ts = vv_type_size(type);
+        if (ts > 1) {
+            uint8_t *plane = (uint8_t *)workmem + LZO1X_1_MEM_COMPRESS;
+            shuffle(plane, voxels, count, ts);
+            src = plane;
+            h.flags |= VV_BRICK_FLAG_SHUFFLE;
+        }
+        int lr = lzo1x_1_compress(src, raw, out + VV_BRICK_HEADER_BYTES, &clen, workmem);
+        if (lr != LZO_E_OK)
+            return vv_error_set(err, VV_ECODEC, lr, "LZO compression failed (code %d)", lr);
+        if (clen < raw) {
+            h.codec = VV_CODEC_LZO1X1;
+            h.payload_bytes = (uint32_t)clen;
+        } else {
+            /* Incompressible noise is kept raw: it decodes faster and is no larger. */
+            h.codec = VV_CODEC_NONE;
+            h.flags &= ~(uint32_t)VV_BRICK_FLAG_SHUFFLE;
+            h.payload_bytes = (uint32_t)raw;
+            memcpy(out + VV_BRICK_HEADER_BYTES, voxels, raw);
+        }
+    }
+    header_write(out, &h);
+    *out_len = VV_BRICK_HEADER_BYTES + h.payload_bytes;
+    if (hdr)
+        *hdr = h;
+    return VV_OK;
+}
+
+int vv_brick_header_parse(const uint8_t *rec, size_t len, vv_brick_header *hdr, vv_error *err)
+{
+    if (len < VV_BRICK_HEADER_BYTES)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record of %zu bytes is shorter than its header",
+                            len);
+    if (memcmp(rec, record_magic, 3) != 0 || rec[3] != RECORD_VERSION)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record header has a bad magic or version");
+    if (vv_be32_get(rec + 28) != vv_crc32c(0, rec, 28))
+        return vv_error_set(err, VV_ECORRUPT, 0, "record header CRC mismatch");
+    vv_brick_header h = {0};
+    h.codec = rec[4];
+    h.type = rec[5];
+    h.flags = rec[6];
+    h.raw_bytes = vv_be32_get(rec + 8);
+    h.payload_bytes = vv_be32_get(rec + 12);
+    h.crc = vv_be32_get(rec + 16);
+    h.vmin = vv_be32_get(rec + 20);
+    h.vmax = vv_be32_get(rec + 24);
+    if (h.codec != VV_CODEC_NONE && h.codec != VV_CODEC_LZO1X1)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record has unknown codec %d", (int)h.codec);
+    if (h.type != VV_TYPE_U8 && h.type != VV_TYPE_U16 && h.type != VV_TYPE_U32)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record has bad voxel type %d", (int)h.type);
+    if (h.raw_bytes % vv_type_size(h.type) != 0)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record raw size %u is not whole voxels",
+                            h.raw_bytes);
+    if ((size_t)h.payload_bytes != len - VV_BRICK_HEADER_BYTES)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record payload is %zu bytes, header says %u",
+                            len - VV_BRICK_HEADER_BYTES, h.payload_bytes);
+    if (h.flags & VV_BRICK_FLAG_UNIFORM) {
+        if (h.payload_bytes != 0 || h.vmin != h.vmax)
+            return vv_error_set(err, VV_ECORRUPT, 0, "uniform record has a payload");
+    } else if (h.codec == VV_CODEC_NONE && h.payload_bytes != h.raw_bytes) {
+        return vv_error_set(err, VV_ECORRUPT, 0, "raw record payload size mismatch");
+    }
+    if (h.flags & ~(uint32_t)(VV_BRICK_FLAG_UNIFORM | VV_BRICK_FLAG_SHUFFLE))
+        return vv_error_set(err, VV_ECORRUPT, 0, "record has unknown flags 0x%x", h.flags);
+    if ((h.flags & VV_BRICK_FLAG_SHUFFLE) && h.codec != VV_CODEC_LZO1X1)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record shuffle flag without a codec");
+    *hdr = h;
+    return VV_OK;
+}
+
+static void fill_uniform(void *out, size_t count, vv_type type, uint32_t v)
+{
+    if (type == VV_TYPE_U8) {
+        memset(out, (int)v, count);
+    } else if (type == VV_TYPE_U16) {
+        uint16_t *o = out;
+        for (size_t i = 0; i < count; i++)
+            o[i] = (uint16_t)v;
+    } else {
+        uint32_t *o = out;
+        for (size_t i = 0; i < count; i++)
+            o[i] = v;
+    }
+}
+
+int vv_brick_decode(const uint8_t *rec, size_t len, void *out, size_t cap, vv_brick_header *hdr,
+                    vv_error *err)
+{
+    vv_brick_header h;
+    int rc = vv_brick_header_parse(rec, len, &h, err);
+    if (rc != VV_OK)
+        return rc;
+    if (h.raw_bytes > cap)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record holds %u bytes, expected at most %zu",
+                            h.raw_bytes, cap);
+    const uint8_t *payload = rec + VV_BRICK_HEADER_BYTES;
+    if (h.flags & VV_BRICK_FLAG_UNIFORM) {
+        fill_uniform(out, h.raw_bytes / vv_type_size(h.type), h.type, h.vmin);
+        h.state = VV_BRICK_UNIFORM;
+    } else if (h.codec == VV_CODEC_NONE) {
+        memcpy(out, payload, h.raw_bytes);
+        h.state = VV_BRICK_STORED;
+    } else {
+        rc = lzo_start(err);
+        if (rc != VV_OK)
+            return rc;
+        /* Shuffled payloads decode into a per-thread scratch buffer, then interleave. */
+        static __thread uint8_t *scratch;
+        static __thread size_t scratch_cap;
+        uint8_t *dst = out;
+        if (h.flags & VV_BRICK_FLAG_SHUFFLE) {
+            if (scratch_cap < h.raw_bytes) {
+                uint8_t *ns = realloc(scratch, h.raw_bytes);
+                if (ns == NULL)
+                    return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+                scratch = ns;
+                scratch_cap = h.raw_bytes;
+            }
+            dst = scratch;
+        }
+        lzo_uint dlen = h.raw_bytes;
+        int lr = lzo1x_decompress_safe(payload, h.payload_bytes, dst, &dlen, NULL);
+        if (lr != LZO_E_OK || dlen != h.raw_bytes)
+            return vv_error_set(err, VV_ECORRUPT, lr, "LZO payload does not decode (code %d)",
+                                lr);
+        if (h.flags & VV_BRICK_FLAG_SHUFFLE) {
+            size_t ts = vv_type_size(h.type);
+            unshuffle(out, dst, h.raw_bytes / ts, ts);
+        }
+        h.state = VV_BRICK_STORED;
+    }
+    if (vv_crc32c(0, out, h.raw_bytes) != h.crc)
+        return vv_error_set(err, VV_ECORRUPT, 0, "brick CRC32C mismatch");
+    if (hdr)
+        *hdr = h;
+    return VV_OK;
+}
