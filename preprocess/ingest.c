@@ -103,6 +103,7 @@ typedef struct source {
     vv_type stored;
     map_kind map;
     double lo, hi;   /* MAP_SHIFT: lo is the shift; MAP_LINEAR: [lo, hi] -> [0, 65535] */
+    int integral;    /* the range pass saw only whole numbers */
     void *native;    /* one slice in the file's type */
     void *conv;      /* one slice in the stored type */
     vv__lstream *ls;
@@ -187,6 +188,7 @@ static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_e
     const vv_volume_info *in = s->info;
     uint64_t n = in->dims[0] * in->dims[1];
     double lo = INFINITY, hi = -INFINITY;
+    int integral = 1;
     for (uint64_t z = 0; z < in->dims[2]; z++) {
         int rc = vv_reader_read(s->r, s->native, 1, err);
         if (rc != VV_OK)
@@ -197,6 +199,7 @@ static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_e
                 continue;
             lo = v < lo ? v : lo;
             hi = v > hi ? v : hi;
+            integral &= v == floor(v);
         }
         *done += n * vv_type_size(in->type);
         if (!g->d->quiet)
@@ -206,6 +209,7 @@ static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_e
         lo = hi = 0;
     s->lo = lo;
     s->hi = hi;
+    s->integral = integral;
     return vv_reader_rewind(s->r, err);
 }
 
@@ -409,15 +413,13 @@ static int open_source(ingest *g, source *s, const vv_reader_desc *rd, const cha
     return VV_OK;
 }
 
-/* After a range pass: pick exact integer shifts when the range fits 16 bits. */
-static void finish_mapping(source *s)
+/* After a range pass: pick an exact integer shift when the values are whole numbers (any
+ * integer type, or floats that hold integers) spanning at most 65536 of them. */
+static void finish_mapping(source *s, int have_window)
 {
-    if (s->channel != VV_CH_SCALAR || s->map != MAP_LINEAR)
+    if (s->channel != VV_CH_SCALAR || s->map != MAP_LINEAR || have_window)
         return;
-    vv_type t = s->info->type;
-    int integer = t == VV_TYPE_I8 || t == VV_TYPE_I16 || t == VV_TYPE_U32 || t == VV_TYPE_I32 ||
-                  t == VV_TYPE_U8 || t == VV_TYPE_U16;
-    if (integer && s->hi - s->lo <= 65535.0) {
+    if (s->integral && s->hi - s->lo <= 65535.0) {
         s->map = MAP_SHIFT;
     } else if (!(s->hi > s->lo)) {
         s->map = MAP_SHIFT; /* constant volume: everything maps to 0 */
@@ -581,7 +583,7 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
         rc = range_pass(g, sc, p, &done, err);
     if (rc != VV_OK)
         return rc;
-    finish_mapping(sc);
+    finish_mapping(sc, d->have_window);
     vv_channel_info *ci = &g->meta.ch[VV_CH_SCALAR];
     double fs = in->scale, fo = in->offset;
     if (sc->map == MAP_IDENT) {

@@ -1,1 +1,26 @@
+# Each case is its own CTest test: NAME suite.case, with labels and a timeout.
+function(vv_test_suite suite source)
+  cmake_parse_arguments(ARG "" "TIMEOUT;LABELS" "CASES" ${ARGN})
+  add_executable(test_${suite} ${source})
+  target_link_libraries(test_${suite} PRIVATE volvault_core)
+  target_include_directories(test_${suite} PRIVATE ${CMAKE_SOURCE_DIR}/store ${CMAKE_SOURCE_DIR}/preprocess)
+  if(NOT ARG_TIMEOUT)
+    set(ARG_TIMEOUT 120)
+  endif()
+  if(NOT ARG_LABELS)
+    set(ARG_LABELS unit)
+  endif()
+  foreach(c ${ARG_CASES})
+    add_test(NAME ${suite}.${c} COMMAND test_${suite} ${c})
+    set_tests_properties(${suite}.${c} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${ARG_LABELS}")
+  endforeach()
+endfunction()
 
+vv_test_suite(common common/test_common.c
+  CASES crc32c morton byte_order parsing errors)
+vv_test_suite(store store/test_store.c
+  CASES record_roundtrip key_order store_roundtrip level_iteration region_read open_errors)
+vv_test_suite(ingest preprocess/test_ingest.c TIMEOUT 300
+  CASES readers_raw readers_nrrd readers_nifti readers_mhd readers_tiff pyramid_levels label_rule
+        odd_sizes uniform_absent gradients refusals label_tables real_mricron)
+target_include_directories(test_ingest PRIVATE ${NIFTI_INC}/nifti)

@@ -1,0 +1,812 @@
+/* preprocess/: every reader and type round trips bit-exactly through a store; the pyramid,
+ * aprons, label rule and gradients match naive in-memory computations. */
+#include "../vv_test.h"
+
+#include <math.h>
+#include <nifti1_io.h>
+#include <tiffio.h>
+#include <zlib.h>
+
+#include "preprocess_private.h"
+#include "vv_preprocess.h"
+#include "vv_store.h"
+
+/* ---- helpers ---------------------------------------------------------------------------- */
+
+static void write_file(const char *path, const void *a, size_t na, const void *b, size_t nb)
+{
+    FILE *f = fopen(path, "wb");
+    if (f == NULL)
+        return;
+    if (na)
+        fwrite(a, 1, na, f);
+    if (nb)
+        fwrite(b, 1, nb, f);
+    fclose(f);
+}
+
+/* A test volume in type t: smooth structure plus noise, negative values for signed types. */
+static void *make_volume(const uint64_t d[3], vv_type t, uint64_t seed, int fractional)
+{
+    size_t n = d[0] * d[1] * d[2];
+    uint8_t *buf = malloc(n * vv_type_size(t) + 1);
+    uint64_t s = seed;
+    for (size_t i = 0; i < n; i++) {
+        uint64_t x = i % d[0], y = (i / d[0]) % d[1], z = i / (d[0] * d[1]);
+        double v = 40.0 * sin((double)x * 0.3) + 30.0 * cos((double)y * 0.2 + (double)z * 0.1) +
+                   (double)(vv_test_rand(&s) % 20);
+        switch (t) {
+        case VV_TYPE_U8:
+            ((uint8_t *)buf)[i] = (uint8_t)(v + 100);
+            break;
+        case VV_TYPE_I8:
+            ((int8_t *)buf)[i] = (int8_t)(v * 0.5);
+            break;
+        case VV_TYPE_U16:
+            ((uint16_t *)buf)[i] = (uint16_t)(v * 300 + 30000);
+            break;
+        case VV_TYPE_I16:
+            ((int16_t *)buf)[i] = (int16_t)(v * 200 - 1024);
+            break;
+        case VV_TYPE_U32:
+            ((uint32_t *)buf)[i] = (uint32_t)(v * 10 + 100000);
+            break;
+        case VV_TYPE_I32:
+            ((int32_t *)buf)[i] = (int32_t)(v * 10 - 3000);
+            break;
+        case VV_TYPE_F32:
+            ((float *)buf)[i] = fractional ? (float)(v * 0.731 + 0.25) : (float)floor(v * 5);
+            break;
+        default:
+            ((double *)buf)[i] = fractional ? v * 1e3 + 0.1 : floor(v);
+            break;
+        }
+    }
+    return buf;
+}
+
+static void swap_copy(void *dst, const void *src, size_t n, size_t ts)
+{
+    const uint8_t *s = src;
+    uint8_t *o = dst;
+    for (size_t i = 0; i < n; i++)
+        for (size_t b = 0; b < ts; b++)
+            o[i * ts + b] = s[i * ts + ts - 1 - b];
+}
+
+static vv_ingest_desc base_desc(const char *in, const char *out)
+{
+    vv_ingest_desc d = {0};
+    d.scalar.path = in;
+    d.out = out;
+    d.brick = 8;
+    d.quiet = 1;
+    d.threads = 2;
+    return d;
+}
+
+/* Reads a whole level of a channel as uint32 values. */
+static uint32_t *read_level(vv_store *s, int ch, int level, uint64_t dims_out[3])
+{
+    const vv_store_meta *m = vv_store_meta_get(s);
+    const vv_level_info *li = &m->ch[ch].level[level];
+    uint64_t lo[3] = {0, 0, 0};
+    size_t n = li->dims[0] * li->dims[1] * li->dims[2];
+    size_t vs = vv_type_size(m->ch[ch].type);
+    uint8_t *raw = malloc(n * vs);
+    uint32_t *out = malloc(n * sizeof *out);
+    vv_error e = {0};
+    if (vv_store_region_read(s, ch, level, lo, li->dims, raw, &e) != VV_OK) {
+        fprintf(stderr, "region read: %s\n", e.msg);
+        free(raw);
+        free(out);
+        return NULL;
+    }
+    for (size_t i = 0; i < n; i++)
+        out[i] = vs == 1 ? raw[i] : vs == 2 ? ((uint16_t *)raw)[i] : ((uint32_t *)raw)[i];
+    free(raw);
+    memcpy(dims_out, li->dims, sizeof li->dims);
+    return out;
+}
+
+/* Ingests and checks that stored * scale + offset gives back every input value exactly
+ * (or within half a quantisation step when exact is 0). */
+static void check_roundtrip(const vv_ingest_desc *d, const void *orig, vv_type t,
+                            const uint64_t dims[3], int exact)
+{
+    vv_error e = {0};
+    vv_ingest_report rep;
+    REQUIRE_OK(vv_ingest_run(d, &rep, &e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, d->out, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *m = vv_store_meta_get(s);
+    CHECK(m->complete);
+    CHECK(m->dims[0] == dims[0] && m->dims[1] == dims[1] && m->dims[2] == dims[2]);
+    const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
+    CHECK(ci->source_type == t);
+    uint64_t ld[3];
+    uint32_t *v = read_level(s, VV_CH_SCALAR, 0, ld);
+    if (v == NULL) {
+        vv_store_close(s);
+        CHECK(0);
+        return;
+    }
+    size_t n = dims[0] * dims[1] * dims[2], bad = 0;
+    double tol = exact ? 0.0 : ci->scale * 0.5 + 1e-6 * fabs(ci->offset) + 1e-9;
+    for (size_t i = 0; i < n; i++) {
+        double want = vv_type_get(t, orig, i);
+        double got = v[i] * ci->scale + ci->offset;
+        if (fabs(got - want) > tol && bad++ < 5)
+            fprintf(stderr, "voxel %zu: got %.6f want %.6f (scale %g offset %g)\n", i, got,
+                    want, ci->scale, ci->offset);
+    }
+    CHECK_EQ(bad, 0);
+    free(v);
+    vv_store_close(s);
+}
+
+/* ---- readers ---------------------------------------------------------------------------- */
+
+static void readers_raw(void)
+{
+    const uint64_t dims[3] = {23, 17, 11};
+    const size_t n = dims[0] * dims[1] * dims[2];
+    const struct {
+        const char *name;
+        int fractional;
+    } types[] = {{"u8", 0},  {"u16", 0}, {"i16", 0}, {"u16be", 0}, {"i16be", 0},
+                 {"f32", 0}, {"f32", 1}, {"i32", 0}, {"u32", 0},   {"f64", 1}};
+    for (size_t k = 0; k < sizeof types / sizeof types[0]; k++) {
+        vv_type t;
+        int be;
+        REQUIRE(vv_reader_parse_raw_type(types[k].name, &t, &be) == VV_OK);
+        void *vol = make_volume(dims, t, k + 1, types[k].fractional);
+        size_t bytes = n * vv_type_size(t);
+        void *file = malloc(bytes);
+        if (be)
+            swap_copy(file, vol, n, vv_type_size(t));
+        else
+            memcpy(file, vol, bytes);
+        char in[64], out[64];
+        snprintf(in, sizeof in, "in%zu.raw", k);
+        snprintf(out, sizeof out, "out%zu.vv", k);
+        const char hdr[13] = "HEADERBYTES!";
+        write_file(vv_test_path(in), hdr, k % 2 ? 13 : 0, file, bytes);
+        vv_ingest_desc d = base_desc(vv_test_path(in), vv_test_path(out));
+        d.scalar.raw = 1;
+        memcpy(d.scalar.dims, dims, sizeof dims);
+        d.scalar.type = t;
+        d.scalar.big_endian = be;
+        d.scalar.header_bytes = k % 2 ? 13 : 0;
+        d.scalar.spacing[0] = 0.5;
+        d.scalar.spacing[1] = 0.5;
+        d.scalar.spacing[2] = 3.0;
+        fprintf(stderr, "raw %s%s\n", types[k].name, types[k].fractional ? " fractional" : "");
+        check_roundtrip(&d, vol, t, dims, !types[k].fractional);
+        vv_store *s;
+        vv_error e = {0};
+        if (vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e) == VV_OK) {
+            const vv_store_meta *m = vv_store_meta_get(s);
+            CHECK(m->spacing[0] == 0.5 && m->spacing[2] == 3.0);
+            CHECK(m->ch[VV_CH_SCALAR].type == (t == VV_TYPE_U8 ? VV_TYPE_U8 : VV_TYPE_U16));
+            vv_store_close(s);
+        }
+        free(vol);
+        free(file);
+    }
+}
+
+static void write_gz(const char *path, const char *hdr, const void *data, size_t n)
+{
+    FILE *f = fopen(path, "wb");
+    fputs(hdr, f);
+    fclose(f);
+    gzFile g = gzopen(path, "ab");
+    gzwrite(g, data, (unsigned)n);
+    gzclose(g);
+}
+
+static void readers_nrrd(void)
+{
+    const uint64_t dims[3] = {19, 13, 21};
+    const size_t n = dims[0] * dims[1] * dims[2];
+    /* Attached, raw, big-endian u16. */
+    uint16_t *u = make_volume(dims, VV_TYPE_U16, 11, 0);
+    uint16_t *ub = malloc(n * 2);
+    swap_copy(ub, u, n, 2);
+    const char *h1 = "NRRD0004\ntype: ushort\ndimension: 3\nsizes: 19 13 21\n"
+                     "spacings: 0.7 0.8 1.5\nencoding: raw\nendian: big\n\n";
+    write_file(vv_test_path("a.nrrd"), h1, strlen(h1), ub, n * 2);
+    vv_ingest_desc d = base_desc(vv_test_path("a.nrrd"), vv_test_path("a.vv"));
+    check_roundtrip(&d, u, VV_TYPE_U16, dims, 1);
+    /* Attached, gzip, i16, with space directions. */
+    int16_t *s16 = make_volume(dims, VV_TYPE_I16, 12, 0);
+    const char *h2 = "NRRD0004\ntype: short\ndimension: 3\nspace: left-posterior-superior\n"
+                     "sizes: 19 13 21\nspace directions: (0.5,0,0) (0,0.5,0) (0,0,2)\n"
+                     "space units: \"mm\" \"mm\" \"mm\"\nencoding: gzip\nendian: little\n\n";
+    write_gz(vv_test_path("b.nrrd"), h2, s16, n * 2);
+    d = base_desc(vv_test_path("b.nrrd"), vv_test_path("b.vv"));
+    check_roundtrip(&d, s16, VV_TYPE_I16, dims, 1);
+    vv_store *s;
+    vv_error e = {0};
+    if (vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e) == VV_OK) {
+        const vv_store_meta *m = vv_store_meta_get(s);
+        CHECK(fabs(m->spacing[0] - 0.5) < 1e-12 && fabs(m->spacing[2] - 2.0) < 1e-12);
+        vv_store_close(s);
+    }
+    /* Detached header with a data file beside it, f32 integral values. */
+    float *f = make_volume(dims, VV_TYPE_F32, 13, 0);
+    write_file(vv_test_path("c.data"), f, n * 4, NULL, 0);
+    const char *h3 = "NRRD0004\ntype: float\ndimension: 3\nsizes: 19 13 21\nencoding: raw\n"
+                     "endian: little\ndata file: c.data\n";
+    write_file(vv_test_path("c.nhdr"), h3, strlen(h3), NULL, 0);
+    d = base_desc(vv_test_path("c.nhdr"), vv_test_path("c.vv"));
+    check_roundtrip(&d, f, VV_TYPE_F32, dims, 1);
+    free(u);
+    free(ub);
+    free(s16);
+    free(f);
+}
+
+static void write_nifti(const char *path, const uint64_t d[3], int dt, const void *data,
+                        size_t bytes, float dx)
+{
+    int dims[8] = {3, (int)d[0], (int)d[1], (int)d[2], 1, 1, 1, 1};
+    nifti_image *nim = nifti_make_new_nim(dims, dt, 0);
+    nim->dx = nim->pixdim[1] = dx;
+    nim->dy = nim->pixdim[2] = dx;
+    nim->dz = nim->pixdim[3] = 2 * dx;
+    nim->xyz_units = NIFTI_UNITS_MM;
+    nifti_set_filenames(nim, path, 0, 1);
+    nim->data = malloc(bytes);
+    memcpy(nim->data, data, bytes);
+    nifti_image_write(nim);
+    nifti_image_free(nim);
+}
+
+static void readers_nifti(void)
+{
+    const uint64_t dims[3] = {17, 23, 9};
+    const size_t n = dims[0] * dims[1] * dims[2];
+    int16_t *s16 = make_volume(dims, VV_TYPE_I16, 21, 0);
+    write_nifti(vv_test_path("a.nii"), dims, DT_INT16, s16, n * 2, 0.75f);
+    vv_ingest_desc d = base_desc(vv_test_path("a.nii"), vv_test_path("a.vv"));
+    check_roundtrip(&d, s16, VV_TYPE_I16, dims, 1);
+    vv_store *s;
+    vv_error e = {0};
+    if (vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e) == VV_OK) {
+        const vv_store_meta *m = vv_store_meta_get(s);
+        CHECK(fabs(m->spacing[0] - 0.75) < 1e-6 && fabs(m->spacing[2] - 1.5) < 1e-6);
+        CHECK(strcmp(m->unit, "mm") == 0);
+        vv_store_close(s);
+    }
+    uint8_t *u8 = make_volume(dims, VV_TYPE_U8, 22, 0);
+    write_nifti(vv_test_path("b.nii.gz"), dims, DT_UINT8, u8, n, 1.0f);
+    d = base_desc(vv_test_path("b.nii.gz"), vv_test_path("b.vv"));
+    check_roundtrip(&d, u8, VV_TYPE_U8, dims, 1);
+    uint16_t *u16 = make_volume(dims, VV_TYPE_U16, 23, 0);
+    write_nifti(vv_test_path("c.nii.gz"), dims, DT_UINT16, u16, n * 2, 1.0f);
+    d = base_desc(vv_test_path("c.nii.gz"), vv_test_path("c.vv"));
+    check_roundtrip(&d, u16, VV_TYPE_U16, dims, 1);
+    free(s16);
+    free(u8);
+    free(u16);
+}
+
+static void readers_mhd(void)
+{
+    const uint64_t dims[3] = {21, 11, 14};
+    const size_t n = dims[0] * dims[1] * dims[2];
+    uint16_t *u = make_volume(dims, VV_TYPE_U16, 31, 0);
+    write_file(vv_test_path("a.raw"), u, n * 2, NULL, 0);
+    const char *h = "ObjectType = Image\nNDims = 3\nBinaryData = True\n"
+                    "BinaryDataByteOrderMSB = False\nCompressedData = False\n"
+                    "ElementSpacing = 0.9 0.9 1.8\nDimSize = 21 11 14\n"
+                    "ElementType = MET_USHORT\nElementDataFile = a.raw\n";
+    write_file(vv_test_path("a.mhd"), h, strlen(h), NULL, 0);
+    vv_ingest_desc d = base_desc(vv_test_path("a.mhd"), vv_test_path("a.vv"));
+    check_roundtrip(&d, u, VV_TYPE_U16, dims, 1);
+    /* .mha with local, zlib-compressed, big-endian i16 data. */
+    int16_t *s = make_volume(dims, VV_TYPE_I16, 32, 0), *sb = malloc(n * 2);
+    swap_copy(sb, s, n, 2);
+    uLongf clen = compressBound(n * 2);
+    uint8_t *comp = malloc(clen);
+    compress2(comp, &clen, (const Bytef *)sb, n * 2, 6);
+    char hb[512];
+    snprintf(hb, sizeof hb,
+             "ObjectType = Image\nNDims = 3\nDimSize = 21 11 14\nElementType = MET_SHORT\n"
+             "ElementByteOrderMSB = True\nCompressedData = True\nCompressedDataSize = %lu\n"
+             "ElementDataFile = LOCAL\n",
+             (unsigned long)clen);
+    write_file(vv_test_path("b.mha"), hb, strlen(hb), comp, clen);
+    d = base_desc(vv_test_path("b.mha"), vv_test_path("b.vv"));
+    check_roundtrip(&d, s, VV_TYPE_I16, dims, 1);
+    free(u);
+    free(s);
+    free(sb);
+    free(comp);
+}
+
+static void write_tiff_page(TIFF *t, const void *data, uint32_t w, uint32_t h, int bits)
+{
+    TIFFSetField(t, TIFFTAG_IMAGEWIDTH, w);
+    TIFFSetField(t, TIFFTAG_IMAGELENGTH, h);
+    TIFFSetField(t, TIFFTAG_BITSPERSAMPLE, bits);
+    TIFFSetField(t, TIFFTAG_SAMPLESPERPIXEL, 1);
+    TIFFSetField(t, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+    TIFFSetField(t, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
+    TIFFSetField(t, TIFFTAG_ROWSPERSTRIP, 4);
+    TIFFSetField(t, TIFFTAG_COMPRESSION, COMPRESSION_DEFLATE);
+    size_t row = (size_t)w * (size_t)bits / 8;
+    for (uint32_t y = 0; y < h; y++)
+        TIFFWriteScanline(t, (uint8_t *)data + y * row, y, 0);
+}
+
+static void readers_tiff(void)
+{
+    const uint64_t dims[3] = {25, 18, 12};
+    const size_t slice = dims[0] * dims[1];
+    REQUIRE(mkdir(vv_test_path("slices8"), 0755) == 0);
+    uint8_t *u8 = make_volume(dims, VV_TYPE_U8, 41, 0);
+    for (uint64_t z = 0; z < dims[2]; z++) {
+        char name[64];
+        snprintf(name, sizeof name, "slices8/img_%04llu.tif", (unsigned long long)z);
+        TIFF *t = TIFFOpen(vv_test_path(name), "w");
+        REQUIRE(t != NULL);
+        write_tiff_page(t, u8 + z * slice, 25, 18, 8);
+        TIFFClose(t);
+    }
+    vv_ingest_desc d = base_desc(vv_test_path("slices8"), vv_test_path("a.vv"));
+    check_roundtrip(&d, u8, VV_TYPE_U8, dims, 1);
+    /* The same slices by glob. */
+    d = base_desc(vv_test_path("slices8/img_*.tif"), vv_test_path("b.vv"));
+    check_roundtrip(&d, u8, VV_TYPE_U8, dims, 1);
+    /* 16-bit multi-page file. */
+    uint16_t *u16 = make_volume(dims, VV_TYPE_U16, 42, 0);
+    TIFF *t = TIFFOpen(vv_test_path("stack16.tif"), "w");
+    REQUIRE(t != NULL);
+    for (uint64_t z = 0; z < dims[2]; z++) {
+        write_tiff_page(t, u16 + z * slice, 25, 18, 16);
+        TIFFWriteDirectory(t);
+    }
+    TIFFClose(t);
+    d = base_desc(vv_test_path("stack16.tif"), vv_test_path("c.vv"));
+    check_roundtrip(&d, u16, VV_TYPE_U16, dims, 1);
+    free(u8);
+    free(u16);
+}
+
+/* ---- pyramid ---------------------------------------------------------------------------- */
+
+/* Naive reduction of a whole level, written independently of pyramid.c. */
+static uint32_t *naive_reduce(const uint32_t *v, const uint64_t d[3], uint64_t o[3], int mode)
+{
+    for (int a = 0; a < 3; a++)
+        o[a] = (d[a] + 1) / 2;
+    uint32_t *out = malloc(o[0] * o[1] * o[2] * sizeof *out);
+    for (uint64_t z = 0; z < o[2]; z++)
+        for (uint64_t y = 0; y < o[1]; y++)
+            for (uint64_t x = 0; x < o[0]; x++) {
+                uint32_t c[8];
+                int n = 0;
+                for (uint64_t k = 2 * z; k < 2 * z + 2 && k < d[2]; k++)
+                    for (uint64_t j = 2 * y; j < 2 * y + 2 && j < d[1]; j++)
+                        for (uint64_t i = 2 * x; i < 2 * x + 2 && i < d[0]; i++)
+                            c[n++] = v[(k * d[1] + j) * d[0] + i];
+                uint32_t r;
+                if (mode) {
+                    int best = 0;
+                    r = UINT32_MAX;
+                    for (int p = 0; p < n; p++) {
+                        int cnt = 0;
+                        for (int q = 0; q < n; q++)
+                            cnt += c[q] == c[p];
+                        if (cnt > best || (cnt == best && c[p] < r)) {
+                            best = cnt;
+                            r = c[p];
+                        }
+                    }
+                } else {
+                    uint64_t sum = 0;
+                    for (int p = 0; p < n; p++)
+                        sum += c[p];
+                    r = (uint32_t)((2 * sum + (uint64_t)n) / (2 * (uint64_t)n)); /* half up */
+                }
+                out[(z * o[1] + y) * o[0] + x] = r;
+            }
+    return out;
+}
+
+static uint32_t clamped(const uint32_t *v, const uint64_t d[3], int64_t x, int64_t y, int64_t z)
+{
+    x = x < 0 ? 0 : x >= (int64_t)d[0] ? (int64_t)d[0] - 1 : x;
+    y = y < 0 ? 0 : y >= (int64_t)d[1] ? (int64_t)d[1] - 1 : y;
+    z = z < 0 ? 0 : z >= (int64_t)d[2] ? (int64_t)d[2] - 1 : z;
+    return v[((uint64_t)z * d[1] + (uint64_t)y) * d[0] + (uint64_t)x];
+}
+
+/* Checks every level of a channel against the naive pyramid, and every brick's apron. */
+static void check_pyramid(vv_store *s, int ch, const uint32_t *level0, const uint64_t d0[3],
+                          int mode)
+{
+    const vv_store_meta *m = vv_store_meta_get(s);
+    const int S = (int)(m->brick + 2 * m->apron), B = (int)m->brick, A = (int)m->apron;
+    size_t vs = vv_type_size(m->ch[ch].type);
+    uint8_t *brick = malloc((size_t)S * S * S * vs);
+    uint64_t d[3] = {d0[0], d0[1], d0[2]};
+    uint32_t *want = malloc(d[0] * d[1] * d[2] * sizeof *want);
+    memcpy(want, level0, d[0] * d[1] * d[2] * sizeof *want);
+    for (int l = 0; l < m->ch[ch].levels; l++) {
+        if (l > 0) {
+            uint64_t nd[3];
+            uint32_t *next = naive_reduce(want, d, nd, mode);
+            free(want);
+            want = next;
+            memcpy(d, nd, sizeof d);
+        }
+        uint64_t gd[3];
+        uint32_t *got = read_level(s, ch, l, gd);
+        REQUIRE(got != NULL);
+        CHECK(gd[0] == d[0] && gd[1] == d[1] && gd[2] == d[2]);
+        size_t bad = 0;
+        for (size_t i = 0; i < d[0] * d[1] * d[2]; i++)
+            bad += got[i] != want[i];
+        if (bad)
+            fprintf(stderr, "channel %d level %d: %zu voxels differ\n", ch, l, bad);
+        CHECK_EQ(bad, 0);
+        free(got);
+        /* Aprons: every voxel of every brick equals the clamped level voxel. */
+        const vv_level_info *li = &m->ch[ch].level[l];
+        size_t abad = 0;
+        for (uint32_t bz = 0; bz < li->grid[2]; bz++)
+            for (uint32_t by = 0; by < li->grid[1]; by++)
+                for (uint32_t bx = 0; bx < li->grid[0]; bx++) {
+                    vv_brick_key k = {(uint32_t)ch, (uint32_t)l, bx, by, bz};
+                    vv_error e = {0};
+                    REQUIRE_OK(vv_store_brick_get(s, &k, brick, (size_t)S * S * S * vs, NULL, &e),
+                               &e);
+                    for (int kz = 0; kz < S; kz++)
+                        for (int ky = 0; ky < S; ky++)
+                            for (int kx = 0; kx < S; kx++) {
+                                size_t i = ((size_t)kz * S + ky) * S + kx;
+                                uint32_t g = vs == 1 ? brick[i] : ((uint16_t *)brick)[i];
+                                uint32_t w = clamped(want, d, (int64_t)bx * B + kx - A,
+                                                     (int64_t)by * B + ky - A,
+                                                     (int64_t)bz * B + kz - A);
+                                abad += g != w;
+                            }
+                }
+        CHECK_EQ(abad, 0);
+    }
+    free(want);
+    free(brick);
+}
+
+static void pyramid_levels(void)
+{
+    const uint64_t dims[3] = {37, 23, 19};
+    const size_t n = dims[0] * dims[1] * dims[2];
+    uint16_t *v = make_volume(dims, VV_TYPE_U16, 51, 0);
+    uint8_t *lab = malloc(n);
+    uint64_t rs = 9;
+    for (size_t i = 0; i < n; i++)
+        lab[i] = (uint8_t)(vv_test_rand(&rs) % 4 == 0 ? 0 : 1 + (i / 97) % 5);
+    write_file(vv_test_path("v.raw"), v, n * 2, NULL, 0);
+    write_file(vv_test_path("l.raw"), lab, n, NULL, 0);
+    vv_ingest_desc d = base_desc(vv_test_path("v.raw"), vv_test_path("p.vv"));
+    d.scalar.raw = 1;
+    memcpy(d.scalar.dims, dims, sizeof dims);
+    d.scalar.type = VV_TYPE_U16;
+    d.labels = d.scalar;
+    d.labels.path = vv_test_path("l.raw");
+    d.labels.type = VV_TYPE_U8;
+    d.apron = 2;
+    d.apron_set = 1;
+    vv_error e = {0};
+    vv_ingest_report rep;
+    REQUIRE_OK(vv_ingest_run(&d, &rep, &e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *m = vv_store_meta_get(s);
+    CHECK_EQ(m->levels, 4); /* 37 -> 19 -> 10 -> 5 <= 8 */
+    CHECK_EQ(m->apron, 2);
+    uint32_t *v32 = malloc(n * 4), *l32 = malloc(n * 4);
+    for (size_t i = 0; i < n; i++) {
+        v32[i] = v[i];
+        l32[i] = lab[i];
+    }
+    check_pyramid(s, VV_CH_SCALAR, v32, dims, 0);
+    check_pyramid(s, VV_CH_LABEL, l32, dims, 1);
+    /* The histogram counts level-0 voxels exactly. */
+    uint64_t *h = calloc(65536, sizeof *h), total = 0;
+    REQUIRE_OK(vv_store_histogram_get(s, VV_CH_SCALAR, h, 65536, &e), &e);
+    size_t hbad = 0;
+    uint64_t *brute = calloc(65536, sizeof *brute);
+    for (size_t i = 0; i < n; i++)
+        brute[v[i]]++;
+    for (int i = 0; i < 65536; i++) {
+        total += h[i];
+        hbad += h[i] != brute[i];
+    }
+    CHECK_EQ(total, n);
+    CHECK_EQ(hbad, 0);
+    vv_store_close(s);
+    free(h);
+    free(brute);
+    free(v);
+    free(lab);
+    free(v32);
+    free(l32);
+}
+
+static void label_rule(void)
+{
+    /* Ties go to the smallest id; background 0 counts like any label. */
+    uint8_t a[4] = {1, 1, 2, 2}, b[4] = {3, 3, 0, 0}, o[1];
+    vv__reduce_slices(a, b, o, 2, 2, 1, VV__REDUCE_MODE);
+    CHECK_EQ(o[0], 0);
+    uint8_t c[4] = {5, 5, 5, 7}, e[4] = {7, 7, 0, 0};
+    vv__reduce_slices(c, e, o, 2, 2, 1, VV__REDUCE_MODE);
+    CHECK_EQ(o[0], 5); /* 5 and 7 three each: 5 wins */
+    uint16_t f[4] = {65535, 65535, 9, 9}, g[4] = {65535, 4, 4, 4}, p[1];
+    vv__reduce_slices(f, g, p, 2, 2, 2, VV__REDUCE_MODE);
+    CHECK_EQ(p[0], 4); /* 4 four times beats 65535 three times */
+    /* Edges: a 3x1 slice with no partner slice reduces 2 and then 1 children. */
+    uint16_t h[3] = {8, 9, 30}, q[2];
+    vv__reduce_slices(h, NULL, q, 3, 1, 2, VV__REDUCE_AVERAGE);
+    CHECK_EQ(q[0], 9); /* (8 + 9) / 2 = 8.5 rounds half up */
+    CHECK_EQ(q[1], 30);
+    vv__reduce_slices(h, NULL, q, 3, 1, 2, VV__REDUCE_MODE);
+    CHECK_EQ(q[0], 8);
+    uint16_t big[8] = {65535, 65535, 65535, 65535, 65535, 65535, 65535, 65534};
+    vv__reduce_slices(big, big + 4, p, 2, 2, 2, VV__REDUCE_AVERAGE);
+    CHECK_EQ(p[0], 65535); /* 65534.875 rounds up without overflow */
+}
+
+static void ingest_raw_u16(const char *name, const uint64_t dims[3], const uint16_t *v,
+                           uint32_t brick, vv_ingest_desc *d)
+{
+    size_t n = dims[0] * dims[1] * dims[2];
+    char in[64], out[64];
+    snprintf(in, sizeof in, "%s.raw", name);
+    snprintf(out, sizeof out, "%s.vv", name);
+    write_file(vv_test_path(in), v, n * 2, NULL, 0);
+    *d = base_desc(vv_test_path(in), vv_test_path(out));
+    d->scalar.raw = 1;
+    memcpy(d->scalar.dims, dims, 3 * sizeof dims[0]);
+    d->scalar.type = VV_TYPE_U16;
+    d->brick = brick;
+}
+
+static void odd_sizes(void)
+{
+    const uint64_t sizes[3][3] = {{1, 1, 1}, {33, 1, 65}, {2, 3, 1}};
+    const int want_levels[3] = {1, 3, 1};
+    for (int k = 0; k < 3; k++) {
+        size_t n = sizes[k][0] * sizes[k][1] * sizes[k][2];
+        uint16_t *v = make_volume(sizes[k], VV_TYPE_U16, 61 + (uint64_t)k, 0);
+        char name[16];
+        snprintf(name, sizeof name, "odd%d", k);
+        vv_ingest_desc d;
+        ingest_raw_u16(name, sizes[k], v, 32, &d);
+        d.brick = 32;
+        check_roundtrip(&d, v, VV_TYPE_U16, sizes[k], 1);
+        vv_store *s;
+        vv_error e = {0};
+        REQUIRE_OK(vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e), &e);
+        CHECK_EQ(vv_store_meta_get(s)->levels, want_levels[k]);
+        uint32_t *v32 = malloc(n * 4);
+        for (size_t i = 0; i < n; i++)
+            v32[i] = v[i];
+        check_pyramid(s, VV_CH_SCALAR, v32, sizes[k], 0);
+        vv_store_close(s);
+        free(v32);
+        free(v);
+    }
+}
+
+static void uniform_absent(void)
+{
+    /* 32^3 in bricks of 8: z < 8 is all zero (absent), 8 <= z < 16 is constant 500 (uniform),
+     * the rest noise (stored). */
+    const uint64_t dims[3] = {32, 32, 32};
+    size_t n = 32 * 32 * 32;
+    uint16_t *v = malloc(n * 2);
+    uint64_t s = 3;
+    for (size_t i = 0; i < n; i++) {
+        uint64_t z = i / 1024;
+        v[i] = z < 8 ? 0 : z < 16 ? 500 : (uint16_t)(600 + vv_test_rand(&s) % 50);
+    }
+    vv_ingest_desc d;
+    ingest_raw_u16("ua", dims, v, 8, &d);
+    d.apron = 0;
+    d.apron_set = 1; /* without an apron the rows do not see their neighbours */
+    check_roundtrip(&d, v, VV_TYPE_U16, dims, 1);
+    vv_store *st;
+    vv_error e = {0};
+    REQUIRE_OK(vv_store_open(&st, d.out, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_level_info *l0 = &vv_store_meta_get(st)->ch[VV_CH_SCALAR].level[0];
+    CHECK_EQ(l0->absent, 16);
+    CHECK_EQ(l0->uniform, 16);
+    CHECK_EQ(l0->stored, 32);
+    vv_brick_key k0 = {VV_CH_SCALAR, 0, 1, 1, 0}, k1 = {VV_CH_SCALAR, 0, 2, 3, 1};
+    vv_brick_header h;
+    uint16_t *buf = malloc(512 * 2);
+    REQUIRE_OK(vv_store_brick_get(st, &k0, buf, 1024, &h, &e), &e);
+    CHECK(h.state == VV_BRICK_ABSENT && buf[0] == 0);
+    REQUIRE_OK(vv_store_brick_get(st, &k1, buf, 1024, &h, &e), &e);
+    CHECK(h.state == VV_BRICK_UNIFORM && buf[511] == 500);
+    vv_store_close(st);
+    free(buf);
+    free(v);
+}
+
+static void gradients(void)
+{
+    const uint64_t dims[3] = {30, 27, 13};
+    size_t n = dims[0] * dims[1] * dims[2];
+    uint16_t *v = make_volume(dims, VV_TYPE_U16, 71, 0);
+    vv_ingest_desc d;
+    ingest_raw_u16("g", dims, v, 8, &d);
+    d.gradients = 1;
+    vv_error e = {0};
+    vv_ingest_report rep;
+    REQUIRE_OK(vv_ingest_run(&d, &rep, &e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_channel_info *gc = &vv_store_meta_get(s)->ch[VV_CH_GRADIENT];
+    CHECK(gc->present && gc->type == VV_TYPE_U32 && gc->levels == 1);
+    double max = 0;
+    int32_t *g = malloc(n * 3 * sizeof *g);
+    for (uint64_t z = 0; z < dims[2]; z++)
+        for (uint64_t y = 0; y < dims[1]; y++)
+            for (uint64_t x = 0; x < dims[0]; x++) {
+                int32_t *gi = g + 3 * ((z * dims[1] + y) * dims[0] + x);
+                vv_gradient_at(v, 2, dims, (int64_t)x, (int64_t)y, (int64_t)z, gi);
+                double m = sqrt((double)gi[0] * gi[0] + (double)gi[1] * gi[1] +
+                                (double)gi[2] * gi[2]);
+                max = m > max ? m : max;
+            }
+    CHECK(fabs(gc->gradient_max - max) <= 1e-9 * max);
+    uint64_t ld[3];
+    uint32_t *got = read_level(s, VV_CH_GRADIENT, 0, ld);
+    REQUIRE(got != NULL);
+    size_t bad = 0;
+    for (size_t i = 0; i < n; i++)
+        bad += got[i] != vv_gradient_pack(g + 3 * i, max);
+    CHECK_EQ(bad, 0);
+    /* A linear ramp along x points the packed direction along +x. */
+    int32_t ramp[3] = {2048, 0, 0};
+    uint32_t p = vv_gradient_pack(ramp, 4096);
+    CHECK_EQ(p & 0xff, 255);
+    CHECK_EQ((p >> 8) & 0xff, 128);
+    CHECK_EQ(p >> 24, 128);
+    vv_store_close(s);
+    free(got);
+    free(g);
+    free(v);
+}
+
+static void refusals(void)
+{
+    const uint64_t dims[3] = {64, 64, 8};
+    uint16_t *v = make_volume(dims, VV_TYPE_U16, 81, 0);
+    vv_ingest_desc d;
+    ingest_raw_u16("r", dims, v, 8, &d);
+    /* A budget too small names the minimum and leaves nothing behind. */
+    d.memory_bytes = 1 << 20;
+    vv_error e = {0};
+    vv_ingest_report rep;
+    CHECK(vv_ingest_run(&d, &rep, &e) == VV_EBUDGET);
+    CHECK(strstr(e.msg, "needs at least") != NULL);
+    struct stat st;
+    CHECK(stat(d.out, &st) != 0);
+    /* Labels on another grid. */
+    d.memory_bytes = 0;
+    const uint64_t ld[3] = {64, 63, 8};
+    uint8_t *lab = calloc(64 * 63 * 8, 1);
+    write_file(vv_test_path("l.raw"), lab, 64 * 63 * 8, NULL, 0);
+    d.labels = d.scalar;
+    d.labels.path = vv_test_path("l.raw");
+    d.labels.type = VV_TYPE_U8;
+    memcpy(d.labels.dims, ld, sizeof ld);
+    vv_error_clear(&e);
+    CHECK(vv_ingest_run(&d, &rep, &e) == VV_EMISMATCH);
+    CHECK(strstr(e.msg, "does not match") != NULL);
+    CHECK(stat(d.out, &st) != 0);
+    /* u32 labels: fine within 16 bits, refused past them. */
+    uint32_t *l32 = calloc(64 * 64 * 8, 4);
+    l32[5] = 65535;
+    write_file(vv_test_path("l32.raw"), l32, 64 * 64 * 8 * 4, NULL, 0);
+    d.labels.path = vv_test_path("l32.raw");
+    d.labels.type = VV_TYPE_U32;
+    memcpy(d.labels.dims, dims, sizeof dims);
+    vv_error_clear(&e);
+    REQUIRE_OK(vv_ingest_run(&d, &rep, &e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e), &e);
+    CHECK(vv_store_meta_get(s)->ch[VV_CH_LABEL].type == VV_TYPE_U16);
+    CHECK(vv_store_meta_get(s)->ch[VV_CH_LABEL].vmax == 65535);
+    vv_store_close(s);
+    l32[64 * 64 * 5 + 7] = 70000;
+    write_file(vv_test_path("l32.raw"), l32, 64 * 64 * 8 * 4, NULL, 0);
+    d.out = vv_test_path("r2.vv");
+    vv_error_clear(&e);
+    CHECK(vv_ingest_run(&d, &rep, &e) == VV_ERANGE);
+    CHECK(strstr(e.msg, "70000") != NULL && strstr(e.msg, "(7,0,5)") != NULL);
+    CHECK(stat(d.out, &st) != 0);
+    char partial[4300];
+    snprintf(partial, sizeof partial, "%s.partial", d.out);
+    CHECK(stat(partial, &st) != 0);
+    free(v);
+    free(lab);
+    free(l32);
+}
+
+static void label_tables(void)
+{
+    const char *txt = "# comment\n0\tUnclassified\n1 Precentral_L 2001\n2 Hippo 10 200 30\n";
+    write_file(vv_test_path("t.txt"), txt, strlen(txt), NULL, 0);
+    uint8_t lut[768];
+    for (int i = 0; i < 256; i++) {
+        lut[i] = (uint8_t)i;
+        lut[256 + i] = (uint8_t)(255 - i);
+        lut[512 + i] = 7;
+    }
+    write_file(vv_test_path("t.lut"), lut, 768, NULL, 0);
+    vv_label *l;
+    size_t n;
+    vv_error e = {0};
+    REQUIRE_OK(vv_label_table_read(vv_test_path("t.txt"), NULL, &l, &n, &e), &e);
+    REQUIRE(n == 3);
+    CHECK(l[0].id == 0 && strcmp(l[0].name, "Unclassified") == 0);
+    CHECK(l[1].id == 1 && strcmp(l[1].name, "Precentral_L") == 0);
+    CHECK(l[1].has_rgb && l[1].rgb[0] == 1 && l[1].rgb[1] == 254 && l[1].rgb[2] == 7);
+    CHECK(l[2].has_rgb && l[2].rgb[0] == 10 && l[2].rgb[1] == 200); /* the file's own colour */
+    free(l);
+    const char *bad = "1 ok\nnot-a-number name\n";
+    write_file(vv_test_path("bad.txt"), bad, strlen(bad), NULL, 0);
+    CHECK(vv_label_table_read(vv_test_path("bad.txt"), NULL, &l, &n, &e) == VV_EFORMAT);
+    CHECK(strstr(e.msg, "bad.txt:2") != NULL);
+}
+
+static void real_mricron(void)
+{
+    /* ch2better from Debian's mricron-data: 301x370x316 u8, 0.5 mm. */
+    const char *path = "/usr/share/mricron/templates/ch2better.nii.gz";
+    struct stat st;
+    if (stat(path, &st) != 0) {
+        fprintf(stderr, "%s is missing: install Debian's mricron-data\n", path);
+        CHECK(0);
+        return;
+    }
+    nifti_set_debug_level(0);
+    nifti_image *nim = nifti_image_read(path, 1);
+    REQUIRE(nim != NULL && nim->datatype == DT_UINT8);
+    uint64_t dims[3] = {(uint64_t)nim->nx, (uint64_t)nim->ny, (uint64_t)nim->nz};
+    CHECK(dims[0] == 301 && dims[1] == 370 && dims[2] == 316);
+    vv_ingest_desc d = base_desc(path, vv_test_path("ch2better.vv"));
+    d.brick = 32;
+    check_roundtrip(&d, nim->data, VV_TYPE_U8, dims, 1);
+    vv_store *s;
+    vv_error e = {0};
+    REQUIRE_OK(vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *m = vv_store_meta_get(s);
+    CHECK(fabs(m->spacing[0] - 0.5) < 1e-6 && m->levels == 5);
+    vv_store_close(s);
+    nifti_image_free(nim);
+}
+
+int main(int argc, char **argv)
+{
+    static const vv_test_case cases[] = {
+        {"readers_raw", readers_raw},       {"readers_nrrd", readers_nrrd},
+        {"readers_nifti", readers_nifti},   {"readers_mhd", readers_mhd},
+        {"readers_tiff", readers_tiff},     {"pyramid_levels", pyramid_levels},
+        {"label_rule", label_rule},         {"odd_sizes", odd_sizes},
+        {"uniform_absent", uniform_absent}, {"gradients", gradients},
+        {"refusals", refusals},             {"label_tables", label_tables},
+        {"real_mricron", real_mricron},
+    };
+    return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
+}
