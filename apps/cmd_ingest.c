@@ -174,7 +174,7 @@ int vv_cmd_ingest(int argc, char **argv)
     vv_error err = {0};
     vv_ingest_report rep;
     if (vv_ingest_run(&d, &rep, &err) != VV_OK) {
-        vv_log_error("ingest %s", err.msg);
+        vv_log_error("ingest: %s", err.msg);
         return 1;
     }
     char b1[32], b2[32], b3[32];

@@ -1,10 +1,12 @@
 /* NIfTI-1 (.nii, .nii.gz, .hdr/.img) through niftilib (header only); the data is streamed. */
 #include "preprocess_private.h"
 
+#include <errno.h>
 #include <math.h>
 #include <nifti/nifti1_io.h>
 #include <stdio.h>
 #include <string.h>
+#include <zlib.h>
 
 static vv_type nifti_to_vv(int dt)
 {
@@ -48,12 +50,48 @@ static int ends_gz(const char *s)
     return n > 3 && strcmp(s + n - 3, ".gz") == 0;
 }
 
+/* niftilib prints its complaints about a bad header on stderr; we check the fields it would
+ * reject first, so that a bad file gets our one line and niftilib only sees sane headers. */
+static int precheck_header(const char *path, vv_error *err)
+{
+    gzFile f = gzopen(path, "rb");
+    if (f == NULL)
+        return vv_error_set(err, VV_EIO, errno, "%s: cannot open: %s", path,
+                            strerror(errno ? errno : ENOENT));
+    uint8_t h[348];
+    int n = gzread(f, h, sizeof h);
+    gzclose(f);
+    if (n != (int)sizeof h)
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: too short for a NIfTI-1 header", path);
+    int32_t sz;
+    memcpy(&sz, h, 4);
+    int swap = sz != 348;
+    if (swap && __builtin_bswap32((uint32_t)sz) != 348)
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: not a NIfTI-1 file (header size %d)", path,
+                            sz);
+    int16_t dim[8];
+    memcpy(dim, h + 40, sizeof dim);
+    for (int i = 0; i < 8; i++)
+        if (swap)
+            dim[i] = (int16_t)__builtin_bswap16((uint16_t)dim[i]);
+    if (dim[0] < 1 || dim[0] > 7)
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: NIfTI dim[0] is %d (must be 1..7)", path,
+                            dim[0]);
+    for (int i = 1; i <= dim[0]; i++)
+        if (dim[i] < 1)
+            return vv_error_set(err, VV_EFORMAT, 0, "%s: NIfTI dimension %d is %d", path, i,
+                                dim[i]);
+    return VV_OK;
+}
+
 int vv__reader_open_nifti(vv_reader *r, const char *path, vv_error *err)
 {
-    /* niftilib reports problems on stderr at debug level >= 1; we report them ourselves. */
     nifti_set_debug_level(0);
     if (!nifti_is_complete_filename(path) || nifti_is_gzfile(path) < 0)
         return vv_error_set(err, VV_EFORMAT, 0, "%s: not a NIfTI file name", path);
+    int rc0 = precheck_header(path, err);
+    if (rc0 != VV_OK)
+        return rc0;
     nifti_image *nim = nifti_image_read(path, 0);
     if (nim == NULL)
         return vv_error_set(err, VV_EFORMAT, 0, "%s: not a readable NIfTI-1 file", path);

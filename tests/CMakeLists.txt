@@ -24,3 +24,10 @@ vv_test_suite(ingest preprocess/test_ingest.c TIMEOUT 300
   CASES readers_raw readers_nrrd readers_nifti readers_mhd readers_tiff pyramid_levels label_rule
         odd_sizes uniform_absent gradients refusals label_tables real_mricron)
 target_include_directories(test_ingest PRIVATE ${NIFTI_INC}/nifti)
+
+add_executable(vv_mkbad cli/mkbad.c)
+target_link_libraries(vv_mkbad PRIVATE ZLIB::ZLIB)
+add_test(NAME cli.bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_input.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_mkbad>)
+set_tests_properties(cli.bad_input PROPERTIES TIMEOUT 120 LABELS unit)
+add_test(NAME cli.roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/roundtrip.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.roundtrip PROPERTIES TIMEOUT 300 LABELS unit)

@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# Bad input gets one clear line on stderr naming the file, a non-zero exit, and leaves no
+# store behind (neither OUT nor OUT.partial). Usage: bad_input.sh VOLVAULT MKBAD
+set -u
+vv=$1
+mkbad=$2
+dir=$(mktemp -d "${TMPDIR:-/tmp}/vvcli-XXXXXX")
+trap 'rm -rf "$dir"' EXIT
+cd "$dir" || exit 1
+"$mkbad" . || exit 1
+fails=0
+passes=0
+
+# expect NAME WANT_IN_MESSAGE -- volvault ARGS...
+expect() {
+    local name=$1 want=$2
+    shift 3
+    rm -rf out.vv out.vv.partial
+    "$vv" "$@" >stdout.txt 2>stderr.txt
+    local rc=$? lines
+    lines=$(wc -l <stderr.txt)
+    local msg
+    msg=$(cat stderr.txt)
+    local ok=1
+    [ "$rc" -ne 0 ] || { echo "FAIL $name: exit status 0"; ok=0; }
+    [ "$lines" -eq 1 ] || { echo "FAIL $name: $lines lines on stderr:"; cat stderr.txt; ok=0; }
+    case "$msg" in *"$want"*) ;; *) echo "FAIL $name: message lacks '$want': $msg"; ok=0 ;; esac
+    [ ! -e out.vv ] || { echo "FAIL $name: out.vv was left"; ok=0; }
+    [ ! -e out.vv.partial ] || { echo "FAIL $name: out.vv.partial was left"; ok=0; }
+    if [ $ok -eq 1 ]; then
+        passes=$((passes + 1))
+        echo "ok   $name: $msg"
+    else
+        fails=$((fails + 1))
+    fi
+}
+
+expect truncated_raw "short.raw" -- ingest short.raw --dims 64,64,64 --type u16 -o out.vv
+expect size_mismatch "long.raw" -- ingest long.raw --dims 64,64,64 --type u8 -o out.vv
+expect unknown_type "u12" -- ingest long.raw --dims 64,64,64 --type u12 -o out.vv
+expect raw_without_dims "needs both --dims and --type" -- ingest long.raw --type u16 -o out.vv
+expect zero_dim "long.raw" -- ingest long.raw --dims 64,0,64 --type u16 -o out.vv
+expect bad_spacing "--spacing" -- ingest long.raw --dims 64,64,64 --type u16 --spacing 1,-1,1 -o out.vv
+expect nrrd_bad_type "badtype.nrrd" -- ingest badtype.nrrd -o out.vv
+expect nrrd_huge "huge.nrrd" -- ingest huge.nrrd -o out.vv
+expect nrrd_negative "negative.nrrd" -- ingest negative.nrrd -o out.vv
+expect mhd_huge "huge.mhd" -- ingest huge.mhd -o out.vv
+expect mhd_short_data "short.raw" -- ingest short.mhd -o out.vv
+expect nifti_negative "negdim.nii" -- ingest negdim.nii -o out.vv
+expect nifti_huge "hugedim.nii" -- ingest hugedim.nii -o out.vv
+expect nifti_type "float128.nii" -- ingest float128.nii -o out.vv
+expect nifti_truncated_gz "cut.nii.gz" -- ingest cut.nii.gz -o out.vv
+expect nifti_not_gzip "notgzip.nii.gz" -- ingest notgzip.nii.gz -o out.vv
+expect missing_input "nothere.nii: cannot open" -- ingest nothere.nii -o out.vv
+expect directory_as_raw "not a regular file" -- ingest . --dims 4,4,4 --type u8 -o out.vv
+expect unknown_format "data.xyz" -- ingest data.xyz -o out.vv
+expect unwritable_output "no-such-dir/out.vv" -- ingest good.nii.gz -o no-such-dir/out.vv
+expect tiny_budget "needs at least" -- ingest good.nii.gz --memory 1M -o out.vv
+expect labels_mismatch "labels grid" -- ingest long.raw --dims 64,64,32 --type u32 --labels good.nii.gz -o out.vv
+expect bad_option "--frobnicate" -- ingest good.nii.gz --frobnicate -o out.vv
+expect bad_threads "--threads" -- ingest good.nii.gz --threads 0 -o out.vv
+expect no_output "-o STORE" -- ingest good.nii.gz
+
+# An existing store is kept as it was without --force.
+rm -rf keep.vv
+"$vv" ingest good.nii.gz -o keep.vv --quiet >/dev/null 2>&1 || { echo "FAIL: good input refused"; fails=$((fails + 1)); }
+before=$(cd keep.vv && ls -l bricks.db meta.db)
+expect existing_store "keep.vv already exists" -- ingest good.nii.gz -o keep.vv
+after=$(cd keep.vv && ls -l bricks.db meta.db)
+[ "$before" = "$after" ] || { echo "FAIL existing_store: store changed"; fails=$((fails + 1)); }
+# A failed --force ingest leaves the old store in place.
+"$vv" ingest cut.nii.gz -o keep.vv --force --quiet >/dev/null 2>&1 && { echo "FAIL: cut input accepted"; fails=$((fails + 1)); }
+"$vv" info keep.vv >/dev/null 2>&1 || { echo "FAIL force_failure: old store lost"; fails=$((fails + 1)); }
+expect info_not_store "nothere.vv" -- info nothere.vv
+expect extract_no_channel "no label channel" -- extract keep.vv --channel label -o x.raw
+expect extract_bad_box "--box" -- extract keep.vv --box 0,0,0,65,64,64 -o x.raw
+[ ! -e x.raw ] || { echo "FAIL: x.raw written"; fails=$((fails + 1)); }
+expect unknown_command "frob" -- frob
+
+echo "$passes passed, $fails failed"
+[ "$fails" -eq 0 ]

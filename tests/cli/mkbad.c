@@ -1,0 +1,88 @@
+/* Writes hostile and broken input files for the command-line tests into a folder. */
+#include <stdint.h>
+#include <stdio.h>
+#include <string.h>
+#include <zlib.h>
+
+static void put(const char *dir, const char *name, const void *data, size_t n)
+{
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    FILE *f = fopen(path, "wb");
+    if (f) {
+        fwrite(data, 1, n, f);
+        fclose(f);
+    }
+}
+
+/* A NIfTI-1 single-file header (348 bytes + 4 extension bytes). */
+static void nifti_header(uint8_t h[352], int16_t nx, int16_t ny, int16_t nz, int16_t dt,
+                         int16_t bits)
+{
+    memset(h, 0, 352);
+    int32_t sz = 348;
+    memcpy(h, &sz, 4);
+    int16_t dim[8] = {3, nx, ny, nz, 1, 1, 1, 1};
+    memcpy(h + 40, dim, 16);
+    memcpy(h + 70, &dt, 2);
+    memcpy(h + 72, &bits, 2);
+    float pix[8] = {1, 1, 1, 1, 1, 1, 1, 1};
+    memcpy(h + 76, pix, 32);
+    float off = 352;
+    memcpy(h + 108, &off, 4);
+    memcpy(h + 344, "n+1\0", 4);
+}
+
+int main(int argc, char **argv)
+{
+    if (argc != 2) {
+        fprintf(stderr, "usage: mkbad DIR\n");
+        return 2;
+    }
+    const char *d = argv[1];
+    static uint8_t data[64 * 64 * 64 * 2];
+    for (size_t i = 0; i < sizeof data; i++)
+        data[i] = (uint8_t)(i * 7 + (i >> 9));
+    put(d, "short.raw", data, 64 * 64 * 63 * 2);     /* one slice short of 64^3 u16 */
+    put(d, "long.raw", data, 64 * 64 * 64 * 2);      /* 64^3 u16, read as 64^3 u8 */
+    const char *h1 = "NRRD0004\ntype: blah\ndimension: 3\nsizes: 4 4 4\nencoding: raw\n\n";
+    put(d, "badtype.nrrd", h1, strlen(h1));
+    const char *h2 = "NRRD0004\ntype: ushort\ndimension: 3\nsizes: 2000000 2000000 2000000\n"
+                     "encoding: raw\nendian: little\n\n";
+    put(d, "huge.nrrd", h2, strlen(h2));
+    const char *h3 = "NRRD0004\ntype: ushort\ndimension: 3\nsizes: 4 4 -4\nencoding: raw\n\n";
+    put(d, "negative.nrrd", h3, strlen(h3));
+    const char *h4 = "ObjectType = Image\nNDims = 3\nDimSize = 100000 100000 100000\n"
+                     "ElementType = MET_USHORT\nElementDataFile = long.raw\n";
+    put(d, "huge.mhd", h4, strlen(h4));
+    const char *h5 = "ObjectType = Image\nNDims = 3\nDimSize = 64 64 64\n"
+                     "ElementType = MET_USHORT\nElementDataFile = short.raw\n";
+    put(d, "short.mhd", h5, strlen(h5));
+    uint8_t h[352];
+    nifti_header(h, -5, 10, 10, 4, 16);
+    put(d, "negdim.nii", h, 352);
+    nifti_header(h, 32767, 32767, 32767, 4, 16);
+    put(d, "hugedim.nii", h, 352);
+    nifti_header(h, 8, 8, 8, 1536 /* DT_FLOAT128 */, 128);
+    put(d, "float128.nii", h, 352);
+    /* A gzip NIfTI cut in the middle of its data. */
+    nifti_header(h, 64, 64, 64, 512 /* DT_UINT16 */, 16);
+    uint8_t img[352 + sizeof data];
+    memcpy(img, h, 352);
+    memcpy(img + 352, data, sizeof data);
+    uLongf clen = compressBound(sizeof img) + 64;
+    static uint8_t gz[sizeof data + 4096];
+    z_stream zs = {0};
+    deflateInit2(&zs, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY);
+    zs.next_in = img;
+    zs.avail_in = sizeof img;
+    zs.next_out = gz;
+    zs.avail_out = (uInt)clen;
+    deflate(&zs, Z_FINISH);
+    size_t full = zs.total_out;
+    deflateEnd(&zs);
+    put(d, "cut.nii.gz", gz, full / 2);
+    put(d, "good.nii.gz", gz, full);
+    put(d, "notgzip.nii.gz", data, 1000);
+    return 0;
+}
