@@ -45,7 +45,8 @@ const char vv_usage_ingest[] =
     "                        below it is refused with the minimum named\n"
     "  --threads N           compression workers (default: number of CPUs)\n"
     "  --force               replace an existing STORE (once the new one is complete)\n"
-    "  --quiet               no progress bar\n";
+    "  --quiet               no progress bar\n"
+    "  --verbose             also print where the pipeline's stages waited\n";
 
 const char vv_usage_phantom[] =
     "usage: volvault phantom --size N|X,Y,Z -o PREFIX [--seed S] [--noise SD] [--quiet]\n"
@@ -135,6 +136,8 @@ int vv_cmd_ingest(int argc, char **argv)
             d.force = 1;
         else if (vv_args_flag(&a, arg, "--quiet"))
             d.quiet = 1;
+        else if (vv_args_flag(&a, arg, "--verbose"))
+            vv_log_set_verbose(1);
         else if (vv_args_opt(&a, arg, "--window")) {
             if (a.value && (vv_parse_doubles(a.value, d.window, 2) != VV_OK ||
                             !(d.window[1] > d.window[0])))

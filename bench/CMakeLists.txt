@@ -1,1 +1,1 @@
-
+# Benchmarks are scripts: see bench/*.sh and docs/BENCHMARKS.md.

@@ -36,6 +36,7 @@ typedef struct queue {
     job **items;
     size_t cap, head, count;
     int closed;
+    double wait_push, wait_pop; /* seconds producers and consumers spent blocked */
 } queue;
 
 static int queue_init(queue *q, size_t cap)
@@ -60,8 +61,12 @@ static void queue_free(queue *q)
 static void queue_push(queue *q, job *j)
 {
     pthread_mutex_lock(&q->mu);
-    while (q->count == q->cap)
-        pthread_cond_wait(&q->not_full, &q->mu);
+    if (q->count == q->cap) {
+        double t0 = vv_now();
+        while (q->count == q->cap)
+            pthread_cond_wait(&q->not_full, &q->mu);
+        q->wait_push += vv_now() - t0;
+    }
     q->items[(q->head + q->count++) % q->cap] = j;
     pthread_cond_signal(&q->not_empty);
     pthread_mutex_unlock(&q->mu);
@@ -70,8 +75,12 @@ static void queue_push(queue *q, job *j)
 static job *queue_pop(queue *q)
 {
     pthread_mutex_lock(&q->mu);
-    while (q->count == 0 && !q->closed)
-        pthread_cond_wait(&q->not_empty, &q->mu);
+    if (q->count == 0 && !q->closed) {
+        double t0 = vv_now();
+        while (q->count == 0 && !q->closed)
+            pthread_cond_wait(&q->not_empty, &q->mu);
+        q->wait_pop += vv_now() - t0;
+    }
     job *j = NULL;
     if (q->count) {
         j = q->items[q->head];
@@ -89,6 +98,57 @@ static void queue_close(queue *q)
     q->closed = 1;
     pthread_cond_broadcast(&q->not_empty);
     pthread_mutex_unlock(&q->mu);
+}
+
+/* A free list of equal-sized buffers: bricks and records are recycled rather than returned
+ * to malloc, which would hand them back to the kernel and fault them in again. */
+typedef struct pool {
+    pthread_mutex_t mu;
+    void **items;
+    size_t n, cap, size;
+} pool;
+
+static int pool_init(pool *p, size_t size, size_t cap)
+{
+    pthread_mutex_init(&p->mu, NULL);
+    p->size = size;
+    p->cap = cap;
+    p->n = 0;
+    p->items = calloc(cap, sizeof *p->items);
+    return p->items ? 0 : -1;
+}
+
+static void *pool_get(pool *p)
+{
+    void *b = NULL;
+    pthread_mutex_lock(&p->mu);
+    if (p->n)
+        b = p->items[--p->n];
+    pthread_mutex_unlock(&p->mu);
+    return b ? b : malloc(p->size);
+}
+
+static void pool_put(pool *p, void *b)
+{
+    if (b == NULL)
+        return;
+    pthread_mutex_lock(&p->mu);
+    if (p->n < p->cap) {
+        p->items[p->n++] = b;
+        b = NULL;
+    }
+    pthread_mutex_unlock(&p->mu);
+    free(b);
+}
+
+static void pool_free(pool *p)
+{
+    if (p->items == NULL)
+        return;
+    for (size_t i = 0; i < p->n; i++)
+        free(p->items[i]);
+    free(p->items);
+    pthread_mutex_destroy(&p->mu);
 }
 
 /* ---- value mapping ---------------------------------------------------------------------- */
@@ -122,14 +182,17 @@ typedef struct ingest {
     uint32_t *grad_slice;
     double grad_max;
     queue work, done;
+    pool bricks, records;
     int threads;
     pthread_t *workers;
-    pthread_t writer;
+    pthread_t writer, trickler;
+    int stop_trickle;
     uint64_t (*hist)[VV_CH_COUNT][HIST_BINS]; /* per worker */
     pthread_mutex_t err_mu;
     vv_error err;
     int failed;
     uint64_t written;
+    double t_put, t_commit; /* writer: seconds in puts and in commits */
 } ingest;
 
 static void fail_with(ingest *g, const vv_error *e)
@@ -213,6 +276,12 @@ static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_e
     return vv_reader_rewind(s->r, err);
 }
 
+static void *brick_alloc(void *ctx)
+{
+    ingest *g = ctx;
+    return pool_get(&g->bricks);
+}
+
 static int grad_max_cb(void *ctx, uint64_t z, const int32_t *gx, const int32_t *gy,
                        const int32_t *gz)
 {
@@ -248,13 +317,15 @@ static int on_brick(void *ctx, int channel, int level, uint32_t bx, uint32_t by,
                     void *buf)
 {
     ingest *g = ctx;
+    if (buf == NULL)
+        return VV_ENOMEM;
     if (has_failed(g)) {
-        free(buf);
+        pool_put(&g->bricks, buf);
         return VV_EIO;
     }
     job *j = calloc(1, sizeof *j);
     if (j == NULL) {
-        free(buf);
+        pool_put(&g->bricks, buf);
         return VV_ENOMEM;
     }
     j->key = (vv_brick_key){(uint32_t)channel, (uint32_t)level, bx, by, bz};
@@ -298,6 +369,7 @@ static void *worker_main(void *arg)
 {
     worker_arg *wa = arg;
     ingest *g = wa->g;
+    pthread_setname_np(pthread_self(), "vv-compress");
     void *wrk = malloc(vv_brick_workmem_bytes(g->brick_voxels * 4));
     job *j;
     while ((j = queue_pop(&g->work)) != NULL) {
@@ -305,8 +377,10 @@ static void *worker_main(void *arg)
             if (j->key.level == 0 && j->key.channel != VV_CH_GRADIENT)
                 histogram_core(g, wa->index, j);
             size_t raw = g->brick_voxels * vv_type_size(j->type);
-            size_t cap = vv_brick_encode_bound(raw);
-            j->rec = malloc(cap);
+            size_t cap = g->records.size;
+            (void)raw;
+            j->rec = pool_get(&g->records);
+            (void)cap;
             vv_error e = {0};
             if (j->rec == NULL)
                 vv_error_set(&e, VV_ENOMEM, 0, "out of memory");
@@ -320,7 +394,7 @@ static void *worker_main(void *arg)
             vv_error_set(&e, VV_ENOMEM, 0, "out of memory");
             fail_with(g, &e);
         }
-        free(j->voxels);
+        pool_put(&g->bricks, j->voxels);
         j->voxels = NULL;
         queue_push(&g->done, j);
     }
@@ -331,8 +405,10 @@ static void *worker_main(void *arg)
 static void *writer_main(void *arg)
 {
     ingest *g = arg;
+    pthread_setname_np(pthread_self(), "vv-writer");
     vv_error e = {0};
     size_t batch_n = 0, batch_bytes = 0;
+    double t0;
     job *j;
     while ((j = queue_pop(&g->done)) != NULL) {
         if (!has_failed(g) && j->rec) {
@@ -342,10 +418,12 @@ static void *writer_main(void *arg)
             } else {
                 if (batch_n == 0 && vv_store_txn_begin(g->store, &e) != VV_OK) {
                     fail_with(g, &e);
-                } else if (vv_store_record_put(g->store, &j->key, j->rec, j->rec_len, &e) !=
-                           VV_OK) {
+                } else if (t0 = vv_now(),
+                           vv_store_record_put(g->store, &j->key, j->rec, j->rec_len, &e) !=
+                               VV_OK) {
                     fail_with(g, &e);
                 } else {
+                    g->t_put += vv_now() - t0;
                     if (j->hdr.flags & VV_BRICK_FLAG_UNIFORM)
                         li->uniform++;
                     else
@@ -356,18 +434,34 @@ static void *writer_main(void *arg)
                     batch_n++;
                     batch_bytes += j->rec_len;
                     if (batch_n >= BATCH_RECORDS || batch_bytes >= BATCH_BYTES) {
+                        t0 = vv_now();
                         if (vv_store_txn_commit(g->store, &e) != VV_OK)
                             fail_with(g, &e);
+                        g->t_commit += vv_now() - t0;
                         batch_n = batch_bytes = 0;
                     }
                 }
             }
         }
-        free(j->rec);
+        pool_put(&g->records, j->rec);
         free(j);
     }
     if (batch_n && !has_failed(g) && vv_store_txn_commit(g->store, &e) != VV_OK)
         fail_with(g, &e);
+    return NULL;
+}
+
+/* Keeps part of the database cache clean while the writer puts, so that the writer does not
+ * stop to evict dirty pages itself. */
+static void *trickle_main(void *arg)
+{
+    ingest *g = arg;
+    pthread_setname_np(pthread_self(), "vv-trickle");
+    while (!__atomic_load_n(&g->stop_trickle, __ATOMIC_ACQUIRE)) {
+        vv_error e = {0};
+        if (vv_store_trickle(g->store, 20, &e) == 0)
+            usleep(5000);
+    }
     return NULL;
 }
 
@@ -626,7 +720,7 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
         g->grad = vv__grad_create(in->dims, svs, grad_out_cb, g);
         g->grad_slice = malloc(n * 4);
         g->grad_ls = vv__lstream_create(VV_CH_GRADIENT, in->dims, 4, g->B, g->A, 1,
-                                        VV__REDUCE_NONE, on_brick, g);
+                                        VV__REDUCE_NONE, on_brick, brick_alloc, g);
         if (!g->grad || !g->grad_slice || !g->grad_ls)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
@@ -636,7 +730,7 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
                                    g->meta.levels,
                                    s->channel == VV_CH_SCALAR ? VV__REDUCE_AVERAGE
                                                               : VV__REDUCE_MODE,
-                                   on_brick, g);
+                                   on_brick, brick_alloc, g);
         if (s->ls == NULL)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
@@ -783,12 +877,15 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         g->hist = calloc((size_t)g->threads, sizeof *g->hist);
         g->workers = calloc((size_t)g->threads, sizeof *g->workers);
         worker_arg *wa = calloc((size_t)g->threads, sizeof *wa);
+        size_t brick_bytes = g->brick_voxels * 4;
         if (!g->hist || !g->workers || !wa || queue_init(&g->work, qcap) ||
-            queue_init(&g->done, qcap)) {
+            queue_init(&g->done, qcap) || pool_init(&g->bricks, brick_bytes, 2 * qcap + 8) ||
+            pool_init(&g->records, vv_brick_encode_bound(brick_bytes), 2 * qcap + 8)) {
             rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         } else {
             started = 1;
             pthread_create(&g->writer, NULL, writer_main, g);
+            pthread_create(&g->trickler, NULL, trickle_main, g);
             for (int i = 0; i < g->threads; i++) {
                 wa[i] = (worker_arg){g, i};
                 pthread_create(&g->workers[i], NULL, worker_main, &wa[i]);
@@ -799,6 +896,13 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
                 pthread_join(g->workers[i], NULL);
             queue_close(&g->done);
             pthread_join(g->writer, NULL);
+            __atomic_store_n(&g->stop_trickle, 1, __ATOMIC_RELEASE);
+            pthread_join(g->trickler, NULL);
+            vv_log_debug("ingest stages: bricker waited %.2f s for workers; workers waited "
+                         "%.2f s for bricks and %.2f s for the writer; writer idle %.2f s, "
+                         "puts %.2f s, commits %.2f s",
+                         g->work.wait_push, g->work.wait_pop, g->done.wait_push,
+                         g->done.wait_pop, g->t_put, g->t_commit);
         }
         free(wa);
         if (!d->quiet)
@@ -834,6 +938,8 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         queue_free(&g->work);
         queue_free(&g->done);
     }
+    pool_free(&g->bricks);
+    pool_free(&g->records);
     free(g->hist);
     free(g->workers);
     vv_store_meta_free(&g->meta);

@@ -67,10 +67,14 @@ typedef enum { VV__REDUCE_NONE = 0, VV__REDUCE_AVERAGE, VV__REDUCE_MODE } vv__re
 typedef int (*vv__brick_fn)(void *ctx, int channel, int level, uint32_t bx, uint32_t by,
                             uint32_t bz, void *buf);
 
-/* Creates the chain for levels 0..levels-1 of a channel whose level 0 has dims. */
+/* Gives a buffer of at least (B+2A)^3 voxels for the next brick (NULL: out of memory). */
+typedef void *(*vv__alloc_fn)(void *ctx);
+
+/* Creates the chain for levels 0..levels-1 of a channel whose level 0 has dims. Brick buffers
+ * come from alloc (malloc when NULL) and pass to fn. */
 vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
                                 uint32_t A, int levels, vv__reduce reduce, vv__brick_fn fn,
-                                void *ctx);
+                                vv__alloc_fn alloc, void *ctx);
 /* Pushes the next level-0 slice (dims[0] * dims[1] voxels). */
 int vv__lstream_push(vv__lstream *ls, const void *slice);
 void vv__lstream_destroy(vv__lstream *ls);

@@ -22,6 +22,7 @@ struct vv__lstream {
     uint32_t next_row;
     vv__lstream *child;
     vv__brick_fn fn;
+    vv__alloc_fn alloc;
     void *ctx;
 };
 
@@ -137,7 +138,7 @@ uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uin
 
 vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
                                 uint32_t A, int levels, vv__reduce reduce, vv__brick_fn fn,
-                                void *ctx)
+                                vv__alloc_fn alloc, void *ctx)
 {
     vv__lstream *head = NULL, **link = &head;
     for (int l = 0; l < levels; l++) {
@@ -160,6 +161,7 @@ vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsiz
             ls->R = (uint32_t)ls->dims[2];
         ls->reduce = reduce;
         ls->fn = fn;
+        ls->alloc = alloc;
         ls->ctx = ctx;
         ls->slice_bytes = ls->dims[0] * ls->dims[1] * vsize;
         ls->ring = malloc(ls->slice_bytes * ls->R);
@@ -206,7 +208,7 @@ static int emit_row(vv__lstream *ls, uint32_t bz)
     const size_t vs = ls->vsize;
     for (uint32_t by = 0; by < ls->grid[1]; by++) {
         for (uint32_t bx = 0; bx < ls->grid[0]; bx++) {
-            uint8_t *buf = malloc((size_t)(S * S * S) * vs);
+            uint8_t *buf = ls->alloc ? ls->alloc(ls->ctx) : malloc((size_t)(S * S * S) * vs);
             if (buf == NULL)
                 return VV_ENOMEM;
             int64_t x0 = (int64_t)bx * ls->B - ls->A;

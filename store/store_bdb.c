@@ -202,6 +202,15 @@ int vv_store_txn_commit(vv_store *s, vv_error *err)
     return VV_OK;
 }
 
+int vv_store_trickle(vv_store *s, int percent, vv_error *err)
+{
+    int wrote = 0;
+    int rc = s->env->memp_trickle(s->env, percent, &wrote);
+    if (rc != 0)
+        return db_fail(err, rc, "writing cache pages");
+    return wrote;
+}
+
 size_t vv_store_brick_voxels(const vv_store *s)
 {
     size_t side = s->meta.brick + 2 * s->meta.apron;

@@ -79,6 +79,17 @@ size_t vv_brick_workmem_bytes(size_t raw_bytes)
  * finds long matches in the high plane (about 1.5x smaller records on noisy CT). */
 static void shuffle(uint8_t *dst, const uint8_t *src, size_t count, size_t size)
 {
+    if (size == 2) {
+        /* The common case, written so that the compiler vectorises it. */
+        uint8_t *lo = dst, *hi = dst + count;
+        for (size_t i = 0; i < count; i++) {
+            uint16_t v;
+            memcpy(&v, src + 2 * i, 2);
+            lo[i] = (uint8_t)v;
+            hi[i] = (uint8_t)(v >> 8);
+        }
+        return;
+    }
     for (size_t b = 0; b < size; b++) {
         uint8_t *d = dst + b * count;
         const uint8_t *s = src + b;
@@ -89,6 +100,14 @@ static void shuffle(uint8_t *dst, const uint8_t *src, size_t count, size_t size)
 
 static void unshuffle(uint8_t *dst, const uint8_t *src, size_t count, size_t size)
 {
+    if (size == 2) {
+        const uint8_t *lo = src, *hi = src + count;
+        for (size_t i = 0; i < count; i++) {
+            uint16_t v = (uint16_t)(lo[i] | (hi[i] << 8));
+            memcpy(dst + 2 * i, &v, 2);
+        }
+        return;
+    }
     for (size_t b = 0; b < size; b++) {
         const uint8_t *s = src + b * count;
         uint8_t *d = dst + b;

@@ -153,6 +153,11 @@ const vv_label *vv_store_label_find(const vv_store_meta *m, uint32_t id);
 int vv_store_txn_begin(vv_store *s, vv_error *err);
 int vv_store_txn_commit(vv_store *s, vv_error *err);
 
+/* Writes dirty cache pages until percent of the cache is clean, so that a writer thread
+ * finds free buffers without evicting pages itself. For a background thread during bulk
+ * writes; thread safe. Returns the number of pages written (or a negative error). */
+int vv_store_trickle(vv_store *s, int percent, vv_error *err);
+
 /* Key packing. */
 void vv_brick_key_pack(const vv_brick_key *k, uint8_t out[8]);
 void vv_brick_key_unpack(const uint8_t in[8], vv_brick_key *k);
