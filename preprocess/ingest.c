@@ -193,6 +193,7 @@ typedef struct ingest {
     int failed;
     uint64_t written;
     double t_put, t_commit; /* writer: seconds in puts and in commits */
+    vv_node_info *nodes[VV_CH_COUNT][VV_MAX_LEVELS]; /* node index, filled by the writer */
 } ingest;
 
 static void fail_with(ingest *g, const vv_error *e)
@@ -413,6 +414,14 @@ static void *writer_main(void *arg)
     while ((j = queue_pop(&g->done)) != NULL) {
         if (!has_failed(g) && j->rec) {
             vv_level_info *li = &g->meta.ch[j->key.channel].level[j->key.level];
+            vv_node_info *ni = &g->nodes[j->key.channel][j->key.level]
+                                        [((size_t)j->key.z * li->grid[1] + j->key.y) * li->grid[0] +
+                                         j->key.x];
+            ni->vmin = j->hdr.vmin;
+            ni->vmax = j->hdr.vmax;
+            ni->state = (j->hdr.flags & VV_BRICK_FLAG_UNIFORM)
+                            ? (j->hdr.vmin == 0 ? VV_BRICK_ABSENT : VV_BRICK_UNIFORM)
+                            : VV_BRICK_STORED;
             if ((j->hdr.flags & VV_BRICK_FLAG_UNIFORM) && j->hdr.vmin == 0) {
                 /* All background: left out of the database (counted as absent at the end). */
             } else {
@@ -659,6 +668,16 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         ci->scale = 1.0;
         snprintf(ci->source, sizeof ci->source, "%s", base_name(d->scalar.path));
     }
+    for (int c = 0; c < VV_CH_COUNT; c++)
+        for (int l = 0; m->ch[c].present && l < m->ch[c].levels; l++) {
+            const vv_level_info *li = &m->ch[c].level[l];
+            size_t n = (size_t)li->grid[0] * li->grid[1] * li->grid[2];
+            g->nodes[c][l] = calloc(n, sizeof(vv_node_info));
+            if (g->nodes[c][l] == NULL)
+                return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+            for (size_t i = 0; i < n; i++)
+                g->nodes[c][l][i].state = VV_BRICK_ABSENT;
+        }
     rc = vv_store_open(&g->store, partial, VV_STORE_CREATE, DB_CACHE_BYTES, err);
     if (rc != VV_OK)
         return rc;
@@ -796,6 +815,12 @@ static int finish_meta(ingest *g, vv_error *err)
         rc = vv_store_histogram_put(g->store, c, h, bins, err);
         free(h);
     }
+    for (int c = 0; c < VV_CH_COUNT && rc == VV_OK; c++)
+        for (int l = 0; m->ch[c].present && l < m->ch[c].levels && rc == VV_OK; l++) {
+            const vv_level_info *li = &m->ch[c].level[l];
+            rc = vv_store_nodes_put(g->store, c, l, g->nodes[c][l],
+                                    (size_t)li->grid[0] * li->grid[1] * li->grid[2], err);
+        }
     snprintf(m->state, sizeof m->state, "complete");
     m->complete = 1;
     if (rc == VV_OK)
@@ -942,6 +967,9 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     pool_free(&g->records);
     free(g->hist);
     free(g->workers);
+    for (int c = 0; c < VV_CH_COUNT; c++)
+        for (int l = 0; l < VV_MAX_LEVELS; l++)
+            free(g->nodes[c][l]);
     vv_store_meta_free(&g->meta);
     pthread_mutex_destroy(&g->err_mu);
     free(partial);

@@ -3,6 +3,7 @@
 #include "store_private.h"
 
 #include <errno.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
@@ -396,4 +397,70 @@ int vv_store_histogram_get(vv_store *s, int channel, uint64_t *bins, size_t n, v
         bins[i] = vv_be64_get((const uint8_t *)val.data + 8 * i);
     free(val.data);
     return VV_OK;
+}
+
+static void nodes_key(char *name, size_t cap, int channel, int level)
+{
+    snprintf(name, cap, "nodes:%s:%d", vv_channel_name(channel), level);
+}
+
+int vv_store_nodes_put(vv_store *s, int channel, int level, const vv_node_info *nodes, size_t n,
+                       vv_error *err)
+{
+    uint8_t *buf = malloc(n * 9 + 1);
+    if (buf == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    for (size_t i = 0; i < n; i++) {
+        buf[9 * i] = nodes[i].state;
+        vv_be32_put(buf + 9 * i + 1, nodes[i].vmin);
+        vv_be32_put(buf + 9 * i + 5, nodes[i].vmax);
+    }
+    char name[64];
+    nodes_key(name, sizeof name, channel, level);
+    DBT key = {0}, val = {0};
+    key.data = name;
+    key.size = (u_int32_t)strlen(name);
+    val.data = buf;
+    val.size = (u_int32_t)(n * 9);
+    int rc = s->meta_db->put(s->meta_db, s->batch, &key, &val, 0);
+    free(buf);
+    return rc ? db_fail(err, rc, "writing node index") : VV_OK;
+}
+
+int vv_store_nodes_get(vv_store *s, int channel, int level, vv_node_info *out, size_t n,
+                       vv_error *err)
+{
+    char name[64];
+    nodes_key(name, sizeof name, channel, level);
+    DBT key = {0}, val = {0};
+    key.data = name;
+    key.size = (u_int32_t)strlen(name);
+    val.flags = DB_DBT_MALLOC;
+    int rc = s->meta_db->get(s->meta_db, NULL, &key, &val, 0);
+    if (rc == DB_NOTFOUND)
+        return vv_error_set(err, VV_ENOTFOUND, 0, "no node index for %s level %d",
+                            vv_channel_name(channel), level);
+    if (rc != 0)
+        return db_fail(err, rc, "reading node index");
+    int out_rc = VV_OK;
+    if (val.size != n * 9) {
+        out_rc = vv_error_set(err, VV_ECORRUPT, 0,
+                              "node index of %s level %d has %u bytes, expected %zu",
+                              vv_channel_name(channel), level, val.size, n * 9);
+    } else {
+        const uint8_t *b = val.data;
+        for (size_t i = 0; i < n; i++) {
+            out[i].state = b[9 * i];
+            out[i].vmin = vv_be32_get(b + 9 * i + 1);
+            out[i].vmax = vv_be32_get(b + 9 * i + 5);
+            if (out[i].state < VV_BRICK_STORED || out[i].state > VV_BRICK_ABSENT ||
+                out[i].vmin > out[i].vmax) {
+                out_rc = vv_error_set(err, VV_ECORRUPT, 0, "node index of %s level %d entry "
+                                      "%zu is invalid", vv_channel_name(channel), level, i);
+                break;
+            }
+        }
+    }
+    free(val.data);
+    return out_rc;
 }

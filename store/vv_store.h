@@ -206,6 +206,21 @@ int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn 
 int vv_store_region_read(vv_store *s, int channel, int level, const uint64_t lo[3],
                          const uint64_t hi[3], void *out, vv_error *err);
 
+/* Node index: per channel and level, one entry per brick of the level's grid (x fastest),
+ * so that a renderer knows every node's existence and value range without reading bricks. */
+typedef struct vv_node_info {
+    uint8_t state; /* vv_brick_state: STORED, UNIFORM or ABSENT */
+    uint32_t vmin, vmax;
+} vv_node_info;
+
+/* Writes the index of one level (n = grid[0] * grid[1] * grid[2] entries). */
+int vv_store_nodes_put(vv_store *s, int channel, int level, const vv_node_info *nodes, size_t n,
+                       vv_error *err);
+/* Reads it into out (n entries); VV_ENOTFOUND when the store has none, VV_ECORRUPT when its
+ * size differs from n. */
+int vv_store_nodes_get(vv_store *s, int channel, int level, vv_node_info *out, size_t n,
+                       vv_error *err);
+
 /* Per-channel histograms of level-0 stored values (65536 bins for u8/u16 channels). */
 int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_t n,
                            vv_error *err);

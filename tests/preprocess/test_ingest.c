@@ -457,14 +457,21 @@ static void check_pyramid(vv_store *s, int ch, const uint32_t *level0, const uin
         free(got);
         /* Aprons: every voxel of every brick equals the clamped level voxel. */
         const vv_level_info *li = &m->ch[ch].level[l];
-        size_t abad = 0;
+        size_t abad = 0, nbad = 0, nn = (size_t)li->grid[0] * li->grid[1] * li->grid[2];
+        vv_node_info *nodes = calloc(nn, sizeof *nodes);
+        vv_error ne = {0};
+        REQUIRE_OK(vv_store_nodes_get(s, ch, l, nodes, nn, &ne), &ne);
         for (uint32_t bz = 0; bz < li->grid[2]; bz++)
             for (uint32_t by = 0; by < li->grid[1]; by++)
                 for (uint32_t bx = 0; bx < li->grid[0]; bx++) {
                     vv_brick_key k = {(uint32_t)ch, (uint32_t)l, bx, by, bz};
                     vv_error e = {0};
-                    REQUIRE_OK(vv_store_brick_get(s, &k, brick, (size_t)S * S * S * vs, NULL, &e),
+                    vv_brick_header bh;
+                    REQUIRE_OK(vv_store_brick_get(s, &k, brick, (size_t)S * S * S * vs, &bh, &e),
                                &e);
+                    /* The node index agrees with the record headers. */
+                    const vv_node_info *ni = &nodes[((size_t)bz * li->grid[1] + by) * li->grid[0] + bx];
+                    nbad += ni->state != bh.state || ni->vmin != bh.vmin || ni->vmax != bh.vmax;
                     for (int kz = 0; kz < S; kz++)
                         for (int ky = 0; ky < S; ky++)
                             for (int kx = 0; kx < S; kx++) {
@@ -477,6 +484,8 @@ static void check_pyramid(vv_store *s, int ch, const uint32_t *level0, const uin
                             }
                 }
         CHECK_EQ(abad, 0);
+        CHECK_EQ(nbad, 0);
+        free(nodes);
     }
     free(want);
     free(brick);
