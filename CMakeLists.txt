@@ -38,6 +38,17 @@ vv_find_lib(NIFTI niftiio nifti/nifti1_io.h)
 vv_find_lib(ZNZ znz nifti/znzlib.h)
 vv_find_lib(JANSSON jansson jansson.h)
 
+find_package(PNG REQUIRED)
+find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
+
+add_custom_command(
+  OUTPUT ${CMAKE_BINARY_DIR}/raycast_glsl.c
+  COMMAND ${CMAKE_COMMAND} -DIN=${CMAKE_SOURCE_DIR}/render/raycast.comp.glsl
+          -DOUT=${CMAKE_BINARY_DIR}/raycast_glsl.c -DNAME=vv__raycast_glsl
+          -P ${CMAKE_SOURCE_DIR}/cmake/embed.cmake
+  DEPENDS ${CMAKE_SOURCE_DIR}/render/raycast.comp.glsl ${CMAKE_SOURCE_DIR}/cmake/embed.cmake
+  COMMENT "Embedding the ray caster shader")
+
 add_library(volvault_core STATIC
   common/common_error.c
   common/common_util.c
@@ -54,15 +65,23 @@ add_library(volvault_core STATIC
   preprocess/gradient.c
   preprocess/ingest.c
   datasets/phantom.c
+  render/render_tf.c
+  render/render_view.c
+  render/render_octree.c
+  render/render_reference.c
+  render/render_loader.c
+  render/render_gl.c
+  render/render_frame.c
+  ${CMAKE_BINARY_DIR}/raycast_glsl.c
 )
-target_include_directories(volvault_core PUBLIC common store preprocess datasets
+target_include_directories(volvault_core PUBLIC common store preprocess datasets render
   PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI_INC}/nifti)
 target_compile_definitions(volvault_core PRIVATE _FILE_OFFSET_BITS=64 _DEFAULT_SOURCE)
 target_link_libraries(volvault_core PUBLIC
   ${BDB_LIB} ${LZO_LIB} ${TEEM_LIB} ${NIFTI_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
-  TIFF::TIFF ZLIB::ZLIB Threads::Threads m)
+  TIFF::TIFF ZLIB::ZLIB PNG::PNG OpenGL::OpenGL OpenGL::EGL Threads::Threads m)
 
-add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c)
+add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c)
 target_link_libraries(volvault PRIVATE volvault_core)
 
 enable_testing()

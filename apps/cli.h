@@ -37,7 +37,9 @@ int vv_cmd_ingest(int argc, char **argv);
 int vv_cmd_info(int argc, char **argv);
 int vv_cmd_extract(int argc, char **argv);
 int vv_cmd_phantom(int argc, char **argv);
+int vv_cmd_render(int argc, char **argv);
 
-extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usage_phantom[];
+extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usage_phantom[],
+    vv_usage_render[];
 
 #endif

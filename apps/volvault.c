@@ -16,6 +16,7 @@ static const vv_cmd commands[] = {
      vv_cmd_info},
     {"extract", "write a box of one channel and level as raw or NRRD", vv_usage_extract,
      vv_cmd_extract},
+    {"render", "ray cast a store on the GPU into PNG images", vv_usage_render, vv_cmd_render},
     {"phantom", "generate the procedural CT-like phantom and its labels", vv_usage_phantom,
      vv_cmd_phantom},
     {"help", "show help for a command", "usage: volvault help [COMMAND]\n", cmd_help},

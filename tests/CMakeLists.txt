@@ -3,6 +3,8 @@ function(vv_test_suite suite source)
   cmake_parse_arguments(ARG "" "TIMEOUT;LABELS" "CASES" ${ARGN})
   add_executable(test_${suite} ${source})
   target_link_libraries(test_${suite} PRIVATE volvault_core)
+  # Test paths are built from a temporary folder name into fixed buffers on purpose.
+  target_compile_options(test_${suite} PRIVATE $<$<C_COMPILER_ID:GNU>:-Wno-format-truncation>)
   target_include_directories(test_${suite} PRIVATE ${CMAKE_SOURCE_DIR}/store ${CMAKE_SOURCE_DIR}/preprocess)
   if(NOT ARG_TIMEOUT)
     set(ARG_TIMEOUT 120)
@@ -31,3 +33,7 @@ add_test(NAME cli.bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_input.sh
 set_tests_properties(cli.bad_input PROPERTIES TIMEOUT 120 LABELS unit)
 add_test(NAME cli.roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/roundtrip.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.roundtrip PROPERTIES TIMEOUT 300 LABELS unit)
+
+vv_test_suite(render render/test_render.c TIMEOUT 600 LABELS "gl"
+  CASES tf_files ropes_unbalanced psnr_phantom psnr_mricron tf_culling progressive)
+target_include_directories(test_render PRIVATE ${CMAKE_SOURCE_DIR}/render)

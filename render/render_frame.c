@@ -1,0 +1,352 @@
+/* The out-of-core renderer: per frame, select the working set, upload a bounded number of
+ * loaded bricks into the GPU atlas (LRU), ask the loader for the rest, encode the rope tree,
+ * cast rays, and read back which leaves the rays reached (occlusion feedback). */
+#include "render_private.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+struct vv_renderer {
+    vv_world world;
+    vv_renderer_desc desc;
+    vv__octree oct;
+    vv__loader *loader;
+    vv__gl *gl;
+    int S, vsize, nslots;
+    int32_t *slot_brick;  /* per slot: brick id or -1 */
+    uint32_t *slot_used;  /* per slot: last frame it was drawn */
+    uint8_t *slot_pinned; /* top levels: never evicted */
+    int32_t *brick_slot;  /* per brick id: slot or -1 */
+    uint32_t *reached;    /* per brick id: last frame a ray reached it (GPU feedback) */
+    uint32_t frame;
+    int preloaded;
+    vv__cut cut;
+    float *rgba;
+    size_t rgba_cap;
+};
+
+static int slot_of(void *ctx, uint32_t id)
+{
+    vv_renderer *r = ctx;
+    return r->brick_slot[id];
+}
+
+int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_desc *d,
+                       vv_error *err)
+{
+    *out = NULL;
+    if (w->volume_count < 1)
+        return vv_error_set(err, VV_EINVAL, 0, "the world has no volume");
+    vv_renderer *r = calloc(1, sizeof *r);
+    if (r == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    r->world = *w;
+    r->desc = *d;
+    if (r->desc.cpu_cache_bytes == 0)
+        r->desc.cpu_cache_bytes = 1ull << 30;
+    if (r->desc.gpu_cache_bytes == 0)
+        r->desc.gpu_cache_bytes = 512ull << 20;
+    if (r->desc.max_uploads <= 0)
+        r->desc.max_uploads = 64;
+    if (r->desc.top_levels <= 0)
+        r->desc.top_levels = 3;
+    vv_store *s = w->volumes[0].store;
+    const vv_store_meta *m = vv_store_meta_get(s);
+    int rc = vv__octree_load(&r->oct, s, VV_CH_SCALAR, err);
+    if (rc == VV_OK)
+        rc = vv__loader_create(&r->loader, s, &r->oct, r->desc.cpu_cache_bytes,
+                               r->desc.loader_threads, err);
+    if (rc == VV_OK)
+        rc = vv__gl_create(&r->gl, d->gpu_index, err);
+    r->S = (int)(m->brick + 2 * m->apron);
+    r->vsize = (int)vv_type_size(m->ch[VV_CH_SCALAR].type);
+    if (rc == VV_OK)
+        rc = vv__gl_atlas(r->gl, r->S, r->vsize, r->desc.gpu_cache_bytes, &r->nslots, err);
+    if (rc == VV_OK) {
+        r->slot_brick = malloc((size_t)r->nslots * sizeof *r->slot_brick);
+        r->slot_used = calloc((size_t)r->nslots, sizeof *r->slot_used);
+        r->slot_pinned = calloc((size_t)r->nslots, 1);
+        r->brick_slot = malloc(r->oct.total * sizeof *r->brick_slot);
+        r->reached = calloc(r->oct.total, sizeof *r->reached);
+        if (!r->slot_brick || !r->slot_used || !r->slot_pinned || !r->brick_slot || !r->reached)
+            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    if (rc != VV_OK) {
+        vv_renderer_destroy(r);
+        return rc;
+    }
+    for (int i = 0; i < r->nslots; i++)
+        r->slot_brick[i] = -1;
+    for (uint32_t i = 0; i < r->oct.total; i++)
+        r->brick_slot[i] = -1;
+    *out = r;
+    return VV_OK;
+}
+
+void vv_renderer_destroy(vv_renderer *r)
+{
+    if (r == NULL)
+        return;
+    vv__gl_destroy(r->gl);
+    vv__loader_destroy(r->loader);
+    vv__octree_free(&r->oct);
+    vv__cut_free(&r->cut);
+    free(r->slot_brick);
+    free(r->slot_used);
+    free(r->slot_pinned);
+    free(r->brick_slot);
+    free(r->reached);
+    free(r->rgba);
+    free(r);
+}
+
+const char *vv_renderer_gl_name(const vv_renderer *r)
+{
+    return vv__gl_renderer(r->gl);
+}
+
+uint64_t vv_renderer_loads(const vv_renderer *r)
+{
+    return vv__loader_loads(r->loader);
+}
+
+int vv_renderer_was_loaded(const vv_renderer *r, int level, uint32_t x, uint32_t y, uint32_t z)
+{
+    if (level < 0 || level >= r->oct.levels)
+        return 0;
+    const uint32_t *g = r->oct.grid[level];
+    if (x >= g[0] || y >= g[1] || z >= g[2])
+        return 0;
+    return vv__loader_was_loaded(r->loader, vv__brick_id(&r->oct, level, x, y, z));
+}
+
+/* A free slot, or the least recently drawn one not drawn this frame and not pinned. */
+static int take_slot(vv_renderer *r)
+{
+    int best = -1;
+    uint32_t best_used = UINT32_MAX;
+    for (int i = 0; i < r->nslots; i++) {
+        if (r->slot_brick[i] < 0)
+            return i;
+        if (!r->slot_pinned[i] && r->slot_used[i] < r->frame && r->slot_used[i] < best_used) {
+            best = i;
+            best_used = r->slot_used[i];
+        }
+    }
+    return best;
+}
+
+static int upload(vv_renderer *r, uint32_t id, int pin)
+{
+    const void *data = vv__loader_pin(r->loader, id);
+    if (data == NULL)
+        return 0;
+    int slot = take_slot(r);
+    if (slot < 0) {
+        vv__loader_unpin(r->loader, id);
+        return 0;
+    }
+    if (r->slot_brick[slot] >= 0)
+        r->brick_slot[r->slot_brick[slot]] = -1;
+    vv__gl_upload(r->gl, slot, data);
+    vv__loader_unpin(r->loader, id);
+    r->slot_brick[slot] = (int32_t)id;
+    r->brick_slot[id] = slot;
+    r->slot_used[slot] = r->frame;
+    r->slot_pinned[slot] = (uint8_t)pin;
+    return 1;
+}
+
+/* The coarsest levels go in before the first frame, so that it has no holes. */
+static int preload(vv_renderer *r, vv_error *err)
+{
+    const vv__octree *o = &r->oct;
+    int lowest = o->levels - r->desc.top_levels;
+    lowest = lowest < 0 ? 0 : lowest;
+    for (int l = o->levels - 1; l >= lowest; l--) {
+        const uint32_t *g = o->grid[l];
+        for (uint32_t z = 0; z < g[2]; z++)
+            for (uint32_t y = 0; y < g[1]; y++)
+                for (uint32_t x = 0; x < g[0]; x++) {
+                    uint32_t id = vv__brick_id(o, l, x, y, z);
+                    if (o->lo[id] == o->hi[id] || r->brick_slot[id] >= 0)
+                        continue;
+                    if (vv__loader_load_now(r->loader, id, err) != VV_OK) {
+                        /* A bad top brick: warn and draw without it. */
+                        vv_log_error("warning: %s", err->msg);
+                        vv_error_clear(err);
+                        continue;
+                    }
+                    /* Pin only while the pinned levels take at most half the atlas. */
+                    if (!upload(r, id, 1))
+                        return VV_OK;
+                }
+    }
+    return VV_OK;
+}
+
+int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                      vv_image *out, vv_frame_stats *st, vv_error *err)
+{
+    double t_start = vv_now();
+    memset(st, 0, sizeof *st);
+    r->frame++;
+    if (!r->preloaded) {
+        int rc = preload(r, err);
+        if (rc != VV_OK)
+            return rc;
+        r->preloaded = 1;
+    }
+    const vv_volume_desc *vd = &r->world.volumes[0];
+    const vv_store_meta *m = vv_store_meta_get(vd->store);
+    vv__cut_desc cd = {.o = &r->oct,
+                       .tf = vd->tf,
+                       .mode = (int)s->mode,
+                       .iso = (float)s->iso,
+                       .pixel_error = s->pixel_error,
+                       .view = v,
+                       .slot_of = slot_of,
+                       .ctx = r};
+    memcpy(cd.translate, vd->translate, sizeof cd.translate);
+    memcpy(cd.spacing, m->spacing, sizeof cd.spacing);
+    double t0 = vv_now();
+    int rc = vv__cut_build(&r->cut, &cd, err);
+    if (rc != VV_OK)
+        return rc;
+    st->ms_select = (vv_now() - t0) * 1e3;
+    /* Residency and uploads: bricks drawn keep their slots; visible missing ones come in. */
+    t0 = vv_now();
+    int uploads = 0, missing_visible = 0;
+    int nreq = 0;
+    vv__want *req = malloc((size_t)(r->cut.nwant + 1) * sizeof *req);
+    for (int i = 0; i < r->cut.nwant; i++) {
+        uint32_t id = r->cut.want[i].brick_id;
+        int slot = r->brick_slot[id];
+        if (slot >= 0) {
+            r->slot_used[slot] = r->frame;
+            continue;
+        }
+        /* Occlusion: only bricks that rays reached in the previous frame are fetched. */
+        if (r->reached[id] == 0 || r->reached[id] + 1 < r->frame)
+            continue;
+        missing_visible++;
+        if (uploads < r->desc.max_uploads && upload(r, id, 0)) {
+            uploads++;
+            continue;
+        }
+        if (req)
+            req[nreq++] = r->cut.want[i];
+    }
+    if (req)
+        vv__loader_request(r->loader, req, nreq);
+    free(req);
+    st->ms_upload = (vv_now() - t0) * 1e3;
+    if (uploads > 0) {
+        rc = vv__cut_build(&r->cut, &cd, err);
+        if (rc != VV_OK)
+            return rc;
+    }
+    t0 = vv_now();
+    vv__cam cam;
+    vv__cam_setup(&cam, v);
+    vv__shade sh;
+    vv__shade_setup(&sh, &r->world, s);
+    size_t px = (size_t)v->width * v->height * 4;
+    if (out) {
+        if (r->rgba_cap < px) {
+            free(r->rgba);
+            r->rgba = malloc(px * sizeof(float));
+            r->rgba_cap = r->rgba ? px : 0;
+            if (r->rgba == NULL)
+                return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        }
+    }
+    vv__gl_frame f = {.cam = &cam,
+                      .sh = &sh,
+                      .nodes = r->cut.nodes,
+                      .nnodes = r->cut.n,
+                      .tf_table = vv_tf_table(vd->tf),
+                      .B = (int)m->brick,
+                      .A = (int)m->apron,
+                      .total_bricks = r->oct.total,
+                      .frame = r->frame};
+    for (int a = 0; a < 3; a++) {
+        f.translate[a] = (float)vd->translate[a];
+        f.spacing[a] = (float)m->spacing[a];
+        f.dims[a] = (float)m->dims[a];
+    }
+    st->ms_encode = (vv_now() - t0) * 1e3;
+    rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, r->reached, &st->ms_gpu, err);
+    if (rc != VV_OK)
+        return rc;
+    if (out) {
+        out->width = v->width;
+        out->height = v->height;
+        out->rgba = malloc(px * sizeof(float));
+        if (out->rgba == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        memcpy(out->rgba, r->rgba, px * sizeof(float));
+    }
+    int used = 0;
+    for (int i = 0; i < r->nslots; i++)
+        used += r->slot_brick[i] >= 0;
+    /* Converged: every leaf the rays reached this frame is drawn with its own brick. */
+    int missing_reached = 0;
+    for (int i = 0; i < r->cut.nwant; i++) {
+        uint32_t id = r->cut.want[i].brick_id;
+        if (r->brick_slot[id] < 0 && r->reached[id] == r->frame)
+            missing_reached++;
+    }
+    st->frame = (int)r->frame;
+    st->leaves = r->cut.leaves;
+    st->empty_leaves = r->cut.empty_leaves;
+    st->desired = r->cut.nwant;
+    st->resident = r->cut.resident;
+    st->holes = r->cut.holes;
+    st->finest_level = r->cut.finest;
+    st->coarsest_level = r->cut.coarsest;
+    st->uploads = uploads;
+    st->requests = nreq;
+    st->pending = vv__loader_pending(r->loader);
+    st->loads = vv__loader_loads(r->loader);
+    st->cpu_bytes = vv__loader_bytes(r->loader);
+    st->gpu_slots_used = used;
+    st->gpu_slots = r->nslots;
+    st->converged = missing_reached == 0 && missing_visible == 0 && uploads == 0;
+
+    st->ms_total = (vv_now() - t_start) * 1e3;
+    return VV_OK;
+}
+
+int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                         double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err)
+{
+    double t0 = vv_now();
+    int stuck = 0;
+    out->rgba = NULL;
+    for (;;) {
+        vv_image img = {0};
+        int rc = vv_renderer_frame(r, v, s, &img, st, err);
+        if (rc != VV_OK)
+            return rc;
+        vv_image_free(out);
+        *out = img;
+        if (st->converged && st->frame > 1)
+            return VV_OK;
+        if (max_wait_s >= 0 && vv_now() - t0 >= max_wait_s)
+            return VV_OK;
+        /* The working set can only get further once loads land. */
+        if (st->uploads == 0 && (st->pending > 0 || st->requests > 0)) {
+            if (st->pending > 0)
+                vv__loader_wait(r->loader, 0.05);
+            stuck = 0;
+        } else if (st->uploads == 0 && st->requests == 0 && st->pending == 0) {
+            /* Nothing asked, loading or uploaded: the caches are full of bricks in use. */
+            if (++stuck >= 3)
+                return VV_OK;
+        } else {
+            stuck = 0;
+        }
+    }
+}

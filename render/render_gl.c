@@ -1,0 +1,337 @@
+/* OpenGL 4.5 core through EGL with no window system: the context, the compute shader, the
+ * 3D brick atlas and the per-frame buffers. EGL and GL errors are translated here. */
+#define GL_GLEXT_PROTOTYPES
+#include "render_private.h"
+
+#include <EGL/egl.h>
+#include <EGL/eglext.h>
+#include <GL/gl.h>
+#include <GL/glext.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+struct vv__gl {
+    EGLDisplay dpy;
+    EGLContext ctx;
+    GLuint prog;
+    GLuint atlas;
+    int S, vsize;
+    int slots[3];
+    GLuint nodes_buf, tf_buf, fb_buf;
+    size_t fb_size;
+    GLuint image;
+    int iw, ih;
+    char renderer[256];
+    uint16_t *widen; /* u8 brick widened to u16 for upload */
+};
+
+static int egl_fail(vv_error *err, const char *what)
+{
+    return vv_error_set(err, VV_EUNSUPPORTED, (int)eglGetError(), "EGL: %s failed (0x%x)", what,
+                        (unsigned)eglGetError());
+}
+
+static EGLDisplay open_display(int gpu_index, vv_error *err)
+{
+    PFNEGLGETPLATFORMDISPLAYEXTPROC get_display =
+        (PFNEGLGETPLATFORMDISPLAYEXTPROC)eglGetProcAddress("eglGetPlatformDisplayEXT");
+    if (gpu_index >= 0) {
+        PFNEGLQUERYDEVICESEXTPROC query =
+            (PFNEGLQUERYDEVICESEXTPROC)eglGetProcAddress("eglQueryDevicesEXT");
+        EGLDeviceEXT devs[16];
+        EGLint n = 0;
+        if (query == NULL || get_display == NULL || !query(16, devs, &n)) {
+            vv_error_set(err, VV_EUNSUPPORTED, 0, "EGL: this EGL cannot list devices (--gpu)");
+            return EGL_NO_DISPLAY;
+        }
+        if (gpu_index >= n) {
+            vv_error_set(err, VV_EINVAL, 0, "--gpu %d: EGL lists %d device(s)", gpu_index, n);
+            return EGL_NO_DISPLAY;
+        }
+        return get_display(EGL_PLATFORM_DEVICE_EXT, devs[gpu_index], NULL);
+    }
+    EGLDisplay d = EGL_NO_DISPLAY;
+    if (get_display)
+        d = get_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, NULL);
+    if (d == EGL_NO_DISPLAY)
+        d = eglGetDisplay(EGL_DEFAULT_DISPLAY);
+    return d;
+}
+
+static int compile(vv__gl *g, vv_error *err)
+{
+    GLuint sh = glCreateShader(GL_COMPUTE_SHADER);
+    const char *src = vv__raycast_glsl;
+    glShaderSource(sh, 1, &src, NULL);
+    glCompileShader(sh);
+    GLint ok = 0;
+    glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
+    if (!ok) {
+        char log[1024] = "";
+        glGetShaderInfoLog(sh, sizeof log, NULL, log);
+        log[strcspn(log, "\n")] = '\0';
+        glDeleteShader(sh);
+        return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: ray caster does not compile: %s", log);
+    }
+    g->prog = glCreateProgram();
+    glAttachShader(g->prog, sh);
+    glLinkProgram(g->prog);
+    glDeleteShader(sh);
+    glGetProgramiv(g->prog, GL_LINK_STATUS, &ok);
+    if (!ok) {
+        char log[1024] = "";
+        glGetProgramInfoLog(g->prog, sizeof log, NULL, log);
+        log[strcspn(log, "\n")] = '\0';
+        return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: ray caster does not link: %s", log);
+    }
+    return VV_OK;
+}
+
+int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
+{
+    *out = NULL;
+    vv__gl *g = calloc(1, sizeof *g);
+    if (g == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    g->dpy = open_display(gpu_index, err);
+    if (g->dpy == EGL_NO_DISPLAY) {
+        free(g);
+        return err && err->code ? err->code : egl_fail(err, "eglGetDisplay");
+    }
+    EGLint major, minor;
+    if (!eglInitialize(g->dpy, &major, &minor)) {
+        free(g);
+        return egl_fail(err, "eglInitialize");
+    }
+    if (!eglBindAPI(EGL_OPENGL_API)) {
+        eglTerminate(g->dpy);
+        free(g);
+        return egl_fail(err, "eglBindAPI(OpenGL)");
+    }
+    const EGLint ca[] = {EGL_CONTEXT_MAJOR_VERSION,
+                         4,
+                         EGL_CONTEXT_MINOR_VERSION,
+                         5,
+                         EGL_CONTEXT_OPENGL_PROFILE_MASK,
+                         EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT,
+                         EGL_NONE};
+    g->ctx = eglCreateContext(g->dpy, EGL_NO_CONFIG_KHR, EGL_NO_CONTEXT, ca);
+    if (g->ctx == EGL_NO_CONTEXT) {
+        eglTerminate(g->dpy);
+        free(g);
+        return egl_fail(err, "creating an OpenGL 4.5 core context");
+    }
+    if (!eglMakeCurrent(g->dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, g->ctx)) {
+        vv__gl_destroy(g);
+        return egl_fail(err, "eglMakeCurrent (surfaceless)");
+    }
+    snprintf(g->renderer, sizeof g->renderer, "%s", (const char *)glGetString(GL_RENDERER));
+    int rc = compile(g, err);
+    if (rc != VV_OK) {
+        vv__gl_destroy(g);
+        return rc;
+    }
+    glGenBuffers(1, &g->nodes_buf);
+    glGenBuffers(1, &g->tf_buf);
+    glGenBuffers(1, &g->fb_buf);
+    *out = g;
+    return VV_OK;
+}
+
+void vv__gl_destroy(vv__gl *g)
+{
+    if (g == NULL)
+        return;
+    if (g->ctx != EGL_NO_CONTEXT && g->ctx) {
+        if (g->prog)
+            glDeleteProgram(g->prog);
+        if (g->atlas)
+            glDeleteTextures(1, &g->atlas);
+        if (g->image)
+            glDeleteTextures(1, &g->image);
+        GLuint bufs[3] = {g->nodes_buf, g->tf_buf, g->fb_buf};
+        glDeleteBuffers(3, bufs);
+        eglMakeCurrent(g->dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
+        eglDestroyContext(g->dpy, g->ctx);
+    }
+    eglTerminate(g->dpy);
+    free(g->widen);
+    free(g);
+}
+
+const char *vv__gl_renderer(const vv__gl *g)
+{
+    return g->renderer;
+}
+
+int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err)
+{
+    GLint max3d = 0;
+    glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max3d);
+    int per_axis = max3d / S;
+    /* The atlas is always 16-bit: llvmpipe filters 8-bit textures in 8-bit fixed point, which
+     * shows as banding against the reference; u8 bricks are widened on upload (v * 257 is
+     * v / 255 exactly in unorm16). */
+    uint64_t slot_bytes = (uint64_t)S * S * S * 2u;
+    uint64_t want = budget / slot_bytes;
+    if (want < 8)
+        return vv_error_set(err, VV_EBUDGET, 0,
+                            "--gpu-cache of %llu bytes holds fewer than 8 bricks",
+                            (unsigned long long)budget);
+    /* The most nearly cubic arrangement of at most `want` slots. */
+    int sx = 1;
+    while ((uint64_t)(sx + 1) * (sx + 1) * (sx + 1) <= want && sx + 1 <= per_axis)
+        sx++;
+    int sy = sx, sz = sx;
+    if ((uint64_t)(sx + 1) * sy * sz <= want && sx + 1 <= per_axis)
+        sx++;
+    if ((uint64_t)sx * (sy + 1) * sz <= want && sy + 1 <= per_axis)
+        sy++;
+    g->S = S;
+    g->vsize = vsize;
+    g->slots[0] = sx;
+    g->slots[1] = sy;
+    g->slots[2] = sz;
+    glGenTextures(1, &g->atlas);
+    glBindTexture(GL_TEXTURE_3D, g->atlas);
+    glTexStorage3D(GL_TEXTURE_3D, 1, GL_R16, sx * S, sy * S, sz * S);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
+    GLenum e = glGetError();
+    if (e != GL_NO_ERROR)
+        return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate a %dx%dx%d brick atlas "
+                            "(error 0x%x)", sx * S, sy * S, sz * S, e);
+    *slots = sx * sy * sz;
+    return VV_OK;
+}
+
+void vv__gl_upload(vv__gl *g, int slot, const void *voxels)
+{
+    int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
+    int z = slot / (g->slots[0] * g->slots[1]);
+    glBindTexture(GL_TEXTURE_3D, g->atlas);
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    const void *src = voxels;
+    size_t n = (size_t)g->S * g->S * g->S;
+    if (g->vsize == 1) {
+        if (g->widen == NULL)
+            g->widen = malloc(n * 2);
+        if (g->widen == NULL)
+            return;
+        for (size_t i = 0; i < n; i++)
+            g->widen[i] = (uint16_t)(((const uint8_t *)voxels)[i] * 257u);
+        src = g->widen;
+    }
+    glTexSubImage3D(GL_TEXTURE_3D, 0, x * g->S, y * g->S, z * g->S, g->S, g->S, g->S, GL_RED,
+                    GL_UNSIGNED_SHORT, src);
+}
+
+static void u3(GLuint p, const char *n, const float v[3])
+{
+    glUniform3f(glGetUniformLocation(p, n), v[0], v[1], v[2]);
+}
+
+static void u1f(GLuint p, const char *n, float v)
+{
+    glUniform1f(glGetUniformLocation(p, n), v);
+}
+
+static void u1i(GLuint p, const char *n, int v)
+{
+    glUniform1i(glGetUniformLocation(p, n), v);
+}
+
+int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
+                  double *gpu_ms, vv_error *err)
+{
+    const vv__cam *c = f->cam;
+    const vv__shade *sh = f->sh;
+    if (g->image == 0 || g->iw != c->width || g->ih != c->height) {
+        if (g->image)
+            glDeleteTextures(1, &g->image);
+        glGenTextures(1, &g->image);
+        glBindTexture(GL_TEXTURE_2D, g->image);
+        glTexStorage2D(GL_TEXTURE_2D, 1, GL_RGBA32F, c->width, c->height);
+        g->iw = c->width;
+        g->ih = c->height;
+    }
+    size_t fb_bytes = (size_t)f->total_bricks * sizeof(uint32_t);
+    if (g->fb_size != fb_bytes) {
+        glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
+        glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)fb_bytes, NULL, GL_DYNAMIC_READ);
+        uint32_t zero = 0;
+        glClearBufferData(GL_SHADER_STORAGE_BUFFER, GL_R32UI, GL_RED_INTEGER, GL_UNSIGNED_INT,
+                          &zero);
+        g->fb_size = fb_bytes;
+    }
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->nodes_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nnodes * sizeof(vv__wsnode)),
+                 f->nodes, GL_STREAM_DRAW);
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->tf_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, VV_TF_SIZE * 4 * sizeof(float), f->tf_table,
+                 GL_STREAM_DRAW);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, g->nodes_buf);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->tf_buf);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
+    glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
+    glActiveTexture(GL_TEXTURE0);
+    glBindTexture(GL_TEXTURE_3D, g->atlas);
+    GLuint p = g->prog;
+    glUseProgram(p);
+    u1i(p, "atlas", 0);
+    u3(p, "cam_eye", c->eye);
+    u3(p, "cam_right", c->right);
+    u3(p, "cam_up", c->up);
+    u3(p, "cam_fwd", c->fwd);
+    u1f(p, "cam_tan_half", c->tan_half);
+    u1f(p, "cam_aspect", c->aspect);
+    u1f(p, "cam_ortho_half_h", c->ortho_half_h);
+    u1i(p, "cam_ortho", c->ortho);
+    glUniform2i(glGetUniformLocation(p, "image_size"), c->width, c->height);
+    u3(p, "vol_translate", f->translate);
+    u3(p, "vol_spacing", f->spacing);
+    u3(p, "vol_dims", f->dims);
+    u1i(p, "brick_apron", f->A);
+    u1i(p, "slot_edge", g->S);
+    glUniform3i(glGetUniformLocation(p, "atlas_slots"), g->slots[0], g->slots[1], g->slots[2]);
+    float texels[3] = {(float)(g->slots[0] * g->S), (float)(g->slots[1] * g->S),
+                       (float)(g->slots[2] * g->S)};
+    u3(p, "atlas_texels", texels);
+    u1i(p, "mode", sh->mode);
+    u1f(p, "step_vox", sh->step);
+    u1f(p, "ert", sh->ert);
+    u1f(p, "iso", sh->iso);
+    u1f(p, "type_max", sh->type_max);
+    u1i(p, "jitter", sh->jitter);
+    u1i(p, "shading", sh->shading);
+    u1f(p, "ka", sh->ka);
+    u1f(p, "kd", sh->kd);
+    u1f(p, "ks", sh->ks);
+    u1f(p, "shininess", sh->shininess);
+    u3(p, "inv_spacing", sh->inv_spacing);
+    u3(p, "bnd", sh->bnd);
+    u1f(p, "view_dep", sh->view_dep);
+    glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
+    double t0 = vv_now();
+    glDispatchCompute((GLuint)(c->width + 7) / 8, (GLuint)(c->height + 7) / 8, 1);
+    glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT);
+    glFinish();
+    if (gpu_ms)
+        *gpu_ms = (vv_now() - t0) * 1e3;
+    if (rgba_out) {
+        glBindTexture(GL_TEXTURE_2D, g->image);
+        glGetTexImage(GL_TEXTURE_2D, 0, GL_RGBA, GL_FLOAT, rgba_out);
+    }
+    if (feedback) {
+        glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
+        glGetBufferSubData(GL_SHADER_STORAGE_BUFFER, 0, (GLsizeiptr)fb_bytes, feedback);
+    }
+    GLenum e = glGetError();
+    if (e != GL_NO_ERROR)
+        return vv_error_set(err, VV_EIO, (int)e, "GL: error 0x%x while rendering", e);
+    return VV_OK;
+}

@@ -1,0 +1,454 @@
+/* Octree metadata, the per-frame working set (cut selection), ropes and the stackless
+ * traversal (paper 002; ALGORITHMS.md "Rope octree, stackless traversal"). */
+#include "render_private.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+uint32_t vv__brick_id(const vv__octree *o, int level, uint32_t x, uint32_t y, uint32_t z)
+{
+    const uint32_t *g = o->grid[level];
+    return o->level_offset[level] + (z * g[1] + y) * g[0] + x;
+}
+
+void vv__brick_coords(const vv__octree *o, uint32_t id, int *level, uint32_t c[3])
+{
+    int l = o->levels - 1;
+    while (l > 0 && id < o->level_offset[l])
+        l--;
+    uint32_t i = id - o->level_offset[l];
+    const uint32_t *g = o->grid[l];
+    c[0] = i % g[0];
+    c[1] = (i / g[0]) % g[1];
+    c[2] = i / (g[0] * g[1]);
+    *level = l;
+}
+
+int vv__octree_load(vv__octree *o, vv_store *s, int channel, vv_error *err)
+{
+    memset(o, 0, sizeof *o);
+    const vv_store_meta *m = vv_store_meta_get(s);
+    const vv_channel_info *ci = &m->ch[channel];
+    o->levels = ci->levels;
+    o->B = m->brick;
+    o->A = m->apron;
+    memcpy(o->dims, m->dims, sizeof o->dims);
+    uint32_t total = 0;
+    for (int l = 0; l < o->levels; l++) {
+        memcpy(o->grid[l], ci->level[l].grid, sizeof o->grid[l]);
+        o->level_offset[l] = total;
+        total += o->grid[l][0] * o->grid[l][1] * o->grid[l][2];
+    }
+    o->total = total;
+    o->state = calloc(total, 1);
+    o->lo = calloc(total, sizeof *o->lo);
+    o->hi = calloc(total, sizeof *o->hi);
+    vv_node_info *tmp = calloc(total, sizeof *tmp);
+    if (!o->state || !o->lo || !o->hi || !tmp) {
+        free(tmp);
+        vv__octree_free(o);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory for %u nodes", total);
+    }
+    for (int l = 0; l < o->levels; l++) {
+        uint32_t n = o->grid[l][0] * o->grid[l][1] * o->grid[l][2];
+        int rc = vv_store_nodes_get(s, channel, l, tmp + o->level_offset[l], n, err);
+        if (rc != VV_OK) {
+            free(tmp);
+            vv__octree_free(o);
+            return rc;
+        }
+    }
+    for (uint32_t i = 0; i < total; i++) {
+        o->state[i] = tmp[i].state;
+        o->lo[i] = tmp[i].vmin;
+        o->hi[i] = tmp[i].vmax;
+    }
+    free(tmp);
+    /* Subtree ranges, bottom up: an average's range is narrower than its children's, so a
+     * node's own range would hide visible children from the TF test. */
+    for (int l = 1; l < o->levels; l++) {
+        const uint32_t *g = o->grid[l], *cg = o->grid[l - 1];
+        for (uint32_t z = 0; z < g[2]; z++)
+            for (uint32_t y = 0; y < g[1]; y++)
+                for (uint32_t x = 0; x < g[0]; x++) {
+                    uint32_t id = vv__brick_id(o, l, x, y, z);
+                    for (uint32_t k = 0; k < 8; k++) {
+                        uint32_t c[3] = {2 * x + (k & 1), 2 * y + ((k >> 1) & 1),
+                                         2 * z + ((k >> 2) & 1)};
+                        if (c[0] >= cg[0] || c[1] >= cg[1] || c[2] >= cg[2])
+                            continue;
+                        uint32_t cid = vv__brick_id(o, l - 1, c[0], c[1], c[2]);
+                        o->lo[id] = o->lo[cid] < o->lo[id] ? o->lo[cid] : o->lo[id];
+                        o->hi[id] = o->hi[cid] > o->hi[id] ? o->hi[cid] : o->hi[id];
+                    }
+                }
+    }
+    return VV_OK;
+}
+
+void vv__octree_free(vv__octree *o)
+{
+    free(o->state);
+    free(o->lo);
+    free(o->hi);
+    memset(o, 0, sizeof *o);
+}
+
+/* ---- cut selection ---------------------------------------------------------------------- */
+
+typedef struct frustum {
+    float n[5][3];
+    float d[5]; /* inside: dot(n, p) + d >= 0 */
+} frustum;
+
+static void fr_plane(frustum *f, int i, const float n[3], const float p[3])
+{
+    float l = sqrtf(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    for (int a = 0; a < 3; a++)
+        f->n[i][a] = n[a] / l;
+    f->d[i] = -(f->n[i][0] * p[0] + f->n[i][1] * p[1] + f->n[i][2] * p[2]);
+}
+
+static void cross3f(const float a[3], const float b[3], float o[3])
+{
+    o[0] = a[1] * b[2] - a[2] * b[1];
+    o[1] = a[2] * b[0] - a[0] * b[2];
+    o[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static void frustum_setup(frustum *f, const vv__cam *c)
+{
+    float tx = c->tan_half * c->aspect, ty = c->tan_half;
+    if (c->ortho) {
+        float hw = c->ortho_half_h * c->aspect, hh = c->ortho_half_h;
+        const float *axes[2] = {c->right, c->up};
+        float half[2] = {hw, hh};
+        for (int k = 0; k < 2; k++)
+            for (int s = 0; s < 2; s++) {
+                float n[3], p[3];
+                for (int a = 0; a < 3; a++) {
+                    n[a] = s ? -axes[k][a] : axes[k][a];
+                    p[a] = c->eye[a] + (s ? half[k] : -half[k]) * axes[k][a];
+                }
+                fr_plane(f, 2 * k + s, n, p);
+            }
+    } else {
+        float e[4][3];
+        for (int a = 0; a < 3; a++) {
+            e[0][a] = c->fwd[a] + tx * c->right[a];
+            e[1][a] = c->fwd[a] - tx * c->right[a];
+            e[2][a] = c->fwd[a] + ty * c->up[a];
+            e[3][a] = c->fwd[a] - ty * c->up[a];
+        }
+        const float *other[4] = {c->up, c->up, c->right, c->right};
+        for (int i = 0; i < 4; i++) {
+            float n[3];
+            cross3f(other[i], e[i], n);
+            if (n[0] * c->fwd[0] + n[1] * c->fwd[1] + n[2] * c->fwd[2] < 0)
+                for (int a = 0; a < 3; a++)
+                    n[a] = -n[a];
+            fr_plane(f, i, n, c->eye);
+        }
+    }
+    fr_plane(f, 4, c->fwd, c->eye);
+    if (c->ortho)
+        f->d[4] = INFINITY; /* an orthographic view sees behind its eye point too */
+}
+
+static int sphere_visible(const frustum *f, const float ctr[3], float r)
+{
+    for (int i = 0; i < 5; i++)
+        if (f->n[i][0] * ctr[0] + f->n[i][1] * ctr[1] + f->n[i][2] * ctr[2] + f->d[i] < -r)
+            return 0;
+    return 1;
+}
+
+typedef struct selector {
+    const vv__cut_desc *d;
+    vv__cut *c;
+    vv__cam cam;
+    frustum fr;
+    float max_spacing;
+    vv_error *err;
+    int failed;
+} selector;
+
+static int push_nodes(vv__cut *c, int count)
+{
+    if (c->n + count > c->cap) {
+        int cap = c->cap ? c->cap * 2 : 4096;
+        while (cap < c->n + count)
+            cap *= 2;
+        vv__wsnode *nn = realloc(c->nodes, (size_t)cap * sizeof *nn);
+        if (nn == NULL)
+            return -1;
+        c->nodes = nn;
+        c->cap = cap;
+    }
+    int first = c->n;
+    c->n += count;
+    memset(c->nodes + first, 0, (size_t)count * sizeof *c->nodes);
+    return first;
+}
+
+static void want_push(selector *S, uint32_t id, int level, float dist)
+{
+    vv__cut *c = S->c;
+    if (c->nwant == c->capwant) {
+        int cap = c->capwant ? c->capwant * 2 : 1024;
+        vv__want *nw = realloc(c->want, (size_t)cap * sizeof *nw);
+        if (nw == NULL) {
+            S->failed = 1;
+            return;
+        }
+        c->want = nw;
+        c->capwant = cap;
+    }
+    c->want[c->nwant++] = (vv__want){id, level, dist};
+}
+
+static int node_empty(const selector *S, uint32_t lo, uint32_t hi)
+{
+    switch (S->d->mode) {
+    case VV_MODE_MIP:
+        return hi == 0;
+    case VV_MODE_ISO:
+        return (float)hi < S->d->iso;
+    default:
+        return vv_tf_range_empty(S->d->tf, lo, hi);
+    }
+}
+
+/* World distance from the eye to a node's box, and its bounding sphere. */
+static float node_geometry(const selector *S, const float box[4], float ctr[3], float *radius)
+{
+    const vv__cut_desc *d = S->d;
+    float d2 = 0, r2 = 0;
+    for (int a = 0; a < 3; a++) {
+        float lo = (float)(box[a] * d->spacing[a] + d->translate[a]);
+        float hi = (float)((box[a] + box[3]) * d->spacing[a] + d->translate[a]);
+        ctr[a] = 0.5f * (lo + hi);
+        r2 += 0.25f * (hi - lo) * (hi - lo);
+        float e = S->cam.eye[a];
+        float q = e < lo ? lo - e : e > hi ? e - hi : 0;
+        d2 += q * q;
+    }
+    *radius = sqrtf(r2);
+    return sqrtf(d2);
+}
+
+static void select_node(selector *S, int idx, int level, const uint32_t co[3])
+{
+    const vv__cut_desc *d = S->d;
+    const vv__octree *o = d->o;
+    vv__cut *c = S->c;
+    vv__wsnode *nd = &c->nodes[idx];
+    float size = (float)o->B * (float)(1u << level);
+    nd->level = level;
+    nd->child = -1;
+    nd->slot = VV__SLOT_EMPTY;
+    nd->brick_id = -1;
+    for (int a = 0; a < 3; a++)
+        nd->box[a] = (float)co[a] * size;
+    nd->box[3] = size;
+    c->leaves++;
+    const uint32_t *g = o->grid[level];
+    if (co[0] >= g[0] || co[1] >= g[1] || co[2] >= g[2]) {
+        c->empty_leaves++;
+        return;
+    }
+    uint32_t id = vv__brick_id(o, level, co[0], co[1], co[2]);
+    if (node_empty(S, o->lo[id], o->hi[id])) {
+        c->empty_leaves++;
+        return;
+    }
+    float ctr[3], radius;
+    float dist = node_geometry(S, nd->box, ctr, &radius);
+    if (!sphere_visible(&S->fr, ctr, radius)) {
+        c->empty_leaves++;
+        return;
+    }
+    if (o->lo[id] == o->hi[id]) {
+        /* The whole subtree holds one value: no brick needed at any level. */
+        nd->slot = VV__SLOT_UNIFORM;
+        nd->data[0] = (float)o->lo[id];
+        return;
+    }
+    float vox = S->max_spacing * (float)(1u << level);
+    float proj;
+    if (S->cam.ortho)
+        proj = vox * (float)S->cam.height / (2.0f * S->cam.ortho_half_h);
+    else
+        proj = dist > 0 ? vox * (float)S->cam.height / (2.0f * dist * S->cam.tan_half) : INFINITY;
+    if (level > 0 && proj > d->pixel_error) {
+        c->leaves--;
+        int first = push_nodes(c, 8);
+        if (first < 0) {
+            S->failed = 1;
+            return;
+        }
+        c->nodes[idx].child = first;
+        for (int k = 0; k < 8; k++) {
+            uint32_t cc[3] = {2 * co[0] + (k & 1), 2 * co[1] + ((k >> 1) & 1),
+                              2 * co[2] + ((k >> 2) & 1)};
+            select_node(S, first + k, level - 1, cc);
+            if (S->failed)
+                return;
+        }
+        return;
+    }
+    /* A desired leaf: draw it with its own brick or its nearest resident ancestor. */
+    nd->brick_id = (int32_t)id;
+    want_push(S, id, level, dist);
+    for (int l = level; l < o->levels; l++) {
+        uint32_t sh = (uint32_t)(l - level);
+        uint32_t aid = vv__brick_id(o, l, co[0] >> sh, co[1] >> sh, co[2] >> sh);
+        int slot = d->slot_of(d->ctx, aid);
+        if (slot >= 0) {
+            nd->slot = slot;
+            float asz = (float)o->B * (float)(1u << l);
+            for (int a = 0; a < 3; a++)
+                nd->data[a] = (float)(co[a] >> sh) * asz;
+            nd->data[3] = (float)(1u << l);
+            if (l == level)
+                c->resident++;
+            break;
+        }
+    }
+    if (nd->slot == VV__SLOT_EMPTY)
+        c->holes++;
+    c->finest = level < c->finest ? level : c->finest;
+    c->coarsest = level > c->coarsest ? level : c->coarsest;
+}
+
+int vv__cut_build(vv__cut *c, const vv__cut_desc *d, vv_error *err)
+{
+    selector S = {.d = d, .c = c, .err = err};
+    vv__cam_setup(&S.cam, d->view);
+    frustum_setup(&S.fr, &S.cam);
+    S.max_spacing = (float)fmax(d->spacing[0], fmax(d->spacing[1], d->spacing[2]));
+    c->n = 0;
+    c->nwant = 0;
+    c->leaves = c->empty_leaves = c->resident = c->holes = 0;
+    c->finest = d->o->levels;
+    c->coarsest = -1;
+    if (push_nodes(c, 1) < 0)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the working set");
+    uint32_t root[3] = {0, 0, 0};
+    select_node(&S, 0, d->o->levels - 1, root);
+    if (S.failed)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the working set");
+    for (int f = 0; f < 6; f++)
+        c->nodes[0].rope[f] = -1;
+    vv__ropes_build(c->nodes);
+    return VV_OK;
+}
+
+void vv__cut_free(vv__cut *c)
+{
+    free(c->nodes);
+    free(c->want);
+    memset(c, 0, sizeof *c);
+}
+
+/* ---- ropes ------------------------------------------------------------------------------ */
+
+static void ropes_children(vv__wsnode *nodes, int i)
+{
+    int c0 = nodes[i].child;
+    if (c0 < 0)
+        return;
+    for (int k = 0; k < 8; k++) {
+        vv__wsnode *c = &nodes[c0 + k];
+        for (int a = 0; a < 3; a++) {
+            int bit = (k >> a) & 1;
+            for (int s = 0; s < 2; s++) {
+                int f = 2 * a + s;
+                if (bit != s) {
+                    /* The face looks into the parent: the sibling on the other side. */
+                    c->rope[f] = c0 + (k ^ (1 << a));
+                    continue;
+                }
+                /* An outer face: the parent's rope M is a leaf (keep it) or a node of the
+                 * parent's size, whose child across the face has this child's size. */
+                int M = nodes[i].rope[f];
+                if (M >= 0 && nodes[M].child >= 0)
+                    M = nodes[M].child + (k ^ (1 << a));
+                c->rope[f] = M;
+            }
+        }
+    }
+    for (int k = 0; k < 8; k++)
+        ropes_children(nodes, c0 + k);
+}
+
+void vv__ropes_build(vv__wsnode *nodes)
+{
+    ropes_children(nodes, 0);
+}
+
+static int descend(const vv__wsnode *nodes, int n, const float p[3])
+{
+    while (nodes[n].child >= 0) {
+        const float *b = nodes[n].box;
+        float h = 0.5f * b[3];
+        int k = (p[0] >= b[0] + h) | ((p[1] >= b[1] + h) << 1) | ((p[2] >= b[2] + h) << 2);
+        n = nodes[n].child + k;
+    }
+    return n;
+}
+
+int vv__ropes_traverse(const vv__wsnode *nodes, const float o[3], const float u[3], float t0,
+                       float t1, vv__leaf_fn fn, void *ctx)
+{
+    const float *rb = nodes[0].box;
+    float lo[3] = {rb[0], rb[1], rb[2]}, hi[3] = {rb[0] + rb[3], rb[1] + rb[3], rb[2] + rb[3]};
+    float ta, tb;
+    if (!vv__ray_box(o, u, lo, hi, &ta, &tb))
+        return 0;
+    ta = ta > t0 ? ta : t0;
+    tb = tb < t1 ? tb : t1;
+    if (ta >= tb)
+        return 0;
+    const float eps = 1e-3f;
+    float t = ta, p[3];
+    for (int a = 0; a < 3; a++)
+        p[a] = o[a] + u[a] * (t + eps);
+    int n = descend(nodes, 0, p), visited = 0;
+    for (int guard = 0; guard < 1 << 22; guard++) {
+        const float *b = nodes[n].box;
+        float tx = INFINITY;
+        int face = -1;
+        for (int a = 0; a < 3; a++) {
+            if (u[a] > 0) {
+                float te = (b[a] + b[3] - o[a]) / u[a];
+                if (te < tx) {
+                    tx = te;
+                    face = 2 * a + 1;
+                }
+            } else if (u[a] < 0) {
+                float te = (b[a] - o[a]) / u[a];
+                if (te < tx) {
+                    tx = te;
+                    face = 2 * a;
+                }
+            }
+        }
+        if (tx < t)
+            tx = t;
+        float te = tx < tb ? tx : tb;
+        fn(ctx, n, t, te);
+        visited++;
+        if (tx >= tb || face < 0)
+            break;
+        int M = nodes[n].rope[face];
+        if (M < 0)
+            break;
+        t = tx;
+        for (int a = 0; a < 3; a++)
+            p[a] = o[a] + u[a] * (t + eps);
+        n = descend(nodes, M, p);
+    }
+    return visited;
+}

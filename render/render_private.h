@@ -1,0 +1,178 @@
+/* Private to render/: camera math shared by the CPU and GPU paths, the octree and its
+ * per-frame working set with ropes, the loader, the GL backend. */
+#ifndef VV_RENDER_PRIVATE_H
+#define VV_RENDER_PRIVATE_H
+
+#include "vv_render.h"
+
+/* Camera in float, set up identically for the GLSL shader and the CPU reference. */
+typedef struct vv__cam {
+    float eye[3], right[3], up[3], fwd[3];
+    float tan_half, aspect, ortho_half_h;
+    int ortho;
+    int width, height;
+} vv__cam;
+
+void vv__cam_setup(vv__cam *c, const vv_view *v);
+/* World-space ray through the centre of pixel (px, py); row 0 at the top. */
+void vv__cam_ray(const vv__cam *c, int px, int py, float o[3], float d[3]);
+/* Jitter hash in [0, 1), the same integer arithmetic as the shader's. */
+float vv__jitter(uint32_t x, uint32_t y);
+
+/* Ray of a volume in its level-0 voxel space (voxel i centred at i + 0.5): origin, unit
+ * direction, and the world direction for shading. */
+typedef struct vv__vray {
+    float o[3], u[3];
+    float world_dir[3];
+} vv__vray;
+
+void vv__vray_make(vv__vray *r, const float o[3], const float d[3], const double translate[3],
+                   const double spacing[3]);
+/* Slab intersection with [lo, hi]; returns 0 when missed. */
+int vv__ray_box(const float o[3], const float u[3], const float lo[3], const float hi[3],
+                float *t0, float *t1);
+
+/* Shared shading and compositing parameters, in the form both renderers use. */
+typedef struct vv__shade {
+    int mode;
+    float step;     /* level-0 voxels */
+    float ert;
+    float iso;      /* stored units */
+    int jitter;
+    int shading;
+    float ka, kd, ks, shininess;
+    float inv_spacing[3]; /* gradient (voxel space) to world */
+    float bnd[3];   /* boundary enhancement kc, ks, ke */
+    float view_dep;
+    float type_max;
+} vv__shade;
+
+void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings *s);
+
+/* ---- octree metadata -------------------------------------------------------------------- */
+
+typedef struct vv__octree {
+    int levels;
+    uint32_t B, A;
+    uint64_t dims[3];
+    uint32_t grid[VV_MAX_LEVELS][3];
+    uint32_t level_offset[VV_MAX_LEVELS]; /* global brick id = offset + linear index */
+    uint32_t total;
+    uint8_t *state;       /* per global id: vv_brick_state of its own record */
+    uint32_t *lo, *hi;    /* per global id: value range of the whole subtree, apron included */
+} vv__octree;
+
+int vv__octree_load(vv__octree *o, vv_store *s, int channel, vv_error *err);
+void vv__octree_free(vv__octree *o);
+uint32_t vv__brick_id(const vv__octree *o, int level, uint32_t x, uint32_t y, uint32_t z);
+void vv__brick_coords(const vv__octree *o, uint32_t id, int *level, uint32_t c[3]);
+
+/* ---- working set ------------------------------------------------------------------------ */
+
+#define VV__SLOT_EMPTY (-1)
+#define VV__SLOT_UNIFORM (-2)
+
+/* One node of the per-frame working-set tree, as the shader reads it (std430, 80 bytes).
+ * Ropes: face 2*axis for the low side, 2*axis+1 for the high side; -1 at the border. */
+typedef struct vv__wsnode {
+    int32_t child;    /* index of the first of 8 children (x fastest), or -1 for a leaf */
+    int32_t slot;     /* atlas slot of the data brick, VV__SLOT_EMPTY or VV__SLOT_UNIFORM */
+    int32_t brick_id; /* the brick this leaf wants (for feedback), -1 for none */
+    int32_t level;
+    int32_t rope[6];
+    int32_t pad[2];
+    float box[4];  /* min corner (level-0 voxels) and edge */
+    float data[4]; /* data brick origin (level-0 voxels) and voxel size; uniform: value */
+} vv__wsnode;
+
+/* Inputs of a cut selection. */
+typedef struct vv__cut_desc {
+    const vv__octree *o;
+    const vv_tf *tf;
+    int mode;
+    float iso;
+    double pixel_error;
+    const vv_view *view;
+    double translate[3], spacing[3];
+    /* Atlas slot of a resident brick, or -1. */
+    int (*slot_of)(void *ctx, uint32_t brick_id);
+    void *ctx;
+} vv__cut_desc;
+
+typedef struct vv__want {
+    uint32_t brick_id;
+    int level;
+    float dist; /* world distance from the eye */
+} vv__want;
+
+typedef struct vv__cut {
+    vv__wsnode *nodes;
+    int n, cap;
+    vv__want *want; /* desired leaves, one per leaf that has a brick to show */
+    int nwant, capwant;
+    int leaves, empty_leaves, resident, holes, finest, coarsest;
+} vv__cut;
+
+/* Selects the working set for a view and builds its rope tree. */
+int vv__cut_build(vv__cut *c, const vv__cut_desc *d, vv_error *err);
+void vv__cut_free(vv__cut *c);
+/* Computes the ropes of a tree whose root is node 0 (used by vv__cut_build; exposed so that
+ * tests can build unbalanced trees by hand). */
+void vv__ropes_build(vv__wsnode *nodes);
+/* Stackless traversal: calls fn for each leaf the ray crosses within [t0, t1], front to back,
+ * with its entry and exit distances. The same loop as the shader's. Returns leaves visited. */
+typedef void (*vv__leaf_fn)(void *ctx, int node, float ta, float tb);
+int vv__ropes_traverse(const vv__wsnode *nodes, const float o[3], const float u[3], float t0,
+                       float t1, vv__leaf_fn fn, void *ctx);
+
+/* ---- loader and CPU cache --------------------------------------------------------------- */
+
+typedef struct vv__loader vv__loader;
+
+int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
+                      int threads, vv_error *err);
+void vv__loader_destroy(vv__loader *l);
+/* Replaces the pending requests (served nearest-coarsest first). */
+void vv__loader_request(vv__loader *l, const vv__want *w, int n);
+/* Pins a cached brick (NULL when not cached); unpin after use. */
+const void *vv__loader_pin(vv__loader *l, uint32_t brick_id);
+void vv__loader_unpin(vv__loader *l, uint32_t brick_id);
+/* Loads a brick synchronously (for the top levels before the first frame). */
+int vv__loader_load_now(vv__loader *l, uint32_t brick_id, vv_error *err);
+int vv__loader_pending(vv__loader *l);
+/* Waits until a load completes or timeout_s passes. */
+void vv__loader_wait(vv__loader *l, double timeout_s);
+uint64_t vv__loader_loads(const vv__loader *l);
+uint64_t vv__loader_bytes(vv__loader *l);
+int vv__loader_was_loaded(const vv__loader *l, uint32_t brick_id);
+
+/* ---- GL backend ------------------------------------------------------------------------- */
+
+typedef struct vv__gl vv__gl;
+
+int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err);
+void vv__gl_destroy(vv__gl *g);
+const char *vv__gl_renderer(const vv__gl *g);
+/* Allocates the brick atlas: slots of S^3 voxels of vsize bytes within budget bytes. */
+int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err);
+void vv__gl_upload(vv__gl *g, int slot, const void *voxels);
+/* Runs the ray caster into a width x height image, writing feedback (frame number per brick
+ * id the rays reached). */
+typedef struct vv__gl_frame {
+    const vv__cam *cam;
+    const vv__shade *sh;
+    const vv__wsnode *nodes;
+    int nnodes;
+    const float *tf_table;
+    float translate[3], spacing[3];
+    float dims[3];
+    int B, A;
+    uint32_t total_bricks;
+    uint32_t frame;
+} vv__gl_frame;
+int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
+                  double *gpu_ms, vv_error *err);
+
+extern const char vv__raycast_glsl[];
+
+#endif

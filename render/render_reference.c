@@ -1,0 +1,201 @@
+/* The brute-force CPU reference renderer: the whole level 0 in memory, every sample taken,
+ * the same sampling, classification, shading and compositing as raycast.comp.glsl. The
+ * tests compare the GPU images against it. */
+#include "render_private.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct refvol {
+    const void *v;
+    int u8;
+    int64_t n[3];
+} refvol;
+
+static float voxel(const refvol *r, int64_t x, int64_t y, int64_t z)
+{
+    x = x < 0 ? 0 : x >= r->n[0] ? r->n[0] - 1 : x;
+    y = y < 0 ? 0 : y >= r->n[1] ? r->n[1] - 1 : y;
+    z = z < 0 ? 0 : z >= r->n[2] ? r->n[2] - 1 : z;
+    size_t i = ((size_t)z * (size_t)r->n[1] + (size_t)y) * (size_t)r->n[0] + (size_t)x;
+    return r->u8 ? (float)((const uint8_t *)r->v)[i] : (float)((const uint16_t *)r->v)[i];
+}
+
+/* Trilinear at voxel-centre coordinates p (voxel i centred at i + 0.5), clamped to the edge. */
+static float sample(const refvol *r, const float p[3])
+{
+    float c[3], f[3];
+    int64_t i[3];
+    for (int a = 0; a < 3; a++) {
+        c[a] = p[a] - 0.5f;
+        float fl = floorf(c[a]);
+        i[a] = (int64_t)fl;
+        f[a] = c[a] - fl;
+    }
+    float v = 0;
+    for (int k = 0; k < 8; k++) {
+        int dx = k & 1, dy = (k >> 1) & 1, dz = (k >> 2) & 1;
+        float w = (dx ? f[0] : 1 - f[0]) * (dy ? f[1] : 1 - f[1]) * (dz ? f[2] : 1 - f[2]);
+        v += w * voxel(r, i[0] + dx, i[1] + dy, i[2] + dz);
+    }
+    return v;
+}
+
+/* Forward differences at h voxels, reusing the sample v at p (as the shader does). */
+static void grad(const refvol *r, const float p[3], float v, float h, float g[3])
+{
+    for (int a = 0; a < 3; a++) {
+        float q[3] = {p[0], p[1], p[2]};
+        q[a] += h;
+        g[a] = (sample(r, q) - v) / h;
+    }
+}
+
+static void shade(const vv__shade *sh, const float rgb[3], const float g[3], const float view[3],
+                  float out[3])
+{
+    float gw[3], gl = 0;
+    for (int a = 0; a < 3; a++) {
+        gw[a] = g[a] * sh->inv_spacing[a];
+        gl += gw[a] * gw[a];
+    }
+    gl = sqrtf(gl);
+    if (!sh->shading || gl < 1e-6f * sh->type_max) {
+        memcpy(out, rgb, 3 * sizeof(float));
+        return;
+    }
+    float d = fabsf((gw[0] * view[0] + gw[1] * view[1] + gw[2] * view[2]) / gl);
+    float spec = sh->ks * powf(d, sh->shininess);
+    for (int a = 0; a < 3; a++)
+        out[a] = rgb[a] * (sh->ka + sh->kd * d) + spec;
+}
+
+static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv__vray *ray,
+                 int px, int py, float out[4])
+{
+    float acc[4] = {0, 0, 0, 0}, t0, t1;
+    float lo[3] = {0, 0, 0}, hi[3] = {(float)r->n[0], (float)r->n[1], (float)r->n[2]};
+    memset(out, 0, 4 * sizeof(float));
+    if (!vv__ray_box(ray->o, ray->u, lo, hi, &t0, &t1) || t1 <= fmaxf(t0, 0))
+        return;
+    t0 = fmaxf(t0, 0);
+    float view[3] = {-ray->world_dir[0], -ray->world_dir[1], -ray->world_dir[2]};
+    float dt = sh->step, vmax = 0;
+    float t = t0 + (sh->jitter ? dt * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
+    for (; t < t1; t += dt) {
+        float p[3] = {ray->o[0] + ray->u[0] * t, ray->o[1] + ray->u[1] * t,
+                      ray->o[2] + ray->u[2] * t};
+        float v = sample(r, p);
+        if (sh->mode == VV_MODE_MIP) {
+            vmax = fmaxf(vmax, v);
+        } else if (sh->mode == VV_MODE_ISO) {
+            if (v >= sh->iso) {
+                float a = t - dt, b = t;
+                for (int k = 0; k < 8; k++) {
+                    float mid = 0.5f * (a + b);
+                    float q[3] = {ray->o[0] + ray->u[0] * mid, ray->o[1] + ray->u[1] * mid,
+                                  ray->o[2] + ray->u[2] * mid};
+                    if (sample(r, q) >= sh->iso)
+                        b = mid;
+                    else
+                        a = mid;
+                }
+                float ph[3] = {ray->o[0] + ray->u[0] * b, ray->o[1] + ray->u[1] * b,
+                               ray->o[2] + ray->u[2] * b};
+                float c[4], g[3];
+                vv_tf_lookup(tf, sh->iso, c);
+                grad(r, ph, sample(r, ph), 0.5f, g);
+                shade(sh, c, g, view, out);
+                out[3] = 1;
+                return;
+            }
+        } else {
+            float c[4];
+            vv_tf_lookup(tf, v, c);
+            if (c[3] > 0) {
+                float g[3], rgb[3];
+                grad(r, p, v, 0.5f, g);
+                if (sh->mode == VV_MODE_BOUNDARY) {
+                    float gw[3], gl = 0, gn = 0, dv = 0;
+                    for (int a = 0; a < 3; a++) {
+                        gw[a] = g[a] * sh->inv_spacing[a];
+                        gl += gw[a] * gw[a];
+                        gn += g[a] * g[a];
+                    }
+                    gl = sqrtf(gl);
+                    float gm = fminf(sqrtf(gn) / (0.25f * sh->type_max), 1.0f);
+                    if (gl > 1e-6f * sh->type_max)
+                        dv = 1.0f - fabsf((gw[0] * view[0] + gw[1] * view[1] + gw[2] * view[2]) /
+                                          gl);
+                    else
+                        dv = 1.0f;
+                    c[3] = fminf(c[3] * (sh->bnd[0] + sh->bnd[1] * powf(gm, sh->bnd[2])) *
+                                     powf(dv, sh->view_dep),
+                                 1.0f);
+                }
+                shade(sh, c, g, view, rgb);
+                float a = 1.0f - powf(1.0f - c[3], dt);
+                for (int k = 0; k < 3; k++)
+                    acc[k] += (1.0f - acc[3]) * a * rgb[k];
+                acc[3] += (1.0f - acc[3]) * a;
+                if (acc[3] >= sh->ert)
+                    break;
+            }
+        }
+    }
+    if (sh->mode == VV_MODE_MIP) {
+        if (vmax > 0) {
+            float c[4];
+            vv_tf_lookup(tf, vmax, c);
+            out[0] = c[0];
+            out[1] = c[1];
+            out[2] = c[2];
+            out[3] = 1;
+        }
+        return;
+    }
+    memcpy(out, acc, sizeof acc);
+}
+
+int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
+                        const vv_render_settings *s, vv_error *err)
+{
+    out->rgba = NULL;
+    const vv_volume_desc *vd = &w->volumes[0];
+    const vv_store_meta *m = vv_store_meta_get(vd->store);
+    const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
+    size_t n = m->dims[0] * m->dims[1] * m->dims[2];
+    void *vol = malloc(n * vv_type_size(ci->type));
+    if (vol == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for %zu voxels", n);
+    uint64_t lo[3] = {0, 0, 0};
+    int rc = vv_store_region_read(vd->store, VV_CH_SCALAR, 0, lo, m->dims, vol, err);
+    if (rc != VV_OK) {
+        free(vol);
+        return rc;
+    }
+    refvol r = {vol, ci->type == VV_TYPE_U8, {(int64_t)m->dims[0], (int64_t)m->dims[1],
+                                             (int64_t)m->dims[2]}};
+    vv__cam cam;
+    vv__cam_setup(&cam, v);
+    vv__shade sh;
+    vv__shade_setup(&sh, w, s);
+    out->width = v->width;
+    out->height = v->height;
+    out->rgba = calloc((size_t)v->width * v->height * 4, sizeof(float));
+    if (out->rgba == NULL) {
+        free(vol);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    for (int py = 0; py < v->height; py++)
+        for (int px = 0; px < v->width; px++) {
+            float o[3], d[3];
+            vv__cam_ray(&cam, px, py, o, d);
+            vv__vray ray;
+            vv__vray_make(&ray, o, d, vd->translate, m->spacing);
+            cast(&r, vd->tf, &sh, &ray, px, py, out->rgba + ((size_t)py * v->width + px) * 4);
+        }
+    free(vol);
+    return VV_OK;
+}

@@ -1,0 +1,301 @@
+/* Views, the shared camera and ray math, world defaults, images and PNG output. */
+#define _GNU_SOURCE
+#include "render_private.h"
+
+#include <errno.h>
+#include <math.h>
+#include <png.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static const double deg = M_PI / 180.0;
+
+void vv_view_orbit(vv_view *v, const double lo[3], const double hi[3], double az_deg,
+                   double el_deg, double dist)
+{
+    double c[3], diag = 0;
+    for (int a = 0; a < 3; a++) {
+        c[a] = 0.5 * (lo[a] + hi[a]);
+        diag += (hi[a] - lo[a]) * (hi[a] - lo[a]);
+    }
+    diag = sqrt(diag);
+    double az = az_deg * deg, el = el_deg * deg, r = dist * diag;
+    double dir[3] = {sin(az) * cos(el), -cos(az) * cos(el), sin(el)};
+    for (int a = 0; a < 3; a++) {
+        v->center[a] = c[a];
+        v->eye[a] = c[a] + r * dir[a];
+    }
+    /* Up is +z unless looking straight along it. */
+    v->up[0] = 0;
+    v->up[1] = fabs(el_deg) > 89.0 ? 1 : 0;
+    v->up[2] = fabs(el_deg) > 89.0 ? 0 : 1;
+    if (v->fov_deg <= 0)
+        v->fov_deg = 30;
+    if (v->ortho_height <= 0)
+        v->ortho_height = diag;
+}
+
+int vv_view_named(vv_view *v, const char *name, const double lo[3], const double hi[3],
+                  vv_error *err)
+{
+    static const struct {
+        const char *name;
+        double az, el;
+    } views[] = {{"front", 0, 0},  {"back", 180, 0}, {"left", -90, 0},
+                 {"right", 90, 0}, {"top", 0, 90},   {"bottom", 0, -90}};
+    for (size_t i = 0; i < sizeof views / sizeof views[0]; i++)
+        if (strcmp(name, views[i].name) == 0) {
+            vv_view_orbit(v, lo, hi, views[i].az, views[i].el, 2.2);
+            return VV_OK;
+        }
+    return vv_error_set(err, VV_EINVAL, 0,
+                        "unknown view '%s' (front back left right top bottom)", name);
+}
+
+static void normalize3(double v[3])
+{
+    double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    if (n > 0)
+        for (int a = 0; a < 3; a++)
+            v[a] /= n;
+}
+
+static void cross3(const double a[3], const double b[3], double o[3])
+{
+    o[0] = a[1] * b[2] - a[2] * b[1];
+    o[1] = a[2] * b[0] - a[0] * b[2];
+    o[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+void vv__cam_setup(vv__cam *c, const vv_view *v)
+{
+    double f[3], r[3], u[3];
+    for (int a = 0; a < 3; a++)
+        f[a] = v->center[a] - v->eye[a];
+    normalize3(f);
+    cross3(f, v->up, r);
+    normalize3(r);
+    cross3(r, f, u);
+    for (int a = 0; a < 3; a++) {
+        c->eye[a] = (float)v->eye[a];
+        c->fwd[a] = (float)f[a];
+        c->right[a] = (float)r[a];
+        c->up[a] = (float)u[a];
+    }
+    c->tan_half = (float)tan(0.5 * (v->fov_deg > 0 ? v->fov_deg : 30) * deg);
+    c->aspect = (float)v->width / (float)v->height;
+    c->ortho = v->ortho;
+    c->ortho_half_h = (float)(0.5 * v->ortho_height);
+    c->width = v->width;
+    c->height = v->height;
+}
+
+void vv__cam_ray(const vv__cam *c, int px, int py, float o[3], float d[3])
+{
+    float x = 2.0f * ((float)px + 0.5f) / (float)c->width - 1.0f;
+    float y = 1.0f - 2.0f * ((float)py + 0.5f) / (float)c->height;
+    if (c->ortho) {
+        float sx = x * c->ortho_half_h * c->aspect, sy = y * c->ortho_half_h;
+        for (int a = 0; a < 3; a++) {
+            o[a] = c->eye[a] + sx * c->right[a] + sy * c->up[a];
+            d[a] = c->fwd[a];
+        }
+    } else {
+        float sx = x * c->tan_half * c->aspect, sy = y * c->tan_half;
+        float n = 0;
+        for (int a = 0; a < 3; a++) {
+            o[a] = c->eye[a];
+            d[a] = c->fwd[a] + sx * c->right[a] + sy * c->up[a];
+            n += d[a] * d[a];
+        }
+        n = sqrtf(n);
+        for (int a = 0; a < 3; a++)
+            d[a] /= n;
+    }
+}
+
+float vv__jitter(uint32_t x, uint32_t y)
+{
+    uint32_t h = x * 0x8da6b343u ^ y * 0xd8163841u;
+    h ^= h >> 15;
+    h *= 0x2c1b3c6du;
+    h ^= h >> 12;
+    h *= 0x297a2d39u;
+    h ^= h >> 15;
+    return (float)(h >> 8) * (1.0f / 16777216.0f);
+}
+
+void vv__vray_make(vv__vray *r, const float o[3], const float d[3], const double translate[3],
+                   const double spacing[3])
+{
+    float n = 0;
+    for (int a = 0; a < 3; a++) {
+        r->o[a] = (o[a] - (float)translate[a]) / (float)spacing[a];
+        r->u[a] = d[a] / (float)spacing[a];
+        n += r->u[a] * r->u[a];
+        r->world_dir[a] = d[a];
+    }
+    n = sqrtf(n);
+    for (int a = 0; a < 3; a++)
+        r->u[a] /= n;
+}
+
+int vv__ray_box(const float o[3], const float u[3], const float lo[3], const float hi[3],
+                float *t0, float *t1)
+{
+    float a = -INFINITY, b = INFINITY;
+    for (int k = 0; k < 3; k++) {
+        if (u[k] == 0.0f) {
+            if (o[k] < lo[k] || o[k] > hi[k])
+                return 0;
+            continue;
+        }
+        float inv = 1.0f / u[k];
+        float ta = (lo[k] - o[k]) * inv, tb = (hi[k] - o[k]) * inv;
+        if (ta > tb) {
+            float t = ta;
+            ta = tb;
+            tb = t;
+        }
+        a = ta > a ? ta : a;
+        b = tb < b ? tb : b;
+    }
+    *t0 = a;
+    *t1 = b;
+    return a <= b;
+}
+
+void vv_render_settings_default(vv_render_settings *s)
+{
+    memset(s, 0, sizeof *s);
+    s->mode = VV_MODE_DVR;
+    s->step_vox = 0.5;
+    s->ert = 0.99;
+    s->jitter = 1;
+    s->pixel_error = 1.0;
+    s->boundary[0] = 0.3;
+    s->boundary[1] = 2.0;
+    s->boundary[2] = 1.0;
+    s->view_dep = 1.5;
+}
+
+void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf)
+{
+    memset(w, 0, sizeof *w);
+    w->volume_count = 1;
+    vv_volume_desc *v = &w->volumes[0];
+    v->store = store;
+    v->tf = tf;
+    v->shading = 1;
+    v->ka = 0.35;
+    v->kd = 0.65;
+    v->ks = 0.25;
+    v->shininess = 24;
+}
+
+void vv_world_volume_box(const vv_world *w, int i, double lo[3], double hi[3])
+{
+    const vv_store_meta *m = vv_store_meta_get(w->volumes[i].store);
+    for (int a = 0; a < 3; a++) {
+        lo[a] = w->volumes[i].translate[a];
+        hi[a] = lo[a] + (double)m->dims[a] * m->spacing[a];
+    }
+}
+
+void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings *s)
+{
+    const vv_volume_desc *v = &w->volumes[0];
+    const vv_store_meta *m = vv_store_meta_get(v->store);
+    memset(sh, 0, sizeof *sh);
+    sh->mode = (int)s->mode;
+    sh->step = (float)(s->step_vox > 0 ? s->step_vox : 0.5);
+    sh->ert = (float)(s->ert > 0 ? s->ert : 0.99);
+    sh->iso = (float)s->iso;
+    sh->jitter = s->jitter;
+    sh->shading = v->shading;
+    sh->ka = (float)v->ka;
+    sh->kd = (float)v->kd;
+    sh->ks = (float)v->ks;
+    sh->shininess = (float)v->shininess;
+    for (int a = 0; a < 3; a++) {
+        sh->inv_spacing[a] = (float)(1.0 / m->spacing[a]);
+        sh->bnd[a] = (float)s->boundary[a];
+    }
+    sh->view_dep = (float)s->view_dep;
+    sh->type_max = (float)vv_tf_type_max(v->tf);
+}
+
+void vv_image_free(vv_image *img)
+{
+    if (img == NULL)
+        return;
+    free(img->rgba);
+    img->rgba = NULL;
+}
+
+static uint8_t to8(float premul, float alpha, double bg)
+{
+    double v = premul + (1.0 - alpha) * bg;
+    long q = lround(v * 255.0);
+    return (uint8_t)(q < 0 ? 0 : q > 255 ? 255 : q);
+}
+
+int vv_image_write_png(const vv_image *img, const double bg[3], const char *path, vv_error *err)
+{
+    char tmp[4200];
+    snprintf(tmp, sizeof tmp, "%s.tmp", path);
+    FILE *f = fopen(tmp, "wb");
+    if (f == NULL)
+        return vv_error_set(err, VV_EIO, errno, "%s: cannot create: %s", path, strerror(errno));
+    png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, NULL, NULL, NULL);
+    png_infop info = png ? png_create_info_struct(png) : NULL;
+    uint8_t *row = malloc((size_t)img->width * 3);
+    int rc = VV_OK;
+    if (png == NULL || info == NULL || row == NULL) {
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    } else if (setjmp(png_jmpbuf(png))) {
+        rc = vv_error_set(err, VV_EIO, 0, "%s: PNG write failed", path);
+    } else {
+        png_init_io(png, f);
+        png_set_IHDR(png, info, (png_uint_32)img->width, (png_uint_32)img->height, 8,
+                     PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
+                     PNG_FILTER_TYPE_DEFAULT);
+        png_write_info(png, info);
+        for (int y = 0; y < img->height; y++) {
+            const float *p = img->rgba + (size_t)y * img->width * 4;
+            for (int x = 0; x < img->width; x++)
+                for (int c = 0; c < 3; c++)
+                    row[3 * x + c] = to8(p[4 * x + c], p[4 * x + 3], bg[c]);
+            png_write_row(png, row);
+        }
+        png_write_end(png, NULL);
+    }
+    png_destroy_write_struct(&png, &info);
+    free(row);
+    if (fclose(f) != 0 && rc == VV_OK)
+        rc = vv_error_set(err, VV_EIO, errno, "%s: write failed: %s", path, strerror(errno));
+    if (rc == VV_OK && rename(tmp, path) != 0)
+        rc = vv_error_set(err, VV_EIO, errno, "%s: cannot rename: %s", path, strerror(errno));
+    if (rc != VV_OK)
+        remove(tmp);
+    return rc;
+}
+
+double vv_image_psnr(const vv_image *a, const vv_image *b, const double bg[3])
+{
+    if (a->width != b->width || a->height != b->height)
+        return -1;
+    double se = 0;
+    size_t n = (size_t)a->width * a->height;
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) {
+            double d = (double)to8(a->rgba[4 * i + c], a->rgba[4 * i + 3], bg[c]) -
+                       (double)to8(b->rgba[4 * i + c], b->rgba[4 * i + 3], bg[c]);
+            se += d * d;
+        }
+    if (se == 0)
+        return INFINITY;
+    double mse = se / (double)(n * 3);
+    return 10.0 * log10(255.0 * 255.0 / mse);
+}

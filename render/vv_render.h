@@ -1,0 +1,202 @@
+/*
+ * vv_render.h - the scene model (VolVis: a World of Volumes, Lights and a View), transfer
+ * functions, the out-of-core GPU ray caster over a rope octree, and the brute-force CPU
+ * reference renderer that the tests use as an oracle.
+ *
+ * Coordinates: world units are the volume's physical unit (spacing times voxel index). A
+ * volume occupies [0, dims * spacing] before its transform; voxel i has its centre at
+ * (i + 0.5) * spacing.
+ */
+#ifndef VV_RENDER_H
+#define VV_RENDER_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "vv_common.h"
+#include "vv_store.h"
+
+/* ---- transfer functions ----------------------------------------------------------------- */
+
+#define VV_TF_SIZE 4096
+
+/* A 1D RGBA transfer function, tabulated at VV_TF_SIZE points over the stored value range
+ * (0..255 for u8 channels, 0..65535 for u16), linearly interpolated. rgb and alpha in 0..1;
+ * alpha is the opacity of one level-0 voxel of travel. */
+typedef struct vv_tf vv_tf;
+
+/* Presets: "ct-bone", "ct-soft" (in Hounsfield units; a store of unsigned values is read as
+ * HU + 1024, the usual CT storage), "mri" and "grayscale" (from the store's histogram).
+ * hist may be NULL (the value range is used instead). */
+int vv_tf_preset(vv_tf **out, const char *name, const vv_store_meta *m, const uint64_t *hist,
+                 vv_error *err);
+/* The default for a store with no TF: a grayscale ramp over the 1st..99th percentile of its
+ * non-background histogram. */
+int vv_tf_default(vv_tf **out, const vv_store_meta *m, const uint64_t *hist, vv_error *err);
+/* Window/level in original units: a grayscale ramp of colour and opacity across the window. */
+int vv_tf_window(vv_tf **out, double width, double level, const vv_store_meta *m,
+                 vv_error *err);
+/* Parses a TF JSON document (see docs/TRANSFER_FUNCTIONS.md); name is used in messages. */
+int vv_tf_parse(vv_tf **out, const char *json, size_t len, const char *name,
+                const vv_store_meta *m, const uint64_t *hist, vv_error *err);
+/* Reads a TF JSON file, or takes a preset name. */
+int vv_tf_load(vv_tf **out, const char *path_or_preset, const vv_store_meta *m,
+               const uint64_t *hist, vv_error *err);
+void vv_tf_destroy(vv_tf *tf);
+/* VV_TF_SIZE * 4 floats, RGBA. */
+const float *vv_tf_table(const vv_tf *tf);
+/* Non-zero when every stored value in [lo, hi] maps to zero opacity (O(1), prefix table). */
+int vv_tf_range_empty(const vv_tf *tf, uint32_t lo, uint32_t hi);
+/* RGBA at a stored value (interpolated as the renderers do). */
+void vv_tf_lookup(const vv_tf *tf, float stored, float rgba[4]);
+/* The stored maximum the table spans (255 or 65535). */
+uint32_t vv_tf_type_max(const vv_tf *tf);
+
+/* ---- view ------------------------------------------------------------------------------- */
+
+typedef struct vv_view {
+    int width, height;  /* pixels */
+    int ortho;          /* orthographic projection */
+    double eye[3];      /* world */
+    double center[3];   /* look-at point */
+    double up[3];
+    double fov_deg;     /* vertical field of view (perspective) */
+    double ortho_height; /* world height of the view (orthographic) */
+} vv_view;
+
+/* Orbit around a box: azimuth about +z from -y, elevation towards +z, distance in units of
+ * the box diagonal. Keeps width, height, ortho and fov. */
+void vv_view_orbit(vv_view *v, const double box_min[3], const double box_max[3], double az_deg,
+                   double el_deg, double dist);
+/* front back left right top bottom; VV_EINVAL for other names. */
+int vv_view_named(vv_view *v, const char *name, const double box_min[3], const double box_max[3],
+                  vv_error *err);
+
+/* ---- world ------------------------------------------------------------------------------ */
+
+typedef enum vv_render_mode {
+    VV_MODE_DVR = 0, /* direct volume rendering, Phong shaded */
+    VV_MODE_MIP,     /* maximum intensity projection */
+    VV_MODE_ISO,     /* first-hit isosurface, shaded */
+    VV_MODE_BOUNDARY /* DVR with boundary enhancement and view-dependent transparency */
+} vv_render_mode;
+
+typedef struct vv_light {
+    int directional;  /* 1: direction (towards the light); 0: point at position */
+    double vec[3];
+    double color[3];
+    double intensity;
+} vv_light;
+
+/* One volume of a world: a store's scalar channel with its TF and placement. */
+typedef struct vv_volume_desc {
+    vv_store *store;   /* borrowed; must stay open while the world is used */
+    const vv_tf *tf;   /* borrowed */
+    double translate[3]; /* world offset of the volume's origin */
+    int shading;       /* Phong shading on */
+    double ka, kd, ks, shininess;
+} vv_volume_desc;
+
+#define VV_MAX_VOLUMES 16
+#define VV_MAX_LIGHTS 8
+
+typedef struct vv_world {
+    vv_volume_desc volumes[VV_MAX_VOLUMES];
+    int volume_count;
+    vv_light lights[VV_MAX_LIGHTS];
+    int light_count;      /* 0: a headlight */
+    double background[3];
+} vv_world;
+
+/* Quality and sampling settings shared by the GPU renderer and the CPU reference. */
+typedef struct vv_render_settings {
+    vv_render_mode mode;
+    double step_vox;     /* sample distance in voxels of the node's level (default 0.5) */
+    double ert;          /* early ray termination opacity (default 0.99) */
+    double iso;          /* isovalue in stored units (iso mode) */
+    int jitter;          /* jittered ray starts */
+    double pixel_error;  /* largest projected voxel size in pixels (default 1); 0 = level 0 */
+    double boundary[3];  /* boundary enhancement kc, ks, ke */
+    double view_dep;     /* view-dependent transparency exponent */
+} vv_render_settings;
+
+/* Fills settings with the defaults. */
+void vv_render_settings_default(vv_render_settings *s);
+/* Fills a world of one volume with default shading and a headlight. */
+void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf);
+/* World box of volume i. */
+void vv_world_volume_box(const vv_world *w, int i, double box_min[3], double box_max[3]);
+
+/* An RGBA float image, premultiplied, row 0 at the top. */
+typedef struct vv_image {
+    int width, height;
+    float *rgba;
+} vv_image;
+
+void vv_image_free(vv_image *img);
+/* Writes an 8-bit RGB PNG, composited over the background colour. Atomic (temp + rename). */
+int vv_image_write_png(const vv_image *img, const double background[3], const char *path,
+                       vv_error *err);
+/* Peak signal-to-noise ratio of two images' composited 8-bit RGB, in dB (inf if equal). */
+double vv_image_psnr(const vv_image *a, const vv_image *b, const double background[3]);
+
+/* ---- CPU reference renderer -------------------------------------------------------------- */
+
+/* Brute-force ray casting of volume 0 at full resolution, in memory (the whole level 0 is
+ * read), with the same sampling and compositing rules as the GPU renderer. For tests. */
+int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
+                        const vv_render_settings *s, vv_error *err);
+
+/* ---- GPU renderer ------------------------------------------------------------------------ */
+
+typedef struct vv_renderer vv_renderer;
+
+typedef struct vv_renderer_desc {
+    uint64_t cpu_cache_bytes; /* 0 = 1 GiB */
+    uint64_t gpu_cache_bytes; /* 0 = 512 MiB */
+    int loader_threads;       /* 0 = 2 */
+    int max_uploads;          /* bricks uploaded per frame, 0 = 64 */
+    int gpu_index;            /* EGL device; -1 = the default (surfaceless) display */
+    int top_levels;           /* coarsest levels loaded before the first frame, 0 = 3 */
+} vv_renderer_desc;
+
+/* Counters of the last frame. */
+typedef struct vv_frame_stats {
+    int frame;
+    int leaves;          /* leaves of the working set */
+    int empty_leaves;    /* culled by the TF, frustum or outside the grid */
+    int desired;         /* leaves wanting a brick */
+    int resident;        /* of those, drawn with their own brick */
+    int holes;           /* of those, with no resident brick of their own or an ancestor's */
+    int finest_level;    /* finest level drawn */
+    int coarsest_level;
+    int uploads;         /* bricks uploaded this frame */
+    int requests;        /* bricks asked of the loader this frame */
+    int pending;         /* requests the loader has not served */
+    uint64_t loads;      /* bricks read from the store so far */
+    uint64_t cpu_bytes;  /* CPU cache in use */
+    int gpu_slots_used, gpu_slots;
+    int converged;       /* every desired leaf drawn with its own brick */
+    double ms_select, ms_upload, ms_encode, ms_gpu, ms_total;
+} vv_frame_stats;
+
+/* Creates the EGL context and the GPU resources for a world (volume 0 is rendered). */
+int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_desc *d,
+                       vv_error *err);
+void vv_renderer_destroy(vv_renderer *r);
+/* GL_RENDERER of the context. */
+const char *vv_renderer_gl_name(const vv_renderer *r);
+/* Renders one frame with whatever is resident (uploading at most max_uploads bricks and
+ * asking the loader for the rest). out may be NULL (no read-back). */
+int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                      vv_image *out, vv_frame_stats *st, vv_error *err);
+/* Renders frames until the working set has converged or max_wait_s passed; out receives the
+ * last frame. */
+int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                         double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err);
+/* Bricks read from the store by the loader so far (all levels), and whether a given brick
+ * was ever loaded. */
+uint64_t vv_renderer_loads(const vv_renderer *r);
+int vv_renderer_was_loaded(const vv_renderer *r, int level, uint32_t x, uint32_t y, uint32_t z);
+
+#endif /* VV_RENDER_H */

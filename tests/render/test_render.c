@@ -1,0 +1,475 @@
+/* render/: the GPU ray caster against the CPU reference (PSNR), ropes on the CPU, TF
+ * culling by load counts, progressive refinement. Runs on whatever EGL gives (llvmpipe). */
+#include "../vv_test.h"
+
+#include <math.h>
+
+#include "render_private.h"
+#include "vv_datasets.h"
+#include "vv_preprocess.h"
+#include "vv_render.h"
+
+#define MIN_PSNR 40.0
+
+/* Generates the phantom at n^3 and ingests it with bricks of B. */
+static int make_store(const char *name, uint64_t n, uint32_t B, vv_error *e)
+{
+    char prefix[4200], out[4300];
+    snprintf(prefix, sizeof prefix, "%s", vv_test_path(name));
+    vv_phantom_desc pd = {.dims = {n, n, n}, .seed = 5, .prefix = prefix, .quiet = 1};
+    int rc = vv_phantom_write(&pd, e);
+    if (rc != VV_OK)
+        return rc;
+    char in[4300];
+    snprintf(in, sizeof in, "%s.nhdr", prefix);
+    snprintf(out, sizeof out, "%s.vv", prefix);
+    vv_ingest_desc d = {0};
+    d.scalar.path = in;
+    d.out = out;
+    d.brick = B;
+    d.quiet = 1;
+    vv_ingest_report rep;
+    return vv_ingest_run(&d, &rep, e);
+}
+
+typedef struct fixture {
+    vv_store *s;
+    vv_tf *tf;
+    vv_world w;
+    double lo[3], hi[3];
+} fixture;
+
+static int fixture_open(fixture *f, const char *store, const char *tf, vv_error *e)
+{
+    memset(f, 0, sizeof *f);
+    int rc = vv_store_open(&f->s, store, VV_STORE_RDONLY, 0, e);
+    if (rc != VV_OK)
+        return rc;
+    const vv_store_meta *m = vv_store_meta_get(f->s);
+    uint64_t *h = calloc(65536, sizeof *h);
+    vv_store_histogram_get(f->s, VV_CH_SCALAR, h, 65536, NULL);
+    rc = tf ? vv_tf_load(&f->tf, tf, m, h, e) : vv_tf_default(&f->tf, m, h, e);
+    free(h);
+    if (rc != VV_OK)
+        return rc;
+    vv_world_single(&f->w, f->s, f->tf);
+    vv_world_volume_box(&f->w, 0, f->lo, f->hi);
+    return VV_OK;
+}
+
+static void fixture_close(fixture *f)
+{
+    vv_tf_destroy(f->tf);
+    vv_store_close(f->s);
+}
+
+/* Renders one view on the GPU (converged, full resolution) and with the reference. */
+static double compare(fixture *f, const vv_view *v, const vv_render_settings *s,
+                      const char *png)
+{
+    vv_error e = {0};
+    vv_renderer *r;
+    vv_renderer_desc rd = {.gpu_index = -1};
+    if (vv_renderer_create(&r, &f->w, &rd, &e) != VV_OK) {
+        fprintf(stderr, "renderer: %s\n", e.msg);
+        return -1;
+    }
+    vv_image gpu = {0}, ref = {0};
+    vv_frame_stats st;
+    double psnr = -1;
+    if (vv_renderer_converge(r, v, s, 60, &gpu, &st, &e) == VV_OK &&
+        vv_render_reference(&ref, &f->w, v, s, &e) == VV_OK) {
+        psnr = vv_image_psnr(&gpu, &ref, f->w.background);
+        if (!st.converged || st.finest_level != 0)
+            fprintf(stderr, "not converged at level 0 (finest %d)\n", st.finest_level);
+        CHECK(st.converged);
+        CHECK_EQ(st.holes, 0);
+        if (png) {
+            char a[128], b[128];
+            snprintf(a, sizeof a, "%s-gpu.png", png);
+            snprintf(b, sizeof b, "%s-ref.png", png);
+            vv_image_write_png(&gpu, f->w.background, vv_test_path(a), NULL);
+            vv_image_write_png(&ref, f->w.background, vv_test_path(b), NULL);
+        }
+    } else {
+        fprintf(stderr, "render: %s\n", e.msg);
+    }
+    vv_image_free(&gpu);
+    vv_image_free(&ref);
+    vv_renderer_destroy(r);
+    return psnr;
+}
+
+static void views_of(const fixture *f, vv_view v[4])
+{
+    for (int i = 0; i < 4; i++) {
+        memset(&v[i], 0, sizeof v[i]);
+        v[i].width = v[i].height = 128;
+        v[i].fov_deg = 30;
+    }
+    vv_view_orbit(&v[0], f->lo, f->hi, 30, 20, 1.8);
+    vv_view_orbit(&v[1], f->lo, f->hi, 200, -35, 1.5);
+    /* Inside the volume, looking along +x from near the middle. */
+    for (int a = 0; a < 3; a++) {
+        v[2].eye[a] = 0.5 * (f->lo[a] + f->hi[a]);
+        v[2].center[a] = v[2].eye[a];
+    }
+    v[2].eye[0] = f->lo[0] + 0.3 * (f->hi[0] - f->lo[0]);
+    v[2].center[0] = f->hi[0];
+    v[2].up[2] = 1;
+    v[2].fov_deg = 60;
+    v[3].ortho = 1;
+    vv_view_orbit(&v[3], f->lo, f->hi, 75, 10, 2.0);
+}
+
+static void psnr_modes(const char *store, const char *tf, int full)
+{
+    fixture f;
+    vv_error e = {0};
+    REQUIRE_OK(fixture_open(&f, store, tf, &e), &e);
+    vv_view v[4];
+    views_of(&f, v);
+    const vv_store_meta *m = vv_store_meta_get(f.s);
+    for (int mode = 0; mode < 4; mode++) {
+        for (int k = 0; k < 4; k++) {
+            if (!full && k != (mode % 4) && k != 2)
+                continue; /* a real volume: every mode once, inside once */
+            vv_render_settings s;
+            vv_render_settings_default(&s);
+            s.mode = (vv_render_mode)mode;
+            s.pixel_error = 0;
+            s.iso = 0.45 * (m->ch[VV_CH_SCALAR].vmin + m->ch[VV_CH_SCALAR].vmax);
+            char name[64];
+            snprintf(name, sizeof name, "m%d-v%d", mode, k);
+            double p = compare(&f, &v[k], &s, name);
+            fprintf(stderr, "mode %d view %d: PSNR %.2f dB\n", mode, k, p);
+            CHECK(p >= MIN_PSNR);
+        }
+    }
+    fixture_close(&f);
+}
+
+static void psnr_phantom(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store("ph", 80, 16, &e), &e);
+    psnr_modes(vv_test_path("ph.vv"), "ct-bone", 1);
+    psnr_modes(vv_test_path("ph.vv"), NULL, 0);
+}
+
+static void psnr_mricron(void)
+{
+    const char *path = "/usr/share/mricron/templates/ch2.nii.gz";
+    vv_ingest_desc d = {0};
+    d.scalar.path = path;
+    d.out = vv_test_path("ch2.vv");
+    d.quiet = 1;
+    vv_ingest_report rep;
+    vv_error e = {0};
+    REQUIRE_OK(vv_ingest_run(&d, &rep, &e), &e);
+    psnr_modes(d.out, "mri", 0);
+}
+
+/* ---- ropes on the CPU ------------------------------------------------------------------- */
+
+static int add_children(vv__wsnode **nodes, int *n, int *cap, int parent)
+{
+    if (*n + 8 > *cap) {
+        *cap *= 2;
+        *nodes = realloc(*nodes, (size_t)*cap * sizeof **nodes);
+    }
+    int first = *n;
+    *n += 8;
+    vv__wsnode *p = &(*nodes)[parent];
+    p->child = first;
+    float h = 0.5f * p->box[3];
+    for (int k = 0; k < 8; k++) {
+        vv__wsnode *c = &(*nodes)[first + k];
+        memset(c, 0, sizeof *c);
+        c->child = -1;
+        c->level = p->level - 1;
+        c->box[0] = p->box[0] + (k & 1) * h;
+        c->box[1] = p->box[1] + ((k >> 1) & 1) * h;
+        c->box[2] = p->box[2] + ((k >> 2) & 1) * h;
+        c->box[3] = h;
+    }
+    return first;
+}
+
+typedef struct visit {
+    int seq[4096];
+    float ta[4096], tb[4096];
+    int n;
+} visit;
+
+static void record(void *ctx, int node, float ta, float tb)
+{
+    visit *v = ctx;
+    if (v->n < 4096) {
+        v->seq[v->n] = node;
+        v->ta[v->n] = ta;
+        v->tb[v->n] = tb;
+        v->n++;
+    }
+}
+
+static void ropes_unbalanced(void)
+{
+    int cap = 64, n = 1;
+    vv__wsnode *nodes = calloc((size_t)cap, sizeof *nodes);
+    nodes[0].child = -1;
+    nodes[0].level = 8;
+    nodes[0].box[3] = 256;
+    for (int f = 0; f < 6; f++)
+        nodes[0].rope[f] = -1;
+    /* Refine towards the low corner six times, and one far child three times, so that
+     * leaves of sizes 256/2 .. 256/64 meet each other across faces. */
+    int at = 0;
+    for (int d = 0; d < 6; d++) {
+        int first = add_children(&nodes, &n, &cap, at);
+        if (d == 1) {
+            int far = first + 7;
+            for (int e = 0; e < 3; e++)
+                far = add_children(&nodes, &n, &cap, far) + 3;
+        }
+        at = first + (d % 2 ? 6 : 0);
+    }
+    vv__ropes_build(nodes);
+    /* Every rope points to a node adjacent across that face, at least as large. */
+    size_t bad_rope = 0;
+    for (int i = 0; i < n; i++) {
+        if (nodes[i].child >= 0)
+            continue;
+        for (int f = 0; f < 6; f++) {
+            int M = nodes[i].rope[f], a = f / 2, hi = f % 2;
+            const float *b = nodes[i].box;
+            int border = hi ? b[a] + b[3] >= 256 : b[a] <= 0;
+            if (M < 0) {
+                bad_rope += !border;
+                continue;
+            }
+            const float *mb = nodes[M].box;
+            float face = hi ? b[a] + b[3] : b[a];
+            float mface = hi ? mb[a] : mb[a] + mb[3];
+            bad_rope += mface != face || mb[3] < b[3];
+            for (int o = 0; o < 3; o++)
+                if (o != a)
+                    bad_rope += mb[o] > b[o] || mb[o] + mb[3] < b[o] + b[3];
+        }
+    }
+    CHECK_EQ(bad_rope, 0);
+    /* Rays: the traversal visits exactly the leaves a brute-force box test finds, in order,
+     * each once. */
+    uint64_t seed = 11;
+    size_t bad = 0, total = 0, rays = 0;
+    for (int r = 0; r < 2000; r++) {
+        float o[3], u[3], len = 0;
+        for (int a = 0; a < 3; a++) {
+            o[a] = (float)(vv_test_rand(&seed) % 100000) / 100000.0f * 400.0f - 72.0f;
+            u[a] = (float)(vv_test_rand(&seed) % 100000) / 50000.0f - 1.0f;
+            len += u[a] * u[a];
+        }
+        len = sqrtf(len);
+        for (int a = 0; a < 3; a++)
+            u[a] /= len;
+        visit v = {.n = 0};
+        vv__ropes_traverse(nodes, o, u, 0.0f, 1e9f, record, &v);
+        /* Brute force: leaves whose box the ray crosses for more than a sliver. */
+        int want[4096], nw = 0;
+        float wt[4096];
+        for (int i = 0; i < n; i++) {
+            if (nodes[i].child >= 0)
+                continue;
+            const float *b = nodes[i].box;
+            float lo[3] = {b[0], b[1], b[2]}, hi[3] = {b[0] + b[3], b[1] + b[3], b[2] + b[3]};
+            float t0, t1;
+            if (vv__ray_box(o, u, lo, hi, &t0, &t1) && t1 > 0 && t1 - fmaxf(t0, 0) > 1e-2f) {
+                int k = nw++;
+                while (k > 0 && wt[k - 1] > t0) {
+                    want[k] = want[k - 1];
+                    wt[k] = wt[k - 1];
+                    k--;
+                }
+                want[k] = i;
+                wt[k] = t0;
+            }
+        }
+        /* Compare, ignoring visited slivers (a ray grazing an edge). */
+        int j = 0;
+        for (int i = 0; i < v.n; i++) {
+            if (v.tb[i] - v.ta[i] <= 1e-2f)
+                continue;
+            if (j >= nw || v.seq[i] != want[j])
+                bad++;
+            j++;
+        }
+        bad += (size_t)(j != nw);
+        for (int i = 0; i + 1 < v.n; i++)
+            for (int k = i + 1; k < v.n; k++)
+                bad += v.seq[i] == v.seq[k];
+        total += (size_t)nw;
+        rays += nw > 0;
+    }
+    fprintf(stderr, "%zu rays crossed %zu leaves in all\n", rays, total);
+    CHECK(rays > 400 && total > 1500);
+    CHECK_EQ(bad, 0);
+    free(nodes);
+}
+
+/* ---- loading behaviour ------------------------------------------------------------------ */
+
+static void tf_culling(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store("tc", 128, 16, &e), &e);
+    fixture f;
+    /* Only bone (above 1700) is visible: bricks whose whole range lies below never load. */
+    const char *json = "{\"points\": [[1700, 1, 1, 1, 0], [2200, 1, 1, 1, 0.8]]}";
+    FILE *tfile = fopen(vv_test_path("bone.json"), "w");
+    fputs(json, tfile);
+    fclose(tfile);
+    REQUIRE_OK(fixture_open(&f, vv_test_path("tc.vv"), vv_test_path("bone.json"), &e), &e);
+    vv_renderer *r;
+    vv_renderer_desc rd = {.gpu_index = -1};
+    REQUIRE_OK(vv_renderer_create(&r, &f.w, &rd, &e), &e);
+    vv_view v = {.width = 96, .height = 96, .fov_deg = 30};
+    vv_view_orbit(&v, f.lo, f.hi, 20, 15, 1.8);
+    vv_render_settings s;
+    vv_render_settings_default(&s);
+    s.pixel_error = 0;
+    vv_image img;
+    vv_frame_stats st;
+    REQUIRE_OK(vv_renderer_converge(r, &v, &s, 60, &img, &st, &e), &e);
+    vv_image_free(&img);
+    vv__octree o;
+    REQUIRE_OK(vv__octree_load(&o, f.s, VV_CH_SCALAR, &e), &e);
+    int transparent = 0, loaded_transparent = 0, loaded = 0;
+    const uint32_t *g = o.grid[0];
+    for (uint32_t z = 0; z < g[2]; z++)
+        for (uint32_t y = 0; y < g[1]; y++)
+            for (uint32_t x = 0; x < g[0]; x++) {
+                uint32_t id = vv__brick_id(&o, 0, x, y, z);
+                int empty = vv_tf_range_empty(f.tf, o.lo[id], o.hi[id]);
+                int was = vv_renderer_was_loaded(r, 0, x, y, z);
+                transparent += empty;
+                loaded_transparent += empty && was;
+                loaded += was;
+            }
+    fprintf(stderr, "level 0: %d bricks transparent under the TF, %d loaded in all\n",
+            transparent, loaded);
+    CHECK(transparent > 50);
+    CHECK(loaded > 20);
+    CHECK_EQ(loaded_transparent, 0);
+    /* The loader read no more bricks than the frames asked for. */
+    CHECK((uint64_t)loaded <= vv_renderer_loads(r));
+    vv__octree_free(&o);
+    vv_renderer_destroy(r);
+    fixture_close(&f);
+}
+
+static void progressive(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store("pg", 96, 8, &e), &e);
+    fixture f;
+    REQUIRE_OK(fixture_open(&f, vv_test_path("pg.vv"), "ct-bone", &e), &e);
+    vv_renderer *r;
+    vv_renderer_desc rd = {.gpu_index = -1, .top_levels = 2, .max_uploads = 16};
+    REQUIRE_OK(vv_renderer_create(&r, &f.w, &rd, &e), &e);
+    vv_view v = {.width = 96, .height = 96, .fov_deg = 30};
+    vv_view_orbit(&v, f.lo, f.hi, 40, 25, 1.6);
+    vv_render_settings s;
+    vv_render_settings_default(&s);
+    s.pixel_error = 0;
+    vv_image first = {0}, last = {0}, ref = {0};
+    vv_frame_stats st;
+    REQUIRE_OK(vv_renderer_frame(r, &v, &s, &first, &st, &e), &e);
+    /* The first frame comes before any load: coarse, and without holes. */
+    CHECK_EQ(st.holes, 0);
+    CHECK(st.resident < st.desired);
+    CHECK(st.loads > 0);
+    REQUIRE_OK(vv_render_reference(&ref, &f.w, &v, &s, &e), &e);
+    double p_first = vv_image_psnr(&first, &ref, f.w.background);
+    int frames = 1;
+    double prev = p_first;
+    int worse = 0;
+    while (frames < 200) {
+        vv_image img = {0};
+        REQUIRE_OK(vv_renderer_frame(r, &v, &s, &img, &st, &e), &e);
+        frames++;
+        CHECK_EQ(st.holes, 0);
+        double p = vv_image_psnr(&img, &ref, f.w.background);
+        worse += p < prev - 1.0; /* refinement may wobble, never fall far */
+        prev = p;
+        vv_image_free(&last);
+        last = img;
+        if (st.converged)
+            break;
+        if (st.uploads == 0 && st.pending > 0)
+            usleep(20000);
+    }
+    double p_last = vv_image_psnr(&last, &ref, f.w.background);
+    fprintf(stderr, "first frame %.2f dB, frame %d %.2f dB (converged %d)\n", p_first, frames,
+            p_last, st.converged);
+    CHECK(st.converged);
+    CHECK(frames > 3);
+    CHECK(p_first < p_last);
+    CHECK(p_last >= MIN_PSNR);
+    CHECK_EQ(worse, 0);
+    vv_image_free(&first);
+    vv_image_free(&last);
+    vv_image_free(&ref);
+    vv_renderer_destroy(r);
+    fixture_close(&f);
+}
+
+static void tf_files(void)
+{
+    vv_store_meta m = {0};
+    m.ch[VV_CH_SCALAR].present = 1;
+    m.ch[VV_CH_SCALAR].type = VV_TYPE_U16;
+    m.ch[VV_CH_SCALAR].scale = 1;
+    m.ch[VV_CH_SCALAR].offset = -1024;
+    m.ch[VV_CH_SCALAR].source_type = VV_TYPE_I16;
+    m.ch[VV_CH_SCALAR].vmax = 4000;
+    vv_tf *tf;
+    vv_error e = {0};
+    const char *ok = "{\"points\": [[0, 0, 0, 0, 0], [1000, 1, 0.5, 0.25, 1]]}";
+    REQUIRE_OK(vv_tf_parse(&tf, ok, strlen(ok), "t.json", &m, NULL, &e), &e);
+    float c[4];
+    vv_tf_lookup(tf, 1024 + 500, c); /* value 500 in original units */
+    CHECK(fabsf(c[3] - 0.5f) < 0.01f && fabsf(c[1] - 0.25f) < 0.01f);
+    CHECK(vv_tf_range_empty(tf, 0, 1000));     /* values below 0: transparent */
+    CHECK(!vv_tf_range_empty(tf, 1000, 1100)); /* crosses 0 */
+    CHECK(!vv_tf_range_empty(tf, 3000, 4000));
+    vv_tf_destroy(tf);
+    const char *bad[] = {"[1,2]", "{\"points\": []}", "{\"points\": [[0, 2, 0, 0, 0]]}",
+                         "{\"points\": [[0, 0, 0, 0]]}", "{\"space\": \"x\", \"points\": [[0,0,0,0,0]]}",
+                         "{\"preset\": \"nope\"}", "not json"};
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        vv_error_clear(&e);
+        CHECK(vv_tf_parse(&tf, bad[i], strlen(bad[i]), "bad.json", &m, NULL, &e) != VV_OK);
+        CHECK(e.msg[0] != '\0');
+    }
+    const char *presets[] = {"ct-bone", "ct-soft", "mri", "grayscale"};
+    for (int i = 0; i < 4; i++) {
+        REQUIRE_OK(vv_tf_preset(&tf, presets[i], &m, NULL, &e), &e);
+        CHECK(!vv_tf_range_empty(tf, 0, 65535));
+        vv_tf_destroy(tf);
+    }
+    /* ct-bone: HU 1000 (stored 2024 here) is visible, HU 0 is not. */
+    REQUIRE_OK(vv_tf_preset(&tf, "ct-bone", &m, NULL, &e), &e);
+    CHECK(vv_tf_range_empty(tf, 1000, 1100));
+    CHECK(!vv_tf_range_empty(tf, 2000, 2100));
+    vv_tf_destroy(tf);
+}
+
+int main(int argc, char **argv)
+{
+    static const vv_test_case cases[] = {
+        {"tf_files", tf_files},         {"ropes_unbalanced", ropes_unbalanced},
+        {"psnr_phantom", psnr_phantom}, {"psnr_mricron", psnr_mricron},
+        {"tf_culling", tf_culling},     {"progressive", progressive},
+    };
+    return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
+}
