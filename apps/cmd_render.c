@@ -28,7 +28,8 @@ const char vv_usage_render[] =
     "  --ortho               orthographic projection\n"
     "  --frames N --spin DEG N frames turning DEG each about the vertical; OUT holds %d\n"
     "  --pixel-error E       largest projected voxel in pixels (default 1; 0 = full resolution)\n"
-    "  --step S              sample distance in voxels of each node's level (default 0.5)\n"
+    "  --step S              sample distance in voxels of each node's level, 0.05..1\n"
+    "                        (default 0.5; iso mode is exact up to 0.5)\n"
     "  --ert A               early ray termination opacity (default 0.99)\n"
     "  --no-jitter, --no-shading\n"
     "  --cpu-cache SIZE      decoded bricks kept in memory (default 1G)\n"
@@ -121,8 +122,8 @@ static int parse(render_opts *o, vv_args *a)
                 return vv_args_fail(a, "--pixel-error wants a number >= 0, got '%s'", a->value);
         } else if (vv_args_opt(a, arg, "--step")) {
             if (a->value && (vv_parse_doubles(a->value, &o->s.step_vox, 1) != VV_OK ||
-                             !(o->s.step_vox >= 0.05 && o->s.step_vox <= 0.5)))
-                return vv_args_fail(a, "--step wants 0.05..0.5 voxels, got '%s'", a->value);
+                             !(o->s.step_vox >= 0.05 && o->s.step_vox <= 1.0)))
+                return vv_args_fail(a, "--step wants 0.05..1 voxels, got '%s'", a->value);
         } else if (vv_args_opt(a, arg, "--ert")) {
             if (a->value && (vv_parse_doubles(a->value, &o->s.ert, 1) != VV_OK ||
                              !(o->s.ert > 0 && o->s.ert <= 1)))
@@ -284,7 +285,7 @@ int vv_cmd_render(int argc, char **argv)
     }
     if (o.verbose)
         vv_log_info("GL_RENDERER %s", vv_renderer_gl_name(r));
-    double total_ms = 0;
+    double total_ms = 0, last_ms = 0, samples = 0, gpu_ms = 0;
     vv_frame_stats st = {0};
     for (int i = 0; i < o.frames; i++) {
         vv_view vi = v;
@@ -297,6 +298,9 @@ int vv_cmd_render(int argc, char **argv)
             goto done;
         }
         total_ms += (vv_now() - f0) * 1e3;
+        last_ms += st.ms_total;
+        gpu_ms += st.ms_gpu;
+        samples += (double)st.samples;
         char path[4096];
         frame_path(path, sizeof path, o.out, o.frames, i);
         if (vv_image_write_png(&img, w.background, path, &err) != VV_OK) {
@@ -316,13 +320,14 @@ int vv_cmd_render(int argc, char **argv)
     }
     char b1[32];
     printf("rendered %s -> %s: %dx%d, %d image(s), levels %d..%d, %d bricks drawn of %d wanted, "
-           "%llu loaded (%s in CPU cache, %d/%d GPU slots), %s, %.1f ms per image, last frame "
-           "%.1f ms (GPU %.1f ms)\n",
+           "%llu loaded (%s in CPU cache, %d/%d GPU slots), %s, %.1f ms per image, final frames "
+           "%.1f ms (GPU %.1f ms, %.1f Msamples/s)\n",
            o.store, o.out, o.width, o.height, o.frames, st.finest_level, st.coarsest_level,
            st.resident, st.desired, (unsigned long long)st.loads,
            vv_format_bytes(b1, sizeof b1, st.cpu_bytes), st.gpu_slots_used, st.gpu_slots,
            st.converged ? "converged" : "not converged (--max-wait or cache limits)",
-           total_ms / o.frames, st.ms_total, st.ms_gpu);
+           total_ms / o.frames, last_ms / o.frames, gpu_ms / o.frames,
+           gpu_ms > 0 ? samples / (gpu_ms * 1e-3) / 1e6 : 0.0);
     rc = 0;
 done:
     vv_renderer_destroy(r);

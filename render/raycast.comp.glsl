@@ -3,12 +3,12 @@
 // invocation per pixel: find the entry leaf once, sample each leaf's brick from entry to exit,
 // follow the exit face's rope. The CPU reference (render_reference.c) mirrors every step.
 
-layout(local_size_x = 8, local_size_y = 8) in;
+layout(local_size_x = 16, local_size_y = 16) in;
 
 struct Node {
     ivec4 a;   // child, slot, brick id, level
     ivec4 r0;  // ropes -x +x -y +y
-    ivec4 r1;  // ropes -z +z, pad
+    ivec4 r1;  // ropes -z +z, occupancy bits 0..31 and 32..63 of the data brick's cells
     vec4 box;  // min corner (level-0 voxels), edge
     vec4 data; // data brick origin, voxel size; uniform leaves: value in x
 };
@@ -24,17 +24,27 @@ uniform float cam_tan_half, cam_aspect, cam_ortho_half_h;
 uniform int cam_ortho;
 uniform ivec2 image_size;
 uniform vec3 vol_translate, vol_spacing, vol_dims;
-uniform int brick_apron, slot_edge;
+uniform int brick_apron, slot_edge, cell_edge;
 uniform ivec3 atlas_slots;
 uniform vec3 atlas_texels;
-uniform int mode;
+// MODE (0 dvr, 1 mip, 2 iso, 3 boundary) and SHADING are compiled in (render_gl.c prepends
+// them), so that the inner loop carries no mode branches.
+#ifndef MODE
+#define MODE 0
+#endif
+#ifndef SHADING
+#define SHADING 1
+#endif
+const int mode = MODE;
+const int shading = SHADING;
 uniform float step_vox, ert, iso, type_max;
-uniform int jitter, shading;
+uniform int jitter;
 uniform float ka, kd, ks, shininess;
 uniform vec3 inv_spacing;
 uniform vec3 bnd;
 uniform float view_dep;
 uniform uint frame;
+uniform uint total_bricks; // feedback[total_bricks] counts the samples taken
 
 const int SLOT_EMPTY = -1;
 const int SLOT_UNIFORM = -2;
@@ -73,9 +83,7 @@ void leaf_setup(Node nd)
     if (leaf_uniform || nd.a.y < 0)
         return;
     int s = nd.a.y;
-    ivec3 sc = ivec3(s % atlas_slots.x, (s / atlas_slots.x) % atlas_slots.y,
-                     s / (atlas_slots.x * atlas_slots.y));
-    vec3 base = vec3(sc * slot_edge);
+    vec3 base = vec3(ivec3(s & 255, (s >> 8) & 255, s >> 16) * slot_edge);
     // c = base + A + (p - origin) / w, in normalised texture coordinates.
     tc_scale = 1.0 / nd.data.w;
     vec3 off = base + float(brick_apron) - nd.data.xyz * tc_scale;
@@ -177,6 +185,7 @@ void main()
     float t = t0 + (jitter != 0 ? dt * jitter_hash(uint(px.x), uint(px.y)) : 0.0);
     float vmax = 0.0;
     bool hit = false;
+    uint nsamples = 0u;
     float rb0, rb1;
     vec4 rootb = nodes[0].box;
     ray_box(vo, vu, rootb.xyz, rootb.xyz + rootb.w, rb0, rb1);
@@ -211,9 +220,35 @@ void main()
                 t += ceil((te - t) / dt) * dt;
         } else {
             float h = 0.5 * (nd.a.y == SLOT_UNIFORM ? 1.0 : nd.data.w);
+            // Sample in voxels of the data's level (progressive frames draw coarse data).
+            if (nd.a.y >= 0)
+                dt = step_vox * nd.data.w;
+            float cell = float(cell_edge) * nd.data.w;
+            bool leap = nd.a.y >= 0 && cell_edge > 0;
             while (t < te) {
                 vec3 p = vo + vu * t;
+                if (leap) {
+                    // Empty-space leaping inside the brick: a 4x4x4 grid of cells whose value
+                    // range the TF makes transparent is crossed without sampling.
+                    ivec3 ci = clamp(ivec3(floor((p - nd.data.xyz) / cell)), ivec3(0), ivec3(3));
+                    int bit = ci.x + 4 * ci.y + 16 * ci.z;
+                    uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
+                    if (((bits >> uint(bit & 31)) & 1u) == 0u) {
+                        vec3 clo = nd.data.xyz + vec3(ci) * cell;
+                        float tc = 1e30;
+                        for (int a = 0; a < 3; a++) {
+                            if (vu[a] > 0.0)
+                                tc = min(tc, (clo[a] + cell - vo[a]) / vu[a]);
+                            else if (vu[a] < 0.0)
+                                tc = min(tc, (clo[a] - vo[a]) / vu[a]);
+                        }
+                        tc = min(tc, te);
+                        t += max(ceil((tc - t) / dt), 1.0) * dt;
+                        continue;
+                    }
+                }
                 float v = sample_leaf(p);
+                nsamples++;
                 if (mode == 1) {
                     vmax = max(vmax, v);
                 } else if (mode == 2) {
@@ -235,7 +270,7 @@ void main()
                 } else {
                     vec4 c = tf_lookup(v);
                     if (c.a > 0.0) {
-                        vec3 g = gradient(p, v, h);
+                        vec3 g = shading != 0 || mode == 3 ? gradient(p, v, h) : vec3(0.0);
                         if (mode == 3) {
                             vec3 gw = g * inv_spacing;
                             float gl = length(gw);
@@ -265,5 +300,7 @@ void main()
     }
     if (mode == 1)
         acc = vmax > 0.0 ? vec4(tf_lookup(vmax).rgb, 1.0) : vec4(0.0);
+    if (nsamples > 0u)
+        atomicAdd(feedback[total_bricks], nsamples);
     imageStore(out_image, px, acc);
 }

@@ -19,6 +19,9 @@ struct vv_renderer {
     uint8_t *slot_pinned; /* top levels: never evicted */
     int32_t *brick_slot;  /* per brick id: slot or -1 */
     uint32_t *reached;    /* per brick id: last frame a ray reached it (GPU feedback) */
+    uint32_t (*cell_lo)[64], (*cell_hi)[64]; /* per slot: value range of each 4x4x4 cell */
+    int cell_edge;        /* voxels per cell edge (B / 4), 0 when B is not a multiple of 4 */
+    const vv_render_settings *cur; /* settings of the frame being built */
     uint32_t frame;
     int preloaded;
     vv__cut cut;
@@ -30,6 +33,50 @@ static int slot_of(void *ctx, uint32_t id)
 {
     vv_renderer *r = ctx;
     return r->brick_slot[id];
+}
+
+/* Which cells of a resident brick the current TF and mode can see: the shader leaps over the
+ * others. Cell ranges include the one-voxel neighbourhood trilinear sampling reads. */
+static void occupancy(void *ctx, int slot, uint32_t occ[2])
+{
+    vv_renderer *r = ctx;
+    if (r->cell_edge == 0) {
+        occ[0] = occ[1] = UINT32_MAX;
+        return;
+    }
+    const vv_tf *tf = r->world.volumes[0].tf;
+    const vv_render_settings *s = r->cur;
+    occ[0] = occ[1] = 0;
+    for (int c = 0; c < 64; c++) {
+        uint32_t lo = r->cell_lo[slot][c], hi = r->cell_hi[slot][c];
+        int visible = s->mode == VV_MODE_MIP   ? hi > 0
+                      : s->mode == VV_MODE_ISO ? (double)hi >= s->iso
+                                               : !vv_tf_range_empty(tf, lo, hi);
+        if (visible)
+            occ[c >> 5] |= 1u << (c & 31);
+    }
+}
+
+static void cell_ranges(vv_renderer *r, int slot, const void *data)
+{
+    if (r->cell_edge == 0)
+        return;
+    const int S = r->S, E = r->cell_edge, A = (S - 4 * E) / 2;
+    for (int c = 0; c < 64; c++) {
+        int cx = c & 3, cy = (c >> 2) & 3, cz = c >> 4;
+        uint32_t lo = UINT32_MAX, hi = 0;
+        for (int z = A + cz * E - 1; z <= A + (cz + 1) * E; z++)
+            for (int y = A + cy * E - 1; y <= A + (cy + 1) * E; y++)
+                for (int x = A + cx * E - 1; x <= A + (cx + 1) * E; x++) {
+                    size_t i = ((size_t)z * S + y) * S + x;
+                    uint32_t v = r->vsize == 1 ? ((const uint8_t *)data)[i]
+                                               : ((const uint16_t *)data)[i];
+                    lo = v < lo ? v : lo;
+                    hi = v > hi ? v : hi;
+                }
+        r->cell_lo[slot][c] = lo;
+        r->cell_hi[slot][c] = hi;
+    }
 }
 
 int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_desc *d,
@@ -68,8 +115,13 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
         r->slot_used = calloc((size_t)r->nslots, sizeof *r->slot_used);
         r->slot_pinned = calloc((size_t)r->nslots, 1);
         r->brick_slot = malloc(r->oct.total * sizeof *r->brick_slot);
-        r->reached = calloc(r->oct.total, sizeof *r->reached);
-        if (!r->slot_brick || !r->slot_used || !r->slot_pinned || !r->brick_slot || !r->reached)
+        r->reached = calloc(r->oct.total + 1, sizeof *r->reached);
+        r->cell_lo = calloc((size_t)r->nslots, sizeof *r->cell_lo);
+        r->cell_hi = calloc((size_t)r->nslots, sizeof *r->cell_hi);
+        if (m->brick % 4 == 0 && m->apron >= 1)
+            r->cell_edge = (int)m->brick / 4;
+        if (!r->slot_brick || !r->slot_used || !r->slot_pinned || !r->brick_slot || !r->reached ||
+            !r->cell_lo || !r->cell_hi)
             rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
     if (rc != VV_OK) {
@@ -97,6 +149,8 @@ void vv_renderer_destroy(vv_renderer *r)
     free(r->slot_pinned);
     free(r->brick_slot);
     free(r->reached);
+    free(r->cell_lo);
+    free(r->cell_hi);
     free(r->rgba);
     free(r);
 }
@@ -150,6 +204,7 @@ static int upload(vv_renderer *r, uint32_t id, int pin)
     if (r->slot_brick[slot] >= 0)
         r->brick_slot[r->slot_brick[slot]] = -1;
     vv__gl_upload(r->gl, slot, data);
+    cell_ranges(r, slot, data);
     vv__loader_unpin(r->loader, id);
     r->slot_brick[slot] = (int32_t)id;
     r->brick_slot[id] = slot;
@@ -207,7 +262,10 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                        .pixel_error = s->pixel_error,
                        .view = v,
                        .slot_of = slot_of,
+                       .occupancy = occupancy,
                        .ctx = r};
+    r->cur = s;
+    vv__gl_atlas_slots(r->gl, cd.atlas_slots);
     memcpy(cd.translate, vd->translate, sizeof cd.translate);
     memcpy(cd.spacing, m->spacing, sizeof cd.spacing);
     double t0 = vv_now();
@@ -269,6 +327,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .tf_table = vv_tf_table(vd->tf),
                       .B = (int)m->brick,
                       .A = (int)m->apron,
+                      .cell_edge = r->cell_edge,
                       .total_bricks = r->oct.total,
                       .frame = r->frame};
     for (int a = 0; a < 3; a++) {
@@ -315,6 +374,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     st->gpu_slots = r->nslots;
     st->converged = missing_reached == 0 && missing_visible == 0 && uploads == 0;
 
+    st->samples = r->reached[r->oct.total];
     st->ms_total = (vv_now() - t_start) * 1e3;
     return VV_OK;
 }

@@ -14,6 +14,7 @@
 struct vv__gl {
     EGLDisplay dpy;
     EGLContext ctx;
+    GLuint progs[4][2]; /* per mode and shading, compiled on first use */
     GLuint prog;
     GLuint atlas;
     int S, vsize;
@@ -59,11 +60,17 @@ static EGLDisplay open_display(int gpu_index, vv_error *err)
     return d;
 }
 
-static int compile(vv__gl *g, vv_error *err)
+static int compile(vv__gl *g, int mode, int shading, vv_error *err)
 {
     GLuint sh = glCreateShader(GL_COMPUTE_SHADER);
+    /* The source starts with its #version line; the defines go right after it. */
     const char *src = vv__raycast_glsl;
-    glShaderSource(sh, 1, &src, NULL);
+    const char *nl = strchr(src, '\n');
+    char defs[96];
+    snprintf(defs, sizeof defs, "\n#define MODE %d\n#define SHADING %d\n", mode, shading);
+    const char *parts[3] = {src, defs, nl ? nl + 1 : ""};
+    GLint lens[3] = {nl ? (GLint)(nl - src) : (GLint)strlen(src), -1, -1};
+    glShaderSource(sh, 3, parts, lens);
     glCompileShader(sh);
     GLint ok = 0;
     glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
@@ -74,7 +81,7 @@ static int compile(vv__gl *g, vv_error *err)
         glDeleteShader(sh);
         return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: ray caster does not compile: %s", log);
     }
-    g->prog = glCreateProgram();
+    g->prog = g->progs[mode][shading] = glCreateProgram();
     glAttachShader(g->prog, sh);
     glLinkProgram(g->prog);
     glDeleteShader(sh);
@@ -127,7 +134,7 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
         return egl_fail(err, "eglMakeCurrent (surfaceless)");
     }
     snprintf(g->renderer, sizeof g->renderer, "%s", (const char *)glGetString(GL_RENDERER));
-    int rc = compile(g, err);
+    int rc = compile(g, 0, 1, err);
     if (rc != VV_OK) {
         vv__gl_destroy(g);
         return rc;
@@ -144,8 +151,10 @@ void vv__gl_destroy(vv__gl *g)
     if (g == NULL)
         return;
     if (g->ctx != EGL_NO_CONTEXT && g->ctx) {
-        if (g->prog)
-            glDeleteProgram(g->prog);
+        for (int m = 0; m < 4; m++)
+            for (int k = 0; k < 2; k++)
+                if (g->progs[m][k])
+                    glDeleteProgram(g->progs[m][k]);
         if (g->atlas)
             glDeleteTextures(1, &g->atlas);
         if (g->image)
@@ -158,6 +167,11 @@ void vv__gl_destroy(vv__gl *g)
     eglTerminate(g->dpy);
     free(g->widen);
     free(g);
+}
+
+void vv__gl_atlas_slots(const vv__gl *g, int slots[3])
+{
+    memcpy(slots, g->slots, sizeof g->slots);
 }
 
 const char *vv__gl_renderer(const vv__gl *g)
@@ -259,7 +273,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         g->iw = c->width;
         g->ih = c->height;
     }
-    size_t fb_bytes = (size_t)f->total_bricks * sizeof(uint32_t);
+    size_t fb_bytes = ((size_t)f->total_bricks + 1) * sizeof(uint32_t);
     if (g->fb_size != fb_bytes) {
         glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
         glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)fb_bytes, NULL, GL_DYNAMIC_READ);
@@ -280,7 +294,13 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_3D, g->atlas);
-    GLuint p = g->prog;
+    int mode = sh->mode & 3, shading = sh->shading ? 1 : 0;
+    if (g->progs[mode][shading] == 0) {
+        int rc = compile(g, mode, shading, err);
+        if (rc != VV_OK)
+            return rc;
+    }
+    GLuint p = g->progs[mode][shading];
     glUseProgram(p);
     u1i(p, "atlas", 0);
     u3(p, "cam_eye", c->eye);
@@ -297,17 +317,16 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u3(p, "vol_dims", f->dims);
     u1i(p, "brick_apron", f->A);
     u1i(p, "slot_edge", g->S);
+    u1i(p, "cell_edge", f->cell_edge);
     glUniform3i(glGetUniformLocation(p, "atlas_slots"), g->slots[0], g->slots[1], g->slots[2]);
     float texels[3] = {(float)(g->slots[0] * g->S), (float)(g->slots[1] * g->S),
                        (float)(g->slots[2] * g->S)};
     u3(p, "atlas_texels", texels);
-    u1i(p, "mode", sh->mode);
     u1f(p, "step_vox", sh->step);
     u1f(p, "ert", sh->ert);
     u1f(p, "iso", sh->iso);
     u1f(p, "type_max", sh->type_max);
     u1i(p, "jitter", sh->jitter);
-    u1i(p, "shading", sh->shading);
     u1f(p, "ka", sh->ka);
     u1f(p, "kd", sh->kd);
     u1f(p, "ks", sh->ks);
@@ -316,8 +335,14 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u3(p, "bnd", sh->bnd);
     u1f(p, "view_dep", sh->view_dep);
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
+    glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
+    /* Reset the sample counter. */
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
+    uint32_t zero = 0;
+    glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(fb_bytes - sizeof zero), sizeof zero,
+                    &zero);
     double t0 = vv_now();
-    glDispatchCompute((GLuint)(c->width + 7) / 8, (GLuint)(c->height + 7) / 8, 1);
+    glDispatchCompute((GLuint)(c->width + 15) / 16, (GLuint)(c->height + 15) / 16, 1);
     glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT);
     glFinish();
     if (gpu_ms)

@@ -306,7 +306,13 @@ static void select_node(selector *S, int idx, int level, const uint32_t co[3])
         uint32_t aid = vv__brick_id(o, l, co[0] >> sh, co[1] >> sh, co[2] >> sh);
         int slot = d->slot_of(d->ctx, aid);
         if (slot >= 0) {
-            nd->slot = slot;
+            const int *as = d->atlas_slots;
+            nd->slot = (slot % as[0]) | (((slot / as[0]) % as[1]) << 8) |
+                       ((slot / (as[0] * as[1])) << 16);
+            if (d->occupancy)
+                d->occupancy(d->ctx, slot, nd->occ);
+            else
+                nd->occ[0] = nd->occ[1] = UINT32_MAX;
             float asz = (float)o->B * (float)(1u << l);
             for (int a = 0; a < 3; a++)
                 nd->data[a] = (float)(co[a] >> sh) * asz;

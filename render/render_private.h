@@ -76,11 +76,12 @@ void vv__brick_coords(const vv__octree *o, uint32_t id, int *level, uint32_t c[3
  * Ropes: face 2*axis for the low side, 2*axis+1 for the high side; -1 at the border. */
 typedef struct vv__wsnode {
     int32_t child;    /* index of the first of 8 children (x fastest), or -1 for a leaf */
-    int32_t slot;     /* atlas slot of the data brick, VV__SLOT_EMPTY or VV__SLOT_UNIFORM */
+    int32_t slot;     /* atlas slot of the data brick as x | y << 8 | z << 16 (slot
+                       * coordinates in the atlas), VV__SLOT_EMPTY or VV__SLOT_UNIFORM */
     int32_t brick_id; /* the brick this leaf wants (for feedback), -1 for none */
     int32_t level;
     int32_t rope[6];
-    int32_t pad[2];
+    uint32_t occ[2]; /* occupancy of the data brick's 4x4x4 cells under the TF (bit x+4y+16z) */
     float box[4];  /* min corner (level-0 voxels) and edge */
     float data[4]; /* data brick origin (level-0 voxels) and voxel size; uniform: value */
 } vv__wsnode;
@@ -94,8 +95,10 @@ typedef struct vv__cut_desc {
     double pixel_error;
     const vv_view *view;
     double translate[3], spacing[3];
-    /* Atlas slot of a resident brick, or -1. */
+    /* Atlas slot of a resident brick, or -1; and the occupancy mask of a slot. */
     int (*slot_of)(void *ctx, uint32_t brick_id);
+    void (*occupancy)(void *ctx, int slot, uint32_t occ[2]);
+    int atlas_slots[3]; /* slots per atlas axis, for the packed slot coordinates */
     void *ctx;
 } vv__cut_desc;
 
@@ -156,6 +159,7 @@ const char *vv__gl_renderer(const vv__gl *g);
 /* Allocates the brick atlas: slots of S^3 voxels of vsize bytes within budget bytes. */
 int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err);
 void vv__gl_upload(vv__gl *g, int slot, const void *voxels);
+void vv__gl_atlas_slots(const vv__gl *g, int slots[3]);
 /* Runs the ray caster into a width x height image, writing feedback (frame number per brick
  * id the rays reached). */
 typedef struct vv__gl_frame {
@@ -167,6 +171,7 @@ typedef struct vv__gl_frame {
     float translate[3], spacing[3];
     float dims[3];
     int B, A;
+    int cell_edge; /* occupancy cell edge in voxels, 0 = no leaping */
     uint32_t total_bricks;
     uint32_t frame;
 } vv__gl_frame;

@@ -114,8 +114,9 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
             float c[4];
             vv_tf_lookup(tf, v, c);
             if (c[3] > 0) {
-                float g[3], rgb[3];
-                grad(r, p, v, 0.5f, g);
+                float g[3] = {0, 0, 0}, rgb[3];
+                if (sh->shading || sh->mode == VV_MODE_BOUNDARY)
+                    grad(r, p, v, 0.5f, g);
                 if (sh->mode == VV_MODE_BOUNDARY) {
                     float gw[3], gl = 0, gn = 0, dv = 0;
                     for (int a = 0; a < 3; a++) {

@@ -177,6 +177,7 @@ typedef struct vv_frame_stats {
     uint64_t cpu_bytes;  /* CPU cache in use */
     int gpu_slots_used, gpu_slots;
     int converged;       /* every desired leaf drawn with its own brick */
+    uint64_t samples;    /* volume samples the rays took */
     double ms_select, ms_upload, ms_encode, ms_gpu, ms_total;
 } vv_frame_stats;
 
