@@ -318,16 +318,18 @@ int vv_cmd_render(int argc, char **argv)
                         st.ms_select, st.ms_upload, st.ms_gpu, st.ms_total,
                         st.converged ? ", converged" : "");
     }
-    char b1[32];
-    printf("rendered %s -> %s: %dx%d, %d image(s), levels %d..%d, %d bricks drawn of %d wanted, "
+    char b1[32], b2[32];
+    printf("rendered %s -> %s: %dx%d, %d image(s), levels %d..%d, %d holes, %d bricks drawn of "
+           "%d wanted, "
            "%llu loaded (%s in CPU cache, %d/%d GPU slots), %s, %.1f ms per image, final frames "
-           "%.1f ms (GPU %.1f ms, %.1f Msamples/s)\n",
+           "%.1f ms (GPU %.1f ms, %.1f Msamples/s), peak RSS %s\n",
            o.store, o.out, o.width, o.height, o.frames, st.finest_level, st.coarsest_level,
-           st.resident, st.desired, (unsigned long long)st.loads,
+           st.holes, st.resident, st.desired, (unsigned long long)st.loads,
            vv_format_bytes(b1, sizeof b1, st.cpu_bytes), st.gpu_slots_used, st.gpu_slots,
            st.converged ? "converged" : "not converged (--max-wait or cache limits)",
            total_ms / o.frames, last_ms / o.frames, gpu_ms / o.frames,
-           gpu_ms > 0 ? samples / (gpu_ms * 1e-3) / 1e6 : 0.0);
+           gpu_ms > 0 ? samples / (gpu_ms * 1e-3) / 1e6 : 0.0,
+           vv_format_bytes(b2, sizeof b2, vv_peak_rss_bytes()));
     rc = 0;
 done:
     vv_renderer_destroy(r);

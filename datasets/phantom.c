@@ -6,6 +6,8 @@
 
 #include <errno.h>
 #include <math.h>
+#include <pthread.h>
+#include <unistd.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -212,6 +214,27 @@ static const char *base_name(const char *p)
     return s ? s + 1 : p;
 }
 
+/* Slices are computed by every CPU, a batch at a time, and written in order; a batch holds
+ * at most 16 slices and about 32 MiB. */
+#define BATCH_MAX 16
+
+typedef struct batch_job {
+    const vv_phantom_gen *g;
+    uint64_t z0, nz;
+    uint16_t *v;
+    uint8_t *l;
+    int part, parts;
+} batch_job;
+
+static void *batch_main(void *arg)
+{
+    batch_job *b = arg;
+    size_t n = b->g->dims[0] * b->g->dims[1];
+    for (uint64_t k = (uint64_t)b->part; k < b->nz; k += (uint64_t)b->parts)
+        vv_phantom_gen_slice(b->g, b->z0 + k, b->v + k * n, b->l + k * n);
+    return NULL;
+}
+
 int vv_phantom_write(const vv_phantom_desc *d, vv_error *err)
 {
     vv_phantom_gen *g;
@@ -225,8 +248,12 @@ int vv_phantom_write(const vv_phantom_desc *d, vv_error *err)
     snprintf(ltmp, sizeof ltmp, "%s.tmp", lpath);
     FILE *fv = fopen(vtmp, "wb"), *fl = fopen(ltmp, "wb");
     size_t n = d->dims[0] * d->dims[1];
-    uint16_t *v = malloc(n * 2);
-    uint8_t *l = malloc(n);
+    uint64_t batch = (32u << 20) / (3 * n);
+    batch = batch < 1 ? 1 : batch > BATCH_MAX ? BATCH_MAX : batch;
+    uint16_t *v = malloc(n * 2 * batch);
+    uint8_t *l = malloc(n * batch);
+    long ncpu = sysconf(_SC_NPROCESSORS_ONLN);
+    int parts = ncpu < 1 ? 1 : ncpu > 16 ? 16 : (int)ncpu;
     if (fv == NULL || fl == NULL) {
         rc = vv_error_set(err, VV_EIO, errno, "%s: cannot create: %s", fv ? ltmp : vtmp,
                           strerror(errno));
@@ -235,18 +262,27 @@ int vv_phantom_write(const vv_phantom_desc *d, vv_error *err)
     } else {
         vv_progress p;
         vv_progress_begin(&p, "phantom", n * 3 * d->dims[2]);
-        for (uint64_t z = 0; z < d->dims[2] && rc == VV_OK; z++) {
-            vv_phantom_gen_slice(g, z, v, l);
+        for (uint64_t z = 0; z < d->dims[2] && rc == VV_OK; z += batch) {
+            uint64_t nz = d->dims[2] - z < batch ? d->dims[2] - z : batch;
+            pthread_t th[16];
+            batch_job jobs[16];
+            for (int t = 0; t < parts; t++) {
+                jobs[t] = (batch_job){g, z, nz, v, l, t, parts};
+                pthread_create(&th[t], NULL, batch_main, &jobs[t]);
+            }
+            for (int t = 0; t < parts; t++)
+                pthread_join(th[t], NULL);
+            size_t cnt = n * nz;
             /* Raw files are little-endian, as the headers below say. */
 #if __BYTE_ORDER__ == __ORDER_BIG_ENDIAN__
-            for (size_t i = 0; i < n; i++)
+            for (size_t i = 0; i < cnt; i++)
                 v[i] = (uint16_t)((v[i] >> 8) | (v[i] << 8));
 #endif
-            if (fwrite(v, 2, n, fv) != n || fwrite(l, 1, n, fl) != n)
+            if (fwrite(v, 2, cnt, fv) != cnt || fwrite(l, 1, cnt, fl) != cnt)
                 rc = vv_error_set(err, VV_EIO, errno, "%s: write failed: %s", d->prefix,
                                   strerror(errno));
             if (!d->quiet)
-                vv_progress_update(&p, (z + 1) * n * 3);
+                vv_progress_update(&p, (z + nz) * n * 3);
         }
         if (!d->quiet)
             vv_progress_end(&p);

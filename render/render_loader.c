@@ -231,7 +231,8 @@ void vv__loader_request(vv__loader *l, const vv__want *w, int n)
     for (int i = 0; i < n; i++)
         if (!l->map[w[i].brick_id] && !l->failed[w[i].brick_id])
             l->req[k++] = w[i];
-    qsort(l->req, (size_t)k, sizeof *l->req, cmp_want);
+    if (k > 1)
+        qsort(l->req, (size_t)k, sizeof *l->req, cmp_want);
     l->nreq = k;
     l->next = 0;
     pthread_cond_broadcast(&l->work_cv);

@@ -296,28 +296,25 @@ int vv_brick_decode(const uint8_t *rec, size_t len, void *out, size_t cap, vv_br
         rc = lzo_start(err);
         if (rc != VV_OK)
             return rc;
-        /* Shuffled payloads decode into a per-thread scratch buffer, then interleave. */
-        static __thread uint8_t *scratch;
-        static __thread size_t scratch_cap;
-        uint8_t *dst = out;
+        /* Shuffled payloads decode into a scratch buffer, then interleave. */
+        uint8_t *scratch = NULL, *dst = out;
         if (h.flags & VV_BRICK_FLAG_SHUFFLE) {
-            if (scratch_cap < h.raw_bytes) {
-                uint8_t *ns = realloc(scratch, h.raw_bytes);
-                if (ns == NULL)
-                    return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-                scratch = ns;
-                scratch_cap = h.raw_bytes;
-            }
+            scratch = malloc(h.raw_bytes);
+            if (scratch == NULL)
+                return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
             dst = scratch;
         }
         lzo_uint dlen = h.raw_bytes;
         int lr = lzo1x_decompress_safe(payload, h.payload_bytes, dst, &dlen, NULL);
-        if (lr != LZO_E_OK || dlen != h.raw_bytes)
+        if (lr != LZO_E_OK || dlen != h.raw_bytes) {
+            free(scratch);
             return vv_error_set(err, VV_ECORRUPT, lr, "LZO payload does not decode (code %d)",
                                 lr);
-        if (h.flags & VV_BRICK_FLAG_SHUFFLE) {
+        }
+        if (scratch) {
             size_t ts = vv_type_size(h.type);
-            unshuffle(out, dst, h.raw_bytes / ts, ts);
+            unshuffle(out, scratch, h.raw_bytes / ts, ts);
+            free(scratch);
         }
         h.state = VV_BRICK_STORED;
     }

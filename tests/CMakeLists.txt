@@ -37,3 +37,5 @@ set_tests_properties(cli.roundtrip PROPERTIES TIMEOUT 300 LABELS unit)
 vv_test_suite(render render/test_render.c TIMEOUT 600 LABELS "gl"
   CASES tf_files ropes_unbalanced psnr_phantom psnr_mricron tf_culling progressive)
 target_include_directories(test_render PRIVATE ${CMAKE_SOURCE_DIR}/render)
+add_test(NAME cli.bounded_memory COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bounded_memory.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.bounded_memory PROPERTIES TIMEOUT 900 LABELS "slow;gl")

@@ -75,6 +75,24 @@ expect info_not_store "nothere.vv" -- info nothere.vv
 expect extract_no_channel "no label channel" -- extract keep.vv --channel label -o x.raw
 expect extract_bad_box "--box" -- extract keep.vv --box 0,0,0,65,64,64 -o x.raw
 [ ! -e x.raw ] || { echo "FAIL: x.raw written"; fails=$((fails + 1)); }
+expect render_no_store "nothere.vv" -- render nothere.vv -o r.png
+expect render_no_output "-o OUT.png" -- render keep.vv
+expect render_bad_mode "--mode" -- render keep.vv --mode xray -o r.png
+expect render_bad_size "--size" -- render keep.vv --size 0x10 -o r.png
+expect render_bad_orbit "--orbit" -- render keep.vv --orbit 1,2 -o r.png
+expect render_bad_view "sideways" -- render keep.vv --view sideways -o r.png
+expect render_bad_preset "xray" -- render keep.vv --tf xray -o r.png
+expect render_missing_tf "none.json" -- render keep.vv --tf none.json -o r.png
+printf '{"points": [[0, 1, 1, 1, 7]]}' > badtf.json
+expect render_bad_tf "badtf.json" -- render keep.vv --tf badtf.json -o r.png
+printf '{"points": ' > cuttf.json
+expect render_cut_tf "cuttf.json" -- render keep.vv --tf cuttf.json -o r.png
+expect render_bad_step "--step" -- render keep.vv --step 9 -o r.png
+expect render_bad_cache "--gpu-cache" -- render keep.vv --gpu-cache lots -o r.png
+expect render_tiny_gpu_cache "gpu-cache" -- render keep.vv --gpu-cache 100K -o r.png
+expect render_bad_gpu "--gpu 7" -- render keep.vv --gpu 7 -o r.png
+expect render_unwritable "no-such-dir/r.png" -- render keep.vv --size 16x16 -o no-such-dir/r.png
+[ ! -e r.png ] || { echo "FAIL: r.png written by a failed render"; fails=$((fails + 1)); }
 expect unknown_command "frob" -- frob
 
 echo "$passes passed, $fails failed"
