@@ -104,6 +104,19 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
     return VV_OK;
 }
 
+/* With the lock held: records the outcome of a load. A brick that fails is drawn from its
+ * nearest good ancestor from then on and never asked for again. */
+static void finish_load(vv__loader *l, uint32_t id, int rc, void *data)
+{
+    if (rc == VV_OK) {
+        l->loads++;
+        l->ever[id] = 1;
+        insert(l, id, data);
+    } else {
+        l->failed[id] = 1;
+    }
+}
+
 static void *worker(void *arg)
 {
     vv__loader *l = arg;
@@ -131,15 +144,9 @@ static void *worker(void *arg)
         pthread_mutex_lock(&l->mu);
         l->busy--;
         l->inflight[id] = 0;
-        if (rc == VV_OK) {
-            l->loads++;
-            l->ever[id] = 1;
-            insert(l, id, data);
-        } else {
-            /* Drawn from its nearest good ancestor from now on; said once per brick. */
-            l->failed[id] = 1;
+        finish_load(l, id, rc, data);
+        if (rc != VV_OK) /* once per brick: it is not asked for again */
             vv_log_error("warning: %s: %s", vv_store_path(l->store), e.msg);
-        }
         pthread_cond_broadcast(&l->done_cv);
     }
     pthread_mutex_unlock(&l->mu);
@@ -270,13 +277,7 @@ int vv__loader_load_now(vv__loader *l, uint32_t id, vv_error *err)
     void *data = NULL;
     int rc = load_brick(l, id, &data, err);
     pthread_mutex_lock(&l->mu);
-    if (rc == VV_OK) {
-        l->loads++;
-        l->ever[id] = 1;
-        insert(l, id, data);
-    } else {
-        l->failed[id] = 1;
-    }
+    finish_load(l, id, rc, data);
     pthread_mutex_unlock(&l->mu);
     return rc;
 }

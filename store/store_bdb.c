@@ -358,6 +358,21 @@ int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn 
     return out;
 }
 
+/* Reads a meta record (value malloc'd into *val); VV_ENOTFOUND when absent. */
+static int meta_record_get(vv_store *s, const char *name, DBT *val, const char *what,
+                           vv_error *err)
+{
+    DBT key = {0};
+    key.data = (void *)name;
+    key.size = (u_int32_t)strlen(name);
+    memset(val, 0, sizeof *val);
+    val->flags = DB_DBT_MALLOC;
+    int rc = s->meta_db->get(s->meta_db, NULL, &key, val, 0);
+    if (rc == DB_NOTFOUND)
+        return vv_error_set(err, VV_ENOTFOUND, 0, "no %s (%s)", what, name);
+    return rc ? db_fail(err, rc, what) : VV_OK;
+}
+
 int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_t n,
                            vv_error *err)
 {
@@ -382,15 +397,10 @@ int vv_store_histogram_get(vv_store *s, int channel, uint64_t *bins, size_t n, v
 {
     char name[32];
     snprintf(name, sizeof name, "hist:%s", vv_channel_name(channel));
-    DBT key = {0}, val = {0};
-    key.data = name;
-    key.size = (u_int32_t)strlen(name);
-    val.flags = DB_DBT_MALLOC;
-    int rc = s->meta_db->get(s->meta_db, NULL, &key, &val, 0);
-    if (rc == DB_NOTFOUND)
-        return vv_error_set(err, VV_ENOTFOUND, 0, "no %s histogram", vv_channel_name(channel));
-    if (rc != 0)
-        return db_fail(err, rc, "reading histogram");
+    DBT val;
+    int rc = meta_record_get(s, name, &val, "histogram", err);
+    if (rc != VV_OK)
+        return rc;
     memset(bins, 0, n * sizeof *bins);
     size_t have = val.size / 8;
     for (size_t i = 0; i < n && i < have; i++)
@@ -432,16 +442,10 @@ int vv_store_nodes_get(vv_store *s, int channel, int level, vv_node_info *out, s
 {
     char name[64];
     nodes_key(name, sizeof name, channel, level);
-    DBT key = {0}, val = {0};
-    key.data = name;
-    key.size = (u_int32_t)strlen(name);
-    val.flags = DB_DBT_MALLOC;
-    int rc = s->meta_db->get(s->meta_db, NULL, &key, &val, 0);
-    if (rc == DB_NOTFOUND)
-        return vv_error_set(err, VV_ENOTFOUND, 0, "no node index for %s level %d",
-                            vv_channel_name(channel), level);
-    if (rc != 0)
-        return db_fail(err, rc, "reading node index");
+    DBT val;
+    int rc = meta_record_get(s, name, &val, "node index", err);
+    if (rc != VV_OK)
+        return rc;
     int out_rc = VV_OK;
     if (val.size != n * 9) {
         out_rc = vv_error_set(err, VV_ECORRUPT, 0,
