@@ -326,7 +326,9 @@ int vv_cmd_render(int argc, char **argv)
            o.store, o.out, o.width, o.height, o.frames, st.finest_level, st.coarsest_level,
            st.holes, st.resident, st.desired, (unsigned long long)st.loads,
            vv_format_bytes(b1, sizeof b1, st.cpu_bytes), st.gpu_slots_used, st.gpu_slots,
-           st.converged ? "converged" : "not converged (--max-wait or cache limits)",
+           st.converged    ? "converged"
+           : st.atlas_full ? "not converged (the GPU cache is full: raise --gpu-cache)"
+                           : "not converged (--max-wait or cache limits)",
            total_ms / o.frames, last_ms / o.frames, gpu_ms / o.frames,
            gpu_ms > 0 ? samples / (gpu_ms * 1e-3) / 1e6 : 0.0,
            vv_format_bytes(b2, sizeof b2, vv_peak_rss_bytes()));

@@ -46,15 +46,14 @@ ours() { # STORE TF SHADE -> "ms Msamples/s" of the converged frames of 12 views
     echo "$out" | sed -n 's/.*final frames \([0-9.]*\) ms (GPU [0-9.]* ms, \([0-9.]*\) Msamples\/s).*/\1 \2/p'
 }
 
-row() { # NAME STORE TF RAW X Y Z TYPE SX SY SZ HEADER
-    local name=$1 store=$2 tf=$3
-    shift 3
+row() { # NAME STORE TF HEADER RAW X Y Z TYPE SX SY SZ
+    local name=$1 store=$2 tf=$3 header=$4
+    shift 4
     for shade in noshade shade; do
         local o vt vg vf
         o=$(ours "$store" "$tf" "$shade")
-        vt=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" "$@" "$tf" "$shade" 2>/dev/null | grep Mapper)
-        vg=$(echo "$vt" | awk '/GPUVolume/ {print $2}')
-        vf=$(echo "$vt" | awk '/FixedPoint/ {print $2}')
+        vg=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" gpu "$@" "$tf" "$shade" "$header" 2>/dev/null | awk '/Mapper/ {print $2}')
+        vf=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" fixed "$@" "$tf" "$shade" "$header" 2>/dev/null | awk '/Mapper/ {print $2}')
         local best
         best=$(awk -v a="$vg" -v b="$vf" 'BEGIN { print (a < b ? a : b) }')
         printf '%-12s %-8s %14s %14s %14s %12s %10s\n' "$name" "$shade" "${o%% *}" "$vg" "$vf" \
@@ -65,8 +64,8 @@ row() { # NAME STORE TF RAW X Y Z TYPE SX SY SZ HEADER
 echo
 echo "== in-core: 512x512, 12 views, step 1 voxel, mean ms per converged frame =="
 printf '%-12s %-8s %14s %14s %14s %12s %10s\n' volume shading "volvault" "VTK GPU" "VTK fixed" "Msamples/s" "speedup"
-row phantom256 phantom256.vv bone.json phantom256.raw 256 256 256 u16 1 1 1
-row ch2better ch2better.vv brain.json ch2better.nii 301 370 316 u8 0.5 0.5 0.5 352
+row phantom256 phantom256.vv bone.json 0 phantom256.raw 256 256 256 u16 1 1 1
+row ch2better ch2better.vv brain.json 352 ch2better.nii 301 370 316 u8 0.5 0.5 0.5
 renderer=$("$vv" render phantom256.vv --size 8x8 -o "$dir/tiny.png" --verbose 2>&1 | sed -n 's/.*GL_RENDERER //p')
 echo "(speedup: the faster VTK mapper's ms over volvault's; GL_RENDERER $renderer)"
 

@@ -2,7 +2,9 @@
 vtkFixedPointVolumeRayCastMapper (512x512, 12 views 30 degrees apart about the vertical) and
 prints one line per mapper: name, mean ms per frame, frames.
 
-Usage: python3 vtk_render.py RAW X Y Z TYPE SX SY SZ TF.json [shade]
+Usage: python3 vtk_render.py MAPPER RAW X Y Z TYPE SX SY SZ TF.json [shade|noshade] [HEADER]
+MAPPER is gpu or fixed; one mapper per process (a second window in one process under Xvfb
+was seen to lose its X connection).
 The TF file is VolVault's point list in original units: {"points": [[v, r, g, b, a], ...]}
 (alpha per voxel of travel; VTK's scalar opacity unit distance is set to one voxel).
 """
@@ -14,8 +16,9 @@ import vtk
 
 
 def main():
-    raw, nx, ny, nz, typ, sx, sy, sz, tfpath = sys.argv[1:10]
-    shade = len(sys.argv) > 10 and sys.argv[10] == "shade"
+    which = sys.argv[1]
+    raw, nx, ny, nz, typ, sx, sy, sz, tfpath = sys.argv[2:11]
+    shade = len(sys.argv) > 11 and sys.argv[11] == "shade"
     nx, ny, nz = int(nx), int(ny), int(nz)
     sx, sy, sz = float(sx), float(sy), float(sz)
     reader = vtk.vtkImageReader2()
@@ -28,7 +31,7 @@ def main():
         reader.SetDataScalarTypeToUnsignedShort()
     else:
         reader.SetDataScalarTypeToUnsignedChar()
-    reader.SetHeaderSize(int(sys.argv[11]) if len(sys.argv) > 11 else 0)
+    reader.SetHeaderSize(int(sys.argv[12]) if len(sys.argv) > 12 else 0)
     reader.Update()
     points = json.load(open(tfpath))["points"]
     color = vtk.vtkColorTransferFunction()
@@ -48,7 +51,8 @@ def main():
         prop.SetSpecular(0.25)
         prop.SetSpecularPower(24)
     step = min(sx, sy, sz)  # one voxel, as volvault render --step 1
-    for name in ("vtkGPUVolumeRayCastMapper", "vtkFixedPointVolumeRayCastMapper"):
+    names = {"gpu": "vtkGPUVolumeRayCastMapper", "fixed": "vtkFixedPointVolumeRayCastMapper"}
+    for name in (names[which],):
         mapper = getattr(vtk, name)()
         mapper.SetInputConnection(reader.GetOutputPort())
         mapper.SetAutoAdjustSampleDistances(0)

@@ -191,6 +191,7 @@ static int take_slot(vv_renderer *r)
     return best;
 }
 
+/* Uploads a cached brick: 1 done, 0 not cached, -1 no slot free (every slot drawn now). */
 static int upload(vv_renderer *r, uint32_t id, int pin)
 {
     const void *data = vv__loader_pin(r->loader, id);
@@ -199,7 +200,7 @@ static int upload(vv_renderer *r, uint32_t id, int pin)
     int slot = take_slot(r);
     if (slot < 0) {
         vv__loader_unpin(r->loader, id);
-        return 0;
+        return -1;
     }
     if (r->slot_brick[slot] >= 0)
         r->brick_slot[r->slot_brick[slot]] = -1;
@@ -233,9 +234,8 @@ static int preload(vv_renderer *r, vv_error *err)
                         vv_error_clear(err);
                         continue;
                     }
-                    /* Pin only while the pinned levels take at most half the atlas. */
-                    if (!upload(r, id, 1))
-                        return VV_OK;
+                    if (upload(r, id, 1) < 0)
+                        return VV_OK; /* the atlas is full of top levels */
                 }
     }
     return VV_OK;
@@ -275,7 +275,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     st->ms_select = (vv_now() - t0) * 1e3;
     /* Residency and uploads: bricks drawn keep their slots; visible missing ones come in. */
     t0 = vv_now();
-    int uploads = 0, missing_visible = 0;
+    int uploads = 0, missing_visible = 0, atlas_full = 0;
     int nreq = 0;
     vv__want *req = malloc((size_t)(r->cut.nwant + 1) * sizeof *req);
     for (int i = 0; i < r->cut.nwant; i++) {
@@ -289,11 +289,18 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
         if (r->reached[id] == 0 || r->reached[id] + 1 < r->frame)
             continue;
         missing_visible++;
-        if (uploads < r->desc.max_uploads && upload(r, id, 0)) {
-            uploads++;
-            continue;
+        if (uploads < r->desc.max_uploads && !atlas_full) {
+            int u = upload(r, id, 0);
+            if (u > 0) {
+                uploads++;
+                continue;
+            }
+            if (u < 0) {
+                atlas_full = 1;
+                continue;
+            }
         }
-        if (req)
+        if (req && !atlas_full)
             req[nreq++] = r->cut.want[i];
     }
     if (req)
@@ -367,6 +374,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     st->coarsest_level = r->cut.coarsest;
     st->uploads = uploads;
     st->requests = nreq;
+    st->atlas_full = atlas_full;
     st->pending = vv__loader_pending(r->loader);
     st->loads = vv__loader_loads(r->loader);
     st->cpu_bytes = vv__loader_bytes(r->loader);
@@ -397,11 +405,11 @@ int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_setti
         if (max_wait_s >= 0 && vv_now() - t0 >= max_wait_s)
             return VV_OK;
         /* The working set can only get further once loads land. */
-        if (st->uploads == 0 && (st->pending > 0 || st->requests > 0)) {
+        if (st->uploads == 0 && !st->atlas_full && (st->pending > 0 || st->requests > 0)) {
             if (st->pending > 0)
                 vv__loader_wait(r->loader, 0.05);
             stuck = 0;
-        } else if (st->uploads == 0 && st->requests == 0 && st->pending == 0) {
+        } else if (st->uploads == 0 && (st->atlas_full || (st->requests == 0 && st->pending == 0))) {
             /* Nothing asked, loading or uploaded: the caches are full of bricks in use. */
             if (++stuck >= 3)
                 return VV_OK;

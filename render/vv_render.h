@@ -172,6 +172,7 @@ typedef struct vv_frame_stats {
     int coarsest_level;
     int uploads;         /* bricks uploaded this frame */
     int requests;        /* bricks asked of the loader this frame */
+    int atlas_full;      /* a brick could not go in: every slot is drawn this frame */
     int pending;         /* requests the loader has not served */
     uint64_t loads;      /* bricks read from the store so far */
     uint64_t cpu_bytes;  /* CPU cache in use */
