@@ -159,7 +159,7 @@ int vv__meta_from_json(vv_store_meta *m, const char *text, size_t len, vv_error 
     if (root == NULL)
         return vv_error_set(err, VV_EFORMAT, 0, "meta record is not JSON: %s", je.text);
     memset(m, 0, sizeof *m);
-    json_int_t v;
+    json_int_t v = 0;
     int bad = 0;
     bad |= get_int(root, "format", 1, 1000, &v);
     m->format_version = (int)v;
