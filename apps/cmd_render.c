@@ -32,6 +32,8 @@ const char vv_usage_render[] =
     "                        (default 0.5; iso mode is exact up to 0.5)\n"
     "  --ert A               early ray termination opacity (default 0.99)\n"
     "  --no-jitter, --no-shading\n"
+    "  --light DX,DY,DZ      a white directional light from that direction (world axes)\n"
+    "                        instead of the headlight\n"
     "  --cpu-cache SIZE      decoded bricks kept in memory (default 1G)\n"
     "  --gpu-cache SIZE      brick atlas size (default 512M)\n"
     "  --max-wait S          stop refining after S seconds (default: until converged)\n"
@@ -43,7 +45,8 @@ typedef struct render_opts {
     const char *store, *out, *tf, *view_name;
     int width, height, ortho, frames, have_camera, have_orbit, reference, verbose, have_wl;
     double orbit[3], camera[9], fov, spin, iso, max_wait, wl[2];
-    int have_iso, camera_n, no_shading;
+    int have_iso, camera_n, no_shading, have_light;
+    double light[3];
     uint64_t cpu_cache, gpu_cache;
     int gpu;
     vv_render_settings s;
@@ -130,6 +133,12 @@ static int parse(render_opts *o, vv_args *a)
                 return vv_args_fail(a, "--ert wants an opacity in (0, 1], got '%s'", a->value);
         } else if (vv_args_flag(a, arg, "--no-jitter")) {
             o->s.jitter = 0;
+        } else if (vv_args_opt(a, arg, "--light")) {
+            if (a->value && (vv_parse_doubles(a->value, o->light, 3) != VV_OK ||
+                             o->light[0] * o->light[0] + o->light[1] * o->light[1] +
+                                     o->light[2] * o->light[2] == 0))
+                return vv_args_fail(a, "--light wants a direction DX,DY,DZ, got '%s'", a->value);
+            o->have_light = 1;
         } else if (vv_args_flag(a, arg, "--no-shading")) {
             o->no_shading = 1;
         } else if (vv_args_opt(a, arg, "--cpu-cache")) {
@@ -240,6 +249,13 @@ int vv_cmd_render(int argc, char **argv)
     vv_world_single(&w, s, tf);
     if (o.no_shading)
         w.volumes[0].shading = 0;
+    if (o.have_light) {
+        w.light_count = 1;
+        w.lights[0] = (vv_light){.directional = 1,
+                                 .vec = {o.light[0], o.light[1], o.light[2]},
+                                 .color = {1, 1, 1},
+                                 .intensity = 1};
+    }
     double lo[3], hi[3];
     vv_world_volume_box(&w, 0, lo, hi);
     vv_view v = {.width = o.width, .height = o.height, .ortho = o.ortho, .fov_deg = o.fov};

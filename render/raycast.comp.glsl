@@ -43,6 +43,8 @@ uniform float ka, kd, ks, shininess;
 uniform vec3 inv_spacing;
 uniform vec3 bnd;
 uniform float view_dep;
+uniform int headlight;
+uniform vec3 light_dir, light_color;
 uniform uint frame;
 uniform uint total_bricks; // feedback[total_bricks] counts the samples taken
 
@@ -108,15 +110,20 @@ vec3 gradient(vec3 p, float v, float h)
                 sample_leaf(p + vec3(0, 0, h)) - v) / h;
 }
 
-// Phong with a headlight (light and eye along -ray); no shading where the gradient vanishes.
+// Blinn-Phong, two-sided, with the headlight (L = H = V) or the world's light; no shading
+// where the gradient vanishes.
 vec3 shade(vec3 rgb, vec3 g, vec3 view)
 {
     vec3 gw = g * inv_spacing;
     float gl = length(gw);
     if (shading == 0 || gl < 1e-6 * type_max)
         return rgb;
-    float d = abs(dot(gw / gl, view));
-    return rgb * (ka + kd * d) + vec3(ks * pow(d, shininess));
+    vec3 L = headlight != 0 ? view : light_dir;
+    vec3 H = L + view;
+    float hn = length(H);
+    float d = abs(dot(gw, L) / gl);
+    float dh = hn > 0.0 ? abs(dot(gw, H) / (gl * hn)) : 0.0;
+    return (rgb * (ka + kd * d) + vec3(ks * pow(dh, shininess))) * light_color;
 }
 
 int descend(int n, vec3 p)

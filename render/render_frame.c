@@ -276,6 +276,8 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     /* Residency and uploads: bricks drawn keep their slots; visible missing ones come in. */
     t0 = vv_now();
     int uploads = 0, missing_visible = 0, atlas_full = 0;
+    /* With too few slots for everything, coarse and near leaves get theirs first. */
+    vv__want_sort(r->cut.want, r->cut.nwant);
     int nreq = 0;
     vv__want *req = malloc((size_t)(r->cut.nwant + 1) * sizeof *req);
     for (int i = 0; i < r->cut.nwant; i++) {

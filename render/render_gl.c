@@ -334,6 +334,9 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u3(p, "inv_spacing", sh->inv_spacing);
     u3(p, "bnd", sh->bnd);
     u1f(p, "view_dep", sh->view_dep);
+    u1i(p, "headlight", sh->headlight);
+    u3(p, "light_dir", sh->light_dir);
+    u3(p, "light_color", sh->light_color);
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
     glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
     /* Reset the sample counter. */

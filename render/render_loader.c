@@ -222,6 +222,12 @@ static int cmp_want(const void *a, const void *b)
     return x->dist < y->dist ? -1 : x->dist > y->dist;
 }
 
+void vv__want_sort(vv__want *w, int n)
+{
+    if (n > 1)
+        qsort(w, (size_t)n, sizeof *w, cmp_want);
+}
+
 void vv__loader_request(vv__loader *l, const vv__want *w, int n)
 {
     pthread_mutex_lock(&l->mu);
@@ -238,8 +244,7 @@ void vv__loader_request(vv__loader *l, const vv__want *w, int n)
     for (int i = 0; i < n; i++)
         if (!l->map[w[i].brick_id] && !l->failed[w[i].brick_id])
             l->req[k++] = w[i];
-    if (k > 1)
-        qsort(l->req, (size_t)k, sizeof *l->req, cmp_want);
+    vv__want_sort(l->req, k);
     l->nreq = k;
     l->next = 0;
     pthread_cond_broadcast(&l->work_cv);

@@ -45,6 +45,9 @@ typedef struct vv__shade {
     float bnd[3];   /* boundary enhancement kc, ks, ke */
     float view_dep;
     float type_max;
+    int headlight;       /* 1: light from the eye; 0: the world's first light */
+    float light_dir[3];  /* unit direction towards the light (world) */
+    float light_color[3]; /* colour times intensity */
 } vv__shade;
 
 void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings *s);
@@ -135,7 +138,9 @@ typedef struct vv__loader vv__loader;
 int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
                       int threads, vv_error *err);
 void vv__loader_destroy(vv__loader *l);
-/* Replaces the pending requests (served nearest-coarsest first). */
+/* Orders wants coarsest first, then nearest: the order of uploads and of loads. */
+void vv__want_sort(vv__want *w, int n);
+/* Replaces the pending requests (served coarsest first, then nearest). */
 void vv__loader_request(vv__loader *l, const vv__want *w, int n);
 /* Pins a cached brick (NULL when not cached); unpin after use. */
 const void *vv__loader_pin(vv__loader *l, uint32_t brick_id);

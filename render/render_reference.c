@@ -65,10 +65,19 @@ static void shade(const vv__shade *sh, const float rgb[3], const float g[3], con
         memcpy(out, rgb, 3 * sizeof(float));
         return;
     }
-    float d = fabsf((gw[0] * view[0] + gw[1] * view[1] + gw[2] * view[2]) / gl);
-    float spec = sh->ks * powf(d, sh->shininess);
+    /* Blinn-Phong, two-sided; with the headlight L = H = V. */
+    float L[3], H[3], hn = 0;
+    for (int a = 0; a < 3; a++) {
+        L[a] = sh->headlight ? view[a] : sh->light_dir[a];
+        H[a] = L[a] + view[a];
+        hn += H[a] * H[a];
+    }
+    hn = sqrtf(hn);
+    float d = fabsf((gw[0] * L[0] + gw[1] * L[1] + gw[2] * L[2]) / gl);
+    float dh = hn > 0 ? fabsf((gw[0] * H[0] + gw[1] * H[1] + gw[2] * H[2]) / (gl * hn)) : 0.0f;
+    float spec = sh->ks * powf(dh, sh->shininess);
     for (int a = 0; a < 3; a++)
-        out[a] = rgb[a] * (sh->ka + sh->kd * d) + spec;
+        out[a] = (rgb[a] * (sh->ka + sh->kd * d) + spec) * sh->light_color[a];
 }
 
 static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv__vray *ray,

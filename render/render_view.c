@@ -224,6 +224,28 @@ void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings 
     }
     sh->view_dep = (float)s->view_dep;
     sh->type_max = (float)vv_tf_type_max(v->tf);
+    /* The world's first directional light, or a white headlight. Point lights are taken as
+     * directional from the volume's centre. */
+    sh->headlight = 1;
+    for (int a = 0; a < 3; a++)
+        sh->light_color[a] = 1.0f;
+    if (w->light_count > 0) {
+        const vv_light *l = &w->lights[0];
+        double dir[3], lo[3], hi[3], n = 0;
+        vv_world_volume_box(w, 0, lo, hi);
+        for (int a = 0; a < 3; a++) {
+            dir[a] = l->directional ? l->vec[a] : l->vec[a] - 0.5 * (lo[a] + hi[a]);
+            n += dir[a] * dir[a];
+        }
+        n = sqrt(n);
+        if (n > 0) {
+            sh->headlight = 0;
+            for (int a = 0; a < 3; a++) {
+                sh->light_dir[a] = (float)(dir[a] / n);
+                sh->light_color[a] = (float)(l->color[a] * (l->intensity > 0 ? l->intensity : 1));
+            }
+        }
+    }
 }
 
 void vv_image_free(vv_image *img)

@@ -155,6 +155,21 @@ static void psnr_phantom(void)
     REQUIRE_OK(make_store("ph", 80, 16, &e), &e);
     psnr_modes(vv_test_path("ph.vv"), "ct-bone", 1);
     psnr_modes(vv_test_path("ph.vv"), NULL, 0);
+    /* A coloured directional light instead of the headlight. */
+    fixture f;
+    REQUIRE_OK(fixture_open(&f, vv_test_path("ph.vv"), "ct-bone", &e), &e);
+    f.w.light_count = 1;
+    f.w.lights[0] = (vv_light){.directional = 1, .vec = {1, -1, 2}, .color = {1, 0.9, 0.8},
+                               .intensity = 1.2};
+    vv_view v[4];
+    views_of(&f, v);
+    vv_render_settings s;
+    vv_render_settings_default(&s);
+    s.pixel_error = 0;
+    double p = compare(&f, &v[0], &s, "light");
+    fprintf(stderr, "directional light: PSNR %.2f dB\n", p);
+    CHECK(p >= MIN_PSNR);
+    fixture_close(&f);
 }
 
 static void psnr_mricron(void)
