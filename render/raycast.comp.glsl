@@ -18,6 +18,9 @@ layout(std430, binding = 1) readonly buffer TF { vec4 tf[]; };
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
 layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
 uniform sampler3D atlas;
+uniform sampler3D grad_atlas; // packed gradients of level-0 bricks, when stored
+uniform int have_gradient;
+uniform float gradient_scale; // magnitude byte 1.0 -> value units per voxel
 
 uniform vec3 cam_eye, cam_right, cam_up, cam_fwd;
 uniform float cam_tan_half, cam_aspect, cam_ortho_half_h;
@@ -74,6 +77,7 @@ vec4 tf_lookup(float v)
 // Sampling state of the current leaf: texture coordinate = p * tc_scale + tc_off, clamped to
 // the slot; a uniform leaf holds its value instead.
 bool leaf_uniform;
+bool leaf_level0;
 float leaf_value;
 float tc_scale;
 vec3 tc_off, tc_lo, tc_hi;
@@ -82,6 +86,7 @@ void leaf_setup(Node nd)
 {
     leaf_uniform = nd.a.y == SLOT_UNIFORM;
     leaf_value = nd.data.x;
+    leaf_level0 = nd.data.w == 1.0;
     if (leaf_uniform || nd.a.y < 0)
         return;
     int s = nd.a.y;
@@ -103,9 +108,17 @@ float sample_leaf(vec3 p)
     return textureLod(atlas, c, 0.0).r * type_max;
 }
 
-// Forward differences at h voxels of the data's level, reusing the sample at p.
+// The stored gradient (5x5x5 Sobel at level 0) where the leaf draws level-0 data, else
+// forward differences at h voxels of the data's level, reusing the sample at p.
 vec3 gradient(vec3 p, float v, float h)
 {
+    if (have_gradient != 0 && leaf_level0 && !leaf_uniform) {
+        vec3 c = clamp(p * (tc_scale / atlas_texels) + tc_off, tc_lo, tc_hi);
+        vec4 q = textureLod(grad_atlas, c, 0.0);
+        vec3 n = q.rgb * 2.0 - 1.0;
+        float nl = length(n);
+        return nl > 0.0 ? n / nl * (q.a * gradient_scale) : vec3(0.0);
+    }
     return vec3(sample_leaf(p + vec3(h, 0, 0)) - v, sample_leaf(p + vec3(0, h, 0)) - v,
                 sample_leaf(p + vec3(0, 0, h)) - v) / h;
 }

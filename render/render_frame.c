@@ -21,6 +21,7 @@ struct vv_renderer {
     uint32_t *reached;    /* per brick id: last frame a ray reached it (GPU feedback) */
     uint32_t (*cell_lo)[64], (*cell_hi)[64]; /* per slot: value range of each 4x4x4 cell */
     int cell_edge;        /* voxels per cell edge (B / 4), 0 when B is not a multiple of 4 */
+    int gradients;        /* the store has a gradient channel: level-0 slots carry it too */
     const vv_render_settings *cur; /* settings of the frame being built */
     uint32_t frame;
     int preloaded;
@@ -108,8 +109,15 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
         rc = vv__gl_create(&r->gl, d->gpu_index, err);
     r->S = (int)(m->brick + 2 * m->apron);
     r->vsize = (int)vv_type_size(m->ch[VV_CH_SCALAR].type);
+    r->gradients = m->ch[VV_CH_GRADIENT].present;
+    /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit) and, with gradients, 4
+     * more of packed gradients. */
     if (rc == VV_OK)
-        rc = vv__gl_atlas(r->gl, r->S, r->vsize, r->desc.gpu_cache_bytes, &r->nslots, err);
+        rc = vv__gl_atlas(r->gl, r->S, r->vsize,
+                          r->gradients ? r->desc.gpu_cache_bytes / 3 : r->desc.gpu_cache_bytes,
+                          &r->nslots, err);
+    if (rc == VV_OK && r->gradients)
+        rc = vv__gl_gradient_atlas(r->gl, err);
     if (rc == VV_OK) {
         r->slot_brick = malloc((size_t)r->nslots * sizeof *r->slot_brick);
         r->slot_used = calloc((size_t)r->nslots, sizeof *r->slot_used);
@@ -206,6 +214,13 @@ static int upload(vv_renderer *r, uint32_t id, int pin)
         r->brick_slot[r->slot_brick[slot]] = -1;
     vv__gl_upload(r->gl, slot, data);
     cell_ranges(r, slot, data);
+    int level;
+    uint32_t co[3];
+    vv__brick_coords(&r->oct, id, &level, co);
+    if (r->gradients && level == 0)
+        vv__gl_upload_gradient(r->gl, slot,
+                               (const uint32_t *)((const uint8_t *)data +
+                                                  (size_t)r->S * r->S * r->S * r->vsize));
     vv__loader_unpin(r->loader, id);
     r->slot_brick[slot] = (int32_t)id;
     r->brick_slot[id] = slot;
@@ -337,6 +352,8 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .B = (int)m->brick,
                       .A = (int)m->apron,
                       .cell_edge = r->cell_edge,
+                      .gradients = r->gradients,
+                      .gradient_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0),
                       .total_bricks = r->oct.total,
                       .frame = r->frame};
     for (int a = 0; a < 3; a++) {

@@ -16,7 +16,7 @@ struct vv__gl {
     EGLContext ctx;
     GLuint progs[4][2]; /* per mode and shading, compiled on first use */
     GLuint prog;
-    GLuint atlas;
+    GLuint atlas, grad_atlas;
     int S, vsize;
     int slots[3];
     GLuint nodes_buf, tf_buf, fb_buf;
@@ -157,6 +157,8 @@ void vv__gl_destroy(vv__gl *g)
                     glDeleteProgram(g->progs[m][k]);
         if (g->atlas)
             glDeleteTextures(1, &g->atlas);
+        if (g->grad_atlas)
+            glDeleteTextures(1, &g->grad_atlas);
         if (g->image)
             glDeleteTextures(1, &g->image);
         GLuint bufs[3] = {g->nodes_buf, g->tf_buf, g->fb_buf};
@@ -221,6 +223,35 @@ int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_er
                             "(error 0x%x)", sx * S, sy * S, sz * S, e);
     *slots = sx * sy * sz;
     return VV_OK;
+}
+
+int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
+{
+    glGenTextures(1, &g->grad_atlas);
+    glBindTexture(GL_TEXTURE_3D, g->grad_atlas);
+    glTexStorage3D(GL_TEXTURE_3D, 1, GL_RGBA8, g->slots[0] * g->S, g->slots[1] * g->S,
+                   g->slots[2] * g->S);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
+    GLenum e = glGetError();
+    if (e != GL_NO_ERROR)
+        return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate the gradient atlas "
+                            "(error 0x%x)", e);
+    return VV_OK;
+}
+
+void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed)
+{
+    int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
+    int z = slot / (g->slots[0] * g->slots[1]);
+    glBindTexture(GL_TEXTURE_3D, g->grad_atlas);
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    /* Packed x | y << 8 | z << 16 | m << 24 is R, G, B, A in little-endian bytes. */
+    glTexSubImage3D(GL_TEXTURE_3D, 0, x * g->S, y * g->S, z * g->S, g->S, g->S, g->S, GL_RGBA,
+                    GL_UNSIGNED_INT_8_8_8_8_REV, packed);
 }
 
 void vv__gl_upload(vv__gl *g, int slot, const void *voxels)
@@ -292,6 +323,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->tf_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
+    glActiveTexture(GL_TEXTURE1);
+    glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_3D, g->atlas);
     int mode = sh->mode & 3, shading = sh->shading ? 1 : 0;
@@ -303,6 +336,9 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     GLuint p = g->progs[mode][shading];
     glUseProgram(p);
     u1i(p, "atlas", 0);
+    u1i(p, "grad_atlas", 1);
+    u1i(p, "have_gradient", f->gradients && g->grad_atlas);
+    u1f(p, "gradient_scale", f->gradient_scale);
     u3(p, "cam_eye", c->eye);
     u3(p, "cam_right", c->right);
     u3(p, "cam_up", c->up);

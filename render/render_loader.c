@@ -19,7 +19,9 @@ typedef struct centry {
 struct vv__loader {
     vv_store *store;
     const vv__octree *o;
-    size_t brick_bytes;
+    size_t brick_bytes;  /* bytes of one cache entry */
+    size_t scalar_bytes; /* the scalar brick at its start */
+    int gradients;       /* level-0 entries carry the gradient brick after the scalar one */
     pthread_mutex_t mu;
     pthread_cond_t work_cv, done_cv;
     centry **map;    /* by brick id */
@@ -92,10 +94,15 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
     uint32_t c[3];
     vv__brick_coords(l->o, id, &level, c);
     vv_brick_key k = {VV_CH_SCALAR, (uint32_t)level, c[0], c[1], c[2]};
-    void *buf = malloc(l->brick_bytes);
+    uint8_t *buf = malloc(l->brick_bytes);
     if (buf == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    int rc = vv_store_brick_get(l->store, &k, buf, l->brick_bytes, NULL, err);
+    int rc = vv_store_brick_get(l->store, &k, buf, l->scalar_bytes, NULL, err);
+    if (rc == VV_OK && l->gradients && level == 0) {
+        vv_brick_key gk = {VV_CH_GRADIENT, 0, c[0], c[1], c[2]};
+        rc = vv_store_brick_get(l->store, &gk, buf + l->scalar_bytes,
+                                l->brick_bytes - l->scalar_bytes, NULL, err);
+    }
     if (rc != VV_OK) {
         free(buf);
         return rc;
@@ -162,7 +169,9 @@ int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64
     l->store = s;
     l->o = o;
     const vv_store_meta *m = vv_store_meta_get(s);
-    l->brick_bytes = vv_store_brick_voxels(s) * vv_type_size(m->ch[VV_CH_SCALAR].type);
+    l->scalar_bytes = vv_store_brick_voxels(s) * vv_type_size(m->ch[VV_CH_SCALAR].type);
+    l->gradients = m->ch[VV_CH_GRADIENT].present;
+    l->brick_bytes = l->scalar_bytes + (l->gradients ? vv_store_brick_voxels(s) * 4 : 0);
     l->budget = budget;
     l->lru.next = l->lru.prev = &l->lru;
     l->map = calloc(o->total, sizeof *l->map);

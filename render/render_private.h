@@ -142,7 +142,8 @@ void vv__loader_destroy(vv__loader *l);
 void vv__want_sort(vv__want *w, int n);
 /* Replaces the pending requests (served coarsest first, then nearest). */
 void vv__loader_request(vv__loader *l, const vv__want *w, int n);
-/* Pins a cached brick (NULL when not cached); unpin after use. */
+/* Pins a cached brick (NULL when not cached); unpin after use. With a gradient channel, a
+ * level-0 entry holds the packed gradient brick (u32 per voxel) right after the scalar one. */
 const void *vv__loader_pin(vv__loader *l, uint32_t brick_id);
 void vv__loader_unpin(vv__loader *l, uint32_t brick_id);
 /* Loads a brick synchronously (for the top levels before the first frame). */
@@ -164,6 +165,9 @@ const char *vv__gl_renderer(const vv__gl *g);
 /* Allocates the brick atlas: slots of S^3 voxels of vsize bytes within budget bytes. */
 int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err);
 void vv__gl_upload(vv__gl *g, int slot, const void *voxels);
+/* With gradients: a second atlas of RGBA8 packed gradients, slot for slot. */
+int vv__gl_gradient_atlas(vv__gl *g, vv_error *err);
+void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed);
 void vv__gl_atlas_slots(const vv__gl *g, int slots[3]);
 /* Runs the ray caster into a width x height image, writing feedback (frame number per brick
  * id the rays reached). */
@@ -177,6 +181,8 @@ typedef struct vv__gl_frame {
     float dims[3];
     int B, A;
     int cell_edge; /* occupancy cell edge in voxels, 0 = no leaping */
+    int gradients; /* level-0 leaves shade with the stored gradient channel */
+    float gradient_scale; /* stored magnitude byte 1.0 -> value units per voxel */
     uint32_t total_bricks;
     uint32_t frame;
 } vv__gl_frame;

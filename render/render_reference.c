@@ -11,6 +11,8 @@ typedef struct refvol {
     const void *v;
     int u8;
     int64_t n[3];
+    const uint32_t *grad; /* packed level-0 gradients, or NULL */
+    float grad_scale;     /* magnitude byte 1.0 -> value units per voxel */
 } refvol;
 
 static float voxel(const refvol *r, int64_t x, int64_t y, int64_t z)
@@ -42,9 +44,44 @@ static float sample(const refvol *r, const float p[3])
     return v;
 }
 
-/* Forward differences at h voxels, reusing the sample v at p (as the shader does). */
+/* The stored gradient: each packed byte interpolated trilinearly (as the GPU filters the
+ * RGBA8 atlas), the direction decoded, the magnitude scaled. */
+static void grad_stored(const refvol *r, const float p[3], float g[3])
+{
+    float c[3], f[3], q[4] = {0, 0, 0, 0};
+    int64_t i[3];
+    for (int a = 0; a < 3; a++) {
+        c[a] = p[a] - 0.5f;
+        float fl = floorf(c[a]);
+        i[a] = (int64_t)fl;
+        f[a] = c[a] - fl;
+    }
+    for (int k = 0; k < 8; k++) {
+        int dx = k & 1, dy = (k >> 1) & 1, dz = (k >> 2) & 1;
+        float w = (dx ? f[0] : 1 - f[0]) * (dy ? f[1] : 1 - f[1]) * (dz ? f[2] : 1 - f[2]);
+        int64_t x = i[0] + dx, y = i[1] + dy, z = i[2] + dz;
+        x = x < 0 ? 0 : x >= r->n[0] ? r->n[0] - 1 : x;
+        y = y < 0 ? 0 : y >= r->n[1] ? r->n[1] - 1 : y;
+        z = z < 0 ? 0 : z >= r->n[2] ? r->n[2] - 1 : z;
+        uint32_t pk = r->grad[((size_t)z * (size_t)r->n[1] + (size_t)y) * (size_t)r->n[0] +
+                              (size_t)x];
+        for (int b = 0; b < 4; b++)
+            q[b] += w * (float)((pk >> (8 * b)) & 0xff) / 255.0f;
+    }
+    float n[3] = {q[0] * 2 - 1, q[1] * 2 - 1, q[2] * 2 - 1};
+    float nl = sqrtf(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    for (int a = 0; a < 3; a++)
+        g[a] = nl > 0 ? n[a] / nl * q[3] * r->grad_scale : 0.0f;
+}
+
+/* Forward differences at h voxels, reusing the sample v at p (as the shader does), or the
+ * stored gradient when the store has one. */
 static void grad(const refvol *r, const float p[3], float v, float h, float g[3])
 {
+    if (r->grad) {
+        grad_stored(r, p, g);
+        return;
+    }
     for (int a = 0; a < 3; a++) {
         float q[3] = {p[0], p[1], p[2]};
         q[a] += h;
@@ -186,7 +223,23 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
         return rc;
     }
     refvol r = {vol, ci->type == VV_TYPE_U8, {(int64_t)m->dims[0], (int64_t)m->dims[1],
-                                             (int64_t)m->dims[2]}};
+                                             (int64_t)m->dims[2]}, NULL, 0};
+    uint32_t *gvol = NULL;
+    if (m->ch[VV_CH_GRADIENT].present) {
+        gvol = malloc(n * sizeof *gvol);
+        if (gvol == NULL) {
+            free(vol);
+            return vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for gradients");
+        }
+        rc = vv_store_region_read(vd->store, VV_CH_GRADIENT, 0, lo, m->dims, gvol, err);
+        if (rc != VV_OK) {
+            free(vol);
+            free(gvol);
+            return rc;
+        }
+        r.grad = gvol;
+        r.grad_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0);
+    }
     vv__cam cam;
     vv__cam_setup(&cam, v);
     vv__shade sh;
@@ -196,6 +249,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     out->rgba = calloc((size_t)v->width * v->height * 4, sizeof(float));
     if (out->rgba == NULL) {
         free(vol);
+        free(gvol);
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
     for (int py = 0; py < v->height; py++)
@@ -207,5 +261,6 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
             cast(&r, vd->tf, &sh, &ray, px, py, out->rgba + ((size_t)py * v->width + px) * 4);
         }
     free(vol);
+    free(gvol);
     return VV_OK;
 }

@@ -11,8 +11,15 @@
 
 #define MIN_PSNR 40.0
 
-/* Generates the phantom at n^3 and ingests it with bricks of B. */
+/* Generates the phantom at n^3 and ingests it with bricks of B (and gradients). */
+static int make_store_g(const char *name, uint64_t n, uint32_t B, int gradients, vv_error *e);
+
 static int make_store(const char *name, uint64_t n, uint32_t B, vv_error *e)
+{
+    return make_store_g(name, n, B, 0, e);
+}
+
+static int make_store_g(const char *name, uint64_t n, uint32_t B, int gradients, vv_error *e)
 {
     char prefix[4200], out[4300];
     snprintf(prefix, sizeof prefix, "%s", vv_test_path(name));
@@ -28,6 +35,7 @@ static int make_store(const char *name, uint64_t n, uint32_t B, vv_error *e)
     d.out = out;
     d.brick = B;
     d.quiet = 1;
+    d.gradients = gradients;
     vv_ingest_report rep;
     return vv_ingest_run(&d, &rep, e);
 }
@@ -169,6 +177,19 @@ static void psnr_phantom(void)
     double p = compare(&f, &v[0], &s, "light");
     fprintf(stderr, "directional light: PSNR %.2f dB\n", p);
     CHECK(p >= MIN_PSNR);
+    fixture_close(&f);
+    /* A store with the gradient channel: both renderers shade with it. */
+    REQUIRE_OK(make_store_g("phg", 64, 16, 1, &e), &e);
+    REQUIRE_OK(fixture_open(&f, vv_test_path("phg.vv"), "ct-bone", &e), &e);
+    views_of(&f, v);
+    for (int mode = 0; mode < 4; mode += 3) {
+        s.mode = (vv_render_mode)mode;
+        for (int k = 0; k < 4; k += 2) {
+            p = compare(&f, &v[k], &s, "grad");
+            fprintf(stderr, "gradient channel, mode %d view %d: PSNR %.2f dB\n", mode, k, p);
+            CHECK(p >= MIN_PSNR);
+        }
+    }
     fixture_close(&f);
 }
 
