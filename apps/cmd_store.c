@@ -311,15 +311,12 @@ static const char *nrrd_type(vv_type t)
 }
 
 static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
-                         const uint64_t hi[3], int stored, const char *out, vv_args *a)
+                         const uint64_t hi[3], int stored, const char *out)
 {
     const vv_store_meta *m = vv_store_meta_get(s);
     const vv_channel_info *ci = &m->ch[ch];
     /* Labels and scalars go back to the input's type; the packed gradient stays u32. */
     int convert = !stored && ch != VV_CH_GRADIENT && ci->source_type != ci->type;
-    if (!stored && ch != VV_CH_GRADIENT && ch != VV_CH_SCALAR) {
-        /* label ids are stored as they are: only the container type differs */
-    }
     vv_type ot = convert ? ci->source_type : ci->type;
     size_t svs = vv_type_size(ci->type), ovs = vv_type_size(ot);
     uint64_t ox = hi[0] - lo[0], oy = hi[1] - lo[1];
@@ -383,7 +380,6 @@ static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
                vv_channel_name(ch), level, (unsigned long long)lo[0], (unsigned long long)lo[1],
                (unsigned long long)lo[2], (unsigned long long)hi[0], (unsigned long long)hi[1],
                (unsigned long long)hi[2], vv_type_name(ot), out);
-    (void)a;
     return rc;
 }
 
@@ -456,7 +452,7 @@ int vv_cmd_extract(int argc, char **argv)
                          (unsigned long long)level, (unsigned long long)li->dims[0],
                          (unsigned long long)li->dims[1], (unsigned long long)li->dims[2]);
         else
-            rc = extract_write(s, ch, (int)level, lo, hi, stored, out, &a);
+            rc = extract_write(s, ch, (int)level, lo, hi, stored, out);
     }
     vv_store_close(s);
     return rc;

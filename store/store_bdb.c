@@ -72,7 +72,6 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     s->path = strdup(path);
     s->flags = flags;
-    pthread_mutex_init(&s->lock, NULL);
     int rc = db_env_create(&s->env, 0);
     if (rc != 0) {
         db_fail(err, rc, "creating environment");
@@ -147,7 +146,6 @@ void vv_store_close(vv_store *s)
         s->env->close(s->env, 0);
     }
     vv_store_meta_free(&s->meta);
-    pthread_mutex_destroy(&s->lock);
     free(s->path);
     free(s);
 }

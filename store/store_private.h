@@ -3,7 +3,6 @@
 #define VV_STORE_PRIVATE_H
 
 #include <db.h>
-#include <pthread.h>
 
 #include "vv_store.h"
 
@@ -14,7 +13,6 @@ struct vv_store {
     DB *meta_db;
     DB *brick_db;
     DB_TXN *batch; /* open batch transaction, or NULL */
-    pthread_mutex_t lock;
     vv_store_meta meta;
     int have_meta;
 };
