@@ -181,6 +181,16 @@ const char *vv__gl_renderer(const vv__gl *g)
     return g->renderer;
 }
 
+/* Trilinear filtering, clamped: the bound 3D texture's sampling state. */
+static void linear_clamped(void)
+{
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
+}
+
 int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err)
 {
     GLint max3d = 0;
@@ -212,11 +222,7 @@ int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_er
     glGenTextures(1, &g->atlas);
     glBindTexture(GL_TEXTURE_3D, g->atlas);
     glTexStorage3D(GL_TEXTURE_3D, 1, GL_R16, sx * S, sy * S, sz * S);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
+    linear_clamped();
     GLenum e = glGetError();
     if (e != GL_NO_ERROR)
         return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate a %dx%dx%d brick atlas "
@@ -231,11 +237,7 @@ int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
     glBindTexture(GL_TEXTURE_3D, g->grad_atlas);
     glTexStorage3D(GL_TEXTURE_3D, 1, GL_RGBA8, g->slots[0] * g->S, g->slots[1] * g->S,
                    g->slots[2] * g->S);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
+    linear_clamped();
     GLenum e = glGetError();
     if (e != GL_NO_ERROR)
         return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate the gradient atlas "

@@ -15,32 +15,39 @@ typedef struct refvol {
     float grad_scale;     /* magnitude byte 1.0 -> value units per voxel */
 } refvol;
 
-static float voxel(const refvol *r, int64_t x, int64_t y, int64_t z)
+/* The 8 trilinear corners of voxel-centre position p (voxel i centred at i + 0.5): index of
+ * each corner, clamped to the volume, and its weight. */
+static void corners(const refvol *r, const float p[3], size_t idx[8], float w[8])
 {
-    x = x < 0 ? 0 : x >= r->n[0] ? r->n[0] - 1 : x;
-    y = y < 0 ? 0 : y >= r->n[1] ? r->n[1] - 1 : y;
-    z = z < 0 ? 0 : z >= r->n[2] ? r->n[2] - 1 : z;
-    size_t i = ((size_t)z * (size_t)r->n[1] + (size_t)y) * (size_t)r->n[0] + (size_t)x;
-    return r->u8 ? (float)((const uint8_t *)r->v)[i] : (float)((const uint16_t *)r->v)[i];
-}
-
-/* Trilinear at voxel-centre coordinates p (voxel i centred at i + 0.5), clamped to the edge. */
-static float sample(const refvol *r, const float p[3])
-{
-    float c[3], f[3];
+    float f[3];
     int64_t i[3];
     for (int a = 0; a < 3; a++) {
-        c[a] = p[a] - 0.5f;
-        float fl = floorf(c[a]);
+        float c = p[a] - 0.5f, fl = floorf(c);
         i[a] = (int64_t)fl;
-        f[a] = c[a] - fl;
+        f[a] = c - fl;
     }
-    float v = 0;
     for (int k = 0; k < 8; k++) {
-        int dx = k & 1, dy = (k >> 1) & 1, dz = (k >> 2) & 1;
-        float w = (dx ? f[0] : 1 - f[0]) * (dy ? f[1] : 1 - f[1]) * (dz ? f[2] : 1 - f[2]);
-        v += w * voxel(r, i[0] + dx, i[1] + dy, i[2] + dz);
+        int d[3] = {k & 1, (k >> 1) & 1, (k >> 2) & 1};
+        int64_t q[3];
+        w[k] = 1;
+        for (int a = 0; a < 3; a++) {
+            w[k] *= d[a] ? f[a] : 1 - f[a];
+            q[a] = i[a] + d[a];
+            q[a] = q[a] < 0 ? 0 : q[a] >= r->n[a] ? r->n[a] - 1 : q[a];
+        }
+        idx[k] = ((size_t)q[2] * (size_t)r->n[1] + (size_t)q[1]) * (size_t)r->n[0] + (size_t)q[0];
     }
+}
+
+/* Trilinear sample, clamped to the edge. */
+static float sample(const refvol *r, const float p[3])
+{
+    size_t idx[8];
+    float w[8], v = 0;
+    corners(r, p, idx, w);
+    for (int k = 0; k < 8; k++)
+        v += w[k] * (r->u8 ? (float)((const uint8_t *)r->v)[idx[k]]
+                           : (float)((const uint16_t *)r->v)[idx[k]]);
     return v;
 }
 
@@ -48,26 +55,12 @@ static float sample(const refvol *r, const float p[3])
  * RGBA8 atlas), the direction decoded, the magnitude scaled. */
 static void grad_stored(const refvol *r, const float p[3], float g[3])
 {
-    float c[3], f[3], q[4] = {0, 0, 0, 0};
-    int64_t i[3];
-    for (int a = 0; a < 3; a++) {
-        c[a] = p[a] - 0.5f;
-        float fl = floorf(c[a]);
-        i[a] = (int64_t)fl;
-        f[a] = c[a] - fl;
-    }
-    for (int k = 0; k < 8; k++) {
-        int dx = k & 1, dy = (k >> 1) & 1, dz = (k >> 2) & 1;
-        float w = (dx ? f[0] : 1 - f[0]) * (dy ? f[1] : 1 - f[1]) * (dz ? f[2] : 1 - f[2]);
-        int64_t x = i[0] + dx, y = i[1] + dy, z = i[2] + dz;
-        x = x < 0 ? 0 : x >= r->n[0] ? r->n[0] - 1 : x;
-        y = y < 0 ? 0 : y >= r->n[1] ? r->n[1] - 1 : y;
-        z = z < 0 ? 0 : z >= r->n[2] ? r->n[2] - 1 : z;
-        uint32_t pk = r->grad[((size_t)z * (size_t)r->n[1] + (size_t)y) * (size_t)r->n[0] +
-                              (size_t)x];
+    size_t idx[8];
+    float w[8], q[4] = {0, 0, 0, 0};
+    corners(r, p, idx, w);
+    for (int k = 0; k < 8; k++)
         for (int b = 0; b < 4; b++)
-            q[b] += w * (float)((pk >> (8 * b)) & 0xff) / 255.0f;
-    }
+            q[b] += w[k] * (float)((r->grad[idx[k]] >> (8 * b)) & 0xff) / 255.0f;
     float n[3] = {q[0] * 2 - 1, q[1] * 2 - 1, q[2] * 2 - 1};
     float nl = sqrtf(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
     for (int a = 0; a < 3; a++)
