@@ -27,7 +27,8 @@ const char vv_usage_render[] =
     "  --fov DEG             vertical field of view (default 30)\n"
     "  --ortho               orthographic projection\n"
     "  --frames N --spin DEG N frames turning DEG each about the vertical; OUT holds %d\n"
-    "  --pixel-error E       largest projected voxel in pixels (default 1; 0 = full resolution)\n"
+    "  --pixel-error E       largest projected voxel in pixels (default 1; 0 = full resolution);\n"
+    "                        raised when the cut would not fit the GPU cache\n"
     "  --step S              sample distance in voxels of each node's level, 0.05..1\n"
     "                        (default 0.5; iso mode is exact up to 0.5)\n"
     "  --ert A               early ray termination opacity (default 0.99)\n"
@@ -335,12 +336,12 @@ int vv_cmd_render(int argc, char **argv)
                         st.converged ? ", converged" : "");
     }
     char b1[32], b2[32];
-    printf("rendered %s -> %s: %dx%d, %d image(s), levels %d..%d, %d holes, %d bricks drawn of "
-           "%d wanted, "
+    printf("rendered %s -> %s: %dx%d, %d image(s), levels %d..%d (pixel error %g), %d holes, "
+           "%d bricks drawn of %d wanted, "
            "%llu loaded (%s in CPU cache, %d/%d GPU slots), %s, %.1f ms per image, final frames "
            "%.1f ms (GPU %.1f ms, %.1f Msamples/s), peak RSS %s\n",
            o.store, o.out, o.width, o.height, o.frames, st.finest_level, st.coarsest_level,
-           st.holes, st.resident, st.desired, (unsigned long long)st.loads,
+           st.pixel_error, st.holes, st.resident, st.desired, (unsigned long long)st.loads,
            vv_format_bytes(b1, sizeof b1, st.cpu_bytes), st.gpu_slots_used, st.gpu_slots,
            st.converged    ? "converged"
            : st.atlas_full ? "not converged (the GPU cache is full: raise --gpu-cache)"

@@ -287,6 +287,17 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     int rc = vv__cut_build(&r->cut, &cd, err);
     if (rc != VV_OK)
         return rc;
+    /* A cut that wants more bricks than the atlas can hold would end as a patchwork of
+     * levels: coarsen it (a larger pixel error) until it fits. */
+    int free_slots = r->nslots;
+    for (int i = 0; i < r->nslots; i++)
+        free_slots -= r->slot_pinned[i];
+    for (int k = 0; k < 12 && r->cut.nwant > free_slots; k++) {
+        cd.pixel_error = cd.pixel_error > 0 ? cd.pixel_error * 1.5 : 0.5;
+        if ((rc = vv__cut_build(&r->cut, &cd, err)) != VV_OK)
+            return rc;
+    }
+    st->pixel_error = cd.pixel_error;
     st->ms_select = (vv_now() - t0) * 1e3;
     /* Residency and uploads: bricks drawn keep their slots; visible missing ones come in. */
     t0 = vv_now();

@@ -163,6 +163,7 @@ typedef struct vv_renderer_desc {
 /* Counters of the last frame. */
 typedef struct vv_frame_stats {
     int frame;
+    double pixel_error;  /* the pixel error used: larger than asked when the atlas is small */
     int leaves;          /* leaves of the working set */
     int empty_leaves;    /* culled by the TF, frustum or outside the grid */
     int desired;         /* leaves wanting a brick */
