@@ -25,6 +25,8 @@ mkdir -p "$dir"
 cd "$dir"
 echo "VolVault render benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs"
 [ -f phantom256.raw ] || "$vv" phantom --size 256 -o phantom256 --quiet >/dev/null
+# Without the gradient channel: shaded frames use central differences, which on llvmpipe are
+# faster than fetching stored gradients (see docs/BENCHMARKS.md).
 [ -d phantom256.vv ] || "$vv" ingest phantom256.raw --dims 256,256,256 --type u16 -o phantom256.vv --quiet >/dev/null
 tpl=/usr/share/mricron/templates
 [ -f ch2better.nii ] || zcat "$tpl/ch2better.nii.gz" >ch2better.nii
@@ -82,6 +84,6 @@ if [ "$ooc" = 1 ]; then
         out=$("$vv" render phantom1024.vv --tf bone.json --size 512x512 --cpu-cache 256M --gpu-cache 256M $flag -o "$dir/ooc-$mode.png")
         t1=$(date +%s.%N)
         printf '%-10s %8.2f s  %s\n' "$mode" "$(echo "$t1 - $t0" | bc -l)" \
-            "$(echo "$out" | sed -n 's/.*\(levels [0-9.]*\), [0-9]* holes, \(.*wanted\), \([0-9]*\) loaded.*/\1, \2, \3 bricks loaded/p')"
+            "$(echo "$out" | sed -n 's/.*\(levels [0-9.]*\) (pixel error [0-9.]*), [0-9]* holes, \(.*wanted\), \([0-9]*\) loaded.*/\1, \2, \3 bricks loaded/p')"
     done
 fi

@@ -109,7 +109,7 @@ float sample_leaf(vec3 p)
 }
 
 // The stored gradient (5x5x5 Sobel at level 0) where the leaf draws level-0 data, else
-// forward differences at h voxels of the data's level, reusing the sample at p.
+// central differences at h = 0.5 voxels of the data's level (within the one-voxel apron).
 vec3 gradient(vec3 p, float v, float h)
 {
     if (have_gradient != 0 && leaf_level0 && !leaf_uniform) {
@@ -119,8 +119,10 @@ vec3 gradient(vec3 p, float v, float h)
         float nl = length(n);
         return nl > 0.0 ? n / nl * (q.a * gradient_scale) : vec3(0.0);
     }
-    return vec3(sample_leaf(p + vec3(h, 0, 0)) - v, sample_leaf(p + vec3(0, h, 0)) - v,
-                sample_leaf(p + vec3(0, 0, h)) - v) / h;
+    return vec3(sample_leaf(p + vec3(h, 0, 0)) - sample_leaf(p - vec3(h, 0, 0)),
+                sample_leaf(p + vec3(0, h, 0)) - sample_leaf(p - vec3(0, h, 0)),
+                sample_leaf(p + vec3(0, 0, h)) - sample_leaf(p - vec3(0, 0, h))) /
+           (2.0 * h);
 }
 
 // Blinn-Phong, two-sided, with the headlight (L = H = V) or the world's light; no shading

@@ -67,18 +67,20 @@ static void grad_stored(const refvol *r, const float p[3], float g[3])
         g[a] = nl > 0 ? n[a] / nl * q[3] * r->grad_scale : 0.0f;
 }
 
-/* Forward differences at h voxels, reusing the sample v at p (as the shader does), or the
- * stored gradient when the store has one. */
+/* Central differences at h voxels (as the shader does), or the stored gradient when the
+ * store has one. */
 static void grad(const refvol *r, const float p[3], float v, float h, float g[3])
 {
     if (r->grad) {
         grad_stored(r, p, g);
         return;
     }
+    (void)v;
     for (int a = 0; a < 3; a++) {
-        float q[3] = {p[0], p[1], p[2]};
-        q[a] += h;
-        g[a] = (sample(r, q) - v) / h;
+        float q1[3] = {p[0], p[1], p[2]}, q0[3] = {p[0], p[1], p[2]};
+        q1[a] += h;
+        q0[a] -= h;
+        g[a] = (sample(r, q1) - sample(r, q0)) / (2.0f * h);
     }
 }
 
