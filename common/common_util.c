@@ -316,6 +316,12 @@ int vv_parse_u64s(const char *text, uint64_t *out, int n)
     return *p == '\0' ? VV_OK : VV_EINVAL;
 }
 
+const char *vv_path_base(const char *path)
+{
+    const char *s = strrchr(path, '/');
+    return s ? s + 1 : path;
+}
+
 const char *vv_format_bytes(char *buf, size_t cap, uint64_t bytes)
 {
     const char *unit[] = {"B", "KiB", "MiB", "GiB", "TiB"};

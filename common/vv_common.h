@@ -104,6 +104,8 @@ int vv_parse_size(const char *text, uint64_t *out);
 /* Parses "a,b,c" into n numbers (n <= 6); VV_EINVAL when the count or a number is wrong. */
 int vv_parse_doubles(const char *text, double *out, int n);
 int vv_parse_u64s(const char *text, uint64_t *out, int n);
+/* The last component of a path ("a/b/c.nii" -> "c.nii"); borrowed from path. */
+const char *vv_path_base(const char *path);
 /* Formats a byte count as "1.50 GiB" into buf. */
 const char *vv_format_bytes(char *buf, size_t cap, uint64_t bytes);
 

@@ -208,12 +208,6 @@ static int write_text(const char *path, const char *text, vv_error *err)
     return VV_OK;
 }
 
-static const char *base_name(const char *p)
-{
-    const char *s = strrchr(p, '/');
-    return s ? s + 1 : p;
-}
-
 /* Slices are computed by every CPU, a batch at a time, and written in order; a batch holds
  * at most 16 slices and about 32 MiB. */
 #define BATCH_MAX 16
@@ -307,11 +301,11 @@ int vv_phantom_write(const vv_phantom_desc *d, vv_error *err)
                       "dimension: 3\nsizes: %llu %llu %llu\nspacings: 1 1 1\n"
                       "encoding: raw\nendian: little\ndata file: %s\n";
     snprintf(hdr, sizeof hdr, fmt, d->seed, "ushort", (unsigned long long)d->dims[0],
-             (unsigned long long)d->dims[1], (unsigned long long)d->dims[2], base_name(vpath));
+             (unsigned long long)d->dims[1], (unsigned long long)d->dims[2], vv_path_base(vpath));
     snprintf(path, sizeof path, "%s.nhdr", d->prefix);
     rc = write_text(path, hdr, err);
     snprintf(hdr, sizeof hdr, fmt, d->seed, "uchar", (unsigned long long)d->dims[0],
-             (unsigned long long)d->dims[1], (unsigned long long)d->dims[2], base_name(lpath));
+             (unsigned long long)d->dims[1], (unsigned long long)d->dims[2], vv_path_base(lpath));
     snprintf(path, sizeof path, "%s-labels.nhdr", d->prefix);
     if (rc == VV_OK)
         rc = write_text(path, hdr, err);

@@ -157,6 +157,7 @@ typedef enum { MAP_IDENT, MAP_SHIFT, MAP_LINEAR } map_kind;
 
 typedef struct source {
     const char *role; /* "scan", "labels", "labels2" */
+    const char *path; /* the input file */
     int channel;
     vv_reader *r;
     const vv_volume_info *info;
@@ -377,16 +378,12 @@ static void *worker_main(void *arg)
         if (!has_failed(g) && wrk != NULL) {
             if (j->key.level == 0 && j->key.channel != VV_CH_GRADIENT)
                 histogram_core(g, wa->index, j);
-            size_t raw = g->brick_voxels * vv_type_size(j->type);
-            size_t cap = g->records.size;
-            (void)raw;
             j->rec = pool_get(&g->records);
-            (void)cap;
             vv_error e = {0};
             if (j->rec == NULL)
                 vv_error_set(&e, VV_ENOMEM, 0, "out of memory");
             else
-                vv_brick_encode(j->rec, cap, &j->rec_len, j->voxels, g->brick_voxels, j->type,
+                vv_brick_encode(j->rec, g->records.size, &j->rec_len, j->voxels, g->brick_voxels, j->type,
                                 wrk, &j->hdr, &e);
             if (e.code != VV_OK)
                 fail_with(g, &e);
@@ -480,6 +477,7 @@ static int open_source(ingest *g, source *s, const vv_reader_desc *rd, const cha
                        int channel, vv_error *err)
 {
     s->role = role;
+    s->path = rd->path;
     s->channel = channel;
     int rc = vv_reader_open(&s->r, rd, err);
     if (rc != VV_OK)
@@ -570,12 +568,6 @@ static uint64_t dir_bytes(const char *path, const char *name)
     return stat(p, &st) == 0 ? (uint64_t)st.st_size : 0;
 }
 
-static const char *base_name(const char *p)
-{
-    const char *s = strrchr(p, '/');
-    return s ? s + 1 : p;
-}
-
 static int check_grids(const source *a, const source *b, vv_error *err)
 {
     for (int k = 0; k < 3; k++)
@@ -650,15 +642,8 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         ci->type = s->stored;
         ci->source_type = s->info->type;
         ci->levels = m->levels;
-        snprintf(ci->source, sizeof ci->source, "%s", base_name(s->r ? d->scalar.path : ""));
+        snprintf(ci->source, sizeof ci->source, "%s", vv_path_base(s->path));
     }
-    snprintf(m->ch[VV_CH_SCALAR].source, sizeof m->ch[0].source, "%s", base_name(d->scalar.path));
-    if (d->labels.path)
-        snprintf(m->ch[VV_CH_LABEL].source, sizeof m->ch[0].source, "%s",
-                 base_name(d->labels.path));
-    if (d->labels2.path)
-        snprintf(m->ch[VV_CH_LABEL2].source, sizeof m->ch[0].source, "%s",
-                 base_name(d->labels2.path));
     if (d->gradients) {
         vv_channel_info *ci = &m->ch[VV_CH_GRADIENT];
         ci->present = 1;
@@ -666,7 +651,7 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         ci->source_type = in->type;
         ci->levels = 1;
         ci->scale = 1.0;
-        snprintf(ci->source, sizeof ci->source, "%s", base_name(d->scalar.path));
+        snprintf(ci->source, sizeof ci->source, "%s", vv_path_base(d->scalar.path));
     }
     for (int c = 0; c < VV_CH_COUNT; c++)
         for (int l = 0; m->ch[c].present && l < m->ch[c].levels; l++) {
@@ -760,9 +745,7 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
             if (rc == VV_OK)
                 rc = convert_slice(s, n, z, err);
             if (rc != VV_OK) {
-                vv_error_prefix(err, "%s", i == 0 ? d->scalar.path
-                                           : s->channel == VV_CH_LABEL ? d->labels.path
-                                                                       : d->labels2.path);
+                vv_error_prefix(err, "%s", s->path);
                 break;
             }
             if ((rc = vv__lstream_push(s->ls, s->conv)) != VV_OK)

@@ -36,11 +36,14 @@ static int slot_of(void *ctx, uint32_t id)
     return r->brick_slot[id];
 }
 
-/* Which cells of a resident brick the current TF and mode can see: the shader leaps over the
- * others. Cell ranges include the one-voxel neighbourhood trilinear sampling reads. */
-static void occupancy(void *ctx, int slot, uint32_t occ[2])
+/* A slot the cut draws: it stays resident this frame (ancestors standing in for missing
+ * leaves included), and its occupancy tells which cells of the brick the current TF and mode
+ * can see; the shader leaps over the others. Cell ranges include the one-voxel
+ * neighbourhood trilinear sampling reads. */
+static void slot_drawn(void *ctx, int slot, uint32_t occ[2])
 {
     vv_renderer *r = ctx;
+    r->slot_used[slot] = r->frame;
     if (r->cell_edge == 0) {
         occ[0] = occ[1] = UINT32_MAX;
         return;
@@ -277,7 +280,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                        .pixel_error = s->pixel_error,
                        .view = v,
                        .slot_of = slot_of,
-                       .occupancy = occupancy,
+                       .slot_drawn = slot_drawn,
                        .ctx = r};
     r->cur = s;
     vv__gl_atlas_slots(r->gl, cd.atlas_slots);

@@ -309,8 +309,8 @@ static void select_node(selector *S, int idx, int level, const uint32_t co[3])
             const int *as = d->atlas_slots;
             nd->slot = (slot % as[0]) | (((slot / as[0]) % as[1]) << 8) |
                        ((slot / (as[0] * as[1])) << 16);
-            if (d->occupancy)
-                d->occupancy(d->ctx, slot, nd->occ);
+            if (d->slot_drawn)
+                d->slot_drawn(d->ctx, slot, nd->occ);
             else
                 nd->occ[0] = nd->occ[1] = UINT32_MAX;
             float asz = (float)o->B * (float)(1u << l);

@@ -98,9 +98,11 @@ typedef struct vv__cut_desc {
     double pixel_error;
     const vv_view *view;
     double translate[3], spacing[3];
-    /* Atlas slot of a resident brick, or -1; and the occupancy mask of a slot. */
+    /* Atlas slot of a resident brick, or -1. */
     int (*slot_of)(void *ctx, uint32_t brick_id);
-    void (*occupancy)(void *ctx, int slot, uint32_t occ[2]);
+    /* Called for every slot a leaf of the cut draws (its own brick or an ancestor's): gives
+     * the slot's occupancy mask, and lets the caller keep the slot from eviction. */
+    void (*slot_drawn)(void *ctx, int slot, uint32_t occ[2]);
     int atlas_slots[3]; /* slots per atlas axis, for the packed slot coordinates */
     void *ctx;
 } vv__cut_desc;

@@ -27,17 +27,44 @@ const char *vv_store_path(const vv_store *s)
     return s->path;
 }
 
-static int meta_load(vv_store *s, vv_error *err)
+/* Writes a meta record (inside the open batch, if any). */
+static int meta_record_put(vv_store *s, const char *name, const void *data, size_t len,
+                           const char *what, vv_error *err)
 {
     DBT key = {0}, val = {0};
-    key.data = "meta";
-    key.size = 4;
-    val.flags = DB_DBT_MALLOC;
-    int rc = s->meta_db->get(s->meta_db, NULL, &key, &val, 0);
+    key.data = (void *)name;
+    key.size = (u_int32_t)strlen(name);
+    val.data = (void *)data;
+    val.size = (u_int32_t)len;
+    int rc = s->meta_db->put(s->meta_db, s->batch, &key, &val, 0);
+    return rc ? db_fail(err, rc, what) : VV_OK;
+}
+
+/* Reads a meta record (value malloc'd into *val); VV_ENOTFOUND when absent. */
+static int meta_record_get(vv_store *s, const char *name, DBT *val, const char *what,
+                           vv_error *err)
+{
+    DBT key = {0};
+    key.data = (void *)name;
+    key.size = (u_int32_t)strlen(name);
+    memset(val, 0, sizeof *val);
+    val->flags = DB_DBT_MALLOC;
+    int rc = s->meta_db->get(s->meta_db, NULL, &key, val, 0);
     if (rc == DB_NOTFOUND)
+        return vv_error_set(err, VV_ENOTFOUND, 0, "no %s (%s)", what, name);
+    return rc ? db_fail(err, rc, what) : VV_OK;
+}
+
+static int meta_load(vv_store *s, vv_error *err)
+{
+    DBT val;
+    int rc = meta_record_get(s, "meta", &val, "meta record", err);
+    if (rc == VV_ENOTFOUND) {
+        vv_error_clear(err);
         return vv_error_set(err, VV_EFORMAT, 0, "store has no meta record");
-    if (rc != 0)
-        return db_fail(err, rc, "reading meta");
+    }
+    if (rc != VV_OK)
+        return rc;
     rc = vv__meta_from_json(&s->meta, val.data, val.size, err);
     free(val.data);
     if (rc == VV_OK)
@@ -160,15 +187,10 @@ int vv_store_meta_put(vv_store *s, const vv_store_meta *m, vv_error *err)
     char *text = vv__meta_to_json(m);
     if (text == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "cannot serialise meta");
-    DBT key = {0}, val = {0};
-    key.data = "meta";
-    key.size = 4;
-    val.data = text;
-    val.size = (u_int32_t)strlen(text);
-    int rc = s->meta_db->put(s->meta_db, s->batch, &key, &val, 0);
+    int rc = meta_record_put(s, "meta", text, strlen(text), "writing meta", err);
     free(text);
-    if (rc != 0)
-        return db_fail(err, rc, "writing meta");
+    if (rc != VV_OK)
+        return rc;
     vv_store_meta copy;
     if (vv_store_meta_copy(&copy, m) != VV_OK)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
@@ -356,21 +378,6 @@ int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn 
     return out;
 }
 
-/* Reads a meta record (value malloc'd into *val); VV_ENOTFOUND when absent. */
-static int meta_record_get(vv_store *s, const char *name, DBT *val, const char *what,
-                           vv_error *err)
-{
-    DBT key = {0};
-    key.data = (void *)name;
-    key.size = (u_int32_t)strlen(name);
-    memset(val, 0, sizeof *val);
-    val->flags = DB_DBT_MALLOC;
-    int rc = s->meta_db->get(s->meta_db, NULL, &key, val, 0);
-    if (rc == DB_NOTFOUND)
-        return vv_error_set(err, VV_ENOTFOUND, 0, "no %s (%s)", what, name);
-    return rc ? db_fail(err, rc, what) : VV_OK;
-}
-
 int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_t n,
                            vv_error *err)
 {
@@ -381,14 +388,9 @@ int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_
         vv_be64_put(buf + 8 * i, bins[i]);
     char name[32];
     snprintf(name, sizeof name, "hist:%s", vv_channel_name(channel));
-    DBT key = {0}, val = {0};
-    key.data = name;
-    key.size = (u_int32_t)strlen(name);
-    val.data = buf;
-    val.size = (u_int32_t)(n * 8);
-    int rc = s->meta_db->put(s->meta_db, s->batch, &key, &val, 0);
+    int rc = meta_record_put(s, name, buf, n * 8, "writing histogram", err);
     free(buf);
-    return rc ? db_fail(err, rc, "writing histogram") : VV_OK;
+    return rc;
 }
 
 int vv_store_histogram_get(vv_store *s, int channel, uint64_t *bins, size_t n, vv_error *err)
@@ -425,14 +427,9 @@ int vv_store_nodes_put(vv_store *s, int channel, int level, const vv_node_info *
     }
     char name[64];
     nodes_key(name, sizeof name, channel, level);
-    DBT key = {0}, val = {0};
-    key.data = name;
-    key.size = (u_int32_t)strlen(name);
-    val.data = buf;
-    val.size = (u_int32_t)(n * 9);
-    int rc = s->meta_db->put(s->meta_db, s->batch, &key, &val, 0);
+    int rc = meta_record_put(s, name, buf, n * 9, "writing node index", err);
     free(buf);
-    return rc ? db_fail(err, rc, "writing node index") : VV_OK;
+    return rc;
 }
 
 int vv_store_nodes_get(vv_store *s, int channel, int level, vv_node_info *out, size_t n,
