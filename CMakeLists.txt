@@ -65,6 +65,7 @@ add_library(volvault_core STATIC
   preprocess/gradient.c
   preprocess/ingest.c
   datasets/phantom.c
+  analysis/analysis_stats.c
   render/render_tf.c
   render/render_view.c
   render/render_octree.c
@@ -74,14 +75,15 @@ add_library(volvault_core STATIC
   render/render_frame.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c
 )
-target_include_directories(volvault_core PUBLIC common store preprocess datasets render
+target_include_directories(volvault_core PUBLIC common store preprocess datasets analysis render
   PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI_INC}/nifti)
 target_compile_definitions(volvault_core PRIVATE _FILE_OFFSET_BITS=64 _DEFAULT_SOURCE)
 target_link_libraries(volvault_core PUBLIC
   ${BDB_LIB} ${LZO_LIB} ${TEEM_LIB} ${NIFTI_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
   TIFF::TIFF ZLIB::ZLIB PNG::PNG OpenGL::OpenGL OpenGL::EGL Threads::Threads m)
 
-add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c)
+add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c
+  apps/cmd_stats.c)
 target_link_libraries(volvault PRIVATE volvault_core)
 
 enable_testing()

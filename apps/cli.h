@@ -4,6 +4,8 @@
 
 #include <stdint.h>
 
+#include "vv_store.h"
+
 typedef struct vv_cmd {
     const char *name;
     const char *summary;
@@ -33,13 +35,18 @@ int vv_args_fail(vv_args *a, const char *fmt, ...) __attribute__((format(printf,
 int vv_args_u64(vv_args *a, const char *name, uint64_t lo, uint64_t hi, uint64_t *out);
 int vv_args_size(vv_args *a, const char *name, uint64_t *out);
 
+/* Opens a store read-only and refuses an incomplete one; prints the error. 0 on success. */
+int vv_cli_open_store(const char *path, vv_store **s);
+
 int vv_cmd_ingest(int argc, char **argv);
 int vv_cmd_info(int argc, char **argv);
 int vv_cmd_extract(int argc, char **argv);
 int vv_cmd_phantom(int argc, char **argv);
 int vv_cmd_render(int argc, char **argv);
+int vv_cmd_stats(int argc, char **argv);
+int vv_cmd_histogram(int argc, char **argv);
 
 extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usage_phantom[],
-    vv_usage_render[];
+    vv_usage_render[], vv_usage_stats[], vv_usage_histogram[];
 
 #endif

@@ -28,22 +28,6 @@ const char vv_usage_extract[] =
     "  --stored          write the stored values (u8/u16) instead of the input's type\n"
     "  --force           overwrite OUT\n";
 
-static int open_complete(const char *path, vv_store **s)
-{
-    vv_error err = {0};
-    if (vv_store_open(s, path, VV_STORE_RDONLY, 0, &err) != VV_OK) {
-        vv_log_error("%s", err.msg);
-        return 1;
-    }
-    if (!vv_store_meta_get(*s)->complete) {
-        vv_log_error("%s: incomplete ingest of %s; run the ingest again", path,
-                     vv_store_meta_get(*s)->ch[VV_CH_SCALAR].source);
-        vv_store_close(*s);
-        return 1;
-    }
-    return 0;
-}
-
 /* Percentile of a histogram, in stored units. */
 static double percentile(const uint64_t *h, size_t n, uint64_t total, double q)
 {
@@ -425,7 +409,7 @@ int vv_cmd_extract(int argc, char **argv)
         return vv_args_fail(&a, "%s already exists (use --force)", out);
     }
     vv_store *s;
-    if (open_complete(path, &s))
+    if (vv_cli_open_store(path, &s))
         return 1;
     const vv_store_meta *m = vv_store_meta_get(s);
     int rc = 1;

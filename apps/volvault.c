@@ -17,6 +17,10 @@ static const vv_cmd commands[] = {
     {"extract", "write a box of one channel and level as raw or NRRD", vv_usage_extract,
      vv_cmd_extract},
     {"render", "ray cast a store on the GPU into PNG images", vv_usage_render, vv_cmd_render},
+    {"stats", "per-label volumes, intensities and Dice/Jaccard of segmentations",
+     vv_usage_stats, vv_cmd_stats},
+    {"histogram", "histogram of the scan, or of the scan inside a label (CSV and PNG)",
+     vv_usage_histogram, vv_cmd_histogram},
     {"phantom", "generate the procedural CT-like phantom and its labels", vv_usage_phantom,
      vv_cmd_phantom},
     {"help", "show help for a command", "usage: volvault help [COMMAND]\n", cmd_help},
@@ -126,6 +130,22 @@ int vv_args_size(vv_args *a, const char *name, uint64_t *out)
     if (a->value == NULL || vv_parse_size(a->value, out) != VV_OK)
         return vv_args_fail(a, "%s wants a size such as 512M or 2G, got '%s'", name,
                             a->value ? a->value : "");
+    return 0;
+}
+
+int vv_cli_open_store(const char *path, vv_store **s)
+{
+    vv_error err = {0};
+    if (vv_store_open(s, path, VV_STORE_RDONLY, 0, &err) != VV_OK) {
+        vv_log_error("%s", err.msg);
+        return 1;
+    }
+    if (!vv_store_meta_get(*s)->complete) {
+        vv_log_error("%s: incomplete ingest of %s; run the ingest again", path,
+                     vv_store_meta_get(*s)->ch[VV_CH_SCALAR].source);
+        vv_store_close(*s);
+        return 1;
+    }
     return 0;
 }
 

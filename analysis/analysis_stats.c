@@ -1,0 +1,552 @@
+/* Per-label statistics, segmentation agreement and label histograms over level 0, streamed
+ * brick by brick in key (Z-) order by a pool of threads with private accumulators. The node
+ * index says which bricks exist and which are uniform, so that absent bricks are never read
+ * and uniform ones are used from their value alone. */
+#include "vv_analysis.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+typedef struct acc {
+    uint64_t count;
+    uint64_t sum;   /* stored scalar values */
+    double sumsq;
+    uint32_t vmin, vmax;
+    uint32_t lo[3], hi[3];
+    double c[3];    /* sums of voxel indices */
+} acc;
+
+/* One brick to visit: its Z-order code and coordinates. */
+typedef struct item {
+    uint64_t morton;
+    uint32_t x, y, z;
+    uint32_t index; /* in the level's grid, x fastest */
+} item;
+
+typedef struct job job;
+
+typedef struct worker {
+    job *j;
+    pthread_t thread;
+    acc *a;          /* per id of the measured channel */
+    uint64_t *cnt_b; /* per id of the comparison channel */
+    uint64_t *both;
+    uint64_t *hist;
+    uint16_t *la, *lb, *sv; /* decoded bricks, widened to 16 bits */
+    void *raw;
+    uint64_t uniform, decoded;
+} worker;
+
+struct job {
+    vv_store *s;
+    const vv_store_meta *m;
+    const vv_stats_desc *d;
+    int scalar;  /* the scalar channel is read */
+    uint32_t ids; /* accumulator entries per channel */
+    const vv_node_info *na, *nb, *ns;
+    const item *items;
+    size_t nitems;
+    atomic_size_t next, done;
+    atomic_int stop;
+    pthread_mutex_t mu;
+    vv_error err;
+};
+
+static int item_cmp(const void *pa, const void *pb)
+{
+    const item *a = pa, *b = pb;
+    return a->morton < b->morton ? -1 : a->morton > b->morton;
+}
+
+static void fail(job *j, const vv_error *e)
+{
+    pthread_mutex_lock(&j->mu);
+    if (j->err.code == VV_OK)
+        j->err = *e;
+    pthread_mutex_unlock(&j->mu);
+    atomic_store(&j->stop, 1);
+}
+
+/* Fills out (S^3 16-bit voxels) with one brick of a channel: a uniform brick from its node
+ * entry, a stored one decoded. */
+static int fetch(worker *w, int channel, const vv_node_info *ni, const item *it, uint16_t *out,
+                 vv_error *err)
+{
+    job *j = w->j;
+    size_t n = vv_store_brick_voxels(j->s);
+    if (ni->state != VV_BRICK_STORED) {
+        uint16_t v = ni->state == VV_BRICK_UNIFORM ? (uint16_t)ni->vmin : 0;
+        for (size_t i = 0; i < n; i++)
+            out[i] = v;
+        return VV_OK;
+    }
+    vv_brick_key k = {(uint32_t)channel, 0, it->x, it->y, it->z};
+    vv_type t = j->m->ch[channel].type;
+    int rc = vv_store_brick_get(j->s, &k, t == VV_TYPE_U8 ? w->raw : (void *)out, n * 2, NULL,
+                                err);
+    if (rc != VV_OK)
+        return rc;
+    w->decoded++;
+    if (t == VV_TYPE_U8) {
+        const uint8_t *r = w->raw;
+        for (size_t i = 0; i < n; i++)
+            out[i] = r[i];
+    }
+    return VV_OK;
+}
+
+static void acc_box(acc *e, const uint32_t lo[3], const uint32_t hi[3])
+{
+    for (int k = 0; k < 3; k++) {
+        if (lo[k] < e->lo[k])
+            e->lo[k] = lo[k];
+        if (hi[k] > e->hi[k])
+            e->hi[k] = hi[k];
+    }
+}
+
+/* A brick whose label (and comparison label and scalar) is one value throughout: closed
+ * forms over its payload box [x0, x1). */
+static void visit_uniform(worker *w, const uint32_t x0[3], const uint32_t x1[3], uint32_t la,
+                          uint32_t lb, uint32_t sv)
+{
+    job *j = w->j;
+    uint64_t n[3], cnt = 1;
+    for (int k = 0; k < 3; k++) {
+        n[k] = x1[k] - x0[k];
+        cnt *= n[k];
+    }
+    if (la != 0) {
+        acc *e = &w->a[la];
+        e->count += cnt;
+        e->sum += cnt * sv;
+        e->sumsq += (double)cnt * sv * sv;
+        e->vmin = sv < e->vmin ? sv : e->vmin;
+        e->vmax = sv > e->vmax ? sv : e->vmax;
+        uint32_t hi[3] = {x1[0] - 1, x1[1] - 1, x1[2] - 1};
+        acc_box(e, x0, hi);
+        for (int k = 0; k < 3; k++)
+            e->c[k] += (double)cnt * (x0[k] + hi[k]) * 0.5;
+    }
+    if (j->d->compare >= 0) {
+        w->cnt_b[lb] += cnt;
+        if (la == lb)
+            w->both[la] += cnt;
+    }
+    if (w->hist && la == (uint32_t)j->d->hist_label)
+        w->hist[sv] += cnt;
+}
+
+static void visit_voxels(worker *w, const uint32_t x0[3], const uint32_t x1[3])
+{
+    job *j = w->j;
+    const size_t S = j->m->brick + 2 * j->m->apron, A = j->m->apron;
+    const int cmp = j->d->compare >= 0, scal = j->scalar;
+    const uint32_t hl = j->d->hist_label >= 0 ? (uint32_t)j->d->hist_label : UINT32_MAX;
+    const uint32_t nx = x1[0] - x0[0];
+    for (uint32_t z = x0[2]; z < x1[2]; z++)
+        for (uint32_t y = x0[1]; y < x1[1]; y++) {
+            size_t row = ((size_t)(z - x0[2] + A) * S + (y - x0[1] + A)) * S + A;
+            const uint16_t *la = w->la + row, *sv = scal ? w->sv + row : NULL;
+            if (cmp) {
+                const uint16_t *lb = w->lb + row;
+                for (uint32_t x = 0; x < nx; x++) {
+                    w->cnt_b[lb[x]]++;
+                    w->both[la[x]] += la[x] == lb[x];
+                }
+            }
+            /* Runs of one label along the row. */
+            for (uint32_t x = 0; x < nx;) {
+                uint32_t l = la[x], e = x + 1;
+                while (e < nx && la[e] == l)
+                    e++;
+                if (l != 0) {
+                    acc *q = &w->a[l];
+                    uint64_t run = e - x;
+                    q->count += run;
+                    if (sv) {
+                        uint64_t s1 = 0, s2 = 0;
+                        uint32_t mn = q->vmin, mx = q->vmax;
+                        for (uint32_t i = x; i < e; i++) {
+                            uint32_t v = sv[i];
+                            s1 += v;
+                            s2 += (uint64_t)v * v;
+                            mn = v < mn ? v : mn;
+                            mx = v > mx ? v : mx;
+                        }
+                        q->sum += s1;
+                        q->sumsq += (double)s2;
+                        q->vmin = mn;
+                        q->vmax = mx;
+                        if (l == hl)
+                            for (uint32_t i = x; i < e; i++)
+                                w->hist[sv[i]]++;
+                    }
+                    uint32_t lo[3] = {x0[0] + x, y, z}, hi[3] = {x0[0] + e - 1, y, z};
+                    acc_box(q, lo, hi);
+                    q->c[0] += (double)run * (lo[0] + hi[0]) * 0.5;
+                    q->c[1] += (double)run * y;
+                    q->c[2] += (double)run * z;
+                }
+                x = e;
+            }
+        }
+}
+
+static void *work(void *arg)
+{
+    worker *w = arg;
+    job *j = w->j;
+    const vv_store_meta *m = j->m;
+    vv_error err = {0};
+    for (;;) {
+        if (atomic_load(&j->stop))
+            break;
+        size_t i = atomic_fetch_add(&j->next, 1);
+        if (i >= j->nitems)
+            break;
+        const item *it = &j->items[i];
+        const vv_node_info *na = &j->na[it->index];
+        const vv_node_info *nb = j->nb ? &j->nb[it->index] : NULL;
+        const vv_node_info *ns = j->scalar ? &j->ns[it->index] : NULL;
+        uint32_t x0[3], x1[3], c[3] = {it->x, it->y, it->z};
+        for (int k = 0; k < 3; k++) {
+            x0[k] = c[k] * m->brick;
+            uint64_t e = (uint64_t)x0[k] + m->brick;
+            x1[k] = (uint32_t)(e < m->dims[k] ? e : m->dims[k]);
+        }
+        int ua = na->state != VV_BRICK_STORED;
+        int ub = nb == NULL || nb->state != VV_BRICK_STORED;
+        int us = ns == NULL || ns->state != VV_BRICK_STORED;
+        w->uniform += ua;
+        if (ua && ub && us) {
+            uint32_t la = na->state == VV_BRICK_UNIFORM ? na->vmin : 0;
+            uint32_t lb = nb && nb->state == VV_BRICK_UNIFORM ? nb->vmin : 0;
+            uint32_t sv = ns && ns->state == VV_BRICK_UNIFORM ? ns->vmin : 0;
+            visit_uniform(w, x0, x1, la, lb, sv);
+        } else {
+            int rc = fetch(w, j->d->channel, na, it, w->la, &err);
+            if (rc == VV_OK && nb)
+                rc = fetch(w, j->d->compare, nb, it, w->lb, &err);
+            if (rc == VV_OK && ns)
+                rc = fetch(w, VV_CH_SCALAR, ns, it, w->sv, &err);
+            if (rc != VV_OK) {
+                fail(j, &err);
+                break;
+            }
+            visit_voxels(w, x0, x1);
+        }
+        atomic_fetch_add(&j->done, 1);
+    }
+    return NULL;
+}
+
+void vv_stats_desc_default(vv_stats_desc *d)
+{
+    memset(d, 0, sizeof *d);
+    d->channel = VV_CH_LABEL;
+    d->compare = -1;
+    d->intensity = 1;
+    d->hist_label = -1;
+}
+
+void vv_stats_result_free(vv_stats_result *r)
+{
+    if (r == NULL)
+        return;
+    free(r->labels);
+    free(r->hist);
+    memset(r, 0, sizeof *r);
+}
+
+static int load_nodes(vv_store *s, int channel, size_t n, vv_node_info **out, vv_error *err)
+{
+    *out = malloc(n * sizeof **out);
+    if (*out == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    int rc = vv_store_nodes_get(s, channel, 0, *out, n, err);
+    if (rc != VV_OK)
+        vv_error_prefix(err, "%s: node index of channel %s", vv_store_path(s),
+                        vv_channel_name(channel));
+    return rc;
+}
+
+static void worker_free(worker *w)
+{
+    free(w->a);
+    free(w->cnt_b);
+    free(w->both);
+    free(w->hist);
+    free(w->la);
+    free(w->lb);
+    free(w->sv);
+    free(w->raw);
+}
+
+static int worker_init(worker *w, job *j)
+{
+    size_t n = vv_store_brick_voxels(j->s);
+    w->j = j;
+    w->a = malloc(j->ids * sizeof *w->a);
+    w->la = malloc(n * 2);
+    w->raw = malloc(n * 2);
+    int ok = w->a && w->la && w->raw;
+    if (j->d->compare >= 0) {
+        w->cnt_b = calloc(j->ids, sizeof *w->cnt_b);
+        w->both = calloc(j->ids, sizeof *w->both);
+        w->lb = malloc(n * 2);
+        ok = ok && w->cnt_b && w->both && w->lb;
+    }
+    if (j->scalar) {
+        w->sv = malloc(n * 2);
+        ok = ok && w->sv;
+    }
+    if (j->d->hist_label >= 0) {
+        w->hist = calloc(65536, sizeof *w->hist);
+        ok = ok && w->hist;
+    }
+    if (!ok)
+        return 0;
+    for (uint32_t i = 0; i < j->ids; i++) {
+        acc *e = &w->a[i];
+        memset(e, 0, sizeof *e);
+        e->vmin = UINT32_MAX;
+        e->lo[0] = e->lo[1] = e->lo[2] = UINT32_MAX;
+    }
+    return 1;
+}
+
+/* Folds worker b's accumulators into a's. */
+static void worker_merge(worker *a, const worker *b, const job *j)
+{
+    for (uint32_t i = 0; i < j->ids; i++) {
+        acc *x = &a->a[i];
+        const acc *y = &b->a[i];
+        if (y->count > 0) {
+            x->count += y->count;
+            x->sum += y->sum;
+            x->sumsq += y->sumsq;
+            x->vmin = y->vmin < x->vmin ? y->vmin : x->vmin;
+            x->vmax = y->vmax > x->vmax ? y->vmax : x->vmax;
+            acc_box(x, y->lo, y->hi);
+            for (int k = 0; k < 3; k++)
+                x->c[k] += y->c[k];
+        }
+        if (a->cnt_b) {
+            a->cnt_b[i] += b->cnt_b[i];
+            a->both[i] += b->both[i];
+        }
+    }
+    if (a->hist)
+        for (size_t i = 0; i < 65536; i++)
+            a->hist[i] += b->hist[i];
+    a->uniform += b->uniform;
+    a->decoded += b->decoded;
+}
+
+static double ratio(double num, double den)
+{
+    return den > 0 ? num / den : 0.0;
+}
+
+static int collect(const job *j, const worker *w, vv_stats_result *out, vv_error *err)
+{
+    const vv_store_meta *m = j->m;
+    const vv_channel_info *sc = &m->ch[VV_CH_SCALAR];
+    double voxel = m->spacing[0] * m->spacing[1] * m->spacing[2];
+    size_t n = 0;
+    for (uint32_t i = 1; i < j->ids; i++)
+        n += w->a[i].count > 0 || (w->cnt_b && w->cnt_b[i] > 0);
+    out->labels = calloc(n ? n : 1, sizeof *out->labels);
+    if (out->labels == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    for (uint32_t i = 1; i < j->ids; i++) {
+        const acc *e = &w->a[i];
+        uint64_t nb = w->cnt_b ? w->cnt_b[i] : 0;
+        if (e->count == 0 && nb == 0)
+            continue;
+        vv_label_stats *l = &out->labels[out->count++];
+        l->id = i;
+        l->count = e->count;
+        l->volume = (double)e->count * voxel;
+        if (e->count > 0) {
+            double cn = (double)e->count;
+            for (int k = 0; k < 3; k++) {
+                l->bbox_lo[k] = e->lo[k];
+                l->bbox_hi[k] = e->hi[k];
+                l->centroid[k] = (e->c[k] / cn + 0.5) * m->spacing[k];
+            }
+            if (j->scalar) {
+                double mean = (double)e->sum / cn;
+                double var = e->sumsq / cn - mean * mean;
+                double lo = e->vmin * sc->scale + sc->offset, hi = e->vmax * sc->scale + sc->offset;
+                l->mean = mean * sc->scale + sc->offset;
+                l->std = sqrt(var > 0 ? var : 0) * fabs(sc->scale);
+                l->min = lo < hi ? lo : hi;
+                l->max = lo < hi ? hi : lo;
+            }
+        }
+        out->total_a += e->count;
+        if (w->cnt_b) {
+            l->count_b = nb;
+            l->both = w->both[i];
+            l->dice = ratio(2.0 * (double)l->both, (double)(l->count + nb));
+            l->jaccard = ratio((double)l->both, (double)(l->count + nb - l->both));
+            out->total_b += nb;
+            out->agree += l->both;
+        }
+    }
+    if (w->cnt_b) {
+        out->compared = 1;
+        out->dice = ratio(2.0 * (double)out->agree, (double)(out->total_a + out->total_b));
+        out->jaccard =
+            ratio((double)out->agree, (double)(out->total_a + out->total_b - out->agree));
+    }
+    out->intensity = j->scalar;
+    return VV_OK;
+}
+
+int vv_stats_compute(vv_store *s, const vv_stats_desc *d, vv_stats_result *out, vv_error *err)
+{
+    memset(out, 0, sizeof *out);
+    double t_start = vv_now();
+    const vv_store_meta *m = vv_store_meta_get(s);
+    const char *path = vv_store_path(s);
+    if (!m->complete)
+        return vv_error_set(err, VV_EINCOMPLETE, 0,
+                            "%s: incomplete ingest of %s; run `volvault ingest --resume`", path,
+                            m->ch[VV_CH_SCALAR].source);
+    int chans[2] = {d->channel, d->compare};
+    for (int k = 0; k < 2; k++) {
+        int c = chans[k];
+        if (k == 1 && c < 0)
+            continue;
+        if (c != VV_CH_LABEL && c != VV_CH_LABEL2)
+            return vv_error_set(err, VV_EINVAL, 0, "%s: channel %s is not a label channel",
+                                path, vv_channel_name(c));
+        if (!m->ch[c].present)
+            return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no %s channel", path,
+                                vv_channel_name(c));
+    }
+    if (d->compare == d->channel)
+        return vv_error_set(err, VV_EINVAL, 0, "%s: a channel compared with itself", path);
+    int want_scalar = d->intensity || d->hist_label >= 0;
+    if (want_scalar && !m->ch[VV_CH_SCALAR].present)
+        return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no scalar channel", path);
+    if (d->hist_label > 65535)
+        return vv_error_set(err, VV_ERANGE, 0, "label id %d is beyond the 16-bit range",
+                            d->hist_label);
+
+    job j = {.s = s, .m = m, .d = d, .scalar = want_scalar};
+    uint32_t top = m->ch[d->channel].vmax;
+    if (d->compare >= 0 && m->ch[d->compare].vmax > top)
+        top = m->ch[d->compare].vmax;
+    j.ids = top + 1;
+    const uint32_t *g = m->ch[d->channel].level[0].grid;
+    size_t ng = (size_t)g[0] * g[1] * g[2];
+    vv_node_info *na = NULL, *nb = NULL, *ns = NULL;
+    item *items = NULL;
+    worker *ws = NULL;
+    int nthreads = d->threads > 0 ? d->threads : vv_cpu_count();
+    int rc = load_nodes(s, d->channel, ng, &na, err);
+    if (rc == VV_OK && d->compare >= 0)
+        rc = load_nodes(s, d->compare, ng, &nb, err);
+    if (rc == VV_OK && want_scalar)
+        rc = load_nodes(s, VV_CH_SCALAR, ng, &ns, err);
+    if (rc == VV_OK && !(items = malloc(ng * sizeof *items)))
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    if (rc != VV_OK)
+        goto done;
+    /* Bricks where either label channel holds anything but background, in key order. */
+    size_t n = 0;
+    for (uint32_t z = 0; z < g[2]; z++)
+        for (uint32_t y = 0; y < g[1]; y++)
+            for (uint32_t x = 0; x < g[0]; x++) {
+                uint32_t i = (z * g[1] + y) * g[0] + x;
+                int live = na[i].state == VV_BRICK_STORED ||
+                           (na[i].state == VV_BRICK_UNIFORM && na[i].vmin != 0);
+                if (nb)
+                    live |= nb[i].state == VV_BRICK_STORED ||
+                            (nb[i].state == VV_BRICK_UNIFORM && nb[i].vmin != 0);
+                if (live)
+                    items[n++] = (item){vv_morton3(x, y, z), x, y, z, i};
+            }
+    qsort(items, n, sizeof *items, item_cmp);
+    j.na = na;
+    j.nb = nb;
+    j.ns = ns;
+    j.items = items;
+    j.nitems = n;
+    atomic_init(&j.next, 0);
+    atomic_init(&j.done, 0);
+    atomic_init(&j.stop, 0);
+    pthread_mutex_init(&j.mu, NULL);
+    ws = calloc((size_t)nthreads, sizeof *ws);
+    if (ws == NULL) {
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        goto destroy;
+    }
+    int started = 0;
+    for (; started < nthreads; started++) {
+        if (!worker_init(&ws[started], &j)) {
+            worker_free(&ws[started]);
+            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory for the accumulators");
+            break;
+        }
+        if (pthread_create(&ws[started].thread, NULL, work, &ws[started]) != 0) {
+            worker_free(&ws[started]);
+            rc = vv_error_set(err, VV_ENOMEM, 0, "cannot start a thread");
+            break;
+        }
+    }
+    if (rc != VV_OK)
+        atomic_store(&j.stop, 1);
+    vv_progress p;
+    uint64_t brick_bytes = (uint64_t)m->brick * m->brick * m->brick * 2;
+    if (d->progress)
+        vv_progress_begin(&p, "stats", n * brick_bytes);
+    while (d->progress && atomic_load(&j.done) < n && !atomic_load(&j.stop)) {
+        struct timespec ts = {0, 100000000};
+        nanosleep(&ts, NULL);
+        vv_progress_update(&p, atomic_load(&j.done) * brick_bytes);
+    }
+    if (d->progress)
+        vv_progress_end(&p);
+    for (int i = 0; i < started; i++)
+        pthread_join(ws[i].thread, NULL);
+    if (rc == VV_OK && j.err.code != VV_OK) {
+        *err = j.err;
+        rc = j.err.code;
+    }
+    if (rc == VV_OK) {
+        for (int i = 1; i < started; i++)
+            worker_merge(&ws[0], &ws[i], &j);
+        rc = collect(&j, &ws[0], out, err);
+        out->bricks = n;
+        out->bricks_uniform = ws[0].uniform;
+        out->bricks_decoded = ws[0].decoded;
+        if (rc == VV_OK && ws[0].hist) {
+            out->hist = ws[0].hist;
+            out->hist_bins = m->ch[VV_CH_SCALAR].type == VV_TYPE_U8 ? 256 : 65536;
+            ws[0].hist = NULL;
+        }
+    }
+    for (int i = 0; i < started; i++)
+        worker_free(&ws[i]);
+    free(ws);
+destroy:
+    pthread_mutex_destroy(&j.mu);
+done:
+    free(na);
+    free(nb);
+    free(ns);
+    free(items);
+    if (rc != VV_OK)
+        vv_stats_result_free(out);
+    out->seconds = vv_now() - t_start;
+    return rc;
+}
