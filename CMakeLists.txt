@@ -67,6 +67,8 @@ add_library(volvault_core STATIC
   datasets/phantom.c
   analysis/analysis_stats.c
   render/render_tf.c
+  render/render_labels.c
+  render/render_slice.c
   render/render_view.c
   render/render_octree.c
   render/render_reference.c
@@ -83,7 +85,8 @@ target_link_libraries(volvault_core PUBLIC
   TIFF::TIFF ZLIB::ZLIB PNG::PNG OpenGL::OpenGL OpenGL::EGL Threads::Threads m)
 
 add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c
-  apps/cmd_stats.c)
+  apps/cmd_stats.c
+  apps/cmd_slice.c)
 target_link_libraries(volvault PRIVATE volvault_core)
 
 enable_testing()

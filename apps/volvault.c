@@ -17,6 +17,8 @@ static const vv_cmd commands[] = {
     {"extract", "write a box of one channel and level as raw or NRRD", vv_usage_extract,
      vv_cmd_extract},
     {"render", "ray cast a store on the GPU into PNG images", vv_usage_render, vv_cmd_render},
+    {"slice", "a PNG of an axis or oblique plane with the labels over the scan",
+     vv_usage_slice, vv_cmd_slice},
     {"stats", "per-label volumes, intensities and Dice/Jaccard of segmentations",
      vv_usage_stats, vv_cmd_stats},
     {"histogram", "histogram of the scan, or of the scan inside a label (CSV and PNG)",

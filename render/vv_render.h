@@ -52,6 +52,35 @@ void vv_tf_lookup(const vv_tf *tf, float stored, float rgba[4]);
 /* The stored maximum the table spans (255 or 65535). */
 uint32_t vv_tf_type_max(const vv_tf *tf);
 
+/* ---- label tables ----------------------------------------------------------------------- */
+
+#define VV_LABEL_IDS 65536
+
+/* A colour and an opacity for every 16-bit label id (opacity 0: hidden). */
+typedef struct vv_label_lut vv_label_lut;
+
+/* Names and colours from names_path (a label table file, see `volvault help ingest`) when
+ * given, else from the store's table (m may be NULL); ids without a colour take the default
+ * palette. Every id but 0 (the background) starts visible, opacity 1. */
+int vv_label_lut_create(vv_label_lut **out, const vv_store_meta *m, const char *names_path,
+                        vv_error *err);
+void vv_label_lut_destroy(vv_label_lut *l);
+/* Overrides, applied in order: comma-separated SELECTOR:ACTION[:ACTION...] items. Selector:
+ * an id, a range LO-HI, '*' (every id but 0) or a name pattern ('hippocampus*', matched
+ * without regard to case). Actions: on, off, opacity=F, color=RRGGBB. Errors: VV_EINVAL
+ * (syntax), VV_ERANGE (ids beyond 65535), VV_ENOTFOUND (a name no label has). */
+int vv_label_lut_apply(vv_label_lut *l, const char *spec, vv_error *err);
+/* One id's colour (rgb may be NULL to keep it) and opacity (< 0 keeps it). */
+void vv_label_lut_set(vv_label_lut *l, uint32_t id, const float rgb[3], float opacity);
+/* VV_LABEL_IDS * 4 floats: rgb, opacity. */
+const float *vv_label_lut_table(const vv_label_lut *l);
+/* Name of an id, or NULL. */
+const char *vv_label_lut_name(const vv_label_lut *l, uint32_t id);
+/* Non-zero when some id in [lo, hi] is visible (O(1)). */
+int vv_label_lut_any_visible(const vv_label_lut *l, uint32_t lo, uint32_t hi);
+/* The default palette: neighbouring ids get distant hues. */
+void vv_label_palette(uint32_t id, float rgb[3]);
+
 /* ---- view ------------------------------------------------------------------------------- */
 
 typedef struct vv_view {
@@ -139,6 +168,44 @@ int vv_image_write_png(const vv_image *img, const double background[3], const ch
                        vv_error *err);
 /* Peak signal-to-noise ratio of two images' composited 8-bit RGB, in dB (inf if equal). */
 double vv_image_psnr(const vv_image *a, const vv_image *b, const double background[3]);
+
+/* ---- slices ----------------------------------------------------------------------------- */
+
+typedef enum vv_overlay {
+    VV_OVERLAY_NONE = 0,
+    VV_OVERLAY_FILL,    /* label colours blended over the scan */
+    VV_OVERLAY_OUTLINE, /* one-pixel outlines on the label side of every boundary */
+    VV_OVERLAY_BOTH
+} vv_overlay;
+
+typedef struct vv_slice_desc {
+    int level;          /* pyramid level sampled */
+    int axis;           /* 0, 1, 2 for x, y, z; -1 for the plane below */
+    uint64_t index;     /* level-0 voxel index along the axis */
+    double point[3];    /* oblique plane: a point and the normal, physical units */
+    double normal[3];
+    const vv_tf *tf;    /* colours of the scan (its opacity is not used) */
+    int label_channel;  /* VV_CH_LABEL, VV_CH_LABEL2 or -1 */
+    const vv_label_lut *lut;
+    int overlay;        /* vv_overlay */
+    double opacity;     /* of the fill */
+    double pixel;       /* pixel size in physical units; 0 = the finest in-plane voxel size */
+} vv_slice_desc;
+
+typedef struct vv_slice_stats {
+    uint64_t bricks_read;
+    double pixel;        /* pixel size used */
+    double origin[3];    /* top-left corner of the image (physical) */
+    double right[3], down[3]; /* unit steps along a row and down a column */
+} vv_slice_stats;
+
+/* Renders a slice: scan trilinear, labels nearest. Pixels outside the volume are
+ * transparent. Axis slices run x | y (z), x | z (y) and y | z (x) to the right | up; an
+ * oblique plane has the projection of +z (of +y when it faces z) up. labels_out (may be
+ * NULL) receives the label id of every pixel (malloc'd). Reads only the bricks the plane
+ * crosses. */
+int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t **labels_out,
+                    vv_slice_stats *st, vv_error *err);
 
 /* ---- CPU reference renderer -------------------------------------------------------------- */
 
