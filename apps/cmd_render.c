@@ -40,6 +40,28 @@ const char vv_usage_render[] =
     "  --max-wait S          stop refining after S seconds (default: until converged)\n"
     "  --gpu N               EGL device index (default: the surfaceless display)\n"
     "  --reference           render with the brute-force CPU reference instead\n"
+    "\n"
+    "Segmentations (stores with label / label2 channels; ids are sampled nearest, exactly):\n"
+    "  --labels-mode M       surface: labels alone as shaded surfaces (smooth normals from\n"
+    "                        the label boundary; each surface at its label's opacity);\n"
+    "                        tint: the scan tinted by label colour; outline: the scan with\n"
+    "                        the outlines of the first visible labels; mask: the scan only\n"
+    "                        inside visible labels; compare: label against label2, agreement\n"
+    "                        grey, only in label red, only in label2 blue, different ids yellow\n"
+    "  --labels SPEC         per-label overrides, SELECTOR:ACTION[,...]: selectors ID, LO-HI,\n"
+    "                        * or a name pattern; actions on, off, opacity=F, color=RRGGBB\n"
+    "                        (e.g. '*:off,hippocampus*:on'); compare takes the visible ids\n"
+    "  --label-names FILE    names and colours instead of the store's table (default palette\n"
+    "                        for ids without a colour)\n"
+    "  --label-channel C     label (default) or label2, for surface, tint, outline and mask\n"
+    "  --tint F              weight of the label colour in tint mode (default 0.6)\n"
+    "  --compare-view V      two renderings of one camera: side (side by side), split (at a\n"
+    "                        vertical line), checker (checkerboard) or blend\n"
+    "  --left W --right W    what each side shows: scan, surface, label2 (label2's surfaces),\n"
+    "                        tint, outline, mask or compare (default scan and surface)\n"
+    "  --split X             split position, 0..1 of the width (default 0.5)\n"
+    "  --checker N           checkerboard cell in pixels (default 32)\n"
+    "  --blend F             weight of the right one in blend (default 0.5)\n"
     "  --verbose             print GL_RENDERER and per-frame stage timings\n";
 
 typedef struct render_opts {
@@ -51,7 +73,26 @@ typedef struct render_opts {
     uint64_t cpu_cache, gpu_cache;
     int gpu;
     vv_render_settings s;
+    const char *labels_spec, *label_names;
+    int compare_view, side[2];
+    double split, checker, blend;
 } render_opts;
+
+/* What a side of a comparison view shows: a label mode, or label2's surfaces. */
+static const char *const side_names[] = {"scan", "surface", "tint", "outline", "mask",
+                                         "compare", "label2"};
+#define SIDE_LABEL2 6
+
+static int parse_side(vv_args *a, const char *opt, int *out)
+{
+    for (int i = 0; a->value && i < 7; i++)
+        if (strcmp(a->value, side_names[i]) == 0) {
+            *out = i;
+            return 0;
+        }
+    return vv_args_fail(a, "%s wants scan, surface, label2, tint, outline, mask or compare, "
+                        "got '%s'", opt, a->value ? a->value : "");
+}
 
 static int parse(render_opts *o, vv_args *a)
 {
@@ -153,6 +194,56 @@ static int parse(render_opts *o, vv_args *a)
         } else if (vv_args_opt(a, arg, "--gpu")) {
             if (vv_args_u64(a, "--gpu", 0, 63, &v) == 0)
                 o->gpu = (int)v;
+        } else if (vv_args_opt(a, arg, "--labels-mode")) {
+            static const char *modes[] = {"none", "surface", "tint", "outline", "mask",
+                                          "compare"};
+            int m = -1;
+            for (int i = 0; a->value && i < 6; i++)
+                if (strcmp(a->value, modes[i]) == 0)
+                    m = i;
+            if (m < 0)
+                return vv_args_fail(a, "--labels-mode wants surface, tint, outline, mask or "
+                                    "compare, got '%s'", a->value ? a->value : "");
+            o->s.labels = m;
+        } else if (vv_args_opt(a, arg, "--labels")) {
+            o->labels_spec = a->value;
+        } else if (vv_args_opt(a, arg, "--label-names")) {
+            o->label_names = a->value;
+        } else if (vv_args_opt(a, arg, "--label-channel")) {
+            int c = vv_channel_parse(a->value ? a->value : "");
+            if (c != VV_CH_LABEL && c != VV_CH_LABEL2)
+                return vv_args_fail(a, "--label-channel wants label or label2, got '%s'",
+                                    a->value ? a->value : "");
+            o->s.label_channel = c;
+        } else if (vv_args_opt(a, arg, "--tint")) {
+            if (a->value && (vv_parse_doubles(a->value, &o->s.tint, 1) != VV_OK ||
+                             !(o->s.tint >= 0 && o->s.tint <= 1)))
+                return vv_args_fail(a, "--tint wants 0..1, got '%s'", a->value);
+        } else if (vv_args_opt(a, arg, "--compare-view")) {
+            static const char *views[] = {"side", "split", "checker", "blend"};
+            int m = -1;
+            for (int i = 0; a->value && i < 4; i++)
+                if (strcmp(a->value, views[i]) == 0)
+                    m = i;
+            if (m < 0)
+                return vv_args_fail(a, "--compare-view wants side, split, checker or blend, "
+                                    "got '%s'", a->value ? a->value : "");
+            o->compare_view = m + 1;
+        } else if (vv_args_opt(a, arg, "--left")) {
+            parse_side(a, "--left", &o->side[0]);
+        } else if (vv_args_opt(a, arg, "--right")) {
+            parse_side(a, "--right", &o->side[1]);
+        } else if (vv_args_opt(a, arg, "--split")) {
+            if (a->value && (vv_parse_doubles(a->value, &o->split, 1) != VV_OK ||
+                             !(o->split >= 0 && o->split <= 1)))
+                return vv_args_fail(a, "--split wants 0..1, got '%s'", a->value);
+        } else if (vv_args_opt(a, arg, "--checker")) {
+            if (vv_args_u64(a, "--checker", 1, 4096, &v) == 0)
+                o->checker = (double)v;
+        } else if (vv_args_opt(a, arg, "--blend")) {
+            if (a->value && (vv_parse_doubles(a->value, &o->blend, 1) != VV_OK ||
+                             !(o->blend >= 0 && o->blend <= 1)))
+                return vv_args_fail(a, "--blend wants 0..1, got '%s'", a->value);
         } else if (vv_args_flag(a, arg, "--reference")) {
             o->reference = 1;
         } else if (vv_args_flag(a, arg, "--verbose")) {
@@ -194,6 +285,55 @@ static void frame_path(char *buf, size_t cap, const char *out, int frames, int i
     snprintf(buf, cap, "%.*s_%04d%s", stem, out, i, dot ? dot : "");
 }
 
+/* Draws with the GPU renderer (until converged) or the CPU reference, adding up timings. */
+typedef struct drawer {
+    vv_renderer *r;
+    const vv_world *w;
+    int reference;
+    double max_wait;
+    vv_frame_stats st;
+    double total_ms, last_ms, gpu_ms, samples;
+} drawer;
+
+static int draw(drawer *d, const vv_view *v, const vv_render_settings *s, vv_image *img,
+                vv_error *err)
+{
+    if (d->reference)
+        return vv_render_reference(img, d->w, v, s, err);
+    int rc = vv_renderer_converge(d->r, v, s, d->max_wait, img, &d->st, err);
+    d->last_ms += d->st.ms_total;
+    d->gpu_ms += d->st.ms_gpu;
+    d->samples += (double)d->st.samples;
+    return rc;
+}
+
+/* One image: the settings' rendering, or a comparison view of two. */
+static int draw_view(drawer *d, const render_opts *o, const vv_view *v, vv_image *img,
+                     vv_error *err)
+{
+    if (!o->compare_view)
+        return draw(d, v, &o->s, img, err);
+    vv_image two[2] = {{0}, {0}};
+    int rc = VV_OK;
+    for (int k = 0; k < 2 && rc == VV_OK; k++) {
+        vv_render_settings sk = o->s;
+        sk.labels = o->side[k] == SIDE_LABEL2 ? VV_LABELS_SURFACE : o->side[k];
+        if (o->side[k] == SIDE_LABEL2)
+            sk.label_channel = VV_CH_LABEL2;
+        rc = draw(d, v, &sk, &two[k], err);
+    }
+    static const int modes[] = {VV_COMPOSE_SIDE, VV_COMPOSE_SPLIT, VV_COMPOSE_CHECKER,
+                                VV_COMPOSE_BLEND};
+    double param = o->compare_view == 2   ? o->split
+                   : o->compare_view == 3 ? o->checker
+                                          : o->blend;
+    if (rc == VV_OK)
+        rc = vv_image_compose(img, &two[0], &two[1], modes[o->compare_view - 1], param, err);
+    vv_image_free(&two[0]);
+    vv_image_free(&two[1]);
+    return rc;
+}
+
 int vv_cmd_render(int argc, char **argv)
 {
     vv_args a;
@@ -207,6 +347,10 @@ int vv_cmd_render(int argc, char **argv)
     o.orbit[0] = 30;
     o.orbit[1] = 20;
     o.orbit[2] = 1.8;
+    o.side[1] = VV_LABELS_SURFACE;
+    o.split = 0.5;
+    o.checker = 32;
+    o.blend = 0.5;
     vv_render_settings_default(&o.s);
     if (parse(&o, &a))
         return 2;
@@ -222,6 +366,7 @@ int vv_cmd_render(int argc, char **argv)
     int rc = 1;
     vv_tf *tf = NULL;
     vv_renderer *r = NULL;
+    vv_label_lut *lut = NULL;
     uint64_t *hist = calloc(65536, sizeof *hist);
     if (!m->complete) {
         fail("render: incomplete ingest of %s; run the ingest again (%s)", m->ch[0].source,
@@ -248,6 +393,21 @@ int vv_cmd_render(int argc, char **argv)
     }
     vv_world w;
     vv_world_single(&w, s, tf);
+    /* Labels are loaded with the scan only when some rendering draws them. */
+    int wants_labels = o.s.labels != VV_LABELS_NONE ||
+                       (o.compare_view && (o.side[0] != 0 || o.side[1] != 0));
+    if (wants_labels && !m->ch[VV_CH_LABEL].present) {
+        fail("render: %s has no label channel (%s)", o.store, "ingest with --labels");
+        goto done;
+    }
+    if (wants_labels) {
+        if (vv_label_lut_create(&lut, m, o.label_names, &err) != VV_OK ||
+            (o.labels_spec && vv_label_lut_apply(lut, o.labels_spec, &err) != VV_OK)) {
+            vv_log_error("render: %s", err.msg);
+            goto done;
+        }
+        w.volumes[0].lut = lut;
+    }
     if (o.no_shading)
         w.volumes[0].shading = 0;
     if (o.have_light) {
@@ -279,45 +439,31 @@ int vv_cmd_render(int argc, char **argv)
         vv_view_orbit(&v, lo, hi, o.orbit[0], o.orbit[1], o.orbit[2]);
     }
     double t0 = vv_now();
-    if (o.reference) {
-        vv_image img;
-        if (vv_render_reference(&img, &w, &v, &o.s, &err) != VV_OK ||
-            vv_image_write_png(&img, w.background, o.out, &err) != VV_OK) {
+    drawer dr = {.w = &w, .reference = o.reference, .max_wait = o.max_wait};
+    if (!o.reference) {
+        vv_renderer_desc rd = {.cpu_cache_bytes = o.cpu_cache,
+                               .gpu_cache_bytes = o.gpu_cache,
+                               .gpu_index = o.gpu};
+        if (vv_renderer_create(&r, &w, &rd, &err) != VV_OK) {
             vv_log_error("render: %s", err.msg);
-            vv_image_free(&img);
             goto done;
         }
-        vv_image_free(&img);
-        printf("rendered %s -> %s with the CPU reference: %dx%d, %.2f s\n", o.store, o.out,
-               o.width, o.height, vv_now() - t0);
-        rc = 0;
-        goto done;
+        dr.r = r;
+        if (o.verbose)
+            vv_log_info("GL_RENDERER %s", vv_renderer_gl_name(r));
     }
-    vv_renderer_desc rd = {.cpu_cache_bytes = o.cpu_cache,
-                           .gpu_cache_bytes = o.gpu_cache,
-                           .gpu_index = o.gpu};
-    if (vv_renderer_create(&r, &w, &rd, &err) != VV_OK) {
-        vv_log_error("render: %s", err.msg);
-        goto done;
-    }
-    if (o.verbose)
-        vv_log_info("GL_RENDERER %s", vv_renderer_gl_name(r));
-    double total_ms = 0, last_ms = 0, samples = 0, gpu_ms = 0;
-    vv_frame_stats st = {0};
     for (int i = 0; i < o.frames; i++) {
         vv_view vi = v;
         if (o.frames > 1 && !o.have_camera)
             vv_view_orbit(&vi, lo, hi, o.orbit[0] + o.spin * i, o.orbit[1], o.orbit[2]);
-        vv_image img;
+        vv_image img = {0};
         double f0 = vv_now();
-        if (vv_renderer_converge(r, &vi, &o.s, o.max_wait, &img, &st, &err) != VV_OK) {
+        if (draw_view(&dr, &o, &vi, &img, &err) != VV_OK) {
             vv_log_error("render: %s", err.msg);
+            vv_image_free(&img);
             goto done;
         }
-        total_ms += (vv_now() - f0) * 1e3;
-        last_ms += st.ms_total;
-        gpu_ms += st.ms_gpu;
-        samples += (double)st.samples;
+        dr.total_ms += (vv_now() - f0) * 1e3;
         char path[4096];
         frame_path(path, sizeof path, o.out, o.frames, i);
         if (vv_image_write_png(&img, w.background, path, &err) != VV_OK) {
@@ -326,7 +472,8 @@ int vv_cmd_render(int argc, char **argv)
             goto done;
         }
         vv_image_free(&img);
-        if (o.verbose)
+        const vv_frame_stats st = dr.st;
+        if (o.verbose && !o.reference)
             vv_log_info("frame %d: %d leaves (%d empty), %d desired, %d resident, levels %d..%d, "
                         "%d uploads, %d pending, select %.1f ms, upload %.1f ms, gpu %.1f ms, "
                         "total %.1f ms%s",
@@ -335,6 +482,15 @@ int vv_cmd_render(int argc, char **argv)
                         st.ms_select, st.ms_upload, st.ms_gpu, st.ms_total,
                         st.converged ? ", converged" : "");
     }
+    if (o.reference) {
+        printf("rendered %s -> %s with the CPU reference: %dx%d, %.2f s\n", o.store, o.out,
+               o.width, o.height, vv_now() - t0);
+        rc = 0;
+        goto done;
+    }
+    const vv_frame_stats st = dr.st;
+    double total_ms = dr.total_ms, last_ms = dr.last_ms, gpu_ms = dr.gpu_ms,
+           samples = dr.samples;
     char b1[32], b2[32];
     printf("rendered %s -> %s: %dx%d, %d image(s), levels %d..%d (pixel error %g), %d holes, "
            "%d bricks drawn of %d wanted, "
@@ -352,6 +508,7 @@ int vv_cmd_render(int argc, char **argv)
     rc = 0;
 done:
     vv_renderer_destroy(r);
+    vv_label_lut_destroy(lut);
     vv_tf_destroy(tf);
     free(hist);
     vv_store_close(s);

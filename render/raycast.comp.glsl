@@ -16,11 +16,17 @@ struct Node {
 layout(std430, binding = 0) readonly buffer Nodes { Node nodes[]; };
 layout(std430, binding = 1) readonly buffer TF { vec4 tf[]; };
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
+layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; }; // per id: rgb, opacity
 layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
+layout(r32f, binding = 1) uniform writeonly image2D ids_image; // outline mode
 uniform sampler3D atlas;
 uniform sampler3D grad_atlas; // packed gradients of level-0 bricks, when stored
 uniform int have_gradient;
 uniform float gradient_scale; // magnitude byte 1.0 -> value units per voxel
+uniform usampler3D label_atlas; // label, label2 per voxel; nearest, exact ids
+uniform int label_comp;         // the pair component drawn: 0 label, 1 label2
+uniform float tint;
+uniform vec3 compare_colors[4]; // agree, only A, only B, different ids
 
 uniform vec3 cam_eye, cam_right, cam_up, cam_fwd;
 uniform float cam_tan_half, cam_aspect, cam_ortho_half_h;
@@ -38,8 +44,13 @@ uniform vec3 atlas_texels;
 #ifndef SHADING
 #define SHADING 1
 #endif
+// LABELS: 0 none, 1 label surfaces, 2 tint, 3 outline, 4 mask, 5 compare (vv_label_mode).
+#ifndef LABELS
+#define LABELS 0
+#endif
 const int mode = MODE;
 const int shading = SHADING;
+const int labels = LABELS;
 uniform float step_vox, ert, iso, type_max;
 uniform int jitter;
 uniform float ka, kd, ks, shininess;
@@ -79,13 +90,17 @@ vec4 tf_lookup(float v)
 bool leaf_uniform;
 bool leaf_level0;
 float leaf_value;
+uvec2 leaf_pair;
 float tc_scale;
 vec3 tc_off, tc_lo, tc_hi;
+vec3 tx_off; // the same in texels, for exact label fetches
+ivec3 tx_lo, tx_hi;
 
 void leaf_setup(Node nd)
 {
     leaf_uniform = nd.a.y == SLOT_UNIFORM;
     leaf_value = nd.data.x;
+    leaf_pair = uvec2(nd.data.yz);
     leaf_level0 = nd.data.w == 1.0;
     if (leaf_uniform || nd.a.y < 0)
         return;
@@ -97,6 +112,106 @@ void leaf_setup(Node nd)
     tc_off = off / atlas_texels;
     tc_lo = (base + 0.5) / atlas_texels;
     tc_hi = (base + float(slot_edge) - 0.5) / atlas_texels;
+    tx_off = off;
+    tx_lo = ivec3(base);
+    tx_hi = ivec3(base) + slot_edge - 1;
+}
+
+// ---- labels: nearest fetches of exact ids ----
+
+uvec2 pair_texel(ivec3 c)
+{
+    return texelFetch(label_atlas, clamp(c, tx_lo, tx_hi), 0).rg;
+}
+
+uvec2 label_pair(vec3 p)
+{
+    if (leaf_uniform)
+        return leaf_pair;
+    return pair_texel(ivec3(floor(p * tc_scale + tx_off)));
+}
+
+uint label_at(vec3 p)
+{
+    uvec2 q = label_pair(p);
+    return label_comp != 0 ? q.y : q.x;
+}
+
+// Comparison class: 0 none, 1 agree, 2 only A, 3 only B, 4 different ids.
+uint compare_class(uint a, uint b)
+{
+    bool va = lut[a].a > 0.0, vb = lut[b].a > 0.0;
+    if (va && vb)
+        return a == b ? 1u : 4u;
+    return va ? 2u : vb ? 3u : 0u;
+}
+
+// What a label surface separates: the label drawn, or the comparison class.
+uint key_of(uvec2 q)
+{
+    if (labels == 5)
+        return compare_class(q.x, q.y);
+    return label_comp != 0 ? q.y : q.x;
+}
+
+vec4 key_color(uint k)
+{
+    if (labels == 5)
+        return k == 0u ? vec4(0.0) : vec4(compare_colors[k - 1u], 1.0);
+    return lut[k];
+}
+
+// The key's indicator (1 inside, 0 outside), trilinear over voxel centres of the data level.
+float indicator(vec3 p, uint k)
+{
+    vec3 u = p * tc_scale + tx_off - 0.5;
+    vec3 fl = floor(u);
+    ivec3 i = ivec3(fl);
+    vec3 f = u - fl;
+    float s = 0.0;
+    for (int c = 0; c < 8; c++) {
+        ivec3 d = ivec3(c & 1, (c >> 1) & 1, c >> 2);
+        vec3 w = mix(1.0 - f, f, vec3(d));
+        if (key_of(pair_texel(i + d)) == k)
+            s += w.x * w.y * w.z;
+    }
+    return s;
+}
+
+// Smooth normal of a label surface: a 3x3x3 Sobel gradient of the key's indicator at the 8
+// voxel centres around p, blended trilinearly (a 4^3 block of fetches, clamped to the slot),
+// in value units like gradient().
+vec3 key_normal(vec3 p, uint k)
+{
+    vec3 u = p * tc_scale + tx_off - 0.5;
+    vec3 fl = floor(u);
+    ivec3 i0 = ivec3(fl) - 1;
+    vec3 f = u - fl;
+    float I[64];
+    for (int z = 0; z < 4; z++)
+        for (int y = 0; y < 4; y++)
+            for (int x = 0; x < 4; x++)
+                I[x + 4 * y + 16 * z] =
+                    key_of(pair_texel(i0 + ivec3(x, y, z))) == k ? 1.0 : 0.0;
+    vec3 g = vec3(0.0);
+    for (int c = 0; c < 8; c++) {
+        ivec3 d = ivec3(c & 1, (c >> 1) & 1, c >> 2);
+        ivec3 q = d + 1;
+        vec3 w3 = mix(1.0 - f, f, vec3(d));
+        vec3 s = vec3(0.0);
+        for (int b = -1; b <= 1; b++)
+            for (int a = -1; a <= 1; a++) {
+                float wt = float((2 - abs(a)) * (2 - abs(b)));
+                s.x += wt * (I[(q.x + 1) + 4 * (q.y + a) + 16 * (q.z + b)] -
+                             I[(q.x - 1) + 4 * (q.y + a) + 16 * (q.z + b)]);
+                s.y += wt * (I[(q.x + a) + 4 * (q.y + 1) + 16 * (q.z + b)] -
+                             I[(q.x + a) + 4 * (q.y - 1) + 16 * (q.z + b)]);
+                s.z += wt * (I[(q.x + a) + 4 * (q.y + b) + 16 * (q.z + 1)] -
+                             I[(q.x + a) + 4 * (q.y + b) + 16 * (q.z - 1)]);
+            }
+        g += w3.x * w3.y * w3.z * s;
+    }
+    return g * (type_max / 32.0);
 }
 
 // Value (stored units) at level-0 voxel position p in the current leaf.
@@ -200,6 +315,8 @@ void main()
     float t0, t1;
     if (!ray_box(vo, vu, vec3(0.0), vol_dims, t0, t1) || t1 <= max(t0, 0.0)) {
         imageStore(out_image, px, acc);
+        if (labels == 3)
+            imageStore(ids_image, px, vec4(-1.0));
         return;
     }
     t0 = max(t0, 0.0);
@@ -207,6 +324,8 @@ void main()
     float t = t0 + (jitter != 0 ? dt * jitter_hash(uint(px.x), uint(px.y)) : 0.0);
     float vmax = 0.0;
     bool hit = false;
+    uint prev_key = 65536u; // surfaces: the key of the previous sample (none yet)
+    float first_id = -1.0;  // outline: the first visible label along the ray
     uint nsamples = 0u;
     float rb0, rb1;
     vec4 rootb = nodes[0].box;
@@ -240,6 +359,7 @@ void main()
         if (nd.a.y == SLOT_EMPTY) {
             if (t < te)
                 t += ceil((te - t) / dt) * dt;
+            prev_key = 65536u; // nothing visible in between
         } else {
             float h = 0.5 * (nd.a.y == SLOT_UNIFORM ? 1.0 : nd.data.w);
             // Sample in voxels of the data's level (progressive frames draw coarse data).
@@ -269,12 +389,70 @@ void main()
                         continue;
                     }
                 }
-                float v = sample_leaf(p);
                 nsamples++;
+                if (labels == 1 || labels == 5) {
+                    // Label surfaces: a sample whose key differs from the previous one's
+                    // enters a new surface; a visible one is composited at its opacity.
+                    uint k = key_of(label_pair(p));
+                    if (k != prev_key) {
+                        prev_key = k;
+                        vec4 c = key_color(k);
+                        if (c.a > 0.0) {
+                            vec3 g = vec3(0.0);
+                            if (shading != 0) {
+                                // The normal where the smoothed indicator crosses 1/2, so
+                                // that it does not depend on where the sample fell.
+                                vec3 ps = p;
+                                float a0 = t - dt, b0 = t;
+                                if (indicator(p, k) >= 0.5 &&
+                                    indicator(vo + vu * a0, k) < 0.5) {
+                                    for (int it = 0; it < 6; it++) {
+                                        float mid = 0.5 * (a0 + b0);
+                                        if (indicator(vo + vu * mid, k) >= 0.5)
+                                            b0 = mid;
+                                        else
+                                            a0 = mid;
+                                    }
+                                    ps = vo + vu * b0;
+                                }
+                                g = key_normal(ps, k);
+                            }
+                            vec3 rgb = shade(c.rgb, g, view);
+                            acc.rgb += (1.0 - acc.a) * c.a * rgb;
+                            acc.a += (1.0 - acc.a) * c.a;
+                            if (acc.a >= ert)
+                                break;
+                        }
+                    }
+                    t += dt;
+                    continue;
+                }
+                if (labels == 3) {
+                    if (first_id < 0.0) {
+                        uint id = label_at(p);
+                        if (lut[id].a > 0.0)
+                            first_id = float(id);
+                    }
+                    // The scan is done; the ray goes on for the first visible label only.
+                    if (hit || acc.a >= ert) {
+                        if (first_id >= 0.0)
+                            break;
+                        t += dt;
+                        continue;
+                    }
+                }
+                bool keep = true;
+                vec4 lc = vec4(0.0);
+                if (labels == 2 || labels == 4) {
+                    lc = lut[label_at(p)];
+                    keep = labels == 2 || lc.a > 0.0;
+                }
+                float v = sample_leaf(p);
                 if (mode == 1) {
-                    vmax = max(vmax, v);
+                    if (keep)
+                        vmax = max(vmax, v);
                 } else if (mode == 2) {
-                    if (v >= iso) {
+                    if (v >= iso && keep) {
                         float lo = t - dt, hi = t;
                         for (int k = 0; k < 8; k++) {
                             float mid = 0.5 * (lo + hi);
@@ -285,12 +463,19 @@ void main()
                         }
                         vec3 ph = vo + vu * hi;
                         vec4 c = tf_lookup(iso);
+                        if (labels == 2 && lc.a > 0.0)
+                            c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
                         acc = vec4(shade(c.rgb, gradient(ph, sample_leaf(ph), h), view), 1.0);
                         hit = true;
-                        break;
+                        if (labels != 3 || first_id >= 0.0)
+                            break;
                     }
                 } else {
                     vec4 c = tf_lookup(v);
+                    if (labels == 2 && lc.a > 0.0)
+                        c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
+                    if (!keep)
+                        c.a = 0.0;
                     if (c.a > 0.0) {
                         vec3 g = shading != 0 || mode == 3 ? gradient(p, v, h) : vec3(0.0);
                         if (mode == 3) {
@@ -305,14 +490,15 @@ void main()
                         float a = 1.0 - pow(1.0 - c.a, dt);
                         acc.rgb += (1.0 - acc.a) * a * rgb;
                         acc.a += (1.0 - acc.a) * a;
-                        if (acc.a >= ert)
+                        if (acc.a >= ert && (labels != 3 || first_id >= 0.0))
                             break;
                     }
                 }
                 t += dt;
             }
         }
-        if (hit || acc.a >= ert || tx >= t1 || face < 0)
+        bool done = (hit || acc.a >= ert) && (labels != 3 || first_id >= 0.0);
+        if (done || tx >= t1 || face < 0)
             break;
         int M = face < 4 ? nd.r0[face] : nd.r1[face - 4];
         if (M < 0)
@@ -325,4 +511,6 @@ void main()
     if (nsamples > 0u)
         atomicAdd(feedback[total_bricks], nsamples);
     imageStore(out_image, px, acc);
+    if (labels == 3)
+        imageStore(ids_image, px, vec4(first_id));
 }

@@ -11,6 +11,8 @@ struct vv_renderer {
     vv_world world;
     vv_renderer_desc desc;
     vv__octree oct;
+    vv__octree loct, loct2; /* label channels, when the volume has a label table */
+    int labels;             /* label channels loaded: 0, 1 or 2 */
     vv__loader *loader;
     vv__gl *gl;
     int S, vsize, nslots;
@@ -28,6 +30,7 @@ struct vv_renderer {
     vv__cut cut;
     float *rgba;
     size_t rgba_cap;
+    float *ids; /* outline mode: first visible label per pixel */
 };
 
 static int slot_of(void *ctx, uint32_t id)
@@ -105,22 +108,30 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
     vv_store *s = w->volumes[0].store;
     const vv_store_meta *m = vv_store_meta_get(s);
     int rc = vv__octree_load(&r->oct, s, VV_CH_SCALAR, err);
+    if (rc == VV_OK && w->volumes[0].lut && m->ch[VV_CH_LABEL].present) {
+        r->labels = m->ch[VV_CH_LABEL2].present ? 2 : 1;
+        rc = vv__octree_load(&r->loct, s, VV_CH_LABEL, err);
+        if (rc == VV_OK && r->labels == 2)
+            rc = vv__octree_load(&r->loct2, s, VV_CH_LABEL2, err);
+    }
     if (rc == VV_OK)
         rc = vv__loader_create(&r->loader, s, &r->oct, r->desc.cpu_cache_bytes,
-                               r->desc.loader_threads, err);
+                               r->desc.loader_threads, r->labels > 0, err);
     if (rc == VV_OK)
         rc = vv__gl_create(&r->gl, d->gpu_index, err);
     r->S = (int)(m->brick + 2 * m->apron);
     r->vsize = (int)vv_type_size(m->ch[VV_CH_SCALAR].type);
     r->gradients = m->ch[VV_CH_GRADIENT].present;
-    /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit) and, with gradients, 4
-     * more of packed gradients. */
+    /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit), 4 more of label pairs
+     * with labels and 4 more of packed gradients with gradients. */
+    uint64_t per_voxel = 2 + (r->labels ? 4 : 0) + (r->gradients ? 4 : 0);
     if (rc == VV_OK)
-        rc = vv__gl_atlas(r->gl, r->S, r->vsize,
-                          r->gradients ? r->desc.gpu_cache_bytes / 3 : r->desc.gpu_cache_bytes,
+        rc = vv__gl_atlas(r->gl, r->S, r->vsize, r->desc.gpu_cache_bytes * 2 / per_voxel,
                           &r->nslots, err);
     if (rc == VV_OK && r->gradients)
         rc = vv__gl_gradient_atlas(r->gl, err);
+    if (rc == VV_OK && r->labels)
+        rc = vv__gl_label_atlas(r->gl, err);
     if (rc == VV_OK) {
         r->slot_brick = malloc((size_t)r->nslots * sizeof *r->slot_brick);
         r->slot_used = calloc((size_t)r->nslots, sizeof *r->slot_used);
@@ -154,7 +165,10 @@ void vv_renderer_destroy(vv_renderer *r)
     vv__gl_destroy(r->gl);
     vv__loader_destroy(r->loader);
     vv__octree_free(&r->oct);
+    vv__octree_free(&r->loct);
+    vv__octree_free(&r->loct2);
     vv__cut_free(&r->cut);
+    free(r->ids);
     free(r->slot_brick);
     free(r->slot_used);
     free(r->slot_pinned);
@@ -220,10 +234,14 @@ static int upload(vv_renderer *r, uint32_t id, int pin)
     int level;
     uint32_t co[3];
     vv__brick_coords(&r->oct, id, &level, co);
+    if (r->labels)
+        vv__gl_upload_labels(r->gl, slot,
+                             (const uint16_t *)((const uint8_t *)data +
+                                                vv__loader_label_offset(r->loader)));
     if (r->gradients && level == 0)
         vv__gl_upload_gradient(r->gl, slot,
                                (const uint32_t *)((const uint8_t *)data +
-                                                  (size_t)r->S * r->S * r->S * r->vsize));
+                                                  vv__loader_gradient_offset(r->loader)));
     vv__loader_unpin(r->loader, id);
     r->slot_brick[slot] = (int32_t)id;
     r->brick_slot[id] = slot;
@@ -273,7 +291,23 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     }
     const vv_volume_desc *vd = &r->world.volumes[0];
     const vv_store_meta *m = vv_store_meta_get(vd->store);
+    int lmode = s->labels;
+    if (lmode != VV_LABELS_NONE) {
+        if (r->labels == 0)
+            return vv_error_set(err, VV_EINVAL, 0,
+                                vd->lut ? "%s: the store has no label channel"
+                                        : "%s: label modes need the volume's label table",
+                                vv_store_path(vd->store));
+        if ((lmode == VV_LABELS_COMPARE || s->label_channel == VV_CH_LABEL2) && r->labels < 2)
+            return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no label2 channel",
+                                vv_store_path(vd->store));
+    }
     vv__cut_desc cd = {.o = &r->oct,
+                       .lab = r->labels ? &r->loct : NULL,
+                       .lab2 = r->labels > 1 ? &r->loct2 : NULL,
+                       .labels = lmode,
+                       .label_comp = s->label_channel == VV_CH_LABEL2,
+                       .lut = vd->lut,
                        .tf = vd->tf,
                        .mode = (int)s->mode,
                        .iso = (float)s->iso,
@@ -358,6 +392,15 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                 return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         }
     }
+    int outline = lmode == VV_LABELS_OUTLINE && out;
+    if (outline) {
+        free(r->ids);
+        r->ids = malloc((size_t)v->width * v->height * sizeof *r->ids);
+        if (r->ids == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    /* Label surfaces and outlines look at voxels the scan's TF hides: no leaping there. */
+    int leap = lmode == VV_LABELS_NONE || lmode == VV_LABELS_TINT || lmode == VV_LABELS_MASK;
     vv__gl_frame f = {.cam = &cam,
                       .sh = &sh,
                       .nodes = r->cut.nodes,
@@ -365,7 +408,9 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .tf_table = vv_tf_table(vd->tf),
                       .B = (int)m->brick,
                       .A = (int)m->apron,
-                      .cell_edge = r->cell_edge,
+                      .cell_edge = leap ? r->cell_edge : 0,
+                      .label_table = lmode ? vv_label_lut_table(vd->lut) : NULL,
+                      .ids_out = outline ? r->ids : NULL,
                       .gradients = r->gradients,
                       .gradient_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0),
                       .total_bricks = r->oct.total,
@@ -386,6 +431,8 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
         if (out->rgba == NULL)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         memcpy(out->rgba, r->rgba, px * sizeof(float));
+        if (outline)
+            vv__outline_apply(out, r->ids, vd->lut);
     }
     int used = 0;
     for (int i = 0; i < r->nslots; i++)

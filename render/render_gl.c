@@ -14,9 +14,10 @@
 struct vv__gl {
     EGLDisplay dpy;
     EGLContext ctx;
-    GLuint progs[4][2]; /* per mode and shading, compiled on first use */
+    GLuint progs[4][2][6]; /* per mode, shading and label mode, compiled on first use */
     GLuint prog;
-    GLuint atlas, grad_atlas;
+    GLuint atlas, grad_atlas, label_atlas;
+    GLuint lut_buf, ids_image;
     int S, vsize;
     int slots[3];
     GLuint nodes_buf, tf_buf, fb_buf;
@@ -60,14 +61,15 @@ static EGLDisplay open_display(int gpu_index, vv_error *err)
     return d;
 }
 
-static int compile(vv__gl *g, int mode, int shading, vv_error *err)
+static int compile(vv__gl *g, int mode, int shading, int labels, vv_error *err)
 {
     GLuint sh = glCreateShader(GL_COMPUTE_SHADER);
     /* The source starts with its #version line; the defines go right after it. */
     const char *src = vv__raycast_glsl;
     const char *nl = strchr(src, '\n');
-    char defs[96];
-    snprintf(defs, sizeof defs, "\n#define MODE %d\n#define SHADING %d\n", mode, shading);
+    char defs[128];
+    snprintf(defs, sizeof defs, "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n", mode,
+             shading, labels);
     const char *parts[3] = {src, defs, nl ? nl + 1 : ""};
     GLint lens[3] = {nl ? (GLint)(nl - src) : (GLint)strlen(src), -1, -1};
     glShaderSource(sh, 3, parts, lens);
@@ -81,7 +83,7 @@ static int compile(vv__gl *g, int mode, int shading, vv_error *err)
         glDeleteShader(sh);
         return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: ray caster does not compile: %s", log);
     }
-    g->prog = g->progs[mode][shading] = glCreateProgram();
+    g->prog = g->progs[mode][shading][labels] = glCreateProgram();
     glAttachShader(g->prog, sh);
     glLinkProgram(g->prog);
     glDeleteShader(sh);
@@ -134,7 +136,7 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
         return egl_fail(err, "eglMakeCurrent (surfaceless)");
     }
     snprintf(g->renderer, sizeof g->renderer, "%s", (const char *)glGetString(GL_RENDERER));
-    int rc = compile(g, 0, 1, err);
+    int rc = compile(g, 0, 1, 0, err);
     if (rc != VV_OK) {
         vv__gl_destroy(g);
         return rc;
@@ -142,6 +144,7 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
     glGenBuffers(1, &g->nodes_buf);
     glGenBuffers(1, &g->tf_buf);
     glGenBuffers(1, &g->fb_buf);
+    glGenBuffers(1, &g->lut_buf);
     *out = g;
     return VV_OK;
 }
@@ -153,16 +156,21 @@ void vv__gl_destroy(vv__gl *g)
     if (g->ctx != EGL_NO_CONTEXT && g->ctx) {
         for (int m = 0; m < 4; m++)
             for (int k = 0; k < 2; k++)
-                if (g->progs[m][k])
-                    glDeleteProgram(g->progs[m][k]);
+                for (int l = 0; l < 6; l++)
+                    if (g->progs[m][k][l])
+                        glDeleteProgram(g->progs[m][k][l]);
+        if (g->label_atlas)
+            glDeleteTextures(1, &g->label_atlas);
+        if (g->ids_image)
+            glDeleteTextures(1, &g->ids_image);
         if (g->atlas)
             glDeleteTextures(1, &g->atlas);
         if (g->grad_atlas)
             glDeleteTextures(1, &g->grad_atlas);
         if (g->image)
             glDeleteTextures(1, &g->image);
-        GLuint bufs[3] = {g->nodes_buf, g->tf_buf, g->fb_buf};
-        glDeleteBuffers(3, bufs);
+        GLuint bufs[4] = {g->nodes_buf, g->tf_buf, g->fb_buf, g->lut_buf};
+        glDeleteBuffers(4, bufs);
         eglMakeCurrent(g->dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
         eglDestroyContext(g->dpy, g->ctx);
     }
@@ -256,6 +264,31 @@ void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed)
                     GL_UNSIGNED_INT_8_8_8_8_REV, packed);
 }
 
+int vv__gl_label_atlas(vv__gl *g, vv_error *err)
+{
+    glGenTextures(1, &g->label_atlas);
+    glBindTexture(GL_TEXTURE_3D, g->label_atlas);
+    glTexStorage3D(GL_TEXTURE_3D, 1, GL_RG16UI, g->slots[0] * g->S, g->slots[1] * g->S,
+                   g->slots[2] * g->S);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    GLenum e = glGetError();
+    if (e != GL_NO_ERROR)
+        return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate the label atlas "
+                            "(error 0x%x)", e);
+    return VV_OK;
+}
+
+void vv__gl_upload_labels(vv__gl *g, int slot, const uint16_t *pairs)
+{
+    int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
+    int z = slot / (g->slots[0] * g->slots[1]);
+    glBindTexture(GL_TEXTURE_3D, g->label_atlas);
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    glTexSubImage3D(GL_TEXTURE_3D, 0, x * g->S, y * g->S, z * g->S, g->S, g->S, g->S,
+                    GL_RG_INTEGER, GL_UNSIGNED_SHORT, pairs);
+}
+
 void vv__gl_upload(vv__gl *g, int slot, const void *voxels)
 {
     int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
@@ -303,6 +336,11 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         glGenTextures(1, &g->image);
         glBindTexture(GL_TEXTURE_2D, g->image);
         glTexStorage2D(GL_TEXTURE_2D, 1, GL_RGBA32F, c->width, c->height);
+        if (g->ids_image)
+            glDeleteTextures(1, &g->ids_image);
+        glGenTextures(1, &g->ids_image);
+        glBindTexture(GL_TEXTURE_2D, g->ids_image);
+        glTexStorage2D(GL_TEXTURE_2D, 1, GL_R32F, c->width, c->height);
         g->iw = c->width;
         g->ih = c->height;
     }
@@ -324,21 +362,36 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, g->nodes_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->tf_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
+    int labels = g->label_atlas && f->label_table ? sh->labels : 0;
+    if (labels) {
+        glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->lut_buf);
+        glBufferData(GL_SHADER_STORAGE_BUFFER, VV_LABEL_IDS * 4 * sizeof(float), f->label_table,
+                     GL_STREAM_DRAW);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->lut_buf);
+        glActiveTexture(GL_TEXTURE2);
+        glBindTexture(GL_TEXTURE_3D, g->label_atlas);
+    }
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
+    glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_R32F);
     glActiveTexture(GL_TEXTURE1);
     glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_3D, g->atlas);
     int mode = sh->mode & 3, shading = sh->shading ? 1 : 0;
-    if (g->progs[mode][shading] == 0) {
-        int rc = compile(g, mode, shading, err);
+    labels = labels >= 0 && labels < 6 ? labels : 0;
+    if (g->progs[mode][shading][labels] == 0) {
+        int rc = compile(g, mode, shading, labels, err);
         if (rc != VV_OK)
             return rc;
     }
-    GLuint p = g->progs[mode][shading];
+    GLuint p = g->progs[mode][shading][labels];
     glUseProgram(p);
     u1i(p, "atlas", 0);
     u1i(p, "grad_atlas", 1);
+    u1i(p, "label_atlas", 2);
+    u1i(p, "label_comp", sh->label_comp);
+    u1f(p, "tint", sh->tint);
+    glUniform3fv(glGetUniformLocation(p, "compare_colors"), 4, &vv_compare_colors[0][0]);
     u1i(p, "have_gradient", f->gradients && g->grad_atlas);
     u1f(p, "gradient_scale", f->gradient_scale);
     u3(p, "cam_eye", c->eye);
@@ -391,6 +444,10 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     if (rgba_out) {
         glBindTexture(GL_TEXTURE_2D, g->image);
         glGetTexImage(GL_TEXTURE_2D, 0, GL_RGBA, GL_FLOAT, rgba_out);
+    }
+    if (f->ids_out) {
+        glBindTexture(GL_TEXTURE_2D, g->ids_image);
+        glGetTexImage(GL_TEXTURE_2D, 0, GL_RED, GL_FLOAT, f->ids_out);
     }
     if (feedback) {
         glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);

@@ -250,3 +250,45 @@ int vv_label_lut_any_visible(const vv_label_lut *l, uint32_t lo, uint32_t hi)
     hi = hi < VV_LABEL_IDS ? hi : VV_LABEL_IDS - 1;
     return l->visible[hi + 1] > l->visible[lo];
 }
+
+const float vv_compare_colors[4][3] = {
+    {0.78f, 0.78f, 0.74f}, /* agree: neutral */
+    {0.92f, 0.30f, 0.22f}, /* only in A */
+    {0.20f, 0.48f, 0.95f}, /* only in B */
+    {0.95f, 0.80f, 0.15f}, /* both labelled, different ids */
+};
+
+int vv__compare_class(const float *lut, uint32_t a, uint32_t b)
+{
+    int va = lut[4 * a + 3] > 0, vb = lut[4 * b + 3] > 0;
+    if (va && vb)
+        return a == b ? 1 : 4;
+    return va ? 2 : vb ? 3 : 0;
+}
+
+void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *lut)
+{
+    const int w = img->width, h = img->height;
+    const float *t = vv_label_lut_table(lut);
+    static const int dx[4] = {1, -1, 0, 0}, dy[4] = {0, 0, 1, -1};
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            float id = ids[(size_t)y * w + x];
+            if (id < 0)
+                continue;
+            int edge = 0;
+            for (int k = 0; k < 4 && !edge; k++) {
+                int xx = x + dx[k], yy = y + dy[k];
+                if (xx >= 0 && yy >= 0 && xx < w && yy < h)
+                    edge = ids[(size_t)yy * w + xx] != id;
+            }
+            if (!edge)
+                continue;
+            float *p = img->rgba + ((size_t)y * w + x) * 4;
+            const float *c = t + 4 * (uint32_t)id;
+            p[0] = c[0];
+            p[1] = c[1];
+            p[2] = c[2];
+            p[3] = 1;
+        }
+}

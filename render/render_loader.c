@@ -21,7 +21,9 @@ struct vv__loader {
     const vv__octree *o;
     size_t brick_bytes;  /* bytes of one cache entry */
     size_t scalar_bytes; /* the scalar brick at its start */
-    int gradients;       /* level-0 entries carry the gradient brick after the scalar one */
+    size_t label_bytes;  /* then the label pairs (0 without labels) */
+    int labels;          /* label channels present: 1 label, 2 label and label2 */
+    int gradients;       /* level-0 entries carry the gradient brick last */
     pthread_mutex_t mu;
     pthread_cond_t work_cv, done_cv;
     centry **map;    /* by brick id */
@@ -98,10 +100,44 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
     if (buf == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     int rc = vv_store_brick_get(l->store, &k, buf, l->scalar_bytes, NULL, err);
+    /* Label pairs, as u16 whatever the stored type: label is decoded into the pair area's
+     * upper half and spread forwards (each pair written lies at or before what is still to
+     * read); label2 goes through a scratch brick. */
+    size_t n = vv_store_brick_voxels(l->store);
+    uint16_t *pairs = (uint16_t *)(buf + l->scalar_bytes);
+    const vv_store_meta *m = vv_store_meta_get(l->store);
+    uint16_t *scratch = NULL;
+    for (int ch = 0; rc == VV_OK && ch < l->labels; ch++) {
+        int channel = ch == 0 ? VV_CH_LABEL : VV_CH_LABEL2;
+        vv_brick_key lk = {(uint32_t)channel, (uint32_t)level, c[0], c[1], c[2]};
+        uint16_t *tmp = ch == 0 ? pairs + n : (scratch = malloc(n * 2));
+        if (tmp == NULL) {
+            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+            break;
+        }
+        rc = vv_store_brick_get(l->store, &lk, tmp, n * 2, NULL, err);
+        if (rc != VV_OK)
+            break;
+        if (m->ch[channel].type == VV_TYPE_U8) {
+            const uint8_t *b8 = (const uint8_t *)tmp;
+            for (size_t i = n; i-- > 0;) /* back to front: in place */
+                tmp[i] = b8[i];
+        }
+        for (size_t i = 0; i < n; i++) {
+            uint16_t v = tmp[i];
+            if (ch == 0) {
+                pairs[2 * i] = v;
+                pairs[2 * i + 1] = 0;
+            } else {
+                pairs[2 * i + 1] = v;
+            }
+        }
+    }
+    free(scratch);
     if (rc == VV_OK && l->gradients && level == 0) {
         vv_brick_key gk = {VV_CH_GRADIENT, 0, c[0], c[1], c[2]};
-        rc = vv_store_brick_get(l->store, &gk, buf + l->scalar_bytes,
-                                l->brick_bytes - l->scalar_bytes, NULL, err);
+        size_t off = l->scalar_bytes + l->label_bytes;
+        rc = vv_store_brick_get(l->store, &gk, buf + off, l->brick_bytes - off, NULL, err);
     }
     if (rc != VV_OK) {
         free(buf);
@@ -161,7 +197,7 @@ static void *worker(void *arg)
 }
 
 int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
-                      int threads, vv_error *err)
+                      int threads, int labels, vv_error *err)
 {
     vv__loader *l = calloc(1, sizeof *l);
     if (l == NULL)
@@ -171,7 +207,11 @@ int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64
     const vv_store_meta *m = vv_store_meta_get(s);
     l->scalar_bytes = vv_store_brick_voxels(s) * vv_type_size(m->ch[VV_CH_SCALAR].type);
     l->gradients = m->ch[VV_CH_GRADIENT].present;
-    l->brick_bytes = l->scalar_bytes + (l->gradients ? vv_store_brick_voxels(s) * 4 : 0);
+    if (labels && m->ch[VV_CH_LABEL].present)
+        l->labels = m->ch[VV_CH_LABEL2].present ? 2 : 1;
+    l->label_bytes = l->labels ? vv_store_brick_voxels(s) * 4 : 0;
+    l->brick_bytes = l->scalar_bytes + l->label_bytes +
+                     (l->gradients ? vv_store_brick_voxels(s) * 4 : 0);
     l->budget = budget;
     l->lru.next = l->lru.prev = &l->lru;
     l->map = calloc(o->total, sizeof *l->map);
@@ -331,6 +371,16 @@ uint64_t vv__loader_bytes(vv__loader *l)
     uint64_t b = l->bytes;
     pthread_mutex_unlock(&l->mu);
     return b;
+}
+
+size_t vv__loader_label_offset(const vv__loader *l)
+{
+    return l->scalar_bytes;
+}
+
+size_t vv__loader_gradient_offset(const vv__loader *l)
+{
+    return l->scalar_bytes + l->label_bytes;
 }
 
 int vv__loader_was_loaded(const vv__loader *l, uint32_t id)

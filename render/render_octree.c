@@ -208,7 +208,7 @@ static void want_push(selector *S, uint32_t id, int level, float dist)
     c->want[c->nwant++] = (vv__want){id, level, dist};
 }
 
-static int node_empty(const selector *S, uint32_t lo, uint32_t hi)
+static int scalar_empty(const selector *S, uint32_t lo, uint32_t hi)
 {
     switch (S->d->mode) {
     case VV_MODE_MIP:
@@ -218,6 +218,58 @@ static int node_empty(const selector *S, uint32_t lo, uint32_t hi)
     default:
         return vv_tf_range_empty(S->d->tf, lo, hi);
     }
+}
+
+/* Nothing of the node shows: by the scan's TF and mode, and in label modes by which labels
+ * the table shows. */
+static int node_empty(const selector *S, uint32_t id)
+{
+    const vv__cut_desc *d = S->d;
+    int se = scalar_empty(S, d->o->lo[id], d->o->hi[id]);
+    if (d->labels == VV_LABELS_NONE || d->lab == NULL)
+        return se;
+    const vv__octree *L = d->label_comp && d->lab2 ? d->lab2 : d->lab;
+    int lv = vv_label_lut_any_visible(d->lut, L->lo[id], L->hi[id]);
+    switch (d->labels) {
+    case VV_LABELS_SURFACE:
+        return !lv;
+    case VV_LABELS_OUTLINE:
+        return se && !lv;
+    case VV_LABELS_MASK:
+        return se || !lv;
+    case VV_LABELS_COMPARE:
+        return !vv_label_lut_any_visible(d->lut, d->lab->lo[id], d->lab->hi[id]) &&
+               !(d->lab2 && vv_label_lut_any_visible(d->lut, d->lab2->lo[id], d->lab2->hi[id]));
+    default:
+        return se;
+    }
+}
+
+/* The whole subtree holds one value in every channel the mode reads: no brick is needed,
+ * data receives the values. Label surfaces need a brick for their normals. */
+static int node_uniform(const selector *S, uint32_t id, float data[4])
+{
+    const vv__cut_desc *d = S->d;
+    const vv__octree *o = d->o, *la = d->lab, *lb = d->lab2;
+    int u = o->lo[id] == o->hi[id];
+    data[0] = (float)o->lo[id];
+    data[1] = data[2] = 0;
+    if (d->labels == VV_LABELS_NONE || la == NULL)
+        return u;
+    if (d->labels == VV_LABELS_SURFACE || d->labels == VV_LABELS_COMPARE)
+        u = 1; /* the scan is not drawn */
+    u = u && la->lo[id] == la->hi[id] && (lb == NULL || lb->lo[id] == lb->hi[id]);
+    if (!u)
+        return 0;
+    uint32_t a = la->lo[id], b = lb ? lb->lo[id] : 0;
+    data[1] = (float)a;
+    data[2] = (float)b;
+    const float *t = vv_label_lut_table(d->lut);
+    if (d->labels == VV_LABELS_SURFACE)
+        return t[4 * (d->label_comp ? b : a) + 3] <= 0;
+    if (d->labels == VV_LABELS_COMPARE)
+        return vv__compare_class(t, a, b) == 0;
+    return 1;
 }
 
 /* World distance from the eye to a node's box, and its bounding sphere. */
@@ -259,7 +311,7 @@ static void select_node(selector *S, int idx, int level, const uint32_t co[3])
         return;
     }
     uint32_t id = vv__brick_id(o, level, co[0], co[1], co[2]);
-    if (node_empty(S, o->lo[id], o->hi[id])) {
+    if (node_empty(S, id)) {
         c->empty_leaves++;
         return;
     }
@@ -269,10 +321,11 @@ static void select_node(selector *S, int idx, int level, const uint32_t co[3])
         c->empty_leaves++;
         return;
     }
-    if (o->lo[id] == o->hi[id]) {
+    float uni[4];
+    if (node_uniform(S, id, uni)) {
         /* The whole subtree holds one value: no brick needed at any level. */
         nd->slot = VV__SLOT_UNIFORM;
-        nd->data[0] = (float)o->lo[id];
+        memcpy(nd->data, uni, 3 * sizeof uni[0]);
         return;
     }
     float vox = S->max_spacing * (float)(1u << level);

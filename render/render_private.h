@@ -48,6 +48,9 @@ typedef struct vv__shade {
     int headlight;       /* 1: light from the eye; 0: the world's first light */
     float light_dir[3];  /* unit direction towards the light (world) */
     float light_color[3]; /* colour times intensity */
+    int labels;          /* vv_label_mode */
+    int label_comp;      /* 0: label, 1: label2 (the component of the label pair drawn) */
+    float tint;
 } vv__shade;
 
 void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings *s);
@@ -86,12 +89,18 @@ typedef struct vv__wsnode {
     int32_t rope[6];
     uint32_t occ[2]; /* occupancy of the data brick's 4x4x4 cells under the TF (bit x+4y+16z) */
     float box[4];  /* min corner (level-0 voxels) and edge */
-    float data[4]; /* data brick origin (level-0 voxels) and voxel size; uniform: value */
+    float data[4]; /* data brick origin (level-0 voxels) and voxel size; uniform: the
+                    * scalar value, label and label2 */
 } vv__wsnode;
 
 /* Inputs of a cut selection. */
 typedef struct vv__cut_desc {
     const vv__octree *o;
+    /* Label modes: the label channels' octrees (same grid; lab2 may be NULL), the mode and
+     * the label table that decides which labels show. */
+    const vv__octree *lab, *lab2;
+    int labels, label_comp;
+    const vv_label_lut *lut;
     const vv_tf *tf;
     int mode;
     float iso;
@@ -138,14 +147,18 @@ int vv__ropes_traverse(const vv__wsnode *nodes, const float o[3], const float u[
 typedef struct vv__loader vv__loader;
 
 int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
-                      int threads, vv_error *err);
+                      int threads, int labels, vv_error *err);
+/* Byte offsets in an entry of the label pairs and of the gradients. */
+size_t vv__loader_label_offset(const vv__loader *l);
+size_t vv__loader_gradient_offset(const vv__loader *l);
 void vv__loader_destroy(vv__loader *l);
 /* Orders wants coarsest first, then nearest: the order of uploads and of loads. */
 void vv__want_sort(vv__want *w, int n);
 /* Replaces the pending requests (served coarsest first, then nearest). */
 void vv__loader_request(vv__loader *l, const vv__want *w, int n);
-/* Pins a cached brick (NULL when not cached); unpin after use. With a gradient channel, a
- * level-0 entry holds the packed gradient brick (u32 per voxel) right after the scalar one. */
+/* Pins a cached brick (NULL when not cached); unpin after use. An entry holds the scalar
+ * brick, then with labels the label pair brick (label, label2 as two u16 per voxel), then
+ * at level 0 with a gradient channel the packed gradient brick (u32 per voxel). */
 const void *vv__loader_pin(vv__loader *l, uint32_t brick_id);
 void vv__loader_unpin(vv__loader *l, uint32_t brick_id);
 /* Loads a brick synchronously (for the top levels before the first frame). */
@@ -170,6 +183,9 @@ void vv__gl_upload(vv__gl *g, int slot, const void *voxels);
 /* With gradients: a second atlas of RGBA8 packed gradients, slot for slot. */
 int vv__gl_gradient_atlas(vv__gl *g, vv_error *err);
 void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed);
+/* With labels: an RG16UI atlas of label pairs, slot for slot (nearest, exact ids). */
+int vv__gl_label_atlas(vv__gl *g, vv_error *err);
+void vv__gl_upload_labels(vv__gl *g, int slot, const uint16_t *pairs);
 void vv__gl_atlas_slots(const vv__gl *g, int slots[3]);
 /* Runs the ray caster into a width x height image, writing feedback (frame number per brick
  * id the rays reached). */
@@ -187,9 +203,19 @@ typedef struct vv__gl_frame {
     float gradient_scale; /* stored magnitude byte 1.0 -> value units per voxel */
     uint32_t total_bricks;
     uint32_t frame;
+    const float *label_table; /* VV_LABEL_IDS RGBA, when the shade's labels mode is set */
+    float *ids_out;           /* outline mode: first visible label id per pixel (-1: none) */
 } vv__gl_frame;
 int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
                   double *gpu_ms, vv_error *err);
+
+/* Outline mode: paints, over img, the label colour on every pixel whose first visible label
+ * (ids, -1 for none) differs from a 4-neighbour's, on the label's side. Shared by both
+ * renderers. */
+void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *lut);
+/* The comparison class of a label pair under a label table: 0 none, 1 agree, 2 only A,
+ * 3 only B, 4 different ids. */
+int vv__compare_class(const float *lut, uint32_t a, uint32_t b);
 
 extern const char vv__raycast_glsl[];
 

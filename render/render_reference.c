@@ -13,6 +13,9 @@ typedef struct refvol {
     int64_t n[3];
     const uint32_t *grad; /* packed level-0 gradients, or NULL */
     float grad_scale;     /* magnitude byte 1.0 -> value units per voxel */
+    const uint16_t *la, *lb; /* label channels as u16 (lb may be NULL) */
+    int64_t B, A;            /* brick payload and apron, for the GPU's clamping */
+    const float *lut;        /* label table, VV_LABEL_IDS RGBA */
 } refvol;
 
 /* The 8 trilinear corners of voxel-centre position p (voxel i centred at i + 0.5): index of
@@ -112,10 +115,201 @@ static void shade(const vv__shade *sh, const float rgb[3], const float g[3], con
         out[a] = (rgb[a] * (sh->ka + sh->kd * d) + spec) * sh->light_color[a];
 }
 
+/* ---- labels: nearest voxels, exact ids ---- */
+
+/* Tint mode: the colour moves towards a visible label's. */
+static void tint(const vv__shade *sh, const float *lc, float c[4])
+{
+    if (sh->labels != VV_LABELS_TINT || lc == NULL || lc[3] <= 0)
+        return;
+    float k = sh->tint * lc[3];
+    for (int a = 0; a < 3; a++)
+        c[a] += k * (lc[a] - c[a]);
+}
+
+/* Label lookups clamp to a box: the volume, or for surfaces the brick (with its apron) the
+ * sample lies in, as the GPU clamps to the atlas slot. */
+typedef struct kbox {
+    int64_t lo[3], hi[3];
+} kbox;
+
+static void kbox_volume(const refvol *r, kbox *b)
+{
+    for (int a = 0; a < 3; a++) {
+        b->lo[a] = 0;
+        b->hi[a] = r->n[a] - 1;
+    }
+}
+
+static void kbox_brick(const refvol *r, const float p[3], kbox *b)
+{
+    for (int a = 0; a < 3; a++) {
+        int64_t c = (int64_t)floorf(p[a]) / r->B;
+        int64_t lo = c * r->B - r->A, hi = (c + 1) * r->B + r->A - 1;
+        b->lo[a] = lo < 0 ? 0 : lo;
+        b->hi[a] = hi > r->n[a] - 1 ? r->n[a] - 1 : hi;
+    }
+}
+
+/* The key a label surface separates (the label drawn, or the comparison class) at voxel q. */
+static uint32_t key_voxel(const refvol *r, const vv__shade *sh, const int64_t q[3],
+                          const kbox *b)
+{
+    int64_t c[3];
+    for (int a = 0; a < 3; a++)
+        c[a] = q[a] < b->lo[a] ? b->lo[a] : q[a] > b->hi[a] ? b->hi[a] : q[a];
+    size_t i = ((size_t)c[2] * (size_t)r->n[1] + (size_t)c[1]) * (size_t)r->n[0] + (size_t)c[0];
+    uint32_t la = r->la[i], lb = r->lb ? r->lb[i] : 0;
+    if (sh->labels == VV_LABELS_COMPARE)
+        return (uint32_t)vv__compare_class(r->lut, la, lb);
+    return sh->label_comp ? lb : la;
+}
+
+static uint32_t key_at(const refvol *r, const vv__shade *sh, const float p[3])
+{
+    int64_t q[3] = {(int64_t)floorf(p[0]), (int64_t)floorf(p[1]), (int64_t)floorf(p[2])};
+    kbox b;
+    kbox_volume(r, &b);
+    return key_voxel(r, sh, q, &b);
+}
+
+static void key_color(const refvol *r, const vv__shade *sh, uint32_t k, float c[4])
+{
+    if (sh->labels == VV_LABELS_COMPARE) {
+        if (k == 0) {
+            c[0] = c[1] = c[2] = c[3] = 0;
+            return;
+        }
+        memcpy(c, vv_compare_colors[k - 1], 3 * sizeof *c);
+        c[3] = 1;
+        return;
+    }
+    memcpy(c, r->lut + 4 * k, 4 * sizeof *c);
+}
+
+/* The key's indicator, trilinear over voxel centres (as the shader's). */
+static float indicator(const refvol *r, const vv__shade *sh, const float p[3], uint32_t k,
+                       const kbox *b)
+{
+    float f[3];
+    int64_t i[3];
+    for (int a = 0; a < 3; a++) {
+        float u = p[a] - 0.5f, fl = floorf(u);
+        i[a] = (int64_t)fl;
+        f[a] = u - fl;
+    }
+    float s = 0;
+    for (int c = 0; c < 8; c++) {
+        int d[3] = {c & 1, (c >> 1) & 1, c >> 2};
+        int64_t q[3] = {i[0] + d[0], i[1] + d[1], i[2] + d[2]};
+        if (key_voxel(r, sh, q, b) == k)
+            s += (d[0] ? f[0] : 1 - f[0]) * (d[1] ? f[1] : 1 - f[1]) * (d[2] ? f[2] : 1 - f[2]);
+    }
+    return s;
+}
+
+/* Sobel gradient of the indicator at the 8 voxel centres around p, blended trilinearly. */
+static void key_normal(const refvol *r, const vv__shade *sh, const float p[3], uint32_t k,
+                       const kbox *b, float g[3])
+{
+    float f[3], I[64];
+    int64_t i0[3];
+    for (int a = 0; a < 3; a++) {
+        float u = p[a] - 0.5f, fl = floorf(u);
+        i0[a] = (int64_t)fl - 1;
+        f[a] = u - fl;
+    }
+    for (int z = 0; z < 4; z++)
+        for (int y = 0; y < 4; y++)
+            for (int x = 0; x < 4; x++) {
+                int64_t q[3] = {i0[0] + x, i0[1] + y, i0[2] + z};
+                I[x + 4 * y + 16 * z] = key_voxel(r, sh, q, b) == k ? 1.0f : 0.0f;
+            }
+    g[0] = g[1] = g[2] = 0;
+    for (int c = 0; c < 8; c++) {
+        int d[3] = {c & 1, (c >> 1) & 1, c >> 2};
+        int q[3] = {d[0] + 1, d[1] + 1, d[2] + 1};
+        float w = (d[0] ? f[0] : 1 - f[0]) * (d[1] ? f[1] : 1 - f[1]) * (d[2] ? f[2] : 1 - f[2]);
+        float s[3] = {0, 0, 0};
+        for (int bb = -1; bb <= 1; bb++)
+            for (int a = -1; a <= 1; a++) {
+                float wt = (float)((2 - abs(a)) * (2 - abs(bb)));
+#define IX(x, y, z) I[(x) + 4 * (y) + 16 * (z)]
+                s[0] += wt * (IX(q[0] + 1, q[1] + a, q[2] + bb) - IX(q[0] - 1, q[1] + a, q[2] + bb));
+                s[1] += wt * (IX(q[0] + a, q[1] + 1, q[2] + bb) - IX(q[0] + a, q[1] - 1, q[2] + bb));
+                s[2] += wt * (IX(q[0] + a, q[1] + bb, q[2] + 1) - IX(q[0] + a, q[1] + bb, q[2] - 1));
+#undef IX
+            }
+        for (int a = 0; a < 3; a++)
+            g[a] += w * s[a];
+    }
+    for (int a = 0; a < 3; a++)
+        g[a] *= sh->type_max / 32.0f;
+}
+
+/* Labels alone or compared: each surface entered is composited at its opacity. */
+static void cast_surfaces(const refvol *r, const vv__shade *sh, const vv__vray *ray, int px,
+                          int py, float out[4])
+{
+    float t0, t1;
+    float lo[3] = {0, 0, 0}, hi[3] = {(float)r->n[0], (float)r->n[1], (float)r->n[2]};
+    memset(out, 0, 4 * sizeof(float));
+    if (!vv__ray_box(ray->o, ray->u, lo, hi, &t0, &t1) || t1 <= fmaxf(t0, 0))
+        return;
+    t0 = fmaxf(t0, 0);
+    float view[3] = {-ray->world_dir[0], -ray->world_dir[1], -ray->world_dir[2]};
+    float dt = sh->step;
+    float t = t0 + (sh->jitter ? dt * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
+    uint32_t prev = VV_LABEL_IDS;
+    for (; t < t1; t += dt) {
+        float p[3] = {ray->o[0] + ray->u[0] * t, ray->o[1] + ray->u[1] * t,
+                      ray->o[2] + ray->u[2] * t};
+        uint32_t k = key_at(r, sh, p);
+        if (k == prev)
+            continue;
+        prev = k;
+        float c[4], g[3] = {0, 0, 0}, rgb[3];
+        key_color(r, sh, k, c);
+        if (c[3] <= 0)
+            continue;
+        if (sh->shading) {
+            /* The normal where the smoothed indicator crosses 1/2 (as the shader does). */
+            float ps[3] = {p[0], p[1], p[2]}, a = t - dt, b = t;
+            float pa[3] = {ray->o[0] + ray->u[0] * a, ray->o[1] + ray->u[1] * a,
+                           ray->o[2] + ray->u[2] * a};
+            kbox kb;
+            kbox_brick(r, p, &kb);
+            if (indicator(r, sh, p, k, &kb) >= 0.5f && indicator(r, sh, pa, k, &kb) < 0.5f) {
+                for (int it = 0; it < 6; it++) {
+                    float mid = 0.5f * (a + b);
+                    float q[3] = {ray->o[0] + ray->u[0] * mid, ray->o[1] + ray->u[1] * mid,
+                                  ray->o[2] + ray->u[2] * mid};
+                    if (indicator(r, sh, q, k, &kb) >= 0.5f)
+                        b = mid;
+                    else
+                        a = mid;
+                }
+                for (int e = 0; e < 3; e++)
+                    ps[e] = ray->o[e] + ray->u[e] * b;
+            }
+            key_normal(r, sh, ps, k, &kb, g);
+        }
+        shade(sh, c, g, view, rgb);
+        for (int a = 0; a < 3; a++)
+            out[a] += (1.0f - out[3]) * c[3] * rgb[a];
+        out[3] += (1.0f - out[3]) * c[3];
+        if (out[3] >= sh->ert)
+            break;
+    }
+}
+
 static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv__vray *ray,
-                 int px, int py, float out[4])
+                 int px, int py, float out[4], float *first_id)
 {
     float acc[4] = {0, 0, 0, 0}, t0, t1;
+    const int outline = sh->labels == VV_LABELS_OUTLINE;
+    int hit = 0;
+    *first_id = -1;
     float lo[3] = {0, 0, 0}, hi[3] = {(float)r->n[0], (float)r->n[1], (float)r->n[2]};
     memset(out, 0, 4 * sizeof(float));
     if (!vv__ray_box(ray->o, ray->u, lo, hi, &t0, &t1) || t1 <= fmaxf(t0, 0))
@@ -127,11 +321,30 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
     for (; t < t1; t += dt) {
         float p[3] = {ray->o[0] + ray->u[0] * t, ray->o[1] + ray->u[1] * t,
                       ray->o[2] + ray->u[2] * t};
+        if (outline) {
+            if (*first_id < 0) {
+                uint32_t id = key_at(r, sh, p);
+                if (r->lut[4 * id + 3] > 0)
+                    *first_id = (float)id;
+            }
+            if (hit || acc[3] >= sh->ert) {
+                if (*first_id >= 0)
+                    break;
+                continue;
+            }
+        }
+        int keep = 1;
+        const float *lc = NULL;
+        if (sh->labels == VV_LABELS_TINT || sh->labels == VV_LABELS_MASK) {
+            lc = r->lut + 4 * key_at(r, sh, p);
+            keep = sh->labels == VV_LABELS_TINT || lc[3] > 0;
+        }
         float v = sample(r, p);
         if (sh->mode == VV_MODE_MIP) {
-            vmax = fmaxf(vmax, v);
+            if (keep)
+                vmax = fmaxf(vmax, v);
         } else if (sh->mode == VV_MODE_ISO) {
-            if (v >= sh->iso) {
+            if (v >= sh->iso && keep) {
                 float a = t - dt, b = t;
                 for (int k = 0; k < 8; k++) {
                     float mid = 0.5f * (a + b);
@@ -146,14 +359,20 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
                                ray->o[2] + ray->u[2] * b};
                 float c[4], g[3];
                 vv_tf_lookup(tf, sh->iso, c);
+                tint(sh, lc, c);
                 grad(r, ph, sample(r, ph), 0.5f, g);
-                shade(sh, c, g, view, out);
-                out[3] = 1;
-                return;
+                shade(sh, c, g, view, acc);
+                acc[3] = 1;
+                hit = 1;
+                if (!outline || *first_id >= 0)
+                    break;
             }
         } else {
             float c[4];
             vv_tf_lookup(tf, v, c);
+            tint(sh, lc, c);
+            if (!keep)
+                c[3] = 0;
             if (c[3] > 0) {
                 float g[3] = {0, 0, 0}, rgb[3];
                 if (sh->shading || sh->mode == VV_MODE_BOUNDARY)
@@ -181,7 +400,7 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
                 for (int k = 0; k < 3; k++)
                     acc[k] += (1.0f - acc[3]) * a * rgb[k];
                 acc[3] += (1.0f - acc[3]) * a;
-                if (acc[3] >= sh->ert)
+                if (acc[3] >= sh->ert && (!outline || *first_id >= 0))
                     break;
             }
         }
@@ -218,7 +437,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
         return rc;
     }
     refvol r = {vol, ci->type == VV_TYPE_U8, {(int64_t)m->dims[0], (int64_t)m->dims[1],
-                                             (int64_t)m->dims[2]}, NULL, 0};
+                                             (int64_t)m->dims[2]}, NULL, 0, NULL, NULL, m->brick, m->apron, NULL};
     uint32_t *gvol = NULL;
     if (m->ch[VV_CH_GRADIENT].present) {
         gvol = malloc(n * sizeof *gvol);
@@ -239,23 +458,58 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     vv__cam_setup(&cam, v);
     vv__shade sh;
     vv__shade_setup(&sh, w, s);
+    uint16_t *labs[2] = {NULL, NULL};
+    float *ids = NULL;
+    if (sh.labels != VV_LABELS_NONE) {
+        if (!m->ch[VV_CH_LABEL].present ||
+            ((sh.labels == VV_LABELS_COMPARE || sh.label_comp) && !m->ch[VV_CH_LABEL2].present))
+            rc = vv_error_set(err, VV_EINVAL, 0, "%s: the store lacks the label channel drawn",
+                              vv_store_path(vd->store));
+        for (int k = 0; k < 2 && rc == VV_OK; k++) {
+            int ch = k ? VV_CH_LABEL2 : VV_CH_LABEL;
+            if (!m->ch[ch].present)
+                continue;
+            int u8 = m->ch[ch].type == VV_TYPE_U8;
+            labs[k] = malloc(n * 2);
+            if (labs[k] == NULL) {
+                rc = vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for labels");
+                break;
+            }
+            rc = vv_store_region_read(vd->store, ch, 0, lo, m->dims, labs[k], err);
+            if (rc == VV_OK && u8)
+                for (size_t i = n; i-- > 0;)
+                    labs[k][i] = ((const uint8_t *)labs[k])[i];
+        }
+        r.la = labs[0];
+        r.lb = labs[1];
+        r.lut = vv_label_lut_table(vd->lut);
+    }
     out->width = v->width;
     out->height = v->height;
     out->rgba = calloc((size_t)v->width * v->height * 4, sizeof(float));
-    if (out->rgba == NULL) {
-        free(vol);
-        free(gvol);
-        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    }
-    for (int py = 0; py < v->height; py++)
+    ids = malloc((size_t)v->width * v->height * sizeof *ids);
+    if (rc == VV_OK && (out->rgba == NULL || ids == NULL))
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    for (int py = 0; rc == VV_OK && py < v->height; py++)
         for (int px = 0; px < v->width; px++) {
             float o[3], d[3];
             vv__cam_ray(&cam, px, py, o, d);
             vv__vray ray;
             vv__vray_make(&ray, o, d, vd->translate, m->spacing);
-            cast(&r, vd->tf, &sh, &ray, px, py, out->rgba + ((size_t)py * v->width + px) * 4);
+            float *dst = out->rgba + ((size_t)py * v->width + px) * 4;
+            if (sh.labels == VV_LABELS_SURFACE || sh.labels == VV_LABELS_COMPARE)
+                cast_surfaces(&r, &sh, &ray, px, py, dst);
+            else
+                cast(&r, vd->tf, &sh, &ray, px, py, dst, ids + (size_t)py * v->width + px);
         }
+    if (rc == VV_OK && sh.labels == VV_LABELS_OUTLINE)
+        vv__outline_apply(out, ids, vd->lut);
+    if (rc != VV_OK)
+        vv_image_free(out);
     free(vol);
     free(gvol);
-    return VV_OK;
+    free(labs[0]);
+    free(labs[1]);
+    free(ids);
+    return rc;
 }

@@ -178,6 +178,8 @@ void vv_render_settings_default(vv_render_settings *s)
     s->boundary[1] = 2.0;
     s->boundary[2] = 1.0;
     s->view_dep = 1.5;
+    s->label_channel = VV_CH_LABEL;
+    s->tint = 0.6;
 }
 
 void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf)
@@ -223,6 +225,9 @@ void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings 
         sh->bnd[a] = (float)s->boundary[a];
     }
     sh->view_dep = (float)s->view_dep;
+    sh->labels = v->lut ? s->labels : VV_LABELS_NONE;
+    sh->label_comp = s->label_channel == VV_CH_LABEL2;
+    sh->tint = (float)s->tint;
     sh->type_max = (float)vv_tf_type_max(v->tf);
     /* The world's first directional light, or a white headlight. Point lights are taken as
      * directional from the volume's centre. */
@@ -261,6 +266,46 @@ static uint8_t to8(float premul, float alpha, double bg)
     double v = premul + (1.0 - alpha) * bg;
     long q = lround(v * 255.0);
     return (uint8_t)(q < 0 ? 0 : q > 255 ? 255 : q);
+}
+
+int vv_image_compose(vv_image *out, const vv_image *a, const vv_image *b, int mode,
+                     double param, vv_error *err)
+{
+    memset(out, 0, sizeof *out);
+    if (a->width != b->width || a->height != b->height)
+        return vv_error_set(err, VV_EINVAL, 0, "compose: images of %dx%d and %dx%d", a->width,
+                            a->height, b->width, b->height);
+    const int w = a->width, h = a->height, W = mode == VV_COMPOSE_SIDE ? 2 * w : w;
+    out->rgba = malloc((size_t)W * h * 4 * sizeof(float));
+    if (out->rgba == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    out->width = W;
+    out->height = h;
+    int cell = param >= 1 ? (int)param : 16;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < W; x++) {
+            float *o = out->rgba + ((size_t)y * W + x) * 4;
+            const float *pa = a->rgba + ((size_t)y * w + x % w) * 4;
+            const float *pb = b->rgba + ((size_t)y * w + x % w) * 4;
+            const float *src = pa;
+            switch (mode) {
+            case VV_COMPOSE_SIDE:
+                src = x < w ? pa : pb;
+                break;
+            case VV_COMPOSE_SPLIT:
+                src = x + 0.5 < param * w ? pa : pb;
+                break;
+            case VV_COMPOSE_CHECKER:
+                src = ((x / cell) + (y / cell)) % 2 == 0 ? pa : pb;
+                break;
+            default:
+                for (int k = 0; k < 4; k++)
+                    o[k] = (float)((1 - param) * pa[k] + param * pb[k]);
+                continue;
+            }
+            memcpy(o, src, 4 * sizeof *o);
+        }
+    return VV_OK;
 }
 
 int vv_image_write_png(const vv_image *img, const double bg[3], const char *path, vv_error *err)

@@ -110,6 +110,22 @@ typedef enum vv_render_mode {
     VV_MODE_BOUNDARY /* DVR with boundary enhancement and view-dependent transparency */
 } vv_render_mode;
 
+/* How a volume's segmentation is drawn (its label table is the volume's lut). */
+typedef enum vv_label_mode {
+    VV_LABELS_NONE = 0, /* the scan alone */
+    VV_LABELS_SURFACE,  /* labels alone: shaded label surfaces, normals from the smoothed
+                         * boundary, each surface crossed composited at its label's opacity */
+    VV_LABELS_TINT,     /* the scan's rendering tinted by the label colour */
+    VV_LABELS_OUTLINE,  /* the scan's rendering with the outlines of the first visible label
+                         * surfaces drawn over it (image space, one pixel) */
+    VV_LABELS_MASK,     /* the scan only inside visible labels */
+    VV_LABELS_COMPARE   /* label against label2 as surfaces: agreement, only in label, only
+                         * in label2 and both-but-different in vv_compare_colors */
+} vv_label_mode;
+
+/* Colours of the comparison classes: agree, only in A, only in B, different ids. */
+extern const float vv_compare_colors[4][3];
+
 typedef struct vv_light {
     int directional;  /* 1: direction (towards the light); 0: point at position */
     double vec[3];
@@ -124,6 +140,8 @@ typedef struct vv_volume_desc {
     double translate[3]; /* world offset of the volume's origin */
     int shading;       /* Phong shading on */
     double ka, kd, ks, shininess;
+    const vv_label_lut *lut; /* borrowed; non-NULL: the label channels are loaded with the
+                              * scan and can be drawn (vv_render_settings.labels) */
 } vv_volume_desc;
 
 #define VV_MAX_VOLUMES 16
@@ -147,6 +165,9 @@ typedef struct vv_render_settings {
     double pixel_error;  /* largest projected voxel size in pixels (default 1); 0 = level 0 */
     double boundary[3];  /* boundary enhancement kc, ks, ke */
     double view_dep;     /* view-dependent transparency exponent */
+    int labels;          /* vv_label_mode; needs the volume's lut */
+    int label_channel;   /* VV_CH_LABEL (default) or VV_CH_LABEL2: the one drawn */
+    double tint;         /* weight of the label colour in tint mode (default 0.6) */
 } vv_render_settings;
 
 /* Fills settings with the defaults. */
@@ -163,6 +184,17 @@ typedef struct vv_image {
 } vv_image;
 
 void vv_image_free(vv_image *img);
+/* Comparison views of two images of one camera (same size): side by side (out is twice as
+ * wide), split at a vertical line (param: its position, 0..1, left of it a), checkerboard
+ * (param: cell edge in pixels), or blend (param: weight of b, 0..1). */
+typedef enum vv_compose_mode {
+    VV_COMPOSE_SIDE = 0,
+    VV_COMPOSE_SPLIT,
+    VV_COMPOSE_CHECKER,
+    VV_COMPOSE_BLEND
+} vv_compose_mode;
+int vv_image_compose(vv_image *out, const vv_image *a, const vv_image *b, int mode,
+                     double param, vv_error *err);
 /* Writes an 8-bit RGB PNG, composited over the background colour. Atomic (temp + rename). */
 int vv_image_write_png(const vv_image *img, const double background[3], const char *path,
                        vv_error *err);

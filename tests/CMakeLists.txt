@@ -42,7 +42,8 @@ vv_test_suite(render render/test_render.c TIMEOUT 600 LABELS "gl"
   CASES tf_files ropes_unbalanced psnr_phantom psnr_mricron tf_culling progressive)
 target_include_directories(test_render PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(labels render/test_labels.c TIMEOUT 600 LABELS "gl"
-  CASES lut_spec slice_aniso slice_hippocampus)
+  CASES lut_spec slice_aniso slice_hippocampus psnr_label_modes nearest_exact compare_self
+        compose_views)
 target_include_directories(test_labels PRIVATE ${CMAKE_SOURCE_DIR}/render ${NIFTI_INC}/nifti)
 add_test(NAME cli.bounded_memory COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bounded_memory.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.bounded_memory PROPERTIES TIMEOUT 900 LABELS "slow;gl")

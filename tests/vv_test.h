@@ -96,6 +96,8 @@ static inline int vv_test_main(int argc, char **argv, const vv_test_case *cases,
             failed++;
             fprintf(stderr, "FAIL %s (%d checks failed; files kept in %s)\n", cases[i].name,
                     vv_test_failures, vv_test_dir);
+        } else if (getenv("VV_TEST_KEEP")) {
+            printf("ok   %s (files kept in %s)\n", cases[i].name, vv_test_dir);
         } else {
             printf("ok   %s\n", cases[i].name);
             nftw(vv_test_dir, vv_test_rm, 16, FTW_DEPTH | FTW_PHYS);

@@ -275,12 +275,256 @@ static void slice_hippocampus(void)
     nifti_image_free(atlas);
 }
 
+/* ---- label rendering -------------------------------------------------------------------- */
+
+/* 40 x 36 x 32 voxels in bricks of 16: a sphere of id 3, a sphere of id 65535, a box of id 7
+ * over a noisy scan that is brighter inside them; label2 has the first sphere moved by 3
+ * voxels and the box relabelled 8 (or equals label when same). */
+static void make_labels_store(const char *name, int same, char *out, size_t cap)
+{
+    const uint64_t d[3] = {40, 36, 32};
+    size_t n = 40 * 36 * 32;
+    uint16_t *v = malloc(n * 2), *la = malloc(n * 2), *lb = malloc(n * 2);
+    uint64_t s = 9;
+    for (size_t i = 0; i < n; i++) {
+        double x = (double)(i % 40), y = (double)(i / 40 % 36), z = (double)(i / 1440);
+        double r1 = (x - 14) * (x - 14) + (y - 17) * (y - 17) + (z - 15) * (z - 15);
+        double r1b = (x - 17) * (x - 17) + (y - 17) * (y - 17) + (z - 15) * (z - 15);
+        double r2 = (x - 29) * (x - 29) + (y - 20) * (y - 20) + (z - 18) * (z - 18);
+        int box = x >= 6 && x < 34 && y >= 4 && y < 10 && z >= 5 && z < 26;
+        uint16_t a = r1 < 64 ? 3 : r2 < 36 ? 65535 : box ? 7 : 0;
+        uint16_t b = r1b < 64 ? 3 : r2 < 36 ? 65535 : box ? 8 : 0;
+        la[i] = a;
+        lb[i] = same ? a : b;
+        v[i] = (uint16_t)((a ? 2000 + 500 * (a % 3) : 300) + vv_test_rand(&s) % 200);
+    }
+    vv_error e = {0};
+    REQUIRE_OK(ingest_raw(name, d, NULL, v, la, lb, 16, out, cap, &e), &e);
+    free(v);
+    free(la);
+    free(lb);
+}
+
+typedef struct lfix {
+    vv_store *s;
+    vv_tf *tf;
+    vv_label_lut *lut;
+    vv_world w;
+    vv_view v;
+} lfix;
+
+static void lfix_open(lfix *f, const char *path, int size)
+{
+    vv_error e = {0};
+    memset(f, 0, sizeof *f);
+    REQUIRE_OK(vv_store_open(&f->s, path, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *m = vv_store_meta_get(f->s);
+    REQUIRE_OK(vv_tf_window(&f->tf, 2000, 2000, m, &e), &e);
+    REQUIRE_OK(vv_label_lut_create(&f->lut, m, NULL, &e), &e);
+    vv_world_single(&f->w, f->s, f->tf);
+    f->w.volumes[0].lut = f->lut;
+    double lo[3], hi[3];
+    vv_world_volume_box(&f->w, 0, lo, hi);
+    f->v.width = f->v.height = size;
+    f->v.fov_deg = 30;
+    vv_view_orbit(&f->v, lo, hi, 35, 25, 1.6);
+}
+
+static void lfix_close(lfix *f)
+{
+    vv_label_lut_destroy(f->lut);
+    vv_tf_destroy(f->tf);
+    vv_store_close(f->s);
+}
+
+/* GPU (converged, level 0) and reference images of one setting. */
+static void render_both(lfix *f, const vv_render_settings *s, vv_image *gpu, vv_image *ref,
+                        const char *png)
+{
+    vv_error e = {0};
+    vv_renderer *r;
+    vv_renderer_desc rd = {.gpu_index = -1};
+    REQUIRE_OK(vv_renderer_create(&r, &f->w, &rd, &e), &e);
+    vv_frame_stats st;
+    REQUIRE_OK(vv_renderer_converge(r, &f->v, s, 60, gpu, &st, &e), &e);
+    CHECK(st.converged && st.finest_level == 0 && st.holes == 0);
+    vv_renderer_destroy(r);
+    REQUIRE_OK(vv_render_reference(ref, &f->w, &f->v, s, &e), &e);
+    if (png) {
+        char a[128], b[128];
+        snprintf(a, sizeof a, "%s-gpu.png", png);
+        snprintf(b, sizeof b, "%s-ref.png", png);
+        vv_image_write_png(gpu, f->w.background, vv_test_path(a), NULL);
+        vv_image_write_png(ref, f->w.background, vv_test_path(b), NULL);
+    }
+}
+
+static void psnr_label_modes(void)
+{
+    char path[4300];
+    make_labels_store("lm", 0, path, sizeof path);
+    lfix f;
+    lfix_open(&f, path, 96);
+    static const char *names[] = {"", "surface", "tint", "outline", "mask", "compare"};
+    for (int mode = VV_LABELS_SURFACE; mode <= VV_LABELS_COMPARE; mode++)
+        for (int shading = 1; shading >= 0; shading--) {
+            vv_render_settings s;
+            vv_render_settings_default(&s);
+            s.pixel_error = 0;
+            s.labels = mode;
+            f.w.volumes[0].shading = shading;
+            vv_image g, r;
+            char png[64];
+            snprintf(png, sizeof png, "%s%d", names[mode], shading);
+            render_both(&f, &s, &g, &r, png);
+            double p = vv_image_psnr(&g, &r, f.w.background);
+            fprintf(stderr, "labels %s, shading %d: PSNR %.2f dB\n", names[mode], shading, p);
+            CHECK(p >= 35.0);
+            vv_image_free(&g);
+            vv_image_free(&r);
+        }
+    /* label2's surfaces, and the scan masked by one label through a name-less spec. */
+    vv_error e = {0};
+    REQUIRE_OK(vv_label_lut_apply(f.lut, "*:off,3:on", &e), &e);
+    vv_render_settings s;
+    vv_render_settings_default(&s);
+    s.pixel_error = 0;
+    s.labels = VV_LABELS_SURFACE;
+    s.label_channel = VV_CH_LABEL2;
+    vv_image g, r;
+    render_both(&f, &s, &g, &r, "label2");
+    double p = vv_image_psnr(&g, &r, f.w.background);
+    fprintf(stderr, "label2 surface of id 3: PSNR %.2f dB\n", p);
+    CHECK(p >= 35.0);
+    vv_image_free(&g);
+    vv_image_free(&r);
+    lfix_close(&f);
+}
+
+static uint32_t rgb8(const float *p)
+{
+    uint32_t c = 0;
+    for (int k = 0; k < 3; k++) {
+        float v = p[k] < 0 ? 0 : p[k] > 1 ? 1 : p[k];
+        c = c << 8 | (uint32_t)lrintf(v * 255.0f);
+    }
+    return c;
+}
+
+/* Unlit, opaque labels: every pixel is the background or exactly the colour of an id that
+ * is in the volume; the id 65535 shows in its own colour. */
+static void nearest_exact(void)
+{
+    char path[4300];
+    make_labels_store("ne", 0, path, sizeof path);
+    lfix f;
+    lfix_open(&f, path, 64);
+    f.w.volumes[0].shading = 0;
+    const float *t = vv_label_lut_table(f.lut);
+    static const uint32_t present[] = {3, 7, 65535};
+    vv_render_settings s;
+    vv_render_settings_default(&s);
+    s.pixel_error = 0;
+    s.labels = VV_LABELS_SURFACE;
+    vv_image g, r;
+    render_both(&f, &s, &g, &r, "exact");
+    const vv_image *im[2] = {&g, &r};
+    for (int k = 0; k < 2; k++) {
+        size_t bad = 0, top = 0, bg = 0;
+        for (size_t i = 0; i < (size_t)64 * 64; i++) {
+            const float *p = im[k]->rgba + 4 * i;
+            if (p[3] == 0) {
+                bg++;
+                continue;
+            }
+            int match = 0;
+            for (int j = 0; j < 3; j++)
+                if (rgb8(p) == rgb8(t + 4 * present[j])) {
+                    match = 1;
+                    top += present[j] == 65535;
+                }
+            bad += !match || p[3] != 1.0f;
+        }
+        fprintf(stderr, "%s: %zu background, %zu of id 65535, %zu other colours\n",
+                k ? "reference" : "gpu", bg, top, bad);
+        CHECK_EQ(bad, 0);
+        CHECK(top > 20);
+        CHECK(bg > 100);
+    }
+    vv_image_free(&g);
+    vv_image_free(&r);
+    lfix_close(&f);
+}
+
+/* A segmentation compared with itself shows agreement only; a different one shows the
+ * only-in-A, only-in-B and different-id colours. */
+static void compare_self(void)
+{
+    for (int same = 1; same >= 0; same--) {
+        char path[4300];
+        make_labels_store(same ? "cs" : "cd", same, path, sizeof path);
+        lfix f;
+        lfix_open(&f, path, 64);
+        f.w.volumes[0].shading = 0;
+        vv_render_settings s;
+        vv_render_settings_default(&s);
+        s.pixel_error = 0;
+        s.labels = VV_LABELS_COMPARE;
+        vv_image g, r;
+        render_both(&f, &s, &g, &r, same ? "self" : "other");
+        size_t count[4] = {0};
+        for (size_t i = 0; i < (size_t)64 * 64; i++)
+            for (int c = 0; c < 4; c++)
+                count[c] += g.rgba[4 * i + 3] > 0 && rgb8(g.rgba + 4 * i) == rgb8(vv_compare_colors[c]);
+        fprintf(stderr, "%s: agree %zu, only A %zu, only B %zu, different %zu pixels\n",
+                same ? "self" : "other", count[0], count[1], count[2], count[3]);
+        CHECK(count[0] > 100);
+        if (same)
+            CHECK(count[1] == 0 && count[2] == 0 && count[3] == 0);
+        else
+            CHECK(count[1] > 0 && count[2] > 0 && count[3] > 0);
+        vv_image_free(&g);
+        vv_image_free(&r);
+        lfix_close(&f);
+    }
+}
+
+/* Comparison views compose two images of one camera. */
+static void compose_views(void)
+{
+    vv_error e = {0};
+    float a[4 * 4 * 4], b[4 * 4 * 4];
+    for (int i = 0; i < 64; i++) {
+        a[i] = 0.25f;
+        b[i] = 0.75f;
+    }
+    vv_image A = {4, 4, a}, B = {4, 4, b}, o;
+    REQUIRE_OK(vv_image_compose(&o, &A, &B, VV_COMPOSE_SIDE, 0, &e), &e);
+    CHECK(o.width == 8 && o.rgba[0] == 0.25f && o.rgba[4 * 4] == 0.75f);
+    vv_image_free(&o);
+    REQUIRE_OK(vv_image_compose(&o, &A, &B, VV_COMPOSE_SPLIT, 0.5, &e), &e);
+    CHECK(o.width == 4 && o.rgba[4 * 1] == 0.25f && o.rgba[4 * 2] == 0.75f);
+    vv_image_free(&o);
+    REQUIRE_OK(vv_image_compose(&o, &A, &B, VV_COMPOSE_CHECKER, 2, &e), &e);
+    CHECK(o.rgba[0] == 0.25f && o.rgba[4 * 2] == 0.75f && o.rgba[4 * (2 * 4 + 2)] == 0.25f);
+    vv_image_free(&o);
+    REQUIRE_OK(vv_image_compose(&o, &A, &B, VV_COMPOSE_BLEND, 0.25, &e), &e);
+    CHECK(fabsf(o.rgba[5] - 0.375f) < 1e-6f);
+    vv_image_free(&o);
+    vv_image C = {2, 4, a};
+    CHECK_EQ(vv_image_compose(&o, &A, &C, VV_COMPOSE_SIDE, 0, &e), VV_EINVAL);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
         {"lut_spec", lut_spec},
         {"slice_aniso", slice_aniso},
         {"slice_hippocampus", slice_hippocampus},
+        {"psnr_label_modes", psnr_label_modes},
+        {"nearest_exact", nearest_exact},
+        {"compare_self", compare_self},
+        {"compose_views", compose_views},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
