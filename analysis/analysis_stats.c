@@ -197,50 +197,112 @@ static void visit_voxels(worker *w, const uint32_t x0[3], const uint32_t x1[3])
         }
 }
 
+/* One brick: label from its record (borrowed from the cursor; NULL when absent), the other
+ * channels by key. */
+static int visit_item(worker *w, const item *it, const uint8_t *rec, size_t len, vv_error *err)
+{
+    job *j = w->j;
+    const vv_store_meta *m = j->m;
+    const vv_node_info *na = &j->na[it->index];
+    const vv_node_info *nb = j->nb ? &j->nb[it->index] : NULL;
+    const vv_node_info *ns = j->scalar ? &j->ns[it->index] : NULL;
+    uint32_t x0[3], x1[3], c[3] = {it->x, it->y, it->z};
+    for (int k = 0; k < 3; k++) {
+        x0[k] = c[k] * m->brick;
+        uint64_t e = (uint64_t)x0[k] + m->brick;
+        x1[k] = (uint32_t)(e < m->dims[k] ? e : m->dims[k]);
+    }
+    int ua = na->state != VV_BRICK_STORED || rec == NULL;
+    int ub = nb == NULL || nb->state != VV_BRICK_STORED;
+    int us = ns == NULL || ns->state != VV_BRICK_STORED;
+    w->uniform += na->state == VV_BRICK_UNIFORM;
+    uint32_t la = na->state == VV_BRICK_UNIFORM ? na->vmin : 0;
+    if (ua && ub && us) {
+        uint32_t lb = nb && nb->state == VV_BRICK_UNIFORM ? nb->vmin : 0;
+        uint32_t sv = ns && ns->state == VV_BRICK_UNIFORM ? ns->vmin : 0;
+        visit_uniform(w, x0, x1, la, lb, sv);
+        return VV_OK;
+    }
+    size_t n = vv_store_brick_voxels(j->s);
+    int rc = VV_OK;
+    if (ua) {
+        for (size_t i = 0; i < n; i++)
+            w->la[i] = (uint16_t)la;
+    } else {
+        int u8 = m->ch[j->d->channel].type == VV_TYPE_U8;
+        rc = vv_brick_decode(rec, len, u8 ? w->raw : (void *)w->la, n * 2, NULL, err);
+        if (rc != VV_OK) {
+            vv_error_prefix(err, "%s: %s brick (%u,%u,%u) of level 0", vv_store_path(j->s),
+                            vv_channel_name(j->d->channel), it->x, it->y, it->z);
+            return rc;
+        }
+        w->decoded++;
+        if (u8) {
+            const uint8_t *r8 = w->raw;
+            for (size_t i = 0; i < n; i++)
+                w->la[i] = r8[i];
+        }
+    }
+    if (nb)
+        rc = fetch(w, j->d->compare, nb, it, w->lb, err);
+    if (rc == VV_OK && ns)
+        rc = fetch(w, VV_CH_SCALAR, ns, it, w->sv, err);
+    if (rc != VV_OK)
+        return rc;
+    visit_voxels(w, x0, x1);
+    return VV_OK;
+}
+
+/* A chunk of the brick list, walked with its own cursor over the label records. */
+typedef struct walk {
+    worker *w;
+    size_t pos, end;
+    vv_error err;
+} walk;
+
+static int walk_record(void *ctx, const vv_brick_key *key, const uint8_t *rec, size_t len)
+{
+    walk *k = ctx;
+    job *j = k->w->j;
+    uint64_t mc = vv_morton3(key->x, key->y, key->z);
+    if (atomic_load(&j->stop))
+        return VV_EINVAL;
+    /* Bricks before this record have no label record: background in the measured channel. */
+    while (k->pos < k->end && j->items[k->pos].morton <= mc) {
+        const item *it = &j->items[k->pos++];
+        int rc = visit_item(k->w, it, it->morton == mc ? rec : NULL, len, &k->err);
+        if (rc != VV_OK)
+            return rc;
+        atomic_fetch_add(&j->done, 1);
+    }
+    return VV_OK;
+}
+
+#define CHUNK_ITEMS 64
+
 static void *work(void *arg)
 {
     worker *w = arg;
     job *j = w->j;
-    const vv_store_meta *m = j->m;
-    vv_error err = {0};
     for (;;) {
-        if (atomic_load(&j->stop))
+        size_t c = atomic_fetch_add(&j->next, 1);
+        size_t lo = c * CHUNK_ITEMS;
+        if (lo >= j->nitems || atomic_load(&j->stop))
             break;
-        size_t i = atomic_fetch_add(&j->next, 1);
-        if (i >= j->nitems)
+        walk k = {.w = w, .pos = lo, .end = lo + CHUNK_ITEMS < j->nitems ? lo + CHUNK_ITEMS : j->nitems};
+        int rc = vv_store_range_iter(j->s, j->d->channel, 0, j->items[k.pos].morton,
+                                     j->items[k.end - 1].morton, walk_record, &k, &k.err);
+        while (rc == VV_OK && k.pos < k.end) {
+            const item *it = &j->items[k.pos++];
+            rc = visit_item(w, it, NULL, 0, &k.err);
+            atomic_fetch_add(&j->done, 1);
+        }
+        if (rc != VV_OK) {
+            if (k.err.code != VV_OK)
+                fail(j, &k.err);
+            atomic_store(&j->stop, 1);
             break;
-        const item *it = &j->items[i];
-        const vv_node_info *na = &j->na[it->index];
-        const vv_node_info *nb = j->nb ? &j->nb[it->index] : NULL;
-        const vv_node_info *ns = j->scalar ? &j->ns[it->index] : NULL;
-        uint32_t x0[3], x1[3], c[3] = {it->x, it->y, it->z};
-        for (int k = 0; k < 3; k++) {
-            x0[k] = c[k] * m->brick;
-            uint64_t e = (uint64_t)x0[k] + m->brick;
-            x1[k] = (uint32_t)(e < m->dims[k] ? e : m->dims[k]);
         }
-        int ua = na->state != VV_BRICK_STORED;
-        int ub = nb == NULL || nb->state != VV_BRICK_STORED;
-        int us = ns == NULL || ns->state != VV_BRICK_STORED;
-        w->uniform += ua;
-        if (ua && ub && us) {
-            uint32_t la = na->state == VV_BRICK_UNIFORM ? na->vmin : 0;
-            uint32_t lb = nb && nb->state == VV_BRICK_UNIFORM ? nb->vmin : 0;
-            uint32_t sv = ns && ns->state == VV_BRICK_UNIFORM ? ns->vmin : 0;
-            visit_uniform(w, x0, x1, la, lb, sv);
-        } else {
-            int rc = fetch(w, j->d->channel, na, it, w->la, &err);
-            if (rc == VV_OK && nb)
-                rc = fetch(w, j->d->compare, nb, it, w->lb, &err);
-            if (rc == VV_OK && ns)
-                rc = fetch(w, VV_CH_SCALAR, ns, it, w->sv, &err);
-            if (rc != VV_OK) {
-                fail(j, &err);
-                break;
-            }
-            visit_voxels(w, x0, x1);
-        }
-        atomic_fetch_add(&j->done, 1);
     }
     return NULL;
 }

@@ -403,7 +403,7 @@ int vv_cmd_render(int argc, char **argv)
     if (wants_labels) {
         if (vv_label_lut_create(&lut, m, o.label_names, &err) != VV_OK ||
             (o.labels_spec && vv_label_lut_apply(lut, o.labels_spec, &err) != VV_OK)) {
-            vv_log_error("render: %s", err.msg);
+            vv_log_error("render: %s: %s", o.store, err.msg);
             goto done;
         }
         w.volumes[0].lut = lut;

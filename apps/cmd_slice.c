@@ -155,7 +155,7 @@ int vv_cmd_slice(int argc, char **argv)
     if (r == VV_OK)
         r = vv_image_write_png(&img, black, out, &err);
     if (r != VV_OK) {
-        vv_log_error("slice: %s", err.msg);
+        vv_log_error("slice: %s: %s", path, err.msg);
     } else {
         rc = 0;
         if (d.axis >= 0)

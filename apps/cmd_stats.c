@@ -24,7 +24,7 @@ const char vv_usage_stats[] =
     "  --no-intensity   skip the scan's intensity (reads the label bricks only)\n"
     "  --csv | --json   machine-readable output on stdout (default: a table)\n"
     "  --threads N      worker threads (default: number of CPUs)\n"
-    "  --quiet          no progress bar\n";
+    "  --quiet          no progress bar and no summary line on stderr\n";
 
 const char vv_usage_histogram[] =
     "usage: volvault histogram STORE [options]\n"

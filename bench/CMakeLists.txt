@@ -1,1 +1,3 @@
-# Benchmarks are scripts: see bench/*.sh and docs/BENCHMARKS.md.
+# Benchmarks are scripts (see bench/*.sh and docs/BENCHMARKS.md) and small helpers.
+add_executable(vv_read_bricks read_bricks.c)
+target_link_libraries(vv_read_bricks PRIVATE volvault_core)

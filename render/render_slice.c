@@ -230,11 +230,11 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
     const vv_store_meta *m = vv_store_meta_get(s);
     const int lc = d->label_channel;
     if (d->level < 0 || d->level >= m->ch[VV_CH_SCALAR].levels)
-        return vv_error_set(err, VV_ERANGE, 0, "%s: level %d outside 0..%d", vv_store_path(s),
-                            d->level, m->ch[VV_CH_SCALAR].levels - 1);
+        return vv_error_set(err, VV_ERANGE, 0, "level %d outside 0..%d", d->level,
+                            m->ch[VV_CH_SCALAR].levels - 1);
     if (lc >= 0 && !m->ch[lc].present)
-        return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no %s channel",
-                            vv_store_path(s), vv_channel_name(lc));
+        return vv_error_set(err, VV_EINVAL, 0, "the store has no %s channel",
+                            vv_channel_name(lc));
     frame f;
     int rc = make_frame(m, d, &f, err);
     if (rc != VV_OK)

@@ -235,7 +235,7 @@ typedef struct vv_slice_stats {
  * transparent. Axis slices run x | y (z), x | z (y) and y | z (x) to the right | up; an
  * oblique plane has the projection of +z (of +y when it faces z) up. labels_out (may be
  * NULL) receives the label id of every pixel (malloc'd). Reads only the bricks the plane
- * crosses. */
+ * crosses. Messages do not name the store (the caller does). */
 int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t **labels_out,
                     vv_slice_stats *st, vv_error *err);
 

@@ -341,19 +341,19 @@ int vv_store_brick_get(vv_store *s, const vv_brick_key *k, void *out, size_t cap
     return VV_OK;
 }
 
-int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn fn, void *ctx,
-                        vv_error *err)
+int vv_store_range_iter(vv_store *s, int channel, int level, uint64_t morton_lo,
+                        uint64_t morton_hi, vv_store_record_fn fn, void *ctx, vv_error *err)
 {
     DBC *cur = NULL;
     int rc = s->brick_db->cursor(s->brick_db, NULL, &cur, 0);
     if (rc != 0)
         return db_fail(err, rc, "opening cursor");
-    vv_brick_key k0 = {.channel = (uint32_t)channel, .level = (uint32_t)level};
-    uint8_t kb[8];
-    vv_brick_key_pack(&k0, kb);
+    const uint64_t top = (1ull << 48) - 1;
+    uint64_t base = (uint64_t)(channel & 255) << 56 | (uint64_t)(level & 255) << 48;
+    uint8_t kbuf[8], khi[8];
+    vv_be64_put(kbuf, base | (morton_lo & top));
+    vv_be64_put(khi, base | (morton_hi < top ? morton_hi : top));
     DBT key = {0}, val = {0};
-    uint8_t kbuf[8];
-    memcpy(kbuf, kb, 8);
     key.data = kbuf;
     key.size = 8;
     key.ulen = 8;
@@ -362,7 +362,7 @@ int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn 
     int out = VV_OK;
     rc = cur->get(cur, &key, &val, DB_SET_RANGE);
     while (rc == 0) {
-        if (key.size != 8 || memcmp(kbuf, kb, 2) != 0)
+        if (key.size != 8 || memcmp(kbuf, khi, 8) > 0)
             break;
         vv_brick_key k;
         vv_brick_key_unpack(kbuf, &k);
@@ -376,6 +376,12 @@ int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn 
     free(val.data);
     cur->close(cur);
     return out;
+}
+
+int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn fn, void *ctx,
+                        vv_error *err)
+{
+    return vv_store_range_iter(s, channel, level, 0, UINT64_MAX, fn, ctx, err);
 }
 
 int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_t n,

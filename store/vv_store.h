@@ -199,6 +199,10 @@ typedef int (*vv_store_record_fn)(void *ctx, const vv_brick_key *key, const uint
                                   size_t len);
 int vv_store_level_iter(vv_store *s, int channel, int level, vv_store_record_fn fn, void *ctx,
                         vv_error *err);
+/* The same over the records whose Morton code lies in [morton_lo, morton_hi]; several
+ * threads may walk disjoint ranges at once. */
+int vv_store_range_iter(vv_store *s, int channel, int level, uint64_t morton_lo,
+                        uint64_t morton_hi, vv_store_record_fn fn, void *ctx, vv_error *err);
 
 /* Reads the voxels of [lo, hi) (level coordinates, hi exclusive) of one channel and level
  * into out, x fastest, in the channel's stored type. Reads only the bricks the box crosses;
