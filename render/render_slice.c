@@ -208,10 +208,11 @@ static void fill_brick(fill_ctx *c, const uint32_t bc[3], const void *sv, int sv
         }
 }
 
-/* Does the plane cross the box [lo, hi] (widened by half a pixel)? */
+/* Does the plane cross the box [lo, hi]? A pixel's nearest voxel contains its position, so
+ * only such bricks own pixels. */
 static int plane_crosses(const frame *f, const double lo[3], const double hi[3])
 {
-    double c = 0, r = 0.5 * f->px;
+    double c = 0, r = 0;
     for (int k = 0; k < 3; k++) {
         c += (0.5 * (lo[k] + hi[k]) - f->p[k]) * f->n[k];
         r += 0.5 * (hi[k] - lo[k]) * fabs(f->n[k]);
