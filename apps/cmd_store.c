@@ -28,6 +28,79 @@ const char vv_usage_extract[] =
     "  --stored          write the stored values (u8/u16) instead of the input's type\n"
     "  --force           overwrite OUT\n";
 
+const char vv_usage_verify[] =
+    "usage: volvault verify STORE [--deep] [--max-faults N]\n"
+    "\n"
+    "Checks a store: the meta record against the grid, every key's structure, every record\n"
+    "header (magic, header CRC, codec, type, sizes) against its channel and the node index,\n"
+    "and that every brick the node index promises has its record. Each fault is one line on\n"
+    "stderr naming the channel, level and brick; a summary goes to stdout. Exits 1 when any\n"
+    "fault is found. An incomplete store can be verified (and is reported as incomplete).\n"
+    "  --deep           also decode every payload and check its CRC32C\n"
+    "  --max-faults N   print at most N faults (default 100; all are counted)\n";
+
+typedef struct verify_out {
+    const char *path;
+    uint64_t shown, max;
+} verify_out;
+
+static void verify_fault(void *ctx, const char *msg)
+{
+    verify_out *o = ctx;
+    if (o->shown++ < o->max)
+        vv_log_error("verify: %s: %s", o->path, msg);
+}
+
+int vv_cmd_verify(int argc, char **argv)
+{
+    vv_args a;
+    vv_args_init(&a, argc, argv, "verify");
+    const char *path = NULL;
+    int deep = 0;
+    uint64_t max = 100;
+    for (const char *arg; (arg = vv_args_next(&a));) {
+        if (vv_args_flag(&a, arg, "--deep"))
+            deep = 1;
+        else if (vv_args_opt(&a, arg, "--max-faults"))
+            vv_args_u64(&a, "--max-faults", 0, UINT64_MAX, &max);
+        else if (arg[0] == '-')
+            vv_args_fail(&a, "unknown option %s (see 'volvault help verify')", arg);
+        else if (path == NULL)
+            path = arg;
+        else
+            vv_args_fail(&a, "one store at a time");
+    }
+    if (a.bad)
+        return 2;
+    if (path == NULL)
+        return vv_args_fail(&a, "needs STORE");
+    vv_store *s;
+    vv_error err = {0};
+    if (vv_store_open(&s, path, VV_STORE_RDONLY, 0, &err) != VV_OK) {
+        vv_log_error("verify: %s", err.msg);
+        return 1;
+    }
+    verify_out o = {path, 0, max};
+    vv_verify_report rep;
+    double t0 = vv_now();
+    int rc = vv_store_verify(s, deep, verify_fault, &o, &rep, &err);
+    vv_store_close(s);
+    if (rc != VV_OK) {
+        vv_log_error("verify: %s: %s", path, err.msg);
+        return 1;
+    }
+    if (rep.faults > max)
+        vv_log_error("verify: %s: %llu more faults not shown", path,
+                     (unsigned long long)(rep.faults - max));
+    char b[32];
+    printf("%s: %llu records (%llu uniform, %s)%s, %llu fault%s, %.2f s\n", path,
+           (unsigned long long)rep.records, (unsigned long long)rep.uniform,
+           vv_format_bytes(b, sizeof b, rep.bytes),
+           deep ? ", every payload decoded and CRC-checked" : "",
+           (unsigned long long)rep.faults, rep.faults == 1 ? "" : "s", vv_now() - t0);
+    return rep.faults ? 1 : 0;
+}
+
 /* Percentile of a histogram, in stored units. */
 static double percentile(const uint64_t *h, size_t n, uint64_t total, double q)
 {

@@ -16,6 +16,8 @@ static const vv_cmd commands[] = {
      vv_cmd_info},
     {"extract", "write a box of one channel and level as raw or NRRD", vv_usage_extract,
      vv_cmd_extract},
+    {"verify", "check a store's records, headers and node index (--deep: every CRC)",
+     vv_usage_verify, vv_cmd_verify},
     {"render", "ray cast a store on the GPU into PNG images", vv_usage_render, vv_cmd_render},
     {"slice", "a PNG of an axis or oblique plane with the labels over the scan",
      vv_usage_slice, vv_cmd_slice},

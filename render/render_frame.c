@@ -266,7 +266,8 @@ static int preload(vv_renderer *r, vv_error *err)
                         continue;
                     if (vv__loader_load_now(r->loader, id, err) != VV_OK) {
                         /* A bad top brick: warn and draw without it. */
-                        vv_log_error("warning: %s", err->msg);
+                        vv_log_error("warning: %s: %s", vv_store_path(r->world.volumes[0].store),
+                                     err->msg);
                         vv_error_clear(err);
                         continue;
                     }
@@ -338,7 +339,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     st->ms_select = (vv_now() - t0) * 1e3;
     /* Residency and uploads: bricks drawn keep their slots; visible missing ones come in. */
     t0 = vv_now();
-    int uploads = 0, missing_visible = 0, atlas_full = 0;
+    int uploads = 0, missing_visible = 0, atlas_full = 0, failed = 0;
     /* With too few slots for everything, coarse and near leaves get theirs first. */
     vv__want_sort(r->cut.want, r->cut.nwant);
     int nreq = 0;
@@ -353,6 +354,11 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
         /* Occlusion: only bricks that rays reached in the previous frame are fetched. */
         if (r->reached[id] == 0 || r->reached[id] + 1 < r->frame)
             continue;
+        /* A bad brick stays drawn by its ancestor. */
+        if (vv__loader_failed(r->loader, id)) {
+            failed++;
+            continue;
+        }
         missing_visible++;
         if (uploads < r->desc.max_uploads && !atlas_full) {
             int u = upload(r, id, 0);
@@ -441,7 +447,8 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     int missing_reached = 0;
     for (int i = 0; i < r->cut.nwant; i++) {
         uint32_t id = r->cut.want[i].brick_id;
-        if (r->brick_slot[id] < 0 && r->reached[id] == r->frame)
+        if (r->brick_slot[id] < 0 && r->reached[id] == r->frame &&
+            !vv__loader_failed(r->loader, id))
             missing_reached++;
     }
     st->frame = (int)r->frame;
@@ -461,6 +468,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     st->gpu_slots_used = used;
     st->gpu_slots = r->nslots;
     st->converged = missing_reached == 0 && missing_visible == 0 && uploads == 0;
+    st->failed = failed;
 
     st->samples = r->reached[r->oct.total];
     st->ms_total = (vv_now() - t_start) * 1e3;

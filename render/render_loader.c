@@ -373,6 +373,14 @@ uint64_t vv__loader_bytes(vv__loader *l)
     return b;
 }
 
+int vv__loader_failed(vv__loader *l, uint32_t id)
+{
+    pthread_mutex_lock(&l->mu);
+    int f = l->failed[id];
+    pthread_mutex_unlock(&l->mu);
+    return f;
+}
+
 size_t vv__loader_label_offset(const vv__loader *l)
 {
     return l->scalar_bytes;

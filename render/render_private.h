@@ -169,6 +169,9 @@ void vv__loader_wait(vv__loader *l, double timeout_s);
 uint64_t vv__loader_loads(const vv__loader *l);
 uint64_t vv__loader_bytes(vv__loader *l);
 int vv__loader_was_loaded(const vv__loader *l, uint32_t brick_id);
+/* The brick could not be read or decoded: it was reported once and is never asked again;
+ * its leaves draw the nearest good ancestor. */
+int vv__loader_failed(vv__loader *l, uint32_t brick_id);
 
 /* ---- GL backend ------------------------------------------------------------------------- */
 

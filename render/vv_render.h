@@ -277,7 +277,9 @@ typedef struct vv_frame_stats {
     uint64_t loads;      /* bricks read from the store so far */
     uint64_t cpu_bytes;  /* CPU cache in use */
     int gpu_slots_used, gpu_slots;
-    int converged;       /* every desired leaf drawn with its own brick */
+    int converged;       /* every desired leaf drawn with its own brick (or, for bricks that
+                          * failed to load, with its nearest good ancestor) */
+    int failed;          /* desired bricks that could not be read: drawn from an ancestor */
     uint64_t samples;    /* volume samples the rays took */
     double ms_select, ms_upload, ms_encode, ms_gpu, ms_total;
 } vv_frame_stats;

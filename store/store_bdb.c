@@ -14,12 +14,30 @@
  * small pages waste least at the end of a chain (see docs/BENCHMARKS.md, page size). */
 #define BRICK_PAGE_BYTES 4096
 
+/* Berkeley DB's own diagnostics are kept (per thread) for the next error message instead of
+ * going to stderr, so that a failure is one line. */
+static _Thread_local char db_last_msg[256];
+
+static void db_errcall(const DB_ENV *env, const char *prefix, const char *msg)
+{
+    (void)env;
+    (void)prefix;
+    snprintf(db_last_msg, sizeof db_last_msg, "%s", msg);
+}
+
 static int db_fail(vv_error *err, int dbrc, const char *what)
 {
     int code = dbrc == ENOENT ? VV_ENOTFOUND : VV_EDB;
+    char detail[300] = "";
+    if (db_last_msg[0]) {
+        /* "BDB3037 FILE: problem": keep the problem. */
+        const char *m = strstr(db_last_msg, ": ");
+        snprintf(detail, sizeof detail, " (%s)", m ? m + 2 : db_last_msg);
+        db_last_msg[0] = '\0';
+    }
     if (dbrc == ENOSPC)
         return vv_error_set(err, VV_EIO, dbrc, "%s: no space left on device", what);
-    return vv_error_set(err, code, dbrc, "%s: %s", what, db_strerror(dbrc));
+    return vv_error_set(err, code, dbrc, "%s: %s%s", what, db_strerror(dbrc), detail);
 }
 
 const char *vv_store_path(const vv_store *s)
@@ -104,6 +122,7 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         db_fail(err, rc, "creating environment");
         goto fail;
     }
+    s->env->set_errcall(s->env, db_errcall);
     if (cache_bytes == 0)
         cache_bytes = 64u << 20;
     s->env->set_cachesize(s->env, (u_int32_t)(cache_bytes >> 30),

@@ -231,4 +231,20 @@ int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_
 /* Reads up to n bins into bins (missing bins are zero); VV_ENOTFOUND when none stored. */
 int vv_store_histogram_get(vv_store *s, int channel, uint64_t *bins, size_t n, vv_error *err);
 
+/* Verification: the meta record against the grid, every key's structure, every record
+ * header against its channel and the node index, every node the index promises; with deep,
+ * every payload decoded and its CRC checked. fn (may be NULL) receives each fault as one
+ * line naming the channel, level and brick; the walk goes on past faults. Returns an error
+ * only when it cannot run at all (memory). */
+typedef struct vv_verify_report {
+    uint64_t records;  /* records walked */
+    uint64_t uniform;  /* of those, header-only */
+    uint64_t decoded;  /* payloads decoded and CRC-checked (deep) */
+    uint64_t bytes;    /* bytes of records */
+    uint64_t faults;
+} vv_verify_report;
+typedef void (*vv_verify_fn)(void *ctx, const char *fault);
+int vv_store_verify(vv_store *s, int deep, vv_verify_fn fn, void *ctx, vv_verify_report *rep,
+                    vv_error *err);
+
 #endif /* VV_STORE_H */
