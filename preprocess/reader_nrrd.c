@@ -87,8 +87,25 @@ static void biff_first_line(char *out, size_t cap)
     free(msg);
 }
 
+/* Teem reads files without the NRRD magic as other formats (plain text tables, PNM), and
+ * leaks on some of their error paths: only NRRD files go to it. */
+static int has_magic(const char *path)
+{
+    char head[10] = {0};
+    FILE *f = fopen(path, "rb");
+    if (f == NULL)
+        return 1; /* let Teem report the open failure */
+    size_t n = fread(head, 1, sizeof head, f);
+    fclose(f);
+    /* The first line is exactly NRRD0001 .. NRRD0005. */
+    return n >= 9 && memcmp(head, "NRRD000", 7) == 0 && head[7] >= '1' && head[7] <= '5' &&
+           (head[8] == '\n' || (head[8] == '\r' && head[9] == '\n'));
+}
+
 int vv__reader_open_nrrd(vv_reader *r, const char *path, vv_error *err)
 {
+    if (!has_magic(path))
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: bad NRRD header: the first line is not NRRD0001..NRRD0005", path);
     Nrrd *nrrd = nrrdNew();
     NrrdIoState *nio = nrrdIoStateNew();
     int rc = VV_OK;

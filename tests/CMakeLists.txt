@@ -34,6 +34,8 @@ target_include_directories(test_stats PRIVATE ${NIFTI_INC}/nifti)
 vv_test_suite(faults reliability/test_faults.c TIMEOUT 300 LABELS "gl"
   CASES flipped_bytes truncated_db)
 
+add_subdirectory(fuzz)
+
 add_executable(vv_mkbad cli/mkbad.c)
 target_link_libraries(vv_mkbad PRIVATE ZLIB::ZLIB)
 add_test(NAME cli.bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_input.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_mkbad>)

@@ -1,0 +1,31 @@
+# Fuzz targets. With -DVV_FUZZ=ON (clang) they are libFuzzer programs (tests/fuzz/run.sh
+# runs each for a bounded time); otherwise each is built with a replay driver and CTest runs
+# it over its corpus: the seeds and the regression inputs of past findings.
+set(VV_FUZZ_DIR ${CMAKE_CURRENT_SOURCE_DIR})
+add_custom_target(vv_fuzz_all)
+function(vv_fuzz_target name source)
+  cmake_parse_arguments(ARG "" "EXT" "" ${ARGN})
+  if(VV_FUZZ)
+    add_executable(fuzz_${name} ${source})
+    target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer)
+  else()
+    add_executable(fuzz_${name} ${source} replay.c)
+    add_test(NAME fuzz.${name} COMMAND fuzz_${name} ${VV_FUZZ_DIR}/corpus/${name})
+    set_tests_properties(fuzz.${name} PROPERTIES TIMEOUT 120 LABELS unit
+      ENVIRONMENT "LSAN_OPTIONS=suppressions=${VV_FUZZ_DIR}/lsan.supp")
+  endif()
+  target_link_libraries(fuzz_${name} PRIVATE volvault_core)
+  add_dependencies(vv_fuzz_all fuzz_${name})
+  if(ARG_EXT)
+    target_compile_definitions(fuzz_${name} PRIVATE FUZZ_EXT="${ARG_EXT}")
+  endif()
+endfunction()
+
+vv_fuzz_target(reader_nrrd fuzz_reader.c EXT .nrrd)
+vv_fuzz_target(reader_nifti fuzz_reader.c EXT .nii)
+vv_fuzz_target(reader_niigz fuzz_reader.c EXT .nii.gz)
+vv_fuzz_target(reader_mha fuzz_reader.c EXT .mha)
+vv_fuzz_target(record fuzz_record.c)
+vv_fuzz_target(tf fuzz_tf.c)
+vv_fuzz_target(labels fuzz_labels.c)
+vv_fuzz_target(args fuzz_args.c)

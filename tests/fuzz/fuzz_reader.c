@@ -1,0 +1,59 @@
+/* libFuzzer target: volume headers (and the first slices they describe), one format per
+ * build: FUZZ_EXT is the file name's extension (".nrrd", ".nii", ".nii.gz", ".mha"). The
+ * input is written to a file of that name, opened with vv_reader_open and, when its slices
+ * are small, read. Any crash, sanitizer report or leak is a finding. */
+#define _GNU_SOURCE
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "vv_preprocess.h"
+
+#ifndef FUZZ_EXT
+#define FUZZ_EXT ".nrrd"
+#endif
+
+static char path[4096];
+
+int LLVMFuzzerInitialize(int *argc, char ***argv);
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
+
+int LLVMFuzzerInitialize(int *argc, char ***argv)
+{
+    (void)argc;
+    (void)argv;
+    const char *tmp = getenv("TMPDIR");
+    char dir[4000];
+    snprintf(dir, sizeof dir, "%s/vvfuzz-XXXXXX", tmp ? tmp : "/tmp");
+    if (mkdtemp(dir) == NULL)
+        abort();
+    snprintf(path, sizeof path, "%s/input%s", dir, FUZZ_EXT);
+    return 0;
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    FILE *f = fopen(path, "wb");
+    if (f == NULL)
+        return 0;
+    if (size)
+        fwrite(data, 1, size, f);
+    fclose(f);
+    vv_reader_desc d = {.path = path};
+    vv_reader *r;
+    vv_error e = {0};
+    if (vv_reader_open(&r, &d, &e) == VV_OK) {
+        const vv_volume_info *in = vv_reader_info(r);
+        size_t slice = in->dims[0] * in->dims[1] * vv_type_size(in->type);
+        if (slice > 0 && slice <= (1u << 20) && in->dims[2] > 0) {
+            void *buf = malloc(slice * 2);
+            uint64_t n = in->dims[2] < 2 ? in->dims[2] : 2;
+            if (buf)
+                vv_reader_read(r, buf, n, &e);
+            free(buf);
+        }
+        vv_reader_close(r);
+    }
+    return 0;
+}
