@@ -10,11 +10,16 @@ endif()
 
 option(VV_WERROR "Treat warnings as errors" ON)
 option(VV_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(VV_TSAN "Build with ThreadSanitizer" OFF)
 option(VV_FUZZ "Build the fuzz targets for libFuzzer (clang), everything instrumented" OFF)
 
 add_compile_options(-Wall -Wextra -Wshadow -Wstrict-prototypes)
 if(VV_WERROR)
   add_compile_options(-Werror)
+endif()
+if(VV_TSAN)
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
 endif()
 if(VV_FUZZ)
   add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer

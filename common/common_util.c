@@ -5,6 +5,7 @@
 #include <ctype.h>
 #include <errno.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -78,7 +79,7 @@ double vv_type_get(vv_type t, const void *buf, size_t i)
 
 /* CRC32C: the reflected Castagnoli polynomial 0x82F63B78. */
 static uint32_t crc_table[8][256];
-static int crc_ready;
+static pthread_once_t crc_once = PTHREAD_ONCE_INIT;
 static int crc_hw;
 
 static void crc_init(void)
@@ -96,7 +97,6 @@ static void crc_init(void)
     __builtin_cpu_init();
     crc_hw = __builtin_cpu_supports("sse4.2");
 #endif
-    __atomic_store_n(&crc_ready, 1, __ATOMIC_RELEASE);
 }
 
 static uint32_t crc_sw(uint32_t c, const uint8_t *p, size_t len)
@@ -138,8 +138,7 @@ __attribute__((target("sse4.2"))) static uint32_t crc_hw_run(uint32_t c, const u
 
 uint32_t vv_crc32c(uint32_t crc, const void *buf, size_t len)
 {
-    if (!__atomic_load_n(&crc_ready, __ATOMIC_ACQUIRE))
-        crc_init(); /* idempotent: concurrent first calls compute the same tables */
+    pthread_once(&crc_once, crc_init);
     uint32_t c = ~crc;
 #if defined(__x86_64__)
     if (crc_hw)

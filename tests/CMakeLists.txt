@@ -50,5 +50,7 @@ vv_test_suite(labels render/test_labels.c TIMEOUT 600 LABELS "gl"
   CASES lut_spec slice_aniso slice_hippocampus psnr_label_modes nearest_exact compare_self
         compose_views)
 target_include_directories(test_labels PRIVATE ${CMAKE_SOURCE_DIR}/render ${NIFTI_INC}/nifti)
+add_test(NAME cli.concurrent COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/concurrent.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.concurrent PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.bounded_memory COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bounded_memory.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.bounded_memory PROPERTIES TIMEOUT 900 LABELS "slow;gl")
