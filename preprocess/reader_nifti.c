@@ -81,6 +81,19 @@ static int precheck_header(const char *path, vv_error *err)
         if (dim[i] < 1)
             return vv_error_set(err, VV_EFORMAT, 0, "%s: NIfTI dimension %d is %d", path, i,
                                 dim[i]);
+    /* niftilib turns a zero voxel size into 1; the spatial ones must be given. */
+    for (int i = 1; i <= 3 && i <= dim[0]; i++) {
+        uint32_t bits;
+        memcpy(&bits, h + 76 + 4 * i, 4);
+        if (swap)
+            bits = __builtin_bswap32(bits);
+        float px;
+        memcpy(&px, &bits, 4);
+        if (!(px > 0) || !isfinite(px))
+            return vv_error_set(err, VV_EFORMAT, 0,
+                                "%s: pixdim[%d] is %g (voxel sizes must be positive)", path, i,
+                                (double)px);
+    }
     return VV_OK;
 }
 
@@ -112,8 +125,12 @@ int vv__reader_open_nifti(vv_reader *r, const char *path, vv_error *err)
             goto done;
         }
         in->dims[a] = (uint64_t)d[a];
-        sp[a] = fabs(sp[a]);
-        in->spacing[a] = sp[a] > 0 && isfinite(sp[a]) ? sp[a] : 1.0;
+        if (!(sp[a] > 0) || !isfinite(sp[a])) {
+            rc = vv_error_set(err, VV_EFORMAT, 0, "%s: pixdim[%d] is %g (voxel sizes must be "
+                              "positive)", path, a + 1, sp[a]);
+            goto done;
+        }
+        in->spacing[a] = sp[a];
     }
     in->type = nifti_to_vv(nim->datatype);
     if (in->type == VV_TYPE_UNKNOWN) {

@@ -137,10 +137,11 @@ int vv__reader_open_nrrd(vv_reader *r, const char *path, vv_error *err)
                 if (n2 > 0 && isfinite(n2))
                     sp = sqrt(n2);
             } else if (isfinite(nrrd->axis[a].spacing)) {
-                sp = fabs(nrrd->axis[a].spacing);
+                sp = nrrd->axis[a].spacing;
             }
             if (!(sp > 0)) {
-                rc = vv_error_set(err, VV_EFORMAT, 0, "%s: axis %u has spacing 0", path, a);
+                rc = vv_error_set(err, VV_EFORMAT, 0, "%s: axis %u has spacing %g (voxel sizes "
+                                  "must be positive)", path, a, sp);
                 goto done;
             }
         }

@@ -48,6 +48,9 @@ expect mhd_huge "huge.mhd" -- ingest huge.mhd -o out.vv
 expect mhd_short_data "short.raw" -- ingest short.mhd -o out.vv
 expect nifti_negative "negdim.nii" -- ingest negdim.nii -o out.vv
 expect nifti_huge "hugedim.nii" -- ingest hugedim.nii -o out.vv
+expect nifti_zero_spacing "zerospacing.nii: pixdim[2] is 0" -- ingest zerospacing.nii -o out.vv
+expect nifti_negative_spacing "negspacing.nii: pixdim[3] is -2" -- ingest negspacing.nii -o out.vv
+expect nrrd_negative_spacing "negspacing.nrrd: axis 1 has spacing -1" -- ingest negspacing.nrrd -o out.vv
 expect nifti_type "float128.nii" -- ingest float128.nii -o out.vv
 expect nifti_truncated_gz "cut.nii.gz" -- ingest cut.nii.gz -o out.vv
 expect nifti_not_gzip "notgzip.nii.gz" -- ingest notgzip.nii.gz -o out.vv

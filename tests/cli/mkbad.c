@@ -65,6 +65,19 @@ int main(int argc, char **argv)
     put(d, "hugedim.nii", h, 352);
     nifti_header(h, 8, 8, 8, 1536 /* DT_FLOAT128 */, 128);
     put(d, "float128.nii", h, 352);
+    /* Zero and negative voxel sizes (pixdim[2], pixdim[3]), with their 512 bytes of data. */
+    static uint8_t nii[352 + 512];
+    nifti_header(nii, 8, 8, 8, 2 /* DT_UINT8 */, 8);
+    float zero = 0, neg = -2;
+    memcpy(nii + 76 + 8, &zero, 4);
+    put(d, "zerospacing.nii", nii, sizeof nii);
+    nifti_header(nii, 8, 8, 8, 2, 8);
+    memcpy(nii + 76 + 12, &neg, 4);
+    put(d, "negspacing.nii", nii, sizeof nii);
+    static char h6[256 + 64];
+    int n6 = snprintf(h6, 256, "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 4\n"
+                               "spacings: 1 -1 1\nencoding: raw\n\n");
+    put(d, "negspacing.nrrd", h6, (size_t)n6 + 64);
     /* A gzip NIfTI cut in the middle of its data. */
     nifti_header(h, 64, 64, 64, 512 /* DT_UINT16 */, 16);
     uint8_t img[352 + sizeof data];
