@@ -44,7 +44,13 @@ const char vv_usage_ingest[] =
     "                        X*Y*(B+2A+1)*bytes*4/3 per channel plus 60 MiB, and a budget\n"
     "                        below it is refused with the minimum named\n"
     "  --threads N           compression workers (default: number of CPUs)\n"
-    "  --force               replace an existing STORE (once the new one is complete)\n"
+    "  --force               replace an existing STORE (once the new one is complete), or\n"
+    "                        discard an interrupted STORE.partial and start over\n"
+    "  --resume              finish the ingest interrupted at STORE.partial (killed, or out\n"
+    "                        of disk space): give the same inputs and options; they are\n"
+    "                        checked (path, size, modification time, first and last MiB),\n"
+    "                        bricks already committed are not written again, and the store\n"
+    "                        comes out the same as an uninterrupted ingest's\n"
     "  --quiet               no progress bar\n"
     "  --verbose             also print where the pipeline's stages waited\n";
 
@@ -134,6 +140,8 @@ int vv_cmd_ingest(int argc, char **argv)
             d.gradients = 1;
         else if (vv_args_flag(&a, arg, "--force"))
             d.force = 1;
+        else if (vv_args_flag(&a, arg, "--resume"))
+            d.resume = 1;
         else if (vv_args_flag(&a, arg, "--quiet"))
             d.quiet = 1;
         else if (vv_args_flag(&a, arg, "--verbose"))
@@ -180,6 +188,13 @@ int vv_cmd_ingest(int argc, char **argv)
         vv_log_error("ingest: %s", err.msg);
         return 1;
     }
+    if (rep.already_complete) {
+        printf("nothing to resume: %s is complete\n", d.out);
+        return 0;
+    }
+    if (rep.resumed)
+        printf("resumed: %llu bricks were already committed\n",
+               (unsigned long long)rep.bricks_skipped);
     char b1[32], b2[32], b3[32];
     printf("ingested %s -> %s: %d levels, %llu bricks, %s read, store %s, %.2f s (%.0f MB/s), "
            "peak RSS %s\n",

@@ -358,21 +358,14 @@ int vv_cmd_render(int argc, char **argv)
         return vv_args_fail(&a, "needs STORE and -o OUT.png (see 'volvault help render')");
     vv_error err = {0};
     vv_store *s = NULL;
-    if (vv_store_open(&s, o.store, VV_STORE_RDONLY, 0, &err) != VV_OK) {
-        vv_log_error("render: %s", err.msg);
+    if (vv_cli_open_store(o.store, &s))
         return 1;
-    }
     const vv_store_meta *m = vv_store_meta_get(s);
     int rc = 1;
     vv_tf *tf = NULL;
     vv_renderer *r = NULL;
     vv_label_lut *lut = NULL;
     uint64_t *hist = calloc(65536, sizeof *hist);
-    if (!m->complete) {
-        fail("render: incomplete ingest of %s; run the ingest again (%s)", m->ch[0].source,
-             o.store);
-        goto done;
-    }
     if (hist && vv_store_histogram_get(s, VV_CH_SCALAR, hist, 65536, &err) != VV_OK) {
         free(hist);
         hist = NULL;

@@ -3,6 +3,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "cli.h"
 #include "vv_common.h"
@@ -137,17 +138,41 @@ int vv_args_size(vv_args *a, const char *name, uint64_t *out)
     return 0;
 }
 
+/* The message for a store whose ingest did not finish: from its meta record when it can be
+ * read. */
+static void incomplete(const char *shown, const char *path)
+{
+    vv_store *p;
+    vv_error e = {0};
+    const char *src = "its input";
+    char buf[256];
+    if (vv_store_open(&p, path, VV_STORE_RDONLY, 0, &e) == VV_OK) {
+        snprintf(buf, sizeof buf, "%s", vv_store_meta_get(p)->ch[VV_CH_SCALAR].source);
+        src = buf[0] ? buf : src;
+        vv_store_close(p);
+    }
+    vv_log_error("%s: incomplete ingest of %s; run `volvault ingest --resume` (with the same "
+                 "inputs and options)",
+                 shown, src);
+}
+
 int vv_cli_open_store(const char *path, vv_store **s)
 {
     vv_error err = {0};
     if (vv_store_open(s, path, VV_STORE_RDONLY, 0, &err) != VV_OK) {
-        vv_log_error("%s", err.msg);
+        /* An interrupted ingest lives at PATH.partial until it is finished. */
+        char partial[4200];
+        snprintf(partial, sizeof partial, "%s.partial", path);
+        struct stat st;
+        if (err.code == VV_ENOTFOUND && stat(partial, &st) == 0)
+            incomplete(path, partial);
+        else
+            vv_log_error("%s", err.msg);
         return 1;
     }
     if (!vv_store_meta_get(*s)->complete) {
-        vv_log_error("%s: incomplete ingest of %s; run the ingest again", path,
-                     vv_store_meta_get(*s)->ch[VV_CH_SCALAR].source);
         vv_store_close(*s);
+        incomplete(path, path);
         return 1;
     }
     return 0;

@@ -6,6 +6,7 @@
 
 #include <errno.h>
 #include <ftw.h>
+#include <jansson.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -28,6 +29,8 @@ typedef struct job {
     uint8_t *rec;
     size_t rec_len;
     vv_brick_header hdr;
+    int skip; /* resume: committed before the interruption; counted, not written again */
+    int zero; /* skip: every voxel is 0 (absent) */
 } job;
 
 typedef struct queue {
@@ -195,6 +198,15 @@ typedef struct ingest {
     uint64_t written;
     double t_put, t_commit; /* writer: seconds in puts and in commits */
     vv_node_info *nodes[VV_CH_COUNT][VV_MAX_LEVELS]; /* node index, filled by the writer */
+    /* Progress: bricks seen per z-slab of bricks, the leading complete slabs (committed with
+     * the batch that completes them), and on resume the slabs committed before. */
+    uint32_t *slab_count[VV_CH_COUNT][VV_MAX_LEVELS];
+    uint32_t done_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
+    uint32_t skip_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
+    json_t *identity; /* inputs and parameters, checked on resume */
+    int store_fault;  /* a write to the store failed (disk full, file size limit, I/O) */
+    int resumed;
+    uint64_t skipped;
 } ingest;
 
 static void fail_with(ingest *g, const vv_error *e)
@@ -333,6 +345,7 @@ static int on_brick(void *ctx, int channel, int level, uint32_t bx, uint32_t by,
     j->key = (vv_brick_key){(uint32_t)channel, (uint32_t)level, bx, by, bz};
     j->voxels = buf;
     j->type = g->meta.ch[channel].type;
+    j->skip = bz < g->skip_prefix[channel][level];
     queue_push(&g->work, j);
     return VV_OK;
 }
@@ -378,6 +391,16 @@ static void *worker_main(void *arg)
         if (!has_failed(g) && wrk != NULL) {
             if (j->key.level == 0 && j->key.channel != VV_CH_GRADIENT)
                 histogram_core(g, wa->index, j);
+        }
+        if (j->skip) {
+            /* Already in the store: only whether it is all background matters here. */
+            size_t bytes = g->brick_voxels * vv_type_size(j->type);
+            const uint8_t *v = j->voxels;
+            size_t i = 0;
+            while (i < bytes && v[i] == 0)
+                i++;
+            j->zero = i == bytes;
+        } else if (!has_failed(g) && wrk != NULL) {
             j->rec = pool_get(&g->records);
             vv_error e = {0};
             if (j->rec == NULL)
@@ -400,6 +423,64 @@ static void *worker_main(void *arg)
     return NULL;
 }
 
+/* A brick reached the writer: its slab's count, and the leading slabs now complete. */
+static void count_slab(ingest *g, const vv_brick_key *k)
+{
+    const vv_level_info *li = &g->meta.ch[k->channel].level[k->level];
+    uint32_t *c = g->slab_count[k->channel][k->level];
+    uint32_t *p = &g->done_prefix[k->channel][k->level];
+    c[k->z]++;
+    while (*p < li->grid[2] && c[*p] == li->grid[0] * li->grid[1])
+        (*p)++;
+}
+
+/* The progress record, put inside the batch that it describes. */
+static int put_progress(ingest *g, vv_error *err)
+{
+    json_t *o = json_deep_copy(g->identity), *done = json_object();
+    for (int c = 0; c < VV_CH_COUNT; c++) {
+        if (!g->meta.ch[c].present)
+            continue;
+        json_t *a = json_array();
+        /* Slabs committed before a resume count as done until the replay passes them. */
+        for (int l = 0; l < g->meta.ch[c].levels; l++) {
+            uint32_t v = g->done_prefix[c][l];
+            json_array_append_new(a, json_integer(v > g->skip_prefix[c][l] ? v : g->skip_prefix[c][l]));
+        }
+        json_object_set_new(done, vv_channel_name(c), a);
+    }
+    json_object_set_new(o, "done", done);
+    char *t = json_dumps(o, JSON_COMPACT);
+    json_decref(o);
+    if (t == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    int rc = vv_store_aux_put(g->store, "resume", t, strlen(t), err);
+    free(t);
+    return rc;
+}
+
+/* The node index entry and level counters of a brick in the store (or absent). */
+static void note_brick(ingest *g, const job *j)
+{
+    vv_level_info *li = &g->meta.ch[j->key.channel].level[j->key.level];
+    vv_node_info *ni = &g->nodes[j->key.channel][j->key.level]
+                                [((size_t)j->key.z * li->grid[1] + j->key.y) * li->grid[0] +
+                                 j->key.x];
+    ni->vmin = j->hdr.vmin;
+    ni->vmax = j->hdr.vmax;
+    int uniform = (j->hdr.flags & VV_BRICK_FLAG_UNIFORM) != 0;
+    ni->state = uniform ? (j->hdr.vmin == 0 ? VV_BRICK_ABSENT : VV_BRICK_UNIFORM)
+                        : VV_BRICK_STORED;
+    if (ni->state == VV_BRICK_ABSENT)
+        return;
+    if (uniform)
+        li->uniform++;
+    else
+        li->stored++;
+    li->raw_bytes += j->hdr.raw_bytes;
+    li->db_bytes += j->rec_len;
+}
+
 static void *writer_main(void *arg)
 {
     ingest *g = arg;
@@ -409,51 +490,62 @@ static void *writer_main(void *arg)
     double t0;
     job *j;
     while ((j = queue_pop(&g->done)) != NULL) {
-        if (!has_failed(g) && j->rec) {
-            vv_level_info *li = &g->meta.ch[j->key.channel].level[j->key.level];
-            vv_node_info *ni = &g->nodes[j->key.channel][j->key.level]
-                                        [((size_t)j->key.z * li->grid[1] + j->key.y) * li->grid[0] +
-                                         j->key.x];
-            ni->vmin = j->hdr.vmin;
-            ni->vmax = j->hdr.vmax;
-            ni->state = (j->hdr.flags & VV_BRICK_FLAG_UNIFORM)
-                            ? (j->hdr.vmin == 0 ? VV_BRICK_ABSENT : VV_BRICK_UNIFORM)
-                            : VV_BRICK_STORED;
+        if (has_failed(g)) {
+            /* drained */
+        } else if (j->skip) {
+            /* Resumed: an absent brick needs nothing; a stored one is counted from its
+             * record. */
+            uint8_t *rec = NULL;
+            if (j->zero) {
+                count_slab(g, &j->key);
+            } else if (vv_store_record_get(g->store, &j->key, &rec, &j->rec_len, &e) != VV_OK ||
+                       vv_brick_header_parse(rec, j->rec_len, &j->hdr, &e) != VV_OK) {
+                vv_error_prefix(&e, "resume: a brick of a committed slab");
+                fail_with(g, &e);
+            } else {
+                note_brick(g, j);
+                count_slab(g, &j->key);
+                g->skipped++;
+            }
+            free(rec);
+        } else if (j->rec) {
+            note_brick(g, j);
             if ((j->hdr.flags & VV_BRICK_FLAG_UNIFORM) && j->hdr.vmin == 0) {
                 /* All background: left out of the database (counted as absent at the end). */
+                count_slab(g, &j->key);
+            } else if (batch_n == 0 && vv_store_txn_begin(g->store, &e) != VV_OK) {
+                g->store_fault = 1;
+                fail_with(g, &e);
+            } else if (t0 = vv_now(),
+                       vv_store_record_put(g->store, &j->key, j->rec, j->rec_len, &e) != VV_OK) {
+                g->store_fault = 1;
+                fail_with(g, &e);
             } else {
-                if (batch_n == 0 && vv_store_txn_begin(g->store, &e) != VV_OK) {
-                    fail_with(g, &e);
-                } else if (t0 = vv_now(),
-                           vv_store_record_put(g->store, &j->key, j->rec, j->rec_len, &e) !=
-                               VV_OK) {
-                    fail_with(g, &e);
-                } else {
-                    g->t_put += vv_now() - t0;
-                    if (j->hdr.flags & VV_BRICK_FLAG_UNIFORM)
-                        li->uniform++;
-                    else
-                        li->stored++;
-                    li->raw_bytes += j->hdr.raw_bytes;
-                    li->db_bytes += j->rec_len;
-                    g->written++;
-                    batch_n++;
-                    batch_bytes += j->rec_len;
-                    if (batch_n >= BATCH_RECORDS || batch_bytes >= BATCH_BYTES) {
-                        t0 = vv_now();
-                        if (vv_store_txn_commit(g->store, &e) != VV_OK)
-                            fail_with(g, &e);
-                        g->t_commit += vv_now() - t0;
-                        batch_n = batch_bytes = 0;
+                g->t_put += vv_now() - t0;
+                count_slab(g, &j->key);
+                g->written++;
+                batch_n++;
+                batch_bytes += j->rec_len;
+                if (batch_n >= BATCH_RECORDS || batch_bytes >= BATCH_BYTES) {
+                    t0 = vv_now();
+                    if (put_progress(g, &e) != VV_OK ||
+                        vv_store_txn_commit(g->store, &e) != VV_OK) {
+                        g->store_fault = 1;
+                        fail_with(g, &e);
                     }
+                    g->t_commit += vv_now() - t0;
+                    batch_n = batch_bytes = 0;
                 }
             }
         }
         pool_put(&g->records, j->rec);
         free(j);
     }
-    if (batch_n && !has_failed(g) && vv_store_txn_commit(g->store, &e) != VV_OK)
+    if (batch_n && !has_failed(g) &&
+        (put_progress(g, &e) != VV_OK || vv_store_txn_commit(g->store, &e) != VV_OK)) {
+        g->store_fault = 1;
         fail_with(g, &e);
+    }
     return NULL;
 }
 
@@ -584,6 +676,135 @@ static int check_grids(const source *a, const source *b, vv_error *err)
     return VV_OK;
 }
 
+/* CRC32C of the first and the last MiB of a file (0 for folders and globs). */
+static void file_ends(const char *path, uint64_t size, uint32_t *head, uint32_t *tail)
+{
+    *head = *tail = 0;
+    FILE *f = fopen(path, "rb");
+    if (f == NULL)
+        return;
+    enum { MIB = 1 << 20 };
+    uint8_t *buf = malloc(MIB);
+    if (buf) {
+        size_t n = fread(buf, 1, MIB, f);
+        *head = vv_crc32c(0, buf, n);
+        if (size > MIB && fseeko(f, (off_t)(size - MIB), SEEK_SET) == 0) {
+            n = fread(buf, 1, MIB, f);
+            *tail = vv_crc32c(0, buf, n);
+        } else {
+            *tail = *head;
+        }
+    }
+    free(buf);
+    fclose(f);
+}
+
+/* What a resumed ingest must find unchanged: its inputs (path, size, modification time, the
+ * first and last MiB) and the parameters that shape the store. */
+static json_t *make_identity(const ingest *g)
+{
+    const vv_ingest_desc *d = g->d;
+    json_t *src = json_array();
+    for (int i = 0; i < g->nsrc; i++) {
+        /* The file named, and a detached data file (NRRD, MetaImage) when there is one. */
+        const char *files[2] = {g->src[i].path, g->src[i].r->st.path};
+        for (int k = 0; k < 2; k++) {
+            const char *path = files[k];
+            if (path == NULL || (k == 1 && strcmp(path, files[0]) == 0))
+                continue;
+            struct stat st = {0};
+            stat(path, &st);
+            uint32_t head = 0, tail = 0;
+            if (S_ISREG(st.st_mode))
+                file_ends(path, (uint64_t)st.st_size, &head, &tail);
+            json_array_append_new(
+                src, json_pack("{s:s,s:I,s:I,s:I,s:I}", "path", path, "size",
+                               (json_int_t)st.st_size, "mtime", (json_int_t)st.st_mtime, "head",
+                               (json_int_t)head, "tail", (json_int_t)tail));
+        }
+    }
+    json_t *o = json_pack("{s:i,s:i,s:i,s:i,s:o}", "version", 1, "brick", (int)g->B, "apron",
+                          (int)g->A, "gradients", d->gradients ? 1 : 0, "sources", src);
+    if (d->have_window)
+        json_object_set_new(o, "window", json_pack("[ff]", d->window[0], d->window[1]));
+    if (d->label_names)
+        json_object_set_new(o, "label_names", json_string(d->label_names));
+    return o;
+}
+
+/* Compares the recorded identity with this run's; names what differs. */
+static int check_identity(const json_t *was, const json_t *now, const char *partial,
+                          vv_error *err)
+{
+    static const char *params[] = {"version", "brick", "apron", "gradients", "window",
+                                   "label_names"};
+    for (size_t i = 0; i < sizeof params / sizeof params[0]; i++) {
+        json_t *a = json_object_get(was, params[i]), *b = json_object_get(now, params[i]);
+        if ((a == NULL) != (b == NULL) || (a && !json_equal(a, b)))
+            return vv_error_set(err, VV_EMISMATCH, 0,
+                                "%s: cannot resume: '%s' differs from the interrupted ingest "
+                                "(give the same options)",
+                                partial, params[i]);
+    }
+    json_t *sa = json_object_get(was, "sources"), *sb = json_object_get(now, "sources");
+    if (json_array_size(sa) != json_array_size(sb))
+        return vv_error_set(err, VV_EMISMATCH, 0,
+                            "%s: cannot resume: the interrupted ingest had %zu inputs, this one "
+                            "%zu",
+                            partial, json_array_size(sa), json_array_size(sb));
+    static const char *what[] = {"path", "size", "mtime", "head", "tail"};
+    static const char *why[] = {"another file", "its size changed", "it was modified since",
+                                "its first MiB changed", "its last MiB changed"};
+    for (size_t i = 0; i < json_array_size(sa); i++)
+        for (int k = 0; k < 5; k++) {
+            json_t *a = json_object_get(json_array_get(sa, i), what[k]);
+            json_t *b = json_object_get(json_array_get(sb, i), what[k]);
+            if (a == NULL || b == NULL || !json_equal(a, b))
+                return vv_error_set(
+                    err, VV_EMISMATCH, 0, "%s: cannot resume: %s is not the input of the "
+                    "interrupted ingest (%s)",
+                    partial, json_string_value(json_object_get(json_array_get(sb, i), "path")),
+                    why[k]);
+        }
+    return VV_OK;
+}
+
+/* Opens the interrupted store (recovery runs), checks it is the same ingest and takes the
+ * slabs its last committed batch completed. */
+static int open_resumed(ingest *g, const char *partial, vv_error *err)
+{
+    int rc = vv_store_open(&g->store, partial, VV_STORE_RDWR, DB_CACHE_BYTES, err);
+    if (rc != VV_OK)
+        return rc;
+    void *text = NULL;
+    size_t len = 0;
+    rc = vv_store_aux_get(g->store, "resume", &text, &len, err);
+    if (rc != VV_OK) {
+        vv_error_prefix(err, "%s: cannot resume", partial);
+        return rc;
+    }
+    json_error_t je;
+    json_t *was = json_loadb(text, len, 0, &je);
+    free(text);
+    if (was == NULL)
+        return vv_error_set(err, VV_ECORRUPT, 0, "%s: the progress record does not parse: %s",
+                            partial, je.text);
+    rc = check_identity(was, g->identity, partial, err);
+    json_t *done = json_object_get(was, "done");
+    for (int c = 0; rc == VV_OK && c < VV_CH_COUNT; c++) {
+        if (!g->meta.ch[c].present)
+            continue;
+        json_t *a = json_object_get(done, vv_channel_name(c));
+        for (int l = 0; l < g->meta.ch[c].levels; l++) {
+            json_int_t v = json_integer_value(json_array_get(a, (size_t)l));
+            uint32_t gz = g->meta.ch[c].level[l].grid[2];
+            g->skip_prefix[c][l] = v > 0 ? (uint32_t)(v < (json_int_t)gz ? v : gz) : 0;
+        }
+    }
+    json_decref(was);
+    return rc;
+}
+
 static int setup(ingest *g, const char *partial, vv_error *err)
 {
     const vv_ingest_desc *d = g->d;
@@ -658,15 +879,32 @@ static int setup(ingest *g, const char *partial, vv_error *err)
             const vv_level_info *li = &m->ch[c].level[l];
             size_t n = (size_t)li->grid[0] * li->grid[1] * li->grid[2];
             g->nodes[c][l] = calloc(n, sizeof(vv_node_info));
-            if (g->nodes[c][l] == NULL)
+            g->slab_count[c][l] = calloc(li->grid[2], sizeof(uint32_t));
+            if (g->nodes[c][l] == NULL || g->slab_count[c][l] == NULL)
                 return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
             for (size_t i = 0; i < n; i++)
                 g->nodes[c][l][i].state = VV_BRICK_ABSENT;
         }
-    rc = vv_store_open(&g->store, partial, VV_STORE_CREATE, DB_CACHE_BYTES, err);
+    g->identity = make_identity(g);
+    if (g->identity == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    if (g->resumed)
+        rc = open_resumed(g, partial, err);
+    else
+        rc = vv_store_open(&g->store, partial, VV_STORE_CREATE, DB_CACHE_BYTES, err);
     if (rc != VV_OK)
         return rc;
-    return vv_store_meta_put(g->store, m, err);
+    /* The meta record and the progress record (nothing done yet, or what a resumed ingest
+     * found) go in before any brick, so that an interrupted store can be resumed. */
+    rc = vv_store_txn_begin(g->store, err);
+    if (rc == VV_OK)
+        rc = vv_store_meta_put(g->store, m, err);
+    if (rc == VV_OK) {
+        rc = put_progress(g, err);
+    }
+    if (rc == VV_OK)
+        rc = vv_store_txn_commit(g->store, err);
+    return rc;
 }
 
 static int run_passes(ingest *g, vv_progress *p, vv_error *err)
@@ -844,9 +1082,27 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     if (d->out == NULL)
         return vv_error_set(err, VV_EINVAL, 0, "no output store given (-o STORE)");
     struct stat st;
-    if (!d->force && stat(d->out, &st) == 0)
+    char *partial = NULL;
+    if (asprintf(&partial, "%s.partial", d->out) < 0)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    int have_partial = stat(partial, &st) == 0;
+    if (d->resume && !have_partial && stat(d->out, &st) == 0) {
+        free(partial);
+        rep->already_complete = 1; /* nothing was interrupted */
+        return VV_OK;
+    }
+    if (!d->force && stat(d->out, &st) == 0) {
+        free(partial);
         return vv_error_set(err, VV_EEXIST, 0, "%s already exists (use --force to replace it)",
                             d->out);
+    }
+    if (have_partial && !d->resume && !d->force) {
+        free(partial);
+        return vv_error_set(err, VV_EEXIST, 0,
+                            "%s.partial holds an interrupted ingest: add --resume to finish it, "
+                            "or --force to start over",
+                            d->out);
+    }
     ingest *g = calloc(1, sizeof *g);
     if (g == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
@@ -855,20 +1111,18 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     g->A = d->apron_set ? d->apron : 1;
     if (g->B < 4 || g->B > 256 || g->A > 4 || g->A * 2 > g->B) {
         free(g);
+        free(partial);
         return vv_error_set(err, VV_EINVAL, 0, "--brick must be 4..256 and --apron 0..4");
     }
     uint64_t S = g->B + 2 * g->A;
     g->brick_voxels = (size_t)(S * S * S);
     g->threads = d->threads > 0 ? d->threads : vv_cpu_count();
     pthread_mutex_init(&g->err_mu, NULL);
-    char *partial = NULL;
-    if (asprintf(&partial, "%s.partial", d->out) < 0) {
-        free(g);
-        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    }
-    if (stat(partial, &st) == 0)
-        remove_tree(partial); /* left by an interrupted run of ours */
+    g->resumed = d->resume && have_partial;
+    if (have_partial && !g->resumed)
+        remove_tree(partial); /* --force: start over */
     int started = 0, rc = setup(g, partial, err);
+    int store_made = g->store != NULL;
     vv_progress prog;
     if (rc == VV_OK) {
         const vv_volume_info *in = g->src[0].info;
@@ -921,8 +1175,12 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
             rc = err->code ? err->code : VV_EIO;
             vv_error_prefix(err, "%s", d->out);
         }
-        if (rc == VV_OK)
-            rc = finish_meta(g, err);
+        if (rc == VV_OK && (rc = finish_meta(g, err)) != VV_OK)
+            g->store_fault = 1;
+        /* Pages still in the cache go to disk now, so that a full disk shows here and not
+         * as a silently short file. */
+        if (rc == VV_OK && (rc = vv_store_flush(g->store, err)) != VV_OK)
+            g->store_fault = 1;
     }
     rep->bricks_written = g->written;
     rep->levels = g->meta.levels;
@@ -931,8 +1189,20 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         rep->store_bytes = dir_bytes(partial, "bricks.db") + dir_bytes(partial, "meta.db");
         rc = place_store(partial, d->out, d->force, err);
     }
-    if (rc != VV_OK)
+    /* A store that ran out of space, or one being resumed, is kept for --resume; any other
+     * failure leaves nothing behind. */
+    int full = g->store_fault || err->sys == ENOSPC || err->sys == EFBIG;
+    if (rc != VV_OK && store_made && (full || (g->resumed && err->code != VV_EMISMATCH))) {
+        char tail[200];
+        snprintf(tail, sizeof tail, "; %s.partial is kept: %srun the same command with --resume",
+                 d->out, full ? "make space (a full disk or a file size limit?) and " : "");
+        size_t n = strlen(err->msg);
+        snprintf(err->msg + n, sizeof err->msg - n, "%s", tail);
+    } else if (rc != VV_OK && !(g->resumed && err->code == VV_EMISMATCH)) {
         remove_tree(partial);
+    }
+    rep->resumed = g->resumed;
+    rep->bricks_skipped = g->skipped;
     for (int i = 0; i < g->nsrc; i++) {
         vv_reader_close(g->src[i].r);
         free(g->src[i].native);
@@ -951,8 +1221,11 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     free(g->hist);
     free(g->workers);
     for (int c = 0; c < VV_CH_COUNT; c++)
-        for (int l = 0; l < VV_MAX_LEVELS; l++)
+        for (int l = 0; l < VV_MAX_LEVELS; l++) {
             free(g->nodes[c][l]);
+            free(g->slab_count[c][l]);
+        }
+    json_decref(g->identity);
     vv_store_meta_free(&g->meta);
     pthread_mutex_destroy(&g->err_mu);
     free(partial);

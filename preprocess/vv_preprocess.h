@@ -83,6 +83,8 @@ typedef struct vv_ingest_desc {
     int have_window;         /* map [window[0], window[1]] of a signed/float scan to u16 */
     double window[2];
     int quiet;               /* no progress bar */
+    int resume;              /* finish the interrupted ingest at OUT.partial (same inputs and
+                              * options), or start afresh when there is none */
 } vv_ingest_desc;
 
 typedef struct vv_ingest_report {
@@ -93,14 +95,22 @@ typedef struct vv_ingest_report {
     uint64_t peak_rss;
     uint64_t memory_need;    /* the bound computed for this grid */
     int levels;
+    int resumed;             /* an interrupted ingest was finished */
+    uint64_t bricks_skipped; /* bricks it had committed, not written again */
+    int already_complete;    /* --resume found OUT complete and nothing interrupted */
 } vv_ingest_report;
 
 /* Memory an ingest of this grid needs: the sliding windows of every level and channel, the
  * brick queues and the database cache. */
 uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *info);
 
-/* Runs an ingest. The store is built as OUT.partial and renamed to OUT when complete; on
- * failure the partial store is removed and nothing at OUT changes. */
+/* Runs an ingest. The store is built as OUT.partial and renamed to OUT when complete. Every
+ * batch transaction also records the progress (the z-slabs of bricks complete per channel
+ * and level) and the inputs' identity, so that an ingest killed at any point can be resumed
+ * (desc->resume): the inputs are replayed, bricks of committed slabs are counted from the
+ * store instead of compressed and written, and the result is the same as an uninterrupted
+ * ingest's. On failure the partial store is removed (nothing at OUT changes), unless the
+ * disk was full or a resumed ingest failed: then it is kept for another --resume. */
 int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err);
 
 /* Gradient of one voxel position from a 5x5x5 neighbourhood (Sobel-like: smoothing

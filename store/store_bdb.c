@@ -37,6 +37,8 @@ static int db_fail(vv_error *err, int dbrc, const char *what)
     }
     if (dbrc == ENOSPC)
         return vv_error_set(err, VV_EIO, dbrc, "%s: no space left on device", what);
+    if (dbrc == EFBIG)
+        return vv_error_set(err, VV_EIO, dbrc, "%s: file size limit reached", what);
     return vv_error_set(err, code, dbrc, "%s: %s%s", what, db_strerror(dbrc), detail);
 }
 
@@ -71,6 +73,20 @@ static int meta_record_get(vv_store *s, const char *name, DBT *val, const char *
     if (rc == DB_NOTFOUND)
         return vv_error_set(err, VV_ENOTFOUND, 0, "no %s (%s)", what, name);
     return rc ? db_fail(err, rc, what) : VV_OK;
+}
+
+int vv_store_aux_put(vv_store *s, const char *name, const void *data, size_t len, vv_error *err)
+{
+    return meta_record_put(s, name, data, len, name, err);
+}
+
+int vv_store_aux_get(vv_store *s, const char *name, void **data, size_t *len, vv_error *err)
+{
+    DBT val;
+    int rc = meta_record_get(s, name, &val, "record", err);
+    *data = rc == VV_OK ? val.data : NULL;
+    *len = rc == VV_OK ? val.size : 0;
+    return rc;
 }
 
 static int meta_load(vv_store *s, vv_error *err)
@@ -134,10 +150,11 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
     s->env->set_lg_max(s->env, 16u << 20);
     s->env->set_flags(s->env, DB_TXN_WRITE_NOSYNC, 1);
     s->env->log_set_config(s->env, DB_LOG_AUTO_REMOVE, 1);
-    u_int32_t env_flags =
-        DB_CREATE | DB_INIT_MPOOL | DB_INIT_TXN | DB_INIT_LOG | DB_INIT_LOCK | DB_THREAD;
-    if (write)
-        env_flags |= DB_RECOVER;
+    /* Every process registers with the environment; whoever opens it after a process died
+     * inside it (a killed ingest) runs recovery first instead of waiting forever on the
+     * dead process's locks. Recovery runs only when needed. */
+    u_int32_t env_flags = DB_CREATE | DB_INIT_MPOOL | DB_INIT_TXN | DB_INIT_LOG | DB_INIT_LOCK |
+                          DB_THREAD | DB_REGISTER | DB_RECOVER;
     rc = s->env->open(s->env, path, env_flags, 0644);
     if (rc != 0) {
         db_fail(err, rc, "opening environment");
@@ -357,6 +374,40 @@ int vv_store_brick_get(vv_store *s, const vv_brick_key *k, void *out, size_t cap
     }
     if (hdr)
         *hdr = h;
+    return VV_OK;
+}
+
+int vv_store_flush(vv_store *s, vv_error *err)
+{
+    int rc = s->brick_db->sync(s->brick_db, 0);
+    if (rc != 0)
+        return db_fail(err, rc, "writing bricks.db");
+    if ((rc = s->meta_db->sync(s->meta_db, 0)) != 0)
+        return db_fail(err, rc, "writing meta.db");
+    if ((rc = s->env->log_flush(s->env, NULL)) != 0)
+        return db_fail(err, rc, "writing the log");
+    return VV_OK;
+}
+
+int vv_store_record_get(vv_store *s, const vv_brick_key *k, uint8_t **rec, size_t *len,
+                        vv_error *err)
+{
+    uint8_t kb[8];
+    vv_brick_key_pack(k, kb);
+    DBT key = {0}, val = {0};
+    key.data = kb;
+    key.size = 8;
+    val.flags = DB_DBT_MALLOC;
+    *rec = NULL;
+    *len = 0;
+    int rc = s->brick_db->get(s->brick_db, s->batch, &key, &val, 0);
+    if (rc == DB_NOTFOUND)
+        return vv_error_set(err, VV_ENOTFOUND, 0, "%s level %u brick (%u,%u,%u): no record",
+                            vv_channel_name((int)k->channel), k->level, k->x, k->y, k->z);
+    if (rc != 0)
+        return db_fail(err, rc, "reading a brick record");
+    *rec = val.data;
+    *len = val.size;
     return VV_OK;
 }
 

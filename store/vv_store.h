@@ -231,6 +231,18 @@ int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_
 /* Reads up to n bins into bins (missing bins are zero); VV_ENOTFOUND when none stored. */
 int vv_store_histogram_get(vv_store *s, int channel, uint64_t *bins, size_t n, vv_error *err);
 
+/* Writes every dirty page and the log to disk, reporting a failed write (disk full, file
+ * size limit) that a close would not. */
+int vv_store_flush(vv_store *s, vv_error *err);
+
+/* Named auxiliary records in the meta database (inside the open batch, if any): ingest
+ * progress and the like. aux_get mallocs *data; VV_ENOTFOUND when there is none. */
+int vv_store_aux_put(vv_store *s, const char *name, const void *data, size_t len, vv_error *err);
+int vv_store_aux_get(vv_store *s, const char *name, void **data, size_t *len, vv_error *err);
+/* The encoded record of a brick as stored (malloc'd); VV_ENOTFOUND when absent. */
+int vv_store_record_get(vv_store *s, const vv_brick_key *key, uint8_t **rec, size_t *len,
+                        vv_error *err);
+
 /* Verification: the meta record against the grid, every key's structure, every record
  * header against its channel and the node index, every node the index promises; with deep,
  * every payload decoded and its CRC checked. fn (may be NULL) receives each fault as one

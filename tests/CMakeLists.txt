@@ -36,6 +36,8 @@ vv_test_suite(faults reliability/test_faults.c TIMEOUT 300 LABELS "gl"
 
 add_subdirectory(fuzz)
 
+add_executable(vv_cmp_stores cli/cmp_stores.c)
+target_link_libraries(vv_cmp_stores PRIVATE volvault_core)
 add_executable(vv_mkbad cli/mkbad.c)
 target_link_libraries(vv_mkbad PRIVATE ZLIB::ZLIB)
 add_test(NAME cli.bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_input.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_mkbad>)
@@ -52,5 +54,7 @@ vv_test_suite(labels render/test_labels.c TIMEOUT 600 LABELS "gl"
 target_include_directories(test_labels PRIVATE ${CMAKE_SOURCE_DIR}/render ${NIFTI_INC}/nifti)
 add_test(NAME cli.concurrent COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/concurrent.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.concurrent PROPERTIES TIMEOUT 300 LABELS "gl")
+add_test(NAME cli.resume COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)
+set_tests_properties(cli.resume PROPERTIES TIMEOUT 900 LABELS "slow")
 add_test(NAME cli.bounded_memory COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bounded_memory.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.bounded_memory PROPERTIES TIMEOUT 900 LABELS "slow;gl")
