@@ -486,11 +486,13 @@ int vv_cmd_render(int argc, char **argv)
            samples = dr.samples;
     char b1[32], b2[32];
     printf("rendered %s -> %s: %dx%d, %d image(s), levels %d..%d (pixel error %g), %d holes, "
-           "%d bricks drawn of %d wanted, "
+           "%d bricks drawn of %d wanted%s, "
            "%llu loaded (%s in CPU cache, %d/%d GPU slots), %s, %.1f ms per image, final frames "
            "%.1f ms (GPU %.1f ms, %.1f Msamples/s), peak RSS %s\n",
            o.store, o.out, o.width, o.height, o.frames, st.finest_level, st.coarsest_level,
-           st.pixel_error, st.holes, st.resident, st.desired, (unsigned long long)st.loads,
+           st.pixel_error, st.holes, st.resident, st.desired,
+           st.failed ? " (bad bricks drawn from their ancestors)" : "",
+           (unsigned long long)st.loads,
            vv_format_bytes(b1, sizeof b1, st.cpu_bytes), st.gpu_slots_used, st.gpu_slots,
            st.converged    ? "converged"
            : st.atlas_full ? "not converged (the GPU cache is full: raise --gpu-cache)"
