@@ -31,6 +31,9 @@ int vv_args_flag(vv_args *a, const char *arg, const char *name);
 int vv_args_opt(vv_args *a, const char *arg, const char *name);
 /* Prints "volvault CMD: message" and sets a->bad. Returns 2. */
 int vv_args_fail(vv_args *a, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+/* The last branch of an option loop: an unknown option is refused, the first other argument
+ * is the store, a second one is refused. */
+void vv_args_other(vv_args *a, const char *arg, const char **store);
 /* Value parsers that report bad values by option name. */
 int vv_args_u64(vv_args *a, const char *name, uint64_t lo, uint64_t hi, uint64_t *out);
 int vv_args_size(vv_args *a, const char *name, uint64_t *out);

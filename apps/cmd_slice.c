@@ -105,12 +105,8 @@ int vv_cmd_slice(int argc, char **argv)
             names = a.value;
         } else if (vv_args_opt(&a, arg, "-o") || vv_args_opt(&a, arg, "--output")) {
             out = a.value;
-        } else if (arg[0] == '-') {
-            vv_args_fail(&a, "unknown option %s (see 'volvault help slice')", arg);
-        } else if (path == NULL) {
-            path = arg;
         } else {
-            vv_args_fail(&a, "one store at a time");
+            vv_args_other(&a, arg, &path);
         }
     }
     if (a.bad)

@@ -225,12 +225,8 @@ int vv_cmd_stats(int argc, char **argv)
             vv_args_u64(&a, "--threads", 1, 256, &threads);
         } else if (vv_args_flag(&a, arg, "--quiet")) {
             d.progress = 0;
-        } else if (arg[0] == '-') {
-            vv_args_fail(&a, "unknown option %s (see 'volvault help stats')", arg);
-        } else if (path == NULL) {
-            path = arg;
         } else {
-            vv_args_fail(&a, "one store at a time");
+            vv_args_other(&a, arg, &path);
         }
     }
     if (a.bad)
@@ -405,12 +401,8 @@ int vv_cmd_histogram(int argc, char **argv)
             vv_args_u64(&a, "--threads", 1, 256, &threads);
         } else if (vv_args_flag(&a, arg, "--quiet")) {
             progress = 0;
-        } else if (arg[0] == '-') {
-            vv_args_fail(&a, "unknown option %s (see 'volvault help histogram')", arg);
-        } else if (path == NULL) {
-            path = arg;
         } else {
-            vv_args_fail(&a, "one store at a time");
+            vv_args_other(&a, arg, &path);
         }
     }
     if (a.bad)

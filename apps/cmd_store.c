@@ -63,12 +63,8 @@ int vv_cmd_verify(int argc, char **argv)
             deep = 1;
         else if (vv_args_opt(&a, arg, "--max-faults"))
             vv_args_u64(&a, "--max-faults", 0, UINT64_MAX, &max);
-        else if (arg[0] == '-')
-            vv_args_fail(&a, "unknown option %s (see 'volvault help verify')", arg);
-        else if (path == NULL)
-            path = arg;
         else
-            vv_args_fail(&a, "one store at a time");
+            vv_args_other(&a, arg, &path);
     }
     if (a.bad)
         return 2;
@@ -285,12 +281,8 @@ int vv_cmd_info(int argc, char **argv)
     while ((arg = vv_args_next(&a)) != NULL && !a.bad) {
         if (vv_args_flag(&a, arg, "--json"))
             json = 1;
-        else if (arg[0] == '-')
-            vv_args_fail(&a, "unknown option %s", arg);
-        else if (path == NULL)
-            path = arg;
         else
-            vv_args_fail(&a, "one store at a time");
+            vv_args_other(&a, arg, &path);
     }
     if (a.bad)
         return 2;
@@ -464,12 +456,8 @@ int vv_cmd_extract(int argc, char **argv)
             stored = 1;
         } else if (vv_args_flag(&a, arg, "--force")) {
             force = 1;
-        } else if (arg[0] == '-') {
-            vv_args_fail(&a, "unknown option %s (see 'volvault help extract')", arg);
-        } else if (path == NULL) {
-            path = arg;
         } else {
-            vv_args_fail(&a, "one store at a time");
+            vv_args_other(&a, arg, &path);
         }
     }
     if (a.bad)

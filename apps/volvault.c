@@ -119,6 +119,16 @@ int vv_args_fail(vv_args *a, const char *fmt, ...)
     return 2;
 }
 
+void vv_args_other(vv_args *a, const char *arg, const char **store)
+{
+    if (arg[0] == '-')
+        vv_args_fail(a, "unknown option %s (see 'volvault help %s')", arg, a->cmd);
+    else if (*store == NULL)
+        *store = arg;
+    else
+        vv_args_fail(a, "one store at a time");
+}
+
 int vv_args_u64(vv_args *a, const char *name, uint64_t lo, uint64_t hi, uint64_t *out)
 {
     uint64_t v;

@@ -7,10 +7,9 @@
 #include <string.h>
 #include <unistd.h>
 
+#include "fuzz_tmp.h"
 #include "vv_preprocess.h"
 #include "vv_render.h"
-
-static char path[4096];
 
 int LLVMFuzzerInitialize(int *argc, char ***argv);
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
@@ -19,12 +18,7 @@ int LLVMFuzzerInitialize(int *argc, char ***argv)
 {
     (void)argc;
     (void)argv;
-    const char *tmp = getenv("TMPDIR");
-    char dir[4000];
-    snprintf(dir, sizeof dir, "%s/vvfuzz-XXXXXX", tmp ? tmp : "/tmp");
-    if (mkdtemp(dir) == NULL)
-        abort();
-    snprintf(path, sizeof path, "%s/labels.txt", dir);
+    fuzz_tmp_init("labels.txt");
     return 0;
 }
 
@@ -34,14 +28,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         return 0;
     vv_error e = {0};
     if ((data[0] & 1) == 0) {
-        FILE *f = fopen(path, "wb");
+        FILE *f = fopen(fuzz_path, "wb");
         if (f == NULL)
             return 0;
         fwrite(data + 1, 1, size - 1, f);
         fclose(f);
         vv_label *labels = NULL;
         size_t n = 0;
-        if (vv_label_table_read(path, NULL, &labels, &n, &e) == VV_OK)
+        if (vv_label_table_read(fuzz_path, NULL, &labels, &n, &e) == VV_OK)
             free(labels);
         return 0;
     }

@@ -8,13 +8,12 @@
 #include <string.h>
 #include <unistd.h>
 
+#include "fuzz_tmp.h"
 #include "vv_preprocess.h"
 
 #ifndef FUZZ_EXT
 #define FUZZ_EXT ".nrrd"
 #endif
-
-static char path[4096];
 
 int LLVMFuzzerInitialize(int *argc, char ***argv);
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
@@ -23,24 +22,19 @@ int LLVMFuzzerInitialize(int *argc, char ***argv)
 {
     (void)argc;
     (void)argv;
-    const char *tmp = getenv("TMPDIR");
-    char dir[4000];
-    snprintf(dir, sizeof dir, "%s/vvfuzz-XXXXXX", tmp ? tmp : "/tmp");
-    if (mkdtemp(dir) == NULL)
-        abort();
-    snprintf(path, sizeof path, "%s/input%s", dir, FUZZ_EXT);
+    fuzz_tmp_init("input" FUZZ_EXT);
     return 0;
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
-    FILE *f = fopen(path, "wb");
+    FILE *f = fopen(fuzz_path, "wb");
     if (f == NULL)
         return 0;
     if (size)
         fwrite(data, 1, size, f);
     fclose(f);
-    vv_reader_desc d = {.path = path};
+    vv_reader_desc d = {.path = fuzz_path};
     vv_reader *r;
     vv_error e = {0};
     if (vv_reader_open(&r, &d, &e) == VV_OK) {
