@@ -18,10 +18,40 @@ typedef struct refvol {
     const float *lut;        /* label table, VV_LABEL_IDS RGBA */
 } refvol;
 
-/* The 8 trilinear corners of voxel-centre position p (voxel i centred at i + 0.5): index of
- * each corner, clamped to the volume, and its weight. */
-static void corners(const refvol *r, const float p[3], size_t idx[8], float w[8])
+/* Label lookups clamp to a box: the volume, or for surfaces the brick (with its apron) the
+ * sample lies in, as the GPU clamps to the atlas slot. */
+typedef struct kbox {
+    int64_t lo[3], hi[3];
+} kbox;
+
+static void kbox_volume(const refvol *r, kbox *b)
 {
+    for (int a = 0; a < 3; a++) {
+        b->lo[a] = 0;
+        b->hi[a] = r->n[a] - 1;
+    }
+}
+
+static void kbox_brick(const refvol *r, const float p[3], kbox *b)
+{
+    for (int a = 0; a < 3; a++) {
+        int64_t c = (int64_t)floorf(p[a]) / r->B;
+        int64_t lo = c * r->B - r->A, hi = (c + 1) * r->B + r->A - 1;
+        b->lo[a] = lo < 0 ? 0 : lo;
+        b->hi[a] = hi > r->n[a] - 1 ? r->n[a] - 1 : hi;
+    }
+}
+
+/* The 8 trilinear corners of voxel-centre position p (voxel i centred at i + 0.5): index of
+ * each corner, clamped to box (NULL: the volume), and its weight. */
+static void corners(const refvol *r, const float p[3], const kbox *box, size_t idx[8],
+                    float w[8])
+{
+    kbox vol;
+    if (box == NULL) {
+        kbox_volume(r, &vol);
+        box = &vol;
+    }
     float f[3];
     int64_t i[3];
     for (int a = 0; a < 3; a++) {
@@ -36,7 +66,7 @@ static void corners(const refvol *r, const float p[3], size_t idx[8], float w[8]
         for (int a = 0; a < 3; a++) {
             w[k] *= d[a] ? f[a] : 1 - f[a];
             q[a] = i[a] + d[a];
-            q[a] = q[a] < 0 ? 0 : q[a] >= r->n[a] ? r->n[a] - 1 : q[a];
+            q[a] = q[a] < box->lo[a] ? box->lo[a] : q[a] > box->hi[a] ? box->hi[a] : q[a];
         }
         idx[k] = ((size_t)q[2] * (size_t)r->n[1] + (size_t)q[1]) * (size_t)r->n[0] + (size_t)q[0];
     }
@@ -47,7 +77,7 @@ static float sample(const refvol *r, const float p[3])
 {
     size_t idx[8];
     float w[8], v = 0;
-    corners(r, p, idx, w);
+    corners(r, p, NULL, idx, w);
     for (int k = 0; k < 8; k++)
         v += w[k] * (r->u8 ? (float)((const uint8_t *)r->v)[idx[k]]
                            : (float)((const uint16_t *)r->v)[idx[k]]);
@@ -60,7 +90,7 @@ static void grad_stored(const refvol *r, const float p[3], float g[3])
 {
     size_t idx[8];
     float w[8], q[4] = {0, 0, 0, 0};
-    corners(r, p, idx, w);
+    corners(r, p, NULL, idx, w);
     for (int k = 0; k < 8; k++)
         for (int b = 0; b < 4; b++)
             q[b] += w[k] * (float)((r->grad[idx[k]] >> (8 * b)) & 0xff) / 255.0f;
@@ -127,42 +157,25 @@ static void tint(const vv__shade *sh, const float *lc, float c[4])
         c[a] += k * (lc[a] - c[a]);
 }
 
-/* Label lookups clamp to a box: the volume, or for surfaces the brick (with its apron) the
- * sample lies in, as the GPU clamps to the atlas slot. */
-typedef struct kbox {
-    int64_t lo[3], hi[3];
-} kbox;
-
-static void kbox_volume(const refvol *r, kbox *b)
+/* The key a label surface separates (the label drawn, or the comparison class) at voxel i. */
+static uint32_t key_index(const refvol *r, const vv__shade *sh, size_t i)
 {
-    for (int a = 0; a < 3; a++) {
-        b->lo[a] = 0;
-        b->hi[a] = r->n[a] - 1;
-    }
+    uint32_t la = r->la[i], lb = r->lb ? r->lb[i] : 0;
+    if (sh->labels == VV_LABELS_COMPARE)
+        return (uint32_t)vv__compare_class(r->lut, la, lb);
+    return sh->label_comp ? lb : la;
 }
 
-static void kbox_brick(const refvol *r, const float p[3], kbox *b)
-{
-    for (int a = 0; a < 3; a++) {
-        int64_t c = (int64_t)floorf(p[a]) / r->B;
-        int64_t lo = c * r->B - r->A, hi = (c + 1) * r->B + r->A - 1;
-        b->lo[a] = lo < 0 ? 0 : lo;
-        b->hi[a] = hi > r->n[a] - 1 ? r->n[a] - 1 : hi;
-    }
-}
-
-/* The key a label surface separates (the label drawn, or the comparison class) at voxel q. */
+/* The same at voxel q, clamped to b. */
 static uint32_t key_voxel(const refvol *r, const vv__shade *sh, const int64_t q[3],
                           const kbox *b)
 {
     int64_t c[3];
     for (int a = 0; a < 3; a++)
         c[a] = q[a] < b->lo[a] ? b->lo[a] : q[a] > b->hi[a] ? b->hi[a] : q[a];
-    size_t i = ((size_t)c[2] * (size_t)r->n[1] + (size_t)c[1]) * (size_t)r->n[0] + (size_t)c[0];
-    uint32_t la = r->la[i], lb = r->lb ? r->lb[i] : 0;
-    if (sh->labels == VV_LABELS_COMPARE)
-        return (uint32_t)vv__compare_class(r->lut, la, lb);
-    return sh->label_comp ? lb : la;
+    return key_index(r, sh,
+                     ((size_t)c[2] * (size_t)r->n[1] + (size_t)c[1]) * (size_t)r->n[0] +
+                         (size_t)c[0]);
 }
 
 static uint32_t key_at(const refvol *r, const vv__shade *sh, const float p[3])
@@ -191,20 +204,12 @@ static void key_color(const refvol *r, const vv__shade *sh, uint32_t k, float c[
 static float indicator(const refvol *r, const vv__shade *sh, const float p[3], uint32_t k,
                        const kbox *b)
 {
-    float f[3];
-    int64_t i[3];
-    for (int a = 0; a < 3; a++) {
-        float u = p[a] - 0.5f, fl = floorf(u);
-        i[a] = (int64_t)fl;
-        f[a] = u - fl;
-    }
-    float s = 0;
-    for (int c = 0; c < 8; c++) {
-        int d[3] = {c & 1, (c >> 1) & 1, c >> 2};
-        int64_t q[3] = {i[0] + d[0], i[1] + d[1], i[2] + d[2]};
-        if (key_voxel(r, sh, q, b) == k)
-            s += (d[0] ? f[0] : 1 - f[0]) * (d[1] ? f[1] : 1 - f[1]) * (d[2] ? f[2] : 1 - f[2]);
-    }
+    size_t idx[8];
+    float w[8], s = 0;
+    corners(r, p, b, idx, w);
+    for (int c = 0; c < 8; c++)
+        if (key_index(r, sh, idx[c]) == k)
+            s += w[c];
     return s;
 }
 
