@@ -70,6 +70,10 @@ static int meta_record_get(vv_store *s, const char *name, DBT *val, const char *
     memset(val, 0, sizeof *val);
     val->flags = DB_DBT_MALLOC;
     int rc = s->meta_db->get(s->meta_db, NULL, &key, val, 0);
+    if (rc != 0) {
+        free(val->data);
+        val->data = NULL;
+    }
     if (rc == DB_NOTFOUND)
         return vv_error_set(err, VV_ENOTFOUND, 0, "no %s (%s)", what, name);
     return rc ? db_fail(err, rc, what) : VV_OK;
@@ -359,8 +363,10 @@ int vv_store_brick_get(vv_store *s, const vv_brick_key *k, void *out, size_t cap
         }
         return VV_OK;
     }
-    if (rc != 0)
+    if (rc != 0) {
+        free(val.data); /* Berkeley DB may have allocated it before failing */
         return db_fail(err, rc, "reading brick");
+    }
     vv_brick_header h;
     rc = vv_brick_decode(val.data, val.size, out, cap, &h, err);
     free(val.data);
@@ -404,8 +410,10 @@ int vv_store_record_get(vv_store *s, const vv_brick_key *k, uint8_t **rec, size_
     if (rc == DB_NOTFOUND)
         return vv_error_set(err, VV_ENOTFOUND, 0, "%s level %u brick (%u,%u,%u): no record",
                             vv_channel_name((int)k->channel), k->level, k->x, k->y, k->z);
-    if (rc != 0)
+    if (rc != 0) {
+        free(val.data);
         return db_fail(err, rc, "reading a brick record");
+    }
     *rec = val.data;
     *len = val.size;
     return VV_OK;
