@@ -4,6 +4,7 @@
 #include "../vv_test.h"
 
 #include <dirent.h>
+#include <fcntl.h>
 #include <math.h>
 #include <unistd.h>
 
@@ -202,18 +203,52 @@ static void flipped_bytes(void)
     rs.pixel_error = 0;
     vv_image img;
     vv_frame_stats st;
+    /* The renderer's warnings go to a file for the count below. */
+    char warn_path[4300];
+    snprintf(warn_path, sizeof warn_path, "%s", vv_test_path("warnings.txt"));
+    fflush(stderr);
+    int saved = dup(2);
+    FILE *wf = fopen(warn_path, "w");
+    REQUIRE(saved >= 0 && wf != NULL);
+    dup2(fileno(wf), 2);
     double t0 = vv_now();
-    REQUIRE_OK(vv_renderer_converge(r, &v, &rs, 60, &img, &st, &e), &e);
+    int crc = vv_renderer_converge(r, &v, &rs, 60, &img, &st, &e);
     fprintf(stderr, "render: converged %d, %d failed bricks, %d holes, %.1f s\n", st.converged,
             st.failed, st.holes, vv_now() - t0);
+    REQUIRE_OK(crc, &e);
     CHECK(st.converged);
     CHECK(st.failed >= 1);
     CHECK_EQ(st.holes, 0);
     CHECK(vv_now() - t0 < 30);
     uint64_t loads = vv_renderer_loads(r);
     vv_image_free(&img);
-    REQUIRE_OK(vv_renderer_converge(r, &v, &rs, 60, &img, &st, &e), &e);
+    crc = vv_renderer_converge(r, &v, &rs, 60, &img, &st, &e);
+    fflush(stderr);
+    dup2(saved, 2);
+    close(saved);
+    fclose(wf);
+    REQUIRE_OK(crc, &e);
     CHECK_EQ(vv_renderer_loads(r), loads);
+    /* One warning per bad brick drawn (scalar ones only: labels are not rendered here),
+     * never repeated by the second convergence. */
+    size_t wn;
+    char *warn = (char *)read_all(warn_path, &wn);
+    REQUIRE(warn != NULL);
+    warn = realloc(warn, wn + 1);
+    warn[wn] = '\0';
+    fprintf(stderr, "renderer warnings:\n%s", warn);
+    for (int i = 0; i < 6; i++) {
+        char want[128];
+        snprintf(want, sizeof want, "scalar level %u brick (%u,%u,%u)", t[i].key.level,
+                 t[i].key.x, t[i].key.y, t[i].key.z);
+        const char *first = strstr(warn, want);
+        CHECK(first == NULL || strstr(first + 1, want) == NULL); /* at most once */
+    }
+    size_t lines = 0;
+    for (const char *q = warn; (q = strstr(q, "warning: ")); q++)
+        lines++;
+    CHECK(lines >= (size_t)st.failed && lines <= 6);
+    free(warn);
     double lit = 0;
     for (size_t i = 0; i < (size_t)64 * 64; i++)
         lit += img.rgba[4 * i + 3];
