@@ -500,8 +500,13 @@ int vv_stats_compute(vv_store *s, const vv_stats_desc *d, vv_stats_result *out, 
     if (want_scalar && !m->ch[VV_CH_SCALAR].present)
         return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no scalar channel", path);
     if (d->hist_label > 65535)
-        return vv_error_set(err, VV_ERANGE, 0, "label id %d is beyond the 16-bit range",
-                            d->hist_label);
+        return vv_error_set(err, VV_ERANGE, 0, "%s: label id %d is beyond the 16-bit range",
+                            path, d->hist_label);
+    if (d->hist_label == 0)
+        return vv_error_set(err, VV_EINVAL, 0,
+                            "%s: label 0 is the background, whose bricks are not walked; the "
+                            "whole scan's histogram is the one without --label",
+                            path);
 
     job j = {.s = s, .m = m, .d = d, .scalar = want_scalar};
     uint32_t top = m->ch[d->channel].vmax;

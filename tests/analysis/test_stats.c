@@ -266,6 +266,9 @@ static void refusals(void)
     sd.channel = VV_CH_LABEL;
     sd.hist_label = 70000;
     CHECK_EQ(vv_stats_compute(s, &sd, &r, &e), VV_ERANGE);
+    vv_error_clear(&e);
+    sd.hist_label = 0;
+    CHECK_EQ(vv_stats_compute(s, &sd, &r, &e), VV_EINVAL);
     vv_store_close(s);
     free(v);
     free(la);

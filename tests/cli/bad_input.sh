@@ -121,6 +121,7 @@ expect stats_no_label2 "no label2 channel" -- stats lab.vv --compare label2
 expect stats_bad_channel "--channel" -- stats lab.vv --channel scalar
 expect histogram_unknown_label "no label 'nosuch'" -- histogram lab.vv --label nosuch
 expect histogram_label_range "no label '70000'" -- histogram lab.vv --label 70000
+expect histogram_background "lab.vv: label 0 is the background" -- histogram lab.vv --label 0
 "$vv" verify keep.vv --deep >/dev/null 2>&1 || { echo "FAIL verify: a good store has faults"; fails=$((fails + 1)); }
 expect verify_not_store "nothere.vv" -- verify nothere.vv
 expect unknown_command "frob" -- frob
