@@ -888,9 +888,19 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     g->identity = make_identity(g);
     if (g->identity == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    if (g->resumed)
+    if (g->resumed) {
         rc = open_resumed(g, partial, err);
-    else
+        if (rc == VV_ENOTFOUND || rc == VV_EFORMAT) {
+            /* Killed before the store or its first commit existed: nothing to keep. */
+            vv_store_close(g->store);
+            g->store = NULL;
+            remove_tree(partial);
+            vv_error_clear(err);
+            g->resumed = 0;
+            memset(g->skip_prefix, 0, sizeof g->skip_prefix);
+        }
+    }
+    if (!g->resumed)
         rc = vv_store_open(&g->store, partial, VV_STORE_CREATE, DB_CACHE_BYTES, err);
     if (rc != VV_OK)
         return rc;

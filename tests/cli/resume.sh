@@ -28,6 +28,12 @@ full=$(echo "$t1 - $t0" | bc -l)
 mb=$(( ($(stat -c %s p.raw) + $(stat -c %s p-labels.raw)) / 1048576 ))
 echo "input $mb MiB; an uninterrupted ingest takes ${full} s"
 
+# Killed before the store existed in the partial folder: --resume starts over.
+rm -rf k.vv k.vv.partial
+mkdir k.vv.partial
+"$vv" "${args[@]}" -o k.vv --resume >/dev/null 2>&1 || fail "an empty partial folder: --resume failed"
+"$cmp_stores" ref.vv k.vv >cmp.log 2>&1 || fail "an empty partial folder: the store differs"
+
 seed=${RESUME_SEED:-$(( $(date +%s) % 100000 ))}
 echo "seed $seed"
 RANDOM=$seed
@@ -47,11 +53,12 @@ for i in $(seq 10); do
     if [ -d k.vv.partial ]; then
         # The store is not in place: render names the interrupted ingest. The partial store
         # itself is refused by stats unless the kill came after its last commit.
+        # (A kill before the meta record existed leaves no name to give: "of its input".)
         msg=$("$vv" render k.vv --size 8x8 -o r.png 2>&1 >/dev/null)
-        case "$msg" in *"incomplete ingest of p.nhdr; run \`volvault ingest --resume\`"*) ;;
+        case "$msg" in *"incomplete ingest of "*"; run \`volvault ingest --resume\`"*) ;;
             *) fail "kill $i: render said: $msg" ;; esac
         if ! "$vv" stats k.vv.partial --quiet >/dev/null 2>stats.err; then
-            case "$(cat stats.err)" in *"incomplete ingest of p.nhdr"*) ;;
+            case "$(cat stats.err)" in *"incomplete ingest of p.nhdr"* | *"is not a VolVault store"*) ;;
                 *) fail "kill $i: stats said: $(cat stats.err)" ;; esac
         fi
     fi
