@@ -416,6 +416,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .A = (int)m->apron,
                       .cell_edge = leap ? r->cell_edge : 0,
                       .label_table = lmode ? vv_label_lut_table(vd->lut) : NULL,
+                      .label_version = lmode ? vv__label_lut_version(vd->lut) : 0,
                       .ids_out = outline ? r->ids : NULL,
                       .gradients = r->gradients,
                       .gradient_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0),

@@ -18,6 +18,8 @@ struct vv__gl {
     GLuint prog;
     GLuint atlas, grad_atlas, label_atlas;
     GLuint lut_buf, ids_image;
+    const float *lut_table; /* the label table in lut_buf, and its version */
+    uint64_t lut_version;
     int S, vsize;
     int slots[3];
     GLuint nodes_buf, tf_buf, fb_buf;
@@ -364,9 +366,13 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
     int labels = g->label_atlas && f->label_table ? sh->labels : 0;
     if (labels) {
-        glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->lut_buf);
-        glBufferData(GL_SHADER_STORAGE_BUFFER, VV_LABEL_IDS * 4 * sizeof(float), f->label_table,
-                     GL_STREAM_DRAW);
+        if (g->lut_table != f->label_table || g->lut_version != f->label_version) {
+            glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->lut_buf);
+            glBufferData(GL_SHADER_STORAGE_BUFFER, VV_LABEL_IDS * 4 * sizeof(float),
+                         f->label_table, GL_STATIC_DRAW);
+            g->lut_table = f->label_table;
+            g->lut_version = f->label_version;
+        }
         glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->lut_buf);
         glActiveTexture(GL_TEXTURE2);
         glBindTexture(GL_TEXTURE_3D, g->label_atlas);

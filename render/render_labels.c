@@ -16,6 +16,7 @@
 struct vv_label_lut {
     float rgba[VV_LABEL_IDS * 4];
     uint32_t visible[VV_LABEL_IDS + 1]; /* prefix counts of ids with opacity > 0 */
+    uint64_t version; /* bumped by every change, so that the GPU copy is refreshed */
     vv_label *names; /* owned copy of the table the names come from */
     size_t count;
     char source[256];
@@ -23,6 +24,7 @@ struct vv_label_lut {
 
 static void update_prefix(vv_label_lut *l)
 {
+    l->version++;
     l->visible[0] = 0;
     for (uint32_t id = 0; id < VV_LABEL_IDS; id++)
         l->visible[id + 1] = l->visible[id] + (l->rgba[4 * id + 3] > 0);
@@ -92,6 +94,11 @@ void vv_label_lut_destroy(vv_label_lut *l)
 const float *vv_label_lut_table(const vv_label_lut *l)
 {
     return l->rgba;
+}
+
+uint64_t vv__label_lut_version(const vv_label_lut *l)
+{
+    return l->version;
 }
 
 const char *vv_label_lut_name(const vv_label_lut *l, uint32_t id)
@@ -274,13 +281,15 @@ void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *lut)
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
             float id = ids[(size_t)y * w + x];
-            if (id < 0)
+            if (!(id >= 0))
                 continue;
             int edge = 0;
             for (int k = 0; k < 4 && !edge; k++) {
                 int xx = x + dx[k], yy = y + dy[k];
-                if (xx >= 0 && yy >= 0 && xx < w && yy < h)
-                    edge = ids[(size_t)yy * w + xx] != id;
+                if (xx < 0 || yy < 0 || xx >= w || yy >= h)
+                    continue;
+                float n = ids[(size_t)yy * w + xx];
+                edge = !isnan(n) && n != id;
             }
             if (!edge)
                 continue;

@@ -207,14 +207,17 @@ typedef struct vv__gl_frame {
     uint32_t total_bricks;
     uint32_t frame;
     const float *label_table; /* VV_LABEL_IDS RGBA, when the shade's labels mode is set */
+    uint64_t label_version;   /* uploaded again only when the table or its version changes */
     float *ids_out;           /* outline mode: first visible label id per pixel (-1: none) */
 } vv__gl_frame;
 int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
                   double *gpu_ms, vv_error *err);
 
+/* Changes with every edit of the table. */
+uint64_t vv__label_lut_version(const vv_label_lut *l);
 /* Outline mode: paints, over img, the label colour on every pixel whose first visible label
- * (ids, -1 for none) differs from a 4-neighbour's, on the label's side. Shared by both
- * renderers. */
+ * (ids, -1 for none) differs from a 4-neighbour's, on the label's side; NaN marks pixels that
+ * are not neighbours (outside a slice's volume). Shared by both renderers and slices. */
 void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *lut);
 /* The comparison class of a label pair under a label table: 0 none, 1 agree, 2 only A,
  * 3 only B, 4 different ids. */

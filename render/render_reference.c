@@ -492,8 +492,9 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     out->width = v->width;
     out->height = v->height;
     out->rgba = calloc((size_t)v->width * v->height * 4, sizeof(float));
-    ids = malloc((size_t)v->width * v->height * sizeof *ids);
-    if (rc == VV_OK && (out->rgba == NULL || ids == NULL))
+    if (sh.labels == VV_LABELS_OUTLINE)
+        ids = malloc((size_t)v->width * v->height * sizeof *ids);
+    if (rc == VV_OK && (out->rgba == NULL || (sh.labels == VV_LABELS_OUTLINE && ids == NULL)))
         rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     for (int py = 0; rc == VV_OK && py < v->height; py++)
         for (int px = 0; px < v->width; px++) {
@@ -502,10 +503,13 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
             vv__vray ray;
             vv__vray_make(&ray, o, d, vd->translate, m->spacing);
             float *dst = out->rgba + ((size_t)py * v->width + px) * 4;
-            if (sh.labels == VV_LABELS_SURFACE || sh.labels == VV_LABELS_COMPARE)
+            if (sh.labels == VV_LABELS_SURFACE || sh.labels == VV_LABELS_COMPARE) {
                 cast_surfaces(&r, &sh, &ray, px, py, dst);
-            else
-                cast(&r, vd->tf, &sh, &ray, px, py, dst, ids + (size_t)py * v->width + px);
+            } else {
+                float unused;
+                cast(&r, vd->tf, &sh, &ray, px, py, dst,
+                     ids ? ids + (size_t)py * v->width + px : &unused);
+            }
         }
     if (rc == VV_OK && sh.labels == VV_LABELS_OUTLINE)
         vv__outline_apply(out, ids, vd->lut);

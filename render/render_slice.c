@@ -303,31 +303,23 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
             o[3] = 1;
             if (lc < 0 || lut == NULL)
                 continue;
-            uint16_t l = c.lab[i];
-            const float *lr = lut + 4 * l;
-            if (lr[3] <= 0)
-                continue;
-            if (fill) {
+            const float *lr = lut + 4 * c.lab[i];
+            if (fill && lr[3] > 0) {
                 float a = (float)d->opacity * lr[3];
                 for (int k = 0; k < 3; k++)
                     o[k] = o[k] * (1 - a) + lr[k] * a;
             }
-            if (outline) {
-                int edge = 0;
-                static const int dc[4] = {1, -1, 0, 0}, dr[4] = {0, 0, 1, -1};
-                for (int n = 0; n < 4 && !edge; n++) {
-                    int cc = col + dc[n], rr = r + dr[n];
-                    if (cc < 0 || rr < 0 || cc >= f.w || rr >= f.h)
-                        continue;
-                    size_t j = (size_t)rr * f.w + cc;
-                    edge = !isnan(c.val[j]) && c.lab[j] != l;
-                }
-                if (edge)
-                    memcpy(o, lr, 3 * sizeof *o);
-            }
         }
     out->width = f.w;
     out->height = f.h;
+    if (outline && lc >= 0 && lut) {
+        /* The renderer's outline pass: each pixel's visible label, -1 for none, NaN outside
+         * the volume (not a neighbour). The scan's values are no longer needed. */
+        for (size_t i = 0; i < np; i++)
+            if (!isnan(c.val[i]))
+                c.val[i] = lut[4 * c.lab[i] + 3] > 0 ? (float)c.lab[i] : -1.0f;
+        vv__outline_apply(out, c.val, d->lut);
+    }
     if (st) {
         st->pixel = f.px;
         memcpy(st->origin, f.O, sizeof f.O);
