@@ -71,10 +71,11 @@ static void fail(job *j, const vv_error *e)
     atomic_store(&j->stop, 1);
 }
 
-/* Fills out (S^3 16-bit voxels) with one brick of a channel: a uniform brick from its node
- * entry, a stored one decoded. */
-static int fetch(worker *w, int channel, const vv_node_info *ni, const item *it, uint16_t *out,
-                 vv_error *err)
+/* Fills out (S^3 16-bit voxels) with one brick of a channel: a uniform or absent brick from
+ * its node entry, a stored one decoded from rec (the cursor's) or else read by key. A brick
+ * the node index calls stored but the database lacks is an error, not background. */
+static int fetch(worker *w, int channel, const vv_node_info *ni, const item *it,
+                 const uint8_t *rec, size_t len, uint16_t *out, vv_error *err)
 {
     job *j = w->j;
     size_t n = vv_store_brick_voxels(j->s);
@@ -85,13 +86,22 @@ static int fetch(worker *w, int channel, const vv_node_info *ni, const item *it,
         return VV_OK;
     }
     vv_brick_key k = {(uint32_t)channel, 0, it->x, it->y, it->z};
-    vv_type t = j->m->ch[channel].type;
-    int rc = vv_store_brick_get(j->s, &k, t == VV_TYPE_U8 ? w->raw : (void *)out, n * 2, NULL,
-                                err);
-    if (rc != VV_OK)
+    int u8 = j->m->ch[channel].type == VV_TYPE_U8;
+    void *dst = u8 ? w->raw : (void *)out;
+    vv_brick_header h;
+    int rc = rec ? vv_brick_decode(rec, len, dst, n * 2, &h, err)
+                 : vv_store_brick_get(j->s, &k, dst, n * 2, &h, err);
+    if (rc == VV_OK && !rec && h.state == VV_BRICK_ABSENT)
+        rc = vv_error_set(err, VV_ECORRUPT, 0, "the node index has it stored, the database "
+                          "has no record");
+    if (rc != VV_OK) {
+        if (rec || err->code == VV_ECORRUPT)
+            vv_error_prefix(err, "%s: %s level 0 brick (%u,%u,%u)", vv_store_path(j->s),
+                            vv_channel_name(channel), it->x, it->y, it->z);
         return rc;
+    }
     w->decoded++;
-    if (t == VV_TYPE_U8) {
+    if (u8) {
         const uint8_t *r = w->raw;
         for (size_t i = 0; i < n; i++)
             out[i] = r[i];
@@ -212,41 +222,22 @@ static int visit_item(worker *w, const item *it, const uint8_t *rec, size_t len,
         uint64_t e = (uint64_t)x0[k] + m->brick;
         x1[k] = (uint32_t)(e < m->dims[k] ? e : m->dims[k]);
     }
-    int ua = na->state != VV_BRICK_STORED || rec == NULL;
+    int ua = na->state != VV_BRICK_STORED;
     int ub = nb == NULL || nb->state != VV_BRICK_STORED;
     int us = ns == NULL || ns->state != VV_BRICK_STORED;
     w->uniform += na->state == VV_BRICK_UNIFORM;
-    uint32_t la = na->state == VV_BRICK_UNIFORM ? na->vmin : 0;
     if (ua && ub && us) {
+        uint32_t la = na->state == VV_BRICK_UNIFORM ? na->vmin : 0;
         uint32_t lb = nb && nb->state == VV_BRICK_UNIFORM ? nb->vmin : 0;
         uint32_t sv = ns && ns->state == VV_BRICK_UNIFORM ? ns->vmin : 0;
         visit_uniform(w, x0, x1, la, lb, sv);
         return VV_OK;
     }
-    size_t n = vv_store_brick_voxels(j->s);
-    int rc = VV_OK;
-    if (ua) {
-        for (size_t i = 0; i < n; i++)
-            w->la[i] = (uint16_t)la;
-    } else {
-        int u8 = m->ch[j->d->channel].type == VV_TYPE_U8;
-        rc = vv_brick_decode(rec, len, u8 ? w->raw : (void *)w->la, n * 2, NULL, err);
-        if (rc != VV_OK) {
-            vv_error_prefix(err, "%s: %s brick (%u,%u,%u) of level 0", vv_store_path(j->s),
-                            vv_channel_name(j->d->channel), it->x, it->y, it->z);
-            return rc;
-        }
-        w->decoded++;
-        if (u8) {
-            const uint8_t *r8 = w->raw;
-            for (size_t i = 0; i < n; i++)
-                w->la[i] = r8[i];
-        }
-    }
-    if (nb)
-        rc = fetch(w, j->d->compare, nb, it, w->lb, err);
+    int rc = fetch(w, j->d->channel, na, it, rec, len, w->la, err);
+    if (rc == VV_OK && nb)
+        rc = fetch(w, j->d->compare, nb, it, NULL, 0, w->lb, err);
     if (rc == VV_OK && ns)
-        rc = fetch(w, VV_CH_SCALAR, ns, it, w->sv, err);
+        rc = fetch(w, VV_CH_SCALAR, ns, it, NULL, 0, w->sv, err);
     if (rc != VV_OK)
         return rc;
     visit_voxels(w, x0, x1);
