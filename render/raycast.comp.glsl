@@ -28,9 +28,11 @@ uniform int label_comp;         // the pair component drawn: 0 label, 1 label2
 uniform float tint;
 uniform vec3 compare_colors[4]; // agree, only A, only B, different ids
 
-uniform vec3 cam_eye, cam_right, cam_up, cam_fwd;
-uniform float cam_tan_half, cam_aspect, cam_ortho_half_h;
-uniform int cam_ortho;
+uniform vec3 cam_eye, cam_right, cam_up, cam_fwd, cam_center;
+uniform int cam_type;        // 0 perspective, 1 orthographic, 2 light-field projector
+uniform vec4 cam_win;        // half width, half height, centre x, y of the image window
+uniform vec4 cam_hpo;        // emitter x, emitter distance, viewer distance, viewer height
+uniform vec3 cam_hpo_half;   // half screen width, half height (mm), world units per mm
 uniform ivec2 image_size;
 uniform vec3 vol_translate, vol_spacing, vol_dims;
 uniform int brick_apron, slot_edge, cell_edge;
@@ -291,22 +293,33 @@ bool ray_box(vec3 o, vec3 u, vec3 lo, vec3 hi, out float t0, out float t1)
     return a <= b;
 }
 
+// The pixel's ray; vv__cam_ray() in render_view.c is the same arithmetic.
+void camera_ray(ivec2 px, out vec3 o, out vec3 d)
+{
+    float x = 2.0 * (float(px.x) + 0.5) / float(image_size.x) - 1.0;
+    float y = 1.0 - 2.0 * (float(px.y) + 0.5) / float(image_size.y);
+    if (cam_type == 1) {
+        o = cam_eye + (x * cam_win.x + cam_win.z) * cam_right + (y * cam_win.y + cam_win.w) * cam_up;
+        d = cam_fwd;
+    } else if (cam_type == 2) {
+        float sx = x * cam_hpo_half.x, sy = y * cam_hpo_half.y;
+        float xv = sx + (sx - cam_hpo.x) / cam_hpo.y * cam_hpo.z;
+        o = cam_center + cam_hpo_half.z * (xv * cam_right + cam_hpo.w * cam_up - cam_hpo.z * cam_fwd);
+        d = normalize((sx - xv) * cam_right + (sy - cam_hpo.w) * cam_up + cam_hpo.z * cam_fwd);
+    } else {
+        o = cam_eye;
+        d = normalize(cam_fwd + (x * cam_win.x + cam_win.z) * cam_right +
+                      (y * cam_win.y + cam_win.w) * cam_up);
+    }
+}
+
 void main()
 {
     ivec2 px = ivec2(gl_GlobalInvocationID.xy);
     if (px.x >= image_size.x || px.y >= image_size.y)
         return;
-    float x = 2.0 * (float(px.x) + 0.5) / float(image_size.x) - 1.0;
-    float y = 1.0 - 2.0 * (float(px.y) + 0.5) / float(image_size.y);
     vec3 o, d;
-    if (cam_ortho != 0) {
-        o = cam_eye + x * cam_ortho_half_h * cam_aspect * cam_right + y * cam_ortho_half_h * cam_up;
-        d = cam_fwd;
-    } else {
-        o = cam_eye;
-        d = normalize(cam_fwd + x * cam_tan_half * cam_aspect * cam_right +
-                      y * cam_tan_half * cam_up);
-    }
+    camera_ray(px, o, d);
     // Level-0 voxel space: origin and unit direction; t counts voxels along the ray.
     vec3 vo = (o - vol_translate) / vol_spacing;
     vec3 vu = normalize(d / vol_spacing);

@@ -404,10 +404,12 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u3(p, "cam_right", c->right);
     u3(p, "cam_up", c->up);
     u3(p, "cam_fwd", c->fwd);
-    u1f(p, "cam_tan_half", c->tan_half);
-    u1f(p, "cam_aspect", c->aspect);
-    u1f(p, "cam_ortho_half_h", c->ortho_half_h);
-    u1i(p, "cam_ortho", c->ortho);
+    u3(p, "cam_center", c->center);
+    u1i(p, "cam_type", c->type);
+    glUniform4fv(glGetUniformLocation(p, "cam_win"), 1, c->win);
+    glUniform4fv(glGetUniformLocation(p, "cam_hpo"), 1, c->hpo);
+    glUniform3f(glGetUniformLocation(p, "cam_hpo_half"), c->hpo_half[0], c->hpo_half[1],
+                c->hpo_mm);
     glUniform2i(glGetUniformLocation(p, "image_size"), c->width, c->height);
     u3(p, "vol_translate", f->translate);
     u3(p, "vol_spacing", f->spacing);

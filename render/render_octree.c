@@ -119,33 +119,42 @@ static void cross3f(const float a[3], const float b[3], float o[3])
 
 static void frustum_setup(frustum *f, const vv__cam *c)
 {
-    float tx = c->tan_half * c->aspect, ty = c->tan_half;
+    const float *w = c->win;
+    if (c->type == 2) {
+        /* Projector rays start all along the viewer line: no culling. */
+        for (int i = 0; i < 5; i++) {
+            f->n[i][0] = 1;
+            f->n[i][1] = f->n[i][2] = 0;
+            f->d[i] = INFINITY;
+        }
+        return;
+    }
     if (c->ortho) {
-        float hw = c->ortho_half_h * c->aspect, hh = c->ortho_half_h;
         const float *axes[2] = {c->right, c->up};
-        float half[2] = {hw, hh};
         for (int k = 0; k < 2; k++)
             for (int s = 0; s < 2; s++) {
                 float n[3], p[3];
+                float off = w[2 + k] + (s ? w[k] : -w[k]);
                 for (int a = 0; a < 3; a++) {
                     n[a] = s ? -axes[k][a] : axes[k][a];
-                    p[a] = c->eye[a] + (s ? half[k] : -half[k]) * axes[k][a];
+                    p[a] = c->eye[a] + off * axes[k][a];
                 }
                 fr_plane(f, 2 * k + s, n, p);
             }
     } else {
-        float e[4][3];
+        float e[4][3], mid[3];
         for (int a = 0; a < 3; a++) {
-            e[0][a] = c->fwd[a] + tx * c->right[a];
-            e[1][a] = c->fwd[a] - tx * c->right[a];
-            e[2][a] = c->fwd[a] + ty * c->up[a];
-            e[3][a] = c->fwd[a] - ty * c->up[a];
+            e[0][a] = c->fwd[a] + (w[2] + w[0]) * c->right[a];
+            e[1][a] = c->fwd[a] + (w[2] - w[0]) * c->right[a];
+            e[2][a] = c->fwd[a] + (w[3] + w[1]) * c->up[a];
+            e[3][a] = c->fwd[a] + (w[3] - w[1]) * c->up[a];
+            mid[a] = c->fwd[a] + w[2] * c->right[a] + w[3] * c->up[a];
         }
         const float *other[4] = {c->up, c->up, c->right, c->right};
         for (int i = 0; i < 4; i++) {
             float n[3];
             cross3f(other[i], e[i], n);
-            if (n[0] * c->fwd[0] + n[1] * c->fwd[1] + n[2] * c->fwd[2] < 0)
+            if (n[0] * mid[0] + n[1] * mid[1] + n[2] * mid[2] < 0)
                 for (int a = 0; a < 3; a++)
                     n[a] = -n[a];
             fr_plane(f, i, n, c->eye);

@@ -10,6 +10,13 @@ typedef struct vv__cam {
     float eye[3], right[3], up[3], fwd[3];
     float tan_half, aspect, ortho_half_h;
     int ortho;
+    int type;      /* 0 perspective, 1 orthographic, 2 light-field projector (vv_hpo) */
+    float win[4];  /* image window: half width, half height, centre x, y (tangent units in
+                    * perspective, world units in orthographic) */
+    float hpo[4];  /* emitter x, emitter distance, viewer distance, viewer height (mm) */
+    float hpo_half[2]; /* half screen width and height (mm) */
+    float hpo_mm;  /* world units per mm */
+    float center[3]; /* screen centre (world) */
     int width, height;
 } vv__cam;
 

@@ -71,6 +71,7 @@ static void cross3(const double a[3], const double b[3], double o[3])
 void vv__cam_setup(vv__cam *c, const vv_view *v)
 {
     double f[3], r[3], u[3];
+    memset(c, 0, sizeof *c);
     for (int a = 0; a < 3; a++)
         f[a] = v->center[a] - v->eye[a];
     normalize3(f);
@@ -79,6 +80,7 @@ void vv__cam_setup(vv__cam *c, const vv_view *v)
     cross3(r, f, u);
     for (int a = 0; a < 3; a++) {
         c->eye[a] = (float)v->eye[a];
+        c->center[a] = (float)v->center[a];
         c->fwd[a] = (float)f[a];
         c->right[a] = (float)r[a];
         c->up[a] = (float)u[a];
@@ -86,33 +88,69 @@ void vv__cam_setup(vv__cam *c, const vv_view *v)
     c->tan_half = (float)tan(0.5 * (v->fov_deg > 0 ? v->fov_deg : 30) * deg);
     c->aspect = (float)v->width / (float)v->height;
     c->ortho = v->ortho;
+    c->type = v->ortho ? 1 : 0;
     c->ortho_half_h = (float)(0.5 * v->ortho_height);
     c->width = v->width;
     c->height = v->height;
+    double hh = v->ortho ? 0.5 * v->ortho_height : tan(0.5 * (v->fov_deg > 0 ? v->fov_deg : 30) * deg);
+    double hw = hh * v->width / v->height;
+    c->win[0] = (float)hw;
+    c->win[1] = (float)hh;
+    c->win[2] = (float)(v->shift[0] * hw);
+    c->win[3] = (float)(v->shift[1] * hh);
+    if (v->hpo.on) {
+        const vv_hpo *h = &v->hpo;
+        c->type = 2;
+        c->ortho = 0;
+        c->hpo[0] = (float)h->emitter_x;
+        c->hpo[1] = (float)h->emitter_dist;
+        c->hpo[2] = (float)h->viewer_dist;
+        c->hpo[3] = (float)h->viewer_height;
+        c->hpo_half[0] = (float)(0.5 * h->screen_w);
+        c->hpo_half[1] = (float)(0.5 * h->screen_h);
+        c->hpo_mm = (float)h->world_per_mm;
+        /* For level of detail: the central virtual viewer seeing the whole screen. */
+        for (int a = 0; a < 3; a++)
+            c->eye[a] = (float)(v->center[a] - f[a] * h->viewer_dist * h->world_per_mm);
+        c->tan_half = (float)(0.5 * h->screen_h / h->viewer_dist);
+        c->aspect = (float)(h->screen_w / h->screen_h);
+    }
 }
 
+/* The same float operations as the shader's camera_ray(). */
 void vv__cam_ray(const vv__cam *c, int px, int py, float o[3], float d[3])
 {
     float x = 2.0f * ((float)px + 0.5f) / (float)c->width - 1.0f;
     float y = 1.0f - 2.0f * ((float)py + 0.5f) / (float)c->height;
-    if (c->ortho) {
-        float sx = x * c->ortho_half_h * c->aspect, sy = y * c->ortho_half_h;
+    float n = 0;
+    if (c->type == 1) {
+        float sx = x * c->win[0] + c->win[2], sy = y * c->win[1] + c->win[3];
         for (int a = 0; a < 3; a++) {
             o[a] = c->eye[a] + sx * c->right[a] + sy * c->up[a];
             d[a] = c->fwd[a];
         }
+        return;
+    }
+    if (c->type == 2) {
+        float sx = x * c->hpo_half[0], sy = y * c->hpo_half[1];
+        float xv = sx + (sx - c->hpo[0]) / c->hpo[1] * c->hpo[2];
+        for (int a = 0; a < 3; a++) {
+            o[a] = c->center[a] +
+                   c->hpo_mm * (xv * c->right[a] + c->hpo[3] * c->up[a] - c->hpo[2] * c->fwd[a]);
+            d[a] = (sx - xv) * c->right[a] + (sy - c->hpo[3]) * c->up[a] + c->hpo[2] * c->fwd[a];
+        }
     } else {
-        float sx = x * c->tan_half * c->aspect, sy = y * c->tan_half;
-        float n = 0;
+        float sx = x * c->win[0] + c->win[2], sy = y * c->win[1] + c->win[3];
         for (int a = 0; a < 3; a++) {
             o[a] = c->eye[a];
             d[a] = c->fwd[a] + sx * c->right[a] + sy * c->up[a];
-            n += d[a] * d[a];
         }
-        n = sqrtf(n);
-        for (int a = 0; a < 3; a++)
-            d[a] /= n;
     }
+    for (int a = 0; a < 3; a++)
+        n += d[a] * d[a];
+    n = sqrtf(n);
+    for (int a = 0; a < 3; a++)
+        d[a] /= n;
 }
 
 float vv__jitter(uint32_t x, uint32_t y)

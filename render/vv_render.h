@@ -83,6 +83,24 @@ void vv_label_palette(uint32_t id, float rgb[3]);
 
 /* ---- view ------------------------------------------------------------------------------- */
 
+/* Light-field projector rays (horizontal parallax only; ALGORITHMS.md, paper 002 section 2).
+ * Display coordinates in mm: the screen in the plane z = 0 centred at the origin, x to the
+ * right, y up, the viewers at z > 0 and the emitters behind the screen. Projector pixel
+ * (px, py) lights the screen point S of the same place in the screen rectangle; its scene ray
+ * keeps the beam's horizontal slope from the emitter at (emitter_x, -, -emitter_dist) and
+ * takes its vertical component from the virtual viewer's eye at height viewer_height and
+ * distance viewer_dist: it starts on the viewer line at x_v = s_x + (s_x - emitter_x) *
+ * viewer_dist / emitter_dist and passes through S. The display frame sits in the world at
+ * the view's center (the screen centre), facing the view's eye, with the view's up; one
+ * display mm is world_per_mm world units. */
+typedef struct vv_hpo {
+    int on;
+    double emitter_x;
+    double emitter_dist, viewer_dist, viewer_height;
+    double screen_w, screen_h;
+    double world_per_mm;
+} vv_hpo;
+
 typedef struct vv_view {
     int width, height;  /* pixels */
     int ortho;          /* orthographic projection */
@@ -91,6 +109,9 @@ typedef struct vv_view {
     double up[3];
     double fov_deg;     /* vertical field of view (perspective) */
     double ortho_height; /* world height of the view (orthographic) */
+    double shift[2];    /* off-axis window: its centre moved by this many half widths (right)
+                         * and half heights (up); 0, 0 = centred (quilts, display observers) */
+    vv_hpo hpo;         /* hpo.on: light-field projector rays instead of the camera's */
 } vv_view;
 
 /* Orbit around a box: azimuth about +z from -y, elevation towards +z, distance in units of
