@@ -4,8 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "cli.h"
-#include "vv_render.h"
+#include "render_cli.h"
 
 const char vv_usage_render[] =
     "usage: volvault render STORE -o OUT.png [options]\n"
@@ -62,21 +61,17 @@ const char vv_usage_render[] =
     "  --split X             split position, 0..1 of the width (default 0.5)\n"
     "  --checker N           checkerboard cell in pixels (default 32)\n"
     "  --blend F             weight of the right one in blend (default 0.5)\n"
-    "  --verbose             print GL_RENDERER and per-frame stage timings\n";
+    "  --verbose             print GL_RENDERER and per-frame stage timings\n"
+    "\n"
+    "Polygon assisted ray casting (scan modes):\n"
+    "  --parc auto|off|L     bound every ray by the faces of the non-empty cells of a\n"
+    "                        subdivision with 2^L cells per axis, rasterised into near and far\n"
+    "                        depth buffers (rays with no cell are not cast); auto takes the\n"
+    "                        level parc-calibrate recorded for this GL renderer (default off)\n"
+    "  --brute               brute-force ray casting: sample every step through empty space\n"
+    "                        too (the baseline PARC is measured against)\n";
 
-typedef struct render_opts {
-    const char *store, *out, *tf, *view_name;
-    int width, height, ortho, frames, have_camera, have_orbit, reference, verbose, have_wl;
-    double orbit[3], camera[9], fov, spin, iso, max_wait, wl[2];
-    int have_iso, camera_n, no_shading, have_light;
-    double light[3];
-    uint64_t cpu_cache, gpu_cache;
-    int gpu;
-    vv_render_settings s;
-    const char *labels_spec, *label_names;
-    int compare_view, side[2];
-    double split, checker, blend;
-} render_opts;
+
 
 /* What a side of a comparison view shows: a label mode, or label2's surfaces. */
 static const char *const side_names[] = {"scan", "surface", "tint", "outline", "mask",
@@ -94,12 +89,31 @@ static int parse_side(vv_args *a, const char *opt, int *out)
                         "got '%s'", opt, a->value ? a->value : "");
 }
 
-static int parse(render_opts *o, vv_args *a)
+int vv_render_opts_parse(render_opts *o, vv_args *a, vv_extra_opt_fn extra, void *ctx)
 {
     const char *arg;
     while ((arg = vv_args_next(a)) != NULL && !a->bad) {
         uint64_t v;
-        if (vv_args_opt(a, arg, "-o") || vv_args_opt(a, arg, "--output")) {
+        if (extra) {
+            int h = extra(ctx, a, arg);
+            if (h < 0 || a->bad)
+                return 2;
+            if (h > 0)
+                continue;
+        }
+        if (vv_args_opt(a, arg, "--parc")) {
+            if (a->value && strcmp(a->value, "auto") == 0) {
+                o->parc_auto = 1;
+            } else if (a->value && strcmp(a->value, "off") == 0) {
+                o->parc_auto = 0;
+                o->s.parc = -1;
+            } else if (vv_args_u64(a, "--parc", 0, 12, &v) == 0) {
+                o->parc_auto = 0;
+                o->s.parc = (int)v;
+            }
+        } else if (vv_args_flag(a, arg, "--brute")) {
+            o->s.brute = 1;
+        } else if (vv_args_opt(a, arg, "-o") || vv_args_opt(a, arg, "--output")) {
             o->out = a->value;
         } else if (vv_args_opt(a, arg, "--size")) {
             uint64_t wh[2];
@@ -249,7 +263,7 @@ static int parse(render_opts *o, vv_args *a)
         } else if (vv_args_flag(a, arg, "--verbose")) {
             o->verbose = 1;
         } else if (arg[0] == '-' && arg[1] != '\0') {
-            return vv_args_fail(a, "unknown option %s (see 'volvault help render')", arg);
+            return vv_args_fail(a, "unknown option %s (see 'volvault help %s')", arg, a->cmd);
         } else if (o->store == NULL) {
             o->store = arg;
         } else {
@@ -257,12 +271,6 @@ static int parse(render_opts *o, vv_args *a)
         }
     }
     return a->bad ? 2 : 0;
-}
-
-static int fail(const char *fmt, const char *a, const char *b)
-{
-    vv_log_error(fmt, a, b);
-    return 1;
 }
 
 /* OUT with %d (or %04d ...) formats the frame number; otherwise frames are numbered before
@@ -334,121 +342,153 @@ static int draw_view(drawer *d, const render_opts *o, const vv_view *v, vv_image
     return rc;
 }
 
+void vv_render_opts_init(render_opts *o)
+{
+    memset(o, 0, sizeof *o);
+    o->width = o->height = 512;
+    o->frames = 1;
+    o->max_wait = -1;
+    o->gpu = -1;
+    o->fov = 30;
+    o->orbit[0] = 30;
+    o->orbit[1] = 20;
+    o->orbit[2] = 1.8;
+    o->side[1] = VV_LABELS_SURFACE;
+    o->split = 0.5;
+    o->checker = 32;
+    o->blend = 0.5;
+    vv_render_settings_default(&o->s);
+}
+
+void vv_render_scene_close(render_scene *sc)
+{
+    vv_renderer_destroy(sc->r);
+    vv_label_lut_destroy(sc->lut);
+    vv_tf_destroy(sc->tf);
+    free(sc->hist);
+    vv_store_close(sc->s);
+    memset(sc, 0, sizeof *sc);
+}
+
+int vv_render_scene_open(render_scene *sc, render_opts *o, const char *cmd)
+{
+    memset(sc, 0, sizeof *sc);
+    vv_error err = {0};
+    if (vv_cli_open_store(o->store, &sc->s))
+        return 1;
+    const vv_store_meta *m = vv_store_meta_get(sc->s);
+    sc->hist = calloc(65536, sizeof *sc->hist);
+    if (sc->hist && vv_store_histogram_get(sc->s, VV_CH_SCALAR, sc->hist, 65536, &err) != VV_OK) {
+        free(sc->hist);
+        sc->hist = NULL;
+        vv_error_clear(&err);
+    }
+    const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
+    int tfrc = o->have_wl ? vv_tf_window(&sc->tf, o->wl[0], o->wl[1], m, &err)
+               : o->tf    ? vv_tf_load(&sc->tf, o->tf, m, sc->hist, &err)
+                          : vv_tf_default(&sc->tf, m, sc->hist, &err);
+    if (tfrc != VV_OK) {
+        vv_log_error("%s: %s", cmd, err.msg);
+        goto fail;
+    }
+    if (o->s.mode == VV_MODE_ISO) {
+        double scale = ci->scale != 0 ? ci->scale : 1.0;
+        o->s.iso = o->have_iso ? (o->iso - ci->offset) / scale : 0.5 * (ci->vmin + ci->vmax);
+    }
+    vv_world_single(&sc->w, sc->s, sc->tf);
+    /* Labels are loaded with the scan only when some rendering draws them. */
+    int wants_labels = o->s.labels != VV_LABELS_NONE ||
+                       (o->compare_view && (o->side[0] != 0 || o->side[1] != 0));
+    if (wants_labels && !m->ch[VV_CH_LABEL].present) {
+        vv_log_error("%s: %s has no label channel (ingest with --labels)", cmd, o->store);
+        goto fail;
+    }
+    if (wants_labels) {
+        if (vv_label_lut_create(&sc->lut, m, o->label_names, &err) != VV_OK ||
+            (o->labels_spec && vv_label_lut_apply(sc->lut, o->labels_spec, &err) != VV_OK)) {
+            vv_log_error("%s: %s: %s", cmd, o->store, err.msg);
+            goto fail;
+        }
+        sc->w.volumes[0].lut = sc->lut;
+    }
+    if (o->no_shading)
+        sc->w.volumes[0].shading = 0;
+    if (o->have_light) {
+        sc->w.light_count = 1;
+        sc->w.lights[0] = (vv_light){.directional = 1,
+                                     .vec = {o->light[0], o->light[1], o->light[2]},
+                                     .color = {1, 1, 1},
+                                     .intensity = 1};
+    }
+    vv_world_volume_box(&sc->w, 0, sc->lo, sc->hi);
+    vv_view *v = &sc->v;
+    *v = (vv_view){.width = o->width, .height = o->height, .ortho = o->ortho, .fov_deg = o->fov};
+    if (o->have_camera) {
+        for (int k = 0; k < 3; k++) {
+            v->eye[k] = o->camera[k];
+            v->center[k] = o->camera[3 + k];
+            v->up[k] = o->camera_n == 9 ? o->camera[6 + k] : (k == 2);
+        }
+        double diag = 0;
+        for (int k = 0; k < 3; k++)
+            diag += (sc->hi[k] - sc->lo[k]) * (sc->hi[k] - sc->lo[k]);
+        v->ortho_height = sqrt(diag);
+    } else if (o->view_name) {
+        if (vv_view_named(v, o->view_name, sc->lo, sc->hi, &err) != VV_OK) {
+            vv_log_error("%s: %s", cmd, err.msg);
+            goto fail;
+        }
+    } else {
+        vv_view_orbit(v, sc->lo, sc->hi, o->orbit[0], o->orbit[1], o->orbit[2]);
+    }
+    if (!o->reference) {
+        vv_renderer_desc rd = {.cpu_cache_bytes = o->cpu_cache,
+                               .gpu_cache_bytes = o->gpu_cache,
+                               .gpu_index = o->gpu};
+        if (vv_renderer_create(&sc->r, &sc->w, &rd, &err) != VV_OK) {
+            vv_log_error("%s: %s", cmd, err.msg);
+            goto fail;
+        }
+        if (o->verbose)
+            vv_log_info("GL_RENDERER %s", vv_renderer_gl_name(sc->r));
+        if (o->parc_auto) {
+            const char *gl = vv_renderer_gl_name(sc->r);
+            o->s.parc = vv_parc_recorded_level(sc->s, gl, o->s.brute);
+            if (o->s.parc < 0)
+                vv_log_info("%s: %s has no PARC calibration for %s; rendering without PARC "
+                            "(run 'volvault parc-calibrate')", cmd, o->store, gl);
+            else if (o->verbose)
+                vv_log_info("PARC level %d (recorded for %s)", o->s.parc, gl);
+        }
+    }
+    return 0;
+fail:
+    vv_render_scene_close(sc);
+    return 1;
+}
+
 int vv_cmd_render(int argc, char **argv)
 {
     vv_args a;
     vv_args_init(&a, argc, argv, "render");
-    render_opts o = {0};
-    o.width = o.height = 512;
-    o.frames = 1;
-    o.max_wait = -1;
-    o.gpu = -1;
-    o.fov = 30;
-    o.orbit[0] = 30;
-    o.orbit[1] = 20;
-    o.orbit[2] = 1.8;
-    o.side[1] = VV_LABELS_SURFACE;
-    o.split = 0.5;
-    o.checker = 32;
-    o.blend = 0.5;
-    vv_render_settings_default(&o.s);
-    if (parse(&o, &a))
+    render_opts o;
+    vv_render_opts_init(&o);
+    if (vv_render_opts_parse(&o, &a, NULL, NULL))
         return 2;
     if (o.store == NULL || o.out == NULL)
         return vv_args_fail(&a, "needs STORE and -o OUT.png (see 'volvault help render')");
     vv_error err = {0};
-    vv_store *s = NULL;
-    if (vv_cli_open_store(o.store, &s))
+    render_scene sc;
+    if (vv_render_scene_open(&sc, &o, "render"))
         return 1;
-    const vv_store_meta *m = vv_store_meta_get(s);
     int rc = 1;
-    vv_tf *tf = NULL;
-    vv_renderer *r = NULL;
-    vv_label_lut *lut = NULL;
-    uint64_t *hist = calloc(65536, sizeof *hist);
-    if (hist && vv_store_histogram_get(s, VV_CH_SCALAR, hist, 65536, &err) != VV_OK) {
-        free(hist);
-        hist = NULL;
-        vv_error_clear(&err);
-    }
-    const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
-    int tfrc = o.have_wl ? vv_tf_window(&tf, o.wl[0], o.wl[1], m, &err)
-               : o.tf    ? vv_tf_load(&tf, o.tf, m, hist, &err)
-                         : vv_tf_default(&tf, m, hist, &err);
-    if (tfrc != VV_OK) {
-        vv_log_error("render: %s", err.msg);
-        goto done;
-    }
-    if (o.s.mode == VV_MODE_ISO) {
-        double scale = ci->scale != 0 ? ci->scale : 1.0;
-        double stored = o.have_iso ? (o.iso - ci->offset) / scale : 0.5 * (ci->vmin + ci->vmax);
-        o.s.iso = stored;
-    }
-    vv_world w;
-    vv_world_single(&w, s, tf);
-    /* Labels are loaded with the scan only when some rendering draws them. */
-    int wants_labels = o.s.labels != VV_LABELS_NONE ||
-                       (o.compare_view && (o.side[0] != 0 || o.side[1] != 0));
-    if (wants_labels && !m->ch[VV_CH_LABEL].present) {
-        fail("render: %s has no label channel (%s)", o.store, "ingest with --labels");
-        goto done;
-    }
-    if (wants_labels) {
-        if (vv_label_lut_create(&lut, m, o.label_names, &err) != VV_OK ||
-            (o.labels_spec && vv_label_lut_apply(lut, o.labels_spec, &err) != VV_OK)) {
-            vv_log_error("render: %s: %s", o.store, err.msg);
-            goto done;
-        }
-        w.volumes[0].lut = lut;
-    }
-    if (o.no_shading)
-        w.volumes[0].shading = 0;
-    if (o.have_light) {
-        w.light_count = 1;
-        w.lights[0] = (vv_light){.directional = 1,
-                                 .vec = {o.light[0], o.light[1], o.light[2]},
-                                 .color = {1, 1, 1},
-                                 .intensity = 1};
-    }
-    double lo[3], hi[3];
-    vv_world_volume_box(&w, 0, lo, hi);
-    vv_view v = {.width = o.width, .height = o.height, .ortho = o.ortho, .fov_deg = o.fov};
-    if (o.have_camera) {
-        for (int k = 0; k < 3; k++) {
-            v.eye[k] = o.camera[k];
-            v.center[k] = o.camera[3 + k];
-            v.up[k] = o.camera_n == 9 ? o.camera[6 + k] : (k == 2);
-        }
-        double diag = 0;
-        for (int k = 0; k < 3; k++)
-            diag += (hi[k] - lo[k]) * (hi[k] - lo[k]);
-        v.ortho_height = sqrt(diag);
-    } else if (o.view_name) {
-        if (vv_view_named(&v, o.view_name, lo, hi, &err) != VV_OK) {
-            vv_log_error("render: %s", err.msg);
-            goto done;
-        }
-    } else {
-        vv_view_orbit(&v, lo, hi, o.orbit[0], o.orbit[1], o.orbit[2]);
-    }
+    const vv_world *w = &sc.w;
     double t0 = vv_now();
-    drawer dr = {.w = &w, .reference = o.reference, .max_wait = o.max_wait};
-    if (!o.reference) {
-        vv_renderer_desc rd = {.cpu_cache_bytes = o.cpu_cache,
-                               .gpu_cache_bytes = o.gpu_cache,
-                               .gpu_index = o.gpu};
-        if (vv_renderer_create(&r, &w, &rd, &err) != VV_OK) {
-            vv_log_error("render: %s", err.msg);
-            goto done;
-        }
-        dr.r = r;
-        if (o.verbose)
-            vv_log_info("GL_RENDERER %s", vv_renderer_gl_name(r));
-    }
+    drawer dr = {.w = w, .r = sc.r, .reference = o.reference, .max_wait = o.max_wait};
     for (int i = 0; i < o.frames; i++) {
-        vv_view vi = v;
+        vv_view vi = sc.v;
         if (o.frames > 1 && !o.have_camera)
-            vv_view_orbit(&vi, lo, hi, o.orbit[0] + o.spin * i, o.orbit[1], o.orbit[2]);
+            vv_view_orbit(&vi, sc.lo, sc.hi, o.orbit[0] + o.spin * i, o.orbit[1], o.orbit[2]);
         vv_image img = {0};
         double f0 = vv_now();
         if (draw_view(&dr, &o, &vi, &img, &err) != VV_OK) {
@@ -459,14 +499,14 @@ int vv_cmd_render(int argc, char **argv)
         dr.total_ms += (vv_now() - f0) * 1e3;
         char path[4096];
         frame_path(path, sizeof path, o.out, o.frames, i);
-        if (vv_image_write_png(&img, w.background, path, &err) != VV_OK) {
+        if (vv_image_write_png(&img, w->background, path, &err) != VV_OK) {
             vv_log_error("render: %s", err.msg);
             vv_image_free(&img);
             goto done;
         }
         vv_image_free(&img);
         const vv_frame_stats st = dr.st;
-        if (o.verbose && !o.reference)
+        if (o.verbose && !o.reference) {
             vv_log_info("frame %d: %d leaves (%d empty), %d desired, %d resident, levels %d..%d, "
                         "%d uploads, %d pending, select %.1f ms, upload %.1f ms, gpu %.1f ms, "
                         "total %.1f ms%s",
@@ -474,6 +514,10 @@ int vv_cmd_render(int argc, char **argv)
                         st.finest_level, st.coarsest_level, st.uploads, st.pending,
                         st.ms_select, st.ms_upload, st.ms_gpu, st.ms_total,
                         st.converged ? ", converged" : "");
+            if (st.parc_level >= 0)
+                vv_log_info("PARC level %d: %d boxes, cells %.1f ms, faces %.1f ms", st.parc_level,
+                            st.parc_boxes, st.ms_cells, st.ms_poly);
+        }
     }
     if (o.reference) {
         printf("rendered %s -> %s with the CPU reference: %dx%d, %.2f s\n", o.store, o.out,
@@ -502,10 +546,6 @@ int vv_cmd_render(int argc, char **argv)
            vv_format_bytes(b2, sizeof b2, vv_peak_rss_bytes()));
     rc = 0;
 done:
-    vv_renderer_destroy(r);
-    vv_label_lut_destroy(lut);
-    vv_tf_destroy(tf);
-    free(hist);
-    vv_store_close(s);
+    vv_render_scene_close(&sc);
     return rc;
 }

@@ -20,6 +20,8 @@ static const vv_cmd commands[] = {
     {"verify", "check a store's records, headers and node index (--deep: every CRC)",
      vv_usage_verify, vv_cmd_verify},
     {"render", "ray cast a store on the GPU into PNG images", vv_usage_render, vv_cmd_render},
+    {"parc-calibrate", "measure PARC's time per level and record the best for this GPU",
+     vv_usage_parc, vv_cmd_parc_calibrate},
     {"slice", "a PNG of an axis or oblique plane with the labels over the scan",
      vv_usage_slice, vv_cmd_slice},
     {"stats", "per-label volumes, intensities and Dice/Jaccard of segmentations",

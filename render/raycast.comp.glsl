@@ -62,6 +62,13 @@ uniform float view_dep;
 uniform int headlight;
 uniform vec3 light_dir, light_color;
 uniform uint frame;
+// PARC (render_parc.c): near and far ray distances per pixel (GL rows run bottom up), as
+// depth = world distance / parc_tmax; near 1 = no cell on this ray.
+uniform int parc;
+uniform sampler2D parc_near, parc_far;
+uniform float parc_tmax;
+// Brute force: empty leaves are sampled like uniform ones and bricks are not leapt.
+uniform int brute;
 uniform uint total_bricks; // feedback[total_bricks] counts the samples taken
 
 const int SLOT_EMPTY = -1;
@@ -100,7 +107,7 @@ ivec3 tx_lo, tx_hi;
 
 void leaf_setup(Node nd)
 {
-    leaf_uniform = nd.a.y == SLOT_UNIFORM;
+    leaf_uniform = nd.a.y == SLOT_UNIFORM || nd.a.y == SLOT_EMPTY;
     leaf_value = nd.data.x;
     leaf_pair = uvec2(nd.data.yz);
     leaf_level0 = nd.data.w == 1.0;
@@ -326,7 +333,17 @@ void main()
     vec3 view = -d;
     vec4 acc = vec4(0.0);
     float t0, t1;
-    if (!ray_box(vo, vu, vec3(0.0), vol_dims, t0, t1) || t1 <= max(t0, 0.0)) {
+    bool miss = !ray_box(vo, vu, vec3(0.0), vol_dims, t0, t1) || t1 <= max(t0, 0.0);
+    float pn = 0.0;
+    if (parc != 0 && !miss) {
+        ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
+        float zn = texelFetch(parc_near, q, 0).r;
+        float sc = parc_tmax * length(d / vol_spacing); // world distance -> voxel t
+        pn = zn * sc;
+        t1 = min(t1, texelFetch(parc_far, q, 0).r * sc);
+        miss = zn >= 1.0 || t1 <= max(max(t0, 0.0), pn);
+    }
+    if (miss) {
         imageStore(out_image, px, acc);
         if (labels == 3)
             imageStore(ids_image, px, vec4(-1.0));
@@ -335,6 +352,9 @@ void main()
     t0 = max(t0, 0.0);
     float dt = step_vox;
     float t = t0 + (jitter != 0 ? dt * jitter_hash(uint(px.x), uint(px.y)) : 0.0);
+    // PARC: the first sample of the same grid at or after the near distance.
+    if (parc != 0 && t < pn)
+        t += ceil((pn - t) / dt) * dt;
     float vmax = 0.0;
     bool hit = false;
     uint prev_key = 65536u; // surfaces: the key of the previous sample (none yet)
@@ -343,7 +363,7 @@ void main()
     float rb0, rb1;
     vec4 rootb = nodes[0].box;
     ray_box(vo, vu, rootb.xyz, rootb.xyz + rootb.w, rb0, rb1);
-    float tcur = max(t0, rb0);
+    float tcur = max(max(t0, rb0), parc != 0 ? pn : 0.0);
     int n = descend(0, vo + vu * (tcur + EPS));
     for (int guard = 0; guard < 65536; guard++) {
         Node nd = nodes[n];
@@ -369,12 +389,12 @@ void main()
         if (nd.a.z >= 0 && acc.a < ert)
             feedback[nd.a.z] = frame;
         leaf_setup(nd);
-        if (nd.a.y == SLOT_EMPTY) {
+        if (nd.a.y == SLOT_EMPTY && brute == 0) {
             if (t < te)
                 t += ceil((te - t) / dt) * dt;
             prev_key = 65536u; // nothing visible in between
         } else {
-            float h = 0.5 * (nd.a.y == SLOT_UNIFORM ? 1.0 : nd.data.w);
+            float h = 0.5 * (nd.a.y < 0 ? 1.0 : nd.data.w);
             // Sample in voxels of the data's level (progressive frames draw coarse data).
             if (nd.a.y >= 0)
                 dt = step_vox * nd.data.w;

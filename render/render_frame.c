@@ -31,6 +31,9 @@ struct vv_renderer {
     float *rgba;
     size_t rgba_cap;
     float *ids; /* outline mode: first visible label per pixel */
+    vv__parc *parc;
+    float *parc_boxes;
+    int parc_cap;
 };
 
 static int slot_of(void *ctx, uint32_t id)
@@ -168,6 +171,8 @@ void vv_renderer_destroy(vv_renderer *r)
     vv__octree_free(&r->loct);
     vv__octree_free(&r->loct2);
     vv__cut_free(&r->cut);
+    vv__parc_destroy(r->parc);
+    free(r->parc_boxes);
     free(r->ids);
     free(r->slot_brick);
     free(r->slot_used);
@@ -278,6 +283,44 @@ static int preload(vv_renderer *r, vv_error *err)
     return VV_OK;
 }
 
+/* PARC: classify the cells of the level, rasterise their faces into the depth buffers. */
+static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_settings *s,
+                     const vv_store_meta *m, float *tmax, vv_frame_stats *st, vv_error *err)
+{
+    const vv_volume_desc *vd = &r->world.volumes[0];
+    int rc;
+    if (r->parc == NULL && (rc = vv__parc_create(&r->parc, vd->store, &r->oct, err)) != VV_OK)
+        return rc;
+    vv__parc_desc pd = {.level = s->parc, .mode = (int)s->mode, .tf = vd->tf,
+                        .iso = (float)s->iso};
+    memcpy(pd.spacing, m->spacing, sizeof pd.spacing);
+    memcpy(pd.translate, vd->translate, sizeof pd.translate);
+    memcpy(pd.eye, cam->eye, sizeof pd.eye);
+    double t0 = vv_now();
+    int nb = 0;
+    if ((rc = vv__parc_boxes(r->parc, &pd, &r->parc_boxes, &nb, &r->parc_cap, err)) != VV_OK)
+        return rc;
+    st->ms_cells = (vv_now() - t0) * 1e3;
+    /* Depth 1 lies beyond the farthest corner of the volume (and its margin). */
+    double far2 = 0;
+    for (int k = 0; k < 8; k++) {
+        double q2 = 0;
+        for (int a = 0; a < 3; a++) {
+            double c = vd->translate[a] + ((k >> a) & 1 ? (double)m->dims[a] : 0.0) * m->spacing[a];
+            double dd = c - cam->eye[a];
+            q2 += dd * dd;
+        }
+        far2 = q2 > far2 ? q2 : far2;
+    }
+    double maxsp = fmax(m->spacing[0], fmax(m->spacing[1], m->spacing[2]));
+    *tmax = (float)(sqrt(far2) * 1.01 + 2 * maxsp);
+    if ((rc = vv__gl_parc(r->gl, cam, r->parc_boxes, nb, *tmax, &st->ms_poly, err)) != VV_OK)
+        return rc;
+    st->parc_level = s->parc < vv__parc_max_level(&r->oct) ? s->parc : vv__parc_max_level(&r->oct);
+    st->parc_boxes = nb;
+    return VV_OK;
+}
+
 int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                       vv_image *out, vv_frame_stats *st, vv_error *err)
 {
@@ -293,6 +336,9 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     const vv_volume_desc *vd = &r->world.volumes[0];
     const vv_store_meta *m = vv_store_meta_get(vd->store);
     int lmode = s->labels;
+    if ((s->parc >= 0 || s->brute) && lmode != VV_LABELS_NONE)
+        return vv_error_set(err, VV_EINVAL, 0, "%s: PARC and brute force draw the scan, not "
+                            "label modes", vv_store_path(vd->store));
     if (lmode != VV_LABELS_NONE) {
         if (r->labels == 0)
             return vv_error_set(err, VV_EINVAL, 0,
@@ -312,6 +358,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                        .tf = vd->tf,
                        .mode = (int)s->mode,
                        .iso = (float)s->iso,
+                       .brute = s->brute,
                        .pixel_error = s->pixel_error,
                        .view = v,
                        .slot_of = slot_of,
@@ -406,7 +453,14 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
     /* Label surfaces and outlines look at voxels the scan's TF hides: no leaping there. */
-    int leap = lmode == VV_LABELS_NONE || lmode == VV_LABELS_TINT || lmode == VV_LABELS_MASK;
+    int leap = !s->brute &&
+               (lmode == VV_LABELS_NONE || lmode == VV_LABELS_TINT || lmode == VV_LABELS_MASK);
+    st->parc_level = -1;
+    float tmax = 0;
+    if (s->parc >= 0 && cam.type != 2) {
+        if ((rc = parc_pass(r, &cam, s, m, &tmax, st, err)) != VV_OK)
+            return rc;
+    }
     vv__gl_frame f = {.cam = &cam,
                       .sh = &sh,
                       .nodes = r->cut.nodes,
@@ -421,6 +475,9 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .gradients = r->gradients,
                       .gradient_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0),
                       .total_bricks = r->oct.total,
+                      .brute = s->brute,
+                      .parc = st->parc_level >= 0,
+                      .parc_tmax = tmax,
                       .frame = r->frame};
     for (int a = 0; a < 3; a++) {
         f.translate[a] = (float)vd->translate[a];

@@ -28,7 +28,74 @@ struct vv__gl {
     int iw, ih;
     char renderer[256];
     uint16_t *widen; /* u8 brick widened to u16 for upload */
+    /* PARC: the face program, its box buffer, the near and far depth buffers. */
+    GLuint parc_prog, parc_vao, parc_fbo, parc_boxes, parc_depth[2];
+    int pw, ph;
 };
+
+/* PARC faces: one instance per box, 36 vertices (6 faces of 2 triangles); faces not in the
+ * box's mask collapse to a point outside the view. Depth is the world distance along the
+ * pixel's ray over tmax, written per fragment, so that the ray caster reads ray distances. */
+static const char parc_vs[] =
+    "#version 450\n"
+    "layout(std430, binding = 4) readonly buffer Boxes { vec4 bx[]; };\n"
+    "uniform vec3 eye, right, up, fwd;\n"
+    "uniform vec4 win;\n"
+    "uniform int ortho;\n"
+    "uniform float znear, zfar;\n"
+    "out vec3 wpos;\n"
+    "flat out int face;\n"
+    "flat out int flag;\n"
+    "const ivec2 quad[6] = ivec2[](ivec2(0, 0), ivec2(1, 0), ivec2(1, 1), ivec2(0, 0),\n"
+    "                              ivec2(1, 1), ivec2(0, 1));\n"
+    "void main() {\n"
+    "    vec4 lo = bx[2 * gl_InstanceID], hi = bx[2 * gl_InstanceID + 1];\n"
+    "    int f = gl_VertexID / 6, a = f >> 1, mask = int(lo.w);\n"
+    "    ivec2 q = quad[gl_VertexID % 6];\n"
+    "    vec3 t;\n"
+    "    t[a] = float(f & 1);\n"
+    "    t[(a + 1) % 3] = float(q.x);\n"
+    "    t[(a + 2) % 3] = float(q.y);\n"
+    "    vec3 p = mix(lo.xyz, hi.xyz, t);\n"
+    "    wpos = p;\n"
+    "    face = f;\n"
+    "    flag = (mask >> 6) & 1;\n"
+    "    if (((mask >> f) & 1) == 0) { gl_Position = vec4(2.0, 2.0, 2.0, 1.0); return; }\n"
+    "    vec3 r = p - eye;\n"
+    "    float xr = dot(r, right), yu = dot(r, up), zf = dot(r, fwd);\n"
+    "    if (ortho != 0)\n"
+    "        gl_Position = vec4((xr - win.z) / win.x, (yu - win.w) / win.y,\n"
+    "                           2.0 * (zf - znear) / (zfar - znear) - 1.0, 1.0);\n"
+    "    else\n"
+    "        gl_Position = vec4((xr - win.z * zf) / win.x, (yu - win.w * zf) / win.y,\n"
+    "                           ((zfar + znear) * zf - 2.0 * zfar * znear) / (zfar - znear), zf);\n"
+    "}\n";
+
+static const char parc_fs[] =
+    "#version 450\n"
+    "in vec3 wpos;\n"
+    "flat in int face;\n"
+    "flat in int flag;\n"
+    "uniform vec3 eye, fwd;\n"
+    "uniform int ortho, pass;\n"
+    "uniform float inv_tmax;\n"
+    "void main() {\n"
+    "    vec3 n = vec3(0.0);\n"
+    "    n[face >> 1] = (face & 1) != 0 ? 1.0 : -1.0;\n"
+    "    vec3 r = wpos - eye;\n"
+    "    bool front = ortho != 0 ? dot(n, fwd) < 0.0 : dot(n, r) < 0.0;\n"
+    "    float t = ortho != 0 ? dot(r, fwd) : length(r);\n"
+    "    float z;\n"
+    "    if (pass == 0) {\n"
+    "        if (front) z = t * inv_tmax;\n"
+    "        else if (flag != 0) z = 0.0;\n"
+    "        else discard;\n"
+    "    } else {\n"
+    "        if (front) discard;\n"
+    "        z = t * inv_tmax;\n"
+    "    }\n"
+    "    gl_FragDepth = clamp(z, 0.0, 1.0);\n"
+    "}\n";
 
 static int egl_fail(vv_error *err, const char *what)
 {
@@ -61,6 +128,124 @@ static EGLDisplay open_display(int gpu_index, vv_error *err)
     if (d == EGL_NO_DISPLAY)
         d = eglGetDisplay(EGL_DEFAULT_DISPLAY);
     return d;
+}
+
+static int shader_of(GLenum type, const char *src, GLuint *out, vv_error *err)
+{
+    GLuint sh = glCreateShader(type);
+    glShaderSource(sh, 1, &src, NULL);
+    glCompileShader(sh);
+    GLint ok = 0;
+    glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
+    if (!ok) {
+        char log[1024] = "";
+        glGetShaderInfoLog(sh, sizeof log, NULL, log);
+        log[strcspn(log, "\n")] = '\0';
+        glDeleteShader(sh);
+        return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: PARC shader does not compile: %s",
+                            log);
+    }
+    *out = sh;
+    return VV_OK;
+}
+
+static int parc_setup(vv__gl *g, int w, int h, vv_error *err)
+{
+    if (g->parc_prog == 0) {
+        GLuint vs, fs;
+        int rc = shader_of(GL_VERTEX_SHADER, parc_vs, &vs, err);
+        if (rc != VV_OK)
+            return rc;
+        if ((rc = shader_of(GL_FRAGMENT_SHADER, parc_fs, &fs, err)) != VV_OK) {
+            glDeleteShader(vs);
+            return rc;
+        }
+        g->parc_prog = glCreateProgram();
+        glAttachShader(g->parc_prog, vs);
+        glAttachShader(g->parc_prog, fs);
+        glLinkProgram(g->parc_prog);
+        glDeleteShader(vs);
+        glDeleteShader(fs);
+        GLint ok = 0;
+        glGetProgramiv(g->parc_prog, GL_LINK_STATUS, &ok);
+        if (!ok)
+            return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: PARC program does not link");
+        glGenVertexArrays(1, &g->parc_vao);
+        glGenFramebuffers(1, &g->parc_fbo);
+        glGenBuffers(1, &g->parc_boxes);
+    }
+    if (g->parc_depth[0] == 0 || g->pw != w || g->ph != h) {
+        if (g->parc_depth[0])
+            glDeleteTextures(2, g->parc_depth);
+        glGenTextures(2, g->parc_depth);
+        for (int i = 0; i < 2; i++) {
+            glBindTexture(GL_TEXTURE_2D, g->parc_depth[i]);
+            glTexStorage2D(GL_TEXTURE_2D, 1, GL_DEPTH_COMPONENT32F, w, h);
+            glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+            glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+            glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_COMPARE_MODE, GL_NONE);
+        }
+        g->pw = w;
+        g->ph = h;
+    }
+    return VV_OK;
+}
+
+int vv__gl_parc(vv__gl *g, const vv__cam *c, const float *boxes, int nboxes, float tmax,
+                double *ms, vv_error *err)
+{
+    int rc = parc_setup(g, c->width, c->height, err);
+    if (rc != VV_OK)
+        return rc;
+    glFinish();
+    double t0 = vv_now();
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->parc_boxes);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)(nboxes > 0 ? nboxes : 1) * 8 *
+                                                        sizeof(float)),
+                 nboxes > 0 ? boxes : NULL, GL_STREAM_DRAW);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->parc_boxes);
+    GLuint p = g->parc_prog;
+    glUseProgram(p);
+    glBindVertexArray(g->parc_vao);
+    glBindFramebuffer(GL_FRAMEBUFFER, g->parc_fbo);
+    glViewport(0, 0, c->width, c->height);
+    glDrawBuffer(GL_NONE);
+    glReadBuffer(GL_NONE);
+    glDisable(GL_CULL_FACE);
+    glEnable(GL_DEPTH_TEST);
+    glDepthMask(GL_TRUE);
+    glUniform3fv(glGetUniformLocation(p, "eye"), 1, c->eye);
+    glUniform3fv(glGetUniformLocation(p, "right"), 1, c->right);
+    glUniform3fv(glGetUniformLocation(p, "up"), 1, c->up);
+    glUniform3fv(glGetUniformLocation(p, "fwd"), 1, c->fwd);
+    glUniform4fv(glGetUniformLocation(p, "win"), 1, c->win);
+    glUniform1i(glGetUniformLocation(p, "ortho"), c->ortho);
+    /* Perspective: a near plane well inside the boxes' margin (an eye closer than that to a
+     * box counts as inside it); orthographic rays start on the eye plane, so faces behind it
+     * are kept and clamp to depth 0. */
+    float znear = c->ortho ? -tmax : tmax * 1e-6f, zfar = tmax;
+    glUniform1f(glGetUniformLocation(p, "znear"), znear);
+    glUniform1f(glGetUniformLocation(p, "zfar"), zfar);
+    glUniform1f(glGetUniformLocation(p, "inv_tmax"), 1.0f / tmax);
+    for (int pass = 0; pass < 2; pass++) {
+        glFramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D,
+                               g->parc_depth[pass], 0);
+        glClearDepth(pass == 0 ? 1.0 : 0.0);
+        glClear(GL_DEPTH_BUFFER_BIT);
+        glDepthFunc(pass == 0 ? GL_LESS : GL_GREATER);
+        glUniform1i(glGetUniformLocation(p, "pass"), pass);
+        if (nboxes > 0)
+            glDrawArraysInstanced(GL_TRIANGLES, 0, 36, nboxes);
+    }
+    glBindFramebuffer(GL_FRAMEBUFFER, 0);
+    glDisable(GL_DEPTH_TEST);
+    glFinish();
+    if (ms)
+        *ms = (vv_now() - t0) * 1e3;
+    GLenum e = glGetError();
+    if (e != GL_NO_ERROR)
+        return vv_error_set(err, VV_EIO, (int)e, "GL: error 0x%x while drawing PARC faces", e);
+    return VV_OK;
 }
 
 static int compile(vv__gl *g, int mode, int shading, int labels, vv_error *err)
@@ -171,6 +356,14 @@ void vv__gl_destroy(vv__gl *g)
             glDeleteTextures(1, &g->grad_atlas);
         if (g->image)
             glDeleteTextures(1, &g->image);
+        if (g->parc_prog) {
+            glDeleteProgram(g->parc_prog);
+            glDeleteVertexArrays(1, &g->parc_vao);
+            glDeleteFramebuffers(1, &g->parc_fbo);
+            glDeleteBuffers(1, &g->parc_boxes);
+        }
+        if (g->parc_depth[0])
+            glDeleteTextures(2, g->parc_depth);
         GLuint bufs[4] = {g->nodes_buf, g->tf_buf, g->fb_buf, g->lut_buf};
         glDeleteBuffers(4, bufs);
         eglMakeCurrent(g->dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
@@ -381,6 +574,13 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_R32F);
     glActiveTexture(GL_TEXTURE1);
     glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
+    int parc = f->parc && g->parc_depth[0] && g->pw == c->width && g->ph == c->height;
+    if (parc) {
+        glActiveTexture(GL_TEXTURE3);
+        glBindTexture(GL_TEXTURE_2D, g->parc_depth[0]);
+        glActiveTexture(GL_TEXTURE4);
+        glBindTexture(GL_TEXTURE_2D, g->parc_depth[1]);
+    }
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_3D, g->atlas);
     int mode = sh->mode & 3, shading = sh->shading ? 1 : 0;
@@ -395,6 +595,11 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u1i(p, "atlas", 0);
     u1i(p, "grad_atlas", 1);
     u1i(p, "label_atlas", 2);
+    u1i(p, "parc_near", 3);
+    u1i(p, "parc_far", 4);
+    u1i(p, "parc", parc);
+    u1f(p, "parc_tmax", f->parc_tmax);
+    u1i(p, "brute", f->brute);
     u1i(p, "label_comp", sh->label_comp);
     u1f(p, "tint", sh->tint);
     glUniform3fv(glGetUniformLocation(p, "compare_colors"), 4, &vv_compare_colors[0][0]);

@@ -217,16 +217,21 @@ static void want_push(selector *S, uint32_t id, int level, float dist)
     c->want[c->nwant++] = (vv__want){id, level, dist};
 }
 
-static int scalar_empty(const selector *S, uint32_t lo, uint32_t hi)
+int vv__range_empty(int mode, const vv_tf *tf, float iso, uint32_t lo, uint32_t hi)
 {
-    switch (S->d->mode) {
+    switch (mode) {
     case VV_MODE_MIP:
         return hi == 0;
     case VV_MODE_ISO:
-        return (float)hi < S->d->iso;
+        return (float)hi < iso;
     default:
-        return vv_tf_range_empty(S->d->tf, lo, hi);
+        return vv_tf_range_empty(tf, lo, hi);
     }
+}
+
+static int scalar_empty(const selector *S, uint32_t lo, uint32_t hi)
+{
+    return vv__range_empty(S->d->mode, S->d->tf, S->d->iso, lo, hi);
 }
 
 /* Nothing of the node shows: by the scan's TF and mode, and in label modes by which labels
@@ -234,6 +239,8 @@ static int scalar_empty(const selector *S, uint32_t lo, uint32_t hi)
 static int node_empty(const selector *S, uint32_t id)
 {
     const vv__cut_desc *d = S->d;
+    if (d->brute)
+        return 0;
     int se = scalar_empty(S, d->o->lo[id], d->o->hi[id]);
     if (d->labels == VV_LABELS_NONE || d->lab == NULL)
         return se;

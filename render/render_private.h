@@ -111,6 +111,7 @@ typedef struct vv__cut_desc {
     const vv_tf *tf;
     int mode;
     float iso;
+    int brute;   /* no culling by the TF or mode: every node in the frustum is drawn */
     double pixel_error;
     const vv_view *view;
     double translate[3], spacing[3];
@@ -148,6 +149,33 @@ void vv__ropes_build(vv__wsnode *nodes);
 typedef void (*vv__leaf_fn)(void *ctx, int node, float ta, float tb);
 int vv__ropes_traverse(const vv__wsnode *nodes, const float o[3], const float u[3], float t0,
                        float t1, vv__leaf_fn fn, void *ctx);
+
+/* Non-zero when nothing in the value range [lo, hi] shows under the mode (the TF for DVR and
+ * boundary, the isovalue for iso, zero for MIP). */
+int vv__range_empty(int mode, const vv_tf *tf, float iso, uint32_t lo, uint32_t hi);
+
+/* ---- PARC (render_parc.c) --------------------------------------------------------------- */
+
+typedef struct vv__parc vv__parc;
+
+typedef struct vv__parc_desc {
+    int level;        /* 2^level cells per axis of the root cube */
+    int mode;
+    const vv_tf *tf;
+    float iso;
+    double spacing[3], translate[3];
+    float eye[3];     /* world */
+} vv__parc_desc;
+
+int vv__parc_create(vv__parc **out, vv_store *s, const vv__octree *o, vv_error *err);
+void vv__parc_destroy(vv__parc *p);
+/* The finest level the octree's root cube divides into (cells of one voxel at most). */
+int vv__parc_max_level(const vv__octree *o);
+/* The non-empty cells as boxes of 8 floats (world min x, y, z, face mask, max x, y, z, 0):
+ * face bit 2 * axis + side set for faces that border empty cells or the outside, bit 6 for a
+ * box that holds the eye. *boxes grows as needed (*cap boxes). */
+int vv__parc_boxes(vv__parc *p, const vv__parc_desc *d, float **boxes, int *nboxes, int *cap,
+                   vv_error *err);
 
 /* ---- loader and CPU cache --------------------------------------------------------------- */
 
@@ -216,7 +244,15 @@ typedef struct vv__gl_frame {
     const float *label_table; /* VV_LABEL_IDS RGBA, when the shade's labels mode is set */
     uint64_t label_version;   /* uploaded again only when the table or its version changes */
     float *ids_out;           /* outline mode: first visible label id per pixel (-1: none) */
+    int brute;                /* sample every step from entry to exit (no skipping) */
+    int parc;                 /* rays bounded by the PARC depth buffers (vv__gl_parc) */
+    float parc_tmax;          /* world distance of depth 1 */
 } vv__gl_frame;
+/* PARC: rasterises the boxes' faces (vv__parc_boxes) for the camera into the near buffer
+ * (front faces, less; eye boxes' back faces at 0) and the far buffer (back faces, greater),
+ * depth = world ray distance / tmax. */
+int vv__gl_parc(vv__gl *g, const vv__cam *c, const float *boxes, int nboxes, float tmax,
+                double *ms, vv_error *err);
 int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
                   double *gpu_ms, vv_error *err);
 

@@ -218,6 +218,7 @@ void vv_render_settings_default(vv_render_settings *s)
     s->view_dep = 1.5;
     s->label_channel = VV_CH_LABEL;
     s->tint = 0.6;
+    s->parc = -1;
 }
 
 void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf)

@@ -189,6 +189,11 @@ typedef struct vv_render_settings {
     int labels;          /* vv_label_mode; needs the volume's lut */
     int label_channel;   /* VV_CH_LABEL (default) or VV_CH_LABEL2: the one drawn */
     double tint;         /* weight of the label colour in tint mode (default 0.6) */
+    int parc;            /* PARC level (2^parc cells per axis of the octree's root cube) whose
+                          * non-empty cells bound every ray; -1 (default) = off. Scan modes
+                          * and camera rays only (light-field projector rays ignore it). */
+    int brute;           /* brute force: every step from entry to exit is sampled, empty
+                          * space included (the baseline PARC is measured against) */
 } vv_render_settings;
 
 /* Fills settings with the defaults. */
@@ -302,7 +307,10 @@ typedef struct vv_frame_stats {
                           * failed to load, with its nearest good ancestor) */
     int failed;          /* desired bricks that could not be read: drawn from an ancestor */
     uint64_t samples;    /* volume samples the rays took */
+    int parc_level;      /* PARC level used (-1: off) and the boxes it drew */
+    int parc_boxes;
     double ms_select, ms_upload, ms_encode, ms_gpu, ms_total;
+    double ms_cells, ms_poly; /* PARC: cell classification (CPU) and face rasterisation */
 } vv_frame_stats;
 
 /* Creates the EGL context and the GPU resources for a world (volume 0 is rendered). */
