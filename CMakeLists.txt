@@ -88,6 +88,7 @@ add_library(volvault_core STATIC
   render/render_gl.c
   render/render_frame.c
   render/render_parc.c
+  render/render_lightfield.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c
 )
 target_include_directories(volvault_core PUBLIC common store preprocess datasets analysis render
@@ -100,7 +101,8 @@ target_link_libraries(volvault_core PUBLIC
 add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c
   apps/cmd_stats.c
   apps/cmd_slice.c
-  apps/cmd_parc.c)
+  apps/cmd_parc.c
+  apps/cmd_lightfield.c)
 target_link_libraries(volvault PRIVATE volvault_core)
 
 enable_testing()

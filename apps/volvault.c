@@ -22,6 +22,8 @@ static const vv_cmd commands[] = {
     {"render", "ray cast a store on the GPU into PNG images", vv_usage_render, vv_cmd_render},
     {"parc-calibrate", "measure PARC's time per level and record the best for this GPU",
      vv_usage_parc, vv_cmd_parc_calibrate},
+    {"lightfield", "projector images and packed frames for a light-field display; quilts",
+     vv_usage_lightfield, vv_cmd_lightfield},
     {"slice", "a PNG of an axis or oblique plane with the labels over the scan",
      vv_usage_slice, vv_cmd_slice},
     {"stats", "per-label volumes, intensities and Dice/Jaccard of segmentations",

@@ -367,8 +367,12 @@ void vv_progress_update(vv_progress *p, uint64_t done_bytes)
     for (int i = 0; i < 30; i++)
         bar[i] = i < fill ? '#' : '.';
     bar[30] = '\0';
-    fprintf(stderr, "\r%s [%s] %5.1f%% %7.1f MB/s ETA %4.0fs ", p->label, bar, frac * 100, mbs,
-            eta);
+    if (p->unit)
+        fprintf(stderr, "\r%s [%s] %llu/%llu %s ETA %4.0fs ", p->label, bar,
+                (unsigned long long)done_bytes, (unsigned long long)p->total, p->unit, eta);
+    else
+        fprintf(stderr, "\r%s [%s] %5.1f%% %7.1f MB/s ETA %4.0fs ", p->label, bar, frac * 100,
+                mbs, eta);
     fflush(stderr);
 }
 
@@ -378,4 +382,31 @@ void vv_progress_end(vv_progress *p)
         fprintf(stderr, "\r%*s\r", 79, "");
         fflush(stderr);
     }
+}
+
+int vv_read_file(const char *path, size_t max, char **buf, size_t *len, vv_error *err)
+{
+    *buf = NULL;
+    *len = 0;
+    FILE *f = fopen(path, "rb");
+    if (f == NULL)
+        return vv_error_set(err, VV_EIO, errno, "%s: cannot open: %s", path, strerror(errno));
+    char *b = malloc(max + 1);
+    size_t n = b ? fread(b, 1, max + 1, f) : 0;
+    int ioerr = ferror(f);
+    fclose(f);
+    if (b == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    if (ioerr || n > max) {
+        free(b);
+        if (ioerr)
+            return vv_error_set(err, VV_EIO, 0, "%s: read failed", path);
+        char sz[32];
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: larger than %s", path,
+                            vv_format_bytes(sz, sizeof sz, max));
+    }
+    b[n] = '\0';
+    *buf = b;
+    *len = n;
+    return VV_OK;
 }

@@ -103,6 +103,9 @@ int vv_cpu_count(void);
 int vv_parse_size(const char *text, uint64_t *out);
 /* Parses "a,b,c" into n numbers (n <= 6); VV_EINVAL when the count or a number is wrong. */
 int vv_parse_doubles(const char *text, double *out, int n);
+/* Reads a whole file of at most max bytes into *buf (malloc'd, NUL-terminated); errors name
+ * the file. */
+int vv_read_file(const char *path, size_t max, char **buf, size_t *len, vv_error *err);
 int vv_parse_u64s(const char *text, uint64_t *out, int n);
 /* The last component of a path ("a/b/c.nii" -> "c.nii"); borrowed from path. */
 const char *vv_path_base(const char *path);
@@ -128,6 +131,7 @@ typedef struct vv_progress {
     double t_last;
     int tty;
     int shown;
+    const char *unit; /* set after begin to count items ("views") instead of bytes */
 } vv_progress;
 
 void vv_progress_begin(vv_progress *p, const char *label, uint64_t total_bytes);

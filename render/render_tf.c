@@ -306,18 +306,12 @@ int vv_tf_load(vv_tf **out, const char *path_or_preset, const vv_store_meta *m,
     size_t l = strlen(path_or_preset);
     if (l < 5 || strcmp(path_or_preset + l - 5, ".json") != 0)
         return vv_tf_preset(out, path_or_preset, m, hist, err);
-    FILE *f = fopen(path_or_preset, "rb");
-    if (f == NULL)
-        return vv_error_set(err, VV_EIO, errno, "%s: cannot open: %s", path_or_preset,
-                            strerror(errno));
-    char *buf = malloc(1 << 20);
-    size_t n = buf ? fread(buf, 1, 1 << 20, f) : 0;
-    int too_big = !feof(f);
-    fclose(f);
-    if (buf == NULL)
-        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    int rc = too_big ? vv_error_set(err, VV_EFORMAT, 0, "%s: larger than 1 MiB", path_or_preset)
-                     : vv_tf_parse(out, buf, n, path_or_preset, m, hist, err);
+    char *buf;
+    size_t n;
+    int rc = vv_read_file(path_or_preset, 1 << 20, &buf, &n, err);
+    if (rc != VV_OK)
+        return rc;
+    rc = vv_tf_parse(out, buf, n, path_or_preset, m, hist, err);
     free(buf);
     return rc;
 }

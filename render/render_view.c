@@ -347,7 +347,16 @@ int vv_image_compose(vv_image *out, const vv_image *a, const vv_image *b, int mo
     return VV_OK;
 }
 
-int vv_image_write_png(const vv_image *img, const double bg[3], const char *path, vv_error *err)
+void vv_image_to_rgb8(const vv_image *img, const double bg[3], uint8_t *rgb)
+{
+    size_t n = (size_t)img->width * img->height;
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++)
+            rgb[3 * i + c] = to8(img->rgba[4 * i + c], img->rgba[4 * i + 3], bg[c]);
+}
+
+int vv_png_write_rgb8(const char *path, int width, int height, const uint8_t *rgb,
+                      vv_error *err)
 {
     char tmp[4200];
     snprintf(tmp, sizeof tmp, "%s.tmp", path);
@@ -356,35 +365,63 @@ int vv_image_write_png(const vv_image *img, const double bg[3], const char *path
         return vv_error_set(err, VV_EIO, errno, "%s: cannot create: %s", path, strerror(errno));
     png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, NULL, NULL, NULL);
     png_infop info = png ? png_create_info_struct(png) : NULL;
-    uint8_t *row = malloc((size_t)img->width * 3);
     int rc = VV_OK;
-    if (png == NULL || info == NULL || row == NULL) {
+    if (png == NULL || info == NULL) {
         rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     } else if (setjmp(png_jmpbuf(png))) {
         rc = vv_error_set(err, VV_EIO, 0, "%s: PNG write failed", path);
     } else {
         png_init_io(png, f);
-        png_set_IHDR(png, info, (png_uint_32)img->width, (png_uint_32)img->height, 8,
-                     PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
-                     PNG_FILTER_TYPE_DEFAULT);
+        png_set_IHDR(png, info, (png_uint_32)width, (png_uint_32)height, 8, PNG_COLOR_TYPE_RGB,
+                     PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
         png_write_info(png, info);
-        for (int y = 0; y < img->height; y++) {
-            const float *p = img->rgba + (size_t)y * img->width * 4;
-            for (int x = 0; x < img->width; x++)
-                for (int c = 0; c < 3; c++)
-                    row[3 * x + c] = to8(p[4 * x + c], p[4 * x + 3], bg[c]);
-            png_write_row(png, row);
-        }
+        for (int y = 0; y < height; y++)
+            png_write_row(png, rgb + (size_t)y * width * 3);
         png_write_end(png, NULL);
     }
     png_destroy_write_struct(&png, &info);
-    free(row);
     if (fclose(f) != 0 && rc == VV_OK)
         rc = vv_error_set(err, VV_EIO, errno, "%s: write failed: %s", path, strerror(errno));
     if (rc == VV_OK && rename(tmp, path) != 0)
         rc = vv_error_set(err, VV_EIO, errno, "%s: cannot rename: %s", path, strerror(errno));
     if (rc != VV_OK)
         remove(tmp);
+    return rc;
+}
+
+int vv_png_read_rgb8(const char *path, int *width, int *height, uint8_t **rgb, vv_error *err)
+{
+    png_image im;
+    memset(&im, 0, sizeof im);
+    im.version = PNG_IMAGE_VERSION;
+    *rgb = NULL;
+    if (!png_image_begin_read_from_file(&im, path))
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: not a readable PNG (%s)", path, im.message);
+    im.format = PNG_FORMAT_RGB;
+    uint8_t *buf = malloc(PNG_IMAGE_SIZE(im));
+    if (buf == NULL) {
+        png_image_free(&im);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    if (!png_image_finish_read(&im, NULL, buf, 0, NULL)) {
+        free(buf);
+        png_image_free(&im);
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: PNG read failed (%s)", path, im.message);
+    }
+    *width = (int)im.width;
+    *height = (int)im.height;
+    *rgb = buf;
+    return VV_OK;
+}
+
+int vv_image_write_png(const vv_image *img, const double bg[3], const char *path, vv_error *err)
+{
+    uint8_t *rgb = malloc((size_t)img->width * img->height * 3 + 1);
+    if (rgb == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    vv_image_to_rgb8(img, bg, rgb);
+    int rc = vv_png_write_rgb8(path, img->width, img->height, rgb, err);
+    free(rgb);
     return rc;
 }
 

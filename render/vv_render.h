@@ -224,6 +224,13 @@ int vv_image_compose(vv_image *out, const vv_image *a, const vv_image *b, int mo
 /* Writes an 8-bit RGB PNG, composited over the background colour. Atomic (temp + rename). */
 int vv_image_write_png(const vv_image *img, const double background[3], const char *path,
                        vv_error *err);
+/* The image composited over the background as 8-bit RGB (width * height * 3 bytes). */
+void vv_image_to_rgb8(const vv_image *img, const double background[3], uint8_t *rgb);
+/* 8-bit RGB PNG files: written atomically (temp + rename); read back whatever PNG (converted
+ * to RGB, *rgb malloc'd). */
+int vv_png_write_rgb8(const char *path, int width, int height, const uint8_t *rgb,
+                      vv_error *err);
+int vv_png_read_rgb8(const char *path, int *width, int *height, uint8_t **rgb, vv_error *err);
 /* Peak signal-to-noise ratio of two images' composited 8-bit RGB, in dB (inf if equal). */
 double vv_image_psnr(const vv_image *a, const vv_image *b, const double background[3]);
 
@@ -264,6 +271,58 @@ typedef struct vv_slice_stats {
  * crosses. Messages do not name the store (the caller does). */
 int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t **labels_out,
                     vv_slice_stats *st, vv_error *err);
+
+/* ---- light-field displays (docs/LIGHTFIELD.md) ------------------------------------------- */
+
+/* A horizontal-parallax-only projection display (paper 002, section 2): projectors on an
+ * emitter line behind a screen that keeps beams' horizontal direction and scatters them
+ * vertically. Lengths in mm. */
+typedef struct vv_display {
+    char name[128];
+    int projectors;
+    int width, height;          /* pixels of one projector image */
+    double pixel_mm;            /* screen pixel */
+    double screen_w, screen_h;  /* width * pixel_mm, height * pixel_mm */
+    double emitter_dist;        /* emitter line behind the screen */
+    double viewer_dist, viewer_height; /* the virtual viewer's eye */
+    double accuracy_deg;        /* angle between neighbouring projectors' beams */
+    double *emitter_x;          /* per projector: position along the emitter line */
+    int frame_w, frame_h, header_rows; /* packed stream frames: projector images in a grid
+                                        * under a header of header_rows rows */
+} vv_display;
+
+/* Reads a display description; errors name the file and the JSON path of the bad field. */
+int vv_display_parse(vv_display *d, const char *json, size_t len, const char *name,
+                     vv_error *err);
+int vv_display_load(vv_display *d, const char *path, vv_error *err);
+void vv_display_free(vv_display *d);
+/* The display placed in the world: its screen centre at frame's center, facing frame's eye,
+ * frame's up, world_per_mm world units per mm. Projector i's rays (vv_hpo). */
+void vv_display_projector_view(const vv_display *d, int i, const vv_view *frame,
+                               double world_per_mm, vv_view *out);
+/* What an observer at x_mm on the viewer line sees through the screen: an off-axis
+ * perspective view whose pixels are the screen's (the projector resolution). */
+void vv_display_observer_view(const vv_display *d, double x_mm, const vv_view *frame,
+                              double world_per_mm, vv_view *out);
+/* The projector (fractional index along the emitter line) whose beam through screen column
+ * s_x reaches the viewer line at x_mm; outside 0..projectors-1 when none does. */
+double vv_display_projector_at(const vv_display *d, double s_x, double x_mm);
+/* Packed frames: tiles per frame and frames for all projectors. */
+int vv_display_tiles(const vv_display *d);
+int vv_display_frame_count(const vv_display *d);
+/* Packs frame f (projectors f * tiles ...) from 8-bit RGB projector images into frame_rgb
+ * (frame_w * frame_h * 3), header included. */
+void vv_display_pack(const vv_display *d, int f, const uint8_t *const *projector_rgb,
+                     uint8_t *frame_rgb);
+/* Reads a packed frame's header: ids[k] = the projector in tile k, -1 for an unused tile.
+ * VV_ECORRUPT when a header cell does not decode. */
+int vv_display_header(const vv_display *d, const uint8_t *frame_rgb, int *ids, vv_error *err);
+/* The tile k of a packed frame as a projector image (width * height * 3). */
+void vv_display_tile(const vv_display *d, const uint8_t *frame_rgb, int k, uint8_t *rgb);
+/* View i of n across a view cone of cone_deg degrees (quilts for multi-view displays): the
+ * camera moves along frame's right axis at its distance from the centre, keeping frame's
+ * image window on the plane through the centre (an asymmetric frustum). */
+void vv_quilt_view(const vv_view *frame, int i, int n, double cone_deg, vv_view *out);
 
 /* ---- CPU reference renderer -------------------------------------------------------------- */
 

@@ -54,9 +54,15 @@ vv_test_suite(labels render/test_labels.c TIMEOUT 600 LABELS "gl"
 vv_test_suite(parc render/test_parc.c TIMEOUT 600 LABELS "gl"
   CASES parc_levels)
 target_include_directories(test_parc PRIVATE ${CMAKE_SOURCE_DIR}/render)
+vv_test_suite(lightfield render/test_lightfield.c TIMEOUT 600 LABELS "gl"
+  CASES observer packing_partial display_errors quilt_views)
+target_include_directories(test_lightfield PRIVATE ${CMAKE_SOURCE_DIR}/render)
+target_compile_definitions(test_lightfield PRIVATE VV_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 target_include_directories(test_labels PRIVATE ${CMAKE_SOURCE_DIR}/render ${NIFTI_INC}/nifti)
 add_test(NAME cli.parc COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/parc.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.parc PROPERTIES TIMEOUT 300 LABELS "gl")
+add_test(NAME cli.lightfield COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/lightfield.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.lightfield PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.concurrent COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/concurrent.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.concurrent PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.resume COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)
