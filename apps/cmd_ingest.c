@@ -55,7 +55,8 @@ const char vv_usage_ingest[] =
     "  --verbose             also print where the pipeline's stages waited\n";
 
 const char vv_usage_phantom[] =
-    "usage: volvault phantom --size N|X,Y,Z -o PREFIX [--seed S] [--noise SD] [--quiet]\n"
+    "usage: volvault phantom --size N|X,Y,Z -o PREFIX [--kind head|neuron] [--seed S]\n"
+    "                        [--noise SD] [--quiet]\n"
     "\n"
     "Writes a deterministic CT-like 16-bit head phantom (soft tissue, bone shell, brain,\n"
     "ventricles, a branching vessel tree, noise of SD units, default 20) and its u8 label\n"
@@ -63,7 +64,9 @@ const char vv_usage_phantom[] =
     "  PREFIX.raw, PREFIX.nhdr                 u16 little-endian values and NRRD header\n"
     "  PREFIX-labels.raw, PREFIX-labels.nhdr   u8 labels (0 air, 1 soft tissue, 2 bone,\n"
     "                                          3 brain, 4 vessel, 5 ventricle)\n"
-    "  PREFIX-labels.txt                       the label table with colours\n";
+    "  PREFIX-labels.txt                       the label table with colours\n"
+    "--kind neuron writes a sparse neuron-like tree instead: a soma (1500, label 3) and\n"
+    "seven neurites branching nine times (1350, label 4) over a background of 30.\n";
 
 static int parse_raw(vv_args *a, const char *arg, vv_reader_desc *rd, int *matched)
 {
@@ -236,6 +239,11 @@ int vv_cmd_phantom(int argc, char **argv)
                 vv_args_fail(&a, "--noise wants a non-negative number, got '%s'", a.value);
         } else if (vv_args_flag(&a, arg, "--quiet")) {
             d.quiet = 1;
+        } else if (vv_args_opt(&a, arg, "--kind")) {
+            if (a.value && strcmp(a.value, "neuron") == 0)
+                d.kind = VV_PHANTOM_NEURON;
+            else if (a.value && strcmp(a.value, "head") != 0)
+                vv_args_fail(&a, "--kind wants head or neuron, got '%s'", a.value);
         } else {
             vv_args_fail(&a, "unknown argument %s (see 'volvault help phantom')", arg);
         }

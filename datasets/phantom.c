@@ -12,7 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define MAX_SEGMENTS 512
+#define MAX_SEGMENTS 4096
 
 typedef struct segment {
     double a[3], b[3]; /* end points, normalised coordinates */
@@ -20,6 +20,7 @@ typedef struct segment {
 } segment;
 
 struct vv_phantom_gen {
+    int kind;
     uint64_t dims[3];
     uint32_t seed;
     double noise;
@@ -49,6 +50,9 @@ static void grow(vv_phantom_gen *g, uint64_t *rs, const double p[3], const doubl
 {
     if (depth == 0 || g->nseg >= MAX_SEGMENTS || r < 0.004)
         return;
+    for (int k = 0; k < 3; k++)
+        if (fabs(p[k] + dir[k] * len) > 0.95)
+            return; /* the tree stays inside the volume */
     segment *s = &g->seg[g->nseg++];
     memcpy(s->a, p, sizeof s->a);
     for (int k = 0; k < 3; k++)
@@ -78,6 +82,26 @@ int vv_phantom_gen_create(vv_phantom_gen **out, const vv_phantom_desc *d, vv_err
     g->seed = d->seed;
     g->noise = d->noise > 0 ? d->noise : 20.0;
     uint64_t rs = 0x9e3779b97f4a7c15ULL ^ d->seed;
+    g->kind = d->kind;
+    if (d->kind == VV_PHANTOM_NEURON) {
+        /* Neurites leave the soma in seven directions and branch nine times. */
+        for (int i = 0; i < 7; i++) {
+            double dir[3], n = 0;
+            for (int k = 0; k < 3; k++) {
+                dir[k] = rng_next(&rs) - 0.5;
+                n += dir[k] * dir[k];
+            }
+            n = sqrt(n);
+            double p[3];
+            for (int k = 0; k < 3; k++) {
+                dir[k] /= n;
+                p[k] = 0.07 * dir[k];
+            }
+            grow(g, &rs, p, dir, 0.28, 0.022, 9);
+        }
+        *out = g;
+        return VV_OK;
+    }
     double root[3] = {0.0, 0.05, -0.75}, up[3] = {0.0, 0.0, 1.0};
     grow(g, &rs, root, up, 0.35, 0.05, 8);
     double root2[3] = {-0.25, -0.1, -0.7}, up2[3] = {0.3, 0.2, 0.93};
@@ -115,8 +139,69 @@ static double seg_dist2(const segment *s, const double p[3])
     return d2;
 }
 
+/* The neuron: background, the soma, then each neurite crossing the slice over its box. */
+static void neuron_slice(const vv_phantom_gen *g, uint64_t z, uint16_t *values, uint8_t *labels)
+{
+    const uint64_t nx = g->dims[0], ny = g->dims[1], nz = g->dims[2];
+    const double pz = ((double)z + 0.5) / (double)nz * 2.0 - 1.0;
+    double *v = malloc(nx * ny * sizeof *v);
+    if (v == NULL)
+        return;
+    for (uint64_t i = 0; i < nx * ny; i++) {
+        v[i] = 30;
+        labels[i] = VV_PHANTOM_AIR;
+    }
+    for (uint64_t y = 0; y < ny; y++)
+        for (uint64_t x = 0; x < nx; x++) {
+            double px = ((double)x + 0.5) / (double)nx * 2.0 - 1.0;
+            double py = ((double)y + 0.5) / (double)ny * 2.0 - 1.0;
+            if (px * px + py * py + pz * pz <= 0.09 * 0.09) {
+                v[y * nx + x] = 1500;
+                labels[y * nx + x] = VV_PHANTOM_BRAIN;
+            }
+        }
+    for (int i = 0; i < g->nseg; i++) {
+        const segment *s = &g->seg[i];
+        if (pz < fmin(s->a[2], s->b[2]) - s->r || pz > fmax(s->a[2], s->b[2]) + s->r)
+            continue;
+        double lo[2], hi[2];
+        for (int k = 0; k < 2; k++) {
+            lo[k] = fmin(s->a[k], s->b[k]) - s->r;
+            hi[k] = fmax(s->a[k], s->b[k]) + s->r;
+        }
+        uint64_t n2[2] = {nx, ny}, i0[2], i1[2];
+        for (int k = 0; k < 2; k++) {
+            double a = floor((lo[k] + 1.0) * 0.5 * (double)n2[k]);
+            double b = ceil((hi[k] + 1.0) * 0.5 * (double)n2[k]);
+            i0[k] = a < 0 ? 0 : (uint64_t)a;
+            i1[k] = b > (double)n2[k] ? n2[k] : (uint64_t)b;
+        }
+        for (uint64_t y = i0[1]; y < i1[1]; y++)
+            for (uint64_t x = i0[0]; x < i1[0]; x++) {
+                double p[3] = {((double)x + 0.5) / (double)nx * 2.0 - 1.0,
+                               ((double)y + 0.5) / (double)ny * 2.0 - 1.0, pz};
+                if (seg_dist2(s, p) <= s->r * s->r && labels[y * nx + x] == VV_PHANTOM_AIR) {
+                    v[y * nx + x] = 1350;
+                    labels[y * nx + x] = VV_PHANTOM_VESSEL;
+                }
+            }
+    }
+    for (uint64_t i = 0; i < nx * ny; i++) {
+        uint64_t idx = z * nx * ny + i;
+        uint32_t h = hash32(idx * 0x100000001b3ULL ^ g->seed);
+        double n = ((h & 0xff) + ((h >> 8) & 0xff) + ((h >> 16) & 0xff) + (h >> 24)) / 255.0 - 2.0;
+        long iv = lround(v[i] + n * g->noise * 1.732);
+        values[i] = (uint16_t)(iv < 0 ? 0 : iv > 65535 ? 65535 : iv);
+    }
+    free(v);
+}
+
 void vv_phantom_gen_slice(const vv_phantom_gen *g, uint64_t z, uint16_t *values, uint8_t *labels)
 {
+    if (g->kind == VV_PHANTOM_NEURON) {
+        neuron_slice(g, z, values, labels);
+        return;
+    }
     const uint64_t nx = g->dims[0], ny = g->dims[1], nz = g->dims[2];
     const double pz = ((double)z + 0.5) / (double)nz * 2.0 - 1.0;
     /* Segments this slice crosses, for the vessel raster. */

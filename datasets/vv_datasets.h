@@ -26,7 +26,13 @@ typedef struct vv_phantom_desc {
     double noise;      /* standard deviation of the noise in CT units; 0 = 20 */
     const char *prefix; /* writes PREFIX.raw, PREFIX.nhdr, PREFIX-labels.raw/.nhdr/.txt */
     int quiet;         /* no progress bar */
+    int kind;          /* VV_PHANTOM_HEAD (default) or VV_PHANTOM_NEURON */
 } vv_phantom_desc;
+
+/* Phantom kinds: the CT-like head, or a sparse neuron-like tree (a soma and branching
+ * neurites of value 1350 over a background of 30 with the same noise; labels 4 on the
+ * neurites and 3 on the soma). */
+enum { VV_PHANTOM_HEAD = 0, VV_PHANTOM_NEURON = 1 };
 
 typedef struct vv_phantom_gen vv_phantom_gen;
 
