@@ -89,6 +89,7 @@ add_library(volvault_core STATIC
   render/render_frame.c
   render/render_parc.c
   render/render_lightfield.c
+  render/render_world.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c
 )
 target_include_directories(volvault_core PUBLIC common store preprocess datasets analysis render

@@ -1,6 +1,7 @@
 /* volvault parc-calibrate: PARC's time model T = T_poly + T_ray + T_over measured per level
  * on this machine, the best level recorded in the store for the GL renderer. */
 #define _DEFAULT_SOURCE
+#include <ctype.h>
 #include <errno.h>
 #include <jansson.h>
 #include <math.h>
@@ -40,15 +41,20 @@ static int calib_opt(void *ctx, vv_args *a, const char *arg)
     calib_opts *c = ctx;
     uint64_t v;
     if (vv_args_opt(a, arg, "--levels")) {
-        unsigned lo, hi;
-        char tail;
-        if (a->value == NULL ||
-            (sscanf(a->value, "%u-%u%c", &lo, &hi, &tail) != 2 &&
-             (sscanf(a->value, "%u%c", &lo, &tail) != 1 || (hi = lo, 0))) ||
-            lo > hi || hi > 12)
-            return vv_args_fail(a, "--levels wants LO-HI within 0..12, got '%s'",
-                                a->value ? a->value : ""),
-                   -1;
+        if (a->value == NULL)
+            return -1;
+        /* LO-HI or one level. */
+        char *end;
+        unsigned long lo = strtoul(a->value, &end, 10), hi = lo;
+        int ok = end != a->value && isdigit((unsigned char)a->value[0]);
+        if (ok && *end == '-') {
+            char *e2;
+            hi = strtoul(end + 1, &e2, 10);
+            ok = e2 != end + 1 && isdigit((unsigned char)end[1]);
+            end = e2;
+        }
+        if (!ok || *end != '\0' || lo > hi || hi > 12)
+            return vv_args_fail(a, "--levels wants LO-HI within 0..12, got '%s'", a->value), -1;
         c->lo = (int)lo;
         c->hi = (int)hi;
         return 1;

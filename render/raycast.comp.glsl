@@ -34,7 +34,9 @@ uniform vec4 cam_win;        // half width, half height, centre x, y of the imag
 uniform vec4 cam_hpo;        // emitter x, emitter distance, viewer distance, viewer height
 uniform vec3 cam_hpo_half;   // half screen width, half height (mm), world units per mm
 uniform ivec2 image_size;
-uniform vec3 vol_translate, vol_spacing, vol_dims;
+uniform mat4 w2v;    // world to level-0 voxel coordinates (affine)
+uniform mat3 g2w;    // voxel-space gradient to world axes (transpose of w2v's linear part)
+uniform vec3 vol_dims;
 uniform int brick_apron, slot_edge, cell_edge;
 uniform ivec3 atlas_slots;
 uniform vec3 atlas_texels;
@@ -56,7 +58,6 @@ const int labels = LABELS;
 uniform float step_vox, ert, iso, type_max;
 uniform int jitter;
 uniform float ka, kd, ks, shininess;
-uniform vec3 inv_spacing;
 uniform vec3 bnd;
 uniform float view_dep;
 uniform int headlight;
@@ -69,6 +70,32 @@ uniform sampler2D parc_near, parc_far;
 uniform float parc_tmax;
 // Brute force: empty leaves are sampled like uniform ones and bricks are not leapt.
 uniform int brute;
+// Cuts (vv__cuts): voxel -> cut coordinates, type (0 plane, 1 box, 2 sphere) and keep
+// outside, parameters; vv__cut_away() in render_private.h is the same test.
+const int MAX_CUTS = 16;
+uniform int cut_count;
+uniform mat4 cut_m[MAX_CUTS];
+uniform ivec2 cut_kind[MAX_CUTS];
+uniform vec3 cut_a[MAX_CUTS], cut_b[MAX_CUTS];
+
+bool cut_away(vec3 p)
+{
+    for (int i = 0; i < cut_count; i++) {
+        vec3 q = (cut_m[i] * vec4(p, 1.0)).xyz;
+        bool inside;
+        if (cut_kind[i].x == 0) {
+            inside = dot(q - cut_a[i], cut_b[i]) <= 0.0;
+        } else if (cut_kind[i].x == 1) {
+            inside = all(greaterThanEqual(q, cut_a[i])) && all(lessThanEqual(q, cut_b[i]));
+        } else {
+            vec3 e = q - cut_a[i];
+            inside = dot(e, e) <= cut_b[i].x * cut_b[i].x;
+        }
+        if (inside == (cut_kind[i].y != 0))
+            return true;
+    }
+    return false;
+}
 uniform uint total_bricks; // feedback[total_bricks] counts the samples taken
 
 const int SLOT_EMPTY = -1;
@@ -253,7 +280,7 @@ vec3 gradient(vec3 p, float v, float h)
 // where the gradient vanishes.
 vec3 shade(vec3 rgb, vec3 g, vec3 view)
 {
-    vec3 gw = g * inv_spacing;
+    vec3 gw = g2w * g;
     float gl = length(gw);
     if (shading == 0 || gl < 1e-6 * type_max)
         return rgb;
@@ -328,8 +355,9 @@ void main()
     vec3 o, d;
     camera_ray(px, o, d);
     // Level-0 voxel space: origin and unit direction; t counts voxels along the ray.
-    vec3 vo = (o - vol_translate) / vol_spacing;
-    vec3 vu = normalize(d / vol_spacing);
+    vec3 vo = (w2v * vec4(o, 1.0)).xyz;
+    vec3 vl = mat3(w2v) * d;
+    vec3 vu = normalize(vl);
     vec3 view = -d;
     vec4 acc = vec4(0.0);
     float t0, t1;
@@ -338,7 +366,7 @@ void main()
     if (parc != 0 && !miss) {
         ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
         float zn = texelFetch(parc_near, q, 0).r;
-        float sc = parc_tmax * length(d / vol_spacing); // world distance -> voxel t
+        float sc = parc_tmax * length(vl); // world distance -> voxel t
         pn = zn * sc;
         t1 = min(t1, texelFetch(parc_far, q, 0).r * sc);
         miss = zn >= 1.0 || t1 <= max(max(t0, 0.0), pn);
@@ -423,6 +451,11 @@ void main()
                     }
                 }
                 nsamples++;
+                if (cut_count > 0 && cut_away(p)) {
+                    prev_key = 65536u; // a cut face: what follows is entered anew
+                    t += dt;
+                    continue;
+                }
                 if (labels == 1 || labels == 5) {
                     // Label surfaces: a sample whose key differs from the previous one's
                     // enters a new surface; a visible one is composited at its opacity.
@@ -512,7 +545,7 @@ void main()
                     if (c.a > 0.0) {
                         vec3 g = shading != 0 || mode == 3 ? gradient(p, v, h) : vec3(0.0);
                         if (mode == 3) {
-                            vec3 gw = g * inv_spacing;
+                            vec3 gw = g2w * g;
                             float gl = length(gw);
                             float gm = min(length(g) / (0.25 * type_max), 1.0);
                             float vd = gl > 1e-6 * type_max ? 1.0 - abs(dot(gw / gl, view)) : 1.0;

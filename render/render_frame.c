@@ -291,10 +291,10 @@ static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_setting
     int rc;
     if (r->parc == NULL && (rc = vv__parc_create(&r->parc, vd->store, &r->oct, err)) != VV_OK)
         return rc;
+    vv__place pl;
+    vv__place_make(&pl, vd, m);
     vv__parc_desc pd = {.level = s->parc, .mode = (int)s->mode, .tf = vd->tf,
-                        .iso = (float)s->iso};
-    memcpy(pd.spacing, m->spacing, sizeof pd.spacing);
-    memcpy(pd.translate, vd->translate, sizeof pd.translate);
+                        .iso = (float)s->iso, .place = &pl};
     memcpy(pd.eye, cam->eye, sizeof pd.eye);
     double t0 = vv_now();
     int nb = 0;
@@ -304,17 +304,17 @@ static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_setting
     /* Depth 1 lies beyond the farthest corner of the volume (and its margin). */
     double far2 = 0;
     for (int k = 0; k < 8; k++) {
-        double q2 = 0;
-        for (int a = 0; a < 3; a++) {
-            double c = vd->translate[a] + ((k >> a) & 1 ? (double)m->dims[a] : 0.0) * m->spacing[a];
-            double dd = c - cam->eye[a];
-            q2 += dd * dd;
-        }
+        double c[3], q[3], q2 = 0;
+        for (int a = 0; a < 3; a++)
+            c[a] = (k >> a) & 1 ? (double)m->dims[a] + 1 : -1.0;
+        vv__place_point(pl.v2w, c, q);
+        for (int a = 0; a < 3; a++)
+            q2 += (q[a] - cam->eye[a]) * (q[a] - cam->eye[a]);
         far2 = q2 > far2 ? q2 : far2;
     }
-    double maxsp = fmax(m->spacing[0], fmax(m->spacing[1], m->spacing[2]));
-    *tmax = (float)(sqrt(far2) * 1.01 + 2 * maxsp);
-    if ((rc = vv__gl_parc(r->gl, cam, r->parc_boxes, nb, *tmax, &st->ms_poly, err)) != VV_OK)
+    *tmax = (float)(sqrt(far2) * 1.01);
+    if ((rc = vv__gl_parc(r->gl, cam, &pl, r->parc_boxes, nb, *tmax, &st->ms_poly, err)) !=
+        VV_OK)
         return rc;
     st->parc_level = s->parc < vv__parc_max_level(&r->oct) ? s->parc : vv__parc_max_level(&r->oct);
     st->parc_boxes = nb;
@@ -366,8 +366,12 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                        .ctx = r};
     r->cur = s;
     vv__gl_atlas_slots(r->gl, cd.atlas_slots);
-    memcpy(cd.translate, vd->translate, sizeof cd.translate);
-    memcpy(cd.spacing, m->spacing, sizeof cd.spacing);
+    vv__place place;
+    vv__place_make(&place, vd, m);
+    cd.place = &place;
+    vv__cuts cuts;
+    vv__cuts_setup(&cuts, &r->world, 0);
+    cd.cuts = &cuts;
     double t0 = vv_now();
     int rc = vv__cut_build(&r->cut, &cd, err);
     if (rc != VV_OK)
@@ -466,6 +470,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .nodes = r->cut.nodes,
                       .nnodes = r->cut.n,
                       .tf_table = vv_tf_table(vd->tf),
+                      .place = &place,
                       .B = (int)m->brick,
                       .A = (int)m->apron,
                       .cell_edge = leap ? r->cell_edge : 0,
@@ -479,11 +484,8 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .parc = st->parc_level >= 0,
                       .parc_tmax = tmax,
                       .frame = r->frame};
-    for (int a = 0; a < 3; a++) {
-        f.translate[a] = (float)vd->translate[a];
-        f.spacing[a] = (float)m->spacing[a];
+    for (int a = 0; a < 3; a++)
         f.dims[a] = (float)m->dims[a];
-    }
     st->ms_encode = (vv_now() - t0) * 1e3;
     rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, r->reached, &st->ms_gpu, err);
     if (rc != VV_OK)

@@ -43,8 +43,10 @@ static const char parc_vs[] =
     "uniform vec4 win;\n"
     "uniform int ortho;\n"
     "uniform float znear, zfar;\n"
+    "uniform mat4 v2w;\n"
+    "uniform mat3 nrm;\n"
     "out vec3 wpos;\n"
-    "flat out int face;\n"
+    "flat out vec3 wnormal;\n"
     "flat out int flag;\n"
     "const ivec2 quad[6] = ivec2[](ivec2(0, 0), ivec2(1, 0), ivec2(1, 1), ivec2(0, 0),\n"
     "                              ivec2(1, 1), ivec2(0, 1));\n"
@@ -56,9 +58,11 @@ static const char parc_vs[] =
     "    t[a] = float(f & 1);\n"
     "    t[(a + 1) % 3] = float(q.x);\n"
     "    t[(a + 2) % 3] = float(q.y);\n"
-    "    vec3 p = mix(lo.xyz, hi.xyz, t);\n"
+    "    vec3 p = (v2w * vec4(mix(lo.xyz, hi.xyz, t), 1.0)).xyz;\n"
+    "    vec3 n = vec3(0.0);\n"
+    "    n[a] = (f & 1) != 0 ? 1.0 : -1.0;\n"
     "    wpos = p;\n"
-    "    face = f;\n"
+    "    wnormal = nrm * n;\n"
     "    flag = (mask >> 6) & 1;\n"
     "    if (((mask >> f) & 1) == 0) { gl_Position = vec4(2.0, 2.0, 2.0, 1.0); return; }\n"
     "    vec3 r = p - eye;\n"
@@ -74,14 +78,13 @@ static const char parc_vs[] =
 static const char parc_fs[] =
     "#version 450\n"
     "in vec3 wpos;\n"
-    "flat in int face;\n"
+    "flat in vec3 wnormal;\n"
     "flat in int flag;\n"
     "uniform vec3 eye, fwd;\n"
     "uniform int ortho, pass;\n"
     "uniform float inv_tmax;\n"
     "void main() {\n"
-    "    vec3 n = vec3(0.0);\n"
-    "    n[face >> 1] = (face & 1) != 0 ? 1.0 : -1.0;\n"
+    "    vec3 n = wnormal;\n"
     "    vec3 r = wpos - eye;\n"
     "    bool front = ortho != 0 ? dot(n, fwd) < 0.0 : dot(n, r) < 0.0;\n"
     "    float t = ortho != 0 ? dot(r, fwd) : length(r);\n"
@@ -128,6 +131,15 @@ static EGLDisplay open_display(int gpu_index, vv_error *err)
     if (d == EGL_NO_DISPLAY)
         d = eglGetDisplay(EGL_DEFAULT_DISPLAY);
     return d;
+}
+
+/* A row-major 3x4 affine as a row-major float 4x4 (upload with transpose). */
+static void place_mat4(const double a[12], float m[16])
+{
+    for (int i = 0; i < 12; i++)
+        m[i] = (float)a[i];
+    m[12] = m[13] = m[14] = 0;
+    m[15] = 1;
 }
 
 static int shader_of(GLenum type, const char *src, GLuint *out, vv_error *err)
@@ -191,8 +203,8 @@ static int parc_setup(vv__gl *g, int w, int h, vv_error *err)
     return VV_OK;
 }
 
-int vv__gl_parc(vv__gl *g, const vv__cam *c, const float *boxes, int nboxes, float tmax,
-                double *ms, vv_error *err)
+int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__place *pl, const float *boxes,
+                int nboxes, float tmax, double *ms, vv_error *err)
 {
     int rc = parc_setup(g, c->width, c->height, err);
     if (rc != VV_OK)
@@ -220,6 +232,14 @@ int vv__gl_parc(vv__gl *g, const vv__cam *c, const float *boxes, int nboxes, flo
     glUniform3fv(glGetUniformLocation(p, "fwd"), 1, c->fwd);
     glUniform4fv(glGetUniformLocation(p, "win"), 1, c->win);
     glUniform1i(glGetUniformLocation(p, "ortho"), c->ortho);
+    /* Boxes are in voxel coordinates: placed by v2w, normals by the inverse transpose. */
+    float v2w[16], nrm[9];
+    place_mat4(pl->v2w, v2w);
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            nrm[3 * i + j] = (float)pl->w2v[4 * j + i];
+    glUniformMatrix4fv(glGetUniformLocation(p, "v2w"), 1, GL_TRUE, v2w);
+    glUniformMatrix3fv(glGetUniformLocation(p, "nrm"), 1, GL_TRUE, nrm);
     /* Perspective: a near plane well inside the boxes' margin (an eye closer than that to a
      * box counts as inside it); orthographic rays start on the eye plane, so faces behind it
      * are kept and clamp to depth 0. */
@@ -616,8 +636,28 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glUniform3f(glGetUniformLocation(p, "cam_hpo_half"), c->hpo_half[0], c->hpo_half[1],
                 c->hpo_mm);
     glUniform2i(glGetUniformLocation(p, "image_size"), c->width, c->height);
-    u3(p, "vol_translate", f->translate);
-    u3(p, "vol_spacing", f->spacing);
+    float w2v[16];
+    place_mat4(f->place->w2v, w2v);
+    glUniformMatrix4fv(glGetUniformLocation(p, "w2v"), 1, GL_TRUE, w2v);
+    glUniformMatrix3fv(glGetUniformLocation(p, "g2w"), 1, GL_TRUE, sh->g2w);
+    const vv__cuts *cu = &sh->cuts;
+    u1i(p, "cut_count", cu->n);
+    for (int i = 0; i < cu->n; i++) {
+        char name[32];
+        float m4[16];
+        for (int k = 0; k < 12; k++)
+            m4[k] = cu->m[i][k];
+        m4[12] = m4[13] = m4[14] = 0;
+        m4[15] = 1;
+        snprintf(name, sizeof name, "cut_m[%d]", i);
+        glUniformMatrix4fv(glGetUniformLocation(p, name), 1, GL_TRUE, m4);
+        snprintf(name, sizeof name, "cut_kind[%d]", i);
+        glUniform2i(glGetUniformLocation(p, name), cu->type[i], cu->keep_outside[i]);
+        snprintf(name, sizeof name, "cut_a[%d]", i);
+        u3(p, name, cu->a[i]);
+        snprintf(name, sizeof name, "cut_b[%d]", i);
+        u3(p, name, cu->b[i]);
+    }
     u3(p, "vol_dims", f->dims);
     u1i(p, "brick_apron", f->A);
     u1i(p, "slot_edge", g->S);
@@ -635,7 +675,6 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u1f(p, "kd", sh->kd);
     u1f(p, "ks", sh->ks);
     u1f(p, "shininess", sh->shininess);
-    u3(p, "inv_spacing", sh->inv_spacing);
     u3(p, "bnd", sh->bnd);
     u1f(p, "view_dep", sh->view_dep);
     u1i(p, "headlight", sh->headlight);

@@ -179,6 +179,7 @@ typedef struct selector {
     vv__cam cam;
     frustum fr;
     float max_spacing;
+    double eye_vox[3]; /* the eye in voxel coordinates */
     vv_error *err;
     int failed;
 } selector;
@@ -239,6 +240,18 @@ static int scalar_empty(const selector *S, uint32_t lo, uint32_t hi)
 static int node_empty(const selector *S, uint32_t id)
 {
     const vv__cut_desc *d = S->d;
+    if (d->cuts && d->cuts->n > 0) {
+        int level;
+        uint32_t c[3];
+        vv__brick_coords(d->o, id, &level, c);
+        double size = (double)d->o->B * (double)(1u << level), lo[3], hi[3];
+        for (int a = 0; a < 3; a++) {
+            lo[a] = c[a] * size;
+            hi[a] = fmin(lo[a] + size, (double)d->o->dims[a]);
+        }
+        if (vv__box_cut_away(d->cuts, lo, hi))
+            return 1;
+    }
     if (d->brute)
         return 0;
     int se = scalar_empty(S, d->o->lo[id], d->o->hi[id]);
@@ -289,21 +302,34 @@ static int node_uniform(const selector *S, uint32_t id, float data[4])
 }
 
 /* World distance from the eye to a node's box, and its bounding sphere. */
+/* World distance from the eye to a node's box (measured in voxel space, where the box is
+ * axis aligned, and scaled back), and the box's bounding sphere in the world. */
 static float node_geometry(const selector *S, const float box[4], float ctr[3], float *radius)
 {
-    const vv__cut_desc *d = S->d;
-    float d2 = 0, r2 = 0;
+    const vv__place *pl = S->d->place;
+    double c[3], cw[3], half[3], hw[3], q[3], qw[3];
     for (int a = 0; a < 3; a++) {
-        float lo = (float)(box[a] * d->spacing[a] + d->translate[a]);
-        float hi = (float)((box[a] + box[3]) * d->spacing[a] + d->translate[a]);
-        ctr[a] = 0.5f * (lo + hi);
-        r2 += 0.25f * (hi - lo) * (hi - lo);
-        float e = S->cam.eye[a];
-        float q = e < lo ? lo - e : e > hi ? e - hi : 0;
-        d2 += q * q;
+        double lo = box[a], hi = (double)box[a] + box[3];
+        c[a] = 0.5 * (lo + hi);
+        half[a] = 0.5 * box[3];
+        double e = S->eye_vox[a];
+        q[a] = e < lo ? lo - e : e > hi ? e - hi : 0;
     }
-    *radius = sqrtf(r2);
-    return sqrtf(d2);
+    vv__place_point(pl->v2w, c, cw);
+    vv__place_vec(pl->v2w, q, qw);
+    /* The radius: the longest transformed half diagonal. */
+    double r2 = 0;
+    for (int k = 0; k < 4; k++) {
+        double h[3] = {half[0], k & 1 ? -half[1] : half[1], k & 2 ? -half[2] : half[2]}, l2 = 0;
+        vv__place_vec(pl->v2w, h, hw);
+        for (int a = 0; a < 3; a++)
+            l2 += hw[a] * hw[a];
+        r2 = l2 > r2 ? l2 : r2;
+    }
+    for (int a = 0; a < 3; a++)
+        ctr[a] = (float)cw[a];
+    *radius = (float)sqrt(r2);
+    return (float)sqrt(qw[0] * qw[0] + qw[1] * qw[1] + qw[2] * qw[2]);
 }
 
 static void select_node(selector *S, int idx, int level, const uint32_t co[3])
@@ -402,7 +428,9 @@ int vv__cut_build(vv__cut *c, const vv__cut_desc *d, vv_error *err)
     selector S = {.d = d, .c = c, .err = err};
     vv__cam_setup(&S.cam, d->view);
     frustum_setup(&S.fr, &S.cam);
-    S.max_spacing = (float)fmax(d->spacing[0], fmax(d->spacing[1], d->spacing[2]));
+    S.max_spacing = (float)d->place->max_voxel;
+    double eye[3] = {S.cam.eye[0], S.cam.eye[1], S.cam.eye[2]};
+    vv__place_point(d->place->w2v, eye, S.eye_vox);
     c->n = 0;
     c->nwant = 0;
     c->leaves = c->empty_leaves = c->resident = c->holes = 0;

@@ -201,15 +201,13 @@ int vv__parc_boxes(vv__parc *p, const vv__parc_desc *d, float **boxes, int *nbox
                 p->cls[((size_t)z * cn[1] + y) * cn[0] + x] =
                     (uint8_t)!vv__range_empty(d->mode, d->tf, d->iso, lo, hi);
             }
-    /* Boxes (world units, widened by the margin) with the faces that border empty cells or
-     * the outside; a box holding the eye keeps all six and the flag (its rays start at the
-     * eye). */
+    /* Boxes (voxel coordinates, widened by half a voxel) with the faces that border empty
+     * cells or the outside; a box holding the eye (within a voxel) keeps all six and the
+     * flag (its rays start at the eye). */
     int nb = 0;
-    float margin[3], eye_margin[3];
-    for (int a = 0; a < 3; a++) {
-        margin[a] = (float)(0.5 * d->spacing[a]);
-        eye_margin[a] = 2.0f * margin[a];
-    }
+    const float margin = 0.5f, eye_margin = 1.0f;
+    double eye_w[3] = {d->eye[0], d->eye[1], d->eye[2]}, eye[3];
+    vv__place_point(d->place->w2v, eye_w, eye);
     for (uint32_t z = 0; z < cn[2]; z++)
         for (uint32_t y = 0; y < cn[1]; y++)
             for (uint32_t x = 0; x < cn[0]; x++) {
@@ -231,14 +229,12 @@ int vv__parc_boxes(vv__parc *p, const vv__parc_desc *d, float **boxes, int *nbox
                 float lo[3], hi[3];
                 int inside = 1;
                 for (int a = 0; a < 3; a++) {
-                    double vlo = (double)c[a] * (double)cell;
-                    double vhi = fmin((double)(c[a] + 1) * (double)cell, (double)o->dims[a]);
-                    lo[a] = (float)(vlo * d->spacing[a] + d->translate[a]);
-                    hi[a] = (float)(vhi * d->spacing[a] + d->translate[a]);
-                    if (d->eye[a] < lo[a] - eye_margin[a] || d->eye[a] > hi[a] + eye_margin[a])
+                    lo[a] = (float)((double)c[a] * (double)cell);
+                    hi[a] = (float)fmin((double)(c[a] + 1) * (double)cell, (double)o->dims[a]);
+                    if (eye[a] < lo[a] - eye_margin || eye[a] > hi[a] + eye_margin)
                         inside = 0;
-                    lo[a] -= margin[a];
-                    hi[a] += margin[a];
+                    lo[a] -= margin;
+                    hi[a] += margin;
                 }
                 if (inside)
                     faces = 63u | 64u;

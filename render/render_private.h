@@ -33,11 +33,65 @@ typedef struct vv__vray {
     float world_dir[3];
 } vv__vray;
 
-void vv__vray_make(vv__vray *r, const float o[3], const float d[3], const double translate[3],
-                   const double spacing[3]);
+/* A volume's placement as row-major 3x4 affines: level-0 voxel coordinates (voxel i centred
+ * at i + 0.5) to world and back. */
+typedef struct vv__place {
+    double v2w[12], w2v[12];
+    double max_voxel; /* world length of the longest voxel edge */
+    double scale;     /* cube root of the voxel-to-world determinant over the voxel volume:
+                       * world length per voxel-space length for rigid or uniform placements */
+} vv__place;
+
+void vv__place_make(vv__place *p, const vv_volume_desc *v, const vv_store_meta *m);
+/* out = a * (p, 1); vectors (no translation) with vv__place_vec. */
+void vv__place_point(const double a[12], const double p[3], double out[3]);
+void vv__place_vec(const double a[12], const double p[3], double out[3]);
+
+void vv__vray_make(vv__vray *r, const float o[3], const float d[3], const vv__place *p);
 /* Slab intersection with [lo, hi]; returns 0 when missed. */
 int vv__ray_box(const float o[3], const float u[3], const float lo[3], const float hi[3],
                 float *t0, float *t1);
+
+/* The cuts a volume's samples pass (the world's and its own), each with the affine from
+ * level-0 voxel coordinates into the cut's own coordinates. */
+typedef struct vv__cuts {
+    int n;
+    int type[2 * VV_MAX_CUTS], keep_outside[2 * VV_MAX_CUTS];
+    float m[2 * VV_MAX_CUTS][12]; /* voxel -> cut coordinates, row-major 3x4 */
+    float a[2 * VV_MAX_CUTS][3], b[2 * VV_MAX_CUTS][3];
+} vv__cuts;
+
+/* Non-zero when the voxel-space point p is cut away (the shader's cut_away()). */
+static inline int vv__cut_away(const vv__cuts *c, const float p[3])
+{
+    for (int i = 0; i < c->n; i++) {
+        const float *m = c->m[i];
+        float q[3];
+        for (int k = 0; k < 3; k++)
+            q[k] = m[4 * k] * p[0] + m[4 * k + 1] * p[1] + m[4 * k + 2] * p[2] + m[4 * k + 3];
+        int in;
+        if (c->type[i] == VV_CUT_PLANE) {
+            in = (q[0] - c->a[i][0]) * c->b[i][0] + (q[1] - c->a[i][1]) * c->b[i][1] +
+                     (q[2] - c->a[i][2]) * c->b[i][2] <=
+                 0.0f;
+        } else if (c->type[i] == VV_CUT_BOX) {
+            in = q[0] >= c->a[i][0] && q[1] >= c->a[i][1] && q[2] >= c->a[i][2] &&
+                 q[0] <= c->b[i][0] && q[1] <= c->b[i][1] && q[2] <= c->b[i][2];
+        } else {
+            float e0 = q[0] - c->a[i][0], e1 = q[1] - c->a[i][1], e2 = q[2] - c->a[i][2];
+            in = e0 * e0 + e1 * e1 + e2 * e2 <= c->b[i][0] * c->b[i][0];
+        }
+        if (in == c->keep_outside[i])
+            return 1;
+    }
+    return 0;
+}
+
+/* Fills the cuts of volume i of a world. */
+void vv__cuts_setup(vv__cuts *c, const vv_world *w, int i);
+/* Non-zero when every point of the voxel-space box [lo, hi] is cut away (conservative: it
+ * may say 0 for a box that is). */
+int vv__box_cut_away(const vv__cuts *c, const double lo[3], const double hi[3]);
 
 /* Shared shading and compositing parameters, in the form both renderers use. */
 typedef struct vv__shade {
@@ -48,7 +102,8 @@ typedef struct vv__shade {
     int jitter;
     int shading;
     float ka, kd, ks, shininess;
-    float inv_spacing[3]; /* gradient (voxel space) to world */
+    float g2w[9];   /* gradient (voxel space) to world: the transpose of the world-to-voxel
+                     * linear part, row-major */
     float bnd[3];   /* boundary enhancement kc, ks, ke */
     float view_dep;
     float type_max;
@@ -58,9 +113,16 @@ typedef struct vv__shade {
     int labels;          /* vv_label_mode */
     int label_comp;      /* 0: label, 1: label2 (the component of the label pair drawn) */
     float tint;
+    vv__cuts cuts;
 } vv__shade;
 
 void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings *s);
+/* A voxel-space gradient in world axes (sh->g2w * g), as the shader computes it. */
+static inline void vv__grad_world(const vv__shade *sh, const float g[3], float gw[3])
+{
+    for (int i = 0; i < 3; i++)
+        gw[i] = sh->g2w[3 * i] * g[0] + sh->g2w[3 * i + 1] * g[1] + sh->g2w[3 * i + 2] * g[2];
+}
 
 /* ---- octree metadata -------------------------------------------------------------------- */
 
@@ -114,7 +176,8 @@ typedef struct vv__cut_desc {
     int brute;   /* no culling by the TF or mode: every node in the frustum is drawn */
     double pixel_error;
     const vv_view *view;
-    double translate[3], spacing[3];
+    const vv__place *place;
+    const vv__cuts *cuts; /* nodes wholly cut away are empty (never loaded); may be NULL */
     /* Atlas slot of a resident brick, or -1. */
     int (*slot_of)(void *ctx, uint32_t brick_id);
     /* Called for every slot a leaf of the cut draws (its own brick or an ancestor's): gives
@@ -163,7 +226,7 @@ typedef struct vv__parc_desc {
     int mode;
     const vv_tf *tf;
     float iso;
-    double spacing[3], translate[3];
+    const vv__place *place;
     float eye[3];     /* world */
 } vv__parc_desc;
 
@@ -171,7 +234,7 @@ int vv__parc_create(vv__parc **out, vv_store *s, const vv__octree *o, vv_error *
 void vv__parc_destroy(vv__parc *p);
 /* The finest level the octree's root cube divides into (cells of one voxel at most). */
 int vv__parc_max_level(const vv__octree *o);
-/* The non-empty cells as boxes of 8 floats (world min x, y, z, face mask, max x, y, z, 0):
+/* The non-empty cells as boxes of 8 floats (voxel min x, y, z, face mask, max x, y, z, 0):
  * face bit 2 * axis + side set for faces that border empty cells or the outside, bit 6 for a
  * box that holds the eye. *boxes grows as needed (*cap boxes). */
 int vv__parc_boxes(vv__parc *p, const vv__parc_desc *d, float **boxes, int *nboxes, int *cap,
@@ -233,7 +296,7 @@ typedef struct vv__gl_frame {
     const vv__wsnode *nodes;
     int nnodes;
     const float *tf_table;
-    float translate[3], spacing[3];
+    const vv__place *place;
     float dims[3];
     int B, A;
     int cell_edge; /* occupancy cell edge in voxels, 0 = no leaping */
@@ -250,9 +313,10 @@ typedef struct vv__gl_frame {
 } vv__gl_frame;
 /* PARC: rasterises the boxes' faces (vv__parc_boxes) for the camera into the near buffer
  * (front faces, less; eye boxes' back faces at 0) and the far buffer (back faces, greater),
+ * boxes in voxel coordinates placed by pl,
  * depth = world ray distance / tmax. */
-int vv__gl_parc(vv__gl *g, const vv__cam *c, const float *boxes, int nboxes, float tmax,
-                double *ms, vv_error *err);
+int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__place *pl, const float *boxes,
+                int nboxes, float tmax, double *ms, vv_error *err);
 int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
                   double *gpu_ms, vv_error *err);
 

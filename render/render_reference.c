@@ -121,10 +121,9 @@ static void shade(const vv__shade *sh, const float rgb[3], const float g[3], con
                   float out[3])
 {
     float gw[3], gl = 0;
-    for (int a = 0; a < 3; a++) {
-        gw[a] = g[a] * sh->inv_spacing[a];
+    vv__grad_world(sh, g, gw);
+    for (int a = 0; a < 3; a++)
         gl += gw[a] * gw[a];
-    }
     gl = sqrtf(gl);
     if (!sh->shading || gl < 1e-6f * sh->type_max) {
         memcpy(out, rgb, 3 * sizeof(float));
@@ -269,6 +268,10 @@ static void cast_surfaces(const refvol *r, const vv__shade *sh, const vv__vray *
     for (; t < t1; t += dt) {
         float p[3] = {ray->o[0] + ray->u[0] * t, ray->o[1] + ray->u[1] * t,
                       ray->o[2] + ray->u[2] * t};
+        if (sh->cuts.n > 0 && vv__cut_away(&sh->cuts, p)) {
+            prev = VV_LABEL_IDS;
+            continue;
+        }
         uint32_t k = key_at(r, sh, p);
         if (k == prev)
             continue;
@@ -326,6 +329,8 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
     for (; t < t1; t += dt) {
         float p[3] = {ray->o[0] + ray->u[0] * t, ray->o[1] + ray->u[1] * t,
                       ray->o[2] + ray->u[2] * t};
+        if (sh->cuts.n > 0 && vv__cut_away(&sh->cuts, p))
+            continue;
         if (outline) {
             if (*first_id < 0) {
                 uint32_t id = key_at(r, sh, p);
@@ -384,8 +389,8 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
                     grad(r, p, v, 0.5f, g);
                 if (sh->mode == VV_MODE_BOUNDARY) {
                     float gw[3], gl = 0, gn = 0, dv = 0;
+                    vv__grad_world(sh, g, gw);
                     for (int a = 0; a < 3; a++) {
-                        gw[a] = g[a] * sh->inv_spacing[a];
                         gl += gw[a] * gw[a];
                         gn += g[a] * g[a];
                     }
@@ -463,6 +468,8 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     vv__cam_setup(&cam, v);
     vv__shade sh;
     vv__shade_setup(&sh, w, s);
+    vv__place place;
+    vv__place_make(&place, vd, m);
     uint16_t *labs[2] = {NULL, NULL};
     float *ids = NULL;
     if (sh.labels != VV_LABELS_NONE) {
@@ -501,7 +508,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
             float o[3], d[3];
             vv__cam_ray(&cam, px, py, o, d);
             vv__vray ray;
-            vv__vray_make(&ray, o, d, vd->translate, m->spacing);
+            vv__vray_make(&ray, o, d, &place);
             float *dst = out->rgba + ((size_t)py * v->width + px) * 4;
             if (sh.labels == VV_LABELS_SURFACE || sh.labels == VV_LABELS_COMPARE) {
                 cast_surfaces(&r, &sh, &ray, px, py, dst);

@@ -164,15 +164,62 @@ float vv__jitter(uint32_t x, uint32_t y)
     return (float)(h >> 8) * (1.0f / 16777216.0f);
 }
 
-void vv__vray_make(vv__vray *r, const float o[3], const float d[3], const double translate[3],
-                   const double spacing[3])
+void vv__place_point(const double a[12], const double p[3], double out[3])
 {
+    for (int i = 0; i < 3; i++)
+        out[i] = a[4 * i] * p[0] + a[4 * i + 1] * p[1] + a[4 * i + 2] * p[2] + a[4 * i + 3];
+}
+
+void vv__place_vec(const double a[12], const double p[3], double out[3])
+{
+    for (int i = 0; i < 3; i++)
+        out[i] = a[4 * i] * p[0] + a[4 * i + 1] * p[1] + a[4 * i + 2] * p[2];
+}
+
+void vv__place_make(vv__place *p, const vv_volume_desc *v, const vv_store_meta *m)
+{
+    /* v2w = [M3 | M t + translate] * diag(spacing, 1); an all-zero matrix reads as the
+     * identity (descriptors filled by hand before matrices existed). */
+    double M[16];
+    int zero = 1;
+    for (int i = 0; i < 16; i++)
+        zero &= v->matrix[i] == 0;
+    for (int i = 0; i < 16; i++)
+        M[i] = zero ? (i % 5 == 0) : v->matrix[i];
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++)
+            p->v2w[4 * i + j] = M[4 * i + j] * m->spacing[j];
+        p->v2w[4 * i + 3] = M[4 * i + 3] + v->translate[i];
+    }
+    /* Inverse of the 3x3 part by cofactors, then of the offset. */
+    const double *a = p->v2w;
+    double c[9] = {a[5] * a[10] - a[6] * a[9],  a[2] * a[9] - a[1] * a[10], a[1] * a[6] - a[2] * a[5],
+                   a[6] * a[8] - a[4] * a[10],  a[0] * a[10] - a[2] * a[8], a[2] * a[4] - a[0] * a[6],
+                   a[4] * a[9] - a[5] * a[8],   a[1] * a[8] - a[0] * a[9],  a[0] * a[5] - a[1] * a[4]};
+    double det = a[0] * c[0] + a[1] * c[3] + a[2] * c[6];
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++)
+            p->w2v[4 * i + j] = c[3 * i + j] / det;
+        p->w2v[4 * i + 3] = -(p->w2v[4 * i] * a[3] + p->w2v[4 * i + 1] * a[7] +
+                              p->w2v[4 * i + 2] * a[11]);
+    }
+    p->max_voxel = 0;
+    for (int j = 0; j < 3; j++) {
+        double l = sqrt(a[j] * a[j] + a[4 + j] * a[4 + j] + a[8 + j] * a[8 + j]);
+        p->max_voxel = l > p->max_voxel ? l : p->max_voxel;
+    }
+    p->scale = cbrt(fabs(det) / (m->spacing[0] * m->spacing[1] * m->spacing[2]));
+}
+
+void vv__vray_make(vv__vray *r, const float o[3], const float d[3], const vv__place *p)
+{
+    const double *w = p->w2v;
     float n = 0;
-    for (int a = 0; a < 3; a++) {
-        r->o[a] = (o[a] - (float)translate[a]) / (float)spacing[a];
-        r->u[a] = d[a] / (float)spacing[a];
-        n += r->u[a] * r->u[a];
-        r->world_dir[a] = d[a];
+    for (int i = 0; i < 3; i++) {
+        r->o[i] = (float)(w[4 * i] * o[0] + w[4 * i + 1] * o[1] + w[4 * i + 2] * o[2] + w[4 * i + 3]);
+        r->u[i] = (float)(w[4 * i] * d[0] + w[4 * i + 1] * d[1] + w[4 * i + 2] * d[2]);
+        n += r->u[i] * r->u[i];
+        r->world_dir[i] = d[i];
     }
     n = sqrtf(n);
     for (int a = 0; a < 3; a++)
@@ -228,6 +275,8 @@ void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf)
     vv_volume_desc *v = &w->volumes[0];
     v->store = store;
     v->tf = tf;
+    for (int i = 0; i < 4; i++)
+        v->matrix[5 * i] = 1;
     v->shading = 1;
     v->ka = 0.35;
     v->kd = 0.65;
@@ -238,10 +287,101 @@ void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf)
 void vv_world_volume_box(const vv_world *w, int i, double lo[3], double hi[3])
 {
     const vv_store_meta *m = vv_store_meta_get(w->volumes[i].store);
+    vv__place pl;
+    vv__place_make(&pl, &w->volumes[i], m);
     for (int a = 0; a < 3; a++) {
-        lo[a] = w->volumes[i].translate[a];
-        hi[a] = lo[a] + (double)m->dims[a] * m->spacing[a];
+        lo[a] = INFINITY;
+        hi[a] = -INFINITY;
     }
+    for (int k = 0; k < 8; k++) {
+        double c[3], q[3];
+        for (int a = 0; a < 3; a++)
+            c[a] = (k >> a) & 1 ? (double)m->dims[a] : 0.0;
+        vv__place_point(pl.v2w, c, q);
+        for (int a = 0; a < 3; a++) {
+            lo[a] = fmin(lo[a], q[a]);
+            hi[a] = fmax(hi[a], q[a]);
+        }
+    }
+}
+
+void vv__cuts_setup(vv__cuts *c, const vv_world *w, int vi)
+{
+    const vv_volume_desc *v = &w->volumes[vi];
+    const vv_store_meta *m = vv_store_meta_get(v->store);
+    vv__place pl;
+    vv__place_make(&pl, v, m);
+    memset(c, 0, sizeof *c);
+    for (int k = 0; k < w->cut_count + v->cut_count; k++) {
+        int world = k < w->cut_count;
+        const vv_cut *cut = world ? &w->cuts[k] : &v->cuts[k - w->cut_count];
+        /* World cuts see world coordinates (v2w); the volume's own its coordinates. */
+        for (int r = 0; r < 3; r++)
+            for (int q = 0; q < 4; q++)
+                c->m[c->n][4 * r + q] = world ? (float)pl.v2w[4 * r + q]
+                                        : q == r ? (float)m->spacing[r]
+                                                 : 0.0f;
+        c->type[c->n] = cut->type;
+        c->keep_outside[c->n] = cut->keep_outside;
+        for (int a = 0; a < 3; a++) {
+            c->a[c->n][a] = (float)cut->a[a];
+            c->b[c->n][a] = (float)cut->b[a];
+        }
+        c->n++;
+    }
+}
+
+int vv__box_cut_away(const vv__cuts *c, const double lo[3], const double hi[3])
+{
+    for (int i = 0; i < c->n; i++) {
+        /* The box's corners in the cut's coordinates, and their bounding box. */
+        double q[8][3], qlo[3] = {INFINITY, INFINITY, INFINITY}, qhi[3] = {-INFINITY, -INFINITY, -INFINITY};
+        int all_in = 1, all_out = 1;
+        for (int k = 0; k < 8; k++) {
+            double p[3] = {(k & 1) ? hi[0] : lo[0], (k & 2) ? hi[1] : lo[1], (k & 4) ? hi[2] : lo[2]};
+            const float *m = c->m[i];
+            for (int r = 0; r < 3; r++) {
+                q[k][r] = m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3];
+                qlo[r] = fmin(qlo[r], q[k][r]);
+                qhi[r] = fmax(qhi[r], q[k][r]);
+            }
+            float f[3] = {(float)p[0], (float)p[1], (float)p[2]};
+            vv__cuts one = {.n = 1};
+            one.type[0] = c->type[i];
+            one.keep_outside[0] = 0;
+            memcpy(one.m[0], c->m[i], sizeof one.m[0]);
+            memcpy(one.a[0], c->a[i], sizeof one.a[0]);
+            memcpy(one.b[0], c->b[i], sizeof one.b[0]);
+            int in = !vv__cut_away(&one, f);
+            all_in &= in;
+            all_out &= !in;
+        }
+        if (c->keep_outside[i]) {
+            /* Keeping the outside of a convex region: the box goes when all of it is in. */
+            if (all_in)
+                return 1;
+            continue;
+        }
+        if (c->type[i] == VV_CUT_PLANE) {
+            if (all_out)
+                return 1;
+        } else if (c->type[i] == VV_CUT_BOX) {
+            for (int r = 0; r < 3; r++)
+                if (qhi[r] < c->a[i][r] || qlo[r] > c->b[i][r])
+                    return 1;
+        } else {
+            double d2 = 0;
+            for (int r = 0; r < 3; r++) {
+                double e = c->a[i][r] < qlo[r] ? qlo[r] - c->a[i][r]
+                           : c->a[i][r] > qhi[r] ? c->a[i][r] - qhi[r]
+                                                 : 0;
+                d2 += e * e;
+            }
+            if (d2 > (double)c->b[i][0] * c->b[i][0])
+                return 1;
+        }
+    }
+    return 0;
 }
 
 void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings *s)
@@ -259,15 +399,21 @@ void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings 
     sh->kd = (float)v->kd;
     sh->ks = (float)v->ks;
     sh->shininess = (float)v->shininess;
-    for (int a = 0; a < 3; a++) {
-        sh->inv_spacing[a] = (float)(1.0 / m->spacing[a]);
+    vv__place pl;
+    vv__place_make(&pl, v, m);
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            sh->g2w[3 * i + j] = (float)pl.w2v[4 * j + i];
+    for (int a = 0; a < 3; a++)
         sh->bnd[a] = (float)s->boundary[a];
-    }
     sh->view_dep = (float)s->view_dep;
     sh->labels = v->lut ? s->labels : VV_LABELS_NONE;
     sh->label_comp = s->label_channel == VV_CH_LABEL2;
     sh->tint = (float)s->tint;
     sh->type_max = (float)vv_tf_type_max(v->tf);
+    if (w->ambient > 0)
+        sh->ka *= (float)w->ambient;
+    vv__cuts_setup(&sh->cuts, w, 0);
     /* The world's first directional light, or a white headlight. Point lights are taken as
      * directional from the volume's centre. */
     sh->headlight = 1;

@@ -152,17 +152,40 @@ typedef struct vv_light {
     double vec[3];
     double color[3];
     double intensity;
+    double attenuation[3]; /* point lights: 1 / (c + l d + q d^2) at distance d */
 } vv_light;
+
+/* Cut geometry (VolVis DataCut). A plane keeps, as its inside, the half-space its normal
+ * points away from: dot(p - point, normal) <= 0; a box its interior [min, max]; a sphere its
+ * ball. keep_outside keeps the rest instead. World cuts are in world coordinates, a volume's
+ * own in the volume's coordinates (voxel index times spacing, before its transform). */
+typedef enum vv_cut_type { VV_CUT_PLANE = 0, VV_CUT_BOX, VV_CUT_SPHERE } vv_cut_type;
+
+typedef struct vv_cut {
+    int type;
+    int keep_outside;
+    double a[3]; /* plane: a point; box: min; sphere: centre */
+    double b[3]; /* plane: unit normal; box: max; sphere: radius in b[0] */
+} vv_cut;
+
+#define VV_MAX_CUTS 8
 
 /* One volume of a world: a store's scalar channel with its TF and placement. */
 typedef struct vv_volume_desc {
     vv_store *store;   /* borrowed; must stay open while the world is used */
     const vv_tf *tf;   /* borrowed */
-    double translate[3]; /* world offset of the volume's origin */
+    double matrix[16];   /* volume coordinates (voxel index times spacing, the store's unit)
+                          * to world: a row-major affine 4x4, applied before translate;
+                          * vv_world_single sets the identity */
+    double translate[3]; /* world offset of the volume's origin, after matrix */
     int shading;       /* Phong shading on */
     double ka, kd, ks, shininess;
     const vv_label_lut *lut; /* borrowed; non-NULL: the label channels are loaded with the
                               * scan and can be drawn (vv_render_settings.labels) */
+    vv_cut cuts[VV_MAX_CUTS]; /* the volume's own cuts, in its coordinates */
+    int cut_count;
+    int hidden;   /* not drawn */
+    int priority; /* overlaps: the higher priority's material wins */
 } vv_volume_desc;
 
 #define VV_MAX_VOLUMES 16
@@ -174,7 +197,42 @@ typedef struct vv_world {
     vv_light lights[VV_MAX_LIGHTS];
     int light_count;      /* 0: a headlight */
     double background[3];
+    double ambient;       /* WorldShade ambient: scales every volume's ka (0 reads as 1) */
+    vv_cut cuts[VV_MAX_CUTS]; /* applied to every volume, world coordinates */
+    int cut_count;
 } vv_world;
+
+/* A world file (docs/WORLD.md) with the stores and transfer functions it opened. */
+typedef struct vv_world_file {
+    vv_world world;
+    vv_view view;          /* when have_view */
+    int have_view, have_orbit;
+    double orbit[3];
+    vv_store *stores[VV_MAX_VOLUMES];
+    vv_tf *tfs[VV_MAX_VOLUMES];
+    char store_path[VV_MAX_VOLUMES][4096];
+    char name[VV_MAX_VOLUMES][64];
+    char tf_src[VV_MAX_VOLUMES][4096]; /* preset name or resolved .json path */
+    char *tf_json[VV_MAX_VOLUMES];     /* an inline TF object */
+    double window[VV_MAX_VOLUMES][2];
+    int have_window[VV_MAX_VOLUMES];
+    double unit_mm[VV_MAX_VOLUMES];    /* a volume's unit override (0: the store's) */
+    double world_mm;                   /* the world's unit */
+} vv_world_file;
+
+/* Parses a world document (stores are not opened); errors name the file and the JSON path
+ * of the bad field. */
+int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *file,
+                   vv_error *err);
+/* Reads and parses a world file, opens its stores read-only and loads its transfer functions
+ * (paths relative to the file's folder). */
+int vv_world_open(vv_world_file *wf, const char *file, vv_error *err);
+void vv_world_file_free(vv_world_file *wf);
+/* Length of a unit in mm (nm, micron, um, mm, cm, m, km, inch, in, foot, ft); VV_EINVAL for
+ * others. */
+int vv_unit_mm(const char *name, double *mm);
+/* The world box of all volumes. */
+void vv_world_box(const vv_world *w, double lo[3], double hi[3]);
 
 /* Quality and sampling settings shared by the GPU renderer and the CPU reference. */
 typedef struct vv_render_settings {
@@ -200,7 +258,7 @@ typedef struct vv_render_settings {
 void vv_render_settings_default(vv_render_settings *s);
 /* Fills a world of one volume with default shading and a headlight. */
 void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf);
-/* World box of volume i. */
+/* World box of volume i (the bounding box of its transformed corners). */
 void vv_world_volume_box(const vv_world *w, int i, double box_min[3], double box_max[3]);
 
 /* An RGBA float image, premultiplied, row 0 at the top. */

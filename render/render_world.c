@@ -1,0 +1,657 @@
+/* World files (docs/WORLD.md): the VolVis scene as JSON — units, WorldShade, lights, cuts,
+ * volumes with transforms, transfer functions, shading, cuts, visibility and priority, and
+ * the view. Every error names the file and the JSON path of the bad field. */
+#define _GNU_SOURCE
+#include "render_private.h"
+
+#include <jansson.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct wctx {
+    const char *file;
+    char dir[4096]; /* folder of the file: store and TF paths are relative to it */
+    vv_error *err;
+} wctx;
+
+static int fail(wctx *c, const char *path, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+static int fail(wctx *c, const char *path, const char *fmt, ...)
+{
+    char what[512];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(what, sizeof what, fmt, ap);
+    va_end(ap);
+    return vv_error_set(c->err, VV_EFORMAT, 0, "%s: %s: %s", c->file, path, what);
+}
+
+/* Lengths of the units a world or a store may name, in mm. */
+static const struct {
+    const char *name;
+    double mm;
+} units[] = {{"nm", 1e-6},    {"micron", 1e-3}, {"um", 1e-3},    {"mm", 1.0},
+             {"cm", 10.0},    {"m", 1000.0},    {"km", 1e6},     {"inch", 25.4},
+             {"in", 25.4},    {"foot", 304.8},  {"ft", 304.8}};
+
+int vv_unit_mm(const char *name, double *mm)
+{
+    for (size_t i = 0; i < sizeof units / sizeof units[0]; i++)
+        if (strcmp(name, units[i].name) == 0) {
+            *mm = units[i].mm;
+            return VV_OK;
+        }
+    return VV_EINVAL;
+}
+
+static int get_vec(wctx *c, json_t *o, const char *key, const char *path, int n, int required,
+                   double *out)
+{
+    json_t *v = json_object_get(o, key);
+    char p[512];
+    snprintf(p, sizeof p, "%.400s%s%.100s", path, path[0] ? "." : "", key);
+    if (v == NULL)
+        return required ? fail(c, p, "missing") : VV_OK;
+    if (!json_is_array(v) || (int)json_array_size(v) != n)
+        return fail(c, p, "wants %d numbers", n);
+    for (int i = 0; i < n; i++) {
+        json_t *e = json_array_get(v, (size_t)i);
+        if (!json_is_number(e) || !isfinite(json_number_value(e)))
+            return fail(c, p, "wants %d numbers (item %d is not one)", n, i);
+        out[i] = json_number_value(e);
+    }
+    return VV_OK;
+}
+
+static int get_num(wctx *c, json_t *o, const char *key, const char *path, double lo, double hi,
+                   int required, double *out)
+{
+    json_t *v = json_object_get(o, key);
+    char p[512];
+    snprintf(p, sizeof p, "%.400s%s%.100s", path, path[0] ? "." : "", key);
+    if (v == NULL)
+        return required ? fail(c, p, "missing") : VV_OK;
+    if (!json_is_number(v))
+        return fail(c, p, "wants a number");
+    double x = json_number_value(v);
+    if (!(x >= lo && x <= hi))
+        return fail(c, p, "%g is outside %g..%g", x, lo, hi);
+    *out = x;
+    return VV_OK;
+}
+
+/* Only the named keys are accepted: a misspelt key is an error, not a silent default. */
+static int only_keys(wctx *c, json_t *o, const char *path, const char *const *keys)
+{
+    const char *k;
+    json_t *v;
+    json_object_foreach(o, k, v)
+    {
+        int ok = 0;
+        for (int i = 0; keys[i]; i++)
+            ok |= strcmp(k, keys[i]) == 0;
+        if (!ok) {
+            char p[512];
+            snprintf(p, sizeof p, "%.400s%s%.100s", path, path[0] ? "." : "", k);
+            return fail(c, p, "unknown field");
+        }
+    }
+    return VV_OK;
+}
+
+static int parse_cut(wctx *c, json_t *o, const char *path, vv_cut *cut)
+{
+    static const char *const keys[] = {"type", "keep", "point", "normal", "min", "max", "center",
+                                       "radius", NULL};
+    if (!json_is_object(o))
+        return fail(c, path, "wants an object");
+    int rc = only_keys(c, o, path, keys);
+    if (rc != VV_OK)
+        return rc;
+    memset(cut, 0, sizeof *cut);
+    const char *type = json_string_value(json_object_get(o, "type"));
+    const char *keep = json_string_value(json_object_get(o, "keep"));
+    char p[512];
+    snprintf(p, sizeof p, "%.400s.keep", path);
+    if (keep && strcmp(keep, "outside") == 0)
+        cut->keep_outside = 1;
+    else if (keep && strcmp(keep, "inside") != 0)
+        return fail(c, p, "wants inside or outside");
+    snprintf(p, sizeof p, "%.400s.type", path);
+    if (type == NULL)
+        return fail(c, p, "wants plane, box or sphere");
+    if (strcmp(type, "plane") == 0) {
+        cut->type = VV_CUT_PLANE;
+        if ((rc = get_vec(c, o, "point", path, 3, 1, cut->a)) != VV_OK ||
+            (rc = get_vec(c, o, "normal", path, 3, 1, cut->b)) != VV_OK)
+            return rc;
+        double n = sqrt(cut->b[0] * cut->b[0] + cut->b[1] * cut->b[1] + cut->b[2] * cut->b[2]);
+        snprintf(p, sizeof p, "%.400s.normal", path);
+        if (!(n > 0))
+            return fail(c, p, "is the zero vector");
+        for (int a = 0; a < 3; a++)
+            cut->b[a] /= n;
+    } else if (strcmp(type, "box") == 0) {
+        cut->type = VV_CUT_BOX;
+        if ((rc = get_vec(c, o, "min", path, 3, 1, cut->a)) != VV_OK ||
+            (rc = get_vec(c, o, "max", path, 3, 1, cut->b)) != VV_OK)
+            return rc;
+        snprintf(p, sizeof p, "%.400s.max", path);
+        for (int a = 0; a < 3; a++)
+            if (!(cut->b[a] > cut->a[a]))
+                return fail(c, p, "must exceed min on every axis");
+    } else if (strcmp(type, "sphere") == 0) {
+        cut->type = VV_CUT_SPHERE;
+        if ((rc = get_vec(c, o, "center", path, 3, 1, cut->a)) != VV_OK ||
+            (rc = get_num(c, o, "radius", path, 1e-12, 1e300, 1, &cut->b[0])) != VV_OK)
+            return rc;
+    } else {
+        return fail(c, p, "wants plane, box or sphere, got '%s'", type);
+    }
+    return VV_OK;
+}
+
+static int parse_cuts(wctx *c, json_t *o, const char *path, vv_cut *cuts, int *n)
+{
+    json_t *v = json_object_get(o, "cuts");
+    char p[512];
+    snprintf(p, sizeof p, "%.400s%scuts", path, path[0] ? "." : "");
+    *n = 0;
+    if (v == NULL)
+        return VV_OK;
+    if (!json_is_array(v))
+        return fail(c, p, "wants a list");
+    if (json_array_size(v) > VV_MAX_CUTS)
+        return fail(c, p, "holds %zu cuts; at most %d", json_array_size(v), VV_MAX_CUTS);
+    for (size_t i = 0; i < json_array_size(v); i++) {
+        char q[600];
+        snprintf(q, sizeof q, "%.400s[%zu]", p, i);
+        int rc = parse_cut(c, json_array_get(v, i), q, &cuts[i]);
+        if (rc != VV_OK)
+            return rc;
+    }
+    *n = (int)json_array_size(v);
+    return VV_OK;
+}
+
+static void mat_mul(const double a[16], const double b[16], double out[16])
+{
+    double t[16];
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) {
+            double s = 0;
+            for (int k = 0; k < 4; k++)
+                s += a[4 * i + k] * b[4 * k + j];
+            t[4 * i + j] = s;
+        }
+    memcpy(out, t, sizeof t);
+}
+
+/* One step of a transform list as a matrix: translate, rotate (axis, degrees), scale (one
+ * number or three) or matrix (16 numbers, row-major, affine). */
+static int parse_step(wctx *c, json_t *o, const char *path, double m[16])
+{
+    static const char *const keys[] = {"translate", "rotate", "scale", "matrix", NULL};
+    if (!json_is_object(o) || json_object_size(o) != 1)
+        return fail(c, path, "wants one of translate, rotate, scale or matrix");
+    int rc = only_keys(c, o, path, keys);
+    if (rc != VV_OK)
+        return rc;
+    memset(m, 0, 16 * sizeof *m);
+    for (int i = 0; i < 4; i++)
+        m[5 * i] = 1;
+    char p[512];
+    if (json_object_get(o, "translate")) {
+        double t[3];
+        if ((rc = get_vec(c, o, "translate", path, 3, 1, t)) != VV_OK)
+            return rc;
+        m[3] = t[0];
+        m[7] = t[1];
+        m[11] = t[2];
+    } else if (json_object_get(o, "scale")) {
+        json_t *s = json_object_get(o, "scale");
+        double v[3];
+        snprintf(p, sizeof p, "%.400s.scale", path);
+        if (json_is_number(s)) {
+            v[0] = v[1] = v[2] = json_number_value(s);
+        } else if ((rc = get_vec(c, o, "scale", path, 3, 1, v)) != VV_OK) {
+            return rc;
+        }
+        for (int a = 0; a < 3; a++) {
+            if (!(fabs(v[a]) > 0) || !isfinite(v[a]))
+                return fail(c, p, "a scale of 0 (or not finite) flattens the volume");
+            m[5 * a] = v[a];
+        }
+    } else if (json_object_get(o, "rotate")) {
+        json_t *r = json_object_get(o, "rotate");
+        snprintf(p, sizeof p, "%.400s.rotate", path);
+        static const char *const rkeys[] = {"axis", "degrees", NULL};
+        if (!json_is_object(r))
+            return fail(c, p, "wants {\"axis\": [x, y, z], \"degrees\": D}");
+        double ax[3], deg = 0;
+        if ((rc = only_keys(c, r, p, rkeys)) != VV_OK ||
+            (rc = get_vec(c, r, "axis", p, 3, 1, ax)) != VV_OK ||
+            (rc = get_num(c, r, "degrees", p, -1e6, 1e6, 1, &deg)) != VV_OK)
+            return rc;
+        double n = sqrt(ax[0] * ax[0] + ax[1] * ax[1] + ax[2] * ax[2]);
+        if (!(n > 0)) {
+            char q[600];
+            snprintf(q, sizeof q, "%.400s.axis", p);
+            return fail(c, q, "is the zero vector");
+        }
+        double x = ax[0] / n, y = ax[1] / n, z = ax[2] / n, a = deg * M_PI / 180.0;
+        double cs = cos(a), sn = sin(a), t = 1 - cs;
+        double R[9] = {t * x * x + cs,     t * x * y - sn * z, t * x * z + sn * y,
+                       t * x * y + sn * z, t * y * y + cs,     t * y * z - sn * x,
+                       t * x * z - sn * y, t * y * z + sn * x, t * z * z + cs};
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                m[4 * i + j] = R[3 * i + j];
+    } else {
+        json_t *v = json_object_get(o, "matrix");
+        snprintf(p, sizeof p, "%.400s.matrix", path);
+        if (!json_is_array(v) || json_array_size(v) != 16)
+            return fail(c, p, "wants 16 numbers (row-major 4x4)");
+        for (int i = 0; i < 16; i++) {
+            json_t *e = json_array_get(v, (size_t)i);
+            if (!json_is_number(e) || !isfinite(json_number_value(e)))
+                return fail(c, p, "item %d is not a number", i);
+            m[i] = json_number_value(e);
+        }
+        if (m[12] != 0 || m[13] != 0 || m[14] != 0 || m[15] != 1)
+            return fail(c, p, "the last row must be 0 0 0 1 (an affine transform)");
+        double det = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
+                     m[2] * (m[4] * m[9] - m[5] * m[8]);
+        if (!(fabs(det) > 1e-12))
+            return fail(c, p, "is singular (determinant %g)", det);
+    }
+    return VV_OK;
+}
+
+/* The transform list: each step is applied after the ones before it (new transforms
+ * concatenate on the left, as in VolVis). */
+static int parse_transform(wctx *c, json_t *o, const char *path, double m[16])
+{
+    memset(m, 0, 16 * sizeof *m);
+    for (int i = 0; i < 4; i++)
+        m[5 * i] = 1;
+    json_t *v = json_object_get(o, "transform");
+    char p[512];
+    snprintf(p, sizeof p, "%.400s.transform", path);
+    if (v == NULL)
+        return VV_OK;
+    if (json_is_object(v)) {
+        return parse_step(c, v, p, m);
+    }
+    if (!json_is_array(v))
+        return fail(c, p, "wants a list of steps");
+    for (size_t i = 0; i < json_array_size(v); i++) {
+        char q[600];
+        snprintf(q, sizeof q, "%.400s[%zu]", p, i);
+        double s[16];
+        int rc = parse_step(c, json_array_get(v, i), q, s);
+        if (rc != VV_OK)
+            return rc;
+        mat_mul(s, m, m);
+    }
+    return VV_OK;
+}
+
+static void resolve(wctx *c, const char *rel, char *out, size_t cap)
+{
+    if (rel[0] == '/' || c->dir[0] == '\0')
+        snprintf(out, cap, "%s", rel);
+    else
+        snprintf(out, cap, "%.2000s/%.2000s", c->dir, rel);
+}
+
+static int parse_volume(vv_world_file *wf, wctx *c, json_t *o, int i, double world_mm)
+{
+    static const char *const keys[] = {"name", "store", "channel", "transform", "unit", "tf",
+                                       "window", "shading", "cuts", "visible", "priority", NULL};
+    char path[64];
+    snprintf(path, sizeof path, "volumes[%d]", i);
+    if (!json_is_object(o))
+        return fail(c, path, "wants an object");
+    int rc = only_keys(c, o, path, keys);
+    if (rc != VV_OK)
+        return rc;
+    vv_volume_desc *v = &wf->world.volumes[i];
+    const char *store = json_string_value(json_object_get(o, "store"));
+    char p[512];
+    snprintf(p, sizeof p, "%.400s.store", path);
+    if (store == NULL)
+        return fail(c, p, "wants the path of a store");
+    resolve(c, store, wf->store_path[i], sizeof wf->store_path[i]);
+    json_t *ch = json_object_get(o, "channel");
+    snprintf(p, sizeof p, "%.400s.channel", path);
+    if (ch && (!json_is_string(ch) || strcmp(json_string_value(ch), "scalar") != 0))
+        return fail(c, p, "only the scalar channel is drawn as a volume");
+    const char *name = json_string_value(json_object_get(o, "name"));
+    snprintf(wf->name[i], sizeof wf->name[i], "%s", name ? name : "");
+    double m[16];
+    if ((rc = parse_transform(c, o, path, m)) != VV_OK)
+        return rc;
+    memcpy(v->matrix, m, sizeof m);
+    json_t *u = json_object_get(o, "unit");
+    snprintf(p, sizeof p, "%.400s.unit", path);
+    wf->unit_mm[i] = 0;
+    if (u) {
+        if (!json_is_string(u) || vv_unit_mm(json_string_value(u), &wf->unit_mm[i]) != VV_OK)
+            return fail(c, p, "unknown unit '%s' (nm, micron, um, mm, cm, m, km, inch, in, foot, ft)",
+                        json_is_string(u) ? json_string_value(u) : "?");
+    }
+    wf->world_mm = world_mm;
+    json_t *tf = json_object_get(o, "tf");
+    snprintf(p, sizeof p, "%.400s.tf", path);
+    wf->tf_src[i][0] = '\0';
+    wf->tf_json[i] = NULL;
+    if (tf && json_is_string(tf)) {
+        const char *t = json_string_value(tf);
+        size_t l = strlen(t);
+        if (l >= 5 && strcmp(t + l - 5, ".json") == 0)
+            resolve(c, t, wf->tf_src[i], sizeof wf->tf_src[i]);
+        else
+            snprintf(wf->tf_src[i], sizeof wf->tf_src[i], "%s", t);
+    } else if (tf && json_is_object(tf)) {
+        wf->tf_json[i] = json_dumps(tf, JSON_COMPACT);
+    } else if (tf) {
+        return fail(c, p, "wants a preset name, a .json file or a TF object");
+    }
+    if ((rc = get_vec(c, o, "window", path, 2, 0, wf->window[i])) != VV_OK)
+        return rc;
+    wf->have_window[i] = json_object_get(o, "window") != NULL;
+    snprintf(p, sizeof p, "%.400s.window", path);
+    if (wf->have_window[i] && !(wf->window[i][0] > 0))
+        return fail(c, p, "wants [width, level] with width > 0");
+    v->shading = 1;
+    v->ka = 0.35;
+    v->kd = 0.65;
+    v->ks = 0.25;
+    v->shininess = 24;
+    json_t *sh = json_object_get(o, "shading");
+    snprintf(p, sizeof p, "%.400s.shading", path);
+    if (json_is_false(sh)) {
+        v->shading = 0;
+    } else if (json_is_object(sh)) {
+        static const char *const skeys[] = {"ka", "kd", "ks", "shininess", NULL};
+        if ((rc = only_keys(c, sh, p, skeys)) != VV_OK ||
+            (rc = get_num(c, sh, "ka", p, 0, 10, 0, &v->ka)) != VV_OK ||
+            (rc = get_num(c, sh, "kd", p, 0, 10, 0, &v->kd)) != VV_OK ||
+            (rc = get_num(c, sh, "ks", p, 0, 10, 0, &v->ks)) != VV_OK ||
+            (rc = get_num(c, sh, "shininess", p, 0, 10000, 0, &v->shininess)) != VV_OK)
+            return rc;
+    } else if (sh && !json_is_true(sh)) {
+        return fail(c, p, "wants true, false or {ka, kd, ks, shininess}");
+    }
+    if ((rc = parse_cuts(c, o, path, v->cuts, &v->cut_count)) != VV_OK)
+        return rc;
+    json_t *vis = json_object_get(o, "visible");
+    snprintf(p, sizeof p, "%.400s.visible", path);
+    if (vis && !json_is_boolean(vis))
+        return fail(c, p, "wants true or false");
+    v->hidden = json_is_false(vis);
+    double prio = 0;
+    if ((rc = get_num(c, o, "priority", path, -1000000, 1000000, 0, &prio)) != VV_OK)
+        return rc;
+    v->priority = (int)prio;
+    return VV_OK;
+}
+
+static int parse_light(wctx *c, json_t *o, int i, vv_light *l)
+{
+    static const char *const keys[] = {"type", "direction", "position", "color", "intensity",
+                                       "attenuation", NULL};
+    char path[64], p[512];
+    snprintf(path, sizeof path, "lights[%d]", i);
+    if (!json_is_object(o))
+        return fail(c, path, "wants an object");
+    int rc = only_keys(c, o, path, keys);
+    if (rc != VV_OK)
+        return rc;
+    memset(l, 0, sizeof *l);
+    const char *type = json_string_value(json_object_get(o, "type"));
+    snprintf(p, sizeof p, "%.400s.type", path);
+    if (type && strcmp(type, "directional") == 0) {
+        l->directional = 1;
+        if ((rc = get_vec(c, o, "direction", path, 3, 1, l->vec)) != VV_OK)
+            return rc;
+        if (!(l->vec[0] * l->vec[0] + l->vec[1] * l->vec[1] + l->vec[2] * l->vec[2] > 0)) {
+            snprintf(p, sizeof p, "%.400s.direction", path);
+            return fail(c, p, "is the zero vector");
+        }
+    } else if (type && strcmp(type, "point") == 0) {
+        if ((rc = get_vec(c, o, "position", path, 3, 1, l->vec)) != VV_OK)
+            return rc;
+    } else {
+        return fail(c, p, "wants directional or point");
+    }
+    l->color[0] = l->color[1] = l->color[2] = 1;
+    l->intensity = 1;
+    l->attenuation[0] = 1;
+    if ((rc = get_vec(c, o, "color", path, 3, 0, l->color)) != VV_OK ||
+        (rc = get_num(c, o, "intensity", path, 0, 1e6, 0, &l->intensity)) != VV_OK ||
+        (rc = get_vec(c, o, "attenuation", path, 3, 0, l->attenuation)) != VV_OK)
+        return rc;
+    snprintf(p, sizeof p, "%.400s.attenuation", path);
+    if (l->attenuation[0] < 0 || l->attenuation[1] < 0 || l->attenuation[2] < 0 ||
+        l->attenuation[0] + l->attenuation[1] + l->attenuation[2] <= 0)
+        return fail(c, p, "wants constant, linear and quadratic factors >= 0, not all 0");
+    return VV_OK;
+}
+
+static int parse_view(vv_world_file *wf, wctx *c, json_t *o)
+{
+    static const char *const keys[] = {"eye", "center", "up", "fov", "ortho", "ortho_height",
+                                       "orbit", "size", NULL};
+    if (o == NULL)
+        return VV_OK;
+    if (!json_is_object(o))
+        return fail(c, "view", "wants an object");
+    int rc = only_keys(c, o, "view", keys);
+    if (rc != VV_OK)
+        return rc;
+    vv_view *v = &wf->view;
+    wf->have_view = 1;
+    double size[2] = {512, 512}, fov = 30;
+    if ((rc = get_vec(c, o, "size", "view", 2, 0, size)) != VV_OK ||
+        (rc = get_num(c, o, "fov", "view", 1, 170, 0, &fov)) != VV_OK)
+        return rc;
+    if (!(size[0] >= 1 && size[0] <= 16384 && size[1] >= 1 && size[1] <= 16384) ||
+        size[0] != floor(size[0]) || size[1] != floor(size[1]))
+        return fail(c, "view.size", "wants [width, height] in 1..16384");
+    v->width = (int)size[0];
+    v->height = (int)size[1];
+    v->fov_deg = fov;
+    json_t *ortho = json_object_get(o, "ortho");
+    if (ortho && !json_is_boolean(ortho))
+        return fail(c, "view.ortho", "wants true or false");
+    v->ortho = json_is_true(ortho);
+    if ((rc = get_num(c, o, "ortho_height", "view", 1e-12, 1e300, 0, &v->ortho_height)) != VV_OK)
+        return rc;
+    if (json_object_get(o, "orbit")) {
+        if ((rc = get_vec(c, o, "orbit", "view", 3, 1, wf->orbit)) != VV_OK)
+            return rc;
+        if (!(wf->orbit[2] > 0))
+            return fail(c, "view.orbit", "wants [azimuth, elevation, distance > 0]");
+        wf->have_orbit = 1;
+        return VV_OK;
+    }
+    v->up[2] = 1;
+    if ((rc = get_vec(c, o, "eye", "view", 3, 1, v->eye)) != VV_OK ||
+        (rc = get_vec(c, o, "center", "view", 3, 1, v->center)) != VV_OK ||
+        (rc = get_vec(c, o, "up", "view", 3, 0, v->up)) != VV_OK)
+        return rc;
+    double d[3] = {v->center[0] - v->eye[0], v->center[1] - v->eye[1], v->center[2] - v->eye[2]};
+    double x[3] = {d[1] * v->up[2] - d[2] * v->up[1], d[2] * v->up[0] - d[0] * v->up[2],
+                   d[0] * v->up[1] - d[1] * v->up[0]};
+    if (!(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] > 0))
+        return fail(c, "view", "eye and center coincide, or up is along the view direction");
+    return VV_OK;
+}
+
+void vv_world_file_free(vv_world_file *wf)
+{
+    for (int i = 0; i < VV_MAX_VOLUMES; i++) {
+        vv_tf_destroy(wf->tfs[i]);
+        vv_store_close(wf->stores[i]);
+        free(wf->tf_json[i]);
+    }
+    memset(wf, 0, sizeof *wf);
+}
+
+int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *file,
+                   vv_error *err)
+{
+    memset(wf, 0, sizeof *wf);
+    wctx c = {.file = file, .err = err};
+    const char *slash = strrchr(file, '/');
+    if (slash)
+        snprintf(c.dir, sizeof c.dir, "%.*s", (int)(slash - file), file);
+    json_error_t je;
+    json_t *root = json_loadb(json, len, 0, &je);
+    if (root == NULL)
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: line %d: %s", file, je.line, je.text);
+    static const char *const keys[] = {"units", "background", "ambient", "lights", "cuts",
+                                       "volumes", "surfaces", "view", NULL};
+    int rc = VV_OK;
+    if (!json_is_object(root)) {
+        rc = fail(&c, "(top)", "wants an object");
+        goto done;
+    }
+    if ((rc = only_keys(&c, root, "", keys)) != VV_OK)
+        goto done;
+    vv_world *w = &wf->world;
+    json_t *un = json_object_get(root, "units");
+    wf->world_mm = 1.0;
+    if (un && (!json_is_string(un) || vv_unit_mm(json_string_value(un), &wf->world_mm) != VV_OK)) {
+        rc = fail(&c, "units", "unknown unit '%s' (nm, micron, um, mm, cm, m, km, inch, in, foot, ft)",
+                  json_is_string(un) ? json_string_value(un) : "?");
+        goto done;
+    }
+    w->ambient = 1;
+    if ((rc = get_vec(&c, root, "background", "", 3, 0, w->background)) != VV_OK ||
+        (rc = get_num(&c, root, "ambient", "", 0, 10, 0, &w->ambient)) != VV_OK)
+        goto done;
+    json_t *lights = json_object_get(root, "lights");
+    if (lights && (!json_is_array(lights) || json_array_size(lights) > VV_MAX_LIGHTS)) {
+        rc = fail(&c, "lights", "wants a list of at most %d lights", VV_MAX_LIGHTS);
+        goto done;
+    }
+    for (size_t i = 0; lights && i < json_array_size(lights); i++)
+        if ((rc = parse_light(&c, json_array_get(lights, i), (int)i, &w->lights[i])) != VV_OK)
+            goto done;
+    w->light_count = lights ? (int)json_array_size(lights) : 0;
+    if ((rc = parse_cuts(&c, root, "", w->cuts, &w->cut_count)) != VV_OK)
+        goto done;
+    json_t *vols = json_object_get(root, "volumes");
+    if (!json_is_array(vols) || json_array_size(vols) == 0) {
+        rc = fail(&c, "volumes", "wants a list of at least one volume");
+        goto done;
+    }
+    if (json_array_size(vols) > VV_MAX_VOLUMES) {
+        rc = fail(&c, "volumes", "holds %zu volumes; at most %d", json_array_size(vols),
+                  VV_MAX_VOLUMES);
+        goto done;
+    }
+    for (size_t i = 0; i < json_array_size(vols); i++)
+        if ((rc = parse_volume(wf, &c, json_array_get(vols, i), (int)i, wf->world_mm)) != VV_OK)
+            goto done;
+    w->volume_count = (int)json_array_size(vols);
+    json_t *surf = json_object_get(root, "surfaces");
+    if (surf && (!json_is_array(surf) || json_array_size(surf) > 0)) {
+        rc = fail(&c, "surfaces", "functionally defined surfaces are not rendered yet");
+        goto done;
+    }
+    rc = parse_view(wf, &c, json_object_get(root, "view"));
+done:
+    json_decref(root);
+    if (rc != VV_OK)
+        vv_world_file_free(wf);
+    return rc;
+}
+
+int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
+{
+    char *buf;
+    size_t len;
+    int rc = vv_read_file(file, 16u << 20, &buf, &len, err);
+    if (rc != VV_OK)
+        return rc;
+    rc = vv_world_parse(wf, buf, len, file, err);
+    free(buf);
+    if (rc != VV_OK)
+        return rc;
+    vv_world *w = &wf->world;
+    uint64_t *hist = calloc(65536, sizeof *hist);
+    for (int i = 0; i < w->volume_count && rc == VV_OK; i++) {
+        vv_volume_desc *v = &w->volumes[i];
+        char p[64];
+        snprintf(p, sizeof p, "volumes[%d].store", i);
+        rc = vv_store_open(&wf->stores[i], wf->store_path[i], VV_STORE_RDONLY, 0, err);
+        if (rc != VV_OK) {
+            char msg[sizeof err->msg];
+            snprintf(msg, sizeof msg, "%s", err->msg);
+            vv_error_set(err, rc, 0, "%s: %s: %s", file, p, msg);
+            break;
+        }
+        v->store = wf->stores[i];
+        const vv_store_meta *m = vv_store_meta_get(v->store);
+        /* The store's unit to the world's: a scale applied first. */
+        double vmm = wf->unit_mm[i];
+        if (vmm == 0 && vv_unit_mm(m->unit[0] ? m->unit : "mm", &vmm) != VV_OK) {
+            rc = vv_error_set(err, VV_EFORMAT, 0, "%s: %s: the store's unit '%s' is unknown; "
+                              "give volumes[%d].unit", file, p, m->unit, i);
+            break;
+        }
+        double f = vmm / wf->world_mm;
+        for (int r = 0; r < 3; r++)
+            for (int k = 0; k < 3; k++)
+                v->matrix[4 * r + k] *= f;
+        if (hist && vv_store_histogram_get(v->store, VV_CH_SCALAR, hist, 65536, NULL) != VV_OK)
+            memset(hist, 0, 65536 * sizeof *hist);
+        snprintf(p, sizeof p, "volumes[%d].tf", i);
+        rc = wf->have_window[i] ? vv_tf_window(&wf->tfs[i], wf->window[i][0], wf->window[i][1], m,
+                                               err)
+             : wf->tf_json[i]   ? vv_tf_parse(&wf->tfs[i], wf->tf_json[i], strlen(wf->tf_json[i]),
+                                              p, m, hist, err)
+             : wf->tf_src[i][0] ? vv_tf_load(&wf->tfs[i], wf->tf_src[i], m, hist, err)
+                                : vv_tf_default(&wf->tfs[i], m, hist, err);
+        if (rc != VV_OK) {
+            char msg[sizeof err->msg];
+            snprintf(msg, sizeof msg, "%s", err->msg);
+            vv_error_set(err, rc, 0, "%s: %s: %s", file, p, msg);
+            break;
+        }
+        v->tf = wf->tfs[i];
+    }
+    free(hist);
+    if (rc == VV_OK && wf->have_view && wf->have_orbit) {
+        double lo[3], hi[3];
+        vv_world_box(w, lo, hi);
+        vv_view_orbit(&wf->view, lo, hi, wf->orbit[0], wf->orbit[1], wf->orbit[2]);
+    }
+    if (rc != VV_OK)
+        vv_world_file_free(wf);
+    return rc;
+}
+
+void vv_world_box(const vv_world *w, double lo[3], double hi[3])
+{
+    for (int a = 0; a < 3; a++) {
+        lo[a] = INFINITY;
+        hi[a] = -INFINITY;
+    }
+    for (int i = 0; i < w->volume_count; i++) {
+        double l[3], h[3];
+        vv_world_volume_box(w, i, l, h);
+        for (int a = 0; a < 3; a++) {
+            lo[a] = fmin(lo[a], l[a]);
+            hi[a] = fmax(hi[a], h[a]);
+        }
+    }
+}
