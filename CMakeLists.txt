@@ -52,13 +52,20 @@ vv_find_lib(JANSSON jansson jansson.h)
 find_package(PNG REQUIRED)
 find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
 
-add_custom_command(
-  OUTPUT ${CMAKE_BINARY_DIR}/raycast_glsl.c
-  COMMAND ${CMAKE_COMMAND} -DIN=${CMAKE_SOURCE_DIR}/render/raycast.comp.glsl
-          -DOUT=${CMAKE_BINARY_DIR}/raycast_glsl.c -DNAME=vv__raycast_glsl
-          -P ${CMAKE_SOURCE_DIR}/cmake/embed.cmake
-  DEPENDS ${CMAKE_SOURCE_DIR}/render/raycast.comp.glsl ${CMAKE_SOURCE_DIR}/cmake/embed.cmake
-  COMMENT "Embedding the ray caster shader")
+# The ray casters' GLSL is compiled into the library.
+foreach(shader raycast raycast_common raycast_world)
+  if(shader STREQUAL "raycast_common")
+    set(src ${CMAKE_SOURCE_DIR}/render/${shader}.glsl)
+  else()
+    set(src ${CMAKE_SOURCE_DIR}/render/${shader}.comp.glsl)
+  endif()
+  add_custom_command(
+    OUTPUT ${CMAKE_BINARY_DIR}/${shader}_glsl.c
+    COMMAND ${CMAKE_COMMAND} -DIN=${src} -DOUT=${CMAKE_BINARY_DIR}/${shader}_glsl.c
+            -DNAME=vv__${shader}_glsl -P ${CMAKE_SOURCE_DIR}/cmake/embed.cmake
+    DEPENDS ${src} ${CMAKE_SOURCE_DIR}/cmake/embed.cmake
+    COMMENT "Embedding ${shader} shader")
+endforeach()
 
 add_library(volvault_core STATIC
   common/common_error.c
@@ -91,6 +98,8 @@ add_library(volvault_core STATIC
   render/render_lightfield.c
   render/render_world.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c
+  ${CMAKE_BINARY_DIR}/raycast_common_glsl.c
+  ${CMAKE_BINARY_DIR}/raycast_world_glsl.c
 )
 target_include_directories(volvault_core PUBLIC common store preprocess datasets analysis render
   PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI_INC}/nifti)

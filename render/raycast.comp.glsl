@@ -5,15 +5,6 @@
 
 layout(local_size_x = 16, local_size_y = 16) in;
 
-struct Node {
-    ivec4 a;   // child, slot, brick id, level
-    ivec4 r0;  // ropes -x +x -y +y
-    ivec4 r1;  // ropes -z +z, occupancy bits 0..31 and 32..63 of the data brick's cells
-    vec4 box;  // min corner (level-0 voxels), edge
-    vec4 data; // data brick origin, voxel size; uniform leaves: value in x
-};
-
-layout(std430, binding = 0) readonly buffer Nodes { Node nodes[]; };
 layout(std430, binding = 1) readonly buffer TF { vec4 tf[]; };
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
 layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; }; // per id: rgb, opacity
@@ -28,12 +19,6 @@ uniform int label_comp;         // the pair component drawn: 0 label, 1 label2
 uniform float tint;
 uniform vec3 compare_colors[4]; // agree, only A, only B, different ids
 
-uniform vec3 cam_eye, cam_right, cam_up, cam_fwd, cam_center;
-uniform int cam_type;        // 0 perspective, 1 orthographic, 2 light-field projector
-uniform vec4 cam_win;        // half width, half height, centre x, y of the image window
-uniform vec4 cam_hpo;        // emitter x, emitter distance, viewer distance, viewer height
-uniform vec3 cam_hpo_half;   // half screen width, half height (mm), world units per mm
-uniform ivec2 image_size;
 uniform mat4 w2v;    // world to level-0 voxel coordinates (affine)
 uniform mat3 g2w;    // voxel-space gradient to world axes (transpose of w2v's linear part)
 uniform vec3 vol_dims;
@@ -101,17 +86,6 @@ uniform uint total_bricks; // feedback[total_bricks] counts the samples taken
 const int SLOT_EMPTY = -1;
 const int SLOT_UNIFORM = -2;
 const float EPS = 1e-3;
-
-float jitter_hash(uint x, uint y)
-{
-    uint h = x * 0x8da6b343u ^ y * 0xd8163841u;
-    h ^= h >> 15;
-    h *= 0x2c1b3c6du;
-    h ^= h >> 12;
-    h *= 0x297a2d39u;
-    h ^= h >> 15;
-    return float(h >> 8) * (1.0 / 16777216.0);
-}
 
 vec4 tf_lookup(float v)
 {
@@ -290,61 +264,6 @@ vec3 shade(vec3 rgb, vec3 g, vec3 view)
     float d = abs(dot(gw, L) / gl);
     float dh = hn > 0.0 ? abs(dot(gw, H) / (gl * hn)) : 0.0;
     return (rgb * (ka + kd * d) + vec3(ks * pow(dh, shininess))) * light_color;
-}
-
-int descend(int n, vec3 p)
-{
-    while (nodes[n].a.x >= 0) {
-        vec4 b = nodes[n].box;
-        float h = 0.5 * b.w;
-        int k = int(p.x >= b.x + h) | (int(p.y >= b.y + h) << 1) | (int(p.z >= b.z + h) << 2);
-        n = nodes[n].a.x + k;
-    }
-    return n;
-}
-
-bool ray_box(vec3 o, vec3 u, vec3 lo, vec3 hi, out float t0, out float t1)
-{
-    float a = -1e30, b = 1e30;
-    for (int k = 0; k < 3; k++) {
-        if (u[k] == 0.0) {
-            if (o[k] < lo[k] || o[k] > hi[k])
-                return false;
-            continue;
-        }
-        float inv = 1.0 / u[k];
-        float ta = (lo[k] - o[k]) * inv, tb = (hi[k] - o[k]) * inv;
-        if (ta > tb) {
-            float t = ta;
-            ta = tb;
-            tb = t;
-        }
-        a = max(a, ta);
-        b = min(b, tb);
-    }
-    t0 = a;
-    t1 = b;
-    return a <= b;
-}
-
-// The pixel's ray; vv__cam_ray() in render_view.c is the same arithmetic.
-void camera_ray(ivec2 px, out vec3 o, out vec3 d)
-{
-    float x = 2.0 * (float(px.x) + 0.5) / float(image_size.x) - 1.0;
-    float y = 1.0 - 2.0 * (float(px.y) + 0.5) / float(image_size.y);
-    if (cam_type == 1) {
-        o = cam_eye + (x * cam_win.x + cam_win.z) * cam_right + (y * cam_win.y + cam_win.w) * cam_up;
-        d = cam_fwd;
-    } else if (cam_type == 2) {
-        float sx = x * cam_hpo_half.x, sy = y * cam_hpo_half.y;
-        float xv = sx + (sx - cam_hpo.x) / cam_hpo.y * cam_hpo.z;
-        o = cam_center + cam_hpo_half.z * (xv * cam_right + cam_hpo.w * cam_up - cam_hpo.z * cam_fwd);
-        d = normalize((sx - xv) * cam_right + (sy - cam_hpo.w) * cam_up + cam_hpo.z * cam_fwd);
-    } else {
-        o = cam_eye;
-        d = normalize(cam_fwd + (x * cam_win.x + cam_win.z) * cam_right +
-                      (y * cam_win.y + cam_win.w) * cam_up);
-    }
 }
 
 void main()

@@ -7,39 +7,58 @@
 #include <stdlib.h>
 #include <string.h>
 
-struct vv_renderer {
-    vv_world world;
-    vv_renderer_desc desc;
+/* One volume's share of the renderer: its octrees, loader and CPU cache, its range of atlas
+ * slots and its working set. */
+typedef struct vv__vol {
+    vv_renderer *r;
+    int index;              /* in the world */
     vv__octree oct;
     vv__octree loct, loct2; /* label channels, when the volume has a label table */
     int labels;             /* label channels loaded: 0, 1 or 2 */
     vv__loader *loader;
-    vv__gl *gl;
-    int S, vsize, nslots;
-    int32_t *slot_brick;  /* per slot: brick id or -1 */
-    uint32_t *slot_used;  /* per slot: last frame it was drawn */
-    uint8_t *slot_pinned; /* top levels: never evicted */
-    int32_t *brick_slot;  /* per brick id: slot or -1 */
-    uint32_t *reached;    /* per brick id: last frame a ray reached it (GPU feedback) */
+    int slot0, nslots;      /* its atlas slots: slot0 .. slot0 + nslots - 1 */
+    int32_t *slot_brick;    /* per slot (local): brick id or -1 */
+    uint32_t *slot_used;    /* per slot: last frame it was drawn */
+    uint8_t *slot_pinned;   /* top levels: never evicted */
+    int32_t *brick_slot;    /* per brick id: local slot or -1 */
+    uint32_t *reached;      /* per brick id: last frame a ray reached it (GPU feedback) */
     uint32_t (*cell_lo)[64], (*cell_hi)[64]; /* per slot: value range of each 4x4x4 cell */
-    int cell_edge;        /* voxels per cell edge (B / 4), 0 when B is not a multiple of 4 */
-    int gradients;        /* the store has a gradient channel: level-0 slots carry it too */
-    const vv_render_settings *cur; /* settings of the frame being built */
-    uint32_t frame;
+    int cell_edge;          /* voxels per cell edge (B / 4), 0 when B is not a multiple of 4 */
+    int gradients;          /* the store has a gradient channel: level-0 slots carry it too */
+    int vsize;
     int preloaded;
     vv__cut cut;
-    float *rgba;
-    size_t rgba_cap;
-    float *ids; /* outline mode: first visible label per pixel */
+    vv__place place;
+    vv__cuts cuts;
     vv__parc *parc;
     float *parc_boxes;
     int parc_cap;
+} vv__vol;
+
+struct vv_renderer {
+    vv_world world;
+    vv_renderer_desc desc;
+    vv__gl *gl;
+    int S;
+    int nvol;               /* visible volumes, in world order */
+    vv__vol *vols;
+    const vv_render_settings *cur; /* settings of the frame being built */
+    uint32_t frame;
+    float *rgba;
+    size_t rgba_cap;
+    float *ids; /* outline mode: first visible label per pixel */
+    /* Worlds of several volumes: the concatenated working sets and feedback. */
+    vv__wsnode *wnodes;
+    int wcap;
+    uint32_t *wfeedback;
+    size_t wfb_cap;
 };
 
 static int slot_of(void *ctx, uint32_t id)
 {
-    vv_renderer *r = ctx;
-    return r->brick_slot[id];
+    vv__vol *vo = ctx;
+    int local = vo->brick_slot[id];
+    return local >= 0 ? vo->slot0 + local : -1;
 }
 
 /* A slot the cut draws: it stays resident this frame (ancestors standing in for missing
@@ -48,17 +67,19 @@ static int slot_of(void *ctx, uint32_t id)
  * neighbourhood trilinear sampling reads. */
 static void slot_drawn(void *ctx, int slot, uint32_t occ[2])
 {
-    vv_renderer *r = ctx;
-    r->slot_used[slot] = r->frame;
-    if (r->cell_edge == 0) {
+    vv__vol *vo = ctx;
+    vv_renderer *r = vo->r;
+    int local = slot - vo->slot0;
+    vo->slot_used[local] = r->frame;
+    if (vo->cell_edge == 0) {
         occ[0] = occ[1] = UINT32_MAX;
         return;
     }
-    const vv_tf *tf = r->world.volumes[0].tf;
+    const vv_tf *tf = r->world.volumes[vo->index].tf;
     const vv_render_settings *s = r->cur;
     occ[0] = occ[1] = 0;
     for (int c = 0; c < 64; c++) {
-        uint32_t lo = r->cell_lo[slot][c], hi = r->cell_hi[slot][c];
+        uint32_t lo = vo->cell_lo[local][c], hi = vo->cell_hi[local][c];
         int visible = s->mode == VV_MODE_MIP   ? hi > 0
                       : s->mode == VV_MODE_ISO ? (double)hi >= s->iso
                                                : !vv_tf_range_empty(tf, lo, hi);
@@ -67,11 +88,11 @@ static void slot_drawn(void *ctx, int slot, uint32_t occ[2])
     }
 }
 
-static void cell_ranges(vv_renderer *r, int slot, const void *data)
+static void cell_ranges(vv__vol *vo, int local, const void *data)
 {
-    if (r->cell_edge == 0)
+    if (vo->cell_edge == 0)
         return;
-    const int S = r->S, E = r->cell_edge, A = (S - 4 * E) / 2;
+    const int S = vo->r->S, E = vo->cell_edge, A = (S - 4 * E) / 2;
     for (int c = 0; c < 64; c++) {
         int cx = c & 3, cy = (c >> 2) & 3, cz = c >> 4;
         uint32_t lo = UINT32_MAX, hi = 0;
@@ -79,14 +100,81 @@ static void cell_ranges(vv_renderer *r, int slot, const void *data)
             for (int y = A + cy * E - 1; y <= A + (cy + 1) * E; y++)
                 for (int x = A + cx * E - 1; x <= A + (cx + 1) * E; x++) {
                     size_t i = ((size_t)z * S + y) * S + x;
-                    uint32_t v = r->vsize == 1 ? ((const uint8_t *)data)[i]
-                                               : ((const uint16_t *)data)[i];
+                    uint32_t v = vo->vsize == 1 ? ((const uint8_t *)data)[i]
+                                                : ((const uint16_t *)data)[i];
                     lo = v < lo ? v : lo;
                     hi = v > hi ? v : hi;
                 }
-        r->cell_lo[slot][c] = lo;
-        r->cell_hi[slot][c] = hi;
+        vo->cell_lo[local][c] = lo;
+        vo->cell_hi[local][c] = hi;
     }
+}
+
+static void vol_free(vv__vol *vo)
+{
+    vv__loader_destroy(vo->loader);
+    vv__octree_free(&vo->oct);
+    vv__octree_free(&vo->loct);
+    vv__octree_free(&vo->loct2);
+    vv__cut_free(&vo->cut);
+    vv__parc_destroy(vo->parc);
+    free(vo->parc_boxes);
+    free(vo->slot_brick);
+    free(vo->slot_used);
+    free(vo->slot_pinned);
+    free(vo->brick_slot);
+    free(vo->reached);
+    free(vo->cell_lo);
+    free(vo->cell_hi);
+}
+
+/* Octrees and loader of one volume (its share of the CPU cache). */
+static int vol_open(vv_renderer *r, vv__vol *vo, int index, uint64_t cpu_budget, int threads,
+                    vv_error *err)
+{
+    const vv_volume_desc *vd = &r->world.volumes[index];
+    vv_store *s = vd->store;
+    const vv_store_meta *m = vv_store_meta_get(s);
+    vo->r = r;
+    vo->index = index;
+    int rc = vv__octree_load(&vo->oct, s, VV_CH_SCALAR, err);
+    if (rc == VV_OK && vd->lut && m->ch[VV_CH_LABEL].present) {
+        vo->labels = m->ch[VV_CH_LABEL2].present ? 2 : 1;
+        rc = vv__octree_load(&vo->loct, s, VV_CH_LABEL, err);
+        if (rc == VV_OK && vo->labels == 2)
+            rc = vv__octree_load(&vo->loct2, s, VV_CH_LABEL2, err);
+    }
+    if (rc == VV_OK)
+        rc = vv__loader_create(&vo->loader, s, &vo->oct, cpu_budget, threads, vo->labels > 0,
+                               err);
+    vo->vsize = (int)vv_type_size(m->ch[VV_CH_SCALAR].type);
+    vo->gradients = m->ch[VV_CH_GRADIENT].present;
+    if (m->brick % 4 == 0 && m->apron >= 1)
+        vo->cell_edge = (int)m->brick / 4;
+    vv__place_make(&vo->place, vd, m);
+    vv__cuts_setup(&vo->cuts, &r->world, index);
+    return rc;
+}
+
+static int vol_slots(vv__vol *vo, int slot0, int nslots, vv_error *err)
+{
+    vo->slot0 = slot0;
+    vo->nslots = nslots;
+    vo->slot_brick = malloc((size_t)nslots * sizeof *vo->slot_brick);
+    vo->slot_used = calloc((size_t)nslots, sizeof *vo->slot_used);
+    vo->slot_pinned = calloc((size_t)nslots, 1);
+    vo->brick_slot = malloc(vo->oct.total * sizeof *vo->brick_slot);
+    vo->reached = calloc(vo->oct.total + 1, sizeof *vo->reached);
+    vo->cell_lo = calloc((size_t)nslots, sizeof *vo->cell_lo);
+    vo->cell_hi = calloc((size_t)nslots, sizeof *vo->cell_hi);
+    if (!vo->slot_brick || !vo->slot_used || !vo->slot_pinned || !vo->brick_slot ||
+        !vo->reached || !vo->cell_lo || !vo->cell_hi)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    for (int i = 0; i < nslots; i++)
+        vo->slot_brick[i] = -1;
+    for (uint32_t i = 0; i < vo->oct.total; i++)
+        vo->brick_slot[i] = -1;
+    return VV_OK;
 }
 
 int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_desc *d,
@@ -108,55 +196,72 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
         r->desc.max_uploads = 64;
     if (r->desc.top_levels <= 0)
         r->desc.top_levels = 3;
-    vv_store *s = w->volumes[0].store;
-    const vv_store_meta *m = vv_store_meta_get(s);
-    int rc = vv__octree_load(&r->oct, s, VV_CH_SCALAR, err);
-    if (rc == VV_OK && w->volumes[0].lut && m->ch[VV_CH_LABEL].present) {
-        r->labels = m->ch[VV_CH_LABEL2].present ? 2 : 1;
-        rc = vv__octree_load(&r->loct, s, VV_CH_LABEL, err);
-        if (rc == VV_OK && r->labels == 2)
-            rc = vv__octree_load(&r->loct2, s, VV_CH_LABEL2, err);
+    int rc = VV_OK;
+    int vis[VV_MAX_VOLUMES], nvis = 0;
+    for (int i = 0; i < w->volume_count; i++)
+        if (!w->volumes[i].hidden)
+            vis[nvis++] = i;
+    if (nvis == 0) {
+        free(r);
+        return vv_error_set(err, VV_EINVAL, 0, "the world has no visible volume");
     }
-    if (rc == VV_OK)
-        rc = vv__loader_create(&r->loader, s, &r->oct, r->desc.cpu_cache_bytes,
-                               r->desc.loader_threads, r->labels > 0, err);
+    /* One atlas for all: the volumes' bricks must have one shape. */
+    const vv_store_meta *m0 = vv_store_meta_get(w->volumes[vis[0]].store);
+    for (int k = 1; k < nvis; k++) {
+        const vv_store_meta *m = vv_store_meta_get(w->volumes[vis[k]].store);
+        if (m->brick != m0->brick || m->apron != m0->apron) {
+            free(r);
+            return vv_error_set(err, VV_EMISMATCH, 0,
+                                "%s has bricks of %u (apron %u), %s of %u (apron %u): the "
+                                "volumes of a world need one brick size",
+                                vv_store_path(w->volumes[vis[0]].store), m0->brick, m0->apron,
+                                vv_store_path(w->volumes[vis[k]].store), m->brick, m->apron);
+        }
+    }
+    r->vols = calloc((size_t)nvis, sizeof *r->vols);
+    if (r->vols == NULL) {
+        free(r);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    r->nvol = nvis;
+    r->S = (int)(m0->brick + 2 * m0->apron);
+    int threads = r->desc.loader_threads > 0 ? r->desc.loader_threads : 2;
+    int per_vol_threads = nvis > 1 ? (threads / nvis > 1 ? threads / nvis : 1) : threads;
+    int labels = 0, gradients = 1;
+    for (int k = 0; k < nvis && rc == VV_OK; k++) {
+        rc = vol_open(r, &r->vols[k], vis[k], r->desc.cpu_cache_bytes / (uint64_t)nvis,
+                      per_vol_threads, err);
+        labels |= r->vols[k].labels > 0;
+        gradients &= r->vols[k].gradients;
+    }
     if (rc == VV_OK)
         rc = vv__gl_create(&r->gl, d->gpu_index, err);
-    r->S = (int)(m->brick + 2 * m->apron);
-    r->vsize = (int)vv_type_size(m->ch[VV_CH_SCALAR].type);
-    r->gradients = m->ch[VV_CH_GRADIENT].present;
     /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit), 4 more of label pairs
-     * with labels and 4 more of packed gradients with gradients. */
-    uint64_t per_voxel = 2 + (r->labels ? 4 : 0) + (r->gradients ? 4 : 0);
+     * with labels and 4 more of packed gradients with gradients (single volumes only). */
+    gradients = gradients && nvis == 1;
+    if (nvis > 1)
+        for (int k = 0; k < nvis; k++)
+            r->vols[k].gradients = 0;
+    uint64_t per_voxel = 2 + (labels ? 4 : 0) + (gradients ? 4 : 0);
+    int nslots = 0;
     if (rc == VV_OK)
-        rc = vv__gl_atlas(r->gl, r->S, r->vsize, r->desc.gpu_cache_bytes * 2 / per_voxel,
-                          &r->nslots, err);
-    if (rc == VV_OK && r->gradients)
+        rc = vv__gl_atlas(r->gl, r->S, 2, r->desc.gpu_cache_bytes * 2 / per_voxel, &nslots, err);
+    if (rc == VV_OK && gradients)
         rc = vv__gl_gradient_atlas(r->gl, err);
-    if (rc == VV_OK && r->labels)
+    if (rc == VV_OK && labels)
         rc = vv__gl_label_atlas(r->gl, err);
-    if (rc == VV_OK) {
-        r->slot_brick = malloc((size_t)r->nslots * sizeof *r->slot_brick);
-        r->slot_used = calloc((size_t)r->nslots, sizeof *r->slot_used);
-        r->slot_pinned = calloc((size_t)r->nslots, 1);
-        r->brick_slot = malloc(r->oct.total * sizeof *r->brick_slot);
-        r->reached = calloc(r->oct.total + 1, sizeof *r->reached);
-        r->cell_lo = calloc((size_t)r->nslots, sizeof *r->cell_lo);
-        r->cell_hi = calloc((size_t)r->nslots, sizeof *r->cell_hi);
-        if (m->brick % 4 == 0 && m->apron >= 1)
-            r->cell_edge = (int)m->brick / 4;
-        if (!r->slot_brick || !r->slot_used || !r->slot_pinned || !r->brick_slot || !r->reached ||
-            !r->cell_lo || !r->cell_hi)
-            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    }
+    /* Each volume has its share of the slots. */
+    int share = nslots / nvis;
+    if (rc == VV_OK && share < 8)
+        rc = vv_error_set(err, VV_EBUDGET, 0,
+                          "--gpu-cache holds %d bricks: fewer than 8 for each of %d volumes",
+                          nslots, nvis);
+    for (int k = 0; k < nvis && rc == VV_OK; k++)
+        rc = vol_slots(&r->vols[k], k * share, k + 1 < nvis ? share : nslots - k * share, err);
     if (rc != VV_OK) {
         vv_renderer_destroy(r);
         return rc;
     }
-    for (int i = 0; i < r->nslots; i++)
-        r->slot_brick[i] = -1;
-    for (uint32_t i = 0; i < r->oct.total; i++)
-        r->brick_slot[i] = -1;
     *out = r;
     return VV_OK;
 }
@@ -166,22 +271,13 @@ void vv_renderer_destroy(vv_renderer *r)
     if (r == NULL)
         return;
     vv__gl_destroy(r->gl);
-    vv__loader_destroy(r->loader);
-    vv__octree_free(&r->oct);
-    vv__octree_free(&r->loct);
-    vv__octree_free(&r->loct2);
-    vv__cut_free(&r->cut);
-    vv__parc_destroy(r->parc);
-    free(r->parc_boxes);
+    for (int k = 0; k < r->nvol; k++)
+        vol_free(&r->vols[k]);
+    free(r->vols);
     free(r->ids);
-    free(r->slot_brick);
-    free(r->slot_used);
-    free(r->slot_pinned);
-    free(r->brick_slot);
-    free(r->reached);
-    free(r->cell_lo);
-    free(r->cell_hi);
     free(r->rgba);
+    free(r->wnodes);
+    free(r->wfeedback);
     free(r);
 }
 
@@ -192,74 +288,81 @@ const char *vv_renderer_gl_name(const vv_renderer *r)
 
 uint64_t vv_renderer_loads(const vv_renderer *r)
 {
-    return vv__loader_loads(r->loader);
+    uint64_t n = 0;
+    for (int k = 0; k < r->nvol; k++)
+        n += vv__loader_loads(r->vols[k].loader);
+    return n;
 }
 
 int vv_renderer_was_loaded(const vv_renderer *r, int level, uint32_t x, uint32_t y, uint32_t z)
 {
-    if (level < 0 || level >= r->oct.levels)
+    const vv__vol *vo = &r->vols[0];
+    if (level < 0 || level >= vo->oct.levels)
         return 0;
-    const uint32_t *g = r->oct.grid[level];
+    const uint32_t *g = vo->oct.grid[level];
     if (x >= g[0] || y >= g[1] || z >= g[2])
         return 0;
-    return vv__loader_was_loaded(r->loader, vv__brick_id(&r->oct, level, x, y, z));
+    return vv__loader_was_loaded(vo->loader, vv__brick_id(&vo->oct, level, x, y, z));
 }
 
-/* A free slot, or the least recently drawn one not drawn this frame and not pinned. */
-static int take_slot(vv_renderer *r)
+/* A free slot, or the least recently drawn one not drawn this frame and not pinned (local
+ * index in the volume's range). */
+static int take_slot(vv__vol *vo)
 {
     int best = -1;
-    uint32_t best_used = UINT32_MAX;
-    for (int i = 0; i < r->nslots; i++) {
-        if (r->slot_brick[i] < 0)
+    uint32_t best_used = UINT32_MAX, frame = vo->r->frame;
+    for (int i = 0; i < vo->nslots; i++) {
+        if (vo->slot_brick[i] < 0)
             return i;
-        if (!r->slot_pinned[i] && r->slot_used[i] < r->frame && r->slot_used[i] < best_used) {
+        if (!vo->slot_pinned[i] && vo->slot_used[i] < frame && vo->slot_used[i] < best_used) {
             best = i;
-            best_used = r->slot_used[i];
+            best_used = vo->slot_used[i];
         }
     }
     return best;
 }
 
 /* Uploads a cached brick: 1 done, 0 not cached, -1 no slot free (every slot drawn now). */
-static int upload(vv_renderer *r, uint32_t id, int pin)
+static int upload(vv__vol *vo, uint32_t id, int pin)
 {
-    const void *data = vv__loader_pin(r->loader, id);
+    vv_renderer *r = vo->r;
+    const void *data = vv__loader_pin(vo->loader, id);
     if (data == NULL)
         return 0;
-    int slot = take_slot(r);
-    if (slot < 0) {
-        vv__loader_unpin(r->loader, id);
+    int local = take_slot(vo);
+    if (local < 0) {
+        vv__loader_unpin(vo->loader, id);
         return -1;
     }
-    if (r->slot_brick[slot] >= 0)
-        r->brick_slot[r->slot_brick[slot]] = -1;
-    vv__gl_upload(r->gl, slot, data);
-    cell_ranges(r, slot, data);
+    int slot = vo->slot0 + local;
+    if (vo->slot_brick[local] >= 0)
+        vo->brick_slot[vo->slot_brick[local]] = -1;
+    vv__gl_upload(r->gl, slot, data, vo->vsize);
+    cell_ranges(vo, local, data);
     int level;
     uint32_t co[3];
-    vv__brick_coords(&r->oct, id, &level, co);
-    if (r->labels)
+    vv__brick_coords(&vo->oct, id, &level, co);
+    if (vo->labels)
         vv__gl_upload_labels(r->gl, slot,
                              (const uint16_t *)((const uint8_t *)data +
-                                                vv__loader_label_offset(r->loader)));
-    if (r->gradients && level == 0)
+                                                vv__loader_label_offset(vo->loader)));
+    if (vo->gradients && level == 0)
         vv__gl_upload_gradient(r->gl, slot,
                                (const uint32_t *)((const uint8_t *)data +
-                                                  vv__loader_gradient_offset(r->loader)));
-    vv__loader_unpin(r->loader, id);
-    r->slot_brick[slot] = (int32_t)id;
-    r->brick_slot[id] = slot;
-    r->slot_used[slot] = r->frame;
-    r->slot_pinned[slot] = (uint8_t)pin;
+                                                  vv__loader_gradient_offset(vo->loader)));
+    vv__loader_unpin(vo->loader, id);
+    vo->slot_brick[local] = (int32_t)id;
+    vo->brick_slot[id] = local;
+    vo->slot_used[local] = r->frame;
+    vo->slot_pinned[local] = (uint8_t)pin;
     return 1;
 }
 
 /* The coarsest levels go in before the first frame, so that it has no holes. */
-static int preload(vv_renderer *r, vv_error *err)
+static void preload(vv__vol *vo, vv_error *err)
 {
-    const vv__octree *o = &r->oct;
-    int lowest = o->levels - r->desc.top_levels;
+    const vv__octree *o = &vo->oct;
+    int lowest = o->levels - vo->r->desc.top_levels;
     lowest = lowest < 0 ? 0 : lowest;
     for (int l = o->levels - 1; l >= lowest; l--) {
         const uint32_t *g = o->grid[l];
@@ -267,38 +370,39 @@ static int preload(vv_renderer *r, vv_error *err)
             for (uint32_t y = 0; y < g[1]; y++)
                 for (uint32_t x = 0; x < g[0]; x++) {
                     uint32_t id = vv__brick_id(o, l, x, y, z);
-                    if (o->lo[id] == o->hi[id] || r->brick_slot[id] >= 0)
+                    if (o->lo[id] == o->hi[id] || vo->brick_slot[id] >= 0)
                         continue;
-                    if (vv__loader_load_now(r->loader, id, err) != VV_OK) {
+                    if (vv__loader_load_now(vo->loader, id, err) != VV_OK) {
                         /* A bad top brick: warn and draw without it. */
-                        vv_log_error("warning: %s: %s", vv_store_path(r->world.volumes[0].store),
+                        vv_log_error("warning: %s: %s",
+                                     vv_store_path(vo->r->world.volumes[vo->index].store),
                                      err->msg);
                         vv_error_clear(err);
                         continue;
                     }
-                    if (upload(r, id, 1) < 0)
-                        return VV_OK; /* the atlas is full of top levels */
+                    if (upload(vo, id, 1) < 0)
+                        return; /* the slots are full of top levels */
                 }
     }
-    return VV_OK;
+    vo->preloaded = 1;
 }
 
 /* PARC: classify the cells of the level, rasterise their faces into the depth buffers. */
-static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_settings *s,
-                     const vv_store_meta *m, float *tmax, vv_frame_stats *st, vv_error *err)
+static int parc_pass(vv__vol *vo, const vv__cam *cam, const vv_render_settings *s,
+                     float *tmax, vv_frame_stats *st, vv_error *err)
 {
-    const vv_volume_desc *vd = &r->world.volumes[0];
+    vv_renderer *r = vo->r;
+    const vv_volume_desc *vd = &r->world.volumes[vo->index];
+    const vv_store_meta *m = vv_store_meta_get(vd->store);
     int rc;
-    if (r->parc == NULL && (rc = vv__parc_create(&r->parc, vd->store, &r->oct, err)) != VV_OK)
+    if (vo->parc == NULL && (rc = vv__parc_create(&vo->parc, vd->store, &vo->oct, err)) != VV_OK)
         return rc;
-    vv__place pl;
-    vv__place_make(&pl, vd, m);
     vv__parc_desc pd = {.level = s->parc, .mode = (int)s->mode, .tf = vd->tf,
-                        .iso = (float)s->iso, .place = &pl};
+                        .iso = (float)s->iso, .place = &vo->place};
     memcpy(pd.eye, cam->eye, sizeof pd.eye);
     double t0 = vv_now();
     int nb = 0;
-    if ((rc = vv__parc_boxes(r->parc, &pd, &r->parc_boxes, &nb, &r->parc_cap, err)) != VV_OK)
+    if ((rc = vv__parc_boxes(vo->parc, &pd, &vo->parc_boxes, &nb, &vo->parc_cap, err)) != VV_OK)
         return rc;
     st->ms_cells = (vv_now() - t0) * 1e3;
     /* Depth 1 lies beyond the farthest corner of the volume (and its margin). */
@@ -307,52 +411,41 @@ static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_setting
         double c[3], q[3], q2 = 0;
         for (int a = 0; a < 3; a++)
             c[a] = (k >> a) & 1 ? (double)m->dims[a] + 1 : -1.0;
-        vv__place_point(pl.v2w, c, q);
+        vv__place_point(vo->place.v2w, c, q);
         for (int a = 0; a < 3; a++)
             q2 += (q[a] - cam->eye[a]) * (q[a] - cam->eye[a]);
         far2 = q2 > far2 ? q2 : far2;
     }
     *tmax = (float)(sqrt(far2) * 1.01);
-    if ((rc = vv__gl_parc(r->gl, cam, &pl, r->parc_boxes, nb, *tmax, &st->ms_poly, err)) !=
-        VV_OK)
+    if ((rc = vv__gl_parc(r->gl, cam, &vo->place, vo->parc_boxes, nb, *tmax, &st->ms_poly,
+                          err)) != VV_OK)
         return rc;
-    st->parc_level = s->parc < vv__parc_max_level(&r->oct) ? s->parc : vv__parc_max_level(&r->oct);
+    int maxl = vv__parc_max_level(&vo->oct);
+    st->parc_level = s->parc < maxl ? s->parc : maxl;
     st->parc_boxes = nb;
     return VV_OK;
 }
 
-int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
-                      vv_image *out, vv_frame_stats *st, vv_error *err)
+/* Counters one volume's selection adds to the frame's. */
+typedef struct vol_frame {
+    int uploads, missing_visible, atlas_full, failed, nreq;
+    double pixel_error;
+} vol_frame;
+
+/* Selects one volume's working set for the view, keeps drawn bricks resident, uploads a
+ * bounded number of the missing ones and asks the loader for the rest. */
+static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s, int max_uploads,
+                      vol_frame *vf, vv_error *err)
 {
-    double t_start = vv_now();
-    memset(st, 0, sizeof *st);
-    r->frame++;
-    if (!r->preloaded) {
-        int rc = preload(r, err);
-        if (rc != VV_OK)
-            return rc;
-        r->preloaded = 1;
-    }
-    const vv_volume_desc *vd = &r->world.volumes[0];
-    const vv_store_meta *m = vv_store_meta_get(vd->store);
-    int lmode = s->labels;
-    if ((s->parc >= 0 || s->brute) && lmode != VV_LABELS_NONE)
-        return vv_error_set(err, VV_EINVAL, 0, "%s: PARC and brute force draw the scan, not "
-                            "label modes", vv_store_path(vd->store));
-    if (lmode != VV_LABELS_NONE) {
-        if (r->labels == 0)
-            return vv_error_set(err, VV_EINVAL, 0,
-                                vd->lut ? "%s: the store has no label channel"
-                                        : "%s: label modes need the volume's label table",
-                                vv_store_path(vd->store));
-        if ((lmode == VV_LABELS_COMPARE || s->label_channel == VV_CH_LABEL2) && r->labels < 2)
-            return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no label2 channel",
-                                vv_store_path(vd->store));
-    }
-    vv__cut_desc cd = {.o = &r->oct,
-                       .lab = r->labels ? &r->loct : NULL,
-                       .lab2 = r->labels > 1 ? &r->loct2 : NULL,
-                       .labels = lmode,
+    vv_renderer *r = vo->r;
+    const vv_volume_desc *vd = &r->world.volumes[vo->index];
+    memset(vf, 0, sizeof *vf);
+    if (!vo->preloaded)
+        preload(vo, err);
+    vv__cut_desc cd = {.o = &vo->oct,
+                       .lab = vo->labels ? &vo->loct : NULL,
+                       .lab2 = vo->labels > 1 ? &vo->loct2 : NULL,
+                       .labels = s->labels,
                        .label_comp = s->label_channel == VV_CH_LABEL2,
                        .lut = vd->lut,
                        .tf = vd->tf,
@@ -361,125 +454,167 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                        .brute = s->brute,
                        .pixel_error = s->pixel_error,
                        .view = v,
+                       .place = &vo->place,
+                       .cuts = &vo->cuts,
                        .slot_of = slot_of,
                        .slot_drawn = slot_drawn,
-                       .ctx = r};
-    r->cur = s;
+                       .ctx = vo};
     vv__gl_atlas_slots(r->gl, cd.atlas_slots);
-    vv__place place;
-    vv__place_make(&place, vd, m);
-    cd.place = &place;
-    vv__cuts cuts;
-    vv__cuts_setup(&cuts, &r->world, 0);
-    cd.cuts = &cuts;
-    double t0 = vv_now();
-    int rc = vv__cut_build(&r->cut, &cd, err);
+    int rc = vv__cut_build(&vo->cut, &cd, err);
     if (rc != VV_OK)
         return rc;
-    /* A cut that wants more bricks than the atlas can hold would end as a patchwork of
+    /* A cut that wants more bricks than the slots can hold would end as a patchwork of
      * levels: coarsen it (a larger pixel error) until it fits. */
-    int free_slots = r->nslots;
-    for (int i = 0; i < r->nslots; i++)
-        free_slots -= r->slot_pinned[i];
-    for (int k = 0; k < 12 && r->cut.nwant > free_slots; k++) {
+    int free_slots = vo->nslots;
+    for (int i = 0; i < vo->nslots; i++)
+        free_slots -= vo->slot_pinned[i];
+    for (int k = 0; k < 12 && vo->cut.nwant > free_slots; k++) {
         cd.pixel_error = cd.pixel_error > 0 ? cd.pixel_error * 1.5 : 0.5;
-        if ((rc = vv__cut_build(&r->cut, &cd, err)) != VV_OK)
+        if ((rc = vv__cut_build(&vo->cut, &cd, err)) != VV_OK)
             return rc;
     }
-    st->pixel_error = cd.pixel_error;
-    st->ms_select = (vv_now() - t0) * 1e3;
-    /* Residency and uploads: bricks drawn keep their slots; visible missing ones come in. */
-    t0 = vv_now();
-    int uploads = 0, missing_visible = 0, atlas_full = 0, failed = 0;
+    vf->pixel_error = cd.pixel_error;
     /* With too few slots for everything, coarse and near leaves get theirs first. */
-    vv__want_sort(r->cut.want, r->cut.nwant);
-    int nreq = 0;
-    vv__want *req = malloc((size_t)(r->cut.nwant + 1) * sizeof *req);
-    for (int i = 0; i < r->cut.nwant; i++) {
-        uint32_t id = r->cut.want[i].brick_id;
-        int slot = r->brick_slot[id];
-        if (slot >= 0) {
-            r->slot_used[slot] = r->frame;
+    vv__want_sort(vo->cut.want, vo->cut.nwant);
+    vv__want *req = malloc((size_t)(vo->cut.nwant + 1) * sizeof *req);
+    for (int i = 0; i < vo->cut.nwant; i++) {
+        uint32_t id = vo->cut.want[i].brick_id;
+        int local = vo->brick_slot[id];
+        if (local >= 0) {
+            vo->slot_used[local] = r->frame;
             continue;
         }
         /* Occlusion: only bricks that rays reached in the previous frame are fetched. */
-        if (r->reached[id] == 0 || r->reached[id] + 1 < r->frame)
+        if (vo->reached[id] == 0 || vo->reached[id] + 1 < r->frame)
             continue;
         /* A bad brick stays drawn by its ancestor. */
-        if (vv__loader_failed(r->loader, id)) {
-            failed++;
+        if (vv__loader_failed(vo->loader, id)) {
+            vf->failed++;
             continue;
         }
-        missing_visible++;
-        if (uploads < r->desc.max_uploads && !atlas_full) {
-            int u = upload(r, id, 0);
+        vf->missing_visible++;
+        if (vf->uploads < max_uploads && !vf->atlas_full) {
+            int u = upload(vo, id, 0);
             if (u > 0) {
-                uploads++;
+                vf->uploads++;
                 continue;
             }
             if (u < 0) {
-                atlas_full = 1;
+                vf->atlas_full = 1;
                 continue;
             }
         }
-        if (req && !atlas_full)
-            req[nreq++] = r->cut.want[i];
+        if (req && !vf->atlas_full)
+            req[vf->nreq++] = vo->cut.want[i];
     }
     if (req)
-        vv__loader_request(r->loader, req, nreq);
+        vv__loader_request(vo->loader, req, vf->nreq);
     free(req);
-    st->ms_upload = (vv_now() - t0) * 1e3;
-    if (uploads > 0) {
-        rc = vv__cut_build(&r->cut, &cd, err);
-        if (rc != VV_OK)
-            return rc;
+    if (vf->uploads > 0)
+        rc = vv__cut_build(&vo->cut, &cd, err);
+    return rc;
+}
+
+/* Converged: every leaf the rays reached this frame is drawn with its own brick. */
+static int vol_missing_reached(const vv__vol *vo)
+{
+    int n = 0;
+    for (int i = 0; i < vo->cut.nwant; i++) {
+        uint32_t id = vo->cut.want[i].brick_id;
+        if (vo->brick_slot[id] < 0 && vo->reached[id] == vo->r->frame &&
+            !vv__loader_failed(vo->loader, id))
+            n++;
     }
-    t0 = vv_now();
-    vv__cam cam;
-    vv__cam_setup(&cam, v);
-    vv__shade sh;
-    vv__shade_setup(&sh, &r->world, s);
+    return n;
+}
+
+static int image_buffers(vv_renderer *r, const vv_view *v, int outline, vv_error *err)
+{
     size_t px = (size_t)v->width * v->height * 4;
-    if (out) {
-        if (r->rgba_cap < px) {
-            free(r->rgba);
-            r->rgba = malloc(px * sizeof(float));
-            r->rgba_cap = r->rgba ? px : 0;
-            if (r->rgba == NULL)
-                return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-        }
+    if (r->rgba_cap < px) {
+        free(r->rgba);
+        r->rgba = malloc(px * sizeof(float));
+        r->rgba_cap = r->rgba ? px : 0;
+        if (r->rgba == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
-    int outline = lmode == VV_LABELS_OUTLINE && out;
     if (outline) {
         free(r->ids);
         r->ids = malloc((size_t)v->width * v->height * sizeof *r->ids);
         if (r->ids == NULL)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
+    return VV_OK;
+}
+
+static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                       vv_image *out, vv_frame_stats *st, vv_error *err);
+
+int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                      vv_image *out, vv_frame_stats *st, vv_error *err)
+{
+    double t_start = vv_now();
+    memset(st, 0, sizeof *st);
+    r->frame++;
+    r->cur = s;
+    if (r->nvol > 1)
+        return world_frame(r, v, s, out, st, err);
+    vv__vol *vo = &r->vols[0];
+    const vv_volume_desc *vd = &r->world.volumes[vo->index];
+    const vv_store_meta *m = vv_store_meta_get(vd->store);
+    int lmode = s->labels;
+    if ((s->parc >= 0 || s->brute) && lmode != VV_LABELS_NONE)
+        return vv_error_set(err, VV_EINVAL, 0, "%s: PARC and brute force draw the scan, not "
+                            "label modes", vv_store_path(vd->store));
+    if (lmode != VV_LABELS_NONE) {
+        if (vo->labels == 0)
+            return vv_error_set(err, VV_EINVAL, 0,
+                                vd->lut ? "%s: the store has no label channel"
+                                        : "%s: label modes need the volume's label table",
+                                vv_store_path(vd->store));
+        if ((lmode == VV_LABELS_COMPARE || s->label_channel == VV_CH_LABEL2) && vo->labels < 2)
+            return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no label2 channel",
+                                vv_store_path(vd->store));
+    }
+    double t0 = vv_now();
+    vol_frame vf;
+    int rc = vol_select(vo, v, s, r->desc.max_uploads, &vf, err);
+    if (rc != VV_OK)
+        return rc;
+    st->pixel_error = vf.pixel_error;
+    st->ms_select = (vv_now() - t0) * 1e3;
+    t0 = vv_now();
+    vv__cam cam;
+    vv__cam_setup(&cam, v);
+    vv__shade sh;
+    vv__shade_setup(&sh, &r->world, vo->index, s);
+    int outline = lmode == VV_LABELS_OUTLINE && out;
+    if (out && (rc = image_buffers(r, v, outline, err)) != VV_OK)
+        return rc;
     /* Label surfaces and outlines look at voxels the scan's TF hides: no leaping there. */
     int leap = !s->brute &&
                (lmode == VV_LABELS_NONE || lmode == VV_LABELS_TINT || lmode == VV_LABELS_MASK);
     st->parc_level = -1;
     float tmax = 0;
     if (s->parc >= 0 && cam.type != 2) {
-        if ((rc = parc_pass(r, &cam, s, m, &tmax, st, err)) != VV_OK)
+        if ((rc = parc_pass(vo, &cam, s, &tmax, st, err)) != VV_OK)
             return rc;
     }
     vv__gl_frame f = {.cam = &cam,
                       .sh = &sh,
-                      .nodes = r->cut.nodes,
-                      .nnodes = r->cut.n,
+                      .nodes = vo->cut.nodes,
+                      .nnodes = vo->cut.n,
                       .tf_table = vv_tf_table(vd->tf),
-                      .place = &place,
+                      .place = &vo->place,
                       .B = (int)m->brick,
                       .A = (int)m->apron,
-                      .cell_edge = leap ? r->cell_edge : 0,
+                      .cell_edge = leap ? vo->cell_edge : 0,
                       .label_table = lmode ? vv_label_lut_table(vd->lut) : NULL,
                       .label_version = lmode ? vv__label_lut_version(vd->lut) : 0,
                       .ids_out = outline ? r->ids : NULL,
-                      .gradients = r->gradients,
+                      .gradients = vo->gradients,
                       .gradient_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0),
-                      .total_bricks = r->oct.total,
+                      .total_bricks = vo->oct.total,
                       .brute = s->brute,
                       .parc = st->parc_level >= 0,
                       .parc_tmax = tmax,
@@ -487,9 +622,10 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     for (int a = 0; a < 3; a++)
         f.dims[a] = (float)m->dims[a];
     st->ms_encode = (vv_now() - t0) * 1e3;
-    rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, r->reached, &st->ms_gpu, err);
+    rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, vo->reached, &st->ms_gpu, err);
     if (rc != VV_OK)
         return rc;
+    size_t px = (size_t)v->width * v->height * 4;
     if (out) {
         out->width = v->width;
         out->height = v->height;
@@ -501,38 +637,209 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
             vv__outline_apply(out, r->ids, vd->lut);
     }
     int used = 0;
-    for (int i = 0; i < r->nslots; i++)
-        used += r->slot_brick[i] >= 0;
-    /* Converged: every leaf the rays reached this frame is drawn with its own brick. */
-    int missing_reached = 0;
-    for (int i = 0; i < r->cut.nwant; i++) {
-        uint32_t id = r->cut.want[i].brick_id;
-        if (r->brick_slot[id] < 0 && r->reached[id] == r->frame &&
-            !vv__loader_failed(r->loader, id))
-            missing_reached++;
-    }
+    for (int i = 0; i < vo->nslots; i++)
+        used += vo->slot_brick[i] >= 0;
+    int missing_reached = vol_missing_reached(vo);
     st->frame = (int)r->frame;
-    st->leaves = r->cut.leaves;
-    st->empty_leaves = r->cut.empty_leaves;
-    st->desired = r->cut.nwant;
-    st->resident = r->cut.resident;
-    st->holes = r->cut.holes;
-    st->finest_level = r->cut.finest;
-    st->coarsest_level = r->cut.coarsest;
-    st->uploads = uploads;
-    st->requests = nreq;
-    st->atlas_full = atlas_full;
-    st->pending = vv__loader_pending(r->loader);
-    st->loads = vv__loader_loads(r->loader);
-    st->cpu_bytes = vv__loader_bytes(r->loader);
+    st->leaves = vo->cut.leaves;
+    st->empty_leaves = vo->cut.empty_leaves;
+    st->desired = vo->cut.nwant;
+    st->resident = vo->cut.resident;
+    st->holes = vo->cut.holes;
+    st->finest_level = vo->cut.finest;
+    st->coarsest_level = vo->cut.coarsest;
+    st->uploads = vf.uploads;
+    st->requests = vf.nreq;
+    st->atlas_full = vf.atlas_full;
+    st->pending = vv__loader_pending(vo->loader);
+    st->loads = vv__loader_loads(vo->loader);
+    st->cpu_bytes = vv__loader_bytes(vo->loader);
     st->gpu_slots_used = used;
-    st->gpu_slots = r->nslots;
-    st->converged = missing_reached == 0 && missing_visible == 0 && uploads == 0;
-    st->failed = failed;
-
-    st->samples = r->reached[r->oct.total];
+    st->gpu_slots = vo->nslots;
+    st->converged = missing_reached == 0 && vf.missing_visible == 0 && vf.uploads == 0;
+    st->failed = vf.failed;
+    st->samples = vo->reached[vo->oct.total];
     st->ms_total = (vv_now() - t_start) * 1e3;
     return VV_OK;
+}
+
+/* Worlds of several volumes: every volume's working set, then one pass of the world ray
+ * caster over all of them (render_world_gl: raycast_world.comp.glsl). */
+static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                       vv_image *out, vv_frame_stats *st, vv_error *err)
+{
+    double t_start = vv_now();
+    if (s->labels != VV_LABELS_NONE || s->parc >= 0 || (s->mode != VV_MODE_DVR &&
+                                                        s->mode != VV_MODE_MIP))
+        return vv_error_set(err, VV_EINVAL, 0,
+                            "a world of %d volumes is drawn in dvr or mip mode, without label "
+                            "modes or PARC", r->nvol);
+    int rc = VV_OK;
+    int uploads = 0, missing = 0, full = 0, failed = 0, nreq = 0, total_nodes = 0;
+    uint32_t total_fb = 0;
+    st->pixel_error = s->pixel_error;
+    st->finest_level = 1 << 30;
+    st->coarsest_level = -1;
+    int share = r->desc.max_uploads / r->nvol > 4 ? r->desc.max_uploads / r->nvol : 4;
+    for (int k = 0; k < r->nvol && rc == VV_OK; k++) {
+        vv__vol *vo = &r->vols[k];
+        vol_frame vf;
+        rc = vol_select(vo, v, s, share, &vf, err);
+        uploads += vf.uploads;
+        missing += vf.missing_visible;
+        full |= vf.atlas_full;
+        failed += vf.failed;
+        nreq += vf.nreq;
+        st->pixel_error = vf.pixel_error > st->pixel_error ? vf.pixel_error : st->pixel_error;
+        total_nodes += vo->cut.n;
+        total_fb += vo->oct.total;
+    }
+    if (rc != VV_OK)
+        return rc;
+    st->ms_select = (vv_now() - t_start) * 1e3;
+    /* Concatenated working sets: child and rope indices move by each volume's base. */
+    if (r->wcap < total_nodes) {
+        free(r->wnodes);
+        r->wnodes = malloc((size_t)total_nodes * sizeof *r->wnodes);
+        r->wcap = r->wnodes ? total_nodes : 0;
+        if (r->wnodes == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    if (r->wfb_cap < (size_t)total_fb + 1) {
+        free(r->wfeedback);
+        r->wfeedback = calloc((size_t)total_fb + 1, sizeof *r->wfeedback);
+        r->wfb_cap = r->wfeedback ? (size_t)total_fb + 1 : 0;
+        if (r->wfeedback == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    vv__world_vol *wv = calloc((size_t)r->nvol, sizeof *wv);
+    const float **tfs = calloc((size_t)r->nvol, sizeof *tfs);
+    if (wv == NULL || tfs == NULL) {
+        free(wv);
+        free(tfs);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    int base = 0;
+    uint32_t fb = 0;
+    for (int k = 0; k < r->nvol; k++) {
+        vv__vol *vo = &r->vols[k];
+        const vv_volume_desc *vd = &r->world.volumes[vo->index];
+        const vv_store_meta *m = vv_store_meta_get(vd->store);
+        for (int i = 0; i < vo->cut.n; i++) {
+            vv__wsnode n = vo->cut.nodes[i];
+            if (n.child >= 0)
+                n.child += base;
+            for (int f = 0; f < 6; f++)
+                if (n.rope[f] >= 0)
+                    n.rope[f] += base;
+            if (n.brick_id >= 0)
+                n.brick_id += (int32_t)fb;
+            r->wnodes[base + i] = n;
+        }
+        vv__shade sh;
+        vv__shade_setup(&sh, &r->world, vo->index, s);
+        wv[k].root = base;
+        wv[k].priority = vd->priority;
+        wv[k].sh = sh;
+        wv[k].place = &vo->place;
+        for (int a = 0; a < 3; a++)
+            wv[k].dims[a] = (float)m->dims[a];
+        tfs[k] = vv_tf_table(vd->tf);
+        base += vo->cut.n;
+        fb += vo->oct.total;
+        st->leaves += vo->cut.leaves;
+        st->empty_leaves += vo->cut.empty_leaves;
+        st->desired += vo->cut.nwant;
+        st->resident += vo->cut.resident;
+        st->holes += vo->cut.holes;
+        if (vo->cut.nwant > 0 || vo->cut.resident > 0) {
+            st->finest_level = vo->cut.finest < st->finest_level ? vo->cut.finest : st->finest_level;
+            st->coarsest_level =
+                vo->cut.coarsest > st->coarsest_level ? vo->cut.coarsest : st->coarsest_level;
+        }
+    }
+    if (st->coarsest_level < 0)
+        st->finest_level = st->coarsest_level = 0;
+    double t0 = vv_now();
+    vv__cam cam;
+    vv__cam_setup(&cam, v);
+    if (out && (rc = image_buffers(r, v, 0, err)) != VV_OK) {
+        free(wv);
+        free(tfs);
+        return rc;
+    }
+    const vv_volume_desc *v0 = &r->world.volumes[r->vols[0].index];
+    const vv_store_meta *m0 = vv_store_meta_get(v0->store);
+    vv__gl_world_frame f = {.cam = &cam,
+                            .nodes = r->wnodes,
+                            .nnodes = total_nodes,
+                            .vols = wv,
+                            .nvol = r->nvol,
+                            .tf_tables = tfs,
+                            .A = (int)m0->apron,
+                            .mode = (int)s->mode,
+                            .step = (float)(s->step_vox > 0 ? s->step_vox : 0.5),
+                            .ert = (float)(s->ert > 0 ? s->ert : 0.99),
+                            .jitter = s->jitter,
+                            .total_bricks = total_fb,
+                            .frame = r->frame};
+    st->ms_encode = (vv_now() - t0) * 1e3;
+    rc = vv__gl_render_world(r->gl, &f, out ? r->rgba : NULL, r->wfeedback, &st->ms_gpu, err);
+    free(wv);
+    free(tfs);
+    if (rc != VV_OK)
+        return rc;
+    /* Feedback back to each volume. */
+    fb = 0;
+    int missing_reached = 0, used = 0, slots = 0;
+    uint64_t loads = 0, bytes = 0;
+    int pending = 0;
+    for (int k = 0; k < r->nvol; k++) {
+        vv__vol *vo = &r->vols[k];
+        memcpy(vo->reached, r->wfeedback + fb, vo->oct.total * sizeof *vo->reached);
+        fb += vo->oct.total;
+        missing_reached += vol_missing_reached(vo);
+        for (int i = 0; i < vo->nslots; i++)
+            used += vo->slot_brick[i] >= 0;
+        slots += vo->nslots;
+        loads += vv__loader_loads(vo->loader);
+        bytes += vv__loader_bytes(vo->loader);
+        pending += vv__loader_pending(vo->loader);
+    }
+    if (out) {
+        size_t px = (size_t)v->width * v->height * 4;
+        out->width = v->width;
+        out->height = v->height;
+        out->rgba = malloc(px * sizeof(float));
+        if (out->rgba == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        memcpy(out->rgba, r->rgba, px * sizeof(float));
+    }
+    st->frame = (int)r->frame;
+    st->parc_level = -1;
+    st->uploads = uploads;
+    st->requests = nreq;
+    st->atlas_full = full;
+    st->pending = pending;
+    st->loads = loads;
+    st->cpu_bytes = bytes;
+    st->gpu_slots_used = used;
+    st->gpu_slots = slots;
+    st->converged = missing_reached == 0 && missing == 0 && uploads == 0;
+    st->failed = failed;
+    st->samples = r->wfeedback[total_fb];
+    st->ms_total = (vv_now() - t_start) * 1e3;
+    return VV_OK;
+}
+
+/* Waits for any volume's loader. */
+static void wait_loads(vv_renderer *r, double timeout_s)
+{
+    for (int k = 0; k < r->nvol; k++)
+        if (vv__loader_pending(r->vols[k].loader) > 0) {
+            vv__loader_wait(r->vols[k].loader, timeout_s);
+            return;
+        }
 }
 
 int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
@@ -555,7 +862,7 @@ int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_setti
         /* The working set can only get further once loads land. */
         if (st->uploads == 0 && !st->atlas_full && (st->pending > 0 || st->requests > 0)) {
             if (st->pending > 0)
-                vv__loader_wait(r->loader, 0.05);
+                wait_loads(r, 0.05);
             stuck = 0;
         } else if (st->uploads == 0 && (st->atlas_full || (st->requests == 0 && st->pending == 0))) {
             /* Nothing asked, loading or uploaded: the caches are full of bricks in use. */

@@ -28,6 +28,8 @@ struct vv__gl {
     int iw, ih;
     char renderer[256];
     uint16_t *widen; /* u8 brick widened to u16 for upload */
+    /* Worlds: the world ray caster, its per-volume, cut and TF buffers. */
+    GLuint world_prog, vols_buf, cuts_buf, wtf_buf;
     /* PARC: the face program, its box buffer, the near and far depth buffers. */
     GLuint parc_prog, parc_vao, parc_fbo, parc_boxes, parc_depth[2];
     int pw, ph;
@@ -268,18 +270,15 @@ int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__place *pl, const float *b
     return VV_OK;
 }
 
-static int compile(vv__gl *g, int mode, int shading, int labels, vv_error *err)
+/* A compute program from a shader source whose first line is #version: the defines and the
+ * shared part (raycast_common.glsl) go right after that line. */
+static int compute_program(const char *src, const char *defs, GLuint *out, vv_error *err)
 {
     GLuint sh = glCreateShader(GL_COMPUTE_SHADER);
-    /* The source starts with its #version line; the defines go right after it. */
-    const char *src = vv__raycast_glsl;
     const char *nl = strchr(src, '\n');
-    char defs[128];
-    snprintf(defs, sizeof defs, "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n", mode,
-             shading, labels);
-    const char *parts[3] = {src, defs, nl ? nl + 1 : ""};
-    GLint lens[3] = {nl ? (GLint)(nl - src) : (GLint)strlen(src), -1, -1};
-    glShaderSource(sh, 3, parts, lens);
+    const char *parts[4] = {src, defs, vv__raycast_common_glsl, nl ? nl + 1 : ""};
+    GLint lens[4] = {nl ? (GLint)(nl - src) : (GLint)strlen(src), -1, -1, -1};
+    glShaderSource(sh, 4, parts, lens);
     glCompileShader(sh);
     GLint ok = 0;
     glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
@@ -290,18 +289,31 @@ static int compile(vv__gl *g, int mode, int shading, int labels, vv_error *err)
         glDeleteShader(sh);
         return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: ray caster does not compile: %s", log);
     }
-    g->prog = g->progs[mode][shading][labels] = glCreateProgram();
-    glAttachShader(g->prog, sh);
-    glLinkProgram(g->prog);
+    GLuint prog = glCreateProgram();
+    glAttachShader(prog, sh);
+    glLinkProgram(prog);
     glDeleteShader(sh);
-    glGetProgramiv(g->prog, GL_LINK_STATUS, &ok);
+    glGetProgramiv(prog, GL_LINK_STATUS, &ok);
     if (!ok) {
         char log[1024] = "";
-        glGetProgramInfoLog(g->prog, sizeof log, NULL, log);
+        glGetProgramInfoLog(prog, sizeof log, NULL, log);
         log[strcspn(log, "\n")] = '\0';
+        glDeleteProgram(prog);
         return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: ray caster does not link: %s", log);
     }
+    *out = prog;
     return VV_OK;
+}
+
+static int compile(vv__gl *g, int mode, int shading, int labels, vv_error *err)
+{
+    char defs[128];
+    snprintf(defs, sizeof defs, "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n", mode,
+             shading, labels);
+    int rc = compute_program(vv__raycast_glsl, defs, &g->progs[mode][shading][labels], err);
+    if (rc == VV_OK)
+        g->prog = g->progs[mode][shading][labels];
+    return rc;
 }
 
 int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
@@ -376,6 +388,11 @@ void vv__gl_destroy(vv__gl *g)
             glDeleteTextures(1, &g->grad_atlas);
         if (g->image)
             glDeleteTextures(1, &g->image);
+        if (g->world_prog) {
+            glDeleteProgram(g->world_prog);
+            GLuint wb[3] = {g->vols_buf, g->cuts_buf, g->wtf_buf};
+            glDeleteBuffers(3, wb);
+        }
         if (g->parc_prog) {
             glDeleteProgram(g->parc_prog);
             glDeleteVertexArrays(1, &g->parc_vao);
@@ -504,7 +521,7 @@ void vv__gl_upload_labels(vv__gl *g, int slot, const uint16_t *pairs)
                     GL_RG_INTEGER, GL_UNSIGNED_SHORT, pairs);
 }
 
-void vv__gl_upload(vv__gl *g, int slot, const void *voxels)
+void vv__gl_upload(vv__gl *g, int slot, const void *voxels, int vsize)
 {
     int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
     int z = slot / (g->slots[0] * g->slots[1]);
@@ -512,7 +529,7 @@ void vv__gl_upload(vv__gl *g, int slot, const void *voxels)
     glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
     const void *src = voxels;
     size_t n = (size_t)g->S * g->S * g->S;
-    if (g->vsize == 1) {
+    if (vsize == 1) {
         if (g->widen == NULL)
             g->widen = malloc(n * 2);
         if (g->widen == NULL)
@@ -540,26 +557,29 @@ static void u1i(GLuint p, const char *n, int v)
     glUniform1i(glGetUniformLocation(p, n), v);
 }
 
-int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
-                  double *gpu_ms, vv_error *err)
+/* The output images at the camera's size. */
+static void image_setup(vv__gl *g, int w, int h)
 {
-    const vv__cam *c = f->cam;
-    const vv__shade *sh = f->sh;
-    if (g->image == 0 || g->iw != c->width || g->ih != c->height) {
-        if (g->image)
-            glDeleteTextures(1, &g->image);
-        glGenTextures(1, &g->image);
-        glBindTexture(GL_TEXTURE_2D, g->image);
-        glTexStorage2D(GL_TEXTURE_2D, 1, GL_RGBA32F, c->width, c->height);
-        if (g->ids_image)
-            glDeleteTextures(1, &g->ids_image);
-        glGenTextures(1, &g->ids_image);
-        glBindTexture(GL_TEXTURE_2D, g->ids_image);
-        glTexStorage2D(GL_TEXTURE_2D, 1, GL_R32F, c->width, c->height);
-        g->iw = c->width;
-        g->ih = c->height;
-    }
-    size_t fb_bytes = ((size_t)f->total_bricks + 1) * sizeof(uint32_t);
+    if (g->image != 0 && g->iw == w && g->ih == h)
+        return;
+    if (g->image)
+        glDeleteTextures(1, &g->image);
+    glGenTextures(1, &g->image);
+    glBindTexture(GL_TEXTURE_2D, g->image);
+    glTexStorage2D(GL_TEXTURE_2D, 1, GL_RGBA32F, w, h);
+    if (g->ids_image)
+        glDeleteTextures(1, &g->ids_image);
+    glGenTextures(1, &g->ids_image);
+    glBindTexture(GL_TEXTURE_2D, g->ids_image);
+    glTexStorage2D(GL_TEXTURE_2D, 1, GL_R32F, w, h);
+    g->iw = w;
+    g->ih = h;
+}
+
+/* The feedback buffer: a frame number per brick id and the sample counter after them. */
+static size_t feedback_setup(vv__gl *g, uint32_t total_bricks)
+{
+    size_t fb_bytes = ((size_t)total_bricks + 1) * sizeof(uint32_t);
     if (g->fb_size != fb_bytes) {
         glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
         glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)fb_bytes, NULL, GL_DYNAMIC_READ);
@@ -568,6 +588,65 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                           &zero);
         g->fb_size = fb_bytes;
     }
+    return fb_bytes;
+}
+
+static void set_camera(GLuint p, const vv__cam *c)
+{
+    u3(p, "cam_eye", c->eye);
+    u3(p, "cam_right", c->right);
+    u3(p, "cam_up", c->up);
+    u3(p, "cam_fwd", c->fwd);
+    u3(p, "cam_center", c->center);
+    u1i(p, "cam_type", c->type);
+    glUniform4fv(glGetUniformLocation(p, "cam_win"), 1, c->win);
+    glUniform4fv(glGetUniformLocation(p, "cam_hpo"), 1, c->hpo);
+    glUniform3f(glGetUniformLocation(p, "cam_hpo_half"), c->hpo_half[0], c->hpo_half[1],
+                c->hpo_mm);
+    glUniform2i(glGetUniformLocation(p, "image_size"), c->width, c->height);
+}
+
+/* Runs the bound program over the image (groups of local x local), reads back. */
+static int dispatch(vv__gl *g, const vv__cam *c, int local, size_t fb_bytes, float *rgba_out,
+                    float *ids_out, uint32_t *feedback, double *gpu_ms, vv_error *err)
+{
+    /* Reset the sample counter. */
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
+    uint32_t zero = 0;
+    glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(fb_bytes - sizeof zero), sizeof zero,
+                    &zero);
+    double t0 = vv_now();
+    glDispatchCompute((GLuint)(c->width + local - 1) / (GLuint)local,
+                      (GLuint)(c->height + local - 1) / (GLuint)local, 1);
+    glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT);
+    glFinish();
+    if (gpu_ms)
+        *gpu_ms = (vv_now() - t0) * 1e3;
+    if (rgba_out) {
+        glBindTexture(GL_TEXTURE_2D, g->image);
+        glGetTexImage(GL_TEXTURE_2D, 0, GL_RGBA, GL_FLOAT, rgba_out);
+    }
+    if (ids_out) {
+        glBindTexture(GL_TEXTURE_2D, g->ids_image);
+        glGetTexImage(GL_TEXTURE_2D, 0, GL_RED, GL_FLOAT, ids_out);
+    }
+    if (feedback) {
+        glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
+        glGetBufferSubData(GL_SHADER_STORAGE_BUFFER, 0, (GLsizeiptr)fb_bytes, feedback);
+    }
+    GLenum e = glGetError();
+    if (e != GL_NO_ERROR)
+        return vv_error_set(err, VV_EIO, (int)e, "GL: error 0x%x while rendering", e);
+    return VV_OK;
+}
+
+int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
+                  double *gpu_ms, vv_error *err)
+{
+    const vv__cam *c = f->cam;
+    const vv__shade *sh = f->sh;
+    image_setup(g, c->width, c->height);
+    size_t fb_bytes = feedback_setup(g, f->total_bricks);
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->nodes_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nnodes * sizeof(vv__wsnode)),
                  f->nodes, GL_STREAM_DRAW);
@@ -625,17 +704,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glUniform3fv(glGetUniformLocation(p, "compare_colors"), 4, &vv_compare_colors[0][0]);
     u1i(p, "have_gradient", f->gradients && g->grad_atlas);
     u1f(p, "gradient_scale", f->gradient_scale);
-    u3(p, "cam_eye", c->eye);
-    u3(p, "cam_right", c->right);
-    u3(p, "cam_up", c->up);
-    u3(p, "cam_fwd", c->fwd);
-    u3(p, "cam_center", c->center);
-    u1i(p, "cam_type", c->type);
-    glUniform4fv(glGetUniformLocation(p, "cam_win"), 1, c->win);
-    glUniform4fv(glGetUniformLocation(p, "cam_hpo"), 1, c->hpo);
-    glUniform3f(glGetUniformLocation(p, "cam_hpo_half"), c->hpo_half[0], c->hpo_half[1],
-                c->hpo_mm);
-    glUniform2i(glGetUniformLocation(p, "image_size"), c->width, c->height);
+    set_camera(p, c);
     float w2v[16];
     place_mat4(f->place->w2v, w2v);
     glUniformMatrix4fv(glGetUniformLocation(p, "w2v"), 1, GL_TRUE, w2v);
@@ -682,31 +751,133 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u3(p, "light_color", sh->light_color);
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
     glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
-    /* Reset the sample counter. */
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
-    uint32_t zero = 0;
-    glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(fb_bytes - sizeof zero), sizeof zero,
-                    &zero);
-    double t0 = vv_now();
-    glDispatchCompute((GLuint)(c->width + 15) / 16, (GLuint)(c->height + 15) / 16, 1);
-    glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT);
-    glFinish();
-    if (gpu_ms)
-        *gpu_ms = (vv_now() - t0) * 1e3;
-    if (rgba_out) {
-        glBindTexture(GL_TEXTURE_2D, g->image);
-        glGetTexImage(GL_TEXTURE_2D, 0, GL_RGBA, GL_FLOAT, rgba_out);
+    return dispatch(g, c, 16, fb_bytes, rgba_out, f->ids_out, feedback, gpu_ms, err);
+}
+
+/* Per-volume records of the world shader (the std430 layout of its Vol and Cut). */
+typedef struct gl_vol {
+    float w2v[16], g2w[16];
+    float dims[4], shade[4], light[4], lcolor[4];
+    int32_t a[4], b[4];
+} gl_vol;
+
+typedef struct gl_cut {
+    float m[16];
+    int32_t kind[4];
+    float a[4], b[4];
+} gl_cut;
+
+/* A row-major 3 x n (n = 3 or 4) matrix as a column-major GLSL mat4. */
+static void col_major(const float *rows, int n, float out[16])
+{
+    memset(out, 0, 16 * sizeof *out);
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < n; c++)
+            out[4 * c + r] = rows[n * r + c];
+    out[15] = 1;
+}
+
+int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
+                        uint32_t *feedback, double *gpu_ms, vv_error *err)
+{
+    const vv__cam *c = f->cam;
+    if (g->world_prog == 0) {
+        int rc = compute_program(vv__raycast_world_glsl, "\n", &g->world_prog, err);
+        if (rc != VV_OK)
+            return rc;
+        glGenBuffers(1, &g->vols_buf);
+        glGenBuffers(1, &g->cuts_buf);
+        glGenBuffers(1, &g->wtf_buf);
     }
-    if (f->ids_out) {
-        glBindTexture(GL_TEXTURE_2D, g->ids_image);
-        glGetTexImage(GL_TEXTURE_2D, 0, GL_RED, GL_FLOAT, f->ids_out);
+    image_setup(g, c->width, c->height);
+    size_t fb_bytes = feedback_setup(g, f->total_bricks);
+    int ncuts = 0;
+    for (int k = 0; k < f->nvol; k++)
+        ncuts += f->vols[k].sh.cuts.n;
+    gl_vol *vols = calloc((size_t)f->nvol, sizeof *vols);
+    gl_cut *cuts = calloc((size_t)(ncuts > 0 ? ncuts : 1), sizeof *cuts);
+    float *tfs = malloc((size_t)f->nvol * VV_TF_SIZE * 4 * sizeof *tfs);
+    if (vols == NULL || cuts == NULL || tfs == NULL) {
+        free(vols);
+        free(cuts);
+        free(tfs);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
-    if (feedback) {
-        glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
-        glGetBufferSubData(GL_SHADER_STORAGE_BUFFER, 0, (GLsizeiptr)fb_bytes, feedback);
+    int at = 0;
+    for (int k = 0; k < f->nvol; k++) {
+        const vv__world_vol *wv = &f->vols[k];
+        const vv__shade *sh = &wv->sh;
+        gl_vol *o = &vols[k];
+        float w2v[12];
+        for (int i = 0; i < 12; i++)
+            w2v[i] = (float)wv->place->w2v[i];
+        col_major(w2v, 4, o->w2v);
+        col_major(sh->g2w, 3, o->g2w);
+        for (int a = 0; a < 3; a++) {
+            o->dims[a] = wv->dims[a];
+            o->light[a] = sh->light_dir[a];
+            o->lcolor[a] = sh->light_color[a];
+        }
+        o->dims[3] = sh->type_max;
+        o->light[3] = sh->headlight ? 1.0f : 0.0f;
+        o->shade[0] = sh->ka;
+        o->shade[1] = sh->kd;
+        o->shade[2] = sh->ks;
+        o->shade[3] = sh->shininess;
+        o->a[0] = wv->root;
+        o->a[1] = k;
+        o->a[2] = wv->priority;
+        o->a[3] = sh->shading;
+        o->b[0] = at;
+        o->b[1] = sh->cuts.n;
+        for (int i = 0; i < sh->cuts.n; i++, at++) {
+            col_major(sh->cuts.m[i], 4, cuts[at].m);
+            cuts[at].kind[0] = sh->cuts.type[i];
+            cuts[at].kind[1] = sh->cuts.keep_outside[i];
+            memcpy(cuts[at].a, sh->cuts.a[i], 3 * sizeof(float));
+            memcpy(cuts[at].b, sh->cuts.b[i], 3 * sizeof(float));
+        }
+        memcpy(tfs + (size_t)k * VV_TF_SIZE * 4, f->tf_tables[k], VV_TF_SIZE * 4 * sizeof *tfs);
     }
-    GLenum e = glGetError();
-    if (e != GL_NO_ERROR)
-        return vv_error_set(err, VV_EIO, (int)e, "GL: error 0x%x while rendering", e);
-    return VV_OK;
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->nodes_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nnodes * sizeof(vv__wsnode)),
+                 f->nodes, GL_STREAM_DRAW);
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->wtf_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER,
+                 (GLsizeiptr)((size_t)f->nvol * VV_TF_SIZE * 4 * sizeof *tfs), tfs, GL_STREAM_DRAW);
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->vols_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nvol * sizeof *vols), vols,
+                 GL_STREAM_DRAW);
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->cuts_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER,
+                 (GLsizeiptr)((size_t)(ncuts > 0 ? ncuts : 1) * sizeof *cuts), cuts,
+                 GL_STREAM_DRAW);
+    free(vols);
+    free(cuts);
+    free(tfs);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, g->nodes_buf);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->wtf_buf);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->vols_buf);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->cuts_buf);
+    glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
+    glActiveTexture(GL_TEXTURE0);
+    glBindTexture(GL_TEXTURE_3D, g->atlas);
+    GLuint p = g->world_prog;
+    glUseProgram(p);
+    u1i(p, "atlas", 0);
+    set_camera(p, c);
+    u1i(p, "nvol", f->nvol);
+    u1i(p, "mode", f->mode);
+    u1i(p, "jitter", f->jitter);
+    u1f(p, "step_vox", f->step);
+    u1f(p, "ert", f->ert);
+    u1i(p, "brick_apron", f->A);
+    u1i(p, "slot_edge", g->S);
+    float texels[3] = {(float)(g->slots[0] * g->S), (float)(g->slots[1] * g->S),
+                       (float)(g->slots[2] * g->S)};
+    u3(p, "atlas_texels", texels);
+    glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
+    glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
+    return dispatch(g, c, 8, fb_bytes, rgba_out, NULL, feedback, gpu_ms, err);
 }

@@ -116,7 +116,7 @@ typedef struct vv__shade {
     vv__cuts cuts;
 } vv__shade;
 
-void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings *s);
+void vv__shade_setup(vv__shade *sh, const vv_world *w, int vi, const vv_render_settings *s);
 /* A voxel-space gradient in world axes (sh->g2w * g), as the shader computes it. */
 static inline void vv__grad_world(const vv__shade *sh, const float g[3], float gw[3])
 {
@@ -280,7 +280,8 @@ void vv__gl_destroy(vv__gl *g);
 const char *vv__gl_renderer(const vv__gl *g);
 /* Allocates the brick atlas: slots of S^3 voxels of vsize bytes within budget bytes. */
 int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err);
-void vv__gl_upload(vv__gl *g, int slot, const void *voxels);
+/* A brick of vsize-byte voxels (u8 bricks are widened to the 16-bit atlas). */
+void vv__gl_upload(vv__gl *g, int slot, const void *voxels, int vsize);
 /* With gradients: a second atlas of RGBA8 packed gradients, slot for slot. */
 int vv__gl_gradient_atlas(vv__gl *g, vv_error *err);
 void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed);
@@ -330,6 +331,33 @@ void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *lut)
  * 3 only B, 4 different ids. */
 int vv__compare_class(const float *lut, uint32_t a, uint32_t b);
 
-extern const char vv__raycast_glsl[];
+/* Worlds of several volumes (render_world_gl.c, raycast_world.comp.glsl). */
+typedef struct vv__world_vol {
+    int root;            /* its working set's root in the concatenated nodes */
+    int priority;
+    vv__shade sh;        /* shading, TF range, cuts */
+    const vv__place *place;
+    float dims[3];
+} vv__world_vol;
+
+typedef struct vv__gl_world_frame {
+    const vv__cam *cam;
+    const vv__wsnode *nodes;
+    int nnodes;
+    const vv__world_vol *vols;
+    int nvol;
+    const float *const *tf_tables; /* per volume, VV_TF_SIZE RGBA */
+    int A;
+    int mode;                      /* VV_MODE_DVR or VV_MODE_MIP */
+    float step, ert;
+    int jitter;
+    uint32_t total_bricks;         /* feedback entries (brick ids already offset per volume) */
+    uint32_t frame;
+} vv__gl_world_frame;
+
+int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
+                        uint32_t *feedback, double *gpu_ms, vv_error *err);
+
+extern const char vv__raycast_glsl[], vv__raycast_common_glsl[], vv__raycast_world_glsl[];
 
 #endif

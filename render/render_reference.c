@@ -429,11 +429,187 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
     memcpy(out, acc, sizeof acc);
 }
 
+/* Reads level 0 of a volume's scalar channel into memory. */
+static int read_volume(const vv_volume_desc *vd, void **out, vv_error *err)
+{
+    const vv_store_meta *m = vv_store_meta_get(vd->store);
+    size_t n = m->dims[0] * m->dims[1] * m->dims[2];
+    *out = malloc(n * vv_type_size(m->ch[VV_CH_SCALAR].type));
+    if (*out == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for %zu voxels", n);
+    uint64_t lo[3] = {0, 0, 0};
+    int rc = vv_store_region_read(vd->store, VV_CH_SCALAR, 0, lo, m->dims, *out, err);
+    if (rc != VV_OK) {
+        free(*out);
+        *out = NULL;
+    }
+    return rc;
+}
+
+/* Worlds of several volumes: the world shader's sampling, step for step, every volume
+ * sampled at every step of the common grid (raycast_world.comp.glsl). */
+typedef struct wref {
+    refvol r;
+    void *data;
+    vv__shade sh;
+    vv__place pl;
+    const vv_tf *tf;
+    int priority;
+    float dims[3];
+} wref;
+
+static void cast_world(const wref *V, int nv, const vv_render_settings *s, const float o[3],
+                       const float d[3], int px, int py, float out[4])
+{
+    enum { MAXA = 32 };
+    int act[MAXA], na = 0;
+    float vo[MAXA][3], vl[MAXA][3], ta[MAXA], tb[MAXA], len[MAXA];
+    float tmin = 1e30f, tmax = -1e30f, dt = 1e30f;
+    const float step = (float)(s->step_vox > 0 ? s->step_vox : 0.5);
+    const float ert = (float)(s->ert > 0 ? s->ert : 0.99);
+    for (int v = 0; v < nv && na < MAXA; v++) {
+        const double *w = V[v].pl.w2v;
+        float a[3], u[3], lo[3] = {0, 0, 0}, t0, t1;
+        for (int i = 0; i < 3; i++) {
+            a[i] = (float)w[4 * i] * o[0] + (float)w[4 * i + 1] * o[1] + (float)w[4 * i + 2] * o[2] +
+                   (float)w[4 * i + 3];
+            u[i] = (float)w[4 * i] * d[0] + (float)w[4 * i + 1] * d[1] + (float)w[4 * i + 2] * d[2];
+        }
+        if (!vv__ray_box(a, u, lo, V[v].dims, &t0, &t1) || t1 <= fmaxf(t0, 0))
+            continue;
+        act[na] = v;
+        memcpy(vo[na], a, sizeof a);
+        memcpy(vl[na], u, sizeof u);
+        ta[na] = fmaxf(t0, 0);
+        tb[na] = t1;
+        len[na] = sqrtf(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+        tmin = fminf(tmin, ta[na]);
+        tmax = fmaxf(tmax, t1);
+        dt = fminf(dt, step / len[na]);
+        na++;
+    }
+    float acc[4] = {0, 0, 0, 0};
+    memset(out, 0, 4 * sizeof(float));
+    if (na == 0)
+        return;
+    float view[3] = {-d[0], -d[1], -d[2]};
+    float t = tmin + (s->jitter ? dt * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
+    float best_mip = -1, mip_rgb[3] = {0, 0, 0};
+    for (; t < tmax && acc[3] < ert; t += dt) {
+        int top = INT32_MIN;
+        float csum[3] = {0, 0, 0}, asum = 0, keep = 1;
+        for (int i = 0; i < na; i++) {
+            if (t < ta[i] || t >= tb[i])
+                continue;
+            const wref *W = &V[act[i]];
+            float p[3] = {vo[i][0] + vl[i][0] * t, vo[i][1] + vl[i][1] * t,
+                          vo[i][2] + vl[i][2] * t};
+            if (W->sh.cuts.n > 0 && vv__cut_away(&W->sh.cuts, p))
+                continue;
+            float value = sample(&W->r, p), c[4];
+            vv_tf_lookup(W->tf, value, c);
+            if (s->mode == VV_MODE_MIP) {
+                if (value / W->sh.type_max > best_mip) {
+                    best_mip = value / W->sh.type_max;
+                    memcpy(mip_rgb, c, sizeof mip_rgb);
+                }
+                continue;
+            }
+            if (c[3] <= 0 || W->priority < top)
+                continue;
+            if (W->priority > top) {
+                top = W->priority;
+                csum[0] = csum[1] = csum[2] = 0;
+                asum = 0;
+                keep = 1;
+            }
+            float g[3] = {0, 0, 0}, rgb[3];
+            if (W->sh.shading)
+                grad(&W->r, p, value, 0.5f, g);
+            shade(&W->sh, c, g, view, rgb);
+            float a = 1.0f - powf(1.0f - c[3], dt * len[i]);
+            for (int k = 0; k < 3; k++)
+                csum[k] += a * rgb[k];
+            asum += a;
+            keep *= 1.0f - a;
+        }
+        if (asum > 0) {
+            float A = 1.0f - keep;
+            for (int k = 0; k < 3; k++)
+                acc[k] += (1.0f - acc[3]) * (csum[k] / asum) * A;
+            acc[3] += (1.0f - acc[3]) * A;
+        }
+    }
+    if (s->mode == VV_MODE_MIP) {
+        if (best_mip > 0) {
+            memcpy(out, mip_rgb, 3 * sizeof(float));
+            out[3] = 1;
+        }
+        return;
+    }
+    memcpy(out, acc, sizeof acc);
+}
+
+static int reference_world(vv_image *out, const vv_world *w, const int *vis, int nv,
+                           const vv_view *v, const vv_render_settings *s, vv_error *err)
+{
+    if (s->labels != VV_LABELS_NONE || (s->mode != VV_MODE_DVR && s->mode != VV_MODE_MIP))
+        return vv_error_set(err, VV_EINVAL, 0,
+                            "a world of %d volumes is drawn in dvr or mip mode, without label "
+                            "modes", nv);
+    wref *V = calloc((size_t)nv, sizeof *V);
+    if (V == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    int rc = VV_OK;
+    for (int k = 0; k < nv && rc == VV_OK; k++) {
+        const vv_volume_desc *vd = &w->volumes[vis[k]];
+        const vv_store_meta *m = vv_store_meta_get(vd->store);
+        rc = read_volume(vd, &V[k].data, err);
+        V[k].r = (refvol){V[k].data, m->ch[VV_CH_SCALAR].type == VV_TYPE_U8,
+                          {(int64_t)m->dims[0], (int64_t)m->dims[1], (int64_t)m->dims[2]},
+                          NULL, 0, NULL, NULL, m->brick, m->apron, NULL};
+        vv__shade_setup(&V[k].sh, w, vis[k], s);
+        vv__place_make(&V[k].pl, vd, m);
+        V[k].tf = vd->tf;
+        V[k].priority = vd->priority;
+        for (int a = 0; a < 3; a++)
+            V[k].dims[a] = (float)m->dims[a];
+    }
+    vv__cam cam;
+    vv__cam_setup(&cam, v);
+    out->width = v->width;
+    out->height = v->height;
+    out->rgba = rc == VV_OK ? calloc((size_t)v->width * v->height * 4, sizeof(float)) : NULL;
+    if (rc == VV_OK && out->rgba == NULL)
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    for (int py = 0; rc == VV_OK && py < v->height; py++)
+        for (int px = 0; px < v->width; px++) {
+            float o[3], d[3];
+            vv__cam_ray(&cam, px, py, o, d);
+            cast_world(V, nv, s, o, d, px, py, out->rgba + ((size_t)py * v->width + px) * 4);
+        }
+    for (int k = 0; k < nv; k++)
+        free(V[k].data);
+    free(V);
+    if (rc != VV_OK)
+        vv_image_free(out);
+    return rc;
+}
+
 int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
                         const vv_render_settings *s, vv_error *err)
 {
     out->rgba = NULL;
-    const vv_volume_desc *vd = &w->volumes[0];
+    int vis[VV_MAX_VOLUMES], nv = 0;
+    for (int i = 0; i < w->volume_count; i++)
+        if (!w->volumes[i].hidden)
+            vis[nv++] = i;
+    if (nv == 0)
+        return vv_error_set(err, VV_EINVAL, 0, "the world has no visible volume");
+    if (nv > 1)
+        return reference_world(out, w, vis, nv, v, s, err);
+    const int vi = vis[0];
+    const vv_volume_desc *vd = &w->volumes[vi];
     const vv_store_meta *m = vv_store_meta_get(vd->store);
     const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
     size_t n = m->dims[0] * m->dims[1] * m->dims[2];
@@ -467,7 +643,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     vv__cam cam;
     vv__cam_setup(&cam, v);
     vv__shade sh;
-    vv__shade_setup(&sh, w, s);
+    vv__shade_setup(&sh, w, vi, s);
     vv__place place;
     vv__place_make(&place, vd, m);
     uint16_t *labs[2] = {NULL, NULL};

@@ -331,30 +331,35 @@ void vv__cuts_setup(vv__cuts *c, const vv_world *w, int vi)
     }
 }
 
+/* A box goes when what the cut keeps of it has no volume: faces touching the kept region
+ * do not keep a box (no sample lies on them but on a measure-zero set). */
 int vv__box_cut_away(const vv__cuts *c, const double lo[3], const double hi[3])
 {
     for (int i = 0; i < c->n; i++) {
         /* The box's corners in the cut's coordinates, and their bounding box. */
-        double q[8][3], qlo[3] = {INFINITY, INFINITY, INFINITY}, qhi[3] = {-INFINITY, -INFINITY, -INFINITY};
-        int all_in = 1, all_out = 1;
+        const float *m = c->m[i];
+        double qlo[3] = {INFINITY, INFINITY, INFINITY}, qhi[3] = {-INFINITY, -INFINITY, -INFINITY};
+        double dmin = INFINITY;
+        int all_in = 1;
         for (int k = 0; k < 8; k++) {
             double p[3] = {(k & 1) ? hi[0] : lo[0], (k & 2) ? hi[1] : lo[1], (k & 4) ? hi[2] : lo[2]};
-            const float *m = c->m[i];
+            double q[3];
             for (int r = 0; r < 3; r++) {
-                q[k][r] = m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3];
-                qlo[r] = fmin(qlo[r], q[k][r]);
-                qhi[r] = fmax(qhi[r], q[k][r]);
+                q[r] = m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3];
+                qlo[r] = fmin(qlo[r], q[r]);
+                qhi[r] = fmax(qhi[r], q[r]);
             }
-            float f[3] = {(float)p[0], (float)p[1], (float)p[2]};
-            vv__cuts one = {.n = 1};
-            one.type[0] = c->type[i];
-            one.keep_outside[0] = 0;
-            memcpy(one.m[0], c->m[i], sizeof one.m[0]);
-            memcpy(one.a[0], c->a[i], sizeof one.a[0]);
-            memcpy(one.b[0], c->b[i], sizeof one.b[0]);
-            int in = !vv__cut_away(&one, f);
-            all_in &= in;
-            all_out &= !in;
+            double dd = 0, e2 = 0;
+            int in_box = 1;
+            for (int r = 0; r < 3; r++) {
+                dd += (q[r] - c->a[i][r]) * c->b[i][r];
+                e2 += (q[r] - c->a[i][r]) * (q[r] - c->a[i][r]);
+                in_box &= q[r] >= c->a[i][r] && q[r] <= c->b[i][r];
+            }
+            dmin = fmin(dmin, dd);
+            all_in &= c->type[i] == VV_CUT_PLANE  ? dd <= 0
+                      : c->type[i] == VV_CUT_BOX ? in_box
+                                                 : e2 <= (double)c->b[i][0] * c->b[i][0];
         }
         if (c->keep_outside[i]) {
             /* Keeping the outside of a convex region: the box goes when all of it is in. */
@@ -363,11 +368,11 @@ int vv__box_cut_away(const vv__cuts *c, const double lo[3], const double hi[3])
             continue;
         }
         if (c->type[i] == VV_CUT_PLANE) {
-            if (all_out)
+            if (dmin >= 0)
                 return 1;
         } else if (c->type[i] == VV_CUT_BOX) {
             for (int r = 0; r < 3; r++)
-                if (qhi[r] < c->a[i][r] || qlo[r] > c->b[i][r])
+                if (qhi[r] <= c->a[i][r] || qlo[r] >= c->b[i][r])
                     return 1;
         } else {
             double d2 = 0;
@@ -377,16 +382,16 @@ int vv__box_cut_away(const vv__cuts *c, const double lo[3], const double hi[3])
                                                  : 0;
                 d2 += e * e;
             }
-            if (d2 > (double)c->b[i][0] * c->b[i][0])
+            if (d2 >= (double)c->b[i][0] * c->b[i][0])
                 return 1;
         }
     }
     return 0;
 }
 
-void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings *s)
+void vv__shade_setup(vv__shade *sh, const vv_world *w, int vi, const vv_render_settings *s)
 {
-    const vv_volume_desc *v = &w->volumes[0];
+    const vv_volume_desc *v = &w->volumes[vi];
     const vv_store_meta *m = vv_store_meta_get(v->store);
     memset(sh, 0, sizeof *sh);
     sh->mode = (int)s->mode;
@@ -413,7 +418,7 @@ void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings 
     sh->type_max = (float)vv_tf_type_max(v->tf);
     if (w->ambient > 0)
         sh->ka *= (float)w->ambient;
-    vv__cuts_setup(&sh->cuts, w, 0);
+    vv__cuts_setup(&sh->cuts, w, vi);
     /* The world's first directional light, or a white headlight. Point lights are taken as
      * directional from the volume's centre. */
     sh->headlight = 1;
@@ -422,7 +427,7 @@ void vv__shade_setup(vv__shade *sh, const vv_world *w, const vv_render_settings 
     if (w->light_count > 0) {
         const vv_light *l = &w->lights[0];
         double dir[3], lo[3], hi[3], n = 0;
-        vv_world_volume_box(w, 0, lo, hi);
+        vv_world_volume_box(w, vi, lo, hi);
         for (int a = 0; a < 3; a++) {
             dir[a] = l->directional ? l->vec[a] : l->vec[a] - 0.5 * (lo[a] + hi[a]);
             n += dir[a] * dir[a];

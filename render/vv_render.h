@@ -188,7 +188,7 @@ typedef struct vv_volume_desc {
     int priority; /* overlaps: the higher priority's material wins */
 } vv_volume_desc;
 
-#define VV_MAX_VOLUMES 16
+#define VV_MAX_VOLUMES 128
 #define VV_MAX_LIGHTS 8
 
 typedef struct vv_world {

@@ -1,0 +1,256 @@
+#version 450
+// The world ray caster: several volumes, each with its own placement, working set, TF,
+// shading and cuts, in one front-to-back pass (paper 001; ALGORITHMS.md "Many volumes").
+// Samples are taken on one grid along the world ray, as fine as the finest volume the ray
+// crosses; at each, every volume whose box holds it finds its leaf through the ropes and is
+// sampled; overlaps resolve by priority (the highest priority's non-transparent samples
+// win) and equal priorities blend. Where every volume the ray is in has an empty leaf, the
+// ray jumps to the nearest leaf exit or volume entry. render_reference.c (reference_world)
+// mirrors every step.
+
+layout(local_size_x = 8, local_size_y = 8) in;
+
+struct Vol {
+    mat4 w2v;    // world -> level-0 voxel coordinates
+    mat4 g2w;    // voxel-space gradient -> world axes (upper 3x3)
+    vec4 dims;   // voxels, type_max in w
+    vec4 shade;  // ka, kd, ks, shininess
+    vec4 light;  // direction towards the light; w: 1 for a headlight
+    vec4 lcolor; // light colour times intensity
+    ivec4 a;     // root node, TF index, priority, shading on
+    ivec4 b;     // first cut, cuts
+};
+
+struct Cut {
+    mat4 m;      // voxel -> cut coordinates
+    ivec4 kind;  // type (0 plane, 1 box, 2 sphere), keep outside
+    vec4 a, b;
+};
+
+layout(std430, binding = 1) readonly buffer TF { vec4 tf[]; };      // 4096 per volume
+layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
+layout(std430, binding = 3) readonly buffer Vols { Vol vols[]; };
+layout(std430, binding = 4) readonly buffer Cuts { Cut cuts[]; };
+layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
+uniform sampler3D atlas;
+uniform int nvol, mode, jitter;
+uniform float step_vox, ert;
+uniform int brick_apron, slot_edge;
+uniform vec3 atlas_texels;
+uniform uint frame, total_bricks;
+
+const int SLOT_EMPTY = -1;
+const int SLOT_UNIFORM = -2;
+const int MAXA = 32; // volumes one ray can take part in
+
+vec4 tf_at(int v, float value, float type_max)
+{
+    float x = clamp(value * (4095.0 / type_max), 0.0, 4095.0);
+    int i = min(int(x), 4094);
+    float f = x - float(i);
+    int o = vols[v].a.y * 4096;
+    return tf[o + i] + f * (tf[o + i + 1] - tf[o + i]);
+}
+
+// Value (stored units) at voxel position p of a leaf: a uniform leaf's value, or its brick
+// in the atlas, clamped to the slot.
+float sample_node(Node nd, vec3 p, float type_max)
+{
+    if (nd.a.y < 0)
+        return nd.data.x;
+    int s = nd.a.y;
+    vec3 base = vec3(ivec3(s & 255, (s >> 8) & 255, s >> 16) * slot_edge);
+    float sc = 1.0 / nd.data.w;
+    vec3 c = base + float(brick_apron) + (p - nd.data.xyz) * sc;
+    c = clamp(c, base + 0.5, base + float(slot_edge) - 0.5);
+    return textureLod(atlas, c / atlas_texels, 0.0).r * type_max;
+}
+
+bool cut_away(int v, vec3 p)
+{
+    for (int k = 0; k < vols[v].b.y; k++) {
+        Cut c = cuts[vols[v].b.x + k];
+        vec3 q = (c.m * vec4(p, 1.0)).xyz;
+        bool inside;
+        if (c.kind.x == 0) {
+            inside = dot(q - c.a.xyz, c.b.xyz) <= 0.0;
+        } else if (c.kind.x == 1) {
+            inside = all(greaterThanEqual(q, c.a.xyz)) && all(lessThanEqual(q, c.b.xyz));
+        } else {
+            vec3 e = q - c.a.xyz;
+            inside = dot(e, e) <= c.b.x * c.b.x;
+        }
+        if (inside == (c.kind.y != 0))
+            return true;
+    }
+    return false;
+}
+
+// The leaf holding p, from the leaf n the volume was in (-1: none yet): ropes across the
+// faces p lies beyond, then down to a leaf.
+int locate(int n, int root, vec3 p)
+{
+    if (n < 0)
+        return descend(root, p);
+    for (int g = 0; g < 64; g++) {
+        vec4 b = nodes[n].box;
+        bvec3 lo = lessThan(p, b.xyz), hi = greaterThanEqual(p, b.xyz + b.w);
+        if (!any(lo) && !any(hi))
+            return descend(n, p);
+        int f = lo.x ? 0 : hi.x ? 1 : lo.y ? 2 : hi.y ? 3 : lo.z ? 4 : 5;
+        int m = f < 4 ? nodes[n].r0[f] : nodes[n].r1[f - 4];
+        if (m < 0)
+            return descend(root, p);
+        n = m;
+    }
+    return descend(root, p);
+}
+
+vec3 shade_vol(int v, vec3 rgb, vec3 g, vec3 view)
+{
+    vec3 gw = mat3(vols[v].g2w) * g;
+    float gl = length(gw);
+    float type_max = vols[v].dims.w;
+    if (vols[v].a.w == 0 || gl < 1e-6 * type_max)
+        return rgb;
+    vec3 L = vols[v].light.w != 0.0 ? view : vols[v].light.xyz;
+    vec3 H = L + view;
+    float hn = length(H);
+    float d = abs(dot(gw, L) / gl);
+    float dh = hn > 0.0 ? abs(dot(gw, H) / (gl * hn)) : 0.0;
+    vec4 k = vols[v].shade;
+    return (rgb * (k.x + k.y * d) + vec3(k.z * pow(dh, k.w))) * vols[v].lcolor.rgb;
+}
+
+void main()
+{
+    ivec2 px = ivec2(gl_GlobalInvocationID.xy);
+    if (px.x >= image_size.x || px.y >= image_size.y)
+        return;
+    vec3 o, d;
+    camera_ray(px, o, d);
+    vec3 view = -d;
+    int act[MAXA], cur[MAXA];
+    vec3 vo[MAXA], vl[MAXA];
+    float ta[MAXA], tb[MAXA], len[MAXA];
+    int na = 0;
+    float tmin = 1e30, tmax = -1e30, dt = 1e30;
+    for (int v = 0; v < nvol && na < MAXA; v++) {
+        vec3 a = (vols[v].w2v * vec4(o, 1.0)).xyz, u = mat3(vols[v].w2v) * d;
+        float t0, t1;
+        if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, 0.0))
+            continue;
+        act[na] = v;
+        vo[na] = a;
+        vl[na] = u;
+        ta[na] = max(t0, 0.0);
+        tb[na] = t1;
+        len[na] = length(u); // voxels per world unit along the ray
+        cur[na] = -1;
+        tmin = min(tmin, ta[na]);
+        tmax = max(tmax, t1);
+        dt = min(dt, step_vox / len[na]);
+        na++;
+    }
+    vec4 acc = vec4(0.0);
+    if (na == 0) {
+        imageStore(out_image, px, acc);
+        return;
+    }
+    float t = tmin + (jitter != 0 ? dt * jitter_hash(uint(px.x), uint(px.y)) : 0.0);
+    float best_mip = -1.0;
+    vec3 mip_rgb = vec3(0.0);
+    uint nsamples = 0u;
+    for (int guard = 0; guard < 1000000 && t < tmax && acc.a < ert; guard++) {
+        int top = -2147483647;
+        vec3 csum = vec3(0.0);
+        float asum = 0.0, keep = 1.0;
+        bool all_empty = true;
+        float tnext = 1e30;
+        for (int i = 0; i < na; i++) {
+            if (t < ta[i]) {
+                tnext = min(tnext, ta[i]);
+                continue;
+            }
+            if (t >= tb[i])
+                continue;
+            int v = act[i];
+            vec3 p = vo[i] + vl[i] * t;
+            int n = locate(cur[i], vols[v].a.x, p);
+            cur[i] = n;
+            Node nd = nodes[n];
+            if (nd.a.z >= 0)
+                feedback[nd.a.z] = frame;
+            if (nd.a.y == SLOT_EMPTY) {
+                // The leaf's exit along the ray.
+                float tx = tb[i];
+                for (int k = 0; k < 3; k++) {
+                    if (vl[i][k] > 0.0)
+                        tx = min(tx, (nd.box[k] + nd.box.w - vo[i][k]) / vl[i][k]);
+                    else if (vl[i][k] < 0.0)
+                        tx = min(tx, (nd.box[k] - vo[i][k]) / vl[i][k]);
+                }
+                tnext = min(tnext, tx);
+                continue;
+            }
+            all_empty = false;
+            if (vols[v].b.y > 0 && cut_away(v, p))
+                continue;
+            nsamples++;
+            float type_max = vols[v].dims.w;
+            float value = sample_node(nd, p, type_max);
+            vec4 c = tf_at(v, value, type_max);
+            if (mode == 1) {
+                if (value / type_max > best_mip) {
+                    best_mip = value / type_max;
+                    mip_rgb = c.rgb;
+                }
+                continue;
+            }
+            if (c.a <= 0.0)
+                continue;
+            int prio = vols[v].a.z;
+            if (prio < top)
+                continue;
+            if (prio > top) {
+                top = prio;
+                csum = vec3(0.0);
+                asum = 0.0;
+                keep = 1.0;
+            }
+            vec3 g = vec3(0.0);
+            if (vols[v].a.w != 0) {
+                float h = 0.5 * (nd.a.y >= 0 ? nd.data.w : 1.0);
+                g = vec3(sample_node(nd, p + vec3(h, 0, 0), type_max) -
+                             sample_node(nd, p - vec3(h, 0, 0), type_max),
+                         sample_node(nd, p + vec3(0, h, 0), type_max) -
+                             sample_node(nd, p - vec3(0, h, 0), type_max),
+                         sample_node(nd, p + vec3(0, 0, h), type_max) -
+                             sample_node(nd, p - vec3(0, 0, h), type_max)) /
+                    (2.0 * h);
+            }
+            // Opacity per voxel of travel in this volume.
+            float a = 1.0 - pow(1.0 - c.a, dt * len[i]);
+            csum += a * shade_vol(v, c.rgb, g, view);
+            asum += a;
+            keep *= 1.0 - a;
+        }
+        if (asum > 0.0) {
+            float A = 1.0 - keep;
+            acc.rgb += (1.0 - acc.a) * (csum / asum) * A;
+            acc.a += (1.0 - acc.a) * A;
+        }
+        if (all_empty) {
+            if (tnext >= 1e29)
+                break;
+            t += max(ceil((tnext - t) / dt), 1.0) * dt;
+        } else {
+            t += dt;
+        }
+    }
+    if (mode == 1)
+        acc = best_mip > 0.0 ? vec4(mip_rgb, 1.0) : vec4(0.0);
+    if (nsamples > 0u)
+        atomicAdd(feedback[total_bricks], nsamples);
+    imageStore(out_image, px, acc);
+}

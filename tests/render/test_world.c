@@ -1,0 +1,381 @@
+/* render/: worlds of several volumes (VolVis). Two copies side by side render as the single
+ * store's image twice; a rotated volume as the unrotated one from the rotated camera;
+ * overlaps resolve by priority or blend; cuts halve the silhouette and the bricks loaded;
+ * the world ray caster against the CPU reference; world files and their errors. */
+#include "../vv_test.h"
+
+#include <math.h>
+
+#include "render_private.h"
+#include "vv_datasets.h"
+#include "vv_preprocess.h"
+#include "vv_render.h"
+
+static char store_path[4400];
+
+/* The 64^3 phantom in bricks of 16, once per case. */
+static int make_store(vv_error *e)
+{
+    char prefix[4200], in[4300];
+    snprintf(prefix, sizeof prefix, "%s", vv_test_path("head"));
+    vv_phantom_desc pd = {.dims = {64, 64, 64}, .seed = 11, .prefix = prefix, .quiet = 1};
+    int rc = vv_phantom_write(&pd, e);
+    if (rc != VV_OK)
+        return rc;
+    snprintf(in, sizeof in, "%s.nhdr", prefix);
+    snprintf(store_path, sizeof store_path, "%s.vv", prefix);
+    vv_ingest_desc d = {0};
+    d.scalar.path = in;
+    d.out = store_path;
+    d.brick = 16;
+    d.quiet = 1;
+    vv_ingest_report rep;
+    return vv_ingest_run(&d, &rep, e);
+}
+
+static int top_levels; /* levels loaded before the first frame (0: the default) */
+
+static int draw(const vv_world *w, const vv_view *v, const vv_render_settings *s, vv_image *img,
+                vv_frame_stats *st, uint64_t *loads)
+{
+    vv_error e = {0};
+    vv_renderer *r;
+    vv_renderer_desc rd = {.gpu_index = -1, .top_levels = top_levels};
+    if (vv_renderer_create(&r, w, &rd, &e) != VV_OK) {
+        fprintf(stderr, "renderer: %s\n", e.msg);
+        return -1;
+    }
+    vv_frame_stats tmp;
+    int rc = vv_renderer_converge(r, v, s, 60, img, st ? st : &tmp, &e);
+    if (rc != VV_OK)
+        fprintf(stderr, "render: %s\n", e.msg);
+    if (loads)
+        *loads = vv_renderer_loads(r);
+    vv_renderer_destroy(r);
+    return rc;
+}
+
+static void settings(vv_render_settings *s)
+{
+    vv_render_settings_default(s);
+    s->pixel_error = 0;
+    s->jitter = 0;
+}
+
+static void front_ortho(vv_view *v, int w, int h, double cx, double cz, double height)
+{
+    memset(v, 0, sizeof *v);
+    v->width = w;
+    v->height = h;
+    v->ortho = 1;
+    v->ortho_height = height;
+    v->eye[0] = v->center[0] = cx;
+    v->eye[2] = v->center[2] = cz;
+    v->eye[1] = -200;
+    v->center[1] = 32;
+    v->up[2] = 1;
+}
+
+/* Columns x0 .. x0 + w - 1 of img as an image. */
+static void crop(const vv_image *img, int x0, int w, vv_image *out)
+{
+    out->width = w;
+    out->height = img->height;
+    out->rgba = malloc((size_t)w * img->height * 4 * sizeof(float));
+    for (int y = 0; y < img->height; y++)
+        memcpy(out->rgba + (size_t)y * w * 4, img->rgba + ((size_t)y * img->width + x0) * 4,
+               (size_t)w * 4 * sizeof(float));
+}
+
+static void side_by_side(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
+    vv_tf *tf;
+    REQUIRE_OK(vv_tf_load(&tf, "ct-soft", vv_store_meta_get(s), NULL, &e), &e);
+    vv_world one, two;
+    vv_world_single(&one, s, tf);
+    vv_world_single(&two, s, tf);
+    two.volume_count = 2;
+    two.volumes[1] = two.volumes[0];
+    const double D = 80; /* the second copy 80 units to the right */
+    two.volumes[1].translate[0] = D;
+    vv_render_settings st;
+    settings(&st);
+    /* One 160x80 image over both, and 80x80 images of the single store at each half. */
+    vv_view both, left, right;
+    const double cx = (0 + D + 64) / 2.0;
+    front_ortho(&both, 160, 80, cx, 32, D);
+    front_ortho(&left, 80, 80, cx - D / 2, 32, D);
+    front_ortho(&right, 80, 80, cx + D / 2 - D, 32, D);
+    vv_image img2 = {0}, imgl = {0}, imgr = {0}, ref2 = {0};
+    vv_frame_stats fs;
+    REQUIRE_OK(draw(&two, &both, &st, &img2, &fs, NULL), &e);
+    CHECK(fs.converged);
+    REQUIRE_OK(draw(&one, &left, &st, &imgl, NULL, NULL), &e);
+    REQUIRE_OK(draw(&one, &right, &st, &imgr, NULL, NULL), &e);
+    vv_image a = {0}, b = {0};
+    crop(&img2, 0, 80, &a);
+    crop(&img2, 80, 80, &b);
+    double pl = vv_image_psnr(&a, &imgl, one.background),
+           pr = vv_image_psnr(&b, &imgr, one.background);
+    REQUIRE_OK(vv_render_reference(&ref2, &two, &both, &st, &e), &e);
+    double pref = vv_image_psnr(&img2, &ref2, one.background);
+    printf("two copies: left half %.1f dB, right half %.1f dB against the single store; "
+           "world caster against the CPU reference %.1f dB\n", pl, pr, pref);
+    CHECK(pl >= 40 && pr >= 40);
+    CHECK(pref >= 40);
+    if (getenv("VV_TEST_KEEP")) {
+        vv_image_write_png(&img2, one.background, vv_test_path("two.png"), NULL);
+        vv_image_write_png(&imgl, one.background, vv_test_path("left.png"), NULL);
+    }
+    vv_image_free(&a);
+    vv_image_free(&b);
+    vv_image_free(&img2);
+    vv_image_free(&imgl);
+    vv_image_free(&imgr);
+    vv_image_free(&ref2);
+    vv_tf_destroy(tf);
+    vv_store_close(s);
+}
+
+/* Rotation about z by deg through point c: a row-major 4x4. */
+static void rot_z(double m[16], double deg, const double c[3])
+{
+    double a = deg * M_PI / 180, cs = cos(a), sn = sin(a);
+    memset(m, 0, 16 * sizeof *m);
+    m[0] = cs;
+    m[1] = -sn;
+    m[4] = sn;
+    m[5] = cs;
+    m[10] = 1;
+    m[15] = 1;
+    m[3] = c[0] - (cs * c[0] - sn * c[1]);
+    m[7] = c[1] - (sn * c[0] + cs * c[1]);
+}
+
+static void rotated(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
+    vv_tf *tf;
+    REQUIRE_OK(vv_tf_load(&tf, "ct-bone", vv_store_meta_get(s), NULL, &e), &e);
+    vv_world w0, w1;
+    vv_world_single(&w0, s, tf);
+    vv_world_single(&w1, s, tf);
+    double c[3] = {32, 32, 32};
+    rot_z(w1.volumes[0].matrix, 90, c);
+    vv_render_settings st;
+    settings(&st);
+    double lo[3], hi[3];
+    vv_world_volume_box(&w0, 0, lo, hi);
+    vv_view v0 = {.width = 96, .height = 96, .fov_deg = 30}, v1;
+    vv_view_orbit(&v0, lo, hi, 30, 25, 1.7);
+    /* The camera turned with the volume: eye and up rotated about the same axis. */
+    v1 = v0;
+    double m[16];
+    rot_z(m, 90, c);
+    for (int k = 0; k < 2; k++) {
+        double *p = k ? v1.center : v1.eye, q[3];
+        for (int i = 0; i < 3; i++)
+            q[i] = m[4 * i] * p[0] + m[4 * i + 1] * p[1] + m[4 * i + 2] * p[2] + m[4 * i + 3];
+        memcpy(p, q, sizeof q);
+    }
+    vv_image a = {0}, b = {0}, ref = {0};
+    REQUIRE_OK(draw(&w0, &v0, &st, &a, NULL, NULL), &e);
+    REQUIRE_OK(draw(&w1, &v1, &st, &b, NULL, NULL), &e);
+    REQUIRE_OK(vv_render_reference(&ref, &w1, &v1, &st, &e), &e);
+    double p = vv_image_psnr(&a, &b, w0.background), pr = vv_image_psnr(&b, &ref, w0.background);
+    printf("rotated 90 degrees: %.1f dB against the unrotated one; %.1f dB against the CPU "
+           "reference\n", p, pr);
+    CHECK(p >= 40);
+    CHECK(pr >= 40);
+    vv_image_free(&a);
+    vv_image_free(&b);
+    vv_image_free(&ref);
+    vv_tf_destroy(tf);
+    vv_store_close(s);
+}
+
+static int make_tf(vv_tf **tf, const vv_store_meta *m, const char *rgb, vv_error *e)
+{
+    char js[256];
+    snprintf(js, sizeof js, "{\"points\": [[1100, %s, 0], [1200, %s, 0.6], [3000, %s, 0.9]]}",
+             rgb, rgb, rgb);
+    return vv_tf_parse(tf, js, strlen(js), "tf", m, NULL, e);
+}
+
+static void overlap_priority(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *m = vv_store_meta_get(s);
+    vv_tf *red, *green;
+    REQUIRE_OK(make_tf(&red, m, "1, 0, 0", &e), &e);
+    REQUIRE_OK(make_tf(&green, m, "0, 1, 0", &e), &e);
+    vv_world w;
+    vv_world_single(&w, s, red);
+    w.volume_count = 2;
+    w.volumes[1] = w.volumes[0];
+    w.volumes[1].tf = green;
+    /* In the same place: wherever one is non-transparent, so is the other. */
+    w.volumes[0].shading = w.volumes[1].shading = 0;
+    vv_render_settings st;
+    settings(&st);
+    vv_view v;
+    front_ortho(&v, 64, 64, 32, 32, 70);
+    for (int equal = 0; equal < 2; equal++) {
+        w.volumes[0].priority = equal ? 0 : 1;
+        vv_image img = {0}, ref = {0};
+        REQUIRE_OK(draw(&w, &v, &st, &img, NULL, NULL), &e);
+        REQUIRE_OK(vv_render_reference(&ref, &w, &v, &st, &e), &e);
+        int lit = 0, greenish = 0, both = 0;
+        for (int i = 0; i < 64 * 64; i++) {
+            const float *p = img.rgba + 4 * i;
+            if (p[3] < 0.5f)
+                continue;
+            lit++;
+            greenish += p[1] > 0.02f;
+            both += p[0] > 0.2f && p[1] > 0.2f;
+        }
+        double pr = vv_image_psnr(&img, &ref, w.background);
+        printf("%s priorities: %d pixels lit, %d with green, %d with red and green; %.1f dB "
+               "against the CPU reference\n", equal ? "equal" : "red above green", lit,
+               greenish, both, pr);
+        CHECK(lit > 500);
+        CHECK(pr >= 40);
+        if (!equal)
+            CHECK_EQ(greenish, 0); /* the higher priority's material wins where it is */
+        else
+            CHECK(both > lit / 2); /* equal priorities blend */
+        vv_image_free(&img);
+        vv_image_free(&ref);
+    }
+    vv_tf_destroy(red);
+    vv_tf_destroy(green);
+    vv_store_close(s);
+}
+
+static void plane_cut(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
+    vv_tf *tf;
+    REQUIRE_OK(vv_tf_load(&tf, "ct-soft", vv_store_meta_get(s), NULL, &e), &e);
+    vv_world w;
+    vv_world_single(&w, s, tf);
+    vv_render_settings st;
+    settings(&st);
+    vv_view v;
+    front_ortho(&v, 64, 64, 32, 32, 70);
+    vv_image full = {0}, cut = {0}, ref = {0};
+    uint64_t lf, lc;
+    top_levels = 1; /* only the root before the first frame: loads are what the view asks */
+    REQUIRE_OK(draw(&w, &v, &st, &full, NULL, &lf), &e);
+    /* Keep x <= 32: the plane through the middle with its normal along +x. */
+    w.cut_count = 1;
+    w.cuts[0] = (vv_cut){.type = VV_CUT_PLANE, .a = {32, 0, 0}, .b = {1, 0, 0}};
+    REQUIRE_OK(draw(&w, &v, &st, &cut, NULL, &lc), &e);
+    REQUIRE_OK(vv_render_reference(&ref, &w, &v, &st, &e), &e);
+    int sf = 0, sc = 0, right = 0;
+    for (int y = 0; y < 64; y++)
+        for (int x = 0; x < 64; x++) {
+            size_t i = ((size_t)y * 64 + x) * 4 + 3;
+            sf += full.rgba[i] > 0.05f;
+            sc += cut.rgba[i] > 0.05f;
+            right += x >= 33 && cut.rgba[i] > 0.05f;
+        }
+    double pr = vv_image_psnr(&cut, &ref, w.background);
+    printf("plane cut: silhouette %d of %d pixels (%.2f), bricks loaded %llu of %llu (%.2f), "
+           "%d pixels beyond the plane; %.1f dB against the CPU reference\n", sc, sf,
+           (double)sc / sf, (unsigned long long)lc, (unsigned long long)lf, (double)lc / lf,
+           right, pr);
+    CHECK(fabs((double)sc / sf - 0.5) < 0.05);
+    CHECK(fabs((double)lc / lf - 0.5) < 0.1);
+    CHECK_EQ(right, 0);
+    CHECK(pr >= 40);
+    top_levels = 0;
+    /* Keeping the outside of a sphere and the inside of a box agree with the reference too. */
+    w.cut_count = 2;
+    w.cuts[0] = (vv_cut){.type = VV_CUT_SPHERE, .keep_outside = 1, .a = {20, 10, 40}, .b = {18}};
+    w.cuts[1] = (vv_cut){.type = VV_CUT_BOX, .a = {4, -10, 4}, .b = {60, 70, 54}};
+    vv_image img = {0}, ref2 = {0};
+    REQUIRE_OK(draw(&w, &v, &st, &img, NULL, NULL), &e);
+    REQUIRE_OK(vv_render_reference(&ref2, &w, &v, &st, &e), &e);
+    pr = vv_image_psnr(&img, &ref2, w.background);
+    printf("sphere (outside) and box (inside) cuts: %.1f dB against the CPU reference\n", pr);
+    CHECK(pr >= 40);
+    vv_image_free(&img);
+    vv_image_free(&ref2);
+    vv_image_free(&full);
+    vv_image_free(&cut);
+    vv_image_free(&ref);
+    vv_tf_destroy(tf);
+    vv_store_close(s);
+}
+
+/* 16 copies, each turned and moved a little, overlapping, with cuts on some: the world ray
+ * caster against the CPU reference. */
+static void sixteen(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
+    vv_tf *tf;
+    REQUIRE_OK(vv_tf_load(&tf, "ct-bone", vv_store_meta_get(s), NULL, &e), &e);
+    vv_world w;
+    vv_world_single(&w, s, tf);
+    w.volume_count = 16;
+    double c[3] = {32, 32, 32};
+    for (int i = 0; i < 16; i++) {
+        w.volumes[i] = w.volumes[0];
+        rot_z(w.volumes[i].matrix, 22.5 * i, c);
+        w.volumes[i].translate[0] = 12.0 * (i % 4);
+        w.volumes[i].translate[2] = 12.0 * (i / 4);
+        w.volumes[i].priority = i % 3;
+        if (i % 5 == 0) {
+            w.volumes[i].cut_count = 1;
+            w.volumes[i].cuts[0] = (vv_cut){.type = VV_CUT_PLANE, .a = {32, 32, 32}, .b = {0, -1, 0}};
+        }
+    }
+    vv_render_settings st;
+    settings(&st);
+    double lo[3], hi[3];
+    vv_world_box(&w, lo, hi);
+    vv_view v = {.width = 80, .height = 80, .fov_deg = 30};
+    vv_view_orbit(&v, lo, hi, 20, 15, 1.6);
+    vv_image img = {0}, ref = {0};
+    vv_frame_stats fs;
+    REQUIRE_OK(draw(&w, &v, &st, &img, &fs, NULL), &e);
+    REQUIRE_OK(vv_render_reference(&ref, &w, &v, &st, &e), &e);
+    double p = vv_image_psnr(&img, &ref, w.background);
+    printf("16 overlapping volumes: %d leaves wanted, %d resident, %.1f ms; %.1f dB against "
+           "the CPU reference\n", fs.desired, fs.resident, fs.ms_total, p);
+    CHECK(fs.converged);
+    CHECK(p >= 40);
+    vv_image_free(&img);
+    vv_image_free(&ref);
+    vv_tf_destroy(tf);
+    vv_store_close(s);
+}
+
+int main(int argc, char **argv)
+{
+    static const vv_test_case cases[] = {
+        {"side_by_side", side_by_side},
+        {"rotated", rotated},
+        {"overlap_priority", overlap_priority},
+        {"plane_cut", plane_cut},
+        {"sixteen", sixteen},
+    };
+    return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
+}
