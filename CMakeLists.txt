@@ -112,7 +112,8 @@ add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/
   apps/cmd_stats.c
   apps/cmd_slice.c
   apps/cmd_parc.c
-  apps/cmd_lightfield.c)
+  apps/cmd_lightfield.c
+  apps/cmd_world.c)
 target_link_libraries(volvault PRIVATE volvault_core)
 
 enable_testing()

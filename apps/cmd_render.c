@@ -7,8 +7,11 @@
 #include "render_cli.h"
 
 const char vv_usage_render[] =
-    "usage: volvault render STORE -o OUT.png [options]\n"
+    "usage: volvault render STORE|WORLD.json -o OUT.png [options]\n"
     "\n"
+    "A WORLD.json (docs/WORLD.md) renders all its volumes in one pass, each with its own\n"
+    "placement, TF, shading, cuts and priority, with the world's lights, cuts and view (the\n"
+    "camera options below replace the view; --tf and label options apply to stores only).\n"
     "Ray casts the store on the GPU (OpenGL 4.5 through EGL; Mesa's llvmpipe without a GPU),\n"
     "loading only the bricks the view and transfer function need. By default it renders until\n"
     "the working set has converged (every visible leaf drawn with its own brick).\n"
@@ -123,6 +126,7 @@ int vv_render_opts_parse(render_opts *o, vv_args *a, vv_extra_opt_fn extra, void
             if (a->value) {
                 o->width = (int)wh[0];
                 o->height = (int)wh[1];
+                o->have_size = 1;
             }
         } else if (vv_args_opt(a, arg, "--tf")) {
             o->tf = a->value;
@@ -364,16 +368,105 @@ void vv_render_scene_close(render_scene *sc)
 {
     vv_renderer_destroy(sc->r);
     vv_label_lut_destroy(sc->lut);
-    vv_tf_destroy(sc->tf);
     free(sc->hist);
-    vv_store_close(sc->s);
+    if (sc->wf) {
+        vv_world_file_free(sc->wf);
+        free(sc->wf);
+    } else {
+        vv_tf_destroy(sc->tf);
+        vv_store_close(sc->s);
+    }
     memset(sc, 0, sizeof *sc);
+}
+
+int vv_is_world_path(const char *path)
+{
+    size_t n = strlen(path);
+    return n > 5 && strcmp(path + n - 5, ".json") == 0;
+}
+
+/* The camera from the options, around the world's box. */
+static int scene_view(render_scene *sc, const render_opts *o, const char *cmd)
+{
+    vv_error err = {0};
+    vv_view *v = &sc->v;
+    *v = (vv_view){.width = o->width, .height = o->height, .ortho = o->ortho, .fov_deg = o->fov};
+    if (o->have_camera) {
+        for (int k = 0; k < 3; k++) {
+            v->eye[k] = o->camera[k];
+            v->center[k] = o->camera[3 + k];
+            v->up[k] = o->camera_n == 9 ? o->camera[6 + k] : (k == 2);
+        }
+        double diag = 0;
+        for (int k = 0; k < 3; k++)
+            diag += (sc->hi[k] - sc->lo[k]) * (sc->hi[k] - sc->lo[k]);
+        v->ortho_height = sqrt(diag);
+    } else if (o->view_name) {
+        if (vv_view_named(v, o->view_name, sc->lo, sc->hi, &err) != VV_OK) {
+            vv_log_error("%s: %s", cmd, err.msg);
+            return 1;
+        }
+    } else {
+        vv_view_orbit(v, sc->lo, sc->hi, o->orbit[0], o->orbit[1], o->orbit[2]);
+    }
+    return 0;
+}
+
+/* A world file: its volumes, lights, cuts and (unless the options give a camera) its view. */
+static int world_scene_open(render_scene *sc, render_opts *o, const char *cmd)
+{
+    vv_error err = {0};
+    if (o->tf || o->have_wl || o->s.labels != VV_LABELS_NONE || o->compare_view) {
+        vv_log_error("%s: %s: --tf, --window-level and label options apply to a store; a world "
+                     "file sets each volume's TF", cmd, o->store);
+        return 1;
+    }
+    sc->wf = calloc(1, sizeof *sc->wf);
+    if (sc->wf == NULL) {
+        vv_log_error("%s: out of memory", cmd);
+        return 1;
+    }
+    if (vv_world_open(sc->wf, o->store, &err) != VV_OK) {
+        vv_log_error("%s: %s", cmd, err.msg);
+        free(sc->wf);
+        sc->wf = NULL;
+        return 1;
+    }
+    sc->w = sc->wf->world;
+    sc->s = sc->wf->stores[0];
+    sc->tf = sc->wf->tfs[0];
+    if (o->no_shading)
+        for (int i = 0; i < sc->w.volume_count; i++)
+            sc->w.volumes[i].shading = 0;
+    vv_world_box(&sc->w, sc->lo, sc->hi);
+    int own_camera = o->have_camera || o->view_name || o->have_orbit;
+    if (sc->wf->have_view && !own_camera) {
+        sc->v = sc->wf->view;
+        if (o->have_size) {
+            sc->v.width = o->width;
+            sc->v.height = o->height;
+        }
+        if (sc->v.ortho && sc->v.ortho_height <= 0) {
+            double diag = 0;
+            for (int k = 0; k < 3; k++)
+                diag += (sc->hi[k] - sc->lo[k]) * (sc->hi[k] - sc->lo[k]);
+            sc->v.ortho_height = sqrt(diag);
+        }
+    } else if (scene_view(sc, o, cmd)) {
+        return 1;
+    }
+    return 0;
 }
 
 int vv_render_scene_open(render_scene *sc, render_opts *o, const char *cmd)
 {
     memset(sc, 0, sizeof *sc);
     vv_error err = {0};
+    if (vv_is_world_path(o->store)) {
+        if (world_scene_open(sc, o, cmd))
+            goto fail;
+        goto renderer;
+    }
     if (vv_cli_open_store(o->store, &sc->s))
         return 1;
     const vv_store_meta *m = vv_store_meta_get(sc->s);
@@ -421,26 +514,9 @@ int vv_render_scene_open(render_scene *sc, render_opts *o, const char *cmd)
                                      .intensity = 1};
     }
     vv_world_volume_box(&sc->w, 0, sc->lo, sc->hi);
-    vv_view *v = &sc->v;
-    *v = (vv_view){.width = o->width, .height = o->height, .ortho = o->ortho, .fov_deg = o->fov};
-    if (o->have_camera) {
-        for (int k = 0; k < 3; k++) {
-            v->eye[k] = o->camera[k];
-            v->center[k] = o->camera[3 + k];
-            v->up[k] = o->camera_n == 9 ? o->camera[6 + k] : (k == 2);
-        }
-        double diag = 0;
-        for (int k = 0; k < 3; k++)
-            diag += (sc->hi[k] - sc->lo[k]) * (sc->hi[k] - sc->lo[k]);
-        v->ortho_height = sqrt(diag);
-    } else if (o->view_name) {
-        if (vv_view_named(v, o->view_name, sc->lo, sc->hi, &err) != VV_OK) {
-            vv_log_error("%s: %s", cmd, err.msg);
-            goto fail;
-        }
-    } else {
-        vv_view_orbit(v, sc->lo, sc->hi, o->orbit[0], o->orbit[1], o->orbit[2]);
-    }
+    if (scene_view(sc, o, cmd))
+        goto fail;
+renderer:
     if (!o->reference) {
         vv_renderer_desc rd = {.cpu_cache_bytes = o->cpu_cache,
                                .gpu_cache_bytes = o->gpu_cache,
@@ -521,7 +597,7 @@ int vv_cmd_render(int argc, char **argv)
     }
     if (o.reference) {
         printf("rendered %s -> %s with the CPU reference: %dx%d, %.2f s\n", o.store, o.out,
-               o.width, o.height, vv_now() - t0);
+               sc.v.width, sc.v.height, vv_now() - t0);
         rc = 0;
         goto done;
     }
@@ -533,7 +609,7 @@ int vv_cmd_render(int argc, char **argv)
            "%d bricks drawn of %d wanted%s, "
            "%llu loaded (%s in CPU cache, %d/%d GPU slots), %s, %.1f ms per image, final frames "
            "%.1f ms (GPU %.1f ms, %.1f Msamples/s), peak RSS %s\n",
-           o.store, o.out, o.width, o.height, o.frames, st.finest_level, st.coarsest_level,
+           o.store, o.out, sc.v.width, sc.v.height, o.frames, st.finest_level, st.coarsest_level,
            st.pixel_error, st.holes, st.resident, st.desired,
            st.failed ? " (bad bricks drawn from their ancestors)" : "",
            (unsigned long long)st.loads,

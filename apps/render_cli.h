@@ -19,6 +19,7 @@ typedef struct render_opts {
     int compare_view, side[2];
     double split, checker, blend;
     int parc_auto;  /* --parc auto: the level parc-calibrate recorded for this GL renderer */
+    int have_size;  /* --size given */
 } render_opts;
 
 /* Defaults of every option. */
@@ -32,7 +33,8 @@ int vv_render_opts_parse(render_opts *o, vv_args *a, vv_extra_opt_fn extra, void
 
 /* An open store with its TF, label table, one-volume world, view and GPU renderer. */
 typedef struct render_scene {
-    vv_store *s;
+    vv_world_file *wf; /* a world file (STORE ended in .json), or NULL for a store */
+    vv_store *s;       /* the store, or the world's first volume's */
     vv_tf *tf;
     vv_label_lut *lut;
     uint64_t *hist;
@@ -42,7 +44,9 @@ typedef struct render_scene {
     vv_renderer *r;
 } render_scene;
 
-/* Opens o->store and sets everything up (the renderer unless o->reference); prints one
+/* Non-zero when the STORE argument names a world file (*.json). */
+int vv_is_world_path(const char *path);
+/* Opens o->store (a store or a world file) and sets everything up (the renderer unless o->reference); prints one
  * error line naming the command and returns non-zero on failure. */
 int vv_render_scene_open(render_scene *sc, render_opts *o, const char *cmd);
 void vv_render_scene_close(render_scene *sc);

@@ -5,6 +5,7 @@
 #include "render_private.h"
 
 #include <jansson.h>
+#include <limits.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -592,14 +593,21 @@ int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
         vv_volume_desc *v = &w->volumes[i];
         char p[64];
         snprintf(p, sizeof p, "volumes[%d].store", i);
-        rc = vv_store_open(&wf->stores[i], wf->store_path[i], VV_STORE_RDONLY, 0, err);
+        /* Volumes of one store share its handle (one environment handle per process). */
+        char real[PATH_MAX];
+        const char *id = realpath(wf->store_path[i], real) ? real : wf->store_path[i];
+        snprintf(wf->store_real[i], sizeof wf->store_real[i], "%s", id);
+        for (int k = 0; k < i && v->store == NULL; k++)
+            if (strcmp(wf->store_real[k], wf->store_real[i]) == 0)
+                v->store = w->volumes[k].store;
+        if (v->store == NULL)
+            rc = vv_store_open(&wf->stores[i], wf->store_path[i], VV_STORE_RDONLY, 0, err);
         if (rc != VV_OK) {
-            char msg[sizeof err->msg];
-            snprintf(msg, sizeof msg, "%s", err->msg);
-            vv_error_set(err, rc, 0, "%s: %s: %s", file, p, msg);
+            vv_error_prefix(err, "%s: %s", file, p);
             break;
         }
-        v->store = wf->stores[i];
+        if (v->store == NULL)
+            v->store = wf->stores[i];
         const vv_store_meta *m = vv_store_meta_get(v->store);
         /* The store's unit to the world's: a scale applied first. */
         double vmm = wf->unit_mm[i];
@@ -622,9 +630,7 @@ int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
              : wf->tf_src[i][0] ? vv_tf_load(&wf->tfs[i], wf->tf_src[i], m, hist, err)
                                 : vv_tf_default(&wf->tfs[i], m, hist, err);
         if (rc != VV_OK) {
-            char msg[sizeof err->msg];
-            snprintf(msg, sizeof msg, "%s", err->msg);
-            vv_error_set(err, rc, 0, "%s: %s: %s", file, p, msg);
+            vv_error_prefix(err, "%s: %s", file, p);
             break;
         }
         v->tf = wf->tfs[i];

@@ -211,6 +211,7 @@ typedef struct vv_world_file {
     vv_store *stores[VV_MAX_VOLUMES];
     vv_tf *tfs[VV_MAX_VOLUMES];
     char store_path[VV_MAX_VOLUMES][4096];
+    char store_real[VV_MAX_VOLUMES][4096]; /* the store's real path: one handle per store */
     char name[VV_MAX_VOLUMES][64];
     char tf_src[VV_MAX_VOLUMES][4096]; /* preset name or resolved .json path */
     char *tf_json[VV_MAX_VOLUMES];     /* an inline TF object */

@@ -66,6 +66,8 @@ add_test(NAME cli.parc COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/parc.sh $<TARGET_
 set_tests_properties(cli.parc PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.lightfield COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/lightfield.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.lightfield PROPERTIES TIMEOUT 300 LABELS "gl")
+add_test(NAME cli.world COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/world.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.world PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.concurrent COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/concurrent.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.concurrent PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.resume COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)

@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# World files: `world check` describes a valid one; `render WORLD.json` draws its volumes in
+# one pass with the world's view; bad worlds (a missing store, a singular matrix, an unknown
+# unit, a misspelt field, bad cuts) get one line naming the file and the JSON path, exit 1.
+# Usage: world.sh VOLVAULT
+set -u
+vv=$1
+dir=$(mktemp -d "${TMPDIR:-/tmp}/vvworld-XXXXXX")
+trap 'rm -rf "$dir"' EXIT
+cd "$dir" || exit 1
+fail() { echo "FAIL: $*"; exit 1; }
+"$vv" phantom --size 48 -o p --quiet >/dev/null || fail "phantom"
+"$vv" ingest p.nhdr --brick 16 -o p.vv --quiet >/dev/null || fail "ingest"
+cat >scene.world.json <<'JSON'
+{
+  "units": "mm",
+  "background": [0.05, 0.05, 0.1],
+  "lights": [{"type": "directional", "direction": [1, -1, 1]}],
+  "volumes": [
+    {"name": "ct", "store": "p.vv", "tf": "ct-bone"},
+    {"name": "copy", "store": "p.vv", "tf": "ct-soft", "priority": 1,
+     "transform": [{"rotate": {"axis": [0, 0, 1], "degrees": 30}}, {"translate": [40, 0, 0]}],
+     "cuts": [{"type": "plane", "point": [24, 24, 24], "normal": [0, -1, 0]}]}
+  ],
+  "view": {"orbit": [20, 20, 1.6], "size": [96, 64]}
+}
+JSON
+"$vv" world check scene.world.json >check.out 2>&1 || { cat check.out; fail "world check"; }
+grep -q "2 volume(s)" check.out || fail "check: $(cat check.out)"
+grep -q "volumes\[1\] copy: .*priority 1, 1 cut(s)" check.out || fail "check volumes: $(cat check.out)"
+"$vv" render scene.world.json -o scene.png >render.out 2>&1 || { cat render.out; fail "render world"; }
+grep -q "96x64" render.out || fail "the world's view size was not used: $(cat render.out)"
+file scene.png | grep -q "96 x 64" || fail "scene.png: $(file scene.png)"
+bad() { # NAME EXPECTED-TEXT JSON
+    echo "$3" >"$1.json"
+    "$vv" world check "$1.json" >/dev/null 2>err.txt && fail "$1 accepted"
+    [ "$(wc -l <err.txt)" -eq 1 ] || fail "$1: more than one line: $(cat err.txt)"
+    grep -qF "$1.json: $2" err.txt || fail "$1: got '$(cat err.txt)', want '$2'"
+    "$vv" render "$1.json" -o x.png >/dev/null 2>&1 && fail "$1 rendered"
+    return 0
+}
+bad missing 'volumes[0].store: ' '{"volumes": [{"store": "nowhere.vv"}]}'
+bad singular 'volumes[0].transform[0].matrix: is singular' \
+    '{"volumes": [{"store": "p.vv", "transform": [{"matrix": [1,0,0,0, 0,0,0,0, 0,0,1,0, 0,0,0,1]}]}]}'
+bad affine 'volumes[0].transform[0].matrix: the last row must be 0 0 0 1' \
+    '{"volumes": [{"store": "p.vv", "transform": [{"matrix": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,1,1]}]}]}'
+bad unit "units: unknown unit 'parsec'" '{"units": "parsec", "volumes": [{"store": "p.vv"}]}'
+bad vunit "volumes[0].unit: unknown unit 'cubit'" '{"volumes": [{"store": "p.vv", "unit": "cubit"}]}'
+bad field 'volumes[0].transfrom: unknown field' '{"volumes": [{"store": "p.vv", "transfrom": []}]}'
+bad novol 'volumes: wants a list of at least one volume' '{"volumes": []}'
+bad cut 'cuts[0].normal: is the zero vector' \
+    '{"cuts": [{"type": "plane", "point": [0,0,0], "normal": [0,0,0]}], "volumes": [{"store": "p.vv"}]}'
+bad box 'volumes[0].cuts[0].max: must exceed min on every axis' \
+    '{"volumes": [{"store": "p.vv", "cuts": [{"type": "box", "min": [0,0,0], "max": [1,0,1]}]}]}'
+bad light 'lights[0].type: wants directional or point' '{"lights": [{"type": "spot"}], "volumes": [{"store": "p.vv"}]}'
+bad tf 'volumes[0].tf: ' '{"volumes": [{"store": "p.vv", "tf": "no-such-preset"}]}'
+bad syntax 'line ' '{"volumes": [ '
+echo "ok: check and render of a two-volume world; 12 bad worlds refused with their JSON paths"
