@@ -31,6 +31,10 @@ layout(std430, binding = 1) readonly buffer TF { vec4 tf[]; };      // 4096 per 
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
 layout(std430, binding = 3) readonly buffer Vols { Vol vols[]; };
 layout(std430, binding = 4) readonly buffer Cuts { Cut cuts[]; };
+// Surfaces (vv_csg): per surface 20 floats (rgb, opacity, ka, kd, ks, shininess, bounds
+// min, max, first op, ops, hidden, -), then per quadric 12 (10 coefficients, first
+// perturbation, perturbations), per perturbation 2 (f, quadric), per op 2 (opcode, argument).
+layout(std430, binding = 5) readonly buffer Csg { float csg[]; };
 layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
 uniform sampler3D atlas;
 uniform int nvol, mode, jitter;
@@ -38,6 +42,11 @@ uniform float step_vox, ert;
 uniform int brick_apron, slot_edge;
 uniform vec3 atlas_texels;
 uniform uint frame, total_bricks;
+uniform int nsurf, csg_quad0, csg_pert0, csg_op0;
+uniform float surf_step;       // sample distance where only surfaces are (world units)
+uniform int surf_headlight;    // surface shading: the world's first light or a headlight
+uniform vec3 surf_light, surf_lcolor;
+const int MAXS = 8;
 
 const int SLOT_EMPTY = -1;
 const int SLOT_UNIFORM = -2;
@@ -84,6 +93,74 @@ bool cut_away(int v, vec3 p)
             return true;
     }
     return false;
+}
+
+float quad_at(int q, vec3 p)
+{
+    int b = csg_quad0 + 12 * q;
+    return csg[b] * p.x * p.x + csg[b + 1] * p.y * p.y + csg[b + 2] * p.z * p.z +
+           csg[b + 3] * p.x * p.y + csg[b + 4] * p.y * p.z + csg[b + 5] * p.x * p.z +
+           csg[b + 6] * p.x + csg[b + 7] * p.y + csg[b + 8] * p.z + csg[b + 9];
+}
+
+// F' of surface s at world point p: its postfix program over the quadric table (inside
+// where >= 0; vv_surface_eval() in render_world.c is the same).
+float surf_eval(int s, vec3 p)
+{
+    float st[16];
+    int sp = 0;
+    int o0 = int(csg[20 * s + 16]), n = int(csg[20 * s + 17]);
+    for (int i = o0; i < o0 + n; i++) {
+        int op = int(csg[csg_op0 + 2 * i]), a = int(csg[csg_op0 + 2 * i + 1]);
+        if (op == 0) {
+            float f = quad_at(a, p);
+            int pf = int(csg[csg_quad0 + 12 * a + 10]), pn = int(csg[csg_quad0 + 12 * a + 11]);
+            for (int k = pf; k < pf + pn; k++) {
+                float qv = quad_at(int(csg[csg_pert0 + 2 * k + 1]), p);
+                if (qv >= 0.0)
+                    f += csg[csg_pert0 + 2 * k] * qv * qv * qv;
+            }
+            st[sp++] = f;
+        } else if (op == 3) {
+            st[sp - 1] = -st[sp - 1];
+        } else {
+            float b = st[--sp];
+            st[sp - 1] = op == 1 ? max(st[sp - 1], b) : min(st[sp - 1], b);
+        }
+    }
+    return sp > 0 ? st[0] : -1.0;
+}
+
+// A surface hit between t - dt and t: bisection to the crossing, shaded with the gradient
+// of F' (central differences); returns the crossing's t and the colour with its opacity.
+float surf_hit(int s, vec3 o, vec3 d, float t, float dt, vec3 view, out vec4 c)
+{
+    float a = t - dt, b = t;
+    for (int k = 0; k < 10; k++) {
+        float m = 0.5 * (a + b);
+        if (surf_eval(s, o + d * m) >= 0.0)
+            b = m;
+        else
+            a = m;
+    }
+    vec3 p = o + d * b;
+    float h = 0.25 * surf_step;
+    vec3 g = vec3(surf_eval(s, p + vec3(h, 0, 0)) - surf_eval(s, p - vec3(h, 0, 0)),
+                  surf_eval(s, p + vec3(0, h, 0)) - surf_eval(s, p - vec3(0, h, 0)),
+                  surf_eval(s, p + vec3(0, 0, h)) - surf_eval(s, p - vec3(0, 0, h)));
+    vec3 rgb = vec3(csg[20 * s], csg[20 * s + 1], csg[20 * s + 2]);
+    float gl = length(g);
+    if (gl > 0.0) {
+        vec3 n = -g / gl; // outward: F' falls outside
+        vec3 L = surf_headlight != 0 ? view : surf_light;
+        vec3 H = L + view;
+        float hn = length(H);
+        float dd = abs(dot(n, L)), dh = hn > 0.0 ? abs(dot(n, H) / hn) : 0.0;
+        rgb = (rgb * (csg[20 * s + 4] + csg[20 * s + 5] * dd) +
+               vec3(csg[20 * s + 6] * pow(dh, csg[20 * s + 7]))) * surf_lcolor;
+    }
+    c = vec4(rgb, csg[20 * s + 3]);
+    return b;
 }
 
 // The leaf holding p, from the leaf n the volume was in (-1: none yet): ropes across the
@@ -152,8 +229,28 @@ void main()
         dt = min(dt, step_vox / len[na]);
         na++;
     }
+    // Surfaces: where the ray is within each one's bounds.
+    float sa[MAXS], sb[MAXS], sprev[MAXS];
+    for (int s = 0; s < nsurf; s++) {
+        sa[s] = 1e30;
+        sb[s] = -1e30;
+        sprev[s] = 0.0;
+        if (csg[20 * s + 18] != 0.0)
+            continue;
+        vec3 lo = vec3(csg[20 * s + 8], csg[20 * s + 9], csg[20 * s + 10]);
+        vec3 hi = vec3(csg[20 * s + 11], csg[20 * s + 12], csg[20 * s + 13]);
+        float t0, t1;
+        if (!ray_box(o, d, lo, hi, t0, t1) || t1 <= max(t0, 0.0))
+            continue;
+        sa[s] = max(t0, 0.0);
+        sb[s] = t1;
+        tmin = min(tmin, sa[s]);
+        tmax = max(tmax, t1);
+    }
+    if (dt > 1e29)
+        dt = surf_step;
     vec4 acc = vec4(0.0);
-    if (na == 0) {
+    if (tmax < tmin) {
         imageStore(out_image, px, acc);
         return;
     }
@@ -167,6 +264,37 @@ void main()
         float asum = 0.0, keep = 1.0;
         bool all_empty = true;
         float tnext = 1e30;
+        // Surfaces entered since the last step, composited nearest first.
+        float ht[MAXS];
+        vec4 hc[MAXS];
+        int nh = 0;
+        for (int s = 0; s < nsurf; s++) {
+            if (t < sa[s]) {
+                tnext = min(tnext, sa[s]);
+                continue;
+            }
+            if (t >= sb[s])
+                continue;
+            all_empty = false;
+            float f = surf_eval(s, o + d * t);
+            if (sprev[s] < 0.0 && f >= 0.0 && t - dt >= sa[s]) {
+                vec4 c;
+                float th = surf_hit(s, o, d, t, dt, view, c);
+                int j = nh++;
+                while (j > 0 && ht[j - 1] > th) {
+                    ht[j] = ht[j - 1];
+                    hc[j] = hc[j - 1];
+                    j--;
+                }
+                ht[j] = th;
+                hc[j] = c;
+            }
+            sprev[s] = f;
+        }
+        for (int j = 0; j < nh; j++) {
+            acc.rgb += (1.0 - acc.a) * hc[j].a * hc[j].rgb;
+            acc.a += (1.0 - acc.a) * hc[j].a;
+        }
         for (int i = 0; i < na; i++) {
             if (t < ta[i]) {
                 tnext = min(tnext, ta[i]);
@@ -196,6 +324,8 @@ void main()
             all_empty = false;
             if (vols[v].b.y > 0 && cut_away(v, p))
                 continue;
+            if (vols[v].b.z > 0 && surf_eval(vols[v].b.z - 1, o + d * t) < 0.0)
+                continue; // outside the surface that bounds this volume
             nsamples++;
             float type_max = vols[v].dims.w;
             float value = sample_node(nd, p, type_max);

@@ -557,7 +557,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     memset(st, 0, sizeof *st);
     r->frame++;
     r->cur = s;
-    if (r->nvol > 1)
+    if (r->nvol > 1 || r->world.surface_count > 0)
         return world_frame(r, v, s, out, st, err);
     vv__vol *vo = &r->vols[0];
     const vv_volume_desc *vd = &r->world.volumes[vo->index];
@@ -740,6 +740,7 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
         vv__shade_setup(&sh, &r->world, vo->index, s);
         wv[k].root = base;
         wv[k].priority = vd->priority;
+        wv[k].bound = vd->bound;
         wv[k].sh = sh;
         wv[k].place = &vo->place;
         for (int a = 0; a < 3; a++)
@@ -782,7 +783,10 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
                             .ert = (float)(s->ert > 0 ? s->ert : 0.99),
                             .jitter = s->jitter,
                             .total_bricks = total_fb,
-                            .frame = r->frame};
+                            .frame = r->frame,
+                            .world = &r->world,
+                            .surf_step = vv__surf_step(&r->world, s->step_vox),
+                            .light = &wv[0].sh};
     st->ms_encode = (vv_now() - t0) * 1e3;
     rc = vv__gl_render_world(r->gl, &f, out ? r->rgba : NULL, r->wfeedback, &st->ms_gpu, err);
     free(wv);

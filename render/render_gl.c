@@ -29,7 +29,7 @@ struct vv__gl {
     char renderer[256];
     uint16_t *widen; /* u8 brick widened to u16 for upload */
     /* Worlds: the world ray caster, its per-volume, cut and TF buffers. */
-    GLuint world_prog, vols_buf, cuts_buf, wtf_buf;
+    GLuint world_prog, vols_buf, cuts_buf, wtf_buf, csg_buf;
     /* PARC: the face program, its box buffer, the near and far depth buffers. */
     GLuint parc_prog, parc_vao, parc_fbo, parc_boxes, parc_depth[2];
     int pw, ph;
@@ -390,8 +390,8 @@ void vv__gl_destroy(vv__gl *g)
             glDeleteTextures(1, &g->image);
         if (g->world_prog) {
             glDeleteProgram(g->world_prog);
-            GLuint wb[3] = {g->vols_buf, g->cuts_buf, g->wtf_buf};
-            glDeleteBuffers(3, wb);
+            GLuint wb[4] = {g->vols_buf, g->cuts_buf, g->wtf_buf, g->csg_buf};
+            glDeleteBuffers(4, wb);
         }
         if (g->parc_prog) {
             glDeleteProgram(g->parc_prog);
@@ -788,6 +788,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
         glGenBuffers(1, &g->vols_buf);
         glGenBuffers(1, &g->cuts_buf);
         glGenBuffers(1, &g->wtf_buf);
+        glGenBuffers(1, &g->csg_buf);
     }
     image_setup(g, c->width, c->height);
     size_t fb_bytes = feedback_setup(g, f->total_bricks);
@@ -830,6 +831,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
         o->a[3] = sh->shading;
         o->b[0] = at;
         o->b[1] = sh->cuts.n;
+        o->b[2] = wv->bound;
         for (int i = 0; i < sh->cuts.n; i++, at++) {
             col_major(sh->cuts.m[i], 4, cuts[at].m);
             cuts[at].kind[0] = sh->cuts.type[i];
@@ -855,6 +857,18 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     free(vols);
     free(cuts);
     free(tfs);
+    int quad0 = 0, pert0 = 0, op0 = 0;
+    size_t ncsg = vv__csg_floats(f->world, NULL, &quad0, &pert0, &op0);
+    float *csg = malloc((ncsg > 0 ? ncsg : 1) * sizeof *csg);
+    if (csg == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    csg[0] = 0;
+    vv__csg_floats(f->world, csg, &quad0, &pert0, &op0);
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->csg_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((ncsg > 0 ? ncsg : 1) * sizeof *csg), csg,
+                 GL_STREAM_DRAW);
+    free(csg);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, g->csg_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, g->nodes_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->wtf_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
@@ -879,5 +893,13 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     u3(p, "atlas_texels", texels);
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
     glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
+    u1i(p, "nsurf", f->world->surface_count);
+    u1i(p, "csg_quad0", quad0);
+    u1i(p, "csg_pert0", pert0);
+    u1i(p, "csg_op0", op0);
+    u1f(p, "surf_step", f->surf_step);
+    u1i(p, "surf_headlight", f->light->headlight);
+    u3(p, "surf_light", f->light->light_dir);
+    u3(p, "surf_lcolor", f->light->light_color);
     return dispatch(g, c, 8, fb_bytes, rgba_out, NULL, feedback, gpu_ms, err);
 }

@@ -335,6 +335,7 @@ int vv__compare_class(const float *lut, uint32_t a, uint32_t b);
 typedef struct vv__world_vol {
     int root;            /* its working set's root in the concatenated nodes */
     int priority;
+    int bound;           /* 1 + the surface bounding its data, 0 none */
     vv__shade sh;        /* shading, TF range, cuts */
     const vv__place *place;
     float dims[3];
@@ -353,7 +354,15 @@ typedef struct vv__gl_world_frame {
     int jitter;
     uint32_t total_bricks;         /* feedback entries (brick ids already offset per volume) */
     uint32_t frame;
+    const vv_world *world;         /* its surfaces */
+    float surf_step;               /* sample distance where only surfaces are */
+    const vv__shade *light;        /* the surfaces' light (the first volume's shade) */
 } vv__gl_world_frame;
+
+/* The world shader's sample distance for surfaces: step times the finest world voxel. */
+float vv__surf_step(const vv_world *w, double step_vox);
+/* The surfaces' table as the world shader reads it (vv__csg_floats: count, then fill). */
+size_t vv__csg_floats(const vv_world *w, float *out, int *quad0, int *pert0, int *op0);
 
 int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
                         uint32_t *feedback, double *gpu_ms, vv_error *err);

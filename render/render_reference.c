@@ -455,11 +455,75 @@ typedef struct wref {
     vv__place pl;
     const vv_tf *tf;
     int priority;
+    int bound;
     float dims[3];
 } wref;
 
-static void cast_world(const wref *V, int nv, const vv_render_settings *s, const float o[3],
-                       const float d[3], int px, int py, float out[4])
+/* The world's surfaces, as the world shader sees them. */
+typedef struct wsurf {
+    const vv_world *w;
+    float step;            /* sample distance where only surfaces are */
+    const vv__shade *light;
+} wsurf;
+
+static void ray_at(const float o[3], const float d[3], float t, float p[3])
+{
+    for (int a = 0; a < 3; a++)
+        p[a] = o[a] + d[a] * t;
+}
+
+/* surf_hit() of the world shader. */
+static float surf_hit(const wsurf *S, int s, const float o[3], const float d[3], float t,
+                      float dt, const float view[3], float c[4])
+{
+    const vv_surface *sf = &S->w->surfaces[s];
+    float a = t - dt, b = t, p[3];
+    for (int k = 0; k < 10; k++) {
+        float m = 0.5f * (a + b);
+        ray_at(o, d, m, p);
+        if (vv_surface_eval(S->w, s, p) >= 0)
+            b = m;
+        else
+            a = m;
+    }
+    ray_at(o, d, b, p);
+    float h = 0.25f * S->step, g[3], gl = 0;
+    for (int k = 0; k < 3; k++) {
+        float p1[3] = {p[0], p[1], p[2]}, p0[3] = {p[0], p[1], p[2]};
+        p1[k] += h;
+        p0[k] -= h;
+        g[k] = vv_surface_eval(S->w, s, p1) - vv_surface_eval(S->w, s, p0);
+        gl += g[k] * g[k];
+    }
+    gl = sqrtf(gl);
+    for (int k = 0; k < 3; k++)
+        c[k] = (float)sf->color[k];
+    if (gl > 0) {
+        float n[3], L[3], H[3], hn = 0, dd = 0, dh = 0;
+        for (int k = 0; k < 3; k++) {
+            n[k] = -g[k] / gl;
+            L[k] = S->light->headlight ? view[k] : S->light->light_dir[k];
+            H[k] = L[k] + view[k];
+            hn += H[k] * H[k];
+        }
+        hn = sqrtf(hn);
+        for (int k = 0; k < 3; k++) {
+            dd += n[k] * L[k];
+            dh += n[k] * H[k];
+        }
+        dd = fabsf(dd);
+        dh = hn > 0 ? fabsf(dh / hn) : 0;
+        for (int k = 0; k < 3; k++)
+            c[k] = (c[k] * ((float)sf->ka + (float)sf->kd * dd) +
+                    (float)sf->ks * powf(dh, (float)sf->shininess)) *
+                   S->light->light_color[k];
+    }
+    c[3] = (float)sf->opacity;
+    return b;
+}
+
+static void cast_world(const wref *V, int nv, const wsurf *S, const vv_render_settings *s,
+                       const float o[3], const float d[3], int px, int py, float out[4])
 {
     enum { MAXA = 32 };
     int act[MAXA], na = 0;
@@ -488,9 +552,33 @@ static void cast_world(const wref *V, int nv, const vv_render_settings *s, const
         dt = fminf(dt, step / len[na]);
         na++;
     }
+    enum { MAXS = VV_MAX_SURFACES };
+    const vv_world *w = S->w;
+    float sa[MAXS], sb[MAXS], sprev[MAXS];
+    for (int k = 0; k < w->surface_count; k++) {
+        const vv_surface *sf = &w->surfaces[k];
+        float lo[3], hi[3], t0, t1;
+        sa[k] = 1e30f;
+        sb[k] = -1e30f;
+        sprev[k] = 0;
+        if (sf->hidden)
+            continue;
+        for (int a = 0; a < 3; a++) {
+            lo[a] = (float)sf->lo[a];
+            hi[a] = (float)sf->hi[a];
+        }
+        if (!vv__ray_box(o, d, lo, hi, &t0, &t1) || t1 <= fmaxf(t0, 0))
+            continue;
+        sa[k] = fmaxf(t0, 0);
+        sb[k] = t1;
+        tmin = fminf(tmin, sa[k]);
+        tmax = fmaxf(tmax, t1);
+    }
+    if (dt > 1e29f)
+        dt = S->step;
     float acc[4] = {0, 0, 0, 0};
     memset(out, 0, 4 * sizeof(float));
-    if (na == 0)
+    if (tmax < tmin)
         return;
     float view[3] = {-d[0], -d[1], -d[2]};
     float t = tmin + (s->jitter ? dt * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
@@ -498,6 +586,33 @@ static void cast_world(const wref *V, int nv, const vv_render_settings *s, const
     for (; t < tmax && acc[3] < ert; t += dt) {
         int top = INT32_MIN;
         float csum[3] = {0, 0, 0}, asum = 0, keep = 1;
+        float ht[MAXS], hc[MAXS][4];
+        int nh = 0;
+        for (int k = 0; k < w->surface_count; k++) {
+            if (t < sa[k] || t >= sb[k])
+                continue;
+            float p[3];
+            ray_at(o, d, t, p);
+            float f = vv_surface_eval(w, k, p);
+            if (sprev[k] < 0 && f >= 0 && t - dt >= sa[k]) {
+                float c[4];
+                float th = surf_hit(S, k, o, d, t, dt, view, c);
+                int j = nh++;
+                while (j > 0 && ht[j - 1] > th) {
+                    ht[j] = ht[j - 1];
+                    memcpy(hc[j], hc[j - 1], sizeof hc[j]);
+                    j--;
+                }
+                ht[j] = th;
+                memcpy(hc[j], c, sizeof c);
+            }
+            sprev[k] = f;
+        }
+        for (int j = 0; j < nh; j++) {
+            for (int k = 0; k < 3; k++)
+                acc[k] += (1.0f - acc[3]) * hc[j][3] * hc[j][k];
+            acc[3] += (1.0f - acc[3]) * hc[j][3];
+        }
         for (int i = 0; i < na; i++) {
             if (t < ta[i] || t >= tb[i])
                 continue;
@@ -506,6 +621,12 @@ static void cast_world(const wref *V, int nv, const vv_render_settings *s, const
                           vo[i][2] + vl[i][2] * t};
             if (W->sh.cuts.n > 0 && vv__cut_away(&W->sh.cuts, p))
                 continue;
+            if (W->bound > 0) {
+                float pw[3];
+                ray_at(o, d, t, pw);
+                if (vv_surface_eval(w, W->bound - 1, pw) < 0)
+                    continue;
+            }
             float value = sample(&W->r, p), c[4];
             vv_tf_lookup(W->tf, value, c);
             if (s->mode == VV_MODE_MIP) {
@@ -572,11 +693,13 @@ static int reference_world(vv_image *out, const vv_world *w, const int *vis, int
         vv__place_make(&V[k].pl, vd, m);
         V[k].tf = vd->tf;
         V[k].priority = vd->priority;
+        V[k].bound = vd->bound;
         for (int a = 0; a < 3; a++)
             V[k].dims[a] = (float)m->dims[a];
     }
     vv__cam cam;
     vv__cam_setup(&cam, v);
+    wsurf S = {.w = w, .step = vv__surf_step(w, s->step_vox), .light = &V[0].sh};
     out->width = v->width;
     out->height = v->height;
     out->rgba = rc == VV_OK ? calloc((size_t)v->width * v->height * 4, sizeof(float)) : NULL;
@@ -586,7 +709,8 @@ static int reference_world(vv_image *out, const vv_world *w, const int *vis, int
         for (int px = 0; px < v->width; px++) {
             float o[3], d[3];
             vv__cam_ray(&cam, px, py, o, d);
-            cast_world(V, nv, s, o, d, px, py, out->rgba + ((size_t)py * v->width + px) * 4);
+            cast_world(V, nv, &S, s, o, d, px, py,
+                       out->rgba + ((size_t)py * v->width + px) * 4);
         }
     for (int k = 0; k < nv; k++)
         free(V[k].data);
@@ -606,7 +730,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
             vis[nv++] = i;
     if (nv == 0)
         return vv_error_set(err, VV_EINVAL, 0, "the world has no visible volume");
-    if (nv > 1)
+    if (nv > 1 || w->surface_count > 0)
         return reference_world(out, w, vis, nv, v, s, err);
     const int vi = vis[0];
     const vv_volume_desc *vd = &w->volumes[vi];

@@ -302,6 +302,309 @@ static int parse_transform(wctx *c, json_t *o, const char *path, double m[16])
     return VV_OK;
 }
 
+/* ---- functionally defined surfaces ---- */
+
+typedef struct csgctx {
+    wctx *c;
+    vv_world *w;
+    json_t *shapes;           /* named shapes */
+    const char *stack[32];    /* names being compiled: a name met again is a cycle */
+    int depth;
+} csgctx;
+
+/* A primitive as a quadric's 10 coefficients (x^2 y^2 z^2 xy yz xz x y z 1). */
+static int parse_quadric(csgctx *x, json_t *o, const char *path, double q[10])
+{
+    wctx *c = x->c;
+    memset(q, 0, 10 * sizeof *q);
+    int rc;
+    char p[512];
+    json_t *v;
+    if ((v = json_object_get(o, "quadric")) != NULL) {
+        snprintf(p, sizeof p, "%.400s.quadric", path);
+        if (!json_is_array(v) || json_array_size(v) != 10)
+            return fail(c, p, "wants 10 coefficients (x^2 y^2 z^2 xy yz xz x y z 1)");
+        for (int i = 0; i < 10; i++) {
+            json_t *e = json_array_get(v, (size_t)i);
+            if (!json_is_number(e) || !isfinite(json_number_value(e)))
+                return fail(c, p, "item %d is not a number", i);
+            q[i] = json_number_value(e);
+        }
+        int any = 0;
+        for (int i = 0; i < 9; i++)
+            any |= q[i] != 0;
+        if (!any)
+            return fail(c, p, "is constant (no surface)");
+        return VV_OK;
+    }
+    if ((v = json_object_get(o, "sphere")) != NULL || (v = json_object_get(o, "ellipsoid"))) {
+        int sphere = json_object_get(o, "sphere") != NULL;
+        snprintf(p, sizeof p, "%.400s.%s", path, sphere ? "sphere" : "ellipsoid");
+        double ctr[3], r[3];
+        if (!json_is_object(v))
+            return fail(c, p, "wants an object");
+        if ((rc = get_vec(c, v, "center", p, 3, 1, ctr)) != VV_OK)
+            return rc;
+        if (sphere) {
+            if ((rc = get_num(c, v, "radius", p, 1e-12, 1e300, 1, &r[0])) != VV_OK)
+                return rc;
+            r[1] = r[2] = r[0];
+        } else {
+            if ((rc = get_vec(c, v, "radii", p, 3, 1, r)) != VV_OK)
+                return rc;
+            for (int a = 0; a < 3; a++)
+                if (!(r[a] > 0))
+                    return fail(c, p, "radii must be > 0");
+        }
+        /* 1 - sum ((p - c) / r)^2, scaled by r0^2 so that a sphere reads r^2 - |p - c|^2. */
+        double s = r[0] * r[0];
+        q[9] = s;
+        for (int a = 0; a < 3; a++) {
+            double k = s / (r[a] * r[a]);
+            q[a] = -k;
+            q[6 + a] = 2 * k * ctr[a];
+            q[9] -= k * ctr[a] * ctr[a];
+        }
+        return VV_OK;
+    }
+    if ((v = json_object_get(o, "cylinder")) != NULL) {
+        snprintf(p, sizeof p, "%.400s.cylinder", path);
+        double ctr[3], r;
+        if (!json_is_object(v))
+            return fail(c, p, "wants an object");
+        const char *axis = json_string_value(json_object_get(v, "axis"));
+        int ax = axis && strlen(axis) == 1 && axis[0] >= 'x' && axis[0] <= 'z' ? axis[0] - 'x' : -1;
+        if (ax < 0) {
+            char q2[600];
+            snprintf(q2, sizeof q2, "%.400s.axis", p);
+            return fail(c, q2, "wants x, y or z");
+        }
+        if ((rc = get_vec(c, v, "center", p, 3, 1, ctr)) != VV_OK ||
+            (rc = get_num(c, v, "radius", p, 1e-12, 1e300, 1, &r)) != VV_OK)
+            return rc;
+        q[9] = r * r;
+        for (int a = 0; a < 3; a++) {
+            if (a == ax)
+                continue;
+            q[a] = -1;
+            q[6 + a] = 2 * ctr[a];
+            q[9] -= ctr[a] * ctr[a];
+        }
+        return VV_OK;
+    }
+    if ((v = json_object_get(o, "halfspace")) != NULL) {
+        snprintf(p, sizeof p, "%.400s.halfspace", path);
+        double pt[3], n[3];
+        if (!json_is_object(v))
+            return fail(c, p, "wants an object");
+        if ((rc = get_vec(c, v, "point", p, 3, 1, pt)) != VV_OK ||
+            (rc = get_vec(c, v, "normal", p, 3, 1, n)) != VV_OK)
+            return rc;
+        double l = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+        if (!(l > 0))
+            return fail(c, p, "normal is the zero vector");
+        /* Inside behind the plane, as a plane cut keeps: -dot(p - point, n). */
+        for (int a = 0; a < 3; a++) {
+            q[6 + a] = -n[a] / l;
+            q[9] += pt[a] * n[a] / l;
+        }
+        return VV_OK;
+    }
+    return fail(c, path, "wants quadric, sphere, ellipsoid, cylinder, halfspace, union, "
+                "intersection, difference or ref");
+}
+
+static int csg_op(csgctx *x, const char *path, int op, int arg)
+{
+    vv_csg *g = &x->w->csg;
+    if (g->nops == VV_MAX_CSG_OPS)
+        return fail(x->c, path, "the world's surfaces need more than %d CSG steps",
+                    VV_MAX_CSG_OPS);
+    g->op[g->nops][0] = op;
+    g->op[g->nops][1] = arg;
+    g->nops++;
+    return VV_OK;
+}
+
+static int csg_node(csgctx *x, json_t *o, const char *path)
+{
+    wctx *c = x->c;
+    vv_csg *g = &x->w->csg;
+    int rc;
+    if (json_is_string(o) || (json_is_object(o) && json_object_get(o, "ref"))) {
+        const char *name = json_is_string(o) ? json_string_value(o)
+                                             : json_string_value(json_object_get(o, "ref"));
+        if (name == NULL)
+            return fail(c, path, "ref wants a shape's name");
+        for (int i = 0; i < x->depth; i++)
+            if (strcmp(x->stack[i], name) == 0)
+                return fail(c, path, "shape '%s' refers to itself (a cyclic CSG)", name);
+        json_t *t = json_object_get(x->shapes, name);
+        if (t == NULL)
+            return fail(c, path, "no shape named '%s' in shapes", name);
+        if (x->depth == 32)
+            return fail(c, path, "shapes nest deeper than 32");
+        x->stack[x->depth++] = name;
+        char p[512];
+        snprintf(p, sizeof p, "shapes.%.400s", name);
+        rc = csg_node(x, t, p);
+        x->depth--;
+        return rc;
+    }
+    if (!json_is_object(o))
+        return fail(c, path, "wants a shape object");
+    static const char *const sets[] = {"union", "intersection", "difference"};
+    for (int k = 0; k < 3; k++) {
+        json_t *list = json_object_get(o, sets[k]);
+        if (list == NULL)
+            continue;
+        char p[512];
+        snprintf(p, sizeof p, "%.400s.%s", path, sets[k]);
+        if (!json_is_array(list) || json_array_size(list) == 0)
+            return fail(c, p, "is empty (a CSG set needs shapes)");
+        if (k == 2 && json_array_size(list) < 2)
+            return fail(c, p, "wants a shape and what to take away from it");
+        for (size_t i = 0; i < json_array_size(list); i++) {
+            char q[600];
+            snprintf(q, sizeof q, "%.400s[%zu]", p, i);
+            if ((rc = csg_node(x, json_array_get(list, i), q)) != VV_OK)
+                return rc;
+            if (i == 0)
+                continue;
+            if (k == 2 && (rc = csg_op(x, q, VV_CSG_NEG, 0)) != VV_OK)
+                return rc;
+            if ((rc = csg_op(x, q, k == 0 ? VV_CSG_MAX : VV_CSG_MIN, 0)) != VV_OK)
+                return rc;
+        }
+        return VV_OK;
+    }
+    /* A primitive and its perturbations. */
+    if (g->nq == VV_MAX_QUADRICS)
+        return fail(c, path, "the world's surfaces need more than %d quadrics", VV_MAX_QUADRICS);
+    int qi = g->nq++;
+    if ((rc = parse_quadric(x, o, path, g->q[qi])) != VV_OK)
+        return rc;
+    json_t *pert = json_object_get(o, "perturb");
+    g->qpert[qi][0] = g->np;
+    g->qpert[qi][1] = 0;
+    if (pert) {
+        char p[512];
+        snprintf(p, sizeof p, "%.400s.perturb", path);
+        if (!json_is_array(pert))
+            return fail(c, p, "wants a list of {\"f\": F, and a primitive}");
+        for (size_t i = 0; i < json_array_size(pert); i++) {
+            char q[600];
+            snprintf(q, sizeof q, "%.400s[%zu]", p, i);
+            json_t *e = json_array_get(pert, i);
+            double f = 0;
+            if (!json_is_object(e))
+                return fail(c, q, "wants {\"f\": F, and a primitive}");
+            if ((rc = get_num(c, e, "f", q, -1e300, 1e300, 1, &f)) != VV_OK)
+                return rc;
+            if (g->nq == VV_MAX_QUADRICS || g->np == VV_MAX_QUADRICS)
+                return fail(c, q, "the world's surfaces need more than %d quadrics",
+                            VV_MAX_QUADRICS);
+            int pi = g->nq++;
+            if ((rc = parse_quadric(x, e, q, g->q[pi])) != VV_OK)
+                return rc;
+            g->pf[g->np] = f;
+            g->pq[g->np] = pi;
+            g->np++;
+            g->qpert[qi][1]++;
+        }
+    }
+    return csg_op(x, path, VV_CSG_PRIM, qi);
+}
+
+static int parse_surfaces(vv_world_file *wf, wctx *c, json_t *root)
+{
+    vv_world *w = &wf->world;
+    json_t *shapes = json_object_get(root, "shapes");
+    if (shapes && !json_is_object(shapes))
+        return fail(c, "shapes", "wants an object of named shapes");
+    json_t *list = json_object_get(root, "surfaces");
+    if (list == NULL)
+        return VV_OK;
+    if (!json_is_array(list) || json_array_size(list) > VV_MAX_SURFACES)
+        return fail(c, "surfaces", "wants a list of at most %d surfaces", VV_MAX_SURFACES);
+    static const char *const keys[] = {"name", "shape", "color", "opacity", "shading", "bounds",
+                                       "visible", NULL};
+    csgctx x = {.c = c, .w = w, .shapes = shapes};
+    for (size_t i = 0; i < json_array_size(list); i++) {
+        json_t *o = json_array_get(list, i);
+        char path[64], p[512];
+        snprintf(path, sizeof path, "surfaces[%zu]", i);
+        if (!json_is_object(o))
+            return fail(c, path, "wants an object");
+        int rc = only_keys(c, o, path, keys);
+        if (rc != VV_OK)
+            return rc;
+        vv_surface *s = &w->surfaces[i];
+        const char *name = json_string_value(json_object_get(o, "name"));
+        snprintf(s->name, sizeof s->name, "%s", name ? name : "");
+        json_t *shape = json_object_get(o, "shape");
+        snprintf(p, sizeof p, "%s.shape", path);
+        if (shape == NULL)
+            return fail(c, p, "missing");
+        s->op0 = w->csg.nops;
+        if ((rc = csg_node(&x, shape, p)) != VV_OK)
+            return rc;
+        s->nops = w->csg.nops - s->op0;
+        /* The shaders evaluate with a stack of 16. */
+        int depth = 0, most = 0;
+        for (int k = s->op0; k < s->op0 + s->nops; k++) {
+            int op = w->csg.op[k][0];
+            depth += op == VV_CSG_PRIM ? 1 : op == VV_CSG_NEG ? 0 : -1;
+            most = depth > most ? depth : most;
+        }
+        if (most > 16)
+            return fail(c, p, "nests %d deep; at most 16", most);
+        s->color[0] = s->color[1] = s->color[2] = 0.85;
+        s->opacity = 1;
+        s->ka = 0.3;
+        s->kd = 0.7;
+        s->ks = 0.4;
+        s->shininess = 32;
+        if ((rc = get_vec(c, o, "color", path, 3, 0, s->color)) != VV_OK ||
+            (rc = get_num(c, o, "opacity", path, 0, 1, 0, &s->opacity)) != VV_OK)
+            return rc;
+        json_t *sh = json_object_get(o, "shading");
+        snprintf(p, sizeof p, "%s.shading", path);
+        if (sh) {
+            static const char *const skeys[] = {"ka", "kd", "ks", "shininess", NULL};
+            if (!json_is_object(sh))
+                return fail(c, p, "wants {ka, kd, ks, shininess}");
+            if ((rc = only_keys(c, sh, p, skeys)) != VV_OK ||
+                (rc = get_num(c, sh, "ka", p, 0, 10, 0, &s->ka)) != VV_OK ||
+                (rc = get_num(c, sh, "kd", p, 0, 10, 0, &s->kd)) != VV_OK ||
+                (rc = get_num(c, sh, "ks", p, 0, 10, 0, &s->ks)) != VV_OK ||
+                (rc = get_num(c, sh, "shininess", p, 0, 10000, 0, &s->shininess)) != VV_OK)
+                return rc;
+        }
+        json_t *b = json_object_get(o, "bounds");
+        snprintf(p, sizeof p, "%s.bounds", path);
+        s->lo[0] = NAN; /* the world box, once the volumes are placed */
+        if (b) {
+            if (!json_is_object(b))
+                return fail(c, p, "wants {\"min\": [x, y, z], \"max\": [x, y, z]}");
+            if ((rc = get_vec(c, b, "min", p, 3, 1, s->lo)) != VV_OK ||
+                (rc = get_vec(c, b, "max", p, 3, 1, s->hi)) != VV_OK)
+                return rc;
+            for (int a = 0; a < 3; a++)
+                if (!(s->hi[a] > s->lo[a]))
+                    return fail(c, p, "max must exceed min on every axis");
+        }
+        json_t *vis = json_object_get(o, "visible");
+        if (vis && !json_is_boolean(vis)) {
+            snprintf(p, sizeof p, "%s.visible", path);
+            return fail(c, p, "wants true or false");
+        }
+        s->hidden = json_is_false(vis);
+        w->surface_count = (int)i + 1;
+    }
+    return VV_OK;
+}
+
 static void resolve(wctx *c, const char *rel, char *out, size_t cap)
 {
     if (rel[0] == '/' || c->dir[0] == '\0')
@@ -313,7 +616,8 @@ static void resolve(wctx *c, const char *rel, char *out, size_t cap)
 static int parse_volume(vv_world_file *wf, wctx *c, json_t *o, int i, double world_mm)
 {
     static const char *const keys[] = {"name", "store", "channel", "transform", "unit", "tf",
-                                       "window", "shading", "cuts", "visible", "priority", NULL};
+                                       "window", "shading", "cuts", "visible", "priority", "bound",
+                                       NULL};
     char path[64];
     snprintf(path, sizeof path, "volumes[%d]", i);
     if (!json_is_object(o))
@@ -400,6 +704,17 @@ static int parse_volume(vv_world_file *wf, wctx *c, json_t *o, int i, double wor
     if ((rc = get_num(c, o, "priority", path, -1000000, 1000000, 0, &prio)) != VV_OK)
         return rc;
     v->priority = (int)prio;
+    json_t *bound = json_object_get(o, "bound");
+    if (bound) {
+        snprintf(p, sizeof p, "%s.bound", path);
+        const char *bn = json_string_value(bound);
+        v->bound = 0;
+        for (int k = 0; bn && k < wf->world.surface_count; k++)
+            if (strcmp(wf->world.surfaces[k].name, bn) == 0)
+                v->bound = k + 1;
+        if (v->bound == 0)
+            return fail(c, p, "no surface named '%s'", bn ? bn : "?");
+    }
     return VV_OK;
 }
 
@@ -518,7 +833,7 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
     if (root == NULL)
         return vv_error_set(err, VV_EFORMAT, 0, "%s: line %d: %s", file, je.line, je.text);
     static const char *const keys[] = {"units", "background", "ambient", "lights", "cuts",
-                                       "volumes", "surfaces", "view", NULL};
+                                       "volumes", "surfaces", "shapes", "view", NULL};
     int rc = VV_OK;
     if (!json_is_object(root)) {
         rc = fail(&c, "(top)", "wants an object");
@@ -549,6 +864,8 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
     w->light_count = lights ? (int)json_array_size(lights) : 0;
     if ((rc = parse_cuts(&c, root, "", w->cuts, &w->cut_count)) != VV_OK)
         goto done;
+    if ((rc = parse_surfaces(wf, &c, root)) != VV_OK)
+        goto done;
     json_t *vols = json_object_get(root, "volumes");
     if (!json_is_array(vols) || json_array_size(vols) == 0) {
         rc = fail(&c, "volumes", "wants a list of at least one volume");
@@ -563,11 +880,6 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
         if ((rc = parse_volume(wf, &c, json_array_get(vols, i), (int)i, wf->world_mm)) != VV_OK)
             goto done;
     w->volume_count = (int)json_array_size(vols);
-    json_t *surf = json_object_get(root, "surfaces");
-    if (surf && (!json_is_array(surf) || json_array_size(surf) > 0)) {
-        rc = fail(&c, "surfaces", "functionally defined surfaces are not rendered yet");
-        goto done;
-    }
     rc = parse_view(wf, &c, json_object_get(root, "view"));
 done:
     json_decref(root);
@@ -636,6 +948,16 @@ int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
         v->tf = wf->tfs[i];
     }
     free(hist);
+    /* Surfaces without bounds are looked for in the world box. */
+    double blo[3], bhi[3];
+    if (rc == VV_OK)
+        vv_world_box(w, blo, bhi);
+    for (int k = 0; rc == VV_OK && k < w->surface_count; k++)
+        if (isnan(w->surfaces[k].lo[0]))
+            for (int a = 0; a < 3; a++) {
+                w->surfaces[k].lo[a] = blo[a];
+                w->surfaces[k].hi[a] = bhi[a];
+            }
     if (rc == VV_OK && wf->have_view && wf->have_orbit) {
         double lo[3], hi[3];
         vv_world_box(w, lo, hi);
@@ -660,4 +982,102 @@ void vv_world_box(const vv_world *w, double lo[3], double hi[3])
             hi[a] = fmax(hi[a], h[a]);
         }
     }
+}
+
+static float quadric(const double *q, const float p[3])
+{
+    float x = p[0], y = p[1], z = p[2];
+    return (float)q[0] * x * x + (float)q[1] * y * y + (float)q[2] * z * z + (float)q[3] * x * y +
+           (float)q[4] * y * z + (float)q[5] * x * z + (float)q[6] * x + (float)q[7] * y +
+           (float)q[8] * z + (float)q[9];
+}
+
+float vv_surface_eval(const vv_world *w, int s, const float p[3])
+{
+    const vv_csg *g = &w->csg;
+    const vv_surface *sf = &w->surfaces[s];
+    float st[VV_MAX_CSG_OPS];
+    int sp = 0;
+    for (int i = sf->op0; i < sf->op0 + sf->nops; i++) {
+        int op = g->op[i][0], a = g->op[i][1];
+        if (op == VV_CSG_PRIM) {
+            float f = quadric(g->q[a], p);
+            for (int k = g->qpert[a][0]; k < g->qpert[a][0] + g->qpert[a][1]; k++) {
+                float qv = quadric(g->q[g->pq[k]], p);
+                if (qv >= 0)
+                    f += (float)g->pf[k] * qv * qv * qv;
+            }
+            st[sp++] = f;
+        } else if (op == VV_CSG_NEG) {
+            st[sp - 1] = -st[sp - 1];
+        } else {
+            float b = st[--sp];
+            st[sp - 1] = op == VV_CSG_MAX ? fmaxf(st[sp - 1], b) : fminf(st[sp - 1], b);
+        }
+    }
+    return sp > 0 ? st[0] : -1.0f;
+}
+
+size_t vv__csg_floats(const vv_world *w, float *out, int *quad0, int *pert0, int *op0)
+{
+    const vv_csg *g = &w->csg;
+    *quad0 = 20 * w->surface_count;
+    *pert0 = *quad0 + 12 * g->nq;
+    *op0 = *pert0 + 2 * g->np;
+    size_t n = (size_t)*op0 + 2 * (size_t)g->nops;
+    if (out == NULL)
+        return n;
+    for (int s = 0; s < w->surface_count; s++) {
+        const vv_surface *sf = &w->surfaces[s];
+        float *o = out + 20 * s;
+        for (int a = 0; a < 3; a++) {
+            o[a] = (float)sf->color[a];
+            o[8 + a] = (float)sf->lo[a];
+            o[11 + a] = (float)sf->hi[a];
+        }
+        o[3] = (float)sf->opacity;
+        o[4] = (float)sf->ka;
+        o[5] = (float)sf->kd;
+        o[6] = (float)sf->ks;
+        o[7] = (float)sf->shininess;
+        o[14] = o[15] = 0;
+        o[16] = (float)sf->op0;
+        o[17] = (float)sf->nops;
+        o[18] = sf->hidden ? 1.0f : 0.0f;
+        o[19] = 0;
+    }
+    for (int q = 0; q < g->nq; q++) {
+        float *o = out + *quad0 + 12 * q;
+        for (int k = 0; k < 10; k++)
+            o[k] = (float)g->q[q][k];
+        o[10] = (float)g->qpert[q][0];
+        o[11] = (float)g->qpert[q][1];
+    }
+    for (int k = 0; k < g->np; k++) {
+        out[*pert0 + 2 * k] = (float)g->pf[k];
+        out[*pert0 + 2 * k + 1] = (float)g->pq[k];
+    }
+    for (int i = 0; i < g->nops; i++) {
+        out[*op0 + 2 * i] = (float)g->op[i][0];
+        out[*op0 + 2 * i + 1] = (float)g->op[i][1];
+    }
+    return n;
+}
+
+float vv__surf_step(const vv_world *w, double step_vox)
+{
+    double best = INFINITY;
+    for (int i = 0; i < w->volume_count; i++) {
+        if (w->volumes[i].hidden)
+            continue;
+        vv__place pl;
+        vv__place_make(&pl, &w->volumes[i], vv_store_meta_get(w->volumes[i].store));
+        /* The shortest voxel edge in the world. */
+        for (int j = 0; j < 3; j++) {
+            const double *a = pl.v2w;
+            double l = sqrt(a[j] * a[j] + a[4 + j] * a[4 + j] + a[8 + j] * a[8 + j]);
+            best = l < best ? l : best;
+        }
+    }
+    return (float)((step_vox > 0 ? step_vox : 0.5) * (isfinite(best) ? best : 1.0));
 }

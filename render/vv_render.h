@@ -170,6 +170,36 @@ typedef struct vv_cut {
 
 #define VV_MAX_CUTS 8
 
+/* Functionally defined surfaces (paper 001; docs/WORLD.md): CSG trees of quadrics with
+ * perturbations, compiled to a postfix program over one table per world. A primitive is
+ * F'(p) = F(p) + sum_i f_i R_i(p), F and Q_i quadrics, R_i = Q_i^3 where Q_i >= 0 and 0
+ * elsewhere; inside is F' >= 0. Union is max, intersection min, difference min(a, -b). */
+#define VV_MAX_SURFACES 8
+#define VV_MAX_QUADRICS 64
+#define VV_MAX_CSG_OPS 128
+
+enum { VV_CSG_PRIM = 0, VV_CSG_MAX, VV_CSG_MIN, VV_CSG_NEG };
+
+typedef struct vv_csg {
+    int nq;                        /* quadrics: x^2 y^2 z^2 xy yz xz x y z 1 */
+    double q[VV_MAX_QUADRICS][10];
+    int qpert[VV_MAX_QUADRICS][2]; /* a primitive's perturbations: first, count */
+    int np;
+    double pf[VV_MAX_QUADRICS];    /* perturbation weight f_i and its quadric Q_i */
+    int pq[VV_MAX_QUADRICS];
+    int nops;
+    int op[VV_MAX_CSG_OPS][2];     /* opcode, argument (the quadric of VV_CSG_PRIM) */
+} vv_csg;
+
+typedef struct vv_surface {
+    char name[64];
+    int op0, nops;          /* its program in the world's vv_csg */
+    double color[3], opacity;
+    double ka, kd, ks, shininess;
+    double lo[3], hi[3];    /* where rays look for it (world) */
+    int hidden;             /* only bounds a volume */
+} vv_surface;
+
 /* One volume of a world: a store's scalar channel with its TF and placement. */
 typedef struct vv_volume_desc {
     vv_store *store;   /* borrowed; must stay open while the world is used */
@@ -186,6 +216,7 @@ typedef struct vv_volume_desc {
     int cut_count;
     int hidden;   /* not drawn */
     int priority; /* overlaps: the higher priority's material wins */
+    int bound;    /* 1 + the surface whose inside bounds the volume's data (a shell); 0 none */
 } vv_volume_desc;
 
 #define VV_MAX_VOLUMES 128
@@ -200,7 +231,13 @@ typedef struct vv_world {
     double ambient;       /* WorldShade ambient: scales every volume's ka (0 reads as 1) */
     vv_cut cuts[VV_MAX_CUTS]; /* applied to every volume, world coordinates */
     int cut_count;
+    vv_surface surfaces[VV_MAX_SURFACES];
+    int surface_count;
+    vv_csg csg;
 } vv_world;
+
+/* F' of surface s at world point p (inside where >= 0), in float as the shader computes it. */
+float vv_surface_eval(const vv_world *w, int s, const float p[3]);
 
 /* A world file (docs/WORLD.md) with the stores and transfer functions it opened. */
 typedef struct vv_world_file {

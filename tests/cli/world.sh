@@ -55,4 +55,24 @@ bad box 'volumes[0].cuts[0].max: must exceed min on every axis' \
 bad light 'lights[0].type: wants directional or point' '{"lights": [{"type": "spot"}], "volumes": [{"store": "p.vv"}]}'
 bad tf 'volumes[0].tf: ' '{"volumes": [{"store": "p.vv", "tf": "no-such-preset"}]}'
 bad syntax 'line ' '{"volumes": [ '
-echo "ok: check and render of a two-volume world; 12 bad worlds refused with their JSON paths"
+bad cyclic "shapes.b.union[0]: shape 'a' refers to itself" \
+    '{"shapes": {"a": {"union": ["b"]}, "b": {"union": ["a"]}}, "surfaces": [{"shape": "a"}], "volumes": [{"store": "p.vv"}]}'
+bad emptycsg 'surfaces[0].shape.union: is empty' \
+    '{"surfaces": [{"shape": {"union": []}}], "volumes": [{"store": "p.vv"}]}'
+bad noshape "surfaces[0].shape: no shape named 'implant'" \
+    '{"surfaces": [{"shape": "implant"}], "volumes": [{"store": "p.vv"}]}'
+bad bound "volumes[0].bound: no surface named 'shell'" '{"volumes": [{"store": "p.vv", "bound": "shell"}]}'
+# A CT, a rotated copy and an implant defined by a formula, with a shell.
+cat >implant.world.json <<'JSON'
+{"volumes": [{"store": "p.vv", "tf": "ct-soft", "bound": "shell"},
+             {"store": "p.vv", "tf": "ct-bone", "transform": {"translate": [30, 0, 0]}}],
+ "shapes": {"rod": {"intersection": [{"cylinder": {"center": [40, 24, 24], "axis": "x", "radius": 4}},
+                                     {"halfspace": {"point": [60, 0, 0], "normal": [1, 0, 0]}},
+                                     {"halfspace": {"point": [20, 0, 0], "normal": [-1, 0, 0]}}]}},
+ "surfaces": [{"name": "implant", "shape": "rod", "color": [0.7, 0.8, 1.0]},
+              {"name": "shell", "visible": false, "shape": {"sphere": {"center": [24, 24, 24], "radius": 20}}}],
+ "view": {"orbit": [30, 25, 1.7], "size": [80, 60]}}
+JSON
+"$vv" world check implant.world.json >implant.out 2>&1 || { cat implant.out; fail "check of the implant world"; }
+"$vv" render implant.world.json -o implant.png >implant.out 2>&1 || { cat implant.out; fail "render of the implant world"; }
+echo "ok: check and render of worlds with two volumes, an implant and a shell; 16 bad worlds refused with their JSON paths"

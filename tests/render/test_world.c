@@ -368,6 +368,172 @@ static void sixteen(void)
     vv_store_close(s);
 }
 
+/* A world of the phantom made invisible (a TF of zero opacity) and the given surfaces. */
+static int surface_world(vv_world *w, vv_store *s, vv_tf **clear, const char *json,
+                         vv_world_file *wf, vv_error *e)
+{
+    static const char none[] = "{\"points\": [[0, 0, 0, 0, 0], [65535, 0, 0, 0, 0]]}";
+    int rc = vv_tf_parse(clear, none, sizeof none - 1, "clear", vv_store_meta_get(s), NULL, e);
+    if (rc != VV_OK)
+        return rc;
+    /* The surfaces come from a world document; its volume is replaced by the open store. */
+    char doc[4096];
+    snprintf(doc, sizeof doc, "{\"volumes\": [{\"store\": \"unused.vv\"}], %s}", json);
+    if ((rc = vv_world_parse(wf, doc, strlen(doc), "test.world.json", e)) != VV_OK)
+        return rc;
+    vv_world_single(w, s, *clear);
+    w->surfaces[0] = wf->world.surfaces[0];
+    w->surface_count = wf->world.surface_count;
+    for (int k = 0; k < w->surface_count; k++) {
+        w->surfaces[k] = wf->world.surfaces[k];
+        for (int a = 0; a < 3; a++) {
+            w->surfaces[k].lo[a] = 0;
+            w->surfaces[k].hi[a] = 64;
+        }
+    }
+    w->csg = wf->world.csg;
+    return VV_OK;
+}
+
+static int lit(const vv_image *img, int i)
+{
+    return img->rgba[4 * i + 3] > 0.5f;
+}
+
+static void csg(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
+    vv_tf *clear = NULL;
+    vv_world w;
+    vv_world_file *wf = calloc(1, sizeof *wf);
+    /* A sphere minus a box (the box as six half-spaces, named and referred to). */
+    const char *js =
+        "\"shapes\": {\"box\": {\"intersection\": ["
+        "{\"halfspace\": {\"point\": [40, 0, 0], \"normal\": [1, 0, 0]}},"
+        "{\"halfspace\": {\"point\": [20, 0, 0], \"normal\": [-1, 0, 0]}},"
+        "{\"halfspace\": {\"point\": [0, 60, 0], \"normal\": [0, 1, 0]}},"
+        "{\"halfspace\": {\"point\": [0, 0, 0], \"normal\": [0, -1, 0]}},"
+        "{\"halfspace\": {\"point\": [0, 0, 44], \"normal\": [0, 0, 1]}},"
+        "{\"halfspace\": {\"point\": [0, 0, 30], \"normal\": [0, 0, -1]}}]}},"
+        "\"surfaces\": [{\"name\": \"part\", \"color\": [0.9, 0.7, 0.3],"
+        "\"shape\": {\"difference\": [{\"sphere\": {\"center\": [32, 32, 32], \"radius\": 22}},"
+        "\"box\"]}}]";
+    REQUIRE_OK(surface_world(&w, s, &clear, js, wf, &e), &e);
+    vv_render_settings st;
+    settings(&st);
+    vv_view v = {.width = 96, .height = 96, .fov_deg = 30};
+    double lo[3] = {0, 0, 0}, hi[3] = {64, 64, 64};
+    vv_view_orbit(&v, lo, hi, 30, 20, 1.5);
+    vv_image img = {0}, ref = {0};
+    REQUIRE_OK(draw(&w, &v, &st, &img, NULL, NULL), &e);
+    REQUIRE_OK(vv_render_reference(&ref, &w, &v, &st, &e), &e);
+    int inter = 0, uni = 0, n = 0;
+    for (int i = 0; i < 96 * 96; i++) {
+        inter += lit(&img, i) && lit(&ref, i);
+        uni += lit(&img, i) || lit(&ref, i);
+        n += lit(&ref, i);
+    }
+    double iou = uni ? (double)inter / uni : 0, p = vv_image_psnr(&img, &ref, w.background);
+    /* The box takes a bite: fewer pixels than the whole sphere's disc would light. */
+    printf("sphere minus box: %d pixels lit, silhouette IoU %.4f against the CPU reference, "
+           "%.1f dB\n", n, iou, p);
+    CHECK(n > 1000);
+    CHECK(iou >= 0.99);
+    CHECK(p >= 35);
+    if (getenv("VV_TEST_KEEP"))
+        vv_image_write_png(&img, w.background, vv_test_path("csg.png"), NULL);
+    vv_image_free(&img);
+    vv_image_free(&ref);
+    /* A perturbation f R with R = Q^3 where Q = x - 40 >= 0 moves the surface only there. */
+    vv_world_file *wf2 = calloc(1, sizeof *wf2), *wf3 = calloc(1, sizeof *wf3);
+    vv_tf *c2 = NULL, *c3 = NULL;
+    vv_world a, b;
+    REQUIRE_OK(surface_world(&a, s, &c2,
+                             "\"surfaces\": [{\"shape\": {\"sphere\": {\"center\": [32, 32, 32], "
+                             "\"radius\": 20}}}]", wf2, &e), &e);
+    REQUIRE_OK(surface_world(&b, s, &c3,
+                             "\"surfaces\": [{\"shape\": {\"sphere\": {\"center\": [32, 32, 32], "
+                             "\"radius\": 20}, \"perturb\": [{\"f\": 2.0, \"halfspace\": "
+                             "{\"point\": [40, 0, 0], \"normal\": [-1, 0, 0]}}]}}]", wf3, &e), &e);
+    vv_view fv;
+    front_ortho(&fv, 64, 64, 32, 32, 64);
+    vv_image ia = {0}, ib = {0};
+    REQUIRE_OK(draw(&a, &fv, &st, &ia, NULL, NULL), &e);
+    REQUIRE_OK(draw(&b, &fv, &st, &ib, NULL, NULL), &e);
+    int changed = 0, changed_left = 0;
+    for (int y = 0; y < 64; y++)
+        for (int x = 0; x < 64; x++) {
+            int i = y * 64 + x;
+            int diff = lit(&ia, i) != lit(&ib, i);
+            changed += diff;
+            /* Column x covers world x in [x, x + 1): Q < 0 left of 40. */
+            changed_left += diff && x + 1 <= 40;
+        }
+    printf("perturbation: %d silhouette pixels changed, %d of them where Q < 0\n", changed,
+           changed_left);
+    CHECK(changed > 20);
+    CHECK_EQ(changed_left, 0);
+    vv_image_free(&ia);
+    vv_image_free(&ib);
+    vv_tf_destroy(clear);
+    vv_tf_destroy(c2);
+    vv_tf_destroy(c3);
+    vv_world_file_free(wf);
+    vv_world_file_free(wf2);
+    vv_world_file_free(wf3);
+    free(wf);
+    free(wf2);
+    free(wf3);
+    vv_store_close(s);
+}
+
+/* A volume bounded by a (hidden) sphere surface draws as with a sphere cut keeping its
+ * inside: the paper's shell. */
+static void shell(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
+    vv_tf *tf;
+    REQUIRE_OK(vv_tf_load(&tf, "ct-soft", vv_store_meta_get(s), NULL, &e), &e);
+    vv_tf *clear = NULL;
+    vv_world w, cut;
+    vv_world_file *wf = calloc(1, sizeof *wf);
+    REQUIRE_OK(surface_world(&w, s, &clear,
+                             "\"surfaces\": [{\"name\": \"shell\", \"visible\": false, \"shape\": "
+                             "{\"sphere\": {\"center\": [24, 20, 40], \"radius\": 26}}}]", wf, &e), &e);
+    w.volumes[0].tf = tf;
+    w.volumes[0].bound = 1;
+    vv_world_single(&cut, s, tf);
+    cut.cut_count = 1;
+    cut.cuts[0] = (vv_cut){.type = VV_CUT_SPHERE, .a = {24, 20, 40}, .b = {26}};
+    vv_render_settings st;
+    settings(&st);
+    vv_view v;
+    front_ortho(&v, 64, 64, 32, 32, 70);
+    vv_image a = {0}, b = {0}, ref = {0};
+    REQUIRE_OK(draw(&w, &v, &st, &a, NULL, NULL), &e);
+    REQUIRE_OK(draw(&cut, &v, &st, &b, NULL, NULL), &e);
+    REQUIRE_OK(vv_render_reference(&ref, &w, &v, &st, &e), &e);
+    double p = vv_image_psnr(&a, &b, w.background), pr = vv_image_psnr(&a, &ref, w.background);
+    printf("volume bounded by a sphere surface: %.1f dB against a sphere cut, %.1f dB against "
+           "the CPU reference\n", p, pr);
+    CHECK(p >= 40);
+    CHECK(pr >= 40);
+    vv_image_free(&a);
+    vv_image_free(&b);
+    vv_image_free(&ref);
+    vv_tf_destroy(clear);
+    vv_tf_destroy(tf);
+    vv_world_file_free(wf);
+    free(wf);
+    vv_store_close(s);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
@@ -376,6 +542,8 @@ int main(int argc, char **argv)
         {"overlap_priority", overlap_priority},
         {"plane_cut", plane_cut},
         {"sixteen", sixteen},
+        {"csg", csg},
+        {"shell", shell},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
