@@ -40,6 +40,7 @@ uniform sampler3D atlas;
 uniform int nvol, mode, jitter;
 uniform float step_vox, ert;
 uniform int brick_apron, slot_edge;
+uniform int cell_edge; // occupancy cells of the bricks (B / 4 voxels), 0 = none
 uniform vec3 atlas_texels;
 uniform uint frame, total_bricks;
 uniform int nsurf, csg_quad0, csg_pert0, csg_op0;
@@ -50,7 +51,7 @@ const int MAXS = 8;
 
 const int SLOT_EMPTY = -1;
 const int SLOT_UNIFORM = -2;
-const int MAXA = 32; // volumes one ray can take part in
+const int MAXA = 16; // volumes one ray can take part in
 
 vec4 tf_at(int v, float value, float type_max)
 {
@@ -305,10 +306,10 @@ void main()
             int v = act[i];
             vec3 p = vo[i] + vl[i] * t;
             int n = locate(cur[i], vols[v].a.x, p);
-            cur[i] = n;
             Node nd = nodes[n];
-            if (nd.a.z >= 0)
-                feedback[nd.a.z] = frame;
+            if (n != cur[i] && nd.a.z >= 0)
+                feedback[nd.a.z] = frame; // once per leaf entered
+            cur[i] = n;
             if (nd.a.y == SLOT_EMPTY) {
                 // The leaf's exit along the ray.
                 float tx = tb[i];
@@ -320,6 +321,25 @@ void main()
                 }
                 tnext = min(tnext, tx);
                 continue;
+            }
+            if (nd.a.y >= 0 && cell_edge > 0) {
+                // An empty 4x4x4 cell of the brick under this volume's TF: nothing here either.
+                float cell = float(cell_edge) * nd.data.w;
+                ivec3 ci = clamp(ivec3(floor((p - nd.data.xyz) / cell)), ivec3(0), ivec3(3));
+                int bit = ci.x + 4 * ci.y + 16 * ci.z;
+                uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
+                if (((bits >> uint(bit & 31)) & 1u) == 0u) {
+                    vec3 clo = nd.data.xyz + vec3(ci) * cell;
+                    float tc = tb[i];
+                    for (int k = 0; k < 3; k++) {
+                        if (vl[i][k] > 0.0)
+                            tc = min(tc, (clo[k] + cell - vo[i][k]) / vl[i][k]);
+                        else if (vl[i][k] < 0.0)
+                            tc = min(tc, (clo[k] - vo[i][k]) / vl[i][k]);
+                    }
+                    tnext = min(tnext, tc);
+                    continue;
+                }
             }
             all_empty = false;
             if (vols[v].b.y > 0 && cut_away(v, p))

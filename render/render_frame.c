@@ -778,6 +778,7 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
                             .nvol = r->nvol,
                             .tf_tables = tfs,
                             .A = (int)m0->apron,
+                            .cell_edge = r->vols[0].cell_edge,
                             .mode = (int)s->mode,
                             .step = (float)(s->step_vox > 0 ? s->step_vox : 0.5),
                             .ert = (float)(s->ert > 0 ? s->ert : 0.99),

@@ -882,6 +882,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     u1i(p, "atlas", 0);
     set_camera(p, c);
     u1i(p, "nvol", f->nvol);
+    u1i(p, "cell_edge", f->cell_edge);
     u1i(p, "mode", f->mode);
     u1i(p, "jitter", f->jitter);
     u1f(p, "step_vox", f->step);

@@ -349,6 +349,7 @@ typedef struct vv__gl_world_frame {
     int nvol;
     const float *const *tf_tables; /* per volume, VV_TF_SIZE RGBA */
     int A;
+    int cell_edge;                 /* occupancy cells (the nodes' occ bits), 0 = none */
     int mode;                      /* VV_MODE_DVR or VV_MODE_MIP */
     float step, ert;
     int jitter;

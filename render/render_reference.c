@@ -525,7 +525,7 @@ static float surf_hit(const wsurf *S, int s, const float o[3], const float d[3],
 static void cast_world(const wref *V, int nv, const wsurf *S, const vv_render_settings *s,
                        const float o[3], const float d[3], int px, int py, float out[4])
 {
-    enum { MAXA = 32 };
+    enum { MAXA = 16 };
     int act[MAXA], na = 0;
     float vo[MAXA][3], vl[MAXA][3], ta[MAXA], tb[MAXA], len[MAXA];
     float tmin = 1e30f, tmax = -1e30f, dt = 1e30f;

@@ -419,8 +419,9 @@ void vv__shade_setup(vv__shade *sh, const vv_world *w, int vi, const vv_render_s
     if (w->ambient > 0)
         sh->ka *= (float)w->ambient;
     vv__cuts_setup(&sh->cuts, w, vi);
-    /* The world's first directional light, or a white headlight. Point lights are taken as
-     * directional from the volume's centre. */
+    /* The world's first light, or a white headlight. A point light is taken as directional
+     * from the volume's centre, attenuated by 1 / (c + l d + q d^2) at the centre's distance
+     * d (a per-volume approximation: the direction and attenuation do not vary inside it). */
     sh->headlight = 1;
     for (int a = 0; a < 3; a++)
         sh->light_color[a] = 1.0f;
@@ -433,11 +434,17 @@ void vv__shade_setup(vv__shade *sh, const vv_world *w, int vi, const vv_render_s
             n += dir[a] * dir[a];
         }
         n = sqrt(n);
+        double att = 1;
+        if (!l->directional) {
+            double k = l->attenuation[0] + l->attenuation[1] * n + l->attenuation[2] * n * n;
+            att = k > 0 ? 1.0 / k : 1.0;
+        }
         if (n > 0) {
             sh->headlight = 0;
             for (int a = 0; a < 3; a++) {
                 sh->light_dir[a] = (float)(dir[a] / n);
-                sh->light_color[a] = (float)(l->color[a] * (l->intensity > 0 ? l->intensity : 1));
+                sh->light_color[a] =
+                    (float)(l->color[a] * (l->intensity > 0 ? l->intensity : 1) * att);
             }
         }
     }

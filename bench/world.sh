@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# World benchmark (issue: the VolVis world), after paper 001's Table 1: frame times of scenes
+# of 2, 4 and 16 overlapping copies of the 256^3 phantom, of 125 small overlapping volumes
+# (64^3 phantoms in a 5x5x5 grid), and of a CT + MRI + implant scene (the 256^3 phantom,
+# ch2better from mricron-data scaled into it, and a cylinder implant defined by a formula),
+# 512x512, each the mean of the converged frames of 3 views 30 degrees apart, with the
+# bricks loaded and the peak RSS.
+# Usage: bench/world.sh [--dir DIR] [--size WxH]
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+vv=${VOLVAULT:-$here/build/volvault}
+dir=${BENCH_DIR:-$here/data/bench}
+size=512x512
+while [ $# -gt 0 ]; do
+    case $1 in
+    --dir) dir=$2; shift 2 ;;
+    --size) size=$2; shift 2 ;;
+    *) echo "bench/world.sh: unknown argument $1" >&2; exit 2 ;;
+    esac
+done
+mkdir -p "$dir"
+cd "$dir"
+echo "VolVault world benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs, $size, 3 views"
+[ -f phantom256.raw ] || "$vv" phantom --size 256 -o phantom256 --quiet >/dev/null
+[ -d phantom256.vv ] || "$vv" ingest phantom256.nhdr -o phantom256.vv --quiet >/dev/null
+[ -f phantom64.raw ] || "$vv" phantom --size 64 -o phantom64 --quiet >/dev/null
+[ -d phantom64.vv ] || "$vv" ingest phantom64.nhdr -o phantom64.vv --quiet >/dev/null
+tpl=/usr/share/mricron/templates
+[ -f ch2better.nii ] || zcat "$tpl/ch2better.nii.gz" >ch2better.nii
+[ -d ch2better.vv ] || "$vv" ingest ch2better.nii -o ch2better.vv --quiet >/dev/null
+copies() { # N -> a world of N overlapping, turned copies of the 256^3 phantom
+    local n=$1 i
+    printf '{"lights": [{"type": "directional", "direction": [1, -1, 1]}], "volumes": ['
+    for ((i = 0; i < n; i++)); do
+        [ $i -gt 0 ] && printf ','
+        printf '{"store": "phantom256.vv", "tf": "ct-bone", "priority": %d, "transform": [' $((i % 2))
+        printf '{"rotate": {"axis": [0, 0, 1], "degrees": %d}}, {"translate": [%d, %d, 0]}]}' \
+            $((i * 360 / n)) $((40 * (i % 4))) $((40 * (i / 4)))
+    done
+    printf ']}\n'
+}
+grid() { # 125 small phantoms, 48 apart (each 64 wide: neighbours overlap)
+    local i x y z first=1
+    printf '{"volumes": ['
+    for ((z = 0; z < 5; z++)); do for ((y = 0; y < 5; y++)); do for ((x = 0; x < 5; x++)); do
+        [ $first = 1 ] || printf ','
+        first=0
+        printf '{"store": "phantom64.vv", "tf": "ct-bone", "transform": {"translate": [%d, %d, %d]}}' \
+            $((48 * x)) $((48 * y)) $((48 * z))
+    done; done; done
+    printf ']}\n'
+}
+copies 2 >w2.world.json
+copies 4 >w4.world.json
+copies 16 >w16.world.json
+grid >w125.world.json
+# ch2better is 181x217x181 mm; placed inside the 256^3 phantom (1 mm voxels), an implant rod
+# through both.
+cat >ctmri.world.json <<'JSON'
+{"lights": [{"type": "directional", "direction": [1, -1, 1]}],
+ "volumes": [{"name": "ct", "store": "phantom256.vv", "tf": "ct-bone", "priority": 1},
+             {"name": "mri", "store": "ch2better.vv", "tf": {"points": [[40, 0.6, 0.3, 0.2, 0], [80, 0.95, 0.75, 0.6, 0.05], [130, 1, 1, 0.95, 0.3]]},
+              "transform": [{"translate": [38, 20, 38]}]}],
+ "shapes": {"rod": {"intersection": [{"cylinder": {"center": [128, 128, 150], "axis": "x", "radius": 6}},
+                                     {"halfspace": {"point": [200, 0, 0], "normal": [1, 0, 0]}},
+                                     {"halfspace": {"point": [60, 0, 0], "normal": [-1, 0, 0]}}]}},
+ "surfaces": [{"name": "implant", "shape": "rod", "color": [0.75, 0.8, 0.95]}]}
+JSON
+printf "\n%-32s %8s %16s %14s %10s\n" scene volumes "frame ms" "bricks loaded" "peak RSS"
+for s in w2:2 w4:4 w16:16 w125:125 ctmri:"2 + implant"; do
+    name=${s%%:*}
+    nv=${s#*:}
+    out=$("$vv" render $name.world.json --size "$size" --frames 3 --spin 30 -o "$name-%d.png")
+    ms=$(echo "$out" | sed -n 's/.*final frames \([0-9.]*\) ms.*/\1/p')
+    loads=$(echo "$out" | sed -n 's/.* \([0-9]*\) loaded (.*/\1/p')
+    rss=$(echo "$out" | sed -n 's/.*peak RSS \(.*\)$/\1/p')
+    label=$name
+    case $name in
+    w2 | w4 | w16) label="$nv copies of the 256^3 phantom" ;;
+    w125) label="125 phantoms of 64^3" ;;
+    ctmri) label="CT + MRI + implant" ;;
+    esac
+    printf "%-32s %8s %16s %14s %10s\n" "$label" "$nv" "$ms" "$loads" "$rss"
+done
