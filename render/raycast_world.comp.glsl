@@ -44,6 +44,11 @@ uniform int cell_edge; // occupancy cells of the bricks (B / 4 voxels), 0 = none
 uniform vec3 atlas_texels;
 uniform uint frame, total_bricks;
 uniform int nsurf, csg_quad0, csg_pert0, csg_op0;
+// PARC over all volumes (and the surfaces' bounds): near and far world distances per pixel
+// as depth = distance / parc_tmax (GL rows bottom up); near 1 = nothing on this ray.
+uniform int parc;
+uniform sampler2D parc_near, parc_far;
+uniform float parc_tmax;
 uniform float surf_step;       // sample distance where only surfaces are (world units)
 uniform int surf_headlight;    // surface shading: the world's first light or a headlight
 uniform vec3 surf_light, surf_lcolor;
@@ -213,22 +218,35 @@ void main()
     float ta[MAXA], tb[MAXA], len[MAXA];
     int na = 0;
     float tmin = 1e30, tmax = -1e30, dt = 1e30;
-    for (int v = 0; v < nvol && na < MAXA; v++) {
+    // The volumes the ray crosses; past MAXA, the nearest MAXA (by entry) are kept.
+    for (int v = 0; v < nvol; v++) {
         vec3 a = (vols[v].w2v * vec4(o, 1.0)).xyz, u = mat3(vols[v].w2v) * d;
         float t0, t1;
         if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, 0.0))
             continue;
-        act[na] = v;
-        vo[na] = a;
-        vl[na] = u;
-        ta[na] = max(t0, 0.0);
-        tb[na] = t1;
-        len[na] = length(u); // voxels per world unit along the ray
-        cur[na] = -1;
-        tmin = min(tmin, ta[na]);
-        tmax = max(tmax, t1);
-        dt = min(dt, step_vox / len[na]);
-        na++;
+        int slot = na;
+        if (na == MAXA) {
+            slot = 0;
+            for (int k = 1; k < MAXA; k++)
+                if (ta[k] > ta[slot])
+                    slot = k;
+            if (ta[slot] <= max(t0, 0.0))
+                continue;
+        } else {
+            na++;
+        }
+        act[slot] = v;
+        vo[slot] = a;
+        vl[slot] = u;
+        ta[slot] = max(t0, 0.0);
+        tb[slot] = t1;
+        len[slot] = length(u); // voxels per world unit along the ray
+        cur[slot] = -1;
+    }
+    for (int i = 0; i < na; i++) {
+        tmin = min(tmin, ta[i]);
+        tmax = max(tmax, tb[i]);
+        dt = min(dt, step_vox / len[i]);
     }
     // Surfaces: where the ray is within each one's bounds.
     float sa[MAXS], sb[MAXS], sprev[MAXS];
@@ -255,7 +273,21 @@ void main()
         imageStore(out_image, px, acc);
         return;
     }
+    float pn = 0.0;
+    if (parc != 0) {
+        ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
+        float zn = texelFetch(parc_near, q, 0).r;
+        pn = zn * parc_tmax;
+        tmax = min(tmax, texelFetch(parc_far, q, 0).r * parc_tmax);
+        if (zn >= 1.0 || tmax <= max(tmin, pn)) {
+            imageStore(out_image, px, acc);
+            return;
+        }
+    }
     float t = tmin + (jitter != 0 ? dt * jitter_hash(uint(px.x), uint(px.y)) : 0.0);
+    // PARC: the first sample of the same grid at or after the near distance.
+    if (parc != 0 && t < pn)
+        t += ceil((pn - t) / dt) * dt;
     float best_mip = -1.0;
     vec3 mip_rgb = vec3(0.0);
     uint nsamples = 0u;

@@ -387,42 +387,89 @@ static void preload(vv__vol *vo, vv_error *err)
     vo->preloaded = 1;
 }
 
-/* PARC: classify the cells of the level, rasterise their faces into the depth buffers. */
-static int parc_pass(vv__vol *vo, const vv__cam *cam, const vv_render_settings *s,
+/* PARC: classify the cells of the level in every volume drawn, rasterise their faces (and,
+ * in worlds, the boxes of the surfaces' bounds) into the depth buffers. */
+static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_settings *s,
                      float *tmax, vv_frame_stats *st, vv_error *err)
 {
-    vv_renderer *r = vo->r;
-    const vv_volume_desc *vd = &r->world.volumes[vo->index];
-    const vv_store_meta *m = vv_store_meta_get(vd->store);
-    int rc;
-    if (vo->parc == NULL && (rc = vv__parc_create(&vo->parc, vd->store, &vo->oct, err)) != VV_OK)
-        return rc;
-    vv__parc_desc pd = {.level = s->parc, .mode = (int)s->mode, .tf = vd->tf,
-                        .iso = (float)s->iso, .place = &vo->place};
-    memcpy(pd.eye, cam->eye, sizeof pd.eye);
-    double t0 = vv_now();
-    int nb = 0;
-    if ((rc = vv__parc_boxes(vo->parc, &pd, &vo->parc_boxes, &nb, &vo->parc_cap, err)) != VV_OK)
-        return rc;
-    st->ms_cells = (vv_now() - t0) * 1e3;
-    /* Depth 1 lies beyond the farthest corner of the volume (and its margin). */
-    double far2 = 0;
-    for (int k = 0; k < 8; k++) {
-        double c[3], q[3], q2 = 0;
-        for (int a = 0; a < 3; a++)
-            c[a] = (k >> a) & 1 ? (double)m->dims[a] + 1 : -1.0;
-        vv__place_point(vo->place.v2w, c, q);
-        for (int a = 0; a < 3; a++)
-            q2 += (q[a] - cam->eye[a]) * (q[a] - cam->eye[a]);
-        far2 = q2 > far2 ? q2 : far2;
+    const vv_world *w = &r->world;
+    int nsets = r->nvol + w->surface_count, rc = VV_OK;
+    vv__parc_set *sets = calloc((size_t)nsets, sizeof *sets);
+    float *sboxes = calloc((size_t)(w->surface_count > 0 ? w->surface_count : 1), 8 * sizeof(float));
+    if (sets == NULL || sboxes == NULL) {
+        free(sets);
+        free(sboxes);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
-    *tmax = (float)(sqrt(far2) * 1.01);
-    if ((rc = vv__gl_parc(r->gl, cam, &vo->place, vo->parc_boxes, nb, *tmax, &st->ms_poly,
-                          err)) != VV_OK)
+    double t0 = vv_now(), far2 = 0;
+    int total = 0, n = 0, maxl = 0;
+    for (int k = 0; k < r->nvol && rc == VV_OK; k++) {
+        vv__vol *vo = &r->vols[k];
+        const vv_volume_desc *vd = &w->volumes[vo->index];
+        const vv_store_meta *m = vv_store_meta_get(vd->store);
+        if (vo->parc == NULL &&
+            (rc = vv__parc_create(&vo->parc, vd->store, &vo->oct, err)) != VV_OK)
+            break;
+        vv__parc_desc pd = {.level = s->parc, .mode = (int)s->mode, .tf = vd->tf,
+                            .iso = (float)s->iso, .place = &vo->place};
+        memcpy(pd.eye, cam->eye, sizeof pd.eye);
+        int nb = 0;
+        if ((rc = vv__parc_boxes(vo->parc, &pd, &vo->parc_boxes, &nb, &vo->parc_cap, err)) !=
+            VV_OK)
+            break;
+        sets[n++] = (vv__parc_set){&vo->place, vo->parc_boxes, nb};
+        total += nb;
+        int ml = vv__parc_max_level(&vo->oct);
+        maxl = ml > maxl ? ml : maxl;
+        /* Depth 1 lies beyond the farthest corner of every volume (and its margin). */
+        for (int c = 0; c < 8; c++) {
+            double v[3], q[3], q2 = 0;
+            for (int a = 0; a < 3; a++)
+                v[a] = (c >> a) & 1 ? (double)m->dims[a] + 1 : -1.0;
+            vv__place_point(vo->place.v2w, v, q);
+            for (int a = 0; a < 3; a++)
+                q2 += (q[a] - cam->eye[a]) * (q[a] - cam->eye[a]);
+            far2 = q2 > far2 ? q2 : far2;
+        }
+    }
+    /* Surfaces are looked for within their bounds: those go in whole. */
+    static const vv__place identity = {.v2w = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0},
+                                       .w2v = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0},
+                                       .max_voxel = 1,
+                                       .scale = 1};
+    for (int k = 0; k < w->surface_count && rc == VV_OK; k++) {
+        const vv_surface *sf = &w->surfaces[k];
+        if (sf->hidden)
+            continue;
+        float *b = sboxes + 8 * k;
+        int inside = 1;
+        for (int a = 0; a < 3; a++) {
+            b[a] = (float)sf->lo[a];
+            b[4 + a] = (float)sf->hi[a];
+            inside &= cam->eye[a] >= sf->lo[a] - 1 && cam->eye[a] <= sf->hi[a] + 1;
+        }
+        b[3] = (float)(63 | (inside ? 64 : 0));
+        sets[n++] = (vv__parc_set){&identity, b, 1};
+        total++;
+        for (int c = 0; c < 8; c++) {
+            double q2 = 0;
+            for (int a = 0; a < 3; a++) {
+                double q = (c >> a) & 1 ? sf->hi[a] : sf->lo[a];
+                q2 += (q - cam->eye[a]) * (q - cam->eye[a]);
+            }
+            far2 = q2 > far2 ? q2 : far2;
+        }
+    }
+    st->ms_cells = (vv_now() - t0) * 1e3;
+    *tmax = (float)(sqrt(far2) * 1.01 + 2);
+    if (rc == VV_OK)
+        rc = vv__gl_parc(r->gl, cam, sets, n, *tmax, &st->ms_poly, err);
+    free(sets);
+    free(sboxes);
+    if (rc != VV_OK)
         return rc;
-    int maxl = vv__parc_max_level(&vo->oct);
     st->parc_level = s->parc < maxl ? s->parc : maxl;
-    st->parc_boxes = nb;
+    st->parc_boxes = total;
     return VV_OK;
 }
 
@@ -597,7 +644,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     st->parc_level = -1;
     float tmax = 0;
     if (s->parc >= 0 && cam.type != 2) {
-        if ((rc = parc_pass(vo, &cam, s, &tmax, st, err)) != VV_OK)
+        if ((rc = parc_pass(r, &cam, s, &tmax, st, err)) != VV_OK)
             return rc;
     }
     vv__gl_frame f = {.cam = &cam,
@@ -669,11 +716,10 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
                        vv_image *out, vv_frame_stats *st, vv_error *err)
 {
     double t_start = vv_now();
-    if (s->labels != VV_LABELS_NONE || s->parc >= 0 || (s->mode != VV_MODE_DVR &&
-                                                        s->mode != VV_MODE_MIP))
+    if (s->labels != VV_LABELS_NONE || (s->mode != VV_MODE_DVR && s->mode != VV_MODE_MIP))
         return vv_error_set(err, VV_EINVAL, 0,
                             "a world of %d volumes is drawn in dvr or mip mode, without label "
-                            "modes or PARC", r->nvol);
+                            "modes", r->nvol);
     int rc = VV_OK;
     int uploads = 0, missing = 0, full = 0, failed = 0, nreq = 0, total_nodes = 0;
     uint32_t total_fb = 0;
@@ -769,6 +815,13 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
         free(tfs);
         return rc;
     }
+    st->parc_level = -1;
+    float ptmax = 0;
+    if (s->parc >= 0 && cam.type != 2 && (rc = parc_pass(r, &cam, s, &ptmax, st, err)) != VV_OK) {
+        free(wv);
+        free(tfs);
+        return rc;
+    }
     const vv_volume_desc *v0 = &r->world.volumes[r->vols[0].index];
     const vv_store_meta *m0 = vv_store_meta_get(v0->store);
     vv__gl_world_frame f = {.cam = &cam,
@@ -787,7 +840,9 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
                             .frame = r->frame,
                             .world = &r->world,
                             .surf_step = vv__surf_step(&r->world, s->step_vox),
-                            .light = &wv[0].sh};
+                            .light = &wv[0].sh,
+                            .parc = st->parc_level >= 0,
+                            .parc_tmax = ptmax};
     st->ms_encode = (vv_now() - t0) * 1e3;
     rc = vv__gl_render_world(r->gl, &f, out ? r->rgba : NULL, r->wfeedback, &st->ms_gpu, err);
     free(wv);
@@ -821,7 +876,6 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
         memcpy(out->rgba, r->rgba, px * sizeof(float));
     }
     st->frame = (int)r->frame;
-    st->parc_level = -1;
     st->uploads = uploads;
     st->requests = nreq;
     st->atlas_full = full;

@@ -205,19 +205,14 @@ static int parc_setup(vv__gl *g, int w, int h, vv_error *err)
     return VV_OK;
 }
 
-int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__place *pl, const float *boxes,
-                int nboxes, float tmax, double *ms, vv_error *err)
+int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__parc_set *sets, int nsets, float tmax,
+                double *ms, vv_error *err)
 {
     int rc = parc_setup(g, c->width, c->height, err);
     if (rc != VV_OK)
         return rc;
     glFinish();
     double t0 = vv_now();
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->parc_boxes);
-    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)(nboxes > 0 ? nboxes : 1) * 8 *
-                                                        sizeof(float)),
-                 nboxes > 0 ? boxes : NULL, GL_STREAM_DRAW);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->parc_boxes);
     GLuint p = g->parc_prog;
     glUseProgram(p);
     glBindVertexArray(g->parc_vao);
@@ -234,14 +229,6 @@ int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__place *pl, const float *b
     glUniform3fv(glGetUniformLocation(p, "fwd"), 1, c->fwd);
     glUniform4fv(glGetUniformLocation(p, "win"), 1, c->win);
     glUniform1i(glGetUniformLocation(p, "ortho"), c->ortho);
-    /* Boxes are in voxel coordinates: placed by v2w, normals by the inverse transpose. */
-    float v2w[16], nrm[9];
-    place_mat4(pl->v2w, v2w);
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++)
-            nrm[3 * i + j] = (float)pl->w2v[4 * j + i];
-    glUniformMatrix4fv(glGetUniformLocation(p, "v2w"), 1, GL_TRUE, v2w);
-    glUniformMatrix3fv(glGetUniformLocation(p, "nrm"), 1, GL_TRUE, nrm);
     /* Perspective: a near plane well inside the boxes' margin (an eye closer than that to a
      * box counts as inside it); orthographic rays start on the eye plane, so faces behind it
      * are kept and clamp to depth 0. */
@@ -249,6 +236,7 @@ int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__place *pl, const float *b
     glUniform1f(glGetUniformLocation(p, "znear"), znear);
     glUniform1f(glGetUniformLocation(p, "zfar"), zfar);
     glUniform1f(glGetUniformLocation(p, "inv_tmax"), 1.0f / tmax);
+    /* Every set into the same buffers: the closest near and the farthest far win. */
     for (int pass = 0; pass < 2; pass++) {
         glFramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D,
                                g->parc_depth[pass], 0);
@@ -256,8 +244,26 @@ int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__place *pl, const float *b
         glClear(GL_DEPTH_BUFFER_BIT);
         glDepthFunc(pass == 0 ? GL_LESS : GL_GREATER);
         glUniform1i(glGetUniformLocation(p, "pass"), pass);
-        if (nboxes > 0)
-            glDrawArraysInstanced(GL_TRIANGLES, 0, 36, nboxes);
+        for (int k = 0; k < nsets; k++) {
+            const vv__parc_set *ps = &sets[k];
+            if (ps->nboxes <= 0)
+                continue;
+            /* Boxes are in voxel coordinates: placed by v2w, normals by the inverse
+             * transpose. */
+            float v2w[16], nrm[9];
+            place_mat4(ps->place->v2w, v2w);
+            for (int i = 0; i < 3; i++)
+                for (int j = 0; j < 3; j++)
+                    nrm[3 * i + j] = (float)ps->place->w2v[4 * j + i];
+            glUniformMatrix4fv(glGetUniformLocation(p, "v2w"), 1, GL_TRUE, v2w);
+            glUniformMatrix3fv(glGetUniformLocation(p, "nrm"), 1, GL_TRUE, nrm);
+            glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->parc_boxes);
+            glBufferData(GL_SHADER_STORAGE_BUFFER,
+                         (GLsizeiptr)((size_t)ps->nboxes * 8 * sizeof(float)), ps->boxes,
+                         GL_STREAM_DRAW);
+            glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->parc_boxes);
+            glDrawArraysInstanced(GL_TRIANGLES, 0, 36, ps->nboxes);
+        }
     }
     glBindFramebuffer(GL_FRAMEBUFFER, 0);
     glDisable(GL_DEPTH_TEST);
@@ -797,12 +803,27 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
         ncuts += f->vols[k].sh.cuts.n;
     gl_vol *vols = calloc((size_t)f->nvol, sizeof *vols);
     gl_cut *cuts = calloc((size_t)(ncuts > 0 ? ncuts : 1), sizeof *cuts);
+    /* Volumes that share a TF share its table. */
     float *tfs = malloc((size_t)f->nvol * VV_TF_SIZE * 4 * sizeof *tfs);
-    if (vols == NULL || cuts == NULL || tfs == NULL) {
+    int *tf_index = calloc((size_t)f->nvol, sizeof *tf_index), ntf = 0;
+    if (vols == NULL || cuts == NULL || tfs == NULL || tf_index == NULL) {
         free(vols);
         free(cuts);
         free(tfs);
+        free(tf_index);
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    for (int k = 0; k < f->nvol; k++) {
+        int j = 0;
+        while (j < k && f->tf_tables[j] != f->tf_tables[k])
+            j++;
+        if (j < k) {
+            tf_index[k] = tf_index[j];
+            continue;
+        }
+        tf_index[k] = ntf;
+        memcpy(tfs + (size_t)ntf * VV_TF_SIZE * 4, f->tf_tables[k], VV_TF_SIZE * 4 * sizeof *tfs);
+        ntf++;
     }
     int at = 0;
     for (int k = 0; k < f->nvol; k++) {
@@ -826,7 +847,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
         o->shade[2] = sh->ks;
         o->shade[3] = sh->shininess;
         o->a[0] = wv->root;
-        o->a[1] = k;
+        o->a[1] = tf_index[k];
         o->a[2] = wv->priority;
         o->a[3] = sh->shading;
         o->b[0] = at;
@@ -839,14 +860,13 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
             memcpy(cuts[at].a, sh->cuts.a[i], 3 * sizeof(float));
             memcpy(cuts[at].b, sh->cuts.b[i], 3 * sizeof(float));
         }
-        memcpy(tfs + (size_t)k * VV_TF_SIZE * 4, f->tf_tables[k], VV_TF_SIZE * 4 * sizeof *tfs);
     }
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->nodes_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nnodes * sizeof(vv__wsnode)),
                  f->nodes, GL_STREAM_DRAW);
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->wtf_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER,
-                 (GLsizeiptr)((size_t)f->nvol * VV_TF_SIZE * 4 * sizeof *tfs), tfs, GL_STREAM_DRAW);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)ntf * VV_TF_SIZE * 4 * sizeof *tfs),
+                 tfs, GL_STREAM_DRAW);
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->vols_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nvol * sizeof *vols), vols,
                  GL_STREAM_DRAW);
@@ -857,6 +877,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     free(vols);
     free(cuts);
     free(tfs);
+    free(tf_index);
     int quad0 = 0, pert0 = 0, op0 = 0;
     size_t ncsg = vv__csg_floats(f->world, NULL, &quad0, &pert0, &op0);
     float *csg = malloc((ncsg > 0 ? ncsg : 1) * sizeof *csg);
@@ -875,11 +896,22 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->vols_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->cuts_buf);
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
+    int parc = f->parc && g->parc_depth[0] && g->pw == c->width && g->ph == c->height;
+    if (parc) {
+        glActiveTexture(GL_TEXTURE3);
+        glBindTexture(GL_TEXTURE_2D, g->parc_depth[0]);
+        glActiveTexture(GL_TEXTURE4);
+        glBindTexture(GL_TEXTURE_2D, g->parc_depth[1]);
+    }
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_3D, g->atlas);
     GLuint p = g->world_prog;
     glUseProgram(p);
     u1i(p, "atlas", 0);
+    u1i(p, "parc_near", 3);
+    u1i(p, "parc_far", 4);
+    u1i(p, "parc", parc);
+    u1f(p, "parc_tmax", f->parc_tmax);
     set_camera(p, c);
     u1i(p, "nvol", f->nvol);
     u1i(p, "cell_edge", f->cell_edge);

@@ -314,10 +314,16 @@ typedef struct vv__gl_frame {
 } vv__gl_frame;
 /* PARC: rasterises the boxes' faces (vv__parc_boxes) for the camera into the near buffer
  * (front faces, less; eye boxes' back faces at 0) and the far buffer (back faces, greater),
- * boxes in voxel coordinates placed by pl,
+ * each set's boxes in its voxel coordinates placed by its place (all sets into the same
+ * buffers: the closest near and farthest far),
  * depth = world ray distance / tmax. */
-int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__place *pl, const float *boxes,
-                int nboxes, float tmax, double *ms, vv_error *err);
+typedef struct vv__parc_set {
+    const vv__place *place;
+    const float *boxes;
+    int nboxes;
+} vv__parc_set;
+int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__parc_set *sets, int nsets, float tmax,
+                double *ms, vv_error *err);
 int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
                   double *gpu_ms, vv_error *err);
 
@@ -356,6 +362,8 @@ typedef struct vv__gl_world_frame {
     uint32_t total_bricks;         /* feedback entries (brick ids already offset per volume) */
     uint32_t frame;
     const vv_world *world;         /* its surfaces */
+    int parc;                      /* rays bounded by the PARC depth buffers */
+    float parc_tmax;
     float surf_step;               /* sample distance where only surfaces are */
     const vv__shade *light;        /* the surfaces' light (the first volume's shade) */
 } vv__gl_world_frame;

@@ -531,7 +531,8 @@ static void cast_world(const wref *V, int nv, const wsurf *S, const vv_render_se
     float tmin = 1e30f, tmax = -1e30f, dt = 1e30f;
     const float step = (float)(s->step_vox > 0 ? s->step_vox : 0.5);
     const float ert = (float)(s->ert > 0 ? s->ert : 0.99);
-    for (int v = 0; v < nv && na < MAXA; v++) {
+    /* Past MAXA volumes, the nearest MAXA by entry are kept (as the shader does). */
+    for (int v = 0; v < nv; v++) {
         const double *w = V[v].pl.w2v;
         float a[3], u[3], lo[3] = {0, 0, 0}, t0, t1;
         for (int i = 0; i < 3; i++) {
@@ -541,16 +542,28 @@ static void cast_world(const wref *V, int nv, const wsurf *S, const vv_render_se
         }
         if (!vv__ray_box(a, u, lo, V[v].dims, &t0, &t1) || t1 <= fmaxf(t0, 0))
             continue;
-        act[na] = v;
-        memcpy(vo[na], a, sizeof a);
-        memcpy(vl[na], u, sizeof u);
-        ta[na] = fmaxf(t0, 0);
-        tb[na] = t1;
-        len[na] = sqrtf(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
-        tmin = fminf(tmin, ta[na]);
-        tmax = fmaxf(tmax, t1);
-        dt = fminf(dt, step / len[na]);
-        na++;
+        int slot = na;
+        if (na == MAXA) {
+            slot = 0;
+            for (int k = 1; k < MAXA; k++)
+                if (ta[k] > ta[slot])
+                    slot = k;
+            if (ta[slot] <= fmaxf(t0, 0))
+                continue;
+        } else {
+            na++;
+        }
+        act[slot] = v;
+        memcpy(vo[slot], a, sizeof a);
+        memcpy(vl[slot], u, sizeof u);
+        ta[slot] = fmaxf(t0, 0);
+        tb[slot] = t1;
+        len[slot] = sqrtf(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+    }
+    for (int i = 0; i < na; i++) {
+        tmin = fminf(tmin, ta[i]);
+        tmax = fmaxf(tmax, tb[i]);
+        dt = fminf(dt, step / len[i]);
     }
     enum { MAXS = VV_MAX_SURFACES };
     const vv_world *w = S->w;

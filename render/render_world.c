@@ -932,6 +932,19 @@ int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
         for (int r = 0; r < 3; r++)
             for (int k = 0; k < 3; k++)
                 v->matrix[4 * r + k] *= f;
+        /* A volume of the same store with the same TF text shares the earlier one's TF. */
+        for (int k = 0; k < i && v->tf == NULL; k++) {
+            const vv_volume_desc *u = &w->volumes[k];
+            if (u->store == v->store && strcmp(wf->tf_src[k], wf->tf_src[i]) == 0 &&
+                wf->have_window[k] == wf->have_window[i] &&
+                (!wf->have_window[i] || (wf->window[k][0] == wf->window[i][0] &&
+                                         wf->window[k][1] == wf->window[i][1])) &&
+                (wf->tf_json[k] == NULL) == (wf->tf_json[i] == NULL) &&
+                (wf->tf_json[i] == NULL || strcmp(wf->tf_json[k], wf->tf_json[i]) == 0))
+                v->tf = u->tf;
+        }
+        if (v->tf != NULL)
+            continue;
         if (hist && vv_store_histogram_get(v->store, VV_CH_SCALAR, hist, 65536, NULL) != VV_OK)
             memset(hist, 0, 65536 * sizeof *hist);
         snprintf(p, sizeof p, "volumes[%d].tf", i);

@@ -55,7 +55,7 @@ vv_test_suite(parc render/test_parc.c TIMEOUT 600 LABELS "gl"
   CASES parc_levels)
 target_include_directories(test_parc PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(world render/test_world.c TIMEOUT 600 LABELS "gl"
-  CASES side_by_side rotated overlap_priority plane_cut sixteen csg shell)
+  CASES side_by_side rotated overlap_priority plane_cut sixteen csg shell parc_world)
 target_include_directories(test_world PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(lightfield render/test_lightfield.c TIMEOUT 600 LABELS "gl"
   CASES observer packing_partial display_errors quilt_views)

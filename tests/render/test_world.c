@@ -534,6 +534,64 @@ static void shell(void)
     vv_store_close(s);
 }
 
+/* PARC over a world: the closest near and farthest far of every volume's cells (and the
+ * surfaces' bounds) bound the rays; the image is the one without PARC. */
+static void parc_world(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
+    vv_tf *clear = NULL, *tf;
+    REQUIRE_OK(vv_tf_load(&tf, "ct-bone", vv_store_meta_get(s), NULL, &e), &e);
+    vv_world w;
+    vv_world_file *wf = calloc(1, sizeof *wf);
+    REQUIRE_OK(surface_world(&w, s, &clear,
+                             "\"surfaces\": [{\"shape\": {\"sphere\": {\"center\": [32, 32, 32], "
+                             "\"radius\": 8}}, \"color\": [0.3, 0.9, 0.4]}]", wf, &e), &e);
+    w.volumes[0].tf = tf;
+    w.volume_count = 2;
+    w.volumes[1] = w.volumes[0];
+    double c[3] = {32, 32, 32};
+    rot_z(w.volumes[1].matrix, 40, c);
+    w.volumes[1].translate[0] = 50;
+    vv_render_settings st;
+    settings(&st);
+    double lo[3], hi[3];
+    vv_world_box(&w, lo, hi);
+    vv_view views[2] = {{.width = 96, .height = 64, .fov_deg = 30}, {.width = 96, .height = 64}};
+    vv_view_orbit(&views[0], lo, hi, 25, 20, 1.6);
+    views[1].ortho = 1;
+    vv_view_orbit(&views[1], lo, hi, 200, -10, 2.0);
+    for (int k = 0; k < 2; k++) {
+        vv_image off = {0};
+        vv_frame_stats fo;
+        st.parc = -1;
+        REQUIRE_OK(draw(&w, &views[k], &st, &off, &fo, NULL), &e);
+        for (int l = 2; l <= 5; l += 3) {
+            vv_image on = {0};
+            vv_frame_stats fs;
+            st.parc = l;
+            REQUIRE_OK(draw(&w, &views[k], &st, &on, &fs, NULL), &e);
+            double p = vv_image_psnr(&on, &off, w.background);
+            printf("%s, PARC level %d over 2 volumes and a surface: %d boxes, %llu samples "
+                   "(%llu without), %.1f dB\n", k ? "orthographic" : "perspective", l,
+                   fs.parc_boxes, (unsigned long long)fs.samples,
+                   (unsigned long long)fo.samples, p);
+            CHECK_EQ(fs.parc_level, l);
+            CHECK(p >= 45);
+            CHECK(fs.samples <= fo.samples);
+            vv_image_free(&on);
+        }
+        vv_image_free(&off);
+    }
+    vv_tf_destroy(clear);
+    vv_tf_destroy(tf);
+    vv_world_file_free(wf);
+    free(wf);
+    vv_store_close(s);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
@@ -544,6 +602,7 @@ int main(int argc, char **argv)
         {"sixteen", sixteen},
         {"csg", csg},
         {"shell", shell},
+        {"parc_world", parc_world},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
