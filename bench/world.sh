@@ -5,7 +5,7 @@
 # ch2better from mricron-data scaled into it, and a cylinder implant defined by a formula),
 # 512x512, each the mean of the converged frames of 3 views 30 degrees apart, with the
 # bricks loaded and the peak RSS.
-# Usage: bench/world.sh [--dir DIR] [--size WxH]
+# Usage: bench/world.sh [--dir DIR] [--size WxH]   (WORLD_SCENES="w2 ctmri" runs a subset)
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 vv=${VOLVAULT:-$here/build/volvault}
@@ -64,12 +64,16 @@ cat >ctmri.world.json <<'JSON'
  "shapes": {"rod": {"intersection": [{"cylinder": {"center": [128, 128, 150], "axis": "x", "radius": 6}},
                                      {"halfspace": {"point": [200, 0, 0], "normal": [1, 0, 0]}},
                                      {"halfspace": {"point": [60, 0, 0], "normal": [-1, 0, 0]}}]}},
- "surfaces": [{"name": "implant", "shape": "rod", "color": [0.75, 0.8, 0.95]}]}
+ "surfaces": [{"name": "implant", "shape": "rod", "color": [0.75, 0.8, 0.95],
+               "bounds": {"min": [58, 120, 142], "max": [202, 136, 158]}}]}
 JSON
 printf "\n%-32s %8s %16s %14s %10s\n" scene volumes "frame ms" "bricks loaded" "peak RSS"
-for s in w2:2 w4:4 w16:16 w125:125 ctmri:"2 + implant"; do
-    name=${s%%:*}
-    nv=${s#*:}
+scenes=${WORLD_SCENES:-w2 w4 w16 w125 ctmri}
+for name in $scenes; do
+    case $name in
+    w2) nv=2 ;; w4) nv=4 ;; w16) nv=16 ;; w125) nv=125 ;; ctmri) nv="2 + implant" ;;
+    *) echo "bench/world.sh: unknown scene $name" >&2; exit 2 ;;
+    esac
     out=$("$vv" render $name.world.json --size "$size" --frames 3 --spin 30 -o "$name-%d.png")
     ms=$(echo "$out" | sed -n 's/.*final frames \([0-9.]*\) ms.*/\1/p')
     loads=$(echo "$out" | sed -n 's/.* \([0-9]*\) loaded (.*/\1/p')
