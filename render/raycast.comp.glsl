@@ -65,20 +65,9 @@ uniform vec3 cut_a[MAX_CUTS], cut_b[MAX_CUTS];
 
 bool cut_away(vec3 p)
 {
-    for (int i = 0; i < cut_count; i++) {
-        vec3 q = (cut_m[i] * vec4(p, 1.0)).xyz;
-        bool inside;
-        if (cut_kind[i].x == 0) {
-            inside = dot(q - cut_a[i], cut_b[i]) <= 0.0;
-        } else if (cut_kind[i].x == 1) {
-            inside = all(greaterThanEqual(q, cut_a[i])) && all(lessThanEqual(q, cut_b[i]));
-        } else {
-            vec3 e = q - cut_a[i];
-            inside = dot(e, e) <= cut_b[i].x * cut_b[i].x;
-        }
-        if (inside == (cut_kind[i].y != 0))
+    for (int i = 0; i < cut_count; i++)
+        if (cut_removes((cut_m[i] * vec4(p, 1.0)).xyz, cut_kind[i], cut_a[i], cut_b[i]))
             return true;
-    }
     return false;
 }
 uniform uint total_bricks; // feedback[total_bricks] counts the samples taken

@@ -1,5 +1,6 @@
 // Shared by the ray casters (raycast.comp.glsl, raycast_world.comp.glsl): the working-set
-// node, the camera and its rays, the jitter hash, slab tests and the descent to a leaf.
+// node, the camera and its rays, the jitter hash, slab tests, the descent to a leaf and the
+// cut test.
 // render_gl.c inserts it after each shader's #version line and defines.
 
 struct Node {
@@ -83,4 +84,20 @@ void camera_ray(ivec2 px, out vec3 o, out vec3 d)
         d = normalize(cam_fwd + (x * cam_win.x + cam_win.z) * cam_right +
                       (y * cam_win.y + cam_win.w) * cam_up);
     }
+}
+
+// Whether a cut removes a point q given in the cut's coordinates: kind.x the type (0 plane,
+// 1 box, 2 sphere), kind.y keep outside (vv__cut_away() in render_private.h).
+bool cut_removes(vec3 q, ivec2 kind, vec3 a, vec3 b)
+{
+    bool inside;
+    if (kind.x == 0) {
+        inside = dot(q - a, b) <= 0.0;
+    } else if (kind.x == 1) {
+        inside = all(greaterThanEqual(q, a)) && all(lessThanEqual(q, b));
+    } else {
+        vec3 e = q - a;
+        inside = dot(e, e) <= b.x * b.x;
+    }
+    return inside == (kind.y != 0);
 }

@@ -85,17 +85,7 @@ bool cut_away(int v, vec3 p)
 {
     for (int k = 0; k < vols[v].b.y; k++) {
         Cut c = cuts[vols[v].b.x + k];
-        vec3 q = (c.m * vec4(p, 1.0)).xyz;
-        bool inside;
-        if (c.kind.x == 0) {
-            inside = dot(q - c.a.xyz, c.b.xyz) <= 0.0;
-        } else if (c.kind.x == 1) {
-            inside = all(greaterThanEqual(q, c.a.xyz)) && all(lessThanEqual(q, c.b.xyz));
-        } else {
-            vec3 e = q - c.a.xyz;
-            inside = dot(e, e) <= c.b.x * c.b.x;
-        }
-        if (inside == (c.kind.y != 0))
+        if (cut_removes((c.m * vec4(p, 1.0)).xyz, c.kind.xy, c.a.xyz, c.b.xyz))
             return true;
     }
     return false;
