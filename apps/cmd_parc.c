@@ -211,6 +211,9 @@ int vv_cmd_parc_calibrate(int argc, char **argv)
         return 2;
     if (o.store == NULL)
         return vv_args_fail(&a, "needs STORE (see 'volvault help parc-calibrate')");
+    if (vv_is_world_path(o.store))
+        return vv_args_fail(&a, "%s: calibrates a store, not a world file (its level is kept "
+                            "in the store)", o.store);
     if (o.s.labels != VV_LABELS_NONE || o.reference || o.compare_view)
         return vv_args_fail(&a, "PARC is calibrated on the scan modes with the GPU renderer");
     render_scene sc;
