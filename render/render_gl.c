@@ -412,7 +412,11 @@ void vv__gl_destroy(vv__gl *g)
         eglMakeCurrent(g->dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
         eglDestroyContext(g->dpy, g->ctx);
     }
-    eglTerminate(g->dpy);
+    /* The display is not terminated: an EGL display is one per process and stays for its
+     * life (the next renderer initialises it again at no cost), and terminating Mesa's
+     * unloads its driver, which leaves what llvmpipe's rasteriser allocated unreachable
+     * (LeakSanitizer reports it from an unloaded module). The context and every object of
+     * ours are destroyed above. */
     free(g->widen);
     free(g);
 }
