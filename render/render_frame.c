@@ -594,6 +594,19 @@ static int image_buffers(vv_renderer *r, const vv_view *v, int outline, vv_error
     return VV_OK;
 }
 
+/* The frame read back, as the caller's image. */
+static int copy_out(const vv_renderer *r, const vv_view *v, vv_image *out, vv_error *err)
+{
+    size_t px = (size_t)v->width * v->height * 4;
+    out->width = v->width;
+    out->height = v->height;
+    out->rgba = malloc(px * sizeof(float));
+    if (out->rgba == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    memcpy(out->rgba, r->rgba, px * sizeof(float));
+    return VV_OK;
+}
+
 static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                        vv_image *out, vv_frame_stats *st, vv_error *err);
 
@@ -672,14 +685,9 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, vo->reached, &st->ms_gpu, err);
     if (rc != VV_OK)
         return rc;
-    size_t px = (size_t)v->width * v->height * 4;
     if (out) {
-        out->width = v->width;
-        out->height = v->height;
-        out->rgba = malloc(px * sizeof(float));
-        if (out->rgba == NULL)
-            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-        memcpy(out->rgba, r->rgba, px * sizeof(float));
+        if ((rc = copy_out(r, v, out, err)) != VV_OK)
+            return rc;
         if (outline)
             vv__outline_apply(out, r->ids, vd->lut);
     }
@@ -866,15 +874,8 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
         bytes += vv__loader_bytes(vo->loader);
         pending += vv__loader_pending(vo->loader);
     }
-    if (out) {
-        size_t px = (size_t)v->width * v->height * 4;
-        out->width = v->width;
-        out->height = v->height;
-        out->rgba = malloc(px * sizeof(float));
-        if (out->rgba == NULL)
-            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-        memcpy(out->rgba, r->rgba, px * sizeof(float));
-    }
+    if (out && (rc = copy_out(r, v, out, err)) != VV_OK)
+        return rc;
     st->frame = (int)r->frame;
     st->uploads = uploads;
     st->requests = nreq;

@@ -144,10 +144,12 @@ static void place_mat4(const double a[12], float m[16])
     m[15] = 1;
 }
 
-static int shader_of(GLenum type, const char *src, GLuint *out, vv_error *err)
+/* Compiles a shader from its source parts; what names it in the error. */
+static int compile_shader(GLenum type, GLsizei n, const char *const *parts, const GLint *lens,
+                          const char *what, GLuint *out, vv_error *err)
 {
     GLuint sh = glCreateShader(type);
-    glShaderSource(sh, 1, &src, NULL);
+    glShaderSource(sh, n, parts, lens);
     glCompileShader(sh);
     GLint ok = 0;
     glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
@@ -156,11 +158,15 @@ static int shader_of(GLenum type, const char *src, GLuint *out, vv_error *err)
         glGetShaderInfoLog(sh, sizeof log, NULL, log);
         log[strcspn(log, "\n")] = '\0';
         glDeleteShader(sh);
-        return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: PARC shader does not compile: %s",
-                            log);
+        return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: %s does not compile: %s", what, log);
     }
     *out = sh;
     return VV_OK;
+}
+
+static int shader_of(GLenum type, const char *src, GLuint *out, vv_error *err)
+{
+    return compile_shader(type, 1, &src, NULL, "PARC shader", out, err);
 }
 
 static int parc_setup(vv__gl *g, int w, int h, vv_error *err)
@@ -280,21 +286,14 @@ int vv__gl_parc(vv__gl *g, const vv__cam *c, const vv__parc_set *sets, int nsets
  * shared part (raycast_common.glsl) go right after that line. */
 static int compute_program(const char *src, const char *defs, GLuint *out, vv_error *err)
 {
-    GLuint sh = glCreateShader(GL_COMPUTE_SHADER);
     const char *nl = strchr(src, '\n');
     const char *parts[4] = {src, defs, vv__raycast_common_glsl, nl ? nl + 1 : ""};
     GLint lens[4] = {nl ? (GLint)(nl - src) : (GLint)strlen(src), -1, -1, -1};
-    glShaderSource(sh, 4, parts, lens);
-    glCompileShader(sh);
+    GLuint sh;
+    int rc = compile_shader(GL_COMPUTE_SHADER, 4, parts, lens, "ray caster", &sh, err);
+    if (rc != VV_OK)
+        return rc;
     GLint ok = 0;
-    glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
-    if (!ok) {
-        char log[1024] = "";
-        glGetShaderInfoLog(sh, sizeof log, NULL, log);
-        log[strcspn(log, "\n")] = '\0';
-        glDeleteShader(sh);
-        return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: ray caster does not compile: %s", log);
-    }
     GLuint prog = glCreateProgram();
     glAttachShader(prog, sh);
     glLinkProgram(prog);

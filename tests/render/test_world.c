@@ -33,6 +33,17 @@ static int make_store(vv_error *e)
     return vv_ingest_run(&d, &rep, e);
 }
 
+/* The case's store, and a TF preset for it. */
+static int open_store(vv_store **s, vv_tf **tf, const char *preset, vv_error *e)
+{
+    int rc = make_store(e);
+    if (rc == VV_OK)
+        rc = vv_store_open(s, store_path, VV_STORE_RDONLY, 0, e);
+    if (rc == VV_OK)
+        rc = vv_tf_load(tf, preset, vv_store_meta_get(*s), NULL, e);
+    return rc;
+}
+
 static int top_levels; /* levels loaded before the first frame (0: the default) */
 
 static int draw(const vv_world *w, const vv_view *v, const vv_render_settings *s, vv_image *img,
@@ -90,11 +101,9 @@ static void crop(const vv_image *img, int x0, int w, vv_image *out)
 static void side_by_side(void)
 {
     vv_error e = {0};
-    REQUIRE_OK(make_store(&e), &e);
     vv_store *s;
-    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
     vv_tf *tf;
-    REQUIRE_OK(vv_tf_load(&tf, "ct-soft", vv_store_meta_get(s), NULL, &e), &e);
+    REQUIRE_OK(open_store(&s, &tf, "ct-soft", &e), &e);
     vv_world one, two;
     vv_world_single(&one, s, tf);
     vv_world_single(&two, s, tf);
@@ -159,11 +168,9 @@ static void rot_z(double m[16], double deg, const double c[3])
 static void rotated(void)
 {
     vv_error e = {0};
-    REQUIRE_OK(make_store(&e), &e);
     vv_store *s;
-    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
     vv_tf *tf;
-    REQUIRE_OK(vv_tf_load(&tf, "ct-bone", vv_store_meta_get(s), NULL, &e), &e);
+    REQUIRE_OK(open_store(&s, &tf, "ct-bone", &e), &e);
     vv_world w0, w1;
     vv_world_single(&w0, s, tf);
     vv_world_single(&w1, s, tf);
@@ -265,11 +272,9 @@ static void overlap_priority(void)
 static void plane_cut(void)
 {
     vv_error e = {0};
-    REQUIRE_OK(make_store(&e), &e);
     vv_store *s;
-    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
     vv_tf *tf;
-    REQUIRE_OK(vv_tf_load(&tf, "ct-soft", vv_store_meta_get(s), NULL, &e), &e);
+    REQUIRE_OK(open_store(&s, &tf, "ct-soft", &e), &e);
     vv_world w;
     vv_world_single(&w, s, tf);
     vv_render_settings st;
@@ -327,11 +332,9 @@ static void plane_cut(void)
 static void sixteen(void)
 {
     vv_error e = {0};
-    REQUIRE_OK(make_store(&e), &e);
     vv_store *s;
-    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
     vv_tf *tf;
-    REQUIRE_OK(vv_tf_load(&tf, "ct-bone", vv_store_meta_get(s), NULL, &e), &e);
+    REQUIRE_OK(open_store(&s, &tf, "ct-bone", &e), &e);
     vv_world w;
     vv_world_single(&w, s, tf);
     w.volume_count = 16;
@@ -495,11 +498,9 @@ static void csg(void)
 static void shell(void)
 {
     vv_error e = {0};
-    REQUIRE_OK(make_store(&e), &e);
     vv_store *s;
-    REQUIRE_OK(vv_store_open(&s, store_path, VV_STORE_RDONLY, 0, &e), &e);
     vv_tf *tf;
-    REQUIRE_OK(vv_tf_load(&tf, "ct-soft", vv_store_meta_get(s), NULL, &e), &e);
+    REQUIRE_OK(open_store(&s, &tf, "ct-soft", &e), &e);
     vv_tf *clear = NULL;
     vv_world w, cut;
     vv_world_file *wf = calloc(1, sizeof *wf);
