@@ -281,6 +281,29 @@ void vv_renderer_destroy(vv_renderer *r)
     free(r);
 }
 
+int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err)
+{
+    if (w->volume_count != r->world.volume_count)
+        return vv_error_set(err, VV_EINVAL, 0, "the world has %d volumes, the renderer %d",
+                            w->volume_count, r->world.volume_count);
+    for (int i = 0; i < w->volume_count; i++) {
+        const vv_volume_desc *a = &w->volumes[i], *b = &r->world.volumes[i];
+        if (a->store != b->store || a->hidden != b->hidden || !a->lut != !b->lut ||
+            a->tf == NULL)
+            return vv_error_set(err, VV_EINVAL, 0,
+                                "volume %d: another store, visibility or label table than the "
+                                "renderer was made for", i);
+    }
+    r->world = *w;
+    for (int k = 0; k < r->nvol; k++) {
+        vv__vol *vo = &r->vols[k];
+        vv__place_make(&vo->place, &r->world.volumes[vo->index],
+                       vv_store_meta_get(r->world.volumes[vo->index].store));
+        vv__cuts_setup(&vo->cuts, &r->world, vo->index);
+    }
+    return VV_OK;
+}
+
 const char *vv_renderer_gl_name(const vv_renderer *r)
 {
     return vv__gl_renderer(r->gl);
@@ -615,6 +638,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
 {
     double t_start = vv_now();
     memset(st, 0, sizeof *st);
+    vv__gl_current(r->gl);
     r->frame++;
     r->cur = s;
     if (r->nvol > 1 || r->world.surface_count > 0)

@@ -373,11 +373,18 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
     return VV_OK;
 }
 
+void vv__gl_current(vv__gl *g)
+{
+    if (eglGetCurrentContext() != g->ctx)
+        eglMakeCurrent(g->dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, g->ctx);
+}
+
 void vv__gl_destroy(vv__gl *g)
 {
     if (g == NULL)
         return;
     if (g->ctx != EGL_NO_CONTEXT && g->ctx) {
+        vv__gl_current(g);
         for (int m = 0; m < 4; m++)
             for (int k = 0; k < 2; k++)
                 for (int l = 0; l < 6; l++)

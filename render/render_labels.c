@@ -69,6 +69,13 @@ int vv_label_lut_create(vv_label_lut **out, const vv_store_meta *m, const char *
     } else {
         snprintf(l->source, sizeof l->source, "the label table (the store has none)");
     }
+    vv_label_lut_reset(l);
+    *out = l;
+    return VV_OK;
+}
+
+void vv_label_lut_reset(vv_label_lut *l)
+{
     for (uint32_t id = 0; id < VV_LABEL_IDS; id++) {
         float *p = l->rgba + 4 * id;
         vv_label_palette(id, p);
@@ -79,8 +86,6 @@ int vv_label_lut_create(vv_label_lut **out, const vv_store_meta *m, const char *
             for (int k = 0; k < 3; k++)
                 l->rgba[4 * l->names[i].id + k] = l->names[i].rgb[k] / 255.0f;
     update_prefix(l);
-    *out = l;
-    return VV_OK;
 }
 
 void vv_label_lut_destroy(vv_label_lut *l)

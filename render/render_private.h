@@ -277,6 +277,9 @@ typedef struct vv__gl vv__gl;
 
 int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err);
 void vv__gl_destroy(vv__gl *g);
+/* Makes the renderer's context current in the calling thread (several renderers may share
+ * a thread). */
+void vv__gl_current(vv__gl *g);
 const char *vv__gl_renderer(const vv__gl *g);
 /* Allocates the brick atlas: slots of S^3 voxels of vsize bytes within budget bytes. */
 int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err);

@@ -179,6 +179,23 @@ static int parse_cuts(wctx *c, json_t *o, const char *path, vv_cut *cuts, int *n
     return VV_OK;
 }
 
+int vv_cuts_parse(const char *json, size_t len, const char *name, vv_cut *cuts, int *n,
+                  vv_error *err)
+{
+    wctx c = {.file = name, .err = err};
+    json_error_t je;
+    *n = 0;
+    json_t *v = json_loadb(json, len, JSON_REJECT_DUPLICATES, &je);
+    if (v == NULL)
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: line %d: %s", name, je.line, je.text);
+    json_t *o = json_pack("{sO}", "cuts", v);
+    int rc = o ? parse_cuts(&c, o, "", cuts, n)
+               : vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    json_decref(o);
+    json_decref(v);
+    return rc;
+}
+
 static void mat_mul(const double a[16], const double b[16], double out[16])
 {
     double t[16];

@@ -65,6 +65,8 @@ typedef struct vv_label_lut vv_label_lut;
 int vv_label_lut_create(vv_label_lut **out, const vv_store_meta *m, const char *names_path,
                         vv_error *err);
 void vv_label_lut_destroy(vv_label_lut *l);
+/* Back to the colours and visibility it was created with (a new version for the GPU). */
+void vv_label_lut_reset(vv_label_lut *l);
 /* Overrides, applied in order: comma-separated SELECTOR:ACTION[:ACTION...] items. Selector:
  * an id, a range LO-HI, '*' (every id but 0) or a name pattern ('hippocampus*', matched
  * without regard to case). Actions: on, off, opacity=F, color=RRGGBB. Errors: VV_EINVAL
@@ -266,6 +268,10 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
  * (paths relative to the file's folder). */
 int vv_world_open(vv_world_file *wf, const char *file, vv_error *err);
 void vv_world_file_free(vv_world_file *wf);
+/* A JSON list of cuts in world-file syntax (docs/WORLD.md): at most VV_MAX_CUTS; errors
+ * name name and the item. */
+int vv_cuts_parse(const char *json, size_t len, const char *name, vv_cut *cuts, int *n,
+                  vv_error *err);
 /* Length of a unit in mm (nm, micron, um, mm, cm, m, km, inch, in, foot, ft); VV_EINVAL for
  * others. */
 int vv_unit_mm(const char *name, double *mm);
@@ -482,6 +488,11 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
  * last frame. */
 int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                          double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err);
+/* Takes the materials of a world of the same volumes as the one the renderer was created
+ * with: transfer functions, label tables (present where they were), shading, cuts, lights,
+ * background and visibility of surfaces; the stores and placements stay. VV_EINVAL when the
+ * volumes differ. */
+int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err);
 /* Bricks read from the store by the loader so far (all levels), and whether a given brick
  * was ever loaded. */
 uint64_t vv_renderer_loads(const vv_renderer *r);
