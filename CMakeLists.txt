@@ -108,13 +108,37 @@ target_link_libraries(volvault_core PUBLIC
   ${BDB_LIB} ${LZO_LIB} ${TEEM_LIB} ${NIFTI_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
   TIFF::TIFF ZLIB::ZLIB PNG::PNG OpenGL::OpenGL OpenGL::EGL Threads::Threads m)
 
+vv_find_lib(MHD microhttpd microhttpd.h)
+find_package(JPEG REQUIRED)
+
+# The viewer's page, script and style sheet are compiled into the program.
+foreach(asset index.html viewer.js viewer.css)
+  string(MAKE_C_IDENTIFIER ${asset} asset_id)
+  add_custom_command(
+    OUTPUT ${CMAKE_BINARY_DIR}/web_${asset_id}.c
+    COMMAND ${CMAKE_COMMAND} -DIN=${CMAKE_SOURCE_DIR}/apps/web/${asset}
+            -DOUT=${CMAKE_BINARY_DIR}/web_${asset_id}.c -DNAME=vv__web_${asset_id}
+            -P ${CMAKE_SOURCE_DIR}/cmake/embed.cmake
+    DEPENDS ${CMAKE_SOURCE_DIR}/apps/web/${asset} ${CMAKE_SOURCE_DIR}/cmake/embed.cmake
+    COMMENT "Embedding the viewer's ${asset}")
+  list(APPEND web_assets ${CMAKE_BINARY_DIR}/web_${asset_id}.c)
+endforeach()
+
+# The server's view-state parser and frame encoders (the fuzz target links them too).
+add_library(volvault_serve STATIC apps/serve_state.c apps/serve_encode.c)
+target_include_directories(volvault_serve PUBLIC apps PRIVATE ${JANSSON_INC})
+target_link_libraries(volvault_serve PUBLIC volvault_core JPEG::JPEG)
+
 add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c
   apps/cmd_stats.c
   apps/cmd_slice.c
   apps/cmd_parc.c
   apps/cmd_lightfield.c
-  apps/cmd_world.c)
-target_link_libraries(volvault PRIVATE volvault_core)
+  apps/cmd_world.c
+  apps/cmd_serve.c
+  ${web_assets})
+target_include_directories(volvault PRIVATE ${MHD_INC} ${JANSSON_INC})
+target_link_libraries(volvault PRIVATE volvault_serve volvault_core ${MHD_LIB})
 
 enable_testing()
 add_subdirectory(tests)

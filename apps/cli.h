@@ -53,10 +53,11 @@ int vv_cmd_histogram(int argc, char **argv);
 int vv_cmd_parc_calibrate(int argc, char **argv);
 int vv_cmd_lightfield(int argc, char **argv);
 int vv_cmd_world(int argc, char **argv);
+int vv_cmd_serve(int argc, char **argv);
 
 extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usage_phantom[],
     vv_usage_render[], vv_usage_stats[], vv_usage_histogram[],
     vv_usage_slice[], vv_usage_verify[], vv_usage_parc[],
-    vv_usage_lightfield[], vv_usage_world[];
+    vv_usage_lightfield[], vv_usage_world[], vv_usage_serve[];
 
 #endif

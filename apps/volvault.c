@@ -26,6 +26,8 @@ static const vv_cmd commands[] = {
      vv_usage_lightfield, vv_cmd_lightfield},
     {"world", "check a world file (several volumes, lights, cuts, view) and describe it",
      vv_usage_world, vv_cmd_world},
+    {"serve", "serve the browser viewer: render the stores here for a browser, interactively",
+     vv_usage_serve, vv_cmd_serve},
     {"slice", "a PNG of an axis or oblique plane with the labels over the scan",
      vv_usage_slice, vv_cmd_slice},
     {"stats", "per-label volumes, intensities and Dice/Jaccard of segmentations",
