@@ -1,0 +1,102 @@
+// Shared by the server and browser tests of `volvault serve`: a test store, a server
+// process, PNG decoding and image comparison.
+import { spawn, execFileSync } from 'node:child_process';
+import { mkdtempSync, readFileSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join } from 'node:path';
+import { inflateSync } from 'node:zlib';
+
+export function fail(msg) {
+  console.error('FAIL: ' + msg);
+  process.exit(1);
+}
+
+export function check(cond, msg) {
+  if (!cond) fail(msg);
+  console.log('ok: ' + msg);
+}
+
+// A folder with the 64^3 phantom and its labels ingested in bricks of 16.
+export function makeStore(vv, size = 64) {
+  const dir = mkdtempSync(join(process.env.TMPDIR || tmpdir(), 'vvserve-'));
+  const run = (...args) => execFileSync(vv, args, { cwd: dir, stdio: ['ignore', 'pipe', 'pipe'] });
+  run('phantom', '--size', String(size), '-o', 'p', '--quiet');
+  run('ingest', 'p.nhdr', '--labels', 'p-labels.nhdr', '--label-names', 'p-labels.txt',
+      '--brick', '16', '-o', 'p.vv', '--quiet');
+  return { dir, store: join(dir, 'p.vv'), run, cleanup: () => rmSync(dir, { recursive: true, force: true }) };
+}
+
+// Starts `volvault serve` on a free port; resolves with its address once it listens.
+export function startServer(vv, args, cwd) {
+  return new Promise((resolve, reject) => {
+    const p = spawn(vv, ['serve', ...args, '--port', '0'], { cwd, stdio: ['ignore', 'pipe', 'pipe'] });
+    let out = '', err = '';
+    const timer = setTimeout(() => reject(new Error('serve did not start: ' + err)), 60000);
+    p.stdout.on('data', (d) => {
+      out += d;
+      const m = out.match(/http:\/\/([0-9.]+):(\d+)\//);
+      if (m) {
+        clearTimeout(timer);
+        resolve({ proc: p, host: m[1], port: Number(m[2]), url: m[0], stderr: () => err,
+                  stop: () => new Promise((ok) => { p.once('exit', ok); p.kill('SIGTERM'); }) });
+      }
+    });
+    p.stderr.on('data', (d) => { err += d; });
+    p.on('exit', (code) => { clearTimeout(timer); reject(new Error(`serve exited ${code}: ${err}`)); });
+  });
+}
+
+// Resident memory of a process in bytes.
+export function rss(pid) {
+  const m = readFileSync(`/proc/${pid}/status`, 'utf8').match(/VmRSS:\s+(\d+) kB/);
+  return m ? Number(m[1]) * 1024 : 0;
+}
+
+// 8-bit RGB or RGBA PNG (what the server writes) to {width, height, rgb}.
+export function decodePng(buf) {
+  const sig = '89504e470d0a1a0a';
+  if (buf.subarray(0, 8).toString('hex') !== sig) throw new Error('not a PNG');
+  let off = 8, width = 0, height = 0, type = 0;
+  const idat = [];
+  while (off < buf.length) {
+    const n = buf.readUInt32BE(off), t = buf.toString('ascii', off + 4, off + 8);
+    const data = buf.subarray(off + 8, off + 8 + n);
+    if (t === 'IHDR') {
+      width = data.readUInt32BE(0); height = data.readUInt32BE(4); type = data[9];
+      if (data[8] !== 8 || (type !== 2 && type !== 6)) throw new Error('unsupported PNG');
+    } else if (t === 'IDAT') idat.push(data);
+    off += 12 + n;
+  }
+  const bpp = type === 6 ? 4 : 3, stride = width * bpp, raw = inflateSync(Buffer.concat(idat));
+  const px = Buffer.alloc(height * stride);
+  for (let y = 0; y < height; y++) {
+    const f = raw[y * (stride + 1)], src = raw.subarray(y * (stride + 1) + 1, (y + 1) * (stride + 1));
+    for (let x = 0; x < stride; x++) {
+      const a = x >= bpp ? px[y * stride + x - bpp] : 0, b = y ? px[(y - 1) * stride + x] : 0;
+      const c = x >= bpp && y ? px[(y - 1) * stride + x - bpp] : 0;
+      let v = src[x];
+      if (f === 1) v += a;
+      else if (f === 2) v += b;
+      else if (f === 3) v += (a + b) >> 1;
+      else if (f === 4) {
+        const p = a + b - c, pa = Math.abs(p - a), pb = Math.abs(p - b), pc = Math.abs(p - c);
+        v += pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
+      }
+      px[y * stride + x] = v & 255;
+    }
+  }
+  const rgb = Buffer.alloc(width * height * 3);
+  for (let i = 0; i < width * height; i++)
+    for (let k = 0; k < 3; k++) rgb[i * 3 + k] = px[i * bpp + k];
+  return { width, height, rgb };
+}
+
+// PSNR in dB of two byte arrays of equal length (Infinity when equal); stride picks the
+// channels compared (3 for RGB, 4 for RGBA where alpha is skipped).
+export function psnr(a, b, stride = 3) {
+  if (a.length !== b.length) return -1;
+  let se = 0, n = 0;
+  for (let i = 0; i < a.length; i += stride)
+    for (let k = 0; k < 3; k++) { const d = a[i + k] - b[i + k]; se += d * d; n++; }
+  return se === 0 ? Infinity : 10 * Math.log10((255 * 255) / (se / n));
+}

@@ -1,0 +1,171 @@
+// The viewer page in Debian's chromium (headless, driven by playwright-core) against a real
+// `volvault serve`: the page loads and converges; a drag, a key press and a transfer-function
+// edit change the image; hiding a label removes its colour; a slice click reports the voxel
+// `volvault extract` reads; a saved view state reloads the same image; a 2048x2048
+// screenshot is produced. Usage: node viewer.mjs VOLVAULT
+import { chromium } from 'playwright-core';
+import { readFileSync } from 'node:fs';
+import { join } from 'node:path';
+import { check, fail, makeStore, psnr, startServer } from './lib.mjs';
+
+const vv = process.argv[2];
+if (!vv) fail('usage: viewer.mjs VOLVAULT');
+const st = makeStore(vv);
+const srv = await startServer(vv, [st.store, '--cpu-cache', '128M', '--gpu-cache', '64M'], st.dir);
+const browser = await chromium.launch({
+  executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
+  args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+         '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+});
+let page = null;
+try {
+  const ctx = await browser.newContext({ viewport: { width: 1280, height: 1000 } });
+  page = await ctx.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(String(e)));
+  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+  const idle = async (p = page) => {
+    await p.waitForFunction(() => window.vv && window.vv.converged, null, { timeout: 60000 });
+  };
+  const pixels = async (p = page) => {
+    const f = await p.evaluate(() => window.vv.framePixels());
+    return { width: f.width, height: f.height, px: Buffer.from(f.b64, 'base64') };
+  };
+  const differs = (a, b) => a.px.length !== b.px.length || psnr(a.px, b.px, 4) < 40;
+
+  // The page loads, asks for frames and converges to a complete one.
+  await page.goto(srv.url);
+  await page.waitForFunction(() => window.vv && window.vv.ready, null, { timeout: 30000 });
+  await idle();
+  const status = await page.textContent('#status');
+  check(/complete/.test(status), `page loads and the frame completes (${status})`);
+  const p0 = await pixels();
+  check(p0.width === 512 && p0.height === 512, `frame is 512x512 (${p0.width}x${p0.height})`);
+  let lit = 0;
+  for (let i = 0; i < p0.px.length; i += 4) lit += p0.px[i] + p0.px[i + 1] + p0.px[i + 2] > 30;
+  check(lit > 2000, `the frame shows the volume (${lit} lit pixels)`);
+
+  // A drag orbits the camera and changes the image.
+  const vb = await page.locator('#view3d').boundingBox();
+  const cx = vb.x + vb.width / 2, cy = vb.y + vb.height / 2;
+  await page.mouse.move(cx, cy);
+  await page.mouse.down();
+  for (let i = 1; i <= 8; i++) await page.mouse.move(cx + i * 12, cy + i * 3);
+  await page.mouse.up();
+  await idle();
+  const p1 = await pixels();
+  check(differs(p0, p1), `a drag changes the image (PSNR ${psnr(p0.px, p1.px, 4).toFixed(1)} dB)`);
+
+  // Fly-through: a key moves the eye and the look-at point together.
+  const e0 = await page.evaluate(() => window.vv.state().camera);
+  await page.locator('#view3d').focus();
+  await page.keyboard.press('w');
+  const e1 = await page.evaluate(() => window.vv.state().camera);
+  const moved = [0, 1, 2].map((k) => e1.eye[k] - e0.eye[k]);
+  const movedC = [0, 1, 2].map((k) => e1.center[k] - e0.center[k]);
+  check(Math.hypot(...moved) > 0 && moved.every((d, k) => Math.abs(d - movedC[k]) < 1e-9),
+        'W flies forward: eye and centre move by the same step');
+  await idle();
+
+  // A transfer-function edit: a new opaque control point changes the image.
+  const before = await pixels();
+  const tb = await page.locator('#tf').boundingBox();
+  await page.mouse.click(tb.x + tb.width * 0.12, tb.y + tb.height * 0.2);
+  await idle();
+  const afterPoint = await pixels();
+  check(differs(before, afterPoint),
+        `adding a TF control point changes the image (PSNR ${psnr(before.px, afterPoint.px, 4).toFixed(1)} dB)`);
+  await page.selectOption('#tf-preset', 'ct-bone');
+  await idle();
+  const bone = await pixels();
+  check(differs(afterPoint, bone), 'choosing the ct-bone preset changes the image');
+
+  // Labels: unlit opaque label surfaces in lossless frames show exact label colours; hiding
+  // soft_tissue (id 1, 230 180 160) removes its colour from the image.
+  await page.check('#lossless');
+  await page.uncheck('#shading');
+  await page.selectOption('#label-mode', 'surface');
+  await idle();
+  const count = (f, rgb) => {
+    let n = 0;
+    for (let i = 0; i < f.px.length; i += 4)
+      n += f.px[i] === rgb[0] && f.px[i + 1] === rgb[1] && f.px[i + 2] === rgb[2];
+    return n;
+  };
+  const soft = [230, 180, 160], boneRgb = [250, 250, 230];
+  const withSoft = await pixels();
+  const nSoft = count(withSoft, soft);
+  check(nSoft > 1000, `soft_tissue's colour shows on its surface (${nSoft} pixels)`);
+  await page.fill('#label-search', 'soft');
+  const rows = await page.locator('#labels tbody tr:not([hidden])').count();
+  check(rows === 1, `searching 'soft' leaves one label row (${rows})`);
+  await page.locator('#labels tbody tr[data-id="1"] .label-on').uncheck();
+  await idle();
+  const noSoft = await pixels();
+  check(count(noSoft, soft) === 0 && count(noSoft, boneRgb) > 100,
+        `hiding soft_tissue removes its colour (${count(noSoft, soft)} pixels left; bone ` +
+        `now shows in ${count(noSoft, boneRgb)})`);
+  await page.fill('#label-search', '');
+
+  // A click on the axial slice reads the voxel under it: the same value and label that
+  // `volvault extract` reads from the store.
+  await page.waitForFunction(() => window.vv.lastSlice.z, null, { timeout: 30000 });
+  const sz = await page.locator('#canvas-z').boundingBox();
+  const slice = await page.evaluate(() => window.vv.lastSlice.z);
+  const fx = 0.37, fy = 0.58;
+  await page.mouse.click(sz.x + sz.width * fx, sz.y + sz.height * fy);
+  await page.waitForFunction(() => window.vv.lastProbe, null, { timeout: 30000 });
+  const probe = await page.evaluate(() => window.vv.lastProbe);
+  // Axial slices run x to the right and y up, one voxel a pixel at level 0.
+  const want = [Math.floor(fx * slice.width), slice.height - 1 - Math.floor(fy * slice.height), slice.index];
+  const box = `${want.join(',')},${want.map((v) => v + 1).join(',')}`;
+  st.run('extract', 'p.vv', '--box', box, '-o', 'v.raw');
+  st.run('extract', 'p.vv', '--channel', 'label', '--box', box, '-o', 'l.raw');
+  const value = readFileSync(join(st.dir, 'v.raw')).readUInt16LE(0);
+  const lraw = readFileSync(join(st.dir, 'l.raw'));
+  const label = lraw.length >= 2 ? lraw.readUInt16LE(0) : lraw[0];
+  const text = await page.textContent('#probe');
+  check(probe.voxel.join(',') === want.join(',') && probe.value === value &&
+        probe.label.id === label && text.includes(`value ${value}`),
+        `slice click at voxel (${want}) reports value ${value}, label ${label}: "${text}"`);
+  const linked = await page.evaluate(() => window.vv.state().slices);
+  check(linked[0] === want[0] && linked[1] === want[1], 'the other two slices move to the clicked voxel');
+
+  // A saved view state (as a URL) reloads the same image in a new page.
+  await page.selectOption('#label-mode', 'tint');
+  await page.click('details:has(#cut-plane) > summary');
+  await page.check('#cut-plane');
+  await idle();
+  const saved = await pixels();
+  const url = await page.evaluate(() => window.vv.stateUrl());
+  const page2 = await ctx.newPage();
+  await page2.goto(url);
+  await page2.waitForFunction(() => window.vv && window.vv.ready, null, { timeout: 30000 });
+  await page2.check('#lossless');
+  await idle(page2);
+  const reloaded = await pixels(page2);
+  const db = psnr(saved.px, reloaded.px, 4);
+  check(db >= 45, `the saved view state reloads the same image (PSNR ${db} dB)`);
+  const s1 = await page.evaluate(() => window.vv.state()), s2 = await page2.evaluate(() => window.vv.state());
+  check(JSON.stringify(s1) === JSON.stringify(s2), 'the reloaded view state equals the saved one');
+  await page2.close();
+
+  // A screenshot at 2048x2048, rendered on the server in tiles.
+  await page.click('details:has(#shot) > summary');
+  await page.fill('#shot-w', '2048');
+  await page.fill('#shot-h', '2048');
+  await page.click('#shot');
+  await page.waitForFunction(() => window.vv.lastShot, null, { timeout: 180000 });
+  const shot = await page.evaluate(() => window.vv.lastShot);
+  check(shot.width === 2048 && shot.height === 2048 && shot.bytes > 20000,
+        `a 2048x2048 screenshot is produced (${shot.width}x${shot.height}, ${shot.bytes} bytes)`);
+  check(errors.length === 0, `no script errors (${errors.join('; ')})`);
+} catch (e) {
+  if (page) await page.screenshot({ path: join(st.dir, '..', 'vv-viewer-failure.png') }).catch(() => {});
+  console.error(srv.stderr());
+  fail(e.stack || String(e));
+} finally {
+  await browser.close();
+  await srv.stop();
+  st.cleanup();
+}
