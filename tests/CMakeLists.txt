@@ -74,3 +74,16 @@ add_test(NAME cli.resume COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume.sh $<TAR
 set_tests_properties(cli.resume PROPERTIES TIMEOUT 900 LABELS "slow")
 add_test(NAME cli.bounded_memory COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bounded_memory.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.bounded_memory PROPERTIES TIMEOUT 900 LABELS "slow;gl")
+
+# volvault serve: its HTTP API (server.mjs) and its page in Debian's chromium (viewer.mjs),
+# both in Node.js; scripts/deps installs Node.js, chromium and playwright-core.
+find_program(VV_NODE node)
+foreach(t server viewer)
+  if(VV_NODE)
+    add_test(NAME serve.${t} COMMAND ${VV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/${t}.mjs
+             $<TARGET_FILE:volvault> WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/browser)
+  else()
+    add_test(NAME serve.${t} COMMAND sh -c "echo 'node not found: run scripts/deps'; exit 1")
+  endif()
+  set_tests_properties(serve.${t} PROPERTIES TIMEOUT 600 LABELS "gl;browser")
+endforeach()

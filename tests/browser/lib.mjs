@@ -26,10 +26,20 @@ export function makeStore(vv, size = 64) {
   return { dir, store: join(dir, 'p.vv'), run, cleanup: () => rmSync(dir, { recursive: true, force: true }) };
 }
 
+// Servers still running when the test exits (a failure) are killed with it.
+const running = new Set();
+process.on('exit', () => { for (const p of running) p.kill('SIGKILL'); });
+
 // Starts `volvault serve` on a free port; resolves with its address once it listens.
 export function startServer(vv, args, cwd) {
   return new Promise((resolve, reject) => {
-    const p = spawn(vv, ['serve', ...args, '--port', '0'], { cwd, stdio: ['ignore', 'pipe', 'pipe'] });
+    // Under AddressSanitizer a small quarantine, so that RSS tracks what the server holds.
+    const env = Object.assign({}, process.env);
+    if (env.ASAN_OPTIONS !== undefined)
+      env.ASAN_OPTIONS += ':quarantine_size_mb=4:thread_local_quarantine_size_kb=64';
+    const p = spawn(vv, ['serve', ...args, '--port', '0'], { cwd, env, stdio: ['ignore', 'pipe', 'pipe'] });
+    running.add(p);
+    p.once('exit', () => running.delete(p));
     let out = '', err = '';
     const timer = setTimeout(() => reject(new Error('serve did not start: ' + err)), 60000);
     p.stdout.on('data', (d) => {
@@ -38,11 +48,15 @@ export function startServer(vv, args, cwd) {
       if (m) {
         clearTimeout(timer);
         resolve({ proc: p, host: m[1], port: Number(m[2]), url: m[0], stderr: () => err,
-                  stop: () => new Promise((ok) => { p.once('exit', ok); p.kill('SIGTERM'); }) });
+                  stop: () => new Promise((ok) => {
+                    if (p.exitCode !== null) return ok(p.exitCode);
+                    p.once('exit', (code) => ok(code));
+                    p.kill('SIGTERM');
+                  }) });
       }
     });
     p.stderr.on('data', (d) => { err += d; });
-    p.on('exit', (code) => { clearTimeout(timer); reject(new Error(`serve exited ${code}: ${err}`)); });
+    p.once('exit', (code) => { clearTimeout(timer); reject(new Error(`serve exited ${code}: ${err}`)); });
   });
 }
 

@@ -164,8 +164,9 @@ try {
   if (page) await page.screenshot({ path: join(st.dir, '..', 'vv-viewer-failure.png') }).catch(() => {});
   console.error(srv.stderr());
   fail(e.stack || String(e));
-} finally {
-  await browser.close();
-  await srv.stop();
-  st.cleanup();
 }
+await browser.close();
+const code = await srv.stop();
+if (code !== 0) console.error(srv.stderr());
+st.cleanup();
+check(code === 0, 'the server stops cleanly on SIGTERM (exit 0)');

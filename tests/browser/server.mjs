@@ -1,0 +1,182 @@
+// `volvault serve` over HTTP: 8 concurrent clients with different views for a bounded time
+// all get their own correct frames while the server's memory stays bounded; a newer view
+// supersedes a waiting frame (409); malformed and oversized requests, unknown paths, path
+// traversal, bad ids and missing or wrong tokens are refused with the right status while a
+// client keeps getting frames; a non-loopback bind without a token is refused at start.
+// Usage: node server.mjs VOLVAULT
+import { spawnSync } from 'node:child_process';
+import { readFileSync } from 'node:fs';
+import { connect } from 'node:net';
+import { join } from 'node:path';
+import { check, decodePng, fail, makeStore, psnr, rss, startServer } from './lib.mjs';
+
+const vv = process.argv[2];
+if (!vv) fail('usage: server.mjs VOLVAULT');
+const st = makeStore(vv);
+const SIZE = 128;
+const servers = [];
+
+const view = (k, extra = {}) => JSON.stringify(Object.assign({
+  orbit: [k * 45, 10 + 5 * (k % 3), 1.7], size: [SIZE, SIZE], tf: { preset: 'ct-bone' },
+  format: 'png' }, extra));
+
+async function render(base, client, body) {
+  const r = await fetch(`${base}api/render?client=${client}`, { method: 'POST', body });
+  const buf = Buffer.from(await r.arrayBuffer());
+  return { status: r.status, buf, info: JSON.parse(r.headers.get('x-vv-frame') || '{}') };
+}
+
+// One raw request on a socket: the status line's code, or 0 when the server closed.
+function raw(host, port, text) {
+  return new Promise((resolve) => {
+    const s = connect(port, host, () => s.write(text));
+    let got = '';
+    s.setTimeout(10000, () => { s.destroy(); resolve(0); });
+    s.on('data', (d) => { got += d; const m = got.match(/^HTTP\/1\.[01] (\d{3})/); if (m) { s.destroy(); resolve(Number(m[1])); } });
+    s.on('error', () => resolve(0));
+    s.on('close', () => resolve(Number((got.match(/^HTTP\/1\.[01] (\d{3})/) || [0, 0])[1])));
+  });
+}
+
+try {
+  const srv = await startServer(vv, [st.store, '--cpu-cache', '64M', '--gpu-cache', '64M',
+                                     '--max-wait', '20'], st.dir);
+  servers.push(srv);
+  const base = srv.url;
+
+  // References: each view alone, converged, and the CPU reference renderer for one of them.
+  const refs = [];
+  for (let k = 0; k < 8; k++) {
+    const r = await render(base, 'feed0000', view(k));
+    if (r.status !== 200 || !r.info.converged) fail(`reference view ${k}: ${r.status} ${r.buf}`);
+    refs.push(decodePng(r.buf));
+  }
+  st.run('render', 'p.vv', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`, '--tf', 'ct-bone',
+         '--reference', '-o', 'cpu.png');
+  const cpu = decodePng(readFileSync(join(st.dir, 'cpu.png')));
+  const dbCpu = psnr(cpu.rgb, refs[0].rgb);
+  check(dbCpu >= 35, `a served frame against the CPU reference renderer: ${dbCpu.toFixed(1)} dB`);
+  let distinct = 0;
+  for (let k = 1; k < 8; k++) distinct += psnr(refs[0].rgb, refs[k].rgb) < 30;
+  check(distinct === 7, 'the 8 views are different images');
+
+  // 8 clients, each its own view, as fast as they can for 8 s; memory sampled meanwhile.
+  const until = Date.now() + 8000;
+  const samples = [];
+  const sampler = setInterval(() => samples.push(rss(srv.proc.pid)), 100);
+  const worst = [], counts = [];
+  await Promise.all([...Array(8).keys()].map(async (k) => {
+    const id = 'c1e47000' + k;
+    let n = 0, low = Infinity;
+    while (Date.now() < until) {
+      const q = n % 3 === 2 ? 'interactive' : 'final';
+      const r = await render(base, id, view(k, { quality: q }));
+      if (r.status !== 200) fail(`client ${k}: status ${r.status}: ${r.buf}`);
+      const img = decodePng(r.buf);
+      if (q === 'final') {
+        if (!r.info.converged) continue;
+        low = Math.min(low, psnr(img.rgb, refs[k].rgb));
+      } else if (img.width !== SIZE / 2) {
+        fail(`client ${k}: an interactive frame is ${img.width} wide, not ${SIZE / 2}`);
+      }
+      n++;
+    }
+    worst[k] = low;
+    counts[k] = n;
+  }));
+  clearInterval(sampler);
+  check(counts.every((n) => n >= 3), `every client got frames (${counts.join(' ')})`);
+  check(worst.every((db) => db >= 40),
+        `every converged frame is its own client's view (lowest PSNR per client: ${worst.map((d) => d.toFixed(0)).join(' ')} dB)`);
+  const half = Math.floor(samples.length / 2);
+  const first = Math.max(...samples.slice(0, half)), last = Math.max(...samples.slice(half));
+  const MiB = 1 << 20;
+  check(last <= first + 48 * MiB && last < 1024 * MiB,
+        `memory stays bounded: peak RSS ${(first / MiB).toFixed(0)} MiB in the first half, ` +
+        `${(last / MiB).toFixed(0)} MiB in the second`);
+
+  // A newer view supersedes the waiting one: while a big screenshot holds the render
+  // thread, one client asks twice; the first answer is 409, the second a frame.
+  const shot = render(base, 'abcabc00', view(0, { quality: 'screenshot', size: [1536, 1536] }));
+  await new Promise((ok) => setTimeout(ok, 300));
+  const older = render(base, 'abcabc01', view(1));
+  await new Promise((ok) => setTimeout(ok, 100));
+  const newer = render(base, 'abcabc01', view(2));
+  const [s0, s1, s2] = await Promise.all([shot, older, newer]);
+  check(s0.status === 200 && s1.status === 409 && s2.status === 200,
+        `a newer view supersedes the waiting frame (${s0.status} ${s1.status} ${s2.status})`);
+
+  // Bad requests, while a client keeps rendering.
+  let watching = true, watched = 0;
+  const watcher = (async () => {
+    while (watching) {
+      const r = await render(base, 'face0000', view(3));
+      if (r.status !== 200) fail(`the watching client got ${r.status} during bad requests`);
+      watched++;
+    }
+  })();
+  const post = (path, body, headers = {}) => fetch(base + path, { method: 'POST', body, headers })
+    .then((r) => r.status);
+  const get = (path) => fetch(base + path).then((r) => r.status);
+  const cases = [
+    ['malformed JSON', 400, () => post('api/render?client=bad00000', '{"orbit": [0, 0')],
+    ['unknown field', 400, () => post('api/render?client=bad00000', view(0, { bogus: 1 }))],
+    ['huge frame size', 400, () => post('api/render?client=bad00000', view(0, { size: [100000, 64] }))],
+    ['store not served', 400, () => post('api/render?client=bad00000', view(0, { store: 3 }))],
+    ['degenerate camera', 400, () => post('api/render?client=bad00000', JSON.stringify({ camera: { eye: [0, 0, 0], center: [0, 0, 0], up: [0, 0, 1] } }))],
+    ['oversized body', 413, () => post('api/render?client=bad00000', 'x'.repeat(100 * 1024))],
+    ['missing client id', 400, () => post('api/render', view(0))],
+    ['bad client id', 400, () => post('api/render?client=../../x', view(0))],
+    ['wrong method', 405, () => get('api/render')],
+    ['unknown path', 404, () => get('etc/passwd')],
+    ['slice with a bad axis', 400, () => post('api/slice', JSON.stringify({ store: 0, axis: 'w', index: 1 }))],
+    ['slice outside the grid', 400, () => post('api/slice', JSON.stringify({ store: 0, axis: 'z', index: 640 }))],
+    ['probe outside the grid', 400, () => get('api/probe?store=0&voxel=64,0,0')],
+    ['traversal', 400, () => raw(srv.host, srv.port, 'GET /../../etc/passwd HTTP/1.1\r\nHost: x\r\n\r\n')],
+    ['encoded traversal', 400, () => raw(srv.host, srv.port, 'GET /%2e%2e/%2e%2e/etc/passwd HTTP/1.1\r\nHost: x\r\n\r\n')],
+    ['garbage request line', 400, () => raw(srv.host, srv.port, 'HELLO THERE\r\n\r\n')],
+  ];
+  for (const [name, want, f] of cases) {
+    const got = await f();
+    check(got === want, `${name}: ${got} (want ${want})`);
+  }
+  const huge = await raw(srv.host, srv.port, `GET / HTTP/1.1\r\nHost: x\r\nX-Big: ${'y'.repeat(200 * 1024)}\r\n\r\n`);
+  check(huge === 0 || huge >= 400, `a 200 KiB header is refused (${huge || 'closed'})`);
+  const seen = watched;
+  while (watched < seen + 2) await new Promise((ok) => setTimeout(ok, 50));
+  watching = false;
+  await watcher;
+  check(watched >= 2, `the watching client kept getting frames throughout (${watched})`);
+  check(await get('') === 200 && await get('viewer.js') === 200, 'the server still serves its page');
+
+  // Tokens: every request needs it once one is set.
+  const tsrv = await startServer(vv, [st.store, '--token', 's3cret-token', '--gpu-cache', '64M',
+                                      '--cpu-cache', '64M'], st.dir);
+  servers.push(tsrv);
+  const tb = tsrv.url.replace(/\?token=.*/, '');
+  const t1 = await fetch(tb + 'api/stores').then((r) => r.status);
+  const t2 = await fetch(tb + 'api/stores', { headers: { 'X-VV-Token': 'wrong-token1' } }).then((r) => r.status);
+  const t3 = await fetch(tb + 'api/stores', { headers: { 'X-VV-Token': 's3cret-token' } }).then((r) => r.status);
+  const page = await fetch(tb + '?token=s3cret-token');
+  const cookie = (page.headers.get('set-cookie') || '').split(';')[0];
+  const t4 = await fetch(tb + 'viewer.js', { headers: { Cookie: cookie } }).then((r) => r.status);
+  const t5 = await fetch(tb).then((r) => r.status);
+  check(t1 === 401 && t2 === 401 && t3 === 200 && page.status === 200 && t4 === 200 && t5 === 401,
+        `token: none ${t1}, wrong ${t2}, header ${t3}, address ${page.status}, cookie ${t4}, page without ${t5}`);
+  const open = spawnSync(vv, ['serve', st.store, '--bind', '0.0.0.0', '--port', '0'], { encoding: 'utf8' });
+  check(open.status === 2 && /--token/.test(open.stderr) && open.stderr.trim().split('\n').length === 1,
+        `a non-loopback bind without --token is refused: ${open.stderr.trim()}`);
+  const missing = spawnSync(vv, ['serve', join(st.dir, 'nope.vv'), '--port', '0'], { encoding: 'utf8' });
+  check(missing.status !== 0 && /nope\.vv/.test(missing.stderr) && missing.stderr.trim().split('\n').length === 1,
+        `a store that is not there is refused at start: ${missing.stderr.trim()}`);
+} catch (e) {
+  for (const s of servers) console.error(s.stderr());
+  fail(e.stack || String(e));
+}
+let clean = true;
+for (const s of servers) {
+  const code = await s.stop();
+  if (code !== 0) { console.error(s.stderr()); clean = false; }
+}
+st.cleanup();
+check(clean, 'the servers stop cleanly on SIGTERM (exit 0)');
