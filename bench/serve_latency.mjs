@@ -23,8 +23,8 @@ async function frame(client, az, quality) {
   const body = JSON.stringify({ orbit: [az, 20, 1.6], size: [size, size], tf: tfDoc, quality });
   const t0 = performance.now();
   const r = await fetch(`${srv.url}api/render?client=${client}`, { method: 'POST', body });
-  await r.arrayBuffer();
-  if (r.status !== 200) throw new Error(`status ${r.status}`);
+  const body2 = Buffer.from(await r.arrayBuffer());
+  if (r.status !== 200) throw new Error(`status ${r.status}: ${body2}`);
   return { ms: performance.now() - t0, info: JSON.parse(r.headers.get('x-vv-frame')) };
 }
 
@@ -52,8 +52,8 @@ async function run(client, quality, az0) {
 try {
   console.log(`VolVault serve latency, ${new Date().toISOString().slice(0, 10)}, ${size}x${size}, ` +
               `${steps} moves of 3 degrees, caches ${cache}`);
-  const a = await run('bench0001', 'interactive', 0);
-  const b = await run('bench0002', 'final', 180); // another side: its bricks are not resident yet
+  const a = await run('be0c0001', 'interactive', 0);
+  const b = await run('be0c0002', 'final', 180); // another side: its bricks are not resident yet
   console.log(`\n${'way'.padEnd(34)} ${'median ms'.padStart(10)} ${'p95 ms'.padStart(9)} ` +
               `${'max ms'.padStart(9)} ${'level'.padStart(6)} ${'refined after ms'.padStart(17)}`);
   for (const [name, r] of [['interactive frames (half size)', a], ['baseline: a full frame per move', b]])
