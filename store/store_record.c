@@ -2,12 +2,14 @@
 #include "vv_store.h"
 
 #include <lzo/lzo1x.h>
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
 /* Record header, big-endian:
  *  0  'V' 'V' 'B' version   4  codec   5  voxel type   6  flags   7  reserved (0)
- *     flags: 1 uniform (no payload, min == max is the value), 2 byte-plane shuffled payload
+ *     flags: 1 uniform (no payload, min == max is the value), 2 byte-plane shuffled payload,
+ *            4 planar prediction residuals (before the shuffle)
  *  8  raw bytes            12  payload bytes          16  CRC32C of the raw bytes
  * 20  min                  24  max                    28  CRC32C of bytes 0..27 */
 static const uint8_t record_magic[3] = {'V', 'V', 'B'};
@@ -116,6 +118,88 @@ static void unshuffle(uint8_t *dst, const uint8_t *src, size_t count, size_t siz
     }
 }
 
+/* Planar prediction (u8 and u16 bricks of S^3 voxels): each voxel is predicted from its
+ * neighbours in its z-plane, left + up - up-left (0 outside the brick), and replaced by the
+ * residual modulo 2^bits, zigzag coded so that small residuals of either sign are small
+ * numbers (their high byte 0). Smooth and noisy scans alike leave residuals LZO packs
+ * tighter: 28 % smaller on 8-bit MRI, 9 % on the 16-bit phantom (docs/BENCHMARKS.md). */
+static size_t cube_edge(size_t count)
+{
+    size_t s = (size_t)(cbrt((double)count) + 0.5);
+    return s >= 2 && s * s * s == count ? s : 0;
+}
+
+static inline uint32_t zigzag(uint32_t r, int bits)
+{
+    uint32_t sign = (r >> (bits - 1)) & 1, m = bits == 8 ? 0xffu : 0xffffu;
+    return ((r << 1) ^ (sign ? m : 0)) & m;
+}
+
+static inline uint32_t unzigzag(uint32_t u, int bits)
+{
+    uint32_t m = bits == 8 ? 0xffu : 0xffffu;
+    return ((u >> 1) ^ ((u & 1) ? m : 0)) & m;
+}
+
+static inline uint32_t voxel_at(const void *v, size_t i, size_t ts)
+{
+    return ts == 1 ? ((const uint8_t *)v)[i] : ((const uint16_t *)v)[i];
+}
+
+/* The prediction of voxel i at (x, y) of its plane from the voxels before it. */
+static inline uint32_t prediction(const void *v, size_t i, size_t x, size_t y, size_t s,
+                                  size_t ts)
+{
+    uint32_t l = x ? voxel_at(v, i - 1, ts) : 0;
+    uint32_t u = y ? voxel_at(v, i - s, ts) : 0;
+    uint32_t ul = x && y ? voxel_at(v, i - s - 1, ts) : 0;
+    return l + u - ul;
+}
+
+/* Residuals of voxels into dst: one byte a voxel (u8), or the low bytes then the high bytes
+ * (u16, shuffled as the payload is). */
+static void predict(uint8_t *dst, const void *voxels, size_t s, size_t ts)
+{
+    int bits = (int)ts * 8;
+    uint32_t m = ts == 1 ? 0xffu : 0xffffu;
+    size_t count = s * s * s;
+    for (size_t z = 0; z < s; z++)
+        for (size_t y = 0; y < s; y++) {
+            size_t row = (z * s + y) * s;
+            for (size_t x = 0; x < s; x++) {
+                size_t i = row + x;
+                uint32_t p = prediction(voxels, i, x, y, s, ts);
+                uint32_t r = zigzag((voxel_at(voxels, i, ts) - p) & m, bits);
+                dst[i] = (uint8_t)r;
+                if (ts == 2)
+                    dst[count + i] = (uint8_t)(r >> 8);
+            }
+        }
+}
+
+/* The inverse of predict: residual planes in src, voxels into out. */
+static void unpredict(void *out, const uint8_t *src, size_t s, size_t ts)
+{
+    int bits = (int)ts * 8;
+    uint32_t m = ts == 1 ? 0xffu : 0xffffu;
+    size_t count = s * s * s;
+    uint8_t *o8 = out;
+    uint16_t *o16 = out;
+    for (size_t z = 0; z < s; z++)
+        for (size_t y = 0; y < s; y++) {
+            size_t row = (z * s + y) * s;
+            for (size_t x = 0; x < s; x++) {
+                size_t i = row + x;
+                uint32_t r = src[i] | (ts == 2 ? (uint32_t)src[count + i] << 8 : 0);
+                uint32_t v = (unzigzag(r, bits) + prediction(out, i, x, y, s, ts)) & m;
+                if (ts == 1)
+                    o8[i] = (uint8_t)v;
+                else
+                    o16[i] = (uint16_t)v;
+            }
+        }
+}
+
 static void range_of(const void *voxels, size_t count, vv_type type, uint32_t *lo, uint32_t *hi)
 {
     uint32_t mn = UINT32_MAX, mx = 0;
@@ -190,9 +274,13 @@ int vv_brick_encode(uint8_t *out, size_t cap, size_t *out_len, const void *voxel
     } else {
         lzo_uint clen = 0;
         const uint8_t *src = voxels;
-        size_t ts = vv_type_size(type);
-        if (ts > 1) {
-            uint8_t *plane = (uint8_t *)workmem + LZO1X_1_MEM_COMPRESS;
+        size_t ts = vv_type_size(type), edge = ts <= 2 ? cube_edge(count) : 0;
+        uint8_t *plane = (uint8_t *)workmem + LZO1X_1_MEM_COMPRESS;
+        if (edge) {
+            predict(plane, voxels, edge, ts);
+            src = plane;
+            h.flags |= VV_BRICK_FLAG_PREDICT | (ts > 1 ? VV_BRICK_FLAG_SHUFFLE : 0);
+        } else if (ts > 1) {
             shuffle(plane, voxels, count, ts);
             src = plane;
             h.flags |= VV_BRICK_FLAG_SHUFFLE;
@@ -206,7 +294,7 @@ int vv_brick_encode(uint8_t *out, size_t cap, size_t *out_len, const void *voxel
         } else {
             /* Incompressible noise is kept raw: it decodes faster and is no larger. */
             h.codec = VV_CODEC_NONE;
-            h.flags &= ~(uint32_t)VV_BRICK_FLAG_SHUFFLE;
+            h.flags &= ~(uint32_t)(VV_BRICK_FLAG_SHUFFLE | VV_BRICK_FLAG_PREDICT);
             h.payload_bytes = (uint32_t)raw;
             memcpy(out + VV_BRICK_HEADER_BYTES, voxels, raw);
         }
@@ -252,10 +340,17 @@ int vv_brick_header_parse(const uint8_t *rec, size_t len, vv_brick_header *hdr, 
     } else if (h.codec == VV_CODEC_NONE && h.payload_bytes != h.raw_bytes) {
         return vv_error_set(err, VV_ECORRUPT, 0, "raw record payload size mismatch");
     }
-    if (h.flags & ~(uint32_t)(VV_BRICK_FLAG_UNIFORM | VV_BRICK_FLAG_SHUFFLE))
+    if (h.flags & ~(uint32_t)(VV_BRICK_FLAG_UNIFORM | VV_BRICK_FLAG_SHUFFLE |
+                              VV_BRICK_FLAG_PREDICT))
         return vv_error_set(err, VV_ECORRUPT, 0, "record has unknown flags 0x%x", h.flags);
-    if ((h.flags & VV_BRICK_FLAG_SHUFFLE) && h.codec != VV_CODEC_LZO1X1)
-        return vv_error_set(err, VV_ECORRUPT, 0, "record shuffle flag without a codec");
+    if ((h.flags & (VV_BRICK_FLAG_SHUFFLE | VV_BRICK_FLAG_PREDICT)) &&
+        h.codec != VV_CODEC_LZO1X1)
+        return vv_error_set(err, VV_ECORRUPT, 0, "record shuffle or predict flag without a codec");
+    if ((h.flags & VV_BRICK_FLAG_PREDICT) &&
+        (vv_type_size(h.type) > 2 || !cube_edge(h.raw_bytes / vv_type_size(h.type)) ||
+         (vv_type_size(h.type) == 2) != !!(h.flags & VV_BRICK_FLAG_SHUFFLE)))
+        return vv_error_set(err, VV_ECORRUPT, 0, "record predict flag on a brick that cannot "
+                            "have it");
     *hdr = h;
     return VV_OK;
 }
@@ -296,9 +391,9 @@ int vv_brick_decode(const uint8_t *rec, size_t len, void *out, size_t cap, vv_br
         rc = lzo_start(err);
         if (rc != VV_OK)
             return rc;
-        /* Shuffled payloads decode into a scratch buffer, then interleave. */
+        /* Shuffled and predicted payloads decode into a scratch buffer first. */
         uint8_t *scratch = NULL, *dst = out;
-        if (h.flags & VV_BRICK_FLAG_SHUFFLE) {
+        if (h.flags & (VV_BRICK_FLAG_SHUFFLE | VV_BRICK_FLAG_PREDICT)) {
             scratch = malloc(h.raw_bytes);
             if (scratch == NULL)
                 return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
@@ -313,7 +408,10 @@ int vv_brick_decode(const uint8_t *rec, size_t len, void *out, size_t cap, vv_br
         }
         if (scratch) {
             size_t ts = vv_type_size(h.type);
-            unshuffle(out, scratch, h.raw_bytes / ts, ts);
+            if (h.flags & VV_BRICK_FLAG_PREDICT)
+                unpredict(out, scratch, cube_edge(h.raw_bytes / ts), ts);
+            else
+                unshuffle(out, scratch, h.raw_bytes / ts, ts);
             free(scratch);
         }
         h.state = VV_BRICK_STORED;

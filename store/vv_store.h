@@ -41,7 +41,9 @@ typedef enum vv_codec { VV_CODEC_NONE = 0, VV_CODEC_LZO1X1 = 1 } vv_codec;
 /* Record flags. */
 enum {
     VV_BRICK_FLAG_UNIFORM = 1, /* header only: every voxel is vmin */
-    VV_BRICK_FLAG_SHUFFLE = 2  /* payload holds byte planes (low bytes first), then LZO */
+    VV_BRICK_FLAG_SHUFFLE = 2, /* payload holds byte planes (low bytes first), then LZO */
+    VV_BRICK_FLAG_PREDICT = 4  /* voxels replaced by planar prediction residuals (zigzag
+                                * coded) before the shuffle: docs/FORMAT.md */
 };
 
 /* What vv_store_brick_get found. */

@@ -17,6 +17,25 @@ static void fill_noise(void *buf, size_t n, vv_type t, uint64_t seed, uint32_t r
     }
 }
 
+/* Encodes n voxels and decodes them again into back: bit-exact, CRC and size kept; *state
+ * (may be NULL) receives the decoded brick's state. */
+static void encode_decode(const void *vox, void *back, size_t n, vv_type t, uint8_t *rec,
+                          void *wrk, size_t *len, vv_brick_header *h, int *state)
+{
+    size_t raw = n * vv_type_size(t);
+    vv_brick_header h2;
+    vv_error e = {0};
+    REQUIRE_OK(vv_brick_encode(rec, vv_brick_encode_bound(raw), len, vox, n, t, wrk, h, &e), &e);
+    CHECK(*len <= vv_brick_encode_bound(raw));
+    memset(back, 0xAB, raw);
+    REQUIRE_OK(vv_brick_decode(rec, *len, back, raw, &h2, &e), &e);
+    CHECK(memcmp(vox, back, raw) == 0);
+    CHECK_EQ(h2.crc, vv_crc32c(0, vox, raw));
+    CHECK_EQ(h2.raw_bytes, raw);
+    if (state)
+        *state = (int)h2.state;
+}
+
 static void record_roundtrip(void)
 {
     const vv_type types[] = {VV_TYPE_U8, VV_TYPE_U16, VV_TYPE_U32};
@@ -29,18 +48,10 @@ static void record_roundtrip(void)
         for (uint32_t range = 1; range <= 65536; range *= 16) {
             fill_noise(vox, n, t, range, range);
             size_t len = 0;
-            vv_brick_header h, h2;
-            vv_error e = {0};
-            REQUIRE_OK(vv_brick_encode(rec, vv_brick_encode_bound(raw), &len, vox, n, t, wrk, &h,
-                                       &e),
-                       &e);
-            CHECK(len <= vv_brick_encode_bound(raw));
-            memset(back, 0xAB, raw);
-            REQUIRE_OK(vv_brick_decode(rec, len, back, raw, &h2, &e), &e);
-            CHECK(memcmp(vox, back, raw) == 0);
-            CHECK_EQ(h2.crc, vv_crc32c(0, vox, raw));
-            CHECK_EQ(h2.raw_bytes, raw);
-            CHECK(h2.state == VV_BRICK_STORED);
+            vv_brick_header h;
+            int state = -1;
+            encode_decode(vox, back, n, t, rec, wrk, &len, &h, &state);
+            CHECK(state == VV_BRICK_STORED);
             /* Flipping any single payload or header byte is detected. */
             for (size_t at = 0; at < len; at += len / 13 + 1) {
                 rec[at] ^= 0x5a;
@@ -76,6 +87,58 @@ static void record_roundtrip(void)
         REQUIRE_OK(vv_brick_decode(rec, len, back, raw, &h, &e), &e);
         CHECK(memcmp(vox, back, raw) == 0);
         CHECK(h.state == VV_BRICK_UNIFORM);
+        free(vox);
+        free(back);
+        free(rec);
+        free(wrk);
+    }
+}
+
+/* Planar prediction: smooth data shrinks, extreme residuals (0 next to the maximum) and
+ * every edge of the cube round trip, a count that is not a cube is not predicted. */
+static void record_predict(void)
+{
+    const size_t edge = 34, n = edge * edge * edge;
+    for (int ti = 0; ti < 2; ti++) {
+        vv_type t = ti ? VV_TYPE_U16 : VV_TYPE_U8;
+        size_t ts = vv_type_size(t), raw = n * ts;
+        uint32_t max = ti ? 65535 : 255;
+        uint8_t *vox = malloc(raw), *back = malloc(raw), *rec = malloc(vv_brick_encode_bound(raw));
+        void *wrk = malloc(vv_brick_workmem_bytes(raw));
+        uint64_t seed = 7;
+        for (int pattern = 0; pattern < 3; pattern++) {
+            for (size_t i = 0; i < n; i++) {
+                size_t x = i % edge, y = i / edge % edge, z = i / (edge * edge);
+                uint32_t v = pattern == 0   ? (uint32_t)(x * 3 + y * 2 + z) % (max + 1)
+                             : pattern == 1 ? ((x + y + z) & 1 ? max : 0)
+                                            : vv_test_rand(&seed) % (max + 1);
+                if (ts == 1)
+                    vox[i] = (uint8_t)v;
+                else
+                    ((uint16_t *)vox)[i] = (uint16_t)v;
+            }
+            size_t len = 0;
+            vv_brick_header h;
+            encode_decode(vox, back, n, t, rec, wrk, &len, &h, NULL);
+            if (pattern < 2) { /* compressible: predicted, and a ramp to almost nothing */
+                CHECK(h.flags & VV_BRICK_FLAG_PREDICT);
+                CHECK(!!(h.flags & VV_BRICK_FLAG_SHUFFLE) == (ts == 2));
+            }
+            if (pattern == 0)
+                CHECK(len < raw / 20);
+        }
+        /* 1000 voxels are a cube (predicted), 999 are not (shuffled only, or plain). */
+        for (size_t m = 999; m <= 1000; m++) {
+            for (size_t i = 0; i < m; i++)
+                if (ts == 1)
+                    vox[i] = (uint8_t)(i / 7);
+                else
+                    ((uint16_t *)vox)[i] = (uint16_t)(i * 5);
+            size_t len = 0;
+            vv_brick_header h;
+            encode_decode(vox, back, m, t, rec, wrk, &len, &h, NULL);
+            CHECK(!!(h.flags & VV_BRICK_FLAG_PREDICT) == (m == 1000));
+        }
         free(vox);
         free(back);
         free(rec);
@@ -336,7 +399,8 @@ static void open_errors(void)
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
-        {"record_roundtrip", record_roundtrip}, {"key_order", key_order},
+        {"record_roundtrip", record_roundtrip}, {"record_predict", record_predict},
+        {"key_order", key_order},
         {"store_roundtrip", store_roundtrip},   {"level_iteration", level_iteration},
         {"region_read", region_read},           {"open_errors", open_errors},
     };
