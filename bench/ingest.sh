@@ -94,5 +94,6 @@ else
     echo "(mricron-data is not installed: ch2better skipped)"
 fi
 if [ "$keep" = 0 ]; then
-    rm -rf ./*.vv
+    # Only the stores this script wrote: the folder holds the other benchmarks' stores too.
+    rm -rf "phantom$size.vv" ch2better.vv
 fi
