@@ -123,22 +123,17 @@ static void unshuffle(uint8_t *dst, const uint8_t *src, size_t count, size_t siz
  * residual modulo 2^bits, zigzag coded so that small residuals of either sign are small
  * numbers (their high byte 0). Smooth and noisy scans alike leave residuals LZO packs
  * tighter: 28 % smaller on 8-bit MRI, 9 % on the 16-bit phantom (docs/BENCHMARKS.md). */
+/* The edge of a cube of count voxels (2..1024), or 0. */
 static size_t cube_edge(size_t count)
 {
     size_t s = (size_t)(cbrt((double)count) + 0.5);
-    return s >= 2 && s * s * s == count ? s : 0;
+    return s >= 2 && s <= 1024 && s * s * s == count ? s : 0;
 }
 
 static inline uint32_t zigzag(uint32_t r, int bits)
 {
     uint32_t sign = (r >> (bits - 1)) & 1, m = bits == 8 ? 0xffu : 0xffffu;
     return ((r << 1) ^ (sign ? m : 0)) & m;
-}
-
-static inline uint32_t unzigzag(uint32_t u, int bits)
-{
-    uint32_t m = bits == 8 ? 0xffu : 0xffffu;
-    return ((u >> 1) ^ ((u & 1) ? m : 0)) & m;
 }
 
 static inline uint32_t voxel_at(const void *v, size_t i, size_t ts)
@@ -177,27 +172,42 @@ static void predict(uint8_t *dst, const void *voxels, size_t s, size_t ts)
         }
 }
 
-/* The inverse of predict: residual planes in src, voxels into out. */
+/* The inverse of predict: residual planes in src, voxels into out. Per row, the part that
+ * does not depend on the row itself, residual + up - up-left, is computed first (the
+ * compiler vectorises it), then the row is a running sum along x; a serial chain of one
+ * addition a voxel instead of the whole prediction. */
+#define UNPREDICT_ROWS(T, RESIDUAL)                                                     \
+    do {                                                                                  \
+        T *o = out;                                                                       \
+        T *d = scratch_row;                                                               \
+        for (size_t z = 0; z < s; z++)                                                    \
+            for (size_t y = 0; y < s; y++) {                                              \
+                size_t row = (z * s + y) * s;                                             \
+                const T *up = y ? o + row - s : NULL;                                     \
+                for (size_t x = 0; x < s; x++) {                                          \
+                    uint32_t u = RESIDUAL(row + x);                                       \
+                    T r = (T)((u >> 1) ^ (T)(0u - (u & 1)));                              \
+                    d[x] = up ? (T)(r + up[x] - (x ? up[x - 1] : 0)) : r;                 \
+                }                                                                         \
+                T acc = 0;                                                                \
+                for (size_t x = 0; x < s; x++)                                            \
+                    o[row + x] = acc = (T)(acc + d[x]);                                   \
+            }                                                                             \
+    } while (0)
+
 static void unpredict(void *out, const uint8_t *src, size_t s, size_t ts)
 {
-    int bits = (int)ts * 8;
-    uint32_t m = ts == 1 ? 0xffu : 0xffffu;
     size_t count = s * s * s;
-    uint8_t *o8 = out;
-    uint16_t *o16 = out;
-    for (size_t z = 0; z < s; z++)
-        for (size_t y = 0; y < s; y++) {
-            size_t row = (z * s + y) * s;
-            for (size_t x = 0; x < s; x++) {
-                size_t i = row + x;
-                uint32_t r = src[i] | (ts == 2 ? (uint32_t)src[count + i] << 8 : 0);
-                uint32_t v = (unzigzag(r, bits) + prediction(out, i, x, y, s, ts)) & m;
-                if (ts == 1)
-                    o8[i] = (uint8_t)v;
-                else
-                    o16[i] = (uint16_t)v;
-            }
-        }
+    uint16_t scratch_row_buf[1024];
+    void *scratch_row = scratch_row_buf; /* s <= 1024: bricks are at most 1024 voxels wide */
+#define RES8(i) ((uint32_t)src[i])
+#define RES16(i) ((uint32_t)src[i] | (uint32_t)src[count + (i)] << 8)
+    if (ts == 1)
+        UNPREDICT_ROWS(uint8_t, RES8);
+    else
+        UNPREDICT_ROWS(uint16_t, RES16);
+#undef RES8
+#undef RES16
 }
 
 static void range_of(const void *voxels, size_t count, vv_type type, uint32_t *lo, uint32_t *hi)
