@@ -1,8 +1,9 @@
 // The viewer page in Debian's chromium (headless, driven by playwright-core) against a real
 // `volvault serve`: the page loads and converges; a drag, a key press and a transfer-function
-// edit change the image; hiding a label removes its colour; a slice click reports the voxel
-// `volvault extract` reads; a saved view state reloads the same image; a 2048x2048
-// screenshot is produced. Usage: node viewer.mjs VOLVAULT
+// edit change the image; a stand-in 3D mouse orbits; hiding a label removes its colour; a
+// slice click reports the voxel `volvault extract` reads; side by side doubles the width; a
+// saved view state reloads the same image; a 2048x2048 screenshot is produced.
+// Usage: node viewer.mjs VOLVAULT
 import { chromium } from 'playwright-core';
 import { readFileSync } from 'node:fs';
 import { join } from 'node:path';
@@ -65,6 +66,18 @@ try {
   const movedC = [0, 1, 2].map((k) => e1.center[k] - e0.center[k]);
   check(Math.hypot(...moved) > 0 && moved.every((d, k) => Math.abs(d - movedC[k]) < 1e-9),
         'W flies forward: eye and centre move by the same step');
+  await idle();
+
+  // A 3D mouse through the Gamepad API (six axes; the last one turns about the vertical):
+  // a stand-in device held for a moment orbits the camera.
+  const g0 = await page.evaluate(() => window.vv.state().camera.eye);
+  await page.evaluate(() => {
+    navigator.getGamepads = () => [{ axes: [0, 0, 0, 0, 0, 0.8], buttons: [] }];
+  });
+  await page.waitForTimeout(300);
+  await page.evaluate(() => { navigator.getGamepads = () => []; });
+  const g1 = await page.evaluate(() => window.vv.state().camera.eye);
+  check(Math.hypot(...g0.map((v, k) => v - g1[k])) > 1, 'a 3D mouse (Gamepad API, six axes) orbits the camera');
   await idle();
 
   // A transfer-function edit: a new opaque control point changes the image.
@@ -130,6 +143,15 @@ try {
         `slice click at voxel (${want}) reports value ${value}, label ${label}: "${text}"`);
   const linked = await page.evaluate(() => window.vv.state().slices);
   check(linked[0] === want[0] && linked[1] === want[1], 'the other two slices move to the clicked voxel');
+
+  // Comparison views: side by side is twice as wide; split shows the two sides' halves.
+  await page.click('details:has(#cmp-view) > summary');
+  await page.selectOption('#cmp-view', 'side');
+  await idle();
+  const side = await pixels();
+  check(side.width === 1024 && side.height === 512, `side by side is 1024x512 (${side.width}x${side.height})`);
+  await page.selectOption('#cmp-view', 'none');
+  await idle();
 
   // A saved view state (as a URL) reloads the same image in a new page.
   await page.selectOption('#label-mode', 'tint');
