@@ -9,6 +9,7 @@
 #include <arpa/inet.h>
 #include <errno.h>
 #include <jansson.h>
+#include <limits.h>
 #include <math.h>
 #include <microhttpd.h>
 #include <pthread.h>
@@ -988,6 +989,13 @@ int vv_cmd_serve(int argc, char **argv)
         return vv_args_fail(&a, "no store given (see 'volvault help serve')");
     if (bind == NULL)
         return vv_args_fail(&a, "--bind wants an address");
+    for (int i = 0; i < npaths; i++)
+        for (int k = 0; k < i; k++) {
+            char ri[PATH_MAX], rk[PATH_MAX];
+            if (realpath(paths[i], ri) && realpath(paths[k], rk) && strcmp(ri, rk) == 0)
+                return vv_args_fail(&a, "%s and %s are the same store: name it once", paths[k],
+                                    paths[i]);
+        }
     struct sockaddr_in sa;
     memset(&sa, 0, sizeof sa);
     sa.sin_family = AF_INET;

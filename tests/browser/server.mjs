@@ -2,7 +2,8 @@
 // all get their own correct frames while the server's memory stays bounded; a newer view
 // supersedes a waiting frame (409); malformed and oversized requests, unknown paths, path
 // traversal, bad ids and missing or wrong tokens are refused with the right status while a
-// client keeps getting frames; a non-loopback bind without a token is refused at start.
+// client keeps getting frames; a non-loopback bind without a token, a missing store and a
+// store named twice are refused at start; two stores are served side by side.
 // Usage: node server.mjs VOLVAULT
 import { spawnSync } from 'node:child_process';
 import { readFileSync } from 'node:fs';
@@ -39,8 +40,11 @@ function raw(host, port, text) {
 }
 
 try {
-  const srv = await startServer(vv, [st.store, '--cpu-cache', '64M', '--gpu-cache', '64M',
-                                     '--max-wait', '20'], st.dir);
+  // A second store, 48^3, served beside the first.
+  st.run('phantom', '--size', '48', '-o', 'q', '--quiet');
+  st.run('ingest', 'q.nhdr', '--brick', '16', '-o', 'q.vv', '--quiet');
+  const srv = await startServer(vv, [st.store, join(st.dir, 'q.vv'), '--cpu-cache', '64M',
+                                     '--gpu-cache', '64M', '--max-wait', '20'], st.dir);
   servers.push(srv);
   const base = srv.url;
 
@@ -56,6 +60,20 @@ try {
   const cpu = decodePng(readFileSync(join(st.dir, 'cpu.png')));
   const dbCpu = psnr(cpu.rgb, refs[0].rgb);
   check(dbCpu >= 35, `a served frame against the CPU reference renderer: ${dbCpu.toFixed(1)} dB`);
+  const list = await (await fetch(base + 'api/stores')).json();
+  check(list.stores.length === 2 && list.stores[1].dims.join() === '48,48,48' &&
+        list.stores[0].labels.length === 6 && list.stores[1].labels.length === 0,
+        'both stores are listed with their grids and label tables');
+  const q = await render(base, 'feed0001', view(0, { store: 1 }));
+  st.run('render', 'q.vv', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`, '--tf', 'ct-bone',
+         '-o', 'q.png');
+  const dbQ = q.status === 200 ? psnr(decodePng(q.buf).rgb, decodePng(readFileSync(join(st.dir, 'q.png'))).rgb) : -1;
+  check(dbQ >= 40, `a frame of the second store equals 'volvault render' of it (${dbQ.toFixed(1)} dB)`);
+  const ql = await render(base, 'feed0001', view(0, { store: 1, labels: { mode: 'surface' } }));
+  check(ql.status === 400 && /label/.test(ql.buf.toString()),
+        `label modes on a store without labels are refused (${ql.status}: ${ql.buf.toString().trim()})`);
+  const twice = spawnSync(vv, ['serve', st.store, join(st.dir, '.', 'p.vv'), '--port', '0'], { encoding: 'utf8' });
+  check(twice.status === 2 && /same store/.test(twice.stderr), `a store named twice is refused: ${twice.stderr.trim()}`);
   let distinct = 0;
   for (let k = 1; k < 8; k++) distinct += psnr(refs[0].rgb, refs[k].rgb) < 30;
   check(distinct === 7, 'the 8 views are different images');
