@@ -646,6 +646,7 @@ static enum MHD_Result api_slice(server *srv, struct MHD_Connection *conn, const
     const char *overlay = json_string_value(json_object_get(o, "overlay"));
     const char *spec = json_string_value(json_object_get(o, "spec"));
     const char *channel = json_string_value(json_object_get(o, "channel"));
+    json_t *jlv = json_object_get(o, "level");
     char msg[300] = "";
     if (!json_is_integer(json_object_get(o, "store")) || store < 0 || store >= srv->nstores)
         snprintf(msg, sizeof msg, "store: wants 0..%d", srv->nstores - 1);
@@ -654,6 +655,9 @@ static enum MHD_Result api_slice(server *srv, struct MHD_Connection *conn, const
     else if (!json_is_integer(jix) || json_integer_value(jix) < 0 ||
              (uint64_t)json_integer_value(jix) >= srv->stores[store].m->dims[axis[0] - 'x'])
         snprintf(msg, sizeof msg, "index: outside the grid");
+    else if (jlv && (!json_is_integer(jlv) || json_integer_value(jlv) < 0 ||
+                     json_integer_value(jlv) >= srv->stores[store].m->levels))
+        snprintf(msg, sizeof msg, "level: wants 0..%d", srv->stores[store].m->levels - 1);
     else if (spec && strlen(spec) >= VV_SERVE_MAX_SPEC)
         snprintf(msg, sizeof msg, "spec: longer than %d bytes", VV_SERVE_MAX_SPEC - 1);
     else if (win && (!json_is_array(win) || json_array_size(win) != 2 ||
@@ -687,6 +691,7 @@ static enum MHD_Result api_slice(server *srv, struct MHD_Connection *conn, const
     else if (overlay && strcmp(overlay, "none") == 0)
         ov = VV_OVERLAY_NONE;
     vv_slice_desc d = {.axis = axis[0] - 'x', .index = (uint64_t)json_integer_value(jix),
+                       .level = jlv ? (int)json_integer_value(jlv) : 0,
                        .tf = tf, .label_channel = ch, .lut = lut, .overlay = ch >= 0 ? ov : 0,
                        .opacity = 0.4};
     json_decref(o);

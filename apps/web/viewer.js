@@ -509,7 +509,12 @@
   async function refreshSlice(a) {
     const s = stores[state.store], ax = AXES[a];
     const wl = state.tf.window ? [state.tf.window, state.tf.level] : s.window;
-    const body = JSON.stringify({ store: state.store, axis: ax, index: state.slices[a],
+    // The finest level whose slice is at most 512 pixels a side: gigavoxel planes are read
+    // from the pyramid, not from every level-0 brick they cross.
+    let level = 0;
+    while (level + 1 < s.levels &&
+           Math.max(...s.dims.filter((_, k) => k !== a)) / 2 ** level > 512) level++;
+    const body = JSON.stringify({ store: state.store, axis: ax, index: state.slices[a], level,
                                   window: wl, overlay: 'outline', spec: labelSpec(),
                                   channel: state.labels.channel });
     $('slice-' + ax + '-v').textContent = state.slices[a];
