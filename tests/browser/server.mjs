@@ -74,6 +74,11 @@ try {
         `label modes on a store without labels are refused (${ql.status}: ${ql.buf.toString().trim()})`);
   const twice = spawnSync(vv, ['serve', st.store, join(st.dir, '.', 'p.vv'), '--port', '0'], { encoding: 'utf8' });
   check(twice.status === 2 && /same store/.test(twice.stderr), `a store named twice is refused: ${twice.stderr.trim()}`);
+  const sl = await fetch(base + 'api/slice', { method: 'POST',
+    body: JSON.stringify({ store: 0, axis: 'z', index: 32, level: 1 }) });
+  const sg = JSON.parse(sl.headers.get('x-vv-frame') || '{}'), simg = decodePng(Buffer.from(await sl.arrayBuffer()));
+  check(sl.status === 200 && simg.width === 32 && simg.height === 32 && sg.pixel === 2 && sg.bricks_read === 4,
+        `a slice at level 1 is 32x32 pixels of 2 mm from 4 bricks (${simg.width}x${simg.height}, ${sg.pixel}, ${sg.bricks_read})`);
   let distinct = 0;
   for (let k = 1; k < 8; k++) distinct += psnr(refs[0].rgb, refs[k].rgb) < 30;
   check(distinct === 7, 'the 8 views are different images');
@@ -149,6 +154,7 @@ try {
     ['unknown path', 404, () => get('etc/passwd')],
     ['slice with a bad axis', 400, () => post('api/slice', JSON.stringify({ store: 0, axis: 'w', index: 1 }))],
     ['slice outside the grid', 400, () => post('api/slice', JSON.stringify({ store: 0, axis: 'z', index: 640 }))],
+    ['slice at a level the store lacks', 400, () => post('api/slice', JSON.stringify({ store: 0, axis: 'z', index: 1, level: 7 }))],
     ['probe outside the grid', 400, () => get('api/probe?store=0&voxel=64,0,0')],
     ['traversal', 400, () => raw(srv.host, srv.port, 'GET /../../etc/passwd HTTP/1.1\r\nHost: x\r\n\r\n')],
     ['encoded traversal', 400, () => raw(srv.host, srv.port, 'GET /%2e%2e/%2e%2e/etc/passwd HTTP/1.1\r\nHost: x\r\n\r\n')],
