@@ -243,9 +243,18 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
         for (int k = 0; k < nvis; k++)
             r->vols[k].gradients = 0;
     uint64_t per_voxel = 2 + (labels ? 4 : 0) + (gradients ? 4 : 0);
+    /* Not many more slots than the volumes have bricks (twice, as the slots are arranged
+     * in a box that rounds down): a small store does not take the whole budget (llvmpipe
+     * clears an atlas when it is made, in host memory). */
+    uint64_t bricks = 0, slot16 = (uint64_t)r->S * (uint64_t)r->S * (uint64_t)r->S * 2u;
+    for (int k = 0; k < nvis; k++)
+        bricks += 2 * (uint64_t)r->vols[k].oct.total + 16;
+    uint64_t budget = r->desc.gpu_cache_bytes * 2 / per_voxel;
+    if (budget > bricks * slot16)
+        budget = bricks * slot16;
     int nslots = 0;
     if (rc == VV_OK)
-        rc = vv__gl_atlas(r->gl, r->S, 2, r->desc.gpu_cache_bytes * 2 / per_voxel, &nslots, err);
+        rc = vv__gl_atlas(r->gl, r->S, 2, budget, &nslots, err);
     if (rc == VV_OK && gradients)
         rc = vv__gl_gradient_atlas(r->gl, err);
     if (rc == VV_OK && labels)
