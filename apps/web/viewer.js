@@ -626,6 +626,18 @@
     $('quality-v').textContent = state.pixel_error;
     changed();
   });
+  // Frame size: a fixed square, or the 3D view's size in device pixels (at most 2048).
+  function frameSize() {
+    const v = $('frame-size').value;
+    if (v !== 'fit') return [Number(v), Number(v)];
+    const el = $('view3d'), n = Math.round(el.clientWidth * (window.devicePixelRatio || 1));
+    const side = Math.max(64, Math.min(2048, n));
+    return [side, side];
+  }
+  $('frame-size').addEventListener('change', () => { state.size = frameSize(); changed(); });
+  window.addEventListener('resize', () => {
+    if ($('frame-size').value === 'fit' && state) { state.size = frameSize(); changed(); }
+  });
   $('lossless').addEventListener('change', changed);
   $('ortho').addEventListener('change', () => {
     state.camera.ortho = $('ortho').checked;
@@ -697,6 +709,9 @@
     }
     syncs.forEach((f) => f());
     syncCompare();
+    const sizes = ['256', '512', '768', '1024'];
+    $('frame-size').value = state.size[0] === state.size[1] && sizes.includes(String(state.size[0]))
+      ? String(state.size[0]) : 'fit';
     $('shading').checked = state.shading;
     $('quality').value = state.pixel_error;
     $('quality-v').textContent = state.pixel_error;

@@ -46,6 +46,14 @@ try {
   for (let i = 0; i < p0.px.length; i += 4) lit += p0.px[i] + p0.px[i + 1] + p0.px[i + 2] > 30;
   check(lit > 2000, `the frame shows the volume (${lit} lit pixels)`);
 
+  // The frame size follows the Render panel's choice.
+  await page.selectOption('#frame-size', '256');
+  await idle();
+  const small = await pixels();
+  check(small.width === 256 && small.height === 256, `the frame size can be chosen (${small.width}x${small.height})`);
+  await page.selectOption('#frame-size', '512');
+  await idle();
+
   // A drag orbits the camera and changes the image.
   const vb = await page.locator('#view3d').boundingBox();
   const cx = vb.x + vb.width / 2, cy = vb.y + vb.height / 2;
