@@ -124,8 +124,9 @@ foreach(asset index.html viewer.js viewer.css)
   list(APPEND web_assets ${CMAKE_BINARY_DIR}/web_${asset_id}.c)
 endforeach()
 
-# The server's view-state parser and frame encoders (the fuzz target links them too).
-add_library(volvault_serve STATIC apps/serve_state.c apps/serve_encode.c)
+# The server's view-state parser, frame encoders and the comparison views it shares with
+# render (the fuzz target links them too).
+add_library(volvault_serve STATIC apps/serve_state.c apps/serve_encode.c apps/compare.c)
 target_include_directories(volvault_serve PUBLIC apps PRIVATE ${JANSSON_INC})
 target_link_libraries(volvault_serve PUBLIC volvault_core JPEG::JPEG)
 

@@ -76,15 +76,10 @@ const char vv_usage_render[] =
 
 
 
-/* What a side of a comparison view shows: a label mode, or label2's surfaces. */
-static const char *const side_names[] = {"scan", "surface", "tint", "outline", "mask",
-                                         "compare", "label2"};
-#define SIDE_LABEL2 6
-
 static int parse_side(vv_args *a, const char *opt, int *out)
 {
-    for (int i = 0; a->value && i < 7; i++)
-        if (strcmp(a->value, side_names[i]) == 0) {
+    for (int i = 0; a->value && i < VV_SIDES; i++)
+        if (strcmp(a->value, vv_side_names[i]) == 0) {
             *out = i;
             return 0;
         }
@@ -307,9 +302,10 @@ typedef struct drawer {
     double total_ms, last_ms, gpu_ms, samples;
 } drawer;
 
-static int draw(drawer *d, const vv_view *v, const vv_render_settings *s, vv_image *img,
+static int draw(void *ctx, const vv_view *v, const vv_render_settings *s, vv_image *img,
                 vv_error *err)
 {
+    drawer *d = ctx;
     if (d->reference)
         return vv_render_reference(img, d->w, v, s, err);
     int rc = vv_renderer_converge(d->r, v, s, d->max_wait, img, &d->st, err);
@@ -325,25 +321,10 @@ static int draw_view(drawer *d, const render_opts *o, const vv_view *v, vv_image
 {
     if (!o->compare_view)
         return draw(d, v, &o->s, img, err);
-    vv_image two[2] = {{0}, {0}};
-    int rc = VV_OK;
-    for (int k = 0; k < 2 && rc == VV_OK; k++) {
-        vv_render_settings sk = o->s;
-        sk.labels = o->side[k] == SIDE_LABEL2 ? VV_LABELS_SURFACE : o->side[k];
-        if (o->side[k] == SIDE_LABEL2)
-            sk.label_channel = VV_CH_LABEL2;
-        rc = draw(d, v, &sk, &two[k], err);
-    }
-    static const int modes[] = {VV_COMPOSE_SIDE, VV_COMPOSE_SPLIT, VV_COMPOSE_CHECKER,
-                                VV_COMPOSE_BLEND};
     double param = o->compare_view == 2   ? o->split
                    : o->compare_view == 3 ? o->checker
                                           : o->blend;
-    if (rc == VV_OK)
-        rc = vv_image_compose(img, &two[0], &two[1], modes[o->compare_view - 1], param, err);
-    vv_image_free(&two[0]);
-    vv_image_free(&two[1]);
-    return rc;
+    return vv_draw_compare(draw, d, v, &o->s, o->compare_view, o->side, param, img, err);
 }
 
 void vv_render_opts_init(render_opts *o)

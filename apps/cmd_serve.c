@@ -12,8 +12,8 @@
 #include <limits.h>
 #include <math.h>
 #include <microhttpd.h>
-#include <pthread.h>
 #include <netinet/in.h>
+#include <pthread.h>
 #include <signal.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -51,19 +51,19 @@ typedef struct job {
     vv_serve_state st;
     int client;
     int state;
-    int status;        /* HTTP status of the answer */
-    uint8_t *body;     /* image or error text */
+    int status;    /* HTTP status of the answer */
+    uint8_t *body; /* image or error text */
     size_t len;
     const char *ctype;
-    char info[640];    /* X-VV-Frame: the frame's JSON summary */
-    struct job *next;  /* in its store's queue */
+    char info[640];   /* X-VV-Frame: the frame's JSON summary */
+    struct job *next; /* in its store's queue */
 } job;
 
 typedef struct client {
     char id[40];
     double last_seen;
-    job *queued;       /* its frame waiting for the render thread, at most one */
-    int running;       /* a frame of it is being rendered */
+    job *queued; /* its frame waiting for the render thread, at most one */
+    int running; /* a frame of it is being rendered */
     uint64_t frames;
 } client;
 
@@ -76,7 +76,7 @@ typedef struct sstore {
     vv_store *s;
     const vv_store_meta *m;
     uint64_t *hist;
-    char *info_json;   /* /api/stores entry */
+    char *info_json; /* /api/stores entry */
     /* render thread */
     pthread_t thread;
     int started, ready, failed;
@@ -103,18 +103,10 @@ typedef struct server {
     uint64_t requests, superseded;
 } server;
 
-/* ---- the render threads ---------------------------------------------------------------- */
+/* Frames and slices are composited over black. */
+static const double black[3] = {0, 0, 0};
 
-static double median_stored(const uint64_t *hist, uint32_t lo, uint32_t hi)
-{
-    uint64_t total = 0, acc = 0;
-    for (uint32_t v = lo; v <= hi; v++)
-        total += hist[v];
-    for (uint32_t v = lo; v <= hi; v++)
-        if ((acc += hist[v]) * 2 >= total)
-            return v;
-    return 0.5 * (lo + hi);
-}
+/* ---- the render threads ---------------------------------------------------------------- */
 
 static int sstore_setup(sstore *ss, vv_error *err)
 {
@@ -131,8 +123,7 @@ static int sstore_setup(sstore *ss, vv_error *err)
                           .gpu_cache_bytes = srv->gpu_cache,
                           .gpu_index = srv->gpu};
     rc = vv_renderer_create(&ss->r, &w, &d, err);
-    const vv_channel_info *ci = &ss->m->ch[VV_CH_SCALAR];
-    ss->iso_default = median_stored(ss->hist, ci->vmin > 0 ? ci->vmin : 1, ci->vmax);
+    ss->iso_default = vv_hist_percentile(ss->m, ss->hist, 0.5);
     return rc;
 }
 
@@ -175,27 +166,33 @@ static int draw_once(sstore *ss, const job *j, const vv_view *v, const vv_render
     }
 }
 
+/* One side of a comparison: drawn as a single view; converged only when both sides are. */
+typedef struct side_ctx {
+    sstore *ss;
+    const job *j;
+    vv_frame_stats *fst;
+    int converged;
+} side_ctx;
+
+static int draw_side(void *ctx, const vv_view *v, const vv_render_settings *s, vv_image *img,
+                     vv_error *err)
+{
+    side_ctx *c = ctx;
+    int rc = draw_once(c->ss, c->j, v, s, img, c->fst, err);
+    c->converged &= c->fst->converged;
+    return rc;
+}
+
 static int draw_view(sstore *ss, const job *j, const vv_view *v, const vv_render_settings *s,
                      vv_image *img, vv_frame_stats *fst, vv_error *err)
 {
     const vv_serve_state *st = &j->st;
     if (!st->compare)
         return draw_once(ss, j, v, s, img, fst, err);
-    vv_image two[2] = {{0}, {0}};
-    int rc = VV_OK, converged = 1;
-    for (int k = 0; k < 2 && rc == VV_OK; k++) {
-        vv_render_settings sk = *s;
-        sk.labels = st->side[k] == VV_SIDE_LABEL2 ? VV_LABELS_SURFACE : st->side[k];
-        if (st->side[k] == VV_SIDE_LABEL2)
-            sk.label_channel = VV_CH_LABEL2;
-        rc = draw_once(ss, j, v, &sk, &two[k], fst, err);
-        converged &= fst->converged;
-    }
-    fst->converged = converged;
-    if (rc == VV_OK)
-        rc = vv_image_compose(img, &two[0], &two[1], st->compare - 1, st->compare_param, err);
-    vv_image_free(&two[0]);
-    vv_image_free(&two[1]);
+    side_ctx c = {ss, j, fst, 1};
+    int rc =
+        vv_draw_compare(draw_side, &c, v, s, st->compare, st->side, st->compare_param, img, err);
+    fst->converged = c.converged;
     return rc;
 }
 
@@ -204,7 +201,6 @@ static int draw_view(sstore *ss, const job *j, const vv_view *v, const vv_render
 static int draw_tiled(sstore *ss, const job *j, const vv_view *v, const vv_render_settings *s,
                       uint8_t *rgb, int *out_w, vv_frame_stats *fst, vv_error *err)
 {
-    static const double bg[3] = {0, 0, 0};
     int W = v->width, H = v->height, nx = (W + VV_SERVE_TILE - 1) / VV_SERVE_TILE;
     int ny = (H + VV_SERVE_TILE - 1) / VV_SERVE_TILE, rc = VV_OK, converged = 1;
     int scale = j->st.compare == 1 ? 2 : 1; /* side by side: twice as wide */
@@ -233,7 +229,7 @@ static int draw_tiled(sstore *ss, const job *j, const vv_view *v, const vv_rende
                 rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
                 break;
             }
-            vv_image_to_rgb8(&img, bg, part);
+            vv_image_to_rgb8(&img, black, part);
             /* Side by side: the tile's two halves go to the two halves of the image. */
             int tw = t.width;
             for (int y = 0; y < t.height; y++)
@@ -288,18 +284,14 @@ static void render_job(sstore *ss, job *j)
     if (rc == VV_OK)
         rc = vv_renderer_set_world(ss->r, &w, &err);
     vv_view v = st->view;
-    if (st->have_orbit) {
-        double lo[3], hi[3];
-        vv_world_volume_box(&w, 0, lo, hi);
+    double lo[3], hi[3], diag = 0;
+    vv_world_volume_box(&w, 0, lo, hi);
+    for (int a = 0; a < 3; a++)
+        diag += (hi[a] - lo[a]) * (hi[a] - lo[a]);
+    if (st->have_orbit)
         vv_view_orbit(&v, lo, hi, st->orbit[0], st->orbit[1], st->orbit[2]);
-    }
-    if (v.ortho && v.ortho_height <= 0) {
-        double lo[3], hi[3], d = 0;
-        vv_world_volume_box(&w, 0, lo, hi);
-        for (int a = 0; a < 3; a++)
-            d += (hi[a] - lo[a]) * (hi[a] - lo[a]);
-        v.ortho_height = sqrt(d);
-    }
+    if (v.ortho && v.ortho_height <= 0) /* an orthographic camera without a height */
+        v.ortho_height = sqrt(diag);
     vv_render_settings s = st->s;
     const vv_channel_info *ci = &ss->m->ch[VV_CH_SCALAR];
     s.iso = st->have_iso ? (st->iso_value - ci->offset) / (ci->scale != 0 ? ci->scale : 1)
@@ -314,7 +306,6 @@ static void render_job(sstore *ss, job *j)
     uint8_t *rgb = NULL;
     int out_w = 0, out_h = v.height;
     double t0 = vv_now();
-    static const double black[3] = {0, 0, 0};
     if (rc == VV_OK && st->quality == VV_Q_SCREENSHOT) {
         size_t n = (size_t)v.width * (st->compare == 1 ? 2 : 1) * (size_t)v.height * 3;
         rgb = calloc(n, 1);
@@ -345,8 +336,9 @@ static void render_job(sstore *ss, job *j)
     free(rgb);
     vv_tf_destroy(tf);
     if (rc != VV_OK) {
-        job_fail(j, rc == VV_EINVAL || rc == VV_EFORMAT || rc == VV_ENOTFOUND ||
-                            rc == VV_ERANGE ? 400 : 500,
+        job_fail(j,
+                 rc == VV_EINVAL || rc == VV_EFORMAT || rc == VV_ENOTFOUND || rc == VV_ERANGE ? 400
+                                                                                              : 500,
                  err.msg);
         return;
     }
@@ -357,8 +349,8 @@ static void render_job(sstore *ss, job *j)
              "\"leaves\":%d,\"desired\":%d,\"resident\":%d,\"loads\":%llu,\"gpu_slots_used\":%d,"
              "\"gpu_slots\":%d,\"cpu_bytes\":%llu,\"samples\":%llu}",
              q[st->quality], out_w, out_h, ms, fst.converged ? "true" : "false", fst.pending,
-             fst.finest_level, fst.coarsest_level, fst.pixel_error, fst.leaves, fst.desired, fst.resident,
-             (unsigned long long)fst.loads, fst.gpu_slots_used, fst.gpu_slots,
+             fst.finest_level, fst.coarsest_level, fst.pixel_error, fst.leaves, fst.desired,
+             fst.resident, (unsigned long long)fst.loads, fst.gpu_slots_used, fst.gpu_slots,
              (unsigned long long)fst.cpu_bytes, (unsigned long long)fst.samples);
 }
 
@@ -490,10 +482,11 @@ static char *store_info(sstore *ss)
     json_t *o = json_object();
     json_object_set_new(o, "index", json_integer(ss->index));
     json_object_set_new(o, "name", json_string(vv_path_base(ss->path)));
-    json_object_set_new(o, "dims", json_pack("[III]", (json_int_t)m->dims[0],
-                                             (json_int_t)m->dims[1], (json_int_t)m->dims[2]));
-    json_object_set_new(o, "spacing", json_pack("[fff]", m->spacing[0], m->spacing[1],
-                                                m->spacing[2]));
+    json_object_set_new(
+        o, "dims",
+        json_pack("[III]", (json_int_t)m->dims[0], (json_int_t)m->dims[1], (json_int_t)m->dims[2]));
+    json_object_set_new(o, "spacing",
+                        json_pack("[fff]", m->spacing[0], m->spacing[1], m->spacing[2]));
     json_object_set_new(o, "unit", json_string(m->unit));
     json_object_set_new(o, "levels", json_integer(m->levels));
     json_object_set_new(o, "brick", json_integer(m->brick));
@@ -507,7 +500,6 @@ static char *store_info(sstore *ss)
     /* 256 bins over the stored range for the TF editor, and the default window. */
     json_t *h = json_array();
     uint32_t lo = ci->vmin, hi = ci->vmax > ci->vmin ? ci->vmax : ci->vmin + 1;
-    uint64_t total = 0, acc = 0;
     for (int b = 0; b < 256; b++) {
         uint64_t sum = 0;
         uint64_t a = lo + (uint64_t)(hi - lo + 1) * (uint64_t)b / 256;
@@ -517,24 +509,10 @@ static char *store_info(sstore *ss)
         json_array_append_new(h, json_integer((json_int_t)sum));
     }
     json_object_set_new(o, "histogram", h);
-    for (uint32_t v = lo > 0 ? lo : 1; v <= hi && v < 65536; v++)
-        total += ss->hist[v];
-    double p01 = lo, p99 = hi;
-    int have01 = 0;
-    for (uint32_t v = lo > 0 ? lo : 1; v <= hi && v < 65536 && total; v++) {
-        acc += ss->hist[v];
-        if (!have01 && acc * 100 >= total) {
-            p01 = v;
-            have01 = 1;
-        }
-        if (acc * 100 >= total * 99) {
-            p99 = v;
-            break;
-        }
-    }
-    double wlo = p01 * ci->scale + ci->offset, whi = p99 * ci->scale + ci->offset;
-    json_object_set_new(o, "window", json_pack("[ff]", whi > wlo ? whi - wlo : 1,
-                                               0.5 * (whi + wlo)));
+    double wlo = vv_hist_percentile(m, ss->hist, 0.01) * ci->scale + ci->offset;
+    double whi = vv_hist_percentile(m, ss->hist, 0.99) * ci->scale + ci->offset;
+    json_object_set_new(o, "window",
+                        json_pack("[ff]", whi > wlo ? whi - wlo : 1, 0.5 * (whi + wlo)));
     json_object_set_new(o, "median", json_real(ss->iso_default * ci->scale + ci->offset));
     json_t *labels = json_array();
     for (size_t i = 0; i < m->label_count; i++) {
@@ -555,10 +533,10 @@ static char *store_info(sstore *ss)
             char name[32];
             vv_label_palette(id, rgb);
             snprintf(name, sizeof name, "label %u", id);
-            json_array_append_new(labels, json_pack("{s:i,s:s,s:[iii]}", "id", (int)id, "name",
-                                                    name, "rgb", (int)lrintf(rgb[0] * 255),
-                                                    (int)lrintf(rgb[1] * 255),
-                                                    (int)lrintf(rgb[2] * 255)));
+            json_array_append_new(labels,
+                                  json_pack("{s:i,s:s,s:[iii]}", "id", (int)id, "name", name, "rgb",
+                                            (int)lrintf(rgb[0] * 255), (int)lrintf(rgb[1] * 255),
+                                            (int)lrintf(rgb[2] * 255)));
         }
     json_object_set_new(o, "labels", labels);
     char *text = json_dumps(o, JSON_COMPACT);
@@ -574,8 +552,8 @@ typedef struct request {
     int too_big;
 } request;
 
-static enum MHD_Result reply(struct MHD_Connection *conn, int status, const char *ctype,
-                             void *body, size_t len, int must_free, const char *frame_info)
+static enum MHD_Result reply(struct MHD_Connection *conn, int status, const char *ctype, void *body,
+                             size_t len, int must_free, const char *frame_info)
 {
     struct MHD_Response *r = MHD_create_response_from_buffer(
         len, body, must_free ? MHD_RESPMEM_MUST_FREE : MHD_RESPMEM_PERSISTENT);
@@ -690,9 +668,13 @@ static enum MHD_Result api_slice(server *srv, struct MHD_Connection *conn, const
         ov = VV_OVERLAY_BOTH;
     else if (overlay && strcmp(overlay, "none") == 0)
         ov = VV_OVERLAY_NONE;
-    vv_slice_desc d = {.axis = axis[0] - 'x', .index = (uint64_t)json_integer_value(jix),
+    vv_slice_desc d = {.axis = axis[0] - 'x',
+                       .index = (uint64_t)json_integer_value(jix),
                        .level = jlv ? (int)json_integer_value(jlv) : 0,
-                       .tf = tf, .label_channel = ch, .lut = lut, .overlay = ch >= 0 ? ov : 0,
+                       .tf = tf,
+                       .label_channel = ch,
+                       .lut = lut,
+                       .overlay = ch >= 0 ? ov : 0,
                        .opacity = 0.4};
     json_decref(o);
     vv_image img = {0};
@@ -703,7 +685,6 @@ static enum MHD_Result api_slice(server *srv, struct MHD_Connection *conn, const
     size_t len = 0;
     if (rc == VV_OK && (rgb = malloc((size_t)img.width * (size_t)img.height * 3)) == NULL)
         rc = vv_error_set(&err, VV_ENOMEM, 0, "out of memory");
-    static const double black[3] = {0, 0, 0};
     if (rc == VV_OK) {
         vv_image_to_rgb8(&img, black, rgb);
         rc = vv_encode_png(rgb, img.width, img.height, &png, &len, &err);
@@ -720,8 +701,8 @@ static enum MHD_Result api_slice(server *srv, struct MHD_Connection *conn, const
     vv_tf_destroy(tf);
     vv_label_lut_destroy(lut);
     if (rc != VV_OK)
-        return reply_text(conn, rc == VV_ENOTFOUND || rc == VV_EINVAL || rc == VV_ERANGE ? 400
-                                                                                        : 500,
+        return reply_text(conn,
+                          rc == VV_ENOTFOUND || rc == VV_EINVAL || rc == VV_ERANGE ? 400 : 500,
                           "slice: %s\n", err.msg);
     return reply(conn, 200, "image/png", png, len, 1, info);
 }
@@ -744,11 +725,11 @@ static enum MHD_Result api_probe(server *srv, struct MHD_Connection *conn)
     uint8_t buf[8];
     vv_error err = {0};
     json_t *o = json_object();
-    json_object_set_new(o, "voxel", json_pack("[III]", (json_int_t)p[0], (json_int_t)p[1],
-                                              (json_int_t)p[2]));
-    json_object_set_new(o, "position", json_pack("[fff]", (p[0] + 0.5) * m->spacing[0],
-                                                 (p[1] + 0.5) * m->spacing[1],
-                                                 (p[2] + 0.5) * m->spacing[2]));
+    json_object_set_new(o, "voxel",
+                        json_pack("[III]", (json_int_t)p[0], (json_int_t)p[1], (json_int_t)p[2]));
+    json_object_set_new(o, "position",
+                        json_pack("[fff]", (p[0] + 0.5) * m->spacing[0],
+                                  (p[1] + 0.5) * m->spacing[1], (p[2] + 0.5) * m->spacing[2]));
     json_object_set_new(o, "unit", json_string(m->unit));
     const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
     int rc = vv_store_region_read(ss->s, VV_CH_SCALAR, 0, p, hi, buf, &err);
@@ -785,8 +766,7 @@ static enum MHD_Result api_render(server *srv, struct MHD_Connection *conn, cons
     if (slot == -1)
         return reply_text(conn, 400, "render: client wants an id of 8 to 32 hex digits\n");
     if (slot == -2)
-        return reply_text(conn, 503, "render: %d clients are busy; try again\n",
-                          srv->max_clients);
+        return reply_text(conn, 503, "render: %d clients are busy; try again\n", srv->max_clients);
     job *j = calloc(1, sizeof *j);
     if (j == NULL)
         return reply_text(conn, 500, "out of memory\n");
@@ -881,8 +861,8 @@ static enum MHD_Result handle(void *cls, struct MHD_Connection *conn, const char
             body = vv__web_viewer_css;
             ct = "text/css; charset=utf-8";
         }
-        struct MHD_Response *r = MHD_create_response_from_buffer(strlen(body), (void *)body,
-                                                                 MHD_RESPMEM_PERSISTENT);
+        struct MHD_Response *r =
+            MHD_create_response_from_buffer(strlen(body), (void *)body, MHD_RESPMEM_PERSISTENT);
         if (r == NULL)
             return MHD_NO;
         MHD_add_response_header(r, "Content-Type", ct);
@@ -909,9 +889,9 @@ static enum MHD_Result handle(void *cls, struct MHD_Connection *conn, const char
         res = post ? api_slice(srv, conn, rq) : reply_text(conn, 405, "%s: use POST\n", url);
     } else if (strcmp(url, "/api/stats") == 0) {
         pthread_mutex_lock(&srv->mu);
-        json_t *o = json_pack("{s:I,s:I,s:I}", "requests", (json_int_t)srv->requests,
-                              "superseded", (json_int_t)srv->superseded, "peak_rss",
-                              (json_int_t)vv_peak_rss_bytes());
+        json_t *o =
+            json_pack("{s:I,s:I,s:I}", "requests", (json_int_t)srv->requests, "superseded",
+                      (json_int_t)srv->superseded, "peak_rss", (json_int_t)vv_peak_rss_bytes());
         pthread_mutex_unlock(&srv->mu);
         res = reply_json(conn, o);
     } else {
@@ -1070,15 +1050,13 @@ int vv_cmd_serve(int argc, char **argv)
     }
     struct MHD_Daemon *d = NULL;
     if (status == 0) {
-        d = MHD_start_daemon(MHD_USE_THREAD_PER_CONNECTION | MHD_USE_INTERNAL_POLLING_THREAD |
-                                 MHD_USE_ERROR_LOG,
-                             (uint16_t)port, NULL, NULL, handle, &srv,
-                             MHD_OPTION_SOCK_ADDR, (struct sockaddr *)&sa,
-                             MHD_OPTION_CONNECTION_LIMIT, (unsigned)(max_clients + 16),
-                             MHD_OPTION_CONNECTION_TIMEOUT, 60u,
-                             MHD_OPTION_CONNECTION_MEMORY_LIMIT, (size_t)(128 * 1024),
-                             MHD_OPTION_NOTIFY_COMPLETED, completed, &srv,
-                             MHD_OPTION_EXTERNAL_LOGGER, log_error, &srv, MHD_OPTION_END);
+        d = MHD_start_daemon(
+            MHD_USE_THREAD_PER_CONNECTION | MHD_USE_INTERNAL_POLLING_THREAD | MHD_USE_ERROR_LOG,
+            (uint16_t)port, NULL, NULL, handle, &srv, MHD_OPTION_SOCK_ADDR, (struct sockaddr *)&sa,
+            MHD_OPTION_CONNECTION_LIMIT, (unsigned)(max_clients + 16),
+            MHD_OPTION_CONNECTION_TIMEOUT, 60u, MHD_OPTION_CONNECTION_MEMORY_LIMIT,
+            (size_t)(128 * 1024), MHD_OPTION_NOTIFY_COMPLETED, completed, &srv,
+            MHD_OPTION_EXTERNAL_LOGGER, log_error, &srv, MHD_OPTION_END);
         if (d == NULL) {
             vv_log_error("serve: cannot listen on %s:%u: %s", bind, (unsigned)port,
                          strerror(errno ? errno : EADDRINUSE));

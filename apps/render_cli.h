@@ -44,6 +44,19 @@ typedef struct render_scene {
     vv_renderer *r;
 } render_scene;
 
+/* What a side of a comparison view shows: a vv_label_mode (0 = the scan), or label2's
+ * surfaces; vv_side_names in that order. */
+#define VV_SIDE_LABEL2 6
+#define VV_SIDES 7
+extern const char *const vv_side_names[VV_SIDES];
+/* Draws one image of view v with settings s (a side of a comparison). */
+typedef int (*vv_draw_fn)(void *ctx, const vv_view *v, const vv_render_settings *s,
+                          vv_image *img, vv_error *err);
+/* A comparison view (view: 1 + vv_compose_mode, param as vv_image_compose takes it) of the
+ * two sides, each drawn by draw with s changed to show it. */
+int vv_draw_compare(vv_draw_fn draw, void *ctx, const vv_view *v, const vv_render_settings *s,
+                    int view, const int side[2], double param, vv_image *img, vv_error *err);
+
 /* Non-zero when the STORE argument names a world file (*.json). */
 int vv_is_world_path(const char *path);
 /* Opens o->store (a store or a world file) and sets everything up (the renderer unless o->reference); prints one

@@ -5,19 +5,16 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "vv_render.h"
+#include "render_cli.h"
 
 /* Limits of what a request may ask. */
-#define VV_SERVE_MAX_BODY (64 * 1024)  /* bytes of a request body */
-#define VV_SERVE_MAX_SIDE 4096         /* pixels of a screenshot's side */
-#define VV_SERVE_MAX_VIEW 2048         /* pixels of an interactive or final frame's side */
-#define VV_SERVE_TILE 512              /* screenshots are rendered in tiles of this side */
-#define VV_SERVE_MAX_SPEC 4096         /* bytes of a label override list */
+#define VV_SERVE_MAX_BODY (64 * 1024) /* bytes of a request body */
+#define VV_SERVE_MAX_SIDE 4096        /* pixels of a screenshot's side */
+#define VV_SERVE_MAX_VIEW 2048        /* pixels of an interactive or final frame's side */
+#define VV_SERVE_TILE 512             /* screenshots are rendered in tiles of this side */
+#define VV_SERVE_MAX_SPEC 4096        /* bytes of a label override list */
 
 enum { VV_Q_INTERACTIVE = 0, VV_Q_FINAL, VV_Q_SCREENSHOT };
-
-/* What one side of a comparison view shows: a label mode, or label2's surfaces. */
-#define VV_SIDE_LABEL2 100
 
 /* Everything a frame depends on: one client's view of one store. */
 typedef struct vv_serve_state {
@@ -27,17 +24,17 @@ typedef struct vv_serve_state {
     double orbit[3];      /* azimuth, elevation (degrees), distance (box diagonals) */
     vv_render_settings s; /* mode, pixel error, label mode and channel */
     int have_iso;
-    double iso_value;     /* iso mode: in original units */
+    double iso_value; /* iso mode: in original units */
     int shading;
-    char *tf_json;        /* the TF document (docs/TRANSFER_FUNCTIONS.md), NULL: the default */
+    char *tf_json; /* the TF document (docs/TRANSFER_FUNCTIONS.md), NULL: the default */
     char labels_spec[VV_SERVE_MAX_SPEC]; /* vv_label_lut_apply overrides, "" none */
-    int compare;          /* 0 none, else 1 + vv_compose_mode */
+    int compare;                         /* 0 none, else 1 + vv_compose_mode */
     double compare_param;
-    int side[2];          /* left, right: vv_label_mode or VV_SIDE_LABEL2 */
+    int side[2]; /* left, right: vv_label_mode or VV_SIDE_LABEL2 */
     vv_cut cuts[VV_MAX_CUTS];
     int cut_count;
-    int quality;          /* VV_Q_... */
-    int png;              /* lossless frames */
+    int quality; /* VV_Q_... */
+    int png;     /* lossless frames */
     int jpeg_quality;
 } vv_serve_state;
 

@@ -76,8 +76,7 @@ static int get_bool(json_t *o, const char *key, int *out, vv_error *err)
 }
 
 /* A string among names: its index. */
-static int get_enum(json_t *o, const char *key, const char *const *names, int *out,
-                    vv_error *err)
+static int get_enum(json_t *o, const char *key, const char *const *names, int *out, vv_error *err)
 {
     json_t *v = json_object_get(o, key);
     if (v == NULL)
@@ -90,8 +89,7 @@ static int get_enum(json_t *o, const char *key, const char *const *names, int *o
         }
     char list[256] = "";
     for (int i = 0; names[i]; i++)
-        snprintf(list + strlen(list), sizeof list - strlen(list), "%s%s", i ? ", " : "",
-                 names[i]);
+        snprintf(list + strlen(list), sizeof list - strlen(list), "%s%s", i ? ", " : "", names[i]);
     return bad(err, key, "wants one of %s", list);
 }
 
@@ -125,8 +123,8 @@ static int parse_camera(vv_serve_state *st, json_t *c, vv_error *err)
 static int parse_labels(vv_serve_state *st, json_t *l, vv_error *err)
 {
     static const char *const keys[] = {"mode", "channel", "spec", NULL};
-    static const char *const modes[] = {"none", "surface", "tint", "outline", "mask", "compare",
-                                        NULL};
+    static const char *const modes[] = {"none", "surface", "tint", "outline",
+                                        "mask", "compare", NULL};
     static const char *const chans[] = {"label", "label2", NULL};
     int rc = only_keys(l, "labels", keys, err), ch = 0;
     if (rc == VV_OK && (rc = get_enum(l, "mode", modes, &st->s.labels, err)) == VV_OK)
@@ -149,17 +147,15 @@ static int parse_compare(vv_serve_state *st, json_t *c, vv_error *err)
 {
     static const char *const keys[] = {"view", "param", "left", "right", NULL};
     static const char *const views[] = {"none", "side", "split", "checker", "blend", NULL};
-    static const char *const sides[] = {"scan", "surface", "tint", "outline", "mask", "compare",
-                                        "label2", NULL};
+    const char *sides[VV_SIDES + 1] = {NULL};
+    for (int i = 0; i < VV_SIDES; i++)
+        sides[i] = vv_side_names[i];
     int rc = only_keys(c, "compare", keys, err);
     if (rc == VV_OK)
         rc = get_enum(c, "view", views, &st->compare, err);
     const char *const names[2] = {"left", "right"};
-    for (int k = 0; k < 2 && rc == VV_OK; k++) {
-        int side = st->side[k] == VV_SIDE_LABEL2 ? 6 : st->side[k];
-        rc = get_enum(c, names[k], sides, &side, err);
-        st->side[k] = side == 6 ? VV_SIDE_LABEL2 : side;
-    }
+    for (int k = 0; k < 2 && rc == VV_OK; k++)
+        rc = get_enum(c, names[k], sides, &st->side[k], err);
     if (rc != VV_OK)
         return rc;
     st->compare_param = st->compare == 3 ? 16 : 0.5; /* checker cells; split, blend */
@@ -172,10 +168,10 @@ static int parse_compare(vv_serve_state *st, json_t *c, vv_error *err)
 int vv_serve_state_parse(vv_serve_state *st, const char *json, size_t len, int nstores,
                          vv_error *err)
 {
-    static const char *const keys[] = {"store", "camera", "orbit", "size", "mode", "iso",
-                                       "shading", "pixel_error", "tf", "labels", "compare",
-                                       "cuts", "quality", "format", "jpeg_quality", "slices",
-                                       NULL};
+    static const char *const keys[] = {
+        "store",   "camera",      "orbit",        "size",   "mode",    "iso",
+        "shading", "pixel_error", "tf",           "labels", "compare", "cuts",
+        "quality", "format",      "jpeg_quality", "slices", NULL};
     static const char *const modes[] = {"dvr", "mip", "iso", "boundary", NULL};
     static const char *const qualities[] = {"interactive", "final", "screenshot", NULL};
     static const char *const formats[] = {"jpeg", "png", NULL};
@@ -255,8 +251,7 @@ int vv_serve_state_parse(vv_serve_state *st, const char *json, size_t len, int n
     json_t *cuts = json_object_get(o, "cuts");
     if (rc == VV_OK && cuts) {
         char *text = json_dumps(cuts, JSON_COMPACT | JSON_ENCODE_ANY);
-        rc = text ? vv_cuts_parse(text, strlen(text), "view state", st->cuts, &st->cut_count,
-                                  err)
+        rc = text ? vv_cuts_parse(text, strlen(text), "view state", st->cuts, &st->cut_count, err)
                   : vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         free(text);
         if (rc != VV_OK)

@@ -297,11 +297,12 @@ int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err)
                             w->volume_count, r->world.volume_count);
     for (int i = 0; i < w->volume_count; i++) {
         const vv_volume_desc *a = &w->volumes[i], *b = &r->world.volumes[i];
-        if (a->store != b->store || a->hidden != b->hidden || !a->lut != !b->lut ||
-            a->tf == NULL)
+        if (a->store != b->store || a->hidden != b->hidden || !a->lut != !b->lut)
             return vv_error_set(err, VV_EINVAL, 0,
                                 "volume %d: another store, visibility or label table than the "
                                 "renderer was made for", i);
+        if (a->tf == NULL)
+            return vv_error_set(err, VV_EINVAL, 0, "volume %d has no transfer function", i);
     }
     r->world = *w;
     for (int k = 0; k < r->nvol; k++) {

@@ -111,8 +111,7 @@ void vv_tf_destroy(vv_tf *tf)
     free(tf);
 }
 
-/* Percentile of the non-background (stored > 0) histogram, in stored units. */
-static double hist_percentile(const vv_store_meta *m, const uint64_t *h, double q)
+double vv_hist_percentile(const vv_store_meta *m, const uint64_t *h, double q)
 {
     const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
     if (h == NULL)
@@ -151,8 +150,8 @@ int vv_tf_default(vv_tf **out, const vv_store_meta *m, const uint64_t *hist, vv_
 {
     double tm = type_max_of(m);
     static const float k[3] = {0, 0, 0}, w[3] = {1, 1, 1};
-    return ramp(out, hist_percentile(m, hist, 0.01) / tm, hist_percentile(m, hist, 0.99) / tm,
-                0.08f, k, w, m, err);
+    return ramp(out, vv_hist_percentile(m, hist, 0.01) / tm,
+                vv_hist_percentile(m, hist, 0.99) / tm, 0.08f, k, w, m, err);
 }
 
 int vv_tf_window(vv_tf **out, double width, double level, const vv_store_meta *m,
@@ -199,16 +198,17 @@ int vv_tf_preset(vv_tf **out, const char *name, const vv_store_meta *m, const ui
         return make(out, p, n, m, err);
     }
     if (strcmp(name, "mri") == 0) {
-        double a = hist_percentile(m, hist, 0.30) / tm, b = hist_percentile(m, hist, 0.70) / tm,
-               c = hist_percentile(m, hist, 0.995) / tm;
+        double a = vv_hist_percentile(m, hist, 0.30) / tm,
+               b = vv_hist_percentile(m, hist, 0.70) / tm,
+               c = vv_hist_percentile(m, hist, 0.995) / tm;
         tf_point p[3] = {{a, {.6f, .3f, .2f, 0}}, {b, {.95f, .75f, .6f, .05f}},
                          {c, {1, 1, .95f, .3f}}};
         return make(out, p, 3, m, err);
     }
     if (strcmp(name, "grayscale") == 0) {
         static const float k[3] = {0, 0, 0}, w[3] = {1, 1, 1};
-        return ramp(out, hist_percentile(m, hist, 0.01) / tm,
-                    hist_percentile(m, hist, 0.99) / tm, 0.5f, k, w, m, err);
+        return ramp(out, vv_hist_percentile(m, hist, 0.01) / tm,
+                    vv_hist_percentile(m, hist, 0.99) / tm, 0.5f, k, w, m, err);
     }
     return vv_error_set(err, VV_EINVAL, 0,
                         "unknown transfer function preset '%s' (ct-bone, ct-soft, mri, "

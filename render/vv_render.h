@@ -30,6 +30,9 @@ typedef struct vv_tf vv_tf;
  * hist may be NULL (the value range is used instead). */
 int vv_tf_preset(vv_tf **out, const char *name, const vv_store_meta *m, const uint64_t *hist,
                  vv_error *err);
+/* The q-quantile (0..1) of the non-background (stored > 0) histogram, in stored units; hist
+ * may be NULL (then linear in the value range). */
+double vv_hist_percentile(const vv_store_meta *m, const uint64_t *hist, double q);
 /* The default for a store with no TF: a grayscale ramp over the 1st..99th percentile of its
  * non-background histogram. */
 int vv_tf_default(vv_tf **out, const vv_store_meta *m, const uint64_t *hist, vv_error *err);
@@ -488,10 +491,10 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
  * last frame. */
 int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                          double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err);
-/* Takes the materials of a world of the same volumes as the one the renderer was created
- * with: transfer functions, label tables (present where they were), shading, cuts, lights,
- * background and visibility of surfaces; the stores and placements stay. VV_EINVAL when the
- * volumes differ. */
+/* Takes a world of the same volumes as the one the renderer was created with (the same
+ * stores and visibility, label tables where there were): their transfer functions, label
+ * tables, shading, placements and cuts, and the world's lights, background and cuts. The
+ * working sets and caches stay. VV_EINVAL otherwise. */
 int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err);
 /* Bricks read from the store by the loader so far (all levels), and whether a given brick
  * was ever loaded. */

@@ -122,8 +122,9 @@ static void unshuffle(uint8_t *dst, const uint8_t *src, size_t count, size_t siz
  * neighbours in its z-plane, left + up - up-left (0 outside the brick), and replaced by the
  * residual modulo 2^bits, zigzag coded so that small residuals of either sign are small
  * numbers (their high byte 0). Smooth and noisy scans alike leave residuals LZO packs
- * tighter: 28 % smaller on 8-bit MRI, 9 % on the 16-bit phantom (docs/BENCHMARKS.md). */
-/* The edge of a cube of count voxels (2..1024), or 0. */
+ * tighter: 28 % smaller on 8-bit MRI, 9 % on the 16-bit phantom (docs/BENCHMARKS.md).
+ *
+ * cube_edge: the edge of a cube of count voxels (2..1024), or 0. */
 static size_t cube_edge(size_t count)
 {
     size_t s = (size_t)(cbrt((double)count) + 0.5);

@@ -8,10 +8,10 @@
 import { spawnSync } from 'node:child_process';
 import { readFileSync } from 'node:fs';
 import { connect } from 'node:net';
-import { join } from 'node:path';
+import { join, resolve } from 'node:path';
 import { check, decodePng, fail, makeStore, psnr, rss, startServer } from './lib.mjs';
 
-const vv = process.argv[2];
+const vv = process.argv[2] && resolve(process.argv[2]); // commands run in a temporary folder
 if (!vv) fail('usage: server.mjs VOLVAULT');
 const st = makeStore(vv);
 const SIZE = 128;
@@ -29,13 +29,13 @@ async function render(base, client, body) {
 
 // One raw request on a socket: the status line's code, or 0 when the server closed.
 function raw(host, port, text) {
-  return new Promise((resolve) => {
+  return new Promise((done) => {
     const s = connect(port, host, () => s.write(text));
     let got = '';
-    s.setTimeout(10000, () => { s.destroy(); resolve(0); });
-    s.on('data', (d) => { got += d; const m = got.match(/^HTTP\/1\.[01] (\d{3})/); if (m) { s.destroy(); resolve(Number(m[1])); } });
-    s.on('error', () => resolve(0));
-    s.on('close', () => resolve(Number((got.match(/^HTTP\/1\.[01] (\d{3})/) || [0, 0])[1])));
+    s.setTimeout(10000, () => { s.destroy(); done(0); });
+    s.on('data', (d) => { got += d; const m = got.match(/^HTTP\/1\.[01] (\d{3})/); if (m) { s.destroy(); done(Number(m[1])); } });
+    s.on('error', () => done(0));
+    s.on('close', () => done(Number((got.match(/^HTTP\/1\.[01] (\d{3})/) || [0, 0])[1])));
   });
 }
 
@@ -69,6 +69,14 @@ try {
          '-o', 'q.png');
   const dbQ = q.status === 200 ? psnr(decodePng(q.buf).rgb, decodePng(readFileSync(join(st.dir, 'q.png'))).rgb) : -1;
   check(dbQ >= 40, `a frame of the second store equals 'volvault render' of it (${dbQ.toFixed(1)} dB)`);
+  // A comparison view, served and from `volvault render`: the same side-by-side image.
+  const cmp = await render(base, 'feed0002', view(0, { compare: { view: 'side', left: 'scan', right: 'surface' } }));
+  st.run('render', 'p.vv', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`, '--tf', 'ct-bone',
+         '--compare-view', 'side', '--left', 'scan', '--right', 'surface', '-o', 'cmp.png');
+  const cmpImg = cmp.status === 200 ? decodePng(cmp.buf) : null;
+  const dbC = cmpImg ? psnr(cmpImg.rgb, decodePng(readFileSync(join(st.dir, 'cmp.png'))).rgb) : -1;
+  check(cmpImg && cmpImg.width === 2 * SIZE && dbC >= 40,
+        `a served side-by-side view equals 'volvault render --compare-view side' (${dbC.toFixed(1)} dB)`);
   const ql = await render(base, 'feed0001', view(0, { store: 1, labels: { mode: 'surface' } }));
   check(ql.status === 400 && /label/.test(ql.buf.toString()),
         `label modes on a store without labels are refused (${ql.status}: ${ql.buf.toString().trim()})`);

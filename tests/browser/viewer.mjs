@@ -6,10 +6,10 @@
 // Usage: node viewer.mjs VOLVAULT
 import { chromium } from 'playwright-core';
 import { readFileSync } from 'node:fs';
-import { join } from 'node:path';
+import { join, resolve } from 'node:path';
 import { check, fail, makeStore, psnr, startServer } from './lib.mjs';
 
-const vv = process.argv[2];
+const vv = process.argv[2] && resolve(process.argv[2]); // commands run in a temporary folder
 if (!vv) fail('usage: viewer.mjs VOLVAULT');
 const st = makeStore(vv);
 const srv = await startServer(vv, [st.store, '--cpu-cache', '128M', '--gpu-cache', '64M'], st.dir);
