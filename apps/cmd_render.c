@@ -21,7 +21,8 @@ const char vv_usage_render[] =
     "  --window-level W,L    grayscale window and level in original units\n"
     "  --mode M              dvr (default), mip, iso, boundary (DVR with boundary\n"
     "                        enhancement and view-dependent transparency)\n"
-    "  --iso V               isovalue in original units (iso mode; default: the median)\n"
+    "  --iso V               isovalue in original units (iso mode; default: the median of\n"
+    "                        the non-background values)\n"
     "  --orbit AZ,EL,DIST    camera around the volume: degrees, degrees, box diagonals\n"
     "                        (default 30,20,1.8)\n"
     "  --view NAME           front back left right top bottom\n"
@@ -467,7 +468,8 @@ int vv_render_scene_open(render_scene *sc, render_opts *o, const char *cmd)
     }
     if (o->s.mode == VV_MODE_ISO) {
         double scale = ci->scale != 0 ? ci->scale : 1.0;
-        o->s.iso = o->have_iso ? (o->iso - ci->offset) / scale : 0.5 * (ci->vmin + ci->vmax);
+        o->s.iso = o->have_iso ? (o->iso - ci->offset) / scale
+                                : vv_hist_percentile(m, sc->hist, 0.5); /* the median */
     }
     vv_world_single(&sc->w, sc->s, sc->tf);
     /* Labels are loaded with the scan only when some rendering draws them. */
