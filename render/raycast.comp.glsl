@@ -5,7 +5,6 @@
 
 layout(local_size_x = 16, local_size_y = 16) in;
 
-layout(std430, binding = 1) readonly buffer TF { vec4 tf[]; };
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
 layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; }; // per id: rgb, opacity
 layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
@@ -76,12 +75,37 @@ const int SLOT_EMPTY = -1;
 const int SLOT_UNIFORM = -2;
 const float EPS = 1e-3;
 
-vec4 tf_lookup(float v)
+// The TF at VV_TF_SIZE points (layer 0), then per octree level L the same with each opacity
+// corrected for a step of step_vox * 2^L voxels of level 0 (layer 1 + L; vv__tf_step_rows),
+// filtered linearly between points as vv_tf_lookup() interpolates.
+uniform sampler1DArray tf_tex;
+
+vec4 tf_row(float v, int row)
 {
     float x = clamp(v * (4095.0 / type_max), 0.0, 4095.0);
-    int i = min(int(x), 4094);
-    float f = x - float(i);
-    return tf[i] + f * (tf[i + 1] - tf[i]);
+    return textureLod(tf_tex, vec2((x + 0.5) * (1.0 / 4096.0), float(row)), 0.0);
+}
+
+vec4 tf_lookup(float v)
+{
+    return tf_row(v, 0);
+}
+
+// x^shininess: by squaring when the exponent is a whole number up to 255 (shin_int, else
+// -1), which on llvmpipe costs a fraction of pow().
+uniform int shin_int;
+
+float spec_pow(float x)
+{
+    if (shin_int < 0)
+        return pow(x, shininess);
+    float r = 1.0, b = x;
+    for (int e = shin_int; e > 0; e >>= 1) {
+        if ((e & 1) != 0)
+            r *= b;
+        b *= b;
+    }
+    return r;
 }
 
 // Sampling state of the current leaf: texture coordinate = p * tc_scale + tc_off, clamped to
@@ -233,10 +257,19 @@ vec3 gradient(vec3 p, float v, float h)
         float nl = length(n);
         return nl > 0.0 ? n / nl * (q.a * gradient_scale) : vec3(0.0);
     }
-    return vec3(sample_leaf(p + vec3(h, 0, 0)) - sample_leaf(p - vec3(h, 0, 0)),
-                sample_leaf(p + vec3(0, h, 0)) - sample_leaf(p - vec3(0, h, 0)),
-                sample_leaf(p + vec3(0, 0, h)) - sample_leaf(p - vec3(0, 0, h))) /
-           (2.0 * h);
+    if (leaf_uniform)
+        return vec3(0.0);
+    // sample_leaf() at p +- h along each axis, the texture coordinate computed once.
+    vec3 c = p * (tc_scale / atlas_texels) + tc_off;
+    vec3 e = vec3(h * tc_scale) / atlas_texels;
+    vec3 ex = vec3(e.x, 0.0, 0.0), ey = vec3(0.0, e.y, 0.0), ez = vec3(0.0, 0.0, e.z);
+    return vec3(textureLod(atlas, clamp(c + ex, tc_lo, tc_hi), 0.0).r -
+                    textureLod(atlas, clamp(c - ex, tc_lo, tc_hi), 0.0).r,
+                textureLod(atlas, clamp(c + ey, tc_lo, tc_hi), 0.0).r -
+                    textureLod(atlas, clamp(c - ey, tc_lo, tc_hi), 0.0).r,
+                textureLod(atlas, clamp(c + ez, tc_lo, tc_hi), 0.0).r -
+                    textureLod(atlas, clamp(c - ez, tc_lo, tc_hi), 0.0).r) *
+           (type_max / (2.0 * h));
 }
 
 // Blinn-Phong, two-sided, with the headlight (L = H = V) or the world's light; no shading
@@ -252,7 +285,7 @@ vec3 shade(vec3 rgb, vec3 g, vec3 view)
     float hn = length(H);
     float d = abs(dot(gw, L) / gl);
     float dh = hn > 0.0 ? abs(dot(gw, H) / (gl * hn)) : 0.0;
-    return (rgb * (ka + kd * d) + vec3(ks * pow(dh, shininess))) * light_color;
+    return (rgb * (ka + kd * d) + vec3(ks * spec_pow(dh))) * light_color;
 }
 
 void main()
@@ -297,29 +330,23 @@ void main()
     float first_id = -1.0;  // outline: the first visible label along the ray
     uint nsamples = 0u;
     float rb0, rb1;
-    vec4 rootb = nodes[0].box;
+    vec4 rootb = node_box(0);
     ray_box(vo, vu, rootb.xyz, rootb.xyz + rootb.w, rb0, rb1);
     float tcur = max(max(t0, rb0), parc != 0 ? pn : 0.0);
     int n = descend(0, vo + vu * (tcur + EPS));
+    // Exit distances by multiplication: the far face of each axis and 1 / direction (a huge
+    // number where the ray is parallel to the axis, so that axis never wins).
+    vec3 dsel = vec3(greaterThanEqual(vu, vec3(0.0)));
+    vec3 vinv = vec3(vu.x != 0.0 ? 1.0 / vu.x : 1e30, vu.y != 0.0 ? 1.0 / vu.y : 1e30,
+                     vu.z != 0.0 ? 1.0 / vu.z : 1e30);
+    int row = 1; // TF row of the current sampling step (level 0)
     for (int guard = 0; guard < 65536; guard++) {
-        Node nd = nodes[n];
-        float tx = 1e30;
-        int face = -1;
-        for (int a = 0; a < 3; a++) {
-            if (vu[a] > 0.0) {
-                float te = (nd.box[a] + nd.box.w - vo[a]) / vu[a];
-                if (te < tx) {
-                    tx = te;
-                    face = 2 * a + 1;
-                }
-            } else if (vu[a] < 0.0) {
-                float te = (nd.box[a] - vo[a]) / vu[a];
-                if (te < tx) {
-                    tx = te;
-                    face = 2 * a;
-                }
-            }
-        }
+        Node nd = node_at(n);
+        // The first axis (x, y, z) of the nearest exit wins ties.
+        vec3 tv = (nd.box.xyz + dsel * nd.box.w - vo) * vinv;
+        float tx = min(tv.x, min(tv.y, tv.z));
+        int fa = tv.x <= tv.y && tv.x <= tv.z ? 0 : tv.y <= tv.z ? 1 : 2;
+        int face = tx < 1e29 ? 2 * fa + int(vu[fa] > 0.0) : -1;
         tx = max(tx, tcur);
         float te = min(tx, t1);
         if (nd.a.z >= 0 && acc.a < ert)
@@ -332,28 +359,24 @@ void main()
         } else {
             float h = 0.5 * (nd.a.y < 0 ? 1.0 : nd.data.w);
             // Sample in voxels of the data's level (progressive frames draw coarse data).
-            if (nd.a.y >= 0)
+            if (nd.a.y >= 0) {
                 dt = step_vox * nd.data.w;
-            float cell = float(cell_edge) * nd.data.w;
+                row = 1 + min(int(round(log2(nd.data.w))), 15); // VV_TF_LEVEL_ROWS rows
+            }
+            float cell = float(cell_edge) * nd.data.w, inv_cell = 1.0 / cell;
             bool leap = nd.a.y >= 0 && cell_edge > 0;
             while (t < te) {
                 vec3 p = vo + vu * t;
                 if (leap) {
                     // Empty-space leaping inside the brick: a 4x4x4 grid of cells whose value
                     // range the TF makes transparent is crossed without sampling.
-                    ivec3 ci = clamp(ivec3(floor((p - nd.data.xyz) / cell)), ivec3(0), ivec3(3));
+                    ivec3 ci = clamp(ivec3(floor((p - nd.data.xyz) * inv_cell)), ivec3(0), ivec3(3));
                     int bit = ci.x + 4 * ci.y + 16 * ci.z;
                     uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
                     if (((bits >> uint(bit & 31)) & 1u) == 0u) {
                         vec3 clo = nd.data.xyz + vec3(ci) * cell;
-                        float tc = 1e30;
-                        for (int a = 0; a < 3; a++) {
-                            if (vu[a] > 0.0)
-                                tc = min(tc, (clo[a] + cell - vo[a]) / vu[a]);
-                            else if (vu[a] < 0.0)
-                                tc = min(tc, (clo[a] - vo[a]) / vu[a]);
-                        }
-                        tc = min(tc, te);
+                        vec3 tcv = (clo + dsel * cell - vo) * vinv;
+                        float tc = min(min(tcv.x, min(tcv.y, tcv.z)), te);
                         t += max(ceil((tc - t) / dt), 1.0) * dt;
                         continue;
                     }
@@ -445,7 +468,8 @@ void main()
                             break;
                     }
                 } else {
-                    vec4 c = tf_lookup(v);
+                    // Boundary enhancement scales the opacity before the step correction.
+                    vec4 c = tf_row(v, mode == 3 ? 0 : row);
                     if (labels == 2 && lc.a > 0.0)
                         c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
                     if (!keep)
@@ -461,7 +485,7 @@ void main()
                                       1.0);
                         }
                         vec3 rgb = shade(c.rgb, g, view);
-                        float a = 1.0 - pow(1.0 - c.a, dt);
+                        float a = mode == 3 ? 1.0 - pow(1.0 - c.a, dt) : c.a;
                         acc.rgb += (1.0 - acc.a) * a * rgb;
                         acc.a += (1.0 - acc.a) * a;
                         if (acc.a >= ert && (labels != 3 || first_id >= 0.0))

@@ -11,7 +11,35 @@ struct Node {
     vec4 data; // data brick origin, voxel size; uniform leaves: value in x
 };
 
-layout(std430, binding = 0) readonly buffer Nodes { Node nodes[]; };
+// The nodes as five RGBA32I texels each (a, r0, r1, box, data; the floats by their bits): a
+// texel fetch is a vectorised gather on llvmpipe, where a storage buffer read of the same
+// words costs about twice as much.
+uniform isamplerBuffer node_tex;
+
+Node node_at(int n)
+{
+    int b = 5 * n;
+    Node r;
+    r.a = texelFetch(node_tex, b);
+    r.r0 = texelFetch(node_tex, b + 1);
+    r.r1 = texelFetch(node_tex, b + 2);
+    r.box = intBitsToFloat(texelFetch(node_tex, b + 3));
+    r.data = intBitsToFloat(texelFetch(node_tex, b + 4));
+    return r;
+}
+
+vec4 node_box(int n)
+{
+    return intBitsToFloat(texelFetch(node_tex, 5 * n + 3));
+}
+
+// The rope of face f (0 -x, 1 +x, ... 5 +z).
+int node_rope(int n, int f)
+{
+    ivec4 r = texelFetch(node_tex, 5 * n + 1 + (f >> 2));
+    int k = f & 3;
+    return k == 0 ? r.x : k == 1 ? r.y : k == 2 ? r.z : r.w;
+}
 
 uniform vec3 cam_eye, cam_right, cam_up, cam_fwd, cam_center;
 uniform int cam_type;        // 0 perspective, 1 orthographic, 2 light-field projector
@@ -33,11 +61,13 @@ float jitter_hash(uint x, uint y)
 
 int descend(int n, vec3 p)
 {
-    while (nodes[n].a.x >= 0) {
-        vec4 b = nodes[n].box;
+    int c = texelFetch(node_tex, 5 * n).x;
+    while (c >= 0) {
+        vec4 b = node_box(n);
         float h = 0.5 * b.w;
         int k = int(p.x >= b.x + h) | (int(p.y >= b.y + h) << 1) | (int(p.z >= b.z + h) << 2);
-        n = nodes[n].a.x + k;
+        n = c + k;
+        c = texelFetch(node_tex, 5 * n).x;
     }
     return n;
 }

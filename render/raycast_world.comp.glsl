@@ -166,12 +166,12 @@ int locate(int n, int root, vec3 p)
     if (n < 0)
         return descend(root, p);
     for (int g = 0; g < 64; g++) {
-        vec4 b = nodes[n].box;
+        vec4 b = node_box(n);
         bvec3 lo = lessThan(p, b.xyz), hi = greaterThanEqual(p, b.xyz + b.w);
         if (!any(lo) && !any(hi))
             return descend(n, p);
         int f = lo.x ? 0 : hi.x ? 1 : lo.y ? 2 : hi.y ? 3 : lo.z ? 4 : 5;
-        int m = f < 4 ? nodes[n].r0[f] : nodes[n].r1[f - 4];
+        int m = node_rope(n, f);
         if (m < 0)
             return descend(root, p);
         n = m;
@@ -328,7 +328,7 @@ void main()
             int v = act[i];
             vec3 p = vo[i] + vl[i] * t;
             int n = locate(cur[i], vols[v].a.x, p);
-            Node nd = nodes[n];
+            Node nd = node_at(n);
             if (n != cur[i] && nd.a.z >= 0)
                 feedback[nd.a.z] = frame; // once per leaf entered
             cur[i] = n;

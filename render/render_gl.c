@@ -23,6 +23,10 @@ struct vv__gl {
     int S, vsize;
     int slots[3];
     GLuint nodes_buf, tf_buf, fb_buf;
+    GLuint nodes_tex;     /* nodes_buf as a buffer texture of RGBA32I (five per node) */
+    GLuint tf_tex;        /* the TF and its step rows: a 1D array texture, linear in x */
+    float *tf_rows;       /* the same as last uploaded (vv__tf_step_rows) */
+    float tf_step;
     size_t fb_size;
     GLuint image;
     int iw, ih;
@@ -400,6 +404,10 @@ void vv__gl_destroy(vv__gl *g)
             glDeleteTextures(1, &g->grad_atlas);
         if (g->image)
             glDeleteTextures(1, &g->image);
+        if (g->nodes_tex)
+            glDeleteTextures(1, &g->nodes_tex);
+        if (g->tf_tex)
+            glDeleteTextures(1, &g->tf_tex);
         if (g->world_prog) {
             glDeleteProgram(g->world_prog);
             GLuint wb[4] = {g->vols_buf, g->cuts_buf, g->wtf_buf, g->csg_buf};
@@ -424,6 +432,7 @@ void vv__gl_destroy(vv__gl *g)
      * (LeakSanitizer reports it from an unloaded module). The context and every object of
      * ours are destroyed above. */
     free(g->widen);
+    free(g->tf_rows);
     free(g);
 }
 
@@ -622,6 +631,54 @@ static void set_camera(GLuint p, const vv__cam *c)
     glUniform2i(glGetUniformLocation(p, "image_size"), c->width, c->height);
 }
 
+/* The working-set nodes into nodes_buf, readable as the buffer texture on texture unit 5. */
+static void nodes_upload(vv__gl *g, const vv__wsnode *nodes, int nnodes)
+{
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->nodes_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)nnodes * sizeof(vv__wsnode)),
+                 nodes, GL_STREAM_DRAW);
+    if (g->nodes_tex == 0)
+        glGenTextures(1, &g->nodes_tex);
+    glActiveTexture(GL_TEXTURE5);
+    glBindTexture(GL_TEXTURE_BUFFER, g->nodes_tex);
+    glTexBuffer(GL_TEXTURE_BUFFER, GL_RGBA32I, g->nodes_buf);
+    glActiveTexture(GL_TEXTURE0);
+}
+
+/* The TF and its step rows into tf_tex on texture unit 6 (a filtered fetch there costs a
+ * fraction of two storage-buffer reads and a lerp on llvmpipe), computed again only when the
+ * table or the step changed. */
+static int tf_upload(vv__gl *g, const float *table, float step, vv_error *err)
+{
+    size_t row = (size_t)VV_TF_SIZE * 4;
+    if (g->tf_rows && g->tf_step == step && memcmp(g->tf_rows, table, row * sizeof *table) == 0) {
+        glActiveTexture(GL_TEXTURE6);
+        glBindTexture(GL_TEXTURE_1D_ARRAY, g->tf_tex);
+        glActiveTexture(GL_TEXTURE0);
+        return VV_OK;
+    }
+    if (g->tf_rows == NULL && (g->tf_rows = malloc((VV_TF_LEVEL_ROWS + 1) * row *
+                                                   sizeof *g->tf_rows)) == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    vv__tf_step_rows(table, step, VV_TF_LEVEL_ROWS, g->tf_rows);
+    g->tf_step = step;
+    glActiveTexture(GL_TEXTURE6);
+    if (g->tf_tex == 0) {
+        glGenTextures(1, &g->tf_tex);
+        glBindTexture(GL_TEXTURE_1D_ARRAY, g->tf_tex);
+        glTexStorage2D(GL_TEXTURE_1D_ARRAY, 1, GL_RGBA32F, VV_TF_SIZE, VV_TF_LEVEL_ROWS + 1);
+        glTexParameteri(GL_TEXTURE_1D_ARRAY, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+        glTexParameteri(GL_TEXTURE_1D_ARRAY, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+        glTexParameteri(GL_TEXTURE_1D_ARRAY, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    }
+    glBindTexture(GL_TEXTURE_1D_ARRAY, g->tf_tex);
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    glTexSubImage2D(GL_TEXTURE_1D_ARRAY, 0, 0, 0, VV_TF_SIZE, VV_TF_LEVEL_ROWS + 1, GL_RGBA,
+                    GL_FLOAT, g->tf_rows);
+    glActiveTexture(GL_TEXTURE0);
+    return VV_OK;
+}
+
 /* Runs the bound program over the image (groups of local x local), reads back. */
 static int dispatch(vv__gl *g, const vv__cam *c, int local, size_t fb_bytes, float *rgba_out,
                     float *ids_out, uint32_t *feedback, double *gpu_ms, vv_error *err)
@@ -663,14 +720,10 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     const vv__shade *sh = f->sh;
     image_setup(g, c->width, c->height);
     size_t fb_bytes = feedback_setup(g, f->total_bricks);
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->nodes_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nnodes * sizeof(vv__wsnode)),
-                 f->nodes, GL_STREAM_DRAW);
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->tf_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER, VV_TF_SIZE * 4 * sizeof(float), f->tf_table,
-                 GL_STREAM_DRAW);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, g->nodes_buf);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->tf_buf);
+    nodes_upload(g, f->nodes, f->nnodes);
+    int rc = tf_upload(g, f->tf_table, sh->step, err);
+    if (rc != VV_OK)
+        return rc;
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
     int labels = g->label_atlas && f->label_table ? sh->labels : 0;
     if (labels) {
@@ -700,11 +753,9 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindTexture(GL_TEXTURE_3D, g->atlas);
     int mode = sh->mode & 3, shading = sh->shading ? 1 : 0;
     labels = labels >= 0 && labels < 6 ? labels : 0;
-    if (g->progs[mode][shading][labels] == 0) {
-        int rc = compile(g, mode, shading, labels, err);
-        if (rc != VV_OK)
-            return rc;
-    }
+    if (g->progs[mode][shading][labels] == 0 &&
+        (rc = compile(g, mode, shading, labels, err)) != VV_OK)
+        return rc;
     GLuint p = g->progs[mode][shading][labels];
     glUseProgram(p);
     u1i(p, "atlas", 0);
@@ -712,6 +763,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u1i(p, "label_atlas", 2);
     u1i(p, "parc_near", 3);
     u1i(p, "parc_far", 4);
+    u1i(p, "node_tex", 5);
+    u1i(p, "tf_tex", 6);
     u1i(p, "parc", parc);
     u1f(p, "parc_tmax", f->parc_tmax);
     u1i(p, "brute", f->brute);
@@ -760,6 +813,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u1f(p, "kd", sh->kd);
     u1f(p, "ks", sh->ks);
     u1f(p, "shininess", sh->shininess);
+    int shin = (int)sh->shininess;
+    u1i(p, "shin_int", (float)shin == sh->shininess && shin >= 0 && shin <= 255 ? shin : -1);
     u3(p, "bnd", sh->bnd);
     u1f(p, "view_dep", sh->view_dep);
     u1i(p, "headlight", sh->headlight);
@@ -871,9 +926,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
             memcpy(cuts[at].b, sh->cuts.b[i], 3 * sizeof(float));
         }
     }
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->nodes_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nnodes * sizeof(vv__wsnode)),
-                 f->nodes, GL_STREAM_DRAW);
+    nodes_upload(g, f->nodes, f->nnodes);
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->wtf_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)ntf * VV_TF_SIZE * 4 * sizeof *tfs),
                  tfs, GL_STREAM_DRAW);
@@ -900,7 +953,6 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
                  GL_STREAM_DRAW);
     free(csg);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, g->csg_buf);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, g->nodes_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->wtf_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->vols_buf);
@@ -920,6 +972,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     u1i(p, "atlas", 0);
     u1i(p, "parc_near", 3);
     u1i(p, "parc_far", 4);
+    u1i(p, "node_tex", 5);
     u1i(p, "parc", parc);
     u1f(p, "parc_tmax", f->parc_tmax);
     set_camera(p, c);

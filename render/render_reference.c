@@ -311,8 +311,9 @@ static void cast_surfaces(const refvol *r, const vv__shade *sh, const vv__vray *
     }
 }
 
-static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv__vray *ray,
-                 int px, int py, float out[4], float *first_id)
+/* step_tf: the TF with the opacities of a step of sh->step voxels (vv__tf_step_rows). */
+static void cast(const refvol *r, const vv_tf *tf, const float *step_tf, const vv__shade *sh,
+                 const vv__vray *ray, int px, int py, float out[4], float *first_id)
 {
     float acc[4] = {0, 0, 0, 0}, t0, t1;
     const int outline = sh->labels == VV_LABELS_OUTLINE;
@@ -378,8 +379,12 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
                     break;
             }
         } else {
+            /* Boundary enhancement scales the opacity before the step correction. */
             float c[4];
-            vv_tf_lookup(tf, v, c);
+            if (sh->mode == VV_MODE_BOUNDARY)
+                vv_tf_lookup(tf, v, c);
+            else
+                vv__tf_lookup_in(step_tf, sh->type_max, v, c);
             tint(sh, lc, c);
             if (!keep)
                 c[3] = 0;
@@ -406,7 +411,7 @@ static void cast(const refvol *r, const vv_tf *tf, const vv__shade *sh, const vv
                                  1.0f);
                 }
                 shade(sh, c, g, view, rgb);
-                float a = 1.0f - powf(1.0f - c[3], dt);
+                float a = sh->mode == VV_MODE_BOUNDARY ? 1.0f - powf(1.0f - c[3], dt) : c[3];
                 for (int k = 0; k < 3; k++)
                     acc[k] += (1.0f - acc[3]) * a * rgb[k];
                 acc[3] += (1.0f - acc[3]) * a;
@@ -814,8 +819,12 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     out->rgba = calloc((size_t)v->width * v->height * 4, sizeof(float));
     if (sh.labels == VV_LABELS_OUTLINE)
         ids = malloc((size_t)v->width * v->height * sizeof *ids);
-    if (rc == VV_OK && (out->rgba == NULL || (sh.labels == VV_LABELS_OUTLINE && ids == NULL)))
+    float *step_tf = malloc(2 * VV_TF_SIZE * 4 * sizeof *step_tf);
+    if (rc == VV_OK && (out->rgba == NULL || step_tf == NULL ||
+                        (sh.labels == VV_LABELS_OUTLINE && ids == NULL)))
         rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    if (step_tf)
+        vv__tf_step_rows(vv_tf_table(vd->tf), sh.step, 1, step_tf);
     for (int py = 0; rc == VV_OK && py < v->height; py++)
         for (int px = 0; px < v->width; px++) {
             float o[3], d[3];
@@ -827,7 +836,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
                 cast_surfaces(&r, &sh, &ray, px, py, dst);
             } else {
                 float unused;
-                cast(&r, vd->tf, &sh, &ray, px, py, dst,
+                cast(&r, vd->tf, step_tf + VV_TF_SIZE * 4, &sh, &ray, px, py, dst,
                      ids ? ids + (size_t)py * v->width + px : &unused);
             }
         }
@@ -840,5 +849,6 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     free(labs[0]);
     free(labs[1]);
     free(ids);
+    free(step_tf);
     return rc;
 }

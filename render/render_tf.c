@@ -94,16 +94,34 @@ int vv_tf_range_empty(const vv_tf *tf, uint32_t lo, uint32_t hi)
     return tf->prefix[i1] - before == 0;
 }
 
-void vv_tf_lookup(const vv_tf *tf, float stored, float rgba[4])
+void vv__tf_lookup_in(const float *table, float type_max, float stored, float rgba[4])
 {
-    float x = stored * ((float)(VV_TF_SIZE - 1) / (float)tf->type_max);
+    float x = stored * ((float)(VV_TF_SIZE - 1) / type_max);
     x = x < 0 ? 0 : x > VV_TF_SIZE - 1 ? VV_TF_SIZE - 1 : x;
     int i = (int)x;
     if (i > VV_TF_SIZE - 2)
         i = VV_TF_SIZE - 2;
     float f = x - (float)i;
     for (int c = 0; c < 4; c++)
-        rgba[c] = tf->table[i][c] + f * (tf->table[i + 1][c] - tf->table[i][c]);
+        rgba[c] = table[4 * i + c] + f * (table[4 * (i + 1) + c] - table[4 * i + c]);
+}
+
+void vv_tf_lookup(const vv_tf *tf, float stored, float rgba[4])
+{
+    vv__tf_lookup_in(&tf->table[0][0], (float)tf->type_max, stored, rgba);
+}
+
+void vv__tf_step_rows(const float *table, double step, int rows, float *out)
+{
+    memcpy(out, table, VV_TF_SIZE * 4 * sizeof *out);
+    for (int r = 0; r < rows; r++) {
+        float *row = out + (size_t)(r + 1) * VV_TF_SIZE * 4;
+        double dt = step * ldexp(1.0, r);
+        for (int i = 0; i < VV_TF_SIZE; i++) {
+            memcpy(row + 4 * i, table + 4 * i, 3 * sizeof *row);
+            row[4 * i + 3] = (float)(1.0 - pow(1.0 - (double)table[4 * i + 3], dt));
+        }
+    }
 }
 
 void vv_tf_destroy(vv_tf *tf)
