@@ -36,6 +36,11 @@ uniform vec3 atlas_texels;
 #ifndef LABELS
 #define LABELS 0
 #endif
+// CUTS: 1 when there are cuts. On llvmpipe a loop runs its body once even when no lane
+// enters it, so a cut loop of no cuts would still cost its reads at every sample.
+#ifndef CUTS
+#define CUTS 1
+#endif
 const int mode = MODE;
 const int shading = SHADING;
 const int labels = LABELS;
@@ -382,7 +387,7 @@ void main()
                     }
                 }
                 nsamples++;
-                if (cut_count > 0 && cut_away(p)) {
+                if (CUTS != 0 && cut_away(p)) {
                     prev_key = 65536u; // a cut face: what follows is entered anew
                     t += dt;
                     continue;

@@ -14,7 +14,7 @@
 struct vv__gl {
     EGLDisplay dpy;
     EGLContext ctx;
-    GLuint progs[4][2][6]; /* per mode, shading and label mode, compiled on first use */
+    GLuint progs[4][2][6][2]; /* per mode, shading, label mode and cuts, compiled on first use */
     GLuint prog;
     GLuint atlas, grad_atlas, label_atlas;
     GLuint lut_buf, ids_image;
@@ -314,14 +314,15 @@ static int compute_program(const char *src, const char *defs, GLuint *out, vv_er
     return VV_OK;
 }
 
-static int compile(vv__gl *g, int mode, int shading, int labels, vv_error *err)
+static int compile(vv__gl *g, int mode, int shading, int labels, int cuts, vv_error *err)
 {
     char defs[128];
-    snprintf(defs, sizeof defs, "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n", mode,
-             shading, labels);
-    int rc = compute_program(vv__raycast_glsl, defs, &g->progs[mode][shading][labels], err);
+    snprintf(defs, sizeof defs,
+             "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n#define CUTS %d\n", mode,
+             shading, labels, cuts);
+    int rc = compute_program(vv__raycast_glsl, defs, &g->progs[mode][shading][labels][cuts], err);
     if (rc == VV_OK)
-        g->prog = g->progs[mode][shading][labels];
+        g->prog = g->progs[mode][shading][labels][cuts];
     return rc;
 }
 
@@ -364,7 +365,7 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
         return egl_fail(err, "eglMakeCurrent (surfaceless)");
     }
     snprintf(g->renderer, sizeof g->renderer, "%s", (const char *)glGetString(GL_RENDERER));
-    int rc = compile(g, 0, 1, 0, err);
+    int rc = compile(g, 0, 1, 0, 0, err);
     if (rc != VV_OK) {
         vv__gl_destroy(g);
         return rc;
@@ -392,8 +393,9 @@ void vv__gl_destroy(vv__gl *g)
         for (int m = 0; m < 4; m++)
             for (int k = 0; k < 2; k++)
                 for (int l = 0; l < 6; l++)
-                    if (g->progs[m][k][l])
-                        glDeleteProgram(g->progs[m][k][l]);
+                    for (int c = 0; c < 2; c++)
+                        if (g->progs[m][k][l][c])
+                            glDeleteProgram(g->progs[m][k][l][c]);
         if (g->label_atlas)
             glDeleteTextures(1, &g->label_atlas);
         if (g->ids_image)
@@ -753,10 +755,11 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindTexture(GL_TEXTURE_3D, g->atlas);
     int mode = sh->mode & 3, shading = sh->shading ? 1 : 0;
     labels = labels >= 0 && labels < 6 ? labels : 0;
-    if (g->progs[mode][shading][labels] == 0 &&
-        (rc = compile(g, mode, shading, labels, err)) != VV_OK)
+    int cuts = sh->cuts.n > 0;
+    if (g->progs[mode][shading][labels][cuts] == 0 &&
+        (rc = compile(g, mode, shading, labels, cuts, err)) != VV_OK)
         return rc;
-    GLuint p = g->progs[mode][shading][labels];
+    GLuint p = g->progs[mode][shading][labels][cuts];
     glUseProgram(p);
     u1i(p, "atlas", 0);
     u1i(p, "grad_atlas", 1);
