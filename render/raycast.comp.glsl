@@ -277,19 +277,29 @@ vec3 gradient(vec3 p, float v, float h)
            (type_max / (2.0 * h));
 }
 
+// The ray's light direction L (the headlight's is the view direction V) and unit half
+// vector H = (L + V) / |L + V| (zero where L = -V), set once per ray by shade_setup().
+vec3 ray_L, ray_H;
+
+void shade_setup(vec3 view)
+{
+    ray_L = headlight != 0 ? view : light_dir;
+    vec3 H = ray_L + view;
+    float hn = length(H);
+    ray_H = hn > 0.0 ? H / hn : vec3(0.0);
+}
+
 // Blinn-Phong, two-sided, with the headlight (L = H = V) or the world's light; no shading
 // where the gradient vanishes.
-vec3 shade(vec3 rgb, vec3 g, vec3 view)
+vec3 shade(vec3 rgb, vec3 g)
 {
     vec3 gw = g2w * g;
-    float gl = length(gw);
-    if (shading == 0 || gl < 1e-6 * type_max)
+    float g2 = dot(gw, gw), gmin = 1e-6 * type_max;
+    if (shading == 0 || g2 < gmin * gmin)
         return rgb;
-    vec3 L = headlight != 0 ? view : light_dir;
-    vec3 H = L + view;
-    float hn = length(H);
-    float d = abs(dot(gw, L) / gl);
-    float dh = hn > 0.0 ? abs(dot(gw, H) / (gl * hn)) : 0.0;
+    float inv = inversesqrt(g2);
+    float d = abs(dot(gw, ray_L)) * inv;
+    float dh = abs(dot(gw, ray_H)) * inv;
     return (rgb * (ka + kd * d) + vec3(ks * spec_pow(dh))) * light_color;
 }
 
@@ -305,6 +315,7 @@ void main()
     vec3 vl = mat3(w2v) * d;
     vec3 vu = normalize(vl);
     vec3 view = -d;
+    shade_setup(view);
     vec4 acc = vec4(0.0);
     float t0, t1;
     bool miss = !ray_box(vo, vu, vec3(0.0), vol_dims, t0, t1) || t1 <= max(t0, 0.0);
@@ -419,7 +430,7 @@ void main()
                                 }
                                 g = key_normal(ps, k);
                             }
-                            vec3 rgb = shade(c.rgb, g, view);
+                            vec3 rgb = shade(c.rgb, g);
                             acc.rgb += (1.0 - acc.a) * c.a * rgb;
                             acc.a += (1.0 - acc.a) * c.a;
                             if (acc.a >= ert)
@@ -467,7 +478,7 @@ void main()
                         vec4 c = tf_lookup(iso);
                         if (labels == 2 && lc.a > 0.0)
                             c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
-                        acc = vec4(shade(c.rgb, gradient(ph, sample_leaf(ph), h), view), 1.0);
+                        acc = vec4(shade(c.rgb, gradient(ph, sample_leaf(ph), h)), 1.0);
                         hit = true;
                         if (labels != 3 || first_id >= 0.0)
                             break;
@@ -489,7 +500,7 @@ void main()
                             c.a = min(c.a * (bnd.x + bnd.y * pow(gm, bnd.z)) * pow(vd, view_dep),
                                       1.0);
                         }
-                        vec3 rgb = shade(c.rgb, g, view);
+                        vec3 rgb = shade(c.rgb, g);
                         float a = mode == 3 ? 1.0 - pow(1.0 - c.a, dt) : c.a;
                         acc.rgb += (1.0 - acc.a) * a * rgb;
                         acc.a += (1.0 - acc.a) * a;
