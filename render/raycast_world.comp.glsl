@@ -44,6 +44,15 @@ uniform int cell_edge; // occupancy cells of the bricks (B / 4 voxels), 0 = none
 uniform vec3 atlas_texels;
 uniform uint frame, total_bricks;
 uniform int nsurf, csg_quad0, csg_pert0, csg_op0;
+// WSURF, WCUTS: 1 when the world has surfaces, cuts (render_gl.c compiles the variants). On
+// llvmpipe a loop runs its body once even when no lane enters it, which would cost the
+// surface and cut loops' reads at every step.
+#ifndef WSURF
+#define WSURF 1
+#endif
+#ifndef WCUTS
+#define WCUTS 1
+#endif
 // PARC over all volumes (and the surfaces' bounds): near and far world distances per pixel
 // as depth = distance / parc_tmax (GL rows bottom up); near 1 = nothing on this ray.
 uniform int parc;
@@ -240,7 +249,7 @@ void main()
     }
     // Surfaces: where the ray is within each one's bounds.
     float sa[MAXS], sb[MAXS], sprev[MAXS];
-    for (int s = 0; s < nsurf; s++) {
+    for (int s = 0; s < (WSURF != 0 ? nsurf : 0); s++) {
         sa[s] = 1e30;
         sb[s] = -1e30;
         sprev[s] = 0.0;
@@ -291,7 +300,7 @@ void main()
         float ht[MAXS];
         vec4 hc[MAXS];
         int nh = 0;
-        for (int s = 0; s < nsurf; s++) {
+        for (int s = 0; s < (WSURF != 0 ? nsurf : 0); s++) {
             if (t < sa[s]) {
                 tnext = min(tnext, sa[s]);
                 continue;
@@ -364,7 +373,7 @@ void main()
                 }
             }
             all_empty = false;
-            if (vols[v].b.y > 0 && cut_away(v, p))
+            if (WCUTS != 0 && vols[v].b.y > 0 && cut_away(v, p))
                 continue;
             if (vols[v].b.z > 0 && surf_eval(vols[v].b.z - 1, o + d * t) < 0.0)
                 continue; // outside the surface that bounds this volume

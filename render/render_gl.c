@@ -33,7 +33,8 @@ struct vv__gl {
     char renderer[256];
     uint16_t *widen; /* u8 brick widened to u16 for upload */
     /* Worlds: the world ray caster, its per-volume, cut and TF buffers. */
-    GLuint world_prog, vols_buf, cuts_buf, wtf_buf, csg_buf;
+    GLuint world_progs[2][2]; /* with surfaces, with cuts; compiled on first use */
+    GLuint vols_buf, cuts_buf, wtf_buf, csg_buf;
     /* PARC: the face program, its box buffer, the near and far depth buffers. */
     GLuint parc_prog, parc_vao, parc_fbo, parc_boxes, parc_depth[2];
     int pw, ph;
@@ -410,8 +411,10 @@ void vv__gl_destroy(vv__gl *g)
             glDeleteTextures(1, &g->nodes_tex);
         if (g->tf_tex)
             glDeleteTextures(1, &g->tf_tex);
-        if (g->world_prog) {
-            glDeleteProgram(g->world_prog);
+        for (int i = 0; i < 4; i++)
+            if (g->world_progs[i / 2][i % 2])
+                glDeleteProgram(g->world_progs[i / 2][i % 2]);
+        if (g->vols_buf) {
             GLuint wb[4] = {g->vols_buf, g->cuts_buf, g->wtf_buf, g->csg_buf};
             glDeleteBuffers(4, wb);
         }
@@ -855,10 +858,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
                         uint32_t *feedback, double *gpu_ms, vv_error *err)
 {
     const vv__cam *c = f->cam;
-    if (g->world_prog == 0) {
-        int rc = compute_program(vv__raycast_world_glsl, "\n", &g->world_prog, err);
-        if (rc != VV_OK)
-            return rc;
+    if (g->vols_buf == 0) {
         glGenBuffers(1, &g->vols_buf);
         glGenBuffers(1, &g->cuts_buf);
         glGenBuffers(1, &g->wtf_buf);
@@ -970,7 +970,15 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     }
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_3D, g->atlas);
-    GLuint p = g->world_prog;
+    int surf = f->world->surface_count > 0, cut = ncuts > 0;
+    if (g->world_progs[surf][cut] == 0) {
+        char defs[48];
+        snprintf(defs, sizeof defs, "\n#define WSURF %d\n#define WCUTS %d\n", surf, cut);
+        int rc = compute_program(vv__raycast_world_glsl, defs, &g->world_progs[surf][cut], err);
+        if (rc != VV_OK)
+            return rc;
+    }
+    GLuint p = g->world_progs[surf][cut];
     glUseProgram(p);
     u1i(p, "atlas", 0);
     u1i(p, "parc_near", 3);
