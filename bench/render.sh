@@ -39,11 +39,14 @@ cat >brain.json <<'TF'
 {"points": [[40, 0.6, 0.3, 0.2, 0], [80, 0.95, 0.75, 0.6, 0.05], [130, 1, 1, 0.95, 0.3]]}
 TF
 
+# Both programs render the same 12 views: VTK's camera is placed as `--orbit` places ours.
+orbit=0,20,1.8
+
 ours() { # STORE TF SHADE -> "ms Msamples/s" of the converged frames of 12 views
     local flag=""
     [ "$3" = shade ] || flag=--no-shading
     local out
-    out=$("$vv" render "$1" --tf "$2" --size 512x512 --step 1 --orbit 0,20,1.8 --frames 12 --spin 30 \
+    out=$("$vv" render "$1" --tf "$2" --size 512x512 --step 1 --orbit "$orbit" --frames 12 --spin 30 \
         $flag -o "$dir/frame.png")
     echo "$out" | sed -n 's/.*final frames \([0-9.]*\) ms (GPU [0-9.]* ms, \([0-9.]*\) Msamples\/s).*/\1 \2/p'
 }
@@ -54,8 +57,8 @@ row() { # NAME STORE TF HEADER RAW X Y Z TYPE SX SY SZ
     for shade in noshade shade; do
         local o vt vg vf
         o=$(ours "$store" "$tf" "$shade")
-        vg=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" gpu "$@" "$tf" "$shade" "$header" 2>/dev/null | awk '/Mapper/ {print $2}')
-        vf=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" fixed "$@" "$tf" "$shade" "$header" 2>/dev/null | awk '/Mapper/ {print $2}')
+        vg=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" gpu "$@" "$tf" "$shade" "$header" "$orbit" 2>/dev/null | awk '/Mapper/ {print $2}')
+        vf=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" fixed "$@" "$tf" "$shade" "$header" "$orbit" 2>/dev/null | awk '/Mapper/ {print $2}')
         local best
         best=$(awk -v a="$vg" -v b="$vf" 'BEGIN { print (a < b ? a : b) }')
         printf '%-12s %-8s %14s %14s %14s %12s %10s\n' "$name" "$shade" "${o%% *}" "$vg" "$vf" \

@@ -3,16 +3,34 @@ vtkFixedPointVolumeRayCastMapper (512x512, 12 views 30 degrees apart about the v
 prints one line per mapper: name, mean ms per frame, frames.
 
 Usage: python3 vtk_render.py MAPPER RAW X Y Z TYPE SX SY SZ TF.json [shade|noshade] [HEADER]
+       [AZ,EL,DIST]
 MAPPER is gpu or fixed; one mapper per process (a second window in one process under Xvfb
-was seen to lose its X connection).
+was seen to lose its X connection). With AZ,EL,DIST the 12 views are those of `volvault
+render --orbit AZ,EL,DIST --frames 12 --spin 30` (the same eye, centre, up and 30 degree field
+of view; VTK's voxel i sits at i * spacing, VolVault's centre at (i + 0.5) * spacing);
+without, VTK's ResetCamera view, 20 degrees up, turning 30 degrees per frame.
 The TF file is VolVault's point list in original units: {"points": [[v, r, g, b, a], ...]}
 (alpha per voxel of travel; VTK's scalar opacity unit distance is set to one voxel).
 """
 import json
+import math
 import sys
 import time
 
 import vtk
+
+
+def place(cam, orbit, k, n, s):
+    """The camera of vv_view_orbit() for view k of --orbit AZ,EL,DIST --spin 30."""
+    az, el = math.radians(orbit[0] + 30 * k), math.radians(orbit[1])
+    ext = [n[a] * s[a] for a in range(3)]
+    diag = math.sqrt(sum(e * e for e in ext))
+    c = [0.5 * ext[a] - 0.5 * s[a] for a in range(3)]
+    d = (math.sin(az) * math.cos(el), -math.cos(az) * math.cos(el), math.sin(el))
+    cam.SetFocalPoint(*c)
+    cam.SetPosition(*[c[a] + orbit[2] * diag * d[a] for a in range(3)])
+    cam.SetViewUp(0, 0, 1)
+    cam.SetViewAngle(30)
 
 
 def main():
@@ -32,6 +50,7 @@ def main():
     else:
         reader.SetDataScalarTypeToUnsignedChar()
     reader.SetHeaderSize(int(sys.argv[12]) if len(sys.argv) > 12 else 0)
+    orbit = [float(x) for x in sys.argv[13].split(",")] if len(sys.argv) > 13 else None
     reader.Update()
     points = json.load(open(tfpath))["points"]
     color = vtk.vtkColorTransferFunction()
@@ -75,8 +94,12 @@ def main():
         cam.OrthogonalizeViewUp()
         win.Render()  # warm-up: uploads, shader compilation
         times = []
-        for _ in range(12):
-            cam.Azimuth(30)
+        for k in range(12):
+            if orbit:
+                place(cam, orbit, k, (nx, ny, nz), (sx, sy, sz))
+                ren.ResetCameraClippingRange()
+            else:
+                cam.Azimuth(30)
             t0 = time.perf_counter()
             win.Render()
             times.append((time.perf_counter() - t0) * 1e3)
