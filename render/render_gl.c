@@ -22,7 +22,7 @@ struct vv__gl {
     uint64_t lut_version;
     int S, vsize;
     int slots[3];
-    GLuint nodes_buf, tf_buf, fb_buf;
+    GLuint nodes_buf, fb_buf;
     GLuint nodes_tex;     /* nodes_buf as a buffer texture of RGBA32I (five per node) */
     GLuint tf_tex;        /* the TF and its step rows: a 1D array texture, linear in x */
     float *tf_rows;       /* the same as last uploaded (vv__tf_step_rows) */
@@ -372,7 +372,6 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
         return rc;
     }
     glGenBuffers(1, &g->nodes_buf);
-    glGenBuffers(1, &g->tf_buf);
     glGenBuffers(1, &g->fb_buf);
     glGenBuffers(1, &g->lut_buf);
     *out = g;
@@ -426,8 +425,8 @@ void vv__gl_destroy(vv__gl *g)
         }
         if (g->parc_depth[0])
             glDeleteTextures(2, g->parc_depth);
-        GLuint bufs[4] = {g->nodes_buf, g->tf_buf, g->fb_buf, g->lut_buf};
-        glDeleteBuffers(4, bufs);
+        GLuint bufs[3] = {g->nodes_buf, g->fb_buf, g->lut_buf};
+        glDeleteBuffers(3, bufs);
         eglMakeCurrent(g->dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
         eglDestroyContext(g->dpy, g->ctx);
     }
