@@ -7,6 +7,7 @@
 #include <EGL/eglext.h>
 #include <GL/gl.h>
 #include <GL/glext.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -818,8 +819,10 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u1f(p, "kd", sh->kd);
     u1f(p, "ks", sh->ks);
     u1f(p, "shininess", sh->shininess);
-    int shin = (int)sh->shininess;
-    u1i(p, "shin_int", (float)shin == sh->shininess && shin >= 0 && shin <= 255 ? shin : -1);
+    /* A whole exponent up to 255 is raised by squaring in the shader (checked before the
+     * conversion, which is undefined beyond the int range). */
+    float shin = sh->shininess;
+    u1i(p, "shin_int", shin >= 0 && shin <= 255 && shin == floorf(shin) ? (int)shin : -1);
     u3(p, "bnd", sh->bnd);
     u1f(p, "view_dep", sh->view_dep);
     u1i(p, "headlight", sh->headlight);
