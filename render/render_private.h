@@ -292,8 +292,6 @@ void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed);
 int vv__gl_label_atlas(vv__gl *g, vv_error *err);
 void vv__gl_upload_labels(vv__gl *g, int slot, const uint16_t *pairs);
 void vv__gl_atlas_slots(const vv__gl *g, int slots[3]);
-/* Runs the ray caster into a width x height image, writing feedback (frame number per brick
- * id the rays reached). */
 /* Lookup in a table of VV_TF_SIZE RGBA (vv_tf_lookup's interpolation). */
 void vv__tf_lookup_in(const float *table, float type_max, float stored, float rgba[4]);
 /* out (rows + 1 tables of VV_TF_SIZE RGBA): the table, then for each level L < rows the
@@ -303,6 +301,8 @@ void vv__tf_lookup_in(const float *table, float type_max, float stored, float rg
 #define VV_TF_LEVEL_ROWS 16
 void vv__tf_step_rows(const float *table, double step, int rows, float *out);
 
+/* Runs the ray caster into a width x height image, writing feedback (frame number per brick
+ * id the rays reached). */
 typedef struct vv__gl_frame {
     const vv__cam *cam;
     const vv__shade *sh;

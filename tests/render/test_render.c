@@ -478,6 +478,25 @@ static void tf_files(void)
     CHECK(vv_tf_range_empty(tf, 0, 1000));     /* values below 0: transparent */
     CHECK(!vv_tf_range_empty(tf, 1000, 1100)); /* crosses 0 */
     CHECK(!vv_tf_range_empty(tf, 3000, 4000));
+    /* Step rows: row 0 the table, row 1 + L the opacity of a step of 0.5 * 2^L voxels,
+     * colours unchanged; looked up like the table. */
+    const float *tab = vv_tf_table(tf);
+    float *rows = malloc(4 * VV_TF_SIZE * 4 * sizeof *rows);
+    REQUIRE(rows != NULL);
+    vv__tf_step_rows(tab, 0.5, 3, rows);
+    CHECK(memcmp(rows, tab, VV_TF_SIZE * 4 * sizeof *rows) == 0);
+    int bad_rows = 0;
+    for (int l = 0; l < 3; l++)
+        for (int i = 0; i < VV_TF_SIZE; i += 7) {
+            const float *q = rows + ((size_t)(l + 1) * VV_TF_SIZE + i) * 4, *t = tab + 4 * i;
+            double want = 1.0 - pow(1.0 - t[3], 0.5 * (1 << l));
+            bad_rows += fabs(q[3] - want) > 1e-6 || memcmp(q, t, 3 * sizeof *q) != 0;
+        }
+    CHECK_EQ(bad_rows, 0);
+    float c1[4];
+    vv__tf_lookup_in(rows + VV_TF_SIZE * 4, 65535.0f, 1024 + 500, c1);
+    CHECK(fabsf(c1[1] - c[1]) < 1e-6f && fabsf(c1[3] - (1.0f - sqrtf(1.0f - c[3]))) < 0.01f);
+    free(rows);
     vv_tf_destroy(tf);
     const char *bad[] = {"[1,2]", "{\"points\": []}", "{\"points\": [[0, 2, 0, 0, 0]]}",
                          "{\"points\": [[0, 0, 0, 0]]}", "{\"space\": \"x\", \"points\": [[0,0,0,0,0]]}",
