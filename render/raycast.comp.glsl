@@ -3,7 +3,11 @@
 // invocation per pixel: find the entry leaf once, sample each leaf's brick from entry to exit,
 // follow the exit face's rope. The CPU reference (render_reference.c) mirrors every step.
 
-layout(local_size_x = 16, local_size_y = 16) in;
+// One vector of llvmpipe's lanes (eight invocations) per block of 4 x 2 pixels, 32 blocks per
+// work group: the blocks that rays can draw in, listed by render_gl.c (block_list) as
+// x | y << 16, ~0 for none.
+layout(local_size_x = 256) in;
+layout(std430, binding = 5) readonly buffer Blocks { uint blocks[]; };
 
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
 layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; }; // per id: rgb, opacity
@@ -11,7 +15,6 @@ layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
 layout(r32f, binding = 1) uniform writeonly image2D ids_image; // outline mode
 uniform sampler3D atlas;
 uniform sampler3D grad_atlas; // packed gradients of level-0 bricks, when stored
-uniform int have_gradient;
 uniform float gradient_scale; // magnitude byte 1.0 -> value units per voxel
 uniform usampler3D label_atlas; // label, label2 per voxel; nearest, exact ids
 uniform int label_comp;         // the pair component drawn: 0 label, 1 label2
@@ -40,6 +43,15 @@ uniform vec3 atlas_texels;
 // enters it, so a cut loop of no cuts would still cost its reads at every sample.
 #ifndef CUTS
 #define CUTS 1
+#endif
+// GRAD: 0 central differences, 1 the stored gradients at level 0 and none on coarser data, 2
+// stored at level 0 and central differences on coarser data.
+#ifndef GRAD
+#define GRAD 0
+#endif
+// SPEC_INT: the specular exponent is whole (shin_int), raised by squaring.
+#ifndef SPEC_INT
+#define SPEC_INT 1
 #endif
 const int mode = MODE;
 const int shading = SHADING;
@@ -96,14 +108,13 @@ vec4 tf_lookup(float v)
     return tf_row(v, 0);
 }
 
-// x^shininess: by squaring when the exponent is a whole number up to 255 (shin_int, else
-// -1), which on llvmpipe costs a fraction of pow().
+// x^shininess: by squaring when the exponent is a whole number up to 255 (SPEC_INT, the
+// exponent in shin_int), which on llvmpipe costs a fraction of pow().
 uniform int shin_int;
 
 float spec_pow(float x)
 {
-    if (shin_int < 0)
-        return pow(x, shininess);
+#if SPEC_INT
     float r = 1.0, b = x;
     for (int e = shin_int; e > 0; e >>= 1) {
         if ((e & 1) != 0)
@@ -111,6 +122,9 @@ float spec_pow(float x)
         b *= b;
     }
     return r;
+#else
+    return pow(x, shininess);
+#endif
 }
 
 // Sampling state of the current leaf: texture coordinate = p * tc_scale + tc_off, clamped to
@@ -251,20 +265,20 @@ float sample_leaf(vec3 p)
     return textureLod(atlas, c, 0.0).r * type_max;
 }
 
-// The stored gradient (5x5x5 Sobel at level 0) where the leaf draws level-0 data, else
-// central differences at h = 0.5 voxels of the data's level (within the one-voxel apron).
-vec3 gradient(vec3 p, float v, float h)
+// The stored gradient (5x5x5 Sobel at level 0): the direction bytes scaled to the magnitude.
+vec3 stored_gradient(vec3 p)
 {
-    if (have_gradient != 0 && leaf_level0 && !leaf_uniform) {
-        vec3 c = clamp(p * (tc_scale / atlas_texels) + tc_off, tc_lo, tc_hi);
-        vec4 q = textureLod(grad_atlas, c, 0.0);
-        vec3 n = q.rgb * 2.0 - 1.0;
-        float nl = length(n);
-        return nl > 0.0 ? n / nl * (q.a * gradient_scale) : vec3(0.0);
-    }
-    if (leaf_uniform)
-        return vec3(0.0);
-    // sample_leaf() at p +- h along each axis, the texture coordinate computed once.
+    vec3 c = clamp(p * (tc_scale / atlas_texels) + tc_off, tc_lo, tc_hi);
+    vec4 q = textureLod(grad_atlas, c, 0.0);
+    vec3 n = q.rgb * 2.0 - 1.0;
+    float n2 = dot(n, n);
+    return n2 > 0.0 ? n * (q.a * gradient_scale * inversesqrt(n2)) : vec3(0.0);
+}
+
+// Central differences at h = 0.5 voxels of the data's level (within the one-voxel apron):
+// sample_leaf() at p +- h along each axis, the texture coordinate computed once.
+vec3 central_gradient(vec3 p, float h)
+{
     vec3 c = p * (tc_scale / atlas_texels) + tc_off;
     vec3 e = vec3(h * tc_scale) / atlas_texels;
     vec3 ex = vec3(e.x, 0.0, 0.0), ey = vec3(0.0, e.y, 0.0), ez = vec3(0.0, 0.0, e.z);
@@ -275,6 +289,21 @@ vec3 gradient(vec3 p, float v, float h)
                 textureLod(atlas, clamp(c + ez, tc_lo, tc_hi), 0.0).r -
                     textureLod(atlas, clamp(c - ez, tc_lo, tc_hi), 0.0).r) *
            (type_max / (2.0 * h));
+}
+
+// The gradient where the leaf draws level-0 data with a stored gradient channel, else central
+// differences; none in uniform leaves. Both ways cost every lane on llvmpipe, so GRAD picks:
+// with GRAD 1 coarser leaves get none, and render_gl.c draws the frame again with GRAD 2 when
+// a ray reached one.
+vec3 gradient(vec3 p, float v, float h)
+{
+    if (GRAD == 1)
+        return leaf_level0 && !leaf_uniform ? stored_gradient(p) : vec3(0.0);
+    if (GRAD == 2 && leaf_level0 && !leaf_uniform)
+        return stored_gradient(p);
+    if (leaf_uniform)
+        return vec3(0.0);
+    return central_gradient(p, h);
 }
 
 // The ray's light direction L (the headlight's is the view direction V) and unit half
@@ -305,8 +334,9 @@ vec3 shade(vec3 rgb, vec3 g)
 
 void main()
 {
-    ivec2 px = ivec2(gl_GlobalInvocationID.xy);
-    if (px.x >= image_size.x || px.y >= image_size.y)
+    uint code = blocks[gl_GlobalInvocationID.x >> 3], lane = gl_GlobalInvocationID.x & 7u;
+    ivec2 px = ivec2(code & 0xffffu, code >> 16) * ivec2(4, 2) + ivec2(lane & 3u, lane >> 2);
+    if (code == 0xffffffffu || px.x >= image_size.x || px.y >= image_size.y)
         return;
     vec3 o, d;
     camera_ray(px, o, d);
@@ -382,21 +412,24 @@ void main()
             float cell = float(cell_edge) * nd.data.w, inv_cell = 1.0 / cell;
             bool leap = nd.a.y >= 0 && cell_edge > 0;
             while (t < te) {
-                vec3 p = vo + vu * t;
-                if (leap) {
-                    // Empty-space leaping inside the brick: a 4x4x4 grid of cells whose value
-                    // range the TF makes transparent is crossed without sampling.
-                    ivec3 ci = clamp(ivec3(floor((p - nd.data.xyz) * inv_cell)), ivec3(0), ivec3(3));
+                // Empty-space leaping inside the brick: a 4x4x4 grid of cells whose value
+                // range the TF makes transparent is crossed without sampling, in a loop of its
+                // own so that the lanes that leap do not carry the sampling code with them.
+                while (leap && t < te) {
+                    vec3 q = vo + vu * t;
+                    ivec3 ci = clamp(ivec3(floor((q - nd.data.xyz) * inv_cell)), ivec3(0), ivec3(3));
                     int bit = ci.x + 4 * ci.y + 16 * ci.z;
                     uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
-                    if (((bits >> uint(bit & 31)) & 1u) == 0u) {
-                        vec3 clo = nd.data.xyz + vec3(ci) * cell;
-                        vec3 tcv = (clo + dsel * cell - vo) * vinv;
-                        float tc = min(min(tcv.x, min(tcv.y, tcv.z)), te);
-                        t += max(ceil((tc - t) / dt), 1.0) * dt;
-                        continue;
-                    }
+                    if (((bits >> uint(bit & 31)) & 1u) != 0u)
+                        break;
+                    vec3 clo = nd.data.xyz + vec3(ci) * cell;
+                    vec3 tcv = (clo + dsel * cell - vo) * vinv;
+                    float tc = min(min(tcv.x, min(tcv.y, tcv.z)), te);
+                    t += max(ceil((tc - t) / dt), 1.0) * dt;
                 }
+                if (t >= te)
+                    break;
+                vec3 p = vo + vu * t;
                 nsamples++;
                 if (CUTS != 0 && cut_away(p)) {
                     prev_key = 65536u; // a cut face: what follows is entered anew

@@ -12,11 +12,18 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* The most ray-caster variants kept compiled (a session uses a handful). */
+#define VARIANTS 32
+
 struct vv__gl {
     EGLDisplay dpy;
     EGLContext ctx;
-    GLuint progs[4][2][6][2]; /* per mode, shading, label mode and cuts, compiled on first use */
-    GLuint prog;
+    /* Ray-caster variants compiled on first use, by their key (variant_key). */
+    struct {
+        int key;
+        GLuint prog;
+    } progs[VARIANTS];
+    int nprogs;
     GLuint atlas, grad_atlas, label_atlas;
     GLuint lut_buf, ids_image;
     const float *lut_table; /* the label table in lut_buf, and its version */
@@ -31,6 +38,12 @@ struct vv__gl {
     size_t fb_size;
     GLuint image;
     int iw, ih;
+    /* The 4x2-pixel blocks the single-volume caster draws (block_list) and their buffer. */
+    GLuint blocks_buf;
+    uint32_t *blocks;
+    uint8_t *block_mask;
+    size_t blocks_cap;
+    int grad_coarse; /* the last frame's rays reached leaves of coarser data (coarse_reached) */
     char renderer[256];
     uint16_t *widen; /* u8 brick widened to u16 for upload */
     /* Worlds: the world ray caster, its per-volume, cut and TF buffers. */
@@ -316,16 +329,51 @@ static int compute_program(const char *src, const char *defs, GLuint *out, vv_er
     return VV_OK;
 }
 
-static int compile(vv__gl *g, int mode, int shading, int labels, int cuts, vv_error *err)
+/* The compile-time choices of raycast.comp.glsl: on llvmpipe every branch a lane could take
+ * costs every lane, so each choice that is fixed for a frame is a define. */
+typedef struct variant {
+    int mode;     /* 0 dvr, 1 mip, 2 iso, 3 boundary */
+    int shading;  /* 0, 1 */
+    int labels;   /* vv_label_mode, 0..5 */
+    int cuts;     /* 0, 1 */
+    int grad;     /* 0 central differences, 1 stored gradients, 2 stored at level 0 only */
+    int spec_int; /* 1: the specular exponent is whole, 0..255 */
+} variant;
+
+static int variant_key(const variant *v)
 {
-    char defs[128];
+    return v->mode | v->shading << 2 | v->labels << 3 | v->cuts << 6 | v->grad << 7 |
+           v->spec_int << 9;
+}
+
+/* The program of a variant, compiled on first use; when the cache is full the oldest goes. */
+static int variant_program(vv__gl *g, const variant *v, GLuint *out, vv_error *err)
+{
+    int key = variant_key(v);
+    for (int i = 0; i < g->nprogs; i++)
+        if (g->progs[i].key == key) {
+            *out = g->progs[i].prog;
+            return VV_OK;
+        }
+    char defs[160];
     snprintf(defs, sizeof defs,
-             "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n#define CUTS %d\n", mode,
-             shading, labels, cuts);
-    int rc = compute_program(vv__raycast_glsl, defs, &g->progs[mode][shading][labels][cuts], err);
-    if (rc == VV_OK)
-        g->prog = g->progs[mode][shading][labels][cuts];
-    return rc;
+             "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n#define CUTS %d\n"
+             "#define GRAD %d\n#define SPEC_INT %d\n",
+             v->mode, v->shading, v->labels, v->cuts, v->grad, v->spec_int);
+    GLuint prog;
+    int rc = compute_program(vv__raycast_glsl, defs, &prog, err);
+    if (rc != VV_OK)
+        return rc;
+    if (g->nprogs == VARIANTS) {
+        glDeleteProgram(g->progs[0].prog);
+        memmove(g->progs, g->progs + 1, (VARIANTS - 1) * sizeof g->progs[0]);
+        g->nprogs--;
+    }
+    g->progs[g->nprogs].key = key;
+    g->progs[g->nprogs].prog = prog;
+    g->nprogs++;
+    *out = prog;
+    return VV_OK;
 }
 
 int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
@@ -367,7 +415,8 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
         return egl_fail(err, "eglMakeCurrent (surfaceless)");
     }
     snprintf(g->renderer, sizeof g->renderer, "%s", (const char *)glGetString(GL_RENDERER));
-    int rc = compile(g, 0, 1, 0, 0, err);
+    GLuint first;
+    int rc = variant_program(g, &(variant){.shading = 1, .spec_int = 1}, &first, err);
     if (rc != VV_OK) {
         vv__gl_destroy(g);
         return rc;
@@ -375,6 +424,7 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
     glGenBuffers(1, &g->nodes_buf);
     glGenBuffers(1, &g->fb_buf);
     glGenBuffers(1, &g->lut_buf);
+    glGenBuffers(1, &g->blocks_buf);
     *out = g;
     return VV_OK;
 }
@@ -391,12 +441,8 @@ void vv__gl_destroy(vv__gl *g)
         return;
     if (g->ctx != EGL_NO_CONTEXT && g->ctx) {
         vv__gl_current(g);
-        for (int m = 0; m < 4; m++)
-            for (int k = 0; k < 2; k++)
-                for (int l = 0; l < 6; l++)
-                    for (int c = 0; c < 2; c++)
-                        if (g->progs[m][k][l][c])
-                            glDeleteProgram(g->progs[m][k][l][c]);
+        for (int i = 0; i < g->nprogs; i++)
+            glDeleteProgram(g->progs[i].prog);
         if (g->label_atlas)
             glDeleteTextures(1, &g->label_atlas);
         if (g->ids_image)
@@ -426,8 +472,8 @@ void vv__gl_destroy(vv__gl *g)
         }
         if (g->parc_depth[0])
             glDeleteTextures(2, g->parc_depth);
-        GLuint bufs[3] = {g->nodes_buf, g->fb_buf, g->lut_buf};
-        glDeleteBuffers(3, bufs);
+        GLuint bufs[4] = {g->nodes_buf, g->fb_buf, g->lut_buf, g->blocks_buf};
+        glDeleteBuffers(4, bufs);
         eglMakeCurrent(g->dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
         eglDestroyContext(g->dpy, g->ctx);
     }
@@ -438,6 +484,8 @@ void vv__gl_destroy(vv__gl *g)
      * ours are destroyed above. */
     free(g->widen);
     free(g->tf_rows);
+    free(g->blocks);
+    free(g->block_mask);
     free(g);
 }
 
@@ -685,7 +733,7 @@ static int tf_upload(vv__gl *g, const float *table, float step, vv_error *err)
 }
 
 /* Runs the bound program over the image (groups of local x local), reads back. */
-static int dispatch(vv__gl *g, const vv__cam *c, int local, size_t fb_bytes, float *rgba_out,
+static int dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, float *rgba_out,
                     float *ids_out, uint32_t *feedback, double *gpu_ms, vv_error *err)
 {
     /* Reset the sample counter. */
@@ -694,8 +742,8 @@ static int dispatch(vv__gl *g, const vv__cam *c, int local, size_t fb_bytes, flo
     glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(fb_bytes - sizeof zero), sizeof zero,
                     &zero);
     double t0 = vv_now();
-    glDispatchCompute((GLuint)(c->width + local - 1) / (GLuint)local,
-                      (GLuint)(c->height + local - 1) / (GLuint)local, 1);
+    if (gx > 0 && gy > 0)
+        glDispatchCompute(gx, gy, 1);
     glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT);
     glFinish();
     if (gpu_ms)
@@ -718,51 +766,97 @@ static int dispatch(vv__gl *g, const vv__cam *c, int local, size_t fb_bytes, flo
     return VV_OK;
 }
 
-int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
-                  double *gpu_ms, vv_error *err)
+/* Whether a ray reached (feedback) a leaf that draws coarser than level-0 data: such a leaf
+ * has no stored gradients. */
+static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback)
+{
+    for (int i = 0; i < f->nnodes; i++) {
+        const vv__wsnode *nd = &f->nodes[i];
+        if (nd->child < 0 && nd->slot >= 0 && nd->data[3] != 1.0f && nd->brick_id >= 0 &&
+            feedback[nd->brick_id] == f->frame)
+            return 1;
+    }
+    return 0;
+}
+
+/* The blocks of 4 x 2 pixels that rays can draw in: those the screen rectangle of a leaf
+ * overlaps (with a pixel to spare) where the leaf is sampled (not empty) or waits for its
+ * brick (a hole, which the feedback must reach); all of them in brute force. A ray that meets
+ * only other leaves leaves its pixel clear. On llvmpipe, whose SIMD lanes run every branch,
+ * a ray that misses costs nearly what one that samples does, so the caster is dispatched
+ * over these blocks alone: eight invocations (one vector of lanes) per block, 32 blocks per
+ * work group, listed by 16 x 16 tiles (a whole tile is one group) as x | y << 16 and padded
+ * to whole groups with ~0. Returns the number of entries, -1 when out of memory; *all is set
+ * when every block is listed. */
+static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
+{
+    const vv__cam *c = f->cam;
+    int bw = (c->width + 3) / 4, bh = (c->height + 1) / 2;
+    int tw = (bw + 3) / 4, th = (bh + 7) / 8;
+    size_t cap = (size_t)tw * (size_t)th * 32;
+    if (g->blocks_cap < cap) {
+        uint32_t *b = realloc(g->blocks, cap * sizeof *b);
+        if (b == NULL)
+            return -1;
+        g->blocks = b;
+        uint8_t *m = realloc(g->block_mask, cap);
+        if (m == NULL)
+            return -1;
+        g->block_mask = m;
+        g->blocks_cap = cap;
+    }
+    uint8_t *mask = g->block_mask;
+    int every = 0;
+    memset(mask, 0, (size_t)bw * (size_t)bh);
+    for (int i = 0; i < f->nnodes && !every; i++) {
+        const vv__wsnode *nd = &f->nodes[i];
+        if (nd->child >= 0 || (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
+            continue;
+        float r[4];
+        if (vv__cam_box_rect(c, f->place->v2w, nd->box, r) != 0) {
+            every = 1;
+            break;
+        }
+        float x0 = fmaxf(ceilf(r[0] - 1), 0), y0 = fmaxf(ceilf(r[1] - 1), 0);
+        float x1 = fminf(floorf(r[2] + 1), (float)(c->width - 1));
+        float y1 = fminf(floorf(r[3] + 1), (float)(c->height - 1));
+        if (!(x0 <= x1 && y0 <= y1))
+            continue;
+        int bx0 = (int)x0 / 4, bx1 = (int)x1 / 4;
+        for (int by = (int)y0 / 2; by <= (int)y1 / 2; by++)
+            memset(mask + (size_t)by * (size_t)bw + bx0, 1, (size_t)(bx1 - bx0 + 1));
+    }
+    if (every)
+        memset(mask, 1, (size_t)bw * (size_t)bh);
+    long n = 0, total = 0;
+    for (int ty = 0; ty < th; ty++)
+        for (int tx = 0; tx < tw; tx++)
+            for (int k = 0; k < 32; k++) {
+                int bx = 4 * tx + (k & 3), by = 8 * ty + (k >> 2);
+                if (bx >= bw || by >= bh)
+                    continue;
+                total++;
+                if (mask[(size_t)by * (size_t)bw + bx])
+                    g->blocks[n++] = (uint32_t)bx | (uint32_t)by << 16;
+            }
+    *all = n == total;
+    while (n % 32)
+        g->blocks[n++] = UINT32_MAX;
+    return n;
+}
+
+/* One dispatch of the ray caster's variant v over the listed blocks (the frame's textures and
+ * buffers bound). */
+static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int shin_int, int parc,
+                GLuint nblocks, size_t fb_bytes, float *rgba_out, uint32_t *feedback,
+                double *gpu_ms, vv_error *err)
 {
     const vv__cam *c = f->cam;
     const vv__shade *sh = f->sh;
-    image_setup(g, c->width, c->height);
-    size_t fb_bytes = feedback_setup(g, f->total_bricks);
-    nodes_upload(g, f->nodes, f->nnodes);
-    int rc = tf_upload(g, f->tf_table, sh->step, err);
+    GLuint p;
+    int rc = variant_program(g, v, &p, err);
     if (rc != VV_OK)
         return rc;
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
-    int labels = g->label_atlas && f->label_table ? sh->labels : 0;
-    if (labels) {
-        if (g->lut_table != f->label_table || g->lut_version != f->label_version) {
-            glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->lut_buf);
-            glBufferData(GL_SHADER_STORAGE_BUFFER, VV_LABEL_IDS * 4 * sizeof(float),
-                         f->label_table, GL_STATIC_DRAW);
-            g->lut_table = f->label_table;
-            g->lut_version = f->label_version;
-        }
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->lut_buf);
-        glActiveTexture(GL_TEXTURE2);
-        glBindTexture(GL_TEXTURE_3D, g->label_atlas);
-    }
-    glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
-    glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_R32F);
-    glActiveTexture(GL_TEXTURE1);
-    glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
-    int parc = f->parc && g->parc_depth[0] && g->pw == c->width && g->ph == c->height;
-    if (parc) {
-        glActiveTexture(GL_TEXTURE3);
-        glBindTexture(GL_TEXTURE_2D, g->parc_depth[0]);
-        glActiveTexture(GL_TEXTURE4);
-        glBindTexture(GL_TEXTURE_2D, g->parc_depth[1]);
-    }
-    glActiveTexture(GL_TEXTURE0);
-    glBindTexture(GL_TEXTURE_3D, g->atlas);
-    int mode = sh->mode & 3, shading = sh->shading ? 1 : 0;
-    labels = labels >= 0 && labels < 6 ? labels : 0;
-    int cuts = sh->cuts.n > 0;
-    if (g->progs[mode][shading][labels][cuts] == 0 &&
-        (rc = compile(g, mode, shading, labels, cuts, err)) != VV_OK)
-        return rc;
-    GLuint p = g->progs[mode][shading][labels][cuts];
     glUseProgram(p);
     u1i(p, "atlas", 0);
     u1i(p, "grad_atlas", 1);
@@ -777,7 +871,6 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u1i(p, "label_comp", sh->label_comp);
     u1f(p, "tint", sh->tint);
     glUniform3fv(glGetUniformLocation(p, "compare_colors"), 4, &vv_compare_colors[0][0]);
-    u1i(p, "have_gradient", f->gradients && g->grad_atlas);
     u1f(p, "gradient_scale", f->gradient_scale);
     set_camera(p, c);
     float w2v[16];
@@ -819,10 +912,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u1f(p, "kd", sh->kd);
     u1f(p, "ks", sh->ks);
     u1f(p, "shininess", sh->shininess);
-    /* A whole exponent up to 255 is raised by squaring in the shader (checked before the
-     * conversion, which is undefined beyond the int range). */
-    float shin = sh->shininess;
-    u1i(p, "shin_int", shin >= 0 && shin <= 255 && shin == floorf(shin) ? (int)shin : -1);
+    u1i(p, "shin_int", shin_int);
     u3(p, "bnd", sh->bnd);
     u1f(p, "view_dep", sh->view_dep);
     u1i(p, "headlight", sh->headlight);
@@ -830,7 +920,90 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     u3(p, "light_color", sh->light_color);
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
     glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
-    return dispatch(g, c, 16, fb_bytes, rgba_out, f->ids_out, feedback, gpu_ms, err);
+    return dispatch(g, nblocks / 32, 1, fb_bytes, rgba_out, f->ids_out, feedback, gpu_ms, err);
+}
+
+int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
+                  double *gpu_ms, vv_error *err)
+{
+    const vv__cam *c = f->cam;
+    const vv__shade *sh = f->sh;
+    image_setup(g, c->width, c->height);
+    size_t fb_bytes = feedback_setup(g, f->total_bricks);
+    nodes_upload(g, f->nodes, f->nnodes);
+    int rc = tf_upload(g, f->tf_table, sh->step, err);
+    if (rc != VV_OK)
+        return rc;
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
+    int labels = g->label_atlas && f->label_table ? sh->labels : 0;
+    if (labels) {
+        if (g->lut_table != f->label_table || g->lut_version != f->label_version) {
+            glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->lut_buf);
+            glBufferData(GL_SHADER_STORAGE_BUFFER, VV_LABEL_IDS * 4 * sizeof(float),
+                         f->label_table, GL_STATIC_DRAW);
+            g->lut_table = f->label_table;
+            g->lut_version = f->label_version;
+        }
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->lut_buf);
+        glActiveTexture(GL_TEXTURE2);
+        glBindTexture(GL_TEXTURE_3D, g->label_atlas);
+    }
+    glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
+    glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_R32F);
+    glActiveTexture(GL_TEXTURE1);
+    glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
+    int parc = f->parc && g->parc_depth[0] && g->pw == c->width && g->ph == c->height;
+    if (parc) {
+        glActiveTexture(GL_TEXTURE3);
+        glBindTexture(GL_TEXTURE_2D, g->parc_depth[0]);
+        glActiveTexture(GL_TEXTURE4);
+        glBindTexture(GL_TEXTURE_2D, g->parc_depth[1]);
+    }
+    glActiveTexture(GL_TEXTURE0);
+    glBindTexture(GL_TEXTURE_3D, g->atlas);
+    /* A whole specular exponent up to 255 is raised by squaring in the shader (checked before
+     * the conversion, which is undefined beyond the int range). */
+    float shin = sh->shininess;
+    int shin_int = shin >= 0 && shin <= 255 && shin == floorf(shin) ? (int)shin : -1;
+    variant v = {.mode = sh->mode & 3,
+                 .shading = sh->shading ? 1 : 0,
+                 .labels = labels >= 0 && labels < 6 ? labels : 0,
+                 .cuts = sh->cuts.n > 0,
+                 .grad = 0,
+                 .spec_int = shin_int >= 0};
+    int all = 0;
+    long nb = block_list(g, f, &all);
+    if (nb < 0)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the image blocks");
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->blocks_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((nb > 0 ? (size_t)nb : 1) * sizeof(uint32_t)),
+                 g->blocks, GL_STREAM_DRAW);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, g->blocks_buf);
+    if (!all) {
+        /* The pixels of no block: clear, with no label. */
+        static const float none = -1;
+        glClearTexImage(g->image, 0, GL_RGBA, GL_FLOAT, NULL);
+        if (v.labels == 3)
+            glClearTexImage(g->ids_image, 0, GL_RED, GL_FLOAT, &none);
+    }
+    if (f->gradients && g->grad_atlas)
+        v.grad = feedback && !g->grad_coarse ? 1 : 2;
+    rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, rgba_out, feedback, gpu_ms, err);
+    if (rc == VV_OK && v.grad != 0 && feedback) {
+        int coarse = coarse_reached(f, feedback);
+        if (coarse && v.grad == 1) {
+            /* A ray reached a leaf of coarser data, which GRAD 1 leaves unshaded: the frame
+             * again with central differences there. */
+            double first = gpu_ms ? *gpu_ms : 0;
+            v.grad = 2;
+            rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, rgba_out, feedback, gpu_ms,
+                      err);
+            if (gpu_ms)
+                *gpu_ms += first;
+        }
+        g->grad_coarse = coarse;
+    }
+    return rc;
 }
 
 /* Per-volume records of the world shader (the std430 layout of its Vol and Cut). */
@@ -1010,5 +1183,6 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     u1i(p, "surf_headlight", f->light->headlight);
     u3(p, "surf_light", f->light->light_dir);
     u3(p, "surf_lcolor", f->light->light_color);
-    return dispatch(g, c, 8, fb_bytes, rgba_out, NULL, feedback, gpu_ms, err);
+    return dispatch(g, (GLuint)(c->width + 7) / 8, (GLuint)(c->height + 7) / 8, fb_bytes, rgba_out,
+                    NULL, feedback, gpu_ms, err);
 }

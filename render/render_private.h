@@ -23,6 +23,10 @@ typedef struct vv__cam {
 void vv__cam_setup(vv__cam *c, const vv_view *v);
 /* World-space ray through the centre of pixel (px, py); row 0 at the top. */
 void vv__cam_ray(const vv__cam *c, int px, int py, float o[3], float d[3]);
+/* The screen rectangle (x0, y0, x1, y1 in pixels, pixel (i, j) centred at (i, j)) that holds
+ * the projection of a box (level-0 voxel min corner and edge, placed by v2w); -1 where no
+ * rectangle bounds it (a corner at or behind the eye, or the light-field camera). */
+int vv__cam_box_rect(const vv__cam *c, const double v2w[12], const float box[4], float rect[4]);
 /* Jitter hash in [0, 1), the same integer arithmetic as the shader's. */
 float vv__jitter(uint32_t x, uint32_t y);
 

@@ -153,6 +153,46 @@ void vv__cam_ray(const vv__cam *c, int px, int py, float o[3], float d[3])
         d[a] /= n;
 }
 
+int vv__cam_box_rect(const vv__cam *c, const double v2w[12], const float box[4], float rect[4])
+{
+    if (c->type == 2)
+        return -1;
+    float x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
+    for (int k = 0; k < 8; k++) {
+        double p[3] = {box[0] + (k & 1 ? box[3] : 0), box[1] + (k & 2 ? box[3] : 0),
+                       box[2] + (k & 4 ? box[3] : 0)},
+               w[3];
+        vv__place_point(v2w, p, w);
+        double q[3], z = 0, sx = 0, sy = 0, q2 = 0;
+        for (int a = 0; a < 3; a++) {
+            q[a] = w[a] - c->eye[a];
+            z += q[a] * c->fwd[a];
+            sx += q[a] * c->right[a];
+            sy += q[a] * c->up[a];
+            q2 += q[a] * q[a];
+        }
+        if (c->type == 0) {
+            /* A corner at or behind the eye plane: the box may cover any pixel. */
+            if (z <= 1e-6 * sqrt(q2))
+                return -1;
+            sx /= z;
+            sy /= z;
+        }
+        /* The inverse of vv__cam_ray's pixel-centre arithmetic. */
+        float x = (float)(((sx - c->win[2]) / c->win[0] + 1) * 0.5 * c->width - 0.5);
+        float y = (float)((1 - (sy - c->win[3]) / c->win[1]) * 0.5 * c->height - 0.5);
+        x0 = fminf(x0, x);
+        x1 = fmaxf(x1, x);
+        y0 = fminf(y0, y);
+        y1 = fmaxf(y1, y);
+    }
+    rect[0] = x0;
+    rect[1] = y0;
+    rect[2] = x1;
+    rect[3] = y1;
+    return 0;
+}
+
 float vv__jitter(uint32_t x, uint32_t y)
 {
     uint32_t h = x * 0x8da6b343u ^ y * 0xd8163841u;

@@ -452,9 +452,25 @@ static void progressive(void)
     CHECK(p_first < p_last);
     CHECK(p_last >= MIN_PSNR);
     CHECK_EQ(worse, 0);
-    vv_image_free(&first);
     vv_image_free(&last);
     vv_image_free(&ref);
+    vv_renderer_destroy(r);
+    fixture_close(&f);
+    /* The same first frame from a store with the gradient channel: its leaves draw coarser
+     * data, which has no stored gradients, so they shade with central differences exactly as
+     * without the channel (the caster tries stored gradients alone first, and must see that
+     * its rays reached coarser data and draw the frame again). */
+    REQUIRE_OK(make_store_g("pgg", 96, 8, 1, &e), &e);
+    REQUIRE_OK(fixture_open(&f, vv_test_path("pgg.vv"), "ct-bone", &e), &e);
+    REQUIRE_OK(vv_renderer_create(&r, &f.w, &rd, &e), &e);
+    vv_image firstg = {0};
+    REQUIRE_OK(vv_renderer_frame(r, &v, &s, &firstg, &st, &e), &e);
+    CHECK(st.resident < st.desired);
+    double same = vv_image_psnr(&firstg, &first, f.w.background);
+    fprintf(stderr, "first frame with the gradient channel against without: %.2f dB\n", same);
+    CHECK(same >= 90);
+    vv_image_free(&firstg);
+    vv_image_free(&first);
     vv_renderer_destroy(r);
     fixture_close(&f);
 }
