@@ -332,6 +332,21 @@ vec3 shade(vec3 rgb, vec3 g)
     return (rgb * (ka + kd * d) + vec3(ks * spec_pow(dh))) * light_color;
 }
 
+// What a visible DVR or boundary sample of TF colour c adds: its colour, shaded, and its
+// opacity, boundary enhanced (scaled before the step correction) in mode 3.
+vec4 dvr_sample(vec4 c, vec3 p, float v, float h, float dt, vec3 view)
+{
+    vec3 g = shading != 0 || mode == 3 ? gradient(p, v, h) : vec3(0.0);
+    if (mode == 3) {
+        vec3 gw = g2w * g;
+        float gl = length(gw);
+        float gm = min(length(g) / (0.25 * type_max), 1.0);
+        float vd = gl > 1e-6 * type_max ? 1.0 - abs(dot(gw / gl, view)) : 1.0;
+        c.a = min(c.a * (bnd.x + bnd.y * pow(gm, bnd.z)) * pow(vd, view_dep), 1.0);
+    }
+    return vec4(shade(c.rgb, g), mode == 3 ? 1.0 - pow(1.0 - c.a, dt) : c.a);
+}
+
 void main()
 {
     uint code = blocks[gl_GlobalInvocationID.x >> 3], lane = gl_GlobalInvocationID.x & 7u;
@@ -409,23 +424,25 @@ void main()
                 dt = step_vox * nd.data.w;
                 row = 1 + min(int(round(log2(nd.data.w))), 15); // VV_TF_LEVEL_ROWS rows
             }
-            float cell = float(cell_edge) * nd.data.w, inv_cell = 1.0 / cell;
+            float cell = float(cell_edge) * nd.data.w, inv_cell = 1.0 / cell, inv_dt = 1.0 / dt;
             bool leap = nd.a.y >= 0 && cell_edge > 0;
+            // Along the ray: cell coordinates cq0 + cqu t, and the exit of cell ci at the
+            // smallest of ct0 + ci ctc.
+            vec3 cq0 = (vo - nd.data.xyz) * inv_cell, cqu = vu * inv_cell;
+            vec3 ct0 = (nd.data.xyz + dsel * cell - vo) * vinv, ctc = cell * vinv;
             while (t < te) {
                 // Empty-space leaping inside the brick: a 4x4x4 grid of cells whose value
                 // range the TF makes transparent is crossed without sampling, in a loop of its
                 // own so that the lanes that leap do not carry the sampling code with them.
                 while (leap && t < te) {
-                    vec3 q = vo + vu * t;
-                    ivec3 ci = clamp(ivec3(floor((q - nd.data.xyz) * inv_cell)), ivec3(0), ivec3(3));
+                    ivec3 ci = clamp(ivec3(floor(cq0 + cqu * t)), ivec3(0), ivec3(3));
                     int bit = ci.x + 4 * ci.y + 16 * ci.z;
                     uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
                     if (((bits >> uint(bit & 31)) & 1u) != 0u)
                         break;
-                    vec3 clo = nd.data.xyz + vec3(ci) * cell;
-                    vec3 tcv = (clo + dsel * cell - vo) * vinv;
+                    vec3 tcv = ct0 + vec3(ci) * ctc;
                     float tc = min(min(tcv.x, min(tcv.y, tcv.z)), te);
-                    t += max(ceil((tc - t) / dt), 1.0) * dt;
+                    t += max(ceil((tc - t) * inv_dt), 1.0) * dt;
                 }
                 if (t >= te)
                     break;
@@ -487,6 +504,31 @@ void main()
                         continue;
                     }
                 }
+                if (labels == 0 && (mode == 0 || mode == 3) && (shading != 0 || mode == 3)) {
+                    // Transparent samples take the value and the TF alone, in a loop of their
+                    // own, so that on llvmpipe only samples that show pay for the gradient and
+                    // the shading. The same samples as below, cut ones counted transparent.
+                    float v = sample_leaf(p);
+                    vec4 c = tf_row(v, mode == 3 ? 0 : row);
+                    while (c.a <= 0.0 && t + dt < te) {
+                        t += dt;
+                        p = vo + vu * t;
+                        nsamples++;
+                        v = sample_leaf(p);
+                        c = tf_row(v, mode == 3 ? 0 : row);
+                        if (CUTS != 0 && cut_away(p))
+                            c.a = 0.0;
+                    }
+                    if (c.a > 0.0) {
+                        vec4 sc = dvr_sample(c, p, v, h, dt, view);
+                        acc.rgb += (1.0 - acc.a) * sc.a * sc.rgb;
+                        acc.a += (1.0 - acc.a) * sc.a;
+                        if (acc.a >= ert)
+                            break;
+                    }
+                    t += dt;
+                    continue;
+                }
                 bool keep = true;
                 vec4 lc = vec4(0.0);
                 if (labels == 2 || labels == 4) {
@@ -517,26 +559,15 @@ void main()
                             break;
                     }
                 } else {
-                    // Boundary enhancement scales the opacity before the step correction.
                     vec4 c = tf_row(v, mode == 3 ? 0 : row);
                     if (labels == 2 && lc.a > 0.0)
                         c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
                     if (!keep)
                         c.a = 0.0;
                     if (c.a > 0.0) {
-                        vec3 g = shading != 0 || mode == 3 ? gradient(p, v, h) : vec3(0.0);
-                        if (mode == 3) {
-                            vec3 gw = g2w * g;
-                            float gl = length(gw);
-                            float gm = min(length(g) / (0.25 * type_max), 1.0);
-                            float vd = gl > 1e-6 * type_max ? 1.0 - abs(dot(gw / gl, view)) : 1.0;
-                            c.a = min(c.a * (bnd.x + bnd.y * pow(gm, bnd.z)) * pow(vd, view_dep),
-                                      1.0);
-                        }
-                        vec3 rgb = shade(c.rgb, g);
-                        float a = mode == 3 ? 1.0 - pow(1.0 - c.a, dt) : c.a;
-                        acc.rgb += (1.0 - acc.a) * a * rgb;
-                        acc.a += (1.0 - acc.a) * a;
+                        vec4 sc = dvr_sample(c, p, v, h, dt, view);
+                        acc.rgb += (1.0 - acc.a) * sc.a * sc.rgb;
+                        acc.a += (1.0 - acc.a) * sc.a;
                         if (acc.a >= ert && (labels != 3 || first_id >= 0.0))
                             break;
                     }
