@@ -25,12 +25,15 @@ mkdir -p "$dir"
 cd "$dir"
 echo "VolVault render benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs"
 [ -f phantom256.raw ] || "$vv" phantom --size 256 -o phantom256 --quiet >/dev/null
-# Without the gradient channel: shaded frames use central differences, which on llvmpipe are
-# faster than fetching stored gradients (see docs/BENCHMARKS.md).
+# Each volume twice: without the gradient channel (shaded frames take central differences,
+# six more trilinear fetches a sample) and with it (--gradients: one fetch of the stored
+# gradient, as VTK's fixed-point mapper shades with normals it computes once per volume).
 [ -d phantom256.vv ] || "$vv" ingest phantom256.raw --dims 256,256,256 --type u16 -o phantom256.vv --quiet >/dev/null
+[ -d phantom256g.vv ] || "$vv" ingest phantom256.raw --dims 256,256,256 --type u16 --gradients -o phantom256g.vv --quiet >/dev/null
 tpl=/usr/share/mricron/templates
 [ -f ch2better.nii ] || zcat "$tpl/ch2better.nii.gz" >ch2better.nii
 [ -d ch2better.vv ] || "$vv" ingest ch2better.nii -o ch2better.vv --quiet >/dev/null
+[ -d ch2betterg.vv ] || "$vv" ingest ch2better.nii --gradients -o ch2betterg.vv --quiet >/dev/null
 # The same control points for both programs, in the stores' original units.
 cat >bone.json <<'TF'
 {"points": [[1174, 0.75, 0.6, 0.5, 0], [1324, 0.9, 0.8, 0.7, 0.08], [1824, 1, 0.95, 0.85, 0.4], [3024, 1, 1, 1, 0.8]]}
@@ -51,28 +54,34 @@ ours() { # STORE TF SHADE -> "ms Msamples/s" of the converged frames of 12 views
     echo "$out" | sed -n 's/.*final frames \([0-9.]*\) ms (GPU [0-9.]* ms, \([0-9.]*\) Msamples\/s).*/\1 \2/p'
 }
 
-row() { # NAME STORE TF HEADER RAW X Y Z TYPE SX SY SZ
-    local name=$1 store=$2 tf=$3 header=$4
-    shift 4
+row() { # NAME STORE GSTORE TF HEADER RAW X Y Z TYPE SX SY SZ (GSTORE: with gradients)
+    local name=$1 store=$2 gstore=$3 tf=$4 header=$5
+    shift 5
     for shade in noshade shade; do
-        local o vt vg vf
-        o=$(ours "$store" "$tf" "$shade")
+        local vg vf best
         vg=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" gpu "$@" "$tf" "$shade" "$header" "$orbit" 2>/dev/null | awk '/Mapper/ {print $2}')
         vf=$(xvfb-run -a /usr/bin/python3 "$here/bench/vtk_render.py" fixed "$@" "$tf" "$shade" "$header" "$orbit" 2>/dev/null | awk '/Mapper/ {print $2}')
-        local best
         best=$(awk -v a="$vg" -v b="$vf" 'BEGIN { print (a < b ? a : b) }')
-        printf '%-12s %-8s %14s %14s %14s %12s %10s\n' "$name" "$shade" "${o%% *}" "$vg" "$vf" \
-            "${o##* }" "$(awk -v b="$best" -v o="${o%% *}" 'BEGIN { printf "%.2fx", b / o }')"
+        local kinds=plain
+        [ "$shade" = shade ] && kinds="plain gradients"
+        for kind in $kinds; do
+            local o s=$store label=$shade
+            [ "$kind" = gradients ] && { s=$gstore; label=shade+g; }
+            o=$(ours "$s" "$tf" "$shade")
+            printf '%-12s %-8s %14s %14s %14s %12s %10s\n' "$name" "$label" "${o%% *}" "$vg" "$vf" \
+                "${o##* }" "$(awk -v b="$best" -v o="${o%% *}" 'BEGIN { printf "%.2fx", b / o }')"
+        done
     done
 }
 
 echo
 echo "== in-core: 512x512, 12 views, step 1 voxel, mean ms per converged frame =="
 printf '%-12s %-8s %14s %14s %14s %12s %10s\n' volume shading "volvault" "VTK GPU" "VTK fixed" "Msamples/s" "speedup"
-row phantom256 phantom256.vv bone.json 0 phantom256.raw 256 256 256 u16 1 1 1
-row ch2better ch2better.vv brain.json 352 ch2better.nii 301 370 316 u8 0.5 0.5 0.5
+row phantom256 phantom256.vv phantom256g.vv bone.json 0 phantom256.raw 256 256 256 u16 1 1 1
+row ch2better ch2better.vv ch2betterg.vv brain.json 352 ch2better.nii 301 370 316 u8 0.5 0.5 0.5
 renderer=$("$vv" render phantom256.vv --size 8x8 -o "$dir/tiny.png" --verbose 2>&1 | sed -n 's/.*GL_RENDERER //p')
-echo "(speedup: the faster VTK mapper's ms over volvault's; GL_RENDERER $renderer)"
+echo "(speedup: the faster VTK mapper's ms over volvault's; shade+g: the store with the gradient"
+echo " channel, against the same VTK shaded figures; GL_RENDERER $renderer)"
 
 if [ "$ooc" = 1 ]; then
     echo
