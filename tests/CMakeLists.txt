@@ -46,7 +46,7 @@ add_test(NAME cli.roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/roundtrip.sh
 set_tests_properties(cli.roundtrip PROPERTIES TIMEOUT 300 LABELS unit)
 
 vv_test_suite(render render/test_render.c TIMEOUT 600 LABELS "gl"
-  CASES tf_files ropes_unbalanced psnr_phantom psnr_mricron tf_culling progressive)
+  CASES tf_files ropes_unbalanced psnr_phantom psnr_mricron tf_culling progressive box_rect)
 target_include_directories(test_render PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(labels render/test_labels.c TIMEOUT 600 LABELS "gl"
   CASES lut_spec slice_aniso slice_hippocampus psnr_label_modes nearest_exact compare_self

@@ -535,12 +535,96 @@ static void tf_files(void)
     vv_tf_destroy(tf);
 }
 
+/* vv__cam_box_rect against brute force: every pixel whose centre ray (vv__cam_ray) meets a
+ * box in front of the camera lies inside the rectangle with the pixel of margin the block
+ * list adds, for perspective, orthographic and shifted cameras and a rotated, anisotropic
+ * placement; boxes around the eye and the light-field camera get no rectangle. */
+static void box_rect(void)
+{
+    /* Voxels of 0.5 x 0.8 x 1.2 turned 30 degrees about z, then moved. */
+    double c30 = cos(M_PI / 6), s30 = sin(M_PI / 6), sp[3] = {0.5, 0.8, 1.2};
+    vv__place pl = {0};
+    double R[3][3] = {{c30, -s30, 0}, {s30, c30, 0}, {0, 0, 1}}, T[3] = {3, -2, 1};
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            pl.v2w[4 * i + j] = R[i][j] * sp[j];
+            pl.w2v[4 * j + i] = R[i][j] / sp[j]; /* (R S)^-1 = S^-1 R^T */
+        }
+        pl.v2w[4 * i + 3] = T[i];
+    }
+    for (int j = 0; j < 3; j++)
+        pl.w2v[4 * j + 3] = -(pl.w2v[4 * j] * T[0] + pl.w2v[4 * j + 1] * T[1] +
+                              pl.w2v[4 * j + 2] * T[2]);
+    double lo[3] = {-20, -20, -20}, hi[3] = {40, 40, 40};
+    int inside = 0, outside = 0;
+    for (int cam = 0; cam < 4; cam++) {
+        vv_view v = {.width = 64, .height = 48, .fov_deg = 40};
+        v.ortho = cam == 1;
+        if (cam == 2) {
+            v.shift[0] = 0.3;
+            v.shift[1] = -0.2;
+        }
+        vv_view_orbit(&v, lo, hi, 40.0 + 70 * cam, 25.0 - 20 * cam, cam == 3 ? 0.9 : 1.6);
+        vv__cam c;
+        vv__cam_setup(&c, &v);
+        uint32_t h = 12345u + (uint32_t)cam;
+        for (int b = 0; b < 40; b++) {
+            float box[4];
+            for (int a = 0; a < 4; a++) {
+                h = h * 1103515245u + 12345u;
+                box[a] = (float)((h >> 8) % 6000) / 100.0f - (a < 3 ? 10.0f : -1.0f);
+            }
+            float r[4];
+            int rc = vv__cam_box_rect(&c, pl.v2w, box, r);
+            float bl[3] = {box[0], box[1], box[2]},
+                  bh[3] = {box[0] + box[3], box[1] + box[3], box[2] + box[3]};
+            for (int py = 0; py < v.height; py++)
+                for (int px = 0; px < v.width; px++) {
+                    float o[3], d[3], t0, t1;
+                    vv__cam_ray(&c, px, py, o, d);
+                    vv__vray ray;
+                    vv__vray_make(&ray, o, d, &pl);
+                    if (!vv__ray_box(ray.o, ray.u, bl, bh, &t0, &t1) || t1 <= 0)
+                        continue;
+                    if (rc != 0)
+                        continue; /* no rectangle: every block is listed */
+                    int in = px >= ceilf(r[0] - 1) && px <= floorf(r[2] + 1) &&
+                             py >= ceilf(r[1] - 1) && py <= floorf(r[3] + 1);
+                    if (!in)
+                        fprintf(stderr, "camera %d box %d: pixel %d,%d outside %.2f,%.2f..%.2f,%.2f\n",
+                                cam, b, px, py, r[0], r[1], r[2], r[3]);
+                    CHECK(in);
+                    inside++;
+                }
+            if (rc == 0 && (r[0] > 0 || r[1] > 0 || r[2] < v.width - 1 || r[3] < v.height - 1))
+                outside++; /* a rectangle that leaves part of the image out */
+        }
+    }
+    fprintf(stderr, "%d pixels checked inside their box's rectangle, %d rectangles smaller than "
+            "the image\n", inside, outside);
+    CHECK(inside > 1000);
+    CHECK(outside > 20);
+    /* A box around the eye, and the light-field camera: no rectangle. */
+    vv_view v = {.width = 32, .height = 32, .fov_deg = 30};
+    vv_view_orbit(&v, lo, hi, 10, 10, 1.6);
+    vv__cam c;
+    vv__cam_setup(&c, &v);
+    double ev[3], ew[3] = {c.eye[0], c.eye[1], c.eye[2]};
+    vv__place_point(pl.w2v, ew, ev);
+    float around[4] = {(float)ev[0] - 5, (float)ev[1] - 5, (float)ev[2] - 5, 10}, r[4];
+    CHECK_EQ(vv__cam_box_rect(&c, pl.v2w, around, r), -1);
+    c.type = 2;
+    float far_box[4] = {0, 0, 0, 1};
+    CHECK_EQ(vv__cam_box_rect(&c, pl.v2w, far_box, r), -1);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
         {"tf_files", tf_files},         {"ropes_unbalanced", ropes_unbalanced},
         {"psnr_phantom", psnr_phantom}, {"psnr_mricron", psnr_mricron},
         {"tf_culling", tf_culling},     {"progressive", progressive},
+        {"box_rect", box_rect},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
