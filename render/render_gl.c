@@ -766,6 +766,22 @@ static int dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, float *rgb
     return VV_OK;
 }
 
+/* Binds the PARC depth buffers (units 3 and 4) when the frame asks for PARC and they were
+ * drawn for this image size, and the atlas (unit 0, left active); returns whether PARC is on. */
+static int bind_parc_atlas(vv__gl *g, const vv__cam *c, int want)
+{
+    int parc = want && g->parc_depth[0] && g->pw == c->width && g->ph == c->height;
+    if (parc) {
+        glActiveTexture(GL_TEXTURE3);
+        glBindTexture(GL_TEXTURE_2D, g->parc_depth[0]);
+        glActiveTexture(GL_TEXTURE4);
+        glBindTexture(GL_TEXTURE_2D, g->parc_depth[1]);
+    }
+    glActiveTexture(GL_TEXTURE0);
+    glBindTexture(GL_TEXTURE_3D, g->atlas);
+    return parc;
+}
+
 /* Whether a ray reached (feedback) a leaf that draws coarser than level-0 data: such a leaf
  * has no stored gradients. */
 static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback)
@@ -952,15 +968,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_R32F);
     glActiveTexture(GL_TEXTURE1);
     glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
-    int parc = f->parc && g->parc_depth[0] && g->pw == c->width && g->ph == c->height;
-    if (parc) {
-        glActiveTexture(GL_TEXTURE3);
-        glBindTexture(GL_TEXTURE_2D, g->parc_depth[0]);
-        glActiveTexture(GL_TEXTURE4);
-        glBindTexture(GL_TEXTURE_2D, g->parc_depth[1]);
-    }
-    glActiveTexture(GL_TEXTURE0);
-    glBindTexture(GL_TEXTURE_3D, g->atlas);
+    int parc = bind_parc_atlas(g, c, f->parc);
     /* A whole specular exponent up to 255 is raised by squaring in the shader (checked before
      * the conversion, which is undefined beyond the int range). */
     float shin = sh->shininess;
@@ -1136,15 +1144,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->vols_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->cuts_buf);
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
-    int parc = f->parc && g->parc_depth[0] && g->pw == c->width && g->ph == c->height;
-    if (parc) {
-        glActiveTexture(GL_TEXTURE3);
-        glBindTexture(GL_TEXTURE_2D, g->parc_depth[0]);
-        glActiveTexture(GL_TEXTURE4);
-        glBindTexture(GL_TEXTURE_2D, g->parc_depth[1]);
-    }
-    glActiveTexture(GL_TEXTURE0);
-    glBindTexture(GL_TEXTURE_3D, g->atlas);
+    int parc = bind_parc_atlas(g, c, f->parc);
     int surf = f->world->surface_count > 0, cut = ncuts > 0;
     if (g->world_progs[surf][cut] == 0) {
         char defs[48];
