@@ -336,7 +336,8 @@ typedef struct variant {
     int shading;  /* 0, 1 */
     int labels;   /* vv_label_mode, 0..5 */
     int cuts;     /* 0, 1 */
-    int grad;     /* 0 central differences, 1 stored gradients, 2 stored at level 0 only */
+    int grad;     /* 0 central differences; 1 stored gradients at level 0, none on coarser
+                   * data; 2 stored at level 0, central differences on coarser data */
     int spec_int; /* 1: the specular exponent is whole, 0..255 */
 } variant;
 
