@@ -152,7 +152,8 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
 static void finish_load(vv__loader *l, uint32_t id, int rc, void *data)
 {
     if (rc == VV_OK) {
-        l->loads++;
+        /* Atomic: vv__loader_loads() reads the count without the lock. */
+        __atomic_fetch_add(&l->loads, 1, __ATOMIC_RELAXED);
         l->ever[id] = 1;
         insert(l, id, data);
     } else {
