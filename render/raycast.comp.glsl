@@ -295,7 +295,7 @@ vec3 central_gradient(vec3 p, float h)
 // differences; none in uniform leaves. Both ways cost every lane on llvmpipe, so GRAD picks:
 // with GRAD 1 coarser leaves get none, and render_gl.c draws the frame again with GRAD 2 when
 // a ray reached one.
-vec3 gradient(vec3 p, float v, float h)
+vec3 gradient(vec3 p, float h)
 {
     if (GRAD == 1)
         return leaf_level0 && !leaf_uniform ? stored_gradient(p) : vec3(0.0);
@@ -334,9 +334,9 @@ vec3 shade(vec3 rgb, vec3 g)
 
 // What a visible DVR or boundary sample of TF colour c adds: its colour, shaded, and its
 // opacity, boundary enhanced (scaled before the step correction) in mode 3.
-vec4 dvr_sample(vec4 c, vec3 p, float v, float h, float dt, vec3 view)
+vec4 dvr_sample(vec4 c, vec3 p, float h, float dt, vec3 view)
 {
-    vec3 g = shading != 0 || mode == 3 ? gradient(p, v, h) : vec3(0.0);
+    vec3 g = shading != 0 || mode == 3 ? gradient(p, h) : vec3(0.0);
     if (mode == 3) {
         vec3 gw = g2w * g;
         float gl = length(gw);
@@ -520,7 +520,7 @@ void main()
                             c.a = 0.0;
                     }
                     if (c.a > 0.0) {
-                        vec4 sc = dvr_sample(c, p, v, h, dt, view);
+                        vec4 sc = dvr_sample(c, p, h, dt, view);
                         acc.rgb += (1.0 - acc.a) * sc.a * sc.rgb;
                         acc.a += (1.0 - acc.a) * sc.a;
                         if (acc.a >= ert)
@@ -553,7 +553,7 @@ void main()
                         vec4 c = tf_lookup(iso);
                         if (labels == 2 && lc.a > 0.0)
                             c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
-                        acc = vec4(shade(c.rgb, gradient(ph, sample_leaf(ph), h)), 1.0);
+                        acc = vec4(shade(c.rgb, gradient(ph, h)), 1.0);
                         hit = true;
                         if (labels != 3 || first_id >= 0.0)
                             break;
@@ -565,7 +565,7 @@ void main()
                     if (!keep)
                         c.a = 0.0;
                     if (c.a > 0.0) {
-                        vec4 sc = dvr_sample(c, p, v, h, dt, view);
+                        vec4 sc = dvr_sample(c, p, h, dt, view);
                         acc.rgb += (1.0 - acc.a) * sc.a * sc.rgb;
                         acc.a += (1.0 - acc.a) * sc.a;
                         if (acc.a >= ert && (labels != 3 || first_id >= 0.0))
