@@ -31,9 +31,9 @@ struct vv__gl {
     int S, vsize;
     int slots[3];
     GLuint nodes_buf, fb_buf;
-    GLuint nodes_tex;     /* nodes_buf as a buffer texture of RGBA32I (five per node) */
-    GLuint tf_tex;        /* the TF and its step rows: a 1D array texture, linear in x */
-    float *tf_rows;       /* the same as last uploaded (vv__tf_step_rows) */
+    GLuint nodes_tex; /* nodes_buf as a buffer texture of RGBA32I (five per node) */
+    GLuint tf_tex;    /* the TF and its step rows: a 1D array texture, linear in x */
+    float *tf_rows;   /* the same as last uploaded (vv__tf_step_rows) */
     float tf_step;
     size_t fb_size;
     GLuint image;
@@ -711,8 +711,8 @@ static int tf_upload(vv__gl *g, const float *table, float step, vv_error *err)
         glActiveTexture(GL_TEXTURE0);
         return VV_OK;
     }
-    if (g->tf_rows == NULL && (g->tf_rows = malloc((VV_TF_LEVEL_ROWS + 1) * row *
-                                                   sizeof *g->tf_rows)) == NULL)
+    if (g->tf_rows == NULL &&
+        (g->tf_rows = malloc((VV_TF_LEVEL_ROWS + 1) * row * sizeof *g->tf_rows)) == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     vv__tf_step_rows(table, step, VV_TF_LEVEL_ROWS, g->tf_rows);
     g->tf_step = step;
@@ -733,11 +733,9 @@ static int tf_upload(vv__gl *g, const float *table, float step, vv_error *err)
     return VV_OK;
 }
 
-/* Runs the bound program over the image (groups of local x local), reads back. */
-static int dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, float *rgba_out,
-                    float *ids_out, uint32_t *feedback, double *gpu_ms, vv_error *err)
+/* Runs the bound program in gx x gy work groups, with the sample counter reset, and waits. */
+static void dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, double *gpu_ms)
 {
-    /* Reset the sample counter. */
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
     uint32_t zero = 0;
     glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(fb_bytes - sizeof zero), sizeof zero,
@@ -749,6 +747,13 @@ static int dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, float *rgb
     glFinish();
     if (gpu_ms)
         *gpu_ms = (vv_now() - t0) * 1e3;
+}
+
+/* Reads back what the last dispatch wrote: the image, the outline ids, the feedback (each
+ * when asked for). */
+static int read_back(vv__gl *g, size_t fb_bytes, float *rgba_out, float *ids_out,
+                     uint32_t *feedback, vv_error *err)
+{
     if (rgba_out) {
         glBindTexture(GL_TEXTURE_2D, g->image);
         glGetTexImage(GL_TEXTURE_2D, 0, GL_RGBA, GL_FLOAT, rgba_out);
@@ -825,7 +830,7 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
     uint8_t *mask = g->block_mask;
     int every = 0;
     memset(mask, 0, (size_t)bw * (size_t)bh);
-    for (int i = 0; i < f->nnodes && !every; i++) {
+    for (int i = 0; i < f->nnodes; i++) {
         const vv__wsnode *nd = &f->nodes[i];
         if (nd->child >= 0 || (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
             continue;
@@ -863,10 +868,9 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
 }
 
 /* One dispatch of the ray caster's variant v over the listed blocks (the frame's textures and
- * buffers bound). */
+ * buffers bound); read_back() fetches the results. */
 static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int shin_int, int parc,
-                GLuint nblocks, size_t fb_bytes, float *rgba_out, uint32_t *feedback,
-                double *gpu_ms, vv_error *err)
+                GLuint nblocks, size_t fb_bytes, double *gpu_ms, vv_error *err)
 {
     const vv__cam *c = f->cam;
     const vv__shade *sh = f->sh;
@@ -937,7 +941,8 @@ static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int shin_int
     u3(p, "light_color", sh->light_color);
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
     glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
-    return dispatch(g, nblocks / 32, 1, fb_bytes, rgba_out, f->ids_out, feedback, gpu_ms, err);
+    dispatch(g, nblocks / 32, 1, fb_bytes, gpu_ms);
+    return VV_OK;
 }
 
 int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
@@ -985,8 +990,9 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     if (nb < 0)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the image blocks");
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->blocks_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((nb > 0 ? (size_t)nb : 1) * sizeof(uint32_t)),
-                 g->blocks, GL_STREAM_DRAW);
+    glBufferData(GL_SHADER_STORAGE_BUFFER,
+                 (GLsizeiptr)((nb > 0 ? (size_t)nb : 1) * sizeof(uint32_t)), g->blocks,
+                 GL_STREAM_DRAW);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, g->blocks_buf);
     if (!all) {
         /* The pixels of no block: clear, with no label. */
@@ -997,21 +1003,29 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     }
     if (f->gradients && g->grad_atlas)
         v.grad = feedback && !g->grad_coarse ? 1 : 2;
-    rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, rgba_out, feedback, gpu_ms, err);
+    rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, gpu_ms, err);
+    uint32_t *fb_out = feedback; /* still to be read back */
     if (rc == VV_OK && v.grad != 0 && feedback) {
+        /* Which leaves the rays reached decides whether GRAD 1 was enough. */
+        if ((rc = read_back(g, fb_bytes, NULL, NULL, feedback, err)) != VV_OK)
+            return rc;
+        fb_out = NULL;
         int coarse = coarse_reached(f, feedback);
         if (coarse && v.grad == 1) {
             /* A ray reached a leaf of coarser data, which GRAD 1 leaves unshaded: the frame
-             * again with central differences there. */
+             * again with central differences there (the rays reach the same leaves: up to
+             * the first coarser one both passes accumulate the same). */
             double first = gpu_ms ? *gpu_ms : 0;
             v.grad = 2;
-            rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, rgba_out, feedback, gpu_ms,
-                      err);
+            rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, gpu_ms, err);
             if (gpu_ms)
                 *gpu_ms += first;
+            fb_out = feedback;
         }
         g->grad_coarse = coarse;
     }
+    if (rc == VV_OK)
+        rc = read_back(g, fb_bytes, rgba_out, f->ids_out, fb_out, err);
     return rc;
 }
 
@@ -1184,6 +1198,6 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     u1i(p, "surf_headlight", f->light->headlight);
     u3(p, "surf_light", f->light->light_dir);
     u3(p, "surf_lcolor", f->light->light_color);
-    return dispatch(g, (GLuint)(c->width + 7) / 8, (GLuint)(c->height + 7) / 8, fb_bytes, rgba_out,
-                    NULL, feedback, gpu_ms, err);
+    dispatch(g, (GLuint)(c->width + 7) / 8, (GLuint)(c->height + 7) / 8, fb_bytes, gpu_ms);
+    return read_back(g, fb_bytes, rgba_out, NULL, feedback, err);
 }

@@ -591,7 +591,8 @@ static void box_rect(void)
                     int in = px >= ceilf(r[0] - 1) && px <= floorf(r[2] + 1) &&
                              py >= ceilf(r[1] - 1) && py <= floorf(r[3] + 1);
                     if (!in)
-                        fprintf(stderr, "camera %d box %d: pixel %d,%d outside %.2f,%.2f..%.2f,%.2f\n",
+                        fprintf(stderr,
+                                "camera %d box %d: pixel %d,%d outside %.2f,%.2f..%.2f,%.2f\n",
                                 cam, b, px, py, r[0], r[1], r[2], r[3]);
                     CHECK(in);
                     inside++;
