@@ -29,7 +29,8 @@ struct Cut {
 
 layout(std430, binding = 1) readonly buffer TF { vec4 tf[]; };      // 4096 per volume
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
-layout(std430, binding = 3) readonly buffer Vols { Vol vols[]; };
+// The volume records, read at every sample: a uniform block of VV_MAX_VOLUMES.
+layout(std140, binding = 0) uniform Vols { Vol vols[VV_MAX_VOLUMES]; };
 layout(std430, binding = 4) readonly buffer Cuts { Cut cuts[]; };
 // Surfaces (vv_csg): per surface 20 floats (rgb, opacity, ka, kd, ks, shininess, bounds
 // min, max, first op, ops, hidden, -), then per quadric 12 (10 coefficients, first
@@ -375,7 +376,7 @@ void main()
             all_empty = false;
             if (WCUTS != 0 && vols[v].b.y > 0 && cut_away(v, p))
                 continue;
-            if (vols[v].b.z > 0 && surf_eval(vols[v].b.z - 1, o + d * t) < 0.0)
+            if (WSURF != 0 && vols[v].b.z > 0 && surf_eval(vols[v].b.z - 1, o + d * t) < 0.0)
                 continue; // outside the surface that bounds this volume
             nsamples++;
             float type_max = vols[v].dims.w;

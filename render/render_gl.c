@@ -1029,7 +1029,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     return rc;
 }
 
-/* Per-volume records of the world shader (the std430 layout of its Vol and Cut). */
+/* Per-volume records of the world shader (its Vol, std140 in a uniform block of
+ * VV_MAX_VOLUMES, and its Cut, std430). */
 typedef struct gl_vol {
     float w2v[16], g2w[16];
     float dims[4], shade[4], light[4], lcolor[4];
@@ -1067,7 +1068,7 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     int ncuts = 0;
     for (int k = 0; k < f->nvol; k++)
         ncuts += f->vols[k].sh.cuts.n;
-    gl_vol *vols = calloc((size_t)f->nvol, sizeof *vols);
+    gl_vol *vols = calloc(VV_MAX_VOLUMES, sizeof *vols);
     gl_cut *cuts = calloc((size_t)(ncuts > 0 ? ncuts : 1), sizeof *cuts);
     /* Volumes that share a TF share its table. */
     float *tfs = malloc((size_t)f->nvol * VV_TF_SIZE * 4 * sizeof *tfs);
@@ -1131,8 +1132,8 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->wtf_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)ntf * VV_TF_SIZE * 4 * sizeof *tfs),
                  tfs, GL_STREAM_DRAW);
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->vols_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)f->nvol * sizeof *vols), vols,
+    glBindBuffer(GL_UNIFORM_BUFFER, g->vols_buf);
+    glBufferData(GL_UNIFORM_BUFFER, (GLsizeiptr)(VV_MAX_VOLUMES * sizeof *vols), vols,
                  GL_STREAM_DRAW);
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->cuts_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER,
@@ -1156,14 +1157,16 @@ int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, g->csg_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->wtf_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->vols_buf);
+    glBindBufferBase(GL_UNIFORM_BUFFER, 0, g->vols_buf);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->cuts_buf);
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
     int parc = bind_parc_atlas(g, c, f->parc);
     int surf = f->world->surface_count > 0, cut = ncuts > 0;
     if (g->world_progs[surf][cut] == 0) {
-        char defs[48];
-        snprintf(defs, sizeof defs, "\n#define WSURF %d\n#define WCUTS %d\n", surf, cut);
+        char defs[96];
+        snprintf(defs, sizeof defs,
+                 "\n#define WSURF %d\n#define WCUTS %d\n#define VV_MAX_VOLUMES %d\n", surf, cut,
+                 VV_MAX_VOLUMES);
         int rc = compute_program(vv__raycast_world_glsl, defs, &g->world_progs[surf][cut], err);
         if (rc != VV_OK)
             return rc;
