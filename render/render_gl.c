@@ -550,62 +550,63 @@ int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_er
     return VV_OK;
 }
 
-int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
+/* A 3D texture of the value atlas's layout in format fmt (another channel of the same
+ * slots), filtered linearly or not. */
+static int channel_atlas(vv__gl *g, GLuint *tex, GLenum fmt, int linear, const char *what,
+                         vv_error *err)
 {
-    glGenTextures(1, &g->grad_atlas);
-    glBindTexture(GL_TEXTURE_3D, g->grad_atlas);
-    glTexStorage3D(GL_TEXTURE_3D, 1, GL_RGBA8, g->slots[0] * g->S, g->slots[1] * g->S,
+    glGenTextures(1, tex);
+    glBindTexture(GL_TEXTURE_3D, *tex);
+    glTexStorage3D(GL_TEXTURE_3D, 1, fmt, g->slots[0] * g->S, g->slots[1] * g->S,
                    g->slots[2] * g->S);
-    linear_clamped();
+    if (linear) {
+        linear_clamped();
+    } else {
+        glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+        glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    }
     GLenum e = glGetError();
     if (e != GL_NO_ERROR)
-        return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate the gradient atlas "
-                            "(error 0x%x)", e);
+        return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate the %s atlas "
+                            "(error 0x%x)", what, e);
     return VV_OK;
+}
+
+/* One brick of S^3 texels into its slot of the atlas tex. */
+static void slot_upload(vv__gl *g, GLuint tex, int slot, GLenum format, GLenum type,
+                        const void *texels)
+{
+    int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
+    int z = slot / (g->slots[0] * g->slots[1]);
+    glBindTexture(GL_TEXTURE_3D, tex);
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    glTexSubImage3D(GL_TEXTURE_3D, 0, x * g->S, y * g->S, z * g->S, g->S, g->S, g->S, format,
+                    type, texels);
+}
+
+int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
+{
+    return channel_atlas(g, &g->grad_atlas, GL_RGBA8, 1, "gradient", err);
 }
 
 void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed)
 {
-    int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
-    int z = slot / (g->slots[0] * g->slots[1]);
-    glBindTexture(GL_TEXTURE_3D, g->grad_atlas);
-    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
     /* Packed x | y << 8 | z << 16 | m << 24 is R, G, B, A in little-endian bytes. */
-    glTexSubImage3D(GL_TEXTURE_3D, 0, x * g->S, y * g->S, z * g->S, g->S, g->S, g->S, GL_RGBA,
-                    GL_UNSIGNED_INT_8_8_8_8_REV, packed);
+    slot_upload(g, g->grad_atlas, slot, GL_RGBA, GL_UNSIGNED_INT_8_8_8_8_REV, packed);
 }
 
 int vv__gl_label_atlas(vv__gl *g, vv_error *err)
 {
-    glGenTextures(1, &g->label_atlas);
-    glBindTexture(GL_TEXTURE_3D, g->label_atlas);
-    glTexStorage3D(GL_TEXTURE_3D, 1, GL_RG16UI, g->slots[0] * g->S, g->slots[1] * g->S,
-                   g->slots[2] * g->S);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-    glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
-    GLenum e = glGetError();
-    if (e != GL_NO_ERROR)
-        return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate the label atlas "
-                            "(error 0x%x)", e);
-    return VV_OK;
+    return channel_atlas(g, &g->label_atlas, GL_RG16UI, 0, "label", err);
 }
 
 void vv__gl_upload_labels(vv__gl *g, int slot, const uint16_t *pairs)
 {
-    int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
-    int z = slot / (g->slots[0] * g->slots[1]);
-    glBindTexture(GL_TEXTURE_3D, g->label_atlas);
-    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
-    glTexSubImage3D(GL_TEXTURE_3D, 0, x * g->S, y * g->S, z * g->S, g->S, g->S, g->S,
-                    GL_RG_INTEGER, GL_UNSIGNED_SHORT, pairs);
+    slot_upload(g, g->label_atlas, slot, GL_RG_INTEGER, GL_UNSIGNED_SHORT, pairs);
 }
 
 void vv__gl_upload(vv__gl *g, int slot, const void *voxels, int vsize)
 {
-    int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
-    int z = slot / (g->slots[0] * g->slots[1]);
-    glBindTexture(GL_TEXTURE_3D, g->atlas);
-    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
     const void *src = voxels;
     size_t n = (size_t)g->S * g->S * g->S;
     if (vsize == 1) {
@@ -617,8 +618,7 @@ void vv__gl_upload(vv__gl *g, int slot, const void *voxels, int vsize)
             g->widen[i] = (uint16_t)(((const uint8_t *)voxels)[i] * 257u);
         src = g->widen;
     }
-    glTexSubImage3D(GL_TEXTURE_3D, 0, x * g->S, y * g->S, z * g->S, g->S, g->S, g->S, GL_RED,
-                    GL_UNSIGNED_SHORT, src);
+    slot_upload(g, g->atlas, slot, GL_RED, GL_UNSIGNED_SHORT, src);
 }
 
 static void u3(GLuint p, const char *n, const float v[3])
