@@ -77,12 +77,16 @@ try {
   await idle();
 
   // A 3D mouse through the Gamepad API (six axes; the last one turns about the vertical):
-  // a stand-in device held for a moment orbits the camera.
+  // a stand-in device, held until the camera has turned or for 30 s (the page polls it once
+  // an animation frame, and a loaded machine may give few frames), orbits the camera.
   const g0 = await page.evaluate(() => window.vv.state().camera.eye);
   await page.evaluate(() => {
     navigator.getGamepads = () => [{ axes: [0, 0, 0, 0, 0, 0.8], buttons: [] }];
   });
-  await page.waitForTimeout(300);
+  await page.waitForFunction((e0) => {
+    const e = window.vv.state().camera.eye;
+    return Math.hypot(...e0.map((v, k) => v - e[k])) > 1;
+  }, g0, { timeout: 30000 }).catch(() => {});
   await page.evaluate(() => { navigator.getGamepads = () => []; });
   const g1 = await page.evaluate(() => window.vv.state().camera.eye);
   check(Math.hypot(...g0.map((v, k) => v - g1[k])) > 1, 'a 3D mouse (Gamepad API, six axes) orbits the camera');
