@@ -24,7 +24,15 @@ try {
   page = await ctx.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(String(e)));
-  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+  // Chromium logs every 4xx response as a console error; a render request superseded by a
+  // newer view is answered 409 by design (the page drops it), so that one is not an error.
+  page.on('console', (m) => {
+    if (m.type() !== 'error')
+      return;
+    if (/status of 409\b/.test(m.text()) && /\/api\/render\?/.test(m.location().url || ''))
+      return;
+    errors.push(m.text());
+  });
   const idle = async (p = page) => {
     await p.waitForFunction(() => window.vv && window.vv.converged, null, { timeout: 60000 });
   };
