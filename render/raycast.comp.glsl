@@ -480,9 +480,7 @@ void main()
                                 }
                                 g = key_normal(ps, k);
                             }
-                            vec3 rgb = shade(c.rgb, g);
-                            acc.rgb += (1.0 - acc.a) * c.a * rgb;
-                            acc.a += (1.0 - acc.a) * c.a;
+                            acc = over(acc, vec4(shade(c.rgb, g), c.a));
                             if (acc.a >= ert)
                                 break;
                         }
@@ -520,9 +518,7 @@ void main()
                             c.a = 0.0;
                     }
                     if (c.a > 0.0) {
-                        vec4 sc = dvr_sample(c, p, h, dt, view);
-                        acc.rgb += (1.0 - acc.a) * sc.a * sc.rgb;
-                        acc.a += (1.0 - acc.a) * sc.a;
+                        acc = over(acc, dvr_sample(c, p, h, dt, view));
                         if (acc.a >= ert)
                             break;
                     }
@@ -565,9 +561,7 @@ void main()
                     if (!keep)
                         c.a = 0.0;
                     if (c.a > 0.0) {
-                        vec4 sc = dvr_sample(c, p, h, dt, view);
-                        acc.rgb += (1.0 - acc.a) * sc.a * sc.rgb;
-                        acc.a += (1.0 - acc.a) * sc.a;
+                        acc = over(acc, dvr_sample(c, p, h, dt, view));
                         if (acc.a >= ert && (labels != 3 || first_id >= 0.0))
                             break;
                     }

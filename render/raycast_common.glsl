@@ -59,6 +59,13 @@ float jitter_hash(uint x, uint y)
     return float(h >> 8) * (1.0 / 16777216.0);
 }
 
+// Front to back: what acc holds, over a sample of colour s.rgb and opacity s.a behind it.
+vec4 over(vec4 acc, vec4 s)
+{
+    float w = (1.0 - acc.a) * s.a;
+    return vec4(acc.rgb + w * s.rgb, acc.a + w);
+}
+
 int descend(int n, vec3 p)
 {
     int c = texelFetch(node_tex, 5 * n).x;

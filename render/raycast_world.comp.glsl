@@ -325,8 +325,7 @@ void main()
             sprev[s] = f;
         }
         for (int j = 0; j < nh; j++) {
-            acc.rgb += (1.0 - acc.a) * hc[j].a * hc[j].rgb;
-            acc.a += (1.0 - acc.a) * hc[j].a;
+            acc = over(acc, hc[j]);
         }
         for (int i = 0; i < na; i++) {
             if (t < ta[i]) {
@@ -417,11 +416,8 @@ void main()
             asum += a;
             keep *= 1.0 - a;
         }
-        if (asum > 0.0) {
-            float A = 1.0 - keep;
-            acc.rgb += (1.0 - acc.a) * (csum / asum) * A;
-            acc.a += (1.0 - acc.a) * A;
-        }
+        if (asum > 0.0)
+            acc = over(acc, vec4(csum / asum, 1.0 - keep));
         if (all_empty) {
             if (tnext >= 1e29)
                 break;
