@@ -247,6 +247,23 @@ int vv_tf_parse(vv_tf **out, const char *json, size_t len, const char *name,
         rc = vv_error_set(err, VV_EFORMAT, 0, "%s: the top level must be an object", name);
         goto done;
     }
+    /* Every key is one this format knows: a misspelt "space" must not silently read the
+     * points in another unit. */
+    static const char *const known[] = {"points", "space", "preset", "window", "level"};
+    const char *key;
+    json_t *val;
+    json_object_foreach(root, key, val) {
+        size_t k = 0;
+        (void)val;
+        while (k < sizeof known / sizeof known[0] && strcmp(key, known[k]) != 0)
+            k++;
+        if (k == sizeof known / sizeof known[0]) {
+            rc = vv_error_set(err, VV_EFORMAT, 0,
+                              "%s: unknown key \"%s\" (points, space, preset, window, level)",
+                              name, key);
+            goto done;
+        }
+    }
     json_t *preset = json_object_get(root, "preset");
     json_t *win = json_object_get(root, "window");
     json_t *points = json_object_get(root, "points");

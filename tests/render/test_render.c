@@ -522,6 +522,12 @@ static void tf_files(void)
         CHECK(vv_tf_parse(&tf, bad[i], strlen(bad[i]), "bad.json", &m, NULL, &e) != VV_OK);
         CHECK(e.msg[0] != '\0');
     }
+    /* An unknown key is refused and named: a misspelt "space" would otherwise read
+     * normalised points as original units. */
+    const char *typo = "{\"spcae\": \"normalized\", \"points\": [[0.5, 1, 1, 1, 1]]}";
+    vv_error_clear(&e);
+    CHECK_EQ(vv_tf_parse(&tf, typo, strlen(typo), "typo.json", &m, NULL, &e), VV_EFORMAT);
+    CHECK(strstr(e.msg, "typo.json") != NULL && strstr(e.msg, "\"spcae\"") != NULL);
     const char *presets[] = {"ct-bone", "ct-soft", "mri", "grayscale"};
     for (int i = 0; i < 4; i++) {
         REQUIRE_OK(vv_tf_preset(&tf, presets[i], &m, NULL, &e), &e);
