@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# World benchmark (issue: the VolVis world), after paper 001's Table 1: frame times of scenes
-# of 2, 4 and 16 overlapping copies of the 256^3 phantom, of 125 small overlapping volumes
-# (64^3 phantoms in a 5x5x5 grid), and of a CT + MRI + implant scene (the 256^3 phantom,
-# ch2better from mricron-data scaled into it, and a cylinder implant defined by a formula),
-# 512x512, each the mean of the converged frames of 3 views 30 degrees apart, with the
+# World benchmark (issue: the VolVis world), after the multi-volume system's timing table:
+# frame times of scenes of 2, 4 and 16 overlapping copies of the 256^3 phantom, of 125 small
+# overlapping volumes (64^3 phantoms in a 5x5x5 grid), and of a CT + MRI + implant scene (the
+# 256^3 phantom, ch2better from mricron-data scaled into it, and a cylinder implant defined by
+# a formula), 512x512, each the mean of the converged frames of 3 views 30 degrees apart, with the
 # bricks loaded and the peak RSS.
 # Usage: bench/world.sh [--dir DIR] [--size WxH]   (WORLD_SCENES="w2 ctmri" runs a subset)
 set -euo pipefail

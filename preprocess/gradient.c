@@ -1,4 +1,4 @@
-/* 5x5x5 Sobel-like gradients (paper 002; ALGORITHMS.md "Gradients"), in exact integers.
+/* 5x5x5 Sobel-like gradients (docs/ALGORITHMS.md, "Gradients"), in exact integers.
  * Derivative [-1 -2 0 2 1] along the axis, smoothing [1 4 6 4 1] across it; coordinates clamp
  * at the volume border. The streaming engine computes the same sums separably. */
 #include "ingest_private.h"

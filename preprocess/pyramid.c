@@ -1,7 +1,7 @@
 /* Streaming bricker and pyramid: one sliding window of slices per level and channel.
  * Level l+1 is the 2x2x2 reduction of level l (box average rounded half up for scalars, the
  * most frequent label for labels, ties to the smallest id; edges with fewer than 8 children
- * use those present), as in ALGORITHMS.md "Levels of detail". */
+ * use those present), as in docs/ALGORITHMS.md, "Levels of detail". */
 #include "preprocess_private.h"
 
 #include <stdlib.h>

@@ -1,6 +1,6 @@
 #version 450
 // The world ray caster: several volumes, each with its own placement, working set, TF,
-// shading and cuts, in one front-to-back pass (paper 001; ALGORITHMS.md "Many volumes").
+// shading and cuts, in one front-to-back pass (docs/ALGORITHMS.md, "Many volumes").
 // Samples are taken on one grid along the world ray, as fine as the finest volume the ray
 // crosses; at each, every volume whose box holds it finds its leaf through the ropes and is
 // sampled; overlaps resolve by priority (the highest priority's non-transparent samples

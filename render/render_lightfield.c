@@ -1,6 +1,6 @@
-/* Light-field display output (paper 002, section 2; ALGORITHMS.md "Light-field display
- * geometry"): display descriptions, projector and observer views, the packed frame stream
- * with its colour-encoded header, and quilt views for multi-view displays. */
+/* Light-field display output (docs/ALGORITHMS.md, "Light-field display geometry"): display
+ * descriptions, projector and observer views, the packed frame stream with its colour-encoded
+ * header, and quilt views for multi-view displays. */
 #define _GNU_SOURCE
 #include "render_private.h"
 

@@ -1,5 +1,5 @@
 /* Octree metadata, the per-frame working set (cut selection), ropes and the stackless
- * traversal (paper 002; ALGORITHMS.md "Rope octree, stackless traversal"). */
+ * traversal (docs/ALGORITHMS.md, "Rope octree, stackless traversal"). */
 #include "render_private.h"
 
 #include <math.h>

@@ -1,4 +1,4 @@
-/* Polygon assisted ray casting (PARC, paper 000 section 4; ALGORITHMS.md): the visible object
+/* Polygon assisted ray casting (docs/ALGORITHMS.md, "PARC"; docs/PARC.md): the visible object
  * approximated by the non-empty cells of a subdivision of level l (2^l cells per axis of the
  * octree's root cube), whose boundary faces the GL backend rasterises into a near and a far
  * depth buffer that bound every ray.

@@ -12,7 +12,8 @@
 struct vv_tf {
     uint32_t type_max;
     float table[VV_TF_SIZE][4];
-    uint32_t prefix[VV_TF_SIZE]; /* bins 0..i with alpha > 0 (ALGORITHMS.md "TF emptiness") */
+    /* Bins 0..i with alpha > 0 (docs/ALGORITHMS.md, "Transfer-function emptiness"). */
+    uint32_t prefix[VV_TF_SIZE];
 };
 
 typedef struct tf_point {
