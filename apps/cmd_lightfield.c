@@ -22,7 +22,7 @@ const char vv_usage_lightfield[] =
     "left, then to the right and up). All views share one working set: bricks are loaded\n"
     "once, not per view.\n"
     "  --display FILE        display description (datasets/displays/hpo96.json is the\n"
-    "                        paper's 96-projector display)\n"
+    "                        96-projector display of docs/LIGHTFIELD.md)\n"
     "  -o DIR                output folder (created when missing)\n"
     "  --world-per-mm F      world units per display mm (default: the volume's diagonal spans\n"
     "                        90% of the screen height)\n"
@@ -112,6 +112,7 @@ static int view_rgb(lf_render *L, const vv_view *v, uint8_t *rgb, vv_error *err)
     vv_frame_stats st;
     double t0 = vv_now();
     int rc = vv_renderer_converge(r, v, &L->o->s, L->o->max_wait, &img, &st, err);
+    vv_print_failures(r);
     L->ms += (vv_now() - t0) * 1e3;
     L->loads += vv_renderer_loads(r) - before;
     if (rc == VV_OK)

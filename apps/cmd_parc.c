@@ -26,7 +26,7 @@ const char vv_usage_parc[] =
     "  --views N             views (default 12)\n"
     "  --csv FILE            the table as CSV (level -1 is the frame without PARC)\n"
     "  --no-record           measure only; the store is not written\n"
-    "  --brute               calibrate PARC over brute-force sampling (the paper's setting)\n"
+    "  --brute               calibrate PARC over brute-force sampling (the classic setting)\n"
     "                        instead of the rope-octree caster; recorded separately\n"
     "Render options (see 'volvault help render'): --size, --tf, --window-level, --mode, --iso,\n"
     "--orbit, --view, --camera, --fov, --ortho, --pixel-error, --step, --no-shading, caches.\n";
@@ -107,6 +107,7 @@ static int measure(render_scene *sc, const vv_render_settings *s, int views, lev
         vv_image img = {0};
         vv_frame_stats st;
         int rc = vv_renderer_converge(sc->r, &v, s, 120, &img, &st, err);
+        vv_print_failures(sc->r);
         vv_image_free(&img);
         if (rc == VV_OK)
             rc = vv_renderer_frame(sc->r, &v, s, NULL, &st, err);

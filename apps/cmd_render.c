@@ -310,6 +310,7 @@ static int draw(void *ctx, const vv_view *v, const vv_render_settings *s, vv_ima
     if (d->reference)
         return vv_render_reference(img, d->w, v, s, err);
     int rc = vv_renderer_converge(d->r, v, s, d->max_wait, img, &d->st, err);
+    vv_print_failures(d->r);
     d->last_ms += d->st.ms_total;
     d->gpu_ms += d->st.ms_gpu;
     d->samples += (double)d->st.samples;
@@ -326,6 +327,15 @@ static int draw_view(drawer *d, const render_opts *o, const vv_view *v, vv_image
                    : o->compare_view == 3 ? o->checker
                                           : o->blend;
     return vv_draw_compare(draw, d, v, &o->s, o->compare_view, o->side, param, img, err);
+}
+
+void vv_print_failures(vv_renderer *r)
+{
+    vv_error msgs[16];
+    int n;
+    while ((n = vv_renderer_failures(r, msgs, 16)) > 0)
+        for (int i = 0; i < n; i++)
+            vv_log_error("warning: %s", msgs[i].msg);
 }
 
 void vv_render_opts_init(render_opts *o)

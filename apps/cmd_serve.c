@@ -22,6 +22,7 @@
 #include <unistd.h>
 
 #include "cli.h"
+#include "render_cli.h"
 #include "serve.h"
 
 const char vv_usage_serve[] =
@@ -146,8 +147,8 @@ static int others_waiting(server *srv, const sstore *ss)
 
 /* One image of the job's view with settings s: a single frame while interacting, else
  * frames until the working set converged, the time is up or a newer view waits. */
-static int draw_once(sstore *ss, const job *j, const vv_view *v, const vv_render_settings *s,
-                     vv_image *img, vv_frame_stats *fst, vv_error *err)
+static int draw_frames(sstore *ss, const job *j, const vv_view *v, const vv_render_settings *s,
+                       vv_image *img, vv_frame_stats *fst, vv_error *err)
 {
     server *srv = ss->srv;
     if (j->st.quality == VV_Q_INTERACTIVE)
@@ -164,6 +165,16 @@ static int draw_once(sstore *ss, const job *j, const vv_view *v, const vv_render
             return rc;
         vv_image_free(img);
     }
+}
+
+/* The same, then a warning line for each brick that could not be read (drawn from its
+ * ancestor). */
+static int draw_once(sstore *ss, const job *j, const vv_view *v, const vv_render_settings *s,
+                     vv_image *img, vv_frame_stats *fst, vv_error *err)
+{
+    int rc = draw_frames(ss, j, v, s, img, fst, err);
+    vv_print_failures(ss->r);
+    return rc;
 }
 
 /* One side of a comparison: drawn as a single view; converged only when both sides are. */

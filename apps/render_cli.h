@@ -57,6 +57,9 @@ typedef int (*vv_draw_fn)(void *ctx, const vv_view *v, const vv_render_settings 
 int vv_draw_compare(vv_draw_fn draw, void *ctx, const vv_view *v, const vv_render_settings *s,
                     int view, const int side[2], double param, vv_image *img, vv_error *err);
 
+/* Prints "warning: ..." for each brick the renderer could not read since the last call. */
+void vv_print_failures(vv_renderer *r);
+
 /* Non-zero when the STORE argument names a world file (*.json). */
 int vv_is_world_path(const char *path);
 /* Opens o->store (a store or a world file) and sets everything up (the renderer unless o->reference); prints one

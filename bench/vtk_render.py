@@ -33,6 +33,29 @@ def place(cam, orbit, k, n, s):
     cam.SetViewAngle(30)
 
 
+def volume_property(tfpath, voxel, shade):
+    """VolVault's TF file (points in original units, alpha per voxel of travel) and its
+    default Phong shading, as a vtkVolumeProperty for a volume of the given voxel size."""
+    points = json.load(open(tfpath))["points"]
+    color = vtk.vtkColorTransferFunction()
+    opacity = vtk.vtkPiecewiseFunction()
+    for v, r, g, b, a in points:
+        color.AddRGBPoint(v, r, g, b)
+        opacity.AddPoint(v, a)
+    prop = vtk.vtkVolumeProperty()
+    prop.SetColor(color)
+    prop.SetScalarOpacity(opacity)
+    prop.SetScalarOpacityUnitDistance(voxel)
+    prop.SetInterpolationTypeToLinear()
+    if shade:
+        prop.ShadeOn()
+        prop.SetAmbient(0.35)
+        prop.SetDiffuse(0.65)
+        prop.SetSpecular(0.25)
+        prop.SetSpecularPower(24)
+    return prop
+
+
 def main():
     which = sys.argv[1]
     raw, nx, ny, nz, typ, sx, sy, sz, tfpath = sys.argv[2:11]
@@ -52,23 +75,7 @@ def main():
     reader.SetHeaderSize(int(sys.argv[12]) if len(sys.argv) > 12 else 0)
     orbit = [float(x) for x in sys.argv[13].split(",")] if len(sys.argv) > 13 else None
     reader.Update()
-    points = json.load(open(tfpath))["points"]
-    color = vtk.vtkColorTransferFunction()
-    opacity = vtk.vtkPiecewiseFunction()
-    for v, r, g, b, a in points:
-        color.AddRGBPoint(v, r, g, b)
-        opacity.AddPoint(v, a)
-    prop = vtk.vtkVolumeProperty()
-    prop.SetColor(color)
-    prop.SetScalarOpacity(opacity)
-    prop.SetScalarOpacityUnitDistance(min(sx, sy, sz))
-    prop.SetInterpolationTypeToLinear()
-    if shade:
-        prop.ShadeOn()
-        prop.SetAmbient(0.35)
-        prop.SetDiffuse(0.65)
-        prop.SetSpecular(0.25)
-        prop.SetSpecularPower(24)
+    prop = volume_property(tfpath, min(sx, sy, sz), shade)
     step = min(sx, sy, sz)  # one voxel, as volvault render --step 1
     names = {"gpu": "vtkGPUVolumeRayCastMapper", "fixed": "vtkFixedPointVolumeRayCastMapper"}
     for name in (names[which],):

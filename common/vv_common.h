@@ -27,7 +27,8 @@
     X(EINCOMPLETE, -11, "incomplete store")                                                    \
     X(EUNSUPPORTED, -12, "unsupported")                                                        \
     X(EMISMATCH, -13, "mismatch")                                                              \
-    X(EBUDGET, -14, "memory budget too small")
+    X(EBUDGET, -14, "memory budget too small")                                                 \
+    X(EGPU, -15, "GPU error")
 
 enum {
 #define VV__ERR_ENUM(name, val, text) VV_##name = (val),

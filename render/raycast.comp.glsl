@@ -1,7 +1,7 @@
 #version 450
-// Stackless ray caster over the per-frame rope octree (paper 002; ALGORITHMS.md). One
-// invocation per pixel: find the entry leaf once, sample each leaf's brick from entry to exit,
-// follow the exit face's rope. The CPU reference (render_reference.c) mirrors every step.
+// Stackless ray caster over the per-frame rope octree (docs/ALGORITHMS.md, "Rope octree,
+// stackless traversal"). One invocation per pixel: find the entry leaf once, sample each
+// leaf's brick from entry to exit, follow the exit face's rope. The CPU reference (render_reference.c) mirrors every step.
 
 // One vector of llvmpipe's lanes (eight invocations) per block of 4 x 2 pixels, 32 blocks per
 // work group: the blocks that rays can draw in, listed by render_gl.c (block_list) as
@@ -201,6 +201,13 @@ vec4 key_color(uint k)
     if (labels == 5)
         return k == 0u ? vec4(0.0) : vec4(compare_colors[k - 1u], 1.0);
     return lut[k];
+}
+
+// Whether a sample of key k after one of key prev enters a visible surface (65536: a cut
+// sample, none).
+bool enters(uint k, uint prev)
+{
+    return k != prev && k != 65536u && key_color(k).a > 0.0;
 }
 
 // The key's indicator (1 inside, 0 outside), trilinear over voxel centres of the data level.
@@ -443,6 +450,10 @@ void main()
                     vec3 tcv = ct0 + vec3(ci) * ctc;
                     float tc = min(min(tcv.x, min(tcv.y, tcv.z)), te);
                     t += max(ceil((tc - t) * inv_dt), 1.0) * dt;
+                    // Label surfaces leap over cells of hidden ids only: what follows is
+                    // entered from a hidden id.
+                    if (labels == 1 || labels == 5)
+                        prev_key = 65536u;
                 }
                 if (t >= te)
                     break;
@@ -455,35 +466,44 @@ void main()
                 }
                 if (labels == 1 || labels == 5) {
                     // Label surfaces: a sample whose key differs from the previous one's
-                    // enters a new surface; a visible one is composited at its opacity.
+                    // enters a new surface; a visible one is composited at its opacity. The
+                    // samples that enter none take the key alone, in a loop of their own, so
+                    // that on llvmpipe the lanes pay for the normal together (a cut sample
+                    // reads as key 65536: what follows it is entered anew).
                     uint k = key_of(label_pair(p));
-                    if (k != prev_key) {
+                    while (!enters(k, prev_key) && t + dt < te) {
                         prev_key = k;
+                        t += dt;
+                        p = vo + vu * t;
+                        nsamples++;
+                        k = CUTS != 0 && cut_away(p) ? 65536u : key_of(label_pair(p));
+                    }
+                    bool entered = enters(k, prev_key);
+                    prev_key = k;
+                    if (entered) {
                         vec4 c = key_color(k);
-                        if (c.a > 0.0) {
-                            vec3 g = vec3(0.0);
-                            if (shading != 0) {
-                                // The normal where the smoothed indicator crosses 1/2, so
-                                // that it does not depend on where the sample fell.
-                                vec3 ps = p;
-                                float a0 = t - dt, b0 = t;
-                                if (indicator(p, k) >= 0.5 &&
-                                    indicator(vo + vu * a0, k) < 0.5) {
-                                    for (int it = 0; it < 6; it++) {
-                                        float mid = 0.5 * (a0 + b0);
-                                        if (indicator(vo + vu * mid, k) >= 0.5)
-                                            b0 = mid;
-                                        else
-                                            a0 = mid;
-                                    }
-                                    ps = vo + vu * b0;
+                        vec3 g = vec3(0.0);
+                        if (shading != 0) {
+                            // The normal where the smoothed indicator crosses 1/2, so
+                            // that it does not depend on where the sample fell.
+                            vec3 ps = p;
+                            float a0 = t - dt, b0 = t;
+                            if (indicator(p, k) >= 0.5 &&
+                                indicator(vo + vu * a0, k) < 0.5) {
+                                for (int it = 0; it < 6; it++) {
+                                    float mid = 0.5 * (a0 + b0);
+                                    if (indicator(vo + vu * mid, k) >= 0.5)
+                                        b0 = mid;
+                                    else
+                                        a0 = mid;
                                 }
-                                g = key_normal(ps, k);
+                                ps = vo + vu * b0;
                             }
-                            acc = over(acc, vec4(shade(c.rgb, g), c.a));
-                            if (acc.a >= ert)
-                                break;
+                            g = key_normal(ps, k);
                         }
+                        acc = over(acc, vec4(shade(c.rgb, g), c.a));
+                        if (acc.a >= ert)
+                            break;
                     }
                     t += dt;
                     continue;

@@ -6,6 +6,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 /* One volume's share of the renderer: its octrees, loader and CPU cache, its range of atlas
  * slots and its working set. */
@@ -23,10 +24,13 @@ typedef struct vv__vol {
     int32_t *brick_slot;    /* per brick id: local slot or -1 */
     uint32_t *reached;      /* per brick id: last frame a ray reached it (GPU feedback) */
     uint32_t (*cell_lo)[64], (*cell_hi)[64]; /* per slot: value range of each 4x4x4 cell */
+    uint16_t (*cell_llo)[2][64], (*cell_lhi)[2][64]; /* with labels: id ranges of label and
+                                                       * label2 in each cell */
     int cell_edge;          /* voxels per cell edge (B / 4), 0 when B is not a multiple of 4 */
     int gradients;          /* the store has a gradient channel: level-0 slots carry it too */
-    int vsize;
     int preloaded;
+    int coarsen;         /* steps of 1.5 by which the last cut's pixel error was raised */
+    double coarsen_base; /* of the pixel error asked then */
     vv__cut cut;
     vv__place place;
     vv__cuts cuts;
@@ -52,6 +56,11 @@ struct vv_renderer {
     int wcap;
     uint32_t *wfeedback;
     size_t wfb_cap;
+    /* The view and settings the working set was last filled for (vv_renderer_converge). */
+    vv_view fill_view;
+    vv_render_settings fill_s;
+    int filled;
+    int draft; /* frames inside vv_renderer_converge: one with holes is followed by another */
 };
 
 static int slot_of(void *ctx, uint32_t id)
@@ -75,38 +84,35 @@ static void slot_drawn(void *ctx, int slot, uint32_t occ[2])
         occ[0] = occ[1] = UINT32_MAX;
         return;
     }
-    const vv_tf *tf = r->world.volumes[vo->index].tf;
+    const vv_volume_desc *vd = &r->world.volumes[vo->index];
     const vv_render_settings *s = r->cur;
     occ[0] = occ[1] = 0;
+    if (vo->labels && (s->labels == VV_LABELS_SURFACE || s->labels == VV_LABELS_COMPARE)) {
+        /* Label surfaces: a cell (and the voxel around it) of hidden ids only has no surface
+         * to draw. */
+        int comp = s->label_channel == VV_CH_LABEL2;
+        for (int c = 0; c < 64; c++) {
+            int visible;
+            if (s->labels == VV_LABELS_COMPARE)
+                visible = vv_label_lut_any_visible(vd->lut, vo->cell_llo[local][0][c],
+                                                   vo->cell_lhi[local][0][c]) ||
+                          vv_label_lut_any_visible(vd->lut, vo->cell_llo[local][1][c],
+                                                   vo->cell_lhi[local][1][c]);
+            else
+                visible = vv_label_lut_any_visible(vd->lut, vo->cell_llo[local][comp][c],
+                                                   vo->cell_lhi[local][comp][c]);
+            if (visible)
+                occ[c >> 5] |= 1u << (c & 31);
+        }
+        return;
+    }
     for (int c = 0; c < 64; c++) {
         uint32_t lo = vo->cell_lo[local][c], hi = vo->cell_hi[local][c];
         int visible = s->mode == VV_MODE_MIP   ? hi > 0
                       : s->mode == VV_MODE_ISO ? (double)hi >= s->iso
-                                               : !vv_tf_range_empty(tf, lo, hi);
+                                               : !vv_tf_range_empty(vd->tf, lo, hi);
         if (visible)
             occ[c >> 5] |= 1u << (c & 31);
-    }
-}
-
-static void cell_ranges(vv__vol *vo, int local, const void *data)
-{
-    if (vo->cell_edge == 0)
-        return;
-    const int S = vo->r->S, E = vo->cell_edge, A = (S - 4 * E) / 2;
-    for (int c = 0; c < 64; c++) {
-        int cx = c & 3, cy = (c >> 2) & 3, cz = c >> 4;
-        uint32_t lo = UINT32_MAX, hi = 0;
-        for (int z = A + cz * E - 1; z <= A + (cz + 1) * E; z++)
-            for (int y = A + cy * E - 1; y <= A + (cy + 1) * E; y++)
-                for (int x = A + cx * E - 1; x <= A + (cx + 1) * E; x++) {
-                    size_t i = ((size_t)z * S + y) * S + x;
-                    uint32_t v = vo->vsize == 1 ? ((const uint8_t *)data)[i]
-                                                : ((const uint16_t *)data)[i];
-                    lo = v < lo ? v : lo;
-                    hi = v > hi ? v : hi;
-                }
-        vo->cell_lo[local][c] = lo;
-        vo->cell_hi[local][c] = hi;
     }
 }
 
@@ -126,6 +132,8 @@ static void vol_free(vv__vol *vo)
     free(vo->reached);
     free(vo->cell_lo);
     free(vo->cell_hi);
+    free(vo->cell_llo);
+    free(vo->cell_lhi);
 }
 
 /* Octrees and loader of one volume (its share of the CPU cache). */
@@ -147,13 +155,29 @@ static int vol_open(vv_renderer *r, vv__vol *vo, int index, uint64_t cpu_budget,
     if (rc == VV_OK)
         rc = vv__loader_create(&vo->loader, s, &vo->oct, cpu_budget, threads, vo->labels > 0,
                                err);
-    vo->vsize = (int)vv_type_size(m->ch[VV_CH_SCALAR].type);
     vo->gradients = m->ch[VV_CH_GRADIENT].present;
     if (m->brick % 4 == 0 && m->apron >= 1)
         vo->cell_edge = (int)m->brick / 4;
     vv__place_make(&vo->place, vd, m);
     vv__cuts_setup(&vo->cuts, &r->world, index);
     return rc;
+}
+
+/* Bricks of a volume that a cut could ever draw: all but those whose subtree is one
+ * value in every channel loaded, the label channels' value being background. */
+static uint64_t vol_drawable(const vv__vol *vo)
+{
+    const vv__octree *o = &vo->oct;
+    uint64_t n = 0;
+    for (uint32_t id = 0; id < o->total; id++) {
+        int uniform = o->lo[id] == o->hi[id];
+        if (vo->labels >= 1)
+            uniform = uniform && vo->loct.hi[id] == 0;
+        if (vo->labels >= 2)
+            uniform = uniform && vo->loct2.hi[id] == 0;
+        n += !uniform;
+    }
+    return n;
 }
 
 static int vol_slots(vv__vol *vo, int slot0, int nslots, vv_error *err)
@@ -167,6 +191,12 @@ static int vol_slots(vv__vol *vo, int slot0, int nslots, vv_error *err)
     vo->reached = calloc(vo->oct.total + 1, sizeof *vo->reached);
     vo->cell_lo = calloc((size_t)nslots, sizeof *vo->cell_lo);
     vo->cell_hi = calloc((size_t)nslots, sizeof *vo->cell_hi);
+    if (vo->labels) {
+        vo->cell_llo = calloc((size_t)nslots, sizeof *vo->cell_llo);
+        vo->cell_lhi = calloc((size_t)nslots, sizeof *vo->cell_lhi);
+        if (!vo->cell_llo || !vo->cell_lhi)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
     if (!vo->slot_brick || !vo->slot_used || !vo->slot_pinned || !vo->brick_slot ||
         !vo->reached || !vo->cell_lo || !vo->cell_hi)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
@@ -225,7 +255,10 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
     }
     r->nvol = nvis;
     r->S = (int)(m0->brick + 2 * m0->apron);
-    int threads = r->desc.loader_threads > 0 ? r->desc.loader_threads : 2;
+    long cpus = sysconf(_SC_NPROCESSORS_ONLN);
+    int threads = r->desc.loader_threads > 0 ? r->desc.loader_threads
+                  : cpus > 2                 ? (int)(cpus < 64 ? cpus : 64)
+                                             : 2;
     int per_vol_threads = nvis > 1 ? (threads / nvis > 1 ? threads / nvis : 1) : threads;
     int labels = 0, gradients = 1;
     for (int k = 0; k < nvis && rc == VV_OK; k++) {
@@ -243,30 +276,41 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
         for (int k = 0; k < nvis; k++)
             r->vols[k].gradients = 0;
     uint64_t per_voxel = 2 + (labels ? 4 : 0) + (gradients ? 4 : 0);
-    /* Not many more slots than the volumes have bricks (twice, as the slots are arranged
-     * in a box that rounds down): a small store does not take the whole budget (llvmpipe
-     * clears an atlas when it is made, in host memory). */
-    uint64_t bricks = 0, slot16 = (uint64_t)r->S * (uint64_t)r->S * (uint64_t)r->S * 2u;
-    for (int k = 0; k < nvis; k++)
-        bricks += 2 * (uint64_t)r->vols[k].oct.total + 16;
+    /* No more slots than the bricks that could ever be drawn (a small store does not take
+     * the whole budget: llvmpipe makes and clears an atlas in host memory), a few more for
+     * each volume so that the LRU always has a choice. */
+    uint64_t need = 0, vneed[VV_MAX_VOLUMES];
+    for (int k = 0; k < nvis; k++) {
+        vneed[k] = vol_drawable(&r->vols[k]) + 8;
+        need += vneed[k];
+    }
     uint64_t budget = r->desc.gpu_cache_bytes * 2 / per_voxel;
-    if (budget > bricks * slot16)
-        budget = bricks * slot16;
     int nslots = 0;
     if (rc == VV_OK)
-        rc = vv__gl_atlas(r->gl, r->S, 2, budget, &nslots, err);
+        rc = vv__gl_atlas(r->gl, r->S, budget, need, &nslots, err);
     if (rc == VV_OK && gradients)
         rc = vv__gl_gradient_atlas(r->gl, err);
     if (rc == VV_OK && labels)
         rc = vv__gl_label_atlas(r->gl, err);
-    /* Each volume has its share of the slots. */
-    int share = nslots / nvis;
-    if (rc == VV_OK && share < 8)
+    /* Each volume has a share of the slots in proportion to the bricks it can draw, at least
+     * 8. */
+    if (rc == VV_OK && nslots < 8 * nvis)
         rc = vv_error_set(err, VV_EBUDGET, 0,
                           "--gpu-cache holds %d bricks: fewer than 8 for each of %d volumes",
                           nslots, nvis);
-    for (int k = 0; k < nvis && rc == VV_OK; k++)
-        rc = vol_slots(&r->vols[k], k * share, k + 1 < nvis ? share : nslots - k * share, err);
+    int slot0 = 0;
+    uint64_t need_left = need;
+    for (int k = 0; k < nvis && rc == VV_OK; k++) {
+        int left = nslots - slot0, n = left;
+        if (k + 1 < nvis) {
+            n = (int)((double)left * (double)vneed[k] / (double)need_left);
+            n = n < 8 ? 8 : n;
+            n = n > left - 8 * (nvis - k - 1) ? left - 8 * (nvis - k - 1) : n;
+        }
+        need_left -= vneed[k];
+        rc = vol_slots(&r->vols[k], slot0, n, err);
+        slot0 += n;
+    }
     if (rc != VV_OK) {
         vv_renderer_destroy(r);
         return rc;
@@ -314,6 +358,24 @@ int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err)
     return VV_OK;
 }
 
+int vv_renderer_failures(vv_renderer *r, vv_error *msgs, int max)
+{
+    int n = 0;
+    for (int k = 0; k < r->nvol && n < max; k++) {
+        int dropped = 0;
+        n += vv__loader_failures(r->vols[k].loader, msgs + n, max - n, &dropped);
+        if (dropped > 0 && n < max)
+            vv_error_set(&msgs[n++], VV_ECORRUPT, 0, "%s: %d more bricks could not be read",
+                         vv_store_path(r->world.volumes[r->vols[k].index].store), dropped);
+    }
+    return n;
+}
+
+vv__gl *vv__renderer_gl(vv_renderer *r)
+{
+    return r->gl;
+}
+
 const char *vv_renderer_gl_name(const vv_renderer *r)
 {
     return vv__gl_renderer(r->gl);
@@ -355,12 +417,13 @@ static int take_slot(vv__vol *vo)
     return best;
 }
 
-/* Uploads a cached brick: 1 done, 0 not cached, -1 no slot free (every slot drawn now). */
-static int upload(vv__vol *vo, uint32_t id, int pin)
+/* Uploads a cached brick: 1 done, 0 not cached, -1 no slot free (every slot drawn now), -2
+ * when GL refused it (err set; the slot is left empty, its old brick gone). */
+static int upload(vv__vol *vo, uint32_t id, int pin, vv_error *err)
 {
     vv_renderer *r = vo->r;
-    const void *data = vv__loader_pin(vo->loader, id);
-    if (data == NULL)
+    const vv__brick *b = vv__loader_pin(vo->loader, id);
+    if (b == NULL)
         return 0;
     int local = take_slot(vo);
     if (local < 0) {
@@ -370,20 +433,23 @@ static int upload(vv__vol *vo, uint32_t id, int pin)
     int slot = vo->slot0 + local;
     if (vo->slot_brick[local] >= 0)
         vo->brick_slot[vo->slot_brick[local]] = -1;
-    vv__gl_upload(r->gl, slot, data, vo->vsize);
-    cell_ranges(vo, local, data);
-    int level;
-    uint32_t co[3];
-    vv__brick_coords(&vo->oct, id, &level, co);
-    if (vo->labels)
-        vv__gl_upload_labels(r->gl, slot,
-                             (const uint16_t *)((const uint8_t *)data +
-                                                vv__loader_label_offset(vo->loader)));
-    if (vo->gradients && level == 0)
-        vv__gl_upload_gradient(r->gl, slot,
-                               (const uint32_t *)((const uint8_t *)data +
-                                                  vv__loader_gradient_offset(vo->loader)));
+    vo->slot_brick[local] = -1;
+    vo->slot_pinned[local] = 0;
+    int rc = vv__gl_upload(r->gl, slot, b->scalar, vo->labels ? b->pairs : NULL,
+                           vo->gradients ? b->gradient : NULL, err);
+    if (rc == VV_OK && b->cells) {
+        memcpy(vo->cell_lo[local], b->cell_lo, sizeof b->cell_lo);
+        memcpy(vo->cell_hi[local], b->cell_hi, sizeof b->cell_hi);
+        if (vo->labels) {
+            memcpy(vo->cell_llo[local], b->label_lo, sizeof b->label_lo);
+            memcpy(vo->cell_lhi[local], b->label_hi, sizeof b->label_hi);
+        }
+    }
     vv__loader_unpin(vo->loader, id);
+    if (rc != VV_OK) {
+        vv_error_prefix(err, "%s", vv_store_path(r->world.volumes[vo->index].store));
+        return -2;
+    }
     vo->slot_brick[local] = (int32_t)id;
     vo->brick_slot[id] = local;
     vo->slot_used[local] = r->frame;
@@ -391,33 +457,65 @@ static int upload(vv__vol *vo, uint32_t id, int pin)
     return 1;
 }
 
-/* The coarsest levels go in before the first frame, so that it has no holes. */
-static void preload(vv__vol *vo, vv_error *err)
+/* The coarsest levels go in before the first frame, so that it has no holes: the loader
+ * threads read them all at once, this thread uploads each as it lands and pins it. */
+static int preload(vv__vol *vo, vv_error *err)
 {
     const vv__octree *o = &vo->oct;
     int lowest = o->levels - vo->r->desc.top_levels;
     lowest = lowest < 0 ? 0 : lowest;
+    int n = 0;
+    for (int l = o->levels - 1; l >= lowest; l--)
+        n += (int)(o->grid[l][0] * o->grid[l][1] * o->grid[l][2]);
+    vv__want *list = calloc((size_t)n + 1, sizeof *list);
+    if (list == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    n = 0;
     for (int l = o->levels - 1; l >= lowest; l--) {
         const uint32_t *g = o->grid[l];
         for (uint32_t z = 0; z < g[2]; z++)
             for (uint32_t y = 0; y < g[1]; y++)
                 for (uint32_t x = 0; x < g[0]; x++) {
                     uint32_t id = vv__brick_id(o, l, x, y, z);
-                    if (o->lo[id] == o->hi[id] || vo->brick_slot[id] >= 0)
-                        continue;
-                    if (vv__loader_load_now(vo->loader, id, err) != VV_OK) {
-                        /* A bad top brick: warn and draw without it. */
-                        vv_log_error("warning: %s: %s",
-                                     vv_store_path(vo->r->world.volumes[vo->index].store),
-                                     err->msg);
-                        vv_error_clear(err);
-                        continue;
-                    }
-                    if (upload(vo, id, 1) < 0)
-                        return; /* the slots are full of top levels */
+                    if (o->lo[id] != o->hi[id] && vo->brick_slot[id] < 0)
+                        list[n++] = (vv__want){.brick_id = id, .level = l};
                 }
     }
-    vo->preloaded = 1;
+    vv__loader_request(vo->loader, list, n);
+    /* Uploaded in the list's order as they land (the slots, and so the image to the last
+     * bit, do not depend on the order the threads finish in). */
+    int rc = VV_OK, full = 0;
+    for (int i = 0; i < n && rc == VV_OK && !full; i++) {
+        uint32_t id = list[i].brick_id;
+        for (;;) {
+            if (vo->brick_slot[id] >= 0 || vv__loader_failed(vo->loader, id))
+                break;
+            int u = upload(vo, id, 1, err);
+            if (u == -2) {
+                rc = err->code;
+                break;
+            }
+            full = u == -1; /* the slots are full of top levels */
+            if (u != 0)
+                break;
+            if (vv__loader_pending(vo->loader) == 0) {
+                /* Not cached and not coming (the CPU cache let it go): read it here, once. A
+                 * bad top brick is drawn without (vv_renderer_failures tells); one that
+                 * cannot stay in the cache is left to the frames. */
+                if (vv__loader_load_now(vo->loader, id, err) != VV_OK)
+                    vv_error_clear(err);
+                else if ((u = upload(vo, id, 1, err)) == -2)
+                    rc = err->code;
+                full = u == -1;
+                break;
+            }
+            vv__loader_wait_for(vo->loader, id, 0.05);
+        }
+    }
+    free(list);
+    if (rc == VV_OK && !full)
+        vo->preloaded = 1;
+    return rc;
 }
 
 /* PARC: classify the cells of the level in every volume drawn, rasterise their faces (and,
@@ -506,6 +604,17 @@ static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_setting
     return VV_OK;
 }
 
+/* Bricks the cut wants that are not held by a pinned slot. */
+static int unpinned_wants(const vv__vol *vo)
+{
+    int n = 0;
+    for (int i = 0; i < vo->cut.nwant; i++) {
+        int local = vo->brick_slot[vo->cut.want[i].brick_id];
+        n += local < 0 || !vo->slot_pinned[local];
+    }
+    return n;
+}
+
 /* Counters one volume's selection adds to the frame's. */
 typedef struct vol_frame {
     int uploads, missing_visible, atlas_full, failed, nreq;
@@ -520,8 +629,9 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
     vv_renderer *r = vo->r;
     const vv_volume_desc *vd = &r->world.volumes[vo->index];
     memset(vf, 0, sizeof *vf);
-    if (!vo->preloaded)
-        preload(vo, err);
+    int rc0;
+    if (!vo->preloaded && (rc0 = preload(vo, err)) != VV_OK)
+        return rc0;
     vv__cut_desc cd = {.o = &vo->oct,
                        .lab = vo->labels ? &vo->loct : NULL,
                        .lab2 = vo->labels > 1 ? &vo->loct2 : NULL,
@@ -545,14 +655,27 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
         return rc;
     /* A cut that wants more bricks than the slots can hold would end as a patchwork of
      * levels: coarsen it (a larger pixel error) until it fits. */
+    /* Pinned slots (the top levels) hold their bricks for good: only the other wants need
+     * the other slots. The search starts one step finer than the last frame's result, so
+     * that a steady view builds its cut once or twice a frame. */
     int free_slots = vo->nslots;
     for (int i = 0; i < vo->nslots; i++)
         free_slots -= vo->slot_pinned[i];
-    for (int k = 0; k < 12 && vo->cut.nwant > free_slots; k++) {
+    if (s->pixel_error != vo->coarsen_base) {
+        vo->coarsen_base = s->pixel_error;
+        vo->coarsen = 0;
+    }
+    int k = vo->coarsen > 0 ? vo->coarsen - 1 : 0;
+    for (int i = 0; i < k; i++)
+        cd.pixel_error = cd.pixel_error > 0 ? cd.pixel_error * 1.5 : 0.5;
+    if (k > 0 && (rc = vv__cut_build(&vo->cut, &cd, err)) != VV_OK)
+        return rc;
+    for (; k < 12 && unpinned_wants(vo) > free_slots; k++) {
         cd.pixel_error = cd.pixel_error > 0 ? cd.pixel_error * 1.5 : 0.5;
         if ((rc = vv__cut_build(&vo->cut, &cd, err)) != VV_OK)
             return rc;
     }
+    vo->coarsen = k;
     vf->pixel_error = cd.pixel_error;
     /* With too few slots for everything, coarse and near leaves get theirs first. */
     vv__want_sort(vo->cut.want, vo->cut.nwant);
@@ -574,7 +697,11 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
         }
         vf->missing_visible++;
         if (vf->uploads < max_uploads && !vf->atlas_full) {
-            int u = upload(vo, id, 0);
+            int u = upload(vo, id, 0, err);
+            if (u == -2) {
+                free(req);
+                return err->code;
+            }
             if (u > 0) {
                 vf->uploads++;
                 continue;
@@ -685,15 +812,16 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     int outline = lmode == VV_LABELS_OUTLINE && out;
     if (out && (rc = image_buffers(r, v, outline, err)) != VV_OK)
         return rc;
-    /* Label surfaces and outlines look at voxels the scan's TF hides: no leaping there. */
-    int leap = !s->brute &&
-               (lmode == VV_LABELS_NONE || lmode == VV_LABELS_TINT || lmode == VV_LABELS_MASK);
+    /* Outlines look at voxels the scan's TF hides: no leaping there. Label surfaces leap
+     * over cells of hidden ids (slot_drawn). */
+    int leap = !s->brute && lmode != VV_LABELS_OUTLINE;
     st->parc_level = -1;
     float tmax = 0;
     if (s->parc >= 0 && cam.type != 2) {
         if ((rc = parc_pass(r, &cam, s, &tmax, st, err)) != VV_OK)
             return rc;
     }
+    int unshaded = 0;
     vv__gl_frame f = {.cam = &cam,
                       .sh = &sh,
                       .nodes = vo->cut.nodes,
@@ -712,7 +840,9 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .brute = s->brute,
                       .parc = st->parc_level >= 0,
                       .parc_tmax = tmax,
-                      .frame = r->frame};
+                      .frame = r->frame,
+                      .draft = r->draft,
+                      .unshaded = &unshaded};
     for (int a = 0; a < 3; a++)
         f.dims[a] = (float)m->dims[a];
     st->ms_encode = (vv_now() - t0) * 1e3;
@@ -745,7 +875,8 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     st->cpu_bytes = vv__loader_bytes(vo->loader);
     st->gpu_slots_used = used;
     st->gpu_slots = vo->nslots;
-    st->converged = missing_reached == 0 && vf.missing_visible == 0 && vf.uploads == 0;
+    st->converged =
+        missing_reached == 0 && vf.missing_visible == 0 && vf.uploads == 0 && !unshaded;
     st->failed = vf.failed;
     st->samples = vo->reached[vo->oct.total];
     st->ms_total = (vv_now() - t_start) * 1e3;
@@ -936,12 +1067,159 @@ static void wait_loads(vv_renderer *r, double timeout_s)
         }
 }
 
+/* Bricks of a volume that rays reached in the last frame and that its cut wants drawn with
+ * their own brick but are not resident; -1 when they do not fit the free GPU slots or the
+ * CPU cache at once. */
+static int vol_reached_missing(vv__vol *vo, vv__want *list)
+{
+    int n = 0, room = 0;
+    uint32_t frame = vo->r->frame;
+    for (int i = 0; i < vo->nslots; i++)
+        room += vo->slot_brick[i] < 0 || (!vo->slot_pinned[i] && vo->slot_used[i] < frame);
+    for (int i = 0; i < vo->cut.nwant; i++) {
+        uint32_t id = vo->cut.want[i].brick_id;
+        if (vo->brick_slot[id] < 0 && vo->reached[id] == frame &&
+            !vv__loader_failed(vo->loader, id))
+            list[n++] = vo->cut.want[i];
+    }
+    return n <= room && vv__loader_fits(vo->loader, n) ? n : -1;
+}
+
+/* Loads every brick that rays reached in the last frame and that is not resident, when
+ * they fit the caches: the loader reads and decodes them on its threads while this thread
+ * uploads each as it lands. Returns the number uploaded (0 when none was missing or they
+ * did not fit: the frames' own feedback then goes on, max_uploads at a time). */
+static int fill_reached(vv_renderer *r, double deadline, int *uploaded, vv_error *err)
+{
+    *uploaded = 0;
+    int total = 0;
+    for (int k = 0; k < r->nvol; k++)
+        total += r->vols[k].cut.nwant;
+    vv__want *list = malloc((size_t)(total + 1) * sizeof *list);
+    int n[VV_MAX_VOLUMES] = {0};
+    if (list == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    int base = 0;
+    for (int k = 0; k < r->nvol; k++) {
+        vv__vol *vo = &r->vols[k];
+        n[k] = vol_reached_missing(vo, list + base);
+        if (n[k] > 0)
+            vv__loader_request(vo->loader, list + base, n[k]);
+        n[k] = n[k] > 0 ? n[k] : 0;
+        base += n[k];
+    }
+    /* Upload in the order of the list as the bricks land (the loader decodes them in any
+     * order; the slots they take, and so the image to the last bit, do not depend on it),
+     * until every one is in or failed, or the time is up. */
+    base = 0;
+    for (int k = 0; k < r->nvol; k++) {
+        vv__vol *vo = &r->vols[k];
+        for (int i = 0; i < n[k]; i++) {
+            uint32_t id = list[base + i].brick_id;
+            for (;;) {
+                if (vo->brick_slot[id] >= 0 || vv__loader_failed(vo->loader, id))
+                    break;
+                int u = upload(vo, id, 0, err);
+                if (u == -2) {
+                    free(list);
+                    return err->code;
+                }
+                if (u > 0)
+                    (*uploaded)++;
+                if (u == -1)
+                    i = n[k]; /* no slot after all: the frames' feedback goes on from here */
+                if (u != 0 || vv__loader_pending(vo->loader) == 0 ||
+                    (deadline > 0 && vv_now() >= deadline))
+                    break; /* in, or not coming (the CPU cache let it go) */
+                vv__loader_wait_for(vo->loader, id, 0.05);
+            }
+            if (deadline > 0 && vv_now() >= deadline)
+                break;
+        }
+        base += n[k];
+    }
+    free(list);
+    return VV_OK;
+}
+
+/* The first sharp image fast: one pass at a reduced resolution (with the pixel error scaled
+ * alike, so that it selects the same cut) tells which leaves the rays reach; their bricks
+ * are loaded and uploaded at once (fill_reached) before the first full-resolution frame,
+ * instead of being discovered over many frames. */
+static int fill(vv_renderer *r, const vv_view *v, const vv_render_settings *s, double deadline,
+                vv_error *err)
+{
+    vv_view lo = *v;
+    vv_render_settings ls = *s;
+    lo.width = v->width / 2 > 16 ? v->width / 2 : (v->width < 16 ? v->width : 16);
+    lo.height = v->height / 2 > 16 ? v->height / 2 : (v->height < 16 ? v->height : 16);
+    ls.pixel_error = s->pixel_error * lo.height / v->height;
+    vv_frame_stats st;
+    int rc = vv_renderer_frame(r, &lo, &ls, NULL, &st, err);
+    int uploaded;
+    if (rc == VV_OK)
+        rc = fill_reached(r, deadline, &uploaded, err);
+    return rc;
+}
+
+/* Field by field (the structs have padding). */
+static int same3(const double a[3], const double b[3])
+{
+    return a[0] == b[0] && a[1] == b[1] && a[2] == b[2];
+}
+
+static int same_view(const vv_view *a, const vv_view *b)
+{
+    const vv_hpo *p = &a->hpo, *q = &b->hpo;
+    return a->width == b->width && a->height == b->height && a->ortho == b->ortho &&
+           same3(a->eye, b->eye) && same3(a->center, b->center) && same3(a->up, b->up) &&
+           a->fov_deg == b->fov_deg && a->ortho_height == b->ortho_height &&
+           a->shift[0] == b->shift[0] && a->shift[1] == b->shift[1] && p->on == q->on &&
+           (!p->on || (p->emitter_x == q->emitter_x && p->emitter_dist == q->emitter_dist &&
+                       p->viewer_dist == q->viewer_dist && p->viewer_height == q->viewer_height &&
+                       p->screen_w == q->screen_w && p->screen_h == q->screen_h &&
+                       p->world_per_mm == q->world_per_mm));
+}
+
+static int same_settings(const vv_render_settings *a, const vv_render_settings *b)
+{
+    return a->mode == b->mode && a->step_vox == b->step_vox && a->ert == b->ert &&
+           a->iso == b->iso && a->jitter == b->jitter && a->pixel_error == b->pixel_error &&
+           same3(a->boundary, b->boundary) && a->view_dep == b->view_dep &&
+           a->labels == b->labels && a->label_channel == b->label_channel &&
+           a->tint == b->tint && a->parc == b->parc && a->brute == b->brute;
+}
+
+static int converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                    double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err);
+
 int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                          double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err)
+{
+    r->draft = 1;
+    int rc = converge(r, v, s, max_wait_s, out, st, err);
+    r->draft = 0;
+    if (rc != VV_OK)
+        vv_image_free(out); /* on error the caller has nothing to free */
+    return rc;
+}
+
+static int converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
+                    double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err)
 {
     double t0 = vv_now();
     int stuck = 0;
     out->rgba = NULL;
+    /* A repeated call for the same view (the viewer refines in turns) goes on where the
+     * last one stopped. */
+    if (!r->filled || !same_view(&r->fill_view, v) || !same_settings(&r->fill_s, s)) {
+        int rc = fill(r, v, s, max_wait_s >= 0 ? t0 + max_wait_s : 0, err);
+        if (rc != VV_OK)
+            return rc;
+        r->fill_view = *v;
+        r->fill_s = *s;
+        r->filled = 1;
+    }
     for (;;) {
         vv_image img = {0};
         int rc = vv_renderer_frame(r, v, s, &img, st, err);
@@ -953,6 +1231,15 @@ int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_setti
             return VV_OK;
         if (max_wait_s >= 0 && vv_now() - t0 >= max_wait_s)
             return VV_OK;
+        /* What the rays reached and missed goes in at once when it fits the caches. */
+        int uploaded = 0;
+        int rc2 = fill_reached(r, max_wait_s >= 0 ? t0 + max_wait_s : 0, &uploaded, err);
+        if (rc2 != VV_OK)
+            return rc2;
+        if (uploaded > 0) {
+            stuck = 0;
+            continue;
+        }
         /* The working set can only get further once loads land. */
         if (st->uploads == 0 && !st->atlas_full && (st->pending > 0 || st->requests > 0)) {
             if (st->pending > 0)

@@ -28,7 +28,7 @@ struct vv__gl {
     GLuint lut_buf, ids_image;
     const float *lut_table; /* the label table in lut_buf, and its version */
     uint64_t lut_version;
-    int S, vsize;
+    int S;
     int slots[3];
     GLuint nodes_buf, fb_buf;
     GLuint nodes_tex; /* nodes_buf as a buffer texture of RGBA32I (five per node) */
@@ -43,9 +43,8 @@ struct vv__gl {
     uint32_t *blocks;
     uint8_t *block_mask;
     size_t blocks_cap;
-    int grad_coarse; /* the last frame's rays reached leaves of coarser data (coarse_reached) */
     char renderer[256];
-    uint16_t *widen; /* u8 brick widened to u16 for upload */
+    int fail_uploads; /* tests: uploads still to fail (vv__gl_fail_uploads) */
     /* Worlds: the world ray caster, its per-volume, cut and TF buffers. */
     GLuint world_progs[2][2]; /* with surfaces, with cuts; compiled on first use */
     GLuint vols_buf, cuts_buf, wtf_buf, csg_buf;
@@ -483,7 +482,6 @@ void vv__gl_destroy(vv__gl *g)
      * unloads its driver, which leaves what llvmpipe's rasteriser allocated unreachable
      * (LeakSanitizer reports it from an unloaded module). The context and every object of
      * ours are destroyed above. */
-    free(g->widen);
     free(g->tf_rows);
     free(g->blocks);
     free(g->block_mask);
@@ -510,31 +508,60 @@ static void linear_clamped(void)
     glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
 }
 
-int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err)
+int vv__gl_atlas(vv__gl *g, int S, uint64_t budget, uint64_t need, int *slots,
+                 vv_error *err)
 {
     GLint max3d = 0;
     glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max3d);
     int per_axis = max3d / S;
     /* The atlas is always 16-bit: llvmpipe filters 8-bit textures in 8-bit fixed point, which
-     * shows as banding against the reference; u8 bricks are widened on upload (v * 257 is
+     * shows as banding against the reference; the loader widens u8 bricks (v * 257 is
      * v / 255 exactly in unorm16). */
     uint64_t slot_bytes = (uint64_t)S * S * S * 2u;
-    uint64_t want = budget / slot_bytes;
-    if (want < 8)
+    uint64_t cap = budget / slot_bytes;
+    if (cap < 8)
         return vv_error_set(err, VV_EBUDGET, 0,
                             "--gpu-cache of %llu bytes holds fewer than 8 bricks",
                             (unsigned long long)budget);
-    /* The most nearly cubic arrangement of at most `want` slots. */
-    int sx = 1;
-    while ((uint64_t)(sx + 1) * (sx + 1) * (sx + 1) <= want && sx + 1 <= per_axis)
-        sx++;
-    int sy = sx, sz = sx;
-    if ((uint64_t)(sx + 1) * sy * sz <= want && sx + 1 <= per_axis)
-        sx++;
-    if ((uint64_t)sx * (sy + 1) * sz <= want && sy + 1 <= per_axis)
-        sy++;
+    uint64_t max_slots = (uint64_t)per_axis * per_axis * per_axis;
+    cap = cap < max_slots ? cap : max_slots;
+    uint64_t want = need < cap ? need : cap;
+    want = want < 8 ? 8 : want;
+    /* The arrangement of the fewest slots that hold `want` within `cap` (the texture is made
+     * in host memory on llvmpipe and cleared there: no slot more than needed), the most
+     * nearly cubic of those. */
+    int sx = 0, sy = 0, sz = 0;
+    uint64_t best = UINT64_MAX;
+    int best_spread = INT32_MAX;
+    for (int z = 1; z <= per_axis; z++)
+        for (int y = z; y <= per_axis; y++) {
+            uint64_t yz = (uint64_t)y * z;
+            uint64_t x = (want + yz - 1) / yz;
+            if (x < (uint64_t)y)
+                break; /* x >= y >= z: later y only give flatter boxes of as many slots */
+            if (x > (uint64_t)per_axis || x * yz > cap)
+                continue;
+            int spread = (int)x - z;
+            if (x * yz < best || (x * yz == best && spread < best_spread)) {
+                best = x * yz;
+                best_spread = spread;
+                sx = (int)x;
+                sy = y;
+                sz = z;
+            }
+        }
+    if (best == UINT64_MAX) {
+        /* None rounds up within the budget: the most nearly cubic box below it. */
+        sx = 1;
+        while ((uint64_t)(sx + 1) * (sx + 1) * (sx + 1) <= cap && sx + 1 <= per_axis)
+            sx++;
+        sy = sz = sx;
+        if ((uint64_t)(sx + 1) * sy * sz <= cap && sx + 1 <= per_axis)
+            sx++;
+        if ((uint64_t)sx * (sy + 1) * sz <= cap && sy + 1 <= per_axis)
+            sy++;
+    }
     g->S = S;
-    g->vsize = vsize;
     g->slots[0] = sx;
     g->slots[1] = sy;
     g->slots[2] = sz;
@@ -572,9 +599,10 @@ static int channel_atlas(vv__gl *g, GLuint *tex, GLenum fmt, int linear, const c
     return VV_OK;
 }
 
-/* One brick of S^3 texels into its slot of the atlas tex. */
-static void slot_upload(vv__gl *g, GLuint tex, int slot, GLenum format, GLenum type,
-                        const void *texels)
+/* One brick of S^3 texels into its slot of the atlas tex; the GL error, GL_NO_ERROR when it
+ * went in. */
+static GLenum slot_upload(vv__gl *g, GLuint tex, int slot, GLenum format, GLenum type,
+                          const void *texels)
 {
     int x = slot % g->slots[0], y = (slot / g->slots[0]) % g->slots[1];
     int z = slot / (g->slots[0] * g->slots[1]);
@@ -582,6 +610,12 @@ static void slot_upload(vv__gl *g, GLuint tex, int slot, GLenum format, GLenum t
     glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
     glTexSubImage3D(GL_TEXTURE_3D, 0, x * g->S, y * g->S, z * g->S, g->S, g->S, g->S, format,
                     type, texels);
+    GLenum e = glGetError();
+    if (e == GL_NO_ERROR && g->fail_uploads > 0) {
+        g->fail_uploads--;
+        e = GL_OUT_OF_MEMORY;
+    }
+    return e;
 }
 
 int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
@@ -589,36 +623,35 @@ int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
     return channel_atlas(g, &g->grad_atlas, GL_RGBA8, 1, "gradient", err);
 }
 
-void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed)
-{
-    /* Packed x | y << 8 | z << 16 | m << 24 is R, G, B, A in little-endian bytes. */
-    slot_upload(g, g->grad_atlas, slot, GL_RGBA, GL_UNSIGNED_INT_8_8_8_8_REV, packed);
-}
-
 int vv__gl_label_atlas(vv__gl *g, vv_error *err)
 {
     return channel_atlas(g, &g->label_atlas, GL_RG16UI, 0, "label", err);
 }
 
-void vv__gl_upload_labels(vv__gl *g, int slot, const uint16_t *pairs)
+void vv__gl_fail_uploads(vv__gl *g, int n)
 {
-    slot_upload(g, g->label_atlas, slot, GL_RG_INTEGER, GL_UNSIGNED_SHORT, pairs);
+    g->fail_uploads = n;
 }
 
-void vv__gl_upload(vv__gl *g, int slot, const void *voxels, int vsize)
+int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const uint16_t *pairs,
+                  const uint32_t *gradient, vv_error *err)
 {
-    const void *src = voxels;
-    size_t n = (size_t)g->S * g->S * g->S;
-    if (vsize == 1) {
-        if (g->widen == NULL)
-            g->widen = malloc(n * 2);
-        if (g->widen == NULL)
-            return;
-        for (size_t i = 0; i < n; i++)
-            g->widen[i] = (uint16_t)(((const uint8_t *)voxels)[i] * 257u);
-        src = g->widen;
+    GLenum e = slot_upload(g, g->atlas, slot, GL_RED, GL_UNSIGNED_SHORT, scalar);
+    const char *what = "values";
+    if (e == GL_NO_ERROR && pairs && g->label_atlas) {
+        e = slot_upload(g, g->label_atlas, slot, GL_RG_INTEGER, GL_UNSIGNED_SHORT, pairs);
+        what = "labels";
     }
-    slot_upload(g, g->atlas, slot, GL_RED, GL_UNSIGNED_SHORT, src);
+    if (e == GL_NO_ERROR && gradient && g->grad_atlas) {
+        /* Packed x | y << 8 | z << 16 | m << 24 is R, G, B, A in little-endian bytes. */
+        e = slot_upload(g, g->grad_atlas, slot, GL_RGBA, GL_UNSIGNED_INT_8_8_8_8_REV, gradient);
+        what = "gradients";
+    }
+    if (e != GL_NO_ERROR)
+        return vv_error_set(err, VV_EGPU, (int)e,
+                            "GL: the %s of a brick could not go into atlas slot %d (error 0x%x)",
+                            what, slot, e);
+    return VV_OK;
 }
 
 static void u3(GLuint p, const char *n, const float v[3])
@@ -768,7 +801,8 @@ static int read_back(vv__gl *g, size_t fb_bytes, float *rgba_out, float *ids_out
     }
     GLenum e = glGetError();
     if (e != GL_NO_ERROR)
-        return vv_error_set(err, VV_EIO, (int)e, "GL: error 0x%x while rendering", e);
+        return vv_error_set(err, VV_EGPU, (int)e, "GL: error 0x%x while rendering%s", e,
+                            e == 0x0507 ? " (the context was lost)" : "");
     return VV_OK;
 }
 
@@ -788,17 +822,23 @@ static int bind_parc_atlas(vv__gl *g, const vv__cam *c, int want)
     return parc;
 }
 
-/* Whether a ray reached (feedback) a leaf that draws coarser than level-0 data: such a leaf
- * has no stored gradients. */
-static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback)
+/* Whether a ray reached (feedback at frame) a leaf that draws coarser than level-0 data,
+ * which has no stored gradients: 2 when one of them is a leaf of a coarser level (drawn so
+ * in every frame of this cut), 1 when all are level-0 leaves waiting for their own brick
+ * (drawn from an ancestor's), 0 when none is. */
+static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback, uint32_t frame)
 {
+    int hole = 0;
     for (int i = 0; i < f->nnodes; i++) {
         const vv__wsnode *nd = &f->nodes[i];
         if (nd->child < 0 && nd->slot >= 0 && nd->data[3] != 1.0f && nd->brick_id >= 0 &&
-            feedback[nd->brick_id] == f->frame)
-            return 1;
+            feedback[nd->brick_id] == frame) {
+            if (nd->level > 0)
+                return 2;
+            hole = 1;
+        }
     }
-    return 0;
+    return hole;
 }
 
 /* The blocks of 4 x 2 pixels that rays can draw in: those the screen rectangle of a leaf
@@ -1002,7 +1042,9 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
             glClearTexImage(g->ids_image, 0, GL_RED, GL_FLOAT, &none);
     }
     if (f->gradients && g->grad_atlas)
-        v.grad = feedback && !g->grad_coarse ? 1 : 2;
+        /* The last frame's feedback (still in the array) says which leaves the rays
+         * reach; a leaf whose own brick went in since then draws level 0 now. */
+        v.grad = feedback && !coarse_reached(f, feedback, f->frame - 1) ? 1 : 2;
     rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, gpu_ms, err);
     uint32_t *fb_out = feedback; /* still to be read back */
     if (rc == VV_OK && v.grad != 0 && feedback) {
@@ -1010,8 +1052,12 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         if ((rc = read_back(g, fb_bytes, NULL, NULL, feedback, err)) != VV_OK)
             return rc;
         fb_out = NULL;
-        int coarse = coarse_reached(f, feedback);
-        if (coarse && v.grad == 1) {
+        int coarse = coarse_reached(f, feedback, f->frame);
+        if (coarse == 1 && v.grad == 1 && f->draft && f->unshaded) {
+            /* Only holes: a draft frame stays as it is (the caller loads them and draws
+             * again). */
+            *f->unshaded = 1;
+        } else if (coarse && v.grad == 1) {
             /* A ray reached a leaf of coarser data, which GRAD 1 leaves unshaded: the frame
              * again with central differences there (the rays reach the same leaves: up to
              * the first coarser one both passes accumulate the same). */
@@ -1022,7 +1068,6 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                 *gpu_ms += first;
             fb_out = feedback;
         }
-        g->grad_coarse = coarse;
     }
     if (rc == VV_OK)
         rc = read_back(g, fb_bytes, rgba_out, f->ids_out, fb_out, err);

@@ -19,9 +19,11 @@ typedef struct centry {
 struct vv__loader {
     vv_store *store;
     const vv__octree *o;
-    size_t brick_bytes;  /* bytes of one cache entry */
-    size_t scalar_bytes; /* the scalar brick at its start */
+    size_t brick_bytes;  /* bytes of one cache entry: a vv__brick, then its voxels */
+    size_t scalar_bytes; /* the scalar brick as u16, first after the header */
     size_t label_bytes;  /* then the label pairs (0 without labels) */
+    int vsize;           /* bytes of a stored scalar */
+    int S, E, A;         /* brick edge with apron, occupancy cell edge (0: none), apron */
     int labels;          /* label channels present: 1 label, 2 label and label2 */
     int gradients;       /* level-0 entries carry the gradient brick last */
     pthread_mutex_t mu;
@@ -37,6 +39,10 @@ struct vv__loader {
     pthread_t *threads;
     int nthreads;
     int stop;
+    /* Failures not yet taken by vv__loader_failures: the first VV__FAIL_QUEUE messages, then
+     * a count of those that did not fit. */
+    vv_error fails[VV__FAIL_QUEUE];
+    int nfails, fails_dropped;
 };
 
 static void lru_unlink(centry *e)
@@ -90,6 +96,41 @@ static void insert(vv__loader *l, uint32_t id, void *data)
     l->bytes += l->brick_bytes;
 }
 
+/* Value and id ranges of the brick's 4x4x4 occupancy cells, each with the one-voxel
+ * neighbourhood trilinear sampling reads. */
+static void cell_ranges(const vv__loader *l, vv__brick *b)
+{
+    const int S = l->S, E = l->E, A = l->A;
+    for (int c = 0; c < 64; c++) {
+        int cx = c & 3, cy = (c >> 2) & 3, cz = c >> 4;
+        uint32_t lo = UINT32_MAX, hi = 0;
+        uint16_t llo[2] = {UINT16_MAX, UINT16_MAX}, lhi[2] = {0, 0};
+        for (int z = A + cz * E - 1; z <= A + (cz + 1) * E; z++)
+            for (int y = A + cy * E - 1; y <= A + (cy + 1) * E; y++)
+                for (int x = A + cx * E - 1; x <= A + (cx + 1) * E; x++) {
+                    size_t i = ((size_t)z * S + y) * S + x;
+                    uint32_t v = b->scalar[i];
+                    lo = v < lo ? v : lo;
+                    hi = v > hi ? v : hi;
+                    if (b->pairs == NULL)
+                        continue;
+                    for (int k = 0; k < 2; k++) {
+                        uint16_t q = b->pairs[2 * i + k];
+                        llo[k] = q < llo[k] ? q : llo[k];
+                        lhi[k] = q > lhi[k] ? q : lhi[k];
+                    }
+                }
+        /* Scalars were widened by 257: the ranges are kept in stored units. */
+        b->cell_lo[c] = l->vsize == 1 ? lo / 257u : lo;
+        b->cell_hi[c] = l->vsize == 1 ? hi / 257u : hi;
+        for (int k = 0; k < 2; k++) {
+            b->label_lo[k][c] = b->pairs ? llo[k] : 0;
+            b->label_hi[k][c] = b->pairs ? lhi[k] : 0;
+        }
+    }
+    b->cells = 1;
+}
+
 static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
 {
     int level;
@@ -99,12 +140,25 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
     uint8_t *buf = malloc(l->brick_bytes);
     if (buf == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    int rc = vv_store_brick_get(l->store, &k, buf, l->scalar_bytes, NULL, err);
+    vv__brick *b = (vv__brick *)buf;
+    memset(b, 0, sizeof *b);
+    uint8_t *vox = buf + sizeof *b;
+    size_t n = vv_store_brick_voxels(l->store);
+    uint16_t *scalar = (uint16_t *)vox;
+    /* u8 bricks are decoded into the upper half and widened to u16 in place, back to front
+     * (v * 257 is v / 255 exactly in unorm16: the atlas is always 16-bit). */
+    int rc = vv_store_brick_get(l->store, &k, l->vsize == 1 ? (uint8_t *)scalar + n : vox,
+                                l->vsize == 1 ? n : l->scalar_bytes, NULL, err);
+    if (rc == VV_OK && l->vsize == 1) {
+        const uint8_t *b8 = (const uint8_t *)scalar + n;
+        for (size_t i = 0; i < n; i++)
+            scalar[i] = (uint16_t)(b8[i] * 257u);
+    }
+    b->scalar = scalar;
     /* Label pairs, as u16 whatever the stored type: label is decoded into the pair area's
      * upper half and spread forwards (each pair written lies at or before what is still to
      * read); label2 goes through a scratch brick. */
-    size_t n = vv_store_brick_voxels(l->store);
-    uint16_t *pairs = (uint16_t *)(buf + l->scalar_bytes);
+    uint16_t *pairs = (uint16_t *)(vox + l->scalar_bytes);
     const vv_store_meta *m = vv_store_meta_get(l->store);
     uint16_t *scratch = NULL;
     for (int ch = 0; rc == VV_OK && ch < l->labels; ch++) {
@@ -134,31 +188,57 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
         }
     }
     free(scratch);
+    if (l->labels)
+        b->pairs = pairs;
     if (rc == VV_OK && l->gradients && level == 0) {
         vv_brick_key gk = {VV_CH_GRADIENT, 0, c[0], c[1], c[2]};
         size_t off = l->scalar_bytes + l->label_bytes;
-        rc = vv_store_brick_get(l->store, &gk, buf + off, l->brick_bytes - off, NULL, err);
+        rc = vv_store_brick_get(l->store, &gk, vox + off, n * 4, NULL, err);
+        b->gradient = (const uint32_t *)(vox + off);
     }
     if (rc != VV_OK) {
         free(buf);
         return rc;
     }
+    if (l->E > 0)
+        cell_ranges(l, b);
     *out = buf;
     return VV_OK;
 }
 
 /* With the lock held: records the outcome of a load. A brick that fails is drawn from its
  * nearest good ancestor from then on and never asked for again. */
-static void finish_load(vv__loader *l, uint32_t id, int rc, void *data)
+static void finish_load(vv__loader *l, uint32_t id, int rc, void *data, const vv_error *e)
 {
     if (rc == VV_OK) {
         /* Atomic: vv__loader_loads() reads the count without the lock. */
         __atomic_fetch_add(&l->loads, 1, __ATOMIC_RELAXED);
         l->ever[id] = 1;
         insert(l, id, data);
-    } else {
+    } else if (!l->failed[id]) {
         l->failed[id] = 1;
+        if (l->nfails < VV__FAIL_QUEUE) {
+            vv_error *f = &l->fails[l->nfails++];
+            *f = *e;
+            vv_error_prefix(f, "%s", vv_store_path(l->store));
+        } else {
+            l->fails_dropped++;
+        }
     }
+}
+
+int vv__loader_failures(vv__loader *l, vv_error *out, int max, int *dropped)
+{
+    pthread_mutex_lock(&l->mu);
+    int n = l->nfails < max ? l->nfails : max;
+    memcpy(out, l->fails, (size_t)n * sizeof *out);
+    memmove(l->fails, l->fails + n, (size_t)(l->nfails - n) * sizeof *l->fails);
+    l->nfails -= n;
+    *dropped = l->nfails == 0 ? l->fails_dropped : 0;
+    if (l->nfails == 0)
+        l->fails_dropped = 0;
+    pthread_mutex_unlock(&l->mu);
+    return n;
 }
 
 static void *worker(void *arg)
@@ -188,9 +268,7 @@ static void *worker(void *arg)
         pthread_mutex_lock(&l->mu);
         l->busy--;
         l->inflight[id] = 0;
-        finish_load(l, id, rc, data);
-        if (rc != VV_OK) /* once per brick: it is not asked for again */
-            vv_log_error("warning: %s: %s", vv_store_path(l->store), e.msg);
+        finish_load(l, id, rc, data, &e); /* a failed brick is not asked for again */
         pthread_cond_broadcast(&l->done_cv);
     }
     pthread_mutex_unlock(&l->mu);
@@ -206,12 +284,16 @@ int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64
     l->store = s;
     l->o = o;
     const vv_store_meta *m = vv_store_meta_get(s);
-    l->scalar_bytes = vv_store_brick_voxels(s) * vv_type_size(m->ch[VV_CH_SCALAR].type);
+    l->vsize = (int)vv_type_size(m->ch[VV_CH_SCALAR].type);
+    l->scalar_bytes = (vv_store_brick_voxels(s) * 2 + 7) & ~(size_t)7; /* pairs stay aligned */
+    l->A = (int)m->apron;
+    l->S = (int)(m->brick + 2 * m->apron);
+    l->E = m->brick % 4 == 0 && m->apron >= 1 ? (int)m->brick / 4 : 0;
     l->gradients = m->ch[VV_CH_GRADIENT].present;
     if (labels && m->ch[VV_CH_LABEL].present)
         l->labels = m->ch[VV_CH_LABEL2].present ? 2 : 1;
     l->label_bytes = l->labels ? vv_store_brick_voxels(s) * 4 : 0;
-    l->brick_bytes = l->scalar_bytes + l->label_bytes +
+    l->brick_bytes = sizeof(vv__brick) + l->scalar_bytes + l->label_bytes +
                      (l->gradients ? vv_store_brick_voxels(s) * 4 : 0);
     l->budget = budget;
     l->lru.next = l->lru.prev = &l->lru;
@@ -301,7 +383,7 @@ void vv__loader_request(vv__loader *l, const vv__want *w, int n)
     pthread_mutex_unlock(&l->mu);
 }
 
-const void *vv__loader_pin(vv__loader *l, uint32_t id)
+const vv__brick *vv__loader_pin(vv__loader *l, uint32_t id)
 {
     pthread_mutex_lock(&l->mu);
     centry *e = l->map[id];
@@ -311,7 +393,7 @@ const void *vv__loader_pin(vv__loader *l, uint32_t id)
         lru_front(l, e);
     }
     pthread_mutex_unlock(&l->mu);
-    return e ? e->data : NULL;
+    return e ? (const vv__brick *)e->data : NULL;
 }
 
 void vv__loader_unpin(vv__loader *l, uint32_t id)
@@ -332,9 +414,14 @@ int vv__loader_load_now(vv__loader *l, uint32_t id, vv_error *err)
     void *data = NULL;
     int rc = load_brick(l, id, &data, err);
     pthread_mutex_lock(&l->mu);
-    finish_load(l, id, rc, data);
+    finish_load(l, id, rc, data, err);
     pthread_mutex_unlock(&l->mu);
     return rc;
+}
+
+int vv__loader_fits(const vv__loader *l, int n)
+{
+    return (uint64_t)n * l->brick_bytes <= l->budget;
 }
 
 int vv__loader_pending(vv__loader *l)
@@ -361,6 +448,20 @@ void vv__loader_wait(vv__loader *l, double timeout_s)
     pthread_mutex_unlock(&l->mu);
 }
 
+void vv__loader_wait_for(vv__loader *l, uint32_t id, double timeout_s)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    long ns = ts.tv_nsec + (long)(timeout_s * 1e9);
+    ts.tv_sec += ns / 1000000000L;
+    ts.tv_nsec = ns % 1000000000L;
+    pthread_mutex_lock(&l->mu);
+    int rc = 0;
+    while (rc == 0 && !l->map[id] && !l->failed[id] && (l->busy > 0 || l->next < l->nreq))
+        rc = pthread_cond_timedwait(&l->done_cv, &l->mu, &ts);
+    pthread_mutex_unlock(&l->mu);
+}
+
 uint64_t vv__loader_loads(const vv__loader *l)
 {
     return __atomic_load_n(&l->loads, __ATOMIC_RELAXED);
@@ -380,16 +481,6 @@ int vv__loader_failed(vv__loader *l, uint32_t id)
     int f = l->failed[id];
     pthread_mutex_unlock(&l->mu);
     return f;
-}
-
-size_t vv__loader_label_offset(const vv__loader *l)
-{
-    return l->scalar_bytes;
-}
-
-size_t vv__loader_gradient_offset(const vv__loader *l)
-{
-    return l->scalar_bytes + l->label_bytes;
 }
 
 int vv__loader_was_loaded(const vv__loader *l, uint32_t id)

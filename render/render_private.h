@@ -250,24 +250,40 @@ typedef struct vv__loader vv__loader;
 
 int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
                       int threads, int labels, vv_error *err);
-/* Byte offsets in an entry of the label pairs and of the gradients. */
-size_t vv__loader_label_offset(const vv__loader *l);
-size_t vv__loader_gradient_offset(const vv__loader *l);
 void vv__loader_destroy(vv__loader *l);
 /* Orders wants coarsest first, then nearest: the order of uploads and of loads. */
 void vv__want_sort(vv__want *w, int n);
 /* Replaces the pending requests (served coarsest first, then nearest). */
 void vv__loader_request(vv__loader *l, const vv__want *w, int n);
-/* Pins a cached brick (NULL when not cached); unpin after use. An entry holds the scalar
- * brick, then with labels the label pair brick (label, label2 as two u16 per voxel), then
- * at level 0 with a gradient channel the packed gradient brick (u32 per voxel). */
-const void *vv__loader_pin(vv__loader *l, uint32_t brick_id);
+/* A brick as the loader threads hand it over, ready for upload: every array S^3 voxels of
+ * the brick with its apron. */
+typedef struct vv__brick {
+    const uint16_t *scalar;   /* widened to u16 (u8 values times 257) */
+    const uint16_t *pairs;    /* label, label2 as two u16 per voxel; NULL without labels */
+    const uint32_t *gradient; /* packed gradients (level 0 of a store that has them), or NULL */
+    int cells;                /* the ranges below are set (brick edge a multiple of 4, apron) */
+    uint32_t cell_lo[64], cell_hi[64]; /* per 4x4x4 cell (bit x + 4y + 16z), the one-voxel
+                                        * neighbourhood included: stored value range */
+    uint16_t label_lo[2][64], label_hi[2][64]; /* label and label2 id ranges, likewise */
+} vv__brick;
+/* Pins a cached brick (NULL when not cached); it stays valid until vv__loader_unpin. */
+const vv__brick *vv__loader_pin(vv__loader *l, uint32_t brick_id);
 void vv__loader_unpin(vv__loader *l, uint32_t brick_id);
 /* Loads a brick synchronously (for the top levels before the first frame). */
 int vv__loader_load_now(vv__loader *l, uint32_t brick_id, vv_error *err);
+/* Failures not yet taken: up to max messages (each prefixed with the store's path) into
+ * out, oldest first; *dropped receives, once the queue is empty, the failures that did not
+ * fit it. */
+#define VV__FAIL_QUEUE 32
+int vv__loader_failures(vv__loader *l, vv_error *out, int max, int *dropped);
+/* Non-zero when n bricks fit the CPU cache's budget together. */
+int vv__loader_fits(const vv__loader *l, int n);
 int vv__loader_pending(vv__loader *l);
 /* Waits until a load completes or timeout_s passes. */
 void vv__loader_wait(vv__loader *l, double timeout_s);
+/* Waits until brick id is cached or failed, nothing more is being loaded, or timeout_s
+ * passes. */
+void vv__loader_wait_for(vv__loader *l, uint32_t id, double timeout_s);
 uint64_t vv__loader_loads(const vv__loader *l);
 uint64_t vv__loader_bytes(vv__loader *l);
 int vv__loader_was_loaded(const vv__loader *l, uint32_t brick_id);
@@ -285,16 +301,23 @@ void vv__gl_destroy(vv__gl *g);
  * a thread). */
 void vv__gl_current(vv__gl *g);
 const char *vv__gl_renderer(const vv__gl *g);
-/* Allocates the brick atlas: slots of S^3 voxels of vsize bytes within budget bytes. */
-int vv__gl_atlas(vv__gl *g, int S, int vsize, uint64_t budget, int *slots, vv_error *err);
-/* A brick of vsize-byte voxels (u8 bricks are widened to the 16-bit atlas). */
-void vv__gl_upload(vv__gl *g, int slot, const void *voxels, int vsize);
+/* Allocates the brick atlas: the fewest slots of S^3 voxels (16-bit) that hold need bricks,
+ * within budget bytes (fewer when the budget holds fewer; VV_EBUDGET under 8). */
+int vv__gl_atlas(vv__gl *g, int S, uint64_t budget, uint64_t need, int *slots,
+                 vv_error *err);
+/* Uploads a brick into a slot: its u16 scalars, and its label pairs and packed gradients
+ * where the atlases have them and the brick does (NULL: the slot's old ones stay, unread).
+ * VV_EGL with the GL error when GL refused it (the slot's contents are then undefined). */
+int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const uint16_t *pairs,
+                  const uint32_t *gradient, vv_error *err);
 /* With gradients: a second atlas of RGBA8 packed gradients, slot for slot. */
 int vv__gl_gradient_atlas(vv__gl *g, vv_error *err);
-void vv__gl_upload_gradient(vv__gl *g, int slot, const uint32_t *packed);
 /* With labels: an RG16UI atlas of label pairs, slot for slot (nearest, exact ids). */
 int vv__gl_label_atlas(vv__gl *g, vv_error *err);
-void vv__gl_upload_labels(vv__gl *g, int slot, const uint16_t *pairs);
+/* Tests: the next n uploads fail as GL_OUT_OF_MEMORY would. */
+void vv__gl_fail_uploads(vv__gl *g, int n);
+/* Tests: a renderer's GL backend. */
+vv__gl *vv__renderer_gl(vv_renderer *r);
 void vv__gl_atlas_slots(const vv__gl *g, int slots[3]);
 /* Lookup in a table of VV_TF_SIZE RGBA (vv_tf_lookup's interpolation). */
 void vv__tf_lookup_in(const float *table, float type_max, float stored, float rgba[4]);
@@ -327,6 +350,10 @@ typedef struct vv__gl_frame {
     int brute;                /* sample every step from entry to exit (no skipping) */
     int parc;                 /* rays bounded by the PARC depth buffers (vv__gl_parc) */
     float parc_tmax;          /* world distance of depth 1 */
+    int draft;                /* another frame follows if this one has holes: rays that reach
+                               * level-0 leaves drawn from an ancestor's brick may leave them
+                               * unshaded (stored-gradient frames), saying so in *unshaded */
+    int *unshaded;
 } vv__gl_frame;
 /* PARC: rasterises the boxes' faces (vv__parc_boxes) for the camera into the near buffer
  * (front faces, less; eye boxes' back faces at 0) and the far buffer (back faces, greater),

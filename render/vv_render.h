@@ -88,8 +88,8 @@ void vv_label_palette(uint32_t id, float rgb[3]);
 
 /* ---- view ------------------------------------------------------------------------------- */
 
-/* Light-field projector rays (horizontal parallax only; ALGORITHMS.md, paper 002 section 2).
- * Display coordinates in mm: the screen in the plane z = 0 centred at the origin, x to the
+/* Light-field projector rays, horizontal parallax only (docs/ALGORITHMS.md, "Light-field
+ * display geometry"). Display coordinates in mm: the screen in the plane z = 0 centred at the origin, x to the
  * right, y up, the viewers at z > 0 and the emitters behind the screen. Projector pixel
  * (px, py) lights the screen point S of the same place in the screen rectangle; its scene ray
  * keeps the beam's horizontal slope from the emitter at (emitter_x, -, -emitter_dist) and
@@ -175,7 +175,7 @@ typedef struct vv_cut {
 
 #define VV_MAX_CUTS 8
 
-/* Functionally defined surfaces (paper 001; docs/WORLD.md): CSG trees of quadrics with
+/* Functionally defined surfaces (docs/WORLD.md; docs/ALGORITHMS.md, "Many volumes"): CSG trees of quadrics with
  * perturbations, compiled to a postfix program over one table per world. A primitive is
  * F'(p) = F(p) + sum_i f_i R_i(p), F and Q_i quadrics, R_i = Q_i^3 where Q_i >= 0 and 0
  * elsewhere; inside is F' >= 0. Union is max, intersection min, difference min(a, -b). */
@@ -379,7 +379,7 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
 
 /* ---- light-field displays (docs/LIGHTFIELD.md) ------------------------------------------- */
 
-/* A horizontal-parallax-only projection display (paper 002, section 2): projectors on an
+/* A horizontal-parallax-only projection display (docs/LIGHTFIELD.md): projectors on an
  * emitter line behind a screen that keeps beams' horizontal direction and scatters them
  * vertically. Lengths in mm. */
 typedef struct vv_display {
@@ -438,12 +438,32 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
 
 /* ---- GPU renderer ------------------------------------------------------------------------ */
 
+/* The out-of-core GPU renderer of a world (docs/ALGORITHMS.md, "The working set and its
+ * feedback").
+ *
+ * Threads: a renderer is used by one thread at a time. Each call that draws makes the
+ * renderer's EGL context current on the calling thread, so a renderer may move between
+ * threads between calls, and several renderers may share a thread; two calls on one
+ * renderer must never overlap. The loader threads it starts are its own: they read and
+ * decode bricks and never touch GL or the caller's data.
+ *
+ * Ownership: the stores, transfer functions and label tables of the world are borrowed and
+ * must outlive the renderer (or the next vv_renderer_set_world). An image a frame returns is
+ * the caller's, freed with vv_image_free; on an error the image is left empty.
+ *
+ * Errors: every call that can fail returns VV_OK or a VV_E... code with the message in err.
+ * A brick that cannot be read is not an error: it is drawn from its nearest good ancestor and
+ * reported once by vv_renderer_failures. A GL failure (an upload the driver refuses, a lost
+ * context after a GPU reset: GL error 0x0507) fails the frame with VV_EGPU; a brick whose
+ * upload failed is not taken as resident. A lost context is not recovered in place: destroy
+ * the renderer and create another. The library never prints. */
 typedef struct vv_renderer vv_renderer;
 
 typedef struct vv_renderer_desc {
     uint64_t cpu_cache_bytes; /* 0 = 1 GiB */
-    uint64_t gpu_cache_bytes; /* 0 = 512 MiB */
-    int loader_threads;       /* 0 = 2 */
+    uint64_t gpu_cache_bytes; /* 0 = 512 MiB; the atlas takes no more than the bricks the
+                               * volumes can ever draw */
+    int loader_threads;       /* 0 = the number of CPUs (at least 2) */
     int max_uploads;          /* bricks uploaded per frame, 0 = 64 */
     int gpu_index;            /* EGL device; -1 = the default (surfaceless) display */
     int top_levels;           /* coarsest levels loaded before the first frame, 0 = 3 */
@@ -477,18 +497,28 @@ typedef struct vv_frame_stats {
     double ms_cells, ms_poly; /* PARC: cell classification (CPU) and face rasterisation */
 } vv_frame_stats;
 
-/* Creates the EGL context and the GPU resources for a world (volume 0 is rendered). */
+/* Creates the EGL context, the loader threads and the GPU resources for a world (its visible
+ * volumes; the world is copied, what it points to is borrowed). Errors: VV_EINVAL (no
+ * visible volume), VV_EMISMATCH (volumes of different brick sizes), VV_EBUDGET (caches too
+ * small), VV_EUNSUPPORTED (no EGL / OpenGL 4.5), VV_ENOMEM. */
 int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_desc *d,
                        vv_error *err);
+/* Stops the loader threads and frees everything; NULL is a no-op. */
 void vv_renderer_destroy(vv_renderer *r);
-/* GL_RENDERER of the context. */
+/* GL_RENDERER of the context (owned by the renderer). */
 const char *vv_renderer_gl_name(const vv_renderer *r);
 /* Renders one frame with whatever is resident (uploading at most max_uploads bricks and
- * asking the loader for the rest). out may be NULL (no read-back). */
+ * asking the loader for the rest, those the last frame's rays reached): the interactive
+ * path, whose time does not wait for loads. out may be NULL (no read-back); st receives the
+ * frame's counters. */
 int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                       vv_image *out, vv_frame_stats *st, vv_error *err);
-/* Renders frames until the working set has converged or max_wait_s passed; out receives the
- * last frame. */
+/* Renders until the working set has converged or max_wait_s passed (< 0: no limit); out
+ * receives the last frame. The first sharp image fast: a reduced-resolution pass finds the
+ * bricks the rays reach and, when they fit the caches, all of them are loaded (on the
+ * loader threads) and uploaded before the first full-resolution frame; so are the bricks a
+ * frame's rays reach but miss. A repeated call for the same view and settings goes on where
+ * the last stopped. */
 int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                          double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err);
 /* Takes a world of the same volumes as the one the renderer was created with (the same
@@ -496,6 +526,11 @@ int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_setti
  * tables, shading, placements and cuts, and the world's lights, background and cuts. The
  * working sets and caches stay. VV_EINVAL otherwise. */
 int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err);
+/* Bricks that could not be read or decoded since the last call, one message each (naming
+ * the store and the brick), at most max into msgs; returns how many. Each bad brick is
+ * reported once and drawn from its nearest good ancestor (vv_frame_stats.failed counts
+ * them); the library never prints them itself. */
+int vv_renderer_failures(vv_renderer *r, vv_error *msgs, int max);
 /* Bricks read from the store by the loader so far (all levels), and whether a given brick
  * was ever loaded. */
 uint64_t vv_renderer_loads(const vv_renderer *r);

@@ -46,7 +46,8 @@ add_test(NAME cli.roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/roundtrip.sh
 set_tests_properties(cli.roundtrip PROPERTIES TIMEOUT 300 LABELS unit)
 
 vv_test_suite(render render/test_render.c TIMEOUT 600 LABELS "gl"
-  CASES tf_files ropes_unbalanced psnr_phantom psnr_mricron tf_culling progressive box_rect)
+  CASES tf_files ropes_unbalanced psnr_phantom psnr_mricron tf_culling progressive box_rect
+        upload_failure)
 target_include_directories(test_render PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(labels render/test_labels.c TIMEOUT 600 LABELS "gl"
   CASES lut_spec slice_aniso slice_hippocampus psnr_label_modes nearest_exact compare_self
@@ -55,7 +56,7 @@ vv_test_suite(parc render/test_parc.c TIMEOUT 600 LABELS "gl"
   CASES parc_levels)
 target_include_directories(test_parc PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(world render/test_world.c TIMEOUT 600 LABELS "gl"
-  CASES side_by_side rotated overlap_priority plane_cut sixteen csg shell parc_world)
+  CASES side_by_side rotated overlap_priority plane_cut sixteen csg shell parc_world occlusion)
 target_include_directories(test_world PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(lightfield render/test_lightfield.c TIMEOUT 600 LABELS "gl"
   CASES observer packing_partial display_errors quilt_views)

@@ -105,6 +105,18 @@ export function decodePng(buf) {
   return { width, height, rgb };
 }
 
+// The share of an RGB image's pixels that differ from its top-left pixel (the background)
+// by more than 2 in some channel: an image comparison also asserts that the images show
+// something, so that two blank images never pass.
+export function shown(img) {
+  const { rgb } = img, n = rgb.length / 3;
+  let k = 0;
+  for (let i = 0; i < rgb.length; i += 3)
+    k += Math.abs(rgb[i] - rgb[0]) > 2 || Math.abs(rgb[i + 1] - rgb[1]) > 2 ||
+         Math.abs(rgb[i + 2] - rgb[2]) > 2;
+  return n ? k / n : 0;
+}
+
 // PSNR in dB of two byte arrays of equal length (Infinity when equal); stride picks the
 // channels compared (3 for RGB, 4 for RGBA where alpha is skipped).
 export function psnr(a, b, stride = 3) {

@@ -9,7 +9,7 @@ import { spawnSync } from 'node:child_process';
 import { readFileSync } from 'node:fs';
 import { connect } from 'node:net';
 import { join, resolve } from 'node:path';
-import { check, decodePng, fail, makeStore, psnr, rss, startServer } from './lib.mjs';
+import { check, decodePng, fail, makeStore, psnr, rss, shown, startServer } from './lib.mjs';
 
 const vv = process.argv[2] && resolve(process.argv[2]); // commands run in a temporary folder
 if (!vv) fail('usage: server.mjs VOLVAULT');
@@ -34,8 +34,10 @@ function raw(host, port, text) {
     let got = '';
     s.setTimeout(10000, () => { s.destroy(); done(0); });
     s.on('data', (d) => { got += d; const m = got.match(/^HTTP\/1\.[01] (\d{3})/); if (m) { s.destroy(); done(Number(m[1])); } });
-    s.on('error', () => done(0));
-    s.on('close', () => done(Number((got.match(/^HTTP\/1\.[01] (\d{3})/) || [0, 0])[1])));
+    // A reset after the answer (the server closes on a request it refused) keeps its status.
+    const status = () => Number((got.match(/^HTTP\/1\.[01] (\d{3})/) || [0, 0])[1]);
+    s.on('error', () => done(status()));
+    s.on('close', () => done(status()));
   });
 }
 
@@ -59,7 +61,9 @@ try {
          '--reference', '-o', 'cpu.png');
   const cpu = decodePng(readFileSync(join(st.dir, 'cpu.png')));
   const dbCpu = psnr(cpu.rgb, refs[0].rgb);
-  check(dbCpu >= 35, `a served frame against the CPU reference renderer: ${dbCpu.toFixed(1)} dB`);
+  check(dbCpu >= 35 && shown(cpu) >= 0.01 && shown(refs[0]) >= 0.01,
+        `a served frame against the CPU reference renderer: ${dbCpu.toFixed(1)} dB, ` +
+        `${(100 * shown(refs[0])).toFixed(1)} % of the pixels shown`);
   const list = await (await fetch(base + 'api/stores')).json();
   check(list.stores.length === 2 && list.stores[1].dims.join() === '48,48,48' &&
         list.stores[0].labels.length === 6 && list.stores[1].labels.length === 0,
@@ -67,15 +71,17 @@ try {
   const q = await render(base, 'feed0001', view(0, { store: 1 }));
   st.run('render', 'q.vv', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`, '--tf', 'ct-bone',
          '-o', 'q.png');
-  const dbQ = q.status === 200 ? psnr(decodePng(q.buf).rgb, decodePng(readFileSync(join(st.dir, 'q.png'))).rgb) : -1;
-  check(dbQ >= 40, `a frame of the second store equals 'volvault render' of it (${dbQ.toFixed(1)} dB)`);
+  const qImg = q.status === 200 ? decodePng(q.buf) : null;
+  const dbQ = qImg ? psnr(qImg.rgb, decodePng(readFileSync(join(st.dir, 'q.png'))).rgb) : -1;
+  check(dbQ >= 40 && shown(qImg) >= 0.01,
+        `a frame of the second store equals 'volvault render' of it (${dbQ.toFixed(1)} dB)`);
   // A comparison view, served and from `volvault render`: the same side-by-side image.
   const cmp = await render(base, 'feed0002', view(0, { compare: { view: 'side', left: 'scan', right: 'surface' } }));
   st.run('render', 'p.vv', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`, '--tf', 'ct-bone',
          '--compare-view', 'side', '--left', 'scan', '--right', 'surface', '-o', 'cmp.png');
   const cmpImg = cmp.status === 200 ? decodePng(cmp.buf) : null;
   const dbC = cmpImg ? psnr(cmpImg.rgb, decodePng(readFileSync(join(st.dir, 'cmp.png'))).rgb) : -1;
-  check(cmpImg && cmpImg.width === 2 * SIZE && dbC >= 40,
+  check(cmpImg && cmpImg.width === 2 * SIZE && dbC >= 40 && shown(cmpImg) >= 0.01,
         `a served side-by-side view equals 'volvault render --compare-view side' (${dbC.toFixed(1)} dB)`);
   const ql = await render(base, 'feed0001', view(0, { store: 1, labels: { mode: 'surface' } }));
   check(ql.status === 400 && /label/.test(ql.buf.toString()),
@@ -173,7 +179,7 @@ try {
     check(got === want, `${name}: ${got} (want ${want})`);
   }
   const huge = await raw(srv.host, srv.port, `GET / HTTP/1.1\r\nHost: x\r\nX-Big: ${'y'.repeat(200 * 1024)}\r\n\r\n`);
-  check(huge === 0 || huge >= 400, `a 200 KiB header is refused (${huge || 'closed'})`);
+  check(huge === 431, `a 200 KiB header is refused with 431 (${huge || 'closed'})`);
   const seen = watched;
   while (watched < seen + 2) await new Promise((ok) => setTimeout(ok, 50));
   watching = false;

@@ -203,52 +203,59 @@ static void flipped_bytes(void)
     rs.pixel_error = 0;
     vv_image img;
     vv_frame_stats st;
-    /* The renderer's warnings go to a file for the count below. */
-    char warn_path[4300];
-    snprintf(warn_path, sizeof warn_path, "%s", vv_test_path("warnings.txt"));
+    /* The library prints nothing: stderr goes to a file that must stay empty. */
+    char quiet_path[4300];
+    snprintf(quiet_path, sizeof quiet_path, "%s", vv_test_path("stderr.txt"));
     fflush(stderr);
     int saved = dup(2);
-    FILE *wf = fopen(warn_path, "w");
-    REQUIRE(saved >= 0 && wf != NULL);
-    dup2(fileno(wf), 2);
+    FILE *qf = fopen(quiet_path, "w");
+    REQUIRE(saved >= 0 && qf != NULL);
+    dup2(fileno(qf), 2);
     double t0 = vv_now();
     int crc = vv_renderer_converge(r, &v, &rs, 60, &img, &st, &e);
-    fprintf(stderr, "render: converged %d, %d failed bricks, %d holes, %.1f s\n", st.converged,
-            st.failed, st.holes, vv_now() - t0);
-    REQUIRE_OK(crc, &e);
-    CHECK(st.converged);
-    CHECK(st.failed >= 1);
-    CHECK_EQ(st.holes, 0);
-    CHECK(vv_now() - t0 < 30);
+    double secs = vv_now() - t0;
+    /* One message per bad brick drawn (scalar ones only: labels are not rendered here),
+     * never repeated by the second convergence. */
+    vv_error msgs[16];
+    int nmsg = vv_renderer_failures(r, msgs, 16);
+    int failed1 = st.failed, converged1 = st.converged, holes1 = st.holes;
     uint64_t loads = vv_renderer_loads(r);
-    vv_image_free(&img);
-    crc = vv_renderer_converge(r, &v, &rs, 60, &img, &st, &e);
+    vv_image img2 = {0};
+    int crc2 = vv_renderer_converge(r, &v, &rs, 60, &img2, &st, &e);
+    vv_error again[16];
+    int nagain = vv_renderer_failures(r, again, 16);
     fflush(stderr);
     dup2(saved, 2);
     close(saved);
-    fclose(wf);
+    fclose(qf);
+    fprintf(stderr, "render: converged %d, %d failed bricks, %d holes, %.1f s\n", converged1,
+            failed1, holes1, secs);
     REQUIRE_OK(crc, &e);
+    REQUIRE_OK(crc2, &e);
+    vv_image_free(&img2);
+    CHECK(converged1);
+    CHECK(failed1 >= 1);
+    CHECK_EQ(holes1, 0);
+    CHECK(secs < 30);
     CHECK_EQ(vv_renderer_loads(r), loads);
-    /* One warning per bad brick drawn (scalar ones only: labels are not rendered here),
-     * never repeated by the second convergence. */
-    size_t wn;
-    char *warn = (char *)read_all(warn_path, &wn);
-    REQUIRE(warn != NULL);
-    warn = realloc(warn, wn + 1);
-    warn[wn] = '\0';
-    fprintf(stderr, "renderer warnings:\n%s", warn);
+    for (int i = 0; i < nmsg; i++)
+        fprintf(stderr, "renderer failure: %s\n", msgs[i].msg);
+    CHECK(nmsg >= failed1 && nmsg <= 6);
+    CHECK_EQ(nagain, 0);
     for (int i = 0; i < 6; i++) {
         char want[128];
         snprintf(want, sizeof want, "scalar level %u brick (%u,%u,%u)", t[i].key.level,
                  t[i].key.x, t[i].key.y, t[i].key.z);
-        const char *first = strstr(warn, want);
-        CHECK(first == NULL || strstr(first + 1, want) == NULL); /* at most once */
+        int seen = 0;
+        for (int k = 0; k < nmsg; k++)
+            seen += strstr(msgs[k].msg, want) != NULL && strstr(msgs[k].msg, vv_store_path(s)) != NULL;
+        CHECK(seen <= 1); /* at most once, naming the store */
     }
-    size_t lines = 0;
-    for (const char *q = warn; (q = strstr(q, "warning: ")); q++)
-        lines++;
-    CHECK(lines >= (size_t)st.failed && lines <= 6);
-    free(warn);
+    size_t qn;
+    char *quiet = (char *)read_all(quiet_path, &qn);
+    REQUIRE(quiet != NULL);
+    CHECK_EQ(qn, 0);
+    free(quiet);
     double lit = 0;
     for (size_t i = 0; i < (size_t)64 * 64; i++)
         lit += img.rgba[4 * i + 3];

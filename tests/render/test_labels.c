@@ -2,6 +2,7 @@
  * outlines on real data) and the label rendering modes of the GPU ray caster against the
  * CPU reference. */
 #include "../vv_test.h"
+#include "test_image.h"
 
 #include <math.h>
 #include <nifti1_io.h>
@@ -377,6 +378,8 @@ static void psnr_label_modes(void)
             char png[64];
             snprintf(png, sizeof png, "%s%d", names[mode], shading);
             render_both(&f, &s, &g, &r, png);
+            CHECK_SHOWN(&g);
+            CHECK_SHOWN(&r);
             double p = vv_image_psnr(&g, &r, f.w.background);
             fprintf(stderr, "labels %s, shading %d: PSNR %.2f dB\n", names[mode], shading, p);
             CHECK(p >= 35.0);
@@ -393,6 +396,8 @@ static void psnr_label_modes(void)
     s.label_channel = VV_CH_LABEL2;
     vv_image g, r;
     render_both(&f, &s, &g, &r, "label2");
+    CHECK_SHOWN(&g);
+    CHECK_SHOWN(&r);
     double p = vv_image_psnr(&g, &r, f.w.background);
     fprintf(stderr, "label2 surface of id 3: PSNR %.2f dB\n", p);
     CHECK(p >= 35.0);

@@ -4,6 +4,7 @@
  * exactly; quilt views share one image window; display descriptions are checked field by
  * field. */
 #include "../vv_test.h"
+#include "test_image.h"
 
 #include <math.h>
 
@@ -165,6 +166,8 @@ static void observer(void)
         vv_frame_stats st;
         REQUIRE_OK(vv_renderer_converge(L.r, &v, &s, 60, &gpu, &st, &e), &e);
         REQUIRE_OK(vv_render_reference(&ref, &L.w, &v, &s, &e), &e);
+        CHECK_SHOWN(&gpu);
+        CHECK_SHOWN(&ref);
         double p = vv_image_psnr(&gpu, &ref, L.w.background);
         printf("projector 20, GPU against the CPU reference: %.1f dB\n", p);
         CHECK(p >= 40);

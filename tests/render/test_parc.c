@@ -2,6 +2,7 @@
  * level, cameras outside and inside the object, perspective and orthographic; light-field
  * projector rays and the display stream. */
 #include "../vv_test.h"
+#include "test_image.h"
 
 #include <math.h>
 
@@ -117,6 +118,8 @@ static void parc_levels(void)
             vv_image img = {0};
             vv_frame_stats st;
             CHECK_EQ(draw(&sc, &v[c], &s, &img, &st), VV_OK);
+            CHECK_SHOWN(&img);
+            CHECK_SHOWN(&brute);
             double p = vv_image_psnr(&img, &brute, sc.w.background);
             printf("%s level %d: %d boxes, %llu samples (brute %llu), PSNR %.1f dB\n",
                    cam_names[c], l, st.parc_boxes, (unsigned long long)st.samples,
@@ -148,12 +151,16 @@ static void parc_levels(void)
         CHECK_EQ(draw(&sc, &v[c], &r, &rope, &st), VV_OK);
         r.parc = 5;
         CHECK_EQ(draw(&sc, &v[c], &r, &rp, &st), VV_OK);
+        CHECK_SHOWN(&rp);
+        CHECK_SHOWN(&rope);
         double p = vv_image_psnr(&rp, &rope, sc.w.background);
         printf("%s rope caster with PARC level 5: PSNR %.1f dB\n", cam_names[c], p);
         CHECK(p >= PARC_MIN_PSNR);
         /* The brute-force image is the reference renderer's. */
         vv_image ref = {0};
         REQUIRE_OK(vv_render_reference(&ref, &sc.w, &v[c], &s, &e), &e);
+        CHECK_SHOWN(&ref);
+        CHECK_SHOWN(&brute);
         p = vv_image_psnr(&ref, &brute, sc.w.background);
         printf("%s brute force against the CPU reference: PSNR %.1f dB\n", cam_names[c], p);
         CHECK(p >= 40.0);

@@ -1,6 +1,7 @@
 /* render/: the GPU ray caster against the CPU reference (PSNR), ropes on the CPU, TF
  * culling by load counts, progressive refinement. Runs on whatever EGL gives (llvmpipe). */
 #include "../vv_test.h"
+#include "test_image.h"
 
 #include <math.h>
 
@@ -87,6 +88,8 @@ static double compare(fixture *f, const vv_view *v, const vv_render_settings *s,
     double psnr = -1;
     if (vv_renderer_converge(r, v, s, 60, &gpu, &st, &e) == VV_OK &&
         vv_render_reference(&ref, &f->w, v, s, &e) == VV_OK) {
+        CHECK_SHOWN(&gpu);
+        CHECK_SHOWN(&ref);
         psnr = vv_image_psnr(&gpu, &ref, f->w.background);
         if (!st.converged || st.finest_level != 0)
             fprintf(stderr, "not converged at level 0 (finest %d)\n", st.finest_level);
@@ -425,6 +428,8 @@ static void progressive(void)
     CHECK(st.resident < st.desired);
     CHECK(st.loads > 0);
     REQUIRE_OK(vv_render_reference(&ref, &f.w, &v, &s, &e), &e);
+    CHECK_SHOWN(&first);
+    CHECK_SHOWN(&ref);
     double p_first = vv_image_psnr(&first, &ref, f.w.background);
     int frames = 1;
     double prev = p_first;
@@ -434,6 +439,8 @@ static void progressive(void)
         REQUIRE_OK(vv_renderer_frame(r, &v, &s, &img, &st, &e), &e);
         frames++;
         CHECK_EQ(st.holes, 0);
+        CHECK_SHOWN(&img);
+        CHECK_SHOWN(&ref);
         double p = vv_image_psnr(&img, &ref, f.w.background);
         worse += p < prev - 1.0; /* refinement may wobble, never fall far */
         prev = p;
@@ -444,6 +451,8 @@ static void progressive(void)
         if (st.uploads == 0 && st.pending > 0)
             usleep(20000);
     }
+    CHECK_SHOWN(&last);
+    CHECK_SHOWN(&ref);
     double p_last = vv_image_psnr(&last, &ref, f.w.background);
     fprintf(stderr, "first frame %.2f dB, frame %d %.2f dB (converged %d)\n", p_first, frames,
             p_last, st.converged);
@@ -466,6 +475,8 @@ static void progressive(void)
     vv_image firstg = {0};
     REQUIRE_OK(vv_renderer_frame(r, &v, &s, &firstg, &st, &e), &e);
     CHECK(st.resident < st.desired);
+    CHECK_SHOWN(&firstg);
+    CHECK_SHOWN(&first);
     double same = vv_image_psnr(&firstg, &first, f.w.background);
     fprintf(stderr, "first frame with the gradient channel against without: %.2f dB\n", same);
     CHECK(same >= 90);
@@ -539,6 +550,57 @@ static void tf_files(void)
     CHECK(vv_tf_range_empty(tf, 1000, 1100));
     CHECK(!vv_tf_range_empty(tf, 2000, 2100));
     vv_tf_destroy(tf);
+}
+
+/* A brick upload that GL refuses fails the frame with the GL error named, and its slot is
+ * not taken as filled: once uploads work again the same renderer converges to the image of
+ * a renderer that never failed. */
+static void upload_failure(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store("uf", 64, 16, &e), &e);
+    fixture f;
+    REQUIRE_OK(fixture_open(&f, vv_test_path("uf.vv"), "ct-bone", &e), &e);
+    vv_view v = {.width = 64, .height = 64, .fov_deg = 30};
+    vv_view_orbit(&v, f.lo, f.hi, 30, 20, 1.8);
+    vv_render_settings s;
+    vv_render_settings_default(&s);
+    s.pixel_error = 0;
+    vv_renderer_desc rd = {.gpu_index = -1};
+    vv_renderer *good, *bad;
+    REQUIRE_OK(vv_renderer_create(&good, &f.w, &rd, &e), &e);
+    REQUIRE_OK(vv_renderer_create(&bad, &f.w, &rd, &e), &e);
+    vv_image want = {0}, got = {0};
+    vv_frame_stats st;
+    REQUIRE_OK(vv_renderer_converge(good, &v, &s, 60, &want, &st, &e), &e);
+    CHECK(st.converged);
+    /* The first uploads are the pinned top levels, then the view's working set. */
+    vv__gl_fail_uploads(vv__renderer_gl(bad), 3);
+    int fails = 0, rc = VV_OK;
+    for (int i = 0; i < 5; i++) {
+        vv_error_clear(&e);
+        rc = vv_renderer_converge(bad, &v, &s, 60, &got, &st, &e);
+        if (rc == VV_OK)
+            break;
+        fails++;
+        CHECK_EQ(rc, VV_EGPU);
+        CHECK(strstr(e.msg, "uf.vv") != NULL && strstr(e.msg, "atlas slot") != NULL);
+        CHECK_EQ(e.sys, 0x0505); /* GL_OUT_OF_MEMORY */
+    }
+    CHECK(fails >= 1);
+    REQUIRE_OK(rc, &e);
+    CHECK(st.converged);
+    CHECK(image_shown(&got) >= 0.05);
+    CHECK_SHOWN(&got);
+    CHECK_SHOWN(&want);
+    double p = vv_image_psnr(&got, &want, f.w.background);
+    printf("after %d failed frames: %.1f dB against a renderer that never failed\n", fails, p);
+    CHECK(p >= 60);
+    vv_image_free(&want);
+    vv_image_free(&got);
+    vv_renderer_destroy(good);
+    vv_renderer_destroy(bad);
+    fixture_close(&f);
 }
 
 /* vv__cam_box_rect against brute force: every pixel whose centre ray (vv__cam_ray) meets a
@@ -631,7 +693,7 @@ int main(int argc, char **argv)
         {"tf_files", tf_files},         {"ropes_unbalanced", ropes_unbalanced},
         {"psnr_phantom", psnr_phantom}, {"psnr_mricron", psnr_mricron},
         {"tf_culling", tf_culling},     {"progressive", progressive},
-        {"box_rect", box_rect},
+        {"box_rect", box_rect},         {"upload_failure", upload_failure},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }

@@ -3,6 +3,7 @@
  * overlaps resolve by priority or blend; cuts halve the silhouette and the bricks loaded;
  * the world ray caster against the CPU reference; world files and their errors. */
 #include "../vv_test.h"
+#include "test_image.h"
 
 #include <math.h>
 
@@ -128,9 +129,15 @@ static void side_by_side(void)
     vv_image a = {0}, b = {0};
     crop(&img2, 0, 80, &a);
     crop(&img2, 80, 80, &b);
+    CHECK_SHOWN(&a);
+    CHECK_SHOWN(&imgl);
+    CHECK_SHOWN(&b);
+    CHECK_SHOWN(&imgr);
     double pl = vv_image_psnr(&a, &imgl, one.background),
            pr = vv_image_psnr(&b, &imgr, one.background);
     REQUIRE_OK(vv_render_reference(&ref2, &two, &both, &st, &e), &e);
+    CHECK_SHOWN(&img2);
+    CHECK_SHOWN(&ref2);
     double pref = vv_image_psnr(&img2, &ref2, one.background);
     printf("two copies: left half %.1f dB, right half %.1f dB against the single store; "
            "world caster against the CPU reference %.1f dB\n", pl, pr, pref);
@@ -196,6 +203,9 @@ static void rotated(void)
     REQUIRE_OK(draw(&w0, &v0, &st, &a, NULL, NULL), &e);
     REQUIRE_OK(draw(&w1, &v1, &st, &b, NULL, NULL), &e);
     REQUIRE_OK(vv_render_reference(&ref, &w1, &v1, &st, &e), &e);
+    CHECK_SHOWN(&a);
+    CHECK_SHOWN(&b);
+    CHECK_SHOWN(&ref);
     double p = vv_image_psnr(&a, &b, w0.background), pr = vv_image_psnr(&b, &ref, w0.background);
     printf("rotated 90 degrees: %.1f dB against the unrotated one; %.1f dB against the CPU "
            "reference\n", p, pr);
@@ -251,6 +261,8 @@ static void overlap_priority(void)
             greenish += p[1] > 0.02f;
             both += p[0] > 0.2f && p[1] > 0.2f;
         }
+        CHECK_SHOWN(&img);
+        CHECK_SHOWN(&ref);
         double pr = vv_image_psnr(&img, &ref, w.background);
         printf("%s priorities: %d pixels lit, %d with green, %d with red and green; %.1f dB "
                "against the CPU reference\n", equal ? "equal" : "red above green", lit,
@@ -298,6 +310,8 @@ static void plane_cut(void)
             sc += cut.rgba[i] > 0.05f;
             right += x >= 33 && cut.rgba[i] > 0.05f;
         }
+    CHECK_SHOWN(&cut);
+    CHECK_SHOWN(&ref);
     double pr = vv_image_psnr(&cut, &ref, w.background);
     printf("plane cut: silhouette %d of %d pixels (%.2f), bricks loaded %llu of %llu (%.2f), "
            "%d pixels beyond the plane; %.1f dB against the CPU reference\n", sc, sf,
@@ -315,6 +329,8 @@ static void plane_cut(void)
     vv_image img = {0}, ref2 = {0};
     REQUIRE_OK(draw(&w, &v, &st, &img, NULL, NULL), &e);
     REQUIRE_OK(vv_render_reference(&ref2, &w, &v, &st, &e), &e);
+    CHECK_SHOWN(&img);
+    CHECK_SHOWN(&ref2);
     pr = vv_image_psnr(&img, &ref2, w.background);
     printf("sphere (outside) and box (inside) cuts: %.1f dB against the CPU reference\n", pr);
     CHECK(pr >= 40);
@@ -360,6 +376,8 @@ static void sixteen(void)
     vv_frame_stats fs;
     REQUIRE_OK(draw(&w, &v, &st, &img, &fs, NULL), &e);
     REQUIRE_OK(vv_render_reference(&ref, &w, &v, &st, &e), &e);
+    CHECK_SHOWN(&img);
+    CHECK_SHOWN(&ref);
     double p = vv_image_psnr(&img, &ref, w.background);
     printf("16 overlapping volumes: %d leaves wanted, %d resident, %.1f ms; %.1f dB against "
            "the CPU reference\n", fs.desired, fs.resident, fs.ms_total, p);
@@ -439,6 +457,8 @@ static void csg(void)
         uni += lit(&img, i) || lit(&ref, i);
         n += lit(&ref, i);
     }
+    CHECK_SHOWN(&img);
+    CHECK_SHOWN(&ref);
     double iou = uni ? (double)inter / uni : 0, p = vv_image_psnr(&img, &ref, w.background);
     /* The box takes a bite: fewer pixels than the whole sphere's disc would light. */
     printf("sphere minus box: %d pixels lit, silhouette IoU %.4f against the CPU reference, "
@@ -494,7 +514,7 @@ static void csg(void)
 }
 
 /* A volume bounded by a (hidden) sphere surface draws as with a sphere cut keeping its
- * inside: the paper's shell. */
+ * inside: a shell (docs/WORLD.md). */
 static void shell(void)
 {
     vv_error e = {0};
@@ -520,6 +540,9 @@ static void shell(void)
     REQUIRE_OK(draw(&w, &v, &st, &a, NULL, NULL), &e);
     REQUIRE_OK(draw(&cut, &v, &st, &b, NULL, NULL), &e);
     REQUIRE_OK(vv_render_reference(&ref, &w, &v, &st, &e), &e);
+    CHECK_SHOWN(&a);
+    CHECK_SHOWN(&b);
+    CHECK_SHOWN(&ref);
     double p = vv_image_psnr(&a, &b, w.background), pr = vv_image_psnr(&a, &ref, w.background);
     printf("volume bounded by a sphere surface: %.1f dB against a sphere cut, %.1f dB against "
            "the CPU reference\n", p, pr);
@@ -537,6 +560,75 @@ static void shell(void)
 
 /* PARC over a world: the closest near and farthest far of every volume's cells (and the
  * surfaces' bounds) bound the rays; the image is the one without PARC. */
+/* Occlusion culling: an opaque volume in front of another hides it from every ray, so none
+ * of the hidden volume's bricks below its root is ever read; the same world without the
+ * occluder reads them. The image matches the CPU reference. */
+static void occlusion(void)
+{
+    vv_error e = {0};
+    vv_store *s;
+    vv_tf *tf, *solid;
+    REQUIRE_OK(open_store(&s, &tf, "ct-bone", &e), &e);
+    const char *opaque = "{\"space\": \"normalized\", \"points\": [[0, 0.8, 0.7, 0.6, 1], "
+                         "[1, 0.8, 0.7, 0.6, 1]]}";
+    REQUIRE_OK(vv_tf_parse(&solid, opaque, strlen(opaque), "solid", vv_store_meta_get(s), NULL,
+                           &e), &e);
+    vv_world w;
+    vv_world_single(&w, s, tf);
+    /* Volume 1: the same grid, opaque everywhere, twice as wide and tall, in front. */
+    w.volume_count = 2;
+    w.volumes[1] = w.volumes[0];
+    w.volumes[1].tf = solid;
+    w.volumes[1].matrix[0] = w.volumes[1].matrix[10] = 2;
+    w.volumes[1].translate[0] = w.volumes[1].translate[2] = -32;
+    w.volumes[1].translate[1] = -100;
+    vv_render_settings st;
+    settings(&st);
+    vv_view v;
+    front_ortho(&v, 64, 64, 32, 32, 80);
+    const vv_store_meta *m = vv_store_meta_get(s);
+    int hidden_loads[2] = {0, 0};
+    vv_image img[2] = {{0}};
+    for (int occluded = 1; occluded >= 0; occluded--) {
+        w.volumes[1].hidden = !occluded;
+        vv_renderer *r;
+        vv_renderer_desc rd = {.gpu_index = -1, .top_levels = 1};
+        REQUIRE_OK(vv_renderer_create(&r, &w, &rd, &e), &e);
+        vv_frame_stats fs;
+        REQUIRE_OK(vv_renderer_converge(r, &v, &st, 60, &img[occluded], &fs, &e), &e);
+        CHECK(fs.converged);
+        /* Volume 0 is the first visible one: the hidden volume's bricks. */
+        for (int l = 0; l + 1 < (int)m->levels; l++) {
+            uint32_t g[3];
+            for (int a = 0; a < 3; a++)
+                g[a] = (uint32_t)((m->dims[a] + (m->brick << l) - 1) / (m->brick << l));
+            for (uint32_t z = 0; z < g[2]; z++)
+                for (uint32_t y = 0; y < g[1]; y++)
+                    for (uint32_t x = 0; x < g[0]; x++)
+                        hidden_loads[occluded] += vv_renderer_was_loaded(r, l, x, y, z);
+        }
+        vv_renderer_destroy(r);
+    }
+    printf("bricks of the far volume read below its root: %d behind the occluder, %d without\n",
+           hidden_loads[1], hidden_loads[0]);
+    CHECK_EQ(hidden_loads[1], 0);
+    CHECK(hidden_loads[0] > 8);
+    vv_image ref = {0};
+    w.volumes[1].hidden = 0;
+    REQUIRE_OK(vv_render_reference(&ref, &w, &v, &st, &e), &e);
+    CHECK_SHOWN(&img[1]);
+    CHECK_SHOWN(&ref);
+    double p = vv_image_psnr(&img[1], &ref, w.background);
+    printf("occluded world: %.1f dB against the CPU reference\n", p);
+    CHECK(p >= 40);
+    for (int i = 0; i < 2; i++)
+        vv_image_free(&img[i]);
+    vv_image_free(&ref);
+    vv_tf_destroy(solid);
+    vv_tf_destroy(tf);
+    vv_store_close(s);
+}
+
 static void parc_world(void)
 {
     vv_error e = {0};
@@ -574,6 +666,8 @@ static void parc_world(void)
             vv_frame_stats fs;
             st.parc = l;
             REQUIRE_OK(draw(&w, &views[k], &st, &on, &fs, NULL), &e);
+            CHECK_SHOWN(&on);
+            CHECK_SHOWN(&off);
             double p = vv_image_psnr(&on, &off, w.background);
             printf("%s, PARC level %d over 2 volumes and a surface: %d boxes, %llu samples "
                    "(%llu without), %.1f dB\n", k ? "orthographic" : "perspective", l,
@@ -604,6 +698,7 @@ int main(int argc, char **argv)
         {"csg", csg},
         {"shell", shell},
         {"parc_world", parc_world},
+        {"occlusion", occlusion},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
