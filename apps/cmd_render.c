@@ -329,6 +329,22 @@ static int draw_view(drawer *d, const render_opts *o, const vv_view *v, vv_image
     return vv_draw_compare(draw, d, v, &o->s, o->compare_view, o->side, param, img, err);
 }
 
+/* Whether any image of these options shades with a gradient channel: label surfaces and
+ * comparisons take their normals from the labels, MIP and unshaded DVR none (a command
+ * whose images do not is spared reading, decoding and holding the channel). */
+static int uses_gradients(const render_opts *o)
+{
+    if (o->s.mode == VV_MODE_MIP || (o->no_shading && o->s.mode == VV_MODE_DVR))
+        return 0;
+    int n = o->compare_view ? 2 : 1;
+    for (int i = 0; i < n; i++) {
+        int lm = o->compare_view ? o->side[i] : o->s.labels;
+        if (lm != VV_LABELS_SURFACE && lm != VV_LABELS_COMPARE && lm != VV_SIDE_LABEL2)
+            return 1;
+    }
+    return 0;
+}
+
 void vv_print_failures(vv_renderer *r)
 {
     vv_error msgs[16];
@@ -513,7 +529,8 @@ renderer:
     if (!o->reference) {
         vv_renderer_desc rd = {.cpu_cache_bytes = o->cpu_cache,
                                .gpu_cache_bytes = o->gpu_cache,
-                               .gpu_index = o->gpu};
+                               .gpu_index = o->gpu,
+                               .no_gradients = !uses_gradients(o)};
         if (vv_renderer_create(&sc->r, &sc->w, &rd, &err) != VV_OK) {
             vv_log_error("%s: %s", cmd, err.msg);
             goto fail;

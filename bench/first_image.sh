@@ -39,13 +39,17 @@ TF
 timed() {
     local t=()
     local rss=0
+    local f
+    f=$(mktemp)
     for _ in $(seq 1 "$runs"); do
+        /usr/bin/time -o "$f" -f "%e %M" "$@" >/dev/null 2>&1 || { echo "failed: $*" >&2; exit 1; }
         local line
-        line=$( { /usr/bin/time -f "%e %M" "$@" >/dev/null 2>/dev/null; } 2>&1 | tail -1)
+        line=$(tail -1 "$f")
         t+=("${line% *}")
         local m=${line#* }
         [ "$m" -gt "$rss" ] && rss=$m
     done
+    rm -f "$f"
     printf '%s\n' "${t[@]}" | sort -g | awk -v rss="$rss" '{a[NR] = $1} END {
         printf "%.2f %.2f %.0f\n", a[int((NR + 1) / 2)], a[1], rss / 1024 }'
 }

@@ -12,7 +12,7 @@ import sys
 import vtk
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from vtk_render import place, volume_property  # noqa: E402
+from vtk_render import offscreen_scene, place, volume_property  # noqa: E402
 
 
 def main():
@@ -32,15 +32,7 @@ def main():
     if which != "gpu":
         mapper.SetInteractiveSampleDistance(float(step_vox) * voxel)
         mapper.SetImageSampleDistance(1.0)
-    volume = vtk.vtkVolume()
-    volume.SetMapper(mapper)
-    volume.SetProperty(volume_property(tfpath, voxel, True))
-    ren = vtk.vtkRenderer()
-    ren.AddVolume(volume)
-    win = vtk.vtkRenderWindow()
-    win.SetOffScreenRendering(1)
-    win.SetSize(512, 512)
-    win.AddRenderer(ren)
+    ren, win = offscreen_scene(mapper, volume_property(tfpath, voxel, True))
     place(ren.GetActiveCamera(), orbit, 0, n, s)
     ren.ResetCameraClippingRange()
     win.Render()

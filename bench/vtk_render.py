@@ -56,6 +56,20 @@ def volume_property(tfpath, voxel, shade):
     return prop
 
 
+def offscreen_scene(mapper, prop):
+    """A 512x512 off-screen window showing one volume of that mapper and property."""
+    volume = vtk.vtkVolume()
+    volume.SetMapper(mapper)
+    volume.SetProperty(prop)
+    ren = vtk.vtkRenderer()
+    ren.AddVolume(volume)
+    win = vtk.vtkRenderWindow()
+    win.SetOffScreenRendering(1)
+    win.SetSize(512, 512)
+    win.AddRenderer(ren)
+    return ren, win
+
+
 def main():
     which = sys.argv[1]
     raw, nx, ny, nz, typ, sx, sy, sz, tfpath = sys.argv[2:11]
@@ -86,15 +100,7 @@ def main():
         if name.startswith("vtkFixed"):
             mapper.SetInteractiveSampleDistance(step)
             mapper.SetImageSampleDistance(1.0)
-        volume = vtk.vtkVolume()
-        volume.SetMapper(mapper)
-        volume.SetProperty(prop)
-        ren = vtk.vtkRenderer()
-        ren.AddVolume(volume)
-        win = vtk.vtkRenderWindow()
-        win.SetOffScreenRendering(1)
-        win.SetSize(512, 512)
-        win.AddRenderer(ren)
+        ren, win = offscreen_scene(mapper, prop)
         ren.ResetCamera()
         cam = ren.GetActiveCamera()
         cam.Elevation(20)

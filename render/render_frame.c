@@ -138,7 +138,7 @@ static void vol_free(vv__vol *vo)
 
 /* Octrees and loader of one volume (its share of the CPU cache). */
 static int vol_open(vv_renderer *r, vv__vol *vo, int index, uint64_t cpu_budget, int threads,
-                    vv_error *err)
+                    int label_ids, vv_error *err)
 {
     const vv_volume_desc *vd = &r->world.volumes[index];
     vv_store *s = vd->store;
@@ -153,9 +153,10 @@ static int vol_open(vv_renderer *r, vv__vol *vo, int index, uint64_t cpu_budget,
             rc = vv__octree_load(&vo->loct2, s, VV_CH_LABEL2, err);
     }
     if (rc == VV_OK)
-        rc = vv__loader_create(&vo->loader, s, &vo->oct, cpu_budget, threads, vo->labels > 0,
-                               err);
-    vo->gradients = m->ch[VV_CH_GRADIENT].present;
+        rc = vv__loader_create(&vo->loader, s, &vo->oct, cpu_budget, threads,
+                               vo->labels > 0 ? label_ids : 0,
+                               m->ch[VV_CH_GRADIENT].present && !r->desc.no_gradients, err);
+    vo->gradients = m->ch[VV_CH_GRADIENT].present && !r->desc.no_gradients;
     if (m->brick % 4 == 0 && m->apron >= 1)
         vo->cell_edge = (int)m->brick / 4;
     vv__place_make(&vo->place, vd, m);
@@ -260,22 +261,31 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
                   : cpus > 2                 ? (int)(cpus < 64 ? cpus : 64)
                                              : 2;
     int per_vol_threads = nvis > 1 ? (threads / nvis > 1 ? threads / nvis : 1) : threads;
-    int labels = 0, gradients = 1;
+    /* One label atlas for all: as many ids per voxel as the volume with most channels. */
+    int labels = 0, gradients = 1, label_ids = 0;
+    for (int k = 0; k < nvis; k++) {
+        const vv_volume_desc *vd = &w->volumes[vis[k]];
+        const vv_store_meta *m = vv_store_meta_get(vd->store);
+        if (vd->lut && m->ch[VV_CH_LABEL].present) {
+            int n = m->ch[VV_CH_LABEL2].present ? 2 : 1;
+            label_ids = n > label_ids ? n : label_ids;
+        }
+    }
     for (int k = 0; k < nvis && rc == VV_OK; k++) {
         rc = vol_open(r, &r->vols[k], vis[k], r->desc.cpu_cache_bytes / (uint64_t)nvis,
-                      per_vol_threads, err);
+                      per_vol_threads, label_ids, err);
         labels |= r->vols[k].labels > 0;
         gradients &= r->vols[k].gradients;
     }
     if (rc == VV_OK)
         rc = vv__gl_create(&r->gl, d->gpu_index, err);
-    /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit), 4 more of label pairs
+    /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit), 2 more per label id
      * with labels and 4 more of packed gradients with gradients (single volumes only). */
     gradients = gradients && nvis == 1;
     if (nvis > 1)
         for (int k = 0; k < nvis; k++)
             r->vols[k].gradients = 0;
-    uint64_t per_voxel = 2 + (labels ? 4 : 0) + (gradients ? 4 : 0);
+    uint64_t per_voxel = 2 + (labels ? 2 * (uint64_t)label_ids : 0) + (gradients ? 4 : 0);
     /* No more slots than the bricks that could ever be drawn (a small store does not take
      * the whole budget: llvmpipe makes and clears an atlas in host memory), a few more for
      * each volume so that the LRU always has a choice. */
@@ -291,7 +301,7 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
     if (rc == VV_OK && gradients)
         rc = vv__gl_gradient_atlas(r->gl, err);
     if (rc == VV_OK && labels)
-        rc = vv__gl_label_atlas(r->gl, err);
+        rc = vv__gl_label_atlas(r->gl, label_ids, err);
     /* Each volume has a share of the slots in proportion to the bricks it can draw, at least
      * 8. */
     if (rc == VV_OK && nslots < 8 * nvis)
@@ -1142,20 +1152,19 @@ static int fill_reached(vv_renderer *r, double deadline, int *uploaded, vv_error
     return VV_OK;
 }
 
-/* The first sharp image fast: one pass at a reduced resolution (with the pixel error scaled
- * alike, so that it selects the same cut) tells which leaves the rays reach; their bricks
- * are loaded and uploaded at once (fill_reached) before the first full-resolution frame,
- * instead of being discovered over many frames. */
+/* The first sharp image fast: one pass of the same rays with a sample distance four times
+ * as long (a quarter of the samples; the rays visit the same leaves, and those they reach
+ * before they are opaque are the ones that matter, give or take the termination depth)
+ * tells which leaves the rays reach; their bricks are loaded and uploaded at once
+ * (fill_reached) before the first full frame, instead of being discovered over many
+ * frames. */
 static int fill(vv_renderer *r, const vv_view *v, const vv_render_settings *s, double deadline,
                 vv_error *err)
 {
-    vv_view lo = *v;
     vv_render_settings ls = *s;
-    lo.width = v->width / 2 > 16 ? v->width / 2 : (v->width < 16 ? v->width : 16);
-    lo.height = v->height / 2 > 16 ? v->height / 2 : (v->height < 16 ? v->height : 16);
-    ls.pixel_error = s->pixel_error * lo.height / v->height;
+    ls.step_vox = 4 * (s->step_vox > 0 ? s->step_vox : 0.5);
     vv_frame_stats st;
-    int rc = vv_renderer_frame(r, &lo, &ls, NULL, &st, err);
+    int rc = vv_renderer_frame(r, v, &ls, NULL, &st, err);
     int uploaded;
     if (rc == VV_OK)
         rc = fill_reached(r, deadline, &uploaded, err);

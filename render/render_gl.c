@@ -45,6 +45,7 @@ struct vv__gl {
     size_t blocks_cap;
     char renderer[256];
     int fail_uploads; /* tests: uploads still to fail (vv__gl_fail_uploads) */
+    int label_channels; /* ids per voxel in the label atlas: 1 or 2 */
     /* Worlds: the world ray caster, its per-volume, cut and TF buffers. */
     GLuint world_progs[2][2]; /* with surfaces, with cuts; compiled on first use */
     GLuint vols_buf, cuts_buf, wtf_buf, csg_buf;
@@ -623,9 +624,10 @@ int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
     return channel_atlas(g, &g->grad_atlas, GL_RGBA8, 1, "gradient", err);
 }
 
-int vv__gl_label_atlas(vv__gl *g, vv_error *err)
+int vv__gl_label_atlas(vv__gl *g, int n, vv_error *err)
 {
-    return channel_atlas(g, &g->label_atlas, GL_RG16UI, 0, "label", err);
+    g->label_channels = n;
+    return channel_atlas(g, &g->label_atlas, n > 1 ? GL_RG16UI : GL_R16UI, 0, "label", err);
 }
 
 void vv__gl_fail_uploads(vv__gl *g, int n)
@@ -639,7 +641,9 @@ int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const uint16_t *p
     GLenum e = slot_upload(g, g->atlas, slot, GL_RED, GL_UNSIGNED_SHORT, scalar);
     const char *what = "values";
     if (e == GL_NO_ERROR && pairs && g->label_atlas) {
-        e = slot_upload(g, g->label_atlas, slot, GL_RG_INTEGER, GL_UNSIGNED_SHORT, pairs);
+        e = slot_upload(g, g->label_atlas, slot,
+                        g->label_channels > 1 ? GL_RG_INTEGER : GL_RED_INTEGER,
+                        GL_UNSIGNED_SHORT, pairs);
         what = "labels";
     }
     if (e == GL_NO_ERROR && gradient && g->grad_atlas) {

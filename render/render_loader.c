@@ -24,7 +24,8 @@ struct vv__loader {
     size_t label_bytes;  /* then the label pairs (0 without labels) */
     int vsize;           /* bytes of a stored scalar */
     int S, E, A;         /* brick edge with apron, occupancy cell edge (0: none), apron */
-    int labels;          /* label channels present: 1 label, 2 label and label2 */
+    int labels;          /* ids handed over per voxel: 0, 1 (label) or 2 (label, label2) */
+    int label2;          /* the store has label2 (else the second id is 0) */
     int gradients;       /* level-0 entries carry the gradient brick last */
     pthread_mutex_t mu;
     pthread_cond_t work_cv, done_cv;
@@ -112,10 +113,8 @@ static void cell_ranges(const vv__loader *l, vv__brick *b)
                     uint32_t v = b->scalar[i];
                     lo = v < lo ? v : lo;
                     hi = v > hi ? v : hi;
-                    if (b->pairs == NULL)
-                        continue;
-                    for (int k = 0; k < 2; k++) {
-                        uint16_t q = b->pairs[2 * i + k];
+                    for (int k = 0; k < b->nlabels; k++) {
+                        uint16_t q = b->pairs[b->nlabels * i + k];
                         llo[k] = q < llo[k] ? q : llo[k];
                         lhi[k] = q > lhi[k] ? q : lhi[k];
                     }
@@ -124,8 +123,8 @@ static void cell_ranges(const vv__loader *l, vv__brick *b)
         b->cell_lo[c] = l->vsize == 1 ? lo / 257u : lo;
         b->cell_hi[c] = l->vsize == 1 ? hi / 257u : hi;
         for (int k = 0; k < 2; k++) {
-            b->label_lo[k][c] = b->pairs ? llo[k] : 0;
-            b->label_hi[k][c] = b->pairs ? lhi[k] : 0;
+            b->label_lo[k][c] = k < b->nlabels ? llo[k] : 0;
+            b->label_hi[k][c] = k < b->nlabels ? lhi[k] : 0;
         }
     }
     b->cells = 1;
@@ -155,16 +154,17 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
             scalar[i] = (uint16_t)(b8[i] * 257u);
     }
     b->scalar = scalar;
-    /* Label pairs, as u16 whatever the stored type: label is decoded into the pair area's
-     * upper half and spread forwards (each pair written lies at or before what is still to
-     * read); label2 goes through a scratch brick. */
+    /* Label ids as u16 whatever the stored type, one per voxel with one channel, pairs with
+     * two: label is decoded into the area's upper half and spread forwards (each id written
+     * lies at or before what is still to read); label2 goes through a scratch brick. */
     uint16_t *pairs = (uint16_t *)(vox + l->scalar_bytes);
     const vv_store_meta *m = vv_store_meta_get(l->store);
     uint16_t *scratch = NULL;
-    for (int ch = 0; rc == VV_OK && ch < l->labels; ch++) {
+    const int nl = l->labels;
+    for (int ch = 0; rc == VV_OK && ch < nl && (ch == 0 || l->label2); ch++) {
         int channel = ch == 0 ? VV_CH_LABEL : VV_CH_LABEL2;
         vv_brick_key lk = {(uint32_t)channel, (uint32_t)level, c[0], c[1], c[2]};
-        uint16_t *tmp = ch == 0 ? pairs + n : (scratch = malloc(n * 2));
+        uint16_t *tmp = ch == 0 ? pairs + (size_t)(nl - 1) * n : (scratch = malloc(n * 2));
         if (tmp == NULL) {
             rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
             break;
@@ -177,6 +177,8 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
             for (size_t i = n; i-- > 0;) /* back to front: in place */
                 tmp[i] = b8[i];
         }
+        if (nl == 1)
+            continue; /* decoded in place */
         for (size_t i = 0; i < n; i++) {
             uint16_t v = tmp[i];
             if (ch == 0) {
@@ -188,6 +190,7 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
         }
     }
     free(scratch);
+    b->nlabels = nl;
     if (l->labels)
         b->pairs = pairs;
     if (rc == VV_OK && l->gradients && level == 0) {
@@ -276,7 +279,7 @@ static void *worker(void *arg)
 }
 
 int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
-                      int threads, int labels, vv_error *err)
+                      int threads, int labels, int gradients, vv_error *err)
 {
     vv__loader *l = calloc(1, sizeof *l);
     if (l == NULL)
@@ -289,10 +292,12 @@ int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64
     l->A = (int)m->apron;
     l->S = (int)(m->brick + 2 * m->apron);
     l->E = m->brick % 4 == 0 && m->apron >= 1 ? (int)m->brick / 4 : 0;
-    l->gradients = m->ch[VV_CH_GRADIENT].present;
-    if (labels && m->ch[VV_CH_LABEL].present)
-        l->labels = m->ch[VV_CH_LABEL2].present ? 2 : 1;
-    l->label_bytes = l->labels ? vv_store_brick_voxels(s) * 4 : 0;
+    l->gradients = gradients && m->ch[VV_CH_GRADIENT].present;
+    if (labels > 0 && m->ch[VV_CH_LABEL].present) {
+        l->labels = labels > 1 ? 2 : 1;
+        l->label2 = m->ch[VV_CH_LABEL2].present;
+    }
+    l->label_bytes = ((size_t)l->labels * vv_store_brick_voxels(s) * 2 + 7) & ~(size_t)7;
     l->brick_bytes = sizeof(vv__brick) + l->scalar_bytes + l->label_bytes +
                      (l->gradients ? vv_store_brick_voxels(s) * 4 : 0);
     l->budget = budget;
@@ -436,13 +441,20 @@ int vv__loader_pending(vv__loader *l)
     return n;
 }
 
-void vv__loader_wait(vv__loader *l, double timeout_s)
+/* The absolute time timeout_s from now, for pthread_cond_timedwait. */
+static struct timespec deadline_in(double timeout_s)
 {
     struct timespec ts;
     clock_gettime(CLOCK_REALTIME, &ts);
     long ns = ts.tv_nsec + (long)(timeout_s * 1e9);
     ts.tv_sec += ns / 1000000000L;
     ts.tv_nsec = ns % 1000000000L;
+    return ts;
+}
+
+void vv__loader_wait(vv__loader *l, double timeout_s)
+{
+    struct timespec ts = deadline_in(timeout_s);
     pthread_mutex_lock(&l->mu);
     pthread_cond_timedwait(&l->done_cv, &l->mu, &ts);
     pthread_mutex_unlock(&l->mu);
@@ -450,11 +462,7 @@ void vv__loader_wait(vv__loader *l, double timeout_s)
 
 void vv__loader_wait_for(vv__loader *l, uint32_t id, double timeout_s)
 {
-    struct timespec ts;
-    clock_gettime(CLOCK_REALTIME, &ts);
-    long ns = ts.tv_nsec + (long)(timeout_s * 1e9);
-    ts.tv_sec += ns / 1000000000L;
-    ts.tv_nsec = ns % 1000000000L;
+    struct timespec ts = deadline_in(timeout_s);
     pthread_mutex_lock(&l->mu);
     int rc = 0;
     while (rc == 0 && !l->map[id] && !l->failed[id] && (l->busy > 0 || l->next < l->nreq))

@@ -248,8 +248,10 @@ int vv__parc_boxes(vv__parc *p, const vv__parc_desc *d, float **boxes, int *nbox
 
 typedef struct vv__loader vv__loader;
 
+/* labels: ids handed over per voxel (0 none, 1 label, 2 label and label2, 0 where the store
+ * has no label2); gradients: read the gradient channel of level 0 (where the store has one). */
 int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
-                      int threads, int labels, vv_error *err);
+                      int threads, int labels, int gradients, vv_error *err);
 void vv__loader_destroy(vv__loader *l);
 /* Orders wants coarsest first, then nearest: the order of uploads and of loads. */
 void vv__want_sort(vv__want *w, int n);
@@ -259,7 +261,9 @@ void vv__loader_request(vv__loader *l, const vv__want *w, int n);
  * the brick with its apron. */
 typedef struct vv__brick {
     const uint16_t *scalar;   /* widened to u16 (u8 values times 257) */
-    const uint16_t *pairs;    /* label, label2 as two u16 per voxel; NULL without labels */
+    const uint16_t *pairs;    /* nlabels u16 ids per voxel: label (and label2); NULL with
+                               * none */
+    int nlabels;              /* label channels read: 0, 1 or 2 */
     const uint32_t *gradient; /* packed gradients (level 0 of a store that has them), or NULL */
     int cells;                /* the ranges below are set (brick edge a multiple of 4, apron) */
     uint32_t cell_lo[64], cell_hi[64]; /* per 4x4x4 cell (bit x + 4y + 16z), the one-voxel
@@ -312,8 +316,9 @@ int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const uint16_t *p
                   const uint32_t *gradient, vv_error *err);
 /* With gradients: a second atlas of RGBA8 packed gradients, slot for slot. */
 int vv__gl_gradient_atlas(vv__gl *g, vv_error *err);
-/* With labels: an RG16UI atlas of label pairs, slot for slot (nearest, exact ids). */
-int vv__gl_label_atlas(vv__gl *g, vv_error *err);
+/* With labels: an atlas of the ids of n label channels (R16UI for one, RG16UI for two), slot
+ * for slot (nearest, exact ids; a missing label2 reads as 0). */
+int vv__gl_label_atlas(vv__gl *g, int n, vv_error *err);
 /* Tests: the next n uploads fail as GL_OUT_OF_MEMORY would. */
 void vv__gl_fail_uploads(vv__gl *g, int n);
 /* Tests: a renderer's GL backend. */

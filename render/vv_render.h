@@ -467,6 +467,9 @@ typedef struct vv_renderer_desc {
     int max_uploads;          /* bricks uploaded per frame, 0 = 64 */
     int gpu_index;            /* EGL device; -1 = the default (surfaceless) display */
     int top_levels;           /* coarsest levels loaded before the first frame, 0 = 3 */
+    int no_gradients;         /* 1: the stores' gradient channels are never read (shading
+                               * takes central differences): for callers whose frames do not
+                               * shade with them (label surfaces, MIP, unshaded) */
 } vv_renderer_desc;
 
 /* Counters of the last frame. */
@@ -514,10 +517,10 @@ const char *vv_renderer_gl_name(const vv_renderer *r);
 int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                       vv_image *out, vv_frame_stats *st, vv_error *err);
 /* Renders until the working set has converged or max_wait_s passed (< 0: no limit); out
- * receives the last frame. The first sharp image fast: a reduced-resolution pass finds the
- * bricks the rays reach and, when they fit the caches, all of them are loaded (on the
- * loader threads) and uploaded before the first full-resolution frame; so are the bricks a
- * frame's rays reach but miss. A repeated call for the same view and settings goes on where
+ * receives the last frame. The first sharp image fast: a pass with a four times longer step
+ * finds the bricks the rays reach and, when they fit the caches, all of them are loaded (on
+ * the loader threads) and uploaded before the first full frame; so are the bricks a frame's
+ * rays reach but miss. A repeated call for the same view and settings goes on where
  * the last stopped. */
 int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                          double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err);
