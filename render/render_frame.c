@@ -297,7 +297,10 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
     uint64_t budget = r->desc.gpu_cache_bytes * 2 / per_voxel;
     int nslots = 0;
     if (rc == VV_OK)
-        rc = vv__gl_atlas(r->gl, r->S, budget, need, &nslots, err);
+        /* A single volume's atlas grows as its working set does (its slots are laid out in
+         * layers that keep their place); a world's volumes share the layers, so theirs is
+         * made whole. */
+        rc = vv__gl_atlas(r->gl, r->S, budget, need, nvis == 1 ? 64 : 0, &nslots, err);
     if (rc == VV_OK && gradients)
         rc = vv__gl_gradient_atlas(r->gl, err);
     if (rc == VV_OK && labels)
@@ -410,19 +413,49 @@ int vv_renderer_was_loaded(const vv_renderer *r, int level, uint32_t x, uint32_t
     return vv__loader_was_loaded(vo->loader, vv__brick_id(&vo->oct, level, x, y, z));
 }
 
-/* A free slot, or the least recently drawn one not drawn this frame and not pinned (local
- * index in the volume's range). */
-static int take_slot(vv__vol *vo)
+/* Slots of the volume's range that the atlas has made so far. */
+static int vol_slots_made(const vv__vol *vo)
 {
-    int best = -1;
+    int n = vv__gl_atlas_allocated(vo->r->gl) - vo->slot0;
+    return n < 0 ? 0 : n < vo->nslots ? n : vo->nslots;
+}
+
+/* Makes the atlas hold n more bricks of the volume than it holds now, and a quarter more
+ * for the frames that follow (within its range): one copy of the atlas, not several. */
+static int vol_slots_reserve(vv__vol *vo, int n, vv_error *err)
+{
+    int used = 0, made = vol_slots_made(vo);
+    for (int i = 0; i < made; i++)
+        used += vo->slot_brick[i] >= 0;
+    if (used + n <= made)
+        return VV_OK;
+    int want = used + n + n / 4;
+    want = want < vo->nslots ? want : vo->nslots;
+    return vv__gl_atlas_grow(vo->r->gl, vo->slot0 + want, err);
+}
+
+/* A free slot, else a new one (the atlas grows before anything is evicted), else the least
+ * recently drawn one not drawn this frame and not pinned (local index in the volume's
+ * range); -1 when every slot is drawn now, -2 when GL could not grow the atlas. */
+static int take_slot(vv__vol *vo, vv_error *err)
+{
+    int best = -1, made = vol_slots_made(vo);
     uint32_t best_used = UINT32_MAX, frame = vo->r->frame;
-    for (int i = 0; i < vo->nslots; i++) {
+    for (int i = 0; i < made; i++) {
         if (vo->slot_brick[i] < 0)
             return i;
         if (!vo->slot_pinned[i] && vo->slot_used[i] < frame && vo->slot_used[i] < best_used) {
             best = i;
             best_used = vo->slot_used[i];
         }
+    }
+    if (made < vo->nslots) {
+        /* Twice as many (amortised: each slot is copied about once). */
+        int want = 2 * made > made + 1 ? 2 * made : made + 1;
+        want = want < vo->nslots ? want : vo->nslots;
+        if (vv__gl_atlas_grow(vo->r->gl, vo->slot0 + want, err) != VV_OK)
+            return -2;
+        return made;
     }
     return best;
 }
@@ -435,10 +468,10 @@ static int upload(vv__vol *vo, uint32_t id, int pin, vv_error *err)
     const vv__brick *b = vv__loader_pin(vo->loader, id);
     if (b == NULL)
         return 0;
-    int local = take_slot(vo);
+    int local = take_slot(vo, err);
     if (local < 0) {
         vv__loader_unpin(vo->loader, id);
-        return -1;
+        return local;
     }
     int slot = vo->slot0 + local;
     if (vo->slot_brick[local] >= 0)
@@ -492,6 +525,10 @@ static int preload(vv__vol *vo, vv_error *err)
                 }
     }
     vv__loader_request(vo->loader, list, n);
+    if (vol_slots_reserve(vo, n, err) != VV_OK) {
+        free(list);
+        return err->code;
+    }
     /* Uploaded in the list's order as they land (the slots, and so the image to the last
      * bit, do not depend on the order the threads finish in). */
     int rc = VV_OK, full = 0;
@@ -1113,8 +1150,13 @@ static int fill_reached(vv_renderer *r, double deadline, int *uploaded, vv_error
     for (int k = 0; k < r->nvol; k++) {
         vv__vol *vo = &r->vols[k];
         n[k] = vol_reached_missing(vo, list + base);
-        if (n[k] > 0)
+        if (n[k] > 0) {
             vv__loader_request(vo->loader, list + base, n[k]);
+            if (vol_slots_reserve(vo, n[k], err) != VV_OK) {
+                free(list);
+                return err->code;
+            }
+        }
         n[k] = n[k] > 0 ? n[k] : 0;
         base += n[k];
     }
@@ -1220,8 +1262,9 @@ static int converge(vv_renderer *r, const vv_view *v, const vv_render_settings *
     int stuck = 0;
     out->rgba = NULL;
     /* A repeated call for the same view (the viewer refines in turns) goes on where the
-     * last one stopped. */
-    if (!r->filled || !same_view(&r->fill_view, v) || !same_settings(&r->fill_s, s)) {
+     * last one stopped; with no time to wait, nothing could be loaded anyway. */
+    if (max_wait_s != 0 &&
+        (!r->filled || !same_view(&r->fill_view, v) || !same_settings(&r->fill_s, s))) {
         int rc = fill(r, v, s, max_wait_s >= 0 ? t0 + max_wait_s : 0, err);
         if (rc != VV_OK)
             return rc;

@@ -46,6 +46,7 @@ struct vv__gl {
     char renderer[256];
     int fail_uploads; /* tests: uploads still to fail (vv__gl_fail_uploads) */
     int label_channels; /* ids per voxel in the label atlas: 1 or 2 */
+    int z_max;          /* layers of slots the atlas may grow to (slots[2]: those it has) */
     /* Worlds: the world ray caster, its per-volume, cut and TF buffers. */
     GLuint world_progs[2][2]; /* with surfaces, with cuts; compiled on first use */
     GLuint vols_buf, cuts_buf, wtf_buf, csg_buf;
@@ -509,7 +510,24 @@ static void linear_clamped(void)
     glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
 }
 
-int vv__gl_atlas(vv__gl *g, int S, uint64_t budget, uint64_t need, int *slots,
+/* A 3D texture of the atlas's layout with z_slots layers of slots, in format fmt, filtered
+ * linearly or not; the GL error, GL_NO_ERROR when it was made. */
+static GLenum atlas_texture(vv__gl *g, GLuint *tex, GLenum fmt, int linear, int z_slots)
+{
+    glGenTextures(1, tex);
+    glBindTexture(GL_TEXTURE_3D, *tex);
+    glTexStorage3D(GL_TEXTURE_3D, 1, fmt, g->slots[0] * g->S, g->slots[1] * g->S,
+                   z_slots * g->S);
+    if (linear) {
+        linear_clamped();
+    } else {
+        glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+        glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    }
+    return glGetError();
+}
+
+int vv__gl_atlas(vv__gl *g, int S, uint64_t budget, uint64_t need, int initial, int *slots,
                  vv_error *err)
 {
     GLint max3d = 0;
@@ -565,35 +583,67 @@ int vv__gl_atlas(vv__gl *g, int S, uint64_t budget, uint64_t need, int *slots,
     g->S = S;
     g->slots[0] = sx;
     g->slots[1] = sy;
-    g->slots[2] = sz;
-    glGenTextures(1, &g->atlas);
-    glBindTexture(GL_TEXTURE_3D, g->atlas);
-    glTexStorage3D(GL_TEXTURE_3D, 1, GL_R16, sx * S, sy * S, sz * S);
-    linear_clamped();
-    GLenum e = glGetError();
+    /* Only the layers of slots that initial needs are made now; the atlas grows along z
+     * (vv__gl_atlas_grow), which keeps every slot's coordinates. */
+    int z0 = initial > 0 ? (initial + sx * sy - 1) / (sx * sy) : sz;
+    g->slots[2] = z0 < 1 ? 1 : z0 > sz ? sz : z0;
+    g->z_max = sz;
+    GLenum e = atlas_texture(g, &g->atlas, GL_R16, 1, g->slots[2]);
     if (e != GL_NO_ERROR)
         return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate a %dx%dx%d brick atlas "
-                            "(error 0x%x)", sx * S, sy * S, sz * S, e);
+                            "(error 0x%x)", sx * S, sy * S, g->slots[2] * S, e);
     *slots = sx * sy * sz;
     return VV_OK;
 }
 
-/* A 3D texture of the value atlas's layout in format fmt (another channel of the same
- * slots), filtered linearly or not. */
+int vv__gl_atlas_allocated(const vv__gl *g)
+{
+    return g->slots[0] * g->slots[1] * g->slots[2];
+}
+
+int vv__gl_atlas_grow(vv__gl *g, int slots, vv_error *err)
+{
+    int layer = g->slots[0] * g->slots[1], z = g->slots[2];
+    if (slots <= layer * z || z >= g->z_max)
+        return VV_OK;
+    int nz = (slots + layer - 1) / layer;
+    nz = nz < g->z_max ? nz : g->z_max;
+    struct {
+        GLuint *tex;
+        GLenum fmt;
+        int linear;
+    } t[3] = {{&g->atlas, GL_R16, 1},
+              {&g->grad_atlas, GL_RGBA8, 1},
+              {&g->label_atlas, g->label_channels > 1 ? GL_RG16UI : GL_R16UI, 0}};
+    for (int i = 0; i < 3; i++) {
+        if (*t[i].tex == 0)
+            continue;
+        GLuint nt = 0;
+        GLenum e = atlas_texture(g, &nt, t[i].fmt, t[i].linear, nz);
+        if (e == GL_NO_ERROR) {
+            glCopyImageSubData(*t[i].tex, GL_TEXTURE_3D, 0, 0, 0, 0, nt, GL_TEXTURE_3D, 0, 0, 0,
+                               0, g->slots[0] * g->S, g->slots[1] * g->S, z * g->S);
+            e = glGetError();
+        }
+        if (e != GL_NO_ERROR) {
+            /* The old texture stays: the atlas keeps its size and contents. */
+            glDeleteTextures(1, &nt);
+            return vv_error_set(err, VV_EGPU, (int)e,
+                                "GL: cannot grow the brick atlas to %d slots (error 0x%x)",
+                                nz * layer, e);
+        }
+        glDeleteTextures(1, t[i].tex);
+        *t[i].tex = nt;
+    }
+    g->slots[2] = nz;
+    return VV_OK;
+}
+
+/* Another channel of the same slots, in format fmt. */
 static int channel_atlas(vv__gl *g, GLuint *tex, GLenum fmt, int linear, const char *what,
                          vv_error *err)
 {
-    glGenTextures(1, tex);
-    glBindTexture(GL_TEXTURE_3D, *tex);
-    glTexStorage3D(GL_TEXTURE_3D, 1, fmt, g->slots[0] * g->S, g->slots[1] * g->S,
-                   g->slots[2] * g->S);
-    if (linear) {
-        linear_clamped();
-    } else {
-        glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-        glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
-    }
-    GLenum e = glGetError();
+    GLenum e = atlas_texture(g, tex, fmt, linear, g->slots[2]);
     if (e != GL_NO_ERROR)
         return vv_error_set(err, VV_ENOMEM, (int)e, "GL: cannot allocate the %s atlas "
                             "(error 0x%x)", what, e);

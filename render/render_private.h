@@ -305,10 +305,18 @@ void vv__gl_destroy(vv__gl *g);
  * a thread). */
 void vv__gl_current(vv__gl *g);
 const char *vv__gl_renderer(const vv__gl *g);
-/* Allocates the brick atlas: the fewest slots of S^3 voxels (16-bit) that hold need bricks,
- * within budget bytes (fewer when the budget holds fewer; VV_EBUDGET under 8). */
-int vv__gl_atlas(vv__gl *g, int S, uint64_t budget, uint64_t need, int *slots,
+/* Lays out the brick atlas: the fewest slots of S^3 voxels (16-bit) that hold need bricks,
+ * within budget bytes (fewer when the budget holds fewer; VV_EBUDGET under 8); *slots
+ * receives their number. Only the layers that hold the first `initial` slots are made (all
+ * of them when initial <= 0); the rest come with vv__gl_atlas_grow. */
+int vv__gl_atlas(vv__gl *g, int S, uint64_t budget, uint64_t need, int initial, int *slots,
                  vv_error *err);
+/* Slots made so far (slots 0 .. n - 1 can be uploaded to). */
+int vv__gl_atlas_allocated(const vv__gl *g);
+/* Makes the layers of slots that hold `slots` slots (up to the layout's), copying every
+ * atlas's contents; slot coordinates do not change. VV_EGPU when GL refuses (the atlas then
+ * stays as it was). */
+int vv__gl_atlas_grow(vv__gl *g, int slots, vv_error *err);
 /* Uploads a brick into a slot: its u16 scalars, and its label pairs and packed gradients
  * where the atlases have them and the brick does (NULL: the slot's old ones stay, unread).
  * VV_EGL with the GL error when GL refused it (the slot's contents are then undefined). */

@@ -462,7 +462,8 @@ typedef struct vv_renderer vv_renderer;
 typedef struct vv_renderer_desc {
     uint64_t cpu_cache_bytes; /* 0 = 1 GiB */
     uint64_t gpu_cache_bytes; /* 0 = 512 MiB; the atlas takes no more than the bricks the
-                               * volumes can ever draw */
+                               * volumes can ever draw, and for a world of one volume grows
+                               * with the working set up to that */
     int loader_threads;       /* 0 = the number of CPUs (at least 2) */
     int max_uploads;          /* bricks uploaded per frame, 0 = 64 */
     int gpu_index;            /* EGL device; -1 = the default (surfaceless) display */
