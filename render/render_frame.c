@@ -56,10 +56,6 @@ struct vv_renderer {
     int wcap;
     uint32_t *wfeedback;
     size_t wfb_cap;
-    /* The view and settings the working set was last filled for (vv_renderer_converge). */
-    vv_view fill_view;
-    vv_render_settings fill_s;
-    int filled;
     int draft; /* frames inside vv_renderer_converge: one with holes is followed by another */
 };
 
@@ -1213,34 +1209,6 @@ static int fill(vv_renderer *r, const vv_view *v, const vv_render_settings *s, d
     return rc;
 }
 
-/* Field by field (the structs have padding). */
-static int same3(const double a[3], const double b[3])
-{
-    return a[0] == b[0] && a[1] == b[1] && a[2] == b[2];
-}
-
-static int same_view(const vv_view *a, const vv_view *b)
-{
-    const vv_hpo *p = &a->hpo, *q = &b->hpo;
-    return a->width == b->width && a->height == b->height && a->ortho == b->ortho &&
-           same3(a->eye, b->eye) && same3(a->center, b->center) && same3(a->up, b->up) &&
-           a->fov_deg == b->fov_deg && a->ortho_height == b->ortho_height &&
-           a->shift[0] == b->shift[0] && a->shift[1] == b->shift[1] && p->on == q->on &&
-           (!p->on || (p->emitter_x == q->emitter_x && p->emitter_dist == q->emitter_dist &&
-                       p->viewer_dist == q->viewer_dist && p->viewer_height == q->viewer_height &&
-                       p->screen_w == q->screen_w && p->screen_h == q->screen_h &&
-                       p->world_per_mm == q->world_per_mm));
-}
-
-static int same_settings(const vv_render_settings *a, const vv_render_settings *b)
-{
-    return a->mode == b->mode && a->step_vox == b->step_vox && a->ert == b->ert &&
-           a->iso == b->iso && a->jitter == b->jitter && a->pixel_error == b->pixel_error &&
-           same3(a->boundary, b->boundary) && a->view_dep == b->view_dep &&
-           a->labels == b->labels && a->label_channel == b->label_channel &&
-           a->tint == b->tint && a->parc == b->parc && a->brute == b->brute;
-}
-
 static int converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                     double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err);
 
@@ -1261,16 +1229,14 @@ static int converge(vv_renderer *r, const vv_view *v, const vv_render_settings *
     double t0 = vv_now();
     int stuck = 0;
     out->rgba = NULL;
-    /* A repeated call for the same view (the viewer refines in turns) goes on where the
-     * last one stopped; with no time to wait, nothing could be loaded anyway. */
-    if (max_wait_s != 0 &&
-        (!r->filled || !same_view(&r->fill_view, v) || !same_settings(&r->fill_s, s))) {
+    /* The feedback pass serves a renderer's first image, when nothing it needs is resident
+     * yet; later calls start from a frame, whose own feedback (fill_reached below) brings in
+     * what it misses, usually nothing after a small move. With no time to wait, nothing
+     * could be loaded anyway. */
+    if (max_wait_s != 0 && r->frame == 0) {
         int rc = fill(r, v, s, max_wait_s >= 0 ? t0 + max_wait_s : 0, err);
         if (rc != VV_OK)
             return rc;
-        r->fill_view = *v;
-        r->fill_s = *s;
-        r->filled = 1;
     }
     for (;;) {
         vv_image img = {0};

@@ -518,11 +518,11 @@ const char *vv_renderer_gl_name(const vv_renderer *r);
 int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                       vv_image *out, vv_frame_stats *st, vv_error *err);
 /* Renders until the working set has converged or max_wait_s passed (< 0: no limit); out
- * receives the last frame. The first sharp image fast: a pass with a four times longer step
- * finds the bricks the rays reach and, when they fit the caches, all of them are loaded (on
- * the loader threads) and uploaded before the first full frame; so are the bricks a frame's
- * rays reach but miss. A repeated call for the same view and settings goes on where
- * the last stopped. */
+ * receives the last frame. The first sharp image fast: for a renderer's first image a pass
+ * with a four times longer step finds the bricks the rays reach and, when they fit the
+ * caches, all of them are loaded (on the loader threads) and uploaded before the first full
+ * frame; after every frame, so are the bricks its rays reached but missed. A repeated call
+ * for the same view goes on where the last stopped. */
 int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                          double max_wait_s, vv_image *out, vv_frame_stats *st, vv_error *err);
 /* Takes a world of the same volumes as the one the renderer was created with (the same
