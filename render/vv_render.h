@@ -89,9 +89,10 @@ void vv_label_palette(uint32_t id, float rgb[3]);
 /* ---- view ------------------------------------------------------------------------------- */
 
 /* Light-field projector rays, horizontal parallax only (docs/ALGORITHMS.md, "Light-field
- * display geometry"). Display coordinates in mm: the screen in the plane z = 0 centred at the origin, x to the
- * right, y up, the viewers at z > 0 and the emitters behind the screen. Projector pixel
- * (px, py) lights the screen point S of the same place in the screen rectangle; its scene ray
+ * display geometry"). Display coordinates in mm: the screen in the plane z = 0 centred at
+ * the origin, x to the right, y up, the viewers at z > 0 and the emitters behind the
+ * screen. Projector pixel (px, py) lights the screen point S of the same place in the
+ * screen rectangle; its scene ray
  * keeps the beam's horizontal slope from the emitter at (emitter_x, -, -emitter_dist) and
  * takes its vertical component from the virtual viewer's eye at height viewer_height and
  * distance viewer_dist: it starts on the viewer line at x_v = s_x + (s_x - emitter_x) *
@@ -175,8 +176,8 @@ typedef struct vv_cut {
 
 #define VV_MAX_CUTS 8
 
-/* Functionally defined surfaces (docs/WORLD.md; docs/ALGORITHMS.md, "Many volumes"): CSG trees of quadrics with
- * perturbations, compiled to a postfix program over one table per world. A primitive is
+/* Functionally defined surfaces (docs/WORLD.md; docs/ALGORITHMS.md, "Many volumes"): CSG
+ * trees of quadrics with perturbations, compiled to a postfix program over one table per world. A primitive is
  * F'(p) = F(p) + sum_i f_i R_i(p), F and Q_i quadrics, R_i = Q_i^3 where Q_i >= 0 and 0
  * elsewhere; inside is F' >= 0. Union is max, intersection min, difference min(a, -b). */
 #define VV_MAX_SURFACES 8
@@ -449,14 +450,14 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
  *
  * Ownership: the stores, transfer functions and label tables of the world are borrowed and
  * must outlive the renderer (or the next vv_renderer_set_world). An image a frame returns is
- * the caller's, freed with vv_image_free; on an error the image is left empty.
+ * the caller's, freed with vv_image_free; on an error nothing is allocated into it.
  *
  * Errors: every call that can fail returns VV_OK or a VV_E... code with the message in err.
  * A brick that cannot be read is not an error: it is drawn from its nearest good ancestor and
  * reported once by vv_renderer_failures. A GL failure (an upload the driver refuses, a lost
  * context after a GPU reset: GL error 0x0507) fails the frame with VV_EGPU; a brick whose
  * upload failed is not taken as resident. A lost context is not recovered in place: destroy
- * the renderer and create another. The library never prints. */
+ * the renderer and create another. The renderer never prints. */
 typedef struct vv_renderer vv_renderer;
 
 typedef struct vv_renderer_desc {
