@@ -693,14 +693,11 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
                        .slot_drawn = slot_drawn,
                        .ctx = vo};
     vv__gl_atlas_slots(r->gl, cd.atlas_slots);
-    int rc = vv__cut_build(&vo->cut, &cd, err);
-    if (rc != VV_OK)
-        return rc;
     /* A cut that wants more bricks than the slots can hold would end as a patchwork of
-     * levels: coarsen it (a larger pixel error) until it fits. */
-    /* Pinned slots (the top levels) hold their bricks for good: only the other wants need
-     * the other slots. The search starts one step finer than the last frame's result, so
-     * that a steady view builds its cut once or twice a frame. */
+     * levels: coarsen it (a larger pixel error) until it fits. Pinned slots (the top levels)
+     * hold their bricks for good: only the other wants need the other slots. The search
+     * starts one step finer than the last frame's result, so that a steady view builds its
+     * cut once or twice a frame (and once more after uploads). */
     int free_slots = vo->nslots;
     for (int i = 0; i < vo->nslots; i++)
         free_slots -= vo->slot_pinned[i];
@@ -711,7 +708,8 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
     int k = vo->coarsen > 0 ? vo->coarsen - 1 : 0;
     for (int i = 0; i < k; i++)
         cd.pixel_error = cd.pixel_error > 0 ? cd.pixel_error * 1.5 : 0.5;
-    if (k > 0 && (rc = vv__cut_build(&vo->cut, &cd, err)) != VV_OK)
+    int rc = vv__cut_build(&vo->cut, &cd, err);
+    if (rc != VV_OK)
         return rc;
     for (; k < 12 && unpinned_wants(vo) > free_slots; k++) {
         cd.pixel_error = cd.pixel_error > 0 ? cd.pixel_error * 1.5 : 0.5;
