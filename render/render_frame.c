@@ -258,7 +258,7 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
                                              : 2;
     int per_vol_threads = nvis > 1 ? (threads / nvis > 1 ? threads / nvis : 1) : threads;
     /* One label atlas for all: as many ids per voxel as the volume with most channels. */
-    int labels = 0, gradients = 1, label_ids = 0;
+    int gradients = 1, label_ids = 0;
     for (int k = 0; k < nvis; k++) {
         const vv_volume_desc *vd = &w->volumes[vis[k]];
         const vv_store_meta *m = vv_store_meta_get(vd->store);
@@ -270,7 +270,6 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
     for (int k = 0; k < nvis && rc == VV_OK; k++) {
         rc = vol_open(r, &r->vols[k], vis[k], r->desc.cpu_cache_bytes / (uint64_t)nvis,
                       per_vol_threads, label_ids, err);
-        labels |= r->vols[k].labels > 0;
         gradients &= r->vols[k].gradients;
     }
     if (rc == VV_OK)
@@ -281,7 +280,7 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
     if (nvis > 1)
         for (int k = 0; k < nvis; k++)
             r->vols[k].gradients = 0;
-    uint64_t per_voxel = 2 + (labels ? 2 * (uint64_t)label_ids : 0) + (gradients ? 4 : 0);
+    uint64_t per_voxel = 2 + 2 * (uint64_t)label_ids + (gradients ? 4 : 0);
     /* No more slots than the bricks that could ever be drawn (a small store does not take
      * the whole budget: llvmpipe makes and clears an atlas in host memory), a few more for
      * each volume so that the LRU always has a choice. */
@@ -299,7 +298,7 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
         rc = vv__gl_atlas(r->gl, r->S, budget, need, nvis == 1 ? 64 : 0, &nslots, err);
     if (rc == VV_OK && gradients)
         rc = vv__gl_gradient_atlas(r->gl, err);
-    if (rc == VV_OK && labels)
+    if (rc == VV_OK && label_ids > 0)
         rc = vv__gl_label_atlas(r->gl, label_ids, err);
     /* Each volume has a share of the slots in proportion to the bricks it can draw, at least
      * 8. */
@@ -496,6 +495,22 @@ static int upload(vv__vol *vo, uint32_t id, int pin, vv_error *err)
     return 1;
 }
 
+/* Uploads brick id once the loader has it, waiting while it is still coming (until deadline,
+ * 0: none): upload's codes, 0 when it is resident or failed already, not coming (the CPU
+ * cache let it go) or the time ran out. */
+static int upload_landed(vv__vol *vo, uint32_t id, int pin, double deadline, vv_error *err)
+{
+    for (;;) {
+        if (vo->brick_slot[id] >= 0 || vv__loader_failed(vo->loader, id))
+            return 0;
+        int u = upload(vo, id, pin, err);
+        if (u != 0 || vv__loader_pending(vo->loader) == 0 ||
+            (deadline > 0 && vv_now() >= deadline))
+            return u;
+        vv__loader_wait_for(vo->loader, id, 0.05);
+    }
+}
+
 /* The coarsest levels go in before the first frame, so that it has no holes: the loader
  * threads read them all at once, this thread uploads each as it lands and pins it. */
 static int preload(vv__vol *vo, vv_error *err)
@@ -530,30 +545,19 @@ static int preload(vv__vol *vo, vv_error *err)
     int rc = VV_OK, full = 0;
     for (int i = 0; i < n && rc == VV_OK && !full; i++) {
         uint32_t id = list[i].brick_id;
-        for (;;) {
-            if (vo->brick_slot[id] >= 0 || vv__loader_failed(vo->loader, id))
-                break;
-            int u = upload(vo, id, 1, err);
-            if (u == -2) {
-                rc = err->code;
-                break;
-            }
-            full = u == -1; /* the slots are full of top levels */
-            if (u != 0)
-                break;
-            if (vv__loader_pending(vo->loader) == 0) {
-                /* Not cached and not coming (the CPU cache let it go): read it here, once. A
-                 * bad top brick is drawn without (vv_renderer_failures tells); one that
-                 * cannot stay in the cache is left to the frames. */
-                if (vv__loader_load_now(vo->loader, id, err) != VV_OK)
-                    vv_error_clear(err);
-                else if ((u = upload(vo, id, 1, err)) == -2)
-                    rc = err->code;
-                full = u == -1;
-                break;
-            }
-            vv__loader_wait_for(vo->loader, id, 0.05);
+        int u = upload_landed(vo, id, 1, 0, err);
+        if (u == 0 && vo->brick_slot[id] < 0 && !vv__loader_failed(vo->loader, id)) {
+            /* Not coming (the CPU cache let it go): read it here, once. A bad top brick is
+             * drawn without (vv_renderer_failures tells); one that cannot stay in the cache
+             * is left to the frames. */
+            if (vv__loader_load_now(vo->loader, id, err) != VV_OK)
+                vv_error_clear(err);
+            else
+                u = upload(vo, id, 1, err);
         }
+        if (u == -2)
+            rc = err->code;
+        full = u == -1; /* the slots are full of top levels */
     }
     free(list);
     if (rc == VV_OK && !full)
@@ -1128,11 +1132,13 @@ static int vol_reached_missing(vv__vol *vo, vv__want *list)
 
 /* Loads every brick that rays reached in the last frame and that is not resident, when
  * they fit the caches: the loader reads and decodes them on its threads while this thread
- * uploads each as it lands. Returns the number uploaded (0 when none was missing or they
- * did not fit: the frames' own feedback then goes on, max_uploads at a time). */
+ * uploads each as it lands. *uploaded (may be NULL) receives the number uploaded (0 when
+ * none was missing or they did not fit: the frames' own feedback then goes on,
+ * max_uploads at a time). */
 static int fill_reached(vv_renderer *r, double deadline, int *uploaded, vv_error *err)
 {
-    *uploaded = 0;
+    if (uploaded)
+        *uploaded = 0;
     int total = 0;
     for (int k = 0; k < r->nvol; k++)
         total += r->vols[k].cut.nwant;
@@ -1157,35 +1163,26 @@ static int fill_reached(vv_renderer *r, double deadline, int *uploaded, vv_error
     /* Upload in the order of the list as the bricks land (the loader decodes them in any
      * order; the slots they take, and so the image to the last bit, do not depend on it),
      * until every one is in or failed, or the time is up. */
+    int rc = VV_OK;
     base = 0;
-    for (int k = 0; k < r->nvol; k++) {
+    for (int k = 0; k < r->nvol && rc == VV_OK; k++) {
         vv__vol *vo = &r->vols[k];
-        for (int i = 0; i < n[k]; i++) {
-            uint32_t id = list[base + i].brick_id;
-            for (;;) {
-                if (vo->brick_slot[id] >= 0 || vv__loader_failed(vo->loader, id))
-                    break;
-                int u = upload(vo, id, 0, err);
-                if (u == -2) {
-                    free(list);
-                    return err->code;
-                }
-                if (u > 0)
-                    (*uploaded)++;
-                if (u == -1)
-                    i = n[k]; /* no slot after all: the frames' feedback goes on from here */
-                if (u != 0 || vv__loader_pending(vo->loader) == 0 ||
-                    (deadline > 0 && vv_now() >= deadline))
-                    break; /* in, or not coming (the CPU cache let it go) */
-                vv__loader_wait_for(vo->loader, id, 0.05);
-            }
+        /* -1: no slot after all, the frames' feedback goes on from here. */
+        for (int i = 0, u = 0; i < n[k] && u != -1; i++) {
             if (deadline > 0 && vv_now() >= deadline)
                 break;
+            u = upload_landed(vo, list[base + i].brick_id, 0, deadline, err);
+            if (u == -2) {
+                rc = err->code;
+                break;
+            }
+            if (u > 0 && uploaded)
+                (*uploaded)++;
         }
         base += n[k];
     }
     free(list);
-    return VV_OK;
+    return rc;
 }
 
 /* The first sharp image fast: one pass of the same rays with a sample distance four times
@@ -1201,9 +1198,8 @@ static int fill(vv_renderer *r, const vv_view *v, const vv_render_settings *s, d
     ls.step_vox = 4 * (s->step_vox > 0 ? s->step_vox : 0.5);
     vv_frame_stats st;
     int rc = vv_renderer_frame(r, v, &ls, NULL, &st, err);
-    int uploaded;
     if (rc == VV_OK)
-        rc = fill_reached(r, deadline, &uploaded, err);
+        rc = fill_reached(r, deadline, NULL, err);
     return rc;
 }
 

@@ -601,6 +601,12 @@ int vv__gl_atlas_allocated(const vv__gl *g)
     return g->slots[0] * g->slots[1] * g->slots[2];
 }
 
+/* The label atlas's format: one or two u16 ids per voxel. */
+static GLenum label_format(const vv__gl *g)
+{
+    return g->label_channels > 1 ? GL_RG16UI : GL_R16UI;
+}
+
 int vv__gl_atlas_grow(vv__gl *g, int slots, vv_error *err)
 {
     int layer = g->slots[0] * g->slots[1], z = g->slots[2];
@@ -614,7 +620,7 @@ int vv__gl_atlas_grow(vv__gl *g, int slots, vv_error *err)
         int linear;
     } t[3] = {{&g->atlas, GL_R16, 1},
               {&g->grad_atlas, GL_RGBA8, 1},
-              {&g->label_atlas, g->label_channels > 1 ? GL_RG16UI : GL_R16UI, 0}};
+              {&g->label_atlas, label_format(g), 0}};
     for (int i = 0; i < 3; i++) {
         if (*t[i].tex == 0)
             continue;
@@ -677,7 +683,7 @@ int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
 int vv__gl_label_atlas(vv__gl *g, int n, vv_error *err)
 {
     g->label_channels = n;
-    return channel_atlas(g, &g->label_atlas, n > 1 ? GL_RG16UI : GL_R16UI, 0, "label", err);
+    return channel_atlas(g, &g->label_atlas, label_format(g), 0, "label", err);
 }
 
 void vv__gl_fail_uploads(vv__gl *g, int n)
