@@ -58,6 +58,9 @@ target_include_directories(test_parc PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(world render/test_world.c TIMEOUT 600 LABELS "gl"
   CASES side_by_side rotated overlap_priority plane_cut sixteen csg shell parc_world occlusion)
 target_include_directories(test_world PRIVATE ${CMAKE_SOURCE_DIR}/render)
+vv_test_suite(one render/test_one.c TIMEOUT 600 LABELS "gl"
+  CASES world_of_one)
+target_compile_definitions(test_one PRIVATE VV_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 vv_test_suite(lightfield render/test_lightfield.c TIMEOUT 600 LABELS "gl"
   CASES observer packing_partial display_errors quilt_views)
 target_include_directories(test_lightfield PRIVATE ${CMAKE_SOURCE_DIR}/render)
