@@ -52,8 +52,8 @@ vv_find_lib(JANSSON jansson jansson.h)
 find_package(PNG REQUIRED)
 find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
 
-# The ray casters' GLSL is compiled into the library.
-foreach(shader raycast raycast_common raycast_world)
+# The ray caster's GLSL is compiled into the library.
+foreach(shader raycast raycast_common)
   if(shader STREQUAL "raycast_common")
     set(src ${CMAKE_SOURCE_DIR}/render/${shader}.glsl)
   else()
@@ -99,7 +99,6 @@ add_library(volvault_core STATIC
   render/render_world.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c
   ${CMAKE_BINARY_DIR}/raycast_common_glsl.c
-  ${CMAKE_BINARY_DIR}/raycast_world_glsl.c
 )
 target_include_directories(volvault_core PUBLIC common store preprocess datasets analysis render
   PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI_INC}/nifti)

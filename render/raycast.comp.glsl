@@ -1,106 +1,162 @@
 #version 450
-// Stackless ray caster over the per-frame rope octree (docs/ALGORITHMS.md, "Rope octree,
-// stackless traversal"). One invocation per pixel: find the entry leaf once, sample each
-// leaf's brick from entry to exit, follow the exit face's rope. The CPU reference (render_reference.c) mirrors every step.
+// The ray caster of every frame: a world of any number of volumes, each with its own
+// placement, working set (a rope octree), TF, label table, shading and cuts, and the world's
+// functionally defined surfaces (docs/ALGORITHMS.md, "Rope octree, stackless traversal" and
+// "Many volumes"). A single volume is a world of one.
+//
+// One invocation per pixel. The ray's entry and exit distances of each volume box (among the
+// volumes listed for its 16 x 16 tile) are sorted by entry; they cut the ray into segments.
+// Where one volume alone holds the ray, the segment is cast as a single volume: find the
+// entry leaf once, sample each leaf's brick from entry to exit, leap over empty cells, follow
+// the exit face's rope (march()). Where several volumes or a surface overlap, the segment is
+// sampled on one grid as fine as the finest of them; at each sample every volume finds its
+// leaf through the ropes, the highest priority's visible samples win and equal priorities
+// blend (overlap()). The CPU reference (render_reference.c) mirrors every step.
 
 // One vector of llvmpipe's lanes (eight invocations) per block of 4 x 2 pixels, 32 blocks per
-// work group: the blocks that rays can draw in, listed by render_gl.c (block_list) as
-// x | y << 16, ~0 for none.
+// work group (a 16 x 16 tile): the blocks that rays can draw in, listed by render_gl.c
+// (block_list) as x | y << 16, ~0 for none.
 layout(local_size_x = 256) in;
 layout(std430, binding = 5) readonly buffer Blocks { uint blocks[]; };
 
+// Per volume (std140, a uniform block of VV_MAX_VOLUMES; vv__gl_vol in render_gl.c).
+struct Vol {
+    mat4 w2v;    // world -> level-0 voxel coordinates
+    mat4 g2w;    // voxel-space gradient -> world axes (upper 3 x 3)
+    vec4 dims;   // voxels; w: type_max
+    vec4 shade;  // ka, kd, ks, shininess
+    vec4 light;  // direction towards the light (world); w: 1 for a headlight
+    vec4 lcolor; // light colour times intensity; w: stored gradient magnitude scale
+    ivec4 a;     // root node, first TF row, priority, shading on
+    ivec4 b;     // first cut, cuts, bounding surface + 1 (0 none), label table offset
+    ivec4 c;     // whole specular exponent (-1: none), -, label mode on, -
+};
+layout(std140, binding = 0) uniform Vols { Vol vols[VV_MAX_VOLUMES]; };
+
+struct Cut {
+    mat4 m;      // voxel -> cut coordinates
+    ivec4 kind;  // type (0 plane, 1 box, 2 sphere), keep outside
+    vec4 a, b;
+};
+layout(std430, binding = 4) readonly buffer Cuts { Cut cuts[]; };
+
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
-layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; }; // per id: rgb, opacity
+layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; }; // per table and id: rgb, a
+// Per 16 x 16 tile (tiles_x across): the volumes whose boxes its pixels can see, as prefix
+// offsets (tiles + 1 of them) followed by the volume indices.
+layout(std430, binding = 6) readonly buffer Tiles { uint tiles[]; };
+// Surfaces (vv_csg): per surface 20 floats (rgb, opacity, ka, kd, ks, shininess, bounds
+// min, max, first op, ops, hidden, -), then per quadric 12 (10 coefficients, first
+// perturbation, perturbations), per perturbation 2 (f, quadric), per op 2 (opcode, argument).
+layout(std430, binding = 7) readonly buffer Csg { float csg[]; };
 layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
 layout(r32f, binding = 1) uniform writeonly image2D ids_image; // outline mode
 uniform sampler3D atlas;
 uniform sampler3D grad_atlas; // packed gradients of level-0 bricks, when stored
-uniform float gradient_scale; // magnitude byte 1.0 -> value units per voxel
 uniform usampler3D label_atlas; // label, label2 per voxel; nearest, exact ids
 uniform int label_comp;         // the pair component drawn: 0 label, 1 label2
 uniform float tint;
 uniform vec3 compare_colors[4]; // agree, only A, only B, different ids
-
-uniform mat4 w2v;    // world to level-0 voxel coordinates (affine)
-uniform mat3 g2w;    // voxel-space gradient to world axes (transpose of w2v's linear part)
-uniform vec3 vol_dims;
+uniform int nvol, tiles_x;
 uniform int brick_apron, slot_edge, cell_edge;
-uniform ivec3 atlas_slots;
 uniform vec3 atlas_texels;
-// MODE (0 dvr, 1 mip, 2 iso, 3 boundary) and SHADING are compiled in (render_gl.c prepends
-// them), so that the inner loop carries no mode branches.
+uniform int nsurf, csg_quad0, csg_pert0, csg_op0;
+uniform float surf_step;       // sample distance where only surfaces are (world units)
+uniform int surf_headlight;    // surface shading: the first volume's light or a headlight
+uniform vec3 surf_light, surf_lcolor;
+// MODE (0 dvr, 1 mip, 2 iso, 3 boundary) and SHADING (some volume shades) are compiled in
+// (render_gl.c prepends them), so that the inner loop carries no mode branches.
 #ifndef MODE
 #define MODE 0
 #endif
 #ifndef SHADING
 #define SHADING 1
 #endif
-// LABELS: 0 none, 1 label surfaces, 2 tint, 3 outline, 4 mask, 5 compare (vv_label_mode).
+// LABELS: 0 none, 1 label surfaces, 2 tint, 3 outline, 4 mask, 5 compare (vv_label_mode),
+// for the volumes that have labels (Vol.c.z); the others draw their scan.
 #ifndef LABELS
 #define LABELS 0
 #endif
-// CUTS: 1 when there are cuts. On llvmpipe a loop runs its body once even when no lane
+// CUTS: 1 when some volume has cuts. On llvmpipe a loop runs its body once even when no lane
 // enters it, so a cut loop of no cuts would still cost its reads at every sample.
 #ifndef CUTS
 #define CUTS 1
 #endif
 // GRAD: 0 central differences, 1 the stored gradients at level 0 and none on coarser data, 2
-// stored at level 0 and central differences on coarser data.
+// stored at level 0 and central differences on coarser data (every volume has them).
 #ifndef GRAD
 #define GRAD 0
 #endif
-// SPEC_INT: the specular exponent is whole (shin_int), raised by squaring.
+// SPEC_INT: every specular exponent is whole (Vol.c.x), raised by squaring.
 #ifndef SPEC_INT
 #define SPEC_INT 1
+#endif
+// NVOL1: a world of one volume and no surfaces (no tile lists, no overlaps). WSURF: the
+// world has surfaces.
+#ifndef NVOL1
+#define NVOL1 0
+#endif
+#ifndef WSURF
+#define WSURF 0
 #endif
 const int mode = MODE;
 const int shading = SHADING;
 const int labels = LABELS;
-uniform float step_vox, ert, iso, type_max;
+uniform float step_vox, ert, iso;
 uniform int jitter;
-uniform float ka, kd, ks, shininess;
 uniform vec3 bnd;
 uniform float view_dep;
-uniform int headlight;
-uniform vec3 light_dir, light_color;
 uniform uint frame;
-// PARC (render_parc.c): near and far ray distances per pixel (GL rows run bottom up), as
-// depth = world distance / parc_tmax; near 1 = no cell on this ray.
+// PARC (render_parc.c): near and far world distances per pixel (GL rows run bottom up), as
+// depth = distance / parc_tmax; near 1 = no cell on this ray.
 uniform int parc;
 uniform sampler2D parc_near, parc_far;
 uniform float parc_tmax;
 // Brute force: empty leaves are sampled like uniform ones and bricks are not leapt.
 uniform int brute;
-// Cuts (vv__cuts): voxel -> cut coordinates, type (0 plane, 1 box, 2 sphere) and keep
-// outside, parameters; vv__cut_away() in render_private.h is the same test.
-const int MAX_CUTS = 16;
-uniform int cut_count;
-uniform mat4 cut_m[MAX_CUTS];
-uniform ivec2 cut_kind[MAX_CUTS];
-uniform vec3 cut_a[MAX_CUTS], cut_b[MAX_CUTS];
-
-bool cut_away(vec3 p)
-{
-    for (int i = 0; i < cut_count; i++)
-        if (cut_removes((cut_m[i] * vec4(p, 1.0)).xyz, cut_kind[i], cut_a[i], cut_b[i]))
-            return true;
-    return false;
-}
 uniform uint total_bricks; // feedback[total_bricks] counts the samples taken
 
 const int SLOT_EMPTY = -1;
 const int SLOT_UNIFORM = -2;
 const float EPS = 1e-3;
+const int MAXA = 16; // volumes one ray takes part in (the nearest by entry)
+const int MAXS = 8;
 
-// The TF at VV_TF_SIZE points (layer 0), then per octree level L the same with each opacity
-// corrected for a step of step_vox * 2^L voxels of level 0 (layer 1 + L; vv__tf_step_rows),
-// filtered linearly between points as vv_tf_lookup() interpolates.
+// The volume being sampled (vol_use()), and the ray's light direction L (the headlight's is
+// the view direction V) and unit half vector H = (L + V) / |L + V| (zero where L = -V) for it.
+Vol V;
+vec3 ray_L, ray_H;
+bool lab_on; // the volume draws the label mode
+
+void vol_use(int v, vec3 view)
+{
+    V = vols[v];
+    ray_L = V.light.w != 0.0 ? view : V.light.xyz;
+    vec3 H = ray_L + view;
+    float hn = length(H);
+    ray_H = hn > 0.0 ? H / hn : vec3(0.0);
+    lab_on = labels != 0 && V.c.z != 0;
+}
+
+bool cut_away(vec3 p)
+{
+    for (int k = 0; k < V.b.y; k++) {
+        Cut c = cuts[V.b.x + k];
+        if (cut_removes((c.m * vec4(p, 1.0)).xyz, c.kind.xy, c.a.xyz, c.b.xyz))
+            return true;
+    }
+    return false;
+}
+
+// The TF at VV_TF_SIZE points (row V.a.y), then per octree level L the same with each opacity
+// corrected for a step of step_vox * 2^L voxels of level 0 (row V.a.y + 1 + L;
+// vv__tf_step_rows), filtered linearly between points as vv_tf_lookup() interpolates.
 uniform sampler1DArray tf_tex;
 
 vec4 tf_row(float v, int row)
 {
-    float x = clamp(v * (4095.0 / type_max), 0.0, 4095.0);
-    return textureLod(tf_tex, vec2((x + 0.5) * (1.0 / 4096.0), float(row)), 0.0);
+    float x = clamp(v * (4095.0 / V.dims.w), 0.0, 4095.0);
+    return textureLod(tf_tex, vec2((x + 0.5) * (1.0 / 4096.0), float(V.a.y + row)), 0.0);
 }
 
 vec4 tf_lookup(float v)
@@ -108,22 +164,20 @@ vec4 tf_lookup(float v)
     return tf_row(v, 0);
 }
 
-// x^shininess: by squaring when the exponent is a whole number up to 255 (SPEC_INT, the
-// exponent in shin_int), which on llvmpipe costs a fraction of pow().
-uniform int shin_int;
-
+// x^shininess: by squaring when the exponent is a whole number up to 255 (SPEC_INT), which on
+// llvmpipe costs a fraction of pow().
 float spec_pow(float x)
 {
 #if SPEC_INT
     float r = 1.0, b = x;
-    for (int e = shin_int; e > 0; e >>= 1) {
+    for (int e = V.c.x; e > 0; e >>= 1) {
         if ((e & 1) != 0)
             r *= b;
         b *= b;
     }
     return r;
 #else
-    return pow(x, shininess);
+    return pow(x, V.shade.w);
 #endif
 }
 
@@ -182,7 +236,7 @@ uint label_at(vec3 p)
 // Comparison class: 0 none, 1 agree, 2 only A, 3 only B, 4 different ids.
 uint compare_class(uint a, uint b)
 {
-    bool va = lut[a].a > 0.0, vb = lut[b].a > 0.0;
+    bool va = lut[V.b.w + int(a)].a > 0.0, vb = lut[V.b.w + int(b)].a > 0.0;
     if (va && vb)
         return a == b ? 1u : 4u;
     return va ? 2u : vb ? 3u : 0u;
@@ -200,7 +254,7 @@ vec4 key_color(uint k)
 {
     if (labels == 5)
         return k == 0u ? vec4(0.0) : vec4(compare_colors[k - 1u], 1.0);
-    return lut[k];
+    return lut[V.b.w + int(k)];
 }
 
 // Whether a sample of key k after one of key prev enters a visible surface (65536: a cut
@@ -260,7 +314,7 @@ vec3 key_normal(vec3 p, uint k)
             }
         g += w3.x * w3.y * w3.z * s;
     }
-    return g * (type_max / 32.0);
+    return g * (V.dims.w / 32.0);
 }
 
 // Value (stored units) at level-0 voxel position p in the current leaf.
@@ -269,7 +323,7 @@ float sample_leaf(vec3 p)
     if (leaf_uniform)
         return leaf_value;
     vec3 c = clamp(p * (tc_scale / atlas_texels) + tc_off, tc_lo, tc_hi);
-    return textureLod(atlas, c, 0.0).r * type_max;
+    return textureLod(atlas, c, 0.0).r * V.dims.w;
 }
 
 // The stored gradient (5x5x5 Sobel at level 0): the direction bytes scaled to the magnitude.
@@ -279,7 +333,7 @@ vec3 stored_gradient(vec3 p)
     vec4 q = textureLod(grad_atlas, c, 0.0);
     vec3 n = q.rgb * 2.0 - 1.0;
     float n2 = dot(n, n);
-    return n2 > 0.0 ? n * (q.a * gradient_scale * inversesqrt(n2)) : vec3(0.0);
+    return n2 > 0.0 ? n * (q.a * V.lcolor.w * inversesqrt(n2)) : vec3(0.0);
 }
 
 // Central differences at h = 0.5 voxels of the data's level (within the one-voxel apron):
@@ -295,7 +349,7 @@ vec3 central_gradient(vec3 p, float h)
                     textureLod(atlas, clamp(c - ey, tc_lo, tc_hi), 0.0).r,
                 textureLod(atlas, clamp(c + ez, tc_lo, tc_hi), 0.0).r -
                     textureLod(atlas, clamp(c - ez, tc_lo, tc_hi), 0.0).r) *
-           (type_max / (2.0 * h));
+           (V.dims.w / (2.0 * h));
 }
 
 // The gradient where the leaf draws level-0 data with a stored gradient channel, else central
@@ -313,95 +367,168 @@ vec3 gradient(vec3 p, float h)
     return central_gradient(p, h);
 }
 
-// The ray's light direction L (the headlight's is the view direction V) and unit half
-// vector H = (L + V) / |L + V| (zero where L = -V), set once per ray by shade_setup().
-vec3 ray_L, ray_H;
-
-void shade_setup(vec3 view)
-{
-    ray_L = headlight != 0 ? view : light_dir;
-    vec3 H = ray_L + view;
-    float hn = length(H);
-    ray_H = hn > 0.0 ? H / hn : vec3(0.0);
-}
-
 // Blinn-Phong, two-sided, with the headlight (L = H = V) or the world's light; no shading
 // where the gradient vanishes.
 vec3 shade(vec3 rgb, vec3 g)
 {
-    vec3 gw = g2w * g;
-    float g2 = dot(gw, gw), gmin = 1e-6 * type_max;
-    if (shading == 0 || g2 < gmin * gmin)
+    vec3 gw = mat3(V.g2w) * g;
+    float g2 = dot(gw, gw), gmin = 1e-6 * V.dims.w;
+    if (shading == 0 || V.a.w == 0 || g2 < gmin * gmin)
         return rgb;
     float inv = inversesqrt(g2);
     float d = abs(dot(gw, ray_L)) * inv;
     float dh = abs(dot(gw, ray_H)) * inv;
-    return (rgb * (ka + kd * d) + vec3(ks * spec_pow(dh))) * light_color;
+    return (rgb * (V.shade.x + V.shade.y * d) + vec3(V.shade.z * spec_pow(dh))) * V.lcolor.rgb;
 }
 
 // What a visible DVR or boundary sample of TF colour c adds: its colour, shaded, and its
 // opacity, boundary enhanced (scaled before the step correction) in mode 3.
 vec4 dvr_sample(vec4 c, vec3 p, float h, float dt, vec3 view)
 {
-    vec3 g = shading != 0 || mode == 3 ? gradient(p, h) : vec3(0.0);
+    vec3 g = (shading != 0 && V.a.w != 0) || mode == 3 ? gradient(p, h) : vec3(0.0);
     if (mode == 3) {
-        vec3 gw = g2w * g;
+        vec3 gw = mat3(V.g2w) * g;
         float gl = length(gw);
-        float gm = min(length(g) / (0.25 * type_max), 1.0);
-        float vd = gl > 1e-6 * type_max ? 1.0 - abs(dot(gw / gl, view)) : 1.0;
+        float gm = min(length(g) / (0.25 * V.dims.w), 1.0);
+        float vd = gl > 1e-6 * V.dims.w ? 1.0 - abs(dot(gw / gl, view)) : 1.0;
         c.a = min(c.a * (bnd.x + bnd.y * pow(gm, bnd.z)) * pow(vd, view_dep), 1.0);
     }
     return vec4(shade(c.rgb, g), mode == 3 ? 1.0 - pow(1.0 - c.a, dt) : c.a);
 }
 
-void main()
+// ---- functionally defined surfaces, and finding a leaf from the last one ----
+
+float quad_at(int q, vec3 p)
 {
-    uint code = blocks[gl_GlobalInvocationID.x >> 3], lane = gl_GlobalInvocationID.x & 7u;
-    ivec2 px = ivec2(code & 0xffffu, code >> 16) * ivec2(4, 2) + ivec2(lane & 3u, lane >> 2);
-    if (code == 0xffffffffu || px.x >= image_size.x || px.y >= image_size.y)
-        return;
-    vec3 o, d;
-    camera_ray(px, o, d);
-    // Level-0 voxel space: origin and unit direction; t counts voxels along the ray.
-    vec3 vo = (w2v * vec4(o, 1.0)).xyz;
-    vec3 vl = mat3(w2v) * d;
-    vec3 vu = normalize(vl);
-    vec3 view = -d;
-    shade_setup(view);
-    vec4 acc = vec4(0.0);
-    float t0, t1;
-    bool miss = !ray_box(vo, vu, vec3(0.0), vol_dims, t0, t1) || t1 <= max(t0, 0.0);
-    float pn = 0.0;
-    if (parc != 0 && !miss) {
-        ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
-        float zn = texelFetch(parc_near, q, 0).r;
-        float sc = parc_tmax * length(vl); // world distance -> voxel t
-        pn = zn * sc;
-        t1 = min(t1, texelFetch(parc_far, q, 0).r * sc);
-        miss = zn >= 1.0 || t1 <= max(max(t0, 0.0), pn);
+    int b = csg_quad0 + 12 * q;
+    return csg[b] * p.x * p.x + csg[b + 1] * p.y * p.y + csg[b + 2] * p.z * p.z +
+           csg[b + 3] * p.x * p.y + csg[b + 4] * p.y * p.z + csg[b + 5] * p.x * p.z +
+           csg[b + 6] * p.x + csg[b + 7] * p.y + csg[b + 8] * p.z + csg[b + 9];
+}
+
+// F' of surface s at world point p: its postfix program over the quadric table (inside
+// where >= 0; vv_surface_eval() in render_world.c is the same).
+float surf_eval(int s, vec3 p)
+{
+    float st[16];
+    int sp = 0;
+    int o0 = int(csg[20 * s + 16]), n = int(csg[20 * s + 17]);
+    for (int i = o0; i < o0 + n; i++) {
+        int op = int(csg[csg_op0 + 2 * i]), a = int(csg[csg_op0 + 2 * i + 1]);
+        if (op == 0) {
+            float f = quad_at(a, p);
+            int pf = int(csg[csg_quad0 + 12 * a + 10]), pn = int(csg[csg_quad0 + 12 * a + 11]);
+            for (int k = pf; k < pf + pn; k++) {
+                float qv = quad_at(int(csg[csg_pert0 + 2 * k + 1]), p);
+                if (qv >= 0.0)
+                    f += csg[csg_pert0 + 2 * k] * qv * qv * qv;
+            }
+            st[sp++] = f;
+        } else if (op == 3) {
+            st[sp - 1] = -st[sp - 1];
+        } else {
+            float b = st[--sp];
+            st[sp - 1] = op == 1 ? max(st[sp - 1], b) : min(st[sp - 1], b);
+        }
     }
-    if (miss) {
-        imageStore(out_image, px, acc);
-        if (labels == 3)
-            imageStore(ids_image, px, vec4(-1.0));
-        return;
+    return sp > 0 ? st[0] : -1.0;
+}
+
+// A surface hit between t - dt and t: bisection to the crossing, shaded with the gradient
+// of F' (central differences); returns the crossing's t and the colour with its opacity.
+float surf_hit(int s, vec3 o, vec3 d, float t, float dt, vec3 view, out vec4 c)
+{
+    float a = t - dt, b = t;
+    for (int k = 0; k < 10; k++) {
+        float m = 0.5 * (a + b);
+        if (surf_eval(s, o + d * m) >= 0.0)
+            b = m;
+        else
+            a = m;
     }
-    t0 = max(t0, 0.0);
+    vec3 p = o + d * b;
+    float h = 0.25 * surf_step;
+    vec3 g = vec3(surf_eval(s, p + vec3(h, 0, 0)) - surf_eval(s, p - vec3(h, 0, 0)),
+                  surf_eval(s, p + vec3(0, h, 0)) - surf_eval(s, p - vec3(0, h, 0)),
+                  surf_eval(s, p + vec3(0, 0, h)) - surf_eval(s, p - vec3(0, 0, h)));
+    vec3 rgb = vec3(csg[20 * s], csg[20 * s + 1], csg[20 * s + 2]);
+    float gl = length(g);
+    if (gl > 0.0) {
+        vec3 n = -g / gl; // outward: F' falls outside
+        vec3 L = surf_headlight != 0 ? view : surf_light;
+        vec3 H = L + view;
+        float hn = length(H);
+        float dd = abs(dot(n, L)), dh = hn > 0.0 ? abs(dot(n, H) / hn) : 0.0;
+        rgb = (rgb * (csg[20 * s + 4] + csg[20 * s + 5] * dd) +
+               vec3(csg[20 * s + 6] * pow(dh, csg[20 * s + 7]))) * surf_lcolor;
+    }
+    c = vec4(rgb, csg[20 * s + 3]);
+    return b;
+}
+
+// The leaf holding p, from the leaf n the volume was in (-1: none yet): ropes across the
+// faces p lies beyond, then down to a leaf.
+int locate(int n, int root, vec3 p)
+{
+    if (n < 0)
+        return descend(root, p);
+    for (int g = 0; g < 64; g++) {
+        vec4 b = node_box(n);
+        bvec3 lo = lessThan(p, b.xyz), hi = greaterThanEqual(p, b.xyz + b.w);
+        if (!any(lo) && !any(hi))
+            return descend(n, p);
+        int f = lo.x ? 0 : hi.x ? 1 : lo.y ? 2 : hi.y ? 3 : lo.z ? 4 : 5;
+        int m = node_rope(n, f);
+        if (m < 0)
+            return descend(root, p);
+        n = m;
+    }
+    return descend(root, p);
+}
+
+// ---- the ray ----------------------------------------------------------------------------
+
+vec3 ray_o, ray_d, ray_view;
+vec4 acc;
+bool hit;           // iso: a surface was hit
+float first_id;     // outline: label table offset + id of the first visible label, -1 none
+uint nsamples;
+float best_mip;     // MIP: the largest value over type_max, its volume and value
+int best_vol;
+float best_val;
+
+// The volumes the ray crosses, by entry: world index, entry and exit (world distance), the
+// ray in the volume's level-0 voxel coordinates (p = vo + vl t), |vl|, the label key of the
+// last sample (65536: none) and the leaf of the last overlap sample (-1: none).
+int na;
+int act[MAXA];
+float ta[MAXA], tb[MAXA], vlen[MAXA];
+vec3 vo_[MAXA], vl_[MAXA];
+uint pk[MAXA];
+int cur[MAXA];
+float sa[MAXS], sb[MAXS], sprev[MAXS]; // surfaces: where the ray is within their bounds
+
+bool ray_done()
+{
+    return (hit || acc.a >= ert) && (labels != 3 || first_id >= 0.0);
+}
+
+// A segment [tcur_w, t1_w) of the ray where volume act[i] alone is, its samples from t_w on:
+// the stackless traversal of its rope octree, leaf by leaf.
+void march(int i, float tcur_w, inout float t_w, float t1_w)
+{
+    vol_use(act[i], ray_view);
+    vec3 view = ray_view;
+    vec3 vo = vo_[i];
+    float len = vlen[i];
+    vec3 vu = vl_[i] / len;
+    // Level-0 voxel space: t counts voxels along the ray.
+    float t = t_w * len, t1 = t1_w * len, tcur = tcur_w * len;
     float dt = step_vox;
-    float t = t0 + (jitter != 0 ? dt * jitter_hash(uint(px.x), uint(px.y)) : 0.0);
-    // PARC: the first sample of the same grid at or after the near distance.
-    if (parc != 0 && t < pn)
-        t += ceil((pn - t) / dt) * dt;
+    uint prev_key = pk[i];
     float vmax = 0.0;
-    bool hit = false;
-    uint prev_key = 65536u; // surfaces: the key of the previous sample (none yet)
-    float first_id = -1.0;  // outline: the first visible label along the ray
-    uint nsamples = 0u;
-    float rb0, rb1;
-    vec4 rootb = node_box(0);
-    ray_box(vo, vu, rootb.xyz, rootb.xyz + rootb.w, rb0, rb1);
-    float tcur = max(max(t0, rb0), parc != 0 ? pn : 0.0);
-    int n = descend(0, vo + vu * (tcur + EPS));
+    bool outl = lab_on && labels == 3;
+    int n = descend(V.a.x, vo + vu * (tcur + EPS));
     // Exit distances by multiplication: the far face of each axis and 1 / direction (a huge
     // number where the ray is parallel to the axis, so that axis never wins).
     vec3 dsel = vec3(greaterThanEqual(vu, vec3(0.0)));
@@ -452,7 +579,7 @@ void main()
                     t += max(ceil((tc - t) * inv_dt), 1.0) * dt;
                     // Label surfaces leap over cells of hidden ids only: what follows is
                     // entered from a hidden id.
-                    if (labels == 1 || labels == 5)
+                    if (lab_on && (labels == 1 || labels == 5))
                         prev_key = 65536u;
                 }
                 if (t >= te)
@@ -464,7 +591,7 @@ void main()
                     t += dt;
                     continue;
                 }
-                if (labels == 1 || labels == 5) {
+                if (lab_on && (labels == 1 || labels == 5)) {
                     // Label surfaces: a sample whose key differs from the previous one's
                     // enters a new surface; a visible one is composited at its opacity. The
                     // samples that enter none take the key alone, in a loop of their own, so
@@ -508,11 +635,11 @@ void main()
                     t += dt;
                     continue;
                 }
-                if (labels == 3) {
+                if (outl) {
                     if (first_id < 0.0) {
                         uint id = label_at(p);
-                        if (lut[id].a > 0.0)
-                            first_id = float(id);
+                        if (lut[V.b.w + int(id)].a > 0.0)
+                            first_id = float(V.b.w + int(id));
                     }
                     // The scan is done; the ray goes on for the first visible label only.
                     if (hit || acc.a >= ert) {
@@ -522,7 +649,7 @@ void main()
                         continue;
                     }
                 }
-                if (labels == 0 && (mode == 0 || mode == 3) && (shading != 0 || mode == 3)) {
+                if (!lab_on && (mode == 0 || mode == 3) && (shading != 0 || mode == 3)) {
                     // Transparent samples take the value and the TF alone, in a loop of their
                     // own, so that on llvmpipe only samples that show pay for the gradient and
                     // the shading. The same samples as below, cut ones counted transparent.
@@ -547,8 +674,8 @@ void main()
                 }
                 bool keep = true;
                 vec4 lc = vec4(0.0);
-                if (labels == 2 || labels == 4) {
-                    lc = lut[label_at(p)];
+                if (lab_on && (labels == 2 || labels == 4)) {
+                    lc = lut[V.b.w + int(label_at(p))];
                     keep = labels == 2 || lc.a > 0.0;
                 }
                 float v = sample_leaf(p);
@@ -567,29 +694,29 @@ void main()
                         }
                         vec3 ph = vo + vu * hi;
                         vec4 c = tf_lookup(iso);
-                        if (labels == 2 && lc.a > 0.0)
+                        if (lab_on && labels == 2 && lc.a > 0.0)
                             c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
                         acc = vec4(shade(c.rgb, gradient(ph, h)), 1.0);
                         hit = true;
-                        if (labels != 3 || first_id >= 0.0)
+                        if (!outl || first_id >= 0.0)
                             break;
                     }
                 } else {
                     vec4 c = tf_row(v, mode == 3 ? 0 : row);
-                    if (labels == 2 && lc.a > 0.0)
+                    if (lab_on && labels == 2 && lc.a > 0.0)
                         c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
                     if (!keep)
                         c.a = 0.0;
                     if (c.a > 0.0) {
                         acc = over(acc, dvr_sample(c, p, h, dt, view));
-                        if (acc.a >= ert && (labels != 3 || first_id >= 0.0))
+                        if (acc.a >= ert && (!outl || first_id >= 0.0))
                             break;
                     }
                 }
                 t += dt;
             }
         }
-        bool done = (hit || acc.a >= ert) && (labels != 3 || first_id >= 0.0);
+        bool done = (hit || acc.a >= ert) && (!outl || first_id >= 0.0);
         if (done || tx >= t1 || face < 0)
             break;
         int M = face < 4 ? nd.r0[face] : nd.r1[face - 4];
@@ -598,8 +725,364 @@ void main()
         tcur = tx;
         n = descend(M, vo + vu * (tcur + EPS));
     }
-    if (mode == 1)
-        acc = vmax > 0.0 ? vec4(tf_lookup(vmax).rgb, 1.0) : vec4(0.0);
+    pk[i] = prev_key;
+    t_w = t / len;
+    if (mode == 1 && vmax / V.dims.w > best_mip) {
+        best_mip = vmax / V.dims.w;
+        best_vol = act[i];
+        best_val = vmax;
+    }
+}
+
+// The exit distance (along p = vo + vl t) of the box [lo, lo + e].
+float box_exit(vec3 vo, vec3 vl, vec3 lo, float e)
+{
+    float tx = 1e30;
+    for (int k = 0; k < 3; k++) {
+        if (vl[k] > 0.0)
+            tx = min(tx, (lo[k] + e - vo[k]) / vl[k]);
+        else if (vl[k] < 0.0)
+            tx = min(tx, (lo[k] - vo[k]) / vl[k]);
+    }
+    return tx;
+}
+
+// A segment [s, te) where several volumes or a surface are, its samples from t on: one grid as
+// fine as the finest volume there; at each sample every volume finds its leaf, visible
+// samples of the highest priority blend, surfaces entered since the last sample go in nearest
+// first. Where every volume is empty the ray leaps to the nearest leaf or cell exit.
+void overlap(float s, inout float t, float te)
+{
+    float dt = 1e30;
+    for (int i = 0; i < na; i++)
+        if (ta[i] <= s && s < tb[i])
+            dt = min(dt, step_vox / vlen[i]);
+    if (dt > 1e29)
+        dt = surf_step;
+    vec3 view = ray_view;
+    for (int guard = 0; guard < 1000000 && t < te && !ray_done(); guard++) {
+        float tnext = te;
+        bool all_empty = true;
+#if WSURF
+        float ht[MAXS];
+        vec4 hc[MAXS];
+        int nh = 0;
+        for (int k = 0; k < nsurf; k++) {
+            if (t < sa[k] || t >= sb[k])
+                continue;
+            all_empty = false;
+            float f = surf_eval(k, ray_o + ray_d * t);
+            if (sprev[k] < 0.0 && f >= 0.0 && t - dt >= sa[k]) {
+                vec4 c;
+                float th = surf_hit(k, ray_o, ray_d, t, dt, view, c);
+                int j = nh++;
+                while (j > 0 && ht[j - 1] > th) {
+                    ht[j] = ht[j - 1];
+                    hc[j] = hc[j - 1];
+                    j--;
+                }
+                ht[j] = th;
+                hc[j] = c;
+            }
+            sprev[k] = f;
+        }
+        for (int j = 0; j < nh; j++)
+            acc = over(acc, hc[j]);
+#endif
+        int top = -2147483647;
+        vec3 csum = vec3(0.0);
+        float asum = 0.0, keep = 1.0;
+        for (int i = 0; i < na; i++) {
+            if (t < ta[i] || t >= tb[i])
+                continue;
+            vol_use(act[i], view);
+            vec3 vo = vo_[i], vl = vl_[i];
+            vec3 p = vo + vl * t;
+            int n = locate(cur[i], V.a.x, p);
+            Node nd = node_at(n);
+            if (n != cur[i] && nd.a.z >= 0 && acc.a < ert)
+                feedback[nd.a.z] = frame; // once per leaf entered
+            cur[i] = n;
+            leaf_setup(nd);
+            if (nd.a.y == SLOT_EMPTY && brute == 0) {
+                tnext = min(tnext, box_exit(vo, vl, nd.box.xyz, nd.box.w));
+                pk[i] = 65536u;
+                continue;
+            }
+            if (nd.a.y >= 0 && cell_edge > 0) {
+                // An empty 4x4x4 cell of the brick under this volume's TF: nothing here either.
+                float cell = float(cell_edge) * nd.data.w;
+                ivec3 ci = clamp(ivec3(floor((p - nd.data.xyz) / cell)), ivec3(0), ivec3(3));
+                int bit = ci.x + 4 * ci.y + 16 * ci.z;
+                uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
+                if (((bits >> uint(bit & 31)) & 1u) == 0u) {
+                    tnext = min(tnext, box_exit(vo, vl, nd.data.xyz + vec3(ci) * cell, cell));
+                    pk[i] = 65536u;
+                    continue;
+                }
+            }
+            all_empty = false;
+            nsamples++;
+            if (CUTS != 0 && cut_away(p)) {
+                pk[i] = 65536u;
+                continue;
+            }
+#if WSURF
+            if (V.b.z > 0 && surf_eval(V.b.z - 1, ray_o + ray_d * t) < 0.0)
+                continue; // outside the surface that bounds this volume
+#endif
+            float dtv = dt * vlen[i]; // the step in this volume's level-0 voxels
+            float h = 0.5 * (nd.a.y < 0 ? 1.0 : nd.data.w);
+            vec4 c;
+            if (lab_on && (labels == 1 || labels == 5)) {
+                uint k = key_of(label_pair(p));
+                bool entered = enters(k, pk[i]);
+                pk[i] = k;
+                if (!entered)
+                    continue;
+                c = key_color(k);
+                vec3 g = vec3(0.0);
+                if (shading != 0 && V.a.w != 0) {
+                    vec3 ps = p;
+                    float a0 = t - dt, b0 = t;
+                    if (indicator(p, k) >= 0.5 && indicator(vo + vl * a0, k) < 0.5) {
+                        for (int it = 0; it < 6; it++) {
+                            float mid = 0.5 * (a0 + b0);
+                            if (indicator(vo + vl * mid, k) >= 0.5)
+                                b0 = mid;
+                            else
+                                a0 = mid;
+                        }
+                        ps = vo + vl * b0;
+                    }
+                    g = key_normal(ps, k);
+                }
+                c = vec4(shade(c.rgb, g), c.a);
+            } else {
+                if (lab_on && labels == 3) {
+                    if (first_id < 0.0) {
+                        uint id = label_at(p);
+                        if (lut[V.b.w + int(id)].a > 0.0)
+                            first_id = float(V.b.w + int(id));
+                    }
+                    if (hit || acc.a >= ert)
+                        continue;
+                }
+                bool kp = true;
+                vec4 lc = vec4(0.0);
+                if (lab_on && (labels == 2 || labels == 4)) {
+                    lc = lut[V.b.w + int(label_at(p))];
+                    kp = labels == 2 || lc.a > 0.0;
+                }
+                float v = sample_leaf(p);
+                if (mode == 1) {
+                    if (kp && v / V.dims.w > best_mip) {
+                        best_mip = v / V.dims.w;
+                        best_vol = act[i];
+                        best_val = v;
+                    }
+                    continue;
+                }
+                if (mode == 2) {
+                    if (v < iso || !kp)
+                        continue;
+                    float lo = t - dt, hi = t;
+                    for (int k = 0; k < 8; k++) {
+                        float mid = 0.5 * (lo + hi);
+                        if (sample_leaf(vo + vl * mid) >= iso)
+                            hi = mid;
+                        else
+                            lo = mid;
+                    }
+                    vec3 ph = vo + vl * hi;
+                    c = tf_lookup(iso);
+                    if (lab_on && labels == 2 && lc.a > 0.0)
+                        c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
+                    c = vec4(shade(c.rgb, gradient(ph, h)), 1.0);
+                    hit = true;
+                } else {
+                    c = tf_row(v, 0);
+                    if (lab_on && labels == 2 && lc.a > 0.0)
+                        c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
+                    if (!kp || c.a <= 0.0)
+                        continue;
+                    // Opacity per voxel of travel in this volume (mode 3 corrects after the
+                    // enhancement, in dvr_sample()).
+                    if (mode == 0)
+                        c.a = 1.0 - pow(1.0 - c.a, dtv);
+                    c = dvr_sample(c, p, h, dtv, view);
+                }
+            }
+            int prio = V.a.z;
+            if (prio < top)
+                continue;
+            if (prio > top) {
+                top = prio;
+                csum = vec3(0.0);
+                asum = 0.0;
+                keep = 1.0;
+            }
+            csum += c.a * c.rgb;
+            asum += c.a;
+            keep *= 1.0 - c.a;
+        }
+        if (asum > 0.0)
+            acc = over(acc, vec4(csum / asum, 1.0 - keep));
+        if (all_empty)
+            t += max(ceil((tnext - t) / dt), 1.0) * dt;
+        else
+            t += dt;
+    }
+}
+
+void main()
+{
+    uint code = blocks[gl_GlobalInvocationID.x >> 3], lane = gl_GlobalInvocationID.x & 7u;
+    ivec2 px = ivec2(code & 0xffffu, code >> 16) * ivec2(4, 2) + ivec2(lane & 3u, lane >> 2);
+    if (code == 0xffffffffu || px.x >= image_size.x || px.y >= image_size.y)
+        return;
+    camera_ray(px, ray_o, ray_d);
+    ray_view = -ray_d;
+    acc = vec4(0.0);
+    hit = false;
+    first_id = -1.0;
+    nsamples = 0u;
+    best_mip = -1.0;
+    best_vol = -1;
+    best_val = 0.0;
+    na = 0;
+#if NVOL1
+    int first = 0, count = 1;
+#else
+    int tile = (px.x >> 4) + (px.y >> 4) * tiles_x;
+    int first = int(tiles[tile]), count = int(tiles[tile + 1]) - first;
+#endif
+    // The volumes the ray crosses, sorted by entry; past MAXA the nearest MAXA are kept.
+    float tmin = 1e30, tmax = -1e30, dtj = 1e30;
+    for (int k = 0; k < count; k++) {
+#if NVOL1
+        int v = 0;
+#else
+        int v = int(tiles[first + k]);
+#endif
+        vec3 a = (vols[v].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[v].w2v) * ray_d;
+        float t0, t1;
+        if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, 0.0))
+            continue;
+        t0 = max(t0, 0.0);
+        int j = na;
+        if (na == MAXA) {
+            if (t0 >= ta[MAXA - 1])
+                continue;
+            j = MAXA - 1;
+        } else {
+            na++;
+        }
+        while (j > 0 && ta[j - 1] > t0) {
+            act[j] = act[j - 1];
+            ta[j] = ta[j - 1];
+            tb[j] = tb[j - 1];
+            vo_[j] = vo_[j - 1];
+            vl_[j] = vl_[j - 1];
+            vlen[j] = vlen[j - 1];
+            j--;
+        }
+        act[j] = v;
+        ta[j] = t0;
+        tb[j] = t1;
+        vo_[j] = a;
+        vl_[j] = u;
+        vlen[j] = length(u); // voxels per world unit along the ray
+    }
+    for (int i = 0; i < na; i++) {
+        pk[i] = 65536u;
+        cur[i] = -1;
+        tmin = min(tmin, ta[i]);
+        tmax = max(tmax, tb[i]);
+        dtj = min(dtj, step_vox / vlen[i]);
+    }
+#if WSURF
+    for (int k = 0; k < nsurf; k++) {
+        sa[k] = 1e30;
+        sb[k] = -1e30;
+        sprev[k] = 0.0;
+        if (csg[20 * k + 18] != 0.0)
+            continue;
+        vec3 lo = vec3(csg[20 * k + 8], csg[20 * k + 9], csg[20 * k + 10]);
+        vec3 hi = vec3(csg[20 * k + 11], csg[20 * k + 12], csg[20 * k + 13]);
+        float t0, t1;
+        if (!ray_box(ray_o, ray_d, lo, hi, t0, t1) || t1 <= max(t0, 0.0))
+            continue;
+        sa[k] = max(t0, 0.0);
+        sb[k] = t1;
+        tmin = min(tmin, sa[k]);
+        tmax = max(tmax, t1);
+    }
+    int ns = nsurf;
+#else
+    int ns = 0;
+#endif
+    if (dtj > 1e29)
+        dtj = surf_step;
+    bool miss = tmax < tmin;
+    float pn = 0.0;
+    if (parc != 0 && !miss) {
+        ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
+        float zn = texelFetch(parc_near, q, 0).r;
+        pn = zn * parc_tmax;
+        tmax = min(tmax, texelFetch(parc_far, q, 0).r * parc_tmax);
+        miss = zn >= 1.0 || tmax <= max(tmin, pn);
+    }
+    if (miss) {
+        imageStore(out_image, px, acc);
+        if (labels == 3)
+            imageStore(ids_image, px, vec4(-1.0));
+        return;
+    }
+    float t = tmin + (jitter != 0 ? dtj * jitter_hash(uint(px.x), uint(px.y)) : 0.0);
+    // PARC: the first sample of the same grid at or after the near distance.
+    if (parc != 0 && t < pn)
+        t += ceil((pn - t) / dtj) * dtj;
+    // Segment by segment between the entries and exits: s is where the segment starts.
+    float s = max(tmin, parc != 0 ? pn : 0.0);
+    for (int seg = 0; seg < 2 * (MAXA + MAXS) + 4 && s < tmax && !ray_done(); seg++) {
+        float te = tmax;
+        int nact = 0, one = 0;
+        for (int i = 0; i < na; i++) {
+            if (ta[i] > s) {
+                te = min(te, ta[i]);
+            } else if (s < tb[i]) {
+                nact++;
+                one = i;
+                te = min(te, tb[i]);
+            }
+        }
+        bool surf = false;
+        for (int k = 0; k < ns; k++) {
+            if (sa[k] > s) {
+                te = min(te, sa[k]);
+            } else if (s < sb[k]) {
+                surf = true;
+                te = min(te, sb[k]);
+            }
+        }
+        if (nact == 0 && !surf) {
+            if (t < te)
+                t += ceil((te - t) / dtj) * dtj;
+        } else if (nact == 1 && !surf && (WSURF == 0 || vols[act[one]].b.z == 0)) {
+            march(one, s, t, te);
+        } else {
+            overlap(s, t, te);
+        }
+        s = te;
+    }
+    if (mode == 1) {
+        acc = vec4(0.0);
+        if (best_vol >= 0 && best_val > 0.0) {
+            vol_use(best_vol, ray_view);
+            acc = vec4(tf_lookup(best_val).rgb, 1.0);
+        }
+    }
     if (nsamples > 0u)
         atomicAdd(feedback[total_bricks], nsamples);
     imageStore(out_image, px, acc);

@@ -1,4 +1,4 @@
-// Shared by the ray casters (raycast.comp.glsl, raycast_world.comp.glsl): the working-set
+// Shared parts of the ray caster (raycast.comp.glsl): the working-set
 // node, the camera and its rays, the jitter hash, slab tests, the descent to a leaf and the
 // cut test.
 // render_gl.c inserts it after each shader's #version line and defines.

@@ -275,9 +275,9 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
     if (rc == VV_OK)
         rc = vv__gl_create(&r->gl, d->gpu_index, err);
     /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit), 2 more per label id
-     * with labels and 4 more of packed gradients with gradients (single volumes only). */
-    gradients = gradients && nvis == 1;
-    if (nvis > 1)
+     * with labels and 4 more of packed gradients with gradients (when every volume has
+     * them: one atlas for all). */
+    if (!gradients)
         for (int k = 0; k < nvis; k++)
             r->vols[k].gradients = 0;
     uint64_t per_voxel = 2 + 2 * (uint64_t)label_ids + (gradients ? 4 : 0);
@@ -812,8 +812,39 @@ static int copy_out(const vv_renderer *r, const vv_view *v, vv_image *out, vv_er
     return VV_OK;
 }
 
-static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
-                       vv_image *out, vv_frame_stats *st, vv_error *err);
+/* The store a message about the frame names: the volume's when there is one, else the
+ * first. */
+static const char *frame_name(const vv_renderer *r)
+{
+    return vv_store_path(r->world.volumes[r->vols[0].index].store);
+}
+
+/* Label modes: which volumes draw them (label channels enough for the mode and the channel
+ * asked, and a label table); an error when none can. */
+static int labels_check(const vv_renderer *r, const vv_render_settings *s, int need,
+                        vv_error *err)
+{
+    if (s->labels == VV_LABELS_NONE)
+        return VV_OK;
+    if (s->parc >= 0 || s->brute)
+        return vv_error_set(err, VV_EINVAL, 0, "%s: PARC and brute force draw the scan, not "
+                            "label modes", frame_name(r));
+    int most = 0, lut = 0;
+    for (int k = 0; k < r->nvol; k++) {
+        const vv_volume_desc *vd = &r->world.volumes[r->vols[k].index];
+        most = r->vols[k].labels > most ? r->vols[k].labels : most;
+        lut |= vd->lut != NULL;
+    }
+    if (most == 0)
+        return vv_error_set(err, VV_EINVAL, 0,
+                            lut ? "%s: the store has no label channel"
+                                : "%s: label modes need the volume's label table",
+                            frame_name(r));
+    if (most < need)
+        return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no label2 channel",
+                            frame_name(r));
+    return VV_OK;
+}
 
 int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
                       vv_image *out, vv_frame_stats *st, vv_error *err)
@@ -823,128 +854,20 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     vv__gl_current(r->gl);
     r->frame++;
     r->cur = s;
-    if (r->nvol > 1 || r->world.surface_count > 0)
-        return world_frame(r, v, s, out, st, err);
-    vv__vol *vo = &r->vols[0];
-    const vv_volume_desc *vd = &r->world.volumes[vo->index];
-    const vv_store_meta *m = vv_store_meta_get(vd->store);
-    int lmode = s->labels;
-    if ((s->parc >= 0 || s->brute) && lmode != VV_LABELS_NONE)
-        return vv_error_set(err, VV_EINVAL, 0, "%s: PARC and brute force draw the scan, not "
-                            "label modes", vv_store_path(vd->store));
-    if (lmode != VV_LABELS_NONE) {
-        if (vo->labels == 0)
-            return vv_error_set(err, VV_EINVAL, 0,
-                                vd->lut ? "%s: the store has no label channel"
-                                        : "%s: label modes need the volume's label table",
-                                vv_store_path(vd->store));
-        if ((lmode == VV_LABELS_COMPARE || s->label_channel == VV_CH_LABEL2) && vo->labels < 2)
-            return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no label2 channel",
-                                vv_store_path(vd->store));
-    }
-    double t0 = vv_now();
-    vol_frame vf;
-    int rc = vol_select(vo, v, s, r->desc.max_uploads, &vf, err);
+    const int lmode = s->labels;
+    const int need = lmode == VV_LABELS_COMPARE || s->label_channel == VV_CH_LABEL2 ? 2 : 1;
+    int rc = labels_check(r, s, need, err);
     if (rc != VV_OK)
         return rc;
-    st->pixel_error = vf.pixel_error;
-    st->ms_select = (vv_now() - t0) * 1e3;
-    t0 = vv_now();
-    vv__cam cam;
-    vv__cam_setup(&cam, v);
-    vv__shade sh;
-    vv__shade_setup(&sh, &r->world, vo->index, s);
-    int outline = lmode == VV_LABELS_OUTLINE && out;
-    if (out && (rc = image_buffers(r, v, outline, err)) != VV_OK)
-        return rc;
-    /* Outlines look at voxels the scan's TF hides: no leaping there. Label surfaces leap
-     * over cells of hidden ids (slot_drawn). */
-    int leap = !s->brute && lmode != VV_LABELS_OUTLINE;
-    st->parc_level = -1;
-    float tmax = 0;
-    if (s->parc >= 0 && cam.type != 2) {
-        if ((rc = parc_pass(r, &cam, s, &tmax, st, err)) != VV_OK)
-            return rc;
-    }
-    int unshaded = 0;
-    vv__gl_frame f = {.cam = &cam,
-                      .sh = &sh,
-                      .nodes = vo->cut.nodes,
-                      .nnodes = vo->cut.n,
-                      .tf_table = vv_tf_table(vd->tf),
-                      .place = &vo->place,
-                      .B = (int)m->brick,
-                      .A = (int)m->apron,
-                      .cell_edge = leap ? vo->cell_edge : 0,
-                      .label_table = lmode ? vv_label_lut_table(vd->lut) : NULL,
-                      .label_version = lmode ? vv__label_lut_version(vd->lut) : 0,
-                      .ids_out = outline ? r->ids : NULL,
-                      .gradients = vo->gradients,
-                      .gradient_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0),
-                      .total_bricks = vo->oct.total,
-                      .brute = s->brute,
-                      .parc = st->parc_level >= 0,
-                      .parc_tmax = tmax,
-                      .frame = r->frame,
-                      .draft = r->draft,
-                      .unshaded = &unshaded};
-    for (int a = 0; a < 3; a++)
-        f.dims[a] = (float)m->dims[a];
-    st->ms_encode = (vv_now() - t0) * 1e3;
-    rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, vo->reached, &st->ms_gpu, err);
-    if (rc != VV_OK)
-        return rc;
-    if (out) {
-        if ((rc = copy_out(r, v, out, err)) != VV_OK)
-            return rc;
-        if (outline)
-            vv__outline_apply(out, r->ids, vd->lut);
-    }
-    int used = 0;
-    for (int i = 0; i < vo->nslots; i++)
-        used += vo->slot_brick[i] >= 0;
-    int missing_reached = vol_missing_reached(vo);
-    st->frame = (int)r->frame;
-    st->leaves = vo->cut.leaves;
-    st->empty_leaves = vo->cut.empty_leaves;
-    st->desired = vo->cut.nwant;
-    st->resident = vo->cut.resident;
-    st->holes = vo->cut.holes;
-    st->finest_level = vo->cut.finest;
-    st->coarsest_level = vo->cut.coarsest;
-    st->uploads = vf.uploads;
-    st->requests = vf.nreq;
-    st->atlas_full = vf.atlas_full;
-    st->pending = vv__loader_pending(vo->loader);
-    st->loads = vv__loader_loads(vo->loader);
-    st->cpu_bytes = vv__loader_bytes(vo->loader);
-    st->gpu_slots_used = used;
-    st->gpu_slots = vo->nslots;
-    st->converged =
-        missing_reached == 0 && vf.missing_visible == 0 && vf.uploads == 0 && !unshaded;
-    st->failed = vf.failed;
-    st->samples = vo->reached[vo->oct.total];
-    st->ms_total = (vv_now() - t_start) * 1e3;
-    return VV_OK;
-}
-
-/* Worlds of several volumes: every volume's working set, then one pass of the world ray
- * caster over all of them (render_world_gl: raycast_world.comp.glsl). */
-static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_settings *s,
-                       vv_image *out, vv_frame_stats *st, vv_error *err)
-{
-    double t_start = vv_now();
-    if (s->labels != VV_LABELS_NONE || (s->mode != VV_MODE_DVR && s->mode != VV_MODE_MIP))
-        return vv_error_set(err, VV_EINVAL, 0,
-                            "a world of %d volumes is drawn in dvr or mip mode, without label "
-                            "modes", r->nvol);
-    int rc = VV_OK;
+    /* Every volume's working set: uploads shared out, at least 4 each. */
     int uploads = 0, missing = 0, full = 0, failed = 0, nreq = 0, total_nodes = 0;
     uint32_t total_fb = 0;
     st->pixel_error = s->pixel_error;
     st->finest_level = 1 << 30;
     st->coarsest_level = -1;
-    int share = r->desc.max_uploads / r->nvol > 4 ? r->desc.max_uploads / r->nvol : 4;
+    int share = r->nvol == 1 ? r->desc.max_uploads
+                : r->desc.max_uploads / r->nvol > 4 ? r->desc.max_uploads / r->nvol
+                                                     : 4;
     for (int k = 0; k < r->nvol && rc == VV_OK; k++) {
         vv__vol *vo = &r->vols[k];
         vol_frame vf;
@@ -961,55 +884,75 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
     if (rc != VV_OK)
         return rc;
     st->ms_select = (vv_now() - t_start) * 1e3;
-    /* Concatenated working sets: child and rope indices move by each volume's base. */
-    if (r->wcap < total_nodes) {
-        free(r->wnodes);
-        r->wnodes = malloc((size_t)total_nodes * sizeof *r->wnodes);
-        r->wcap = r->wnodes ? total_nodes : 0;
-        if (r->wnodes == NULL)
-            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    double t0 = vv_now();
+    /* One volume draws its own working set and feedback; several, theirs concatenated
+     * (child and rope indices moved by each volume's base, brick ids by its first). */
+    const vv__wsnode *nodes = r->vols[0].cut.nodes;
+    uint32_t *feedback = r->vols[0].reached;
+    if (r->nvol > 1) {
+        if (r->wcap < total_nodes) {
+            free(r->wnodes);
+            r->wnodes = malloc((size_t)total_nodes * sizeof *r->wnodes);
+            r->wcap = r->wnodes ? total_nodes : 0;
+            if (r->wnodes == NULL)
+                return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        }
+        if (r->wfb_cap < (size_t)total_fb + 1) {
+            free(r->wfeedback);
+            r->wfeedback = calloc((size_t)total_fb + 1, sizeof *r->wfeedback);
+            r->wfb_cap = r->wfeedback ? (size_t)total_fb + 1 : 0;
+            if (r->wfeedback == NULL)
+                return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        }
+        nodes = r->wnodes;
+        feedback = r->wfeedback;
     }
-    if (r->wfb_cap < (size_t)total_fb + 1) {
-        free(r->wfeedback);
-        r->wfeedback = calloc((size_t)total_fb + 1, sizeof *r->wfeedback);
-        r->wfb_cap = r->wfeedback ? (size_t)total_fb + 1 : 0;
-        if (r->wfeedback == NULL)
-            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    }
-    vv__world_vol *wv = calloc((size_t)r->nvol, sizeof *wv);
-    const float **tfs = calloc((size_t)r->nvol, sizeof *tfs);
-    if (wv == NULL || tfs == NULL) {
-        free(wv);
-        free(tfs);
+    vv__gl_vol *gv = calloc((size_t)r->nvol, sizeof *gv);
+    const vv_label_lut **luts = calloc((size_t)r->nvol, sizeof *luts);
+    if (gv == NULL || luts == NULL) {
+        free(gv);
+        free(luts);
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
-    int base = 0;
+    int base = 0, nluts = 0;
     uint32_t fb = 0;
     for (int k = 0; k < r->nvol; k++) {
         vv__vol *vo = &r->vols[k];
         const vv_volume_desc *vd = &r->world.volumes[vo->index];
         const vv_store_meta *m = vv_store_meta_get(vd->store);
-        for (int i = 0; i < vo->cut.n; i++) {
-            vv__wsnode n = vo->cut.nodes[i];
-            if (n.child >= 0)
-                n.child += base;
-            for (int f = 0; f < 6; f++)
-                if (n.rope[f] >= 0)
-                    n.rope[f] += base;
-            if (n.brick_id >= 0)
-                n.brick_id += (int32_t)fb;
-            r->wnodes[base + i] = n;
+        if (r->nvol > 1)
+            for (int i = 0; i < vo->cut.n; i++) {
+                vv__wsnode n = vo->cut.nodes[i];
+                if (n.child >= 0)
+                    n.child += base;
+                for (int f = 0; f < 6; f++)
+                    if (n.rope[f] >= 0)
+                        n.rope[f] += base;
+                if (n.brick_id >= 0)
+                    n.brick_id += (int32_t)fb;
+                r->wnodes[base + i] = n;
+            }
+        vv__gl_vol *g = &gv[k];
+        g->root = base;
+        g->nnodes = vo->cut.n;
+        g->place = &vo->place;
+        vv__shade_setup(&g->sh, &r->world, vo->index, s);
+        g->tf_table = vv_tf_table(vd->tf);
+        if (lmode != VV_LABELS_NONE && vd->lut && vo->labels >= need) {
+            /* Its label table, in the order the GL side lists them (outline ids). */
+            g->label_table = vv_label_lut_table(vd->lut);
+            g->label_version = vv__label_lut_version(vd->lut);
+            int j = 0;
+            while (j < nluts && luts[j] != vd->lut)
+                j++;
+            if (j == nluts)
+                luts[nluts++] = vd->lut;
         }
-        vv__shade sh;
-        vv__shade_setup(&sh, &r->world, vo->index, s);
-        wv[k].root = base;
-        wv[k].priority = vd->priority;
-        wv[k].bound = vd->bound;
-        wv[k].sh = sh;
-        wv[k].place = &vo->place;
         for (int a = 0; a < 3; a++)
-            wv[k].dims[a] = (float)m->dims[a];
-        tfs[k] = vv_tf_table(vd->tf);
+            g->dims[a] = (float)m->dims[a];
+        g->gradient_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0);
+        g->priority = vd->priority;
+        g->bound = vd->bound;
         base += vo->cut.n;
         fb += vo->oct.total;
         st->leaves += vo->cut.leaves;
@@ -1017,7 +960,7 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
         st->desired += vo->cut.nwant;
         st->resident += vo->cut.resident;
         st->holes += vo->cut.holes;
-        if (vo->cut.nwant > 0 || vo->cut.resident > 0) {
+        if (vo->cut.nwant > 0 || vo->cut.resident > 0 || r->nvol == 1) {
             st->finest_level = vo->cut.finest < st->finest_level ? vo->cut.finest : st->finest_level;
             st->coarsest_level =
                 vo->cut.coarsest > st->coarsest_level ? vo->cut.coarsest : st->coarsest_level;
@@ -1025,56 +968,51 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
     }
     if (st->coarsest_level < 0)
         st->finest_level = st->coarsest_level = 0;
-    double t0 = vv_now();
     vv__cam cam;
     vv__cam_setup(&cam, v);
-    if (out && (rc = image_buffers(r, v, 0, err)) != VV_OK) {
-        free(wv);
-        free(tfs);
-        return rc;
-    }
+    int outline = lmode == VV_LABELS_OUTLINE && out;
+    if (out && (rc = image_buffers(r, v, outline, err)) != VV_OK)
+        goto done;
     st->parc_level = -1;
     float ptmax = 0;
-    if (s->parc >= 0 && cam.type != 2 && (rc = parc_pass(r, &cam, s, &ptmax, st, err)) != VV_OK) {
-        free(wv);
-        free(tfs);
-        return rc;
-    }
-    const vv_volume_desc *v0 = &r->world.volumes[r->vols[0].index];
-    const vv_store_meta *m0 = vv_store_meta_get(v0->store);
-    vv__gl_world_frame f = {.cam = &cam,
-                            .nodes = r->wnodes,
-                            .nnodes = total_nodes,
-                            .vols = wv,
-                            .nvol = r->nvol,
-                            .tf_tables = tfs,
-                            .A = (int)m0->apron,
-                            .cell_edge = r->vols[0].cell_edge,
-                            .mode = (int)s->mode,
-                            .step = (float)(s->step_vox > 0 ? s->step_vox : 0.5),
-                            .ert = (float)(s->ert > 0 ? s->ert : 0.99),
-                            .jitter = s->jitter,
-                            .total_bricks = total_fb,
-                            .frame = r->frame,
-                            .world = &r->world,
-                            .surf_step = vv__surf_step(&r->world, s->step_vox),
-                            .light = &wv[0].sh,
-                            .parc = st->parc_level >= 0,
-                            .parc_tmax = ptmax};
+    if (s->parc >= 0 && cam.type != 2 && (rc = parc_pass(r, &cam, s, &ptmax, st, err)) != VV_OK)
+        goto done;
+    /* Outlines look at voxels the scan's TF hides: no leaping there. Label surfaces leap
+     * over cells of hidden ids (slot_drawn). */
+    int leap = !s->brute && lmode != VV_LABELS_OUTLINE;
+    int unshaded = 0;
+    const vv_store_meta *m0 = vv_store_meta_get(r->world.volumes[r->vols[0].index].store);
+    vv__gl_frame f = {.cam = &cam,
+                      .nodes = nodes,
+                      .nnodes = total_nodes,
+                      .vols = gv,
+                      .nvol = r->nvol,
+                      .A = (int)m0->apron,
+                      .cell_edge = leap ? r->vols[0].cell_edge : 0,
+                      .labels = nluts > 0 ? lmode : VV_LABELS_NONE,
+                      .gradients = r->vols[0].gradients,
+                      .total_bricks = total_fb,
+                      .frame = r->frame,
+                      .ids_out = outline ? r->ids : NULL,
+                      .brute = s->brute,
+                      .parc = st->parc_level >= 0,
+                      .parc_tmax = ptmax,
+                      .draft = r->draft,
+                      .unshaded = &unshaded,
+                      .world = &r->world,
+                      .surf_step = vv__surf_step(&r->world, s->step_vox)};
     st->ms_encode = (vv_now() - t0) * 1e3;
-    rc = vv__gl_render_world(r->gl, &f, out ? r->rgba : NULL, r->wfeedback, &st->ms_gpu, err);
-    free(wv);
-    free(tfs);
+    rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, feedback, &st->ms_gpu, err);
     if (rc != VV_OK)
-        return rc;
+        goto done;
     /* Feedback back to each volume. */
     fb = 0;
-    int missing_reached = 0, used = 0, slots = 0;
+    int missing_reached = 0, used = 0, slots = 0, pending = 0;
     uint64_t loads = 0, bytes = 0;
-    int pending = 0;
     for (int k = 0; k < r->nvol; k++) {
         vv__vol *vo = &r->vols[k];
-        memcpy(vo->reached, r->wfeedback + fb, vo->oct.total * sizeof *vo->reached);
+        if (r->nvol > 1)
+            memcpy(vo->reached, feedback + fb, vo->oct.total * sizeof *vo->reached);
         fb += vo->oct.total;
         missing_reached += vol_missing_reached(vo);
         for (int i = 0; i < vo->nslots; i++)
@@ -1084,8 +1022,12 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
         bytes += vv__loader_bytes(vo->loader);
         pending += vv__loader_pending(vo->loader);
     }
-    if (out && (rc = copy_out(r, v, out, err)) != VV_OK)
-        return rc;
+    if (out) {
+        if ((rc = copy_out(r, v, out, err)) != VV_OK)
+            goto done;
+        if (outline)
+            vv__outline_apply(out, r->ids, luts, nluts);
+    }
     st->frame = (int)r->frame;
     st->uploads = uploads;
     st->requests = nreq;
@@ -1095,11 +1037,14 @@ static int world_frame(vv_renderer *r, const vv_view *v, const vv_render_setting
     st->cpu_bytes = bytes;
     st->gpu_slots_used = used;
     st->gpu_slots = slots;
-    st->converged = missing_reached == 0 && missing == 0 && uploads == 0;
+    st->converged = missing_reached == 0 && missing == 0 && uploads == 0 && !unshaded;
     st->failed = failed;
-    st->samples = r->wfeedback[total_fb];
+    st->samples = feedback[total_fb];
     st->ms_total = (vv_now() - t_start) * 1e3;
-    return VV_OK;
+done:
+    free(gv);
+    free(luts);
+    return rc;
 }
 
 /* Waits for any volume's loader. */

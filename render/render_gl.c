@@ -26,20 +26,27 @@ struct vv__gl {
     int nprogs;
     GLuint atlas, grad_atlas, label_atlas;
     GLuint lut_buf, ids_image;
-    const float *lut_table; /* the label table in lut_buf, and its version */
-    uint64_t lut_version;
+    /* The label tables in lut_buf (VV_LABEL_IDS RGBA each), and their versions. */
+    const float *lut_tables[VV_MAX_VOLUMES];
+    uint64_t lut_versions[VV_MAX_VOLUMES];
+    int nluts;
     int S;
     int slots[3];
     GLuint nodes_buf, fb_buf;
     GLuint nodes_tex; /* nodes_buf as a buffer texture of RGBA32I (five per node) */
-    GLuint tf_tex;    /* the TF and its step rows: a 1D array texture, linear in x */
-    float *tf_rows;   /* the same as last uploaded (vv__tf_step_rows) */
+    GLuint tf_tex;    /* each TF and its step rows: a 1D array texture, linear in x */
+    float *tf_src;    /* the TFs last uploaded, VV_TF_SIZE RGBA each */
+    float *tf_rows;   /* rows of one TF (vv__tf_step_rows) */
+    int ntf, tf_layers;
     float tf_step;
     size_t fb_size;
     GLuint image;
     int iw, ih;
-    /* The 4x2-pixel blocks the single-volume caster draws (block_list) and their buffer. */
-    GLuint blocks_buf;
+    /* The 4x2-pixel blocks the caster draws (block_list) and their buffer; the volumes of
+     * each 16 x 16 tile (tile_lists). */
+    GLuint blocks_buf, tiles_buf;
+    uint32_t *tiles;
+    size_t tiles_cap;
     uint32_t *blocks;
     uint8_t *block_mask;
     size_t blocks_cap;
@@ -47,9 +54,8 @@ struct vv__gl {
     int fail_uploads; /* tests: uploads still to fail (vv__gl_fail_uploads) */
     int label_channels; /* ids per voxel in the label atlas: 1 or 2 */
     int z_max;          /* layers of slots the atlas may grow to (slots[2]: those it has) */
-    /* Worlds: the world ray caster, its per-volume, cut and TF buffers. */
-    GLuint world_progs[2][2]; /* with surfaces, with cuts; compiled on first use */
-    GLuint vols_buf, cuts_buf, wtf_buf, csg_buf;
+    /* The per-volume records, cuts and surfaces. */
+    GLuint vols_buf, cuts_buf, csg_buf;
     /* PARC: the face program, its box buffer, the near and far depth buffers. */
     GLuint parc_prog, parc_vao, parc_fbo, parc_boxes, parc_depth[2];
     int pw, ph;
@@ -339,13 +345,15 @@ typedef struct variant {
     int cuts;     /* 0, 1 */
     int grad;     /* 0 central differences; 1 stored gradients at level 0, none on coarser
                    * data; 2 stored at level 0, central differences on coarser data */
-    int spec_int; /* 1: the specular exponent is whole, 0..255 */
+    int spec_int; /* 1: every specular exponent is whole, 0..255 */
+    int nvol1;    /* a world of one volume and no surfaces */
+    int wsurf;    /* the world has surfaces */
 } variant;
 
 static int variant_key(const variant *v)
 {
     return v->mode | v->shading << 2 | v->labels << 3 | v->cuts << 6 | v->grad << 7 |
-           v->spec_int << 9;
+           v->spec_int << 9 | v->nvol1 << 10 | v->wsurf << 11;
 }
 
 /* The program of a variant, compiled on first use; when the cache is full the oldest goes. */
@@ -357,12 +365,14 @@ static int variant_program(vv__gl *g, const variant *v, GLuint *out, vv_error *e
             *out = g->progs[i].prog;
             return VV_OK;
         }
-    char defs[160];
+    char defs[256];
     snprintf(defs, sizeof defs,
              "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n#define CUTS %d\n"
-             "#define GRAD %d\n#define SPEC_INT %d\n",
-             v->mode, v->shading, v->labels, v->cuts, v->grad, v->spec_int);
-    GLuint prog;
+             "#define GRAD %d\n#define SPEC_INT %d\n#define NVOL1 %d\n#define WSURF %d\n"
+             "#define VV_MAX_VOLUMES %d\n",
+             v->mode, v->shading, v->labels, v->cuts, v->grad, v->spec_int, v->nvol1, v->wsurf,
+             VV_MAX_VOLUMES);
+    GLuint prog = 0;
     int rc = compute_program(vv__raycast_glsl, defs, &prog, err);
     if (rc != VV_OK)
         return rc;
@@ -426,6 +436,7 @@ int vv__gl_create(vv__gl **out, int gpu_index, vv_error *err)
     glGenBuffers(1, &g->nodes_buf);
     glGenBuffers(1, &g->fb_buf);
     glGenBuffers(1, &g->lut_buf);
+    g->nluts = -1;
     glGenBuffers(1, &g->blocks_buf);
     *out = g;
     return VV_OK;
@@ -459,11 +470,8 @@ void vv__gl_destroy(vv__gl *g)
             glDeleteTextures(1, &g->nodes_tex);
         if (g->tf_tex)
             glDeleteTextures(1, &g->tf_tex);
-        for (int i = 0; i < 4; i++)
-            if (g->world_progs[i / 2][i % 2])
-                glDeleteProgram(g->world_progs[i / 2][i % 2]);
         if (g->vols_buf) {
-            GLuint wb[4] = {g->vols_buf, g->cuts_buf, g->wtf_buf, g->csg_buf};
+            GLuint wb[4] = {g->vols_buf, g->cuts_buf, g->csg_buf, g->tiles_buf};
             glDeleteBuffers(4, wb);
         }
         if (g->parc_prog) {
@@ -485,6 +493,8 @@ void vv__gl_destroy(vv__gl *g)
      * (LeakSanitizer reports it from an unloaded module). The context and every object of
      * ours are destroyed above. */
     free(g->tf_rows);
+    free(g->tf_src);
+    free(g->tiles);
     free(g->blocks);
     free(g->block_mask);
     free(g);
@@ -792,40 +802,117 @@ static void nodes_upload(vv__gl *g, const vv__wsnode *nodes, int nnodes)
     glActiveTexture(GL_TEXTURE0);
 }
 
-/* The TF and its step rows into tf_tex on texture unit 6 (a filtered fetch there costs a
- * fraction of two storage-buffer reads and a lerp on llvmpipe), computed again only when the
- * table or the step changed. */
-static int tf_upload(vv__gl *g, const float *table, float step, vv_error *err)
+/* Layers of tf_tex per TF: the table and its step rows. */
+#define TF_LAYERS (VV_TF_LEVEL_ROWS + 1)
+
+/* The frame's TFs and their step rows into tf_tex on texture unit 6 (a filtered fetch there
+ * costs a fraction of two storage-buffer reads and a lerp on llvmpipe): the k-th distinct
+ * table from layer k * TF_LAYERS, whose first layer first[i] receives for volume i. Rows are
+ * computed again only for a table that changed, or all of them when the step did. */
+static int tf_upload(vv__gl *g, const vv__gl_frame *f, int *first, vv_error *err)
 {
     size_t row = (size_t)VV_TF_SIZE * 4;
-    if (g->tf_rows && g->tf_step == step && memcmp(g->tf_rows, table, row * sizeof *table) == 0) {
-        glActiveTexture(GL_TEXTURE6);
-        glBindTexture(GL_TEXTURE_1D_ARRAY, g->tf_tex);
-        glActiveTexture(GL_TEXTURE0);
-        return VV_OK;
+    const float *uniq[VV_MAX_VOLUMES];
+    int n = 0;
+    for (int i = 0; i < f->nvol; i++) {
+        const float *t = f->vols[i].tf_table;
+        int j = 0;
+        while (j < n && uniq[j] != t && memcmp(uniq[j], t, row * sizeof *t) != 0)
+            j++;
+        if (j == n)
+            uniq[n++] = t;
+        first[i] = j * TF_LAYERS;
     }
-    if (g->tf_rows == NULL &&
-        (g->tf_rows = malloc((VV_TF_LEVEL_ROWS + 1) * row * sizeof *g->tf_rows)) == NULL)
+    GLint max_layers = 0;
+    glGetIntegerv(GL_MAX_ARRAY_TEXTURE_LAYERS, &max_layers);
+    if (n * TF_LAYERS > max_layers)
+        return vv_error_set(err, VV_EUNSUPPORTED, 0,
+                            "the volumes have %d different transfer functions; the GPU takes "
+                            "%d", n, (int)max_layers / TF_LAYERS);
+    float step = f->vols[0].sh.step;
+    if (g->tf_rows == NULL && (g->tf_rows = malloc(TF_LAYERS * row * sizeof *g->tf_rows)) == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    vv__tf_step_rows(table, step, VV_TF_LEVEL_ROWS, g->tf_rows);
-    g->tf_step = step;
+    if (n > g->ntf) {
+        float *src = realloc(g->tf_src, (size_t)n * row * sizeof *src);
+        if (src == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        g->tf_src = src;
+    }
     glActiveTexture(GL_TEXTURE6);
-    if (g->tf_tex == 0) {
+    int fresh = 0;
+    if (g->tf_tex == 0 || g->tf_layers < n * TF_LAYERS) {
+        if (g->tf_tex)
+            glDeleteTextures(1, &g->tf_tex);
         glGenTextures(1, &g->tf_tex);
         glBindTexture(GL_TEXTURE_1D_ARRAY, g->tf_tex);
-        glTexStorage2D(GL_TEXTURE_1D_ARRAY, 1, GL_RGBA32F, VV_TF_SIZE, VV_TF_LEVEL_ROWS + 1);
+        g->tf_layers = n * TF_LAYERS;
+        glTexStorage2D(GL_TEXTURE_1D_ARRAY, 1, GL_RGBA32F, VV_TF_SIZE, g->tf_layers);
         glTexParameteri(GL_TEXTURE_1D_ARRAY, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
         glTexParameteri(GL_TEXTURE_1D_ARRAY, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
         glTexParameteri(GL_TEXTURE_1D_ARRAY, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+        fresh = 1;
     }
     glBindTexture(GL_TEXTURE_1D_ARRAY, g->tf_tex);
     glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
-    glTexSubImage2D(GL_TEXTURE_1D_ARRAY, 0, 0, 0, VV_TF_SIZE, VV_TF_LEVEL_ROWS + 1, GL_RGBA,
-                    GL_FLOAT, g->tf_rows);
+    for (int k = 0; k < n; k++) {
+        float *src = g->tf_src + (size_t)k * row;
+        if (!fresh && k < g->ntf && g->tf_step == step &&
+            memcmp(src, uniq[k], row * sizeof *src) == 0)
+            continue;
+        vv__tf_step_rows(uniq[k], step, VV_TF_LEVEL_ROWS, g->tf_rows);
+        glTexSubImage2D(GL_TEXTURE_1D_ARRAY, 0, 0, k * TF_LAYERS, VV_TF_SIZE, TF_LAYERS, GL_RGBA,
+                        GL_FLOAT, g->tf_rows);
+        memcpy(src, uniq[k], row * sizeof *src);
+    }
+    g->ntf = n;
+    g->tf_step = step;
     glActiveTexture(GL_TEXTURE0);
     return VV_OK;
 }
 
+/* The label tables of the volumes that draw labels into lut_buf (binding 3), each distinct
+ * table once, uploaded again when one changed; offset[i] receives the first entry of volume
+ * i's table (0 for none). */
+static void lut_upload(vv__gl *g, const vv__gl_frame *f, int *offset)
+{
+    const float *uniq[VV_MAX_VOLUMES];
+    uint64_t ver[VV_MAX_VOLUMES];
+    int n = 0;
+    for (int i = 0; i < f->nvol; i++) {
+        const float *t = f->vols[i].label_table;
+        offset[i] = 0;
+        if (t == NULL)
+            continue;
+        int j = 0;
+        while (j < n && uniq[j] != t)
+            j++;
+        if (j == n) {
+            uniq[n] = t;
+            ver[n++] = f->vols[i].label_version;
+        }
+        offset[i] = j * VV_LABEL_IDS;
+    }
+    int same = n == g->nluts;
+    for (int k = 0; k < n && same; k++)
+        same = g->lut_tables[k] == uniq[k] && g->lut_versions[k] == ver[k];
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->lut_buf);
+    if (!same && n > 0) {
+        size_t one = (size_t)VV_LABEL_IDS * 4 * sizeof(float);
+        glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)(n * one), NULL, GL_STATIC_DRAW);
+        for (int k = 0; k < n; k++) {
+            glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(k * one), (GLsizeiptr)one,
+                            uniq[k]);
+            g->lut_tables[k] = uniq[k];
+            g->lut_versions[k] = ver[k];
+        }
+        g->nluts = n;
+    } else if (!same) {
+        float none[4] = {0, 0, 0, 0};
+        glBufferData(GL_SHADER_STORAGE_BUFFER, sizeof none, none, GL_STATIC_DRAW);
+        g->nluts = 0;
+    }
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->lut_buf);
+}
 /* Runs the bound program in gx x gy work groups, with the sample counter reset, and waits. */
 static void dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, double *gpu_ms)
 {
@@ -903,13 +990,13 @@ static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback, uint3
 
 /* The blocks of 4 x 2 pixels that rays can draw in: those the screen rectangle of a leaf
  * overlaps (with a pixel to spare) where the leaf is sampled (not empty) or waits for its
- * brick (a hole, which the feedback must reach); all of them in brute force. A ray that meets
- * only other leaves leaves its pixel clear. On llvmpipe, whose SIMD lanes run every branch,
- * a ray that misses costs nearly what one that samples does, so the caster is dispatched
- * over these blocks alone: eight invocations (one vector of lanes) per block, 32 blocks per
- * work group, listed by 16 x 16 tiles (a whole tile is one group) as x | y << 16 and padded
- * to whole groups with ~0. Returns the number of entries, -1 when out of memory; *all is set
- * when every block is listed. */
+ * brick (a hole, which the feedback must reach); all of them in brute force or with
+ * surfaces. A ray that meets only other leaves leaves its pixel clear. On llvmpipe, whose
+ * SIMD lanes run every branch, a ray that misses costs nearly what one that samples does,
+ * so the caster is dispatched over these blocks alone: eight invocations (one vector of
+ * lanes) per block, 32 blocks per work group, listed by 16 x 16 tiles (a whole tile is one
+ * group) as x | y << 16 and padded to whole groups with ~0. Returns the number of entries,
+ * -1 when out of memory; *all is set when every block is listed. */
 static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
 {
     const vv__cam *c = f->cam;
@@ -928,25 +1015,28 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
         g->blocks_cap = cap;
     }
     uint8_t *mask = g->block_mask;
-    int every = 0;
+    int every = f->world && f->world->surface_count > 0;
     memset(mask, 0, (size_t)bw * (size_t)bh);
-    for (int i = 0; i < f->nnodes; i++) {
-        const vv__wsnode *nd = &f->nodes[i];
-        if (nd->child >= 0 || (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
-            continue;
-        float r[4];
-        if (vv__cam_box_rect(c, f->place->v2w, nd->box, r) != 0) {
-            every = 1;
-            break;
+    for (int k = 0; k < f->nvol && !every; k++) {
+        const vv__gl_vol *vol = &f->vols[k];
+        for (int i = vol->root; i < vol->root + vol->nnodes; i++) {
+            const vv__wsnode *nd = &f->nodes[i];
+            if (nd->child >= 0 || (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
+                continue;
+            float r[4];
+            if (vv__cam_box_rect(c, vol->place->v2w, nd->box, r) != 0) {
+                every = 1;
+                break;
+            }
+            float x0 = fmaxf(ceilf(r[0] - 1), 0), y0 = fmaxf(ceilf(r[1] - 1), 0);
+            float x1 = fminf(floorf(r[2] + 1), (float)(c->width - 1));
+            float y1 = fminf(floorf(r[3] + 1), (float)(c->height - 1));
+            if (!(x0 <= x1 && y0 <= y1))
+                continue;
+            int bx0 = (int)x0 / 4, bx1 = (int)x1 / 4;
+            for (int by = (int)y0 / 2; by <= (int)y1 / 2; by++)
+                memset(mask + (size_t)by * (size_t)bw + bx0, 1, (size_t)(bx1 - bx0 + 1));
         }
-        float x0 = fmaxf(ceilf(r[0] - 1), 0), y0 = fmaxf(ceilf(r[1] - 1), 0);
-        float x1 = fminf(floorf(r[2] + 1), (float)(c->width - 1));
-        float y1 = fminf(floorf(r[3] + 1), (float)(c->height - 1));
-        if (!(x0 <= x1 && y0 <= y1))
-            continue;
-        int bx0 = (int)x0 / 4, bx1 = (int)x1 / 4;
-        for (int by = (int)y0 / 2; by <= (int)y1 / 2; by++)
-            memset(mask + (size_t)by * (size_t)bw + bx0, 1, (size_t)(bx1 - bx0 + 1));
     }
     if (every)
         memset(mask, 1, (size_t)bw * (size_t)bh);
@@ -967,13 +1057,208 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
     return n;
 }
 
-/* One dispatch of the ray caster's variant v over the listed blocks (the frame's textures and
- * buffers bound); read_back() fetches the results. */
-static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int shin_int, int parc,
-                GLuint nblocks, size_t fb_bytes, double *gpu_ms, vv_error *err)
+/* Per 16 x 16 tile, the volumes whose root boxes its pixels can see (all tiles for a box
+ * with a corner at or behind the eye), into tiles_buf (binding 6): tile offsets into the
+ * buffer (tiles + 1 of them), then the volume indices, tile by tile. *tiles_x receives the
+ * tiles across. */
+static int tile_lists(vv__gl *g, const vv__gl_frame *f, int *tiles_x, vv_error *err)
 {
     const vv__cam *c = f->cam;
-    const vv__shade *sh = f->sh;
+    int tw = (c->width + 15) / 16, th = (c->height + 15) / 16, nt = tw * th;
+    int (*rect)[4] = malloc((size_t)(f->nvol > 0 ? f->nvol : 1) * sizeof *rect);
+    if (rect == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    size_t total = 0;
+    for (int k = 0; k < f->nvol; k++) {
+        const vv__gl_vol *vol = &f->vols[k];
+        float r[4];
+        int *q = rect[k];
+        if (vv__cam_box_rect(c, vol->place->v2w, f->nodes[vol->root].box, r) != 0) {
+            q[0] = q[1] = 0;
+            q[2] = tw - 1;
+            q[3] = th - 1;
+        } else {
+            float x0 = fmaxf(floorf((r[0] - 1) / 16), 0), y0 = fmaxf(floorf((r[1] - 1) / 16), 0);
+            float x1 = fminf(floorf((r[2] + 1) / 16), (float)(tw - 1));
+            float y1 = fminf(floorf((r[3] + 1) / 16), (float)(th - 1));
+            q[0] = (int)x0;
+            q[1] = (int)y0;
+            q[2] = x1 >= x0 ? (int)x1 : -1;
+            q[3] = y1 >= y0 ? (int)y1 : -1;
+        }
+        if (q[2] >= q[0] && q[3] >= q[1])
+            total += (size_t)(q[2] - q[0] + 1) * (size_t)(q[3] - q[1] + 1);
+    }
+    size_t need = (size_t)nt + 1 + total;
+    if (g->tiles_cap < need) {
+        uint32_t *t = realloc(g->tiles, need * sizeof *t);
+        if (t == NULL) {
+            free(rect);
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        }
+        g->tiles = t;
+        g->tiles_cap = need;
+    }
+    uint32_t *t = g->tiles;
+    memset(t, 0, ((size_t)nt + 1) * sizeof *t);
+    for (int k = 0; k < f->nvol; k++)
+        for (int y = rect[k][1]; y <= rect[k][3]; y++)
+            for (int x = rect[k][0]; x <= rect[k][2]; x++)
+                t[y * tw + x + 1]++;
+    t[0] = (uint32_t)nt + 1;
+    for (int i = 0; i < nt; i++)
+        t[i + 1] += t[i];
+    /* Fill in volume order (each tile's list then runs in world order), the offsets moving
+     * on and set back after. */
+    for (int k = 0; k < f->nvol; k++)
+        for (int y = rect[k][1]; y <= rect[k][3]; y++)
+            for (int x = rect[k][0]; x <= rect[k][2]; x++)
+                t[t[y * tw + x]++] = (uint32_t)k;
+    for (int i = nt; i > 0; i--)
+        t[i] = t[i - 1];
+    t[0] = (uint32_t)nt + 1;
+    free(rect);
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->tiles_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)(need * sizeof *t), t, GL_STREAM_DRAW);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 6, g->tiles_buf);
+    *tiles_x = tw;
+    return VV_OK;
+}
+
+/* Per-volume records of the shader (its Vol, std140 in a uniform block of VV_MAX_VOLUMES,
+ * and its Cut, std430). */
+typedef struct gl_vol {
+    float w2v[16], g2w[16];
+    float dims[4], shade[4], light[4], lcolor[4];
+    int32_t a[4], b[4], c[4];
+} gl_vol;
+
+typedef struct gl_cut {
+    float m[16];
+    int32_t kind[4];
+    float a[4], b[4];
+} gl_cut;
+
+/* A row-major 3 x n (n = 3 or 4) matrix as a column-major GLSL mat4. */
+static void col_major(const float *rows, int n, float out[16])
+{
+    memset(out, 0, 16 * sizeof *out);
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < n; c++)
+            out[4 * c + r] = rows[n * r + c];
+    out[15] = 1;
+}
+
+/* A whole specular exponent up to 255, raised by squaring in the shader (checked before the
+ * conversion, which is undefined beyond the int range); -1 for others. */
+static int shin_int_of(float shin)
+{
+    return shin >= 0 && shin <= 255 && shin == floorf(shin) ? (int)shin : -1;
+}
+
+/* The volume records, cuts and (with surfaces) the surfaces' table into their buffers;
+ * *ncuts receives the cuts of all volumes, *spec_int whether every exponent is whole. */
+static int records_upload(vv__gl *g, const vv__gl_frame *f, const int *tf_first,
+                          const int *lut_offset, int *ncuts, int *spec_int, int *csg_at,
+                          vv_error *err)
+{
+    if (g->vols_buf == 0) {
+        glGenBuffers(1, &g->vols_buf);
+        glGenBuffers(1, &g->cuts_buf);
+        glGenBuffers(1, &g->csg_buf);
+        glGenBuffers(1, &g->tiles_buf);
+    }
+    int nc = 0;
+    for (int k = 0; k < f->nvol; k++)
+        nc += f->vols[k].sh.cuts.n;
+    gl_vol *vols = calloc((size_t)f->nvol, sizeof *vols);
+    gl_cut *cuts = calloc((size_t)(nc > 0 ? nc : 1), sizeof *cuts);
+    if (vols == NULL || cuts == NULL) {
+        free(vols);
+        free(cuts);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    int at = 0;
+    *spec_int = 1;
+    for (int k = 0; k < f->nvol; k++) {
+        const vv__gl_vol *wv = &f->vols[k];
+        const vv__shade *sh = &wv->sh;
+        gl_vol *o = &vols[k];
+        float w2v[12];
+        for (int i = 0; i < 12; i++)
+            w2v[i] = (float)wv->place->w2v[i];
+        col_major(w2v, 4, o->w2v);
+        col_major(sh->g2w, 3, o->g2w);
+        for (int a = 0; a < 3; a++) {
+            o->dims[a] = wv->dims[a];
+            o->light[a] = sh->light_dir[a];
+            o->lcolor[a] = sh->light_color[a];
+        }
+        o->dims[3] = sh->type_max;
+        o->light[3] = sh->headlight ? 1.0f : 0.0f;
+        o->lcolor[3] = wv->gradient_scale;
+        o->shade[0] = sh->ka;
+        o->shade[1] = sh->kd;
+        o->shade[2] = sh->ks;
+        o->shade[3] = sh->shininess;
+        o->a[0] = wv->root;
+        o->a[1] = tf_first[k];
+        o->a[2] = wv->priority;
+        o->a[3] = sh->shading;
+        o->b[0] = at;
+        o->b[1] = sh->cuts.n;
+        o->b[2] = wv->bound;
+        o->b[3] = lut_offset[k];
+        o->c[0] = shin_int_of(sh->shininess);
+        o->c[2] = wv->label_table != NULL && sh->labels != VV_LABELS_NONE;
+        *spec_int &= o->c[0] >= 0 || !sh->shading;
+        for (int i = 0; i < sh->cuts.n; i++, at++) {
+            col_major(sh->cuts.m[i], 4, cuts[at].m);
+            cuts[at].kind[0] = sh->cuts.type[i];
+            cuts[at].kind[1] = sh->cuts.keep_outside[i];
+            memcpy(cuts[at].a, sh->cuts.a[i], 3 * sizeof(float));
+            memcpy(cuts[at].b, sh->cuts.b[i], 3 * sizeof(float));
+        }
+    }
+    glBindBuffer(GL_UNIFORM_BUFFER, g->vols_buf);
+    glBufferData(GL_UNIFORM_BUFFER, (GLsizeiptr)(VV_MAX_VOLUMES * sizeof *vols), NULL,
+                 GL_STREAM_DRAW);
+    glBufferSubData(GL_UNIFORM_BUFFER, 0, (GLsizeiptr)((size_t)f->nvol * sizeof *vols), vols);
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->cuts_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)(nc > 0 ? nc : 1) * sizeof *cuts),
+                 cuts, GL_STREAM_DRAW);
+    free(vols);
+    free(cuts);
+    glBindBufferBase(GL_UNIFORM_BUFFER, 0, g->vols_buf);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->cuts_buf);
+    *ncuts = nc;
+    int quad0 = 0, pert0 = 0, op0 = 0;
+    size_t ncsg = f->world ? vv__csg_floats(f->world, NULL, &quad0, &pert0, &op0) : 0;
+    float *csg = malloc((ncsg > 0 ? ncsg : 1) * sizeof *csg);
+    if (csg == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    csg[0] = 0;
+    if (ncsg > 0)
+        vv__csg_floats(f->world, csg, &quad0, &pert0, &op0);
+    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->csg_buf);
+    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((ncsg > 0 ? ncsg : 1) * sizeof *csg), csg,
+                 GL_STREAM_DRAW);
+    free(csg);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 7, g->csg_buf);
+    csg_at[0] = quad0;
+    csg_at[1] = pert0;
+    csg_at[2] = op0;
+    return VV_OK;
+}
+
+/* One dispatch of the ray caster's variant v over the listed blocks (the frame's textures and
+ * buffers bound); read_back() fetches the results. */
+static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, int tiles_x,
+                const int *csg_at, GLuint nblocks, size_t fb_bytes, double *gpu_ms,
+                vv_error *err)
+{
+    const vv__cam *c = f->cam;
+    const vv__shade *sh = &f->vols[0].sh;
     GLuint p;
     int rc = variant_program(g, v, &p, err);
     if (rc != VV_OK)
@@ -992,55 +1277,31 @@ static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int shin_int
     u1i(p, "label_comp", sh->label_comp);
     u1f(p, "tint", sh->tint);
     glUniform3fv(glGetUniformLocation(p, "compare_colors"), 4, &vv_compare_colors[0][0]);
-    u1f(p, "gradient_scale", f->gradient_scale);
     set_camera(p, c);
-    float w2v[16];
-    place_mat4(f->place->w2v, w2v);
-    glUniformMatrix4fv(glGetUniformLocation(p, "w2v"), 1, GL_TRUE, w2v);
-    glUniformMatrix3fv(glGetUniformLocation(p, "g2w"), 1, GL_TRUE, sh->g2w);
-    const vv__cuts *cu = &sh->cuts;
-    u1i(p, "cut_count", cu->n);
-    for (int i = 0; i < cu->n; i++) {
-        char name[32];
-        float m4[16];
-        for (int k = 0; k < 12; k++)
-            m4[k] = cu->m[i][k];
-        m4[12] = m4[13] = m4[14] = 0;
-        m4[15] = 1;
-        snprintf(name, sizeof name, "cut_m[%d]", i);
-        glUniformMatrix4fv(glGetUniformLocation(p, name), 1, GL_TRUE, m4);
-        snprintf(name, sizeof name, "cut_kind[%d]", i);
-        glUniform2i(glGetUniformLocation(p, name), cu->type[i], cu->keep_outside[i]);
-        snprintf(name, sizeof name, "cut_a[%d]", i);
-        u3(p, name, cu->a[i]);
-        snprintf(name, sizeof name, "cut_b[%d]", i);
-        u3(p, name, cu->b[i]);
-    }
-    u3(p, "vol_dims", f->dims);
+    u1i(p, "nvol", f->nvol);
+    u1i(p, "tiles_x", tiles_x);
     u1i(p, "brick_apron", f->A);
     u1i(p, "slot_edge", g->S);
     u1i(p, "cell_edge", f->cell_edge);
-    glUniform3i(glGetUniformLocation(p, "atlas_slots"), g->slots[0], g->slots[1], g->slots[2]);
     float texels[3] = {(float)(g->slots[0] * g->S), (float)(g->slots[1] * g->S),
                        (float)(g->slots[2] * g->S)};
     u3(p, "atlas_texels", texels);
     u1f(p, "step_vox", sh->step);
     u1f(p, "ert", sh->ert);
     u1f(p, "iso", sh->iso);
-    u1f(p, "type_max", sh->type_max);
     u1i(p, "jitter", sh->jitter);
-    u1f(p, "ka", sh->ka);
-    u1f(p, "kd", sh->kd);
-    u1f(p, "ks", sh->ks);
-    u1f(p, "shininess", sh->shininess);
-    u1i(p, "shin_int", shin_int);
     u3(p, "bnd", sh->bnd);
     u1f(p, "view_dep", sh->view_dep);
-    u1i(p, "headlight", sh->headlight);
-    u3(p, "light_dir", sh->light_dir);
-    u3(p, "light_color", sh->light_color);
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
     glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
+    u1i(p, "nsurf", f->world ? f->world->surface_count : 0);
+    u1i(p, "csg_quad0", csg_at[0]);
+    u1i(p, "csg_pert0", csg_at[1]);
+    u1i(p, "csg_op0", csg_at[2]);
+    u1f(p, "surf_step", f->surf_step);
+    u1i(p, "surf_headlight", sh->headlight);
+    u3(p, "surf_light", sh->light_dir);
+    u3(p, "surf_lcolor", sh->light_color);
     dispatch(g, nblocks / 32, 1, fb_bytes, gpu_ms);
     return VV_OK;
 }
@@ -1049,42 +1310,47 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                   double *gpu_ms, vv_error *err)
 {
     const vv__cam *c = f->cam;
-    const vv__shade *sh = f->sh;
+    const vv__shade *sh = &f->vols[0].sh;
+    if (f->nvol < 1 || f->nvol > VV_MAX_VOLUMES)
+        return vv_error_set(err, VV_EINVAL, 0, "a frame of %d volumes", f->nvol);
     image_setup(g, c->width, c->height);
     size_t fb_bytes = feedback_setup(g, f->total_bricks);
     nodes_upload(g, f->nodes, f->nnodes);
-    int rc = tf_upload(g, f->tf_table, sh->step, err);
+    int tf_first[VV_MAX_VOLUMES], lut_offset[VV_MAX_VOLUMES], csg_at[3];
+    int rc = tf_upload(g, f, tf_first, err);
     if (rc != VV_OK)
         return rc;
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
-    int labels = g->label_atlas && f->label_table ? sh->labels : 0;
+    int labels = g->label_atlas ? f->labels : 0;
+    lut_upload(g, f, lut_offset);
     if (labels) {
-        if (g->lut_table != f->label_table || g->lut_version != f->label_version) {
-            glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->lut_buf);
-            glBufferData(GL_SHADER_STORAGE_BUFFER, VV_LABEL_IDS * 4 * sizeof(float),
-                         f->label_table, GL_STATIC_DRAW);
-            g->lut_table = f->label_table;
-            g->lut_version = f->label_version;
-        }
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->lut_buf);
         glActiveTexture(GL_TEXTURE2);
         glBindTexture(GL_TEXTURE_3D, g->label_atlas);
     }
+    int ncuts = 0, spec_int = 1;
+    if ((rc = records_upload(g, f, tf_first, lut_offset, &ncuts, &spec_int, csg_at, err)) !=
+        VV_OK)
+        return rc;
+    int surf = f->world && f->world->surface_count > 0;
+    int nvol1 = f->nvol == 1 && !surf, tiles_x = 0;
+    if (!nvol1 && (rc = tile_lists(g, f, &tiles_x, err)) != VV_OK)
+        return rc;
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
     glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_R32F);
     glActiveTexture(GL_TEXTURE1);
     glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
     int parc = bind_parc_atlas(g, c, f->parc);
-    /* A whole specular exponent up to 255 is raised by squaring in the shader (checked before
-     * the conversion, which is undefined beyond the int range). */
-    float shin = sh->shininess;
-    int shin_int = shin >= 0 && shin <= 255 && shin == floorf(shin) ? (int)shin : -1;
+    int shading = 0;
+    for (int k = 0; k < f->nvol; k++)
+        shading |= f->vols[k].sh.shading != 0;
     variant v = {.mode = sh->mode & 3,
-                 .shading = sh->shading ? 1 : 0,
+                 .shading = shading,
                  .labels = labels >= 0 && labels < 6 ? labels : 0,
-                 .cuts = sh->cuts.n > 0,
+                 .cuts = ncuts > 0,
                  .grad = 0,
-                 .spec_int = shin_int >= 0};
+                 .spec_int = spec_int,
+                 .nvol1 = nvol1,
+                 .wsurf = surf};
     int all = 0;
     long nb = block_list(g, f, &all);
     if (nb < 0)
@@ -1105,7 +1371,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         /* The last frame's feedback (still in the array) says which leaves the rays
          * reach; a leaf whose own brick went in since then draws level 0 now. */
         v.grad = feedback && !coarse_reached(f, feedback, f->frame - 1) ? 1 : 2;
-    rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, gpu_ms, err);
+    rc = cast(g, f, &v, parc, tiles_x, csg_at, (GLuint)nb, fb_bytes, gpu_ms, err);
     uint32_t *fb_out = feedback; /* still to be read back */
     if (rc == VV_OK && v.grad != 0 && feedback) {
         /* Which leaves the rays reached decides whether GRAD 1 was enough. */
@@ -1123,7 +1389,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
              * the first coarser one both passes accumulate the same). */
             double first = gpu_ms ? *gpu_ms : 0;
             v.grad = 2;
-            rc = cast(g, f, &v, shin_int, parc, (GLuint)nb, fb_bytes, gpu_ms, err);
+            rc = cast(g, f, &v, parc, tiles_x, csg_at, (GLuint)nb, fb_bytes, gpu_ms, err);
             if (gpu_ms)
                 *gpu_ms += first;
             fb_out = feedback;
@@ -1132,180 +1398,4 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     if (rc == VV_OK)
         rc = read_back(g, fb_bytes, rgba_out, f->ids_out, fb_out, err);
     return rc;
-}
-
-/* Per-volume records of the world shader (its Vol, std140 in a uniform block of
- * VV_MAX_VOLUMES, and its Cut, std430). */
-typedef struct gl_vol {
-    float w2v[16], g2w[16];
-    float dims[4], shade[4], light[4], lcolor[4];
-    int32_t a[4], b[4];
-} gl_vol;
-
-typedef struct gl_cut {
-    float m[16];
-    int32_t kind[4];
-    float a[4], b[4];
-} gl_cut;
-
-/* A row-major 3 x n (n = 3 or 4) matrix as a column-major GLSL mat4. */
-static void col_major(const float *rows, int n, float out[16])
-{
-    memset(out, 0, 16 * sizeof *out);
-    for (int r = 0; r < 3; r++)
-        for (int c = 0; c < n; c++)
-            out[4 * c + r] = rows[n * r + c];
-    out[15] = 1;
-}
-
-int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
-                        uint32_t *feedback, double *gpu_ms, vv_error *err)
-{
-    const vv__cam *c = f->cam;
-    if (g->vols_buf == 0) {
-        glGenBuffers(1, &g->vols_buf);
-        glGenBuffers(1, &g->cuts_buf);
-        glGenBuffers(1, &g->wtf_buf);
-        glGenBuffers(1, &g->csg_buf);
-    }
-    image_setup(g, c->width, c->height);
-    size_t fb_bytes = feedback_setup(g, f->total_bricks);
-    int ncuts = 0;
-    for (int k = 0; k < f->nvol; k++)
-        ncuts += f->vols[k].sh.cuts.n;
-    gl_vol *vols = calloc(VV_MAX_VOLUMES, sizeof *vols);
-    gl_cut *cuts = calloc((size_t)(ncuts > 0 ? ncuts : 1), sizeof *cuts);
-    /* Volumes that share a TF share its table. */
-    float *tfs = malloc((size_t)f->nvol * VV_TF_SIZE * 4 * sizeof *tfs);
-    int *tf_index = calloc((size_t)f->nvol, sizeof *tf_index), ntf = 0;
-    if (vols == NULL || cuts == NULL || tfs == NULL || tf_index == NULL) {
-        free(vols);
-        free(cuts);
-        free(tfs);
-        free(tf_index);
-        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    }
-    for (int k = 0; k < f->nvol; k++) {
-        int j = 0;
-        while (j < k && f->tf_tables[j] != f->tf_tables[k])
-            j++;
-        if (j < k) {
-            tf_index[k] = tf_index[j];
-            continue;
-        }
-        tf_index[k] = ntf;
-        memcpy(tfs + (size_t)ntf * VV_TF_SIZE * 4, f->tf_tables[k], VV_TF_SIZE * 4 * sizeof *tfs);
-        ntf++;
-    }
-    int at = 0;
-    for (int k = 0; k < f->nvol; k++) {
-        const vv__world_vol *wv = &f->vols[k];
-        const vv__shade *sh = &wv->sh;
-        gl_vol *o = &vols[k];
-        float w2v[12];
-        for (int i = 0; i < 12; i++)
-            w2v[i] = (float)wv->place->w2v[i];
-        col_major(w2v, 4, o->w2v);
-        col_major(sh->g2w, 3, o->g2w);
-        for (int a = 0; a < 3; a++) {
-            o->dims[a] = wv->dims[a];
-            o->light[a] = sh->light_dir[a];
-            o->lcolor[a] = sh->light_color[a];
-        }
-        o->dims[3] = sh->type_max;
-        o->light[3] = sh->headlight ? 1.0f : 0.0f;
-        o->shade[0] = sh->ka;
-        o->shade[1] = sh->kd;
-        o->shade[2] = sh->ks;
-        o->shade[3] = sh->shininess;
-        o->a[0] = wv->root;
-        o->a[1] = tf_index[k];
-        o->a[2] = wv->priority;
-        o->a[3] = sh->shading;
-        o->b[0] = at;
-        o->b[1] = sh->cuts.n;
-        o->b[2] = wv->bound;
-        for (int i = 0; i < sh->cuts.n; i++, at++) {
-            col_major(sh->cuts.m[i], 4, cuts[at].m);
-            cuts[at].kind[0] = sh->cuts.type[i];
-            cuts[at].kind[1] = sh->cuts.keep_outside[i];
-            memcpy(cuts[at].a, sh->cuts.a[i], 3 * sizeof(float));
-            memcpy(cuts[at].b, sh->cuts.b[i], 3 * sizeof(float));
-        }
-    }
-    nodes_upload(g, f->nodes, f->nnodes);
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->wtf_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((size_t)ntf * VV_TF_SIZE * 4 * sizeof *tfs),
-                 tfs, GL_STREAM_DRAW);
-    glBindBuffer(GL_UNIFORM_BUFFER, g->vols_buf);
-    glBufferData(GL_UNIFORM_BUFFER, (GLsizeiptr)(VV_MAX_VOLUMES * sizeof *vols), vols,
-                 GL_STREAM_DRAW);
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->cuts_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER,
-                 (GLsizeiptr)((size_t)(ncuts > 0 ? ncuts : 1) * sizeof *cuts), cuts,
-                 GL_STREAM_DRAW);
-    free(vols);
-    free(cuts);
-    free(tfs);
-    free(tf_index);
-    int quad0 = 0, pert0 = 0, op0 = 0;
-    size_t ncsg = vv__csg_floats(f->world, NULL, &quad0, &pert0, &op0);
-    float *csg = malloc((ncsg > 0 ? ncsg : 1) * sizeof *csg);
-    if (csg == NULL)
-        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    csg[0] = 0;
-    vv__csg_floats(f->world, csg, &quad0, &pert0, &op0);
-    glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->csg_buf);
-    glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)((ncsg > 0 ? ncsg : 1) * sizeof *csg), csg,
-                 GL_STREAM_DRAW);
-    free(csg);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, g->csg_buf);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, g->wtf_buf);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, g->fb_buf);
-    glBindBufferBase(GL_UNIFORM_BUFFER, 0, g->vols_buf);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, g->cuts_buf);
-    glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
-    int parc = bind_parc_atlas(g, c, f->parc);
-    int surf = f->world->surface_count > 0, cut = ncuts > 0;
-    if (g->world_progs[surf][cut] == 0) {
-        char defs[96];
-        snprintf(defs, sizeof defs,
-                 "\n#define WSURF %d\n#define WCUTS %d\n#define VV_MAX_VOLUMES %d\n", surf, cut,
-                 VV_MAX_VOLUMES);
-        int rc = compute_program(vv__raycast_world_glsl, defs, &g->world_progs[surf][cut], err);
-        if (rc != VV_OK)
-            return rc;
-    }
-    GLuint p = g->world_progs[surf][cut];
-    glUseProgram(p);
-    u1i(p, "atlas", 0);
-    u1i(p, "parc_near", 3);
-    u1i(p, "parc_far", 4);
-    u1i(p, "node_tex", 5);
-    u1i(p, "parc", parc);
-    u1f(p, "parc_tmax", f->parc_tmax);
-    set_camera(p, c);
-    u1i(p, "nvol", f->nvol);
-    u1i(p, "cell_edge", f->cell_edge);
-    u1i(p, "mode", f->mode);
-    u1i(p, "jitter", f->jitter);
-    u1f(p, "step_vox", f->step);
-    u1f(p, "ert", f->ert);
-    u1i(p, "brick_apron", f->A);
-    u1i(p, "slot_edge", g->S);
-    float texels[3] = {(float)(g->slots[0] * g->S), (float)(g->slots[1] * g->S),
-                       (float)(g->slots[2] * g->S)};
-    u3(p, "atlas_texels", texels);
-    glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
-    glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
-    u1i(p, "nsurf", f->world->surface_count);
-    u1i(p, "csg_quad0", quad0);
-    u1i(p, "csg_pert0", pert0);
-    u1i(p, "csg_op0", op0);
-    u1f(p, "surf_step", f->surf_step);
-    u1i(p, "surf_headlight", f->light->headlight);
-    u3(p, "surf_light", f->light->light_dir);
-    u3(p, "surf_lcolor", f->light->light_color);
-    dispatch(g, (GLuint)(c->width + 7) / 8, (GLuint)(c->height + 7) / 8, fb_bytes, gpu_ms);
-    return read_back(g, fb_bytes, rgba_out, NULL, feedback, err);
 }

@@ -278,10 +278,10 @@ int vv__compare_class(const float *lut, uint32_t a, uint32_t b)
     return va ? 2 : vb ? 3 : 0;
 }
 
-void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *lut)
+void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *const *luts,
+                       int nluts)
 {
     const int w = img->width, h = img->height;
-    const float *t = vv_label_lut_table(lut);
     static const int dx[4] = {1, -1, 0, 0}, dy[4] = {0, 0, 1, -1};
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
@@ -298,8 +298,11 @@ void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *lut)
             }
             if (!edge)
                 continue;
+            uint32_t k = (uint32_t)id / VV_LABEL_IDS;
+            if (k >= (uint32_t)nluts)
+                continue;
             float *p = img->rgba + ((size_t)y * w + x) * 4;
-            const float *c = t + 4 * (uint32_t)id;
+            const float *c = vv_label_lut_table(luts[k]) + 4 * ((uint32_t)id % VV_LABEL_IDS);
             p[0] = c[0];
             p[1] = c[1];
             p[2] = c[2];

@@ -341,25 +341,39 @@ void vv__tf_lookup_in(const float *table, float type_max, float stored, float rg
 #define VV_TF_LEVEL_ROWS 16
 void vv__tf_step_rows(const float *table, double step, int rows, float *out);
 
-/* Runs the ray caster into a width x height image, writing feedback (frame number per brick
- * id the rays reached). */
+/* One volume of a frame as the ray caster reads it. */
+typedef struct vv__gl_vol {
+    int root, nnodes;         /* its working set in the frame's nodes */
+    const vv__place *place;
+    vv__shade sh;             /* shading, TF range, light, cuts, label mode */
+    const float *tf_table;    /* VV_TF_SIZE RGBA */
+    const float *label_table; /* VV_LABEL_IDS RGBA when it draws the label mode, else NULL */
+    uint64_t label_version;   /* uploaded again only when the table or its version changes */
+    float dims[3];
+    float gradient_scale;     /* stored magnitude byte 1.0 -> value units per voxel */
+    int priority, bound;      /* overlaps; 1 + the surface bounding its data, 0 none */
+} vv__gl_vol;
+
+/* Runs the ray caster over a world of volumes into a width x height image, writing feedback
+ * (frame number per brick id the rays reached). The frame-wide settings (mode, step,
+ * termination, jitter, isovalue, boundary enhancement, label channel, tint) are the first
+ * volume's shade's. */
 typedef struct vv__gl_frame {
     const vv__cam *cam;
-    const vv__shade *sh;
-    const vv__wsnode *nodes;
+    const vv__wsnode *nodes;  /* the volumes' working sets, concatenated (brick ids offset
+                               * per volume) */
     int nnodes;
-    const float *tf_table;
-    const vv__place *place;
-    float dims[3];
-    int B, A;
+    const vv__gl_vol *vols;
+    int nvol;
+    int A;
     int cell_edge; /* occupancy cell edge in voxels, 0 = no leaping */
-    int gradients; /* level-0 leaves shade with the stored gradient channel */
-    float gradient_scale; /* stored magnitude byte 1.0 -> value units per voxel */
+    int labels;    /* the label mode of the volumes that draw labels (vv_label_mode) */
+    int gradients; /* level-0 leaves shade with the stored gradient channel (every volume
+                    * has one) */
     uint32_t total_bricks;
     uint32_t frame;
-    const float *label_table; /* VV_LABEL_IDS RGBA, when the shade's labels mode is set */
-    uint64_t label_version;   /* uploaded again only when the table or its version changes */
-    float *ids_out;           /* outline mode: first visible label id per pixel (-1: none) */
+    float *ids_out;           /* outline mode: per pixel the first visible label as table
+                               * offset + id (-1: none) */
     int brute;                /* sample every step from entry to exit (no skipping) */
     int parc;                 /* rays bounded by the PARC depth buffers (vv__gl_parc) */
     float parc_tmax;          /* world distance of depth 1 */
@@ -367,6 +381,8 @@ typedef struct vv__gl_frame {
                                * level-0 leaves drawn from an ancestor's brick may leave them
                                * unshaded (stored-gradient frames), saying so in *unshaded */
     int *unshaded;
+    const vv_world *world;    /* its surfaces (may be NULL) */
+    float surf_step;          /* sample distance where only surfaces are */
 } vv__gl_frame;
 /* PARC: rasterises the boxes' faces (vv__parc_boxes) for the camera into the near buffer
  * (front faces, less; eye boxes' back faces at 0) and the far buffer (back faces, greater),
@@ -387,51 +403,19 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
 uint64_t vv__label_lut_version(const vv_label_lut *l);
 /* Outline mode: paints, over img, the label colour on every pixel whose first visible label
  * (ids, -1 for none) differs from a 4-neighbour's, on the label's side; NaN marks pixels that
- * are not neighbours (outside a slice's volume). Shared by both renderers and slices. */
-void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *lut);
+ * are not neighbours (outside a slice's volume). An id is k * VV_LABEL_IDS + label, drawn in
+ * luts[k] (nluts tables). Shared by both renderers and slices. */
+void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *const *luts,
+                       int nluts);
 /* The comparison class of a label pair under a label table: 0 none, 1 agree, 2 only A,
  * 3 only B, 4 different ids. */
 int vv__compare_class(const float *lut, uint32_t a, uint32_t b);
-
-/* Worlds of several volumes (render_world_gl.c, raycast_world.comp.glsl). */
-typedef struct vv__world_vol {
-    int root;            /* its working set's root in the concatenated nodes */
-    int priority;
-    int bound;           /* 1 + the surface bounding its data, 0 none */
-    vv__shade sh;        /* shading, TF range, cuts */
-    const vv__place *place;
-    float dims[3];
-} vv__world_vol;
-
-typedef struct vv__gl_world_frame {
-    const vv__cam *cam;
-    const vv__wsnode *nodes;
-    int nnodes;
-    const vv__world_vol *vols;
-    int nvol;
-    const float *const *tf_tables; /* per volume, VV_TF_SIZE RGBA */
-    int A;
-    int cell_edge;                 /* occupancy cells (the nodes' occ bits), 0 = none */
-    int mode;                      /* VV_MODE_DVR or VV_MODE_MIP */
-    float step, ert;
-    int jitter;
-    uint32_t total_bricks;         /* feedback entries (brick ids already offset per volume) */
-    uint32_t frame;
-    const vv_world *world;         /* its surfaces */
-    int parc;                      /* rays bounded by the PARC depth buffers */
-    float parc_tmax;
-    float surf_step;               /* sample distance where only surfaces are */
-    const vv__shade *light;        /* the surfaces' light (the first volume's shade) */
-} vv__gl_world_frame;
 
 /* The world shader's sample distance for surfaces: step times the finest world voxel. */
 float vv__surf_step(const vv_world *w, double step_vox);
 /* The surfaces' table as the world shader reads it (vv__csg_floats: count, then fill). */
 size_t vv__csg_floats(const vv_world *w, float *out, int *quad0, int *pert0, int *op0);
 
-int vv__gl_render_world(vv__gl *g, const vv__gl_world_frame *f, float *rgba_out,
-                        uint32_t *feedback, double *gpu_ms, vv_error *err);
-
-extern const char vv__raycast_glsl[], vv__raycast_common_glsl[], vv__raycast_world_glsl[];
+extern const char vv__raycast_glsl[], vv__raycast_common_glsl[];
 
 #endif

@@ -1,6 +1,6 @@
-/* The brute-force CPU reference renderer: the whole level 0 in memory, every sample taken,
- * the same sampling, classification, shading and compositing as raycast.comp.glsl. The
- * tests compare the GPU images against it. */
+/* The brute-force CPU reference renderer: the whole level 0 of every volume in memory,
+ * every sample taken, the same segments, sampling, classification, shading and compositing
+ * as raycast.comp.glsl. The tests compare the GPU images against it. */
 #include "render_private.h"
 
 #include <math.h>
@@ -251,225 +251,49 @@ static void key_normal(const refvol *r, const vv__shade *sh, const float p[3], u
         g[a] *= sh->type_max / 32.0f;
 }
 
-/* Labels alone or compared: each surface entered is composited at its opacity. */
-static void cast_surfaces(const refvol *r, const vv__shade *sh, const vv__vray *ray, int px,
-                          int py, float out[4])
-{
-    float t0, t1;
-    float lo[3] = {0, 0, 0}, hi[3] = {(float)r->n[0], (float)r->n[1], (float)r->n[2]};
-    memset(out, 0, 4 * sizeof(float));
-    if (!vv__ray_box(ray->o, ray->u, lo, hi, &t0, &t1) || t1 <= fmaxf(t0, 0))
-        return;
-    t0 = fmaxf(t0, 0);
-    float view[3] = {-ray->world_dir[0], -ray->world_dir[1], -ray->world_dir[2]};
-    float dt = sh->step;
-    float t = t0 + (sh->jitter ? dt * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
-    uint32_t prev = VV_LABEL_IDS;
-    for (; t < t1; t += dt) {
-        float p[3] = {ray->o[0] + ray->u[0] * t, ray->o[1] + ray->u[1] * t,
-                      ray->o[2] + ray->u[2] * t};
-        if (sh->cuts.n > 0 && vv__cut_away(&sh->cuts, p)) {
-            prev = VV_LABEL_IDS;
-            continue;
-        }
-        uint32_t k = key_at(r, sh, p);
-        if (k == prev)
-            continue;
-        prev = k;
-        float c[4], g[3] = {0, 0, 0}, rgb[3];
-        key_color(r, sh, k, c);
-        if (c[3] <= 0)
-            continue;
-        if (sh->shading) {
-            /* The normal where the smoothed indicator crosses 1/2 (as the shader does). */
-            float ps[3] = {p[0], p[1], p[2]}, a = t - dt, b = t;
-            float pa[3] = {ray->o[0] + ray->u[0] * a, ray->o[1] + ray->u[1] * a,
-                           ray->o[2] + ray->u[2] * a};
-            kbox kb;
-            kbox_brick(r, p, &kb);
-            if (indicator(r, sh, p, k, &kb) >= 0.5f && indicator(r, sh, pa, k, &kb) < 0.5f) {
-                for (int it = 0; it < 6; it++) {
-                    float mid = 0.5f * (a + b);
-                    float q[3] = {ray->o[0] + ray->u[0] * mid, ray->o[1] + ray->u[1] * mid,
-                                  ray->o[2] + ray->u[2] * mid};
-                    if (indicator(r, sh, q, k, &kb) >= 0.5f)
-                        b = mid;
-                    else
-                        a = mid;
-                }
-                for (int e = 0; e < 3; e++)
-                    ps[e] = ray->o[e] + ray->u[e] * b;
-            }
-            key_normal(r, sh, ps, k, &kb, g);
-        }
-        shade(sh, c, g, view, rgb);
-        for (int a = 0; a < 3; a++)
-            out[a] += (1.0f - out[3]) * c[3] * rgb[a];
-        out[3] += (1.0f - out[3]) * c[3];
-        if (out[3] >= sh->ert)
-            break;
-    }
-}
+/* ---- the caster ---------------------------------------------------------------------------
+ * A world of any number of volumes, step for step as raycast.comp.glsl: the ray's entry and
+ * exit of each volume box, sorted by entry, cut it into segments; where one volume alone is,
+ * it is sampled on its own grid of sh.step voxels (the DVR opacity from the step row); where
+ * several volumes or a surface overlap, on one grid as fine as the finest of them, the
+ * highest priority's visible samples blending. The whole level 0 of every volume is in
+ * memory; every sample is taken. */
 
-/* step_tf: the TF with the opacities of a step of sh->step voxels (vv__tf_step_rows). */
-static void cast(const refvol *r, const vv_tf *tf, const float *step_tf, const vv__shade *sh,
-                 const vv__vray *ray, int px, int py, float out[4], float *first_id)
-{
-    float acc[4] = {0, 0, 0, 0}, t0, t1;
-    const int outline = sh->labels == VV_LABELS_OUTLINE;
-    int hit = 0;
-    *first_id = -1;
-    float lo[3] = {0, 0, 0}, hi[3] = {(float)r->n[0], (float)r->n[1], (float)r->n[2]};
-    memset(out, 0, 4 * sizeof(float));
-    if (!vv__ray_box(ray->o, ray->u, lo, hi, &t0, &t1) || t1 <= fmaxf(t0, 0))
-        return;
-    t0 = fmaxf(t0, 0);
-    float view[3] = {-ray->world_dir[0], -ray->world_dir[1], -ray->world_dir[2]};
-    float dt = sh->step, vmax = 0;
-    float t = t0 + (sh->jitter ? dt * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
-    for (; t < t1; t += dt) {
-        float p[3] = {ray->o[0] + ray->u[0] * t, ray->o[1] + ray->u[1] * t,
-                      ray->o[2] + ray->u[2] * t};
-        if (sh->cuts.n > 0 && vv__cut_away(&sh->cuts, p))
-            continue;
-        if (outline) {
-            if (*first_id < 0) {
-                uint32_t id = key_at(r, sh, p);
-                if (r->lut[4 * id + 3] > 0)
-                    *first_id = (float)id;
-            }
-            if (hit || acc[3] >= sh->ert) {
-                if (*first_id >= 0)
-                    break;
-                continue;
-            }
-        }
-        int keep = 1;
-        const float *lc = NULL;
-        if (sh->labels == VV_LABELS_TINT || sh->labels == VV_LABELS_MASK) {
-            lc = r->lut + 4 * key_at(r, sh, p);
-            keep = sh->labels == VV_LABELS_TINT || lc[3] > 0;
-        }
-        float v = sample(r, p);
-        if (sh->mode == VV_MODE_MIP) {
-            if (keep)
-                vmax = fmaxf(vmax, v);
-        } else if (sh->mode == VV_MODE_ISO) {
-            if (v >= sh->iso && keep) {
-                float a = t - dt, b = t;
-                for (int k = 0; k < 8; k++) {
-                    float mid = 0.5f * (a + b);
-                    float q[3] = {ray->o[0] + ray->u[0] * mid, ray->o[1] + ray->u[1] * mid,
-                                  ray->o[2] + ray->u[2] * mid};
-                    if (sample(r, q) >= sh->iso)
-                        b = mid;
-                    else
-                        a = mid;
-                }
-                float ph[3] = {ray->o[0] + ray->u[0] * b, ray->o[1] + ray->u[1] * b,
-                               ray->o[2] + ray->u[2] * b};
-                float c[4], g[3];
-                vv_tf_lookup(tf, sh->iso, c);
-                tint(sh, lc, c);
-                grad(r, ph, sample(r, ph), 0.5f, g);
-                shade(sh, c, g, view, acc);
-                acc[3] = 1;
-                hit = 1;
-                if (!outline || *first_id >= 0)
-                    break;
-            }
-        } else {
-            /* Boundary enhancement scales the opacity before the step correction. */
-            float c[4];
-            if (sh->mode == VV_MODE_BOUNDARY)
-                vv_tf_lookup(tf, v, c);
-            else
-                vv__tf_lookup_in(step_tf, sh->type_max, v, c);
-            tint(sh, lc, c);
-            if (!keep)
-                c[3] = 0;
-            if (c[3] > 0) {
-                float g[3] = {0, 0, 0}, rgb[3];
-                if (sh->shading || sh->mode == VV_MODE_BOUNDARY)
-                    grad(r, p, v, 0.5f, g);
-                if (sh->mode == VV_MODE_BOUNDARY) {
-                    float gw[3], gl = 0, gn = 0, dv = 0;
-                    vv__grad_world(sh, g, gw);
-                    for (int a = 0; a < 3; a++) {
-                        gl += gw[a] * gw[a];
-                        gn += g[a] * g[a];
-                    }
-                    gl = sqrtf(gl);
-                    float gm = fminf(sqrtf(gn) / (0.25f * sh->type_max), 1.0f);
-                    if (gl > 1e-6f * sh->type_max)
-                        dv = 1.0f - fabsf((gw[0] * view[0] + gw[1] * view[1] + gw[2] * view[2]) /
-                                          gl);
-                    else
-                        dv = 1.0f;
-                    c[3] = fminf(c[3] * (sh->bnd[0] + sh->bnd[1] * powf(gm, sh->bnd[2])) *
-                                     powf(dv, sh->view_dep),
-                                 1.0f);
-                }
-                shade(sh, c, g, view, rgb);
-                float a = sh->mode == VV_MODE_BOUNDARY ? 1.0f - powf(1.0f - c[3], dt) : c[3];
-                for (int k = 0; k < 3; k++)
-                    acc[k] += (1.0f - acc[3]) * a * rgb[k];
-                acc[3] += (1.0f - acc[3]) * a;
-                if (acc[3] >= sh->ert && (!outline || *first_id >= 0))
-                    break;
-            }
-        }
-    }
-    if (sh->mode == VV_MODE_MIP) {
-        if (vmax > 0) {
-            float c[4];
-            vv_tf_lookup(tf, vmax, c);
-            out[0] = c[0];
-            out[1] = c[1];
-            out[2] = c[2];
-            out[3] = 1;
-        }
-        return;
-    }
-    memcpy(out, acc, sizeof acc);
-}
+enum { MAXA = 16, MAXS = VV_MAX_SURFACES };
 
-/* Reads level 0 of a volume's scalar channel into memory. */
-static int read_volume(const vv_volume_desc *vd, void **out, vv_error *err)
-{
-    const vv_store_meta *m = vv_store_meta_get(vd->store);
-    size_t n = m->dims[0] * m->dims[1] * m->dims[2];
-    *out = malloc(n * vv_type_size(m->ch[VV_CH_SCALAR].type));
-    if (*out == NULL)
-        return vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for %zu voxels", n);
-    uint64_t lo[3] = {0, 0, 0};
-    int rc = vv_store_region_read(vd->store, VV_CH_SCALAR, 0, lo, m->dims, *out, err);
-    if (rc != VV_OK) {
-        free(*out);
-        *out = NULL;
-    }
-    return rc;
-}
-
-/* Worlds of several volumes: the world shader's sampling, step for step, every volume
- * sampled at every step of the common grid (raycast_world.comp.glsl). */
-typedef struct wref {
+/* One volume of the world. */
+typedef struct rvol {
     refvol r;
     void *data;
-    vv__shade sh;
+    uint32_t *gdata;
+    uint16_t *labs[2];
+    vv__shade sh;      /* sh.labels: the frame's label mode where it draws it, else none */
     vv__place pl;
     const vv_tf *tf;
-    int priority;
-    int bound;
+    float step_tf[2 * VV_TF_SIZE * 4]; /* the table and the opacities of one step */
+    int priority, bound;
     float dims[3];
-} wref;
+    uint32_t lut_base; /* outline ids: k * VV_LABEL_IDS for the k-th distinct label table */
+} rvol;
 
-/* The world's surfaces, as the world shader sees them. */
+/* The world's surfaces, as the shader sees them. */
 typedef struct wsurf {
     const vv_world *w;
     float step;            /* sample distance where only surfaces are */
     const vv__shade *light;
 } wsurf;
+
+/* What a ray has gathered. */
+typedef struct rray {
+    float acc[4];
+    int hit;          /* iso: a surface was hit */
+    float first_id;   /* outline: table offset + id of the first visible label, -1 none */
+    float best_mip, best_val;
+    int best_vol;
+    int labels;       /* the frame's label mode */
+    float ert;
+    int mode;
+} rray;
 
 static void ray_at(const float o[3], const float d[3], float t, float p[3])
 {
@@ -477,7 +301,158 @@ static void ray_at(const float o[3], const float d[3], float t, float p[3])
         p[a] = o[a] + d[a] * t;
 }
 
-/* surf_hit() of the world shader. */
+static void over(float acc[4], const float c[4])
+{
+    float w = (1.0f - acc[3]) * c[3];
+    for (int k = 0; k < 3; k++)
+        acc[k] += w * c[k];
+    acc[3] += w;
+}
+
+static int ray_done(const rray *R)
+{
+    return (R->hit || R->acc[3] >= R->ert) &&
+           (R->labels != VV_LABELS_OUTLINE || R->first_id >= 0);
+}
+
+/* One sample of volume W (world index vi) at p = o + u t, the ray in the volume's level-0
+ * voxel coordinates; dt is the distance back to the last sample in t, dtv the same in voxels.
+ * Returns 1 with the colour and opacity to composite in c; updates the ray's MIP, iso hit and
+ * outline id, and *prev, the label key of the last sample (label surfaces). single: the
+ * segment is this volume's alone (DVR opacities from the step row). pw: the world point,
+ * for a volume bounded by a surface (NULL: not checked). */
+static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o[3],
+                   const float u[3], float t, float dt, float dtv, int single,
+                   const float view[3], const float *pw, uint32_t *prev, float c[4])
+{
+    const refvol *r = &W->r;
+    const vv__shade *sh = &W->sh;
+    float p[3];
+    ray_at(o, u, t, p);
+    if (sh->cuts.n > 0 && vv__cut_away(&sh->cuts, p)) {
+        *prev = VV_LABEL_IDS;
+        return 0;
+    }
+    if (pw && W->bound > 0 && vv_surface_eval(S->w, W->bound - 1, pw) < 0)
+        return 0;
+    const int lm = sh->labels;
+    if (lm == VV_LABELS_SURFACE || lm == VV_LABELS_COMPARE) {
+        uint32_t k = key_at(r, sh, p);
+        if (k == *prev)
+            return 0;
+        *prev = k;
+        key_color(r, sh, k, c);
+        if (c[3] <= 0)
+            return 0;
+        float g[3] = {0, 0, 0}, rgb[3];
+        if (sh->shading) {
+            /* The normal where the smoothed indicator crosses 1/2 (as the shader does). */
+            float ps[3] = {p[0], p[1], p[2]}, a = t - dt, b = t, pa[3];
+            ray_at(o, u, a, pa);
+            kbox kb;
+            kbox_brick(r, p, &kb);
+            if (indicator(r, sh, p, k, &kb) >= 0.5f && indicator(r, sh, pa, k, &kb) < 0.5f) {
+                for (int it = 0; it < 6; it++) {
+                    float mid = 0.5f * (a + b), q[3];
+                    ray_at(o, u, mid, q);
+                    if (indicator(r, sh, q, k, &kb) >= 0.5f)
+                        b = mid;
+                    else
+                        a = mid;
+                }
+                ray_at(o, u, b, ps);
+            }
+            key_normal(r, sh, ps, k, &kb, g);
+        }
+        shade(sh, c, g, view, rgb);
+        memcpy(c, rgb, sizeof rgb);
+        return 1;
+    }
+    if (lm == VV_LABELS_OUTLINE) {
+        if (R->first_id < 0) {
+            uint32_t id = key_at(r, sh, p);
+            if (r->lut[4 * id + 3] > 0)
+                R->first_id = (float)(W->lut_base + id);
+        }
+        if (R->hit || R->acc[3] >= R->ert)
+            return 0;
+    }
+    int keep = 1;
+    const float *lc = NULL;
+    if (lm == VV_LABELS_TINT || lm == VV_LABELS_MASK) {
+        lc = r->lut + 4 * key_at(r, sh, p);
+        keep = lm == VV_LABELS_TINT || lc[3] > 0;
+    }
+    float v = sample(r, p);
+    if (R->mode == VV_MODE_MIP) {
+        if (keep && v / sh->type_max > R->best_mip) {
+            R->best_mip = v / sh->type_max;
+            R->best_val = v;
+            R->best_vol = vi;
+        }
+        return 0;
+    }
+    if (R->mode == VV_MODE_ISO) {
+        if (v < sh->iso || !keep)
+            return 0;
+        float a = t - dt, b = t, q[3];
+        for (int k = 0; k < 8; k++) {
+            float mid = 0.5f * (a + b);
+            ray_at(o, u, mid, q);
+            if (sample(r, q) >= sh->iso)
+                b = mid;
+            else
+                a = mid;
+        }
+        float ph[3], g[3], rgb[3];
+        ray_at(o, u, b, ph);
+        vv_tf_lookup(W->tf, sh->iso, c);
+        tint(sh, lc, c);
+        grad(r, ph, sample(r, ph), 0.5f, g);
+        shade(sh, c, g, view, rgb);
+        memcpy(c, rgb, sizeof rgb);
+        c[3] = 1;
+        R->hit = 1;
+        return 1;
+    }
+    /* DVR and boundary: boundary enhancement scales the opacity before the step
+     * correction. */
+    if (R->mode == VV_MODE_BOUNDARY || !single)
+        vv_tf_lookup(W->tf, v, c);
+    else
+        vv__tf_lookup_in(W->step_tf + VV_TF_SIZE * 4, sh->type_max, v, c);
+    tint(sh, lc, c);
+    if (!keep || c[3] <= 0)
+        return 0;
+    if (R->mode == VV_MODE_DVR && !single)
+        c[3] = 1.0f - powf(1.0f - c[3], dtv);
+    float g[3] = {0, 0, 0}, rgb[3];
+    if (sh->shading || R->mode == VV_MODE_BOUNDARY)
+        grad(r, p, v, 0.5f, g);
+    if (R->mode == VV_MODE_BOUNDARY) {
+        float gw[3], gl = 0, gn = 0, dv;
+        vv__grad_world(sh, g, gw);
+        for (int a = 0; a < 3; a++) {
+            gl += gw[a] * gw[a];
+            gn += g[a] * g[a];
+        }
+        gl = sqrtf(gl);
+        float gm = fminf(sqrtf(gn) / (0.25f * sh->type_max), 1.0f);
+        if (gl > 1e-6f * sh->type_max)
+            dv = 1.0f - fabsf((gw[0] * view[0] + gw[1] * view[1] + gw[2] * view[2]) / gl);
+        else
+            dv = 1.0f;
+        c[3] = fminf(c[3] * (sh->bnd[0] + sh->bnd[1] * powf(gm, sh->bnd[2])) *
+                         powf(dv, sh->view_dep),
+                     1.0f);
+        c[3] = 1.0f - powf(1.0f - c[3], dtv);
+    }
+    shade(sh, c, g, view, rgb);
+    memcpy(c, rgb, sizeof rgb);
+    return 1;
+}
+
+/* surf_hit() of the shader. */
 static float surf_hit(const wsurf *S, int s, const float o[3], const float d[3], float t,
                       float dt, const float view[3], float c[4])
 {
@@ -527,50 +502,71 @@ static float surf_hit(const wsurf *S, int s, const float o[3], const float d[3],
     return b;
 }
 
-static void cast_world(const wref *V, int nv, const wsurf *S, const vv_render_settings *s,
-                       const float o[3], const float d[3], int px, int py, float out[4])
+/* The ray's volumes, sorted by entry (the nearest MAXA): world index, entry, exit, the ray
+ * in voxel coordinates (p = vo + vl t, t the world distance) and |vl|. */
+typedef struct rlist {
+    int n;
+    int act[MAXA];
+    float ta[MAXA], tb[MAXA], vo[MAXA][3], vl[MAXA][3], len[MAXA];
+    uint32_t prev[MAXA];
+} rlist;
+
+static void ray_volumes(const rvol *V, int nv, const float o[3], const float d[3], rlist *L)
 {
-    enum { MAXA = 16 };
-    int act[MAXA], na = 0;
-    float vo[MAXA][3], vl[MAXA][3], ta[MAXA], tb[MAXA], len[MAXA];
-    float tmin = 1e30f, tmax = -1e30f, dt = 1e30f;
-    const float step = (float)(s->step_vox > 0 ? s->step_vox : 0.5);
-    const float ert = (float)(s->ert > 0 ? s->ert : 0.99);
-    /* Past MAXA volumes, the nearest MAXA by entry are kept (as the shader does). */
+    L->n = 0;
     for (int v = 0; v < nv; v++) {
         const double *w = V[v].pl.w2v;
         float a[3], u[3], lo[3] = {0, 0, 0}, t0, t1;
         for (int i = 0; i < 3; i++) {
-            a[i] = (float)w[4 * i] * o[0] + (float)w[4 * i + 1] * o[1] + (float)w[4 * i + 2] * o[2] +
-                   (float)w[4 * i + 3];
+            a[i] = (float)w[4 * i] * o[0] + (float)w[4 * i + 1] * o[1] +
+                   (float)w[4 * i + 2] * o[2] + (float)w[4 * i + 3];
             u[i] = (float)w[4 * i] * d[0] + (float)w[4 * i + 1] * d[1] + (float)w[4 * i + 2] * d[2];
         }
         if (!vv__ray_box(a, u, lo, V[v].dims, &t0, &t1) || t1 <= fmaxf(t0, 0))
             continue;
-        int slot = na;
-        if (na == MAXA) {
-            slot = 0;
-            for (int k = 1; k < MAXA; k++)
-                if (ta[k] > ta[slot])
-                    slot = k;
-            if (ta[slot] <= fmaxf(t0, 0))
+        t0 = fmaxf(t0, 0);
+        int j = L->n;
+        if (L->n == MAXA) {
+            if (t0 >= L->ta[MAXA - 1])
                 continue;
+            j = MAXA - 1;
         } else {
-            na++;
+            L->n++;
         }
-        act[slot] = v;
-        memcpy(vo[slot], a, sizeof a);
-        memcpy(vl[slot], u, sizeof u);
-        ta[slot] = fmaxf(t0, 0);
-        tb[slot] = t1;
-        len[slot] = sqrtf(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+        for (; j > 0 && L->ta[j - 1] > t0; j--) {
+            L->act[j] = L->act[j - 1];
+            L->ta[j] = L->ta[j - 1];
+            L->tb[j] = L->tb[j - 1];
+            L->len[j] = L->len[j - 1];
+            memcpy(L->vo[j], L->vo[j - 1], sizeof L->vo[j]);
+            memcpy(L->vl[j], L->vl[j - 1], sizeof L->vl[j]);
+        }
+        L->act[j] = v;
+        L->ta[j] = t0;
+        L->tb[j] = t1;
+        memcpy(L->vo[j], a, sizeof a);
+        memcpy(L->vl[j], u, sizeof u);
+        L->len[j] = sqrtf(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
     }
-    for (int i = 0; i < na; i++) {
-        tmin = fminf(tmin, ta[i]);
-        tmax = fmaxf(tmax, tb[i]);
-        dt = fminf(dt, step / len[i]);
+    for (int i = 0; i < L->n; i++)
+        L->prev[i] = VV_LABEL_IDS;
+}
+
+static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_settings *s,
+                     int labels, const float o[3], const float d[3], int px, int py,
+                     float out[4], float *first_id)
+{
+    const float step = (float)(s->step_vox > 0 ? s->step_vox : 0.5);
+    rray R = {.first_id = -1, .best_mip = -1, .best_vol = -1, .labels = labels,
+              .ert = (float)(s->ert > 0 ? s->ert : 0.99), .mode = (int)s->mode};
+    rlist L;
+    ray_volumes(V, nv, o, d, &L);
+    float tmin = 1e30f, tmax = -1e30f, dtj = 1e30f;
+    for (int i = 0; i < L.n; i++) {
+        tmin = fminf(tmin, L.ta[i]);
+        tmax = fmaxf(tmax, L.tb[i]);
+        dtj = fminf(dtj, step / L.len[i]);
     }
-    enum { MAXS = VV_MAX_SURFACES };
     const vv_world *w = S->w;
     float sa[MAXS], sb[MAXS], sprev[MAXS];
     for (int k = 0; k < w->surface_count; k++) {
@@ -592,150 +588,148 @@ static void cast_world(const wref *V, int nv, const wsurf *S, const vv_render_se
         tmin = fminf(tmin, sa[k]);
         tmax = fmaxf(tmax, t1);
     }
-    if (dt > 1e29f)
-        dt = S->step;
-    float acc[4] = {0, 0, 0, 0};
+    if (dtj > 1e29f)
+        dtj = S->step;
     memset(out, 0, 4 * sizeof(float));
+    *first_id = -1;
     if (tmax < tmin)
         return;
     float view[3] = {-d[0], -d[1], -d[2]};
-    float t = tmin + (s->jitter ? dt * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
-    float best_mip = -1, mip_rgb[3] = {0, 0, 0};
-    for (; t < tmax && acc[3] < ert; t += dt) {
-        int top = INT32_MIN;
-        float csum[3] = {0, 0, 0}, asum = 0, keep = 1;
-        float ht[MAXS], hc[MAXS][4];
-        int nh = 0;
+    float t = tmin + (s->jitter ? dtj * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
+    float sg = tmin;
+    for (int seg = 0; seg < 2 * (MAXA + MAXS) + 4 && sg < tmax && !ray_done(&R); seg++) {
+        float te = tmax;
+        int nact = 0, one = 0, surf = 0;
+        for (int i = 0; i < L.n; i++) {
+            if (L.ta[i] > sg) {
+                te = fminf(te, L.ta[i]);
+            } else if (sg < L.tb[i]) {
+                nact++;
+                one = i;
+                te = fminf(te, L.tb[i]);
+            }
+        }
         for (int k = 0; k < w->surface_count; k++) {
-            if (t < sa[k] || t >= sb[k])
-                continue;
-            float p[3];
-            ray_at(o, d, t, p);
-            float f = vv_surface_eval(w, k, p);
-            if (sprev[k] < 0 && f >= 0 && t - dt >= sa[k]) {
+            if (sa[k] > sg) {
+                te = fminf(te, sa[k]);
+            } else if (sg < sb[k]) {
+                surf = 1;
+                te = fminf(te, sb[k]);
+            }
+        }
+        if (nact == 0 && !surf) {
+            if (t < te)
+                t += ceilf((te - t) / dtj) * dtj;
+        } else if (nact == 1 && !surf && V[L.act[one]].bound == 0) {
+            /* One volume: its own grid, in its voxels. */
+            const rvol *W = &V[L.act[one]];
+            float len = L.len[one], u[3], dt = W->sh.step;
+            for (int a = 0; a < 3; a++)
+                u[a] = L.vl[one][a] / len;
+            float tv = t * len, t1 = te * len;
+            for (; tv < t1; tv += dt) {
+                if ((R.hit || R.acc[3] >= R.ert) &&
+                    (W->sh.labels != VV_LABELS_OUTLINE || R.first_id >= 0))
+                    break;
                 float c[4];
-                float th = surf_hit(S, k, o, d, t, dt, view, c);
-                int j = nh++;
-                while (j > 0 && ht[j - 1] > th) {
-                    ht[j] = ht[j - 1];
-                    memcpy(hc[j], hc[j - 1], sizeof hc[j]);
-                    j--;
-                }
-                ht[j] = th;
-                memcpy(hc[j], c, sizeof c);
+                if (vsample(W, L.act[one], &R, S, L.vo[one], u, tv, dt, dt, 1, view, NULL,
+                            &L.prev[one], c))
+                    over(R.acc, c);
             }
-            sprev[k] = f;
-        }
-        for (int j = 0; j < nh; j++) {
-            for (int k = 0; k < 3; k++)
-                acc[k] += (1.0f - acc[3]) * hc[j][3] * hc[j][k];
-            acc[3] += (1.0f - acc[3]) * hc[j][3];
-        }
-        for (int i = 0; i < na; i++) {
-            if (t < ta[i] || t >= tb[i])
-                continue;
-            const wref *W = &V[act[i]];
-            float p[3] = {vo[i][0] + vl[i][0] * t, vo[i][1] + vl[i][1] * t,
-                          vo[i][2] + vl[i][2] * t};
-            if (W->sh.cuts.n > 0 && vv__cut_away(&W->sh.cuts, p))
-                continue;
-            if (W->bound > 0) {
-                float pw[3];
+            t = tv / len;
+        } else {
+            /* Several: one grid as fine as the finest of them. */
+            float dt = 1e30f;
+            for (int i = 0; i < L.n; i++)
+                if (L.ta[i] <= sg && sg < L.tb[i])
+                    dt = fminf(dt, step / L.len[i]);
+            if (dt > 1e29f)
+                dt = S->step;
+            for (; t < te && !ray_done(&R); t += dt) {
+                float ht[MAXS], hc[MAXS][4], pw[3];
+                int nh = 0;
                 ray_at(o, d, t, pw);
-                if (vv_surface_eval(w, W->bound - 1, pw) < 0)
-                    continue;
-            }
-            float value = sample(&W->r, p), c[4];
-            vv_tf_lookup(W->tf, value, c);
-            if (s->mode == VV_MODE_MIP) {
-                if (value / W->sh.type_max > best_mip) {
-                    best_mip = value / W->sh.type_max;
-                    memcpy(mip_rgb, c, sizeof mip_rgb);
+                for (int k = 0; k < w->surface_count; k++) {
+                    if (t < sa[k] || t >= sb[k])
+                        continue;
+                    float f = vv_surface_eval(w, k, pw);
+                    if (sprev[k] < 0 && f >= 0 && t - dt >= sa[k]) {
+                        float c[4];
+                        float th = surf_hit(S, k, o, d, t, dt, view, c);
+                        int j = nh++;
+                        for (; j > 0 && ht[j - 1] > th; j--) {
+                            ht[j] = ht[j - 1];
+                            memcpy(hc[j], hc[j - 1], sizeof hc[j]);
+                        }
+                        ht[j] = th;
+                        memcpy(hc[j], c, sizeof c);
+                    }
+                    sprev[k] = f;
                 }
-                continue;
+                for (int j = 0; j < nh; j++)
+                    over(R.acc, hc[j]);
+                int top = INT32_MIN;
+                float csum[3] = {0, 0, 0}, asum = 0, keep = 1;
+                for (int i = 0; i < L.n; i++) {
+                    if (t < L.ta[i] || t >= L.tb[i])
+                        continue;
+                    const rvol *W = &V[L.act[i]];
+                    float c[4];
+                    if (!vsample(W, L.act[i], &R, S, L.vo[i], L.vl[i], t, dt, dt * L.len[i], 0,
+                                 view, pw, &L.prev[i], c))
+                        continue;
+                    if (W->priority < top)
+                        continue;
+                    if (W->priority > top) {
+                        top = W->priority;
+                        csum[0] = csum[1] = csum[2] = 0;
+                        asum = 0;
+                        keep = 1;
+                    }
+                    for (int k = 0; k < 3; k++)
+                        csum[k] += c[3] * c[k];
+                    asum += c[3];
+                    keep *= 1.0f - c[3];
+                }
+                if (asum > 0) {
+                    float c[4] = {csum[0] / asum, csum[1] / asum, csum[2] / asum, 1.0f - keep};
+                    over(R.acc, c);
+                }
             }
-            if (c[3] <= 0 || W->priority < top)
-                continue;
-            if (W->priority > top) {
-                top = W->priority;
-                csum[0] = csum[1] = csum[2] = 0;
-                asum = 0;
-                keep = 1;
-            }
-            float g[3] = {0, 0, 0}, rgb[3];
-            if (W->sh.shading)
-                grad(&W->r, p, value, 0.5f, g);
-            shade(&W->sh, c, g, view, rgb);
-            float a = 1.0f - powf(1.0f - c[3], dt * len[i]);
-            for (int k = 0; k < 3; k++)
-                csum[k] += a * rgb[k];
-            asum += a;
-            keep *= 1.0f - a;
         }
-        if (asum > 0) {
-            float A = 1.0f - keep;
-            for (int k = 0; k < 3; k++)
-                acc[k] += (1.0f - acc[3]) * (csum[k] / asum) * A;
-            acc[3] += (1.0f - acc[3]) * A;
-        }
+        sg = te;
     }
-    if (s->mode == VV_MODE_MIP) {
-        if (best_mip > 0) {
-            memcpy(out, mip_rgb, 3 * sizeof(float));
+    if (R.mode == VV_MODE_MIP) {
+        if (R.best_vol >= 0 && R.best_val > 0) {
+            vv_tf_lookup(V[R.best_vol].tf, R.best_val, out);
             out[3] = 1;
         }
-        return;
+    } else {
+        memcpy(out, R.acc, sizeof R.acc);
     }
-    memcpy(out, acc, sizeof acc);
+    *first_id = R.first_id;
 }
 
-static int reference_world(vv_image *out, const vv_world *w, const int *vis, int nv,
-                           const vv_view *v, const vv_render_settings *s, vv_error *err)
+/* Reads level 0 of a channel into memory (labels widened to u16). */
+static int read_channel(const vv_volume_desc *vd, int ch, int widen, void **out, vv_error *err)
 {
-    if (s->labels != VV_LABELS_NONE || (s->mode != VV_MODE_DVR && s->mode != VV_MODE_MIP))
-        return vv_error_set(err, VV_EINVAL, 0,
-                            "a world of %d volumes is drawn in dvr or mip mode, without label "
-                            "modes", nv);
-    wref *V = calloc((size_t)nv, sizeof *V);
-    if (V == NULL)
-        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    int rc = VV_OK;
-    for (int k = 0; k < nv && rc == VV_OK; k++) {
-        const vv_volume_desc *vd = &w->volumes[vis[k]];
-        const vv_store_meta *m = vv_store_meta_get(vd->store);
-        rc = read_volume(vd, &V[k].data, err);
-        V[k].r = (refvol){V[k].data, m->ch[VV_CH_SCALAR].type == VV_TYPE_U8,
-                          {(int64_t)m->dims[0], (int64_t)m->dims[1], (int64_t)m->dims[2]},
-                          NULL, 0, NULL, NULL, m->brick, m->apron, NULL};
-        vv__shade_setup(&V[k].sh, w, vis[k], s);
-        vv__place_make(&V[k].pl, vd, m);
-        V[k].tf = vd->tf;
-        V[k].priority = vd->priority;
-        V[k].bound = vd->bound;
-        for (int a = 0; a < 3; a++)
-            V[k].dims[a] = (float)m->dims[a];
+    const vv_store_meta *m = vv_store_meta_get(vd->store);
+    size_t n = m->dims[0] * m->dims[1] * m->dims[2];
+    size_t es = vv_type_size(m->ch[ch].type);
+    *out = malloc(n * (widen && es < 2 ? 2 : es));
+    if (*out == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for %zu voxels", n);
+    uint64_t lo[3] = {0, 0, 0};
+    int rc = vv_store_region_read(vd->store, ch, 0, lo, m->dims, *out, err);
+    if (rc != VV_OK) {
+        free(*out);
+        *out = NULL;
+        return rc;
     }
-    vv__cam cam;
-    vv__cam_setup(&cam, v);
-    wsurf S = {.w = w, .step = vv__surf_step(w, s->step_vox), .light = &V[0].sh};
-    out->width = v->width;
-    out->height = v->height;
-    out->rgba = rc == VV_OK ? calloc((size_t)v->width * v->height * 4, sizeof(float)) : NULL;
-    if (rc == VV_OK && out->rgba == NULL)
-        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    for (int py = 0; rc == VV_OK && py < v->height; py++)
-        for (int px = 0; px < v->width; px++) {
-            float o[3], d[3];
-            vv__cam_ray(&cam, px, py, o, d);
-            cast_world(V, nv, &S, s, o, d, px, py,
-                       out->rgba + ((size_t)py * v->width + px) * 4);
-        }
-    for (int k = 0; k < nv; k++)
-        free(V[k].data);
-    free(V);
-    if (rc != VV_OK)
-        vv_image_free(out);
-    return rc;
+    if (widen && es == 1)
+        for (size_t i = n; i-- > 0;)
+            ((uint16_t *)*out)[i] = ((const uint8_t *)*out)[i];
+    return VV_OK;
 }
 
 int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
@@ -748,107 +742,102 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
             vis[nv++] = i;
     if (nv == 0)
         return vv_error_set(err, VV_EINVAL, 0, "the world has no visible volume");
-    if (nv > 1 || w->surface_count > 0)
-        return reference_world(out, w, vis, nv, v, s, err);
-    const int vi = vis[0];
-    const vv_volume_desc *vd = &w->volumes[vi];
-    const vv_store_meta *m = vv_store_meta_get(vd->store);
-    const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
-    size_t n = m->dims[0] * m->dims[1] * m->dims[2];
-    void *vol = malloc(n * vv_type_size(ci->type));
-    if (vol == NULL)
-        return vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for %zu voxels", n);
-    uint64_t lo[3] = {0, 0, 0};
-    int rc = vv_store_region_read(vd->store, VV_CH_SCALAR, 0, lo, m->dims, vol, err);
-    if (rc != VV_OK) {
-        free(vol);
-        return rc;
+    const int need = s->labels == VV_LABELS_COMPARE || s->label_channel == VV_CH_LABEL2 ? 2 : 1;
+    /* Stored gradients when every volume has them (one gradient atlas for all, as the GPU
+     * renderer has). */
+    int grads = 1, drawn = 0;
+    for (int k = 0; k < nv; k++) {
+        const vv_volume_desc *vd = &w->volumes[vis[k]];
+        const vv_store_meta *m = vv_store_meta_get(vd->store);
+        grads &= m->ch[VV_CH_GRADIENT].present;
+        drawn |= vd->lut && m->ch[VV_CH_LABEL].present &&
+                 (need == 1 || m->ch[VV_CH_LABEL2].present);
     }
-    refvol r = {vol, ci->type == VV_TYPE_U8, {(int64_t)m->dims[0], (int64_t)m->dims[1],
-                                             (int64_t)m->dims[2]}, NULL, 0, NULL, NULL, m->brick, m->apron, NULL};
-    uint32_t *gvol = NULL;
-    if (m->ch[VV_CH_GRADIENT].present) {
-        gvol = malloc(n * sizeof *gvol);
-        if (gvol == NULL) {
-            free(vol);
-            return vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for gradients");
-        }
-        rc = vv_store_region_read(vd->store, VV_CH_GRADIENT, 0, lo, m->dims, gvol, err);
-        if (rc != VV_OK) {
-            free(vol);
-            free(gvol);
-            return rc;
-        }
-        r.grad = gvol;
-        r.grad_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0);
+    if (s->labels != VV_LABELS_NONE && !drawn)
+        return vv_error_set(err, VV_EINVAL, 0, "%s: the store lacks the label channel drawn",
+                            vv_store_path(w->volumes[vis[0]].store));
+    rvol *V = calloc((size_t)nv, sizeof *V);
+    const vv_label_lut **luts = calloc((size_t)nv, sizeof *luts);
+    if (V == NULL || luts == NULL) {
+        free(V);
+        free(luts);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
+    int rc = VV_OK, nluts = 0;
+    for (int k = 0; k < nv && rc == VV_OK; k++) {
+        const vv_volume_desc *vd = &w->volumes[vis[k]];
+        const vv_store_meta *m = vv_store_meta_get(vd->store);
+        rvol *W = &V[k];
+        rc = read_channel(vd, VV_CH_SCALAR, 0, &W->data, err);
+        W->r = (refvol){W->data, m->ch[VV_CH_SCALAR].type == VV_TYPE_U8,
+                        {(int64_t)m->dims[0], (int64_t)m->dims[1], (int64_t)m->dims[2]},
+                        NULL, 0, NULL, NULL, m->brick, m->apron, NULL};
+        if (rc == VV_OK && grads) {
+            rc = read_channel(vd, VV_CH_GRADIENT, 0, (void **)&W->gdata, err);
+            W->r.grad = W->gdata;
+            W->r.grad_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0);
+        }
+        vv__shade_setup(&W->sh, w, vis[k], s);
+        int draws = s->labels != VV_LABELS_NONE && vd->lut && m->ch[VV_CH_LABEL].present &&
+                    (need == 1 || m->ch[VV_CH_LABEL2].present);
+        if (!draws)
+            W->sh.labels = VV_LABELS_NONE;
+        for (int c = 0; c < 2 && rc == VV_OK && draws; c++) {
+            int ch = c ? VV_CH_LABEL2 : VV_CH_LABEL;
+            if (m->ch[ch].present)
+                rc = read_channel(vd, ch, 1, (void **)&W->labs[c], err);
+        }
+        if (draws) {
+            W->r.la = W->labs[0];
+            W->r.lb = W->labs[1];
+            W->r.lut = vv_label_lut_table(vd->lut);
+            int j = 0;
+            while (j < nluts && luts[j] != vd->lut)
+                j++;
+            if (j == nluts)
+                luts[nluts++] = vd->lut;
+            W->lut_base = (uint32_t)j * VV_LABEL_IDS;
+        }
+        vv__place_make(&W->pl, vd, m);
+        W->tf = vd->tf;
+        vv__tf_step_rows(vv_tf_table(vd->tf), W->sh.step, 1, W->step_tf);
+        W->priority = vd->priority;
+        W->bound = vd->bound;
+        for (int a = 0; a < 3; a++)
+            W->dims[a] = (float)m->dims[a];
+    }
+    int labels = nluts > 0 ? s->labels : VV_LABELS_NONE;
     vv__cam cam;
     vv__cam_setup(&cam, v);
-    vv__shade sh;
-    vv__shade_setup(&sh, w, vi, s);
-    vv__place place;
-    vv__place_make(&place, vd, m);
-    uint16_t *labs[2] = {NULL, NULL};
+    wsurf S = {.w = w, .step = vv__surf_step(w, s->step_vox), .light = &V[0].sh};
     float *ids = NULL;
-    if (sh.labels != VV_LABELS_NONE) {
-        if (!m->ch[VV_CH_LABEL].present ||
-            ((sh.labels == VV_LABELS_COMPARE || sh.label_comp) && !m->ch[VV_CH_LABEL2].present))
-            rc = vv_error_set(err, VV_EINVAL, 0, "%s: the store lacks the label channel drawn",
-                              vv_store_path(vd->store));
-        for (int k = 0; k < 2 && rc == VV_OK; k++) {
-            int ch = k ? VV_CH_LABEL2 : VV_CH_LABEL;
-            if (!m->ch[ch].present)
-                continue;
-            int u8 = m->ch[ch].type == VV_TYPE_U8;
-            labs[k] = malloc(n * 2);
-            if (labs[k] == NULL) {
-                rc = vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for labels");
-                break;
-            }
-            rc = vv_store_region_read(vd->store, ch, 0, lo, m->dims, labs[k], err);
-            if (rc == VV_OK && u8)
-                for (size_t i = n; i-- > 0;)
-                    labs[k][i] = ((const uint8_t *)labs[k])[i];
-        }
-        r.la = labs[0];
-        r.lb = labs[1];
-        r.lut = vv_label_lut_table(vd->lut);
-    }
     out->width = v->width;
     out->height = v->height;
-    out->rgba = calloc((size_t)v->width * v->height * 4, sizeof(float));
-    if (sh.labels == VV_LABELS_OUTLINE)
+    if (rc == VV_OK) {
+        out->rgba = calloc((size_t)v->width * v->height * 4, sizeof(float));
         ids = malloc((size_t)v->width * v->height * sizeof *ids);
-    float *step_tf = malloc(2 * VV_TF_SIZE * 4 * sizeof *step_tf);
-    if (rc == VV_OK && (out->rgba == NULL || step_tf == NULL ||
-                        (sh.labels == VV_LABELS_OUTLINE && ids == NULL)))
-        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    if (step_tf)
-        vv__tf_step_rows(vv_tf_table(vd->tf), sh.step, 1, step_tf);
+        if (out->rgba == NULL || ids == NULL)
+            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
     for (int py = 0; rc == VV_OK && py < v->height; py++)
         for (int px = 0; px < v->width; px++) {
             float o[3], d[3];
             vv__cam_ray(&cam, px, py, o, d);
-            vv__vray ray;
-            vv__vray_make(&ray, o, d, &place);
-            float *dst = out->rgba + ((size_t)py * v->width + px) * 4;
-            if (sh.labels == VV_LABELS_SURFACE || sh.labels == VV_LABELS_COMPARE) {
-                cast_surfaces(&r, &sh, &ray, px, py, dst);
-            } else {
-                float unused;
-                cast(&r, vd->tf, step_tf + VV_TF_SIZE * 4, &sh, &ray, px, py, dst,
-                     ids ? ids + (size_t)py * v->width + px : &unused);
-            }
+            size_t i = (size_t)py * v->width + px;
+            cast_ray(V, nv, &S, s, labels, o, d, px, py, out->rgba + 4 * i, ids + i);
         }
-    if (rc == VV_OK && sh.labels == VV_LABELS_OUTLINE)
-        vv__outline_apply(out, ids, vd->lut);
+    if (rc == VV_OK && labels == VV_LABELS_OUTLINE)
+        vv__outline_apply(out, ids, luts, nluts);
+    for (int k = 0; k < nv; k++) {
+        free(V[k].data);
+        free(V[k].gdata);
+        free(V[k].labs[0]);
+        free(V[k].labs[1]);
+    }
+    free(V);
+    free(luts);
+    free(ids);
     if (rc != VV_OK)
         vv_image_free(out);
-    free(vol);
-    free(gvol);
-    free(labs[0]);
-    free(labs[1]);
-    free(ids);
-    free(step_tf);
     return rc;
 }

@@ -318,7 +318,7 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
         for (size_t i = 0; i < np; i++)
             if (!isnan(c.val[i]))
                 c.val[i] = lut[4 * c.lab[i] + 3] > 0 ? (float)c.lab[i] : -1.0f;
-        vv__outline_apply(out, c.val, d->lut);
+        vv__outline_apply(out, c.val, &d->lut, 1);
     }
     if (st) {
         st->pixel = f.px;

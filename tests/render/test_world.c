@@ -7,6 +7,7 @@
 
 #include <math.h>
 
+#include "label_store.h"
 #include "render_private.h"
 #include "vv_datasets.h"
 #include "vv_preprocess.h"
@@ -687,6 +688,135 @@ static void parc_world(void)
     vv_store_close(s);
 }
 
+/* Every mode and label mode in a world of three volumes against the CPU reference: two
+ * copies of a labelled scan (the second turned 30 degrees and moved into the first, at equal
+ * priority) and the phantom without labels overlapping them, which label modes draw as its
+ * scan; then the same with a world cut and a bounding sphere around the second copy. */
+static void features(void)
+{
+    char path[4300];
+    vv_error e = {0};
+    vv_store *ph;
+    vv_tf *phtf;
+    REQUIRE_OK(open_store(&ph, &phtf, "ct-bone", &e), &e);
+    REQUIRE_OK(make_label_store("lw", path, sizeof path, &e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, path, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *m = vv_store_meta_get(s);
+    vv_tf *tf;
+    vv_label_lut *lut;
+    REQUIRE_OK(vv_tf_window(&tf, 2400, 2300, m, &e), &e);
+    REQUIRE_OK(vv_label_lut_create(&lut, m, NULL, &e), &e);
+    vv_world w;
+    vv_world_single(&w, s, tf);
+    w.volumes[0].lut = lut;
+    w.volumes[1] = w.volumes[0];
+    const double c[3] = {20, 18, 16};
+    rot_z(w.volumes[1].matrix, 30, c);
+    w.volumes[1].translate[0] = 18;
+    w.volumes[1].translate[1] = 8;
+    w.volumes[1].translate[2] = 4;
+    w.volumes[2] = w.volumes[0];
+    w.volumes[2].store = ph;
+    w.volumes[2].tf = phtf;
+    w.volumes[2].lut = NULL;
+    w.volumes[2].translate[0] = -50;
+    w.volumes[2].translate[1] = -10;
+    w.volumes[2].translate[2] = -16;
+    w.volume_count = 3;
+    double lo[3], hi[3];
+    vv_world_box(&w, lo, hi);
+    vv_view v = {.width = 96, .height = 96, .fov_deg = 30};
+    vv_view_orbit(&v, lo, hi, 35, 25, 1.4);
+    static const struct {
+        const char *name;
+        int mode, labels, channel, shading, surfaces;
+        const char *spec;
+    } cases[] = {
+        {"dvr", VV_MODE_DVR, 0, 0, 1, 0, NULL},
+        {"dvr-flat", VV_MODE_DVR, 0, 0, 0, 0, NULL},
+        {"mip", VV_MODE_MIP, 0, 0, 0, 0, NULL},
+        {"iso", VV_MODE_ISO, 0, 0, 1, 0, NULL},
+        {"boundary", VV_MODE_BOUNDARY, 0, 0, 1, 0, NULL},
+        {"surface", VV_MODE_DVR, VV_LABELS_SURFACE, VV_CH_LABEL, 1, 0, NULL},
+        {"surface-flat", VV_MODE_DVR, VV_LABELS_SURFACE, VV_CH_LABEL, 0, 0, NULL},
+        {"surface-label2", VV_MODE_DVR, VV_LABELS_SURFACE, VV_CH_LABEL2, 1, 0,
+         "*:off,3:on,8:opacity=0.5"},
+        {"tint", VV_MODE_DVR, VV_LABELS_TINT, VV_CH_LABEL, 1, 0, NULL},
+        {"outline", VV_MODE_DVR, VV_LABELS_OUTLINE, VV_CH_LABEL, 1, 0, NULL},
+        {"mask", VV_MODE_DVR, VV_LABELS_MASK, VV_CH_LABEL, 1, 0, "*:off,7:on"},
+        {"compare", VV_MODE_DVR, VV_LABELS_COMPARE, VV_CH_LABEL, 1, 0, NULL},
+        {"cut-surf-dvr", VV_MODE_DVR, 0, 0, 1, 1, NULL},
+        {"cut-surf-labels", VV_MODE_DVR, VV_LABELS_SURFACE, VV_CH_LABEL, 1, 1, NULL},
+        {"cut-surf-iso", VV_MODE_ISO, VV_LABELS_TINT, VV_CH_LABEL, 1, 1, NULL},
+    };
+    vv_world_file *wf = calloc(1, sizeof *wf);
+    REQUIRE(wf != NULL);
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        vv_world cw = w;
+        vv_label_lut_reset(lut);
+        if (cases[i].spec)
+            REQUIRE_OK(vv_label_lut_apply(lut, cases[i].spec, &e), &e);
+        for (int k = 0; k < 3; k++)
+            cw.volumes[k].shading = cases[i].shading;
+        if (cases[i].surfaces) {
+            /* A plane through the middle of the world, and a sphere bounding the turned copy
+             * and drawn half transparent. */
+            cw.cut_count = 1;
+            cw.cuts[0] = (vv_cut){.type = VV_CUT_PLANE,
+                                  .a = {0, 0, 0.5 * (lo[2] + hi[2]) + 6},
+                                  .b = {0, 0, 1}};
+            if (!wf->world.surface_count) {
+                const char doc[] =
+                    "{\"volumes\": [{\"store\": \"unused.vv\"}], \"surfaces\": [{\"name\": "
+                    "\"ball\", \"color\": [0.9, 0.8, 0.2], \"opacity\": 0.3, \"shape\": "
+                    "{\"sphere\": {\"center\": [40, 34, 20], \"radius\": 17}}}]}";
+                REQUIRE_OK(vv_world_parse(wf, doc, sizeof doc - 1, "test.world.json", &e), &e);
+            }
+            cw.surface_count = 1;
+            cw.surfaces[0] = wf->world.surfaces[0];
+            cw.csg = wf->world.csg;
+            for (int a = 0; a < 3; a++) {
+                cw.surfaces[0].lo[a] = lo[a];
+                cw.surfaces[0].hi[a] = hi[a];
+            }
+            cw.volumes[1].bound = 1;
+        }
+        vv_render_settings st;
+        settings(&st);
+        st.mode = cases[i].mode;
+        st.labels = cases[i].labels;
+        st.label_channel = cases[i].channel ? cases[i].channel : VV_CH_LABEL;
+        st.iso = 2300;
+        vv_image g = {0}, r = {0};
+        vv_frame_stats fs;
+        REQUIRE(draw(&cw, &v, &st, &g, &fs, NULL) == VV_OK);
+        CHECK(fs.converged);
+        REQUIRE_OK(vv_render_reference(&r, &cw, &v, &st, &e), &e);
+        CHECK_SHOWN(&g);
+        CHECK_SHOWN(&r);
+        double p = vv_image_psnr(&g, &r, cw.background);
+        printf("three volumes, %-16s %.1f dB against the CPU reference\n", cases[i].name, p);
+        CHECK(p >= 35);
+        if (p < 35 || getenv("VV_TEST_KEEP")) {
+            char a[128], b[128];
+            snprintf(a, sizeof a, "w-%s-gpu.png", cases[i].name);
+            snprintf(b, sizeof b, "w-%s-ref.png", cases[i].name);
+            vv_image_write_png(&g, cw.background, vv_test_path(a), NULL);
+            vv_image_write_png(&r, cw.background, vv_test_path(b), NULL);
+        }
+        vv_image_free(&g);
+        vv_image_free(&r);
+    }
+    vv_world_file_free(wf);
+    free(wf);
+    vv_label_lut_destroy(lut);
+    vv_tf_destroy(tf);
+    vv_tf_destroy(phtf);
+    vv_store_close(s);
+    vv_store_close(ph);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
@@ -699,6 +829,7 @@ int main(int argc, char **argv)
         {"shell", shell},
         {"parc_world", parc_world},
         {"occlusion", occlusion},
+        {"features", features},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
