@@ -10,8 +10,11 @@ const char vv_usage_render[] =
     "usage: volvault render STORE|WORLD.json -o OUT.png [options]\n"
     "\n"
     "A WORLD.json (docs/WORLD.md) renders all its volumes in one pass, each with its own\n"
-    "placement, TF, shading, cuts and priority, with the world's lights, cuts and view (the\n"
-    "camera options below replace the view; --tf and label options apply to stores only).\n"
+    "placement, TF, shading, cuts and priority, with the world's lights, cuts, surfaces and\n"
+    "view (the camera options below replace the view). Every mode works there; label modes\n"
+    "draw each volume whose store has labels (the others draw their scan), --labels applies\n"
+    "to each after the world file's own; --tf, --window-level and --label-names are for\n"
+    "stores.\n"
     "Ray casts the store on the GPU (OpenGL 4.5 through EGL; Mesa's llvmpipe without a GPU),\n"
     "loading only the bricks the view and transfer function need. By default it renders until\n"
     "the working set has converged (every visible leaf drawn with its own brick).\n"
@@ -424,9 +427,10 @@ static int scene_view(render_scene *sc, const render_opts *o, const char *cmd)
 static int world_scene_open(render_scene *sc, render_opts *o, const char *cmd)
 {
     vv_error err = {0};
-    if (o->tf || o->have_wl || o->s.labels != VV_LABELS_NONE || o->compare_view) {
-        vv_log_error("%s: %s: --tf, --window-level and label options apply to a store; a world "
-                     "file sets each volume's TF", cmd, o->store);
+    if (o->tf || o->have_wl || o->label_names) {
+        vv_log_error("%s: %s: --tf, --window-level and --label-names apply to a store; a world "
+                     "file sets each volume's TF, and its label names come from its store",
+                     cmd, o->store);
         return 1;
     }
     sc->wf = calloc(1, sizeof *sc->wf);
@@ -443,6 +447,27 @@ static int world_scene_open(render_scene *sc, render_opts *o, const char *cmd)
     sc->w = sc->wf->world;
     sc->s = sc->wf->stores[0];
     sc->tf = sc->wf->tfs[0];
+    /* Label modes draw every volume whose store has labels (the others draw their scan);
+     * --labels applies to each of their tables after the world file's own overrides. */
+    int wants_labels = o->s.labels != VV_LABELS_NONE ||
+                       (o->compare_view && (o->side[0] != 0 || o->side[1] != 0));
+    int labelled = 0;
+    for (int i = 0; wants_labels && i < sc->w.volume_count; i++) {
+        if (sc->wf->lut[i] == NULL)
+            continue;
+        labelled++;
+        sc->w.volumes[i].lut = sc->wf->lut[i];
+        if (sc->wf->luts[i] && o->labels_spec &&
+            vv_label_lut_apply(sc->wf->luts[i], o->labels_spec, &err) != VV_OK) {
+            vv_log_error("%s: %s: volumes[%d]: %s", cmd, o->store, i, err.msg);
+            return 1;
+        }
+    }
+    if (wants_labels && labelled == 0) {
+        vv_log_error("%s: %s: no volume's store has a label channel (ingest with --labels)", cmd,
+                     o->store);
+        return 1;
+    }
     if (o->no_shading)
         for (int i = 0; i < sc->w.volume_count; i++)
             sc->w.volumes[i].shading = 0;

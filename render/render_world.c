@@ -634,7 +634,7 @@ static int parse_volume(vv_world_file *wf, wctx *c, json_t *o, int i, double wor
 {
     static const char *const keys[] = {"name", "store", "channel", "transform", "unit", "tf",
                                        "window", "shading", "cuts", "visible", "priority", "bound",
-                                       NULL};
+                                       "labels", NULL};
     char path[64];
     snprintf(path, sizeof path, "volumes[%d]", i);
     if (!json_is_object(o))
@@ -684,6 +684,12 @@ static int parse_volume(vv_world_file *wf, wctx *c, json_t *o, int i, double wor
     } else if (tf) {
         return fail(c, p, "wants a preset name, a .json file or a TF object");
     }
+    json_t *lab = json_object_get(o, "labels");
+    snprintf(p, sizeof p, "%.400s.labels", path);
+    if (lab && !json_is_string(lab))
+        return fail(c, p, "wants label overrides as a string (\"*:off,3:on\")");
+    if (lab && (wf->labels_spec[i] = strdup(json_string_value(lab))) == NULL)
+        return fail(c, p, "out of memory");
     if ((rc = get_vec(c, o, "window", path, 2, 0, wf->window[i])) != VV_OK)
         return rc;
     wf->have_window[i] = json_object_get(o, "window") != NULL;
@@ -832,7 +838,9 @@ void vv_world_file_free(vv_world_file *wf)
     for (int i = 0; i < VV_MAX_VOLUMES; i++) {
         vv_tf_destroy(wf->tfs[i]);
         vv_store_close(wf->stores[i]);
+        vv_label_lut_destroy(wf->luts[i]);
         free(wf->tf_json[i]);
+        free(wf->labels_spec[i]);
     }
     memset(wf, 0, sizeof *wf);
 }
@@ -949,6 +957,31 @@ int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
         for (int r = 0; r < 3; r++)
             for (int k = 0; k < 3; k++)
                 v->matrix[4 * r + k] *= f;
+        /* A store with labels gets a label table: the store's names and colours with the
+         * volume's overrides; volumes of one store with the same overrides share one. */
+        const char *spec = wf->labels_spec[i];
+        snprintf(p, sizeof p, "volumes[%d].labels", i);
+        if (m->ch[VV_CH_LABEL].present) {
+            for (int k = 0; k < i && wf->lut[i] == NULL; k++)
+                if (w->volumes[k].store == v->store && wf->lut[k] &&
+                    (spec == NULL) == (wf->labels_spec[k] == NULL) &&
+                    (spec == NULL || strcmp(spec, wf->labels_spec[k]) == 0))
+                    wf->lut[i] = wf->lut[k];
+            if (wf->lut[i] == NULL) {
+                rc = vv_label_lut_create(&wf->luts[i], m, NULL, err);
+                if (rc == VV_OK && spec)
+                    rc = vv_label_lut_apply(wf->luts[i], spec, err);
+                if (rc != VV_OK) {
+                    vv_error_prefix(err, "%s: %s", file, p);
+                    break;
+                }
+                wf->lut[i] = wf->luts[i];
+            }
+        } else if (spec) {
+            rc = vv_error_set(err, VV_EINVAL, 0, "%s: %s: %s has no label channel", file, p,
+                              wf->store_path[i]);
+            break;
+        }
         /* A volume of the same store with the same TF text shares the earlier one's TF. */
         for (int k = 0; k < i && v->tf == NULL; k++) {
             const vv_volume_desc *u = &w->volumes[k];

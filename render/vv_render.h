@@ -261,6 +261,12 @@ typedef struct vv_world_file {
     double window[VV_MAX_VOLUMES][2];
     int have_window[VV_MAX_VOLUMES];
     double unit_mm[VV_MAX_VOLUMES];    /* a volume's unit override (0: the store's) */
+    char *labels_spec[VV_MAX_VOLUMES]; /* a volume's label overrides (vv_label_lut_apply) */
+    /* The label table of each volume whose store has labels (shared by the volumes of one
+     * store with the same overrides; luts[] owns them). world.volumes[i].lut stays NULL:
+     * a caller that draws label modes sets it to lut[i]. */
+    const vv_label_lut *lut[VV_MAX_VOLUMES];
+    vv_label_lut *luts[VV_MAX_VOLUMES];
     double world_mm;                   /* the world's unit */
 } vv_world_file;
 
@@ -292,7 +298,8 @@ typedef struct vv_render_settings {
     double pixel_error;  /* largest projected voxel size in pixels (default 1); 0 = level 0 */
     double boundary[3];  /* boundary enhancement kc, ks, ke */
     double view_dep;     /* view-dependent transparency exponent */
-    int labels;          /* vv_label_mode; needs the volume's lut */
+    int labels;          /* vv_label_mode, for every volume with a lut and the label channels
+                          * it draws (label2 for compare); the others draw their scan */
     int label_channel;   /* VV_CH_LABEL (default) or VV_CH_LABEL2: the one drawn */
     double tint;         /* weight of the label colour in tint mode (default 0.6) */
     int parc;            /* PARC level (2^parc cells per axis of the octree's root cube) whose
@@ -432,8 +439,10 @@ void vv_quilt_view(const vv_view *frame, int i, int n, double cone_deg, vv_view 
 
 /* ---- CPU reference renderer -------------------------------------------------------------- */
 
-/* Brute-force ray casting of volume 0 at full resolution, in memory (the whole level 0 is
- * read), with the same sampling and compositing rules as the GPU renderer. For tests. */
+/* Brute-force ray casting of a world (every visible volume and surface) at full
+ * resolution, in memory (the whole level 0 of every volume is read), with the same segments,
+ * sampling and compositing rules as the GPU renderer; label modes apply to the volumes with
+ * a label table and the channels the mode draws. For tests. */
 int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
                         const vv_render_settings *s, vv_error *err);
 

@@ -31,6 +31,28 @@ grep -q "volumes\[1\] copy: .*priority 1, 1 cut(s)" check.out || fail "check vol
 "$vv" render scene.world.json -o scene.png >render.out 2>&1 || { cat render.out; fail "render world"; }
 grep -q "96x64" render.out || fail "the world's view size was not used: $(cat render.out)"
 file scene.png | grep -q "96 x 64" || fail "scene.png: $(file scene.png)"
+# Label modes in a world: every volume whose store has labels draws them (the unlabelled
+# copy its scan); a world file's per-volume overrides; refusals with one line.
+"$vv" ingest p.nhdr --labels p-labels.nhdr --label-names p-labels.txt --brick 16 -o pl.vv \
+    --quiet >/dev/null || fail "ingest labels"
+cat >labels.world.json <<'JSON'
+{"volumes": [{"store": "pl.vv", "tf": "ct-bone", "labels": "*:off,1-3:on"},
+             {"store": "p.vv", "tf": "ct-bone", "transform": {"translate": [40, 0, 0]}}],
+ "view": {"orbit": [20, 20, 1.6], "size": [64, 48]}}
+JSON
+for m in surface tint outline mask; do
+    "$vv" render labels.world.json --labels-mode $m -o lab-$m.png >lab.out 2>&1 ||
+        { cat lab.out; fail "render world --labels-mode $m"; }
+    file lab-$m.png | grep -q "64 x 48" || fail "lab-$m.png: $(file lab-$m.png)"
+done
+cmp -s lab-surface.png lab-tint.png && fail "surface and tint drew the same image"
+"$vv" render scene.world.json --labels-mode surface -o x.png >/dev/null 2>err.txt &&
+    fail "label mode on a world without labels accepted"
+[ "$(wc -l <err.txt)" -eq 1 ] && grep -qF "scene.world.json: no volume's store has a label channel" err.txt ||
+    fail "world without labels: $(cat err.txt)"
+"$vv" render labels.world.json --labels-mode surface --labels 'nosuchname:on' -o x.png \
+    >/dev/null 2>err.txt && fail "a bad --labels accepted"
+[ "$(wc -l <err.txt)" -eq 1 ] && grep -qF "volumes[0]: " err.txt || fail "bad --labels: $(cat err.txt)"
 bad() { # NAME EXPECTED-TEXT JSON
     echo "$3" >"$1.json"
     "$vv" world check "$1.json" >/dev/null 2>err.txt && fail "$1 accepted"
@@ -54,6 +76,8 @@ bad box 'volumes[0].cuts[0].max: must exceed min on every axis' \
     '{"volumes": [{"store": "p.vv", "cuts": [{"type": "box", "min": [0,0,0], "max": [1,0,1]}]}]}'
 bad light 'lights[0].type: wants directional or point' '{"lights": [{"type": "spot"}], "volumes": [{"store": "p.vv"}]}'
 bad tf 'volumes[0].tf: ' '{"volumes": [{"store": "p.vv", "tf": "no-such-preset"}]}'
+bad nolabels "volumes[0].labels: " '{"volumes": [{"store": "p.vv", "labels": "*:off"}]}'
+bad badlabels "volumes[0].labels: " '{"volumes": [{"store": "pl.vv", "labels": "3:blue"}]}'
 bad syntax 'line ' '{"volumes": [ '
 bad cyclic "shapes.b.union[0]: shape 'a' refers to itself" \
     '{"shapes": {"a": {"union": ["b"]}, "b": {"union": ["a"]}}, "surfaces": [{"shape": "a"}], "volumes": [{"store": "p.vv"}]}'
@@ -75,4 +99,4 @@ cat >implant.world.json <<'JSON'
 JSON
 "$vv" world check implant.world.json >implant.out 2>&1 || { cat implant.out; fail "check of the implant world"; }
 "$vv" render implant.world.json -o implant.png >implant.out 2>&1 || { cat implant.out; fail "render of the implant world"; }
-echo "ok: check and render of worlds with two volumes, an implant and a shell; 16 bad worlds refused with their JSON paths"
+echo "ok: check and render of worlds with two volumes, an implant and a shell; label modes in a world; 18 bad worlds refused with their JSON paths"
