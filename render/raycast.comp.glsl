@@ -130,7 +130,13 @@ bool lab_on; // the volume draws the label mode
 
 void vol_use(int v, vec3 view)
 {
+#if NVOL1
+    // One volume: its record stays uniform across the lanes (on llvmpipe a record read with
+    // an index that differs per lane would be a gather at every use).
+    V = vols[0];
+#else
     V = vols[v];
+#endif
     ray_L = V.light.w != 0.0 ? view : V.light.xyz;
     vec3 H = ray_L + view;
     float hn = length(H);
@@ -951,20 +957,32 @@ void main()
     best_vol = -1;
     best_val = 0.0;
     na = 0;
+    float tmin = 1e30, tmax = -1e30, dtj = 1e30;
 #if NVOL1
-    int first = 0, count = 1;
+    // One volume: no lists, every array index constant (so that they stay in registers).
+    {
+        vec3 a = (vols[0].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[0].w2v) * ray_d;
+        float t0, t1;
+        if (ray_box(a, u, vec3(0.0), vols[0].dims.xyz, t0, t1) && t1 > max(t0, 0.0)) {
+            na = 1;
+            act[0] = 0;
+            ta[0] = max(t0, 0.0);
+            tb[0] = t1;
+            vo_[0] = a;
+            vl_[0] = u;
+            vlen[0] = length(u);
+            pk[0] = 65536u;
+            tmin = ta[0];
+            tmax = t1;
+            dtj = step_vox / vlen[0];
+        }
+    }
 #else
     int tile = (px.x >> 4) + (px.y >> 4) * tiles_x;
     int first = int(tiles[tile]), count = int(tiles[tile + 1]) - first;
-#endif
     // The volumes the ray crosses, sorted by entry; past MAXA the nearest MAXA are kept.
-    float tmin = 1e30, tmax = -1e30, dtj = 1e30;
     for (int k = 0; k < count; k++) {
-#if NVOL1
-        int v = 0;
-#else
         int v = int(tiles[first + k]);
-#endif
         vec3 a = (vols[v].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[v].w2v) * ray_d;
         float t0, t1;
         if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, 0.0))
@@ -1001,6 +1019,7 @@ void main()
         tmax = max(tmax, tb[i]);
         dtj = min(dtj, step_vox / vlen[i]);
     }
+#endif
 #if WSURF
     for (int k = 0; k < nsurf; k++) {
         sa[k] = 1e30;
@@ -1045,6 +1064,9 @@ void main()
         t += ceil((pn - t) / dtj) * dtj;
     // Segment by segment between the entries and exits: s is where the segment starts.
     float s = max(tmin, parc != 0 ? pn : 0.0);
+#if NVOL1
+    march(0, s, t, tmax);
+#else
     for (int seg = 0; seg < 2 * (MAXA + MAXS) + 4 && s < tmax && !ray_done(); seg++) {
         float te = tmax;
         int nact = 0, one = 0;
@@ -1076,6 +1098,7 @@ void main()
         }
         s = te;
     }
+#endif
     if (mode == 1) {
         acc = vec4(0.0);
         if (best_vol >= 0 && best_val > 0.0) {
