@@ -5,6 +5,9 @@
 # 256^3 phantom, ch2better from mricron-data scaled into it, and a cylinder implant defined by
 # a formula), 512x512, each the mean of the converged frames of 3 views 30 degrees apart, with the
 # bricks loaded and the peak RSS.
+# Ratios: a world of one against the single-volume caster of a build before (VOLVAULT_BASE, its
+# volvault binary, run on the store), N copies against N times the world of one, the CT + MRI +
+# implant against the CT alone.
 # Usage: bench/world.sh [--dir DIR] [--size WxH]   (WORLD_SCENES="w2 ctmri" runs a subset)
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -67,22 +70,49 @@ cat >ctmri.world.json <<'JSON'
  "surfaces": [{"name": "implant", "shape": "rod", "color": [0.75, 0.8, 0.95],
                "bounds": {"min": [58, 120, 142], "max": [202, 136, 158]}}]}
 JSON
-printf "\n%-32s %8s %16s %14s %10s\n" scene volumes "frame ms" "bricks loaded" "peak RSS"
+# A world of one: the CT alone (the first volume of ctmri), the reference of the ratios.
+printf '{"lights": [{"type": "directional", "direction": [1, -1, 1]}], "volumes": [{"store": "phantom256.vv", "tf": "ct-bone"}]}\n' >w1.world.json
+run() { # VOLVAULT SCENE-ARGS... -> "ms loads rss"
+    local bin=$1 out ms loads rss
+    shift
+    out=$("$bin" render "$@" --size "$size" --frames 3 --spin 30 -o frame-%d.png)
+    ms=$(echo "$out" | sed -n 's/.*final frames \([0-9.]*\) ms.*/\1/p')
+    loads=$(echo "$out" | sed -n 's/.* \([0-9]*\) loaded (.*/\1/p')
+    rss=$(echo "$out" | sed -n 's/.*peak RSS \(.*\)$/\1/p')
+    echo "$ms $loads $rss"
+}
+row() { # LABEL VOLUMES "ms loads rss" RATIO
+    set -- "$1" "$2" $3 "$4"
+    printf "%-44s %12s %10s %8s %10s %16s\n" "$1" "$2" "$3" "$4" "$5 $6" "$7"
+}
+printf "\n%-44s %12s %10s %8s %10s %16s\n" scene volumes "frame ms" "loaded" "peak RSS" ratio
 scenes=${WORLD_SCENES:-w2 w4 w16 w125 ctmri}
+one=$(run "$vv" w1.world.json)
+one_ms=${one%% *}
+if [ -n "${VOLVAULT_BASE:-}" ]; then
+    base=$(run "$VOLVAULT_BASE" phantom256.vv --tf ct-bone --light 1,-1,1)
+    row "the CT, the single-volume caster before" 1 "$base" ""
+    ratio=$(awk -v a="$one_ms" -v b="${base%% *}" 'BEGIN { printf "%.2fx before", a / b }')
+else
+    ratio="(VOLVAULT_BASE unset)"
+fi
+row "the CT as a world of one" 1 "$one" "$ratio"
+row "the CT store (render STORE)" 1 "$(run "$vv" phantom256.vv --tf ct-bone --light 1,-1,1)" ""
 for name in $scenes; do
     case $name in
     w2) nv=2 ;; w4) nv=4 ;; w16) nv=16 ;; w125) nv=125 ;; ctmri) nv="2 + implant" ;;
     *) echo "bench/world.sh: unknown scene $name" >&2; exit 2 ;;
     esac
-    out=$("$vv" render $name.world.json --size "$size" --frames 3 --spin 30 -o "$name-%d.png")
-    ms=$(echo "$out" | sed -n 's/.*final frames \([0-9.]*\) ms.*/\1/p')
-    loads=$(echo "$out" | sed -n 's/.* \([0-9]*\) loaded (.*/\1/p')
-    rss=$(echo "$out" | sed -n 's/.*peak RSS \(.*\)$/\1/p')
-    label=$name
+    r=$(run "$vv" $name.world.json)
+    ms=${r%% *}
     case $name in
-    w2 | w4 | w16) label="$nv copies of the 256^3 phantom" ;;
-    w125) label="125 phantoms of 64^3" ;;
-    ctmri) label="CT + MRI + implant" ;;
+    w2 | w4 | w16)
+        label="$nv copies of the 256^3 phantom"
+        ratio=$(awk -v a="$ms" -v b="$one_ms" -v n="$nv" 'BEGIN { printf "%.2f N x one", a / (n * b) }') ;;
+    w125) label="125 phantoms of 64^3"; ratio="" ;;
+    ctmri)
+        label="CT + MRI + implant"
+        ratio=$(awk -v a="$ms" -v b="$one_ms" 'BEGIN { printf "%.2fx the CT", a / b }') ;;
     esac
-    printf "%-32s %8s %16s %14s %10s\n" "$label" "$nv" "$ms" "$loads" "$rss"
+    row "$label" "$nv" "$r" "$ratio"
 done

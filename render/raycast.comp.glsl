@@ -521,9 +521,9 @@ bool ray_done()
 
 // A segment [tcur_w, t1_w) of the ray where volume act[i] alone is, its samples from t_w on:
 // the stackless traversal of its rope octree, leaf by leaf.
-void march(int i, float tcur_w, inout float t_w, float t1_w)
+void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
 {
-    vol_use(act[i], ray_view);
+    vol_use(vol, ray_view);
     vec3 view = ray_view;
     vec3 vo = vo_[i];
     float len = vlen[i];
@@ -740,6 +740,16 @@ void march(int i, float tcur_w, inout float t_w, float t1_w)
     }
 }
 
+// march() of the ray's volume i.
+void march_one(int i, float tcur_w, inout float t_w, float t1_w)
+{
+#if NVOL1
+    march(i, 0, tcur_w, t_w, t1_w);
+#else
+    march(i, act[i], tcur_w, t_w, t1_w);
+#endif
+}
+
 // The exit distance (along p = vo + vl t) of the box [lo, lo + e].
 float box_exit(vec3 vo, vec3 vl, vec3 lo, float e)
 {
@@ -756,7 +766,9 @@ float box_exit(vec3 vo, vec3 vl, vec3 lo, float e)
 // A segment [s, te) where several volumes or a surface are, its samples from t on: one grid as
 // fine as the finest volume there; at each sample every volume finds its leaf, visible
 // samples of the highest priority blend, surfaces entered since the last sample go in nearest
-// first. Where every volume is empty the ray leaps to the nearest leaf or cell exit.
+// first. A volume in an empty leaf or cell sleeps until the ray leaves it; while one volume
+// alone is awake (and no surface is near) it is cast alone (march()) until another wakes, and
+// while none is the ray leaps to the first that does.
 void overlap(float s, inout float t, float te)
 {
     float dt = 1e30;
@@ -766,9 +778,35 @@ void overlap(float s, inout float t, float te)
     if (dt > 1e29)
         dt = surf_step;
     vec3 view = ray_view;
+    float wake[MAXA]; // the volume is empty before this distance
+    for (int i = 0; i < na; i++)
+        wake[i] = -1e30;
     for (int guard = 0; guard < 1000000 && t < te && !ray_done(); guard++) {
-        float tnext = te;
-        bool all_empty = true;
+        bool surf_here = false;
+#if WSURF
+        for (int k = 0; k < nsurf; k++)
+            surf_here = surf_here || (sa[k] <= t && t < sb[k]);
+#endif
+        int nawake = 0, one = 0;
+        float tw = te;
+        for (int i = 0; i < na; i++) {
+            if (t < ta[i] || t >= tb[i])
+                continue;
+            if (wake[i] > t) {
+                tw = min(tw, wake[i]);
+                continue;
+            }
+            nawake++;
+            one = i;
+        }
+        if (!surf_here && nawake == 0) {
+            t += max(ceil((tw - t) / dt), 1.0) * dt;
+            continue;
+        }
+        if (!surf_here && nawake == 1 && (WSURF == 0 || vols[act[one]].b.z == 0)) {
+            march_one(one, t, t, tw);
+            continue;
+        }
 #if WSURF
         float ht[MAXS];
         vec4 hc[MAXS];
@@ -776,7 +814,6 @@ void overlap(float s, inout float t, float te)
         for (int k = 0; k < nsurf; k++) {
             if (t < sa[k] || t >= sb[k])
                 continue;
-            all_empty = false;
             float f = surf_eval(k, ray_o + ray_d * t);
             if (sprev[k] < 0.0 && f >= 0.0 && t - dt >= sa[k]) {
                 vec4 c;
@@ -799,19 +836,19 @@ void overlap(float s, inout float t, float te)
         vec3 csum = vec3(0.0);
         float asum = 0.0, keep = 1.0;
         for (int i = 0; i < na; i++) {
-            if (t < ta[i] || t >= tb[i])
+            if (t < ta[i] || t >= tb[i] || wake[i] > t)
                 continue;
-            vol_use(act[i], view);
+            // The volume's record is read only for a sample it takes.
             vec3 vo = vo_[i], vl = vl_[i];
             vec3 p = vo + vl * t;
-            int n = locate(cur[i], V.a.x, p);
+            int n = locate(cur[i], vols[act[i]].a.x, p);
             Node nd = node_at(n);
             if (n != cur[i] && nd.a.z >= 0 && acc.a < ert)
                 feedback[nd.a.z] = frame; // once per leaf entered
             cur[i] = n;
             leaf_setup(nd);
             if (nd.a.y == SLOT_EMPTY && brute == 0) {
-                tnext = min(tnext, box_exit(vo, vl, nd.box.xyz, nd.box.w));
+                wake[i] = box_exit(vo, vl, nd.box.xyz, nd.box.w);
                 pk[i] = 65536u;
                 continue;
             }
@@ -822,13 +859,13 @@ void overlap(float s, inout float t, float te)
                 int bit = ci.x + 4 * ci.y + 16 * ci.z;
                 uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
                 if (((bits >> uint(bit & 31)) & 1u) == 0u) {
-                    tnext = min(tnext, box_exit(vo, vl, nd.data.xyz + vec3(ci) * cell, cell));
+                    wake[i] = box_exit(vo, vl, nd.data.xyz + vec3(ci) * cell, cell);
                     pk[i] = 65536u;
                     continue;
                 }
             }
-            all_empty = false;
             nsamples++;
+            vol_use(act[i], view);
             if (CUTS != 0 && cut_away(p)) {
                 pk[i] = 65536u;
                 continue;
@@ -934,12 +971,83 @@ void overlap(float s, inout float t, float te)
         }
         if (asum > 0.0)
             acc = over(acc, vec4(csum / asum, 1.0 - keep));
-        if (all_empty)
-            t += max(ceil((tnext - t) / dt), 1.0) * dt;
-        else
-            t += dt;
+        t += dt;
     }
 }
+
+#if !NVOL1
+// The ray's tile list (sorted by the volumes' near distances, Vol.c.y as float bits): a
+// volume is intersected only once the ray has come that far (pull()), and dropped once the
+// ray has left it (compact()).
+int tl_first, tl_count, tl_next;
+
+float near_of(int k)
+{
+    return intBitsToFloat(vols[int(tiles[tl_first + k])].c.y);
+}
+
+void pull(float s)
+{
+    while (tl_next < tl_count && near_of(tl_next) <= s) {
+        int v = int(tiles[tl_first + tl_next]);
+        tl_next++;
+        vec3 a = (vols[v].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[v].w2v) * ray_d;
+        float t0, t1;
+        if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, s))
+            continue;
+        t0 = max(t0, 0.0);
+        // Sorted by entry; past MAXA the farthest entry goes.
+        int j = na;
+        if (na == MAXA) {
+            if (t0 >= ta[MAXA - 1])
+                continue;
+            j = MAXA - 1;
+        } else {
+            na++;
+        }
+        while (j > 0 && ta[j - 1] > t0) {
+            act[j] = act[j - 1];
+            ta[j] = ta[j - 1];
+            tb[j] = tb[j - 1];
+            vo_[j] = vo_[j - 1];
+            vl_[j] = vl_[j - 1];
+            vlen[j] = vlen[j - 1];
+            pk[j] = pk[j - 1];
+            cur[j] = cur[j - 1];
+            j--;
+        }
+        act[j] = v;
+        ta[j] = t0;
+        tb[j] = t1;
+        vo_[j] = a;
+        vl_[j] = u;
+        vlen[j] = length(u); // voxels per world unit along the ray
+        pk[j] = 65536u;
+        cur[j] = -1;
+    }
+}
+
+void compact(float s)
+{
+    int j = 0;
+    for (int i = 0; i < na; i++) {
+        if (tb[i] <= s)
+            continue;
+        if (j != i) {
+            act[j] = act[i];
+            ta[j] = ta[i];
+            tb[j] = tb[i];
+            vo_[j] = vo_[i];
+            vl_[j] = vl_[i];
+            vlen[j] = vlen[i];
+            pk[j] = pk[i];
+            cur[j] = cur[i];
+        }
+        j++;
+    }
+    na = j;
+}
+#endif
 
 void main()
 {
@@ -957,69 +1065,45 @@ void main()
     best_vol = -1;
     best_val = 0.0;
     na = 0;
-    float tmin = 1e30, tmax = -1e30, dtj = 1e30;
+    float jit = jitter != 0 ? jitter_hash(uint(px.x), uint(px.y)) : 0.0;
+    // PARC: the ray runs from the near to the far distance.
+    float pn = 0.0, pf = 1e30;
+    if (parc != 0) {
+        ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
+        float zn = texelFetch(parc_near, q, 0).r;
+        pn = zn * parc_tmax;
+        pf = zn >= 1.0 ? 0.0 : texelFetch(parc_far, q, 0).r * parc_tmax;
+    }
 #if NVOL1
-    // One volume: no lists, every array index constant (so that they stay in registers).
-    {
-        vec3 a = (vols[0].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[0].w2v) * ray_d;
-        float t0, t1;
-        if (ray_box(a, u, vec3(0.0), vols[0].dims.xyz, t0, t1) && t1 > max(t0, 0.0)) {
-            na = 1;
-            act[0] = 0;
-            ta[0] = max(t0, 0.0);
-            tb[0] = t1;
-            vo_[0] = a;
-            vl_[0] = u;
-            vlen[0] = length(u);
-            pk[0] = 65536u;
-            tmin = ta[0];
-            tmax = t1;
-            dtj = step_vox / vlen[0];
-        }
+    // One volume: no lists, every array index constant (so that they stay in registers); the
+    // samples from its entry on.
+    vec3 a = (vols[0].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[0].w2v) * ray_d;
+    float t0, t1;
+    if (ray_box(a, u, vec3(0.0), vols[0].dims.xyz, t0, t1) && t1 > max(t0, 0.0)) {
+        act[0] = 0;
+        ta[0] = max(t0, 0.0);
+        tb[0] = min(t1, pf);
+        vo_[0] = a;
+        vl_[0] = u;
+        vlen[0] = length(u);
+        pk[0] = 65536u;
+        float dtj = step_vox / vlen[0];
+        float t = ta[0] + dtj * jit;
+        // PARC: the first sample of the same grid at or after the near distance.
+        if (parc != 0 && t < pn)
+            t += ceil((pn - t) / dtj) * dtj;
+        float s = max(ta[0], pn);
+        if (s < tb[0])
+            march_one(0, s, t, tb[0]);
     }
 #else
+    // Several volumes: the tile's list, surfaces from their bounds; samples on a grid from the
+    // eye (dtj: the step of the finest voxel), which each segment takes up where it starts.
     int tile = (px.x >> 4) + (px.y >> 4) * tiles_x;
-    int first = int(tiles[tile]), count = int(tiles[tile + 1]) - first;
-    // The volumes the ray crosses, sorted by entry; past MAXA the nearest MAXA are kept.
-    for (int k = 0; k < count; k++) {
-        int v = int(tiles[first + k]);
-        vec3 a = (vols[v].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[v].w2v) * ray_d;
-        float t0, t1;
-        if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, 0.0))
-            continue;
-        t0 = max(t0, 0.0);
-        int j = na;
-        if (na == MAXA) {
-            if (t0 >= ta[MAXA - 1])
-                continue;
-            j = MAXA - 1;
-        } else {
-            na++;
-        }
-        while (j > 0 && ta[j - 1] > t0) {
-            act[j] = act[j - 1];
-            ta[j] = ta[j - 1];
-            tb[j] = tb[j - 1];
-            vo_[j] = vo_[j - 1];
-            vl_[j] = vl_[j - 1];
-            vlen[j] = vlen[j - 1];
-            j--;
-        }
-        act[j] = v;
-        ta[j] = t0;
-        tb[j] = t1;
-        vo_[j] = a;
-        vl_[j] = u;
-        vlen[j] = length(u); // voxels per world unit along the ray
-    }
-    for (int i = 0; i < na; i++) {
-        pk[i] = 65536u;
-        cur[i] = -1;
-        tmin = min(tmin, ta[i]);
-        tmax = max(tmax, tb[i]);
-        dtj = min(dtj, step_vox / vlen[i]);
-    }
-#endif
+    tl_first = int(tiles[tile]);
+    tl_count = int(tiles[tile + 1]) - tl_first;
+    tl_next = 0;
+    float dtj = surf_step;
 #if WSURF
     for (int k = 0; k < nsurf; k++) {
         sa[k] = 1e30;
@@ -1034,69 +1118,54 @@ void main()
             continue;
         sa[k] = max(t0, 0.0);
         sb[k] = t1;
-        tmin = min(tmin, sa[k]);
-        tmax = max(tmax, t1);
     }
     int ns = nsurf;
 #else
     int ns = 0;
 #endif
-    if (dtj > 1e29)
-        dtj = surf_step;
-    bool miss = tmax < tmin;
-    float pn = 0.0;
-    if (parc != 0 && !miss) {
-        ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
-        float zn = texelFetch(parc_near, q, 0).r;
-        pn = zn * parc_tmax;
-        tmax = min(tmax, texelFetch(parc_far, q, 0).r * parc_tmax);
-        miss = zn >= 1.0 || tmax <= max(tmin, pn);
-    }
-    if (miss) {
-        imageStore(out_image, px, acc);
-        if (labels == 3)
-            imageStore(ids_image, px, vec4(-1.0));
-        return;
-    }
-    float t = tmin + (jitter != 0 ? dtj * jitter_hash(uint(px.x), uint(px.y)) : 0.0);
-    // PARC: the first sample of the same grid at or after the near distance.
-    if (parc != 0 && t < pn)
-        t += ceil((pn - t) / dtj) * dtj;
-    // Segment by segment between the entries and exits: s is where the segment starts.
-    float s = max(tmin, parc != 0 ? pn : 0.0);
-#if NVOL1
-    march(0, s, t, tmax);
-#else
-    for (int seg = 0; seg < 2 * (MAXA + MAXS) + 4 && s < tmax && !ray_done(); seg++) {
-        float te = tmax;
+    float s = pn, t = -1e30;
+    pull(s);
+    for (int seg = 0; seg < 4096 && s < pf && !ray_done(); seg++) {
+        compact(s);
+        float te = pf;
         int nact = 0, one = 0;
         for (int i = 0; i < na; i++) {
             if (ta[i] > s) {
                 te = min(te, ta[i]);
-            } else if (s < tb[i]) {
+            } else {
                 nact++;
                 one = i;
                 te = min(te, tb[i]);
             }
         }
-        bool surf = false;
+        // The volumes the ray could enter before te: pulled now, so that their near
+        // distances are no segment boundaries.
+        while (tl_next < tl_count && near_of(tl_next) < te) {
+            pull(near_of(tl_next)); // (they enter after s: the active ones keep their places)
+            for (int i = 0; i < na; i++)
+                if (ta[i] > s)
+                    te = min(te, ta[i]);
+        }
+        bool surf = false, ahead = false;
         for (int k = 0; k < ns; k++) {
             if (sa[k] > s) {
                 te = min(te, sa[k]);
+                ahead = true;
             } else if (s < sb[k]) {
                 surf = true;
                 te = min(te, sb[k]);
             }
         }
-        if (nact == 0 && !surf) {
-            if (t < te)
-                t += ceil((te - t) / dtj) * dtj;
-        } else if (nact == 1 && !surf && (WSURF == 0 || vols[act[one]].b.z == 0)) {
-            march(one, s, t, te);
-        } else {
+        if (na == 0 && tl_next >= tl_count && !surf && !ahead)
+            break;
+        if ((nact > 0 || surf) && t < s)
+            t = (ceil(s / dtj - jit) + jit) * dtj;
+        if (nact == 1 && !surf && (WSURF == 0 || vols[act[one]].b.z == 0))
+            march_one(one, s, t, te);
+        else if (nact > 0 || surf)
             overlap(s, t, te);
-        }
         s = te;
+        pull(s);
     }
 #endif
     if (mode == 1) {

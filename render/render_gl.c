@@ -990,8 +990,8 @@ static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback, uint3
 
 /* The blocks of 4 x 2 pixels that rays can draw in: those the screen rectangle of a leaf
  * overlaps (with a pixel to spare) where the leaf is sampled (not empty) or waits for its
- * brick (a hole, which the feedback must reach); all of them in brute force or with
- * surfaces. A ray that meets only other leaves leaves its pixel clear. On llvmpipe, whose
+ * brick (a hole, which the feedback must reach), and those of the surfaces' bounds; all of
+ * them in brute force. A ray that meets only other leaves leaves its pixel clear. On llvmpipe, whose
  * SIMD lanes run every branch, a ray that misses costs nearly what one that samples does,
  * so the caster is dispatched over these blocks alone: eight invocations (one vector of
  * lanes) per block, 32 blocks per work group, listed by 16 x 16 tiles (a whole tile is one
@@ -1015,16 +1015,38 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
         g->blocks_cap = cap;
     }
     uint8_t *mask = g->block_mask;
-    int every = f->world && f->world->surface_count > 0;
+    int every = 0;
     memset(mask, 0, (size_t)bw * (size_t)bh);
-    for (int k = 0; k < f->nvol && !every; k++) {
-        const vv__gl_vol *vol = &f->vols[k];
-        for (int i = vol->root; i < vol->root + vol->nnodes; i++) {
-            const vv__wsnode *nd = &f->nodes[i];
-            if (nd->child >= 0 || (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
-                continue;
-            float r[4];
-            if (vv__cam_box_rect(c, vol->place->v2w, nd->box, r) != 0) {
+    /* The leaves of every volume, then the bounds of every surface (as a cube). */
+    static const double identity[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
+    int nsurf = f->world ? f->world->surface_count : 0;
+    for (int k = 0; k < f->nvol + nsurf && !every; k++) {
+        int lo = 0, hi = 1;
+        const double *v2w = identity;
+        if (k < f->nvol) {
+            lo = f->vols[k].root;
+            hi = lo + f->vols[k].nnodes;
+            v2w = f->vols[k].place->v2w;
+        } else if (f->world->surfaces[k - f->nvol].hidden) {
+            continue;
+        }
+        for (int i = lo; i < hi; i++) {
+            float box[4], r[4];
+            if (k < f->nvol) {
+                const vv__wsnode *nd = &f->nodes[i];
+                if (nd->child >= 0 ||
+                    (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
+                    continue;
+                memcpy(box, nd->box, sizeof box);
+            } else {
+                const vv_surface *sf = &f->world->surfaces[k - f->nvol];
+                box[3] = 0;
+                for (int a = 0; a < 3; a++) {
+                    box[a] = (float)sf->lo[a];
+                    box[3] = fmaxf(box[3], (float)(sf->hi[a] - sf->lo[a]));
+                }
+            }
+            if (vv__cam_box_rect(c, v2w, box, r) != 0) {
                 every = 1;
                 break;
             }
@@ -1057,11 +1079,52 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
     return n;
 }
 
+/* The least distance along any ray of the camera at which it can enter volume k's box (a
+ * lower bound: the distance to the box of its world corners; -1e30 for light-field rays). */
+static float near_distance(const vv__gl_frame *f, int k)
+{
+    const vv__cam *c = f->cam;
+    if (c->type == 2)
+        return -1e30f;
+    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300}, along = 1e300;
+    for (int i = 0; i < 8; i++) {
+        double p[3], q[3];
+        for (int a = 0; a < 3; a++)
+            p[a] = (i >> a) & 1 ? f->vols[k].dims[a] : 0;
+        vv__place_point(f->vols[k].place->v2w, p, q);
+        double d = 0;
+        for (int a = 0; a < 3; a++) {
+            lo[a] = q[a] < lo[a] ? q[a] : lo[a];
+            hi[a] = q[a] > hi[a] ? q[a] : hi[a];
+            d += (q[a] - c->eye[a]) * c->fwd[a];
+        }
+        along = d < along ? d : along;
+    }
+    if (c->type == 1)
+        return (float)along - 1e-3f;
+    double d2 = 0;
+    for (int a = 0; a < 3; a++) {
+        double e = c->eye[a] < lo[a] ? lo[a] - c->eye[a] : c->eye[a] > hi[a] ? c->eye[a] - hi[a] : 0;
+        d2 += e * e;
+    }
+    /* A little less, for the float arithmetic of the shader's slab test. */
+    return (float)(sqrt(d2) * (1 - 1e-5)) - 1e-3f;
+}
+
+static float *near_sort_key; /* qsort's: the volumes' near distances */
+
+static int by_near(const void *a, const void *b)
+{
+    float x = near_sort_key[*(const int *)a], y = near_sort_key[*(const int *)b];
+    return x < y ? -1 : x > y ? 1 : *(const int *)a - *(const int *)b;
+}
+
 /* Per 16 x 16 tile, the volumes whose root boxes its pixels can see (all tiles for a box
  * with a corner at or behind the eye), into tiles_buf (binding 6): tile offsets into the
- * buffer (tiles + 1 of them), then the volume indices, tile by tile. *tiles_x receives the
- * tiles across. */
-static int tile_lists(vv__gl *g, const vv__gl_frame *f, int *tiles_x, vv_error *err)
+ * buffer (tiles + 1 of them), then the volume indices, tile by tile, each tile's by near
+ * distance (near[]). *tiles_x receives the tiles across. */
+static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *tiles_x,
+                      vv_error *err)
 {
     const vv__cam *c = f->cam;
     int tw = (c->width + 15) / 16, th = (c->height + 15) / 16, nt = tw * th;
@@ -1108,12 +1171,24 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, int *tiles_x, vv_error *
     t[0] = (uint32_t)nt + 1;
     for (int i = 0; i < nt; i++)
         t[i + 1] += t[i];
-    /* Fill in volume order (each tile's list then runs in world order), the offsets moving
-     * on and set back after. */
+    /* Fill in order of near distance (each tile's list then runs nearest first; ties in
+     * world order), the offsets moving on and set back after. */
+    int *order = malloc((size_t)(f->nvol > 0 ? f->nvol : 1) * sizeof *order);
+    if (order == NULL) {
+        free(rect);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
     for (int k = 0; k < f->nvol; k++)
+        order[k] = k;
+    near_sort_key = (float *)near;
+    qsort(order, (size_t)f->nvol, sizeof *order, by_near);
+    for (int o = 0; o < f->nvol; o++) {
+        int k = order[o];
         for (int y = rect[k][1]; y <= rect[k][3]; y++)
             for (int x = rect[k][0]; x <= rect[k][2]; x++)
                 t[t[y * tw + x]++] = (uint32_t)k;
+    }
+    free(order);
     for (int i = nt; i > 0; i--)
         t[i] = t[i - 1];
     t[0] = (uint32_t)nt + 1;
@@ -1159,8 +1234,8 @@ static int shin_int_of(float shin)
 /* The volume records, cuts and (with surfaces) the surfaces' table into their buffers;
  * *ncuts receives the cuts of all volumes, *spec_int whether every exponent is whole. */
 static int records_upload(vv__gl *g, const vv__gl_frame *f, const int *tf_first,
-                          const int *lut_offset, int *ncuts, int *spec_int, int *csg_at,
-                          vv_error *err)
+                          const int *lut_offset, const float *near, int *ncuts, int *spec_int,
+                          int *csg_at, vv_error *err)
 {
     if (g->vols_buf == 0) {
         glGenBuffers(1, &g->vols_buf);
@@ -1171,7 +1246,7 @@ static int records_upload(vv__gl *g, const vv__gl_frame *f, const int *tf_first,
     int nc = 0;
     for (int k = 0; k < f->nvol; k++)
         nc += f->vols[k].sh.cuts.n;
-    gl_vol *vols = calloc((size_t)f->nvol, sizeof *vols);
+    gl_vol *vols = calloc((size_t)(f->nvol > 0 ? f->nvol : 1), sizeof *vols);
     gl_cut *cuts = calloc((size_t)(nc > 0 ? nc : 1), sizeof *cuts);
     if (vols == NULL || cuts == NULL) {
         free(vols);
@@ -1210,6 +1285,7 @@ static int records_upload(vv__gl *g, const vv__gl_frame *f, const int *tf_first,
         o->b[2] = wv->bound;
         o->b[3] = lut_offset[k];
         o->c[0] = shin_int_of(sh->shininess);
+        memcpy(&o->c[1], &near[k], sizeof near[k]);
         o->c[2] = wv->label_table != NULL && sh->labels != VV_LABELS_NONE;
         *spec_int &= o->c[0] >= 0 || !sh->shading;
         for (int i = 0; i < sh->cuts.n; i++, at++) {
@@ -1328,12 +1404,15 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         glBindTexture(GL_TEXTURE_3D, g->label_atlas);
     }
     int ncuts = 0, spec_int = 1;
-    if ((rc = records_upload(g, f, tf_first, lut_offset, &ncuts, &spec_int, csg_at, err)) !=
-        VV_OK)
+    float near[VV_MAX_VOLUMES];
+    for (int k = 0; k < f->nvol; k++)
+        near[k] = near_distance(f, k);
+    if ((rc = records_upload(g, f, tf_first, lut_offset, near, &ncuts, &spec_int, csg_at,
+                             err)) != VV_OK)
         return rc;
     int surf = f->world && f->world->surface_count > 0;
     int nvol1 = f->nvol == 1 && !surf, tiles_x = 0;
-    if (!nvol1 && (rc = tile_lists(g, f, &tiles_x, err)) != VV_OK)
+    if (!nvol1 && (rc = tile_lists(g, f, near, &tiles_x, err)) != VV_OK)
         return rc;
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
     glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_R32F);

@@ -595,7 +595,13 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
     if (tmax < tmin)
         return;
     float view[3] = {-d[0], -d[1], -d[2]};
-    float t = tmin + (s->jitter ? dtj * vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f);
+    /* One volume: samples from its entry. Several or surfaces: on a grid from the eye of the
+     * step of the finest voxel, which each segment takes up where it starts. */
+    const float jit = s->jitter ? vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f;
+    const int of_one = nv == 1 && w->surface_count == 0;
+    float t = of_one ? tmin + dtj * jit : -1e30f;
+    if (!of_one)
+        dtj = S->step;
     float sg = tmin;
     for (int seg = 0; seg < 2 * (MAXA + MAXS) + 4 && sg < tmax && !ray_done(&R); seg++) {
         float te = tmax;
@@ -617,9 +623,10 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
                 te = fminf(te, sb[k]);
             }
         }
+        if ((nact > 0 || surf) && t < sg)
+            t = (ceilf(sg / dtj - jit) + jit) * dtj;
         if (nact == 0 && !surf) {
-            if (t < te)
-                t += ceilf((te - t) / dtj) * dtj;
+            /* a gap: no samples */
         } else if (nact == 1 && !surf && V[L.act[one]].bound == 0) {
             /* One volume: its own grid, in its voxels. */
             const rvol *W = &V[L.act[one]];
