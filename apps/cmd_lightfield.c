@@ -10,8 +10,10 @@
 #include "render_cli.h"
 
 const char vv_usage_lightfield[] =
-    "usage: volvault lightfield STORE --display FILE -o DIR [options] [render options]\n"
-    "       volvault lightfield STORE --quilt CxR [--cone DEG] -o DIR [render options]\n"
+    "usage: volvault lightfield STORE|WORLD.json --display FILE -o DIR [options]\n"
+    "                  [render options]\n"
+    "       volvault lightfield STORE|WORLD.json --quilt CxR [--cone DEG] -o DIR\n"
+    "                  [render options]\n"
     "\n"
     "Renders what a light-field display shows (docs/LIGHTFIELD.md). With --display: one image\n"
     "per projector, each pixel's ray following the display's geometry (horizontal direction\n"

@@ -26,12 +26,16 @@
 #include "serve.h"
 
 const char vv_usage_serve[] =
-    "usage: volvault serve STORE [STORE2 ...] [options]\n"
+    "usage: volvault serve STORE|WORLD.json [STORE2|WORLD2.json ...] [options]\n"
     "\n"
     "Serves the browser viewer and renders the stores on this machine's GPU (llvmpipe where\n"
     "there is none): open the printed address in a browser. Each client has its own view;\n"
     "frames are rendered at half resolution while the view moves and refined when it stops.\n"
-    "Only the page, its script and its API are served, and only the stores named here.\n"
+    "Only the page, its script and its API are served, and only the stores named here. A\n"
+    "world file (docs/WORLD.md) is served as one entry with all its volumes, lights, cuts and\n"
+    "surfaces: a TF from the viewer replaces every volume's, label modes and overrides apply\n"
+    "to each volume with labels (after the file's own), the viewer's cuts join the world's;\n"
+    "slices, probes and the listed grid are its first volume's.\n"
     "  --port P           TCP port (default 8080; 0 picks a free one)\n"
     "  --bind ADDR        address to listen on (default 127.0.0.1); any other address needs\n"
     "                     --token\n"
@@ -74,7 +78,8 @@ typedef struct sstore {
     struct server *srv;
     int index;
     const char *path;
-    vv_store *s;
+    vv_store *s;              /* a world's first volume's */
+    vv_world_file *wf;        /* a world file, or NULL */
     const vv_store_meta *m;
     uint64_t *hist;
     char *info_json; /* /api/stores entry */
@@ -109,17 +114,27 @@ static const double black[3] = {0, 0, 0};
 
 /* ---- the render threads ---------------------------------------------------------------- */
 
+/* A world file's world with every label table in place (label modes can be asked). */
+static void world_with_labels(const sstore *ss, vv_world *w)
+{
+    *w = ss->wf->world;
+    for (int i = 0; i < w->volume_count; i++)
+        w->volumes[i].lut = ss->wf->lut[i];
+}
+
 static int sstore_setup(sstore *ss, vv_error *err)
 {
     server *srv = ss->srv;
     int rc = vv_tf_default(&ss->tf_default, ss->m, ss->hist, err);
-    if (rc == VV_OK && ss->m->ch[VV_CH_LABEL].present)
+    if (rc == VV_OK && ss->m->ch[VV_CH_LABEL].present && ss->wf == NULL)
         rc = vv_label_lut_create(&ss->lut, ss->m, NULL, err);
     if (rc != VV_OK)
         return rc;
     vv_world w;
     vv_world_single(&w, ss->s, ss->tf_default);
     w.volumes[0].lut = ss->lut;
+    if (ss->wf)
+        world_with_labels(ss, &w);
     vv_renderer_desc d = {.cpu_cache_bytes = srv->cpu_cache,
                           .gpu_cache_bytes = srv->gpu_cache,
                           .gpu_index = srv->gpu};
@@ -271,32 +286,81 @@ static void job_fail(job *j, int status, const char *msg)
     j->status = status;
 }
 
+/* A world file's frame: the viewer's TF parsed for each store (into tfs, owned), label
+ * overrides after the file's own on each table, shading off where the viewer turns it off,
+ * the viewer's cuts after the world's. */
+static int world_job(sstore *ss, const vv_serve_state *st, vv_world *w, vv_tf **tfs,
+                     vv_error *err)
+{
+    vv_world_file *wf = ss->wf;
+    world_with_labels(ss, w);
+    int rc = VV_OK, labelled = 0;
+    for (int i = 0; i < w->volume_count && rc == VV_OK; i++) {
+        vv_volume_desc *v = &w->volumes[i];
+        labelled |= v->lut != NULL;
+        if (wf->luts[i]) {
+            vv_label_lut_reset(wf->luts[i]);
+            if (wf->labels_spec[i])
+                rc = vv_label_lut_apply(wf->luts[i], wf->labels_spec[i], err);
+            if (rc == VV_OK && st->labels_spec[0])
+                rc = vv_label_lut_apply(wf->luts[i], st->labels_spec, err);
+        }
+        if (rc == VV_OK && st->tf_json) {
+            /* One TF per store: the viewer's is in the units of each. */
+            int k = 0;
+            while (k < i && w->volumes[k].store != v->store)
+                k++;
+            if (k < i) {
+                v->tf = w->volumes[k].tf;
+            } else {
+                rc = vv_tf_parse(&tfs[i], st->tf_json, strlen(st->tf_json), "tf",
+                                 vv_store_meta_get(v->store), i == 0 ? ss->hist : NULL, err);
+                v->tf = tfs[i];
+            }
+        }
+        if (!st->shading)
+            v->shading = 0;
+    }
+    if (rc == VV_OK && !labelled && (st->s.labels != VV_LABELS_NONE || st->compare))
+        rc = vv_error_set(err, VV_EINVAL, 0, "labels: no volume of the world has a label "
+                          "channel");
+    for (int k = 0; k < st->cut_count && w->cut_count < VV_MAX_CUTS; k++)
+        w->cuts[w->cut_count++] = st->cuts[k];
+    return rc;
+}
+
 static void render_job(sstore *ss, job *j)
 {
     vv_serve_state *st = &j->st;
     vv_error err = {0};
     vv_tf *tf = NULL;
+    vv_tf *tfs[VV_MAX_VOLUMES] = {0};
     int rc = VV_OK;
-    if (st->tf_json)
-        rc = vv_tf_parse(&tf, st->tf_json, strlen(st->tf_json), "tf", ss->m, ss->hist, &err);
-    if (rc == VV_OK && ss->lut) {
-        vv_label_lut_reset(ss->lut);
-        if (st->labels_spec[0])
-            rc = vv_label_lut_apply(ss->lut, st->labels_spec, &err);
-    } else if (rc == VV_OK && (st->s.labels != VV_LABELS_NONE || st->compare)) {
-        rc = vv_error_set(&err, VV_EINVAL, 0, "labels: the store has no label channel");
-    }
     vv_world w;
-    vv_world_single(&w, ss->s, tf ? tf : ss->tf_default);
-    w.volumes[0].lut = ss->lut;
-    w.volumes[0].shading = st->shading;
-    memcpy(w.cuts, st->cuts, sizeof st->cuts);
-    w.cut_count = st->cut_count;
+    if (ss->wf) {
+        rc = world_job(ss, st, &w, tfs, &err);
+    } else {
+        if (st->tf_json)
+            rc = vv_tf_parse(&tf, st->tf_json, strlen(st->tf_json), "tf", ss->m, ss->hist,
+                             &err);
+        if (rc == VV_OK && ss->lut) {
+            vv_label_lut_reset(ss->lut);
+            if (st->labels_spec[0])
+                rc = vv_label_lut_apply(ss->lut, st->labels_spec, &err);
+        } else if (rc == VV_OK && (st->s.labels != VV_LABELS_NONE || st->compare)) {
+            rc = vv_error_set(&err, VV_EINVAL, 0, "labels: the store has no label channel");
+        }
+        vv_world_single(&w, ss->s, tf ? tf : ss->tf_default);
+        w.volumes[0].lut = ss->lut;
+        w.volumes[0].shading = st->shading;
+        memcpy(w.cuts, st->cuts, sizeof st->cuts);
+        w.cut_count = st->cut_count;
+    }
     if (rc == VV_OK)
         rc = vv_renderer_set_world(ss->r, &w, &err);
     vv_view v = st->view;
     double lo[3], hi[3], diag = 0;
-    vv_world_volume_box(&w, 0, lo, hi);
+    vv_world_box(&w, lo, hi);
     for (int a = 0; a < 3; a++)
         diag += (hi[a] - lo[a]) * (hi[a] - lo[a]);
     if (st->have_orbit)
@@ -346,6 +410,8 @@ static void render_job(sstore *ss, job *j)
     }
     free(rgb);
     vv_tf_destroy(tf);
+    for (int i = 0; i < VV_MAX_VOLUMES; i++)
+        vv_tf_destroy(tfs[i]);
     if (rc != VV_OK) {
         job_fail(j,
                  rc == VV_EINVAL || rc == VV_EFORMAT || rc == VV_ENOTFOUND || rc == VV_ERANGE ? 400
@@ -493,6 +559,7 @@ static char *store_info(sstore *ss)
     json_t *o = json_object();
     json_object_set_new(o, "index", json_integer(ss->index));
     json_object_set_new(o, "name", json_string(vv_path_base(ss->path)));
+    json_object_set_new(o, "volumes", json_integer(ss->wf ? ss->wf->world.volume_count : 1));
     json_object_set_new(
         o, "dims",
         json_pack("[III]", (json_int_t)m->dims[0], (json_int_t)m->dims[1], (json_int_t)m->dims[2]));
@@ -1014,25 +1081,51 @@ int vv_cmd_serve(int argc, char **argv)
     pthread_mutex_init(&srv.mu, NULL);
     pthread_cond_init(&srv.done, NULL);
     int status = 0;
-    for (int i = 0; i < npaths && status == 0; i++) {
-        sstore *ss = &srv.stores[i];
-        ss->srv = &srv;
-        ss->index = i;
-        ss->path = paths[i];
-        pthread_cond_init(&ss->wake, NULL);
-        if (vv_cli_open_store(paths[i], &ss->s) != 0) {
-            status = 1;
-            break;
-        }
-        ss->m = vv_store_meta_get(ss->s);
-        vv_error err = {0};
-        ss->hist = calloc(65536, sizeof *ss->hist);
-        if (ss->hist == NULL ||
-            vv_store_histogram_get(ss->s, VV_CH_SCALAR, ss->hist, 65536, &err) != VV_OK) {
-            vv_log_error("serve: %s: %s", paths[i], ss->hist ? err.msg : "out of memory");
-            status = 1;
+    /* Stores first, then worlds, which take the stores open already (one handle each). */
+    vv_store **open = calloc((size_t)npaths, sizeof *open);
+    int nopen = 0;
+    if (open == NULL) {
+        vv_log_error("serve: out of memory");
+        status = 1;
+    }
+    for (int pass = 0; pass < 2 && status == 0; pass++) {
+        for (int i = 0; i < npaths && status == 0; i++) {
+            sstore *ss = &srv.stores[i];
+            if (vv_is_world_path(paths[i]) != pass)
+                continue;
+            ss->srv = &srv;
+            ss->index = i;
+            ss->path = paths[i];
+            pthread_cond_init(&ss->wake, NULL);
+            if (pass == 1) {
+                vv_error werr = {0};
+                ss->wf = calloc(1, sizeof *ss->wf);
+                if (ss->wf == NULL ||
+                    vv_world_open_shared(ss->wf, paths[i], open, nopen, &werr) != VV_OK) {
+                    vv_log_error("serve: %s", ss->wf ? werr.msg : "out of memory");
+                    free(ss->wf);
+                    ss->wf = NULL;
+                    status = 1;
+                    break;
+                }
+                ss->s = ss->wf->world.volumes[0].store;
+            } else if (vv_cli_open_store(paths[i], &ss->s) != 0) {
+                status = 1;
+                break;
+            } else {
+                open[nopen++] = ss->s;
+            }
+            ss->m = vv_store_meta_get(ss->s);
+            vv_error err = {0};
+            ss->hist = calloc(65536, sizeof *ss->hist);
+            if (ss->hist == NULL ||
+                vv_store_histogram_get(ss->s, VV_CH_SCALAR, ss->hist, 65536, &err) != VV_OK) {
+                vv_log_error("serve: %s: %s", paths[i], ss->hist ? err.msg : "out of memory");
+                status = 1;
+            }
         }
     }
+    free(open);
     /* Signals go to the main thread only, which waits for them. */
     sigset_t sigs;
     sigemptyset(&sigs);
@@ -1100,7 +1193,12 @@ int vv_cmd_serve(int argc, char **argv)
         vv_tf_destroy(ss->tf_default);
         free(ss->hist);
         free(ss->info_json);
-        vv_store_close(ss->s);
+        if (ss->wf) {
+            vv_world_file_free(ss->wf);
+            free(ss->wf);
+        } else {
+            vv_store_close(ss->s);
+        }
         pthread_cond_destroy(&ss->wake);
     }
     free(srv.stores);

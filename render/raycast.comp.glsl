@@ -323,6 +323,26 @@ vec3 key_normal(vec3 p, uint k)
     return g * (V.dims.w / 32.0);
 }
 
+// The normal of the surface of key k entered between the samples at t - dt and t of the ray
+// o + u t: where the smoothed indicator crosses 1/2 (bisected), so that it does not depend on
+// where the sample fell.
+vec3 crossing_normal(vec3 o, vec3 u, float t, float dt, uint k)
+{
+    vec3 ps = o + u * t;
+    float a0 = t - dt, b0 = t;
+    if (indicator(ps, k) >= 0.5 && indicator(o + u * a0, k) < 0.5) {
+        for (int it = 0; it < 6; it++) {
+            float mid = 0.5 * (a0 + b0);
+            if (indicator(o + u * mid, k) >= 0.5)
+                b0 = mid;
+            else
+                a0 = mid;
+        }
+        ps = o + u * b0;
+    }
+    return key_normal(ps, k);
+}
+
 // Value (stored units) at level-0 voxel position p in the current leaf.
 float sample_leaf(vec3 p)
 {
@@ -616,24 +636,8 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                     if (entered) {
                         vec4 c = key_color(k);
                         vec3 g = vec3(0.0);
-                        if (shading != 0) {
-                            // The normal where the smoothed indicator crosses 1/2, so
-                            // that it does not depend on where the sample fell.
-                            vec3 ps = p;
-                            float a0 = t - dt, b0 = t;
-                            if (indicator(p, k) >= 0.5 &&
-                                indicator(vo + vu * a0, k) < 0.5) {
-                                for (int it = 0; it < 6; it++) {
-                                    float mid = 0.5 * (a0 + b0);
-                                    if (indicator(vo + vu * mid, k) >= 0.5)
-                                        b0 = mid;
-                                    else
-                                        a0 = mid;
-                                }
-                                ps = vo + vu * b0;
-                            }
-                            g = key_normal(ps, k);
-                        }
+                        if (shading != 0)
+                            g = crossing_normal(vo, vu, t, dt, k);
                         acc = over(acc, vec4(shade(c.rgb, g), c.a));
                         if (acc.a >= ert)
                             break;
@@ -885,21 +889,8 @@ void overlap(float s, inout float t, float te)
                     continue;
                 c = key_color(k);
                 vec3 g = vec3(0.0);
-                if (shading != 0 && V.a.w != 0) {
-                    vec3 ps = p;
-                    float a0 = t - dt, b0 = t;
-                    if (indicator(p, k) >= 0.5 && indicator(vo + vl * a0, k) < 0.5) {
-                        for (int it = 0; it < 6; it++) {
-                            float mid = 0.5 * (a0 + b0);
-                            if (indicator(vo + vl * mid, k) >= 0.5)
-                                b0 = mid;
-                            else
-                                a0 = mid;
-                        }
-                        ps = vo + vl * b0;
-                    }
-                    g = key_normal(ps, k);
-                }
+                if (shading != 0 && V.a.w != 0)
+                    g = crossing_normal(vo, vl, t, dt, k);
                 c = vec4(shade(c.rgb, g), c.a);
             } else {
                 if (lab_on && labels == 3) {

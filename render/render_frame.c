@@ -961,7 +961,8 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
         st->resident += vo->cut.resident;
         st->holes += vo->cut.holes;
         if (vo->cut.nwant > 0 || vo->cut.resident > 0 || r->nvol == 1) {
-            st->finest_level = vo->cut.finest < st->finest_level ? vo->cut.finest : st->finest_level;
+            st->finest_level =
+                vo->cut.finest < st->finest_level ? vo->cut.finest : st->finest_level;
             st->coarsest_level =
                 vo->cut.coarsest > st->coarsest_level ? vo->cut.coarsest : st->coarsest_level;
         }

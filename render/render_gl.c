@@ -991,12 +991,12 @@ static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback, uint3
 /* The blocks of 4 x 2 pixels that rays can draw in: those the screen rectangle of a leaf
  * overlaps (with a pixel to spare) where the leaf is sampled (not empty) or waits for its
  * brick (a hole, which the feedback must reach), and those of the surfaces' bounds; all of
- * them in brute force. A ray that meets only other leaves leaves its pixel clear. On llvmpipe, whose
- * SIMD lanes run every branch, a ray that misses costs nearly what one that samples does,
- * so the caster is dispatched over these blocks alone: eight invocations (one vector of
- * lanes) per block, 32 blocks per work group, listed by 16 x 16 tiles (a whole tile is one
- * group) as x | y << 16 and padded to whole groups with ~0. Returns the number of entries,
- * -1 when out of memory; *all is set when every block is listed. */
+ * them in brute force. A ray that meets only other leaves leaves its pixel clear. On
+ * llvmpipe, whose SIMD lanes run every branch, a ray that misses costs nearly what one that
+ * samples does, so the caster is dispatched over these blocks alone: eight invocations (one
+ * vector of lanes) per block, 32 blocks per work group, listed by 16 x 16 tiles (a whole
+ * tile is one group) as x | y << 16 and padded to whole groups with ~0. Returns the number
+ * of entries, -1 when out of memory; *all is set when every block is listed. */
 static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
 {
     const vv__cam *c = f->cam;
@@ -1104,7 +1104,9 @@ static float near_distance(const vv__gl_frame *f, int k)
         return (float)along - 1e-3f;
     double d2 = 0;
     for (int a = 0; a < 3; a++) {
-        double e = c->eye[a] < lo[a] ? lo[a] - c->eye[a] : c->eye[a] > hi[a] ? c->eye[a] - hi[a] : 0;
+        double e = c->eye[a] < lo[a]   ? lo[a] - c->eye[a]
+                   : c->eye[a] > hi[a] ? c->eye[a] - hi[a]
+                                       : 0;
         d2 += e * e;
     }
     /* A little less, for the float arithmetic of the shader's slab test. */

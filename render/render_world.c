@@ -915,6 +915,12 @@ done:
 
 int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
 {
+    return vv_world_open_shared(wf, file, NULL, 0, err);
+}
+
+int vv_world_open_shared(vv_world_file *wf, const char *file, vv_store *const *shared,
+                         int nshared, vv_error *err)
+{
     char *buf;
     size_t len;
     int rc = vv_read_file(file, 16u << 20, &buf, &len, err);
@@ -937,6 +943,11 @@ int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
         for (int k = 0; k < i && v->store == NULL; k++)
             if (strcmp(wf->store_real[k], wf->store_real[i]) == 0)
                 v->store = w->volumes[k].store;
+        for (int k = 0; k < nshared && v->store == NULL; k++) {
+            char sreal[PATH_MAX];
+            if (realpath(vv_store_path(shared[k]), sreal) && strcmp(sreal, id) == 0)
+                v->store = shared[k];
+        }
         if (v->store == NULL)
             rc = vv_store_open(&wf->stores[i], wf->store_path[i], VV_STORE_RDONLY, 0, err);
         if (rc != VV_OK) {

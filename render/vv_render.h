@@ -277,6 +277,10 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
 /* Reads and parses a world file, opens its stores read-only and loads its transfer functions
  * (paths relative to the file's folder). */
 int vv_world_open(vv_world_file *wf, const char *file, vv_error *err);
+/* The same, taking the stores of shared (open elsewhere in the process, borrowed: they must
+ * outlive wf) where the file names them: a store has one handle per process. */
+int vv_world_open_shared(vv_world_file *wf, const char *file, vv_store *const *shared,
+                         int nshared, vv_error *err);
 void vv_world_file_free(vv_world_file *wf);
 /* A JSON list of cuts in world-file syntax (docs/WORLD.md): at most VV_MAX_CUTS; errors
  * name name and the item. */

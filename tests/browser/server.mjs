@@ -3,10 +3,11 @@
 // supersedes a waiting frame (409); malformed and oversized requests, unknown paths, path
 // traversal, bad ids and missing or wrong tokens are refused with the right status while a
 // client keeps getting frames; a non-loopback bind without a token, a missing store and a
-// store named twice are refused at start; two stores are served side by side.
+// store named twice are refused at start; two stores and a world of both are served side by
+// side.
 // Usage: node server.mjs VOLVAULT
 import { spawnSync } from 'node:child_process';
-import { readFileSync } from 'node:fs';
+import { readFileSync, writeFileSync } from 'node:fs';
 import { connect } from 'node:net';
 import { join, resolve } from 'node:path';
 import { check, decodePng, fail, makeStore, psnr, rss, shown, startServer } from './lib.mjs';
@@ -45,8 +46,13 @@ try {
   // A second store, 48^3, served beside the first.
   st.run('phantom', '--size', '48', '-o', 'q', '--quiet');
   st.run('ingest', 'q.nhdr', '--brick', '16', '-o', 'q.vv', '--quiet');
-  const srv = await startServer(vv, [st.store, join(st.dir, 'q.vv'), '--cpu-cache', '64M',
-                                     '--gpu-cache', '64M', '--max-wait', '20'], st.dir);
+  // A world of both, served as a third entry.
+  writeFileSync(join(st.dir, 'pq.world.json'), JSON.stringify({ volumes: [
+    { store: 'p.vv', tf: 'ct-bone' },
+    { store: 'q.vv', tf: 'ct-bone', transform: { translate: [40, 10, 0] } }] }));
+  const srv = await startServer(vv, [st.store, join(st.dir, 'q.vv'), join(st.dir, 'pq.world.json'),
+                                     '--cpu-cache', '64M', '--gpu-cache', '64M', '--max-wait', '20'],
+                                st.dir);
   servers.push(srv);
   const base = srv.url;
 
@@ -65,9 +71,25 @@ try {
         `a served frame against the CPU reference renderer: ${dbCpu.toFixed(1)} dB, ` +
         `${(100 * shown(refs[0])).toFixed(1)} % of the pixels shown`);
   const list = await (await fetch(base + 'api/stores')).json();
-  check(list.stores.length === 2 && list.stores[1].dims.join() === '48,48,48' &&
-        list.stores[0].labels.length === 6 && list.stores[1].labels.length === 0,
-        'both stores are listed with their grids and label tables');
+  check(list.stores.length === 3 && list.stores[1].dims.join() === '48,48,48' &&
+        list.stores[0].labels.length === 6 && list.stores[1].labels.length === 0 &&
+        list.stores[2].volumes === 2 && list.stores[0].volumes === 1,
+        'both stores and the world are listed with their grids and label tables');
+  // The world: a frame equals 'volvault render' of the world file; label modes draw the
+  // labelled volume.
+  const wq = await render(base, 'feed0003', view(0, { store: 2 }));
+  st.run('render', 'pq.world.json', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`, '-o', 'pq.png');
+  const wImg = wq.status === 200 ? decodePng(wq.buf) : null;
+  const dbW = wImg ? psnr(wImg.rgb, decodePng(readFileSync(join(st.dir, 'pq.png'))).rgb) : -1;
+  check(dbW >= 40 && shown(wImg) >= 0.01,
+        `a frame of the world equals 'volvault render' of its file (${dbW.toFixed(1)} dB, ${wq.status})`);
+  const wl = await render(base, 'feed0003', view(0, { store: 2, labels: { mode: 'surface' } }));
+  st.run('render', 'pq.world.json', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`,
+         '--labels-mode', 'surface', '-o', 'pql.png');
+  const wlImg = wl.status === 200 ? decodePng(wl.buf) : null;
+  const dbWl = wlImg ? psnr(wlImg.rgb, decodePng(readFileSync(join(st.dir, 'pql.png'))).rgb) : -1;
+  check(dbWl >= 40 && shown(wlImg) >= 0.01 && psnr(wlImg.rgb, wImg.rgb) < 30,
+        `label surfaces in the served world equal 'volvault render --labels-mode surface' (${dbWl.toFixed(1)} dB)`);
   const q = await render(base, 'feed0001', view(0, { store: 1 }));
   st.run('render', 'q.vv', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`, '--tf', 'ct-bone',
          '-o', 'q.png');
@@ -159,7 +181,7 @@ try {
     ['malformed JSON', 400, () => post('api/render?client=bad00000', '{"orbit": [0, 0')],
     ['unknown field', 400, () => post('api/render?client=bad00000', view(0, { bogus: 1 }))],
     ['huge frame size', 400, () => post('api/render?client=bad00000', view(0, { size: [100000, 64] }))],
-    ['store not served', 400, () => post('api/render?client=bad00000', view(0, { store: 3 }))],
+    ['store not served', 400, () => post('api/render?client=bad00000', view(0, { store: 4 }))],
     ['degenerate camera', 400, () => post('api/render?client=bad00000', JSON.stringify({ camera: { eye: [0, 0, 0], center: [0, 0, 0], up: [0, 0, 1] } }))],
     ['oversized body', 413, () => post('api/render?client=bad00000', 'x'.repeat(100 * 1024))],
     ['missing client id', 400, () => post('api/render', view(0))],
