@@ -726,7 +726,7 @@ static void features(void)
     w.volume_count = 3;
     double lo[3], hi[3];
     vv_world_box(&w, lo, hi);
-    vv_view v = {.width = 96, .height = 96, .fov_deg = 30};
+    vv_view v = {.width = 72, .height = 72, .fov_deg = 30};
     vv_view_orbit(&v, lo, hi, 35, 25, 1.4);
     static const struct {
         const char *name;
