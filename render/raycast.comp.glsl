@@ -464,19 +464,32 @@ float surf_eval(int s, vec3 p)
 // of F' (central differences); returns the crossing's t and the colour with its opacity.
 float surf_hit(int s, vec3 o, vec3 d, float t, float dt, vec3 view, out vec4 c)
 {
-    float a = t - dt, b = t;
-    for (int k = 0; k < 10; k++) {
-        float m = 0.5 * (a + b);
-        if (surf_eval(s, o + d * m) >= 0.0)
-            b = m;
-        else
-            a = m;
+    // Ten bisection steps, then the six central differences, through one call site of the
+    // CSG program (each call site is a copy of it).
+    float a = t - dt, b = t, h = 0.25 * surf_step;
+    vec3 p = o + d * b, g = vec3(0.0);
+    for (int k = 0; k < 16; k++) {
+        vec3 q;
+        if (k < 10) {
+            q = o + d * (0.5 * (a + b));
+        } else {
+            if (k == 10)
+                p = o + d * b;
+            int ax = (k - 10) >> 1;
+            q = p;
+            q[ax] += (k & 1) == 0 ? h : -h;
+        }
+        float f = surf_eval(s, q);
+        if (k < 10) {
+            float m = 0.5 * (a + b);
+            if (f >= 0.0)
+                b = m;
+            else
+                a = m;
+        } else {
+            g[(k - 10) >> 1] += (k & 1) == 0 ? f : -f;
+        }
     }
-    vec3 p = o + d * b;
-    float h = 0.25 * surf_step;
-    vec3 g = vec3(surf_eval(s, p + vec3(h, 0, 0)) - surf_eval(s, p - vec3(h, 0, 0)),
-                  surf_eval(s, p + vec3(0, h, 0)) - surf_eval(s, p - vec3(0, h, 0)),
-                  surf_eval(s, p + vec3(0, 0, h)) - surf_eval(s, p - vec3(0, 0, h)));
     vec3 rgb = vec3(csg[20 * s], csg[20 * s + 1], csg[20 * s + 2]);
     float gl = length(g);
     if (gl > 0.0) {

@@ -46,6 +46,12 @@ for m in surface tint outline mask; do
     file lab-$m.png | grep -q "64 x 48" || fail "lab-$m.png: $(file lab-$m.png)"
 done
 cmp -s lab-surface.png lab-tint.png && fail "surface and tint drew the same image"
+"$vv" render labels.world.json --compare-view side --left scan --right surface -o side.png \
+    >lab.out 2>&1 || { cat lab.out; fail "render world --compare-view side"; }
+file side.png | grep -q "128 x 48" || fail "side.png: $(file side.png)"
+"$vv" lightfield labels.world.json --quilt 2x1 --size 32x24 -o quilt >lab.out 2>&1 ||
+    { cat lab.out; fail "lightfield --quilt of a world"; }
+file quilt/quilt.png | grep -q "64 x 24" || fail "quilt.png: $(file quilt/quilt.png)"
 "$vv" render scene.world.json --labels-mode surface -o x.png >/dev/null 2>err.txt &&
     fail "label mode on a world without labels accepted"
 [ "$(wc -l <err.txt)" -eq 1 ] && grep -qF "scene.world.json: no volume's store has a label channel" err.txt ||
@@ -99,4 +105,4 @@ cat >implant.world.json <<'JSON'
 JSON
 "$vv" world check implant.world.json >implant.out 2>&1 || { cat implant.out; fail "check of the implant world"; }
 "$vv" render implant.world.json -o implant.png >implant.out 2>&1 || { cat implant.out; fail "render of the implant world"; }
-echo "ok: check and render of worlds with two volumes, an implant and a shell; label modes in a world; 18 bad worlds refused with their JSON paths"
+echo "ok: check and render of worlds with two volumes, an implant and a shell; label modes, a comparison view and a quilt of a world; 18 bad worlds refused with their JSON paths"
