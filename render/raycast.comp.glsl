@@ -18,6 +18,7 @@
 // (block_list) as x | y << 16, ~0 for none.
 layout(local_size_x = 256) in;
 layout(std430, binding = 5) readonly buffer Blocks { uint blocks[]; };
+uniform uint block0; // this dispatch's first entry of the list
 
 // Per volume (std140, a uniform block of VV_MAX_VOLUMES; vv__gl_vol in render_gl.c).
 struct Vol {
@@ -1055,7 +1056,8 @@ void compact(float s)
 
 void main()
 {
-    uint code = blocks[gl_GlobalInvocationID.x >> 3], lane = gl_GlobalInvocationID.x & 7u;
+    uint code = blocks[block0 + (gl_GlobalInvocationID.x >> 3)];
+    uint lane = gl_GlobalInvocationID.x & 7u;
     ivec2 px = ivec2(code & 0xffffu, code >> 16) * ivec2(4, 2) + ivec2(lane & 3u, lane >> 2);
     if (code == 0xffffffffu || px.x >= image_size.x || px.y >= image_size.y)
         return;

@@ -913,13 +913,17 @@ static void lut_upload(vv__gl *g, const vv__gl_frame *f, int *offset)
     }
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->lut_buf);
 }
-/* Runs the bound program in gx x gy work groups, with the sample counter reset, and waits. */
-static void dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, double *gpu_ms)
+
+/* Runs the bound program in gx x gy work groups (the sample counter reset first when asked),
+ * and waits. */
+static void dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, int reset,
+                     double *gpu_ms)
 {
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
     uint32_t zero = 0;
-    glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(fb_bytes - sizeof zero), sizeof zero,
-                    &zero);
+    if (reset)
+        glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(fb_bytes - sizeof zero),
+                        sizeof zero, &zero);
     double t0 = vv_now();
     if (gx > 0 && gy > 0)
         glDispatchCompute(gx, gy, 1);
@@ -988,6 +992,20 @@ static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback, uint3
     return hole;
 }
 
+/* Non-zero when every point of the world box (min corner, edge) lies behind the plane of
+ * the eye, facing the view (no perspective ray meets it). */
+static int box_behind(const vv__cam *c, const float box[4])
+{
+    for (int i = 0; i < 8; i++) {
+        float d = 0;
+        for (int a = 0; a < 3; a++)
+            d += (box[a] + ((i >> a) & 1 ? box[3] : 0) - c->eye[a]) * c->fwd[a];
+        if (d > 0)
+            return 0;
+    }
+    return 1;
+}
+
 /* The blocks of 4 x 2 pixels that rays can draw in: those the screen rectangle of a leaf
  * overlaps (with a pixel to spare) where the leaf is sampled (not empty) or waits for its
  * brick (a hole, which the feedback must reach), and those of the surfaces' bounds; all of
@@ -995,14 +1013,16 @@ static int coarse_reached(const vv__gl_frame *f, const uint32_t *feedback, uint3
  * llvmpipe, whose SIMD lanes run every branch, a ray that misses costs nearly what one that
  * samples does, so the caster is dispatched over these blocks alone: eight invocations (one
  * vector of lanes) per block, 32 blocks per work group, listed by 16 x 16 tiles (a whole
- * tile is one group) as x | y << 16 and padded to whole groups with ~0. Returns the number
- * of entries, -1 when out of memory; *all is set when every block is listed. */
-static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
+ * tile is one group) as x | y << 16 and padded to whole groups with ~0. split: two lists,
+ * one after the other, the blocks the surfaces' bounds cover first (*nfirst entries), then the
+ * others, so that those are drawn by the caster without surfaces. Returns the number of
+ * entries, -1 when out of memory; *all is set when every block is listed. */
+static long block_list(vv__gl *g, const vv__gl_frame *f, int split, long *nfirst, int *all)
 {
     const vv__cam *c = f->cam;
     int bw = (c->width + 3) / 4, bh = (c->height + 1) / 2;
     int tw = (bw + 3) / 4, th = (bh + 7) / 8;
-    size_t cap = (size_t)tw * (size_t)th * 32;
+    size_t cap = (size_t)tw * (size_t)th * 32 + 64;
     if (g->blocks_cap < cap) {
         uint32_t *b = realloc(g->blocks, cap * sizeof *b);
         if (b == NULL)
@@ -1047,6 +1067,8 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
                 }
             }
             if (vv__cam_box_rect(c, v2w, box, r) != 0) {
+                if (k >= f->nvol && c->type == 0 && box_behind(c, box))
+                    continue; /* a surface's bounds wholly behind the eye */
                 every = 1;
                 break;
             }
@@ -1056,26 +1078,38 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int *all)
             if (!(x0 <= x1 && y0 <= y1))
                 continue;
             int bx0 = (int)x0 / 4, bx1 = (int)x1 / 4;
+            uint8_t bit = k < f->nvol ? 1 : 2;
             for (int by = (int)y0 / 2; by <= (int)y1 / 2; by++)
-                memset(mask + (size_t)by * (size_t)bw + bx0, 1, (size_t)(bx1 - bx0 + 1));
+                for (int bx = bx0; bx <= bx1; bx++)
+                    mask[(size_t)by * (size_t)bw + bx] |= bit;
         }
     }
     if (every)
-        memset(mask, 1, (size_t)bw * (size_t)bh);
+        memset(mask, 3, (size_t)bw * (size_t)bh);
     long n = 0, total = 0;
-    for (int ty = 0; ty < th; ty++)
-        for (int tx = 0; tx < tw; tx++)
-            for (int k = 0; k < 32; k++) {
-                int bx = 4 * tx + (k & 3), by = 8 * ty + (k >> 2);
-                if (bx >= bw || by >= bh)
-                    continue;
-                total++;
-                if (mask[(size_t)by * (size_t)bw + bx])
-                    g->blocks[n++] = (uint32_t)bx | (uint32_t)by << 16;
-            }
-    *all = n == total;
-    while (n % 32)
-        g->blocks[n++] = UINT32_MAX;
+    *nfirst = 0;
+    for (int pass = split ? 0 : 1; pass < 2; pass++) {
+        /* pass 0: the surfaces' blocks; pass 1: the others (all, unsplit) */
+        for (int ty = 0; ty < th; ty++)
+            for (int tx = 0; tx < tw; tx++)
+                for (int k = 0; k < 32; k++) {
+                    int bx = 4 * tx + (k & 3), by = 8 * ty + (k >> 2);
+                    if (bx >= bw || by >= bh)
+                        continue;
+                    uint8_t m = mask[(size_t)by * (size_t)bw + bx];
+                    total += pass == 1;
+                    if (pass == 0 ? (m & 2) != 0 : split ? m == 1 : m != 0)
+                        g->blocks[n++] = (uint32_t)bx | (uint32_t)by << 16;
+                }
+        while (n % 32)
+            g->blocks[n++] = UINT32_MAX;
+        if (pass == 0)
+            *nfirst = n;
+    }
+    long listed = 0;
+    for (long i = 0; i < n; i++)
+        listed += g->blocks[i] != UINT32_MAX;
+    *all = listed == total;
     return n;
 }
 
@@ -1329,11 +1363,12 @@ static int records_upload(vv__gl *g, const vv__gl_frame *f, const int *tf_first,
     return VV_OK;
 }
 
-/* One dispatch of the ray caster's variant v over the listed blocks (the frame's textures and
- * buffers bound); read_back() fetches the results. */
+/* One dispatch of the ray caster's variant v over nblocks listed blocks from block0 (the
+ * frame's textures and buffers bound; reset: the sample counter starts from 0);
+ * read_back() fetches the results. */
 static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, int tiles_x,
-                const int *csg_at, GLuint nblocks, size_t fb_bytes, double *gpu_ms,
-                vv_error *err)
+                const int *csg_at, GLuint block0, GLuint nblocks, int reset, size_t fb_bytes,
+                double *gpu_ms, vv_error *err)
 {
     const vv__cam *c = f->cam;
     const vv__shade *sh = &f->vols[0].sh;
@@ -1380,8 +1415,29 @@ static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, in
     u1i(p, "surf_headlight", sh->headlight);
     u3(p, "surf_light", sh->light_dir);
     u3(p, "surf_lcolor", sh->light_color);
-    dispatch(g, nblocks / 32, 1, fb_bytes, gpu_ms);
+    glUniform1ui(glGetUniformLocation(p, "block0"), block0);
+    dispatch(g, nblocks / 32, 1, fb_bytes, reset, gpu_ms);
     return VV_OK;
+}
+
+/* The frame's dispatches: with split, the blocks of the surfaces' bounds (the first nfirst
+ * entries) by the variant with surfaces and the rest by the one without; *gpu_ms their sum. */
+static int cast_all(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, int tiles_x,
+                    const int *csg_at, long nfirst, long nb, int split, size_t fb_bytes,
+                    double *gpu_ms, vv_error *err)
+{
+    if (!split)
+        return cast(g, f, v, parc, tiles_x, csg_at, 0, (GLuint)nb, 1, fb_bytes, gpu_ms, err);
+    double a = 0, b = 0;
+    variant w = *v;
+    w.wsurf = 0;
+    int rc = cast(g, f, v, parc, tiles_x, csg_at, 0, (GLuint)nfirst, 1, fb_bytes, &a, err);
+    if (rc == VV_OK)
+        rc = cast(g, f, &w, parc, tiles_x, csg_at, (GLuint)nfirst, (GLuint)(nb - nfirst), 0,
+                  fb_bytes, &b, err);
+    if (gpu_ms)
+        *gpu_ms = a + b;
+    return rc;
 }
 
 int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *feedback,
@@ -1432,8 +1488,14 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                  .spec_int = spec_int,
                  .nvol1 = nvol1,
                  .wsurf = surf};
+    /* With surfaces, the rays whose blocks no surface's bounds cover are cast by the variant
+     * without surfaces (a volume bounded by a surface needs it everywhere). */
+    int split = surf;
+    for (int k = 0; k < f->nvol; k++)
+        split &= f->vols[k].bound == 0;
     int all = 0;
-    long nb = block_list(g, f, &all);
+    long nfirst = 0;
+    long nb = block_list(g, f, split, &nfirst, &all);
     if (nb < 0)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the image blocks");
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->blocks_buf);
@@ -1452,7 +1514,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         /* The last frame's feedback (still in the array) says which leaves the rays
          * reach; a leaf whose own brick went in since then draws level 0 now. */
         v.grad = feedback && !coarse_reached(f, feedback, f->frame - 1) ? 1 : 2;
-    rc = cast(g, f, &v, parc, tiles_x, csg_at, (GLuint)nb, fb_bytes, gpu_ms, err);
+    rc = cast_all(g, f, &v, parc, tiles_x, csg_at, nfirst, nb, split, fb_bytes, gpu_ms, err);
     uint32_t *fb_out = feedback; /* still to be read back */
     if (rc == VV_OK && v.grad != 0 && feedback) {
         /* Which leaves the rays reached decides whether GRAD 1 was enough. */
@@ -1470,7 +1532,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
              * the first coarser one both passes accumulate the same). */
             double first = gpu_ms ? *gpu_ms : 0;
             v.grad = 2;
-            rc = cast(g, f, &v, parc, tiles_x, csg_at, (GLuint)nb, fb_bytes, gpu_ms, err);
+            rc = cast_all(g, f, &v, parc, tiles_x, csg_at, nfirst, nb, split, fb_bytes, gpu_ms,
+                          err);
             if (gpu_ms)
                 *gpu_ms += first;
             fb_out = feedback;
