@@ -70,6 +70,18 @@ cat >ctmri.world.json <<'JSON'
  "surfaces": [{"name": "implant", "shape": "rod", "color": [0.75, 0.8, 0.95],
                "bounds": {"min": [58, 120, 142], "max": [202, 136, 158]}}]}
 JSON
+# The MRI alone (placed and coloured as in ctmri) and CT + MRI without the implant.
+cat >mri.world.json <<'JSON'
+{"lights": [{"type": "directional", "direction": [1, -1, 1]}],
+ "volumes": [{"name": "mri", "store": "ch2better.vv", "tf": {"points": [[40, 0.6, 0.3, 0.2, 0], [80, 0.95, 0.75, 0.6, 0.05], [130, 1, 1, 0.95, 0.3]]},
+              "transform": [{"translate": [38, 20, 38]}]}]}
+JSON
+cat >ctmri0.world.json <<'JSON'
+{"lights": [{"type": "directional", "direction": [1, -1, 1]}],
+ "volumes": [{"name": "ct", "store": "phantom256.vv", "tf": "ct-bone", "priority": 1},
+             {"name": "mri", "store": "ch2better.vv", "tf": {"points": [[40, 0.6, 0.3, 0.2, 0], [80, 0.95, 0.75, 0.6, 0.05], [130, 1, 1, 0.95, 0.3]]},
+              "transform": [{"translate": [38, 20, 38]}]}]}
+JSON
 # A world of one: the CT alone (the first volume of ctmri), the reference of the ratios.
 printf '{"lights": [{"type": "directional", "direction": [1, -1, 1]}], "volumes": [{"store": "phantom256.vv", "tf": "ct-bone"}]}\n' >w1.world.json
 run() { # VOLVAULT SCENE-ARGS... -> "ms loads rss"
@@ -86,7 +98,7 @@ row() { # LABEL VOLUMES "ms loads rss" RATIO
     printf "%-44s %12s %10s %8s %10s %16s\n" "$1" "$2" "$3" "$4" "$5 $6" "$7"
 }
 printf "\n%-44s %12s %10s %8s %10s %16s\n" scene volumes "frame ms" "loaded" "peak RSS" ratio
-scenes=${WORLD_SCENES:-w2 w4 w16 w125 ctmri}
+scenes=${WORLD_SCENES:-w2 w4 w16 w125 mri ctmri0 ctmri}
 one=$(run "$vv" w1.world.json)
 one_ms=${one%% *}
 if [ -n "${VOLVAULT_BASE:-}" ]; then
@@ -100,7 +112,8 @@ row "the CT as a world of one" 1 "$one" "$ratio"
 row "the CT store (render STORE)" 1 "$(run "$vv" phantom256.vv --tf ct-bone --light 1,-1,1)" ""
 for name in $scenes; do
     case $name in
-    w2) nv=2 ;; w4) nv=4 ;; w16) nv=16 ;; w125) nv=125 ;; ctmri) nv="2 + implant" ;;
+    w2) nv=2 ;; w4) nv=4 ;; w16) nv=16 ;; w125) nv=125 ;; mri) nv=1 ;; ctmri0) nv=2 ;;
+    ctmri) nv="2 + implant" ;;
     *) echo "bench/world.sh: unknown scene $name" >&2; exit 2 ;;
     esac
     r=$(run "$vv" $name.world.json)
@@ -110,8 +123,10 @@ for name in $scenes; do
         label="$nv copies of the 256^3 phantom"
         ratio=$(awk -v a="$ms" -v b="$one_ms" -v n="$nv" 'BEGIN { printf "%.2f N x one", a / (n * b) }') ;;
     w125) label="125 phantoms of 64^3"; ratio="" ;;
-    ctmri)
+    mri | ctmri0 | ctmri)
         label="CT + MRI + implant"
+        [ $name = mri ] && label="the MRI alone"
+        [ $name = ctmri0 ] && label="CT + MRI"
         ratio=$(awk -v a="$ms" -v b="$one_ms" 'BEGIN { printf "%.2fx the CT", a / b }') ;;
     esac
     row "$label" "$nv" "$r" "$ratio"
