@@ -21,19 +21,7 @@ done
 mkdir -p "$dir"
 cd "$dir"
 echo "VolVault world of one against the single-volume caster, $(date -u +%Y-%m-%d), $(nproc) CPUs, $rounds rounds"
-[ -f phantom256.raw ] || "$vv" phantom --size 256 -o phantom256 --quiet >/dev/null
-[ -d phantom256.vv ] || "$vv" ingest phantom256.raw --dims 256,256,256 --type u16 -o phantom256.vv --quiet >/dev/null
-[ -d phantom256g.vv ] || "$vv" ingest phantom256.raw --dims 256,256,256 --type u16 --gradients -o phantom256g.vv --quiet >/dev/null
-tpl=/usr/share/mricron/templates
-[ -f ch2better.nii ] || zcat "$tpl/ch2better.nii.gz" >ch2better.nii
-[ -d ch2better.vv ] || "$vv" ingest ch2better.nii -o ch2better.vv --quiet >/dev/null
-[ -d ch2betterg.vv ] || "$vv" ingest ch2better.nii --gradients -o ch2betterg.vv --quiet >/dev/null
-cat >bone.json <<'TF'
-{"points": [[1174, 0.75, 0.6, 0.5, 0], [1324, 0.9, 0.8, 0.7, 0.08], [1824, 1, 0.95, 0.85, 0.4], [3024, 1, 1, 1, 0.8]]}
-TF
-cat >brain.json <<'TF'
-{"points": [[40, 0.6, 0.3, 0.2, 0], [80, 0.95, 0.75, 0.6, 0.05], [130, 1, 1, 0.95, 0.3]]}
-TF
+. "$here/bench/render_data.sh"
 frames() { # VOLVAULT STORE TF FLAG -> mean ms per converged frame of the 12 views
     "$1" render "$2" --tf "$3" --size 512x512 --step 1 --orbit 0,20,1.8 --frames 12 --spin 30 \
         $4 -o "$dir/one-frame.png" | sed -n 's/.*final frames \([0-9.]*\) ms.*/\1/p'

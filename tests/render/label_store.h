@@ -5,7 +5,7 @@
 
 #include "vv_preprocess.h"
 
-static void label_store_write(const char *path, const void *a, size_t n)
+static inline void label_store_write(const char *path, const void *a, size_t n)
 {
     FILE *f = fopen(path, "wb");
     REQUIRE(f != NULL);
@@ -13,9 +13,16 @@ static void label_store_write(const char *path, const void *a, size_t n)
     fclose(f);
 }
 
+enum {
+    LS_SAME = 1, /* label2 equals label */
+    LS_PLAIN = 2 /* no value ramp along z, no gradient channel */
+};
+
 /* A 40 x 36 x 32 scan with two segmentations and its gradient channel, bricks of 16: two
- * balls and a slab of labels 3, 65535 and 7 (8 in label2, whose first ball is shifted). */
-static int make_label_store(const char *name, char *out, size_t cap, vv_error *e)
+ * balls and a slab of labels 3, 65535 and 7 (8 in label2, whose first ball is shifted by 3
+ * voxels) over a noisy scan brighter inside them and rising along z; flags LS_*. */
+static inline int make_label_store_with(const char *name, int flags, char *out, size_t cap,
+                                        vv_error *e)
 {
     const uint64_t d[3] = {40, 36, 32};
     size_t n = 40 * 36 * 32;
@@ -30,9 +37,9 @@ static int make_label_store(const char *name, char *out, size_t cap, vv_error *e
         uint16_t a = r1 < 64 ? 3 : r2 < 36 ? 65535 : box ? 7 : 0;
         uint16_t b = r1b < 64 ? 3 : r2 < 36 ? 65535 : box ? 8 : 0;
         la[i] = a;
-        lb[i] = b;
+        lb[i] = flags & LS_SAME ? a : b;
         v[i] = (uint16_t)((a ? 2000 + 500 * (a % 3) : 300) + vv_test_rand(&s) % 200 +
-                          (uint16_t)(20 * z));
+                          (flags & LS_PLAIN ? 0 : (uint16_t)(20 * z)));
     }
     static char in[3][4300];
     const uint16_t *src[3] = {v, la, lb};
@@ -58,9 +65,14 @@ static int make_label_store(const char *name, char *out, size_t cap, vv_error *e
     desc.brick = 16;
     desc.quiet = 1;
     desc.threads = 2;
-    desc.gradients = 1;
+    desc.gradients = !(flags & LS_PLAIN);
     vv_ingest_report rep;
     return vv_ingest_run(&desc, &rep, e);
+}
+
+static inline int make_label_store(const char *name, char *out, size_t cap, vv_error *e)
+{
+    return make_label_store_with(name, 0, out, cap, e);
 }
 
 #endif

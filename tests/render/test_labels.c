@@ -7,17 +7,10 @@
 #include <math.h>
 #include <nifti1_io.h>
 
+#include "label_store.h"
 #include "vv_analysis.h"
 #include "vv_preprocess.h"
 #include "vv_render.h"
-
-static void write_file(const char *path, const void *a, size_t n)
-{
-    FILE *f = fopen(path, "wb");
-    REQUIRE(f != NULL);
-    REQUIRE(fwrite(a, 1, n, f) == n);
-    fclose(f);
-}
 
 /* Ingests a raw u16 scan with u16 labels (and labels2 when lb is given). */
 static int ingest_raw(const char *name, const uint64_t d[3], const double sp[3],
@@ -35,7 +28,7 @@ static int ingest_raw(const char *name, const uint64_t d[3], const double sp[3],
         char f[256];
         snprintf(f, sizeof f, "%s-%d.raw", name, k);
         snprintf(in[k], sizeof in[k], "%s", vv_test_path(f));
-        write_file(in[k], src[k], n * 2);
+        label_store_write(in[k], src[k], n * 2);
         rd[k]->path = in[k];
         rd[k]->raw = 1;
         memcpy(rd[k]->dims, d, 3 * sizeof d[0]);
@@ -278,32 +271,12 @@ static void slice_hippocampus(void)
 
 /* ---- label rendering -------------------------------------------------------------------- */
 
-/* 40 x 36 x 32 voxels in bricks of 16: a sphere of id 3, a sphere of id 65535, a box of id 7
- * over a noisy scan that is brighter inside them; label2 has the first sphere moved by 3
- * voxels and the box relabelled 8 (or equals label when same). */
+/* The label store of label_store.h without the ramp and the gradient channel (label2 equals
+ * label when same). */
 static void make_labels_store(const char *name, int same, char *out, size_t cap)
 {
-    const uint64_t d[3] = {40, 36, 32};
-    size_t n = 40 * 36 * 32;
-    uint16_t *v = malloc(n * 2), *la = malloc(n * 2), *lb = malloc(n * 2);
-    uint64_t s = 9;
-    for (size_t i = 0; i < n; i++) {
-        double x = (double)(i % 40), y = (double)(i / 40 % 36), z = (double)(i / 1440);
-        double r1 = (x - 14) * (x - 14) + (y - 17) * (y - 17) + (z - 15) * (z - 15);
-        double r1b = (x - 17) * (x - 17) + (y - 17) * (y - 17) + (z - 15) * (z - 15);
-        double r2 = (x - 29) * (x - 29) + (y - 20) * (y - 20) + (z - 18) * (z - 18);
-        int box = x >= 6 && x < 34 && y >= 4 && y < 10 && z >= 5 && z < 26;
-        uint16_t a = r1 < 64 ? 3 : r2 < 36 ? 65535 : box ? 7 : 0;
-        uint16_t b = r1b < 64 ? 3 : r2 < 36 ? 65535 : box ? 8 : 0;
-        la[i] = a;
-        lb[i] = same ? a : b;
-        v[i] = (uint16_t)((a ? 2000 + 500 * (a % 3) : 300) + vv_test_rand(&s) % 200);
-    }
     vv_error e = {0};
-    REQUIRE_OK(ingest_raw(name, d, NULL, v, la, lb, 16, out, cap, &e), &e);
-    free(v);
-    free(la);
-    free(lb);
+    REQUIRE_OK(make_label_store_with(name, LS_PLAIN | (same ? LS_SAME : 0), out, cap, &e), &e);
 }
 
 typedef struct lfix {
