@@ -84,6 +84,7 @@ bad light 'lights[0].type: wants directional or point' '{"lights": [{"type": "sp
 bad tf 'volumes[0].tf: ' '{"volumes": [{"store": "p.vv", "tf": "no-such-preset"}]}'
 bad nolabels "volumes[0].labels: " '{"volumes": [{"store": "p.vv", "labels": "*:off"}]}'
 bad badlabels "volumes[0].labels: " '{"volumes": [{"store": "pl.vv", "labels": "3:blue"}]}'
+bad numlabels "volumes[0].labels: wants label overrides as a string" '{"volumes": [{"store": "pl.vv", "labels": 3}]}'
 bad syntax 'line ' '{"volumes": [ '
 bad cyclic "shapes.b.union[0]: shape 'a' refers to itself" \
     '{"shapes": {"a": {"union": ["b"]}, "b": {"union": ["a"]}}, "surfaces": [{"shape": "a"}], "volumes": [{"store": "p.vv"}]}'
@@ -105,4 +106,4 @@ cat >implant.world.json <<'JSON'
 JSON
 "$vv" world check implant.world.json >implant.out 2>&1 || { cat implant.out; fail "check of the implant world"; }
 "$vv" render implant.world.json -o implant.png >implant.out 2>&1 || { cat implant.out; fail "render of the implant world"; }
-echo "ok: check and render of worlds with two volumes, an implant and a shell; label modes, a comparison view and a quilt of a world; 18 bad worlds refused with their JSON paths"
+echo "ok: check and render of worlds with two volumes, an implant and a shell; label modes, a comparison view and a quilt of a world; 19 bad worlds refused with their JSON paths"

@@ -1,7 +1,7 @@
 /* render/: worlds of several volumes (VolVis). Two copies side by side render as the single
  * store's image twice; a rotated volume as the unrotated one from the rotated camera;
  * overlaps resolve by priority or blend; cuts halve the silhouette and the bricks loaded;
- * the world ray caster against the CPU reference; world files and their errors. */
+ * worlds against the CPU reference (every mode and label mode in a world of three volumes). */
 #include "../vv_test.h"
 #include "test_image.h"
 
@@ -141,7 +141,7 @@ static void side_by_side(void)
     CHECK_SHOWN(&ref2);
     double pref = vv_image_psnr(&img2, &ref2, one.background);
     printf("two copies: left half %.1f dB, right half %.1f dB against the single store; "
-           "world caster against the CPU reference %.1f dB\n", pl, pr, pref);
+           "the world against the CPU reference %.1f dB\n", pl, pr, pref);
     CHECK(pl >= 40 && pr >= 40);
     CHECK(pref >= 40);
     if (getenv("VV_TEST_KEEP")) {
