@@ -65,8 +65,8 @@ uniform int nsurf, csg_quad0, csg_pert0, csg_op0;
 uniform float surf_step;       // sample distance where only surfaces are (world units)
 uniform int surf_headlight;    // surface shading: the first volume's light or a headlight
 uniform vec3 surf_light, surf_lcolor;
-// MODE (0 dvr, 1 mip, 2 iso, 3 boundary) and SHADING (some volume shades) are compiled in
-// (render_gl.c prepends them), so that the inner loop carries no mode branches.
+// MODE (0 dvr, 1 mip, 2 iso, 3 boundary) and SHADING (0 no volume shades, 1 some, 2 all) are
+// compiled in (render_gl.c prepends them), so that the inner loop carries no mode branches.
 #ifndef MODE
 #define MODE 0
 #endif
@@ -74,9 +74,13 @@ uniform vec3 surf_light, surf_lcolor;
 #define SHADING 1
 #endif
 // LABELS: 0 none, 1 label surfaces, 2 tint, 3 outline, 4 mask, 5 compare (vv_label_mode),
-// for the volumes that have labels (Vol.c.z); the others draw their scan.
+// for the volumes that have labels (Vol.c.z, or all of them with LAB_ALL); the others draw
+// their scan.
 #ifndef LABELS
 #define LABELS 0
+#endif
+#ifndef LAB_ALL
+#define LAB_ALL 0
 #endif
 // CUTS: 1 when some volume has cuts. On llvmpipe a loop runs its body once even when no lane
 // enters it, so a cut loop of no cuts would still cost its reads at every sample.
@@ -142,7 +146,7 @@ void vol_use(int v, vec3 view)
     vec3 H = ray_L + view;
     float hn = length(H);
     ray_H = hn > 0.0 ? H / hn : vec3(0.0);
-    lab_on = labels != 0 && V.c.z != 0;
+    lab_on = labels != 0 && (LAB_ALL != 0 || V.c.z != 0);
 }
 
 bool cut_away(vec3 p)
@@ -400,7 +404,7 @@ vec3 shade(vec3 rgb, vec3 g)
 {
     vec3 gw = mat3(V.g2w) * g;
     float g2 = dot(gw, gw), gmin = 1e-6 * V.dims.w;
-    if (shading == 0 || V.a.w == 0 || g2 < gmin * gmin)
+    if (shading == 0 || (shading == 1 && V.a.w == 0) || g2 < gmin * gmin)
         return rgb;
     float inv = inversesqrt(g2);
     float d = abs(dot(gw, ray_L)) * inv;
@@ -412,7 +416,8 @@ vec3 shade(vec3 rgb, vec3 g)
 // opacity, boundary enhanced (scaled before the step correction) in mode 3.
 vec4 dvr_sample(vec4 c, vec3 p, float h, float dt, vec3 view)
 {
-    vec3 g = (shading != 0 && V.a.w != 0) || mode == 3 ? gradient(p, h) : vec3(0.0);
+    vec3 g = shading == 2 || (shading == 1 && V.a.w != 0) || mode == 3 ? gradient(p, h)
+                                                                        : vec3(0.0);
     if (mode == 3) {
         vec3 gw = mat3(V.g2w) * g;
         float gl = length(gw);
@@ -650,7 +655,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                     if (entered) {
                         vec4 c = key_color(k);
                         vec3 g = vec3(0.0);
-                        if (shading != 0)
+                        if (shading == 2 || (shading == 1 && V.a.w != 0))
                             g = crossing_normal(vo, vu, t, dt, k);
                         acc = over(acc, vec4(shade(c.rgb, g), c.a));
                         if (acc.a >= ert)
@@ -903,7 +908,7 @@ void overlap(float s, inout float t, float te)
                     continue;
                 c = key_color(k);
                 vec3 g = vec3(0.0);
-                if (shading != 0 && V.a.w != 0)
+                if (shading == 2 || (shading == 1 && V.a.w != 0))
                     g = crossing_normal(vo, vl, t, dt, k);
                 c = vec4(shade(c.rgb, g), c.a);
             } else {

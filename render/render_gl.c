@@ -340,7 +340,7 @@ static int compute_program(const char *src, const char *defs, GLuint *out, vv_er
  * costs every lane, so each choice that is fixed for a frame is a define. */
 typedef struct variant {
     int mode;     /* 0 dvr, 1 mip, 2 iso, 3 boundary */
-    int shading;  /* 0, 1 */
+    int shading;  /* 0 no volume shades, 1 some, 2 all */
     int labels;   /* vv_label_mode, 0..5 */
     int cuts;     /* 0, 1 */
     int grad;     /* 0 central differences; 1 stored gradients at level 0, none on coarser
@@ -348,12 +348,13 @@ typedef struct variant {
     int spec_int; /* 1: every specular exponent is whole, 0..255 */
     int nvol1;    /* a world of one volume and no surfaces */
     int wsurf;    /* the world has surfaces */
+    int lab_all;  /* every volume draws the label mode */
 } variant;
 
 static int variant_key(const variant *v)
 {
-    return v->mode | v->shading << 2 | v->labels << 3 | v->cuts << 6 | v->grad << 7 |
-           v->spec_int << 9 | v->nvol1 << 10 | v->wsurf << 11;
+    return v->mode | v->labels << 2 | v->cuts << 5 | v->grad << 6 | v->spec_int << 8 |
+           v->nvol1 << 9 | v->wsurf << 10 | v->shading << 11 | v->lab_all << 13;
 }
 
 /* The program of a variant, compiled on first use; when the cache is full the oldest goes. */
@@ -369,9 +370,9 @@ static int variant_program(vv__gl *g, const variant *v, GLuint *out, vv_error *e
     snprintf(defs, sizeof defs,
              "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n#define CUTS %d\n"
              "#define GRAD %d\n#define SPEC_INT %d\n#define NVOL1 %d\n#define WSURF %d\n"
-             "#define VV_MAX_VOLUMES %d\n",
+             "#define LAB_ALL %d\n#define VV_MAX_VOLUMES %d\n",
              v->mode, v->shading, v->labels, v->cuts, v->grad, v->spec_int, v->nvol1, v->wsurf,
-             VV_MAX_VOLUMES);
+             v->lab_all, VV_MAX_VOLUMES);
     GLuint prog = 0;
     int rc = compute_program(vv__raycast_glsl, defs, &prog, err);
     if (rc != VV_OK)
@@ -1477,9 +1478,13 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glActiveTexture(GL_TEXTURE1);
     glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
     int parc = bind_parc_atlas(g, c, f->parc);
-    int shading = 0;
-    for (int k = 0; k < f->nvol; k++)
-        shading |= f->vols[k].sh.shading != 0;
+    /* 0 no volume shades, 1 some, 2 all; lab_all: every volume draws the label mode. */
+    int shaded = 0, lab_all = 1;
+    for (int k = 0; k < f->nvol; k++) {
+        shaded += f->vols[k].sh.shading != 0;
+        lab_all &= f->vols[k].label_table != NULL && f->vols[k].sh.labels != VV_LABELS_NONE;
+    }
+    int shading = shaded == 0 ? 0 : shaded == f->nvol ? 2 : 1;
     variant v = {.mode = sh->mode & 3,
                  .shading = shading,
                  .labels = labels >= 0 && labels < 6 ? labels : 0,
@@ -1487,7 +1492,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                  .grad = 0,
                  .spec_int = spec_int,
                  .nvol1 = nvol1,
-                 .wsurf = surf};
+                 .wsurf = surf,
+                 .lab_all = labels != 0 && lab_all};
     /* With surfaces, the rays whose blocks no surface's bounds cover are cast by the variant
      * without surfaces (a volume bounded by a surface needs it everywhere). */
     int split = surf;
