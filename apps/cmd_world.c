@@ -10,8 +10,8 @@ const char vv_usage_world[] =
     "usage: volvault world check WORLD.json\n"
     "\n"
     "Reads a world file (docs/WORLD.md), opens every store it names and loads every transfer\n"
-    "function, and prints the volumes (store, grid, world box, priority, cuts), lights, world\n"
-    "cuts and view. A bad file gets one line naming the file and the JSON path of the bad\n"
+    "function, and prints the volumes (store, grid, world box, priority, cuts, labels), lights,\n"
+    "world cuts and view. A bad file gets one line naming the file and the JSON path of the bad\n"
     "field (for example 'scene.world.json: volumes[1].transform[0].matrix: is singular') and\n"
     "exit status 1.\n";
 
@@ -71,6 +71,11 @@ int vv_cmd_world(int argc, char **argv)
                m->spacing[0], m->spacing[1], m->spacing[2], m->unit[0] ? m->unit : "mm", l[0],
                l[1], l[2], h[0], h[1], h[2], v->priority, v->cut_count,
                v->shading ? "" : ", unshaded", v->hidden ? ", hidden" : "");
+        if (wf->lut[i])
+            printf("    labels: %zu named id(s)%s%s%s, %s\n", m->label_count,
+                   wf->labels_spec[i] ? ", overrides '" : "",
+                   wf->labels_spec[i] ? wf->labels_spec[i] : "", wf->labels_spec[i] ? "'" : "",
+                   m->ch[VV_CH_LABEL2].present ? "label and label2" : "one label channel");
         for (int k = 0; k < v->cut_count; k++)
             printf("    cut %d: %s, keeps the %s\n", k, cut_name(&v->cuts[k]),
                    v->cuts[k].keep_outside ? "outside" : "inside");

@@ -40,6 +40,9 @@ cat >labels.world.json <<'JSON'
              {"store": "p.vv", "tf": "ct-bone", "transform": {"translate": [40, 0, 0]}}],
  "view": {"orbit": [20, 20, 1.6], "size": [64, 48]}}
 JSON
+"$vv" world check labels.world.json >check.out 2>&1 || { cat check.out; fail "world check labels"; }
+grep -qF "labels: 6 named id(s), overrides '*:off,1-3:on', one label channel" check.out ||
+    fail "check labels: $(cat check.out)"
 for m in surface tint outline mask; do
     "$vv" render labels.world.json --labels-mode $m -o lab-$m.png >lab.out 2>&1 ||
         { cat lab.out; fail "render world --labels-mode $m"; }
