@@ -16,6 +16,7 @@ typedef struct vv__vol {
     vv__octree oct;
     vv__octree loct, loct2; /* label channels, when the volume has a label table */
     int labels;             /* label channels loaded: 0, 1 or 2 */
+    int lmode;              /* the label mode it draws this frame (vv__label_mode) */
     vv__loader *loader;
     int slot0, nslots;      /* its atlas slots: slot0 .. slot0 + nslots - 1 */
     int32_t *slot_brick;    /* per slot (local): brick id or -1 */
@@ -83,13 +84,13 @@ static void slot_drawn(void *ctx, int slot, uint32_t occ[2])
     const vv_volume_desc *vd = &r->world.volumes[vo->index];
     const vv_render_settings *s = r->cur;
     occ[0] = occ[1] = 0;
-    if (vo->labels && (s->labels == VV_LABELS_SURFACE || s->labels == VV_LABELS_COMPARE)) {
+    if (vo->lmode == VV_LABELS_SURFACE || vo->lmode == VV_LABELS_COMPARE) {
         /* Label surfaces: a cell (and the voxel around it) of hidden ids only has no surface
          * to draw. */
         int comp = s->label_channel == VV_CH_LABEL2;
         for (int c = 0; c < 64; c++) {
             int visible;
-            if (s->labels == VV_LABELS_COMPARE)
+            if (vo->lmode == VV_LABELS_COMPARE)
                 visible = vv_label_lut_any_visible(vd->lut, vo->cell_llo[local][0][c],
                                                    vo->cell_lhi[local][0][c]) ||
                           vv_label_lut_any_visible(vd->lut, vo->cell_llo[local][1][c],
@@ -676,13 +677,14 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
     vv_renderer *r = vo->r;
     const vv_volume_desc *vd = &r->world.volumes[vo->index];
     memset(vf, 0, sizeof *vf);
+    vo->lmode = vv__label_mode(vd, s);
     int rc0;
     if (!vo->preloaded && (rc0 = preload(vo, err)) != VV_OK)
         return rc0;
     vv__cut_desc cd = {.o = &vo->oct,
                        .lab = vo->labels ? &vo->loct : NULL,
                        .lab2 = vo->labels > 1 ? &vo->loct2 : NULL,
-                       .labels = s->labels,
+                       .labels = vo->lmode,
                        .label_comp = s->label_channel == VV_CH_LABEL2,
                        .lut = vd->lut,
                        .tf = vd->tf,
@@ -938,7 +940,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
         g->place = &vo->place;
         vv__shade_setup(&g->sh, &r->world, vo->index, s);
         g->tf_table = vv_tf_table(vd->tf);
-        if (lmode != VV_LABELS_NONE && vd->lut && vo->labels >= need) {
+        if (g->sh.labels != VV_LABELS_NONE) {
             /* Its label table, in the order the GL side lists them (outline ids). */
             g->label_table = vv_label_lut_table(vd->lut);
             g->label_version = vv__label_lut_version(vd->lut);

@@ -1148,14 +1148,6 @@ static float near_distance(const vv__gl_frame *f, int k)
     return (float)(sqrt(d2) * (1 - 1e-5)) - 1e-3f;
 }
 
-static float *near_sort_key; /* qsort's: the volumes' near distances */
-
-static int by_near(const void *a, const void *b)
-{
-    float x = near_sort_key[*(const int *)a], y = near_sort_key[*(const int *)b];
-    return x < y ? -1 : x > y ? 1 : *(const int *)a - *(const int *)b;
-}
-
 /* Per 16 x 16 tile, the volumes whose root boxes its pixels can see (all tiles for a box
  * with a corner at or behind the eye), into tiles_buf (binding 6): tile offsets into the
  * buffer (tiles + 1 of them), then the volume indices, tile by tile, each tile's by near
@@ -1215,10 +1207,13 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *
         free(rect);
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
-    for (int k = 0; k < f->nvol; k++)
-        order[k] = k;
-    near_sort_key = (float *)near;
-    qsort(order, (size_t)f->nvol, sizeof *order, by_near);
+    /* Insertion by near distance, ties in world order (at most VV_MAX_VOLUMES). */
+    for (int k = 0; k < f->nvol; k++) {
+        int j = k;
+        for (; j > 0 && near[order[j - 1]] > near[k]; j--)
+            order[j] = order[j - 1];
+        order[j] = k;
+    }
     for (int o = 0; o < f->nvol; o++) {
         int k = order[o];
         for (int y = rect[k][1]; y <= rect[k][3]; y++)

@@ -121,6 +121,9 @@ typedef struct vv__shade {
 } vv__shade;
 
 void vv__shade_setup(vv__shade *sh, const vv_world *w, int vi, const vv_render_settings *s);
+/* The label mode a volume draws: the settings' where it has a label table and the label
+ * channels the mode and channel need (label2 for compare or label2), else none (its scan). */
+int vv__label_mode(const vv_volume_desc *v, const vv_render_settings *s);
 /* A voxel-space gradient in world axes (sh->g2w * g), as the shader computes it. */
 static inline void vv__grad_world(const vv__shade *sh, const float g[3], float gw[3])
 {

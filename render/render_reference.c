@@ -749,7 +749,6 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
             vis[nv++] = i;
     if (nv == 0)
         return vv_error_set(err, VV_EINVAL, 0, "the world has no visible volume");
-    const int need = s->labels == VV_LABELS_COMPARE || s->label_channel == VV_CH_LABEL2 ? 2 : 1;
     /* Stored gradients when every volume has them (one gradient atlas for all, as the GPU
      * renderer has). */
     int grads = 1, drawn = 0;
@@ -757,8 +756,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
         const vv_volume_desc *vd = &w->volumes[vis[k]];
         const vv_store_meta *m = vv_store_meta_get(vd->store);
         grads &= m->ch[VV_CH_GRADIENT].present;
-        drawn |= vd->lut && m->ch[VV_CH_LABEL].present &&
-                 (need == 1 || m->ch[VV_CH_LABEL2].present);
+        drawn |= vv__label_mode(vd, s) != VV_LABELS_NONE;
     }
     if (s->labels != VV_LABELS_NONE && !drawn)
         return vv_error_set(err, VV_EINVAL, 0, "%s: the store lacks the label channel drawn",
@@ -785,10 +783,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
             W->r.grad_scale = (float)(m->ch[VV_CH_GRADIENT].gradient_max / 2048.0);
         }
         vv__shade_setup(&W->sh, w, vis[k], s);
-        int draws = s->labels != VV_LABELS_NONE && vd->lut && m->ch[VV_CH_LABEL].present &&
-                    (need == 1 || m->ch[VV_CH_LABEL2].present);
-        if (!draws)
-            W->sh.labels = VV_LABELS_NONE;
+        int draws = W->sh.labels != VV_LABELS_NONE;
         for (int c = 0; c < 2 && rc == VV_OK && draws; c++) {
             int ch = c ? VV_CH_LABEL2 : VV_CH_LABEL;
             if (m->ch[ch].present)

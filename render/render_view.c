@@ -429,6 +429,14 @@ int vv__box_cut_away(const vv__cuts *c, const double lo[3], const double hi[3])
     return 0;
 }
 
+int vv__label_mode(const vv_volume_desc *v, const vv_render_settings *s)
+{
+    const vv_store_meta *m = vv_store_meta_get(v->store);
+    int need2 = s->labels == VV_LABELS_COMPARE || s->label_channel == VV_CH_LABEL2;
+    int has = v->lut && m->ch[VV_CH_LABEL].present && (!need2 || m->ch[VV_CH_LABEL2].present);
+    return has ? s->labels : VV_LABELS_NONE;
+}
+
 void vv__shade_setup(vv__shade *sh, const vv_world *w, int vi, const vv_render_settings *s)
 {
     const vv_volume_desc *v = &w->volumes[vi];
@@ -452,7 +460,7 @@ void vv__shade_setup(vv__shade *sh, const vv_world *w, int vi, const vv_render_s
     for (int a = 0; a < 3; a++)
         sh->bnd[a] = (float)s->boundary[a];
     sh->view_dep = (float)s->view_dep;
-    sh->labels = v->lut ? s->labels : VV_LABELS_NONE;
+    sh->labels = vv__label_mode(v, s);
     sh->label_comp = s->label_channel == VV_CH_LABEL2;
     sh->tint = (float)s->tint;
     sh->type_max = (float)vv_tf_type_max(v->tf);

@@ -15,7 +15,8 @@ static inline void label_store_write(const char *path, const void *a, size_t n)
 
 enum {
     LS_SAME = 1, /* label2 equals label */
-    LS_PLAIN = 2 /* no value ramp along z, no gradient channel */
+    LS_PLAIN = 2, /* no value ramp along z, no gradient channel */
+    LS_ONE = 4    /* no label2 channel */
 };
 
 /* A 40 x 36 x 32 scan with two segmentations and its gradient channel, bricks of 16: two
@@ -45,7 +46,7 @@ static inline int make_label_store_with(const char *name, int flags, char *out, 
     const uint16_t *src[3] = {v, la, lb};
     vv_ingest_desc desc = {0};
     vv_reader_desc *rd[3] = {&desc.scalar, &desc.labels, &desc.labels2};
-    for (int k = 0; k < 3; k++) {
+    for (int k = 0; k < (flags & LS_ONE ? 2 : 3); k++) {
         char f[96];
         snprintf(f, sizeof f, "%s-%d.raw", name, k);
         snprintf(in[k], sizeof in[k], "%s", vv_test_path(f));

@@ -817,6 +817,66 @@ static void features(void)
     vv_store_close(ph);
 }
 
+/* Label modes that need label2 (compare, label2 surfaces) in a world of a store with both
+ * channels and one with only label: the second draws its scan, in both renderers alike (and
+ * its scan shows: hiding it changes the image). */
+static void label_channels(void)
+{
+    char p2[4300], p1[4300];
+    vv_error e = {0};
+    REQUIRE_OK(make_label_store("two", p2, sizeof p2, &e), &e);
+    REQUIRE_OK(make_label_store_with("one", LS_ONE, p1, sizeof p1, &e), &e);
+    vv_store *s2, *s1;
+    REQUIRE_OK(vv_store_open(&s2, p2, VV_STORE_RDONLY, 0, &e), &e);
+    REQUIRE_OK(vv_store_open(&s1, p1, VV_STORE_RDONLY, 0, &e), &e);
+    vv_tf *tf;
+    vv_label_lut *l2, *l1;
+    REQUIRE_OK(vv_tf_window(&tf, 2400, 2300, vv_store_meta_get(s2), &e), &e);
+    REQUIRE_OK(vv_label_lut_create(&l2, vv_store_meta_get(s2), NULL, &e), &e);
+    REQUIRE_OK(vv_label_lut_create(&l1, vv_store_meta_get(s1), NULL, &e), &e);
+    vv_world w;
+    vv_world_single(&w, s2, tf);
+    w.volumes[0].lut = l2;
+    w.volumes[1] = w.volumes[0];
+    w.volumes[1].store = s1;
+    w.volumes[1].lut = l1;
+    w.volumes[1].translate[0] = 44;
+    w.volume_count = 2;
+    double lo[3], hi[3];
+    vv_world_box(&w, lo, hi);
+    vv_view v = {.width = 72, .height = 48, .fov_deg = 30};
+    vv_view_orbit(&v, lo, hi, 20, 20, 1.5);
+    static const int modes[2] = {VV_LABELS_COMPARE, VV_LABELS_SURFACE};
+    for (int i = 0; i < 2; i++) {
+        vv_render_settings st;
+        settings(&st);
+        st.labels = modes[i];
+        st.label_channel = i == 1 ? VV_CH_LABEL2 : VV_CH_LABEL;
+        vv_image g = {0}, r = {0}, h = {0};
+        REQUIRE(draw(&w, &v, &st, &g, NULL, NULL) == VV_OK);
+        REQUIRE_OK(vv_render_reference(&r, &w, &v, &st, &e), &e);
+        vv_world wh = w;
+        wh.volumes[1].hidden = 1;
+        REQUIRE(draw(&wh, &v, &st, &h, NULL, NULL) == VV_OK);
+        CHECK_SHOWN(&g);
+        CHECK_SHOWN(&r);
+        CHECK_SHOWN(&h);
+        double p = vv_image_psnr(&g, &r, w.background), ph = vv_image_psnr(&g, &h, w.background);
+        printf("%s with a one-channel store beside: %.1f dB against the CPU reference, %.1f dB "
+               "against the image without it\n", i ? "label2 surfaces" : "compare", p, ph);
+        CHECK(p >= 35);
+        CHECK(ph < 30);
+        vv_image_free(&g);
+        vv_image_free(&r);
+        vv_image_free(&h);
+    }
+    vv_label_lut_destroy(l1);
+    vv_label_lut_destroy(l2);
+    vv_tf_destroy(tf);
+    vv_store_close(s1);
+    vv_store_close(s2);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
@@ -830,6 +890,7 @@ int main(int argc, char **argv)
         {"parc_world", parc_world},
         {"occlusion", occlusion},
         {"features", features},
+        {"label_channels", label_channels},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
