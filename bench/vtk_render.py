@@ -3,7 +3,7 @@ vtkFixedPointVolumeRayCastMapper (512x512, 12 views 30 degrees apart about the v
 prints one line per mapper: name, mean ms per frame, frames.
 
 Usage: python3 vtk_render.py MAPPER RAW X Y Z TYPE SX SY SZ TF.json [shade|noshade] [HEADER]
-       [AZ,EL,DIST]
+       [AZ,EL,DIST] [PNG-PREFIX] [STEP]
 MAPPER is gpu or fixed; one mapper per process (a second window in one process under Xvfb
 was seen to lose its X connection). With AZ,EL,DIST the 12 views are those of `volvault
 render --orbit AZ,EL,DIST --frames 12 --spin 30` (the same eye, centre, up and 30 degree field
@@ -11,6 +11,9 @@ of view; VTK's voxel i sits at i * spacing, VolVault's centre at (i + 0.5) * spa
 without, VTK's ResetCamera view, 20 degrees up, turning 30 degrees per frame.
 The TF file is VolVault's point list in original units: {"points": [[v, r, g, b, a], ...]}
 (alpha per voxel of travel; VTK's scalar opacity unit distance is set to one voxel).
+With PNG-PREFIX, views 0 and 3 are also written (after their timed frames, untimed) as
+PREFIX-0.png and PREFIX-3.png, for bench/matched.sh ("-" for none). STEP: the sample
+distance in voxels (default 1).
 """
 import json
 import math
@@ -82,15 +85,18 @@ def main():
     reader.SetDataExtent(0, nx - 1, 0, ny - 1, 0, nz - 1)
     reader.SetDataSpacing(sx, sy, sz)
     reader.SetDataByteOrderToLittleEndian()
+    reader.FileLowerLeftOn()  # the file's first row is y = 0, as VolVault reads it
     if typ == "u16":
         reader.SetDataScalarTypeToUnsignedShort()
     else:
         reader.SetDataScalarTypeToUnsignedChar()
     reader.SetHeaderSize(int(sys.argv[12]) if len(sys.argv) > 12 else 0)
     orbit = [float(x) for x in sys.argv[13].split(",")] if len(sys.argv) > 13 else None
+    prefix = sys.argv[14] if len(sys.argv) > 14 and sys.argv[14] != "-" else None
+    step_vox = float(sys.argv[15]) if len(sys.argv) > 15 else 1.0
     reader.Update()
     prop = volume_property(tfpath, min(sx, sy, sz), shade)
-    step = min(sx, sy, sz)  # one voxel, as volvault render --step 1
+    step = step_vox * min(sx, sy, sz)  # in voxels, as volvault render --step
     names = {"gpu": "vtkGPUVolumeRayCastMapper", "fixed": "vtkFixedPointVolumeRayCastMapper"}
     for name in (names[which],):
         mapper = getattr(vtk, name)()
@@ -116,6 +122,15 @@ def main():
             t0 = time.perf_counter()
             win.Render()
             times.append((time.perf_counter() - t0) * 1e3)
+            if prefix and k in (0, 3):
+                grab = vtk.vtkWindowToImageFilter()
+                grab.SetInput(win)
+                grab.ReadFrontBufferOff()
+                grab.Update()
+                png = vtk.vtkPNGWriter()
+                png.SetFileName("%s-%d.png" % (prefix, k))
+                png.SetInputConnection(grab.GetOutputPort())
+                png.Write()
         renderer = win.ReportCapabilities().split("\n")
         gl = next((l.split(":", 1)[1].strip() for l in renderer if "OpenGL renderer" in l), "?")
         print("%s %.1f %d %s" % (name, sum(times) / len(times), len(times), gl), flush=True)
