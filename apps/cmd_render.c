@@ -35,8 +35,9 @@ const char vv_usage_render[] =
     "  --frames N --spin DEG N frames turning DEG each about the vertical; OUT holds %d\n"
     "  --pixel-error E       largest projected voxel in pixels (default 1; 0 = full resolution);\n"
     "                        raised when the cut would not fit the GPU cache\n"
-    "  --step S              sample distance in voxels of each node's level, 0.05..1\n"
-    "                        (default 0.5; iso mode is exact up to 0.5)\n"
+    "  --step S              sample distance in voxels of each node's level, 0.05..4\n"
+    "                        (default 0.5; iso mode is exact up to 0.5; above 1, features\n"
+    "                        thinner than the step can be missed)\n"
     "  --ert A               early ray termination opacity (default 0.99)\n"
     "  --no-jitter, --no-shading\n"
     "  --light DX,DY,DZ      a white directional light from that direction (world axes)\n"
@@ -184,8 +185,8 @@ int vv_render_opts_parse(render_opts *o, vv_args *a, vv_extra_opt_fn extra, void
                 return vv_args_fail(a, "--pixel-error wants a number >= 0, got '%s'", a->value);
         } else if (vv_args_opt(a, arg, "--step")) {
             if (a->value && (vv_parse_doubles(a->value, &o->s.step_vox, 1) != VV_OK ||
-                             !(o->s.step_vox >= 0.05 && o->s.step_vox <= 1.0)))
-                return vv_args_fail(a, "--step wants 0.05..1 voxels, got '%s'", a->value);
+                             !(o->s.step_vox >= 0.05 && o->s.step_vox <= 4.0)))
+                return vv_args_fail(a, "--step wants 0.05..4 voxels, got '%s'", a->value);
         } else if (vv_args_opt(a, arg, "--ert")) {
             if (a->value && (vv_parse_doubles(a->value, &o->s.ert, 1) != VV_OK ||
                              !(o->s.ert > 0 && o->s.ert <= 1)))
