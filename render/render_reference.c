@@ -416,15 +416,16 @@ static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o
         return 1;
     }
     /* DVR and boundary: boundary enhancement scales the opacity before the step
-     * correction. */
-    if (R->mode == VV_MODE_BOUNDARY || !single)
-        vv_tf_lookup(W->tf, v, c);
-    else
+     * correction. DVR takes the step row where the grid is the volume's own step. */
+    int own = R->mode == VV_MODE_DVR && (single || fabsf(dtv - sh->step) <= 1e-5f * sh->step);
+    if (own)
         vv__tf_lookup_in(W->step_tf + VV_TF_SIZE * 4, sh->type_max, v, c);
+    else
+        vv_tf_lookup(W->tf, v, c);
     tint(sh, lc, c);
     if (!keep || c[3] <= 0)
         return 0;
-    if (R->mode == VV_MODE_DVR && !single)
+    if (R->mode == VV_MODE_DVR && !own)
         c[3] = 1.0f - powf(1.0f - c[3], dtv);
     float g[3] = {0, 0, 0}, rgb[3];
     if (sh->shading || R->mode == VV_MODE_BOUNDARY)
