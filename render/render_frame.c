@@ -21,6 +21,7 @@ typedef struct vv__vol {
     int slot0, nslots;      /* its atlas slots: slot0 .. slot0 + nslots - 1 */
     int32_t *slot_brick;    /* per slot (local): brick id or -1 */
     uint32_t *slot_used;    /* per slot: last frame it was drawn */
+    uint32_t *slot_gen;     /* per slot: generation of its contents (every upload advances it) */
     uint8_t *slot_pinned;   /* top levels: never evicted */
     int32_t *brick_slot;    /* per brick id: local slot or -1 */
     uint32_t *reached;      /* per brick id: last frame a ray reached it (GPU feedback) */
@@ -33,6 +34,7 @@ typedef struct vv__vol {
     int coarsen;         /* steps of 1.5 by which the last cut's pixel error was raised */
     double coarsen_base; /* of the pixel error asked then */
     vv__cut cut;
+    vv__cut_desc cd; /* the last selection's inputs (valid while its frame is drawn) */
     vv__place place;
     vv__cuts cuts;
     vv__parc *parc;
@@ -60,11 +62,19 @@ struct vv_renderer {
     int draft; /* frames inside vv_renderer_converge: one with holes is followed by another */
 };
 
-static int slot_of(void *ctx, uint32_t id)
+static vv__slot_id slot_of(void *ctx, uint32_t id)
 {
     vv__vol *vo = ctx;
     int local = vo->brick_slot[id];
-    return local >= 0 ? vo->slot0 + local : -1;
+    if (local < 0)
+        return (vv__slot_id){-1, 0};
+    return (vv__slot_id){vo->slot0 + local, vo->slot_gen[local]};
+}
+
+static uint32_t slot_gen(void *ctx, int32_t slot)
+{
+    vv__vol *vo = ctx;
+    return vo->slot_gen[slot - vo->slot0];
 }
 
 /* A slot the cut draws: it stays resident this frame (ancestors standing in for missing
@@ -124,6 +134,7 @@ static void vol_free(vv__vol *vo)
     free(vo->parc_boxes);
     free(vo->slot_brick);
     free(vo->slot_used);
+    free(vo->slot_gen);
     free(vo->slot_pinned);
     free(vo->brick_slot);
     free(vo->reached);
@@ -184,6 +195,7 @@ static int vol_slots(vv__vol *vo, int slot0, int nslots, vv_error *err)
     vo->nslots = nslots;
     vo->slot_brick = malloc((size_t)nslots * sizeof *vo->slot_brick);
     vo->slot_used = calloc((size_t)nslots, sizeof *vo->slot_used);
+    vo->slot_gen = calloc((size_t)nslots, sizeof *vo->slot_gen);
     vo->slot_pinned = calloc((size_t)nslots, 1);
     vo->brick_slot = malloc(vo->oct.total * sizeof *vo->brick_slot);
     vo->reached = calloc(vo->oct.total + 1, sizeof *vo->reached);
@@ -195,7 +207,7 @@ static int vol_slots(vv__vol *vo, int slot0, int nslots, vv_error *err)
         if (!vo->cell_llo || !vo->cell_lhi)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
-    if (!vo->slot_brick || !vo->slot_used || !vo->slot_pinned || !vo->brick_slot ||
+    if (!vo->slot_brick || !vo->slot_used || !vo->slot_gen || !vo->slot_pinned || !vo->brick_slot ||
         !vo->reached || !vo->cell_lo || !vo->cell_hi)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     for (int i = 0; i < nslots; i++)
@@ -474,6 +486,7 @@ static int upload(vv__vol *vo, uint32_t id, int pin, vv_error *err)
         vo->brick_slot[vo->slot_brick[local]] = -1;
     vo->slot_brick[local] = -1;
     vo->slot_pinned[local] = 0;
+    vo->slot_gen[local]++; /* whatever referred to its old contents is stale now */
     int rc = vv__gl_upload(r->gl, slot, b->scalar, vo->labels ? b->pairs : NULL,
                            vo->gradients ? b->gradient : NULL, err);
     if (rc == VV_OK && b->cells) {
@@ -663,6 +676,14 @@ static int unpinned_wants(const vv__vol *vo)
     return n;
 }
 
+/* The brick is resident in a pinned slot (the top levels). */
+static int brick_pinned(void *ctx, uint32_t id)
+{
+    const vv__vol *vo = ctx;
+    int local = vo->brick_slot[id];
+    return local >= 0 && vo->slot_pinned[local];
+}
+
 /* Counters one volume's selection adds to the frame's. */
 typedef struct vol_frame {
     int uploads, missing_visible, atlas_full, failed, nreq;
@@ -696,14 +717,16 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
                        .place = &vo->place,
                        .cuts = &vo->cuts,
                        .slot_of = slot_of,
+                       .slot_gen = slot_gen,
                        .slot_drawn = slot_drawn,
                        .ctx = vo};
     vv__gl_atlas_slots(r->gl, cd.atlas_slots);
     /* A cut that wants more bricks than the slots can hold would end as a patchwork of
      * levels: coarsen it (a larger pixel error) until it fits. Pinned slots (the top levels)
-     * hold their bricks for good: only the other wants need the other slots. The search
-     * starts one step finer than the last frame's result, so that a steady view builds its
-     * cut once or twice a frame (and once more after uploads). */
+     * hold their bricks for good: only the other wants need the other slots. The cut is
+     * built one step finer than the last frame's result; when that does not fit, one walk
+     * of the octree counts the wants of every coarser step and the cut is built once more,
+     * at the first that fits: at most two selections a frame. */
     int free_slots = vo->nslots;
     for (int i = 0; i < vo->nslots; i++)
         free_slots -= vo->slot_pinned[i];
@@ -711,19 +734,27 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
         vo->coarsen_base = s->pixel_error;
         vo->coarsen = 0;
     }
+    double pe[VV__FIT_STEPS];
+    pe[0] = s->pixel_error;
+    for (int i = 1; i < VV__FIT_STEPS; i++)
+        pe[i] = pe[i - 1] > 0 ? pe[i - 1] * 1.5 : 0.5;
     int k = vo->coarsen > 0 ? vo->coarsen - 1 : 0;
-    for (int i = 0; i < k; i++)
-        cd.pixel_error = cd.pixel_error > 0 ? cd.pixel_error * 1.5 : 0.5;
+    cd.pixel_error = pe[k];
     int rc = vv__cut_build(&vo->cut, &cd, err);
     if (rc != VV_OK)
         return rc;
-    for (; k < 12 && unpinned_wants(vo) > free_slots; k++) {
-        cd.pixel_error = cd.pixel_error > 0 ? cd.pixel_error * 1.5 : 0.5;
+    if (k + 1 < VV__FIT_STEPS && unpinned_wants(vo) > free_slots) {
+        k += 1 + vv__cut_fit(&cd, pe + k + 1, VV__FIT_STEPS - k - 1, free_slots, brick_pinned);
+        cd.pixel_error = pe[k];
         if ((rc = vv__cut_build(&vo->cut, &cd, err)) != VV_OK)
             return rc;
     }
     vo->coarsen = k;
     vf->pixel_error = cd.pixel_error;
+    /* The slots the cut draws now (ancestors standing in for missing leaves included) are
+     * kept from eviction by this frame's uploads. */
+    if ((rc = vv__cut_attach(&vo->cut, &cd, err)) != VV_OK)
+        return rc;
     /* With too few slots for everything, coarse and near leaves get theirs first. */
     vv__want_sort(vo->cut.want, vo->cut.nwant);
     vv__want *req = malloc((size_t)(vo->cut.nwant + 1) * sizeof *req);
@@ -764,9 +795,9 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
     if (req)
         vv__loader_request(vo->loader, req, vf->nreq);
     free(req);
-    if (vf->uploads > 0)
-        rc = vv__cut_build(&vo->cut, &cd, err);
-    return rc;
+    vo->cd = cd;
+    /* The slots again, now that the frame's uploads are in. */
+    return vf->uploads > 0 ? vv__cut_attach(&vo->cut, &cd, err) : VV_OK;
 }
 
 /* Converged: every leaf the rays reached this frame is drawn with its own brick. */
@@ -882,6 +913,17 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
         st->pixel_error = vf.pixel_error > st->pixel_error ? vf.pixel_error : st->pixel_error;
         total_nodes += vo->cut.n;
         total_fb += vo->oct.total;
+    }
+    if (rc != VV_OK)
+        return rc;
+    /* Every leaf draws the slot contents it was given: a slot uploaded into since is given
+     * again (none is, as long as uploads happen only inside the selection). */
+    for (int k = 0; k < r->nvol && rc == VV_OK; k++) {
+        vv__vol *vo = &r->vols[k];
+        int stale = vv__cut_stale(&vo->cut, &vo->cd);
+        st->stale_slots += stale;
+        if (stale > 0)
+            rc = vv__cut_attach(&vo->cut, &vo->cd, err);
     }
     if (rc != VV_OK)
         return rc;

@@ -332,50 +332,68 @@ static float node_geometry(const selector *S, const float box[4], float ctr[3], 
     return (float)sqrt(qw[0] * qw[0] + qw[1] * qw[1] + qw[2] * qw[2]);
 }
 
+/* What a node of the octree is for the view: NODE_EMPTY (outside the grid, nothing shows,
+ * or outside the frustum), NODE_UNIFORM (one value in the whole subtree: uni receives it) or
+ * NODE_DATA, with its brick id, distance and projected voxel size in pixels. */
+enum { NODE_EMPTY, NODE_UNIFORM, NODE_DATA };
+
+static int classify(const selector *S, int level, const uint32_t co[3], const float box[4],
+                    uint32_t *id, float *dist, float *proj, float uni[4])
+{
+    const vv__octree *o = S->d->o;
+    const uint32_t *g = o->grid[level];
+    if (co[0] >= g[0] || co[1] >= g[1] || co[2] >= g[2])
+        return NODE_EMPTY;
+    *id = vv__brick_id(o, level, co[0], co[1], co[2]);
+    if (node_empty(S, *id))
+        return NODE_EMPTY;
+    float ctr[3], radius;
+    *dist = node_geometry(S, box, ctr, &radius);
+    if (!sphere_visible(&S->fr, ctr, radius))
+        return NODE_EMPTY;
+    if (node_uniform(S, *id, uni))
+        return NODE_UNIFORM;
+    float vox = S->max_spacing * (float)(1u << level);
+    if (S->cam.ortho)
+        *proj = vox * (float)S->cam.height / (2.0f * S->cam.ortho_half_h);
+    else
+        *proj =
+            *dist > 0 ? vox * (float)S->cam.height / (2.0f * *dist * S->cam.tan_half) : INFINITY;
+    return NODE_DATA;
+}
+
+static void node_box_of(const vv__octree *o, int level, const uint32_t co[3], float box[4])
+{
+    float size = (float)o->B * (float)(1u << level);
+    for (int a = 0; a < 3; a++)
+        box[a] = (float)co[a] * size;
+    box[3] = size;
+}
+
 static void select_node(selector *S, int idx, int level, const uint32_t co[3])
 {
     const vv__cut_desc *d = S->d;
-    const vv__octree *o = d->o;
     vv__cut *c = S->c;
     vv__wsnode *nd = &c->nodes[idx];
-    float size = (float)o->B * (float)(1u << level);
     nd->level = level;
     nd->child = -1;
     nd->slot = VV__SLOT_EMPTY;
     nd->brick_id = -1;
-    for (int a = 0; a < 3; a++)
-        nd->box[a] = (float)co[a] * size;
-    nd->box[3] = size;
+    node_box_of(d->o, level, co, nd->box);
     c->leaves++;
-    const uint32_t *g = o->grid[level];
-    if (co[0] >= g[0] || co[1] >= g[1] || co[2] >= g[2]) {
+    uint32_t id = 0;
+    float dist = 0, proj = 0, uni[4];
+    int kind = classify(S, level, co, nd->box, &id, &dist, &proj, uni);
+    if (kind == NODE_EMPTY) {
         c->empty_leaves++;
         return;
     }
-    uint32_t id = vv__brick_id(o, level, co[0], co[1], co[2]);
-    if (node_empty(S, id)) {
-        c->empty_leaves++;
-        return;
-    }
-    float ctr[3], radius;
-    float dist = node_geometry(S, nd->box, ctr, &radius);
-    if (!sphere_visible(&S->fr, ctr, radius)) {
-        c->empty_leaves++;
-        return;
-    }
-    float uni[4];
-    if (node_uniform(S, id, uni)) {
+    if (kind == NODE_UNIFORM) {
         /* The whole subtree holds one value: no brick needed at any level. */
         nd->slot = VV__SLOT_UNIFORM;
         memcpy(nd->data, uni, 3 * sizeof uni[0]);
         return;
     }
-    float vox = S->max_spacing * (float)(1u << level);
-    float proj;
-    if (S->cam.ortho)
-        proj = vox * (float)S->cam.height / (2.0f * S->cam.ortho_half_h);
-    else
-        proj = dist > 0 ? vox * (float)S->cam.height / (2.0f * dist * S->cam.tan_half) : INFINITY;
     if (level > 0 && proj > d->pixel_error) {
         c->leaves--;
         int first = push_nodes(c, 8);
@@ -393,45 +411,73 @@ static void select_node(selector *S, int idx, int level, const uint32_t co[3])
         }
         return;
     }
-    /* A desired leaf: draw it with its own brick or its nearest resident ancestor. */
+    /* A desired leaf: drawn with its own brick or its nearest resident ancestor once the
+     * frame's uploads are done (vv__cut_attach). */
     nd->brick_id = (int32_t)id;
     want_push(S, id, level, dist);
-    for (int l = level; l < o->levels; l++) {
-        uint32_t sh = (uint32_t)(l - level);
-        uint32_t aid = vv__brick_id(o, l, co[0] >> sh, co[1] >> sh, co[2] >> sh);
-        int slot = d->slot_of(d->ctx, aid);
-        if (slot >= 0) {
-            const int *as = d->atlas_slots;
-            nd->slot = (slot % as[0]) | (((slot / as[0]) % as[1]) << 8) |
-                       ((slot / (as[0] * as[1])) << 16);
-            if (d->slot_drawn)
-                d->slot_drawn(d->ctx, slot, nd->occ);
-            else
-                nd->occ[0] = nd->occ[1] = UINT32_MAX;
-            float asz = (float)o->B * (float)(1u << l);
-            for (int a = 0; a < 3; a++)
-                nd->data[a] = (float)(co[a] >> sh) * asz;
-            nd->data[3] = (float)(1u << l);
-            if (l == level)
-                c->resident++;
-            break;
-        }
-    }
-    if (nd->slot == VV__SLOT_EMPTY)
-        c->holes++;
     c->finest = level < c->finest ? level : c->finest;
     c->coarsest = level > c->coarsest ? level : c->coarsest;
+}
+
+static void selector_setup(selector *S)
+{
+    const vv__cut_desc *d = S->d;
+    vv__cam_setup(&S->cam, d->view);
+    frustum_setup(&S->fr, &S->cam);
+    S->max_spacing = (float)d->place->max_voxel;
+    double eye[3] = {S->cam.eye[0], S->cam.eye[1], S->cam.eye[2]};
+    vv__place_point(d->place->w2v, eye, S->eye_vox);
+}
+
+/* Adds to want[k] the desired leaves of the subtree at pixel error pe[k] (not held by a
+ * pinned slot), for each k < kn where the node's parent was refined: the node is a leaf for
+ * the k whose pixel error its voxels fit, and refined for the finer ones. */
+static void count_wants(const selector *S, int level, const uint32_t co[3], const double *pe,
+                        int kn, int (*pinned)(void *, uint32_t), int *want)
+{
+    const vv__octree *o = S->d->o;
+    float box[4], dist = 0, proj = 0, uni[4];
+    uint32_t id = 0;
+    node_box_of(o, level, co, box);
+    if (classify(S, level, co, box, &id, &dist, &proj, uni) != NODE_DATA)
+        return;
+    int kl = 0; /* the first k at which it is a leaf */
+    if (level > 0)
+        while (kl < kn && proj > pe[kl])
+            kl++;
+    if (!pinned(S->d->ctx, id))
+        for (int k = kl; k < kn; k++)
+            want[k]++;
+    if (kl == 0)
+        return;
+    for (int j = 0; j < 8; j++) {
+        uint32_t cc[3] = {2 * co[0] + (j & 1), 2 * co[1] + ((j >> 1) & 1),
+                          2 * co[2] + ((j >> 2) & 1)};
+        count_wants(S, level - 1, cc, pe, kl, pinned, want);
+    }
+}
+
+int vv__cut_fit(const vv__cut_desc *d, const double *pe, int kn, int limit,
+                int (*pinned)(void *ctx, uint32_t brick_id))
+{
+    selector S = {.d = d};
+    selector_setup(&S);
+    int want[VV__FIT_STEPS] = {0};
+    kn = kn < VV__FIT_STEPS ? kn : VV__FIT_STEPS;
+    uint32_t root[3] = {0, 0, 0};
+    count_wants(&S, d->o->levels - 1, root, pe, kn, pinned, want);
+    for (int k = 0; k < kn; k++)
+        if (want[k] <= limit)
+            return k;
+    return kn - 1;
 }
 
 int vv__cut_build(vv__cut *c, const vv__cut_desc *d, vv_error *err)
 {
     selector S = {.d = d, .c = c, .err = err};
-    vv__cam_setup(&S.cam, d->view);
-    frustum_setup(&S.fr, &S.cam);
-    S.max_spacing = (float)d->place->max_voxel;
-    double eye[3] = {S.cam.eye[0], S.cam.eye[1], S.cam.eye[2]};
-    vv__place_point(d->place->w2v, eye, S.eye_vox);
+    selector_setup(&S);
     c->n = 0;
+    c->nref = 0;
     c->nwant = 0;
     c->leaves = c->empty_leaves = c->resident = c->holes = 0;
     c->finest = d->o->levels;
@@ -448,9 +494,71 @@ int vv__cut_build(vv__cut *c, const vv__cut_desc *d, vv_error *err)
     return VV_OK;
 }
 
+int vv__cut_attach(vv__cut *c, const vv__cut_desc *d, vv_error *err)
+{
+    const vv__octree *o = d->o;
+    const int *as = d->atlas_slots;
+    if (c->capref < c->n) {
+        vv__slot_id *nr = realloc(c->ref, (size_t)c->cap * sizeof *nr);
+        if (nr == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the working set");
+        c->ref = nr;
+        c->capref = c->cap;
+    }
+    c->resident = c->holes = 0;
+    for (int i = 0; i < c->n; i++) {
+        vv__wsnode *nd = &c->nodes[i];
+        c->ref[i] = (vv__slot_id){-1, 0};
+        if (nd->child >= 0 || nd->brick_id < 0)
+            continue;
+        int level;
+        uint32_t co[3];
+        vv__brick_coords(o, (uint32_t)nd->brick_id, &level, co);
+        nd->slot = VV__SLOT_EMPTY;
+        for (int l = level; l < o->levels; l++) {
+            uint32_t sh = (uint32_t)(l - level);
+            uint32_t aid = vv__brick_id(o, l, co[0] >> sh, co[1] >> sh, co[2] >> sh);
+            vv__slot_id id = d->slot_of(d->ctx, aid);
+            if (id.slot < 0)
+                continue;
+            int slot = id.slot;
+            c->ref[i] = id;
+            nd->slot = (slot % as[0]) | (((slot / as[0]) % as[1]) << 8) |
+                       ((slot / (as[0] * as[1])) << 16);
+            if (d->slot_drawn)
+                d->slot_drawn(d->ctx, slot, nd->occ);
+            else
+                nd->occ[0] = nd->occ[1] = UINT32_MAX;
+            float asz = (float)o->B * (float)(1u << l);
+            for (int a = 0; a < 3; a++)
+                nd->data[a] = (float)(co[a] >> sh) * asz;
+            nd->data[3] = (float)(1u << l);
+            if (l == level)
+                c->resident++;
+            break;
+        }
+        if (nd->slot == VV__SLOT_EMPTY)
+            c->holes++;
+    }
+    c->nref = c->n;
+    return VV_OK;
+}
+
+int vv__cut_stale(const vv__cut *c, const vv__cut_desc *d)
+{
+    if (c->nref != c->n)
+        return c->n;
+    int n = 0;
+    for (int i = 0; i < c->n; i++)
+        if (c->ref[i].slot >= 0 && d->slot_gen(d->ctx, c->ref[i].slot) != c->ref[i].gen)
+            n++;
+    return n;
+}
+
 void vv__cut_free(vv__cut *c)
 {
     free(c->nodes);
+    free(c->ref);
     free(c->want);
     memset(c, 0, sizeof *c);
 }

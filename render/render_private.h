@@ -169,6 +169,14 @@ typedef struct vv__wsnode {
                     * scalar value, label and label2 */
 } vv__wsnode;
 
+/* An atlas slot as the working set refers to it: the slot (-1: none) and the generation of
+ * its contents, which every upload into the slot advances, so that a reference taken before
+ * an upload is seen to be stale (vv__cut_stale). */
+typedef struct vv__slot_id {
+    int32_t slot;
+    uint32_t gen;
+} vv__slot_id;
+
 /* Inputs of a cut selection. */
 typedef struct vv__cut_desc {
     const vv__octree *o;
@@ -185,8 +193,10 @@ typedef struct vv__cut_desc {
     const vv_view *view;
     const vv__place *place;
     const vv__cuts *cuts; /* nodes wholly cut away are empty (never loaded); may be NULL */
-    /* Atlas slot of a resident brick, or -1. */
-    int (*slot_of)(void *ctx, uint32_t brick_id);
+    /* Atlas slot of a resident brick (slot -1: not resident), and the current generation of
+     * a slot. */
+    vv__slot_id (*slot_of)(void *ctx, uint32_t brick_id);
+    uint32_t (*slot_gen)(void *ctx, int32_t slot);
     /* Called for every slot a leaf of the cut draws (its own brick or an ancestor's): gives
      * the slot's occupancy mask, and lets the caller keep the slot from eviction. */
     void (*slot_drawn)(void *ctx, int slot, uint32_t occ[2]);
@@ -203,13 +213,31 @@ typedef struct vv__want {
 typedef struct vv__cut {
     vv__wsnode *nodes;
     int n, cap;
+    vv__slot_id *ref; /* per node: the slot its leaf draws (vv__cut_attach), slot -1 none */
+    int nref, capref; /* nref: nodes attached (0 after a build) */
     vv__want *want; /* desired leaves, one per leaf that has a brick to show */
     int nwant, capwant;
     int leaves, empty_leaves, resident, holes, finest, coarsest;
 } vv__cut;
 
-/* Selects the working set for a view and builds its rope tree. */
+/* Selects the working set for a view (the nodes, their desired bricks, the ropes): which
+ * bricks are resident plays no part, so a frame selects once (more only while the cut has to
+ * be coarsened to fit the atlas). The leaves draw nothing until vv__cut_attach. */
 int vv__cut_build(vv__cut *c, const vv__cut_desc *d, vv_error *err);
+/* The coarsening steps a frame may take (pixel errors raised by 1.5 each, up to 12 times). */
+#define VV__FIT_STEPS 13
+/* The first of the pixel errors pe[0 .. kn - 1] (ascending) at which the cut would want at
+ * most limit bricks that pinned() does not hold, by one walk of the octree; kn - 1 when none
+ * fits. */
+int vv__cut_fit(const vv__cut_desc *d, const double *pe, int kn, int limit,
+                int (*pinned)(void *ctx, uint32_t brick_id));
+/* Gives every desired leaf the slot of its own brick or of its nearest resident ancestor
+ * (calling slot_drawn for each), and recounts resident leaves and holes. Called once the
+ * frame's uploads are done, and again whenever slots changed since. */
+int vv__cut_attach(vv__cut *c, const vv__cut_desc *d, vv_error *err);
+/* Leaves whose slot was uploaded into since vv__cut_attach (0 when the cut is current; every
+ * node when it was built and not attached since). */
+int vv__cut_stale(const vv__cut *c, const vv__cut_desc *d);
 void vv__cut_free(vv__cut *c);
 /* Computes the ropes of a tree whose root is node 0 (used by vv__cut_build; exposed so that
  * tests can build unbalanced trees by hand). */

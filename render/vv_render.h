@@ -509,6 +509,9 @@ typedef struct vv_frame_stats {
                           * failed to load, with its nearest good ancestor) */
     int failed;          /* desired bricks that could not be read: drawn from an ancestor */
     uint64_t samples;    /* volume samples the rays took */
+    int stale_slots;     /* leaves whose atlas slot was uploaded into after the selection gave
+                          * it to them (then given again before the draw): 0 in every frame
+                          * of a correct renderer */
     int parc_level;      /* PARC level used (-1: off) and the boxes it drew */
     int parc_boxes;
     double ms_select, ms_upload, ms_encode, ms_gpu, ms_total;

@@ -47,7 +47,7 @@ set_tests_properties(cli.roundtrip PROPERTIES TIMEOUT 300 LABELS unit)
 
 vv_test_suite(render render/test_render.c TIMEOUT 600 LABELS "gl"
   CASES tf_files ropes_unbalanced psnr_phantom psnr_mricron tf_culling progressive box_rect
-        upload_failure)
+        upload_failure cut_slots)
 target_include_directories(test_render PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(labels render/test_labels.c TIMEOUT 600 LABELS "gl"
   CASES lut_spec slice_aniso slice_hippocampus psnr_label_modes nearest_exact compare_self

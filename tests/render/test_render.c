@@ -439,6 +439,7 @@ static void progressive(void)
         REQUIRE_OK(vv_renderer_frame(r, &v, &s, &img, &st, &e), &e);
         frames++;
         CHECK_EQ(st.holes, 0);
+        CHECK_EQ(st.stale_slots, 0);
         CHECK_SHOWN(&img);
         CHECK_SHOWN(&ref);
         double p = vv_image_psnr(&img, &ref, f.w.background);
@@ -483,6 +484,145 @@ static void progressive(void)
     vv_image_free(&firstg);
     vv_image_free(&first);
     vv_renderer_destroy(r);
+    fixture_close(&f);
+}
+
+/* A fake atlas for cut_slots: every brick of the given level and above is resident, in the
+ * slot of its id, with a generation per slot. */
+typedef struct fake_atlas {
+    const vv__octree *o;
+    int min_level;
+    uint32_t gen[4096];
+    int drawn;
+} fake_atlas;
+
+static vv__slot_id fake_slot_of(void *ctx, uint32_t id)
+{
+    fake_atlas *a = ctx;
+    int level;
+    uint32_t c[3];
+    vv__brick_coords(a->o, id, &level, c);
+    if (level < a->min_level || id >= 4096)
+        return (vv__slot_id){-1, 0};
+    return (vv__slot_id){(int32_t)id, a->gen[id]};
+}
+
+static uint32_t fake_slot_gen(void *ctx, int32_t slot)
+{
+    return ((fake_atlas *)ctx)->gen[slot];
+}
+
+static void fake_slot_drawn(void *ctx, int slot, uint32_t occ[2])
+{
+    (void)slot;
+    ((fake_atlas *)ctx)->drawn++;
+    occ[0] = occ[1] = UINT32_MAX;
+}
+
+static int fake_pinned(void *ctx, uint32_t id)
+{
+    fake_atlas *a = ctx;
+    int level;
+    uint32_t c[3];
+    vv__brick_coords(a->o, id, &level, c);
+    return level == a->o->levels - 1; /* the root only */
+}
+
+/* Cut selection and slots: a cut is built without slots and attached after; an upload into
+ * a slot it draws makes it stale until attached again; the coarsening step found by one walk
+ * (vv__cut_fit) is the one that building the cut at each step finds. */
+static void cut_slots(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store("cs", 128, 16, &e), &e);
+    fixture f;
+    REQUIRE_OK(fixture_open(&f, vv_test_path("cs.vv"), "ct-bone", &e), &e);
+    vv__octree o;
+    REQUIRE_OK(vv__octree_load(&o, f.s, VV_CH_SCALAR, &e), &e);
+    CHECK(o.levels >= 3);
+    CHECK(o.total <= 4096);
+    vv__place pl;
+    vv__place_make(&pl, &f.w.volumes[0], vv_store_meta_get(f.s));
+    vv_view v = {.width = 256, .height = 256, .fov_deg = 30};
+    vv_view_orbit(&v, f.lo, f.hi, 30, 20, 1.4);
+    fake_atlas a = {.o = &o, .min_level = 1};
+    vv__cut_desc d = {.o = &o,
+                      .tf = f.tf,
+                      .mode = VV_MODE_DVR,
+                      .pixel_error = 0,
+                      .view = &v,
+                      .place = &pl,
+                      .slot_of = fake_slot_of,
+                      .slot_gen = fake_slot_gen,
+                      .slot_drawn = fake_slot_drawn,
+                      .atlas_slots = {16, 16, 16},
+                      .ctx = &a};
+    vv__cut c = {0};
+    REQUIRE_OK(vv__cut_build(&c, &d, &e), &e);
+    CHECK(c.nwant > 8);
+    /* Built, not attached: no leaf draws anything yet, and it is all stale. */
+    int with_slot = 0;
+    for (int i = 0; i < c.n; i++)
+        with_slot += c.nodes[i].child < 0 && c.nodes[i].slot >= 0;
+    CHECK_EQ(with_slot, 0);
+    CHECK_EQ(vv__cut_stale(&c, &d), c.n);
+    REQUIRE_OK(vv__cut_attach(&c, &d, &e), &e);
+    CHECK_EQ(vv__cut_stale(&c, &d), 0);
+    /* Level 0 is not resident: every desired leaf draws its level-1 parent. */
+    CHECK_EQ(c.resident, 0);
+    CHECK_EQ(c.holes, 0);
+    CHECK_EQ(a.drawn, c.nwant);
+    int slot = -1, users = 0;
+    for (int i = 0; i < c.n; i++)
+        if (c.nodes[i].child < 0 && c.nodes[i].slot >= 0 && slot < 0)
+            slot = c.ref[i].slot;
+    for (int i = 0; i < c.n; i++)
+        users += c.ref[i].slot == slot;
+    CHECK(slot >= 0);
+    CHECK(users >= 1);
+    a.gen[slot]++; /* an upload into it */
+    CHECK_EQ(vv__cut_stale(&c, &d), users);
+    /* Now level 0 too: attached again, the leaves draw their own bricks. */
+    a.min_level = 0;
+    REQUIRE_OK(vv__cut_attach(&c, &d, &e), &e);
+    CHECK_EQ(vv__cut_stale(&c, &d), 0);
+    CHECK_EQ(c.resident, c.nwant);
+    /* The coarsening steps: wants by one walk against builds at each step. */
+    double pe[VV__FIT_STEPS];
+    pe[0] = 0;
+    for (int i = 1; i < VV__FIT_STEPS; i++)
+        pe[i] = pe[i - 1] > 0 ? pe[i - 1] * 1.5 : 0.5;
+    int wants[VV__FIT_STEPS];
+    for (int k = 0; k < VV__FIT_STEPS; k++) {
+        d.pixel_error = pe[k];
+        REQUIRE_OK(vv__cut_build(&c, &d, &e), &e);
+        wants[k] = 0;
+        for (int i = 0; i < c.nwant; i++)
+            wants[k] += !fake_pinned(&a, c.want[i].brick_id);
+    }
+    CHECK(wants[0] > wants[VV__FIT_STEPS - 1]);
+    int limits[] = {0, 1, wants[VV__FIT_STEPS - 1], wants[4], wants[2] - 1, wants[0], 100000};
+    for (size_t j = 0; j < sizeof limits / sizeof limits[0]; j++) {
+        int expect = VV__FIT_STEPS - 1;
+        for (int k = 0; k < VV__FIT_STEPS; k++)
+            if (wants[k] <= limits[j]) {
+                expect = k;
+                break;
+            }
+        CHECK_EQ(vv__cut_fit(&d, pe, VV__FIT_STEPS, limits[j], fake_pinned), expect);
+        /* From a later first step, the index counts from there. */
+        int from = 3, e2 = VV__FIT_STEPS - 1 - from;
+        for (int k = from; k < VV__FIT_STEPS; k++)
+            if (wants[k] <= limits[j]) {
+                e2 = k - from;
+                break;
+            }
+        CHECK_EQ(vv__cut_fit(&d, pe + from, VV__FIT_STEPS - from, limits[j], fake_pinned), e2);
+    }
+    fprintf(stderr, "wants by step: %d %d %d %d ... %d\n", wants[0], wants[1], wants[2],
+            wants[3], wants[VV__FIT_STEPS - 1]);
+    vv__cut_free(&c);
+    vv__octree_free(&o);
     fixture_close(&f);
 }
 
@@ -694,6 +834,7 @@ int main(int argc, char **argv)
         {"psnr_phantom", psnr_phantom}, {"psnr_mricron", psnr_mricron},
         {"tf_culling", tf_culling},     {"progressive", progressive},
         {"box_rect", box_rect},         {"upload_failure", upload_failure},
+        {"cut_slots", cut_slots},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
