@@ -45,7 +45,7 @@ endfunction()
 vv_find_lib(BDB "db-5.3;db" db.h)
 vv_find_lib(LZO lzo2 lzo/lzo1x.h)
 vv_find_lib(TEEM teem teem/nrrd.h)
-vv_find_lib(NIFTI niftiio nifti/nifti1_io.h)
+vv_find_lib(NIFTI2 nifti2 nifti/nifti2_io.h)
 vv_find_lib(ZNZ znz nifti/znzlib.h)
 vv_find_lib(JANSSON jansson jansson.h)
 
@@ -101,10 +101,10 @@ add_library(volvault_core STATIC
   ${CMAKE_BINARY_DIR}/raycast_common_glsl.c
 )
 target_include_directories(volvault_core PUBLIC common store preprocess datasets analysis render
-  PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI_INC}/nifti)
+  PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI2_INC}/nifti)
 target_compile_definitions(volvault_core PRIVATE _FILE_OFFSET_BITS=64 _DEFAULT_SOURCE)
 target_link_libraries(volvault_core PUBLIC
-  ${BDB_LIB} ${LZO_LIB} ${TEEM_LIB} ${NIFTI_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
+  ${BDB_LIB} ${LZO_LIB} ${TEEM_LIB} ${NIFTI2_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
   TIFF::TIFF ZLIB::ZLIB PNG::PNG OpenGL::OpenGL OpenGL::EGL Threads::Threads m)
 
 vv_find_lib(MHD microhttpd microhttpd.h)

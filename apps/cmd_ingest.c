@@ -13,13 +13,17 @@ const char vv_usage_ingest[] =
     "(LZO1X-1 bricks in Berkeley DB). The store is built as STORE.partial and renamed to STORE\n"
     "only when complete.\n"
     "\n"
-    "INPUT formats: NRRD (.nrrd, .nhdr; raw or gzip), NIfTI-1 (.nii, .nii.gz), MetaImage\n"
-    "(.mhd, .mha), TIFF slices (a folder, a quoted glob, or a multi-page .tif), or raw:\n"
+    "INPUT formats: NRRD (.nrrd, .nhdr; raw or gzip), NIfTI-1 and NIfTI-2 (.nii, .nii.gz,\n"
+    "    .hdr/.img), MetaImage (.mhd, .mha), TIFF slices (a folder, a quoted glob, or a\n"
+    "    multi-page .tif), or raw:\n"
     "  --dims X,Y,Z          raw voxels per axis\n"
     "  --type T              raw voxel type: u8 u16 i16 u16be i16be f32 (also u32 i32 f64)\n"
     "  --header-bytes N      bytes to skip at the start of a raw file (default 0)\n"
     "  --spacing A,B,C       voxel size (overrides the header; default 1,1,1)\n"
     "  --unit U              spacing unit (default mm)\n"
+    "  --time T              4D NIfTI: the time point to ingest (0-based; needed when there\n"
+    "                        are several)\n"
+    "  --channel C           5D NIfTI: the channel (vector component) to ingest\n"
     "\n"
     "Channels:\n"
     "  --labels FILE         segmentation on the same grid (u8/u16; u32 and i16 if ids fit\n"
@@ -89,6 +93,12 @@ static int parse_raw(vv_args *a, const char *arg, vv_reader_desc *rd, int *match
                                 a->value);
     } else if (vv_args_opt(a, arg, "--unit")) {
         rd->unit = a->value;
+    } else if (vv_args_opt(a, arg, "--time")) {
+        rd->time_set = 1;
+        return vv_args_u64(a, "--time", 0, UINT64_MAX / 2, &rd->time);
+    } else if (vv_args_opt(a, arg, "--channel")) {
+        rd->channel_set = 1;
+        return vv_args_u64(a, "--channel", 0, UINT64_MAX / 2, &rd->channel);
     } else {
         *matched = 0;
     }

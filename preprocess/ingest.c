@@ -729,6 +729,10 @@ static json_t *make_identity(const ingest *g)
         json_object_set_new(o, "window", json_pack("[ff]", d->window[0], d->window[1]));
     if (d->label_names)
         json_object_set_new(o, "label_names", json_string(d->label_names));
+    if (d->scalar.time_set || d->scalar.channel_set)
+        json_object_set_new(o, "pick",
+                            json_pack("[II]", (json_int_t)d->scalar.time,
+                                      (json_int_t)d->scalar.channel));
     return o;
 }
 
@@ -737,7 +741,7 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
                           vv_error *err)
 {
     static const char *params[] = {"version", "brick", "apron", "gradients", "window",
-                                   "label_names"};
+                                   "label_names", "pick"};
     for (size_t i = 0; i < sizeof params / sizeof params[0]; i++) {
         json_t *a = json_object_get(was, params[i]), *b = json_object_get(now, params[i]);
         if ((a == NULL) != (b == NULL) || (a && !json_equal(a, b)))

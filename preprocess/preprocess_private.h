@@ -42,7 +42,7 @@ struct vv_reader {
 /* Format openers fill r->info, r->swap and open r->st (or r->tiff). */
 int vv__reader_open_raw(vv_reader *r, const vv_reader_desc *d, vv_error *err);
 int vv__reader_open_nrrd(vv_reader *r, const char *path, vv_error *err);
-int vv__reader_open_nifti(vv_reader *r, const char *path, vv_error *err);
+int vv__reader_open_nifti(vv_reader *r, const vv_reader_desc *d, vv_error *err);
 int vv__reader_open_mhd(vv_reader *r, const char *path, vv_error *err);
 int vv__reader_open_tiff(vv_reader *r, const char *path, vv_error *err);
 int vv__tiff_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);

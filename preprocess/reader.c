@@ -403,7 +403,7 @@ int vv_reader_open(vv_reader **out, const vv_reader_desc *d, vv_error *err)
         rc = vv__reader_open_nrrd(r, d->path, err);
     else if (ends_with(d->path, ".nii") || ends_with(d->path, ".nii.gz") ||
              ends_with(d->path, ".hdr") || ends_with(d->path, ".hdr.gz"))
-        rc = vv__reader_open_nifti(r, d->path, err);
+        rc = vv__reader_open_nifti(r, d, err);
     else if (ends_with(d->path, ".mhd") || ends_with(d->path, ".mha"))
         rc = vv__reader_open_mhd(r, d->path, err);
     else if (is_dir || ends_with(d->path, ".tif") || ends_with(d->path, ".tiff") ||
@@ -415,6 +415,11 @@ int vv_reader_open(vv_reader **out, const vv_reader_desc *d, vv_error *err)
         rc = vv_error_set(err, VV_EUNSUPPORTED, 0,
                           "%s: unknown format (use .nrrd .nhdr .nii .nii.gz .mhd .mha .tif, a "
                           "TIFF folder, or --dims/--type for raw)",
+                          d->path);
+    if (rc == VV_OK && (d->time_set || d->channel_set) && strcmp(r->info.format, "nifti") != 0)
+        rc = vv_error_set(err, VV_EINVAL, 0,
+                          "%s: --time and --channel pick a volume of a 4D or 5D NIfTI image; "
+                          "this input is 3D",
                           d->path);
     if (rc == VV_OK && !d->raw) {
         /* An explicit --spacing overrides the header (TIFF stacks often have none). */

@@ -28,6 +28,10 @@ typedef struct vv_reader_desc {
     uint64_t header_bytes; /* raw: bytes to skip at the start */
     double spacing[3];    /* raw: voxel size, 0 = 1 */
     const char *unit;     /* raw: spacing unit, NULL = "mm" */
+    /* 4D and 5D images (NIfTI): the time point (4th axis) and the channel or component (5th)
+     * of the 3D volume to read; an image with more than one along an axis needs it set. */
+    int time_set, channel_set;
+    uint64_t time, channel;
 } vv_reader_desc;
 
 typedef struct vv_volume_info {

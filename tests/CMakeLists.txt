@@ -23,13 +23,14 @@ vv_test_suite(common common/test_common.c
 vv_test_suite(store store/test_store.c
   CASES record_roundtrip record_predict key_order store_roundtrip level_iteration region_read open_errors)
 vv_test_suite(ingest preprocess/test_ingest.c TIMEOUT 300
-  CASES readers_raw readers_nrrd readers_nifti readers_mhd readers_tiff pyramid_levels label_rule
-        odd_sizes uniform_absent gradients refusals label_tables real_mricron)
-target_include_directories(test_ingest PRIVATE ${NIFTI_INC}/nifti)
+  CASES readers_raw readers_nrrd readers_nifti readers_nifti_nd readers_mhd readers_tiff
+        pyramid_levels label_rule odd_sizes uniform_absent gradients refusals label_tables
+        real_mricron nibabel_files)
+target_include_directories(test_ingest PRIVATE ${NIFTI2_INC}/nifti)
 
 vv_test_suite(stats analysis/test_stats.c TIMEOUT 300
   CASES brute_compare refusals real_aal)
-target_include_directories(test_stats PRIVATE ${NIFTI_INC}/nifti)
+target_include_directories(test_stats PRIVATE ${NIFTI2_INC}/nifti)
 
 vv_test_suite(faults reliability/test_faults.c TIMEOUT 300 LABELS "gl"
   CASES flipped_bytes truncated_db)
@@ -66,7 +67,7 @@ vv_test_suite(lightfield render/test_lightfield.c TIMEOUT 600 LABELS "gl"
   CASES observer packing_partial display_errors quilt_views)
 target_include_directories(test_lightfield PRIVATE ${CMAKE_SOURCE_DIR}/render)
 target_compile_definitions(test_lightfield PRIVATE VV_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
-target_include_directories(test_labels PRIVATE ${CMAKE_SOURCE_DIR}/render ${NIFTI_INC}/nifti)
+target_include_directories(test_labels PRIVATE ${CMAKE_SOURCE_DIR}/render ${NIFTI2_INC}/nifti)
 add_test(NAME cli.parc COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/parc.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.parc PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.lightfield COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/lightfield.sh $<TARGET_FILE:volvault>)

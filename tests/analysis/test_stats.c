@@ -3,7 +3,7 @@
 #include "../vv_test.h"
 
 #include <math.h>
-#include <nifti1_io.h>
+#include <nifti2_io.h>
 
 #include "vv_analysis.h"
 #include "vv_preprocess.h"
@@ -309,7 +309,7 @@ static void real_aal(void)
     uint64_t count[256] = {0};
     double sum[256] = {0};
     const uint8_t *av = a->data, *cv = c->data;
-    for (size_t i = 0; i < a->nvox; i++) {
+    for (size_t i = 0; i < (size_t)a->nvox; i++) {
         count[av[i]]++;
         sum[av[i]] += cv[i];
     }

@@ -52,6 +52,13 @@ expect nifti_zero_spacing "zerospacing.nii: pixdim[2] is 0" -- ingest zerospacin
 expect nifti_negative_spacing "negspacing.nii: pixdim[3] is -2" -- ingest negspacing.nii -o out.vv
 expect nrrd_negative_spacing "negspacing.nrrd: axis 1 has spacing -1" -- ingest negspacing.nrrd -o out.vv
 expect nifti_type "float128.nii" -- ingest float128.nii -o out.vv
+expect nifti2_huge "hugedim2.nii: NIfTI dimension 1 is 2199023255552" -- ingest hugedim2.nii -o out.vv
+expect nifti2_cut "cut2.nii: too short for a NIfTI-2 header" -- ingest cut2.nii -o out.vv
+expect nifti2_series_no_time "series2.nii: the image has 3 time points: pick one with --time" -- ingest series2.nii -o out.vv
+expect nifti2_series_past "series2.nii: --time 3 is past the image's 3 time points (0..2)" -- ingest series2.nii --time 3 -o out.vv
+expect nifti2_series_short "short2.nii" -- ingest short2.nii --time 2 -o out.vv
+expect time_on_3d "long.raw: --time and --channel pick a volume of a 4D or 5D NIfTI image" -- ingest long.raw --dims 64,64,128 --type u8 --time 0 -o out.vv
+expect time_not_number "--time" -- ingest series2.nii --time two -o out.vv
 expect nifti_truncated_gz "cut.nii.gz" -- ingest cut.nii.gz -o out.vv
 expect nifti_not_gzip "notgzip.nii.gz" -- ingest notgzip.nii.gz -o out.vv
 expect missing_input "nothere.nii: cannot open" -- ingest nothere.nii -o out.vv
@@ -67,6 +74,16 @@ expect no_output "-o STORE" -- ingest good.nii.gz
 # An existing store is kept as it was without --force.
 rm -rf keep.vv
 "$vv" ingest good.nii.gz -o keep.vv --quiet >/dev/null 2>&1 || { echo "FAIL: good input refused"; fails=$((fails + 1)); }
+# One time point of the NIfTI-2 series: extract gives back exactly its 64 bytes.
+if "$vv" ingest series2.nii --time 1 -o s2.vv --quiet >/dev/null 2>&1 &&
+    "$vv" extract s2.vv -o s2.raw >/dev/null 2>&1 &&
+    tail -c +$((544 + 64 + 1)) series2.nii | head -c 64 | cmp -s - s2.raw; then
+    passes=$((passes + 1))
+    echo "ok   nifti2_series_time: time point 1 extracts bit-exact"
+else
+    echo "FAIL nifti2_series_time: time point 1 of series2.nii does not round-trip"
+    fails=$((fails + 1))
+fi
 before=$(cd keep.vv && ls -l bricks.db meta.db)
 expect existing_store "keep.vv already exists" -- ingest good.nii.gz -o keep.vv
 after=$(cd keep.vv && ls -l bricks.db meta.db)

@@ -33,6 +33,24 @@ static void nifti_header(uint8_t h[352], int16_t nx, int16_t ny, int16_t nz, int
     memcpy(h + 344, "n+1\0", 4);
 }
 
+/* A NIfTI-2 single-file header (540 bytes + 4 extension bytes), nt time points. */
+static void nifti2_header(uint8_t h[544], int64_t nx, int64_t ny, int64_t nz, int64_t nt,
+                          int16_t dt, int16_t bits)
+{
+    memset(h, 0, 544);
+    int32_t sz = 540;
+    memcpy(h, &sz, 4);
+    memcpy(h + 4, "n+2\0\r\n\032\n", 8);
+    memcpy(h + 12, &dt, 2);
+    memcpy(h + 14, &bits, 2);
+    int64_t dim[8] = {nt > 1 ? 4 : 3, nx, ny, nz, nt, 1, 1, 1};
+    memcpy(h + 16, dim, 64);
+    double pix[8] = {1, 1, 1, 1, 1, 1, 1, 1};
+    memcpy(h + 104, pix, 64);
+    int64_t off = 544;
+    memcpy(h + 168, &off, 8);
+}
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -65,6 +83,17 @@ int main(int argc, char **argv)
     put(d, "hugedim.nii", h, 352);
     nifti_header(h, 8, 8, 8, 1536 /* DT_FLOAT128 */, 128);
     put(d, "float128.nii", h, 352);
+    /* NIfTI-2: an axis of 2^41 voxels, a header cut short, a 4D series of 3 time points of
+     * 4^3 u8 (its data one byte short), and a good 4D one. */
+    static uint8_t n2[544 + 3 * 64];
+    nifti2_header(n2, (int64_t)1 << 41, 4, 4, 1, 2, 8);
+    put(d, "hugedim2.nii", n2, 544);
+    nifti2_header(n2, 4, 4, 4, 1, 2, 8);
+    put(d, "cut2.nii", n2, 400);
+    nifti2_header(n2, 4, 4, 4, 3, 2 /* DT_UINT8 */, 8);
+    memcpy(n2 + 544, data, 3 * 64);
+    put(d, "series2.nii", n2, sizeof n2);
+    put(d, "short2.nii", n2, sizeof n2 - 1);
     /* Zero and negative voxel sizes (pixdim[2], pixdim[3]), with their 512 bytes of data. */
     static uint8_t nii[352 + 512];
     nifti_header(nii, 8, 8, 8, 2 /* DT_UINT8 */, 8);

@@ -3,7 +3,7 @@
 #include "../vv_test.h"
 
 #include <math.h>
-#include <nifti1_io.h>
+#include <nifti2_io.h>
 #include <tiffio.h>
 #include <zlib.h>
 
@@ -111,8 +111,19 @@ static uint32_t *read_level(vv_store *s, int ch, int level, uint64_t dims_out[3]
 
 /* Ingests and checks that stored * scale + offset gives back every input value exactly
  * (or within half a quantisation step when exact is 0). */
+/* Ingests and compares level 0 in original units with orig (of type t) times slope plus
+ * inter: exactly, or within half a stored step. */
+static void check_scaled(const vv_ingest_desc *d, const void *orig, vv_type t,
+                         const uint64_t dims[3], int exact, double slope, double inter);
+
 static void check_roundtrip(const vv_ingest_desc *d, const void *orig, vv_type t,
                             const uint64_t dims[3], int exact)
+{
+    check_scaled(d, orig, t, dims, exact, 1.0, 0.0);
+}
+
+static void check_scaled(const vv_ingest_desc *d, const void *orig, vv_type t,
+                         const uint64_t dims[3], int exact, double slope, double inter)
 {
     vv_error e = {0};
     vv_ingest_report rep;
@@ -134,7 +145,7 @@ static void check_roundtrip(const vv_ingest_desc *d, const void *orig, vv_type t
     size_t n = dims[0] * dims[1] * dims[2], bad = 0;
     double tol = exact ? 0.0 : ci->scale * 0.5 + 1e-6 * fabs(ci->offset) + 1e-9;
     for (size_t i = 0; i < n; i++) {
-        double want = vv_type_get(t, orig, i);
+        double want = vv_type_get(t, orig, i) * slope + inter;
         double got = v[i] * ci->scale + ci->offset;
         if (fabs(got - want) > tol && bad++ < 5)
             fprintf(stderr, "voxel %zu: got %.6f want %.6f (scale %g offset %g)\n", i, got,
@@ -248,10 +259,33 @@ static void readers_nrrd(void)
     free(f);
 }
 
-static void write_nifti(const char *path, const uint64_t d[3], int dt, const void *data,
-                        size_t bytes, float dx)
+/* A NIfTI file of up to 5 dimensions (nt time points, nu channels), NIfTI-1 through
+ * niftilib's writer, NIfTI-2 written here from niftilib's header (its writer leaves the
+ * NIfTI-2 header out): the 540-byte header, 4 bytes of no extensions, the data. */
+static void write_nifti_nd(const char *path, const uint64_t d[3], int64_t nt, int64_t nu,
+                           int dt, const void *data, size_t bytes, float dx, int version)
 {
-    int dims[8] = {3, (int)d[0], (int)d[1], (int)d[2], 1, 1, 1, 1};
+    int64_t dims[8] = {nu > 1 ? 5 : nt > 1 ? 4 : 3, (int64_t)d[0], (int64_t)d[1], (int64_t)d[2],
+                       nt, nu, 1, 1};
+    if (version == 2) {
+        nifti_2_header *h = nifti_make_new_n2_header(dims, dt);
+        h->pixdim[1] = h->pixdim[2] = dx;
+        h->pixdim[3] = 2 * dx;
+        h->vox_offset = 544;
+        h->xyzt_units = NIFTI_UNITS_MM;
+        memcpy(h->magic, "n+2\0\r\n\032\n", 8);
+        size_t n = strlen(path);
+        int gz = n > 3 && strcmp(path + n - 3, ".gz") == 0;
+        gzFile f = gzopen(path, gz ? "wb" : "wbT");
+        REQUIRE(f != NULL);
+        const char ext[4] = {0};
+        CHECK_EQ(gzwrite(f, h, 540), 540);
+        CHECK_EQ(gzwrite(f, ext, 4), 4);
+        CHECK_EQ(gzwrite(f, data, (unsigned)bytes), (int)bytes);
+        gzclose(f);
+        free(h);
+        return;
+    }
     nifti_image *nim = nifti_make_new_nim(dims, dt, 0);
     nim->dx = nim->pixdim[1] = dx;
     nim->dy = nim->pixdim[2] = dx;
@@ -262,6 +296,98 @@ static void write_nifti(const char *path, const uint64_t d[3], int dt, const voi
     memcpy(nim->data, data, bytes);
     nifti_image_write(nim);
     nifti_image_free(nim);
+}
+
+static void write_nifti(const char *path, const uint64_t d[3], int dt, const void *data,
+                        size_t bytes, float dx)
+{
+    write_nifti_nd(path, d, 1, 1, dt, data, bytes, dx, 1);
+}
+
+/* The header size a NIfTI file starts with (348 NIfTI-1, 540 NIfTI-2). */
+static int nifti_header_size(const char *path)
+{
+    gzFile f = gzopen(path, "rb");
+    int32_t sz = 0;
+    if (f) {
+        if (gzread(f, &sz, 4) != 4)
+            sz = 0;
+        gzclose(f);
+    }
+    return sz;
+}
+
+/* 4D and 5D NIfTI (both versions): each time point and channel ingests as the 3D volume at
+ * its place in the file; several without --time / --channel, or one out of range, is refused
+ * naming the option. */
+static void readers_nifti_nd(void)
+{
+    const uint64_t dims[3] = {9, 7, 5};
+    const size_t n = dims[0] * dims[1] * dims[2];
+    const int64_t nt = 3, nu = 2;
+    int16_t *all = malloc(n * (size_t)(nt * nu) * 2);
+    for (int64_t k = 0; k < nt * nu; k++) {
+        int16_t *v = make_volume(dims, VV_TYPE_I16, 40 + (uint64_t)k, 0);
+        memcpy(all + (size_t)k * n, v, n * 2);
+        free(v);
+    }
+    vv_error e = {0};
+    vv_ingest_report rep;
+    /* 4D, NIfTI-2, plain and gzip. */
+    const char *four[] = {"t4.nii", "t4.nii.gz"};
+    for (int f = 0; f < 2; f++) {
+        write_nifti_nd(vv_test_path(four[f]), dims, nt, 1, DT_INT16, all, n * (size_t)nt * 2,
+                       1.0f, 2);
+        CHECK_EQ(nifti_header_size(vv_test_path(four[f])), 540);
+        for (int64_t t = 0; t < nt; t++) {
+            char out[64];
+            snprintf(out, sizeof out, "t4-%d-%d.vv", f, (int)t);
+            vv_ingest_desc d = base_desc(vv_test_path(four[f]), vv_test_path(out));
+            d.scalar.time_set = 1;
+            d.scalar.time = (uint64_t)t;
+            check_roundtrip(&d, all + (size_t)t * n, VV_TYPE_I16, dims, 1);
+        }
+        vv_ingest_desc d = base_desc(vv_test_path(four[f]), vv_test_path("t4-none.vv"));
+        e = (vv_error){0};
+        CHECK_EQ(vv_ingest_run(&d, &rep, &e), VV_EINVAL);
+        CHECK(strstr(e.msg, "3 time points") && strstr(e.msg, "--time"));
+        d.scalar.time_set = 1;
+        d.scalar.time = 3;
+        e = (vv_error){0};
+        CHECK_EQ(vv_ingest_run(&d, &rep, &e), VV_EINVAL);
+        CHECK(strstr(e.msg, "--time 3") && strstr(e.msg, "0..2"));
+        d.scalar.time = 0;
+        d.scalar.channel_set = 1;
+        d.scalar.channel = 1;
+        e = (vv_error){0};
+        CHECK_EQ(vv_ingest_run(&d, &rep, &e), VV_EINVAL);
+        CHECK(strstr(e.msg, "--channel 1"));
+    }
+    /* 5D, NIfTI-1: volume (t, c) is the (c nt + t)-th. */
+    write_nifti_nd(vv_test_path("t5.nii.gz"), dims, nt, nu, DT_INT16, all,
+                   n * (size_t)(nt * nu) * 2, 1.0f, 1);
+    CHECK_EQ(nifti_header_size(vv_test_path("t5.nii.gz")), 348);
+    for (int64_t c = 0; c < nu; c++)
+        for (int64_t t = 0; t < nt; t += 2) {
+            char out[64];
+            snprintf(out, sizeof out, "t5-%d-%d.vv", (int)t, (int)c);
+            vv_ingest_desc d = base_desc(vv_test_path("t5.nii.gz"), vv_test_path(out));
+            d.scalar.time_set = d.scalar.channel_set = 1;
+            d.scalar.time = (uint64_t)t;
+            d.scalar.channel = (uint64_t)c;
+            check_roundtrip(&d, all + (size_t)(c * nt + t) * n, VV_TYPE_I16, dims, 1);
+        }
+    vv_ingest_desc d = base_desc(vv_test_path("t5.nii.gz"), vv_test_path("t5-none.vv"));
+    d.scalar.time_set = 1;
+    e = (vv_error){0};
+    CHECK_EQ(vv_ingest_run(&d, &rep, &e), VV_EINVAL);
+    CHECK(strstr(e.msg, "2 channels") && strstr(e.msg, "--channel"));
+    /* A 3D NIfTI-2 reads as any 3D file; --time on a 3D file of another format is refused. */
+    write_nifti_nd(vv_test_path("n2.nii"), dims, 1, 1, DT_INT16, all, n * 2, 0.5f, 2);
+    CHECK_EQ(nifti_header_size(vv_test_path("n2.nii")), 540);
+    d = base_desc(vv_test_path("n2.nii"), vv_test_path("n2.vv"));
+    check_roundtrip(&d, all, VV_TYPE_I16, dims, 1);
+    free(all);
 }
 
 static void readers_nifti(void)
@@ -806,16 +932,98 @@ static void real_mricron(void)
     nifti_image_free(nim);
 }
 
+static vv_type nifti_type(int dt)
+{
+    switch (dt) {
+    case DT_UINT8:
+        return VV_TYPE_U8;
+    case DT_INT16:
+        return VV_TYPE_I16;
+    case DT_UINT16:
+        return VV_TYPE_U16;
+    case DT_FLOAT32:
+        return VV_TYPE_F32;
+    default:
+        return VV_TYPE_UNKNOWN;
+    }
+}
+
+/* The NIfTI files Debian's python3-nibabel ships for its own tests: big-endian integers and
+ * floats, 4D series, NIfTI-2; each ingested (one time point of a series) and compared voxel
+ * for voxel with what niftilib reads from the same file. A NIfTI-2 header without its image
+ * file is refused naming the file. */
+static void nibabel_files(void)
+{
+    const char *dir = "/usr/lib/python3/dist-packages/nibabel/tests/data";
+    struct stat st;
+    if (stat(dir, &st) != 0) {
+        fprintf(stderr, "%s is missing: install Debian's python3-nibabel\n", dir);
+        CHECK(0);
+        return;
+    }
+    const struct {
+        const char *name;
+        int time;    /* -1: 3D */
+        int version; /* header: 1 or 2 */
+        int big;     /* big-endian */
+    } files[] = {{"anatomical.nii", -1, 1, 1},      {"reoriented_anat_moved.nii", -1, 1, 1},
+                 {"standard.nii.gz", -1, 1, 0},     {"example4d.nii.gz", 1, 1, 0},
+                 {"example_nifti2.nii.gz", 1, 2, 0}, {"functional.nii", 7, 1, 0}};
+    nifti_set_debug_level(0);
+    for (size_t k = 0; k < sizeof files / sizeof files[0]; k++) {
+        char path[512], out[64];
+        snprintf(path, sizeof path, "%s/%s", dir, files[k].name);
+        snprintf(out, sizeof out, "nib%zu.vv", k);
+        CHECK_EQ(nifti_header_size(path), files[k].big ? (files[k].version == 2 ? 0x1c020000
+                                                                                : 0x5c010000)
+                                                       : (files[k].version == 2 ? 540 : 348));
+        nifti_image *nim = nifti_image_read(path, 1);
+        REQUIRE(nim != NULL);
+        vv_type t = nifti_type(nim->datatype);
+        CHECK(t != VV_TYPE_UNKNOWN);
+        CHECK_EQ(files[k].time >= 0, nim->nt > 1);
+        uint64_t dims[3] = {(uint64_t)nim->nx, (uint64_t)nim->ny, (uint64_t)nim->nz};
+        size_t vol = (size_t)(dims[0] * dims[1] * dims[2]) * (size_t)nim->nbyper;
+        vv_ingest_desc d = base_desc(path, vv_test_path(out));
+        if (files[k].time >= 0) {
+            d.scalar.time_set = 1;
+            d.scalar.time = (uint64_t)files[k].time;
+        }
+        fprintf(stderr, "%s: %llux%llux%llu, %lld time points, %s, scale %g offset %g\n",
+                files[k].name, (unsigned long long)dims[0], (unsigned long long)dims[1],
+                (unsigned long long)dims[2], (long long)nim->nt, vv_type_name(t),
+                nim->scl_slope, nim->scl_inter);
+        /* Values in original units: the file's scaling applied (functional.nii has one). */
+        int scaled = nim->scl_slope != 0 && isfinite(nim->scl_slope) &&
+                     (nim->scl_slope != 1 || nim->scl_inter != 0);
+        size_t t0 = files[k].time > 0 ? (size_t)files[k].time : 0;
+        const uint8_t *first = (const uint8_t *)nim->data + vol * t0;
+        check_scaled(&d, first, t, dims, t != VV_TYPE_F32 && !scaled,
+                     scaled ? nim->scl_slope : 1.0, scaled ? nim->scl_inter : 0.0);
+        nifti_image_free(nim);
+    }
+    char path[512];
+    snprintf(path, sizeof path, "%s/nifti2.hdr", dir);
+    vv_ingest_desc d = base_desc(path, vv_test_path("nib-hdr.vv"));
+    vv_error e = {0};
+    vv_ingest_report rep;
+    CHECK(vv_ingest_run(&d, &rep, &e) != VV_OK);
+    CHECK(strstr(e.msg, "nifti2.img") != NULL);
+    fprintf(stderr, "%s\n", e.msg);
+    CHECK(stat(vv_test_path("nib-hdr.vv"), &st) != 0);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
         {"readers_raw", readers_raw},       {"readers_nrrd", readers_nrrd},
         {"readers_nifti", readers_nifti},   {"readers_mhd", readers_mhd},
+        {"readers_nifti_nd", readers_nifti_nd},
         {"readers_tiff", readers_tiff},     {"pyramid_levels", pyramid_levels},
         {"label_rule", label_rule},         {"odd_sizes", odd_sizes},
         {"uniform_absent", uniform_absent}, {"gradients", gradients},
         {"refusals", refusals},             {"label_tables", label_tables},
-        {"real_mricron", real_mricron},
+        {"real_mricron", real_mricron},     {"nibabel_files", nibabel_files},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }

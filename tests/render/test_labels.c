@@ -5,7 +5,7 @@
 #include "test_image.h"
 
 #include <math.h>
-#include <nifti1_io.h>
+#include <nifti2_io.h>
 
 #include "label_store.h"
 #include "vv_analysis.h"
