@@ -15,7 +15,7 @@ const char vv_usage_ingest[] =
     "\n"
     "INPUT formats: NRRD (.nrrd, .nhdr; raw or gzip), NIfTI-1 and NIfTI-2 (.nii, .nii.gz,\n"
     "    .hdr/.img), MetaImage (.mhd, .mha), TIFF slices (a folder, a quoted glob, or a\n"
-    "    multi-page .tif), or raw:\n"
+    "    multi-page .tif; BigTIFF, tiles, integer and float samples), or raw:\n"
     "  --dims X,Y,Z          raw voxels per axis\n"
     "  --type T              raw voxel type: u8 u16 i16 u16be i16be f32 (also u32 i32 f64)\n"
     "  --header-bytes N      bytes to skip at the start of a raw file (default 0)\n"

@@ -997,7 +997,10 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
             if (rc == VV_OK)
                 rc = convert_slice(s, n, z, err);
             if (rc != VV_OK) {
-                vv_error_prefix(err, "%s", s->path);
+                /* Named once: readers name the file already (a slice file of a folder
+                 * names the folder too). */
+                if (strncmp(err->msg, s->path, strlen(s->path)) != 0)
+                    vv_error_prefix(err, "%s", s->path);
                 break;
             }
             if ((rc = vv__lstream_push(s->ls, s->conv)) != VV_OK)

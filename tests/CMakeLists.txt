@@ -24,8 +24,8 @@ vv_test_suite(store store/test_store.c
   CASES record_roundtrip record_predict key_order store_roundtrip level_iteration region_read open_errors)
 vv_test_suite(ingest preprocess/test_ingest.c TIMEOUT 300
   CASES readers_raw readers_nrrd readers_nifti readers_nifti_nd readers_mhd readers_tiff
-        pyramid_levels label_rule odd_sizes uniform_absent gradients refusals label_tables
-        real_mricron nibabel_files)
+        readers_tiff_formats pyramid_levels label_rule odd_sizes uniform_absent gradients
+        refusals label_tables real_mricron nibabel_files)
 target_include_directories(test_ingest PRIVATE ${NIFTI2_INC}/nifti)
 
 vv_test_suite(stats analysis/test_stats.c TIMEOUT 300
@@ -40,7 +40,7 @@ add_subdirectory(fuzz)
 add_executable(vv_cmp_stores cli/cmp_stores.c)
 target_link_libraries(vv_cmp_stores PRIVATE volvault_core)
 add_executable(vv_mkbad cli/mkbad.c)
-target_link_libraries(vv_mkbad PRIVATE ZLIB::ZLIB)
+target_link_libraries(vv_mkbad PRIVATE ZLIB::ZLIB TIFF::TIFF)
 add_test(NAME cli.bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_input.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_mkbad>)
 set_tests_properties(cli.bad_input PROPERTIES TIMEOUT 120 LABELS unit)
 add_test(NAME cli.roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/roundtrip.sh $<TARGET_FILE:volvault>)

@@ -59,6 +59,14 @@ expect nifti2_series_past "series2.nii: --time 3 is past the image's 3 time poin
 expect nifti2_series_short "short2.nii" -- ingest short2.nii --time 2 -o out.vv
 expect time_on_3d "long.raw: --time and --channel pick a volume of a 4D or 5D NIfTI image" -- ingest long.raw --dims 64,64,128 --type u8 --time 0 -o out.vv
 expect time_not_number "--time" -- ingest series2.nii --time two -o out.vv
+expect tiff_rgb "rgb.tif: 3 samples of 8 bits per pixel" -- ingest rgb.tif -o out.vv
+# A tiled stack cut before its last page's directory, and one whose first tile is damaged.
+head -c $(($(stat -c %s tiled.tif) - 40)) tiled.tif >tiled-cut.tif
+expect tiff_cut "tiled-cut.tif: cannot read page 2" -- ingest tiled-cut.tif -o out.vv
+cp tiled.tif tiled-bad.tif
+printf '\377\377\377\377\377\377\377\377\377\377\377\377\377\377\377\377' |
+    dd of=tiled-bad.tif bs=1 seek=10 conv=notrunc 2>/dev/null
+expect tiff_bad_tile "ingest: tiled-bad.tif: cannot read the tile at 0,0" -- ingest tiled-bad.tif -o out.vv
 expect nifti_truncated_gz "cut.nii.gz" -- ingest cut.nii.gz -o out.vv
 expect nifti_not_gzip "notgzip.nii.gz" -- ingest notgzip.nii.gz -o out.vv
 expect missing_input "nothere.nii: cannot open" -- ingest nothere.nii -o out.vv

@@ -2,6 +2,7 @@
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
+#include <tiffio.h>
 #include <zlib.h>
 
 static void put(const char *dir, const char *name, const void *data, size_t n)
@@ -51,6 +52,47 @@ static void nifti2_header(uint8_t h[544], int64_t nx, int64_t ny, int64_t nz, in
     memcpy(h + 168, &off, 8);
 }
 
+/* A TIFF page of 40 x 24 pixels: spp samples of bits each, in 16 x 16 tiles or strips. */
+static void tiff_page(TIFF *t, int spp, int bits, int tiled)
+{
+    static uint8_t px[40 * 24 * 3 * 2];
+    for (size_t i = 0; i < sizeof px; i++)
+        px[i] = (uint8_t)(i * 13 + 5);
+    TIFFSetField(t, TIFFTAG_IMAGEWIDTH, 40);
+    TIFFSetField(t, TIFFTAG_IMAGELENGTH, 24);
+    TIFFSetField(t, TIFFTAG_BITSPERSAMPLE, bits);
+    TIFFSetField(t, TIFFTAG_SAMPLESPERPIXEL, spp);
+    TIFFSetField(t, TIFFTAG_PHOTOMETRIC, spp == 3 ? PHOTOMETRIC_RGB : PHOTOMETRIC_MINISBLACK);
+    TIFFSetField(t, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
+    TIFFSetField(t, TIFFTAG_COMPRESSION, COMPRESSION_ADOBE_DEFLATE);
+    size_t row = 40 * (size_t)spp * (size_t)bits / 8;
+    if (tiled) {
+        TIFFSetField(t, TIFFTAG_TILEWIDTH, 16);
+        TIFFSetField(t, TIFFTAG_TILELENGTH, 16);
+        for (uint32_t y = 0; y < 24; y += 16)
+            for (uint32_t x = 0; x < 40; x += 16)
+                TIFFWriteTile(t, px, x, y, 0, 0);
+    } else {
+        TIFFSetField(t, TIFFTAG_ROWSPERSTRIP, 8);
+        for (uint32_t y = 0; y < 24; y++)
+            TIFFWriteScanline(t, px + y * row, y, 0);
+    }
+    TIFFWriteDirectory(t);
+}
+
+static void tiff_file(const char *dir, const char *name, int pages, int spp, int bits,
+                      int tiled)
+{
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    TIFF *t = TIFFOpen(path, "w");
+    if (t == NULL)
+        return;
+    for (int i = 0; i < pages; i++)
+        tiff_page(t, spp, bits, tiled);
+    TIFFClose(t);
+}
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -83,6 +125,11 @@ int main(int argc, char **argv)
     put(d, "hugedim.nii", h, 352);
     nifti_header(h, 8, 8, 8, 1536 /* DT_FLOAT128 */, 128);
     put(d, "float128.nii", h, 352);
+    /* TIFF: an RGB page, and a tiled 16-bit stack (bad_input.sh damages copies of it). */
+    TIFFSetErrorHandler(NULL);
+    TIFFSetWarningHandler(NULL);
+    tiff_file(d, "rgb.tif", 1, 3, 8, 0);
+    tiff_file(d, "tiled.tif", 3, 1, 16, 1);
     /* NIfTI-2: an axis of 2^41 voxels, a header cut short, a 4D series of 3 time points of
      * 4^3 u8 (its data one byte short), and a good 4D one. */
     static uint8_t n2[544 + 3 * 64];

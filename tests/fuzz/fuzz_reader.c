@@ -1,7 +1,8 @@
 /* libFuzzer target: volume headers (and the first slices they describe), one format per
- * build: FUZZ_EXT is the file name's extension (".nrrd", ".nii", ".nii.gz", ".mha"). The
- * input is written to a file of that name, opened with vv_reader_open (the last byte picking
- * a time point and channel of 4D and 5D images) and, when its slices are small, read. Any crash, sanitizer report or leak is a finding. */
+ * build: FUZZ_EXT is the file name's extension (".nrrd", ".nii", ".nii.gz", ".mha",
+ * ".tif"). The input is written to a file of that name, opened with vv_reader_open (for
+ * NIfTI the last byte picks a time point and channel of 4D and 5D images) and, when its
+ * slices are small, read. Any crash, sanitizer report or leak is a finding. */
 #define _GNU_SOURCE
 #include <stdio.h>
 #include <stdlib.h>
@@ -35,8 +36,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         fwrite(data, 1, size, f);
     fclose(f);
     vv_reader_desc d = {.path = fuzz_path};
-    /* 4D and 5D images: the last byte picks whether and which time point and channel. */
-    if (size > 0 && (data[size - 1] & 1)) {
+    /* 4D and 5D NIfTI: the last byte picks whether and which time point and channel. */
+    if (strstr(FUZZ_EXT, ".nii") && size > 0 && (data[size - 1] & 1)) {
         d.time_set = d.channel_set = 1;
         d.time = (data[size - 1] >> 4) & 3;
         d.channel = data[size - 1] >> 6;

@@ -502,6 +502,154 @@ static void readers_tiff(void)
     free(u16);
 }
 
+/* Float to IEEE 754 binary16 for values it holds exactly (whole numbers up to 2048 in
+ * magnitude, zero). */
+static uint16_t float_to_half(float f)
+{
+    uint32_t b;
+    memcpy(&b, &f, 4);
+    uint32_t sign = (b >> 16) & 0x8000u;
+    int e = (int)((b >> 23) & 255) - 127 + 15;
+    uint32_t m = b & 0x7fffffu;
+    if ((b & 0x7fffffffu) == 0)
+        return (uint16_t)sign;
+    return (uint16_t)(sign | ((uint32_t)e << 10) | (m >> 13));
+}
+
+/* A page of any sample layout: strips or tiles (tw x th), a sample format and bit depth,
+ * Deflate-compressed. */
+static void write_tiff_any(TIFF *t, const void *data, uint32_t w, uint32_t h, int bits, int fmt,
+                           uint32_t tw, uint32_t th)
+{
+    TIFFSetField(t, TIFFTAG_IMAGEWIDTH, w);
+    TIFFSetField(t, TIFFTAG_IMAGELENGTH, h);
+    TIFFSetField(t, TIFFTAG_BITSPERSAMPLE, bits);
+    TIFFSetField(t, TIFFTAG_SAMPLEFORMAT, fmt);
+    TIFFSetField(t, TIFFTAG_SAMPLESPERPIXEL, 1);
+    TIFFSetField(t, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+    TIFFSetField(t, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
+    TIFFSetField(t, TIFFTAG_COMPRESSION, COMPRESSION_ADOBE_DEFLATE);
+    size_t bpp = (size_t)bits / 8, row = (size_t)w * bpp;
+    if (tw == 0) {
+        TIFFSetField(t, TIFFTAG_ROWSPERSTRIP, 3);
+        for (uint32_t y = 0; y < h; y++)
+            TIFFWriteScanline(t, (uint8_t *)data + y * row, y, 0);
+        return;
+    }
+    TIFFSetField(t, TIFFTAG_TILEWIDTH, tw);
+    TIFFSetField(t, TIFFTAG_TILELENGTH, th);
+    uint8_t *tile = calloc((size_t)tw * th, bpp);
+    for (uint32_t ty = 0; ty < h; ty += th)
+        for (uint32_t tx = 0; tx < w; tx += tw) {
+            memset(tile, 0, (size_t)tw * th * bpp);
+            for (uint32_t y = 0; y < th && ty + y < h; y++)
+                for (uint32_t x = 0; x < tw && tx + x < w; x++)
+                    memcpy(tile + ((size_t)y * tw + x) * bpp,
+                           (uint8_t *)data + (size_t)(ty + y) * row + (size_t)(tx + x) * bpp,
+                           bpp);
+            TIFFWriteTile(t, tile, tx, ty, 0, 0);
+        }
+    free(tile);
+}
+
+/* TIFF beyond 8/16-bit strips: tiled pages (edge tiles partly outside the image), BigTIFF,
+ * 32-bit integers, 16-bit floats read as floats (exactly: the values are ones binary16
+ * holds), 32- and 64-bit floats; and a page of another layout in a stack refused naming it. */
+static void readers_tiff_formats(void)
+{
+    const uint64_t dims[3] = {37, 21, 6};
+    const size_t slice = dims[0] * dims[1], n = slice * dims[2];
+    uint16_t *u16 = make_volume(dims, VV_TYPE_U16, 51, 0);
+    const struct {
+        const char *name, *mode;
+        uint32_t tw, th;
+    } stacks[] = {{"tiled.tif", "w", 16, 16}, {"big.tif", "w8", 0, 0},
+                  {"bigtiled.tif", "w8", 32, 16}};
+    for (size_t k = 0; k < sizeof stacks / sizeof stacks[0]; k++) {
+        TIFF *t = TIFFOpen(vv_test_path(stacks[k].name), stacks[k].mode);
+        REQUIRE(t != NULL);
+        for (uint64_t z = 0; z < dims[2]; z++) {
+            write_tiff_any(t, u16 + z * slice, 37, 21, 16, SAMPLEFORMAT_UINT, stacks[k].tw,
+                           stacks[k].th);
+            TIFFWriteDirectory(t);
+        }
+        TIFFClose(t);
+        char out[64];
+        snprintf(out, sizeof out, "tf%zu.vv", k);
+        vv_ingest_desc d = base_desc(vv_test_path(stacks[k].name), vv_test_path(out));
+        check_roundtrip(&d, u16, VV_TYPE_U16, dims, 1);
+    }
+    /* BigTIFF as written: the header's version is 43. */
+    FILE *f = fopen(vv_test_path("big.tif"), "rb");
+    uint8_t head[4] = {0};
+    REQUIRE(f != NULL);
+    CHECK_EQ(fread(head, 1, 4, f), 4);
+    fclose(f);
+    CHECK_EQ(head[2], 43);
+    /* Other sample formats, each a multi-page file; 16-bit floats also tiled. */
+    uint32_t *u32 = malloc(n * 4);
+    float *f32 = malloc(n * 4), *h32 = malloc(n * 4);
+    double *f64 = malloc(n * 8);
+    uint16_t *f16 = malloc(n * 2);
+    for (size_t i = 0; i < n; i++) {
+        u32[i] = (uint32_t)u16[i] * 70000u + (uint32_t)i;
+        f32[i] = (float)u16[i] * 0.37f - 11.0f;
+        f64[i] = (double)u16[i] * 1e-3 + 1e6;
+        h32[i] = (float)((int)(i % 4096) - 2048); /* whole numbers binary16 holds */
+        f16[i] = float_to_half(h32[i]);
+    }
+    const struct {
+        const char *name;
+        const void *file, *want;
+        int bits, fmt;
+        vv_type type;
+        uint32_t tw;
+    } kinds[] = {{"u32.tif", u32, u32, 32, SAMPLEFORMAT_UINT, VV_TYPE_U32, 0},
+                 {"f32.tif", f32, f32, 32, SAMPLEFORMAT_IEEEFP, VV_TYPE_F32, 0},
+                 {"f64.tif", f64, f64, 64, SAMPLEFORMAT_IEEEFP, VV_TYPE_F64, 0},
+                 {"f16.tif", f16, h32, 16, SAMPLEFORMAT_IEEEFP, VV_TYPE_F32, 0},
+                 {"f16tiled.tif", f16, h32, 16, SAMPLEFORMAT_IEEEFP, VV_TYPE_F32, 16}};
+    for (size_t k = 0; k < sizeof kinds / sizeof kinds[0]; k++) {
+        TIFF *t = TIFFOpen(vv_test_path(kinds[k].name), "w");
+        REQUIRE(t != NULL);
+        size_t bpp = (size_t)kinds[k].bits / 8;
+        for (uint64_t z = 0; z < dims[2]; z++) {
+            write_tiff_any(t, (const uint8_t *)kinds[k].file + z * slice * bpp, 37, 21,
+                           kinds[k].bits, kinds[k].fmt, kinds[k].tw, kinds[k].tw);
+            TIFFWriteDirectory(t);
+        }
+        TIFFClose(t);
+        char out[64];
+        snprintf(out, sizeof out, "tk%zu.vv", k);
+        vv_ingest_desc d = base_desc(vv_test_path(kinds[k].name), vv_test_path(out));
+        /* Whole numbers within 65536 of each other map exactly; the others within half a
+         * stored step. */
+        check_roundtrip(&d, kinds[k].want, kinds[k].type, dims, kinds[k].bits == 16);
+    }
+    /* A stack whose third page is 32-bit float among 16-bit ones. */
+    TIFF *t = TIFFOpen(vv_test_path("mixed.tif"), "w");
+    REQUIRE(t != NULL);
+    for (uint64_t z = 0; z < dims[2]; z++) {
+        if (z == 2)
+            write_tiff_any(t, f32 + z * slice, 37, 21, 32, SAMPLEFORMAT_IEEEFP, 0, 0);
+        else
+            write_tiff_any(t, u16 + z * slice, 37, 21, 16, SAMPLEFORMAT_UINT, 0, 0);
+        TIFFWriteDirectory(t);
+    }
+    TIFFClose(t);
+    vv_ingest_desc d = base_desc(vv_test_path("mixed.tif"), vv_test_path("mixed.vv"));
+    vv_error e = {0};
+    vv_ingest_report rep;
+    CHECK_EQ(vv_ingest_run(&d, &rep, &e), VV_EMISMATCH);
+    CHECK(strstr(e.msg, "mixed.tif: slice is 37x21 f32, the first slice is 37x21 u16") != NULL);
+    free(u16);
+    free(u32);
+    free(f32);
+    free(h32);
+    free(f64);
+    free(f16);
+}
+
 /* ---- pyramid ---------------------------------------------------------------------------- */
 
 /* Naive reduction of a whole level, written independently of pyramid.c. */
@@ -1018,7 +1166,7 @@ int main(int argc, char **argv)
     static const vv_test_case cases[] = {
         {"readers_raw", readers_raw},       {"readers_nrrd", readers_nrrd},
         {"readers_nifti", readers_nifti},   {"readers_mhd", readers_mhd},
-        {"readers_nifti_nd", readers_nifti_nd},
+        {"readers_nifti_nd", readers_nifti_nd}, {"readers_tiff_formats", readers_tiff_formats},
         {"readers_tiff", readers_tiff},     {"pyramid_levels", pyramid_levels},
         {"label_rule", label_rule},         {"odd_sizes", odd_sizes},
         {"uniform_absent", uniform_absent}, {"gradients", gradients},
