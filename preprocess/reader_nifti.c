@@ -86,6 +86,10 @@ static int precheck_header(const char *path, vv_error *err)
     int two = sz == 540;
     if (two && n < 540)
         return vv_error_set(err, VV_EFORMAT, 0, "%s: too short for a NIfTI-2 header", path);
+    int dt = (int16_t)get_le(h + (two ? 12 : 70), 2, swap);
+    if (dt == DT_UNKNOWN || dt == DT_ALL || !nifti_datatype_is_valid(dt, 1))
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: NIfTI datatype %d is none NIfTI defines",
+                            path, dt);
     int64_t dim[8];
     for (int i = 0; i < 8; i++)
         dim[i] = two ? (int64_t)get_le(h + 16 + 8 * i, 8, swap)

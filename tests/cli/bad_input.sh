@@ -52,6 +52,7 @@ expect nifti_zero_spacing "zerospacing.nii: pixdim[2] is 0" -- ingest zerospacin
 expect nifti_negative_spacing "negspacing.nii: pixdim[3] is -2" -- ingest negspacing.nii -o out.vv
 expect nrrd_negative_spacing "negspacing.nrrd: axis 1 has spacing -1" -- ingest negspacing.nrrd -o out.vv
 expect nifti_type "float128.nii" -- ingest float128.nii -o out.vv
+expect nifti_bad_datatype "baddt.nii: NIfTI datatype 7777 is none NIfTI defines" -- ingest baddt.nii -o out.vv
 expect nifti2_huge "hugedim2.nii: NIfTI dimension 1 is 2199023255552" -- ingest hugedim2.nii -o out.vv
 expect nifti2_cut "cut2.nii: too short for a NIfTI-2 header" -- ingest cut2.nii -o out.vv
 expect nifti2_series_no_time "series2.nii: the image has 3 time points: pick one with --time" -- ingest series2.nii -o out.vv

@@ -125,6 +125,8 @@ int main(int argc, char **argv)
     put(d, "hugedim.nii", h, 352);
     nifti_header(h, 8, 8, 8, 1536 /* DT_FLOAT128 */, 128);
     put(d, "float128.nii", h, 352);
+    nifti_header(h, 8, 8, 8, 7777 /* no such type */, 16);
+    put(d, "baddt.nii", h, 352);
     /* TIFF: an RGB page, and a tiled 16-bit stack (bad_input.sh damages copies of it). */
     TIFFSetErrorHandler(NULL);
     TIFFSetWarningHandler(NULL);

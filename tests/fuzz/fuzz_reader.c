@@ -2,7 +2,8 @@
  * build: FUZZ_EXT is the file name's extension (".nrrd", ".nii", ".nii.gz", ".mha",
  * ".tif"). The input is written to a file of that name, opened with vv_reader_open (for
  * NIfTI the last byte picks a time point and channel of 4D and 5D images) and, when its
- * slices are small, read. Any crash, sanitizer report or leak is a finding. */
+ * slices are small, read. Any crash, sanitizer report, leak or output on stderr is a
+ * finding. */
 #define _GNU_SOURCE
 #include <stdio.h>
 #include <stdlib.h>
@@ -44,6 +45,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     }
     vv_reader *r;
     vv_error e = {0};
+    /* The library never prints (a bad file gets one line, from the caller): what it or the
+     * format libraries write on stderr while reading is caught in a file, and anything there
+     * is a finding. */
+    fflush(stderr);
+    int saved = dup(2);
+    FILE *cap = tmpfile();
+    if (saved >= 0 && cap)
+        dup2(fileno(cap), 2);
     if (vv_reader_open(&r, &d, &e) == VV_OK) {
         const vv_volume_info *in = vv_reader_info(r);
         size_t slice = in->dims[0] * in->dims[1] * vv_type_size(in->type);
@@ -55,6 +64,21 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             free(buf);
         }
         vv_reader_close(r);
+    }
+    fflush(stderr);
+    long printed = 0;
+    if (saved >= 0 && cap) {
+        dup2(saved, 2);
+        fseek(cap, 0, SEEK_END);
+        printed = ftell(cap);
+    }
+    if (saved >= 0)
+        close(saved);
+    if (cap)
+        fclose(cap);
+    if (printed > 0) {
+        fprintf(stderr, "fuzz_reader: the reader printed %ld bytes on stderr\n", printed);
+        abort();
     }
     return 0;
 }
