@@ -13,6 +13,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #define BATCH_RECORDS 256
@@ -481,6 +482,26 @@ static void note_brick(ingest *g, const job *j)
     li->db_bytes += j->rec_len;
 }
 
+/* Free space an ingest keeps on the store's file system: a batch of records, and the growth
+ * of the database's shared regions up to its cache. Those regions are files mapped into
+ * memory, and a page of them first touched on a full disk kills the process (SIGBUS) instead
+ * of failing a write; so the writer stops, as on a full disk, before the space runs out. */
+#define ROOM_BYTES ((uint64_t)DB_CACHE_BYTES + BATCH_BYTES)
+
+static int room_left(const char *dir, vv_error *err)
+{
+    struct statvfs sv;
+    if (statvfs(dir, &sv) != 0)
+        return VV_OK; /* no answer: the writes will tell */
+    uint64_t avail = (uint64_t)sv.f_bavail * sv.f_frsize;
+    if (avail >= ROOM_BYTES)
+        return VV_OK;
+    return vv_error_set(err, VV_EIO, ENOSPC,
+                        "the store's file system is full (%.1f MiB free; an ingest keeps %u MiB "
+                        "free for a batch and the database cache)",
+                        (double)avail / 1048576.0, (unsigned)(ROOM_BYTES >> 20));
+}
+
 static void *writer_main(void *arg)
 {
     ingest *g = arg;
@@ -513,7 +534,8 @@ static void *writer_main(void *arg)
             if ((j->hdr.flags & VV_BRICK_FLAG_UNIFORM) && j->hdr.vmin == 0) {
                 /* All background: left out of the database (counted as absent at the end). */
                 count_slab(g, &j->key);
-            } else if (batch_n == 0 && vv_store_txn_begin(g->store, &e) != VV_OK) {
+            } else if (batch_n == 0 && (room_left(vv_store_path(g->store), &e) != VV_OK ||
+                                        vv_store_txn_begin(g->store, &e) != VV_OK)) {
                 g->store_fault = 1;
                 fail_with(g, &e);
             } else if (t0 = vv_now(),

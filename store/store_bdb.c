@@ -153,6 +153,11 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
     s->env->set_lg_bsize(s->env, 8u << 20);
     s->env->set_lg_max(s->env, 16u << 20);
     s->env->set_flags(s->env, DB_TXN_WRITE_NOSYNC, 1);
+    /* A writer has every page of the shared regions written when it creates or joins them:
+     * their files are mapped into memory, and a page first touched on a full disk would
+     * kill the process (SIGBUS) instead of failing a write with ENOSPC. */
+    if (write)
+        s->env->set_flags(s->env, DB_REGION_INIT, 1);
     s->env->log_set_config(s->env, DB_LOG_AUTO_REMOVE, 1);
     /* Every process registers with the environment; whoever opens it after a process died
      * inside it (a killed ingest) runs recovery first instead of waiting forever on the
