@@ -161,16 +161,22 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
     s->env->log_set_config(s->env, DB_LOG_AUTO_REMOVE, 1);
     /* Every process registers with the environment; whoever opens it after a process died
      * inside it (a killed ingest) runs recovery first instead of waiting forever on the
-     * dead process's locks. Recovery runs only when needed. */
-    u_int32_t env_flags = DB_CREATE | DB_INIT_MPOOL | DB_INIT_TXN | DB_INIT_LOG | DB_INIT_LOCK |
-                          DB_THREAD | DB_REGISTER | DB_RECOVER;
+     * dead process's locks. Recovery runs only when needed.
+     * A store this process may not write (a read-only mount, another user's directory) is
+     * read through an environment in this process's memory: no region file, no log and no
+     * lock is made there, and the databases open read-only. A complete store needs no
+     * recovery (its pages and log were written and checked when it was placed). */
+    int private_ro = !write && access(path, W_OK) != 0;
+    u_int32_t env_flags = private_ro ? DB_CREATE | DB_PRIVATE | DB_INIT_MPOOL | DB_THREAD
+                                     : DB_CREATE | DB_INIT_MPOOL | DB_INIT_TXN | DB_INIT_LOG |
+                                           DB_INIT_LOCK | DB_THREAD | DB_REGISTER | DB_RECOVER;
     rc = s->env->open(s->env, path, env_flags, 0644);
     if (rc != 0) {
         db_fail(err, rc, "opening environment");
         goto fail;
     }
-    u_int32_t db_flags = DB_THREAD | DB_AUTO_COMMIT | (create ? DB_CREATE : 0) |
-                         (write ? 0 : DB_RDONLY);
+    u_int32_t db_flags = DB_THREAD | (private_ro ? 0 : DB_AUTO_COMMIT) |
+                         (create ? DB_CREATE : 0) | (write ? 0 : DB_RDONLY);
     if ((rc = db_create(&s->meta_db, s->env, 0)) != 0 ||
         (rc = s->meta_db->open(s->meta_db, NULL, META_DB_FILE, NULL, DB_BTREE, db_flags,
                                0644)) != 0) {
