@@ -36,6 +36,8 @@ const char vv_usage_verify[] =
     "and that every brick the node index promises has its record. Each fault is one line on\n"
     "stderr naming the channel, level and brick; a summary goes to stdout. Exits 1 when any\n"
     "fault is found. An incomplete store can be verified (and is reported as incomplete).\n"
+    "Every page is read from the files, through a cache of this process alone: region files\n"
+    "in the directory (copied with the store, stale) play no part.\n"
     "  --deep           also decode every payload and check its CRC32C\n"
     "  --max-faults N   print at most N faults (default 100; all are counted)\n";
 
@@ -72,7 +74,9 @@ int vv_cmd_verify(int argc, char **argv)
         return vv_args_fail(&a, "needs STORE");
     vv_store *s;
     vv_error err = {0};
-    if (vv_store_open(&s, path, VV_STORE_RDONLY, 0, &err) != VV_OK) {
+    /* The files themselves: a copied store's region files may hold clean pages that the
+     * disk no longer has. */
+    if (vv_store_open(&s, path, VV_STORE_RDONLY | VV_STORE_DISK, 0, &err) != VV_OK) {
         vv_log_error("verify: %s", err.msg);
         return 1;
     }

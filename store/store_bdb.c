@@ -166,7 +166,7 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
      * read through an environment in this process's memory: no region file, no log and no
      * lock is made there, and the databases open read-only. A complete store needs no
      * recovery (its pages and log were written and checked when it was placed). */
-    int private_ro = !write && access(path, W_OK) != 0;
+    int private_ro = !write && ((flags & VV_STORE_DISK) || access(path, W_OK) != 0);
     u_int32_t env_flags = private_ro ? DB_CREATE | DB_PRIVATE | DB_INIT_MPOOL | DB_THREAD
                                      : DB_CREATE | DB_INIT_MPOOL | DB_INIT_TXN | DB_INIT_LOG |
                                            DB_INIT_LOCK | DB_THREAD | DB_REGISTER | DB_RECOVER;

@@ -123,6 +123,10 @@ enum {
     VV_STORE_RDONLY = 0,
     VV_STORE_RDWR = 1,
     VV_STORE_CREATE = 2, /* create the directory and databases; refuse an existing store */
+    /* With VV_STORE_RDONLY: read every page from the files, through a cache of this process
+     * alone, whatever region files the directory holds (stale, copied with the store, from
+     * another machine); as a store this process may not write is always read. */
+    VV_STORE_DISK = 4,
 };
 
 /* Opens the store at path. VV_STORE_RDONLY joins the environment for reading (several
