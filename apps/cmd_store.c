@@ -1,10 +1,12 @@
 /* volvault info, volvault extract. */
+#include <dirent.h>
 #include <errno.h>
 #include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "cli.h"
 #include "vv_store.h"
@@ -303,6 +305,28 @@ int vv_cmd_info(int argc, char **argv)
     else
         info_text(s);
     vv_store_close(s);
+    if (!json) {
+        /* The whole directory: the databases, the log and the environment's region files. */
+        DIR *d = opendir(path);
+        uint64_t disk = 0, bytes = 0;
+        int files = 0;
+        struct dirent *e;
+        while (d && (e = readdir(d)) != NULL) {
+            char f[4096];
+            struct stat st;
+            snprintf(f, sizeof f, "%s/%s", path, e->d_name);
+            if (e->d_name[0] == '.' || stat(f, &st) != 0 || !S_ISREG(st.st_mode))
+                continue;
+            files++;
+            bytes += (uint64_t)st.st_size;
+            disk += (uint64_t)st.st_blocks * 512;
+        }
+        if (d)
+            closedir(d);
+        char b1[32], b2[32];
+        printf("directory  %d files, %s on disk (%s apparent)\n", files,
+               vv_format_bytes(b1, sizeof b1, disk), vv_format_bytes(b2, sizeof b2, bytes));
+    }
     return 0;
 }
 
