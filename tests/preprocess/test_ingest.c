@@ -1053,16 +1053,23 @@ static void label_tables(void)
     CHECK(strstr(e.msg, "bad.txt:2") != NULL);
 }
 
+/* A file a Debian package ships: a failed check naming the package when it is missing. */
+static int have_package_file(const char *path, const char *package)
+{
+    struct stat st;
+    if (stat(path, &st) == 0)
+        return 1;
+    fprintf(stderr, "%s is missing: install Debian's %s\n", path, package);
+    CHECK(0);
+    return 0;
+}
+
 static void real_mricron(void)
 {
     /* ch2better from Debian's mricron-data: 301x370x316 u8, 0.5 mm. */
     const char *path = "/usr/share/mricron/templates/ch2better.nii.gz";
-    struct stat st;
-    if (stat(path, &st) != 0) {
-        fprintf(stderr, "%s is missing: install Debian's mricron-data\n", path);
-        CHECK(0);
+    if (!have_package_file(path, "mricron-data"))
         return;
-    }
     nifti_set_debug_level(0);
     nifti_image *nim = nifti_image_read(path, 1);
     REQUIRE(nim != NULL && nim->datatype == DT_UINT8);
@@ -1103,12 +1110,9 @@ static vv_type nifti_type(int dt)
 static void nibabel_files(void)
 {
     const char *dir = "/usr/lib/python3/dist-packages/nibabel/tests/data";
-    struct stat st;
-    if (stat(dir, &st) != 0) {
-        fprintf(stderr, "%s is missing: install Debian's python3-nibabel\n", dir);
-        CHECK(0);
+    if (!have_package_file(dir, "python3-nibabel"))
         return;
-    }
+    struct stat st;
     const struct {
         const char *name;
         int time;    /* -1: 3D */
