@@ -453,55 +453,6 @@ static void readers_mhd(void)
     free(comp);
 }
 
-static void write_tiff_page(TIFF *t, const void *data, uint32_t w, uint32_t h, int bits)
-{
-    TIFFSetField(t, TIFFTAG_IMAGEWIDTH, w);
-    TIFFSetField(t, TIFFTAG_IMAGELENGTH, h);
-    TIFFSetField(t, TIFFTAG_BITSPERSAMPLE, bits);
-    TIFFSetField(t, TIFFTAG_SAMPLESPERPIXEL, 1);
-    TIFFSetField(t, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
-    TIFFSetField(t, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
-    TIFFSetField(t, TIFFTAG_ROWSPERSTRIP, 4);
-    TIFFSetField(t, TIFFTAG_COMPRESSION, COMPRESSION_DEFLATE);
-    size_t row = (size_t)w * (size_t)bits / 8;
-    for (uint32_t y = 0; y < h; y++)
-        TIFFWriteScanline(t, (uint8_t *)data + y * row, y, 0);
-}
-
-static void readers_tiff(void)
-{
-    const uint64_t dims[3] = {25, 18, 12};
-    const size_t slice = dims[0] * dims[1];
-    REQUIRE(mkdir(vv_test_path("slices8"), 0755) == 0);
-    uint8_t *u8 = make_volume(dims, VV_TYPE_U8, 41, 0);
-    for (uint64_t z = 0; z < dims[2]; z++) {
-        char name[64];
-        snprintf(name, sizeof name, "slices8/img_%04llu.tif", (unsigned long long)z);
-        TIFF *t = TIFFOpen(vv_test_path(name), "w");
-        REQUIRE(t != NULL);
-        write_tiff_page(t, u8 + z * slice, 25, 18, 8);
-        TIFFClose(t);
-    }
-    vv_ingest_desc d = base_desc(vv_test_path("slices8"), vv_test_path("a.vv"));
-    check_roundtrip(&d, u8, VV_TYPE_U8, dims, 1);
-    /* The same slices by glob. */
-    d = base_desc(vv_test_path("slices8/img_*.tif"), vv_test_path("b.vv"));
-    check_roundtrip(&d, u8, VV_TYPE_U8, dims, 1);
-    /* 16-bit multi-page file. */
-    uint16_t *u16 = make_volume(dims, VV_TYPE_U16, 42, 0);
-    TIFF *t = TIFFOpen(vv_test_path("stack16.tif"), "w");
-    REQUIRE(t != NULL);
-    for (uint64_t z = 0; z < dims[2]; z++) {
-        write_tiff_page(t, u16 + z * slice, 25, 18, 16);
-        TIFFWriteDirectory(t);
-    }
-    TIFFClose(t);
-    d = base_desc(vv_test_path("stack16.tif"), vv_test_path("c.vv"));
-    check_roundtrip(&d, u16, VV_TYPE_U16, dims, 1);
-    free(u8);
-    free(u16);
-}
-
 /* Float to IEEE 754 binary16 for values it holds exactly (whole numbers up to 2048 in
  * magnitude, zero). */
 static uint16_t float_to_half(float f)
@@ -550,6 +501,46 @@ static void write_tiff_any(TIFF *t, const void *data, uint32_t w, uint32_t h, in
             TIFFWriteTile(t, tile, tx, ty, 0, 0);
         }
     free(tile);
+}
+
+/* A page of 8- or 16-bit unsigned integers in strips. */
+static void write_tiff_page(TIFF *t, const void *data, uint32_t w, uint32_t h, int bits)
+{
+    write_tiff_any(t, data, w, h, bits, SAMPLEFORMAT_UINT, 0, 0);
+}
+
+static void readers_tiff(void)
+{
+    const uint64_t dims[3] = {25, 18, 12};
+    const size_t slice = dims[0] * dims[1];
+    REQUIRE(mkdir(vv_test_path("slices8"), 0755) == 0);
+    uint8_t *u8 = make_volume(dims, VV_TYPE_U8, 41, 0);
+    for (uint64_t z = 0; z < dims[2]; z++) {
+        char name[64];
+        snprintf(name, sizeof name, "slices8/img_%04llu.tif", (unsigned long long)z);
+        TIFF *t = TIFFOpen(vv_test_path(name), "w");
+        REQUIRE(t != NULL);
+        write_tiff_page(t, u8 + z * slice, 25, 18, 8);
+        TIFFClose(t);
+    }
+    vv_ingest_desc d = base_desc(vv_test_path("slices8"), vv_test_path("a.vv"));
+    check_roundtrip(&d, u8, VV_TYPE_U8, dims, 1);
+    /* The same slices by glob. */
+    d = base_desc(vv_test_path("slices8/img_*.tif"), vv_test_path("b.vv"));
+    check_roundtrip(&d, u8, VV_TYPE_U8, dims, 1);
+    /* 16-bit multi-page file. */
+    uint16_t *u16 = make_volume(dims, VV_TYPE_U16, 42, 0);
+    TIFF *t = TIFFOpen(vv_test_path("stack16.tif"), "w");
+    REQUIRE(t != NULL);
+    for (uint64_t z = 0; z < dims[2]; z++) {
+        write_tiff_page(t, u16 + z * slice, 25, 18, 16);
+        TIFFWriteDirectory(t);
+    }
+    TIFFClose(t);
+    d = base_desc(vv_test_path("stack16.tif"), vv_test_path("c.vv"));
+    check_roundtrip(&d, u16, VV_TYPE_U16, dims, 1);
+    free(u8);
+    free(u16);
 }
 
 /* TIFF beyond 8/16-bit strips: tiled pages (edge tiles partly outside the image), BigTIFF,
