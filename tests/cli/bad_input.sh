@@ -116,7 +116,14 @@ printf '{"points": [[0, 1, 1, 1, 7]]}' > badtf.json
 expect render_bad_tf "badtf.json" -- render keep.vv --tf badtf.json -o r.png
 printf '{"points": ' > cuttf.json
 expect render_cut_tf "cuttf.json" -- render keep.vv --tf cuttf.json -o r.png
-expect render_bad_step "--step" -- render keep.vv --step 9 -o r.png
+expect render_bad_step "--step wants 0.05..4 voxels, got '4.5'" -- render keep.vv --step 4.5 -o r.png
+if "$vv" render keep.vv --step 4 --size 16x16 -o step4.png >/dev/null 2>&1 && [ -s step4.png ]; then
+    passes=$((passes + 1))
+    echo "ok   render_step_4: --step 4 renders"
+else
+    echo "FAIL render_step_4: --step 4 refused or no image"
+    fails=$((fails + 1))
+fi
 expect render_bad_cache "--gpu-cache" -- render keep.vv --gpu-cache lots -o r.png
 expect render_tiny_gpu_cache "gpu-cache" -- render keep.vv --gpu-cache 100K -o r.png
 expect render_bad_gpu "--gpu 7" -- render keep.vv --gpu 7 -o r.png
