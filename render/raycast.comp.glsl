@@ -149,22 +149,6 @@ void vol_use(int v, vec3 view)
     lab_on = labels != 0 && (LAB_ALL != 0 || V.c.z != 0);
 }
 
-// The part of volume v's record that a sample reads before it knows it shows (TF row, type
-// range, cuts, bound, label table and mode, priority): an overlap sample takes the rest
-// (vol_use()) only when it is visible, since a record read whose index differs per lane is a
-// gather of every word.
-void vol_pick(int v)
-{
-#if NVOL1
-    v = 0;
-#endif
-    V.dims = vols[v].dims;
-    V.a = vols[v].a;
-    V.b = vols[v].b;
-    V.c = vols[v].c;
-    lab_on = labels != 0 && (LAB_ALL != 0 || V.c.z != 0);
-}
-
 bool cut_away(vec3 p)
 {
     for (int k = 0; k < V.b.y; k++) {
@@ -904,7 +888,7 @@ void overlap(float s, inout float t, float te)
                 }
             }
             nsamples++;
-            vol_pick(act[i]);
+            vol_use(act[i], view);
             if (CUTS != 0 && cut_away(p)) {
                 pk[i] = 65536u;
                 continue;
@@ -922,7 +906,6 @@ void overlap(float s, inout float t, float te)
                 pk[i] = k;
                 if (!entered)
                     continue;
-                vol_use(act[i], view);
                 c = key_color(k);
                 vec3 g = vec3(0.0);
                 if (shading == 2 || (shading == 1 && V.a.w != 0))
@@ -965,7 +948,6 @@ void overlap(float s, inout float t, float te)
                             lo = mid;
                     }
                     vec3 ph = vo + vl * hi;
-                    vol_use(act[i], view);
                     c = tf_lookup(iso);
                     if (lab_on && labels == 2 && lc.a > 0.0)
                         c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
@@ -983,7 +965,6 @@ void overlap(float s, inout float t, float te)
                         continue;
                     if (mode == 0 && !own)
                         c.a = 1.0 - pow(1.0 - c.a, dtv);
-                    vol_use(act[i], view);
                     c = dvr_sample(c, p, h, dtv, view);
                 }
             }

@@ -665,23 +665,21 @@ static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_setting
     return VV_OK;
 }
 
-/* Bricks the cut wants that are not held by a pinned slot. */
-static int unpinned_wants(const vv__vol *vo)
-{
-    int n = 0;
-    for (int i = 0; i < vo->cut.nwant; i++) {
-        int local = vo->brick_slot[vo->cut.want[i].brick_id];
-        n += local < 0 || !vo->slot_pinned[local];
-    }
-    return n;
-}
-
 /* The brick is resident in a pinned slot (the top levels). */
 static int brick_pinned(void *ctx, uint32_t id)
 {
     const vv__vol *vo = ctx;
     int local = vo->brick_slot[id];
     return local >= 0 && vo->slot_pinned[local];
+}
+
+/* Bricks the cut wants that are not held by a pinned slot. */
+static int unpinned_wants(vv__vol *vo)
+{
+    int n = 0;
+    for (int i = 0; i < vo->cut.nwant; i++)
+        n += !brick_pinned(vo, vo->cut.want[i].brick_id);
+    return n;
 }
 
 /* Counters one volume's selection adds to the frame's. */
