@@ -79,6 +79,7 @@ add_library(volvault_core STATIC
   preprocess/reader_nrrd.c
   preprocess/reader_nifti.c
   preprocess/reader_tiff.c
+  preprocess/writer.c
   preprocess/labels.c
   preprocess/pyramid.c
   preprocess/gradient.c

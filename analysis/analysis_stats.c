@@ -410,7 +410,9 @@ static int collect(const job *j, const worker *w, vv_stats_result *out, vv_error
 {
     const vv_store_meta *m = j->m;
     const vv_channel_info *sc = &m->ch[VV_CH_SCALAR];
-    double voxel = m->spacing[0] * m->spacing[1] * m->spacing[2];
+    const double *t = m->world.m;
+    double voxel = fabs(t[0] * (t[5] * t[10] - t[6] * t[9]) - t[1] * (t[4] * t[10] - t[6] * t[8]) +
+                        t[2] * (t[4] * t[9] - t[5] * t[8]));
     size_t n = 0;
     for (uint32_t i = 1; i < j->ids; i++)
         n += w->a[i].count > 0 || (w->cnt_b && w->cnt_b[i] > 0);
@@ -431,7 +433,18 @@ static int collect(const job *j, const worker *w, vv_stats_result *out, vv_error
             for (int k = 0; k < 3; k++) {
                 l->bbox_lo[k] = e->lo[k];
                 l->bbox_hi[k] = e->hi[k];
-                l->centroid[k] = (e->c[k] / cn + 0.5) * m->spacing[k];
+                l->centroid_voxel[k] = e->c[k] / cn;
+            }
+            vv_transform_apply(&m->world, l->centroid_voxel, l->centroid);
+            for (int c = 0; c < 8; c++) {
+                double p[3];
+                for (int k = 0; k < 3; k++)
+                    p[k] = (c >> k & 1) ? e->hi[k] + 0.5 : e->lo[k] - 0.5;
+                vv_transform_apply(&m->world, p, p);
+                for (int k = 0; k < 3; k++) {
+                    l->world_lo[k] = c == 0 ? p[k] : fmin(l->world_lo[k], p[k]);
+                    l->world_hi[k] = c == 0 ? p[k] : fmax(l->world_hi[k], p[k]);
+                }
             }
             if (j->scalar) {
                 double mean = (double)e->sum / cn;

@@ -23,14 +23,18 @@ typedef struct vv_stats_desc {
 } vv_stats_desc;
 
 /* Statistics of one label id (0, the background, is never reported). Voxel coordinates are
- * level-0 indices; physical positions are voxel centres, (i + 0.5) * spacing. */
+ * level-0 indices; world positions come from the store's index-to-world transform (voxel
+ * centres at integer indices; a store placed by voxel sizes has voxel i at i * spacing). */
 typedef struct vv_label_stats {
     uint32_t id;
     uint64_t count;       /* voxels in the measured channel */
     double volume;        /* count times the voxel volume (unit^3) */
     uint32_t bbox_lo[3];  /* inclusive voxel bounding box (count > 0) */
     uint32_t bbox_hi[3];
-    double centroid[3];   /* physical */
+    double centroid[3];   /* world position */
+    double centroid_voxel[3]; /* level-0 voxel index */
+    double world_lo[3];   /* world box of the voxel box (voxels' full extent, so half a */
+    double world_hi[3];   /* voxel beyond the centres; for an oblique scan, its corners' box) */
     double mean, std;     /* scan intensity in original units (population std) */
     double min, max;
     /* With a comparison channel: */

@@ -566,6 +566,13 @@ static char *store_info(sstore *ss)
     json_object_set_new(o, "spacing",
                         json_pack("[fff]", m->spacing[0], m->spacing[1], m->spacing[2]));
     json_object_set_new(o, "unit", json_string(m->unit));
+    json_t *w = json_object(), *mat = json_array();
+    for (int k = 0; k < 12; k++)
+        json_array_append_new(mat, json_real(m->world.m[k]));
+    json_object_set_new(w, "matrix", mat);
+    json_object_set_new(w, "space", json_string(m->world.space));
+    json_object_set_new(w, "known", json_boolean(m->world.known));
+    json_object_set_new(o, "world", w);
     json_object_set_new(o, "levels", json_integer(m->levels));
     json_object_set_new(o, "brick", json_integer(m->brick));
     json_object_set_new(o, "scale", json_real(ci->scale));
@@ -805,9 +812,11 @@ static enum MHD_Result api_probe(server *srv, struct MHD_Connection *conn)
     json_t *o = json_object();
     json_object_set_new(o, "voxel",
                         json_pack("[III]", (json_int_t)p[0], (json_int_t)p[1], (json_int_t)p[2]));
-    json_object_set_new(o, "position",
-                        json_pack("[fff]", (p[0] + 0.5) * m->spacing[0],
-                                  (p[1] + 0.5) * m->spacing[1], (p[2] + 0.5) * m->spacing[2]));
+    /* The voxel centre in world coordinates (the store's placement). */
+    double ijk[3] = {(double)p[0], (double)p[1], (double)p[2]}, xyz[3];
+    vv_transform_apply(&m->world, ijk, xyz);
+    json_object_set_new(o, "position", json_pack("[fff]", xyz[0], xyz[1], xyz[2]));
+    json_object_set_new(o, "space", json_string(m->world.space));
     json_object_set_new(o, "unit", json_string(m->unit));
     const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
     int rc = vv_store_region_read(ss->s, VV_CH_SCALAR, 0, p, hi, buf, &err);

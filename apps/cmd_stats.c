@@ -14,9 +14,11 @@ const char vv_usage_stats[] =
     "\n"
     "Measures every label of a segmentation at full resolution, streaming the level-0 bricks\n"
     "with bounded memory (absent bricks are skipped, uniform ones used from their header):\n"
-    "voxel count, volume in physical units, bounding box (voxels, inclusive), centroid\n"
-    "(physical, voxel centres), and the scan's mean, std, min and max inside the label in\n"
-    "original units. Label 0 is the background and is not listed.\n"
+    "voxel count, volume in physical units, bounding box (voxels, inclusive; and in world\n"
+    "coordinates with --csv and --json), centroid in world coordinates (the store's\n"
+    "placement: NIfTI sform/qform, NRRD or MetaImage transform; voxel i at i x spacing for a\n"
+    "store placed by voxel sizes) and as a voxel index, and the scan's mean, std, min and\n"
+    "max inside the label in original units. Label 0 is the background and is not listed.\n"
     "  --channel C      label (default) or label2\n"
     "  --compare C      the other label channel: per label and overall Dice and Jaccard,\n"
     "                   voxels only in A and only in B (overall: any non-zero label, agreeing\n"
@@ -47,8 +49,8 @@ static const char *label_name(const vv_store_meta *m, uint32_t id)
 static void print_table(const vv_store_meta *m, const vv_stats_result *r)
 {
     const char *u = m->unit;
-    printf("%6s %-20s %12s %14s %-26s %-26s", "id", "name", "voxels", "volume", "bbox (voxels)",
-           "centroid");
+    printf("%6s %-20s %12s %14s %-26s %-30s %-22s", "id", "name", "voxels", "volume",
+           "bbox (voxels)", "centroid (world)", "centroid (voxel)");
     if (r->intensity)
         printf(" %10s %9s %9s %9s", "mean", "std", "min", "max");
     if (r->compared)
@@ -56,7 +58,7 @@ static void print_table(const vv_store_meta *m, const vv_stats_result *r)
     printf("\n");
     for (size_t i = 0; i < r->count; i++) {
         const vv_label_stats *l = &r->labels[i];
-        char vol[32], box[64], cen[64];
+        char vol[32], box[64], cen[96], cv[64];
         snprintf(vol, sizeof vol, "%.6g %s^3", l->volume, u);
         if (l->count)
             snprintf(box, sizeof box, "%u-%u,%u-%u,%u-%u", l->bbox_lo[0], l->bbox_hi[0],
@@ -68,8 +70,13 @@ static void print_table(const vv_store_meta *m, const vv_stats_result *r)
                      l->centroid[2], u);
         else
             snprintf(cen, sizeof cen, "-");
-        printf("%6u %-20.20s %12llu %14s %-26s %-26s", l->id, label_name(m, l->id),
-               (unsigned long long)l->count, vol, box, cen);
+        if (l->count)
+            snprintf(cv, sizeof cv, "%.1f,%.1f,%.1f", l->centroid_voxel[0],
+                     l->centroid_voxel[1], l->centroid_voxel[2]);
+        else
+            snprintf(cv, sizeof cv, "-");
+        printf("%6u %-20.20s %12llu %14s %-26s %-30s %-22s", l->id, label_name(m, l->id),
+               (unsigned long long)l->count, vol, box, cen, cv);
         if (r->intensity) {
             if (l->count)
                 printf(" %10.4g %9.4g %9.4g %9.4g", l->mean, l->std, l->min, l->max);
@@ -104,7 +111,8 @@ static void csv_name(const char *s)
 static void print_csv(const vv_store_meta *m, const vv_stats_result *r)
 {
     printf("id,name,voxels,volume_%s3,bbox_x0,bbox_x1,bbox_y0,bbox_y1,bbox_z0,bbox_z1,"
-           "centroid_x,centroid_y,centroid_z",
+           "centroid_x,centroid_y,centroid_z,centroid_i,centroid_j,centroid_k,world_x0,world_x1,"
+           "world_y0,world_y1,world_z0,world_z1",
            m->unit);
     if (r->intensity)
         printf(",mean,std,min,max");
@@ -122,6 +130,12 @@ static void print_csv(const vv_store_meta *m, const vv_stats_result *r)
                    l->centroid[1], l->centroid[2]);
         else
             printf(",,,,,,,,,");
+        if (l->count)
+            printf(",%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g", l->centroid_voxel[0],
+                   l->centroid_voxel[1], l->centroid_voxel[2], l->world_lo[0], l->world_hi[0],
+                   l->world_lo[1], l->world_hi[1], l->world_lo[2], l->world_hi[2]);
+        else
+            printf(",,,,,,,,,");
         if (r->intensity) {
             if (l->count)
                 printf(",%.17g,%.17g,%.17g,%.17g", l->mean, l->std, l->min, l->max);
@@ -135,7 +149,7 @@ static void print_csv(const vv_store_meta *m, const vv_stats_result *r)
         printf("\n");
     }
     if (r->compared) {
-        printf("all,\"all labels\",%llu,,,,,,,,,,", (unsigned long long)r->total_a);
+        printf("all,\"all labels\",%llu,,,,,,,,,,,,,,,,,,,", (unsigned long long)r->total_a);
         if (r->intensity)
             printf(",,,,");
         printf(",%llu,%llu,%llu,%llu,%.17g,%.17g\n", (unsigned long long)r->total_b,
@@ -162,6 +176,13 @@ static void print_json(const vv_store_meta *m, const vv_stats_result *r)
             json_object_set_new(o, "bbox_hi", u32_array(l->bbox_hi));
             json_object_set_new(o, "centroid", json_pack("[fff]", l->centroid[0],
                                                          l->centroid[1], l->centroid[2]));
+            json_object_set_new(o, "centroid_voxel",
+                                json_pack("[fff]", l->centroid_voxel[0], l->centroid_voxel[1],
+                                          l->centroid_voxel[2]));
+            json_object_set_new(o, "world_lo", json_pack("[fff]", l->world_lo[0],
+                                                         l->world_lo[1], l->world_lo[2]));
+            json_object_set_new(o, "world_hi", json_pack("[fff]", l->world_hi[0],
+                                                         l->world_hi[1], l->world_hi[2]));
             if (r->intensity)
                 json_object_update_new(o, json_pack("{s:f,s:f,s:f,s:f}", "mean", l->mean, "std",
                                                     l->std, "min", l->min, "max", l->max));
@@ -175,8 +196,9 @@ static void print_json(const vv_store_meta *m, const vv_stats_result *r)
                              l->jaccard));
         json_array_append_new(labels, o);
     }
-    json_t *root = json_pack("{s:s,s:[fff],s:o}", "unit", m->unit, "spacing", m->spacing[0],
-                             m->spacing[1], m->spacing[2], "labels", labels);
+    json_t *root = json_pack("{s:s,s:[fff],s:s,s:o}", "unit", m->unit, "spacing", m->spacing[0],
+                             m->spacing[1], m->spacing[2], "space", m->world.space, "labels",
+                             labels);
     if (r->compared)
         json_object_set_new(
             root, "overall",
@@ -447,6 +469,19 @@ int vv_cmd_histogram(int argc, char **argv)
                              vv_channel_name(channel));
             else
                 rc = write_histogram(m, r.hist, r.hist_bins, (int)bins, prefix);
+            /* The region: the label's voxel box and its box in world coordinates. */
+            for (size_t i = 0; rc == 0 && i < r.count; i++) {
+                const vv_label_stats *l = &r.labels[i];
+                if (l->id != (uint32_t)id || l->count == 0)
+                    continue;
+                printf("label %ld %s: %llu voxels, voxels %u-%u,%u-%u,%u-%u, world "
+                       "(%.6g, %.6g, %.6g)..(%.6g, %.6g, %.6g) %s%s%s\n",
+                       id, label_name(m, l->id), (unsigned long long)l->count, l->bbox_lo[0],
+                       l->bbox_hi[0], l->bbox_lo[1], l->bbox_hi[1], l->bbox_lo[2],
+                       l->bbox_hi[2], l->world_lo[0], l->world_lo[1], l->world_lo[2],
+                       l->world_hi[0], l->world_hi[1], l->world_hi[2], m->unit,
+                       m->world.space[0] ? " " : "", m->world.space);
+            }
             vv_stats_result_free(&r);
         }
     }

@@ -9,6 +9,7 @@
 #include <sys/stat.h>
 
 #include "cli.h"
+#include "vv_preprocess.h"
 #include "vv_store.h"
 
 const char vv_usage_info[] =
@@ -20,10 +21,13 @@ const char vv_usage_info[] =
     "  --json    the same as one JSON object on stdout\n";
 
 const char vv_usage_extract[] =
-    "usage: volvault extract STORE -o OUT.raw|OUT.nrrd [options]\n"
+    "usage: volvault extract STORE -o OUT.raw|OUT.nrrd|OUT.nii|OUT.nii.gz [options]\n"
     "\n"
     "Writes a box of one channel at one level, read brick by brick. At level 0 the output is\n"
-    "bit-exact against the ingested input (in the input's voxel type; little-endian).\n"
+    "bit-exact against the ingested input (in the input's voxel type; little-endian). NRRD\n"
+    "and NIfTI outputs carry the store's placement for the box and level (NRRD: space,\n"
+    "space directions and origin; NIfTI-1: sform and qform in RAS), or the spacing alone\n"
+    "for a store placed by voxel sizes. The file appears only once it is complete.\n"
     "  --channel C       scalar (default), label, label2 or gradient\n"
     "  --level L         pyramid level (default 0)\n"
     "  --box X0,Y0,Z0,X1,Y1,Z1   voxel box at that level, X1 Y1 Z1 exclusive (default all)\n"
@@ -157,6 +161,15 @@ static int info_json(vv_store *s)
     json_object_set_new(o, "spacing",
                         json_pack("[fff]", m->spacing[0], m->spacing[1], m->spacing[2]));
     json_object_set_new(o, "unit", json_string(m->unit));
+    json_object_set_new(o, "format", json_integer(m->format_version));
+    /* The index-to-world transform (row-major 3 x 4; voxel centres at integer indices). */
+    json_t *w = json_object(), *mat = json_array();
+    for (int k = 0; k < 12; k++)
+        json_array_append_new(mat, json_real(m->world.m[k]));
+    json_object_set_new(w, "matrix", mat);
+    json_object_set_new(w, "space", json_string(m->world.space));
+    json_object_set_new(w, "known", json_boolean(m->world.known));
+    json_object_set_new(o, "world", w);
     json_object_set_new(o, "brick", json_integer(m->brick));
     json_object_set_new(o, "apron", json_integer(m->apron));
     json_object_set_new(o, "levels", json_integer(m->levels));
@@ -227,6 +240,24 @@ static void info_text(vv_store *s)
     printf("grid       %llu x %llu x %llu voxels, spacing %g x %g x %g %s\n",
            (unsigned long long)m->dims[0], (unsigned long long)m->dims[1],
            (unsigned long long)m->dims[2], m->spacing[0], m->spacing[1], m->spacing[2], m->unit);
+    const vv_transform *t = &m->world;
+    if (t->known) {
+        double o[3] = {0, 0, 0}, far[3], hi[3];
+        for (int k = 0; k < 3; k++)
+            hi[k] = (double)m->dims[k] - 1;
+        vv_transform_apply(t, o, o);
+        vv_transform_apply(t, hi, far);
+        printf("world      %s%s, voxel 0 at (%g, %g, %g), voxel %llu,%llu,%llu at (%g, %g, %g) %s\n",
+               t->space[0] ? t->space : "space not named",
+               vv_transform_oblique(t) ? ", oblique" : "", o[0], o[1], o[2],
+               (unsigned long long)m->dims[0] - 1, (unsigned long long)m->dims[1] - 1,
+               (unsigned long long)m->dims[2] - 1, far[0], far[1], far[2], m->unit);
+        for (int a = 0; a < 3; a++)
+            printf("           %c = %9.5g i %+9.5g j %+9.5g k %+9.5g\n", "xyz"[a], t->m[4 * a],
+                   t->m[4 * a + 1], t->m[4 * a + 2], t->m[4 * a + 3]);
+    } else {
+        printf("world      not placed (the input gave voxel sizes only): voxel i at i x spacing\n");
+    }
     printf("bricks     %u^3 + apron %u (%u^3 voxels each), %d levels\n", m->brick, m->apron,
            m->brick + 2 * m->apron, m->levels);
     uint64_t all_raw = 0, all_db = 0;
@@ -365,28 +396,6 @@ static void to_source(const vv_channel_info *ci, const void *in, void *out, size
     }
 }
 
-static const char *nrrd_type(vv_type t)
-{
-    switch (t) {
-    case VV_TYPE_U8:
-        return "uchar";
-    case VV_TYPE_I8:
-        return "signed char";
-    case VV_TYPE_U16:
-        return "ushort";
-    case VV_TYPE_I16:
-        return "short";
-    case VV_TYPE_U32:
-        return "uint";
-    case VV_TYPE_I32:
-        return "int";
-    case VV_TYPE_F32:
-        return "float";
-    default:
-        return "double";
-    }
-}
-
 static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
                          const uint64_t hi[3], int stored, const char *out)
 {
@@ -397,25 +406,23 @@ static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
     vv_type ot = convert ? ci->source_type : ci->type;
     size_t svs = vv_type_size(ci->type), ovs = vv_type_size(ot);
     uint64_t ox = hi[0] - lo[0], oy = hi[1] - lo[1];
-    size_t n = out ? strlen(out) : 0;
-    int nrrd = n > 5 && strcmp(out + n - 5, ".nrrd") == 0;
-    char tmp[4096];
-    snprintf(tmp, sizeof tmp, "%s.tmp", out);
-    FILE *f = fopen(tmp, "wb");
-    if (f == NULL) {
-        vv_log_error("extract: %s: cannot create: %s", out, strerror(errno));
+    vv_writer_desc wd = {.path = out, .type = ot, .scale = 1, .offset = 0};
+    for (int k = 0; k < 3; k++)
+        wd.dims[k] = hi[k] - lo[k];
+    vv_transform_level(&m->world, level, lo, &wd.world);
+    snprintf(wd.unit, sizeof wd.unit, "%s", m->unit);
+    /* Stored scalar values keep their mapping to original units in the header. */
+    if (ch == VV_CH_SCALAR && !convert && ci->scale != 0) {
+        wd.scale = ci->scale;
+        wd.offset = ci->offset;
+    }
+    vv_error err = {0};
+    vv_writer *w = NULL;
+    if (vv_writer_open(&w, &wd, &err) != VV_OK) {
+        vv_log_error("extract: %s", err.msg);
         return 1;
     }
     int rc = 0;
-    if (nrrd) {
-        double scale = (double)(1u << level);
-        fprintf(f,
-                "NRRD0004\ntype: %s\ndimension: 3\nsizes: %llu %llu %llu\n"
-                "spacings: %.17g %.17g %.17g\nencoding: raw\nendian: little\n\n",
-                nrrd_type(ot), (unsigned long long)ox, (unsigned long long)oy,
-                (unsigned long long)(hi[2] - lo[2]), m->spacing[0] * scale,
-                m->spacing[1] * scale, m->spacing[2] * scale);
-    }
     uint64_t slab = m->brick;
     uint8_t *buf = malloc(ox * oy * slab * svs);
     uint8_t *conv = convert ? malloc(ox * oy * slab * ovs) : NULL;
@@ -426,7 +433,6 @@ static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
     }
     for (uint64_t z = lo[2]; rc == 0 && z < hi[2]; z += slab) {
         uint64_t l2[3] = {lo[0], lo[1], z}, h2[3] = {hi[0], hi[1], z + slab < hi[2] ? z + slab : hi[2]};
-        vv_error err = {0};
         if (vv_store_region_read(s, ch, level, l2, h2, buf, &err) != VV_OK) {
             vv_log_error("extract: %s: %s", vv_store_path(s), err.msg);
             rc = 1;
@@ -435,24 +441,18 @@ static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
         size_t count = ox * oy * (h2[2] - z);
         if (convert)
             to_source(ci, buf, conv, count);
-        if (fwrite(convert ? conv : buf, convert ? ovs : svs, count, f) != count) {
-            vv_log_error("extract: %s: write failed: %s", out, strerror(errno));
+        if (vv_writer_write(w, convert ? conv : buf, count, &err) != VV_OK) {
+            vv_log_error("extract: %s", err.msg);
             rc = 1;
         }
     }
     free(buf);
     free(conv);
-    if (fclose(f) != 0 && rc == 0) {
-        vv_log_error("extract: %s: write failed: %s", out, strerror(errno));
+    if (vv_writer_close(w, rc == 0, &err) != VV_OK && rc == 0) {
+        vv_log_error("extract: %s", err.msg);
         rc = 1;
     }
-    if (rc == 0 && rename(tmp, out) != 0) {
-        vv_log_error("extract: %s: cannot rename into place: %s", out, strerror(errno));
-        rc = 1;
-    }
-    if (rc != 0)
-        remove(tmp);
-    else
+    if (rc == 0)
         printf("extracted %s level %d box %llu,%llu,%llu..%llu,%llu,%llu (%s) -> %s\n",
                vv_channel_name(ch), level, (unsigned long long)lo[0], (unsigned long long)lo[1],
                (unsigned long long)lo[2], (unsigned long long)hi[0], (unsigned long long)hi[1],

@@ -55,9 +55,10 @@ int vv_cmd_world(int argc, char **argv)
     double lo[3], hi[3];
     vv_world_box(w, lo, hi);
     printf("%s: %d volume(s), %d light(s)%s, %d world cut(s); world box (%g, %g, %g) .. (%g, "
-           "%g, %g)\n",
+           "%g, %g)%s%s\n",
            file, w->volume_count, w->light_count, w->light_count ? "" : " (a headlight)",
-           w->cut_count, lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]);
+           w->cut_count, lo[0], lo[1], lo[2], hi[0], hi[1], hi[2], wf->space[0] ? " " : "",
+           wf->space);
     for (int i = 0; i < w->volume_count; i++) {
         const vv_volume_desc *v = &w->volumes[i];
         const vv_store_meta *m = vv_store_meta_get(v->store);
@@ -71,6 +72,12 @@ int vv_cmd_world(int argc, char **argv)
                m->spacing[0], m->spacing[1], m->spacing[2], m->unit[0] ? m->unit : "mm", l[0],
                l[1], l[2], h[0], h[1], h[2], v->priority, v->cut_count,
                v->shading ? "" : ", unshaded", v->hidden ? ", hidden" : "");
+        printf("    placed %s\n",
+               wf->own_transform[i] ? "by its transform"
+               : wf->placed[i]      ? (m->world.space[0] && strcmp(m->world.space, wf->space) != 0
+                                           ? "by its store's transform, turned into the world's space"
+                                           : "by its store's transform")
+                                    : "at its own coordinates (the store gives voxel sizes only)");
         if (wf->lut[i])
             printf("    labels: %zu named id(s)%s%s%s, %s\n", m->label_count,
                    wf->labels_spec[i] ? ", overrides '" : "",

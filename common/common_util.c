@@ -410,3 +410,88 @@ int vv_read_file(const char *path, size_t max, char **buf, size_t *len, vv_error
     *len = n;
     return VV_OK;
 }
+
+void vv_transform_from_spacing(vv_transform *t, const double spacing[3])
+{
+    memset(t, 0, sizeof *t);
+    for (int a = 0; a < 3; a++)
+        t->m[5 * a] = spacing[a] > 0 ? spacing[a] : 1.0;
+}
+
+void vv_transform_apply(const vv_transform *t, const double ijk[3], double xyz[3])
+{
+    double r[3];
+    for (int a = 0; a < 3; a++)
+        r[a] = t->m[4 * a] * ijk[0] + t->m[4 * a + 1] * ijk[1] + t->m[4 * a + 2] * ijk[2] +
+               t->m[4 * a + 3];
+    memcpy(xyz, r, sizeof r);
+}
+
+void vv_transform_spacing(const vv_transform *t, double spacing[3])
+{
+    for (int k = 0; k < 3; k++)
+        spacing[k] = sqrt(t->m[k] * t->m[k] + t->m[4 + k] * t->m[4 + k] +
+                          t->m[8 + k] * t->m[8 + k]);
+}
+
+void vv_transform_set_spacing(vv_transform *t, const double spacing[3])
+{
+    double old[3];
+    vv_transform_spacing(t, old);
+    for (int k = 0; k < 3; k++) {
+        double f = old[k] > 0 ? spacing[k] / old[k] : 0;
+        for (int r = 0; r < 3; r++)
+            t->m[4 * r + k] = f != 0 ? t->m[4 * r + k] * f : (r == k ? spacing[k] : 0);
+    }
+}
+
+void vv_transform_to_space(vv_transform *t, const char *space)
+{
+    if (t->space[0] == '\0' || strcmp(t->space, space) == 0)
+        return;
+    if ((strcmp(space, "RAS") != 0 && strcmp(space, "LPS") != 0) ||
+        (strcmp(t->space, "RAS") != 0 && strcmp(t->space, "LPS") != 0))
+        return;
+    for (int k = 0; k < 8; k++)
+        t->m[k] = -t->m[k];
+    snprintf(t->space, sizeof t->space, "%s", space);
+}
+
+void vv_transform_level(const vv_transform *t, int level, const uint64_t lo[3],
+                        vv_transform *out)
+{
+    vv_transform r = *t;
+    double f = ldexp(1.0, level), c[3];
+    for (int k = 0; k < 3; k++)
+        c[k] = (double)lo[k] * f + (f - 1) / 2;
+    vv_transform_apply(t, c, c);
+    for (int a = 0; a < 3; a++) {
+        for (int k = 0; k < 3; k++)
+            r.m[4 * a + k] = t->m[4 * a + k] * f;
+        r.m[4 * a + 3] = c[a];
+    }
+    *out = r;
+}
+
+int vv_transform_oblique(const vv_transform *t)
+{
+    for (int a = 0; a < 3; a++)
+        for (int k = 0; k < 3; k++)
+            if (a != k && t->m[4 * a + k] != 0)
+                return 1;
+    return 0;
+}
+
+int vv_transform_check(const vv_transform *t)
+{
+    for (int k = 0; k < 12; k++)
+        if (!isfinite(t->m[k]))
+            return VV_EINVAL;
+    const double *m = t->m;
+    double det = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
+                 m[2] * (m[4] * m[9] - m[5] * m[8]);
+    double s[3];
+    vv_transform_spacing(t, s);
+    double scale = s[0] * s[1] * s[2];
+    return isfinite(det) && scale > 0 && fabs(det) > 1e-9 * scale ? VV_OK : VV_EINVAL;
+}

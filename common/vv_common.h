@@ -113,6 +113,37 @@ const char *vv_path_base(const char *path);
 /* Formats a byte count as "1.50 GiB" into buf. */
 const char *vv_format_bytes(char *buf, size_t cap, uint64_t bytes);
 
+/* Index-to-world transform of a scan: world = m * (i, j, k, 1) for voxel indices i, j, k
+ * (voxel centres at integer indices), m row-major 3 x 4. The columns of its 3 x 3 part are
+ * the directions of the i, j and k axes times the spacing; the last column is the position
+ * of voxel (0, 0, 0). */
+typedef struct vv_transform {
+    double m[12];
+    char space[4]; /* "RAS" or "LPS" (the patient space the file names), or "" */
+    int known;     /* 0: the file gives the spacing only (m = diag(spacing), origin 0) */
+} vv_transform;
+
+/* The transform of a file that gives only voxel sizes. */
+void vv_transform_from_spacing(vv_transform *t, const double spacing[3]);
+/* xyz = m * (ijk, 1). */
+void vv_transform_apply(const vv_transform *t, const double ijk[3], double xyz[3]);
+/* The voxel size along each axis (the column lengths). */
+void vv_transform_spacing(const vv_transform *t, double spacing[3]);
+/* Scales the columns to the given voxel sizes, keeping directions and origin. */
+void vv_transform_set_spacing(vv_transform *t, const double spacing[3]);
+/* Rewrites t in space ("RAS" or "LPS"; the two differ in the signs of x and y). A transform
+ * without a space is left as it is. */
+void vv_transform_to_space(vv_transform *t, const char *space);
+/* The transform of a level's box: index j of the box (level l, its corner at lo in level-l
+ * voxels) is level-0 index (lo + j) 2^l + (2^l - 1) / 2, the centre of the voxels it
+ * averages. */
+void vv_transform_level(const vv_transform *t, int level, const uint64_t lo[3],
+                        vv_transform *out);
+/* Non-zero when the 3 x 3 part is not diagonal (axes not aligned with the world's). */
+int vv_transform_oblique(const vv_transform *t);
+/* VV_EINVAL unless every entry is finite and the 3 x 3 part is not singular. */
+int vv_transform_check(const vv_transform *t);
+
 /* Logging to stderr: a program-wide prefix ("volvault") and a verbosity level. */
 void vv_log_set_program(const char *name);
 void vv_log_set_verbose(int level);

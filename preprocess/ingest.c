@@ -856,6 +856,7 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     m->format_version = VV_STORE_FORMAT_VERSION;
     memcpy(m->dims, in->dims, sizeof m->dims);
     memcpy(m->spacing, in->spacing, sizeof m->spacing);
+    m->world = in->world;
     snprintf(m->unit, sizeof m->unit, "%s", in->unit);
     m->brick = g->B;
     m->apron = g->A;

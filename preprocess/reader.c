@@ -269,6 +269,8 @@ int vv__reader_open_mhd(vv_reader *r, const char *path, vv_error *err)
         return vv_error_set(err, VV_EIO, errno, "%s: cannot open: %s", path, strerror(errno));
     vv_volume_info *in = &r->info;
     int ndims = 0, msb = 0, compressed = 0, have_dims = 0, channels = 1;
+    int have_dir = 0, have_origin = 0;
+    double dir[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, origin[3] = {0, 0, 0};
     long long header_size = 0;
     char datafile[1024] = "";
     char line[4096];
@@ -319,6 +321,26 @@ int vv__reader_open_mhd(vv_reader *r, const char *path, vv_error *err)
                 }
                 in->spacing[a] = s[a];
             }
+        } else if (strcmp(k, "TransformMatrix") == 0 || strcmp(k, "Rotation") == 0 ||
+                   strcmp(k, "Orientation") == 0) {
+            int got = sscanf(v, "%lf %lf %lf %lf %lf %lf %lf %lf %lf", &dir[0], &dir[1],
+                             &dir[2], &dir[3], &dir[4], &dir[5], &dir[6], &dir[7], &dir[8]);
+            if (got != 9 && !(got == 4 && ndims == 2))
+                rc = vv_error_set(err, VV_EFORMAT, 0, "%s: %s wants 9 numbers, got '%s'", path,
+                                  k, v);
+            if (got == 4) { /* a 2D image: the 2 x 2 matrix, z along z */
+                double d2[4] = {dir[0], dir[1], dir[2], dir[3]};
+                double d3[9] = {d2[0], d2[1], 0, d2[2], d2[3], 0, 0, 0, 1};
+                memcpy(dir, d3, sizeof d3);
+            }
+            have_dir = 1;
+        } else if (strcmp(k, "Offset") == 0 || strcmp(k, "Origin") == 0 ||
+                   strcmp(k, "Position") == 0) {
+            int got = sscanf(v, "%lf %lf %lf", &origin[0], &origin[1], &origin[2]);
+            if (got < 2)
+                rc = vv_error_set(err, VV_EFORMAT, 0, "%s: %s wants 3 numbers, got '%s'", path,
+                                  k, v);
+            have_origin = 1;
         } else if (strcmp(k, "ElementType") == 0) {
             in->type = met_type(v);
             if (in->type == VV_TYPE_UNKNOWN)
@@ -342,6 +364,22 @@ int vv__reader_open_mhd(vv_reader *r, const char *path, vv_error *err)
     fclose(f);
     if (rc != VV_OK)
         return rc;
+    /* ITK's convention: TransformMatrix lists the i axis's direction, then j's, then k's, in
+     * its physical space (LPS); Offset is the position of the first voxel's centre. */
+    if (have_dir || have_origin) {
+        vv_transform *t = &in->world;
+        memset(t, 0, sizeof *t);
+        for (int a = 0; a < 3; a++) {
+            for (int k = 0; k < 3; k++)
+                t->m[4 * a + k] = dir[3 * k + a] * in->spacing[k];
+            t->m[4 * a + 3] = origin[a];
+        }
+        snprintf(t->space, sizeof t->space, "LPS");
+        t->known = 1;
+        if (vv_transform_check(t) != VV_OK)
+            return vv_error_set(err, VV_EFORMAT, 0,
+                                "%s: TransformMatrix is singular or not finite", path);
+    }
     if (datafile[0] == '\0' || in->type == VV_TYPE_UNKNOWN || have_dims < 2)
         return vv_error_set(err, VV_EFORMAT, 0,
                             "%s: not a MetaImage header (need DimSize, ElementType and "
@@ -426,9 +464,13 @@ int vv_reader_open(vv_reader **out, const vv_reader_desc *d, vv_error *err)
         for (int a = 0; a < 3; a++)
             if (d->spacing[a] > 0)
                 r->info.spacing[a] = d->spacing[a];
+        if (r->info.world.known)
+            vv_transform_set_spacing(&r->info.world, r->info.spacing);
         if (d->unit)
             snprintf(r->info.unit, sizeof r->info.unit, "%s", d->unit);
     }
+    if (rc == VV_OK && !r->info.world.known)
+        vv_transform_from_spacing(&r->info.world, r->info.spacing);
     if (rc != VV_OK) {
         vv_reader_close(r);
         return rc;

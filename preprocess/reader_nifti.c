@@ -181,6 +181,23 @@ int vv__reader_open_nifti(vv_reader *r, const vv_reader_desc *rd, vv_error *err)
         }
         in->spacing[a] = sp[a];
     }
+    /* The sform, else the qform (both map voxel centres to RAS); one that is singular or
+     * not finite is passed over, as if its code were 0. */
+    for (int pass = 0; pass < 2 && !in->world.known; pass++) {
+        int code = pass == 0 ? nim->sform_code : nim->qform_code;
+        const nifti_dmat44 *x = pass == 0 ? &nim->sto_xyz : &nim->qto_xyz;
+        if (code <= 0)
+            continue;
+        vv_transform w = {.known = 1};
+        for (int a = 0; a < 3; a++)
+            for (int k = 0; k < 4; k++)
+                w.m[4 * a + k] = x->m[a][k];
+        snprintf(w.space, sizeof w.space, "RAS");
+        if (vv_transform_check(&w) == VV_OK) {
+            in->world = w;
+            vv_transform_spacing(&w, in->spacing);
+        }
+    }
     in->type = nifti_to_vv(nim->datatype);
     if (in->type == VV_TYPE_UNKNOWN) {
         rc = vv_error_set(err, VV_EUNSUPPORTED, 0, "%s: unsupported NIfTI datatype %d (%s)", path,

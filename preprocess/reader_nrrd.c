@@ -147,6 +147,30 @@ int vv__reader_open_nrrd(vv_reader *r, const char *path, vv_error *err)
         }
         in->spacing[a] = sp;
     }
+    if (nrrd->spaceDim == 3 && nrrd->dim == 3) {
+        /* space directions are the axes' columns; space origin is voxel 0's centre. */
+        vv_transform *t = &in->world;
+        memset(t, 0, sizeof *t);
+        int lps = nrrd->space == nrrdSpaceLeftPosteriorSuperior ||
+                  nrrd->space == nrrdSpaceLeftPosteriorSuperiorTime;
+        int ras = nrrd->space == nrrdSpaceRightAnteriorSuperior ||
+                  nrrd->space == nrrdSpaceRightAnteriorSuperiorTime;
+        int las = nrrd->space == nrrdSpaceLeftAnteriorSuperior ||
+                  nrrd->space == nrrdSpaceLeftAnteriorSuperiorTime;
+        for (int a = 0; a < 3; a++) {
+            double flip = las && a == 0 ? -1 : 1; /* left-anterior-superior: x to RAS */
+            for (int k = 0; k < 3; k++)
+                t->m[4 * a + k] = flip * nrrd->axis[k].spaceDirection[a];
+            t->m[4 * a + 3] = isfinite(nrrd->spaceOrigin[a]) ? flip * nrrd->spaceOrigin[a] : 0;
+        }
+        snprintf(t->space, sizeof t->space, "%s", lps ? "LPS" : ras || las ? "RAS" : "");
+        t->known = 1;
+        if (vv_transform_check(t) != VV_OK) {
+            rc = vv_error_set(err, VV_EFORMAT, 0,
+                              "%s: space directions are singular or not finite", path);
+            goto done;
+        }
+    }
     if (nrrd->spaceDim > 0 && nrrd->spaceUnits[0] && nrrd->spaceUnits[0][0])
         snprintf(in->unit, sizeof in->unit, "%s", nrrd->spaceUnits[0]);
     else if (nrrd->axis[0].units && nrrd->axis[0].units[0])

@@ -38,6 +38,8 @@ typedef struct vv_volume_info {
     uint64_t dims[3];
     vv_type type;
     double spacing[3];
+    vv_transform world; /* index to world: NIfTI sform (else qform), NRRD space directions
+                         * and origin, MetaImage TransformMatrix and Offset; else spacing */
     char unit[16];
     double scale;  /* original value = file value * scale + offset (NIfTI scl_slope) */
     double offset;
@@ -62,6 +64,27 @@ int vv_reader_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
 /* Goes back to slice 0. */
 int vv_reader_rewind(vv_reader *r, vv_error *err);
 void vv_reader_close(vv_reader *r);
+
+/* Volume writers: raw (any other name), NRRD (.nrrd) or NIfTI-1 (.nii, .nii.gz; axes up to
+ * 32767), chosen by the name. The file is written as PATH.tmp and renamed into place by
+ * vv_writer_close(w, 1, ...); the transform goes into NRRD's space directions and origin
+ * (spacings when it is spacing only) and NIfTI's sform and qform (in RAS). */
+enum { VV_WRITE_RAW, VV_WRITE_NRRD, VV_WRITE_NIFTI };
+typedef struct vv_writer vv_writer;
+typedef struct vv_writer_desc {
+    const char *path;
+    uint64_t dims[3];
+    vv_type type;
+    vv_transform world;
+    char unit[16];
+    double scale, offset; /* original value = value * scale + offset (1, 0: the values) */
+} vv_writer_desc;
+int vv_writer_format(const char *path);
+int vv_writer_open(vv_writer **out, const vv_writer_desc *d, vv_error *err);
+/* Appends voxels (x fastest, then y, z) of the writer's type, host byte order (little). */
+int vv_writer_write(vv_writer *w, const void *buf, uint64_t voxels, vv_error *err);
+/* commit: checks every voxel was written and renames into place; else removes PATH.tmp. */
+int vv_writer_close(vv_writer *w, int commit, vv_error *err);
 
 /* Label table from a text file ("id name [r g b]" per line; tab or space separated; '#'
  * comments) and, optionally, an ImageJ/MRIcron .lut (768 bytes: 256 reds, greens, blues).

@@ -659,6 +659,7 @@ static int parse_volume(vv_world_file *wf, wctx *c, json_t *o, int i, double wor
     if ((rc = parse_transform(c, o, path, m)) != VV_OK)
         return rc;
     memcpy(v->matrix, m, sizeof m);
+    wf->own_transform[i] = json_object_get(o, "transform") != NULL;
     json_t *u = json_object_get(o, "unit");
     snprintf(p, sizeof p, "%.400s.unit", path);
     wf->unit_mm[i] = 0;
@@ -857,8 +858,8 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
     json_t *root = json_loadb(json, len, 0, &je);
     if (root == NULL)
         return vv_error_set(err, VV_EFORMAT, 0, "%s: line %d: %s", file, je.line, je.text);
-    static const char *const keys[] = {"units", "background", "ambient", "lights", "cuts",
-                                       "volumes", "surfaces", "shapes", "view", NULL};
+    static const char *const keys[] = {"units", "space", "background", "ambient", "lights",
+                                       "cuts", "volumes", "surfaces", "shapes", "view", NULL};
     int rc = VV_OK;
     if (!json_is_object(root)) {
         rc = fail(&c, "(top)", "wants an object");
@@ -874,6 +875,13 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
                   json_is_string(un) ? json_string_value(un) : "?");
         goto done;
     }
+    json_t *sp = json_object_get(root, "space");
+    if (sp && (!json_is_string(sp) || (strcmp(json_string_value(sp), "RAS") != 0 &&
+                                       strcmp(json_string_value(sp), "LPS") != 0))) {
+        rc = fail(&c, "space", "wants \"RAS\" or \"LPS\"");
+        goto done;
+    }
+    snprintf(wf->space, sizeof wf->space, "%s", sp ? json_string_value(sp) : "");
     w->ambient = 1;
     if ((rc = get_vec(&c, root, "background", "", 3, 0, w->background)) != VV_OK ||
         (rc = get_num(&c, root, "ambient", "", 0, 10, 0, &w->ambient)) != VV_OK)
@@ -916,6 +924,30 @@ done:
 int vv_world_open(vv_world_file *wf, const char *file, vv_error *err)
 {
     return vv_world_open_shared(wf, file, NULL, 0, err);
+}
+
+/* Places volume i by its store's index-to-world transform T: a point of the volume's
+ * coordinates v (voxel index i at (i + 1/2) spacing) is at T (v / spacing - 1/2), scaled by
+ * f from the store's unit to the world's, in the world's patient space. */
+static void place_by_store(vv_world_file *wf, int i, const vv_store_meta *m, double f)
+{
+    vv_transform t = m->world;
+    if (wf->space[0] == '\0')
+        snprintf(wf->space, sizeof wf->space, "%s", t.space);
+    if (wf->space[0])
+        vv_transform_to_space(&t, wf->space);
+    double *o = wf->world.volumes[i].matrix;
+    memset(o, 0, 16 * sizeof *o);
+    for (int r = 0; r < 3; r++) {
+        double shift = 0;
+        for (int k = 0; k < 3; k++) {
+            o[4 * r + k] = f * t.m[4 * r + k] / m->spacing[k];
+            shift += t.m[4 * r + k] * 0.5;
+        }
+        o[4 * r + 3] = f * (t.m[4 * r + 3] - shift);
+    }
+    o[15] = 1;
+    wf->placed[i] = 1;
 }
 
 int vv_world_open_shared(vv_world_file *wf, const char *file, vv_store *const *shared,
@@ -965,9 +997,12 @@ int vv_world_open_shared(vv_world_file *wf, const char *file, vv_store *const *s
             break;
         }
         double f = vmm / wf->world_mm;
-        for (int r = 0; r < 3; r++)
-            for (int k = 0; k < 3; k++)
-                v->matrix[4 * r + k] *= f;
+        if (!wf->own_transform[i] && m->world.known)
+            place_by_store(wf, i, m, f);
+        else
+            for (int r = 0; r < 3; r++)
+                for (int k = 0; k < 3; k++)
+                    v->matrix[4 * r + k] *= f;
         /* A store with labels gets a label table: the store's names and colours with the
          * volume's overrides; volumes of one store with the same overrides share one. */
         const char *spec = wf->labels_spec[i];

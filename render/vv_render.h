@@ -268,6 +268,13 @@ typedef struct vv_world_file {
     const vv_label_lut *lut[VV_MAX_VOLUMES];
     vv_label_lut *luts[VV_MAX_VOLUMES];
     double world_mm;                   /* the world's unit */
+    /* Placement: a volume with "transform" is placed by it; one without, whose store has an
+     * index-to-world transform (from its input file), by that transform, turned into the
+     * world's patient space (the "space" field, else the first such store's); any other at
+     * its own coordinates. */
+    int own_transform[VV_MAX_VOLUMES];
+    int placed[VV_MAX_VOLUMES];        /* placed by its store's transform */
+    char space[4];                     /* "RAS", "LPS" or "" */
 } vv_world_file;
 
 /* Parses a world document (stores are not opened); errors name the file and the JSON path

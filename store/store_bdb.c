@@ -245,6 +245,9 @@ int vv_store_meta_put(vv_store *s, const vv_store_meta *m, vv_error *err)
     vv_store_meta copy;
     if (vv_store_meta_copy(&copy, m) != VV_OK)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    /* A meta record without a placement is placed by its voxel sizes, as when it is read. */
+    if (!copy.world.known)
+        vv_transform_from_spacing(&copy.world, copy.spacing);
     vv_store_meta_free(&s->meta);
     s->meta = copy;
     s->have_meta = 1;

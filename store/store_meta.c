@@ -83,6 +83,14 @@ char *vv__meta_to_json(const vv_store_meta *m)
         json_array_append_new(sp, json_real(m->spacing[a]));
     json_object_set_new(root, "spacing", sp);
     json_object_set_new(root, "unit", json_string(m->unit));
+    if (m->world.known) {
+        json_t *w = json_object(), *mat = json_array();
+        for (int k = 0; k < 12; k++)
+            json_array_append_new(mat, json_real(m->world.m[k]));
+        json_object_set_new(w, "matrix", mat);
+        json_object_set_new(w, "space", json_string(m->world.space));
+        json_object_set_new(root, "world", w);
+    }
     json_object_set_new(root, "brick", json_integer(m->brick));
     json_object_set_new(root, "apron", json_integer(m->apron));
     json_object_set_new(root, "levels", json_integer(m->levels));
@@ -188,7 +196,28 @@ int vv__meta_from_json(vv_store_meta *m, const char *text, size_t len, vv_error 
     m->levels = (int)v;
     bad |= get_str(root, "state", m->state, sizeof m->state);
     m->complete = strcmp(m->state, "complete") == 0;
-    if (bad || m->format_version != VV_STORE_FORMAT_VERSION) {
+    /* Format 2 adds the index-to-world transform; a store without one (format 1, or a scan
+     * that gave only voxel sizes) is placed by its spacing. */
+    vv_transform_from_spacing(&m->world, m->spacing);
+    json_t *w = json_object_get(root, "world");
+    if (w != NULL) {
+        json_t *mat = json_object_get(w, "matrix");
+        if (!json_is_array(mat) || json_array_size(mat) != 12 ||
+            get_str(w, "space", m->world.space, sizeof m->world.space))
+            bad = 1;
+        for (size_t k = 0; !bad && k < 12; k++) {
+            json_t *e = json_array_get(mat, k);
+            if (!json_is_number(e))
+                bad = 1;
+            else
+                m->world.m[k] = json_number_value(e);
+        }
+        if (!bad && vv_transform_check(&m->world) != VV_OK)
+            bad = 1;
+        m->world.known = 1;
+    }
+    if (bad || m->format_version < VV_STORE_FORMAT_MIN ||
+        m->format_version > VV_STORE_FORMAT_VERSION) {
         json_decref(root);
         return vv_error_set(err, VV_EFORMAT, 0, "meta record is missing fields or has format %d",
                             m->format_version);

@@ -17,7 +17,9 @@
 
 #include "vv_common.h"
 
-#define VV_STORE_FORMAT_VERSION 1
+/* The format this build writes, and the oldest it reads (format 1: no world transform). */
+#define VV_STORE_FORMAT_VERSION 2
+#define VV_STORE_FORMAT_MIN 1
 #define VV_MAX_LEVELS 24
 #define VV_BRICK_HEADER_BYTES 32
 
@@ -106,7 +108,8 @@ typedef struct vv_label {
 typedef struct vv_store_meta {
     int format_version;
     uint64_t dims[3];
-    double spacing[3];
+    double spacing[3];   /* voxel sizes (the lengths of world's columns) */
+    vv_transform world;  /* index-to-world transform (format 2; spacing only before) */
     char unit[16];
     uint32_t brick; /* B */
     uint32_t apron; /* A */

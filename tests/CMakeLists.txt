@@ -58,7 +58,7 @@ vv_test_suite(parc render/test_parc.c TIMEOUT 600 LABELS "gl"
 target_include_directories(test_parc PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(world render/test_world.c TIMEOUT 600 LABELS "gl"
   CASES side_by_side rotated overlap_priority plane_cut sixteen csg shell parc_world occlusion
-        features label_channels)
+        features label_channels placed_oblique)
 target_include_directories(test_world PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(one render/test_one.c TIMEOUT 600 LABELS "gl"
   CASES world_of_one)
@@ -74,6 +74,11 @@ add_test(NAME cli.lightfield COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/lightfield.
 set_tests_properties(cli.lightfield PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.world COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/world.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.world PROPERTIES TIMEOUT 300 LABELS "gl")
+add_test(NAME cli.world_coords COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/world_coords.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.world_coords PROPERTIES TIMEOUT 300 LABELS "gl")
+add_test(NAME cli.format1 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/format1.sh $<TARGET_FILE:volvault>
+  $<TARGET_FILE:vv_psnr> ${CMAKE_CURRENT_SOURCE_DIR}/store/fixtures/format1.tar.xz)
+set_tests_properties(cli.format1 PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.concurrent COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/concurrent.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.concurrent PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.diskfull COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/diskfull.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)

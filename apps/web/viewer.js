@@ -304,6 +304,17 @@
     }
     return [(nx + 1) / 2, (1 - ny) / 2];
   }
+  // Where slice `index` along axis a lies in world coordinates: the axis's coordinate for a
+  // store whose axes are the world's, the position of the slice's centre voxel otherwise.
+  function slicePlace(s, a, index) {
+    const m = s.world.matrix, c = s.dims.map((n) => (n - 1) / 2);
+    c[a] = index;
+    const w = [0, 1, 2].map((r) => m[4 * r] * c[0] + m[4 * r + 1] * c[1] + m[4 * r + 2] * c[2] + m[4 * r + 3]);
+    const aligned = [0, 1, 2].every((r) => [0, 1, 2].every((k) => r === k || m[4 * r + k] === 0));
+    const sp = s.world.space ? ' ' + s.world.space : '';
+    return aligned ? `${'xyz'[a]} ${w[a].toFixed(2)} ${s.unit}${sp}`
+                   : `centre ${w.map((x) => x.toFixed(1)).join(', ')} ${s.unit}${sp}`;
+  }
   function drawOverlay() {
     const cv = $('overlay'), g = cv.getContext('2d');
     cv.width = cv.clientWidth; cv.height = cv.clientHeight;
@@ -517,7 +528,7 @@
     const body = JSON.stringify({ store: state.store, axis: ax, index: state.slices[a], level,
                                   window: wl, overlay: 'outline', spec: labelSpec(),
                                   channel: state.labels.channel });
-    $('slice-' + ax + '-v').textContent = state.slices[a];
+    $('slice-' + ax + '-v').textContent = state.slices[a] + ' (' + slicePlace(s, a, state.slices[a]) + ')';
     const r = await fetch('api/slice', { method: 'POST', headers: authHeaders, body });
     if (!r.ok) return showError(await r.text());
     sliceGeom[ax] = JSON.parse(r.headers.get('X-VV-Frame'));
@@ -556,7 +567,8 @@
       const lab = (l) => (l ? ` · label ${l.id}${l.name ? ' ' + l.name : ''}` : '');
       $('probe').textContent = `voxel (${pr.voxel.join(', ')}) · value ${+pr.value.toFixed(4)}` +
         ` (stored ${pr.stored})` + lab(pr.label) + (pr.label2 ? ' · label2 ' + pr.label2.id : '') +
-        ` · position (${pr.position.map((x) => x.toFixed(2)).join(', ')}) ${pr.unit}`;
+        ` · position (${pr.position.map((x) => x.toFixed(2)).join(', ')}) ${pr.unit}` +
+        (pr.space ? ' ' + pr.space : '');
       // Linked views: the other slices move through the voxel.
       for (let k = 0; k < 3; k++) {
         if (k === a) continue;

@@ -81,7 +81,11 @@ static void check_stats(const vv_stats_result *r, const brute *bf, const uint64_
             for (int a = 0; a < 3; a++) {
                 CHECK_EQ(l->bbox_lo[a], e->lo[a]);
                 CHECK_EQ(l->bbox_hi[a], e->hi[a]);
-                CHECK(close_to(l->centroid[a], (e->c[a] / cn + 0.5) * sp[a]));
+                /* Placed by voxel sizes: voxel i's centre at i * spacing. */
+                CHECK(close_to(l->centroid_voxel[a], e->c[a] / cn));
+                CHECK(close_to(l->centroid[a], e->c[a] / cn * sp[a]));
+                CHECK(close_to(l->world_lo[a], (e->lo[a] - 0.5) * sp[a]));
+                CHECK(close_to(l->world_hi[a], (e->hi[a] + 0.5) * sp[a]));
             }
             double mean = e->sum / cn;
             double sd = sqrt(fmax(e->sumsq / cn - mean * mean, 0));

@@ -161,6 +161,14 @@ try {
   check(probe.voxel.join(',') === want.join(',') && probe.value === value &&
         probe.label.id === label && text.includes(`value ${value}`),
         `slice click at voxel (${want}) reports value ${value}, label ${label}: "${text}"`);
+  // The probe's position is the voxel centre in world coordinates (this store is placed by
+  // its voxel sizes: voxel i at i x spacing), and the slice readout names the plane's place.
+  const info = JSON.parse(st.run('info', 'p.vv', '--json'));
+  check(probe.position.every((x, k) => Math.abs(x - probe.voxel[k] * info.spacing[k]) < 1e-9),
+        `probe position (${probe.position}) is voxel (${probe.voxel}) x spacing (${info.spacing})`);
+  const zText = await page.textContent('#slice-z-v');
+  check(zText === `${slice.index} (z ${(slice.index * info.spacing[2]).toFixed(2)} ${info.unit})`,
+        `slice readout "${zText}" names the index and the world z`);
   const linked = await page.evaluate(() => window.vv.state().slices);
   check(linked[0] === want[0] && linked[1] === want[1], 'the other two slices move to the clicked voxel');
 

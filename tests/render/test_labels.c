@@ -220,7 +220,7 @@ static void slice_hippocampus(void)
             hip = &sr.labels[i];
     REQUIRE(hip != NULL);
     uint32_t hid = hip->id;
-    uint64_t z = (uint64_t)(hip->centroid[2] / m->spacing[2]);
+    uint64_t z = (uint64_t)(hip->centroid_voxel[2] + 0.5);
     vv_tf *tf;
     vv_label_lut *lut;
     REQUIRE_OK(vv_tf_default(&tf, m, NULL, &e), &e);

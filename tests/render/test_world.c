@@ -1,7 +1,8 @@
 /* render/: worlds of several volumes (VolVis). Two copies side by side render as the single
  * store's image twice; a rotated volume as the unrotated one from the rotated camera;
  * overlaps resolve by priority or blend; cuts halve the silhouette and the bricks loaded;
- * worlds against the CPU reference (every mode and label mode in a world of three volumes). */
+ * worlds against the CPU reference (every mode and label mode in a world of three volumes); a
+ * volume placed by its scan's oblique transform. */
 #include "../vv_test.h"
 #include "test_image.h"
 
@@ -215,6 +216,165 @@ static void rotated(void)
     vv_image_free(&a);
     vv_image_free(&b);
     vv_image_free(&ref);
+    vv_tf_destroy(tf);
+    vv_store_close(s);
+}
+
+/* p = m (p, 1) for a row-major 4 x 4 affine m; with dir set, the linear part only. */
+static void xform(const double m[16], double p[3], int dir)
+{
+    double q[3];
+    for (int i = 0; i < 3; i++)
+        q[i] = m[4 * i] * p[0] + m[4 * i + 1] * p[1] + m[4 * i + 2] * p[2] +
+               (dir ? 0 : m[4 * i + 3]);
+    memcpy(p, q, sizeof q);
+}
+
+/* A store placed by its scan's own transform: the phantom's voxels behind an NRRD header
+ * with oblique space directions and an origin, in LPS. The store keeps the transform; a
+ * world without "transform" places the volume by it, turned into RAS, and renders as the
+ * unplaced store from the camera moved the same way (the placement is rigid), and as the
+ * CPU reference. A box written with vv_writer (its transform from vv_transform_level) and
+ * ingested again lines up with the voxels it was cut from. */
+static void placed_oblique(void)
+{
+    vv_error e = {0};
+    vv_store *s;
+    vv_tf *tf;
+    REQUIRE_OK(open_store(&s, &tf, "ct-bone", &e), &e);
+    /* A rotation of 35 degrees about (1, 1, 1) / sqrt 3, origin (-20, 10, 5). */
+    double ax[3] = {1 / sqrt(3.0), 1 / sqrt(3.0), 1 / sqrt(3.0)}, a = 35 * M_PI / 180;
+    double cs = cos(a), sn = sin(a), R[9];
+    /* Rodrigues: R = cos I + sin [axis]x + (1 - cos) axis axis^T. */
+    const double cross[9] = {0, -ax[2], ax[1], ax[2], 0, -ax[0], -ax[1], ax[0], 0};
+    for (int i = 0; i < 3; i++)
+        for (int k = 0; k < 3; k++)
+            R[3 * i + k] = (i == k ? cs : 0) + sn * cross[3 * i + k] + (1 - cs) * ax[i] * ax[k];
+    const double origin[3] = {-20, 10, 5};
+    char hdr[4400], obl[4400];
+    snprintf(hdr, sizeof hdr, "%s", vv_test_path("headobl.nhdr"));
+    FILE *f = fopen(hdr, "w");
+    REQUIRE(f != NULL);
+    fprintf(f, "NRRD0004\ntype: ushort\ndimension: 3\nspace: left-posterior-superior\n"
+               "sizes: 64 64 64\nspace directions:");
+    for (int k = 0; k < 3; k++)
+        fprintf(f, " (%.17g,%.17g,%.17g)", R[k], R[3 + k], R[6 + k]);
+    fprintf(f, "\nspace origin: (%.17g,%.17g,%.17g)\nencoding: raw\nendian: little\n"
+               "data file: head.raw\n",
+            origin[0], origin[1], origin[2]);
+    fclose(f);
+    snprintf(obl, sizeof obl, "%s", vv_test_path("headobl.vv"));
+    vv_ingest_desc d = {0};
+    d.scalar.path = hdr;
+    d.out = obl;
+    d.brick = 16;
+    d.quiet = 1;
+    vv_ingest_report rep;
+    REQUIRE_OK(vv_ingest_run(&d, &rep, &e), &e);
+    vv_store *so;
+    REQUIRE_OK(vv_store_open(&so, obl, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *mo = vv_store_meta_get(so);
+    CHECK(mo->world.known && strcmp(mo->world.space, "LPS") == 0);
+    for (int i = 0; i < 3; i++) {
+        for (int k = 0; k < 3; k++)
+            CHECK(fabs(mo->world.m[4 * i + k] - R[3 * i + k]) < 1e-12);
+        CHECK(fabs(mo->world.m[4 * i + 3] - origin[i]) < 1e-12);
+        CHECK(fabs(mo->spacing[i] - 1) < 1e-12);
+    }
+    /* The world: the oblique store without a transform, in RAS. */
+    char wpath[4400], wjs[9000];
+    snprintf(wpath, sizeof wpath, "%s", vv_test_path("obl.world.json"));
+    snprintf(wjs, sizeof wjs, "{\"space\": \"RAS\", \"volumes\": [{\"store\": \"%s\", \"tf\": "
+             "\"ct-bone\"}]}", obl);
+    f = fopen(wpath, "w");
+    REQUIRE(f != NULL);
+    fputs(wjs, f);
+    fclose(f);
+    vv_world_file *wf = calloc(1, sizeof *wf);
+    REQUIRE(wf != NULL);
+    REQUIRE_OK(vv_world_open_shared(wf, wpath, &so, 1, &e), &e);
+    CHECK(wf->placed[0] && !wf->own_transform[0] && strcmp(wf->space, "RAS") == 0);
+    /* The model: voxel (i, j, k)'s centre, (i + 1/2, ...) in volume coordinates, lands at
+     * the LPS transform's point with x and y negated. */
+    const double *M = wf->world.volumes[0].matrix;
+    for (int t = 0; t < 4; t++) {
+        double ijk[3] = {t & 1 ? 63 : 0, t & 2 ? 17 : 0, t == 3 ? 40 : 5}, v[3], want[3];
+        for (int k = 0; k < 3; k++)
+            v[k] = ijk[k] + 0.5;
+        vv_transform_apply(&mo->world, ijk, want);
+        want[0] = -want[0];
+        want[1] = -want[1];
+        xform(M, v, 0);
+        for (int k = 0; k < 3; k++)
+            CHECK(fabs(v[k] - want[k]) < 1e-9);
+    }
+    vv_world w0;
+    vv_world_single(&w0, s, tf);
+    wf->world.volumes[0].tf = tf; /* the same TF object: the images must agree */
+    vv_render_settings st;
+    settings(&st);
+    double lo[3], hi[3];
+    vv_world_volume_box(&w0, 0, lo, hi);
+    vv_view v0 = {.width = 96, .height = 96, .fov_deg = 30}, v1;
+    vv_view_orbit(&v0, lo, hi, 30, 25, 1.7);
+    v1 = v0;
+    xform(M, v1.eye, 0);
+    xform(M, v1.center, 0);
+    xform(M, v1.up, 1);
+    vv_image im0 = {0}, im1 = {0}, ref = {0};
+    REQUIRE_OK(draw(&w0, &v0, &st, &im0, NULL, NULL), &e);
+    REQUIRE_OK(draw(&wf->world, &v1, &st, &im1, NULL, NULL), &e);
+    REQUIRE_OK(vv_render_reference(&ref, &wf->world, &v1, &st, &e), &e);
+    CHECK_SHOWN(&im0);
+    CHECK_SHOWN(&im1);
+    CHECK_SHOWN(&ref);
+    double p = vv_image_psnr(&im0, &im1, w0.background),
+           pr = vv_image_psnr(&im1, &ref, w0.background);
+    printf("placed by an oblique LPS transform: %.1f dB against the unplaced store from the "
+           "moved camera; %.1f dB against the CPU reference\n", p, pr);
+    CHECK(p >= 40);
+    CHECK(pr >= 40);
+    vv_image_free(&im0);
+    vv_image_free(&im1);
+    vv_image_free(&ref);
+    /* A box cut out with its transform lines up with the voxels it came from. */
+    const uint64_t blo[3] = {10, 20, 30}, bhi[3] = {42, 44, 50};
+    size_t nvox = (bhi[0] - blo[0]) * (bhi[1] - blo[1]) * (bhi[2] - blo[2]);
+    uint16_t *box = malloc(nvox * sizeof *box);
+    REQUIRE(box != NULL);
+    REQUIRE_OK(vv_store_region_read(so, VV_CH_SCALAR, 0, blo, bhi, box, &e), &e);
+    char sub[4400], subvv[4400];
+    snprintf(sub, sizeof sub, "%s", vv_test_path("box.nrrd"));
+    snprintf(subvv, sizeof subvv, "%s", vv_test_path("box.vv"));
+    vv_writer_desc wd = {.path = sub, .type = VV_TYPE_U16, .scale = 1, .unit = "mm"};
+    for (int k = 0; k < 3; k++)
+        wd.dims[k] = bhi[k] - blo[k];
+    vv_transform_level(&mo->world, 0, blo, &wd.world);
+    vv_writer *wr;
+    REQUIRE_OK(vv_writer_open(&wr, &wd, &e), &e);
+    REQUIRE_OK(vv_writer_write(wr, box, nvox, &e), &e);
+    REQUIRE_OK(vv_writer_close(wr, 1, &e), &e);
+    d.scalar.path = sub;
+    d.out = subvv;
+    REQUIRE_OK(vv_ingest_run(&d, &rep, &e), &e);
+    vv_store *sb;
+    REQUIRE_OK(vv_store_open(&sb, subvv, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *mb = vv_store_meta_get(sb);
+    CHECK(mb->world.known && strcmp(mb->world.space, "LPS") == 0);
+    for (int t = 0; t < 3; t++) {
+        double ib[3] = {t, 2.0 * t, 3.0 * t}, io[3], pb[3], po[3];
+        for (int k = 0; k < 3; k++)
+            io[k] = ib[k] + (double)blo[k];
+        vv_transform_apply(&mb->world, ib, pb);
+        vv_transform_apply(&mo->world, io, po);
+        for (int k = 0; k < 3; k++)
+            CHECK(fabs(pb[k] - po[k]) < 1e-9);
+    }
+    free(box);
+    vv_store_close(sb);
+    vv_world_file_free(wf);
+    free(wf);
+    vv_store_close(so);
     vv_tf_destroy(tf);
     vv_store_close(s);
 }
@@ -891,6 +1051,7 @@ int main(int argc, char **argv)
         {"occlusion", occlusion},
         {"features", features},
         {"label_channels", label_channels},
+        {"placed_oblique", placed_oblique},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
