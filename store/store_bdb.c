@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #define META_DB_FILE "meta.db"
 #define BRICK_DB_FILE "bricks.db"
@@ -110,6 +111,34 @@ static int meta_load(vv_store *s, vv_error *err)
     return rc;
 }
 
+/* Whether the directory holds the environment's region files: a writer has it open, or one
+ * died in it, or a reader joined one of those. */
+static int env_in_use(const char *path)
+{
+    char f[4200];
+    struct stat st;
+    snprintf(f, sizeof f, "%s/__db.001", path);
+    return stat(f, &st) == 0;
+}
+
+/* After the last writer closes, the region files and the register go: a closed store is its
+ * databases and its last log file. Berkeley DB refuses (and nothing is removed) while another
+ * process still has the environment open; that process's own files then stay until the next
+ * writer closes. */
+static void env_remove(const char *path)
+{
+    DB_ENV *e;
+    if (db_env_create(&e, 0) != 0)
+        return;
+    e->set_errcall(e, db_errcall);
+    if (e->remove(e, path, 0) == 0) {
+        char f[4200];
+        snprintf(f, sizeof f, "%s/__db.register", path);
+        unlink(f);
+    }
+    db_last_msg[0] = '\0';
+}
+
 int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_bytes,
                   vv_error *err)
 {
@@ -165,8 +194,13 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
      * A store this process may not write (a read-only mount, another user's directory) is
      * read through an environment in this process's memory: no region file, no log and no
      * lock is made there, and the databases open read-only. A complete store needs no
-     * recovery (its pages and log were written and checked when it was placed). */
-    int private_ro = !write && ((flags & VV_STORE_DISK) || access(path, W_OK) != 0);
+     * recovery (its pages and log were written and checked when it was placed).
+     * A reader of a closed store (no region files: no writer has it open, none died in it)
+     * reads the same way, so that reading leaves nothing in the directory and any number
+     * of readers share nothing; only while a writer has the environment, or after one
+     * died in it, does a reader join it (and run recovery when a process died). */
+    int private_ro = !write && ((flags & VV_STORE_DISK) || access(path, W_OK) != 0 ||
+                                !env_in_use(path));
     u_int32_t env_flags = private_ro ? DB_CREATE | DB_PRIVATE | DB_INIT_MPOOL | DB_THREAD
                                      : DB_CREATE | DB_INIT_MPOOL | DB_INIT_TXN | DB_INIT_LOG |
                                            DB_INIT_LOCK | DB_THREAD | DB_REGISTER | DB_RECOVER;
@@ -217,11 +251,16 @@ void vv_store_close(vv_store *s)
     if (s->meta_db)
         s->meta_db->close(s->meta_db, 0);
     if (s->env) {
-        if (s->flags & (VV_STORE_RDWR | VV_STORE_CREATE)) {
+        int writer = (s->flags & (VV_STORE_RDWR | VV_STORE_CREATE)) != 0;
+        if (writer) {
             s->env->log_flush(s->env, NULL);
             s->env->txn_checkpoint(s->env, 0, 0, DB_FORCE);
+            /* The log files the last checkpoint no longer needs. */
+            s->env->log_archive(s->env, NULL, DB_ARCH_REMOVE);
         }
         s->env->close(s->env, 0);
+        if (writer)
+            env_remove(s->path);
     }
     vv_store_meta_free(&s->meta);
     free(s->path);

@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# verify reads the disk: a store that was just read (its region files hold clean cached pages)
-# is copied with `cp -r`, and 40 runs of 8 bytes of the copy's bricks.db are overwritten;
-# `verify --deep` of the copy must find faults and exit 1, however clean the copied region
-# files' pages are, while the original still verifies with none. Usage: verify_copy.sh VOLVAULT
+# verify reads the disk: a store with a dead writer's region files (their cache holds clean
+# pages of every record) is copied with `cp -r`, and 40 runs of 8 bytes of the copy's
+# bricks.db are overwritten; `verify --deep` of the copy must find faults and exit 1, however
+# clean the copied region files' pages are, while the original still verifies with none.
+# Usage: verify_copy.sh VOLVAULT VV_DEAD_WRITER
 set -u
 vv=$1
+dead=$2
 dir=$(mktemp -d "${TMPDIR:-/tmp}/vvverifycopy-XXXXXX")
 trap 'rm -rf "$dir"' EXIT
 cd "$dir" || exit 1
@@ -13,9 +15,10 @@ fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
 
 "$vv" phantom --size 96 -o p --quiet >/dev/null || { echo "FAIL: phantom"; exit 1; }
 "$vv" ingest p.nhdr -o a.vv --quiet >/dev/null || { echo "FAIL: ingest"; exit 1; }
-# Read it all, so that the environment's cache (in its region files) holds its pages.
 "$vv" verify a.vv --deep >/dev/null || fail "the fresh store does not verify"
-"$vv" extract a.vv -o all.raw >/dev/null || fail "extract"
+# Readers of a closed store leave no region files; a writer that died in it does, its cache
+# holding the pages it read (vv_dead_writer reads every record and ends without closing).
+"$dead" a.vv >/dev/null || fail "vv_dead_writer"
 cp -r a.vv b.vv
 ls b.vv/__db.0* >/dev/null 2>&1 || fail "the copy has no region files (the test needs them)"
 size=$(stat -c %s b.vv/bricks.db)
