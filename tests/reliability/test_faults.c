@@ -285,11 +285,16 @@ static void truncated_db(void)
         int rc = vv_store_open(&s, store, VV_STORE_RDONLY, 0, &e);
         if (rc != VV_OK) {
             fprintf(stderr, "open refused: %s\n", e.msg);
+            CHECK(mid_page); /* whole pages open: their faults are found by the walk */
             CHECK(strstr(e.msg, store) != NULL);
             CHECK(strchr(e.msg, '\n') == NULL);
             continue;
         }
         CHECK(!mid_page); /* a partial page is refused at open */
+        if (mid_page) {
+            vv_store_close(s);
+            continue;
+        }
         static sink out;
         out.n = 0;
         vv_verify_report rep;
