@@ -44,6 +44,8 @@ const char vv_usage_ingest[] =
     "Layout and resources:\n"
     "  --brick N             brick payload edge (default 32)\n"
     "  --apron N             replicated border voxels per side (default 1)\n"
+    "  --codec C             brick codec: lzo (LZO1X-1, the default), lz4 or zstd (level 1);\n"
+    "                        every reader reads all three\n"
     "  --memory SIZE         memory budget (default 512M); the need is about\n"
     "                        X*Y*(B+2A+1)*bytes*4/3 per channel plus 60 MiB, and a budget\n"
     "                        below it is refused with the minimum named\n"
@@ -151,6 +153,10 @@ int vv_cmd_ingest(int argc, char **argv)
             d.label_lut = a.value;
         else if (vv_args_flag(&a, arg, "--gradients"))
             d.gradients = 1;
+        else if (vv_args_opt(&a, arg, "--codec")) {
+            if (a.value && vv_codec_parse(a.value, &d.codec) != VV_OK)
+                vv_args_fail(&a, "--codec wants lzo, lz4 or zstd, got '%s'", a.value);
+        }
         else if (vv_args_flag(&a, arg, "--force"))
             d.force = 1;
         else if (vv_args_flag(&a, arg, "--resume"))

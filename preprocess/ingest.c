@@ -407,8 +407,8 @@ static void *worker_main(void *arg)
             if (j->rec == NULL)
                 vv_error_set(&e, VV_ENOMEM, 0, "out of memory");
             else
-                vv_brick_encode(j->rec, g->records.size, &j->rec_len, j->voxels, g->brick_voxels, j->type,
-                                wrk, &j->hdr, &e);
+                vv_brick_encode(j->rec, g->records.size, &j->rec_len, j->voxels,
+                                g->brick_voxels, j->type, g->meta.codec, wrk, &j->hdr, &e);
             if (e.code != VV_OK)
                 fail_with(g, &e);
         } else if (wrk == NULL) {
@@ -751,6 +751,8 @@ static json_t *make_identity(const ingest *g)
         json_object_set_new(o, "window", json_pack("[ff]", d->window[0], d->window[1]));
     if (d->label_names)
         json_object_set_new(o, "label_names", json_string(d->label_names));
+    if (d->codec && d->codec != VV_CODEC_LZO1X1)
+        json_object_set_new(o, "codec", json_string(vv_codec_name(d->codec)));
     if (d->scalar.time_set || d->scalar.channel_set)
         json_object_set_new(o, "pick",
                             json_pack("[II]", (json_int_t)d->scalar.time,
@@ -763,7 +765,7 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
                           vv_error *err)
 {
     static const char *params[] = {"version", "brick", "apron", "gradients", "window",
-                                   "label_names", "pick"};
+                                   "label_names", "pick", "codec"};
     for (size_t i = 0; i < sizeof params / sizeof params[0]; i++) {
         json_t *a = json_object_get(was, params[i]), *b = json_object_get(now, params[i]);
         if ((a == NULL) != (b == NULL) || (a && !json_equal(a, b)))
@@ -860,6 +862,7 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     snprintf(m->unit, sizeof m->unit, "%s", in->unit);
     m->brick = g->B;
     m->apron = g->A;
+    m->codec = d->codec ? d->codec : VV_CODEC_LZO1X1;
     m->levels = vv_store_levels_for(m->dims, g->B);
     for (int k = 0; k < 3; k++)
         if ((m->dims[k] + g->B - 1) / g->B > 65535)

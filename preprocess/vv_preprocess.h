@@ -107,6 +107,7 @@ typedef struct vv_ingest_desc {
     uint64_t memory_bytes;   /* 0 = 512 MiB */
     int threads;             /* compress workers; 0 = number of CPUs */
     int gradients;           /* add the gradient channel */
+    vv_codec codec;          /* record codec (0 = LZO1X-1, the format's own) */
     int have_window;         /* map [window[0], window[1]] of a signed/float scan to u16 */
     double window[2];
     int quiet;               /* no progress bar */

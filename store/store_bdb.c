@@ -371,7 +371,8 @@ int vv_store_brick_put(vv_store *s, const vv_brick_key *k, const void *voxels, v
     if (rec == NULL || wrk == NULL)
         rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     else
-        rc = vv_brick_encode(rec, cap, &len, voxels, n, t, wrk, &h, err);
+        rc = vv_brick_encode(rec, cap, &len, voxels, n, t,
+                             s->meta.codec ? s->meta.codec : VV_CODEC_LZO1X1, wrk, &h, err);
     if (rc == VV_OK && (h.flags & VV_BRICK_FLAG_UNIFORM) && h.vmin == 0) {
         uint8_t kb[8];
         vv_brick_key_pack(k, kb);

@@ -1,13 +1,18 @@
-/* Brick keys and brick records: header layout, LZO1X-1 payloads, CRC32C checks. */
+/* Brick keys and brick records: header layout, LZO1X-1, LZ4 and zstd payloads, CRC32C
+ * checks. */
 #include "vv_store.h"
 
+#include <lz4.h>
 #include <lzo/lzo1x.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
+#include <zstd.h>
 
 /* Record header, big-endian:
- *  0  'V' 'V' 'B' version   4  codec   5  voxel type   6  flags   7  reserved (0)
+ *  0  'V' 'V' 'B' version   4  codec (0 none, 1 LZO1X-1, 2 LZ4, 3 zstd)   5  voxel type
+ *  6  flags   7  reserved (0)
  *     flags: 1 uniform (no payload, min == max is the value), 2 byte-plane shuffled payload,
  *            4 planar prediction residuals (before the shuffle)
  *  8  raw bytes            12  payload bytes          16  CRC32C of the raw bytes
@@ -66,14 +71,153 @@ static int lzo_start(vv_error *err)
     return VV_OK;
 }
 
+const char *vv_codec_name(vv_codec c)
+{
+    switch (c) {
+    case VV_CODEC_NONE:
+        return "none";
+    case VV_CODEC_LZO1X1:
+        return "lzo";
+    case VV_CODEC_LZ4:
+        return "lz4";
+    case VV_CODEC_ZSTD:
+        return "zstd";
+    default:
+        return "unknown";
+    }
+}
+
+int vv_codec_parse(const char *name, vv_codec *c)
+{
+    static const vv_codec all[] = {VV_CODEC_LZO1X1, VV_CODEC_LZ4, VV_CODEC_ZSTD};
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        if (strcmp(name, vv_codec_name(all[i])) == 0) {
+            *c = all[i];
+            return VV_OK;
+        }
+    return VV_EINVAL;
+}
+
+/* zstd level 1, as `zstd -1`: the fastest of its ordinary levels. */
+#define ZSTD_LEVEL 1
+
 size_t vv_brick_encode_bound(size_t raw_bytes)
 {
-    return VV_BRICK_HEADER_BYTES + raw_bytes + raw_bytes / 16 + 64 + 3;
+    size_t lzo = raw_bytes + raw_bytes / 16 + 64 + 3;
+    size_t lz4 = (size_t)LZ4_compressBound((int)raw_bytes);
+    size_t zs = ZSTD_compressBound(raw_bytes);
+    size_t m = lzo > lz4 ? lzo : lz4;
+    return VV_BRICK_HEADER_BYTES + (m > zs ? m : zs);
+}
+
+/* The work memory: the codec's state (LZO's dictionary or LZ4's table), then a plane
+ * buffer for the shuffled or predicted voxels. zstd keeps a context per thread instead. */
+static size_t state_bytes(void)
+{
+    size_t lzo = LZO1X_1_MEM_COMPRESS, lz4 = (size_t)LZ4_sizeofState();
+    return ((lzo > lz4 ? lzo : lz4) + 63) / 64 * 64;
 }
 
 size_t vv_brick_workmem_bytes(size_t raw_bytes)
 {
-    return LZO1X_1_MEM_COMPRESS + raw_bytes;
+    return state_bytes() + raw_bytes;
+}
+
+/* zstd contexts, one per thread and kind, freed when the thread ends. */
+static pthread_key_t zkey[2];
+static pthread_once_t zonce = PTHREAD_ONCE_INIT;
+
+static void free_cctx(void *p)
+{
+    ZSTD_freeCCtx(p);
+}
+
+static void free_dctx(void *p)
+{
+    ZSTD_freeDCtx(p);
+}
+
+static void zkeys(void)
+{
+    pthread_key_create(&zkey[0], free_cctx);
+    pthread_key_create(&zkey[1], free_dctx);
+}
+
+static void *zctx(int decode)
+{
+    pthread_once(&zonce, zkeys);
+    void *c = pthread_getspecific(zkey[decode]);
+    if (c == NULL) {
+        c = decode ? (void *)ZSTD_createDCtx() : (void *)ZSTD_createCCtx();
+        if (c != NULL && pthread_setspecific(zkey[decode], c) != 0) {
+            if (decode)
+                ZSTD_freeDCtx(c);
+            else
+                ZSTD_freeCCtx(c);
+            c = NULL;
+        }
+    }
+    return c;
+}
+
+/* Compresses n bytes; returns the payload size, 0 when it does not fit in cap or failed
+ * (the caller then stores the voxels raw), or -1 with err set. */
+static long compress_with(vv_codec codec, const uint8_t *src, size_t n, uint8_t *dst, size_t cap,
+                          void *state, vv_error *err)
+{
+    if (codec == VV_CODEC_LZO1X1) {
+        lzo_uint clen = 0;
+        int lr = lzo1x_1_compress(src, n, dst, &clen, state);
+        if (lr != LZO_E_OK) {
+            vv_error_set(err, VV_ECODEC, lr, "LZO compression failed (code %d)", lr);
+            return -1;
+        }
+        return (long)clen;
+    }
+    if (codec == VV_CODEC_LZ4) {
+        int c = LZ4_compress_fast_extState(state, (const char *)src, (char *)dst, (int)n,
+                                           (int)cap, 1);
+        return c > 0 ? c : 0;
+    }
+    ZSTD_CCtx *cc = zctx(0);
+    if (cc == NULL) {
+        vv_error_set(err, VV_ENOMEM, 0, "out of memory for a zstd context");
+        return -1;
+    }
+    size_t c = ZSTD_compressCCtx(cc, dst, cap, src, n, ZSTD_LEVEL);
+    if (ZSTD_isError(c)) { /* cap is at least the bound: no output overflow */
+        vv_error_set(err, VV_ECODEC, 0, "zstd compression failed: %s", ZSTD_getErrorName(c));
+        return -1;
+    }
+    return (long)c;
+}
+
+/* Decompresses exactly raw bytes; VV_ECORRUPT otherwise. */
+static int decompress_with(vv_codec codec, const uint8_t *src, size_t n, uint8_t *dst,
+                           size_t raw, vv_error *err)
+{
+    if (codec == VV_CODEC_LZO1X1) {
+        lzo_uint dlen = raw;
+        int lr = lzo1x_decompress_safe(src, n, dst, &dlen, NULL);
+        if (lr != LZO_E_OK || dlen != raw)
+            return vv_error_set(err, VV_ECORRUPT, lr, "LZO payload does not decode (code %d)",
+                                lr);
+        return VV_OK;
+    }
+    if (codec == VV_CODEC_LZ4) {
+        int d = LZ4_decompress_safe((const char *)src, (char *)dst, (int)n, (int)raw);
+        if (d < 0 || (size_t)d != raw)
+            return vv_error_set(err, VV_ECORRUPT, 0, "LZ4 payload does not decode");
+        return VV_OK;
+    }
+    ZSTD_DCtx *dc = zctx(1);
+    if (dc == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory for a zstd context");
+    size_t d = ZSTD_decompressDCtx(dc, dst, raw, src, n);
+    if (ZSTD_isError(d) || d != raw)
+        return vv_error_set(err, VV_ECORRUPT, 0, "zstd payload does not decode%s%s",
+                            ZSTD_isError(d) ? ": " : "", ZSTD_isError(d) ? ZSTD_getErrorName(d) : "");
+    return VV_OK;
 }
 
 /* Byte-plane shuffle: all low bytes, then the next bytes, ... CT and MRI values vary in their
@@ -262,8 +406,11 @@ static void header_write(uint8_t *out, const vv_brick_header *h)
 }
 
 int vv_brick_encode(uint8_t *out, size_t cap, size_t *out_len, const void *voxels, size_t count,
-                    vv_type type, void *workmem, vv_brick_header *hdr, vv_error *err)
+                    vv_type type, vv_codec codec, void *workmem, vv_brick_header *hdr,
+                    vv_error *err)
 {
+    if (codec != VV_CODEC_LZO1X1 && codec != VV_CODEC_LZ4 && codec != VV_CODEC_ZSTD)
+        return vv_error_set(err, VV_EINVAL, 0, "no codec %d", (int)codec);
     if (type != VV_TYPE_U8 && type != VV_TYPE_U16 && type != VV_TYPE_U32)
         return vv_error_set(err, VV_EINVAL, 0, "brick type %s cannot be stored",
                             vv_type_name(type));
@@ -283,10 +430,9 @@ int vv_brick_encode(uint8_t *out, size_t cap, size_t *out_len, const void *voxel
         h.flags = VV_BRICK_FLAG_UNIFORM;
         h.payload_bytes = 0;
     } else {
-        lzo_uint clen = 0;
         const uint8_t *src = voxels;
         size_t ts = vv_type_size(type), edge = ts <= 2 ? cube_edge(count) : 0;
-        uint8_t *plane = (uint8_t *)workmem + LZO1X_1_MEM_COMPRESS;
+        uint8_t *plane = (uint8_t *)workmem + state_bytes();
         if (edge) {
             predict(plane, voxels, edge, ts);
             src = plane;
@@ -296,11 +442,12 @@ int vv_brick_encode(uint8_t *out, size_t cap, size_t *out_len, const void *voxel
             src = plane;
             h.flags |= VV_BRICK_FLAG_SHUFFLE;
         }
-        int lr = lzo1x_1_compress(src, raw, out + VV_BRICK_HEADER_BYTES, &clen, workmem);
-        if (lr != LZO_E_OK)
-            return vv_error_set(err, VV_ECODEC, lr, "LZO compression failed (code %d)", lr);
-        if (clen < raw) {
-            h.codec = VV_CODEC_LZO1X1;
+        long clen = compress_with(codec, src, raw, out + VV_BRICK_HEADER_BYTES,
+                                  cap - VV_BRICK_HEADER_BYTES, workmem, err);
+        if (clen < 0)
+            return err ? err->code : VV_ECODEC;
+        if (clen > 0 && (size_t)clen < raw) {
+            h.codec = codec;
             h.payload_bytes = (uint32_t)clen;
         } else {
             /* Incompressible noise is kept raw: it decodes faster and is no larger. */
@@ -335,7 +482,8 @@ int vv_brick_header_parse(const uint8_t *rec, size_t len, vv_brick_header *hdr, 
     h.crc = vv_be32_get(rec + 16);
     h.vmin = vv_be32_get(rec + 20);
     h.vmax = vv_be32_get(rec + 24);
-    if (h.codec != VV_CODEC_NONE && h.codec != VV_CODEC_LZO1X1)
+    if (h.codec != VV_CODEC_NONE && h.codec != VV_CODEC_LZO1X1 && h.codec != VV_CODEC_LZ4 &&
+        h.codec != VV_CODEC_ZSTD)
         return vv_error_set(err, VV_ECORRUPT, 0, "record has unknown codec %d", (int)h.codec);
     if (h.type != VV_TYPE_U8 && h.type != VV_TYPE_U16 && h.type != VV_TYPE_U32)
         return vv_error_set(err, VV_ECORRUPT, 0, "record has bad voxel type %d", (int)h.type);
@@ -355,7 +503,7 @@ int vv_brick_header_parse(const uint8_t *rec, size_t len, vv_brick_header *hdr, 
                               VV_BRICK_FLAG_PREDICT))
         return vv_error_set(err, VV_ECORRUPT, 0, "record has unknown flags 0x%x", h.flags);
     if ((h.flags & (VV_BRICK_FLAG_SHUFFLE | VV_BRICK_FLAG_PREDICT)) &&
-        h.codec != VV_CODEC_LZO1X1)
+        h.codec == VV_CODEC_NONE)
         return vv_error_set(err, VV_ECORRUPT, 0, "record shuffle or predict flag without a codec");
     if ((h.flags & VV_BRICK_FLAG_PREDICT) &&
         (vv_type_size(h.type) > 2 || !cube_edge(h.raw_bytes / vv_type_size(h.type)) ||
@@ -399,8 +547,7 @@ int vv_brick_decode(const uint8_t *rec, size_t len, void *out, size_t cap, vv_br
         memcpy(out, payload, h.raw_bytes);
         h.state = VV_BRICK_STORED;
     } else {
-        rc = lzo_start(err);
-        if (rc != VV_OK)
+        if (h.codec == VV_CODEC_LZO1X1 && (rc = lzo_start(err)) != VV_OK)
             return rc;
         /* Shuffled and predicted payloads decode into a scratch buffer first. */
         uint8_t *scratch = NULL, *dst = out;
@@ -410,12 +557,10 @@ int vv_brick_decode(const uint8_t *rec, size_t len, void *out, size_t cap, vv_br
                 return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
             dst = scratch;
         }
-        lzo_uint dlen = h.raw_bytes;
-        int lr = lzo1x_decompress_safe(payload, h.payload_bytes, dst, &dlen, NULL);
-        if (lr != LZO_E_OK || dlen != h.raw_bytes) {
+        rc = decompress_with(h.codec, payload, h.payload_bytes, dst, h.raw_bytes, err);
+        if (rc != VV_OK) {
             free(scratch);
-            return vv_error_set(err, VV_ECORRUPT, lr, "LZO payload does not decode (code %d)",
-                                lr);
+            return rc;
         }
         if (scratch) {
             size_t ts = vv_type_size(h.type);

@@ -38,12 +38,23 @@ typedef enum vv_channel {
 const char *vv_channel_name(int channel);
 int vv_channel_parse(const char *name);
 
-typedef enum vv_codec { VV_CODEC_NONE = 0, VV_CODEC_LZO1X1 = 1 } vv_codec;
+/* Payload codecs, as numbered in the record header. LZO1X-1 is the format's own and the
+ * default; a store names the one its ingest used (records name their own). */
+typedef enum vv_codec {
+    VV_CODEC_NONE = 0,
+    VV_CODEC_LZO1X1 = 1,
+    VV_CODEC_LZ4 = 2,
+    VV_CODEC_ZSTD = 3 /* level 1 */
+} vv_codec;
+/* "none", "lzo", "lz4", "zstd". */
+const char *vv_codec_name(vv_codec c);
+/* "lzo", "lz4" or "zstd"; VV_EINVAL otherwise. */
+int vv_codec_parse(const char *name, vv_codec *c);
 
 /* Record flags. */
 enum {
     VV_BRICK_FLAG_UNIFORM = 1, /* header only: every voxel is vmin */
-    VV_BRICK_FLAG_SHUFFLE = 2, /* payload holds byte planes (low bytes first), then LZO */
+    VV_BRICK_FLAG_SHUFFLE = 2, /* payload holds byte planes (low bytes first), compressed */
     VV_BRICK_FLAG_PREDICT = 4  /* voxels replaced by planar prediction residuals (zigzag
                                 * coded) before the shuffle: docs/FORMAT.md */
 };
@@ -113,6 +124,7 @@ typedef struct vv_store_meta {
     char unit[16];
     uint32_t brick; /* B */
     uint32_t apron; /* A */
+    vv_codec codec; /* the codec of the ingest's records (LZO1X-1 when the meta names none) */
     int levels;     /* levels of the pyramid; the last holds one brick */
     int complete;   /* 0 while an ingest is under way or was interrupted */
     char state[32]; /* "complete" or "ingesting" */
@@ -175,11 +187,13 @@ void vv_brick_key_unpack(const uint8_t in[8], vv_brick_key *k);
 size_t vv_brick_encode_bound(size_t raw_bytes);
 /* Size of the work memory vv_brick_encode needs for bricks of up to raw_bytes. */
 size_t vv_brick_workmem_bytes(size_t raw_bytes);
-/* Encodes count voxels of type (u8, u16 or u32) into a record at out (cap >= the bound).
- * A uniform brick becomes a header only. hdr (may be NULL) receives the header. Thread safe
- * given distinct workmem. */
+/* Encodes count voxels of type (u8, u16 or u32) into a record at out (cap >= the bound)
+ * with codec (LZO1X-1, LZ4 or zstd; a payload it cannot shrink is stored raw). A uniform
+ * brick becomes a header only. hdr (may be NULL) receives the header. Thread safe given
+ * distinct workmem. */
 int vv_brick_encode(uint8_t *out, size_t cap, size_t *out_len, const void *voxels, size_t count,
-                    vv_type type, void *workmem, vv_brick_header *hdr, vv_error *err);
+                    vv_type type, vv_codec codec, void *workmem, vv_brick_header *hdr,
+                    vv_error *err);
 /* Parses and checks a record header (magic, header CRC, sizes). */
 int vv_brick_header_parse(const uint8_t *rec, size_t len, vv_brick_header *hdr, vv_error *err);
 /* Decodes a record into out (cap bytes), verifying sizes and the CRC. Thread safe.

@@ -46,6 +46,26 @@ check box_bit_exact sh -c "
   for z in 5 6; do dd if=ph.raw bs=140 skip=\$((z * 50 + 10)) count=10 2>/dev/null; done | cmp - box.raw"
 check extract_level1 "$vv" extract ph.vv --level 1 -o l1.nrrd
 check level1_size sh -c "test \$(stat -c %s l1.nrrd) -gt $((35 * 25 * 21 * 2))"
+# The other codecs: the same voxels in every channel, the codec named by info and in the
+# records, verify --deep clean, and a bad --codec refused.
+check extract_gradients "$vv" extract ph.vv --channel gradient -o g.raw
+for codec in lz4 zstd; do
+    check "ingest_$codec" "$vv" ingest ph.nhdr --labels ph-labels.nhdr --label-names ph-labels.txt \
+        --gradients --brick 16 --codec "$codec" -o "ph-$codec.vv" --quiet
+    check "info_codec_$codec" sh -c "'$vv' info ph-$codec.vv --json | grep -q '\"codec\": \"$codec\"'"
+    check "verify_$codec" "$vv" verify "ph-$codec.vv" --deep
+    for ch in scalar label gradient; do
+        check "extract_${ch}_$codec" "$vv" extract "ph-$codec.vv" --channel "$ch" -o "$ch-$codec.raw"
+    done
+    check "scalar_exact_$codec" cmp scalar-$codec.raw ph.raw
+    check "labels_exact_$codec" cmp label-$codec.raw ph-labels.raw
+    check "gradients_equal_$codec" cmp gradient-$codec.raw g.raw
+    check "level2_equal_$codec" sh -c "'$vv' extract ph-$codec.vv --level 2 -o a-$codec.raw &&
+        '$vv' extract ph.vv --level 2 -o b-$codec.raw && cmp a-$codec.raw b-$codec.raw"
+done
+check smaller_zstd sh -c "test \$(stat -c %s ph-zstd.vv/bricks.db) -lt \$(stat -c %s ph.vv/bricks.db)"
+check codec_refused sh -c "'$vv' ingest ph.nhdr --codec lzma -o bad.vv 2>cerr.txt;
+    test \$? -ne 0 && grep -q 'lzo, lz4 or zstd' cerr.txt && test ! -e bad.vv"
 check extract_exists_refused sh -c "! '$vv' extract ph.vv -o s.raw"
 check force_replace "$vv" ingest ph.nhdr -o ph.vv --force --quiet
 check replaced_has_no_labels sh -c "! '$vv' info ph.vv | grep -q 'channel label'"

@@ -17,16 +17,25 @@ static void fill_noise(void *buf, size_t n, vv_type t, uint64_t seed, uint32_t r
     }
 }
 
-/* Encodes n voxels and decodes them again into back: bit-exact, CRC and size kept; *state
- * (may be NULL) receives the decoded brick's state. */
+/* The codec the record cases encode with (each runs once per codec). */
+static vv_codec codec = VV_CODEC_LZO1X1;
+static const vv_codec codecs[] = {VV_CODEC_LZO1X1, VV_CODEC_LZ4, VV_CODEC_ZSTD};
+
+/* Encodes n voxels and decodes them again into back: bit-exact, CRC and size kept, the
+ * codec named in the header (or none, for a raw payload); *state (may be NULL) receives
+ * the decoded brick's state. */
 static void encode_decode(const void *vox, void *back, size_t n, vv_type t, uint8_t *rec,
                           void *wrk, size_t *len, vv_brick_header *h, int *state)
 {
     size_t raw = n * vv_type_size(t);
     vv_brick_header h2;
     vv_error e = {0};
-    REQUIRE_OK(vv_brick_encode(rec, vv_brick_encode_bound(raw), len, vox, n, t, wrk, h, &e), &e);
+    REQUIRE_OK(vv_brick_encode(rec, vv_brick_encode_bound(raw), len, vox, n, t, codec, wrk, h,
+                               &e),
+               &e);
     CHECK(*len <= vv_brick_encode_bound(raw));
+    CHECK(h->codec == codec || h->codec == VV_CODEC_NONE);
+    CHECK(h->codec == VV_CODEC_NONE || *len < VV_BRICK_HEADER_BYTES + raw);
     memset(back, 0xAB, raw);
     REQUIRE_OK(vv_brick_decode(rec, *len, back, raw, &h2, &e), &e);
     CHECK(memcmp(vox, back, raw) == 0);
@@ -36,7 +45,7 @@ static void encode_decode(const void *vox, void *back, size_t n, vv_type t, uint
         *state = (int)h2.state;
 }
 
-static void record_roundtrip(void)
+static void record_roundtrip_codec(void)
 {
     const vv_type types[] = {VV_TYPE_U8, VV_TYPE_U16, VV_TYPE_U32};
     const size_t n = 34 * 34 * 34;
@@ -79,7 +88,8 @@ static void record_roundtrip(void)
         size_t len;
         vv_brick_header h;
         vv_error e = {0};
-        REQUIRE_OK(vv_brick_encode(rec, vv_brick_encode_bound(raw), &len, vox, n, t, wrk, &h, &e),
+        REQUIRE_OK(vv_brick_encode(rec, vv_brick_encode_bound(raw), &len, vox, n, t, codec, wrk,
+                                   &h, &e),
                    &e);
         CHECK_EQ(len, VV_BRICK_HEADER_BYTES);
         CHECK(h.flags & VV_BRICK_FLAG_UNIFORM);
@@ -94,9 +104,19 @@ static void record_roundtrip(void)
     }
 }
 
+/* Every record case with every codec. */
+static void record_roundtrip(void)
+{
+    for (size_t c = 0; c < sizeof codecs / sizeof codecs[0]; c++) {
+        codec = codecs[c];
+        record_roundtrip_codec();
+    }
+    codec = VV_CODEC_LZO1X1;
+}
+
 /* Planar prediction: smooth data shrinks, extreme residuals (0 next to the maximum) and
  * every edge of the cube round trip, a count that is not a cube is not predicted. */
-static void record_predict(void)
+static void record_predict_codec(void)
 {
     const size_t edge = 34, n = edge * edge * edge;
     for (int ti = 0; ti < 2; ti++) {
@@ -144,6 +164,16 @@ static void record_predict(void)
         free(rec);
         free(wrk);
     }
+}
+
+
+static void record_predict(void)
+{
+    for (size_t c = 0; c < sizeof codecs / sizeof codecs[0]; c++) {
+        codec = codecs[c];
+        record_predict_codec();
+    }
+    codec = VV_CODEC_LZO1X1;
 }
 
 static void key_order(void)
