@@ -1,5 +1,6 @@
 /* libFuzzer target: brick records as they come out of the database: the header parser and
- * the decoder (LZO, byte-plane shuffle, CRC) into a brick buffer, and key unpacking. */
+ * the decoder (LZO1X-1, LZ4, zstd, byte-plane shuffle, prediction, CRC) into a brick buffer,
+ * and key unpacking. */
 #include <stdlib.h>
 #include <string.h>
 
