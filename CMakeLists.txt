@@ -46,6 +46,7 @@ vv_find_lib(BDB "db-5.3;db" db.h)
 vv_find_lib(LZO lzo2 lzo/lzo1x.h)
 vv_find_lib(LZ4 lz4 lz4.h)
 vv_find_lib(ZSTD zstd zstd.h)
+vv_find_lib(BLOSC blosc blosc.h)
 vv_find_lib(TEEM teem teem/nrrd.h)
 vv_find_lib(NIFTI2 nifti2 nifti/nifti2_io.h)
 vv_find_lib(ZNZ znz nifti/znzlib.h)
@@ -81,7 +82,9 @@ add_library(volvault_core STATIC
   preprocess/reader_nrrd.c
   preprocess/reader_nifti.c
   preprocess/reader_tiff.c
+  preprocess/reader_zarr.c
   preprocess/writer.c
+  preprocess/writer_zarr.c
   preprocess/labels.c
   preprocess/pyramid.c
   preprocess/gradient.c
@@ -107,7 +110,7 @@ target_include_directories(volvault_core PUBLIC common store preprocess datasets
   PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI2_INC}/nifti)
 target_compile_definitions(volvault_core PRIVATE _FILE_OFFSET_BITS=64 _DEFAULT_SOURCE)
 target_link_libraries(volvault_core PUBLIC
-  ${BDB_LIB} ${LZO_LIB} ${LZ4_LIB} ${ZSTD_LIB} ${TEEM_LIB} ${NIFTI2_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
+  ${BDB_LIB} ${LZO_LIB} ${LZ4_LIB} ${ZSTD_LIB} ${BLOSC_LIB} ${TEEM_LIB} ${NIFTI2_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
   TIFF::TIFF ZLIB::ZLIB PNG::PNG OpenGL::OpenGL OpenGL::EGL Threads::Threads m)
 
 vv_find_lib(MHD microhttpd microhttpd.h)

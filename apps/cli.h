@@ -44,6 +44,7 @@ int vv_cli_open_store(const char *path, vv_store **s);
 int vv_cmd_ingest(int argc, char **argv);
 int vv_cmd_info(int argc, char **argv);
 int vv_cmd_extract(int argc, char **argv);
+int vv_cmd_export(int argc, char **argv);
 int vv_cmd_phantom(int argc, char **argv);
 int vv_cmd_render(int argc, char **argv);
 int vv_cmd_stats(int argc, char **argv);
@@ -55,7 +56,7 @@ int vv_cmd_lightfield(int argc, char **argv);
 int vv_cmd_world(int argc, char **argv);
 int vv_cmd_serve(int argc, char **argv);
 
-extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usage_phantom[],
+extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usage_export[], vv_usage_phantom[],
     vv_usage_render[], vv_usage_stats[], vv_usage_histogram[],
     vv_usage_slice[], vv_usage_verify[], vv_usage_parc[],
     vv_usage_lightfield[], vv_usage_world[], vv_usage_serve[];

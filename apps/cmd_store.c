@@ -363,39 +363,9 @@ int vv_cmd_info(int argc, char **argv)
 }
 
 /* Converts n stored voxels to the input's type, in place into out. */
-static void to_source(const vv_channel_info *ci, const void *in, void *out, size_t n)
-{
-    for (size_t i = 0; i < n; i++) {
-        double st = ci->type == VV_TYPE_U8 ? ((const uint8_t *)in)[i] : ((const uint16_t *)in)[i];
-        double v = st * ci->scale + ci->offset;
-        switch (ci->source_type) {
-        case VV_TYPE_U8:
-            ((uint8_t *)out)[i] = (uint8_t)lround(v);
-            break;
-        case VV_TYPE_I8:
-            ((int8_t *)out)[i] = (int8_t)lround(v);
-            break;
-        case VV_TYPE_U16:
-            ((uint16_t *)out)[i] = (uint16_t)lround(v);
-            break;
-        case VV_TYPE_I16:
-            ((int16_t *)out)[i] = (int16_t)lround(v);
-            break;
-        case VV_TYPE_U32:
-            ((uint32_t *)out)[i] = (uint32_t)llround(v);
-            break;
-        case VV_TYPE_I32:
-            ((int32_t *)out)[i] = (int32_t)llround(v);
-            break;
-        case VV_TYPE_F32:
-            ((float *)out)[i] = (float)v;
-            break;
-        default:
-            ((double *)out)[i] = v;
-            break;
-        }
-    }
-}
+
+/* The command's name in messages: extract, or export for its NIfTI and NRRD outputs. */
+static const char *cmd_name = "extract";
 
 static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
                          const uint64_t hi[3], int stored, const char *out)
@@ -420,7 +390,7 @@ static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
     vv_error err = {0};
     vv_writer *w = NULL;
     if (vv_writer_open(&w, &wd, &err) != VV_OK) {
-        vv_log_error("extract: %s", err.msg);
+        vv_log_error("%s: %s", cmd_name, err.msg);
         return 1;
     }
     int rc = 0;
@@ -428,29 +398,29 @@ static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
     uint8_t *buf = malloc(ox * oy * slab * svs);
     uint8_t *conv = convert ? malloc(ox * oy * slab * ovs) : NULL;
     if (buf == NULL || (convert && conv == NULL)) {
-        vv_log_error("extract: out of memory for a %llux%llu slab", (unsigned long long)ox,
+        vv_log_error("%s: out of memory for a %llux%llu slab", cmd_name, (unsigned long long)ox,
                      (unsigned long long)oy);
         rc = 1;
     }
     for (uint64_t z = lo[2]; rc == 0 && z < hi[2]; z += slab) {
         uint64_t l2[3] = {lo[0], lo[1], z}, h2[3] = {hi[0], hi[1], z + slab < hi[2] ? z + slab : hi[2]};
         if (vv_store_region_read(s, ch, level, l2, h2, buf, &err) != VV_OK) {
-            vv_log_error("extract: %s: %s", vv_store_path(s), err.msg);
+            vv_log_error("%s: %s: %s", cmd_name, vv_store_path(s), err.msg);
             rc = 1;
             break;
         }
         size_t count = ox * oy * (h2[2] - z);
         if (convert)
-            to_source(ci, buf, conv, count);
+            vv_values_to_source(ci, buf, conv, count);
         if (vv_writer_write(w, convert ? conv : buf, count, &err) != VV_OK) {
-            vv_log_error("extract: %s", err.msg);
+            vv_log_error("%s: %s", cmd_name, err.msg);
             rc = 1;
         }
     }
     free(buf);
     free(conv);
     if (vv_writer_close(w, rc == 0, &err) != VV_OK && rc == 0) {
-        vv_log_error("extract: %s", err.msg);
+        vv_log_error("%s: %s", cmd_name, err.msg);
         rc = 1;
     }
     if (rc == 0)
@@ -461,10 +431,11 @@ static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
     return rc;
 }
 
-int vv_cmd_extract(int argc, char **argv)
+static int extract_main(int argc, char **argv, const char *name)
 {
+    cmd_name = name;
     vv_args a;
-    vv_args_init(&a, argc, argv, "extract");
+    vv_args_init(&a, argc, argv, name);
     const char *path = NULL, *out = NULL, *arg;
     int ch = VV_CH_SCALAR, stored = 0, have_box = 0, force = 0;
     uint64_t level = 0, box[6];
@@ -504,9 +475,9 @@ int vv_cmd_extract(int argc, char **argv)
     const vv_store_meta *m = vv_store_meta_get(s);
     int rc = 1;
     if (!m->ch[ch].present) {
-        vv_log_error("extract: %s has no %s channel", path, vv_channel_name(ch));
+        vv_log_error("%s: %s has no %s channel", cmd_name, path, vv_channel_name(ch));
     } else if ((int)level >= m->ch[ch].levels) {
-        vv_log_error("extract: %s: channel %s has levels 0..%d", path, vv_channel_name(ch),
+        vv_log_error("%s: %s: channel %s has levels 0..%d", cmd_name, path, vv_channel_name(ch),
                      m->ch[ch].levels - 1);
     } else {
         const vv_level_info *li = &m->ch[ch].level[level];
@@ -530,4 +501,108 @@ int vv_cmd_extract(int argc, char **argv)
     }
     vv_store_close(s);
     return rc;
+}
+
+int vv_cmd_extract(int argc, char **argv)
+{
+    return extract_main(argc, argv, "extract");
+}
+
+const char vv_usage_export[] =
+    "usage: volvault export STORE -o OUT.zarr [--zarr 2|3] [--chunk N] [--force] [--quiet]\n"
+    "       volvault export STORE -o OUT.nii|OUT.nii.gz|OUT.nrrd [extract options]\n"
+    "\n"
+    "Writes the store in a format other tools open. OUT.zarr: OME-Zarr with every level of\n"
+    "the scalar channel (a multiscale image) and the label channels as image-label groups\n"
+    "(labels/label, labels/label2, with the label table's colours), values in the input's\n"
+    "type, the placement as each level's scale and translation (and the whole transform under\n"
+    "the attributes' \"volvault\" entry). Read slab by slab: memory holds N slices of a level.\n"
+    "  --zarr 2|3   OME-Zarr 0.4 on Zarr v2 (default; blosc-lz4 chunks) or 0.5 on Zarr v3\n"
+    "               (shards of N x 8N x 8N voxels, z y x, holding chunks of N^3; blosc-lz4,\n"
+    "               the shard index with crc32c)\n"
+    "  --chunk N    chunk edge, 8..512 (default 32)\n"
+    "  --force      replace an existing OUT (once the new one is complete)\n"
+    "  --quiet      no progress bar\n"
+    "NIfTI and NRRD outputs take extract's options (--channel, --level, --box, --stored) and\n"
+    "carry the placement of that level and box.\n";
+
+static void export_progress(void *ctx, uint64_t done, uint64_t total)
+{
+    (void)total;
+    vv_progress_update(ctx, done);
+}
+
+int vv_cmd_export(int argc, char **argv)
+{
+    const char *out = NULL;
+    for (int i = 1; i + 1 < argc; i++)
+        if (strcmp(argv[i], "-o") == 0 || strcmp(argv[i], "--output") == 0)
+            out = argv[i + 1];
+    size_t n = out ? strlen(out) : 0;
+    while (n > 1 && out[n - 1] == '/')
+        n--;
+    if (out == NULL || n < 5 || strncmp(out + n - 5, ".zarr", 5) != 0)
+        return extract_main(argc, argv, "export");
+    vv_args a;
+    vv_args_init(&a, argc, argv, "export");
+    const char *path = NULL, *arg;
+    uint64_t version = 2, chunk = 32;
+    int force = 0, quiet = 0;
+    while ((arg = vv_args_next(&a)) != NULL && !a.bad) {
+        if (vv_args_opt(&a, arg, "--zarr"))
+            vv_args_u64(&a, "--zarr", 2, 3, &version);
+        else if (vv_args_opt(&a, arg, "--chunk"))
+            vv_args_u64(&a, "--chunk", 8, 512, &chunk);
+        else if (vv_args_opt(&a, arg, "-o") || vv_args_opt(&a, arg, "--output"))
+            out = a.value;
+        else if (vv_args_flag(&a, arg, "--force"))
+            force = 1;
+        else if (vv_args_flag(&a, arg, "--quiet"))
+            quiet = 1;
+        else
+            vv_args_other(&a, arg, &path);
+    }
+    if (a.bad)
+        return 2;
+    if (path == NULL)
+        return vv_args_fail(&a, "needs STORE and -o OUT.zarr");
+    struct stat st;
+    if (!force && stat(out, &st) == 0)
+        return vv_args_fail(&a, "%s already exists (use --force)", out);
+    vv_store *s;
+    if (vv_cli_open_store(path, &s))
+        return 1;
+    const vv_store_meta *m = vv_store_meta_get(s);
+    uint64_t total = 0;
+    static const int chans[3] = {VV_CH_SCALAR, VV_CH_LABEL, VV_CH_LABEL2};
+    for (int c = 0; c < 3; c++)
+        for (int l = 0; m->ch[chans[c]].present && l < m->ch[chans[c]].levels; l++) {
+            const vv_level_info *li = &m->ch[chans[c]].level[l];
+            total += li->dims[0] * li->dims[1] * li->dims[2];
+        }
+    if (vv_transform_oblique(&m->world))
+        fprintf(stderr, "export: %s: the store's axes are oblique; OME-Zarr keeps scale and "
+                "translation only (the whole transform is kept in the attributes' \"volvault\" "
+                "entry)\n", path);
+    vv_progress pr;
+    double t0 = vv_now();
+    if (!quiet)
+        vv_progress_begin(&pr, "export", total);
+    vv_zarr_export_desc d = {.out = out, .version = (int)version, .chunk = (uint32_t)chunk,
+                             .force = force, .progress = quiet ? NULL : export_progress,
+                             .ctx = &pr};
+    vv_error err = {0};
+    int rc = vv_zarr_export(s, &d, &err);
+    if (!quiet)
+        vv_progress_end(&pr);
+    vv_store_close(s);
+    if (rc != VV_OK) {
+        vv_log_error("export: %s", err.msg);
+        return 1;
+    }
+    printf("exported %s -> %s: OME-Zarr %s (Zarr v%d), %s%s, %.2f s\n", path, out,
+           version == 2 ? "0.4" : "0.5", (int)version, m->ch[VV_CH_LABEL].present
+                                                          ? "scan and labels" : "scan",
+           "", vv_now() - t0);
+    return 0;
 }

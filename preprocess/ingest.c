@@ -653,6 +653,7 @@ uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *in
                                         slice * (8 + vs));
     if (d->gradients)
         need += vv__grad_bytes(info->dims) + vv__lstream_bytes(info->dims, 4, B, A, 1) + slice * 4;
+    need += info->read_bytes * (uint64_t)inputs;
     int threads = d->threads > 0 ? d->threads : vv_cpu_count();
     uint64_t S = B + 2 * A;
     uint64_t qcap = 4 * (uint64_t)threads + 8;

@@ -29,6 +29,7 @@ int vv__stream_rewind(vv__stream *st, vv_error *err);
 void vv__stream_close(vv__stream *st);
 
 typedef struct vv__tiff_stack vv__tiff_stack;
+typedef struct vv__zarr vv__zarr;
 
 struct vv_reader {
     vv_volume_info info;
@@ -36,6 +37,7 @@ struct vv_reader {
     int swap;            /* data byte order differs from the host's */
     vv__stream st;       /* all formats but TIFF */
     vv__tiff_stack *tiff; /* TIFF slices */
+    vv__zarr *zarr;       /* Zarr and OME-Zarr */
     uint64_t next_z;
 };
 
@@ -46,6 +48,10 @@ int vv__reader_open_nifti(vv_reader *r, const vv_reader_desc *d, vv_error *err);
 int vv__reader_open_mhd(vv_reader *r, const char *path, vv_error *err);
 int vv__reader_open_tiff(vv_reader *r, const char *path, vv_error *err);
 int vv__tiff_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
+int vv__reader_open_zarr(vv_reader *r, const vv_reader_desc *d, vv_error *err);
+int vv__zarr_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
+void vv__zarr_rewind(vv_reader *r);
+void vv__zarr_close(vv_reader *r);
 void vv__tiff_close(vv_reader *r);
 
 /* Checks dims and type from a header: each >= 1, product <= VV_MAX_VOXELS. */

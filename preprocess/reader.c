@@ -422,6 +422,28 @@ static int ends_with(const char *s, const char *suffix)
     return n >= m && strcasecmp(s + n - m, suffix) == 0;
 }
 
+/* A Zarr array or (OME-)Zarr group: a folder named *.zarr, or one holding zarr.json,
+ * .zarray or .zattrs. */
+static int is_zarr(const char *path, int is_dir)
+{
+    if (!is_dir)
+        return 0;
+    size_t n = strlen(path);
+    while (n > 1 && path[n - 1] == '/')
+        n--;
+    if (n >= 5 && strncasecmp(path + n - 5, ".zarr", 5) == 0)
+        return 1;
+    static const char *const names[] = {"zarr.json", ".zarray", ".zattrs", ".zgroup"};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++) {
+        char p[4200];
+        struct stat st;
+        snprintf(p, sizeof p, "%.*s/%s", (int)n, path, names[i]);
+        if (stat(p, &st) == 0)
+            return 1;
+    }
+    return 0;
+}
+
 int vv_reader_open(vv_reader **out, const vv_reader_desc *d, vv_error *err)
 {
     *out = NULL;
@@ -444,6 +466,8 @@ int vv_reader_open(vv_reader **out, const vv_reader_desc *d, vv_error *err)
         rc = vv__reader_open_nifti(r, d, err);
     else if (ends_with(d->path, ".mhd") || ends_with(d->path, ".mha"))
         rc = vv__reader_open_mhd(r, d->path, err);
+    else if (is_zarr(d->path, is_dir))
+        rc = vv__reader_open_zarr(r, d, err);
     else if (is_dir || ends_with(d->path, ".tif") || ends_with(d->path, ".tiff") ||
              strpbrk(d->path, "*?["))
         rc = vv__reader_open_tiff(r, d->path, err);
@@ -454,10 +478,11 @@ int vv_reader_open(vv_reader **out, const vv_reader_desc *d, vv_error *err)
                           "%s: unknown format (use .nrrd .nhdr .nii .nii.gz .mhd .mha .tif, a "
                           "TIFF folder, or --dims/--type for raw)",
                           d->path);
-    if (rc == VV_OK && (d->time_set || d->channel_set) && strcmp(r->info.format, "nifti") != 0)
+    if (rc == VV_OK && (d->time_set || d->channel_set) && strcmp(r->info.format, "nifti") != 0 &&
+        strcmp(r->info.format, "zarr") != 0)
         rc = vv_error_set(err, VV_EINVAL, 0,
-                          "%s: --time and --channel pick a volume of a 4D or 5D NIfTI image; "
-                          "this input is 3D",
+                          "%s: --time and --channel pick a volume of a 4D or 5D NIfTI or Zarr "
+                          "image; this input is 3D",
                           d->path);
     if (rc == VV_OK && !d->raw) {
         /* An explicit --spacing overrides the header (TIFF stacks often have none). */
@@ -501,7 +526,9 @@ int vv_reader_read(vv_reader *r, void *buf, uint64_t n, vv_error *err)
         return vv_error_set(err, VV_EINVAL, 0, "%s: read past the last slice", r->path);
     uint64_t count = r->info.dims[0] * r->info.dims[1] * n;
     size_t ts = vv_type_size(r->info.type);
-    int rc = r->tiff ? vv__tiff_read(r, buf, n, err) : vv__stream_read(&r->st, buf, count * ts, err);
+    int rc = r->tiff   ? vv__tiff_read(r, buf, n, err)
+             : r->zarr ? vv__zarr_read(r, buf, n, err)
+                       : vv__stream_read(&r->st, buf, count * ts, err);
     if (rc != VV_OK)
         return rc;
     if (r->swap)
@@ -515,6 +542,10 @@ int vv_reader_rewind(vv_reader *r, vv_error *err)
     r->next_z = 0;
     if (r->tiff)
         return VV_OK;
+    if (r->zarr) {
+        vv__zarr_rewind(r);
+        return VV_OK;
+    }
     return vv__stream_rewind(&r->st, err);
 }
 
@@ -524,6 +555,7 @@ void vv_reader_close(vv_reader *r)
         return;
     vv__stream_close(&r->st);
     vv__tiff_close(r);
+    vv__zarr_close(r);
     free(r->path);
     free(r);
 }

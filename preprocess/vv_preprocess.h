@@ -43,7 +43,8 @@ typedef struct vv_volume_info {
     char unit[16];
     double scale;  /* original value = file value * scale + offset (NIfTI scl_slope) */
     double offset;
-    char format[16]; /* "raw", "nrrd", "nifti", "metaimage", "tiff" */
+    char format[16]; /* "raw", "nrrd", "nifti", "metaimage", "tiff", "zarr" */
+    uint64_t read_bytes; /* memory the reader itself holds (Zarr: one chunk row), 0 if small */
 } vv_volume_info;
 
 /* Largest voxel count a header may declare (2^40, 2 TiB of u16). */
@@ -85,6 +86,25 @@ int vv_writer_open(vv_writer **out, const vv_writer_desc *d, vv_error *err);
 int vv_writer_write(vv_writer *w, const void *buf, uint64_t voxels, vv_error *err);
 /* commit: checks every voxel was written and renames into place; else removes PATH.tmp. */
 int vv_writer_close(vv_writer *w, int commit, vv_error *err);
+
+/* Stored values of a channel back in its input's type (original = stored * scale + offset,
+ * rounded for integer types). */
+void vv_values_to_source(const vv_channel_info *ci, const void *in, void *out, size_t n);
+
+/* OME-Zarr export (README, "volvault export"): every level of the scalar channel and the label channels
+ * as image-label groups, in the input's types, with the placement as coordinate
+ * transformations. version 2 writes OME-Zarr 0.4 (Zarr v2, blosc chunks), 3 writes 0.5
+ * (Zarr v3, sharded). Written as OUT.partial and renamed into place; an existing OUT is
+ * refused unless force. */
+typedef struct vv_zarr_export_desc {
+    const char *out;
+    int version;    /* 2 or 3 */
+    uint32_t chunk; /* chunk edge (0 = 32) */
+    int force;
+    void (*progress)(void *ctx, uint64_t done, uint64_t total); /* voxels written */
+    void *ctx;
+} vv_zarr_export_desc;
+int vv_zarr_export(vv_store *s, const vv_zarr_export_desc *d, vv_error *err);
 
 /* Label table from a text file ("id name [r g b]" per line; tab or space separated; '#'
  * comments) and, optionally, an ImageJ/MRIcron .lut (768 bytes: 256 reds, greens, blues).

@@ -80,6 +80,8 @@ add_test(NAME cli.world_coords COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/world_coo
 set_tests_properties(cli.world_coords PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.selfcontained COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/selfcontained.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.selfcontained PROPERTIES TIMEOUT 300 LABELS "gl")
+add_test(NAME cli.zarr COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/zarr.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.zarr PROPERTIES TIMEOUT 300 LABELS unit)
 add_test(NAME cli.format1 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/format1.sh $<TARGET_FILE:volvault>
   $<TARGET_FILE:vv_psnr> ${CMAKE_CURRENT_SOURCE_DIR}/store/fixtures/format1.tar.xz)
 set_tests_properties(cli.format1 PROPERTIES TIMEOUT 300 LABELS "gl")
