@@ -605,6 +605,14 @@ static int grow(uint8_t **buf, size_t *cap, size_t need)
     return 0;
 }
 
+/* blosc's own threads for a chunk: the ingest's reader thread decodes while the workers
+ * compress, so decoding alone would bound the ingest on a few cores. */
+static int blosc_threads(void)
+{
+    int n = vv_cpu_count();
+    return n > 4 ? 4 : n;
+}
+
 /* Runs the bytes-to-bytes decoders of p on src (n bytes) and leaves the result in *out
  * (*out_n bytes; may be src itself or one of the two work buffers). */
 static int b2b_decode(const pipeline *p, uint8_t *src, size_t n, size_t raw, uint8_t **out,
@@ -647,7 +655,7 @@ static int b2b_decode(const pipeline *p, uint8_t *src, size_t n, size_t raw, uin
                                     "chunk %zu", what, nbytes, raw);
             if (grow(dst, dcap, nbytes ? nbytes : 1))
                 return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-            int d = blosc_decompress_ctx(cur, *dst, nbytes, 1);
+            int d = blosc_decompress_ctx(cur, *dst, nbytes, blosc_threads());
             if (d < 0 || (size_t)d != nbytes) {
                 free(tmp);
                 return vv_error_set(err, VV_ECORRUPT, 0, "%s: blosc payload does not decode",
@@ -815,8 +823,20 @@ static void fill_value(void *dst, vv_type t, double v, uint64_t count)
     }
     }
     uint8_t *p = dst;
-    for (uint64_t i = 0; i < count; i++)
-        memcpy(p + i * ts, one, ts);
+    size_t zero = 1;
+    for (size_t i = 0; i < ts; i++)
+        zero &= one[i] == 0;
+    if (zero || count == 0) {
+        memset(p, 0, count * ts);
+        return;
+    }
+    /* The value, then copies of what is filled so far, doubling. */
+    memcpy(p, one, ts);
+    for (uint64_t done = 1; done < count;) {
+        uint64_t n = done < count - done ? done : count - done;
+        memcpy(p + done * ts, p, n * ts);
+        done += n;
+    }
 }
 
 static void swap_elems(uint8_t *p, uint64_t count, size_t ts)

@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# OME-Zarr benchmark (issue: formats). In one run:
+#   ingest of the phantom (default 512^3) from raw, against ingest of the same voxels from
+#   OME-Zarr 0.4 (Zarr v2, blosc-lz4 chunks of 64^3) and 0.5 (Zarr v3, shards of 64 x 512 x
+#   512 holding chunks of 64^3) made by `volvault export` (target: <= 1.3x the raw ingest);
+#   export of the 1024^3 phantom's store as OME-Zarr 0.4 and 0.5 against `lzop -1` of its raw
+#   file (one thread, the LZO ingest's own baseline).
+# Wall seconds, best of --runs. Usage: bench/zarr.sh [--size N] [--big N] [--runs R] [--dir DIR]
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+vv=${VOLVAULT:-$here/build/volvault}
+size=512
+big=1024
+runs=3
+dir=${BENCH_DIR:-$here/data/bench}
+while [ $# -gt 0 ]; do
+    case $1 in
+    --size) size=$2; shift 2 ;;
+    --big) big=$2; shift 2 ;;
+    --runs) runs=$2; shift 2 ;;
+    --dir) dir=$2; shift 2 ;;
+    *) echo "bench/zarr.sh: unknown argument $1" >&2; exit 2 ;;
+    esac
+done
+command -v lzop >/dev/null || { echo "bench/zarr.sh: lzop is missing (apt-get install lzop)" >&2; exit 1; }
+mkdir -p "$dir"
+cd "$dir"
+now() { date +%s.%N; }
+best() {
+    local b="" t0 t1 dt
+    for _ in $(seq "$runs"); do
+        t0=$(now)
+        "$@" >/dev/null 2>&1
+        t1=$(now)
+        dt=$(echo "$t1 - $t0" | bc -l)
+        if [ -z "$b" ] || [ "$(echo "$dt < $b" | bc -l)" = 1 ]; then b=$dt; fi
+    done
+    echo "$b"
+}
+echo "VolVault OME-Zarr benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs, best of $runs"
+p=zarr-phantom$size
+[ -f "$p.raw" ] || "$vv" phantom --size "$size" -o "$p" --quiet >/dev/null
+"$vv" ingest "$p.raw" --dims "$size,$size,$size" --type u16 -o "$p.vv" --quiet --force >/dev/null
+for v in 2 3; do
+    "$vv" export "$p.vv" -o "$p-v$v.zarr" --zarr $v --chunk 64 --force --quiet >/dev/null
+done
+raw=$(best "$vv" ingest "$p.raw" --dims "$size,$size,$size" --type u16 -o zarr-in.vv --quiet --force)
+printf '%-44s %9s %9s\n' "ingest of the ${size}^3 phantom" "seconds" "x raw"
+printf '%-44s %9.2f %9.2f\n' "from raw" "$raw" 1
+for v in 2 3; do
+    t=$(best "$vv" ingest "$p-v$v.zarr" -o zarr-in.vv --quiet --force)
+    printf '%-44s %9.2f %9.2f\n' "from OME-Zarr $([ $v = 2 ] && echo 0.4 || echo 0.5) (Zarr v$v)" "$t" \
+        "$(echo "$t / $raw" | bc -l)"
+done
+rm -rf zarr-in.vv
+q=phantom$big
+if [ ! -d "$q.vv" ]; then
+    "$vv" phantom --size "$big" -o "zarr-$q" --quiet >/dev/null
+    "$vv" ingest "zarr-$q.raw" --dims "$big,$big,$big" --type u16 -o "$q.vv" --quiet >/dev/null
+fi
+[ -f "zarr-$q.raw" ] || "$vv" extract "$q.vv" -o "zarr-$q.raw" >/dev/null
+lz=$(best sh -c "lzop -1 -c zarr-$q.raw >/dev/null")
+printf '%-44s %9s %9s\n' "export of the ${big}^3 phantom" "seconds" "x lzop -1"
+printf '%-44s %9.2f %9.2f\n' "lzop -1 of the raw file" "$lz" 1
+for v in 2 3; do
+    t=$(best "$vv" export "$q.vv" -o "zarr-$q-v$v.zarr" --zarr $v --chunk 64 --force --quiet)
+    printf '%-44s %9.2f %9.2f\n' "export to OME-Zarr (Zarr v$v), all levels" "$t" "$(echo "$t / $lz" | bc -l)"
+    rm -rf "zarr-$q-v$v.zarr"
+done
