@@ -1,8 +1,10 @@
 cmake_minimum_required(VERSION 3.25)
-project(VolVault VERSION 0.1.0 LANGUAGES C)
+project(VolVault VERSION 0.1.0 LANGUAGES C CXX)
 
 set(CMAKE_C_STANDARD 11)
 set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_C_EXTENSIONS OFF)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo)
@@ -13,7 +15,7 @@ option(VV_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" 
 option(VV_TSAN "Build with ThreadSanitizer" OFF)
 option(VV_FUZZ "Build the fuzz targets for libFuzzer (clang), everything instrumented" OFF)
 
-add_compile_options(-Wall -Wextra -Wshadow -Wstrict-prototypes)
+add_compile_options(-Wall -Wextra -Wshadow $<$<COMPILE_LANGUAGE:C>:-Wstrict-prototypes>)
 if(VV_WERROR)
   add_compile_options(-Werror)
 endif()
@@ -47,6 +49,8 @@ vv_find_lib(LZO lzo2 lzo/lzo1x.h)
 vv_find_lib(LZ4 lz4 lz4.h)
 vv_find_lib(ZSTD zstd zstd.h)
 vv_find_lib(BLOSC blosc blosc.h)
+# DICOM through GDCM (C++), behind the C interface in preprocess/dicom_gdcm.h.
+find_package(GDCM REQUIRED)
 vv_find_lib(TEEM teem teem/nrrd.h)
 vv_find_lib(NIFTI2 nifti2 nifti/nifti2_io.h)
 vv_find_lib(ZNZ znz nifti/znzlib.h)
@@ -83,6 +87,8 @@ add_library(volvault_core STATIC
   preprocess/reader_nifti.c
   preprocess/reader_tiff.c
   preprocess/reader_zarr.c
+  preprocess/reader_dicom.c
+  preprocess/dicom_gdcm.cxx
   preprocess/writer.c
   preprocess/writer_zarr.c
   preprocess/labels.c
@@ -110,7 +116,7 @@ target_include_directories(volvault_core PUBLIC common store preprocess datasets
   PRIVATE ${BDB_INC} ${LZO_INC} ${TEEM_INC} ${JANSSON_INC} ${NIFTI2_INC}/nifti)
 target_compile_definitions(volvault_core PRIVATE _FILE_OFFSET_BITS=64 _DEFAULT_SOURCE)
 target_link_libraries(volvault_core PUBLIC
-  ${BDB_LIB} ${LZO_LIB} ${LZ4_LIB} ${ZSTD_LIB} ${BLOSC_LIB} ${TEEM_LIB} ${NIFTI2_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
+  ${BDB_LIB} ${LZO_LIB} ${LZ4_LIB} ${ZSTD_LIB} ${BLOSC_LIB} gdcmMSFF ${TEEM_LIB} ${NIFTI2_LIB} ${ZNZ_LIB} ${JANSSON_LIB}
   TIFF::TIFF ZLIB::ZLIB PNG::PNG OpenGL::OpenGL OpenGL::EGL Threads::Threads m)
 
 vv_find_lib(MHD microhttpd microhttpd.h)

@@ -17,7 +17,10 @@ const char vv_usage_ingest[] =
     "    .hdr/.img), MetaImage (.mhd, .mha), TIFF slices (a folder, a quoted glob, or a\n"
     "    multi-page .tif; BigTIFF, tiles, integer and float samples), OME-Zarr 0.4 and 0.5\n"
     "    (a .zarr folder, a multiscale image group or an array; Zarr v2 and v3 with shards;\n"
-    "    raw, blosc, zstd, gzip; an image-label group as --labels), or raw:\n"
+    "    raw, blosc, zstd, gzip; an image-label group as --labels), DICOM (a folder, a\n"
+    "    quoted glob, @LIST of files one a line, or a multi-frame file; any transfer syntax\n"
+    "    GDCM reads), or raw:\n"
+    "  --series UID          DICOM: the series to read from a folder of several\n"
     "  --dims X,Y,Z          raw voxels per axis\n"
     "  --type T              raw voxel type: u8 u16 i16 u16be i16be f32 (also u32 i32 f64)\n"
     "  --header-bytes N      bytes to skip at the start of a raw file (default 0)\n"
@@ -155,6 +158,8 @@ int vv_cmd_ingest(int argc, char **argv)
             d.label_lut = a.value;
         else if (vv_args_flag(&a, arg, "--gradients"))
             d.gradients = 1;
+        else if (vv_args_opt(&a, arg, "--series"))
+            d.scalar.series = a.value;
         else if (vv_args_opt(&a, arg, "--codec")) {
             if (a.value && vv_codec_parse(a.value, &d.codec) != VV_OK)
                 vv_args_fail(&a, "--codec wants lzo, lz4 or zstd, got '%s'", a.value);

@@ -373,8 +373,9 @@ static int extract_write(vv_store *s, int ch, int level, const uint64_t lo[3],
     const vv_store_meta *m = vv_store_meta_get(s);
     const vv_channel_info *ci = &m->ch[ch];
     /* Labels and scalars go back to the input's type; the packed gradient stays u32. */
-    int convert = !stored && ch != VV_CH_GRADIENT && ci->source_type != ci->type;
-    vv_type ot = convert ? ci->source_type : ci->type;
+    vv_type vt = ci->value_type != VV_TYPE_UNKNOWN ? ci->value_type : ci->source_type;
+    int convert = !stored && ch != VV_CH_GRADIENT && vt != ci->type;
+    vv_type ot = convert ? vt : ci->type;
     size_t svs = vv_type_size(ci->type), ovs = vv_type_size(ot);
     uint64_t ox = hi[0] - lo[0], oy = hi[1] - lo[1];
     vv_writer_desc wd = {.path = out, .type = ot, .scale = 1, .offset = 0};

@@ -176,6 +176,7 @@ typedef struct source {
 
 typedef struct ingest {
     const vv_ingest_desc *d;
+    int rescaled; /* the scan's file has a rescale (slope, intercept) */
     vv_store *store;
     vv_store_meta meta;
     uint32_t B, A;
@@ -630,6 +631,37 @@ static int open_source(ingest *g, source *s, const vv_reader_desc *rd, const cha
 
 /* After a range pass: pick an exact integer shift when the values are whole numbers (any
  * integer type, or floats that hold integers) spanning at most 65536 of them. */
+/* The type that holds the scan's original values. Without a rescale in the file they are
+ * the input's; with one (slope fs, intercept fo) the stored range maps to
+ * [offset, scale * max + offset], which a file type such as u16 with a negative intercept
+ * cannot hold (over the stored range at level 0): the smallest integer type that does when
+ * the mapping is whole numbers, else f32 (f64 stays). */
+static vv_type value_type(const vv_channel_info *ci, int rescaled)
+{
+    if (!rescaled)
+        return ci->source_type;
+    double a = ci->scale * ci->vmin + ci->offset, b = ci->scale * ci->vmax + ci->offset;
+    double lo = a < b ? a : b, hi = a < b ? b : a;
+    if (ci->source_type == VV_TYPE_F64)
+        return VV_TYPE_F64;
+    if (ci->scale != floor(ci->scale) || ci->offset != floor(ci->offset))
+        return VV_TYPE_F32;
+    static const struct {
+        vv_type t;
+        double lo, hi;
+    } ints[] = {{VV_TYPE_U8, 0, 255},           {VV_TYPE_I8, -128, 127},
+                {VV_TYPE_U16, 0, 65535},        {VV_TYPE_I16, -32768, 32767},
+                {VV_TYPE_U32, 0, 4294967295.0}, {VV_TYPE_I32, -2147483648.0, 2147483647.0}};
+    /* The input's own type when it holds them, else the smallest that does. */
+    for (size_t i = 0; i < sizeof ints / sizeof ints[0]; i++)
+        if (ints[i].t == ci->source_type && lo >= ints[i].lo && hi <= ints[i].hi)
+            return ci->source_type;
+    for (size_t i = 0; i < sizeof ints / sizeof ints[0]; i++)
+        if (lo >= ints[i].lo && hi <= ints[i].hi)
+            return ints[i].t;
+    return VV_TYPE_F32;
+}
+
 static void finish_mapping(source *s, int have_window)
 {
     if (s->channel != VV_CH_SCALAR || s->map != MAP_LINEAR || have_window)
@@ -974,7 +1006,10 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
         ci->scale = fs * sl;
         ci->offset = fs * sc->lo + fo;
     }
+    ci->value_type = ci->source_type; /* widened at the end if the rescale needs it */
+    g->rescaled = fs != 1 || fo != 0;
     for (int i = 1; i < g->nsrc; i++) {
+        g->meta.ch[g->src[i].channel].value_type = g->meta.ch[g->src[i].channel].source_type;
         g->meta.ch[g->src[i].channel].scale = 1.0;
         g->meta.ch[g->src[i].channel].offset = 0.0;
     }
@@ -1080,6 +1115,7 @@ static int finish_meta(ingest *g, vv_error *err)
         rc = vv_store_histogram_put(g->store, c, h, bins, err);
         free(h);
     }
+    m->ch[VV_CH_SCALAR].value_type = value_type(&m->ch[VV_CH_SCALAR], g->rescaled);
     for (int c = 0; c < VV_CH_COUNT && rc == VV_OK; c++)
         for (int l = 0; m->ch[c].present && l < m->ch[c].levels && rc == VV_OK; l++) {
             const vv_level_info *li = &m->ch[c].level[l];

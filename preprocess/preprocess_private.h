@@ -30,6 +30,7 @@ void vv__stream_close(vv__stream *st);
 
 typedef struct vv__tiff_stack vv__tiff_stack;
 typedef struct vv__zarr vv__zarr;
+typedef struct vv__dicom vv__dicom;
 
 struct vv_reader {
     vv_volume_info info;
@@ -38,6 +39,7 @@ struct vv_reader {
     vv__stream st;       /* all formats but TIFF */
     vv__tiff_stack *tiff; /* TIFF slices */
     vv__zarr *zarr;       /* Zarr and OME-Zarr */
+    vv__dicom *dicom;     /* DICOM series */
     uint64_t next_z;
 };
 
@@ -52,6 +54,10 @@ int vv__reader_open_zarr(vv_reader *r, const vv_reader_desc *d, vv_error *err);
 int vv__zarr_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
 void vv__zarr_rewind(vv_reader *r);
 void vv__zarr_close(vv_reader *r);
+int vv__reader_open_dicom(vv_reader *r, const vv_reader_desc *d, vv_error *err);
+int vv__dicom_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
+void vv__dicom_rewind(vv_reader *r);
+void vv__dicom_close(vv_reader *r);
 void vv__tiff_close(vv_reader *r);
 
 /* Checks dims and type from a header: each >= 1, product <= VV_MAX_VOXELS. */

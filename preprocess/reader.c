@@ -1,6 +1,10 @@
 /* Reader dispatch, the byte stream, raw files and MetaImage headers. */
 #define _GNU_SOURCE
 #include "preprocess_private.h"
+#include "dicom_series.h"
+
+#include <dirent.h>
+#include <glob.h>
 
 #include <ctype.h>
 #include <errno.h>
@@ -444,6 +448,35 @@ static int is_zarr(const char *path, int is_dir)
     return 0;
 }
 
+/* A DICOM input: @LIST, a .dcm file, a DICOM Part 10 file, or a folder or glob whose first
+ * file (by name) is one. */
+static int is_dicom(const char *path, int is_dir)
+{
+    if (path[0] == '@' || ends_with(path, ".dcm") || (!is_dir && vv__dicom_magic(path)))
+        return 1;
+    int found = 0;
+    if (is_dir) {
+        DIR *dir = opendir(path);
+        struct dirent *e;
+        char best[256] = "";
+        while (dir && (e = readdir(dir)) != NULL)
+            if (e->d_name[0] != '.' && strcmp(e->d_name, "DICOMDIR") != 0 &&
+                (best[0] == '\0' || strcmp(e->d_name, best) < 0))
+                snprintf(best, sizeof best, "%s", e->d_name);
+        if (dir)
+            closedir(dir);
+        char p[4400];
+        snprintf(p, sizeof p, "%s/%s", path, best);
+        found = best[0] && vv__dicom_magic(p);
+    } else if (strpbrk(path, "*?[")) {
+        glob_t g;
+        if (glob(path, 0, NULL, &g) == 0 && g.gl_pathc > 0)
+            found = vv__dicom_magic(g.gl_pathv[0]);
+        globfree(&g);
+    }
+    return found;
+}
+
 int vv_reader_open(vv_reader **out, const vv_reader_desc *d, vv_error *err)
 {
     *out = NULL;
@@ -468,6 +501,8 @@ int vv_reader_open(vv_reader **out, const vv_reader_desc *d, vv_error *err)
         rc = vv__reader_open_mhd(r, d->path, err);
     else if (is_zarr(d->path, is_dir))
         rc = vv__reader_open_zarr(r, d, err);
+    else if (is_dicom(d->path, is_dir))
+        rc = vv__reader_open_dicom(r, d, err);
     else if (is_dir || ends_with(d->path, ".tif") || ends_with(d->path, ".tiff") ||
              strpbrk(d->path, "*?["))
         rc = vv__reader_open_tiff(r, d->path, err);
@@ -526,9 +561,10 @@ int vv_reader_read(vv_reader *r, void *buf, uint64_t n, vv_error *err)
         return vv_error_set(err, VV_EINVAL, 0, "%s: read past the last slice", r->path);
     uint64_t count = r->info.dims[0] * r->info.dims[1] * n;
     size_t ts = vv_type_size(r->info.type);
-    int rc = r->tiff   ? vv__tiff_read(r, buf, n, err)
-             : r->zarr ? vv__zarr_read(r, buf, n, err)
-                       : vv__stream_read(&r->st, buf, count * ts, err);
+    int rc = r->tiff    ? vv__tiff_read(r, buf, n, err)
+             : r->zarr  ? vv__zarr_read(r, buf, n, err)
+             : r->dicom ? vv__dicom_read(r, buf, n, err)
+                        : vv__stream_read(&r->st, buf, count * ts, err);
     if (rc != VV_OK)
         return rc;
     if (r->swap)
@@ -546,6 +582,10 @@ int vv_reader_rewind(vv_reader *r, vv_error *err)
         vv__zarr_rewind(r);
         return VV_OK;
     }
+    if (r->dicom) {
+        vv__dicom_rewind(r);
+        return VV_OK;
+    }
     return vv__stream_rewind(&r->st, err);
 }
 
@@ -556,6 +596,7 @@ void vv_reader_close(vv_reader *r)
     vv__stream_close(&r->st);
     vv__tiff_close(r);
     vv__zarr_close(r);
+    vv__dicom_close(r);
     free(r->path);
     free(r);
 }

@@ -32,6 +32,7 @@ typedef struct vv_reader_desc {
      * of the 3D volume to read; an image with more than one along an axis needs it set. */
     int time_set, channel_set;
     uint64_t time, channel;
+    const char *series; /* DICOM: the Series Instance UID to read from a folder of several */
 } vv_reader_desc;
 
 typedef struct vv_volume_info {
@@ -43,7 +44,7 @@ typedef struct vv_volume_info {
     char unit[16];
     double scale;  /* original value = file value * scale + offset (NIfTI scl_slope) */
     double offset;
-    char format[16]; /* "raw", "nrrd", "nifti", "metaimage", "tiff", "zarr" */
+    char format[16]; /* "raw", "nrrd", "nifti", "metaimage", "tiff", "zarr", "dicom" */
     uint64_t read_bytes; /* memory the reader itself holds (Zarr: one chunk row), 0 if small */
 } vv_volume_info;
 

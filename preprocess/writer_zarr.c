@@ -29,7 +29,7 @@ void vv_values_to_source(const vv_channel_info *ci, const void *in, void *out, s
                     : ci->type == VV_TYPE_U16 ? ((const uint16_t *)in)[i]
                                               : ((const uint32_t *)in)[i];
         double v = st * ci->scale + ci->offset;
-        switch (ci->source_type) {
+        switch (ci->value_type != VV_TYPE_UNKNOWN ? ci->value_type : ci->source_type) {
         case VV_TYPE_U8:
             ((uint8_t *)out)[i] = (uint8_t)lround(v);
             break;
@@ -328,7 +328,9 @@ static int write_level(zx *x, int channel, int level, const char *dir)
     const vv_store_meta *m = x->m;
     const vv_channel_info *ci = &m->ch[channel];
     const vv_level_info *li = &ci->level[level];
-    vv_type ot = ci->source_type != VV_TYPE_UNKNOWN ? ci->source_type : ci->type;
+    vv_type ot = ci->value_type != VV_TYPE_UNKNOWN   ? ci->value_type
+                 : ci->source_type != VV_TYPE_UNKNOWN ? ci->source_type
+                                                      : ci->type;
     int convert = ot != ci->type;
     size_t sts = vv_type_size(ci->type), ts = vv_type_size(ot);
     const uint64_t *dims = li->dims;

@@ -106,6 +106,8 @@ char *vv__meta_to_json(const vv_store_meta *m)
         json_object_set_new(o, "name", json_string(vv_channel_name(c)));
         json_object_set_new(o, "type", json_string(vv_type_name(ci->type)));
         json_object_set_new(o, "source_type", json_string(vv_type_name(ci->source_type)));
+        if (ci->value_type != VV_TYPE_UNKNOWN && ci->value_type != ci->source_type)
+            json_object_set_new(o, "value_type", json_string(vv_type_name(ci->value_type)));
         json_object_set_new(o, "levels", json_integer(ci->levels));
         json_object_set_new(o, "scale", json_real(ci->scale));
         json_object_set_new(o, "offset", json_real(ci->offset));
@@ -246,6 +248,8 @@ int vv__meta_from_json(vv_store_meta *m, const char *text, size_t len, vv_error 
         ci->type = vv_type_parse(t);
         bad |= get_str(o, "source_type", t, sizeof t);
         ci->source_type = vv_type_parse(t);
+        ci->value_type = get_str(o, "value_type", t, sizeof t) == 0 ? vv_type_parse(t)
+                                                                    : ci->source_type;
         bad |= get_int(o, "levels", 1, m->levels, &v);
         ci->levels = (int)v;
         ci->scale = json_number_value(json_object_get(o, "scale"));

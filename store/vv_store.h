@@ -100,6 +100,9 @@ typedef struct vv_channel_info {
     int present;
     vv_type type;        /* stored voxel type: u8, u16 (scalar, labels) or u32 (gradient) */
     vv_type source_type; /* voxel type of the input file */
+    vv_type value_type;  /* the type that holds the original values (stored * scale + offset):
+                          * the input's, or a wider one when its rescale (NIfTI scl_slope and
+                          * scl_inter, DICOM Rescale Slope and Intercept) leaves its range */
     int levels;          /* levels stored for this channel */
     double scale;        /* original value = stored * scale + offset */
     double offset;

@@ -82,6 +82,8 @@ add_test(NAME cli.selfcontained COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/selfcont
 set_tests_properties(cli.selfcontained PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.zarr COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/zarr.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.zarr PROPERTIES TIMEOUT 300 LABELS unit)
+add_test(NAME cli.dicom COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/dicom.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.dicom PROPERTIES TIMEOUT 300 LABELS unit)
 add_test(NAME cli.format1 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/format1.sh $<TARGET_FILE:volvault>
   $<TARGET_FILE:vv_psnr> ${CMAKE_CURRENT_SOURCE_DIR}/store/fixtures/format1.tar.xz)
 set_tests_properties(cli.format1 PROPERTIES TIMEOUT 300 LABELS "gl")
