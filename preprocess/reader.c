@@ -448,26 +448,28 @@ static int is_zarr(const char *path, int is_dir)
     return 0;
 }
 
-/* A DICOM input: @LIST, a .dcm file, a DICOM Part 10 file, or a folder or glob whose first
- * file (by name) is one. */
+/* A DICOM input: @LIST, a .dcm file, a DICOM Part 10 file, a folder one of whose first
+ * files is one, or a glob whose first match is one. */
 static int is_dicom(const char *path, int is_dir)
 {
     if (path[0] == '@' || ends_with(path, ".dcm") || (!is_dir && vv__dicom_magic(path)))
         return 1;
     int found = 0;
     if (is_dir) {
+        /* Any of the first files read (a folder may hold notes or a DICOMDIR beside). */
         DIR *dir = opendir(path);
         struct dirent *e;
-        char best[256] = "";
-        while (dir && (e = readdir(dir)) != NULL)
-            if (e->d_name[0] != '.' && strcmp(e->d_name, "DICOMDIR") != 0 &&
-                (best[0] == '\0' || strcmp(e->d_name, best) < 0))
-                snprintf(best, sizeof best, "%s", e->d_name);
+        int looked = 0;
+        while (dir && !found && looked < 16 && (e = readdir(dir)) != NULL) {
+            if (e->d_name[0] == '.' || strcmp(e->d_name, "DICOMDIR") == 0)
+                continue;
+            char p[4400];
+            snprintf(p, sizeof p, "%s/%s", path, e->d_name);
+            found = vv__dicom_magic(p);
+            looked++;
+        }
         if (dir)
             closedir(dir);
-        char p[4400];
-        snprintf(p, sizeof p, "%s/%s", path, best);
-        found = best[0] && vv__dicom_magic(p);
     } else if (strpbrk(path, "*?[")) {
         glob_t g;
         if (glob(path, 0, NULL, &g) == 0 && g.gl_pathc > 0)

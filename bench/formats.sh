@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# OME-Zarr benchmark (issue: formats). In one run:
+# Input formats benchmark (issue: formats). In one run:
 #   ingest of the phantom (default 512^3) from raw, against ingest of the same voxels from
 #   OME-Zarr 0.4 (Zarr v2, blosc-lz4 chunks of 64^3) and 0.5 (Zarr v3, shards of 64 x 512 x
-#   512 holding chunks of 64^3) made by `volvault export` (target: <= 1.3x the raw ingest);
+#   512 holding chunks of 64^3) made by `volvault export`, and from a DICOM series of one
+#   file a slice (uncompressed, written with python3-pydicom) (target: <= 1.3x the raw ingest);
 #   export of the 1024^3 phantom's store as OME-Zarr 0.4 and 0.5 against `lzop -1` of its raw
 #   file (one thread, the LZO ingest's own baseline).
-# Wall seconds, best of --runs. Usage: bench/zarr.sh [--size N] [--big N] [--runs R] [--dir DIR]
+# Wall seconds, best of --runs. Usage: bench/formats.sh [--size N] [--big N] [--runs R] [--dir DIR]
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 vv=${VOLVAULT:-$here/build/volvault}
@@ -19,10 +20,10 @@ while [ $# -gt 0 ]; do
     --big) big=$2; shift 2 ;;
     --runs) runs=$2; shift 2 ;;
     --dir) dir=$2; shift 2 ;;
-    *) echo "bench/zarr.sh: unknown argument $1" >&2; exit 2 ;;
+    *) echo "bench/formats.sh: unknown argument $1" >&2; exit 2 ;;
     esac
 done
-command -v lzop >/dev/null || { echo "bench/zarr.sh: lzop is missing (apt-get install lzop)" >&2; exit 1; }
+command -v lzop >/dev/null || { echo "bench/formats.sh: lzop is missing (apt-get install lzop)" >&2; exit 1; }
 mkdir -p "$dir"
 cd "$dir"
 now() { date +%s.%N; }
@@ -37,7 +38,7 @@ best() {
     done
     echo "$b"
 }
-echo "VolVault OME-Zarr benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs, best of $runs"
+echo "VolVault input formats benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs, best of $runs"
 p=zarr-phantom$size
 [ -f "$p.raw" ] || "$vv" phantom --size "$size" -o "$p" --quiet >/dev/null
 "$vv" ingest "$p.raw" --dims "$size,$size,$size" --type u16 -o "$p.vv" --quiet --force >/dev/null
@@ -52,6 +53,36 @@ for v in 2 3; do
     printf '%-44s %9.2f %9.2f\n' "from OME-Zarr $([ $v = 2 ] && echo 0.4 || echo 0.5) (Zarr v$v)" "$t" \
         "$(echo "$t / $raw" | bc -l)"
 done
+if [ ! -f "$p-dicom.done" ]; then
+    rm -rf "$p-dicom"
+    mkdir -p "$p-dicom"
+    /usr/bin/python3 - "$p.raw" "$size" "$p-dicom" <<'PY'
+import sys, numpy as np
+from pydicom.dataset import FileDataset, FileMetaDataset
+from pydicom.uid import ExplicitVRLittleEndian, generate_uid, CTImageStorage
+raw, n, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+v = np.memmap(raw, dtype='<u2', mode='r', shape=(n, n, n))
+suid = generate_uid()
+for k in range(n):
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID, meta.MediaStorageSOPInstanceUID = CTImageStorage, generate_uid()
+    meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds = FileDataset(None, {}, file_meta=meta, preamble=b"\0" * 128)
+    ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+    ds.Modality, ds.SeriesInstanceUID, ds.StudyInstanceUID = 'CT', suid, '1.2.3'
+    ds.Rows = ds.Columns = n
+    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, 'MONOCHROME2'
+    ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
+    ds.PixelSpacing, ds.ImageOrientationPatient = [1, 1], [1, 0, 0, 0, 1, 0]
+    ds.ImagePositionPatient = [0, 0, float(k)]
+    ds.PixelData = np.ascontiguousarray(v[k]).tobytes()
+    ds.is_little_endian, ds.is_implicit_VR = True, False
+    ds.save_as(f'{out}/s{k:05d}.dcm', write_like_original=False)
+PY
+    touch "$p-dicom.done"
+fi
+t=$(best "$vv" ingest "$p-dicom" -o zarr-in.vv --quiet --force)
+printf '%-44s %9.2f %9.2f\n' "from a DICOM series ($size files)" "$t" "$(echo "$t / $raw" | bc -l)"
 rm -rf zarr-in.vv
 q=phantom$big
 if [ ! -d "$q.vv" ]; then
