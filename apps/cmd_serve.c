@@ -566,13 +566,7 @@ static char *store_info(sstore *ss)
     json_object_set_new(o, "spacing",
                         json_pack("[fff]", m->spacing[0], m->spacing[1], m->spacing[2]));
     json_object_set_new(o, "unit", json_string(m->unit));
-    json_t *w = json_object(), *mat = json_array();
-    for (int k = 0; k < 12; k++)
-        json_array_append_new(mat, json_real(m->world.m[k]));
-    json_object_set_new(w, "matrix", mat);
-    json_object_set_new(w, "space", json_string(m->world.space));
-    json_object_set_new(w, "known", json_boolean(m->world.known));
-    json_object_set_new(o, "world", w);
+    json_object_set_new(o, "world", vv_transform_json(&m->world));
     json_object_set_new(o, "levels", json_integer(m->levels));
     json_object_set_new(o, "brick", json_integer(m->brick));
     json_object_set_new(o, "scale", json_real(ci->scale));

@@ -162,14 +162,7 @@ static int info_json(vv_store *s)
                         json_pack("[fff]", m->spacing[0], m->spacing[1], m->spacing[2]));
     json_object_set_new(o, "unit", json_string(m->unit));
     json_object_set_new(o, "format", json_integer(m->format_version));
-    /* The index-to-world transform (row-major 3 x 4; voxel centres at integer indices). */
-    json_t *w = json_object(), *mat = json_array();
-    for (int k = 0; k < 12; k++)
-        json_array_append_new(mat, json_real(m->world.m[k]));
-    json_object_set_new(w, "matrix", mat);
-    json_object_set_new(w, "space", json_string(m->world.space));
-    json_object_set_new(w, "known", json_boolean(m->world.known));
-    json_object_set_new(o, "world", w);
+    json_object_set_new(o, "world", vv_transform_json(&m->world));
     json_object_set_new(o, "brick", json_integer(m->brick));
     json_object_set_new(o, "apron", json_integer(m->apron));
     json_object_set_new(o, "codec", json_string(vv_codec_name(m->codec)));

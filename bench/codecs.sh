@@ -34,18 +34,8 @@ cd "$dir"
 cat >codec-bone.json <<'TF'
 {"points": [[1174, 0.75, 0.6, 0.5, 0], [1324, 0.9, 0.8, 0.7, 0.08], [1824, 1, 0.95, 0.85, 0.4], [3024, 1, 1, 1, 0.8]]}
 TF
-now() { date +%s.%N; }
-best() { # CMD...: the fastest wall time of $runs runs, seconds
-    local b="" t0 t1 dt
-    for _ in $(seq "$runs"); do
-        t0=$(now)
-        "$@" >/dev/null 2>&1
-        t1=$(now)
-        dt=$(echo "$t1 - $t0" | bc -l)
-        if [ -z "$b" ] || [ "$(echo "$dt < $b" | bc -l)" = 1 ]; then b=$dt; fi
-    done
-    echo "$b"
-}
+# shellcheck source=bench/lib.sh
+. "$here/bench/lib.sh"
 echo "VolVault codec benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs, --threads $threads, best of $runs"
 printf '%-14s %-5s %9s %7s %11s %7s %9s %7s %10s %7s\n' input codec "ingest s" "x lzo" \
     "bricks MiB" "x lzo" "read s" "x lzo" "render s" "x lzo"

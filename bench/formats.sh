@@ -26,18 +26,8 @@ done
 command -v lzop >/dev/null || { echo "bench/formats.sh: lzop is missing (apt-get install lzop)" >&2; exit 1; }
 mkdir -p "$dir"
 cd "$dir"
-now() { date +%s.%N; }
-best() {
-    local b="" t0 t1 dt
-    for _ in $(seq "$runs"); do
-        t0=$(now)
-        "$@" >/dev/null 2>&1
-        t1=$(now)
-        dt=$(echo "$t1 - $t0" | bc -l)
-        if [ -z "$b" ] || [ "$(echo "$dt < $b" | bc -l)" = 1 ]; then b=$dt; fi
-    done
-    echo "$b"
-}
+# shellcheck source=bench/lib.sh
+. "$here/bench/lib.sh"
 echo "VolVault input formats benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs, best of $runs"
 p=zarr-phantom$size
 [ -f "$p.raw" ] || "$vv" phantom --size "$size" -o "$p" --quiet >/dev/null

@@ -224,13 +224,8 @@ static json_t *attributes(const zx *x, int channel)
             json_object_set_new(il, "version", json_string("0.4"));
         json_object_set_new(a, "image-label", il);
     }
-    json_t *w = json_object(), *mat = json_array();
-    for (int k = 0; k < 12; k++)
-        json_array_append_new(mat, json_real(m->world.m[k]));
-    json_object_set_new(w, "matrix", mat);
-    json_object_set_new(w, "space", json_string(m->world.space));
-    json_object_set_new(w, "known", json_boolean(m->world.known));
-    json_object_set_new(a, "volvault", json_pack("{s:o,s:s}", "world", w, "unit", m->unit));
+    json_object_set_new(a, "volvault", json_pack("{s:o,s:s}", "world", vv_transform_json(&m->world),
+                                                 "unit", m->unit));
     if (x->d->version == 3) {
         json_object_set_new(a, "version", json_string("0.5"));
         return json_pack("{s:o}", "ome", a);

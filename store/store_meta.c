@@ -65,6 +65,17 @@ void vv_store_meta_free(vv_store_meta *m)
     m->label_count = 0;
 }
 
+json_t *vv_transform_json(const vv_transform *t)
+{
+    json_t *w = json_object(), *mat = json_array();
+    for (int k = 0; k < 12; k++)
+        json_array_append_new(mat, json_real(t->m[k]));
+    json_object_set_new(w, "matrix", mat);
+    json_object_set_new(w, "space", json_string(t->space));
+    json_object_set_new(w, "known", json_boolean(t->known));
+    return w;
+}
+
 static json_t *u64_array(const uint64_t *v, int n)
 {
     json_t *a = json_array();

@@ -182,6 +182,11 @@ int vv_store_txn_commit(vv_store *s, vv_error *err);
  * writes; thread safe. Returns the number of pages written (or a negative error). */
 int vv_store_trickle(vv_store *s, int percent, vv_error *err);
 
+/* The transform as JSON: {"matrix": [12 numbers, row-major 3 x 4], "space", "known"}, as
+ * info --json, the viewer's store list and OME-Zarr exports print it (a new reference). */
+struct json_t;
+struct json_t *vv_transform_json(const vv_transform *t);
+
 /* Key packing. */
 void vv_brick_key_pack(const vv_brick_key *k, uint8_t out[8]);
 void vv_brick_key_unpack(const uint8_t in[8], vv_brick_key *k);

@@ -58,7 +58,7 @@ expect nifti2_cut "cut2.nii: too short for a NIfTI-2 header" -- ingest cut2.nii 
 expect nifti2_series_no_time "series2.nii: the image has 3 time points: pick one with --time" -- ingest series2.nii -o out.vv
 expect nifti2_series_past "series2.nii: --time 3 is past the image's 3 time points (0..2)" -- ingest series2.nii --time 3 -o out.vv
 expect nifti2_series_short "short2.nii" -- ingest short2.nii --time 2 -o out.vv
-expect time_on_3d "long.raw: --time and --channel pick a volume of a 4D or 5D NIfTI image" -- ingest long.raw --dims 64,64,128 --type u8 --time 0 -o out.vv
+expect time_on_3d "long.raw: --time and --channel pick a volume of a 4D or 5D NIfTI or Zarr image" -- ingest long.raw --dims 64,64,128 --type u8 --time 0 -o out.vv
 expect time_not_number "--time" -- ingest series2.nii --time two -o out.vv
 expect tiff_rgb "rgb.tif: 3 samples of 8 bits per pixel" -- ingest rgb.tif -o out.vv
 # A tiled stack cut before its last page's directory, and one whose first tile is damaged.

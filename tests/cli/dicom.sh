@@ -4,7 +4,8 @@
 # named in shuffled order, and an unsigned 16-bit MR) is refused with both listed; --series
 # picks each; values come out voxel for voxel in original units (Hounsfield units for the
 # CT); the placement (LPS) is the orientation, spacing and first position; JPEG lossless
-# (process 14), JPEG-LS, JPEG 2000 and RLE copies read the same; an enhanced multi-frame CT;
+# (process 14), JPEG-LS, JPEG 2000 and RLE copies read the same; an 8-bit series; an enhanced
+# multi-frame CT;
 # a glob and an @LIST; a missing slice, two slices at one position, a truncated file and a
 # folder without DICOM files are refused with one line, nonzero, and no store.
 # Usage: dicom.sh VOLVAULT
@@ -36,7 +37,7 @@ def dataset(sop, suid):
     ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, 'MONOCHROME2'
     ds.is_little_endian, ds.is_implicit_VR = True, False
     return ds
-def series(folder, arr, signed, intercept, iop, origin, step, ps, desc, sop, names):
+def series(folder, arr, signed, intercept, iop, origin, step, ps, desc, sop, names, bits=16):
     os.makedirs(folder, exist_ok=True)
     suid = generate_uid()
     n = np.cross(iop[:3], iop[3:])
@@ -45,13 +46,13 @@ def series(folder, arr, signed, intercept, iop, origin, step, ps, desc, sop, nam
         ds.Modality = 'CT' if sop == CTImageStorage else 'MR'
         ds.SeriesDescription, ds.InstanceNumber = desc, k + 1
         ds.Rows, ds.Columns = arr.shape[1], arr.shape[2]
-        ds.BitsAllocated, ds.BitsStored = 16, 12 if signed else 16
+        ds.BitsAllocated, ds.BitsStored = bits, 12 if signed else bits
         ds.HighBit, ds.PixelRepresentation = ds.BitsStored - 1, 1 if signed else 0
         ds.PixelSpacing, ds.SliceThickness = list(ps), step
         ds.ImageOrientationPatient = list(iop)
         ds.ImagePositionPatient = [float(x) for x in np.array(origin) + k * step * n]
         ds.RescaleSlope, ds.RescaleIntercept = 1, intercept
-        ds.PixelData = arr[k].astype('<i2' if signed else '<u2').tobytes()
+        ds.PixelData = arr[k].astype('<i2' if signed else '<u2' if bits == 16 else 'u1').tobytes()
         ds.save_as(os.path.join(folder, names[k]), write_like_original=False)
     return suid
 a = np.deg2rad(25)
@@ -62,6 +63,10 @@ u_ct = series('two', ct, True, -1024, iop, [-30, 40, 60], 2.5, (0.8, 0.7), 'ct',
 u_mr = series('two', v, False, 0, [1, 0, 0, 0, 1, 0], [0, 0, 0], 1.5, (1, 1), 'mr', MRImageStorage,
               ['m%03d' % k for k in range(24)])
 open('two/notes.txt', 'w').write('not a DICOM file\n')
+# An 8-bit series (u8 of the phantom's labels) with no rescale, alone in its folder.
+series('eight', np.fromfile('p-labels.raw', dtype='u1').reshape(24, 36, 40), False, 0,
+       [1, 0, 0, 0, 1, 0], [0, 0, 0], 1.0, (1, 1), 'u8', MRImageStorage,
+       ['e%03d' % k for k in range(24)], bits=8)
 open('uids', 'w').write(u_ct + '\n' + u_mr + '\n')
 (ct - 1024).astype('<i2').tofile('ct-hu.raw')
 # The placement the CT must get: x along the row direction times the column spacing (0.7),
@@ -115,6 +120,8 @@ w = json.load(open('ct.json'))['world']
 m = np.array(w['matrix']).reshape(3, 4)
 assert w['space'] == 'LPS' and np.allclose(m, np.load('M.npy'), atol=1e-9), m
 PY
+"$vv" ingest eight -o eight.vv --quiet >/dev/null || fail "ingest the 8-bit series"
+"$vv" extract eight.vv -o eight.raw >/dev/null && cmp -s eight.raw p-labels.raw || fail "the 8-bit series differs"
 for c in jpeg jpegls j2k rle; do
     mkdir "$c"
     for f in two/s*; do gdcmconv "--$c" "$f" "$c/$(basename "$f")" >/dev/null 2>&1 || fail "gdcmconv --$c"; done

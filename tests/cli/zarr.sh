@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # OME-Zarr in and out. In: OME-Zarr 0.4 groups written by Debian's python3-zarr (v2) with
-# blosc, zstd and gzip chunks, F order and big-endian, a 5D (t, c, z, y, x) image with
+# uncompressed, blosc, zstd and gzip chunks, F order and big-endian, a 5D (t, c, z, y, x) image with
 # --time/--channel, a missing chunk (its fill value), an image-label group as a label
 # channel; Zarr v3 arrays with sharding_indexed (inner zstd + crc32c chunks, an empty inner
 # chunk, a missing shard, the index with crc32c), transpose and big-endian bytes, written by
@@ -41,6 +41,9 @@ ome(lg, 'seg', {"image-label": {"version": "0.4", "colors": [{"label-value": 2, 
 zarr.open_group('blosc.zarr/labels', mode='a').attrs['labels'] = ['seg']
 a = zarr.open_array('fzstd.zarr', mode='w', shape=v.shape, chunks=(10, 7, 9), dtype='>u2',
                     order='F', compressor=Zstd(level=1), dimension_separator='/')
+a[:] = v
+a = zarr.open_array('raw.zarr', mode='w', shape=v.shape, chunks=(7, 36, 40), dtype='<u2',
+                    compressor=None)
 a[:] = v
 a = zarr.open_array('gzip.zarr', mode='w', shape=v.shape, chunks=(5, 36, 13), dtype='<f4',
                     compressor=GZip(1), fill_value=7)
@@ -138,6 +141,8 @@ ing blosc.zarr --labels blosc.zarr/labels/seg -o blosc.vv
     fail "blosc: the image-label group's voxels differ"
 ing fzstd.zarr -o fzstd.vv
 "$vv" extract fzstd.vv -o f.raw >/dev/null && cmp -s f.raw p.raw || fail "F order, big-endian, zstd: voxels differ"
+ing raw.zarr -o raw.vv
+"$vv" extract raw.vv -o r.raw >/dev/null && cmp -s r.raw p.raw || fail "uncompressed chunks: voxels differ"
 ing gzip.zarr -o gzip.vv
 "$vv" extract gzip.vv -o g.raw >/dev/null && cmp -s g.raw gzip.want ||
     fail "gzip float32 with a missing chunk: voxels differ from the source and fill value"

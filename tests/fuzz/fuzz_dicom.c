@@ -36,12 +36,7 @@ static double take(const uint8_t **p, const uint8_t *end)
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
-    FILE *f = fopen(fuzz_path, "wb");
-    if (f == NULL)
-        return 0;
-    if (size)
-        fwrite(data, 1, size, f);
-    fclose(f);
+    fuzz_put(fuzz_path, data, size);
     uint32_t len;
     int have;
     char msg[300];

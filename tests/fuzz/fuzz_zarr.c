@@ -11,7 +11,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include "fuzz_tmp.h"
+#include "fuzz_read.h"
 #include "vv_preprocess.h"
 
 int LLVMFuzzerInitialize(int *argc, char ***argv);
@@ -32,12 +32,7 @@ static void put(const char *name, const uint8_t *p, size_t n)
 {
     char path[4400];
     snprintf(path, sizeof path, "%s/%s", dir, name);
-    FILE *f = fopen(path, "wb");
-    if (f) {
-        if (n)
-            fwrite(p, 1, n, f);
-        fclose(f);
-    }
+    fuzz_put(path, p, n);
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
@@ -71,39 +66,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         d.channel_set = 1;
         d.channel = (data[0] >> 4) & 1;
     }
-    vv_reader *r;
-    vv_error e = {0};
-    fflush(stderr);
-    int saved = dup(2);
-    FILE *cap = tmpfile();
-    if (saved >= 0 && cap)
-        dup2(fileno(cap), 2);
-    if (vv_reader_open(&r, &d, &e) == VV_OK) {
-        const vv_volume_info *in = vv_reader_info(r);
-        size_t slice = in->dims[0] * in->dims[1] * vv_type_size(in->type);
-        if (slice > 0 && slice <= (1u << 20) && in->dims[2] > 0) {
-            void *buf = malloc(slice * 2);
-            uint64_t n = in->dims[2] < 2 ? in->dims[2] : 2;
-            if (buf)
-                vv_reader_read(r, buf, n, &e);
-            free(buf);
-        }
-        vv_reader_close(r);
-    }
-    fflush(stderr);
-    long printed = 0;
-    if (saved >= 0 && cap) {
-        dup2(saved, 2);
-        fseek(cap, 0, SEEK_END);
-        printed = ftell(cap);
-    }
-    if (saved >= 0)
-        close(saved);
-    if (cap)
-        fclose(cap);
-    if (printed > 0) {
-        fprintf(stderr, "fuzz_zarr: the reader printed %ld bytes on stderr\n", printed);
-        abort();
-    }
+    /* The library never prints (a bad file gets one line, from the caller). */
+    fuzz_open_and_read(&d, "fuzz_zarr: the reader");
     return 0;
 }

@@ -174,6 +174,16 @@ static void rot_z(double m[16], double deg, const double c[3])
     m[7] = c[1] - (sn * c[0] + cs * c[1]);
 }
 
+/* p = m (p, 1) for a row-major 4 x 4 affine m; with dir set, the linear part only. */
+static void xform(const double m[16], double p[3], int dir)
+{
+    double q[3];
+    for (int i = 0; i < 3; i++)
+        q[i] = m[4 * i] * p[0] + m[4 * i + 1] * p[1] + m[4 * i + 2] * p[2] +
+               (dir ? 0 : m[4 * i + 3]);
+    memcpy(p, q, sizeof q);
+}
+
 static void rotated(void)
 {
     vv_error e = {0};
@@ -195,12 +205,8 @@ static void rotated(void)
     v1 = v0;
     double m[16];
     rot_z(m, 90, c);
-    for (int k = 0; k < 2; k++) {
-        double *p = k ? v1.center : v1.eye, q[3];
-        for (int i = 0; i < 3; i++)
-            q[i] = m[4 * i] * p[0] + m[4 * i + 1] * p[1] + m[4 * i + 2] * p[2] + m[4 * i + 3];
-        memcpy(p, q, sizeof q);
-    }
+    xform(m, v1.eye, 0);
+    xform(m, v1.center, 0);
     vv_image a = {0}, b = {0}, ref = {0};
     REQUIRE_OK(draw(&w0, &v0, &st, &a, NULL, NULL), &e);
     REQUIRE_OK(draw(&w1, &v1, &st, &b, NULL, NULL), &e);
@@ -218,16 +224,6 @@ static void rotated(void)
     vv_image_free(&ref);
     vv_tf_destroy(tf);
     vv_store_close(s);
-}
-
-/* p = m (p, 1) for a row-major 4 x 4 affine m; with dir set, the linear part only. */
-static void xform(const double m[16], double p[3], int dir)
-{
-    double q[3];
-    for (int i = 0; i < 3; i++)
-        q[i] = m[4 * i] * p[0] + m[4 * i + 1] * p[1] + m[4 * i + 2] * p[2] +
-               (dir ? 0 : m[4 * i + 3]);
-    memcpy(p, q, sizeof q);
 }
 
 /* A store placed by its scan's own transform: the phantom's voxels behind an NRRD header
