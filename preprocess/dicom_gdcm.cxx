@@ -137,6 +137,53 @@ extern "C" int vv__dcm_read_header(const char *path, vv__dcm_header *h, char *ms
     return -1;
 }
 
+extern "C" int vv__dcm_frame_positions(const char *path, double *pos, int n, char *msg,
+                                       size_t cap)
+{
+    try {
+        quiet();
+        gdcm::Reader r;
+        r.SetFileName(path);
+        std::set<gdcm::Tag> skip;
+        if (!r.ReadUpToTag(gdcm::Tag(0x7fe0, 0x0010), skip)) {
+            say(msg, cap, "not a DICOM file");
+            return -1;
+        }
+        const gdcm::DataSet &ds = r.GetFile().GetDataSet();
+        const gdcm::Tag per(0x5200, 0x9230), plane(0x0020, 0x9113), ipp(0x0020, 0x0032);
+        if (!ds.FindDataElement(per))
+            return 0;
+        gdcm::SmartPointer<gdcm::SequenceOfItems> sq = ds.GetDataElement(per).GetValueAsSQ();
+        if (!sq)
+            return 0;
+        int got = 0;
+        for (gdcm::SequenceOfItems::SizeType i = 1; i <= sq->GetNumberOfItems() && got < n; i++) {
+            const gdcm::DataSet &f = sq->GetItem(i).GetNestedDataSet();
+            if (!f.FindDataElement(plane))
+                break;
+            gdcm::SmartPointer<gdcm::SequenceOfItems> pp = f.GetDataElement(plane).GetValueAsSQ();
+            if (!pp || pp->GetNumberOfItems() < 1)
+                break;
+            const gdcm::DataSet &p = pp->GetItem(1).GetNestedDataSet();
+            if (!p.FindDataElement(ipp))
+                break;
+            const gdcm::ByteValue *bv = p.GetDataElement(ipp).GetByteValue();
+            if (!bv)
+                break;
+            std::string s(bv->GetPointer(), bv->GetLength());
+            if (parse_doubles(s, pos + 3 * got, 3) != 3)
+                break;
+            got++;
+        }
+        return got;
+    } catch (const std::exception &e) {
+        say(msg, cap, e.what());
+    } catch (...) {
+        say(msg, cap, "the DICOM library failed to read it");
+    }
+    return -1;
+}
+
 extern "C" int vv__dcm_read_pixels(const char *path, void *buf, size_t cap, char *msg,
                                    size_t msgcap)
 {

@@ -32,6 +32,11 @@ typedef struct vv__dcm_header {
  * (vv__dicom_precheck): GDCM aborts on some truncated files instead of failing. */
 int vv__dcm_read_header(const char *path, vv__dcm_header *h, char *msg, size_t cap);
 
+/* A multi-frame object's per-frame Image Position (Patient), from its Per-frame Functional
+ * Groups (Plane Position Sequence): up to n positions into pos (3 each); returns how many
+ * frames have one (0 when the object has none), or -1 with msg. */
+int vv__dcm_frame_positions(const char *path, double *pos, int n, char *msg, size_t cap);
+
 /* Decodes every frame of path into buf (rows x cols x frames samples of bits_allocated,
  * little-endian, frame after frame). 0 on success, -1 with msg. */
 int vv__dcm_read_pixels(const char *path, void *buf, size_t cap, char *msg, size_t msgcap);

@@ -25,6 +25,7 @@ typedef struct vv__dicom {
     vv__dcm_header h;
     uint8_t *frame;  /* one slice's decoded pixels */
     uint8_t *all;    /* a multi-frame object's pixels, decoded on the first read */
+    size_t *frame_order; /* a multi-frame object's frames, front to back */
     size_t slice_bytes;
     uint64_t next;
 } vv__dicom;
@@ -548,6 +549,38 @@ int vv__reader_open_dicom(vv_reader *r, const vv_reader_desc *d, vv_error *err)
         step = h0->frames > 1 ? h0->frame_spacing : 1;
         if (!(step > 0))
             step = 1;
+        /* A multi-frame object: its frames ordered and checked like a series' slices, by
+         * their own positions when the object gives them. */
+        if (h0->frames > 1) {
+            int nf = h0->frames;
+            double *pos = malloc((size_t)nf * 3 * sizeof *pos);
+            vv__dcm_header *fh = calloc((size_t)nf, sizeof *fh);
+            dc->frame_order = calloc((size_t)nf, sizeof *dc->frame_order);
+            if (pos == NULL || fh == NULL || dc->frame_order == NULL) {
+                free(pos);
+                free(fh);
+                rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+                goto done;
+            }
+            int got = vv__dcm_frame_positions(keep[0], pos, nf, msg, sizeof msg);
+            for (int k = 0; k < nf; k++)
+                dc->frame_order[k] = (size_t)k;
+            if (got == nf) {
+                for (int k = 0; k < nf; k++) {
+                    fh[k] = *h0;
+                    fh[k].frames = 1;
+                    memcpy(fh[k].position, pos + 3 * k, sizeof fh[k].position);
+                    fh[k].have_position = 1;
+                }
+                rc = vv__dicom_series_order(fh, (size_t)nf, keep[0], dc->frame_order, &step, err);
+                if (rc == VV_OK)
+                    memcpy(h[0].position, pos + 3 * dc->frame_order[0], sizeof h[0].position);
+            }
+            free(pos);
+            free(fh);
+            if (rc != VV_OK)
+                goto done;
+        }
     }
     vv_volume_info *in = &r->info;
     snprintf(in->format, sizeof in->format, "dicom");
@@ -607,6 +640,7 @@ done:
             free(dc->files[i]);
         free(dc->files);
         free(dc->frame);
+        free(dc->frame_order);
         free(dc);
     }
     free(h);
@@ -662,7 +696,7 @@ int vv__dicom_read(vv_reader *r, void *buf, uint64_t n, vv_error *err)
                     return vv_error_set(err, VV_EFORMAT, 0, "%s: %s", dc->files[0], msg);
                 }
             }
-            src = dc->all + dc->next * dc->slice_bytes;
+            src = dc->all + (dc->frame_order ? dc->frame_order[dc->next] : dc->next) * dc->slice_bytes;
         }
         memcpy(out + i * dc->slice_bytes, src, dc->slice_bytes);
         fix_bits(&dc->h, out + i * dc->slice_bytes, dc->slice_bytes / (size_t)(dc->h.bits_allocated / 8));
@@ -686,6 +720,7 @@ void vv__dicom_close(vv_reader *r)
     free(dc->files);
     free(dc->frame);
     free(dc->all);
+    free(dc->frame_order);
     free(dc);
     r->dicom = NULL;
 }

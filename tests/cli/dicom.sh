@@ -5,7 +5,7 @@
 # picks each; values come out voxel for voxel in original units (Hounsfield units for the
 # CT); the placement (LPS) is the orientation, spacing and first position; JPEG lossless
 # (process 14), JPEG-LS, JPEG 2000 and RLE copies read the same; an 8-bit series; an enhanced
-# multi-frame CT;
+# multi-frame CT whose frames are stored top to bottom (ordered by their own positions);
 # a glob and an @LIST; a missing slice, two slices at one position, a truncated file and a
 # folder without DICOM files are refused with one line, nonzero, and no store.
 # Usage: dicom.sh VOLVAULT
@@ -92,13 +92,13 @@ ds.SharedFunctionalGroupsSequence = Sequence([sh])
 frames = []
 for k in range(24):
     f, pp = Dataset(), Dataset()
-    pp.ImagePositionPatient = [5, 6, 7 + 3.0 * k]
+    pp.ImagePositionPatient = [5, 6, 7 + 3.0 * (23 - k)]  # frames stored top to bottom
     f.PlanePositionSequence = Sequence([pp])
     frames.append(f)
 ds.PerFrameFunctionalGroupsSequence = Sequence(frames)
 ds.PixelData = v.astype('<u2').tobytes()
 ds.save_as('mf.dcm', write_like_original=False)
-(v.astype(np.int32) - 1000).astype('<i2').tofile('mf-hu.raw')  # i16 holds them
+(v[::-1].astype(np.int32) - 1000).astype('<i2').tofile('mf-hu.raw')  # i16 holds them
 PY
 ct_uid=$(sed -n 1p uids)
 mr_uid=$(sed -n 2p uids)
@@ -132,6 +132,7 @@ done
 "$vv" ingest mf.dcm -o mf.vv --quiet >/dev/null || fail "ingest the multi-frame CT"
 "$vv" extract mf.vv -o mf.raw >/dev/null && cmp -s mf.raw mf-hu.raw || fail "the multi-frame CT's voxels differ"
 "$vv" info mf.vv | grep -q "spacing 0.6 x 0.9 x 3 mm" || fail "multi-frame spacing: $("$vv" info mf.vv | sed -n 2p)"
+"$vv" info mf.vv | grep -q "voxel 0 at (5, 6, 7)" || fail "multi-frame placement: $("$vv" info mf.vv | sed -n 3p)"
 "$vv" ingest 'two/m*' -o glob.vv --quiet >/dev/null || fail "ingest a glob"
 "$vv" extract glob.vv -o glob.raw >/dev/null && cmp -s glob.raw p.raw || fail "the glob reads differently"
 ls two/s* | sort -r >list.txt

@@ -47,5 +47,12 @@ run cli.verify "$vv" verify "$tmp/p.vv" --deep
 run cli.stats "$vv" stats "$tmp/p.vv" --json --quiet
 run cli.slice "$vv" slice "$tmp/p.vv" --plane 24,24,24,1,1,1 --overlay both -o "$tmp/s.png"
 run cli.histogram "$vv" histogram "$tmp/p.vv" --label bone -o "$tmp/h" --quiet
+# Formats: OME-Zarr out and in (v2 and v3 with shards), NIfTI out, a JPEG-lossless DICOM in.
+run cli.export_zarr2 "$vv" export "$tmp/p.vv" -o "$tmp/e2.zarr" --quiet
+run cli.export_zarr3 "$vv" export "$tmp/p.vv" -o "$tmp/e3.zarr" --zarr 3 --chunk 16 --quiet
+run cli.ingest_zarr2 "$vv" ingest "$tmp/e2.zarr" --labels "$tmp/e2.zarr/labels/label" -o "$tmp/z2.vv" --quiet
+run cli.ingest_zarr3 "$vv" ingest "$tmp/e3.zarr" -o "$tmp/z3.vv" --quiet --codec zstd
+run cli.extract_nifti "$vv" extract "$tmp/z3.vv" -o "$tmp/z3.nii.gz"
+run cli.ingest_dicom "$vv" ingest "$here/fuzz/corpus/dicom/ct-jpeg" -o "$tmp/d.vv" --quiet
 echo "$fails failed"
 [ "$fails" -eq 0 ]
