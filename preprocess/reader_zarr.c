@@ -21,8 +21,10 @@
 
 #define MAX_DIM 5
 #define MAX_B2B 4
-/* A chunk larger than this is refused (its decoded bytes are held whole). */
-#define MAX_CHUNK_BYTES (1ull << 30)
+/* A chunk larger than this is refused (its decoded bytes are held whole), and so is a chunk
+ * row (the slab of slices read at once) larger than MAX_SLAB_BYTES. */
+#define MAX_CHUNK_BYTES (256ull << 20)
+#define MAX_SLAB_BYTES (1ull << 30)
 
 enum { B2B_BLOSC = 1, B2B_ZSTD, B2B_GZIP, B2B_ZLIB, B2B_CRC32C };
 
@@ -535,8 +537,8 @@ int vv__reader_open_zarr(vv_reader *r, const vv_reader_desc *d, vv_error *err)
         cvox *= z->sharded ? z->inner[k] : z->chunk[k];
         ivox *= z->sharded ? z->chunk[k] / z->inner[k] : 1;
         if (cvox * vv_type_size(in->type) > MAX_CHUNK_BYTES || ivox > (1ull << 24))
-            return vv_error_set(err, VV_EFORMAT, 0, "%s: chunks of over 1 GiB (or shards of over "
-                                "2^24 chunks) are not supported", path);
+            return vv_error_set(err, VV_EFORMAT, 0, "%s: chunks of over 256 MiB (or shards of "
+                                "over 2^24 chunks) are not supported", path);
     }
     int n = z->ndim;
     for (int k = 0; k < 3; k++)
@@ -885,6 +887,11 @@ static int load_slab(vv_reader *r, uint64_t z0, vv_error *err)
     z->slab_z0 = z0 / ch * ch;
     z->slab_n = z->slab_z0 + ch <= in->dims[2] ? ch : in->dims[2] - z->slab_z0;
     uint64_t need = in->dims[0] * in->dims[1] * z->slab_n * ts;
+    if (need > MAX_SLAB_BYTES)
+        return vv_error_set(err, VV_EUNSUPPORTED, 0, "%s: a row of chunks holds %llu slices of "
+                            "%llux%llu voxels, over 1 GiB (rechunk with fewer slices a chunk)",
+                            z->dir, (unsigned long long)z->slab_n,
+                            (unsigned long long)in->dims[0], (unsigned long long)in->dims[1]);
     if (grow(&z->slab, (size_t *)&z->slab_cap, need))
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory for a %llu-slice slab",
                             (unsigned long long)z->slab_n);

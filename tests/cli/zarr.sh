@@ -234,7 +234,7 @@ import json; m = json.load(open('bad/noshape.zarr/.zarray')); del m['shape']; js
 bad noshape.zarr "shape and chunks"
 cp -r fzstd.zarr bad/huge.zarr && "$py" -c "
 import json; m = json.load(open('bad/huge.zarr/.zarray')); m['chunks'] = [2**31, 2**31, 2**31]; json.dump(m, open('bad/huge.zarr/.zarray', 'w'))"
-bad huge.zarr "too large\|over 1 GiB"
+bad huge.zarr "too large\|over 256 MiB"
 cp -r sharded.zarr bad/crc.zarr && printf 'XXXX' | dd of=bad/crc.zarr/c/0/0/0 bs=1 seek=$(($(stat -c %s sharded.zarr/c/0/0/0) - 4)) conv=notrunc 2>/dev/null
 bad crc.zarr "crc32c"
 cp -r blosc.zarr bad/nods.zarr && rm bad/nods.zarr/0/.zarray
