@@ -587,16 +587,16 @@ int vv_cmd_export(int argc, char **argv)
                              .ctx = &pr};
     vv_error err = {0};
     int rc = vv_zarr_export(s, &d, &err);
+    int labels = m->ch[VV_CH_LABEL].present || m->ch[VV_CH_LABEL2].present;
     if (!quiet)
         vv_progress_end(&pr);
-    vv_store_close(s);
+    vv_store_close(s); /* m goes with it */
     if (rc != VV_OK) {
         vv_log_error("export: %s", err.msg);
         return 1;
     }
-    printf("exported %s -> %s: OME-Zarr %s (Zarr v%d), %s%s, %.2f s\n", path, out,
-           version == 2 ? "0.4" : "0.5", (int)version, m->ch[VV_CH_LABEL].present
-                                                          ? "scan and labels" : "scan",
-           "", vv_now() - t0);
+    printf("exported %s -> %s: OME-Zarr %s (Zarr v%d), %s, %.2f s\n", path, out,
+           version == 2 ? "0.4" : "0.5", (int)version, labels ? "scan and labels" : "scan",
+           vv_now() - t0);
     return 0;
 }
