@@ -4,8 +4,9 @@
  * index-to-world matrix also under the attributes' "volvault" entry, which OME cannot hold
  * when the axes are oblique). Zarr v2 (OME-Zarr 0.4): chunks of C^3 compressed with blosc
  * (lz4, byte shuffle). Zarr v3 (0.5): shards of C x 8C x 8C (z, y, x) holding chunks of C^3,
- * each bytes + blosc, the index bytes + crc32c at the end. Levels are read C slices at a time
- * (bounded memory); the folder is written as OUT.partial and renamed when complete. */
+ * each bytes + blosc, the index bytes + crc32c at the end. Each thread reads its chunks'
+ * boxes from the store and compresses them (bounded memory: a few chunks a thread); the
+ * folder is written as OUT.partial and renamed when complete. */
 #define _GNU_SOURCE
 #include "preprocess_private.h"
 
@@ -14,6 +15,7 @@
 #include <ftw.h>
 #include <jansson.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -296,28 +298,127 @@ static void le64_put(uint8_t *p, uint64_t v)
         p[i] = (uint8_t)(v >> (8 * i));
 }
 
-/* Compresses one C^3 chunk (padded with 0 past the level's edge) taken from the slab. */
-static int chunk_encode(const uint8_t *slab, const uint64_t dims[3], uint64_t nz, size_t ts,
-                        uint64_t x0, uint64_t y0, uint32_t C, uint8_t *chunk, uint8_t *out,
-                        size_t cap, size_t *len, vv_error *err)
+/* One chunk row of a level, shared by the threads that compress it: v2 chunks or v3 shards
+ * are numbered and each thread takes every T-th. */
+typedef struct row_job {
+    const zx *x;
+    const char *dir;
+    int channel, level;
+    const vv_channel_info *ci;
+    int convert;
+    const uint64_t *dims;
+    uint64_t z0, nz, zi, nx, ny, sx, sy;
+    size_t sts, ts, cap;
+    int nthreads;
+} row_job;
+
+typedef struct row_worker {
+    const row_job *j;
+    int index;
+    uint8_t *box, *conv;          /* the chunk's voxels as stored, and in the output type */
+    uint8_t *chunk, *enc, *shard; /* the padded chunk, its encoding, a shard (v3) */
+    int rc;
+    vv_error err;
+} row_worker;
+
+/* Reads the chunk at (x0, y0) of the row from the store (each thread its own chunks: the
+ * store's decoding runs on every thread), pads it with 0 past the level's edge and
+ * compresses it with blosc into out. */
+static int chunk_encode(row_worker *w, uint64_t x0, uint64_t y0, uint8_t *out, size_t *len)
 {
-    size_t raw = (size_t)C * C * C * ts;
-    memset(chunk, 0, raw);
-    uint64_t wx = x0 + C <= dims[0] ? C : dims[0] - x0;
-    uint64_t wy = y0 + C <= dims[1] ? C : dims[1] - y0;
-    for (uint64_t z = 0; z < nz; z++)
+    const row_job *j = w->j;
+    uint32_t C = j->x->C;
+    size_t ts = j->ts, raw = (size_t)C * C * C * ts;
+    uint64_t wx = x0 + C <= j->dims[0] ? C : j->dims[0] - x0;
+    uint64_t wy = y0 + C <= j->dims[1] ? C : j->dims[1] - y0;
+    uint64_t lo[3] = {x0, y0, j->z0}, hi[3] = {x0 + wx, y0 + wy, j->z0 + j->nz};
+    int rc = vv_store_region_read(j->x->s, j->channel, j->level, lo, hi, w->box, &w->err);
+    if (rc != VV_OK)
+        return rc;
+    const uint8_t *src = w->box;
+    if (j->convert) {
+        vv_values_to_source(j->ci, w->box, w->conv, (size_t)(wx * wy * j->nz));
+        src = w->conv;
+    }
+    memset(w->chunk, 0, raw);
+    for (uint64_t z = 0; z < j->nz; z++)
         for (uint64_t y = 0; y < wy; y++)
-            memcpy(chunk + ((z * C + y) * C) * ts,
-                   slab + ((z * dims[1] + y0 + y) * dims[0] + x0) * ts, wx * ts);
-    int n = blosc_compress_ctx(5, ts > 1 ? BLOSC_SHUFFLE : BLOSC_NOSHUFFLE, ts, raw, chunk, out,
-                               cap, "lz4", 0, 1);
+            memcpy(w->chunk + ((z * C + y) * C) * ts, src + ((z * wy + y) * wx) * ts, wx * ts);
+    int n = blosc_compress_ctx(5, ts > 1 ? BLOSC_SHUFFLE : BLOSC_NOSHUFFLE, ts, raw, w->chunk,
+                               out, j->cap, "lz4", 0, 1);
     if (n <= 0)
-        return vv_error_set(err, VV_ECODEC, 0, "blosc compression failed (%d)", n);
+        return vv_error_set(&w->err, VV_ECODEC, 0, "blosc compression failed (%d)", n);
     *len = (size_t)n;
     return VV_OK;
 }
 
-/* Writes one level of one channel: the array's metadata, then chunk rows of C slices. */
+static void *row_main(void *arg)
+{
+    row_worker *w = arg;
+    const row_job *j = w->j;
+    uint32_t C = j->x->C;
+    char path[4600];
+    w->rc = VV_OK;
+    if (j->x->d->version == 2) {
+        for (uint64_t u = (uint64_t)w->index; w->rc == VV_OK && u < j->nx * j->ny;
+             u += (uint64_t)j->nthreads) {
+            uint64_t yi = u / j->nx, xi = u % j->nx;
+            size_t len;
+            w->rc = chunk_encode(w, xi * C, yi * C, w->enc, &len);
+            if (w->rc == VV_OK) {
+                snprintf(path, sizeof path, "%s/%llu/%llu", j->dir, (unsigned long long)j->zi,
+                         (unsigned long long)yi);
+                w->rc = mkdirs(path, &w->err);
+            }
+            if (w->rc == VV_OK) {
+                size_t l = strlen(path);
+                snprintf(path + l, sizeof path - l, "/%llu", (unsigned long long)xi);
+                w->rc = put_file(path, w->enc, len, &w->err);
+            }
+        }
+        return NULL;
+    }
+    for (uint64_t u = (uint64_t)w->index; w->rc == VV_OK && u < j->sx * j->sy;
+         u += (uint64_t)j->nthreads) {
+        uint64_t syi = u / j->sx, sxi = u % j->sx;
+        size_t used = 0, ib = SHARD_XY * SHARD_XY * 16;
+        uint8_t index[SHARD_XY * SHARD_XY * 16 + 4];
+        for (int k = 0; w->rc == VV_OK && k < SHARD_XY * SHARD_XY; k++) {
+            uint64_t yi = syi * SHARD_XY + (uint64_t)k / SHARD_XY;
+            uint64_t xi = sxi * SHARD_XY + (uint64_t)k % SHARD_XY;
+            if (yi >= j->ny || xi >= j->nx) { /* past the array: an empty chunk */
+                le64_put(index + 16 * k, UINT64_MAX);
+                le64_put(index + 16 * k + 8, UINT64_MAX);
+                continue;
+            }
+            size_t len;
+            w->rc = chunk_encode(w, xi * C, yi * C, w->shard + used, &len);
+            le64_put(index + 16 * k, used);
+            le64_put(index + 16 * k + 8, len);
+            used += len;
+        }
+        if (w->rc != VV_OK)
+            break;
+        uint32_t crc = vv_crc32c(0, index, ib);
+        for (int i = 0; i < 4; i++)
+            index[ib + i] = (uint8_t)(crc >> (8 * i));
+        memcpy(w->shard + used, index, ib + 4);
+        snprintf(path, sizeof path, "%s/c/%llu/%llu", j->dir, (unsigned long long)j->zi,
+                 (unsigned long long)syi);
+        w->rc = mkdirs(path, &w->err);
+        if (w->rc == VV_OK) {
+            size_t l = strlen(path);
+            snprintf(path + l, sizeof path - l, "/%llu", (unsigned long long)sxi);
+            w->rc = put_file(path, w->shard, used + ib + 4, &w->err);
+        }
+    }
+    return NULL;
+}
+
+#define MAX_THREADS 8
+
+/* Writes one level of one channel: the array's metadata, then chunk rows of C slices, each
+ * compressed by up to one thread a CPU. */
 static int write_level(zx *x, int channel, int level, const char *dir)
 {
     const vv_store_meta *m = x->m;
@@ -338,90 +439,72 @@ static int write_level(zx *x, int channel, int level, const char *dir)
         return rc;
     size_t slice = (size_t)(dims[0] * dims[1]);
     size_t raw = (size_t)C * C * C * ts, cap = raw + BLOSC_MAX_OVERHEAD;
-    uint64_t nx = (dims[0] + C - 1) / C, ny = (dims[1] + C - 1) / C;
-    uint64_t sx = (nx + SHARD_XY - 1) / SHARD_XY, sy = (ny + SHARD_XY - 1) / SHARD_XY;
-    uint8_t *buf = malloc(slice * C * sts), *conv = convert ? malloc(slice * C * ts) : NULL;
-    uint8_t *chunk = malloc(raw), *enc = malloc(cap);
-    /* v3: one shard's inner chunks, back to back, and its index. */
-    size_t scap = x->d->version == 3 ? (size_t)SHARD_XY * SHARD_XY * cap : 0;
-    uint8_t *shard = scap ? malloc(scap + SHARD_XY * SHARD_XY * 16 + 4) : NULL;
-    if (buf == NULL || (convert && conv == NULL) || chunk == NULL || enc == NULL ||
-        (scap && shard == NULL))
-        rc = vv_error_set(x->err, VV_ENOMEM, 0, "out of memory for a %llux%llu slab of %u "
-                          "slices", (unsigned long long)dims[0], (unsigned long long)dims[1], C);
+    row_job job = {.x = x, .dir = dir, .channel = channel, .level = level, .ci = ci,
+                   .convert = convert, .dims = dims, .sts = sts, .ts = ts, .cap = cap};
+    job.nx = (dims[0] + C - 1) / C;
+    job.ny = (dims[1] + C - 1) / C;
+    job.sx = (job.nx + SHARD_XY - 1) / SHARD_XY;
+    job.sy = (job.ny + SHARD_XY - 1) / SHARD_XY;
+    uint64_t units = x->d->version == 2 ? job.nx * job.ny : job.sx * job.sy;
+    int nt = vv_cpu_count();
+    nt = nt > MAX_THREADS ? MAX_THREADS : nt;
+    job.nthreads = (uint64_t)nt > units ? (int)units : nt;
+    if (job.nthreads < 1)
+        job.nthreads = 1;
+    /* v3: a shard's inner chunks, back to back, and its index, per thread. */
+    size_t scap = x->d->version == 3
+                      ? (size_t)SHARD_XY * SHARD_XY * cap + SHARD_XY * SHARD_XY * 16 + 4
+                      : 0;
+    row_worker w[MAX_THREADS];
+    memset(w, 0, sizeof w);
+    int ok = 1;
+    for (int t = 0; t < job.nthreads; t++) {
+        w[t].j = &job;
+        w[t].index = t;
+        w[t].box = malloc((size_t)C * C * C * sts);
+        w[t].conv = convert ? malloc(raw) : NULL;
+        w[t].chunk = malloc(raw);
+        w[t].enc = malloc(cap);
+        w[t].shard = scap ? malloc(scap) : NULL;
+        ok &= w[t].box != NULL && (!convert || w[t].conv != NULL) && w[t].chunk != NULL &&
+              w[t].enc != NULL && (!scap || w[t].shard != NULL);
+    }
+    if (!ok)
+        rc = vv_error_set(x->err, VV_ENOMEM, 0, "out of memory for %d chunk buffers of %u^3",
+                          job.nthreads, C);
     for (uint64_t z0 = 0, zi = 0; rc == VV_OK && z0 < dims[2]; z0 += C, zi++) {
-        uint64_t nz = z0 + C <= dims[2] ? C : dims[2] - z0;
-        uint64_t lo[3] = {0, 0, z0}, hi[3] = {dims[0], dims[1], z0 + nz};
-        rc = vv_store_region_read(x->s, channel, level, lo, hi, buf, x->err);
-        if (rc != VV_OK)
-            break;
-        if (convert)
-            vv_values_to_source(ci, buf, conv, slice * nz);
-        const uint8_t *slab = convert ? conv : buf;
-        char path[4600];
-        if (x->d->version == 2) {
-            for (uint64_t yi = 0; rc == VV_OK && yi < ny; yi++)
-                for (uint64_t xi = 0; rc == VV_OK && xi < nx; xi++) {
-                    size_t len;
-                    rc = chunk_encode(slab, dims, nz, ts, xi * C, yi * C, C, chunk, enc, cap,
-                                      &len, x->err);
-                    if (rc == VV_OK) {
-                        snprintf(path, sizeof path, "%s/%llu/%llu", dir, (unsigned long long)zi,
-                                 (unsigned long long)yi);
-                        rc = mkdirs(path, x->err);
-                    }
-                    if (rc == VV_OK) {
-                        size_t l = strlen(path);
-                        snprintf(path + l, sizeof path - l, "/%llu", (unsigned long long)xi);
-                        rc = put_file(path, enc, len, x->err);
-                    }
-                }
-        } else {
-            for (uint64_t syi = 0; rc == VV_OK && syi < sy; syi++)
-                for (uint64_t sxi = 0; rc == VV_OK && sxi < sx; sxi++) {
-                    size_t used = 0;
-                    uint8_t index[SHARD_XY * SHARD_XY * 16 + 4];
-                    for (int k = 0; rc == VV_OK && k < SHARD_XY * SHARD_XY; k++) {
-                        uint64_t yi = syi * SHARD_XY + (uint64_t)k / SHARD_XY;
-                        uint64_t xi = sxi * SHARD_XY + (uint64_t)k % SHARD_XY;
-                        if (yi >= ny || xi >= nx) { /* past the array: an empty chunk */
-                            le64_put(index + 16 * k, UINT64_MAX);
-                            le64_put(index + 16 * k + 8, UINT64_MAX);
-                            continue;
-                        }
-                        size_t len;
-                        rc = chunk_encode(slab, dims, nz, ts, xi * C, yi * C, C, chunk,
-                                          shard + used, cap, &len, x->err);
-                        le64_put(index + 16 * k, used);
-                        le64_put(index + 16 * k + 8, len);
-                        used += len;
-                    }
-                    if (rc != VV_OK)
-                        break;
-                    size_t ib = SHARD_XY * SHARD_XY * 16;
-                    uint32_t crc = vv_crc32c(0, index, ib);
-                    for (int i = 0; i < 4; i++)
-                        index[ib + i] = (uint8_t)(crc >> (8 * i));
-                    memcpy(shard + used, index, ib + 4);
-                    snprintf(path, sizeof path, "%s/c/%llu/%llu", dir, (unsigned long long)zi,
-                             (unsigned long long)syi);
-                    rc = mkdirs(path, x->err);
-                    if (rc == VV_OK) {
-                        size_t l = strlen(path);
-                        snprintf(path + l, sizeof path - l, "/%llu", (unsigned long long)sxi);
-                        rc = put_file(path, shard, used + ib + 4, x->err);
-                    }
-                }
-        }
-        x->done += slice * nz;
+        job.z0 = z0;
+        job.nz = z0 + C <= dims[2] ? C : dims[2] - z0;
+        job.zi = zi;
+        pthread_t th[MAX_THREADS];
+        int started = 0;
+        for (int t = 1; t < job.nthreads; t++)
+            if (pthread_create(&th[t], NULL, row_main, &w[t]) == 0)
+                started = t;
+            else
+                break;
+        /* This thread takes its share, and the shares of threads that did not start. */
+        row_main(&w[0]);
+        for (int t = started + 1; t < job.nthreads && w[0].rc == VV_OK; t++)
+            row_main(&w[t]);
+        for (int t = 1; t <= started; t++)
+            pthread_join(th[t], NULL);
+        for (int t = 0; t < job.nthreads && rc == VV_OK; t++)
+            if (w[t].rc != VV_OK) {
+                rc = w[t].rc;
+                *x->err = w[t].err;
+            }
+        x->done += slice * job.nz;
         if (rc == VV_OK && x->d->progress)
             x->d->progress(x->d->ctx, x->done, x->total);
     }
-    free(buf);
-    free(conv);
-    free(chunk);
-    free(enc);
-    free(shard);
+    for (int t = 0; t < job.nthreads; t++) {
+        free(w[t].box);
+        free(w[t].conv);
+        free(w[t].chunk);
+        free(w[t].enc);
+        free(w[t].shard);
+    }
     return rc;
 }
 
