@@ -1,4 +1,5 @@
-// The C interface to GDCM declared in dicom_gdcm.h. Every call catches what GDCM throws.
+// The C interface to GDCM declared in dicom_gdcm.h. Every call catches what GDCM throws
+// (guarded) and keeps GDCM from printing.
 #include "dicom_gdcm.h"
 
 #include <gdcmAttribute.h>
@@ -41,6 +42,28 @@ std::string value(const gdcm::File &f, gdcm::Tag t)
     return s;
 }
 
+/* Runs f with GDCM quiet; what it throws becomes msg and -1. */
+template <typename F> int guarded(char *msg, size_t cap, const char *what, F f)
+{
+    try {
+        quiet();
+        return f();
+    } catch (const std::exception &e) {
+        say(msg, cap, e.what());
+    } catch (...) {
+        say(msg, cap, what);
+    }
+    return -1;
+}
+
+/* Reads path's header, up to its pixel data. */
+bool read_header(gdcm::Reader &r, const char *path)
+{
+    r.SetFileName(path);
+    std::set<gdcm::Tag> skip;
+    return r.ReadUpToTag(gdcm::Tag(0x7fe0, 0x0010), skip);
+}
+
 void copy(char *dst, size_t cap, const std::string &s)
 {
     std::snprintf(dst, cap, "%s", s.c_str());
@@ -67,13 +90,10 @@ int parse_doubles(const std::string &s, double *out, int n)
 
 extern "C" int vv__dcm_read_header(const char *path, vv__dcm_header *h, char *msg, size_t cap)
 {
-    try {
-        quiet();
+    return guarded(msg, cap, "the DICOM library failed to read it", [&]() -> int {
         std::memset(h, 0, sizeof *h);
         gdcm::Reader r;
-        r.SetFileName(path);
-        std::set<gdcm::Tag> skip;
-        if (!r.ReadUpToTag(gdcm::Tag(0x7fe0, 0x0010), skip)) {
+        if (!read_header(r, path)) {
             say(msg, cap, "not a DICOM file");
             return -1;
         }
@@ -129,23 +149,15 @@ extern "C" int vv__dcm_read_header(const char *path, vv__dcm_header *h, char *ms
             h->slope = ri.size() > 1 ? ri[1] : 1;
         }
         return 0;
-    } catch (const std::exception &e) {
-        say(msg, cap, e.what());
-    } catch (...) {
-        say(msg, cap, "the DICOM library failed to read it");
-    }
-    return -1;
+    });
 }
 
 extern "C" int vv__dcm_frame_positions(const char *path, double *pos, int n, char *msg,
                                        size_t cap)
 {
-    try {
-        quiet();
+    return guarded(msg, cap, "the DICOM library failed to read it", [&]() -> int {
         gdcm::Reader r;
-        r.SetFileName(path);
-        std::set<gdcm::Tag> skip;
-        if (!r.ReadUpToTag(gdcm::Tag(0x7fe0, 0x0010), skip)) {
+        if (!read_header(r, path)) {
             say(msg, cap, "not a DICOM file");
             return -1;
         }
@@ -176,19 +188,13 @@ extern "C" int vv__dcm_frame_positions(const char *path, double *pos, int n, cha
             got++;
         }
         return got;
-    } catch (const std::exception &e) {
-        say(msg, cap, e.what());
-    } catch (...) {
-        say(msg, cap, "the DICOM library failed to read it");
-    }
-    return -1;
+    });
 }
 
 extern "C" int vv__dcm_read_pixels(const char *path, void *buf, size_t cap, char *msg,
                                    size_t msgcap)
 {
-    try {
-        quiet();
+    return guarded(msg, msgcap, "the DICOM library failed to decode it", [&]() -> int {
         gdcm::ImageReader r;
         r.SetFileName(path);
         if (!r.Read()) {
@@ -209,10 +215,5 @@ extern "C" int vv__dcm_read_pixels(const char *path, void *buf, size_t cap, char
             return -1;
         }
         return 0;
-    } catch (const std::exception &e) {
-        say(msg, msgcap, e.what());
-    } catch (...) {
-        say(msg, msgcap, "the DICOM library failed to decode it");
-    }
-    return -1;
+    });
 }
