@@ -4,7 +4,7 @@
 # named in shuffled order, and an unsigned 16-bit MR) is refused with both listed; --series
 # picks each; values come out voxel for voxel in original units (Hounsfield units for the
 # CT); the placement (LPS) is the orientation, spacing and first position; JPEG lossless
-# (process 14), JPEG-LS, JPEG 2000 and RLE copies read the same; an 8-bit series; an enhanced
+# (process 14), JPEG-LS, JPEG 2000 and RLE copies read the same; 8- and 32-bit series; an enhanced
 # multi-frame CT whose frames are stored top to bottom (ordered by their own positions);
 # a glob and an @LIST; a missing slice, two slices at one position, a truncated file and a
 # folder without DICOM files are refused with one line, nonzero, and no store.
@@ -52,7 +52,7 @@ def series(folder, arr, signed, intercept, iop, origin, step, ps, desc, sop, nam
         ds.ImageOrientationPatient = list(iop)
         ds.ImagePositionPatient = [float(x) for x in np.array(origin) + k * step * n]
         ds.RescaleSlope, ds.RescaleIntercept = 1, intercept
-        ds.PixelData = arr[k].astype('<i2' if signed else '<u2' if bits == 16 else 'u1').tobytes()
+        ds.PixelData = arr[k].astype('<i2' if signed else {8: 'u1', 16: '<u2', 32: '<u4'}[bits]).tobytes()
         ds.save_as(os.path.join(folder, names[k]), write_like_original=False)
     return suid
 a = np.deg2rad(25)
@@ -63,6 +63,10 @@ u_ct = series('two', ct, True, -1024, iop, [-30, 40, 60], 2.5, (0.8, 0.7), 'ct',
 u_mr = series('two', v, False, 0, [1, 0, 0, 0, 1, 0], [0, 0, 0], 1.5, (1, 1), 'mr', MRImageStorage,
               ['m%03d' % k for k in range(24)])
 open('two/notes.txt', 'w').write('not a DICOM file\n')
+# A 32-bit series (the phantom's values plus 100000, u32), alone in its folder.
+series('wide', v.astype('<u4') + 100000, False, 0, [1, 0, 0, 0, 1, 0], [0, 0, 0], 1.0, (1, 1),
+       'u32', MRImageStorage, ['w%03d' % k for k in range(24)], bits=32)
+(v.astype('<u4') + 100000).tofile('wide.raw')
 # An 8-bit series (u8 of the phantom's labels) with no rescale, alone in its folder.
 series('eight', np.fromfile('p-labels.raw', dtype='u1').reshape(24, 36, 40), False, 0,
        [1, 0, 0, 0, 1, 0], [0, 0, 0], 1.0, (1, 1), 'u8', MRImageStorage,
@@ -120,6 +124,8 @@ w = json.load(open('ct.json'))['world']
 m = np.array(w['matrix']).reshape(3, 4)
 assert w['space'] == 'LPS' and np.allclose(m, np.load('M.npy'), atol=1e-9), m
 PY
+"$vv" ingest wide -o wide.vv --quiet >/dev/null || fail "ingest the 32-bit series"
+"$vv" extract wide.vv -o wide-out.raw >/dev/null && cmp -s wide-out.raw wide.raw || fail "the 32-bit series differs"
 "$vv" ingest eight -o eight.vv --quiet >/dev/null || fail "ingest the 8-bit series"
 "$vv" extract eight.vv -o eight.raw >/dev/null && cmp -s eight.raw p-labels.raw || fail "the 8-bit series differs"
 for c in jpeg jpegls j2k rle; do
