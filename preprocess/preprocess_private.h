@@ -54,6 +54,10 @@ int vv__reader_open_zarr(vv_reader *r, const vv_reader_desc *d, vv_error *err);
 int vv__zarr_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
 void vv__zarr_rewind(vv_reader *r);
 void vv__zarr_close(vv_reader *r);
+/* Zarr's name of a voxel type: v2 numpy's without the byte order ("u2"), v3's ("uint16"). */
+const char *vv__zarr_type_name(vv_type t, int version);
+/* The OME axis unit of a store unit ("micron" -> "micrometer"), or NULL. */
+const char *vv__ome_unit(const char *store_unit);
 int vv__reader_open_dicom(vv_reader *r, const vv_reader_desc *d, vv_error *err);
 int vv__dicom_read(vv_reader *r, void *buf, uint64_t n, vv_error *err);
 void vv__dicom_rewind(vv_reader *r);

@@ -85,39 +85,64 @@ static json_t *load_json(const char *dir, const char *name, vv_error *err, int q
     return j;
 }
 
-/* numpy dtype strings (v2): "<u2", ">i2", "|u1", "<f4", "<f8", "<u4", "<i4", "|i1". */
-static int v2_dtype(const char *s, vv_type *t, int *big)
+/* Zarr's names of the voxel types (v2: numpy's, without the byte-order character) and the
+ * OME units' names of the store's units, one table each way (export writes them too). */
+static const struct {
+    vv_type t;
+    const char *v2, *v3;
+} zarr_types[] = {{VV_TYPE_U8, "u1", "uint8"},    {VV_TYPE_I8, "i1", "int8"},
+                  {VV_TYPE_U16, "u2", "uint16"},  {VV_TYPE_I16, "i2", "int16"},
+                  {VV_TYPE_U32, "u4", "uint32"},  {VV_TYPE_I32, "i4", "int32"},
+                  {VV_TYPE_F32, "f4", "float32"}, {VV_TYPE_F64, "f8", "float64"}};
+
+const char *vv__zarr_type_name(vv_type t, int version)
 {
-    if (strlen(s) != 3 || (s[0] != '<' && s[0] != '>' && s[0] != '|'))
-        return -1;
-    *big = s[0] == '>';
-    static const struct {
-        const char *k;
-        vv_type t;
-    } map[] = {{"u1", VV_TYPE_U8},  {"i1", VV_TYPE_I8},  {"u2", VV_TYPE_U16}, {"i2", VV_TYPE_I16},
-               {"u4", VV_TYPE_U32}, {"i4", VV_TYPE_I32}, {"f4", VV_TYPE_F32}, {"f8", VV_TYPE_F64}};
-    for (size_t i = 0; i < sizeof map / sizeof map[0]; i++)
-        if (strcmp(s + 1, map[i].k) == 0) {
-            *t = map[i].t;
+    for (size_t i = 0; i < sizeof zarr_types / sizeof zarr_types[0]; i++)
+        if (zarr_types[i].t == t)
+            return version == 2 ? zarr_types[i].v2 : zarr_types[i].v3;
+    return version == 2 ? "f8" : "float64";
+}
+
+static int zarr_type_parse(const char *s, int version, vv_type *t)
+{
+    for (size_t i = 0; i < sizeof zarr_types / sizeof zarr_types[0]; i++)
+        if (strcmp(s, version == 2 ? zarr_types[i].v2 : zarr_types[i].v3) == 0) {
+            *t = zarr_types[i].t;
             return 0;
         }
     return -1;
 }
 
-static int v3_dtype(const char *s, vv_type *t)
+/* numpy dtype strings (v2): a byte order ('<', '>', '|') and a name: "<u2", "|u1". */
+static int v2_dtype(const char *s, vv_type *t, int *big)
 {
-    static const struct {
-        const char *k;
-        vv_type t;
-    } map[] = {{"uint8", VV_TYPE_U8},   {"int8", VV_TYPE_I8},     {"uint16", VV_TYPE_U16},
-               {"int16", VV_TYPE_I16},  {"uint32", VV_TYPE_U32},  {"int32", VV_TYPE_I32},
-               {"float32", VV_TYPE_F32}, {"float64", VV_TYPE_F64}};
-    for (size_t i = 0; i < sizeof map / sizeof map[0]; i++)
-        if (strcmp(s, map[i].k) == 0) {
-            *t = map[i].t;
-            return 0;
-        }
-    return -1;
+    if (strlen(s) != 3 || (s[0] != '<' && s[0] != '>' && s[0] != '|'))
+        return -1;
+    *big = s[0] == '>';
+    return zarr_type_parse(s + 1, 2, t);
+}
+
+/* OME axis units and the store's units: the first row of an OME name gives the store's. */
+static const char *const units[][2] = {
+    {"micrometer", "micron"}, {"micrometer", "um"},   {"millimeter", "mm"},
+    {"nanometer", "nm"},      {"meter", "m"},         {"centimeter", "cm"},
+    {"kilometer", "km"},      {"inch", "inch"},       {"inch", "in"},
+    {"foot", "foot"},         {"foot", "ft"}};
+
+const char *vv__ome_unit(const char *store_unit)
+{
+    for (size_t i = 0; store_unit && i < sizeof units / sizeof units[0]; i++)
+        if (strcmp(store_unit, units[i][1]) == 0)
+            return units[i][0];
+    return NULL;
+}
+
+static const char *unit_of(const char *u)
+{
+    for (size_t i = 0; u && i < sizeof units / sizeof units[0]; i++)
+        if (strcmp(u, units[i][0]) == 0)
+            return units[i][1];
+    return NULL;
 }
 
 static int get_u64s(json_t *a, uint64_t *out, int n)
@@ -299,7 +324,7 @@ static int parse_v3(vv__zarr *z, json_t *a, const char *path, vv_error *err)
     z->ndim = n;
     const char *dt = json_string_value(json_object_get(a, "data_type"));
     vv_type t = VV_TYPE_UNKNOWN;
-    if (dt == NULL || v3_dtype(dt, &t))
+    if (dt == NULL || zarr_type_parse(dt, 3, &t))
         return fail(err, VV_EUNSUPPORTED, path, "zarr.json: data_type '%s' is not supported "
                     "(uint8, int8, uint16, int16, uint32, int32, float32, float64)",
                     dt ? dt : "?");
@@ -316,19 +341,6 @@ static int parse_v3(vv__zarr *z, json_t *a, const char *path, vv_error *err)
     z->fill = fill_of(json_object_get(a, "fill_value"));
     int rc = v3_codecs(z, json_object_get(a, "codecs"), &z->pipe, n, 1, path, err);
     return rc != VV_OK ? rc : (int)t;
-}
-
-/* Units of OME axes to the store's names. */
-static const char *unit_of(const char *u)
-{
-    static const char *const map[][2] = {{"micrometer", "micron"}, {"millimeter", "mm"},
-                                         {"nanometer", "nm"},      {"meter", "m"},
-                                         {"centimeter", "cm"},     {"kilometer", "km"},
-                                         {"inch", "inch"},         {"foot", "foot"}};
-    for (size_t i = 0; u && i < sizeof map / sizeof map[0]; i++)
-        if (strcmp(u, map[i][0]) == 0)
-            return map[i][1];
-    return NULL;
 }
 
 /* Applies a coordinateTransformations list (scale, then translation) to scale/shift, per
@@ -722,47 +734,48 @@ static uint64_t le64(const uint8_t *p)
 
 /* Reads n bytes at off (n = UINT64_MAX: the whole file; *got its size); a file that does
  * not exist sets *missing. */
-static int read_range(const char *file, uint64_t off, uint64_t n, uint8_t **buf, size_t *cap,
-                      int *missing, uint64_t *got_n, vv_error *err)
+/* Reads n bytes at off of an open file into *buf. */
+static int pread_all(int fd, const char *file, uint64_t off, uint64_t n, uint8_t **buf,
+                     size_t *cap, vv_error *err)
 {
-    int fd = open(file, O_RDONLY);
-    *missing = 0;
-    if (fd < 0) {
-        if (errno == ENOENT) {
-            *missing = 1;
-            return VV_OK;
-        }
-        return vv_error_set(err, VV_EIO, errno, "%s: cannot open: %s", file, strerror(errno));
-    }
-    if (n == UINT64_MAX) {
-        struct stat st;
-        if (fstat(fd, &st) != 0 || (uint64_t)st.st_size > MAX_CHUNK_BYTES * 2) {
-            close(fd);
-            return vv_error_set(err, VV_EFORMAT, 0, "%s: a chunk file of over 2 GiB", file);
-        }
-        n = (uint64_t)st.st_size;
-    }
-    if (grow(buf, cap, n ? n : 1)) {
-        close(fd);
+    if (grow(buf, cap, n ? n : 1))
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    }
     uint64_t got = 0;
     while (got < n) {
         ssize_t k = pread(fd, *buf + got, n - got, (off_t)(off + got));
-        if (k <= 0) {
-            int e = errno;
-            close(fd);
+        if (k <= 0)
             return k == 0 ? vv_error_set(err, VV_EIO, 0, "%s: file ends before byte %llu", file,
                                          (unsigned long long)(off + n))
-                          : vv_error_set(err, VV_EIO, e, "%s: read failed: %s", file, strerror(e));
-        }
+                          : vv_error_set(err, VV_EIO, errno, "%s: read failed: %s", file,
+                                         strerror(errno));
         got += (uint64_t)k;
     }
-    close(fd);
-    if (got_n)
-        *got_n = n;
     return VV_OK;
 }
+
+/* Opens a chunk or shard file: -1 with *missing set when there is none (its fill value),
+ * -1 with err set on another failure; *size receives its length. */
+static int open_chunk(const char *file, int *missing, uint64_t *size, vv_error *err)
+{
+    *missing = 0;
+    int fd = open(file, O_RDONLY);
+    struct stat st;
+    if (fd < 0) {
+        if (errno == ENOENT)
+            *missing = 1;
+        else
+            vv_error_set(err, VV_EIO, errno, "%s: cannot open: %s", file, strerror(errno));
+        return -1;
+    }
+    if (fstat(fd, &st) != 0) {
+        vv_error_set(err, VV_EIO, errno, "%s: %s", file, strerror(errno));
+        close(fd);
+        return -1;
+    }
+    *size = (uint64_t)st.st_size;
+    return fd;
+}
+
 
 /* Copies a decoded chunk (C order over its stored axis order, host byte order after the
  * swap) into the slab: origin is the chunk's first element in array coordinates, cshape
@@ -915,8 +928,17 @@ static int load_slab(vv_reader *r, uint64_t z0, vv_error *err)
             int missing, rc;
             if (!z->sharded) {
                 uint64_t len = 0;
-                rc = read_range(file, 0, UINT64_MAX, &z->cbuf, &z->cbuf_cap, &missing, &len, err);
-                if (rc == VV_OK && !missing)
+                int fd = open_chunk(file, &missing, &len, err);
+                if (fd < 0) {
+                    if (missing)
+                        continue;
+                    return err->code;
+                }
+                rc = len > MAX_CHUNK_BYTES * 2
+                         ? vv_error_set(err, VV_EFORMAT, 0, "%s: a chunk file of over 512 MiB", file)
+                         : pread_all(fd, file, 0, len, &z->cbuf, &z->cbuf_cap, err);
+                close(fd);
+                if (rc == VV_OK)
                     rc = decode_chunk(z, in, z->cbuf, (size_t)len, origin, z->chunk, file, err);
                 if (rc != VV_OK)
                     return rc;
@@ -929,24 +951,29 @@ static int load_slab(vv_reader *r, uint64_t z0, vv_error *err)
                 per[k] = z->chunk[k] / z->inner[k];
                 count *= per[k];
             }
-            struct stat st;
-            if (stat(file, &st) != 0) {
-                if (errno == ENOENT)
-                    continue;
-                return vv_error_set(err, VV_EIO, errno, "%s: %s", file, strerror(errno));
+            uint64_t fsize = 0;
+            int fd = open_chunk(file, &missing, &fsize, err);
+            if (fd < 0) {
+                if (missing)
+                    continue; /* a missing shard: the fill value */
+                return err->code;
             }
             int crc = z->ipipe.nb2b == 1 && z->ipipe.b2b[0] == B2B_CRC32C;
-            if (z->ipipe.nb2b > (crc ? 1 : 0))
+            if (z->ipipe.nb2b > (crc ? 1 : 0)) {
+                close(fd);
                 return vv_error_set(err, VV_EUNSUPPORTED, 0, "%s: index codecs other than bytes "
                                     "and crc32c", file);
+            }
             uint64_t ib = count * 16 + (crc ? 4 : 0);
-            if ((uint64_t)st.st_size < ib)
+            if (fsize < ib) {
+                close(fd);
                 return vv_error_set(err, VV_ECORRUPT, 0, "%s: shorter than its index (%llu bytes)",
                                     file, (unsigned long long)ib);
-            uint64_t ioff = z->index_at_start ? 0 : (uint64_t)st.st_size - ib;
+            }
+            uint64_t ioff = z->index_at_start ? 0 : fsize - ib;
             uint8_t *index = NULL;
             size_t icap = 0;
-            rc = read_range(file, ioff, ib, &index, &icap, &missing, NULL, err);
+            rc = pread_all(fd, file, ioff, ib, &index, &icap, err);
             if (rc == VV_OK && crc) {
                 uint32_t want = (uint32_t)index[ib - 4] | (uint32_t)index[ib - 3] << 8 |
                                 (uint32_t)index[ib - 2] << 16 | (uint32_t)index[ib - 1] << 24;
@@ -972,7 +999,7 @@ static int load_slab(vv_reader *r, uint64_t z0, vv_error *err)
                 uint64_t off = le64(index + 16 * k), nb = le64(index + 16 * k + 8);
                 if (off == UINT64_MAX && nb == UINT64_MAX)
                     continue; /* an empty inner chunk: the fill value */
-                if (off > (uint64_t)st.st_size || nb > (uint64_t)st.st_size - off) {
+                if (off > fsize || nb > fsize - off) {
                     rc = vv_error_set(err, VV_ECORRUPT, 0, "%s: inner chunk %llu lies outside "
                                       "the shard", file, (unsigned long long)k);
                     break;
@@ -980,7 +1007,7 @@ static int load_slab(vv_reader *r, uint64_t z0, vv_error *err)
                 uint64_t io[MAX_DIM];
                 for (int a = 0; a < n; a++)
                     io[a] = origin[a] + ic[a] * z->inner[a];
-                rc = read_range(file, off, nb, &z->cbuf, &z->cbuf_cap, &missing, NULL, err);
+                rc = pread_all(fd, file, off, nb, &z->cbuf, &z->cbuf_cap, err);
                 if (rc == VV_OK) {
                     char what[4500];
                     snprintf(what, sizeof what, "%s: inner chunk %llu", file,
@@ -988,6 +1015,7 @@ static int load_slab(vv_reader *r, uint64_t z0, vv_error *err)
                     rc = decode_chunk(z, in, z->cbuf, (size_t)nb, io, z->inner, what, err);
                 }
             }
+            close(fd);
             free(index);
             if (rc != VV_OK)
                 return rc;

@@ -113,64 +113,6 @@ static int put_json(const char *dir, const char *name, json_t *j, vv_error *err)
     return rc;
 }
 
-static const char *v2_dtype(vv_type t)
-{
-    switch (t) {
-    case VV_TYPE_U8:
-        return "|u1";
-    case VV_TYPE_I8:
-        return "|i1";
-    case VV_TYPE_U16:
-        return "<u2";
-    case VV_TYPE_I16:
-        return "<i2";
-    case VV_TYPE_U32:
-        return "<u4";
-    case VV_TYPE_I32:
-        return "<i4";
-    case VV_TYPE_F32:
-        return "<f4";
-    default:
-        return "<f8";
-    }
-}
-
-static const char *v3_dtype(vv_type t)
-{
-    switch (t) {
-    case VV_TYPE_U8:
-        return "uint8";
-    case VV_TYPE_I8:
-        return "int8";
-    case VV_TYPE_U16:
-        return "uint16";
-    case VV_TYPE_I16:
-        return "int16";
-    case VV_TYPE_U32:
-        return "uint32";
-    case VV_TYPE_I32:
-        return "int32";
-    case VV_TYPE_F32:
-        return "float32";
-    default:
-        return "float64";
-    }
-}
-
-static const char *ome_unit(const char *u)
-{
-    static const char *const map[][2] = {{"micron", "micrometer"}, {"um", "micrometer"},
-                                         {"mm", "millimeter"},     {"nm", "nanometer"},
-                                         {"m", "meter"},           {"cm", "centimeter"},
-                                         {"km", "kilometer"},      {"inch", "inch"},
-                                         {"in", "inch"},           {"foot", "foot"},
-                                         {"ft", "foot"}};
-    for (size_t i = 0; i < sizeof map / sizeof map[0]; i++)
-        if (strcmp(u, map[i][0]) == 0)
-            return map[i][1];
-    return NULL;
-}
-
 /* The multiscales entry of one channel: axes z, y, x and per level its scale and the
  * translation of its voxel 0's centre (the diagonal of the store's transform). */
 static json_t *multiscales(const zx *x, int channel, const char *name)
@@ -178,7 +120,7 @@ static json_t *multiscales(const zx *x, int channel, const char *name)
     const vv_store_meta *m = x->m;
     const vv_transform *t = &m->world;
     json_t *axes = json_array();
-    const char *unit = ome_unit(m->unit);
+    const char *unit = vv__ome_unit(m->unit);
     for (int k = 2; k >= 0; k--) {
         json_t *a = json_pack("{s:s,s:s}", "name", (const char *[]){"x", "y", "z"}[k], "type",
                               "space");
@@ -246,11 +188,13 @@ static json_t *array_meta(const zx *x, const uint64_t dims[3], vv_type t)
 {
     uint64_t C = x->C;
     size_t ts = vv_type_size(t);
+    char v2_dtype[8]; /* numpy's: little-endian, or '|' for bytes */
+    snprintf(v2_dtype, sizeof v2_dtype, "%c%s", ts == 1 ? '|' : '<', vv__zarr_type_name(t, 2));
     if (x->d->version == 2)
         return json_pack("{s:i,s:[III],s:[III],s:s,s:{s:s,s:s,s:i,s:i,s:i},s:i,s:s,s:n,s:s}",
                          "zarr_format", 2, "shape", (json_int_t)dims[2], (json_int_t)dims[1],
                          (json_int_t)dims[0], "chunks", (json_int_t)C, (json_int_t)C,
-                         (json_int_t)C, "dtype", v2_dtype(t), "compressor", "id", "blosc",
+                         (json_int_t)C, "dtype", v2_dtype, "compressor", "id", "blosc",
                          "cname", "lz4", "clevel", 5, "shuffle", ts > 1 ? 1 : 0, "blocksize", 0,
                          "fill_value", 0, "order", "C", "filters", "dimension_separator", "/");
     json_t *inner = json_pack("[{s:s,s:{s:s}},o]", "name", "bytes", "configuration", "endian",
@@ -264,7 +208,7 @@ static json_t *array_meta(const zx *x, const uint64_t dims[3], vv_type t)
     return json_pack("{s:i,s:s,s:[III],s:s,s:{s:s,s:{s:[III]}},s:{s:s,s:{s:s}},s:i,s:[o],"
                      "s:[sss]}",
                      "zarr_format", 3, "node_type", "array", "shape", (json_int_t)dims[2],
-                     (json_int_t)dims[1], (json_int_t)dims[0], "data_type", v3_dtype(t),
+                     (json_int_t)dims[1], (json_int_t)dims[0], "data_type", vv__zarr_type_name(t, 3),
                      "chunk_grid", "name", "regular", "configuration", "chunk_shape",
                      (json_int_t)C, (json_int_t)(C * SHARD_XY), (json_int_t)(C * SHARD_XY),
                      "chunk_key_encoding", "name", "default", "configuration", "separator", "/",
