@@ -51,9 +51,16 @@ const char vv_usage_ingest[] =
     "  --apron N             replicated border voxels per side (default 1)\n"
     "  --codec C             brick codec: lzo (LZO1X-1, the default), lz4 or zstd (level 1);\n"
     "                        every reader reads all three\n"
-    "  --memory SIZE         memory budget (default 512M); the need is about\n"
-    "                        X*Y*(B+2A+1)*bytes*4/3 per channel plus 60 MiB, and a budget\n"
-    "                        below it is refused with the minimum named\n"
+    "  --memory SIZE         memory budget (default 512M). Whole slices need about\n"
+    "                        X*Y*(B+2A+1)*bytes*4/3 per channel plus 60 MiB; when that is\n"
+    "                        more, the input is read in columns of bricks instead (the\n"
+    "                        widest that fit), whose need does not grow with X*Y. Inputs\n"
+    "                        that cannot be read at an offset (gzip, TIFF, Zarr, DICOM)\n"
+    "                        are then first copied to a scratch file in STORE.partial (as\n"
+    "                        large as the input, uncompressed; removed at the end). A\n"
+    "                        budget below every choice is refused with the minimum named\n"
+    "  --tile N              read in columns of NxN bricks (N a power of two >= 2)\n"
+    "                        whatever the budget\n"
     "  --threads N           compression workers (default: number of CPUs)\n"
     "  --force               replace an existing STORE (once the new one is complete), or\n"
     "                        discard an interrupted STORE.partial and start over\n"
@@ -188,6 +195,10 @@ int vv_cmd_ingest(int argc, char **argv)
         } else if (vv_args_opt(&a, arg, "--threads")) {
             if (vv_args_u64(&a, "--threads", 1, 256, &v) == 0)
                 d.threads = (int)v;
+        } else if (vv_args_opt(&a, arg, "--tile")) {
+            uint64_t t;
+            if (vv_args_u64(&a, "--tile", 2, 65536, &t) == 0)
+                d.tile = (uint32_t)t;
         } else if (vv_args_opt(&a, arg, "--memory")) {
             vv_args_size(&a, "--memory", &d.memory_bytes);
         } else if (arg[0] == '-' && arg[1] != '\0') {
@@ -222,6 +233,14 @@ int vv_cmd_ingest(int argc, char **argv)
         printf("resumed: %llu bricks were already committed\n",
                (unsigned long long)rep.bricks_skipped);
     char b1[32], b2[32], b3[32];
+    if (rep.tile) {
+        printf("read in columns of %ux%u bricks", rep.tile, rep.tile);
+        if (rep.spilled_bytes)
+            printf(" (%s of input copied to a scratch file first: gzip, TIFF, Zarr and DICOM "
+                   "inputs cannot be read at an offset)",
+                   vv_format_bytes(b1, sizeof b1, rep.spilled_bytes));
+        printf("; memory need %s\n", vv_format_bytes(b2, sizeof b2, rep.memory_need));
+    }
     printf("ingested %s -> %s: %d levels, %llu bricks, %s read, store %s, %.2f s (%.0f MB/s), "
            "peak RSS %s\n",
            d.scalar.path, d.out, rep.levels, (unsigned long long)rep.bricks_written,

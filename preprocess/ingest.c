@@ -1,10 +1,17 @@
 /* Streaming ingest: reader -> per-level bricker (this thread) -> N compress workers -> one
  * Berkeley DB writer in batched transactions. Memory is bounded by the sliding windows of the
- * level streams and the two bounded queues, independent of the volume's depth. */
+ * level streams and the two bounded queues, independent of the volume's depth.
+ *
+ * When whole slices do not fit the budget, the volume is read in columns: squares of T x T
+ * level-0 bricks (T = 2^L) with a margin, each streamed through z on its own. A column makes
+ * its bricks of levels 0..L-1 and hands its part of level L to a small in-memory volume of
+ * level L, from which the levels above are made once every column is done. Inputs that
+ * cannot be read at an offset are first copied to a scratch file in the partial store. */
 #define _GNU_SOURCE
 #include "ingest_private.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <ftw.h>
 #include <jansson.h>
 #include <math.h>
@@ -20,6 +27,7 @@
 #define BATCH_BYTES (32u << 20)
 #define DB_CACHE_BYTES (32u << 20)
 #define HIST_BINS 65536
+#define ROWBUF_BYTES (1u << 20) /* column reads: rows read together */
 
 /* ---- bounded queue ---------------------------------------------------------------------- */
 
@@ -169,9 +177,16 @@ typedef struct source {
     map_kind map;
     double lo, hi;   /* MAP_SHIFT: lo is the shift; MAP_LINEAR: [lo, hi] -> [0, 65535] */
     int integral;    /* the range pass saw only whole numbers */
-    void *native;    /* one slice in the file's type */
+    void *native;    /* one slice in the file's type (a column's part of it) */
     void *conv;      /* one slice in the stored type */
     vv__lstream *ls;
+    /* Column reading: the file read at offsets (the input's own or its scratch copy). */
+    int box_fd;
+    uint64_t box_off;
+    int box_swap;
+    char *spill;       /* the scratch copy of an input that cannot be read at an offset */
+    uint8_t *rowbuf;   /* ROWBUF_BYTES */
+    uint8_t *coarse;   /* level L of the whole volume, filled by the columns */
 } source;
 
 typedef struct ingest {
@@ -200,8 +215,9 @@ typedef struct ingest {
     uint64_t written;
     double t_put, t_commit; /* writer: seconds in puts and in commits */
     vv_node_info *nodes[VV_CH_COUNT][VV_MAX_LEVELS]; /* node index, filled by the writer */
-    /* Progress: bricks seen per z-slab of bricks, the leading complete slabs (committed with
-     * the batch that completes them), and on resume the slabs committed before. */
+    /* Progress: bricks seen per unit (a z-slab of bricks, of a column's with columns), the
+     * leading complete units (committed with the batch that completes them), and on resume
+     * the units committed before. */
     uint32_t *slab_count[VV_CH_COUNT][VV_MAX_LEVELS];
     uint32_t done_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
     uint32_t skip_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
@@ -209,6 +225,17 @@ typedef struct ingest {
     int store_fault;  /* a write to the store failed (disk full, file size limit, I/O) */
     int resumed;
     uint64_t skipped;
+    uint64_t need; /* the memory bound of the mode chosen */
+    /* Columns (tile_l 0: whole slices). */
+    int tile_l;              /* L: columns of T = 2^L bricks a side make levels 0..L-1 */
+    uint32_t T;
+    uint64_t halo;           /* level-0 voxels read around a column */
+    uint32_t ntiles[2];
+    uint64_t org[2], size[2];  /* the column being read, margin included */
+    uint64_t in_lo[2], in_hi[2]; /* its own voxels (global, level 0) */
+    uint64_t cdims[3];       /* level L of the volume */
+    uint64_t gslice;         /* voxels of a slice the gradient engine gets */
+    uint64_t spilled;        /* bytes copied to scratch files */
 } ingest;
 
 static void fail_with(ingest *g, const vv_error *e)
@@ -226,8 +253,10 @@ static int has_failed(ingest *g)
     return __atomic_load_n(&g->failed, __ATOMIC_ACQUIRE);
 }
 
-/* Converts one slice of a source into its stored type. */
-static int convert_slice(source *s, uint64_t n, uint64_t z, vv_error *err)
+/* Converts one slice of a source (or of a column: rows of nx voxels from x0, y0) into its
+ * stored type. */
+static int convert_slice(source *s, uint64_t n, uint64_t nx, uint64_t x0, uint64_t y0,
+                         uint64_t z, vv_error *err)
 {
     vv_type t = s->info->type;
     if (s->map == MAP_IDENT) {
@@ -240,12 +269,10 @@ static int convert_slice(source *s, uint64_t n, uint64_t z, vv_error *err)
         double o;
         if (is_label) {
             if (v < 0 || v > 65535 || v != floor(v)) {
-                uint64_t nx = s->info->dims[0];
                 return vv_error_set(err, VV_ERANGE, 0,
                                     "label %.0f at voxel (%llu,%llu,%llu) does not fit in 16 bits",
-                                    v,
-                                    (unsigned long long)(i % nx), (unsigned long long)(i / nx),
-                                    (unsigned long long)z);
+                                    v, (unsigned long long)(i % nx + x0),
+                                    (unsigned long long)(i / nx + y0), (unsigned long long)z);
             }
             o = v;
         } else if (s->map == MAP_SHIFT) {
@@ -262,34 +289,101 @@ static int convert_slice(source *s, uint64_t n, uint64_t z, vv_error *err)
     return VV_OK;
 }
 
+static void range_update(vv_type t, const void *buf, uint64_t n, double *lo, double *hi,
+                         int *integral)
+{
+    for (uint64_t i = 0; i < n; i++) {
+        double v = vv_type_get(t, buf, i);
+        if (isnan(v))
+            continue;
+        *lo = v < *lo ? v : *lo;
+        *hi = v > *hi ? v : *hi;
+        *integral &= v == floor(v);
+    }
+}
+
+static int pread_full(int fd, void *buf, size_t n, uint64_t off, const char *path,
+                      vv_error *err)
+{
+    size_t got = 0;
+    while (got < n) {
+        ssize_t r = pread(fd, (uint8_t *)buf + got, n - got, (off_t)(off + got));
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r < 0)
+            return vv_error_set(err, VV_EIO, errno, "%s: read failed: %s", path,
+                                strerror(errno));
+        if (r == 0)
+            return vv_error_set(err, VV_EIO, 0, "%s: data ends after %llu bytes", path,
+                                (unsigned long long)(off + got));
+        got += (size_t)r;
+    }
+    return VV_OK;
+}
+
+static void swap_voxels(void *buf, uint64_t n, size_t ts)
+{
+    uint8_t *p = buf;
+    for (uint64_t i = 0; i < n; i++, p += ts)
+        for (size_t a = 0, b = ts - 1; a < b; a++, b--) {
+            uint8_t t = p[a];
+            p[a] = p[b];
+            p[b] = t;
+        }
+}
+
+static void scratch_name(char *out, size_t cap, const char *partial, const char *role)
+{
+    snprintf(out, cap, "%s/scratch-%s.raw", partial, role);
+}
+
+static const char *box_path(const source *s)
+{
+    return s->spill ? s->spill : s->r->st.path ? s->r->st.path : s->path;
+}
+
 static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_error *err)
 {
     const vv_volume_info *in = s->info;
     uint64_t n = in->dims[0] * in->dims[1];
+    size_t ts = vv_type_size(in->type);
     double lo = INFINITY, hi = -INFINITY;
     int integral = 1;
-    for (uint64_t z = 0; z < in->dims[2]; z++) {
-        int rc = vv_reader_read(s->r, s->native, 1, err);
-        if (rc != VV_OK)
-            return rc;
-        for (uint64_t i = 0; i < n; i++) {
-            double v = vv_type_get(in->type, s->native, i);
-            if (isnan(v))
-                continue;
-            lo = v < lo ? v : lo;
-            hi = v > hi ? v : hi;
-            integral &= v == floor(v);
+    int rc = VV_OK;
+    if (g->tile_l) {
+        /* Columns: the file in pieces of ROWBUF_BYTES, no slice in memory. */
+        uint64_t total = n * in->dims[2], per = ROWBUF_BYTES / ts;
+        for (uint64_t i = 0; i < total && rc == VV_OK; i += per) {
+            uint64_t k = total - i < per ? total - i : per;
+            rc = pread_full(s->box_fd, s->rowbuf, k * ts, s->box_off + i * ts, box_path(s), err);
+            if (rc != VV_OK)
+                break;
+            if (s->box_swap)
+                swap_voxels(s->rowbuf, k, ts);
+            range_update(in->type, s->rowbuf, k, &lo, &hi, &integral);
+            *done += k * ts;
+            if (!g->d->quiet)
+                vv_progress_update(p, *done);
         }
-        *done += n * vv_type_size(in->type);
-        if (!g->d->quiet)
-            vv_progress_update(p, *done);
+    } else {
+        for (uint64_t z = 0; z < in->dims[2] && rc == VV_OK; z++) {
+            rc = vv_reader_read(s->r, s->native, 1, err);
+            if (rc != VV_OK)
+                break;
+            range_update(in->type, s->native, n, &lo, &hi, &integral);
+            *done += n * ts;
+            if (!g->d->quiet)
+                vv_progress_update(p, *done);
+        }
     }
+    if (rc != VV_OK)
+        return rc;
     if (!(lo <= hi))
         lo = hi = 0;
     s->lo = lo;
     s->hi = hi;
     s->integral = integral;
-    return vv_reader_rewind(s->r, err);
+    return g->tile_l ? VV_OK : vv_reader_rewind(s->r, err);
 }
 
 static void *brick_alloc(void *ctx)
@@ -298,17 +392,22 @@ static void *brick_alloc(void *ctx)
     return pool_get(&g->bricks);
 }
 
+/* The largest gradient of the column's own voxels (its margin's are another column's). */
 static int grad_max_cb(void *ctx, uint64_t z, const int32_t *gx, const int32_t *gy,
                        const int32_t *gz)
 {
     (void)z;
     ingest *g = ctx;
-    size_t n = g->meta.dims[0] * g->meta.dims[1];
+    uint64_t nx = g->size[0];
     double m2 = g->grad_max * g->grad_max;
-    for (size_t i = 0; i < n; i++) {
-        double v = (double)gx[i] * gx[i] + (double)gy[i] * gy[i] + (double)gz[i] * gz[i];
-        if (v > m2)
-            m2 = v;
+    for (uint64_t y = g->in_lo[1]; y < g->in_hi[1]; y++) {
+        size_t row = (size_t)((y - g->org[1]) * nx);
+        for (uint64_t x = g->in_lo[0]; x < g->in_hi[0]; x++) {
+            size_t i = row + (size_t)(x - g->org[0]);
+            double v = (double)gx[i] * gx[i] + (double)gy[i] * gy[i] + (double)gz[i] * gz[i];
+            if (v > m2)
+                m2 = v;
+        }
     }
     g->grad_max = sqrt(m2);
     return VV_OK;
@@ -319,12 +418,49 @@ static int grad_out_cb(void *ctx, uint64_t z, const int32_t *gx, const int32_t *
 {
     (void)z;
     ingest *g = ctx;
-    size_t n = g->meta.dims[0] * g->meta.dims[1];
+    size_t n = g->gslice;
     for (size_t i = 0; i < n; i++) {
         int32_t v[3] = {gx[i], gy[i], gz[i]};
         g->grad_slice[i] = vv_gradient_pack(v, g->grad_max);
     }
     return vv__lstream_push(g->grad_ls, g->grad_slice);
+}
+
+/* ---- progress units ---------------------------------------------------------------------- */
+
+/* A level's bricks are committed in units: z-slabs of bricks, or with columns, a column's
+ * slab (columns in order, each bottom to top), as the bricker makes them. A level made from
+ * whole slices (all of them without columns, those from L up with) has one column. */
+static int column_level(const ingest *g, uint32_t level)
+{
+    return g->tile_l && level < (uint32_t)g->tile_l;
+}
+
+static uint32_t level_units(const ingest *g, int c, int l)
+{
+    uint32_t gz = g->meta.ch[c].level[l].grid[2];
+    return column_level(g, (uint32_t)l) ? gz * g->ntiles[0] * g->ntiles[1] : gz;
+}
+
+static uint32_t unit_of(const ingest *g, const vv_brick_key *k)
+{
+    if (!column_level(g, k->level))
+        return k->z;
+    uint32_t span = g->T >> k->level;
+    uint32_t t = (k->y / span) * g->ntiles[0] + k->x / span;
+    return t * g->meta.ch[k->channel].level[k->level].grid[2] + k->z;
+}
+
+static uint32_t unit_bricks(const ingest *g, int c, int l, uint32_t unit)
+{
+    const vv_level_info *li = &g->meta.ch[c].level[l];
+    if (!column_level(g, (uint32_t)l))
+        return li->grid[0] * li->grid[1];
+    uint32_t t = unit / li->grid[2], span = g->T >> l;
+    uint32_t tx = t % g->ntiles[0], ty = t / g->ntiles[0];
+    uint32_t x1 = (tx + 1) * span < li->grid[0] ? (tx + 1) * span : li->grid[0];
+    uint32_t y1 = (ty + 1) * span < li->grid[1] ? (ty + 1) * span : li->grid[1];
+    return (x1 - tx * span) * (y1 - ty * span);
 }
 
 /* ---- pipeline --------------------------------------------------------------------------- */
@@ -347,7 +483,7 @@ static int on_brick(void *ctx, int channel, int level, uint32_t bx, uint32_t by,
     j->key = (vv_brick_key){(uint32_t)channel, (uint32_t)level, bx, by, bz};
     j->voxels = buf;
     j->type = g->meta.ch[channel].type;
-    j->skip = bz < g->skip_prefix[channel][level];
+    j->skip = unit_of(g, &j->key) < g->skip_prefix[channel][level];
     queue_push(&g->work, j);
     return VV_OK;
 }
@@ -428,11 +564,12 @@ static void *worker_main(void *arg)
 /* A brick reached the writer: its slab's count, and the leading slabs now complete. */
 static void count_slab(ingest *g, const vv_brick_key *k)
 {
-    const vv_level_info *li = &g->meta.ch[k->channel].level[k->level];
-    uint32_t *c = g->slab_count[k->channel][k->level];
-    uint32_t *p = &g->done_prefix[k->channel][k->level];
-    c[k->z]++;
-    while (*p < li->grid[2] && c[*p] == li->grid[0] * li->grid[1])
+    int ch = (int)k->channel, l = (int)k->level;
+    uint32_t *c = g->slab_count[ch][l];
+    uint32_t *p = &g->done_prefix[ch][l];
+    uint32_t units = level_units(g, ch, l);
+    c[unit_of(g, k)]++;
+    while (*p < units && c[*p] == unit_bricks(g, ch, l, *p))
         (*p)++;
 }
 
@@ -594,6 +731,7 @@ static int open_source(ingest *g, source *s, const vv_reader_desc *rd, const cha
     s->role = role;
     s->path = rd->path;
     s->channel = channel;
+    s->box_fd = -1;
     int rc = vv_reader_open(&s->r, rd, err);
     if (rc != VV_OK)
         return rc;
@@ -621,10 +759,32 @@ static int open_source(ingest *g, source *s, const vv_reader_desc *rd, const cha
                 return vv_error_set(err, VV_EINVAL, 0, "--window needs lo < hi");
         }
     }
-    size_t slice = s->info->dims[0] * s->info->dims[1];
-    s->native = malloc(slice * vv_type_size(t));
-    s->conv = malloc(slice * vv_type_size(s->stored));
-    if (s->native == NULL || s->conv == NULL)
+    return VV_OK;
+}
+
+/* Slice buffers: whole slices, or with columns the largest column's and the level-L volume. */
+static int alloc_buffers(ingest *g, vv_error *err)
+{
+    uint64_t slice = g->meta.dims[0] * g->meta.dims[1];
+    if (g->tile_l) {
+        uint64_t w = (uint64_t)g->T * g->B + 2 * g->halo;
+        slice = (g->meta.dims[0] < w ? g->meta.dims[0] : w) *
+                (g->meta.dims[1] < w ? g->meta.dims[1] : w);
+    }
+    for (int i = 0; i < g->nsrc; i++) {
+        source *s = &g->src[i];
+        s->native = malloc(slice * vv_type_size(s->info->type));
+        s->conv = malloc(slice * vv_type_size(s->stored));
+        if (s->native == NULL || s->conv == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        if (g->tile_l) {
+            s->rowbuf = malloc(ROWBUF_BYTES);
+            s->coarse = malloc(g->cdims[0] * g->cdims[1] * g->cdims[2] * vv_type_size(s->stored));
+            if (s->rowbuf == NULL || s->coarse == NULL)
+                return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        }
+    }
+    if (g->d->gradients && (g->grad_slice = malloc(slice * 4)) == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     return VV_OK;
 }
@@ -673,6 +833,25 @@ static void finish_mapping(source *s, int have_window)
     }
 }
 
+/* What every ingest holds beside its slices: the queues and pools of bricks and records,
+ * the database cache, the workers' histograms and the readers' own buffers. */
+static uint64_t fixed_need(const vv_ingest_desc *d, const vv_volume_info *info, int inputs)
+{
+    uint32_t B = d->brick ? d->brick : 32;
+    uint32_t A = d->apron_set ? d->apron : 1;
+    int threads = d->threads > 0 ? d->threads : vv_cpu_count();
+    uint64_t S = B + 2 * A;
+    uint64_t qcap = 4 * (uint64_t)threads + 8;
+    return info->read_bytes * (uint64_t)inputs +
+           2 * qcap * vv_brick_encode_bound(S * S * S * 4) + DB_CACHE_BYTES + (16u << 20) +
+           (uint64_t)threads * ((uint64_t)VV_CH_COUNT * HIST_BINS * 8 + (64u << 10));
+}
+
+static int desc_inputs(const vv_ingest_desc *d)
+{
+    return 1 + (d->labels.path != NULL) + (d->labels2.path != NULL);
+}
+
 uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *info)
 {
     uint32_t B = d->brick ? d->brick : 32;
@@ -680,18 +859,128 @@ uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *in
     int levels = vv_store_levels_for(info->dims, B);
     uint64_t slice = info->dims[0] * info->dims[1];
     size_t vs = info->type == VV_TYPE_U8 ? 1 : 2;
-    int inputs = 1 + (d->labels.path != NULL) + (d->labels2.path != NULL);
+    int inputs = desc_inputs(d);
     uint64_t need = (uint64_t)inputs * (vv__lstream_bytes(info->dims, vs, B, A, levels) +
                                         slice * (8 + vs));
     if (d->gradients)
         need += vv__grad_bytes(info->dims) + vv__lstream_bytes(info->dims, 4, B, A, 1) + slice * 4;
-    need += info->read_bytes * (uint64_t)inputs;
-    int threads = d->threads > 0 ? d->threads : vv_cpu_count();
-    uint64_t S = B + 2 * A;
-    uint64_t qcap = 4 * (uint64_t)threads + 8;
-    need += 2 * qcap * vv_brick_encode_bound(S * S * S * 4) + DB_CACHE_BYTES + (16u << 20) +
-            (uint64_t)threads * ((uint64_t)VV_CH_COUNT * HIST_BINS * 8 + (64u << 10));
-    return need;
+    return need + fixed_need(d, info, inputs);
+}
+
+/* Level-0 voxels read on each side of a column of 2^L bricks: the aprons of its bricks at
+ * levels below L (A voxels of level L-1 are A * 2^(L-1) of level 0), the gradient's reach
+ * (2 voxels beyond an apron), rounded up to a multiple of 2^L so that the column's voxels
+ * pair up at every level as the volume's do. */
+static uint64_t column_halo(uint32_t A, int L, int gradients)
+{
+    uint64_t need = (uint64_t)A << (L - 1), unit = 1ull << L;
+    if (gradients && need < A + 2)
+        need = A + 2;
+    return (need + unit - 1) / unit * unit;
+}
+
+static uint64_t level_dim(uint64_t d, int level)
+{
+    for (int k = 0; k < level; k++)
+        d = (d + 1) / 2;
+    return d;
+}
+
+/* The need when read in columns of 2^L bricks a side; scratch lists the inputs that are
+ * copied to scratch files (they are read a slice, or a piece of a stream, at a time). */
+static uint64_t column_need(const vv_ingest_desc *d, const vv_volume_info *info, int L,
+                            uint64_t copy_slice)
+{
+    uint32_t B = d->brick ? d->brick : 32;
+    uint32_t A = d->apron_set ? d->apron : 1;
+    int levels = vv_store_levels_for(info->dims, B);
+    uint64_t H = column_halo(A, L, d->gradients), w = ((uint64_t)B << L) + 2 * H;
+    uint64_t sub[3] = {info->dims[0] < w ? info->dims[0] : w,
+                       info->dims[1] < w ? info->dims[1] : w, info->dims[2]};
+    uint64_t cd[3] = {level_dim(info->dims[0], L), level_dim(info->dims[1], L),
+                      level_dim(info->dims[2], L)};
+    uint64_t slice = sub[0] * sub[1];
+    size_t vs = info->type == VV_TYPE_U8 ? 1 : 2;
+    int inputs = desc_inputs(d);
+    uint64_t per = vv__lstream_bytes(sub, vs, B, A, L + 1) + slice * (8 + vs) + ROWBUF_BYTES +
+                   cd[0] * cd[1] * cd[2] * vs + vv__lstream_bytes(cd, vs, B, A, levels - L);
+    uint64_t need = (uint64_t)inputs * per + copy_slice;
+    if (d->gradients)
+        need += vv__grad_bytes(sub) + vv__lstream_bytes(sub, 4, B, A, 1) + slice * 4;
+    return need + fixed_need(d, info, inputs);
+}
+
+/* Readers that deliver whole slices only (their copy to a scratch file goes a slice at a
+ * time); the others are byte streams. */
+static int slice_reader(const vv_reader *r)
+{
+    return r->tiff != NULL || r->zarr != NULL || r->dicom != NULL;
+}
+
+/* An input read at offsets in place: an uncompressed file of one data block (raw, NRRD,
+ * NIfTI, MetaImage). Others (gzip streams, TIFF, Zarr, DICOM) are copied first. */
+static int seekable(const vv_reader *r)
+{
+    return !slice_reader(r) && !r->st.compressed && r->st.path != NULL;
+}
+
+/* Whole slices when they fit the budget (and no column size is asked for); else the
+ * largest columns that fit. */
+static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
+{
+    const vv_ingest_desc *d = g->d;
+    const vv_volume_info *in = g->src[0].info;
+    uint64_t whole = vv_ingest_memory_need(d, in);
+    uint64_t nmax = in->dims[0] > in->dims[1] ? in->dims[0] : in->dims[1];
+    uint64_t copy_slice = 0;
+    for (int i = 0; i < g->nsrc; i++)
+        if (slice_reader(g->src[i].r))
+            copy_slice += in->dims[0] * in->dims[1] * 8; /* TIFF, Zarr, DICOM: a slice */
+    int chosen = 0;
+    uint64_t need = whole, least = whole;
+    if (d->tile) {
+        int L = 0;
+        while ((1u << L) < d->tile)
+            L++;
+        if ((1u << L) != d->tile || L < 1 || L >= g->meta.levels)
+            return vv_error_set(err, VV_EINVAL, 0, "--tile wants a power of two from 2 to %u, "
+                                "got %u", 1u << (g->meta.levels - 1), d->tile);
+        if (((uint64_t)g->B << L) < nmax) {
+            chosen = L;
+            need = column_need(d, in, L, copy_slice);
+        }
+    } else if (whole > budget) {
+        for (int L = 1; L < g->meta.levels && ((uint64_t)g->B << L) < nmax; L++) {
+            uint64_t n = column_need(d, in, L, copy_slice);
+            least = n < least ? n : least;
+            if (n <= budget) {
+                chosen = L;
+                need = n;
+            }
+        }
+        if (chosen == 0)
+            need = least;
+    }
+    g->need = need;
+    if (need > budget) {
+        char a[32], b[32];
+        return vv_error_set(err, VV_EBUDGET, 0,
+                            "%s: a %llux%llu grid needs at least %s of --memory (given %s)",
+                            d->scalar.path, (unsigned long long)in->dims[0],
+                            (unsigned long long)in->dims[1], vv_format_bytes(a, sizeof a, need),
+                            vv_format_bytes(b, sizeof b, budget));
+    }
+    g->tile_l = chosen;
+    if (chosen) {
+        g->T = 1u << chosen;
+        g->halo = column_halo(g->A, chosen, d->gradients);
+        const vv_level_info *l0 = &g->meta.ch[VV_CH_SCALAR].level[0];
+        for (int a = 0; a < 2; a++)
+            g->ntiles[a] = (l0->grid[a] + g->T - 1) / g->T;
+        for (int a = 0; a < 3; a++)
+            g->cdims[a] = level_dim(in->dims[a], chosen);
+    }
+    return VV_OK;
 }
 
 static int rm_entry(const char *path, const struct stat *sb, int flag, struct FTW *ftw)
@@ -786,6 +1075,8 @@ static json_t *make_identity(const ingest *g)
         json_object_set_new(o, "label_names", json_string(d->label_names));
     if (d->codec && d->codec != VV_CODEC_LZO1X1)
         json_object_set_new(o, "codec", json_string(vv_codec_name(d->codec)));
+    if (g->tile_l)
+        json_object_set_new(o, "tile", json_integer(g->T));
     if (d->scalar.time_set || d->scalar.channel_set)
         json_object_set_new(o, "pick",
                             json_pack("[II]", (json_int_t)d->scalar.time,
@@ -798,7 +1089,7 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
                           vv_error *err)
 {
     static const char *params[] = {"version", "brick", "apron", "gradients", "window",
-                                   "label_names", "pick", "codec"};
+                                   "label_names", "pick", "codec", "tile"};
     for (size_t i = 0; i < sizeof params / sizeof params[0]; i++) {
         json_t *a = json_object_get(was, params[i]), *b = json_object_get(now, params[i]);
         if ((a == NULL) != (b == NULL) || (a && !json_equal(a, b)))
@@ -858,7 +1149,7 @@ static int open_resumed(ingest *g, const char *partial, vv_error *err)
         json_t *a = json_object_get(done, vv_channel_name(c));
         for (int l = 0; l < g->meta.ch[c].levels; l++) {
             json_int_t v = json_integer_value(json_array_get(a, (size_t)l));
-            uint32_t gz = g->meta.ch[c].level[l].grid[2];
+            uint32_t gz = level_units(g, c, l);
             g->skip_prefix[c][l] = v > 0 ? (uint32_t)(v < (json_int_t)gz ? v : gz) : 0;
         }
     }
@@ -904,16 +1195,11 @@ static int setup(ingest *g, const char *partial, vv_error *err)
                                 d->scalar.path, (unsigned long long)m->dims[k], k);
     snprintf(m->state, sizeof m->state, "ingesting");
     vv_store_meta_layout(m);
-    uint64_t need = vv_ingest_memory_need(d, in);
-    uint64_t budget = d->memory_bytes ? d->memory_bytes : (512u << 20);
-    if (need > budget) {
-        char a[32], b[32];
-        return vv_error_set(err, VV_EBUDGET, 0,
-                            "%s: a %llux%llu grid needs at least %s of --memory (given %s)",
-                            d->scalar.path, (unsigned long long)in->dims[0],
-                            (unsigned long long)in->dims[1], vv_format_bytes(a, sizeof a, need),
-                            vv_format_bytes(b, sizeof b, budget));
-    }
+    rc = choose_columns(g, d->memory_bytes ? d->memory_bytes : (512u << 20), err);
+    if (rc == VV_OK)
+        rc = alloc_buffers(g, err);
+    if (rc != VV_OK)
+        return rc;
     if (d->label_names) {
         rc = vv_label_table_read(d->label_names, d->label_lut, &m->labels, &m->label_count, err);
         if (rc != VV_OK)
@@ -942,7 +1228,7 @@ static int setup(ingest *g, const char *partial, vv_error *err)
             const vv_level_info *li = &m->ch[c].level[l];
             size_t n = (size_t)li->grid[0] * li->grid[1] * li->grid[2];
             g->nodes[c][l] = calloc(n, sizeof(vv_node_info));
-            g->slab_count[c][l] = calloc(li->grid[2], sizeof(uint32_t));
+            g->slab_count[c][l] = calloc(level_units(g, c, l), sizeof(uint32_t));
             if (g->nodes[c][l] == NULL || g->slab_count[c][l] == NULL)
                 return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
             for (size_t i = 0; i < n; i++)
@@ -967,6 +1253,12 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         rc = vv_store_open(&g->store, partial, VV_STORE_CREATE, DB_CACHE_BYTES, err);
     if (rc != VV_OK)
         return rc;
+    for (int i = 0; i < g->nsrc; i++) {
+        /* A scratch copy left by a killed ingest is made again. */
+        char path[4200];
+        scratch_name(path, sizeof path, partial, g->src[i].role);
+        unlink(path);
+    }
     /* The meta record and the progress record (nothing done yet, or what a resumed ingest
      * found) go in before any brick, so that an interrupted store can be resumed. */
     rc = vv_store_txn_begin(g->store, err);
@@ -980,19 +1272,274 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     return rc;
 }
 
-static int run_passes(ingest *g, vv_progress *p, vv_error *err)
+/* ---- columns ---------------------------------------------------------------------------- */
+
+static int write_full(int fd, const void *buf, size_t n, uint64_t off, const char *path,
+                      vv_error *err)
+{
+    size_t put = 0;
+    while (put < n) {
+        ssize_t r = pwrite(fd, (const uint8_t *)buf + put, n - put, (off_t)(off + put));
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r < 0)
+            return vv_error_set(err, VV_EIO, errno, "%s: cannot write: %s", path,
+                                strerror(errno));
+        put += (size_t)r;
+    }
+    return VV_OK;
+}
+
+/* Copies an input that cannot be read at an offset (a gzip stream, TIFF, Zarr, DICOM) to a
+ * scratch file in the partial store, in its own voxel type and the host's byte order. */
+static int spill_source(ingest *g, source *s, const char *partial, vv_progress *p,
+                        uint64_t *done, vv_error *err)
+{
+    char path[4200];
+    scratch_name(path, sizeof path, partial, s->role);
+    s->spill = strdup(path);
+    if (s->spill == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    s->box_fd = open(path, O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+    if (s->box_fd < 0)
+        return vv_error_set(err, VV_EIO, errno, "%s: cannot create a scratch copy: %s", path,
+                            strerror(errno));
+    s->box_off = 0;
+    s->box_swap = 0;
+    const vv_volume_info *in = s->info;
+    size_t ts = vv_type_size(in->type);
+    uint64_t slice = in->dims[0] * in->dims[1] * ts, total = slice * in->dims[2];
+    uint8_t *buf = slice_reader(s->r) ? malloc(slice) : s->rowbuf;
+    if (buf == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    int rc = VV_OK;
+    for (uint64_t off = 0; off < total && rc == VV_OK;) {
+        size_t k;
+        if (slice_reader(s->r)) {
+            k = slice;
+            rc = vv_reader_read(s->r, buf, 1, err);
+        } else {
+            k = total - off < ROWBUF_BYTES ? (size_t)(total - off) : ROWBUF_BYTES;
+            rc = vv__stream_read(&s->r->st, buf, k, err);
+            if (rc == VV_OK && s->r->swap)
+                swap_voxels(buf, k / ts, ts);
+        }
+        if (rc == VV_OK && (rc = write_full(s->box_fd, buf, k, off, path, err)) != VV_OK &&
+            (err->sys == ENOSPC || err->sys == EFBIG))
+            g->store_fault = 1;
+        off += k;
+        *done += k;
+        if (!g->d->quiet)
+            vv_progress_update(p, *done);
+    }
+    if (buf != s->rowbuf)
+        free(buf);
+    g->spilled += total;
+    return rc;
+}
+
+static void drop_spills(ingest *g)
+{
+    for (int i = 0; i < g->nsrc; i++) {
+        source *s = &g->src[i];
+        if (s->spill == NULL)
+            continue;
+        if (s->box_fd >= 0)
+            close(s->box_fd);
+        s->box_fd = -1;
+        unlink(s->spill);
+        free(s->spill);
+        s->spill = NULL;
+    }
+}
+
+/* Reads slice z of the column being read (g->org, g->size) into s->native. */
+static int read_box(ingest *g, source *s, uint64_t z, vv_error *err)
+{
+    const uint64_t nx = s->info->dims[0], ny = s->info->dims[1];
+    const size_t ts = vv_type_size(s->info->type);
+    const uint64_t x0 = g->org[0], w = g->size[0], y0 = g->org[1], h = g->size[1];
+    const uint64_t base = s->box_off + z * ny * nx * ts;
+    const char *path = box_path(s);
+    uint8_t *out = s->native;
+    int rc = VV_OK;
+    if (w == nx) {
+        rc = pread_full(s->box_fd, out, h * nx * ts, base + y0 * nx * ts, path, err);
+    } else if (nx * ts > 16384 || nx * ts > ROWBUF_BYTES) {
+        /* Long rows: the column's part of each. */
+        for (uint64_t y = 0; y < h && rc == VV_OK; y++)
+            rc = pread_full(s->box_fd, out + y * w * ts, w * ts, base + ((y0 + y) * nx + x0) * ts,
+                            path, err);
+    } else {
+        /* Short rows: several whole ones a read (one call instead of many). */
+        uint64_t per = ROWBUF_BYTES / (nx * ts);
+        for (uint64_t y = 0; y < h && rc == VV_OK; y += per) {
+            uint64_t k = h - y < per ? h - y : per;
+            rc = pread_full(s->box_fd, s->rowbuf, k * nx * ts, base + (y0 + y) * nx * ts, path,
+                            err);
+            for (uint64_t r = 0; r < k && rc == VV_OK; r++)
+                memcpy(out + (y + r) * w * ts, s->rowbuf + (r * nx + x0) * ts, w * ts);
+        }
+    }
+    if (rc == VV_OK && s->box_swap)
+        swap_voxels(out, w * h, ts);
+    return rc;
+}
+
+static source *source_of(ingest *g, int channel)
+{
+    for (int i = 0; i < g->nsrc; i++)
+        if (g->src[i].channel == channel)
+            return &g->src[i];
+    return NULL;
+}
+
+/* Level L of a column's own part, into the level-L volume. */
+static int coarse_sink(void *ctx, int channel, uint64_t z, const void *slice,
+                       const uint64_t org[2], const uint64_t size[2])
+{
+    ingest *g = ctx;
+    source *s = source_of(g, channel);
+    size_t vs = vv_type_size(s->stored);
+    int L = g->tile_l;
+    uint64_t x0 = g->in_lo[0] >> L, x1 = level_dim(g->in_hi[0], L);
+    uint64_t y0 = g->in_lo[1] >> L, y1 = level_dim(g->in_hi[1], L);
+    for (uint64_t y = y0; y < y1; y++)
+        memcpy(s->coarse + ((z * g->cdims[1] + y) * g->cdims[0] + x0) * vs,
+               (const uint8_t *)slice + ((y - org[1]) * size[0] + (x0 - org[0])) * vs,
+               (x1 - x0) * vs);
+    return VV_OK;
+}
+
+static vv__reduce reduce_of(int channel)
+{
+    return channel == VV_CH_SCALAR ? VV__REDUCE_AVERAGE : VV__REDUCE_MODE;
+}
+
+enum { COLUMNS_GRAD_MAX, COLUMNS_MAIN };
+
+/* One pass over the columns: the gradient's largest magnitude (the scan only), or the
+ * bricks of levels 0..L-1 of every channel and level L into the level-L volumes. */
+static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_error *err)
 {
     const vv_ingest_desc *d = g->d;
+    const uint64_t *dims = g->meta.dims;
+    const uint64_t span = (uint64_t)g->T * g->B;
+    const vv_level_info *l0 = &g->meta.ch[VV_CH_SCALAR].level[0];
+    int rc = VV_OK;
+    for (uint32_t ty = 0; ty < g->ntiles[1] && rc == VV_OK; ty++)
+        for (uint32_t tx = 0; tx < g->ntiles[0] && rc == VV_OK; tx++) {
+            uint32_t t[2] = {tx, ty};
+            for (int a = 0; a < 2; a++) {
+                g->in_lo[a] = t[a] * span;
+                g->in_hi[a] = g->in_lo[a] + span < dims[a] ? g->in_lo[a] + span : dims[a];
+                g->org[a] = g->in_lo[a] > g->halo ? g->in_lo[a] - g->halo : 0;
+                uint64_t e = g->in_hi[a] + g->halo < dims[a] ? g->in_hi[a] + g->halo : dims[a];
+                g->size[a] = e - g->org[a];
+            }
+            uint64_t n = g->size[0] * g->size[1];
+            uint64_t own = (g->in_hi[0] - g->in_lo[0]) * (g->in_hi[1] - g->in_lo[1]);
+            vv__lwindow w = {{g->org[0], g->org[1]},
+                             {g->size[0], g->size[1]},
+                             {tx * g->T, (tx + 1) * g->T < l0->grid[0] ? (tx + 1) * g->T
+                                                                       : l0->grid[0],
+                              ty * g->T, (ty + 1) * g->T < l0->grid[1] ? (ty + 1) * g->T
+                                                                       : l0->grid[1]},
+                             0,
+                             coarse_sink};
+            int nsrc = kind == COLUMNS_MAIN ? g->nsrc : 1;
+            for (int i = 0; i < nsrc && kind == COLUMNS_MAIN; i++) {
+                source *s = &g->src[i];
+                s->ls = vv__lstream_create_window(s->channel, dims, vv_type_size(s->stored),
+                                                  g->B, g->A, g->tile_l, reduce_of(s->channel),
+                                                  &w, on_brick, brick_alloc, g);
+                if (s->ls == NULL)
+                    rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+            }
+            if (d->gradients && rc == VV_OK) {
+                uint64_t sub[3] = {g->size[0], g->size[1], dims[2]};
+                g->gslice = n;
+                g->grad = vv__grad_create(sub, vv_type_size(g->src[0].stored),
+                                          kind == COLUMNS_MAIN ? grad_out_cb : grad_max_cb, g);
+                if (g->grad == NULL)
+                    rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+                if (kind == COLUMNS_MAIN && rc == VV_OK) {
+                    vv__lwindow gw = w;
+                    gw.sink = NULL;
+                    g->grad_ls = vv__lstream_create_window(VV_CH_GRADIENT, dims, 4, g->B, g->A,
+                                                           1, VV__REDUCE_NONE, &gw, on_brick,
+                                                           brick_alloc, g);
+                    if (g->grad_ls == NULL)
+                        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+                }
+            }
+            for (uint64_t z = 0; z < dims[2] && rc == VV_OK; z++) {
+                for (int i = 0; i < nsrc && rc == VV_OK; i++) {
+                    source *s = &g->src[i];
+                    rc = read_box(g, s, z, err);
+                    if (rc == VV_OK)
+                        rc = convert_slice(s, n, g->size[0], g->org[0], g->org[1], z, err);
+                    if (rc != VV_OK) {
+                        if (strncmp(err->msg, s->path, strlen(s->path)) != 0)
+                            vv_error_prefix(err, "%s", s->path);
+                        break;
+                    }
+                    if (kind == COLUMNS_MAIN && (rc = vv__lstream_push(s->ls, s->conv)) != VV_OK)
+                        break;
+                    if (s->channel == VV_CH_SCALAR && g->grad)
+                        rc = vv__grad_push(g->grad, s->conv);
+                    *done += own * vv_type_size(s->info->type);
+                }
+                if (has_failed(g) && rc == VV_OK)
+                    rc = VV_EIO;
+                if (!d->quiet)
+                    vv_progress_update(p, *done);
+            }
+            for (int i = 0; i < g->nsrc; i++) {
+                vv__lstream_destroy(g->src[i].ls);
+                g->src[i].ls = NULL;
+            }
+            vv__grad_destroy(g->grad);
+            g->grad = NULL;
+            vv__lstream_destroy(g->grad_ls);
+            g->grad_ls = NULL;
+        }
+    return rc;
+}
+
+/* Levels L and up of every channel, from the level-L volumes the columns filled. */
+static int coarse_levels(ingest *g, vv_error *err)
+{
+    uint32_t grid[2] = {(uint32_t)((g->cdims[0] + g->B - 1) / g->B),
+                        (uint32_t)((g->cdims[1] + g->B - 1) / g->B)};
+    vv__lwindow w = {{0, 0}, {g->cdims[0], g->cdims[1]}, {0, grid[0], 0, grid[1]},
+                     g->tile_l, NULL};
+    int rc = VV_OK;
+    for (int i = 0; i < g->nsrc && rc == VV_OK; i++) {
+        source *s = &g->src[i];
+        size_t vs = vv_type_size(s->stored);
+        s->ls = vv__lstream_create_window(s->channel, g->cdims, vs, g->B, g->A,
+                                          g->meta.levels - g->tile_l, reduce_of(s->channel),
+                                          &w, on_brick, brick_alloc, g);
+        if (s->ls == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        size_t slice = (size_t)(g->cdims[0] * g->cdims[1]) * vs;
+        for (uint64_t z = 0; z < g->cdims[2] && rc == VV_OK && !has_failed(g); z++)
+            rc = vv__lstream_push(s->ls, s->coarse + z * slice);
+        vv__lstream_destroy(s->ls);
+        s->ls = NULL;
+    }
+    if (rc != VV_OK && err->code == VV_OK)
+        vv_error_set(err, rc, 0, "ingest stopped: %s", vv_strerror(rc));
+    return rc;
+}
+
+/* The scan's value mapping, once its range is known. */
+static void set_mapping(ingest *g)
+{
     source *sc = &g->src[0];
     const vv_volume_info *in = sc->info;
-    uint64_t n = in->dims[0] * in->dims[1];
-    uint64_t done = 0;
-    int rc = VV_OK;
-    if (sc->map == MAP_LINEAR && !d->have_window)
-        rc = range_pass(g, sc, p, &done, err);
-    if (rc != VV_OK)
-        return rc;
-    finish_mapping(sc, d->have_window);
+    finish_mapping(sc, g->d->have_window);
     vv_channel_info *ci = &g->meta.ch[VV_CH_SCALAR];
     double fs = in->scale, fo = in->offset;
     if (sc->map == MAP_IDENT) {
@@ -1013,6 +1560,62 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
         g->meta.ch[g->src[i].channel].scale = 1.0;
         g->meta.ch[g->src[i].channel].offset = 0.0;
     }
+}
+
+static int run_columns(ingest *g, const char *partial, vv_progress *p, vv_error *err)
+{
+    const vv_ingest_desc *d = g->d;
+    source *sc = &g->src[0];
+    uint64_t done = 0;
+    int rc = VV_OK;
+    for (int i = 0; i < g->nsrc && rc == VV_OK; i++) {
+        source *s = &g->src[i];
+        if (seekable(s->r)) {
+            s->box_fd = s->r->st.fd;
+            s->box_off = s->r->st.file_offset;
+            s->box_swap = s->r->swap;
+        } else {
+            rc = spill_source(g, s, partial, p, &done, err);
+        }
+    }
+    if (rc == VV_OK && sc->map == MAP_LINEAR && !d->have_window)
+        rc = range_pass(g, sc, p, &done, err);
+    if (rc != VV_OK)
+        return rc;
+    set_mapping(g);
+    if (d->gradients) {
+        rc = column_pass(g, COLUMNS_GRAD_MAX, p, &done, err);
+        if (rc != VV_OK)
+            return rc;
+        g->meta.ch[VV_CH_GRADIENT].gradient_max = g->grad_max;
+    }
+    rc = column_pass(g, COLUMNS_MAIN, p, &done, err);
+    if (rc == VV_OK && !has_failed(g))
+        rc = coarse_levels(g, err);
+    if (rc != VV_OK && err->code == VV_OK)
+        vv_error_set(err, rc, 0, "ingest stopped: %s", vv_strerror(rc));
+    return rc;
+}
+
+static int run_passes(ingest *g, const char *partial, vv_progress *p, vv_error *err)
+{
+    if (g->tile_l)
+        return run_columns(g, partial, p, err);
+    const vv_ingest_desc *d = g->d;
+    source *sc = &g->src[0];
+    const vv_volume_info *in = sc->info;
+    uint64_t n = in->dims[0] * in->dims[1];
+    uint64_t done = 0;
+    int rc = VV_OK;
+    if (sc->map == MAP_LINEAR && !d->have_window)
+        rc = range_pass(g, sc, p, &done, err);
+    if (rc != VV_OK)
+        return rc;
+    set_mapping(g);
+    g->gslice = n;
+    g->org[0] = g->org[1] = g->in_lo[0] = g->in_lo[1] = 0;
+    g->size[0] = g->in_hi[0] = in->dims[0];
+    g->size[1] = g->in_hi[1] = in->dims[1];
     size_t svs = vv_type_size(sc->stored);
     if (d->gradients) {
         g->grad = vv__grad_create(in->dims, svs, grad_max_cb, g);
@@ -1021,7 +1624,7 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
         for (uint64_t z = 0; z < in->dims[2] && rc == VV_OK; z++) {
             rc = vv_reader_read(sc->r, sc->native, 1, err);
             if (rc == VV_OK)
-                rc = convert_slice(sc, n, z, err);
+                rc = convert_slice(sc, n, in->dims[0], 0, 0, z, err);
             if (rc == VV_OK)
                 rc = vv__grad_push(g->grad, sc->conv);
             done += n * vv_type_size(in->type);
@@ -1036,19 +1639,16 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
             return rc;
         g->meta.ch[VV_CH_GRADIENT].gradient_max = g->grad_max;
         g->grad = vv__grad_create(in->dims, svs, grad_out_cb, g);
-        g->grad_slice = malloc(n * 4);
         g->grad_ls = vv__lstream_create(VV_CH_GRADIENT, in->dims, 4, g->B, g->A, 1,
                                         VV__REDUCE_NONE, on_brick, brick_alloc, g);
-        if (!g->grad || !g->grad_slice || !g->grad_ls)
+        if (!g->grad || !g->grad_ls)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
     for (int i = 0; i < g->nsrc; i++) {
         source *s = &g->src[i];
         s->ls = vv__lstream_create(s->channel, in->dims, vv_type_size(s->stored), g->B, g->A,
-                                   g->meta.levels,
-                                   s->channel == VV_CH_SCALAR ? VV__REDUCE_AVERAGE
-                                                              : VV__REDUCE_MODE,
-                                   on_brick, brick_alloc, g);
+                                   g->meta.levels, reduce_of(s->channel), on_brick, brick_alloc,
+                                   g);
         if (s->ls == NULL)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
@@ -1057,7 +1657,7 @@ static int run_passes(ingest *g, vv_progress *p, vv_error *err)
             source *s = &g->src[i];
             rc = vv_reader_read(s->r, s->native, 1, err);
             if (rc == VV_OK)
-                rc = convert_slice(s, n, z, err);
+                rc = convert_slice(s, n, in->dims[0], 0, 0, z, err);
             if (rc != VV_OK) {
                 /* Named once: readers name the file already (a slice file of a folder
                  * names the folder too). */
@@ -1210,11 +1810,17 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         for (int i = 0; i < g->nsrc; i++)
             one += in->dims[0] * in->dims[1] * in->dims[2] * vv_type_size(g->src[i].info->type);
         int passes_extra = (g->src[0].map == MAP_LINEAR && !d->have_window) + d->gradients;
+        uint64_t copies = 0;
+        for (int i = 0; i < g->nsrc && g->tile_l; i++)
+            if (!seekable(g->src[i].r))
+                copies += in->dims[0] * in->dims[1] * in->dims[2] *
+                          vv_type_size(g->src[i].info->type);
         rep->input_bytes = one;
-        rep->memory_need = vv_ingest_memory_need(d, in);
-        vv_progress_begin(&prog, "ingest", one + (uint64_t)passes_extra *
-                                                     in->dims[0] * in->dims[1] * in->dims[2] *
-                                                     vv_type_size(in->type));
+        rep->memory_need = g->need;
+        vv_progress_begin(&prog, "ingest", one + copies +
+                                               (uint64_t)passes_extra * in->dims[0] *
+                                                   in->dims[1] * in->dims[2] *
+                                                   vv_type_size(in->type));
         size_t qcap = 4 * (size_t)g->threads + 8;
         g->hist = calloc((size_t)g->threads, sizeof *g->hist);
         g->workers = calloc((size_t)g->threads, sizeof *g->workers);
@@ -1232,7 +1838,8 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
                 wa[i] = (worker_arg){g, i};
                 pthread_create(&g->workers[i], NULL, worker_main, &wa[i]);
             }
-            rc = run_passes(g, &prog, err);
+            rc = run_passes(g, partial, &prog, err);
+            drop_spills(g);
             queue_close(&g->work);
             for (int i = 0; i < g->threads; i++)
                 pthread_join(g->workers[i], NULL);
@@ -1262,8 +1869,11 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         if (rc == VV_OK && (rc = vv_store_flush(g->store, err)) != VV_OK)
             g->store_fault = 1;
     }
+    drop_spills(g);
     rep->bricks_written = g->written;
     rep->levels = g->meta.levels;
+    rep->tile = g->tile_l ? g->T : 0;
+    rep->spilled_bytes = g->spilled;
     vv_store_close(g->store);
     if (rc == VV_OK) {
         rep->store_bytes = dir_bytes(partial, "bricks.db") + dir_bytes(partial, "meta.db");
@@ -1287,6 +1897,8 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         vv_reader_close(g->src[i].r);
         free(g->src[i].native);
         free(g->src[i].conv);
+        free(g->src[i].rowbuf);
+        free(g->src[i].coarse);
         vv__lstream_destroy(g->src[i].ls);
     }
     vv__grad_destroy(g->grad);

@@ -91,7 +91,31 @@ typedef void *(*vv__alloc_fn)(void *ctx);
 vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
                                 uint32_t A, int levels, vv__reduce reduce, vv__brick_fn fn,
                                 vv__alloc_fn alloc, void *ctx);
-/* Pushes the next level-0 slice (dims[0] * dims[1] voxels). */
+/* Receives the reduction of a window's last level (one slice of the level below it, z in
+ * that level, the window's part of it: global origin org and extent size). */
+typedef int (*vv__slice_fn)(void *ctx, int channel, uint64_t z, const void *slice,
+                            const uint64_t org[2], const uint64_t size[2]);
+
+/* A column of the volume: the slices pushed cover only [org, org + size) in x and y, and
+ * only the bricks named are emitted, those of the column and its parents at coarser levels.
+ * The caller gives the window a margin wide enough for every emitted brick's apron and
+ * every reduction under it; org is a multiple of 2^levels and org + size either the
+ * volume's edge or such a multiple, so that the window's voxels pair up as the volume's do
+ * and its bricks are bit-exact with the whole volume's. */
+typedef struct vv__lwindow {
+    uint64_t org[2], size[2]; /* level 0 */
+    uint32_t bricks[4];       /* level-0 bricks emitted: x0, x1, y0, y1 (end exclusive) */
+    int level0;               /* the store's level of the chain's first */
+    vv__slice_fn sink;        /* receives the reduction below the last level (or NULL) */
+} vv__lwindow;
+
+/* Creates a chain over a window of a volume whose level 0 (in the window's level0) has
+ * dims. NULL w is the whole volume from level 0, as vv__lstream_create. */
+vv__lstream *vv__lstream_create_window(int channel, const uint64_t dims[3], size_t vsize,
+                                       uint32_t B, uint32_t A, int levels, vv__reduce reduce,
+                                       const vv__lwindow *w, vv__brick_fn fn,
+                                       vv__alloc_fn alloc, void *ctx);
+/* Pushes the next level-0 slice (dims[0] * dims[1] voxels; a window's size[0] * size[1]). */
 int vv__lstream_push(vv__lstream *ls, const void *slice);
 void vv__lstream_destroy(vv__lstream *ls);
 /* Bytes the chain holds. */

@@ -9,8 +9,11 @@
 
 struct vv__lstream {
     int channel;
-    int level;
-    uint64_t dims[3];
+    int level;        /* the store's level (the window's level0 plus the depth) */
+    uint64_t gdims[3]; /* the whole level */
+    uint64_t dims[3];  /* the slices held: x, y extent of the window at this level; z whole */
+    uint64_t org[2];   /* global x, y of the slices' first voxel */
+    uint32_t bx0, bx1, by0, by1; /* bricks emitted */
     size_t vsize;
     uint32_t B, A, R; /* brick, apron, ring slices = B + 2A */
     uint32_t grid[3];
@@ -21,6 +24,7 @@ struct vv__lstream {
     uint64_t next_z;
     uint32_t next_row;
     vv__lstream *child;
+    vv__slice_fn sink; /* the last level's reduction, when the chain ends below the top */
     vv__brick_fn fn;
     vv__alloc_fn alloc;
     void *ctx;
@@ -140,6 +144,15 @@ vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsiz
                                 uint32_t A, int levels, vv__reduce reduce, vv__brick_fn fn,
                                 vv__alloc_fn alloc, void *ctx)
 {
+    return vv__lstream_create_window(channel, dims, vsize, B, A, levels, reduce, NULL, fn,
+                                     alloc, ctx);
+}
+
+vv__lstream *vv__lstream_create_window(int channel, const uint64_t dims[3], size_t vsize,
+                                       uint32_t B, uint32_t A, int levels, vv__reduce reduce,
+                                       const vv__lwindow *w, vv__brick_fn fn,
+                                       vv__alloc_fn alloc, void *ctx)
+{
     vv__lstream *head = NULL, **link = &head;
     for (int l = 0; l < levels; l++) {
         vv__lstream *ls = calloc(1, sizeof *ls);
@@ -148,10 +161,28 @@ vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsiz
         *link = ls;
         link = &ls->child;
         ls->channel = channel;
-        ls->level = l;
+        ls->level = (w ? w->level0 : 0) + l;
         for (int a = 0; a < 3; a++) {
-            ls->dims[a] = level_dim(dims[a], l);
-            ls->grid[a] = (uint32_t)((ls->dims[a] + B - 1) / B);
+            ls->gdims[a] = level_dim(dims[a], l);
+            ls->dims[a] = ls->gdims[a];
+            ls->grid[a] = (uint32_t)((ls->gdims[a] + B - 1) / B);
+        }
+        ls->bx0 = ls->by0 = 0;
+        ls->bx1 = ls->grid[0];
+        ls->by1 = ls->grid[1];
+        if (w) {
+            /* The window's origin is a multiple of 2^levels, so its voxels pair up as the
+             * whole level's do; its far edge is either the volume's or such a multiple. */
+            for (int a = 0; a < 2; a++) {
+                ls->org[a] = w->org[a] >> l;
+                ls->dims[a] = level_dim(w->size[a], l);
+            }
+            ls->bx0 = w->bricks[0] >> l;
+            ls->bx1 = (uint32_t)level_dim(w->bricks[1], l);
+            ls->by0 = w->bricks[2] >> l;
+            ls->by1 = (uint32_t)level_dim(w->bricks[3], l);
+            if (l + 1 == levels)
+                ls->sink = w->sink;
         }
         ls->vsize = vsize;
         ls->B = B;
@@ -167,8 +198,8 @@ vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsiz
         ls->ring = malloc(ls->slice_bytes * ls->R);
         if (ls->ring == NULL)
             goto fail;
-        if (l + 1 < levels) {
-            ls->down = malloc(level_dim(dims[0], l + 1) * level_dim(dims[1], l + 1) * vsize);
+        if (l + 1 < levels || ls->sink) {
+            ls->down = malloc(level_dim(ls->dims[0], 1) * level_dim(ls->dims[1], 1) * vsize);
             if (ls->down == NULL)
                 goto fail;
         }
@@ -203,29 +234,33 @@ static int64_t clampi(int64_t v, int64_t hi)
 static int emit_row(vv__lstream *ls, uint32_t bz)
 {
     const int64_t S = ls->B + 2 * (int64_t)ls->A;
-    const int64_t nx = (int64_t)ls->dims[0], ny = (int64_t)ls->dims[1];
-    const int64_t nz = (int64_t)ls->dims[2];
+    const int64_t gx = (int64_t)ls->gdims[0], gy = (int64_t)ls->gdims[1];
+    const int64_t nz = (int64_t)ls->gdims[2];
+    const int64_t nx = (int64_t)ls->dims[0];
+    const int64_t ox = (int64_t)ls->org[0], oy = (int64_t)ls->org[1];
     const size_t vs = ls->vsize;
-    for (uint32_t by = 0; by < ls->grid[1]; by++) {
-        for (uint32_t bx = 0; bx < ls->grid[0]; bx++) {
+    for (uint32_t by = ls->by0; by < ls->by1; by++) {
+        for (uint32_t bx = ls->bx0; bx < ls->bx1; bx++) {
             uint8_t *buf = ls->alloc ? ls->alloc(ls->ctx) : malloc((size_t)(S * S * S) * vs);
             if (buf == NULL)
                 return VV_ENOMEM;
+            /* Apron voxels clamp at the volume's border; within a window they lie in the
+             * window (its caller gives it the margin). */
             int64_t x0 = (int64_t)bx * ls->B - ls->A;
-            int fast = x0 >= 0 && x0 + S <= nx;
+            int fast = x0 >= 0 && x0 + S <= gx;
             uint8_t *o = buf;
             for (int64_t k = 0; k < S; k++) {
                 const uint8_t *src = slot(ls, (uint64_t)clampi((int64_t)bz * ls->B - ls->A + k,
                                                                nz - 1));
                 for (int64_t j = 0; j < S; j++) {
-                    int64_t yy = clampi((int64_t)by * ls->B - ls->A + j, ny - 1);
+                    int64_t yy = clampi((int64_t)by * ls->B - ls->A + j, gy - 1) - oy;
                     const uint8_t *row = src + (size_t)(yy * nx) * vs;
                     if (fast) {
-                        memcpy(o, row + (size_t)x0 * vs, (size_t)S * vs);
+                        memcpy(o, row + (size_t)(x0 - ox) * vs, (size_t)S * vs);
                     } else {
                         for (int64_t i = 0; i < S; i++)
-                            memcpy(o + (size_t)i * vs, row + (size_t)clampi(x0 + i, nx - 1) * vs,
-                                   vs);
+                            memcpy(o + (size_t)i * vs,
+                                   row + (size_t)(clampi(x0 + i, gx - 1) - ox) * vs, vs);
                     }
                     o += (size_t)S * vs;
                 }
@@ -243,12 +278,18 @@ int vv__lstream_push(vv__lstream *ls, const void *slice)
     uint64_t z = ls->next_z++;
     memcpy(ls->ring + (z % ls->R) * ls->slice_bytes, slice, ls->slice_bytes);
     int rc = VV_OK;
-    if (ls->child) {
+    if (ls->child || ls->sink) {
         if (z % 2 == 1 || z + 1 == ls->dims[2]) {
             const uint8_t *a = z % 2 == 1 ? slot(ls, z - 1) : slot(ls, z);
             const uint8_t *b = z % 2 == 1 ? slot(ls, z) : NULL;
             vv__reduce_slices(a, b, ls->down, ls->dims[0], ls->dims[1], ls->vsize, ls->reduce);
-            rc = vv__lstream_push(ls->child, ls->down);
+            if (ls->child) {
+                rc = vv__lstream_push(ls->child, ls->down);
+            } else {
+                uint64_t org[2] = {ls->org[0] / 2, ls->org[1] / 2};
+                uint64_t size[2] = {level_dim(ls->dims[0], 1), level_dim(ls->dims[1], 1)};
+                rc = ls->sink(ls->ctx, ls->channel, z / 2, ls->down, org, size);
+            }
             if (rc != VV_OK)
                 return rc;
         }

@@ -126,6 +126,9 @@ typedef struct vv_ingest_desc {
     uint32_t apron;          /* default 1 (use apron_set to give 0) */
     int apron_set;
     uint64_t memory_bytes;   /* 0 = 512 MiB */
+    uint32_t tile;           /* read in columns of tile x tile bricks (a power of two >= 2);
+                              * 0: whole slices when they fit memory_bytes, else the widest
+                              * columns that do */
     int threads;             /* compress workers; 0 = number of CPUs */
     int gradients;           /* add the gradient channel */
     vv_codec codec;          /* record codec (0 = LZO1X-1, the format's own) */
@@ -142,15 +145,19 @@ typedef struct vv_ingest_report {
     uint64_t store_bytes;    /* size of the store's database files */
     uint64_t bricks_written; /* records put, all channels and levels */
     uint64_t peak_rss;
-    uint64_t memory_need;    /* the bound computed for this grid */
+    uint64_t memory_need;    /* the bound computed for this grid and reading */
+    uint32_t tile;           /* bricks a side of the columns read (0: whole slices) */
+    uint64_t spilled_bytes;  /* inputs copied to scratch files to be read in columns */
     int levels;
     int resumed;             /* an interrupted ingest was finished */
     uint64_t bricks_skipped; /* bricks it had committed, not written again */
     int already_complete;    /* --resume found OUT complete and nothing interrupted */
 } vv_ingest_report;
 
-/* Memory an ingest of this grid needs: the sliding windows of every level and channel, the
- * brick queues and the database cache. */
+/* Memory an ingest of this grid needs when it reads whole slices: the sliding windows of
+ * every level and channel, the brick queues and the database cache. (When that exceeds the
+ * budget the ingest reads columns of bricks instead, whose need does not grow with the
+ * slice.) */
 uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *info);
 
 /* Runs an ingest. The store is built as OUT.partial and renamed to OUT when complete. Every

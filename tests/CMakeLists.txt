@@ -95,6 +95,8 @@ add_test(NAME cli.readonly COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/readonly.sh $
 set_tests_properties(cli.readonly PROPERTIES TIMEOUT 300 LABELS "gl" SKIP_RETURN_CODE 77)
 add_test(NAME cli.verify_copy COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/verify_copy.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_dead_writer>)
 set_tests_properties(cli.verify_copy PROPERTIES TIMEOUT 120 LABELS unit)
+add_test(NAME cli.columns COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/columns.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)
+set_tests_properties(cli.columns PROPERTIES TIMEOUT 600)
 add_test(NAME cli.resume COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)
 set_tests_properties(cli.resume PROPERTIES TIMEOUT 900 LABELS "slow")
 add_test(NAME cli.bounded_memory COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bounded_memory.sh $<TARGET_FILE:volvault>)
