@@ -233,8 +233,8 @@ int vv_cmd_ingest(int argc, char **argv)
         printf("resumed: %llu bricks were already committed\n",
                (unsigned long long)rep.bricks_skipped);
     char b1[32], b2[32], b3[32];
-    if (rep.tile) {
-        printf("read in columns of %ux%u bricks", rep.tile, rep.tile);
+    if (rep.tile[0]) {
+        printf("read in columns of %ux%u bricks", rep.tile[0], rep.tile[1]);
         if (rep.spilled_bytes)
             printf(" (%s of input copied to a scratch file first: gzip, TIFF, Zarr and DICOM "
                    "inputs cannot be read at an offset)",

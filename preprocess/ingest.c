@@ -2,8 +2,9 @@
  * Berkeley DB writer in batched transactions. Memory is bounded by the sliding windows of the
  * level streams and the two bounded queues, independent of the volume's depth.
  *
- * When whole slices do not fit the budget, the volume is read in columns: squares of T x T
- * level-0 bricks (T = 2^L) with a margin, each streamed through z on its own. A column makes
+ * When whole slices do not fit the budget, the volume is read in columns: bands of 2^L rows
+ * of level-0 bricks across the whole width, or when those do not fit either, squares of
+ * 2^L x 2^L bricks, with a margin, each streamed through z on its own. A column makes
  * its bricks of levels 0..L-1 and hands its part of level L to a small in-memory volume of
  * level L, from which the levels above are made once every column is done. Inputs that
  * cannot be read at an offset are first copied to a scratch file in the partial store. */
@@ -227,8 +228,9 @@ typedef struct ingest {
     uint64_t skipped;
     uint64_t need; /* the memory bound of the mode chosen */
     /* Columns (tile_l 0: whole slices). */
-    int tile_l;              /* L: columns of T = 2^L bricks a side make levels 0..L-1 */
-    uint32_t T;
+    int tile_l;              /* L: columns 2^L bricks deep make levels 0..L-1 */
+    uint32_t span[2];        /* bricks a column spans per axis: 2^L, or a band's power of two
+                              * at least the grid's width */
     uint64_t halo;           /* level-0 voxels read around a column */
     uint32_t ntiles[2];
     uint64_t org[2], size[2];  /* the column being read, margin included */
@@ -321,17 +323,6 @@ static int pread_full(int fd, void *buf, size_t n, uint64_t off, const char *pat
     return VV_OK;
 }
 
-static void swap_voxels(void *buf, uint64_t n, size_t ts)
-{
-    uint8_t *p = buf;
-    for (uint64_t i = 0; i < n; i++, p += ts)
-        for (size_t a = 0, b = ts - 1; a < b; a++, b--) {
-            uint8_t t = p[a];
-            p[a] = p[b];
-            p[b] = t;
-        }
-}
-
 static void scratch_name(char *out, size_t cap, const char *partial, const char *role)
 {
     snprintf(out, cap, "%s/scratch-%s.raw", partial, role);
@@ -359,7 +350,7 @@ static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_e
             if (rc != VV_OK)
                 break;
             if (s->box_swap)
-                swap_voxels(s->rowbuf, k, ts);
+                vv__swap_bytes(s->rowbuf, k, ts);
             range_update(in->type, s->rowbuf, k, &lo, &hi, &integral);
             *done += k * ts;
             if (!g->d->quiet)
@@ -446,8 +437,8 @@ static uint32_t unit_of(const ingest *g, const vv_brick_key *k)
 {
     if (!column_level(g, k->level))
         return k->z;
-    uint32_t span = g->T >> k->level;
-    uint32_t t = (k->y / span) * g->ntiles[0] + k->x / span;
+    uint32_t t = (k->y / (g->span[1] >> k->level)) * g->ntiles[0] +
+                 k->x / (g->span[0] >> k->level);
     return t * g->meta.ch[k->channel].level[k->level].grid[2] + k->z;
 }
 
@@ -456,11 +447,11 @@ static uint32_t unit_bricks(const ingest *g, int c, int l, uint32_t unit)
     const vv_level_info *li = &g->meta.ch[c].level[l];
     if (!column_level(g, (uint32_t)l))
         return li->grid[0] * li->grid[1];
-    uint32_t t = unit / li->grid[2], span = g->T >> l;
+    uint32_t t = unit / li->grid[2], sx = g->span[0] >> l, sy = g->span[1] >> l;
     uint32_t tx = t % g->ntiles[0], ty = t / g->ntiles[0];
-    uint32_t x1 = (tx + 1) * span < li->grid[0] ? (tx + 1) * span : li->grid[0];
-    uint32_t y1 = (ty + 1) * span < li->grid[1] ? (ty + 1) * span : li->grid[1];
-    return (x1 - tx * span) * (y1 - ty * span);
+    uint32_t x1 = (tx + 1) * sx < li->grid[0] ? (tx + 1) * sx : li->grid[0];
+    uint32_t y1 = (ty + 1) * sy < li->grid[1] ? (ty + 1) * sy : li->grid[1];
+    return (x1 - tx * sx) * (y1 - ty * sy);
 }
 
 /* ---- pipeline --------------------------------------------------------------------------- */
@@ -767,9 +758,10 @@ static int alloc_buffers(ingest *g, vv_error *err)
 {
     uint64_t slice = g->meta.dims[0] * g->meta.dims[1];
     if (g->tile_l) {
-        uint64_t w = (uint64_t)g->T * g->B + 2 * g->halo;
-        slice = (g->meta.dims[0] < w ? g->meta.dims[0] : w) *
-                (g->meta.dims[1] < w ? g->meta.dims[1] : w);
+        uint64_t wx = (uint64_t)g->span[0] * g->B + 2 * g->halo;
+        uint64_t wy = (uint64_t)g->span[1] * g->B + 2 * g->halo;
+        slice = (g->meta.dims[0] < wx ? g->meta.dims[0] : wx) *
+                (g->meta.dims[1] < wy ? g->meta.dims[1] : wy);
     }
     for (int i = 0; i < g->nsrc; i++) {
         source *s = &g->src[i];
@@ -886,16 +878,16 @@ static uint64_t level_dim(uint64_t d, int level)
     return d;
 }
 
-/* The need when read in columns of 2^L bricks a side; scratch lists the inputs that are
- * copied to scratch files (they are read a slice, or a piece of a stream, at a time). */
+/* The need when read in columns 2^L bricks deep (a band: across the whole width);
+ * copy_slice is the buffer of inputs copied to scratch files a slice at a time. */
 static uint64_t column_need(const vv_ingest_desc *d, const vv_volume_info *info, int L,
-                            uint64_t copy_slice)
+                            int band, uint64_t copy_slice)
 {
     uint32_t B = d->brick ? d->brick : 32;
     uint32_t A = d->apron_set ? d->apron : 1;
     int levels = vv_store_levels_for(info->dims, B);
     uint64_t H = column_halo(A, L, d->gradients), w = ((uint64_t)B << L) + 2 * H;
-    uint64_t sub[3] = {info->dims[0] < w ? info->dims[0] : w,
+    uint64_t sub[3] = {info->dims[0] < w || band ? info->dims[0] : w,
                        info->dims[1] < w ? info->dims[1] : w, info->dims[2]};
     uint64_t cd[3] = {level_dim(info->dims[0], L), level_dim(info->dims[1], L),
                       level_dim(info->dims[2], L)};
@@ -925,7 +917,9 @@ static int seekable(const vv_reader *r)
 }
 
 /* Whole slices when they fit the budget (and no column size is asked for); else the
- * largest columns that fit. */
+ * deepest bands that fit, else the largest square columns. Bands read every row of the file
+ * once; squares narrower than the file's pages read them again for each column beside, which
+ * costs when the input is larger than the page cache. */
 static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
 {
     const vv_ingest_desc *d = g->d;
@@ -936,7 +930,7 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
     for (int i = 0; i < g->nsrc; i++)
         if (slice_reader(g->src[i].r))
             copy_slice += in->dims[0] * in->dims[1] * 8; /* TIFF, Zarr, DICOM: a slice */
-    int chosen = 0;
+    int chosen = 0, band = 0;
     uint64_t need = whole, least = whole;
     if (d->tile) {
         int L = 0;
@@ -947,17 +941,20 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
                                 "got %u", 1u << (g->meta.levels - 1), d->tile);
         if (((uint64_t)g->B << L) < nmax) {
             chosen = L;
-            need = column_need(d, in, L, copy_slice);
+            need = column_need(d, in, L, 0, copy_slice);
         }
     } else if (whole > budget) {
-        for (int L = 1; L < g->meta.levels && ((uint64_t)g->B << L) < nmax; L++) {
-            uint64_t n = column_need(d, in, L, copy_slice);
-            least = n < least ? n : least;
-            if (n <= budget) {
-                chosen = L;
-                need = n;
+        for (int b = 1; b >= 0 && chosen == 0; b--)
+            for (int L = 1; L < g->meta.levels &&
+                            ((uint64_t)g->B << L) < (b ? in->dims[1] : nmax); L++) {
+                uint64_t n = column_need(d, in, L, b, copy_slice);
+                least = n < least ? n : least;
+                if (n <= budget) {
+                    chosen = L;
+                    band = b;
+                    need = n;
+                }
             }
-        }
         if (chosen == 0)
             need = least;
     }
@@ -972,11 +969,13 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
     }
     g->tile_l = chosen;
     if (chosen) {
-        g->T = 1u << chosen;
-        g->halo = column_halo(g->A, chosen, d->gradients);
         const vv_level_info *l0 = &g->meta.ch[VV_CH_SCALAR].level[0];
+        g->span[0] = g->span[1] = 1u << chosen;
+        while (band && g->span[0] < l0->grid[0])
+            g->span[0] *= 2;
+        g->halo = column_halo(g->A, chosen, d->gradients);
         for (int a = 0; a < 2; a++)
-            g->ntiles[a] = (l0->grid[a] + g->T - 1) / g->T;
+            g->ntiles[a] = (l0->grid[a] + g->span[a] - 1) / g->span[a];
         for (int a = 0; a < 3; a++)
             g->cdims[a] = level_dim(in->dims[a], chosen);
     }
@@ -1076,7 +1075,7 @@ static json_t *make_identity(const ingest *g)
     if (d->codec && d->codec != VV_CODEC_LZO1X1)
         json_object_set_new(o, "codec", json_string(vv_codec_name(d->codec)));
     if (g->tile_l)
-        json_object_set_new(o, "tile", json_integer(g->T));
+        json_object_set_new(o, "tile", json_pack("[ii]", (int)g->span[0], (int)g->span[1]));
     if (d->scalar.time_set || d->scalar.channel_set)
         json_object_set_new(o, "pick",
                             json_pack("[II]", (json_int_t)d->scalar.time,
@@ -1322,7 +1321,7 @@ static int spill_source(ingest *g, source *s, const char *partial, vv_progress *
             k = total - off < ROWBUF_BYTES ? (size_t)(total - off) : ROWBUF_BYTES;
             rc = vv__stream_read(&s->r->st, buf, k, err);
             if (rc == VV_OK && s->r->swap)
-                swap_voxels(buf, k / ts, ts);
+                vv__swap_bytes(buf, k / ts, ts);
         }
         if (rc == VV_OK && (rc = write_full(s->box_fd, buf, k, off, path, err)) != VV_OK &&
             (err->sys == ENOSPC || err->sys == EFBIG))
@@ -1382,7 +1381,7 @@ static int read_box(ingest *g, source *s, uint64_t z, vv_error *err)
         }
     }
     if (rc == VV_OK && s->box_swap)
-        swap_voxels(out, w * h, ts);
+        vv__swap_bytes(out, w * h, ts);
     return rc;
 }
 
@@ -1424,15 +1423,15 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
 {
     const vv_ingest_desc *d = g->d;
     const uint64_t *dims = g->meta.dims;
-    const uint64_t span = (uint64_t)g->T * g->B;
+    const uint64_t span[2] = {(uint64_t)g->span[0] * g->B, (uint64_t)g->span[1] * g->B};
     const vv_level_info *l0 = &g->meta.ch[VV_CH_SCALAR].level[0];
     int rc = VV_OK;
     for (uint32_t ty = 0; ty < g->ntiles[1] && rc == VV_OK; ty++)
         for (uint32_t tx = 0; tx < g->ntiles[0] && rc == VV_OK; tx++) {
             uint32_t t[2] = {tx, ty};
             for (int a = 0; a < 2; a++) {
-                g->in_lo[a] = t[a] * span;
-                g->in_hi[a] = g->in_lo[a] + span < dims[a] ? g->in_lo[a] + span : dims[a];
+                g->in_lo[a] = t[a] * span[a];
+                g->in_hi[a] = g->in_lo[a] + span[a] < dims[a] ? g->in_lo[a] + span[a] : dims[a];
                 g->org[a] = g->in_lo[a] > g->halo ? g->in_lo[a] - g->halo : 0;
                 uint64_t e = g->in_hi[a] + g->halo < dims[a] ? g->in_hi[a] + g->halo : dims[a];
                 g->size[a] = e - g->org[a];
@@ -1441,10 +1440,12 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
             uint64_t own = (g->in_hi[0] - g->in_lo[0]) * (g->in_hi[1] - g->in_lo[1]);
             vv__lwindow w = {{g->org[0], g->org[1]},
                              {g->size[0], g->size[1]},
-                             {tx * g->T, (tx + 1) * g->T < l0->grid[0] ? (tx + 1) * g->T
-                                                                       : l0->grid[0],
-                              ty * g->T, (ty + 1) * g->T < l0->grid[1] ? (ty + 1) * g->T
-                                                                       : l0->grid[1]},
+                             {tx * g->span[0], (tx + 1) * g->span[0] < l0->grid[0]
+                                                   ? (tx + 1) * g->span[0]
+                                                   : l0->grid[0],
+                              ty * g->span[1], (ty + 1) * g->span[1] < l0->grid[1]
+                                                   ? (ty + 1) * g->span[1]
+                                                   : l0->grid[1]},
                              0,
                              coarse_sink};
             int nsrc = kind == COLUMNS_MAIN ? g->nsrc : 1;
@@ -1872,7 +1873,10 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     drop_spills(g);
     rep->bricks_written = g->written;
     rep->levels = g->meta.levels;
-    rep->tile = g->tile_l ? g->T : 0;
+    for (int a = 0; a < 2 && g->tile_l; a++) {
+        uint32_t grid = g->meta.ch[VV_CH_SCALAR].level[0].grid[a];
+        rep->tile[a] = g->span[a] < grid ? g->span[a] : grid;
+    }
     rep->spilled_bytes = g->spilled;
     vv_store_close(g->store);
     if (rc == VV_OK) {

@@ -64,6 +64,9 @@ void vv__dicom_rewind(vv_reader *r);
 void vv__dicom_close(vv_reader *r);
 void vv__tiff_close(vv_reader *r);
 
+/* Reverses the bytes of each of count values of size bytes. */
+void vv__swap_bytes(void *buf, size_t count, size_t size);
+
 /* Checks dims and type from a header: each >= 1, product <= VV_MAX_VOXELS. */
 int vv__check_dims(const uint64_t dims[3], vv_type type, const char *path, vv_error *err);
 /* Checks that a plain data file holds need bytes from offset (exact: no more either). */

@@ -546,7 +546,7 @@ const vv_volume_info *vv_reader_info(const vv_reader *r)
     return &r->info;
 }
 
-static void swap_bytes(void *buf, size_t count, size_t size)
+void vv__swap_bytes(void *buf, size_t count, size_t size)
 {
     uint8_t *p = buf;
     for (size_t i = 0; i < count; i++, p += size)
@@ -570,7 +570,7 @@ int vv_reader_read(vv_reader *r, void *buf, uint64_t n, vv_error *err)
     if (rc != VV_OK)
         return rc;
     if (r->swap)
-        swap_bytes(buf, count, ts);
+        vv__swap_bytes(buf, count, ts);
     r->next_z += n;
     return VV_OK;
 }

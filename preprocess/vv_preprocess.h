@@ -146,7 +146,7 @@ typedef struct vv_ingest_report {
     uint64_t bricks_written; /* records put, all channels and levels */
     uint64_t peak_rss;
     uint64_t memory_need;    /* the bound computed for this grid and reading */
-    uint32_t tile;           /* bricks a side of the columns read (0: whole slices) */
+    uint32_t tile[2];        /* bricks per axis of the columns read (0: whole slices) */
     uint64_t spilled_bytes;  /* inputs copied to scratch files to be read in columns */
     int levels;
     int resumed;             /* an interrupted ingest was finished */

@@ -3,8 +3,8 @@
 # every record of every channel and level, the node index and the histograms equal a
 # whole-slice ingest's, for odd grids, brick and apron sizes, gradients, two label channels,
 # a mapped float scan in big-endian order and a gzip input (copied to a scratch file that is
-# gone afterwards); a budget below the whole-slice need picks columns and peak RSS stays
-# within it; an ingest killed while reading columns resumes to the same store; a resume
+# gone afterwards); a budget below the whole-slice need picks bands across the width and peak RSS stays
+# within it; an ingest killed while reading squares or bands resumes to the same store; a resume
 # with other columns is refused. Usage: columns.sh VOLVAULT CMP_STORES
 set -u
 vv=$1
@@ -65,20 +65,22 @@ case "$msg" in *"needs at least"*"of --memory (given 50.00 MiB)"*) ok "50M refus
     *) fail "50M: $msg" ;; esac
 out=$("$vv" ingest "${win[@]}" --memory 150M -o w.vv) || fail "wide: --memory 150M"
 echo "$out"
-case "$out" in *"read in columns of"*) ok "--memory 150M reads columns" ;; *) fail "150M did not read columns: $out" ;; esac
+case "$out" in *"read in columns of 32x"*) ok "--memory 150M reads bands across the width" ;; *) fail "150M did not read bands: $out" ;; esac
 rss=$(echo "$out" | sed -n 's/.*peak RSS \([0-9.]*\) MiB.*/\1/p')
 if [ -n "$rss" ] && awk "BEGIN { exit !($rss <= 150) }"; then ok "peak RSS $rss MiB within --memory 150M"
 else fail "peak RSS '$rss' MiB over --memory 150M"; fi
 same "wide grid by budget" wref.vv w.vv
 
-# Killed while reading columns, then resumed.
+# Killed while reading columns (squares, then bands), then resumed.
 t0=$(date +%s.%N)
 "$vv" ingest "${win[@]}" --tile 4 -o k0.vv >/dev/null || fail "--tile 4"
 full=$(echo "$(date +%s.%N) - $t0" | bc -l)
 skipped_any=0
-for frac in 30 55 80; do
+for run in "30 --tile 4" "70 --tile 4" "45 --memory 150M" "85 --memory 150M"; do
+    frac=${run%% *}
+    read -r -a how <<<"${run#* }"
     rm -rf k.vv k.vv.partial
-    "$vv" ingest "${win[@]}" --tile 4 -o k.vv >/dev/null 2>&1 &
+    "$vv" ingest "${win[@]}" "${how[@]}" -o k.vv >/dev/null 2>&1 &
     pid=$!
     sleep "$(echo "$full * $frac / 100" | bc -l)"
     kill -9 "$pid" 2>/dev/null
@@ -86,10 +88,10 @@ for frac in 30 55 80; do
     if [ -d k.vv.partial ]; then
         msg=$("$vv" ingest "${win[@]}" --tile 8 -o k.vv --resume 2>&1 >/dev/null)
         case "$msg" in *"'tile' differs"*) ;; *) fail "resume with --tile 8: $msg" ;; esac
-        out=$("$vv" ingest "${win[@]}" --tile 4 -o k.vv --resume) || { fail "resume at $frac %"; continue; }
+        out=$("$vv" ingest "${win[@]}" "${how[@]}" -o k.vv --resume) || { fail "resume at $frac %"; continue; }
         n=$(echo "$out" | sed -n 's/^resumed: \([0-9]*\) bricks.*/\1/p')
         [ "${n:-0}" -gt 0 ] && skipped_any=1
-        same "killed at $frac % (${n:-0} bricks kept), resumed" wref.vv k.vv
+        same "${how[*]}, killed at $frac % (${n:-0} bricks kept), resumed" wref.vv k.vv
     else
         echo "     (the ingest ended before the kill at $frac %)"
     fi
