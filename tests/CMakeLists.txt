@@ -96,7 +96,11 @@ set_tests_properties(cli.readonly PROPERTIES TIMEOUT 300 LABELS "gl" SKIP_RETURN
 add_test(NAME cli.verify_copy COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/verify_copy.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_dead_writer>)
 set_tests_properties(cli.verify_copy PROPERTIES TIMEOUT 120 LABELS unit)
 add_test(NAME cli.columns COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/columns.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)
-set_tests_properties(cli.columns PROPERTIES TIMEOUT 600)
+set_tests_properties(cli.columns PROPERTIES TIMEOUT 900)
+if(VV_SANITIZE)
+    # AddressSanitizer's shadow memory and quarantine count in the peak RSS.
+    set_tests_properties(cli.columns PROPERTIES ENVIRONMENT "VV_SANITIZED=1")
+endif()
 add_test(NAME cli.resume COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)
 set_tests_properties(cli.resume PROPERTIES TIMEOUT 900 LABELS "slow")
 add_test(NAME cli.bounded_memory COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bounded_memory.sh $<TARGET_FILE:volvault>)

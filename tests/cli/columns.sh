@@ -67,7 +67,8 @@ out=$("$vv" ingest "${win[@]}" --memory 150M -o w.vv) || fail "wide: --memory 15
 echo "$out"
 case "$out" in *"read in columns of 32x"*) ok "--memory 150M reads bands across the width" ;; *) fail "150M did not read bands: $out" ;; esac
 rss=$(echo "$out" | sed -n 's/.*peak RSS \([0-9.]*\) MiB.*/\1/p')
-if [ -n "$rss" ] && awk "BEGIN { exit !($rss <= 150) }"; then ok "peak RSS $rss MiB within --memory 150M"
+if [ -n "${VV_SANITIZED:-}" ]; then echo "     (peak RSS $rss MiB not checked: a sanitizer's shadow memory counts in it)"
+elif [ -n "$rss" ] && awk "BEGIN { exit !($rss <= 150) }"; then ok "peak RSS $rss MiB within --memory 150M"
 else fail "peak RSS '$rss' MiB over --memory 150M"; fi
 same "wide grid by budget" wref.vv w.vv
 
