@@ -30,19 +30,8 @@ done
 mkdir -p "$dir"
 cd "$dir"
 
-now() { date +%s.%N; }
-# best_time CMD...: the fastest of $runs runs, in seconds.
-best_time() {
-    local best="" t0 t1 dt
-    for _ in $(seq "$runs"); do
-        t0=$(now)
-        "$@"
-        t1=$(now)
-        dt=$(echo "$t1 - $t0" | bc -l)
-        if [ -z "$best" ] || [ "$(echo "$dt < $best" | bc -l)" = 1 ]; then best=$dt; fi
-    done
-    printf '%.3f' "$best"
-}
+# shellcheck source=bench/lib.sh
+. "$here/bench/lib.sh"
 
 report() { # NAME FILE [ingest args...]
     local name=$1 file=$2
@@ -50,10 +39,10 @@ report() { # NAME FILE [ingest args...]
     local bytes t_cat t_lzo t_zstd s_lzo s_zstd t_vv s_vv rss line
     bytes=$(stat -c %s "$file")
     cat "$file" >/dev/null # warm the page cache: every contender reads from memory
-    t_cat=$(best_time sh -c "cat '$file' >/dev/null")
-    t_lzo=$(best_time sh -c "lzop -1 -c '$file' >/dev/null")
+    t_cat=$(best sh -c "cat '$file' >/dev/null")
+    t_lzo=$(best sh -c "lzop -1 -c '$file' >/dev/null")
     s_lzo=$(lzop -1 -c "$file" | wc -c)
-    t_zstd=$(best_time sh -c "zstd -q -1 -c '$file' >/dev/null")
+    t_zstd=$(best sh -c "zstd -q -1 -c '$file' >/dev/null")
     s_zstd=$(zstd -q -1 -c "$file" | wc -c)
     local best="" out=""
     for _ in $(seq "$runs"); do
@@ -70,10 +59,10 @@ report() { # NAME FILE [ingest args...]
     echo
     echo "== $name: $file, $mb MiB, $threads threads, best of $runs =="
     printf '%-34s %10s %10s %12s\n' "" "time (s)" "MB/s" "size (MiB)"
-    printf '%-34s %10s %10.0f %12s\n' "cat FILE > /dev/null" "$t_cat" "$(echo "$bytes / $t_cat / 1000000" | bc -l)" "-"
-    printf '%-34s %10s %10.0f %12.1f\n' "lzop -1 (one thread)" "$t_lzo" "$(echo "$bytes / $t_lzo / 1000000" | bc -l)" "$(echo "$s_lzo / 1048576" | bc -l)"
-    printf '%-34s %10s %10.0f %12.1f\n' "zstd -1 (one thread)" "$t_zstd" "$(echo "$bytes / $t_zstd / 1000000" | bc -l)" "$(echo "$s_zstd / 1048576" | bc -l)"
-    printf '%-34s %10s %10.0f %12.1f\n' "volvault ingest, full pyramid" "$t_vv" "$(echo "$bytes / $t_vv / 1000000" | bc -l)" "$(echo "$s_vv / 1048576" | bc -l)"
+    printf '%-34s %10.3f %10.0f %12s\n' "cat FILE > /dev/null" "$t_cat" "$(echo "$bytes / $t_cat / 1000000" | bc -l)" "-"
+    printf '%-34s %10.3f %10.0f %12.1f\n' "lzop -1 (one thread)" "$t_lzo" "$(echo "$bytes / $t_lzo / 1000000" | bc -l)" "$(echo "$s_lzo / 1048576" | bc -l)"
+    printf '%-34s %10.3f %10.0f %12.1f\n' "zstd -1 (one thread)" "$t_zstd" "$(echo "$bytes / $t_zstd / 1000000" | bc -l)" "$(echo "$s_zstd / 1048576" | bc -l)"
+    printf '%-34s %10.3f %10.0f %12.1f\n' "volvault ingest, full pyramid" "$t_vv" "$(echo "$bytes / $t_vv / 1000000" | bc -l)" "$(echo "$s_vv / 1048576" | bc -l)"
     printf 'ingest / lzop -1 time   %.2fx   (target <= 1.25x)\n' "$(echo "$t_vv / $t_lzo" | bc -l)"
     printf 'store / lzop -1 size    %.2fx   (target <= 1.10x); store / zstd -1 size %.2fx\n' \
         "$(echo "$s_vv / $s_lzo" | bc -l)" "$(echo "$s_vv / $s_zstd" | bc -l)"

@@ -781,8 +781,6 @@ static int alloc_buffers(ingest *g, vv_error *err)
     return VV_OK;
 }
 
-/* After a range pass: pick an exact integer shift when the values are whole numbers (any
- * integer type, or floats that hold integers) spanning at most 65536 of them. */
 /* The type that holds the scan's original values. Without a rescale in the file they are
  * the input's; with one (slope fs, intercept fo) the stored range maps to
  * [offset, scale * max + offset], which a file type such as u16 with a negative intercept
@@ -814,6 +812,8 @@ static vv_type value_type(const vv_channel_info *ci, int rescaled)
     return VV_TYPE_F32;
 }
 
+/* After a range pass: pick an exact integer shift when the values are whole numbers (any
+ * integer type, or floats that hold integers) spanning at most 65536 of them. */
 static void finish_mapping(source *s, int have_window)
 {
     if (s->channel != VV_CH_SCALAR || s->map != MAP_LINEAR || have_window)
@@ -967,18 +967,18 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
                             (unsigned long long)in->dims[1], vv_format_bytes(a, sizeof a, need),
                             vv_format_bytes(b, sizeof b, budget));
     }
+    /* Whole slices are one column that spans the grid, without a margin. */
+    const vv_level_info *l0 = &g->meta.ch[VV_CH_SCALAR].level[0];
     g->tile_l = chosen;
-    if (chosen) {
-        const vv_level_info *l0 = &g->meta.ch[VV_CH_SCALAR].level[0];
-        g->span[0] = g->span[1] = 1u << chosen;
-        while (band && g->span[0] < l0->grid[0])
-            g->span[0] *= 2;
-        g->halo = column_halo(g->A, chosen, d->gradients);
-        for (int a = 0; a < 2; a++)
-            g->ntiles[a] = (l0->grid[a] + g->span[a] - 1) / g->span[a];
-        for (int a = 0; a < 3; a++)
-            g->cdims[a] = level_dim(in->dims[a], chosen);
-    }
+    g->span[0] = chosen ? 1u << chosen : l0->grid[0];
+    g->span[1] = chosen ? 1u << chosen : l0->grid[1];
+    while (band && g->span[0] < l0->grid[0])
+        g->span[0] *= 2;
+    g->halo = chosen ? column_halo(g->A, chosen, d->gradients) : 0;
+    for (int a = 0; a < 2; a++)
+        g->ntiles[a] = (l0->grid[a] + g->span[a] - 1) / g->span[a];
+    for (int a = 0; a < 3 && chosen; a++)
+        g->cdims[a] = level_dim(in->dims[a], chosen);
     return VV_OK;
 }
 
@@ -1352,9 +1352,12 @@ static void drop_spills(ingest *g)
     }
 }
 
-/* Reads slice z of the column being read (g->org, g->size) into s->native. */
+/* Reads slice z of the column being read (g->org, g->size) into s->native: the next whole
+ * slice from the reader, or the column's part of it from the file. */
 static int read_box(ingest *g, source *s, uint64_t z, vv_error *err)
 {
+    if (!g->tile_l)
+        return vv_reader_read(s->r, s->native, 1, err);
     const uint64_t nx = s->info->dims[0], ny = s->info->dims[1];
     const size_t ts = vv_type_size(s->info->type);
     const uint64_t x0 = g->org[0], w = g->size[0], y0 = g->org[1], h = g->size[1];
@@ -1418,7 +1421,8 @@ static vv__reduce reduce_of(int channel)
 enum { COLUMNS_GRAD_MAX, COLUMNS_MAIN };
 
 /* One pass over the columns: the gradient's largest magnitude (the scan only), or the
- * bricks of levels 0..L-1 of every channel and level L into the level-L volumes. */
+ * bricks of levels 0..L-1 of every channel and level L into the level-L volumes (whole
+ * slices: one column, every level). */
 static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_error *err)
 {
     const vv_ingest_desc *d = g->d;
@@ -1447,12 +1451,13 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
                                                    ? (ty + 1) * g->span[1]
                                                    : l0->grid[1]},
                              0,
-                             coarse_sink};
+                             g->tile_l ? coarse_sink : NULL};
+            int levels = g->tile_l ? g->tile_l : g->meta.levels;
             int nsrc = kind == COLUMNS_MAIN ? g->nsrc : 1;
             for (int i = 0; i < nsrc && kind == COLUMNS_MAIN; i++) {
                 source *s = &g->src[i];
-                s->ls = vv__lstream_create_window(s->channel, dims, vv_type_size(s->stored),
-                                                  g->B, g->A, g->tile_l, reduce_of(s->channel),
+                s->ls = vv__lstream_create(s->channel, dims, vv_type_size(s->stored),
+                                                  g->B, g->A, levels, reduce_of(s->channel),
                                                   &w, on_brick, brick_alloc, g);
                 if (s->ls == NULL)
                     rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
@@ -1467,7 +1472,7 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
                 if (kind == COLUMNS_MAIN && rc == VV_OK) {
                     vv__lwindow gw = w;
                     gw.sink = NULL;
-                    g->grad_ls = vv__lstream_create_window(VV_CH_GRADIENT, dims, 4, g->B, g->A,
+                    g->grad_ls = vv__lstream_create(VV_CH_GRADIENT, dims, 4, g->B, g->A,
                                                            1, VV__REDUCE_NONE, &gw, on_brick,
                                                            brick_alloc, g);
                     if (g->grad_ls == NULL)
@@ -1519,7 +1524,7 @@ static int coarse_levels(ingest *g, vv_error *err)
     for (int i = 0; i < g->nsrc && rc == VV_OK; i++) {
         source *s = &g->src[i];
         size_t vs = vv_type_size(s->stored);
-        s->ls = vv__lstream_create_window(s->channel, g->cdims, vs, g->B, g->A,
+        s->ls = vv__lstream_create(s->channel, g->cdims, vs, g->B, g->A,
                                           g->meta.levels - g->tile_l, reduce_of(s->channel),
                                           &w, on_brick, brick_alloc, g);
         if (s->ls == NULL)
@@ -1563,13 +1568,13 @@ static void set_mapping(ingest *g)
     }
 }
 
-static int run_columns(ingest *g, const char *partial, vv_progress *p, vv_error *err)
+static int run_passes(ingest *g, const char *partial, vv_progress *p, vv_error *err)
 {
     const vv_ingest_desc *d = g->d;
     source *sc = &g->src[0];
     uint64_t done = 0;
     int rc = VV_OK;
-    for (int i = 0; i < g->nsrc && rc == VV_OK; i++) {
+    for (int i = 0; i < g->nsrc && rc == VV_OK && g->tile_l; i++) {
         source *s = &g->src[i];
         if (seekable(s->r)) {
             s->box_fd = s->r->st.fd;
@@ -1586,97 +1591,15 @@ static int run_columns(ingest *g, const char *partial, vv_progress *p, vv_error 
     set_mapping(g);
     if (d->gradients) {
         rc = column_pass(g, COLUMNS_GRAD_MAX, p, &done, err);
+        if (rc == VV_OK && !g->tile_l)
+            rc = vv_reader_rewind(sc->r, err);
         if (rc != VV_OK)
             return rc;
         g->meta.ch[VV_CH_GRADIENT].gradient_max = g->grad_max;
     }
     rc = column_pass(g, COLUMNS_MAIN, p, &done, err);
-    if (rc == VV_OK && !has_failed(g))
+    if (rc == VV_OK && g->tile_l && !has_failed(g))
         rc = coarse_levels(g, err);
-    if (rc != VV_OK && err->code == VV_OK)
-        vv_error_set(err, rc, 0, "ingest stopped: %s", vv_strerror(rc));
-    return rc;
-}
-
-static int run_passes(ingest *g, const char *partial, vv_progress *p, vv_error *err)
-{
-    if (g->tile_l)
-        return run_columns(g, partial, p, err);
-    const vv_ingest_desc *d = g->d;
-    source *sc = &g->src[0];
-    const vv_volume_info *in = sc->info;
-    uint64_t n = in->dims[0] * in->dims[1];
-    uint64_t done = 0;
-    int rc = VV_OK;
-    if (sc->map == MAP_LINEAR && !d->have_window)
-        rc = range_pass(g, sc, p, &done, err);
-    if (rc != VV_OK)
-        return rc;
-    set_mapping(g);
-    g->gslice = n;
-    g->org[0] = g->org[1] = g->in_lo[0] = g->in_lo[1] = 0;
-    g->size[0] = g->in_hi[0] = in->dims[0];
-    g->size[1] = g->in_hi[1] = in->dims[1];
-    size_t svs = vv_type_size(sc->stored);
-    if (d->gradients) {
-        g->grad = vv__grad_create(in->dims, svs, grad_max_cb, g);
-        if (g->grad == NULL)
-            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-        for (uint64_t z = 0; z < in->dims[2] && rc == VV_OK; z++) {
-            rc = vv_reader_read(sc->r, sc->native, 1, err);
-            if (rc == VV_OK)
-                rc = convert_slice(sc, n, in->dims[0], 0, 0, z, err);
-            if (rc == VV_OK)
-                rc = vv__grad_push(g->grad, sc->conv);
-            done += n * vv_type_size(in->type);
-            if (!d->quiet)
-                vv_progress_update(p, done);
-        }
-        vv__grad_destroy(g->grad);
-        g->grad = NULL;
-        if (rc == VV_OK)
-            rc = vv_reader_rewind(sc->r, err);
-        if (rc != VV_OK)
-            return rc;
-        g->meta.ch[VV_CH_GRADIENT].gradient_max = g->grad_max;
-        g->grad = vv__grad_create(in->dims, svs, grad_out_cb, g);
-        g->grad_ls = vv__lstream_create(VV_CH_GRADIENT, in->dims, 4, g->B, g->A, 1,
-                                        VV__REDUCE_NONE, on_brick, brick_alloc, g);
-        if (!g->grad || !g->grad_ls)
-            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    }
-    for (int i = 0; i < g->nsrc; i++) {
-        source *s = &g->src[i];
-        s->ls = vv__lstream_create(s->channel, in->dims, vv_type_size(s->stored), g->B, g->A,
-                                   g->meta.levels, reduce_of(s->channel), on_brick, brick_alloc,
-                                   g);
-        if (s->ls == NULL)
-            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    }
-    for (uint64_t z = 0; z < in->dims[2]; z++) {
-        for (int i = 0; i < g->nsrc && rc == VV_OK; i++) {
-            source *s = &g->src[i];
-            rc = vv_reader_read(s->r, s->native, 1, err);
-            if (rc == VV_OK)
-                rc = convert_slice(s, n, in->dims[0], 0, 0, z, err);
-            if (rc != VV_OK) {
-                /* Named once: readers name the file already (a slice file of a folder
-                 * names the folder too). */
-                if (strncmp(err->msg, s->path, strlen(s->path)) != 0)
-                    vv_error_prefix(err, "%s", s->path);
-                break;
-            }
-            if ((rc = vv__lstream_push(s->ls, s->conv)) != VV_OK)
-                break;
-            if (s->channel == VV_CH_SCALAR && g->grad)
-                rc = vv__grad_push(g->grad, s->conv);
-            done += n * vv_type_size(s->info->type);
-        }
-        if (rc != VV_OK || has_failed(g))
-            break;
-        if (!d->quiet)
-            vv_progress_update(p, done);
-    }
     if (rc != VV_OK && err->code == VV_OK)
         vv_error_set(err, rc, 0, "ingest stopped: %s", vv_strerror(rc));
     return rc;
@@ -1870,7 +1793,6 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         if (rc == VV_OK && (rc = vv_store_flush(g->store, err)) != VV_OK)
             g->store_fault = 1;
     }
-    drop_spills(g);
     rep->bricks_written = g->written;
     rep->levels = g->meta.levels;
     for (int a = 0; a < 2 && g->tile_l; a++) {

@@ -89,11 +89,6 @@ typedef int (*vv__brick_fn)(void *ctx, int channel, int level, uint32_t bx, uint
 /* Gives a buffer of at least (B+2A)^3 voxels for the next brick (NULL: out of memory). */
 typedef void *(*vv__alloc_fn)(void *ctx);
 
-/* Creates the chain for levels 0..levels-1 of a channel whose level 0 has dims. Brick buffers
- * come from alloc (malloc when NULL) and pass to fn. */
-vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
-                                uint32_t A, int levels, vv__reduce reduce, vv__brick_fn fn,
-                                vv__alloc_fn alloc, void *ctx);
 /* Receives the reduction of a window's last level (one slice of the level below it, z in
  * that level, the window's part of it: global origin org and extent size). */
 typedef int (*vv__slice_fn)(void *ctx, int channel, uint64_t z, const void *slice,
@@ -112,12 +107,13 @@ typedef struct vv__lwindow {
     vv__slice_fn sink;        /* receives the reduction below the last level (or NULL) */
 } vv__lwindow;
 
-/* Creates a chain over a window of a volume whose level 0 (in the window's level0) has
- * dims. NULL w is the whole volume from level 0, as vv__lstream_create. */
-vv__lstream *vv__lstream_create_window(int channel, const uint64_t dims[3], size_t vsize,
-                                       uint32_t B, uint32_t A, int levels, vv__reduce reduce,
-                                       const vv__lwindow *w, vv__brick_fn fn,
-                                       vv__alloc_fn alloc, void *ctx);
+/* Creates the chain for levels 0..levels-1 of a channel whose level 0 (the store's level
+ * w->level0) has dims, over the window w (NULL: the whole volume from level 0). Brick
+ * buffers come from alloc (malloc when NULL) and pass to fn. */
+vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
+                                uint32_t A, int levels, vv__reduce reduce,
+                                const vv__lwindow *w, vv__brick_fn fn, vv__alloc_fn alloc,
+                                void *ctx);
 /* Pushes the next level-0 slice (dims[0] * dims[1] voxels; a window's size[0] * size[1]). */
 int vv__lstream_push(vv__lstream *ls, const void *slice);
 void vv__lstream_destroy(vv__lstream *ls);

@@ -141,17 +141,9 @@ uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uin
 }
 
 vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
-                                uint32_t A, int levels, vv__reduce reduce, vv__brick_fn fn,
-                                vv__alloc_fn alloc, void *ctx)
-{
-    return vv__lstream_create_window(channel, dims, vsize, B, A, levels, reduce, NULL, fn,
-                                     alloc, ctx);
-}
-
-vv__lstream *vv__lstream_create_window(int channel, const uint64_t dims[3], size_t vsize,
-                                       uint32_t B, uint32_t A, int levels, vv__reduce reduce,
-                                       const vv__lwindow *w, vv__brick_fn fn,
-                                       vv__alloc_fn alloc, void *ctx)
+                                uint32_t A, int levels, vv__reduce reduce,
+                                const vv__lwindow *w, vv__brick_fn fn, vv__alloc_fn alloc,
+                                void *ctx)
 {
     vv__lstream *head = NULL, **link = &head;
     for (int l = 0; l < levels; l++) {
