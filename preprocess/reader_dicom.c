@@ -212,7 +212,18 @@ int vv__dicom_precheck(const char *path, uint32_t *pixel_len, int *have_pixels, 
     int explicit_le = strcmp(w.ts, "1.2.840.10008.1.2.1") == 0 ||
                       (strncmp(w.ts, "1.2.840.10008.1.2.4.", 20) == 0) ||
                       strcmp(w.ts, "1.2.840.10008.1.2.5") == 0;
+    if (w.ts[0] == '\0') {
+        /* Without it the data set's encoding is a guess, and a wrong guess reads lengths out
+         * of pixel bytes. */
+        snprintf(msg, cap, "no transfer syntax (0002,0010) in its file meta information");
+        goto done;
+    }
     if (!implicit && !explicit_le) {
+        if (strcmp(w.ts, "1.2.840.10008.1.2.2") != 0 &&
+            strcmp(w.ts, "1.2.840.10008.1.2.1.99") != 0) {
+            snprintf(msg, cap, "unknown transfer syntax %.64s", w.ts);
+            goto done;
+        }
         rc = 0; /* deflated or big endian: left to GDCM */
         *have_pixels = 1;
         *pixel_len = 0xffffffffu;

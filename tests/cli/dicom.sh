@@ -6,8 +6,8 @@
 # CT); the placement (LPS) is the orientation, spacing and first position; JPEG lossless
 # (process 14), JPEG-LS, JPEG 2000 and RLE copies read the same; 8- and 32-bit series; an enhanced
 # multi-frame CT whose frames are stored top to bottom (ordered by their own positions);
-# a glob and an @LIST; a missing slice, two slices at one position, a truncated file and a
-# folder without DICOM files are refused with one line, nonzero, and no store.
+# a glob and an @LIST; a missing slice, two slices at one position, a truncated file, a file
+# without its file meta information and a folder without DICOM files are refused with one line, nonzero, and no store.
 # Usage: dicom.sh VOLVAULT
 set -u
 vv=$1
@@ -162,5 +162,8 @@ mkdir trunc && head -c 200 two/m000 >trunc/a.dcm
 bad "a truncated file" "trunc/a.dcm" trunc/a.dcm
 mkdir none && echo hello >none/a.dcm && echo world >none/b.dcm
 bad "a folder without DICOM files" "no DICOM files\|not a DICOM file" none/a.dcm
+# A preamble and DICM but no file meta group: GDCM would guess the encoding from pixel bytes.
+{ head -c 128 /dev/zero; printf 'DICM'; printf '\001\001\003\000US\000\000'; head -c 600 two/m000 | tail -c 400; } >nometa.dcm
+bad "a file without its file meta" "nometa.dcm: no transfer syntax (0002,0010)" nometa.dcm
 bad "an unknown series" "no series 1.2.3.999" two --series 1.2.3.999
 echo "ok: DICOM series in (two series, shuffled, oblique, HU, 4 compressed syntaxes, multi-frame)"
