@@ -36,9 +36,16 @@ typedef struct worker {
     uint64_t *cnt_b; /* per id of the comparison channel */
     uint64_t *both;
     uint64_t *hist;
-    uint16_t *la, *lb, *sv; /* decoded bricks, widened to 16 bits */
+    uint32_t *la, *lb; /* decoded label bricks, widened to 32 bits */
+    uint16_t *sv;      /* the scalar brick, widened to 16 bits */
     void *raw;
     uint64_t uniform, decoded;
+    /* Sparse ids (a channel of 32-bit ids): the accumulators are slots, found by id in an
+     * open-addressed table (key id + 1, 0 empty); slot_id names each slot's id. */
+    uint64_t *keys;
+    uint32_t *vals, *slot_id;
+    size_t table_cap, nslots, slot_cap;
+    int oom; /* a slot could not be made */
 } worker;
 
 struct job {
@@ -46,7 +53,8 @@ struct job {
     const vv_store_meta *m;
     const vv_stats_desc *d;
     int scalar;  /* the scalar channel is read */
-    uint32_t ids; /* accumulator entries per channel */
+    int sparse;  /* ids are slots found in a table (else an id is its own slot) */
+    uint32_t ids; /* dense: accumulator entries per channel */
     const vv_node_info *na, *nb, *ns;
     const item *items;
     size_t nitems;
@@ -71,26 +79,30 @@ static void fail(job *j, const vv_error *e)
     atomic_store(&j->stop, 1);
 }
 
-/* Fills out (S^3 16-bit voxels) with one brick of a channel: a uniform or absent brick from
- * its node entry, a stored one decoded from rec (the cursor's) or else read by key. A brick
- * the node index calls stored but the database lacks is an error, not background. */
+/* Fills out (S^3 voxels, out_bytes each: 2 or 4) with one brick of a channel: a uniform or
+ * absent brick from its node entry, a stored one decoded from rec (the cursor's) or else read
+ * by key. A brick the node index calls stored but the database lacks is an error, not
+ * background. */
 static int fetch(worker *w, int channel, const vv_node_info *ni, const item *it,
-                 const uint8_t *rec, size_t len, uint16_t *out, vv_error *err)
+                 const uint8_t *rec, size_t len, void *out, size_t out_bytes, vv_error *err)
 {
     job *j = w->j;
     size_t n = vv_store_brick_voxels(j->s);
     if (ni->state != VV_BRICK_STORED) {
-        uint16_t v = ni->state == VV_BRICK_UNIFORM ? (uint16_t)ni->vmin : 0;
+        uint32_t v = ni->state == VV_BRICK_UNIFORM ? ni->vmin : 0;
         for (size_t i = 0; i < n; i++)
-            out[i] = v;
+            if (out_bytes == 4)
+                ((uint32_t *)out)[i] = v;
+            else
+                ((uint16_t *)out)[i] = (uint16_t)v;
         return VV_OK;
     }
     vv_brick_key k = {(uint32_t)channel, 0, it->x, it->y, it->z};
-    int u8 = j->m->ch[channel].type == VV_TYPE_U8;
-    void *dst = u8 ? w->raw : (void *)out;
+    size_t es = vv_type_size(j->m->ch[channel].type);
+    void *dst = es == out_bytes ? out : w->raw;
     vv_brick_header h;
-    int rc = rec ? vv_brick_decode(rec, len, dst, n * 2, &h, err)
-                 : vv_store_brick_get(j->s, &k, dst, n * 2, &h, err);
+    int rc = rec ? vv_brick_decode(rec, len, dst, n * es, &h, err)
+                 : vv_store_brick_get(j->s, &k, dst, n * es, &h, err);
     if (rc == VV_OK && !rec && h.state == VV_BRICK_ABSENT)
         rc = vv_error_set(err, VV_ECORRUPT, 0, "the node index has it stored, the database "
                           "has no record");
@@ -101,12 +113,110 @@ static int fetch(worker *w, int channel, const vv_node_info *ni, const item *it,
         return rc;
     }
     w->decoded++;
-    if (u8) {
-        const uint8_t *r = w->raw;
-        for (size_t i = 0; i < n; i++)
-            out[i] = r[i];
+    if (dst == out)
+        return VV_OK;
+    for (size_t i = 0; i < n; i++) {
+        uint32_t v = es == 1   ? ((const uint8_t *)w->raw)[i]
+                     : es == 2 ? ((const uint16_t *)w->raw)[i]
+                               : ((const uint32_t *)w->raw)[i];
+        if (out_bytes == 4)
+            ((uint32_t *)out)[i] = v;
+        else
+            ((uint16_t *)out)[i] = (uint16_t)v;
     }
     return VV_OK;
+}
+
+static void acc_clear(acc *e)
+{
+    memset(e, 0, sizeof *e);
+    e->vmin = UINT32_MAX;
+    e->lo[0] = e->lo[1] = e->lo[2] = UINT32_MAX;
+}
+
+static uint32_t slot_make(worker *w, uint32_t id);
+
+/* *p to n elements of size bytes; non-zero (and *p kept) when out of memory. */
+static int grow(void **p, size_t n, size_t size)
+{
+    void *q = realloc(*p, n * size);
+    if (q == NULL)
+        return -1;
+    *p = q;
+    return 0;
+}
+
+static uint32_t id_hash(uint32_t x)
+{
+    x ^= x >> 16;
+    x *= 0x7feb352du;
+    x ^= x >> 15;
+    x *= 0x846ca68bu;
+    return x ^ (x >> 16);
+}
+
+/* The accumulator slot of an id (made when new); UINT32_MAX, and oom set, when out of
+ * memory. */
+static uint32_t slot_of(worker *w, uint32_t id)
+{
+    if (!w->j->sparse)
+        return id;
+    uint32_t sl = slot_make(w, id);
+    w->oom |= sl == UINT32_MAX;
+    return sl;
+}
+
+static uint32_t slot_make(worker *w, uint32_t id)
+{
+    if (2 * (w->nslots + 1) > w->table_cap) {
+        size_t cap = w->table_cap ? 2 * w->table_cap : 1024;
+        uint64_t *k = calloc(cap, sizeof *k);
+        uint32_t *v = malloc(cap * sizeof *v);
+        if (k == NULL || v == NULL) {
+            free(k);
+            free(v);
+            return UINT32_MAX;
+        }
+        for (size_t i = 0; i < w->table_cap; i++)
+            if (w->keys[i]) {
+                size_t h = id_hash((uint32_t)(w->keys[i] - 1)) & (cap - 1);
+                while (k[h])
+                    h = (h + 1) & (cap - 1);
+                k[h] = w->keys[i];
+                v[h] = w->vals[i];
+            }
+        free(w->keys);
+        free(w->vals);
+        w->keys = k;
+        w->vals = v;
+        w->table_cap = cap;
+    }
+    size_t h = id_hash(id) & (w->table_cap - 1);
+    while (w->keys[h]) {
+        if (w->keys[h] == (uint64_t)id + 1)
+            return w->vals[h];
+        h = (h + 1) & (w->table_cap - 1);
+    }
+    if (w->nslots == w->slot_cap) {
+        size_t cap = w->slot_cap ? 2 * w->slot_cap : 256;
+        int cmp = w->j->d->compare >= 0;
+        if (grow((void **)&w->a, cap, sizeof *w->a) ||
+            grow((void **)&w->slot_id, cap, sizeof *w->slot_id) ||
+            (cmp && grow((void **)&w->cnt_b, cap, sizeof *w->cnt_b)) ||
+            (cmp && grow((void **)&w->both, cap, sizeof *w->both)))
+            return UINT32_MAX;
+        w->slot_cap = cap;
+    }
+    uint32_t sl = (uint32_t)w->nslots++;
+    acc_clear(&w->a[sl]);
+    if (w->cnt_b) {
+        w->cnt_b[sl] = 0;
+        w->both[sl] = 0;
+    }
+    w->slot_id[sl] = id;
+    w->keys[h] = (uint64_t)id + 1;
+    w->vals[h] = sl;
+    return sl;
 }
 
 static void acc_box(acc *e, const uint32_t lo[3], const uint32_t hi[3])
@@ -130,8 +240,9 @@ static void visit_uniform(worker *w, const uint32_t x0[3], const uint32_t x1[3],
         n[k] = x1[k] - x0[k];
         cnt *= n[k];
     }
-    if (la != 0) {
-        acc *e = &w->a[la];
+    uint32_t sa = la != 0 ? slot_of(w, la) : 0;
+    if (la != 0 && sa != UINT32_MAX) {
+        acc *e = &w->a[sa];
         e->count += cnt;
         e->sum += cnt * sv;
         e->sumsq += (double)cnt * sv * sv;
@@ -143,9 +254,12 @@ static void visit_uniform(worker *w, const uint32_t x0[3], const uint32_t x1[3],
             e->c[k] += (double)cnt * (x0[k] + hi[k]) * 0.5;
     }
     if (j->d->compare >= 0) {
-        w->cnt_b[lb] += cnt;
-        if (la == lb)
-            w->both[la] += cnt;
+        uint32_t sb = slot_of(w, lb), s0 = slot_of(w, la);
+        if (sb != UINT32_MAX && s0 != UINT32_MAX) {
+            w->cnt_b[sb] += cnt;
+            if (la == lb)
+                w->both[s0] += cnt;
+        }
     }
     if (w->hist && la == (uint32_t)j->d->hist_label)
         w->hist[sv] += cnt;
@@ -161,12 +275,16 @@ static void visit_voxels(worker *w, const uint32_t x0[3], const uint32_t x1[3])
     for (uint32_t z = x0[2]; z < x1[2]; z++)
         for (uint32_t y = x0[1]; y < x1[1]; y++) {
             size_t row = ((size_t)(z - x0[2] + A) * S + (y - x0[1] + A)) * S + A;
-            const uint16_t *la = w->la + row, *sv = scal ? w->sv + row : NULL;
+            const uint32_t *la = w->la + row;
+            const uint16_t *sv = scal ? w->sv + row : NULL;
             if (cmp) {
-                const uint16_t *lb = w->lb + row;
+                const uint32_t *lb = w->lb + row;
                 for (uint32_t x = 0; x < nx; x++) {
-                    w->cnt_b[lb[x]]++;
-                    w->both[la[x]] += la[x] == lb[x];
+                    uint32_t sb = slot_of(w, lb[x]), s0 = slot_of(w, la[x]);
+                    if (sb == UINT32_MAX || s0 == UINT32_MAX)
+                        return;
+                    w->cnt_b[sb]++;
+                    w->both[s0] += la[x] == lb[x];
                 }
             }
             /* Runs of one label along the row. */
@@ -174,8 +292,11 @@ static void visit_voxels(worker *w, const uint32_t x0[3], const uint32_t x1[3])
                 uint32_t l = la[x], e = x + 1;
                 while (e < nx && la[e] == l)
                     e++;
+                uint32_t sl = l != 0 ? slot_of(w, l) : 0;
+                if (sl == UINT32_MAX)
+                    return;
                 if (l != 0) {
-                    acc *q = &w->a[l];
+                    acc *q = &w->a[sl];
                     uint64_t run = e - x;
                     q->count += run;
                     if (sv) {
@@ -192,7 +313,7 @@ static void visit_voxels(worker *w, const uint32_t x0[3], const uint32_t x1[3])
                         q->sumsq += (double)s2;
                         q->vmin = mn;
                         q->vmax = mx;
-                        if (l == hl)
+                        if (w->hist && l == hl)
                             for (uint32_t i = x; i < e; i++)
                                 w->hist[sv[i]]++;
                     }
@@ -231,17 +352,19 @@ static int visit_item(worker *w, const item *it, const uint8_t *rec, size_t len,
         uint32_t lb = nb && nb->state == VV_BRICK_UNIFORM ? nb->vmin : 0;
         uint32_t sv = ns && ns->state == VV_BRICK_UNIFORM ? ns->vmin : 0;
         visit_uniform(w, x0, x1, la, lb, sv);
-        return VV_OK;
+        return w->oom ? vv_error_set(err, VV_ENOMEM, 0, "out of memory for the label table")
+                      : VV_OK;
     }
-    int rc = fetch(w, j->d->channel, na, it, rec, len, w->la, err);
+    int rc = fetch(w, j->d->channel, na, it, rec, len, w->la, 4, err);
     if (rc == VV_OK && nb)
-        rc = fetch(w, j->d->compare, nb, it, NULL, 0, w->lb, err);
+        rc = fetch(w, j->d->compare, nb, it, NULL, 0, w->lb, 4, err);
     if (rc == VV_OK && ns)
-        rc = fetch(w, VV_CH_SCALAR, ns, it, NULL, 0, w->sv, err);
+        rc = fetch(w, VV_CH_SCALAR, ns, it, NULL, 0, w->sv, 2, err);
     if (rc != VV_OK)
         return rc;
     visit_voxels(w, x0, x1);
-    return VV_OK;
+    return w->oom ? vv_error_set(err, VV_ENOMEM, 0, "out of memory for the label table")
+                  : VV_OK;
 }
 
 /* A chunk of the brick list, walked with its own cursor over the label records. */
@@ -338,21 +461,30 @@ static void worker_free(worker *w)
     free(w->lb);
     free(w->sv);
     free(w->raw);
+    free(w->keys);
+    free(w->vals);
+    free(w->slot_id);
 }
 
 static int worker_init(worker *w, job *j)
 {
     size_t n = vv_store_brick_voxels(j->s);
     w->j = j;
-    w->a = malloc(j->ids * sizeof *w->a);
-    w->la = malloc(n * 2);
-    w->raw = malloc(n * 2);
-    int ok = w->a && w->la && w->raw;
+    w->la = malloc(n * 4);
+    w->raw = malloc(n * 4);
+    int ok = w->la && w->raw;
+    if (!j->sparse) {
+        w->a = malloc(j->ids * sizeof *w->a);
+        ok = ok && w->a;
+    }
     if (j->d->compare >= 0) {
-        w->cnt_b = calloc(j->ids, sizeof *w->cnt_b);
-        w->both = calloc(j->ids, sizeof *w->both);
-        w->lb = malloc(n * 2);
-        ok = ok && w->cnt_b && w->both && w->lb;
+        if (!j->sparse) {
+            w->cnt_b = calloc(j->ids, sizeof *w->cnt_b);
+            w->both = calloc(j->ids, sizeof *w->both);
+            ok = ok && w->cnt_b && w->both;
+        }
+        w->lb = malloc(n * 4);
+        ok = ok && w->lb;
     }
     if (j->scalar) {
         w->sv = malloc(n * 2);
@@ -364,34 +496,37 @@ static int worker_init(worker *w, job *j)
     }
     if (!ok)
         return 0;
-    for (uint32_t i = 0; i < j->ids; i++) {
-        acc *e = &w->a[i];
-        memset(e, 0, sizeof *e);
-        e->vmin = UINT32_MAX;
-        e->lo[0] = e->lo[1] = e->lo[2] = UINT32_MAX;
-    }
+    for (uint32_t i = 0; !j->sparse && i < j->ids; i++)
+        acc_clear(&w->a[i]);
     return 1;
 }
 
-/* Folds worker b's accumulators into a's. */
-static void worker_merge(worker *a, const worker *b, const job *j)
+static void acc_merge(acc *x, const acc *y)
 {
-    for (uint32_t i = 0; i < j->ids; i++) {
-        acc *x = &a->a[i];
-        const acc *y = &b->a[i];
-        if (y->count > 0) {
-            x->count += y->count;
-            x->sum += y->sum;
-            x->sumsq += y->sumsq;
-            x->vmin = y->vmin < x->vmin ? y->vmin : x->vmin;
-            x->vmax = y->vmax > x->vmax ? y->vmax : x->vmax;
-            acc_box(x, y->lo, y->hi);
-            for (int k = 0; k < 3; k++)
-                x->c[k] += y->c[k];
-        }
+    if (y->count == 0)
+        return;
+    x->count += y->count;
+    x->sum += y->sum;
+    x->sumsq += y->sumsq;
+    x->vmin = y->vmin < x->vmin ? y->vmin : x->vmin;
+    x->vmax = y->vmax > x->vmax ? y->vmax : x->vmax;
+    acc_box(x, y->lo, y->hi);
+    for (int k = 0; k < 3; k++)
+        x->c[k] += y->c[k];
+}
+
+/* Folds worker b's accumulators into a's (by id when sparse); 0 when out of memory. */
+static int worker_merge(worker *a, const worker *b, const job *j)
+{
+    size_t n = j->sparse ? b->nslots : j->ids;
+    for (size_t i = 0; i < n; i++) {
+        uint32_t sa = j->sparse ? slot_of(a, b->slot_id[i]) : (uint32_t)i;
+        if (sa == UINT32_MAX)
+            return 0;
+        acc_merge(&a->a[sa], &b->a[i]);
         if (a->cnt_b) {
-            a->cnt_b[i] += b->cnt_b[i];
-            a->both[i] += b->both[i];
+            a->cnt_b[sa] += b->cnt_b[i];
+            a->both[sa] += b->both[i];
         }
     }
     if (a->hist)
@@ -399,11 +534,18 @@ static void worker_merge(worker *a, const worker *b, const job *j)
             a->hist[i] += b->hist[i];
     a->uniform += b->uniform;
     a->decoded += b->decoded;
+    return 1;
 }
 
 static double ratio(double num, double den)
 {
     return den > 0 ? num / den : 0.0;
+}
+
+static int cmp_u64(const void *a, const void *b)
+{
+    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
+    return x < y ? -1 : x > y;
 }
 
 static int collect(const job *j, const worker *w, vv_stats_result *out, vv_error *err)
@@ -413,19 +555,33 @@ static int collect(const job *j, const worker *w, vv_stats_result *out, vv_error
     const double *t = m->world.m;
     double voxel = fabs(t[0] * (t[5] * t[10] - t[6] * t[9]) - t[1] * (t[4] * t[10] - t[6] * t[8]) +
                         t[2] * (t[4] * t[9] - t[5] * t[8]));
-    size_t n = 0;
-    for (uint32_t i = 1; i < j->ids; i++)
-        n += w->a[i].count > 0 || (w->cnt_b && w->cnt_b[i] > 0);
-    out->labels = calloc(n ? n : 1, sizeof *out->labels);
-    if (out->labels == NULL)
+    /* The slots in id order (dense: the ids themselves). */
+    size_t ns = j->sparse ? w->nslots : j->ids, n = 0;
+    uint64_t *order = malloc((ns ? ns : 1) * sizeof *order);
+    if (order == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    for (uint32_t i = 1; i < j->ids; i++) {
+    for (size_t q = 0; q < ns; q++)
+        order[q] = j->sparse ? (uint64_t)w->slot_id[q] << 32 | q : q;
+    if (j->sparse)
+        qsort(order, ns, sizeof *order, cmp_u64);
+    for (size_t q = 0; q < ns; q++) {
+        uint32_t i = (uint32_t)(j->sparse ? order[q] & 0xffffffffu : order[q]);
+        n += w->a[i].count > 0 || (w->cnt_b && w->cnt_b[i] > 0);
+    }
+    out->labels = calloc(n ? n : 1, sizeof *out->labels);
+    if (out->labels == NULL) {
+        free(order);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    for (size_t q = 0; q < ns; q++) {
+        uint32_t i = (uint32_t)(j->sparse ? order[q] & 0xffffffffu : order[q]);
+        uint32_t id = j->sparse ? w->slot_id[i] : i;
         const acc *e = &w->a[i];
         uint64_t nb = w->cnt_b ? w->cnt_b[i] : 0;
-        if (e->count == 0 && nb == 0)
+        if (id == 0 || (e->count == 0 && nb == 0))
             continue;
         vv_label_stats *l = &out->labels[out->count++];
-        l->id = i;
+        l->id = id;
         l->count = e->count;
         l->volume = (double)e->count * voxel;
         if (e->count > 0) {
@@ -473,6 +629,7 @@ static int collect(const job *j, const worker *w, vv_stats_result *out, vv_error
             ratio((double)out->agree, (double)(out->total_a + out->total_b - out->agree));
     }
     out->intensity = j->scalar;
+    free(order);
     return VV_OK;
 }
 
@@ -503,9 +660,9 @@ int vv_stats_compute(vv_store *s, const vv_stats_desc *d, vv_stats_result *out, 
     int want_scalar = d->intensity || d->hist_label >= 0;
     if (want_scalar && !m->ch[VV_CH_SCALAR].present)
         return vv_error_set(err, VV_EINVAL, 0, "%s: the store has no scalar channel", path);
-    if (d->hist_label > 65535)
-        return vv_error_set(err, VV_ERANGE, 0, "%s: label id %d is beyond the 16-bit range",
-                            path, d->hist_label);
+    if (d->hist_label > (int64_t)UINT32_MAX)
+        return vv_error_set(err, VV_ERANGE, 0, "%s: label id %lld is beyond the 32-bit range",
+                            path, (long long)d->hist_label);
     if (d->hist_label == 0)
         return vv_error_set(err, VV_EINVAL, 0,
                             "%s: label 0 is the background, whose bricks are not walked; the "
@@ -516,7 +673,9 @@ int vv_stats_compute(vv_store *s, const vv_stats_desc *d, vv_stats_result *out, 
     uint32_t top = m->ch[d->channel].vmax;
     if (d->compare >= 0 && m->ch[d->compare].vmax > top)
         top = m->ch[d->compare].vmax;
-    j.ids = top + 1;
+    /* Dense accumulators up to 2^20 ids; past that, slots by id. */
+    j.sparse = top >= (1u << 20);
+    j.ids = j.sparse ? 0 : top + 1;
     const uint32_t *g = m->ch[d->channel].level[0].grid;
     size_t ng = (size_t)g[0] * g[1] * g[2];
     vv_node_info *na = NULL, *nb = NULL, *ns = NULL;
@@ -594,9 +753,11 @@ int vv_stats_compute(vv_store *s, const vv_stats_desc *d, vv_stats_result *out, 
         rc = j.err.code;
     }
     if (rc == VV_OK) {
-        for (int i = 1; i < started; i++)
-            worker_merge(&ws[0], &ws[i], &j);
-        rc = collect(&j, &ws[0], out, err);
+        int merged = 1;
+        for (int i = 1; i < started && merged; i++)
+            merged = worker_merge(&ws[0], &ws[i], &j);
+        rc = merged ? collect(&j, &ws[0], out, err)
+                    : vv_error_set(err, VV_ENOMEM, 0, "out of memory for the label table");
         out->bricks = n;
         out->bricks_uniform = ws[0].uniform;
         out->bricks_decoded = ws[0].decoded;

@@ -17,7 +17,7 @@ typedef struct vv_stats_desc {
     int channel;   /* label channel measured (VV_CH_LABEL or VV_CH_LABEL2) */
     int compare;   /* second label channel for Dice/Jaccard, or -1 */
     int intensity; /* also the scan's intensity inside each label (needs a scalar channel) */
-    int hist_label; /* > 0: histogram of stored scalar values inside this label id */
+    int64_t hist_label; /* > 0: histogram of stored scalar values inside this label id */
     int threads;   /* 0 = number of CPUs */
     int progress;  /* progress bar on stderr */
 } vv_stats_desc;

@@ -82,6 +82,10 @@ typedef struct sstore {
     vv_world_file *wf;        /* a world file, or NULL */
     const vv_store_meta *m;
     uint64_t *hist;
+    /* The label list /api/labels pages through, by id: the table's entries, or without one
+     * the ids an 8- or 16-bit channel holds (from its histogram). */
+    vv_label *list;
+    size_t nlist;
     char *info_json; /* /api/stores entry */
     /* render thread */
     pthread_t thread;
@@ -552,6 +556,72 @@ static int client_slot(server *srv, const char *id)
 
 /* ---- store descriptions, slices and probes --------------------------------------------- */
 
+/* Labels in /api/stores (the first page) and at most per /api/labels page. */
+#define LABEL_PAGE 256
+#define LABEL_PAGE_MAX 2000
+
+static json_t *label_json(const vv_label *lb)
+{
+    float rgb[3];
+    vv_label_palette(lb->id, rgb);
+    int c[3];
+    for (int k = 0; k < 3; k++)
+        c[k] = lb->has_rgb ? lb->rgb[k] : (int)lrintf(rgb[k] * 255);
+    return json_pack("{s:I,s:s,s:[iii]}", "id", (json_int_t)lb->id, "name", lb->name, "rgb",
+                     c[0], c[1], c[2]);
+}
+
+static int cmp_label(const void *a, const void *b)
+{
+    uint32_t x = ((const vv_label *)a)->id, y = ((const vv_label *)b)->id;
+    return x < y ? -1 : x > y;
+}
+
+/* The store's label list, by id: its table, or the ids an 8/16-bit label channel holds
+ * under their numbers (a 32-bit channel without a table lists nothing; an id is found by
+ * number). */
+static int label_list(sstore *ss, vv_error *err)
+{
+    const vv_store_meta *m = ss->m;
+    if (m->label_count > 0) {
+        ss->list = malloc(m->label_count * sizeof *ss->list);
+        if (ss->list == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        memcpy(ss->list, m->labels, m->label_count * sizeof *ss->list);
+        ss->nlist = m->label_count;
+        qsort(ss->list, ss->nlist, sizeof *ss->list, cmp_label);
+        return VV_OK;
+    }
+    const vv_channel_info *ci = &m->ch[VV_CH_LABEL];
+    if (!ci->present || vv_type_size(ci->type) > 2)
+        return VV_OK;
+    uint64_t *h = calloc(65536, sizeof *h);
+    if (h == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    int rc = vv_store_histogram_get(ss->s, VV_CH_LABEL, h, 65536, err);
+    size_t n = 0;
+    for (uint32_t id = 1; rc == VV_OK && id < 65536; id++)
+        n += h[id] > 0;
+    ss->list = rc == VV_OK ? calloc(n ? n : 1, sizeof *ss->list) : NULL;
+    if (rc == VV_OK && ss->list == NULL)
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    for (uint32_t id = 1; rc == VV_OK && id < 65536; id++)
+        if (h[id] > 0) {
+            vv_label *lb = &ss->list[ss->nlist++];
+            lb->id = id;
+            snprintf(lb->name, sizeof lb->name, "label %u", id);
+        }
+    free(h);
+    return rc;
+}
+
+/* Whether a label matches a search: its name contains q (case aside), or q is its id. */
+static int label_match(const vv_label *lb, const char *q, int qid, uint32_t id)
+{
+    return q[0] == '\0' || (qid && lb->id == id) || strcasestr(lb->name, q) != NULL;
+}
+
+
 static char *store_info(sstore *ss)
 {
     const vv_store_meta *m = ss->m;
@@ -593,31 +663,17 @@ static char *store_info(sstore *ss)
     json_object_set_new(o, "window",
                         json_pack("[ff]", whi > wlo ? whi - wlo : 1, 0.5 * (whi + wlo)));
     json_object_set_new(o, "median", json_real(ss->iso_default * ci->scale + ci->offset));
+    /* The first page of the label list; /api/labels has the rest and searches it. */
     json_t *labels = json_array();
-    for (size_t i = 0; i < m->label_count; i++) {
-        const vv_label *lb = &m->labels[i];
-        float rgb[3];
-        vv_label_palette(lb->id, rgb);
-        int c[3];
-        for (int k = 0; k < 3; k++)
-            c[k] = lb->has_rgb ? lb->rgb[k] : (int)lrintf(rgb[k] * 255);
-        json_array_append_new(labels, json_pack("{s:i,s:s,s:[iii]}", "id", (int)lb->id, "name",
-                                                lb->name, "rgb", c[0], c[1], c[2]));
-    }
-    /* No table: the ids of the channel's range (up to 256 of them) under their numbers. */
-    if (m->label_count == 0 && m->ch[VV_CH_LABEL].present)
-        for (uint32_t id = m->ch[VV_CH_LABEL].vmin > 0 ? m->ch[VV_CH_LABEL].vmin : 1;
-             id <= m->ch[VV_CH_LABEL].vmax && id < 257; id++) {
-            float rgb[3];
-            char name[32];
-            vv_label_palette(id, rgb);
-            snprintf(name, sizeof name, "label %u", id);
-            json_array_append_new(labels,
-                                  json_pack("{s:i,s:s,s:[iii]}", "id", (int)id, "name", name, "rgb",
-                                            (int)lrintf(rgb[0] * 255), (int)lrintf(rgb[1] * 255),
-                                            (int)lrintf(rgb[2] * 255)));
-        }
+    for (size_t i = 0; i < ss->nlist && i < LABEL_PAGE; i++)
+        json_array_append_new(labels, label_json(&ss->list[i]));
     json_object_set_new(o, "labels", labels);
+    json_object_set_new(o, "label_total", json_integer((json_int_t)ss->nlist));
+    json_object_set_new(o, "label_ids",
+                        json_integer(m->ch[VV_CH_LABEL].present &&
+                                             vv_type_size(m->ch[VV_CH_LABEL].type) == 4
+                                         ? 32
+                                         : 16));
     char *text = json_dumps(o, JSON_COMPACT);
     json_decref(o);
     return text;
@@ -786,6 +842,53 @@ static enum MHD_Result api_slice(server *srv, struct MHD_Connection *conn, const
     return reply(conn, 200, "image/png", png, len, 1, info);
 }
 
+/* GET /api/labels?store=N[&q=TEXT][&offset=K][&limit=L]: a page of the label list by id,
+ * the labels matching q (see label_match), with the number that match. For a 32-bit label
+ * channel a numeric q finds its id even when no table names it. */
+static enum MHD_Result api_labels(server *srv, struct MHD_Connection *conn)
+{
+    const char *st = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "store");
+    const char *qs = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "q");
+    const char *os = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "offset");
+    const char *ls = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "limit");
+    uint64_t si = 0, off = 0, lim = 100;
+    if (st == NULL || vv_parse_u64s(st, &si, 1) != VV_OK || si >= (uint64_t)srv->nstores)
+        return reply_text(conn, 400, "labels: store wants 0..%d\n", srv->nstores - 1);
+    if ((os && vv_parse_u64s(os, &off, 1) != VV_OK) ||
+        (ls && (vv_parse_u64s(ls, &lim, 1) != VV_OK || lim < 1 || lim > LABEL_PAGE_MAX)))
+        return reply_text(conn, 400, "labels: offset wants a count, limit 1..%d\n",
+                          LABEL_PAGE_MAX);
+    const char *q = qs ? qs : "";
+    if (strlen(q) > 200)
+        return reply_text(conn, 400, "labels: q is longer than 200 characters\n");
+    char *end;
+    unsigned long long qv = strtoull(q, &end, 10);
+    int qid = q[0] >= '0' && q[0] <= '9' && *end == '\0' && qv <= UINT32_MAX;
+    sstore *ss = &srv->stores[si];
+    json_t *page = json_array();
+    uint64_t total = 0;
+    int listed = 0;
+    for (size_t i = 0; i < ss->nlist; i++) {
+        if (!label_match(&ss->list[i], q, qid, (uint32_t)qv))
+            continue;
+        listed |= qid && ss->list[i].id == (uint32_t)qv;
+        if (total >= off && total < off + lim)
+            json_array_append_new(page, label_json(&ss->list[i]));
+        total++;
+    }
+    const vv_channel_info *ci = &ss->m->ch[VV_CH_LABEL];
+    if (qid && !listed && ss->m->label_count == 0 && ci->present &&
+        vv_type_size(ci->type) == 4 && qv >= ci->vmin && qv <= ci->vmax && qv > 0) {
+        vv_label lb = {.id = (uint32_t)qv};
+        snprintf(lb.name, sizeof lb.name, "label %llu", qv);
+        if (off == 0)
+            json_array_append_new(page, label_json(&lb));
+        total++;
+    }
+    return reply_json(conn, json_pack("{s:I,s:I,s:o}", "total", (json_int_t)total, "offset",
+                                      (json_int_t)off, "labels", page));
+}
+
 static enum MHD_Result api_probe(server *srv, struct MHD_Connection *conn)
 {
     const char *st = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "store");
@@ -831,7 +934,8 @@ static enum MHD_Result api_probe(server *srv, struct MHD_Connection *conn)
         for (size_t i = 0; i < m->label_count; i++)
             if (m->labels[i].id == id)
                 name = m->labels[i].name;
-        json_object_set_new(o, keys[k], json_pack("{s:i,s:s?}", "id", (int)id, "name", name));
+        json_object_set_new(o, keys[k],
+                            json_pack("{s:I,s:s?}", "id", (json_int_t)id, "name", name));
     }
     if (rc != VV_OK) {
         json_decref(o);
@@ -961,6 +1065,9 @@ static enum MHD_Result handle(void *cls, struct MHD_Connection *conn, const char
     } else if (strcmp(url, "/api/stores") == 0) {
         res = strcmp(method, "GET") ? reply_text(conn, 405, "%s: use GET\n", url)
                                     : api_stores(srv, conn);
+    } else if (strcmp(url, "/api/labels") == 0) {
+        res = strcmp(method, "GET") ? reply_text(conn, 405, "%s: use GET\n", url)
+                                    : api_labels(srv, conn);
     } else if (strcmp(url, "/api/probe") == 0) {
         res = strcmp(method, "GET") ? reply_text(conn, 405, "%s: use GET\n", url)
                                     : api_probe(srv, conn);
@@ -1125,6 +1232,9 @@ int vv_cmd_serve(int argc, char **argv)
                 vv_store_histogram_get(ss->s, VV_CH_SCALAR, ss->hist, 65536, &err) != VV_OK) {
                 vv_log_error("serve: %s: %s", paths[i], ss->hist ? err.msg : "out of memory");
                 status = 1;
+            } else if (label_list(ss, &err) != VV_OK) {
+                vv_log_error("serve: %s: %s", paths[i], err.msg);
+                status = 1;
             }
         }
     }
@@ -1195,6 +1305,7 @@ int vv_cmd_serve(int argc, char **argv)
         vv_label_lut_destroy(ss->lut);
         vv_tf_destroy(ss->tf_default);
         free(ss->hist);
+        free(ss->list);
         free(ss->info_json);
         if (ss->wf) {
             vv_world_file_free(ss->wf);

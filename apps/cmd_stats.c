@@ -292,10 +292,10 @@ int vv_cmd_stats(int argc, char **argv)
 /* ---- histogram -------------------------------------------------------------------------- */
 
 /* A label id from a number or a name of the label table; -1 when neither. */
-static long find_label(const vv_store_meta *m, const char *text)
+static long long find_label(const vv_store_meta *m, const char *text)
 {
     char *end;
-    long v = strtol(text, &end, 10);
+    long long v = strtoll(text, &end, 10);
     if (*text && *end == '\0')
         return v;
     for (size_t i = 0; i < m->label_count; i++)
@@ -445,17 +445,17 @@ int vv_cmd_histogram(int argc, char **argv)
             vv_log_error("histogram: %s: %s", path, h ? err.msg : "out of memory");
         free(h);
     } else {
-        long id = find_label(m, label);
+        long long id = find_label(m, label);
         vv_stats_desc d;
         vv_stats_desc_default(&d);
         d.channel = channel;
         d.intensity = 0;
-        d.hist_label = (int)id;
+        d.hist_label = id;
         d.threads = (int)threads;
         d.progress = progress;
         vv_stats_result r;
-        if (id < 0 || id > 65535)
-            vv_log_error("histogram: %s: no label '%s' (ids are 0..65535 or names of the "
+        if (id < 0 || id > 4294967295LL)
+            vv_log_error("histogram: %s: no label '%s' (ids are 0..4294967295 or names of the "
                          "label table)",
                          path, label);
         else if (vv_stats_compute(s, &d, &r, &err) != VV_OK)
@@ -465,7 +465,7 @@ int vv_cmd_histogram(int argc, char **argv)
             for (size_t i = 0; i < r.hist_bins; i++)
                 n += r.hist[i];
             if (n == 0)
-                vv_log_error("histogram: %s: label %ld does not occur in channel %s", path, id,
+                vv_log_error("histogram: %s: label %lld does not occur in channel %s", path, id,
                              vv_channel_name(channel));
             else
                 rc = write_histogram(m, r.hist, r.hist_bins, (int)bins, prefix);
@@ -474,7 +474,7 @@ int vv_cmd_histogram(int argc, char **argv)
                 const vv_label_stats *l = &r.labels[i];
                 if (l->id != (uint32_t)id || l->count == 0)
                     continue;
-                printf("label %ld %s: %llu voxels, voxels %u-%u,%u-%u,%u-%u, world "
+                printf("label %lld %s: %llu voxels, voxels %u-%u,%u-%u,%u-%u, world "
                        "(%.6g, %.6g, %.6g)..(%.6g, %.6g, %.6g) %s%s%s\n",
                        id, label_name(m, l->id), (unsigned long long)l->count, l->bbox_lo[0],
                        l->bbox_hi[0], l->bbox_lo[1], l->bbox_hi[1], l->bbox_lo[2],

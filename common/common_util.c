@@ -20,7 +20,8 @@ static const struct {
 } type_table[] = {
     {VV_TYPE_U8, "u8", 1},   {VV_TYPE_I8, "i8", 1},   {VV_TYPE_U16, "u16", 2},
     {VV_TYPE_I16, "i16", 2}, {VV_TYPE_U32, "u32", 4}, {VV_TYPE_I32, "i32", 4},
-    {VV_TYPE_F32, "f32", 4}, {VV_TYPE_F64, "f64", 8},
+    {VV_TYPE_F32, "f32", 4}, {VV_TYPE_F64, "f64", 8}, {VV_TYPE_U64, "u64", 8},
+    {VV_TYPE_I64, "i64", 8},
 };
 
 size_t vv_type_size(vv_type t)
@@ -50,7 +51,7 @@ vv_type vv_type_parse(const char *name)
 int vv_type_is_signed(vv_type t)
 {
     return t == VV_TYPE_I8 || t == VV_TYPE_I16 || t == VV_TYPE_I32 || t == VV_TYPE_F32 ||
-           t == VV_TYPE_F64;
+           t == VV_TYPE_F64 || t == VV_TYPE_I64;
 }
 
 double vv_type_get(vv_type t, const void *buf, size_t i)
@@ -72,6 +73,10 @@ double vv_type_get(vv_type t, const void *buf, size_t i)
         return ((const float *)buf)[i];
     case VV_TYPE_F64:
         return ((const double *)buf)[i];
+    case VV_TYPE_U64:
+        return (double)((const uint64_t *)buf)[i];
+    case VV_TYPE_I64:
+        return (double)((const int64_t *)buf)[i];
     default:
         return 0.0;
     }

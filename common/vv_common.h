@@ -65,7 +65,9 @@ typedef enum vv_type {
     VV_TYPE_U32,
     VV_TYPE_I32,
     VV_TYPE_F32,
-    VV_TYPE_F64
+    VV_TYPE_F64,
+    VV_TYPE_U64, /* inputs only (label volumes whose ids fit in 32 bits) */
+    VV_TYPE_I64
 } vv_type;
 
 /* Bytes per voxel of a type (0 for unknown). */

@@ -210,6 +210,7 @@ typedef struct ingest {
     pthread_t writer, trickler;
     int stop_trickle;
     uint64_t (*hist)[VV_CH_COUNT][HIST_BINS]; /* per worker */
+    uint32_t (*ids)[VV_CH_COUNT][2];          /* per worker: u32 label channels' id range */
     pthread_mutex_t err_mu;
     vv_error err;
     int failed;
@@ -255,6 +256,48 @@ static int has_failed(ingest *g)
     return __atomic_load_n(&g->failed, __ATOMIC_ACQUIRE);
 }
 
+/* Label ids of a signed or wider input into the stored u16 or u32, exactly: the first id
+ * outside the stored type's range is an error naming it and its voxel. */
+static int convert_labels(source *s, uint64_t n, uint64_t nx, uint64_t x0, uint64_t y0,
+                          uint64_t z, vv_error *err)
+{
+    vv_type t = s->info->type;
+    const uint64_t top = s->stored == VV_TYPE_U32 ? UINT32_MAX : UINT16_MAX;
+    for (uint64_t i = 0; i < n; i++) {
+        int64_t v;
+        uint64_t u = 0;
+        int bad;
+        if (t == VV_TYPE_U64) {
+            u = ((const uint64_t *)s->native)[i];
+            bad = u > top;
+            v = 0;
+        } else {
+            v = t == VV_TYPE_I64 ? ((const int64_t *)s->native)[i]
+                                 : (int64_t)vv_type_get(t, s->native, i);
+            bad = v < 0 || (uint64_t)v > top;
+            u = (uint64_t)v;
+        }
+        if (bad) {
+            char id[32];
+            if (t == VV_TYPE_U64)
+                snprintf(id, sizeof id, "%llu", (unsigned long long)u);
+            else
+                snprintf(id, sizeof id, "%lld", (long long)v);
+            return vv_error_set(err, VV_ERANGE, 0,
+                                "label %s at voxel (%llu,%llu,%llu) does not fit in %d bits "
+                                "(ids from 0 to %llu)",
+                                id, (unsigned long long)(i % nx + x0),
+                                (unsigned long long)(i / nx + y0), (unsigned long long)z,
+                                s->stored == VV_TYPE_U32 ? 32 : 16, (unsigned long long)top);
+        }
+        if (s->stored == VV_TYPE_U32)
+            ((uint32_t *)s->conv)[i] = (uint32_t)u;
+        else
+            ((uint16_t *)s->conv)[i] = (uint16_t)u;
+    }
+    return VV_OK;
+}
+
 /* Converts one slice of a source (or of a column: rows of nx voxels from x0, y0) into its
  * stored type. */
 static int convert_slice(source *s, uint64_t n, uint64_t nx, uint64_t x0, uint64_t y0,
@@ -265,23 +308,15 @@ static int convert_slice(source *s, uint64_t n, uint64_t nx, uint64_t x0, uint64
         memcpy(s->conv, s->native, n * vv_type_size(t));
         return VV_OK;
     }
-    int is_label = s->channel != VV_CH_SCALAR;
+    if (s->channel != VV_CH_SCALAR)
+        return convert_labels(s, n, nx, x0, y0, z, err);
     for (uint64_t i = 0; i < n; i++) {
         double v = vv_type_get(t, s->native, i);
         double o;
-        if (is_label) {
-            if (v < 0 || v > 65535 || v != floor(v)) {
-                return vv_error_set(err, VV_ERANGE, 0,
-                                    "label %.0f at voxel (%llu,%llu,%llu) does not fit in 16 bits",
-                                    v, (unsigned long long)(i % nx + x0),
-                                    (unsigned long long)(i / nx + y0), (unsigned long long)z);
-            }
-            o = v;
-        } else if (s->map == MAP_SHIFT) {
+        if (s->map == MAP_SHIFT)
             o = v - s->lo;
-        } else {
+        else
             o = isnan(v) ? 0 : floor((v - s->lo) / (s->hi - s->lo) * 65535.0 + 0.5);
-        }
         o = o < 0 ? 0 : o > 65535 ? 65535 : o;
         if (s->stored == VV_TYPE_U8)
             ((uint8_t *)s->conv)[i] = (uint8_t)o;
@@ -501,10 +536,18 @@ static void histogram_core(ingest *g, int w, const job *j)
                 const uint8_t *v = (const uint8_t *)j->voxels + base;
                 for (uint32_t i = 0; i < n[0]; i++)
                     h[v[i]]++;
-            } else {
+            } else if (j->type == VV_TYPE_U16) {
                 const uint16_t *v = (const uint16_t *)j->voxels + base;
                 for (uint32_t i = 0; i < n[0]; i++)
                     h[v[i]]++;
+            } else {
+                /* 32-bit ids: no histogram, their range only. */
+                const uint32_t *v = (const uint32_t *)j->voxels + base;
+                uint32_t *r = g->ids[w][j->key.channel];
+                for (uint32_t i = 0; i < n[0]; i++) {
+                    r[0] = v[i] < r[0] ? v[i] : r[0];
+                    r[1] = v[i] > r[1] ? v[i] : r[1];
+                }
             }
         }
 }
@@ -733,7 +776,13 @@ static int open_source(ingest *g, source *s, const vv_reader_desc *rd, const cha
         return vv_error_set(err, VV_EUNSUPPORTED, 0,
                             "%s: label volumes must hold integers, this one is %s", rd->path,
                             vv_type_name(t));
-    if (t == VV_TYPE_U8 && !(g->d->have_window && !label)) {
+    if (label && (t == VV_TYPE_U32 || t == VV_TYPE_I32 || t == VV_TYPE_U64 ||
+                  t == VV_TYPE_I64)) {
+        /* 32-bit ids: stored as u32, exactly (64-bit inputs when their ids fit). */
+        s->stored = VV_TYPE_U32;
+        s->map = t == VV_TYPE_U32 ? MAP_IDENT : MAP_SHIFT;
+        s->lo = 0;
+    } else if (t == VV_TYPE_U8 && !(g->d->have_window && !label)) {
         s->stored = VV_TYPE_U8;
         s->map = MAP_IDENT;
     } else if (t == VV_TYPE_U16 && !(g->d->have_window && !label)) {
@@ -844,19 +893,40 @@ static int desc_inputs(const vv_ingest_desc *d)
     return 1 + (d->labels.path != NULL) + (d->labels2.path != NULL);
 }
 
-uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *info)
+/* Bytes per stored voxel of each input (the scalar's, then the label channels'). */
+typedef struct input_sizes {
+    int n;
+    size_t vs[3];
+} input_sizes;
+
+/* Without the inputs open: every input as wide as the scalar. */
+static input_sizes sizes_of_desc(const vv_ingest_desc *d, const vv_volume_info *info)
+{
+    input_sizes z = {desc_inputs(d), {0}};
+    for (int i = 0; i < z.n; i++)
+        z.vs[i] = info->type == VV_TYPE_U8 ? 1 : 2;
+    return z;
+}
+
+static uint64_t whole_need(const vv_ingest_desc *d, const vv_volume_info *info,
+                           const input_sizes *z)
 {
     uint32_t B = d->brick ? d->brick : 32;
     uint32_t A = d->apron_set ? d->apron : 1;
     int levels = vv_store_levels_for(info->dims, B);
     uint64_t slice = info->dims[0] * info->dims[1];
-    size_t vs = info->type == VV_TYPE_U8 ? 1 : 2;
-    int inputs = desc_inputs(d);
-    uint64_t need = (uint64_t)inputs * (vv__lstream_bytes(info->dims, vs, B, A, levels) +
-                                        slice * (8 + vs));
+    uint64_t need = 0;
+    for (int i = 0; i < z->n; i++)
+        need += vv__lstream_bytes(info->dims, z->vs[i], B, A, levels) + slice * (8 + z->vs[i]);
     if (d->gradients)
         need += vv__grad_bytes(info->dims) + vv__lstream_bytes(info->dims, 4, B, A, 1) + slice * 4;
-    return need + fixed_need(d, info, inputs);
+    return need + fixed_need(d, info, z->n);
+}
+
+uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *info)
+{
+    input_sizes z = sizes_of_desc(d, info);
+    return whole_need(d, info, &z);
 }
 
 /* Level-0 voxels read on each side of a column of 2^L bricks: the aprons of its bricks at
@@ -880,8 +950,8 @@ static uint64_t level_dim(uint64_t d, int level)
 
 /* The need when read in columns 2^L bricks deep (a band: across the whole width);
  * copy_slice is the buffer of inputs copied to scratch files a slice at a time. */
-static uint64_t column_need(const vv_ingest_desc *d, const vv_volume_info *info, int L,
-                            int band, uint64_t copy_slice)
+static uint64_t column_need(const vv_ingest_desc *d, const vv_volume_info *info,
+                            const input_sizes *z, int L, int band, uint64_t copy_slice)
 {
     uint32_t B = d->brick ? d->brick : 32;
     uint32_t A = d->apron_set ? d->apron : 1;
@@ -892,14 +962,15 @@ static uint64_t column_need(const vv_ingest_desc *d, const vv_volume_info *info,
     uint64_t cd[3] = {level_dim(info->dims[0], L), level_dim(info->dims[1], L),
                       level_dim(info->dims[2], L)};
     uint64_t slice = sub[0] * sub[1];
-    size_t vs = info->type == VV_TYPE_U8 ? 1 : 2;
-    int inputs = desc_inputs(d);
-    uint64_t per = vv__lstream_bytes(sub, vs, B, A, L + 1) + slice * (8 + vs) + ROWBUF_BYTES +
-                   cd[0] * cd[1] * cd[2] * vs + vv__lstream_bytes(cd, vs, B, A, levels - L);
-    uint64_t need = (uint64_t)inputs * per + copy_slice;
+    uint64_t need = copy_slice;
+    for (int i = 0; i < z->n; i++) {
+        size_t vs = z->vs[i];
+        need += vv__lstream_bytes(sub, vs, B, A, L + 1) + slice * (8 + vs) + ROWBUF_BYTES +
+                cd[0] * cd[1] * cd[2] * vs + vv__lstream_bytes(cd, vs, B, A, levels - L);
+    }
     if (d->gradients)
         need += vv__grad_bytes(sub) + vv__lstream_bytes(sub, 4, B, A, 1) + slice * 4;
-    return need + fixed_need(d, info, inputs);
+    return need + fixed_need(d, info, z->n);
 }
 
 /* Readers that deliver whole slices only (their copy to a scratch file goes a slice at a
@@ -924,7 +995,10 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
 {
     const vv_ingest_desc *d = g->d;
     const vv_volume_info *in = g->src[0].info;
-    uint64_t whole = vv_ingest_memory_need(d, in);
+    input_sizes z = {g->nsrc, {0}};
+    for (int i = 0; i < g->nsrc; i++)
+        z.vs[i] = vv_type_size(g->src[i].stored);
+    uint64_t whole = whole_need(d, in, &z);
     uint64_t nmax = in->dims[0] > in->dims[1] ? in->dims[0] : in->dims[1];
     uint64_t copy_slice = 0;
     for (int i = 0; i < g->nsrc; i++)
@@ -941,13 +1015,13 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
                                 "got %u", 1u << (g->meta.levels - 1), d->tile);
         if (((uint64_t)g->B << L) < nmax) {
             chosen = L;
-            need = column_need(d, in, L, 0, copy_slice);
+            need = column_need(d, in, &z, L, 0, copy_slice);
         }
     } else if (whole > budget) {
         for (int b = 1; b >= 0 && chosen == 0; b--)
             for (int L = 1; L < g->meta.levels &&
                             ((uint64_t)g->B << L) < (b ? in->dims[1] : nmax); L++) {
-                uint64_t n = column_need(d, in, L, b, copy_slice);
+                uint64_t n = column_need(d, in, &z, L, b, copy_slice);
                 least = n < least ? n : least;
                 if (n <= budget) {
                     chosen = L;
@@ -1178,7 +1252,6 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     const vv_volume_info *in = g->src[0].info;
     vv_store_meta *m = &g->meta;
     memset(m, 0, sizeof *m);
-    m->format_version = VV_STORE_FORMAT_VERSION;
     memcpy(m->dims, in->dims, sizeof m->dims);
     memcpy(m->spacing, in->spacing, sizeof m->spacing);
     m->world = in->world;
@@ -1204,11 +1277,15 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         if (rc != VV_OK)
             return rc;
     }
+    /* Format 3 only where it is needed: older builds read every store without 32-bit ids. */
+    m->format_version = 2;
     for (int i = 0; i < g->nsrc; i++) {
         source *s = &g->src[i];
         vv_channel_info *ci = &m->ch[s->channel];
         ci->present = 1;
         ci->type = s->stored;
+        if (s->stored == VV_TYPE_U32)
+            m->format_version = 3;
         ci->source_type = s->info->type;
         ci->levels = m->levels;
         snprintf(ci->source, sizeof ci->source, "%s", vv_path_base(s->path));
@@ -1622,6 +1699,16 @@ static int finish_meta(ingest *g, vv_error *err)
     for (int c = 0; c < VV_CH_COUNT && rc == VV_OK; c++) {
         if (!m->ch[c].present || c == VV_CH_GRADIENT)
             continue;
+        if (m->ch[c].type == VV_TYPE_U32) {
+            uint32_t lo = UINT32_MAX, hi = 0;
+            for (int w = 0; w < g->threads; w++) {
+                lo = g->ids[w][c][0] < lo ? g->ids[w][c][0] : lo;
+                hi = g->ids[w][c][1] > hi ? g->ids[w][c][1] : hi;
+            }
+            m->ch[c].vmin = lo <= hi ? lo : 0;
+            m->ch[c].vmax = lo <= hi ? hi : 0;
+            continue;
+        }
         uint64_t *h = calloc(HIST_BINS, sizeof *h);
         if (h == NULL)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
@@ -1747,10 +1834,16 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
                                                    vv_type_size(in->type));
         size_t qcap = 4 * (size_t)g->threads + 8;
         g->hist = calloc((size_t)g->threads, sizeof *g->hist);
+        g->ids = malloc((size_t)g->threads * sizeof *g->ids);
+        for (int w = 0; g->ids && w < g->threads; w++)
+            for (int c = 0; c < VV_CH_COUNT; c++) {
+                g->ids[w][c][0] = UINT32_MAX;
+                g->ids[w][c][1] = 0;
+            }
         g->workers = calloc((size_t)g->threads, sizeof *g->workers);
         worker_arg *wa = calloc((size_t)g->threads, sizeof *wa);
         size_t brick_bytes = g->brick_voxels * 4;
-        if (!g->hist || !g->workers || !wa || queue_init(&g->work, qcap) ||
+        if (!g->hist || !g->ids || !g->workers || !wa || queue_init(&g->work, qcap) ||
             queue_init(&g->done, qcap) || pool_init(&g->bricks, brick_bytes, 2 * qcap + 8) ||
             pool_init(&g->records, vv_brick_encode_bound(brick_bytes), 2 * qcap + 8)) {
             rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
@@ -1837,6 +1930,7 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     pool_free(&g->bricks);
     pool_free(&g->records);
     free(g->hist);
+    free(g->ids);
     free(g->workers);
     for (int c = 0; c < VV_CH_COUNT; c++)
         for (int l = 0; l < VV_MAX_LEVELS; l++) {

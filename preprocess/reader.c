@@ -244,7 +244,8 @@ static vv_type met_type(const char *v)
         vv_type type;
     } map[] = {{"MET_UCHAR", VV_TYPE_U8},  {"MET_CHAR", VV_TYPE_I8},   {"MET_USHORT", VV_TYPE_U16},
                {"MET_SHORT", VV_TYPE_I16}, {"MET_UINT", VV_TYPE_U32},  {"MET_INT", VV_TYPE_I32},
-               {"MET_FLOAT", VV_TYPE_F32}, {"MET_DOUBLE", VV_TYPE_F64}};
+               {"MET_FLOAT", VV_TYPE_F32}, {"MET_DOUBLE", VV_TYPE_F64},
+               {"MET_ULONG_LONG", VV_TYPE_U64}, {"MET_LONG_LONG", VV_TYPE_I64}};
     for (size_t i = 0; i < sizeof map / sizeof map[0]; i++)
         if (strcmp(v, map[i].name) == 0)
             return map[i].type;

@@ -29,6 +29,10 @@ static vv_type nifti_to_vv(int dt)
         return VV_TYPE_F32;
     case DT_FLOAT64:
         return VV_TYPE_F64;
+    case DT_INT64:
+        return VV_TYPE_I64;
+    case DT_UINT64:
+        return VV_TYPE_U64;
     default:
         return VV_TYPE_UNKNOWN;
     }

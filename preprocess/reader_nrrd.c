@@ -29,6 +29,10 @@ static vv_type nrrd_to_vv(int t)
         return VV_TYPE_F32;
     case nrrdTypeDouble:
         return VV_TYPE_F64;
+    case nrrdTypeLLong:
+        return VV_TYPE_I64;
+    case nrrdTypeULLong:
+        return VV_TYPE_U64;
     default:
         return VV_TYPE_UNKNOWN;
     }

@@ -113,15 +113,23 @@ static int page_info(TIFF *tif, const char *name, page *pg, vv_error *err)
     TIFFGetFieldDefaulted(tif, TIFFTAG_SAMPLEFORMAT, &fmt);
     vv_type t = VV_TYPE_UNKNOWN;
     if (spp == 1 && fmt == SAMPLEFORMAT_UINT)
-        t = bps == 8 ? VV_TYPE_U8 : bps == 16 ? VV_TYPE_U16 : bps == 32 ? VV_TYPE_U32 : t;
+        t = bps == 8    ? VV_TYPE_U8
+            : bps == 16 ? VV_TYPE_U16
+            : bps == 32 ? VV_TYPE_U32
+            : bps == 64 ? VV_TYPE_U64
+                        : t;
     else if (spp == 1 && fmt == SAMPLEFORMAT_INT)
-        t = bps == 8 ? VV_TYPE_I8 : bps == 16 ? VV_TYPE_I16 : bps == 32 ? VV_TYPE_I32 : t;
+        t = bps == 8    ? VV_TYPE_I8
+            : bps == 16 ? VV_TYPE_I16
+            : bps == 32 ? VV_TYPE_I32
+            : bps == 64 ? VV_TYPE_I64
+                        : t;
     else if (spp == 1 && fmt == SAMPLEFORMAT_IEEEFP)
         t = bps == 16 || bps == 32 ? VV_TYPE_F32 : bps == 64 ? VV_TYPE_F64 : t;
     if (t == VV_TYPE_UNKNOWN)
         return vv_error_set(err, VV_EUNSUPPORTED, 0,
                             "%s: %u samples of %u bits per pixel, sample format %u (only one "
-                            "grey sample: 8/16/32-bit integers, 16/32/64-bit floats)",
+                            "grey sample: 8/16/32/64-bit integers, 16/32/64-bit floats)",
                             name, spp, bps, fmt);
     pg->type = t;
     pg->half = fmt == SAMPLEFORMAT_IEEEFP && bps == 16;

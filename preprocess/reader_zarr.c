@@ -93,7 +93,8 @@ static const struct {
 } zarr_types[] = {{VV_TYPE_U8, "u1", "uint8"},    {VV_TYPE_I8, "i1", "int8"},
                   {VV_TYPE_U16, "u2", "uint16"},  {VV_TYPE_I16, "i2", "int16"},
                   {VV_TYPE_U32, "u4", "uint32"},  {VV_TYPE_I32, "i4", "int32"},
-                  {VV_TYPE_F32, "f4", "float32"}, {VV_TYPE_F64, "f8", "float64"}};
+                  {VV_TYPE_F32, "f4", "float32"}, {VV_TYPE_F64, "f8", "float64"},
+                  {VV_TYPE_U64, "u8", "uint64"},  {VV_TYPE_I64, "i8", "int64"}};
 
 const char *vv__zarr_type_name(vv_type t, int version)
 {

@@ -42,7 +42,9 @@ struct Cut {
 layout(std430, binding = 4) readonly buffer Cuts { Cut cuts[]; };
 
 layout(std430, binding = 2) buffer Feedback { uint feedback[]; };
-layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; }; // per table and id: rgb, a
+// Per label table: 65536 rgba (ids below 65536), then a header (x: the span count, as bits)
+// and per span 2 entries: (lo, hi, what it sets: 1 rgb, 2 opacity, as bits), rgba.
+layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; };
 // Per 16 x 16 tile (tiles_x across): the volumes whose boxes its pixels can see, as prefix
 // offsets (tiles + 1 of them) followed by the volume indices.
 layout(std430, binding = 6) readonly buffer Tiles { uint tiles[]; };
@@ -51,7 +53,7 @@ layout(std430, binding = 6) readonly buffer Tiles { uint tiles[]; };
 // perturbation, perturbations), per perturbation 2 (f, quadric), per op 2 (opcode, argument).
 layout(std430, binding = 7) readonly buffer Csg { float csg[]; };
 layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
-layout(r32f, binding = 1) uniform writeonly image2D ids_image; // outline mode
+layout(rg32ui, binding = 1) uniform writeonly uimage2D ids_image; // outline mode
 uniform sampler3D atlas;
 uniform sampler3D grad_atlas; // packed gradients of level-0 bricks, when stored
 uniform usampler3D label_atlas; // label, label2 per voxel; nearest, exact ids
@@ -207,7 +209,7 @@ void leaf_setup(Node nd)
 {
     leaf_uniform = nd.a.y == SLOT_UNIFORM || nd.a.y == SLOT_EMPTY;
     leaf_value = nd.data.x;
-    leaf_pair = uvec2(nd.data.yz);
+    leaf_pair = floatBitsToUint(nd.data.yz);
     leaf_level0 = nd.data.w == 1.0;
     if (leaf_uniform || nd.a.y < 0)
         return;
@@ -244,39 +246,89 @@ uint label_at(vec3 p)
     return label_comp != 0 ? q.y : q.x;
 }
 
+// The default colour of ids past 16 bits: a hue from an integer hash (vv_label_palette).
+vec3 hash_colour(uint id)
+{
+    uint x = id;
+    x ^= x >> 16;
+    x *= 0x7feb352du;
+    x ^= x >> 15;
+    x *= 0x846ca68bu;
+    x ^= x >> 16;
+    float h = float(x >> 8) / 16777216.0 * 6.0;
+    float s = (x & 1u) != 0u ? 0.55 : 0.85, v = (x & 2u) != 0u ? 0.78 : 0.96;
+    int i = int(h);
+    float f = h - float(i), p = v * (1.0 - s), q = v * (1.0 - s * f),
+          t = v * (1.0 - s * (1.0 - f));
+    vec3 c[6] = vec3[6](vec3(v, t, p), vec3(q, v, p), vec3(p, v, t), vec3(p, q, v),
+                        vec3(t, p, v), vec3(v, p, q));
+    return c[i % 6];
+}
+
+// A label's colour and opacity in the volume's table.
+vec4 label_rgba(uint id)
+{
+    int base = V.b.w;
+    if (id < 65536u)
+        return lut[base + int(id)];
+    int n = int(floatBitsToUint(lut[base + 65536].x));
+    int lo = 0, hi = n;
+    while (lo < hi) { // the first span that ends at or past id
+        int m = (lo + hi) >> 1;
+        if (floatBitsToUint(lut[base + 65537 + 2 * m].y) < id)
+            lo = m + 1;
+        else
+            hi = m;
+    }
+    vec4 c = vec4(hash_colour(id), 1.0);
+    if (lo < n) {
+        uvec4 h = floatBitsToUint(lut[base + 65537 + 2 * lo]);
+        if (h.x <= id) {
+            vec4 o = lut[base + 65538 + 2 * lo];
+            if ((h.z & 1u) != 0u)
+                c.rgb = o.rgb;
+            if ((h.z & 2u) != 0u)
+                c.a = o.a;
+        }
+    }
+    return c;
+}
+
 // Comparison class: 0 none, 1 agree, 2 only A, 3 only B, 4 different ids.
 uint compare_class(uint a, uint b)
 {
-    bool va = lut[V.b.w + int(a)].a > 0.0, vb = lut[V.b.w + int(b)].a > 0.0;
+    bool va = label_rgba(a).a > 0.0, vb = label_rgba(b).a > 0.0;
     if (va && vb)
         return a == b ? 1u : 4u;
     return va ? 2u : vb ? 3u : 0u;
 }
 
-// What a label surface separates: the label drawn, or the comparison class.
-uint key_of(uvec2 q)
+// What a label surface separates: the label drawn, or the comparison class; y is 1 only in
+// KEY_NONE, the key of no sample (a cut one, or none yet), which no id can equal.
+const uvec2 KEY_NONE = uvec2(0u, 1u);
+
+uvec2 key_of(uvec2 q)
 {
     if (labels == 5)
-        return compare_class(q.x, q.y);
-    return label_comp != 0 ? q.y : q.x;
+        return uvec2(compare_class(q.x, q.y), 0u);
+    return uvec2(label_comp != 0 ? q.y : q.x, 0u);
 }
 
-vec4 key_color(uint k)
+vec4 key_color(uvec2 k)
 {
     if (labels == 5)
-        return k == 0u ? vec4(0.0) : vec4(compare_colors[k - 1u], 1.0);
-    return lut[V.b.w + int(k)];
+        return k.x == 0u ? vec4(0.0) : vec4(compare_colors[k.x - 1u], 1.0);
+    return label_rgba(k.x);
 }
 
-// Whether a sample of key k after one of key prev enters a visible surface (65536: a cut
-// sample, none).
-bool enters(uint k, uint prev)
+// Whether a sample of key k after one of key prev enters a visible surface.
+bool enters(uvec2 k, uvec2 prev)
 {
-    return k != prev && k != 65536u && key_color(k).a > 0.0;
+    return k != prev && k != KEY_NONE && key_color(k).a > 0.0;
 }
 
 // The key's indicator (1 inside, 0 outside), trilinear over voxel centres of the data level.
-float indicator(vec3 p, uint k)
+float indicator(vec3 p, uvec2 k)
 {
     vec3 u = p * tc_scale + tx_off - 0.5;
     vec3 fl = floor(u);
@@ -295,7 +347,7 @@ float indicator(vec3 p, uint k)
 // Smooth normal of a label surface: a 3x3x3 Sobel gradient of the key's indicator at the 8
 // voxel centres around p, blended trilinearly (a 4^3 block of fetches, clamped to the slot),
 // in value units like gradient().
-vec3 key_normal(vec3 p, uint k)
+vec3 key_normal(vec3 p, uvec2 k)
 {
     vec3 u = p * tc_scale + tx_off - 0.5;
     vec3 fl = floor(u);
@@ -331,7 +383,7 @@ vec3 key_normal(vec3 p, uint k)
 // The normal of the surface of key k entered between the samples at t - dt and t of the ray
 // o + u t: where the smoothed indicator crosses 1/2 (bisected), so that it does not depend on
 // where the sample fell.
-vec3 crossing_normal(vec3 o, vec3 u, float t, float dt, uint k)
+vec3 crossing_normal(vec3 o, vec3 u, float t, float dt, uvec2 k)
 {
     vec3 ps = o + u * t;
     float a0 = t - dt, b0 = t;
@@ -536,7 +588,7 @@ int locate(int n, int root, vec3 p)
 vec3 ray_o, ray_d, ray_view;
 vec4 acc;
 bool hit;           // iso: a surface was hit
-float first_id;     // outline: label table offset + id of the first visible label, -1 none
+uvec2 first_id;     // outline: 2 + label table offset and id of the first visible label; x 1: none
 uint nsamples;
 float best_mip;     // MIP: the largest value over type_max, its volume and value
 int best_vol;
@@ -544,18 +596,18 @@ float best_val;
 
 // The volumes the ray crosses, by entry: world index, entry and exit (world distance), the
 // ray in the volume's level-0 voxel coordinates (p = vo + vl t), |vl|, the label key of the
-// last sample (65536: none) and the leaf of the last overlap sample (-1: none).
+// last sample (KEY_NONE: none) and the leaf of the last overlap sample (-1: none).
 int na;
 int act[MAXA];
 float ta[MAXA], tb[MAXA], vlen[MAXA];
 vec3 vo_[MAXA], vl_[MAXA];
-uint pk[MAXA];
+uvec2 pk[MAXA];
 int cur[MAXA];
 float sa[MAXS], sb[MAXS], sprev[MAXS]; // surfaces: where the ray is within their bounds
 
 bool ray_done()
 {
-    return (hit || acc.a >= ert) && (labels != 3 || first_id >= 0.0);
+    return (hit || acc.a >= ert) && (labels != 3 || first_id.x != 1u);
 }
 
 // A segment [tcur_w, t1_w) of the ray where volume act[i] alone is, its samples from t_w on:
@@ -570,7 +622,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
     // Level-0 voxel space: t counts voxels along the ray.
     float t = t_w * len, t1 = t1_w * len, tcur = tcur_w * len;
     float dt = step_vox;
-    uint prev_key = pk[i];
+    uvec2 prev_key = pk[i];
     float vmax = 0.0;
     bool outl = lab_on && labels == 3;
     int n = descend(V.a.x, vo + vu * (tcur + EPS));
@@ -595,7 +647,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
         if (nd.a.y == SLOT_EMPTY && brute == 0) {
             if (t < te)
                 t += ceil((te - t) / dt) * dt;
-            prev_key = 65536u; // nothing visible in between
+            prev_key = KEY_NONE; // nothing visible in between
         } else {
             float h = 0.5 * (nd.a.y < 0 ? 1.0 : nd.data.w);
             // Sample in voxels of the data's level (progressive frames draw coarse data).
@@ -625,14 +677,14 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                     // Label surfaces leap over cells of hidden ids only: what follows is
                     // entered from a hidden id.
                     if (lab_on && (labels == 1 || labels == 5))
-                        prev_key = 65536u;
+                        prev_key = KEY_NONE;
                 }
                 if (t >= te)
                     break;
                 vec3 p = vo + vu * t;
                 nsamples++;
                 if (CUTS != 0 && cut_away(p)) {
-                    prev_key = 65536u; // a cut face: what follows is entered anew
+                    prev_key = KEY_NONE; // a cut face: what follows is entered anew
                     t += dt;
                     continue;
                 }
@@ -641,14 +693,14 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                     // enters a new surface; a visible one is composited at its opacity. The
                     // samples that enter none take the key alone, in a loop of their own, so
                     // that on llvmpipe the lanes pay for the normal together (a cut sample
-                    // reads as key 65536: what follows it is entered anew).
-                    uint k = key_of(label_pair(p));
+                    // reads as KEY_NONE: what follows it is entered anew).
+                    uvec2 k = key_of(label_pair(p));
                     while (!enters(k, prev_key) && t + dt < te) {
                         prev_key = k;
                         t += dt;
                         p = vo + vu * t;
                         nsamples++;
-                        k = CUTS != 0 && cut_away(p) ? 65536u : key_of(label_pair(p));
+                        k = CUTS != 0 && cut_away(p) ? KEY_NONE : key_of(label_pair(p));
                     }
                     bool entered = enters(k, prev_key);
                     prev_key = k;
@@ -665,14 +717,14 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                     continue;
                 }
                 if (outl) {
-                    if (first_id < 0.0) {
+                    if (first_id.x == 1u) {
                         uint id = label_at(p);
-                        if (lut[V.b.w + int(id)].a > 0.0)
-                            first_id = float(V.b.w + int(id));
+                        if (label_rgba(id).a > 0.0)
+                            first_id = uvec2(uint(V.b.w) + 2u, id);
                     }
                     // The scan is done; the ray goes on for the first visible label only.
                     if (hit || acc.a >= ert) {
-                        if (first_id >= 0.0)
+                        if (first_id.x != 1u)
                             break;
                         t += dt;
                         continue;
@@ -704,7 +756,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                 bool keep = true;
                 vec4 lc = vec4(0.0);
                 if (lab_on && (labels == 2 || labels == 4)) {
-                    lc = lut[V.b.w + int(label_at(p))];
+                    lc = label_rgba(label_at(p));
                     keep = labels == 2 || lc.a > 0.0;
                 }
                 float v = sample_leaf(p);
@@ -727,7 +779,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                             c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
                         acc = vec4(shade(c.rgb, gradient(ph, h)), 1.0);
                         hit = true;
-                        if (!outl || first_id >= 0.0)
+                        if (!outl || first_id.x != 1u)
                             break;
                     }
                 } else {
@@ -738,14 +790,14 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                         c.a = 0.0;
                     if (c.a > 0.0) {
                         acc = over(acc, dvr_sample(c, p, h, dt, view));
-                        if (acc.a >= ert && (!outl || first_id >= 0.0))
+                        if (acc.a >= ert && (!outl || first_id.x != 1u))
                             break;
                     }
                 }
                 t += dt;
             }
         }
-        bool done = (hit || acc.a >= ert) && (!outl || first_id >= 0.0);
+        bool done = (hit || acc.a >= ert) && (!outl || first_id.x != 1u);
         if (done || tx >= t1 || face < 0)
             break;
         int M = face < 4 ? nd.r0[face] : nd.r1[face - 4];
@@ -872,7 +924,7 @@ void overlap(float s, inout float t, float te)
             leaf_setup(nd);
             if (nd.a.y == SLOT_EMPTY && brute == 0) {
                 wake[i] = box_exit(vo, vl, nd.box.xyz, nd.box.w);
-                pk[i] = 65536u;
+                pk[i] = KEY_NONE;
                 continue;
             }
             if (nd.a.y >= 0 && cell_edge > 0) {
@@ -883,14 +935,14 @@ void overlap(float s, inout float t, float te)
                 uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
                 if (((bits >> uint(bit & 31)) & 1u) == 0u) {
                     wake[i] = box_exit(vo, vl, nd.data.xyz + vec3(ci) * cell, cell);
-                    pk[i] = 65536u;
+                    pk[i] = KEY_NONE;
                     continue;
                 }
             }
             nsamples++;
             vol_use(act[i], view);
             if (CUTS != 0 && cut_away(p)) {
-                pk[i] = 65536u;
+                pk[i] = KEY_NONE;
                 continue;
             }
 #if WSURF
@@ -901,7 +953,7 @@ void overlap(float s, inout float t, float te)
             float h = 0.5 * (nd.a.y < 0 ? 1.0 : nd.data.w);
             vec4 c;
             if (lab_on && (labels == 1 || labels == 5)) {
-                uint k = key_of(label_pair(p));
+                uvec2 k = key_of(label_pair(p));
                 bool entered = enters(k, pk[i]);
                 pk[i] = k;
                 if (!entered)
@@ -913,10 +965,10 @@ void overlap(float s, inout float t, float te)
                 c = vec4(shade(c.rgb, g), c.a);
             } else {
                 if (lab_on && labels == 3) {
-                    if (first_id < 0.0) {
+                    if (first_id.x == 1u) {
                         uint id = label_at(p);
-                        if (lut[V.b.w + int(id)].a > 0.0)
-                            first_id = float(V.b.w + int(id));
+                        if (label_rgba(id).a > 0.0)
+                            first_id = uvec2(uint(V.b.w) + 2u, id);
                     }
                     if (hit || acc.a >= ert)
                         continue;
@@ -924,7 +976,7 @@ void overlap(float s, inout float t, float te)
                 bool kp = true;
                 vec4 lc = vec4(0.0);
                 if (lab_on && (labels == 2 || labels == 4)) {
-                    lc = lut[V.b.w + int(label_at(p))];
+                    lc = label_rgba(label_at(p));
                     kp = labels == 2 || lc.a > 0.0;
                 }
                 float v = sample_leaf(p);
@@ -1034,7 +1086,7 @@ void pull(float s)
         vo_[j] = a;
         vl_[j] = u;
         vlen[j] = length(u); // voxels per world unit along the ray
-        pk[j] = 65536u;
+        pk[j] = KEY_NONE;
         cur[j] = -1;
     }
 }
@@ -1072,7 +1124,7 @@ void main()
     ray_view = -ray_d;
     acc = vec4(0.0);
     hit = false;
-    first_id = -1.0;
+    first_id = uvec2(1u, 0u);
     nsamples = 0u;
     best_mip = -1.0;
     best_vol = -1;
@@ -1099,7 +1151,7 @@ void main()
         vo_[0] = a;
         vl_[0] = u;
         vlen[0] = length(u);
-        pk[0] = 65536u;
+        pk[0] = KEY_NONE;
         float dtj = step_vox / vlen[0];
         float t = ta[0] + dtj * jit;
         // PARC: the first sample of the same grid at or after the near distance.
@@ -1192,5 +1244,5 @@ void main()
         atomicAdd(feedback[total_bricks], nsamples);
     imageStore(out_image, px, acc);
     if (labels == 3)
-        imageStore(ids_image, px, vec4(first_id));
+        imageStore(ids_image, px, uvec4(first_id, 0u, 0u));
 }

@@ -26,7 +26,7 @@ typedef struct vv__vol {
     int32_t *brick_slot;    /* per brick id: local slot or -1 */
     uint32_t *reached;      /* per brick id: last frame a ray reached it (GPU feedback) */
     uint32_t (*cell_lo)[64], (*cell_hi)[64]; /* per slot: value range of each 4x4x4 cell */
-    uint16_t (*cell_llo)[2][64], (*cell_lhi)[2][64]; /* with labels: id ranges of label and
+    uint32_t (*cell_llo)[2][64], (*cell_lhi)[2][64]; /* with labels: id ranges of label and
                                                        * label2 in each cell */
     int cell_edge;          /* voxels per cell edge (B / 4), 0 when B is not a multiple of 4 */
     int gradients;          /* the store has a gradient channel: level-0 slots carry it too */
@@ -53,7 +53,7 @@ struct vv_renderer {
     uint32_t frame;
     float *rgba;
     size_t rgba_cap;
-    float *ids; /* outline mode: first visible label per pixel */
+    uint32_t *ids; /* outline mode: first visible label per pixel (two u32 each) */
     /* Worlds of several volumes: the concatenated working sets and feedback. */
     vv__wsnode *wnodes;
     int wcap;
@@ -146,7 +146,7 @@ static void vol_free(vv__vol *vo)
 
 /* Octrees and loader of one volume (its share of the CPU cache). */
 static int vol_open(vv_renderer *r, vv__vol *vo, int index, uint64_t cpu_budget, int threads,
-                    int label_ids, vv_error *err)
+                    int label_ids, int id_bytes, vv_error *err)
 {
     const vv_volume_desc *vd = &r->world.volumes[index];
     vv_store *s = vd->store;
@@ -162,7 +162,7 @@ static int vol_open(vv_renderer *r, vv__vol *vo, int index, uint64_t cpu_budget,
     }
     if (rc == VV_OK)
         rc = vv__loader_create(&vo->loader, s, &vo->oct, cpu_budget, threads,
-                               vo->labels > 0 ? label_ids : 0,
+                               vo->labels > 0 ? label_ids : 0, id_bytes,
                                m->ch[VV_CH_GRADIENT].present && !r->desc.no_gradients, err);
     vo->gradients = m->ch[VV_CH_GRADIENT].present && !r->desc.no_gradients;
     if (m->brick % 4 == 0 && m->apron >= 1)
@@ -270,30 +270,36 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
                   : cpus > 2                 ? (int)(cpus < 64 ? cpus : 64)
                                              : 2;
     int per_vol_threads = nvis > 1 ? (threads / nvis > 1 ? threads / nvis : 1) : threads;
-    /* One label atlas for all: as many ids per voxel as the volume with most channels. */
-    int gradients = 1, label_ids = 0;
+    /* One label atlas for all: as many ids per voxel as the volume with most channels, 32-bit
+     * ids when some volume has ids past 16 bits. */
+    int gradients = 1, label_ids = 0, id_bytes = 2;
     for (int k = 0; k < nvis; k++) {
         const vv_volume_desc *vd = &w->volumes[vis[k]];
         const vv_store_meta *m = vv_store_meta_get(vd->store);
         if (vd->lut && m->ch[VV_CH_LABEL].present) {
             int n = m->ch[VV_CH_LABEL2].present ? 2 : 1;
             label_ids = n > label_ids ? n : label_ids;
+            for (int c = 0; c < 2; c++) {
+                const vv_channel_info *ci = &m->ch[c ? VV_CH_LABEL2 : VV_CH_LABEL];
+                if (ci->present && ci->vmax > UINT16_MAX)
+                    id_bytes = 4;
+            }
         }
     }
     for (int k = 0; k < nvis && rc == VV_OK; k++) {
         rc = vol_open(r, &r->vols[k], vis[k], r->desc.cpu_cache_bytes / (uint64_t)nvis,
-                      per_vol_threads, label_ids, err);
+                      per_vol_threads, label_ids, id_bytes, err);
         gradients &= r->vols[k].gradients;
     }
     if (rc == VV_OK)
         rc = vv__gl_create(&r->gl, d->gpu_index, err);
-    /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit), 2 more per label id
-     * with labels and 4 more of packed gradients with gradients (when every volume has
+    /* A slot costs 2 bytes a voxel of scalars (the atlas is 16-bit), 2 or 4 more per label
+     * id with labels and 4 more of packed gradients with gradients (when every volume has
      * them: one atlas for all). */
     if (!gradients)
         for (int k = 0; k < nvis; k++)
             r->vols[k].gradients = 0;
-    uint64_t per_voxel = 2 + 2 * (uint64_t)label_ids + (gradients ? 4 : 0);
+    uint64_t per_voxel = 2 + (uint64_t)id_bytes * (uint64_t)label_ids + (gradients ? 4 : 0);
     /* No more slots than the bricks that could ever be drawn (a small store does not take
      * the whole budget: llvmpipe makes and clears an atlas in host memory), a few more for
      * each volume so that the LRU always has a choice. */
@@ -312,7 +318,7 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
     if (rc == VV_OK && gradients)
         rc = vv__gl_gradient_atlas(r->gl, err);
     if (rc == VV_OK && label_ids > 0)
-        rc = vv__gl_label_atlas(r->gl, label_ids, err);
+        rc = vv__gl_label_atlas(r->gl, label_ids, id_bytes == 4, err);
     /* Each volume has a share of the slots in proportion to the bricks it can draw, at least
      * 8. */
     if (rc == VV_OK && nslots < 8 * nvis)
@@ -823,7 +829,7 @@ static int image_buffers(vv_renderer *r, const vv_view *v, int outline, vv_error
     }
     if (outline) {
         free(r->ids);
-        r->ids = malloc((size_t)v->width * v->height * sizeof *r->ids);
+        r->ids = malloc((size_t)v->width * v->height * 2 * sizeof *r->ids);
         if (r->ids == NULL)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
@@ -982,8 +988,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
         g->tf_table = vv_tf_table(vd->tf);
         if (g->sh.labels != VV_LABELS_NONE) {
             /* Its label table, in the order the GL side lists them (outline ids). */
-            g->label_table = vv_label_lut_table(vd->lut);
-            g->label_version = vv__label_lut_version(vd->lut);
+            g->label_lut = vd->lut;
             int j = 0;
             while (j < nluts && luts[j] != vd->lut)
                 j++;

@@ -27,7 +27,7 @@ struct vv__gl {
     GLuint atlas, grad_atlas, label_atlas;
     GLuint lut_buf, ids_image;
     /* The label tables in lut_buf (VV_LABEL_IDS RGBA each), and their versions. */
-    const float *lut_tables[VV_MAX_VOLUMES];
+    const vv_label_lut *lut_tables[VV_MAX_VOLUMES];
     uint64_t lut_versions[VV_MAX_VOLUMES];
     int nluts;
     int S;
@@ -53,6 +53,8 @@ struct vv__gl {
     char renderer[256];
     int fail_uploads; /* tests: uploads still to fail (vv__gl_fail_uploads) */
     int label_channels; /* ids per voxel in the label atlas: 1 or 2 */
+    int label_wide;     /* 32-bit ids (else 16-bit) */
+    int lut_offset[VV_MAX_VOLUMES]; /* first entry of each uploaded table, in vec4 */
     int z_max;          /* layers of slots the atlas may grow to (slots[2]: those it has) */
     /* The per-volume records, cuts and surfaces. */
     GLuint vols_buf, cuts_buf, csg_buf;
@@ -612,9 +614,11 @@ int vv__gl_atlas_allocated(const vv__gl *g)
     return g->slots[0] * g->slots[1] * g->slots[2];
 }
 
-/* The label atlas's format: one or two u16 ids per voxel. */
+/* The label atlas's format: one or two u16 (u32 with wide ids) ids per voxel. */
 static GLenum label_format(const vv__gl *g)
 {
+    if (g->label_wide)
+        return g->label_channels > 1 ? GL_RG32UI : GL_R32UI;
     return g->label_channels > 1 ? GL_RG16UI : GL_R16UI;
 }
 
@@ -691,9 +695,10 @@ int vv__gl_gradient_atlas(vv__gl *g, vv_error *err)
     return channel_atlas(g, &g->grad_atlas, GL_RGBA8, 1, "gradient", err);
 }
 
-int vv__gl_label_atlas(vv__gl *g, int n, vv_error *err)
+int vv__gl_label_atlas(vv__gl *g, int n, int wide, vv_error *err)
 {
     g->label_channels = n;
+    g->label_wide = wide;
     return channel_atlas(g, &g->label_atlas, label_format(g), 0, "label", err);
 }
 
@@ -702,7 +707,7 @@ void vv__gl_fail_uploads(vv__gl *g, int n)
     g->fail_uploads = n;
 }
 
-int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const uint16_t *pairs,
+int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const void *pairs,
                   const uint32_t *gradient, vv_error *err)
 {
     GLenum e = slot_upload(g, g->atlas, slot, GL_RED, GL_UNSIGNED_SHORT, scalar);
@@ -710,7 +715,7 @@ int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const uint16_t *p
     if (e == GL_NO_ERROR && pairs && g->label_atlas) {
         e = slot_upload(g, g->label_atlas, slot,
                         g->label_channels > 1 ? GL_RG_INTEGER : GL_RED_INTEGER,
-                        GL_UNSIGNED_SHORT, pairs);
+                        g->label_wide ? GL_UNSIGNED_INT : GL_UNSIGNED_SHORT, pairs);
         what = "labels";
     }
     if (e == GL_NO_ERROR && gradient && g->grad_atlas) {
@@ -754,7 +759,7 @@ static void image_setup(vv__gl *g, int w, int h)
         glDeleteTextures(1, &g->ids_image);
     glGenTextures(1, &g->ids_image);
     glBindTexture(GL_TEXTURE_2D, g->ids_image);
-    glTexStorage2D(GL_TEXTURE_2D, 1, GL_R32F, w, h);
+    glTexStorage2D(GL_TEXTURE_2D, 1, GL_RG32UI, w, h);
     g->iw = w;
     g->ih = h;
 }
@@ -872,15 +877,15 @@ static int tf_upload(vv__gl *g, const vv__gl_frame *f, int *first, vv_error *err
 }
 
 /* The label tables of the volumes that draw labels into lut_buf (binding 3), each distinct
- * table once, uploaded again when one changed; offset[i] receives the first entry of volume
- * i's table (0 for none). */
+ * table once (its dense part, then its spans), uploaded again when one changed; offset[i]
+ * receives the first entry (vec4) of volume i's table (0 for none). */
 static void lut_upload(vv__gl *g, const vv__gl_frame *f, int *offset)
 {
-    const float *uniq[VV_MAX_VOLUMES];
+    const vv_label_lut *uniq[VV_MAX_VOLUMES];
     uint64_t ver[VV_MAX_VOLUMES];
     int n = 0;
     for (int i = 0; i < f->nvol; i++) {
-        const float *t = f->vols[i].label_table;
+        const vv_label_lut *t = f->vols[i].label_lut;
         offset[i] = 0;
         if (t == NULL)
             continue;
@@ -889,20 +894,31 @@ static void lut_upload(vv__gl *g, const vv__gl_frame *f, int *offset)
             j++;
         if (j == n) {
             uniq[n] = t;
-            ver[n++] = f->vols[i].label_version;
+            ver[n++] = vv__label_lut_version(t);
         }
-        offset[i] = j * VV_LABEL_IDS;
+        offset[i] = j; /* an index for now */
     }
     int same = n == g->nluts;
     for (int k = 0; k < n && same; k++)
         same = g->lut_tables[k] == uniq[k] && g->lut_versions[k] == ver[k];
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->lut_buf);
     if (!same && n > 0) {
-        size_t one = (size_t)VV_LABEL_IDS * 4 * sizeof(float);
-        glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)(n * one), NULL, GL_STATIC_DRAW);
+        const size_t dense = (size_t)VV_LABEL_IDS * 4;
+        size_t total = 0, floats[VV_MAX_VOLUMES];
         for (int k = 0; k < n; k++) {
-            glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(k * one), (GLsizeiptr)one,
-                            uniq[k]);
+            vv__label_lut_spans(uniq[k], &floats[k]);
+            g->lut_offset[k] = (int)(total / 4);
+            total += dense + floats[k];
+        }
+        glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)(total * sizeof(float)), NULL,
+                     GL_STATIC_DRAW);
+        for (int k = 0; k < n; k++) {
+            size_t nf, at = (size_t)g->lut_offset[k] * 4 * sizeof(float);
+            const float *sp = vv__label_lut_spans(uniq[k], &nf);
+            glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)at,
+                            (GLsizeiptr)(dense * sizeof(float)), vv_label_lut_table(uniq[k]));
+            glBufferSubData(GL_SHADER_STORAGE_BUFFER, (GLintptr)(at + dense * sizeof(float)),
+                            (GLsizeiptr)(nf * sizeof(float)), sp);
             g->lut_tables[k] = uniq[k];
             g->lut_versions[k] = ver[k];
         }
@@ -912,6 +928,8 @@ static void lut_upload(vv__gl *g, const vv__gl_frame *f, int *offset)
         glBufferData(GL_SHADER_STORAGE_BUFFER, sizeof none, none, GL_STATIC_DRAW);
         g->nluts = 0;
     }
+    for (int i = 0; i < f->nvol; i++)
+        offset[i] = f->vols[i].label_lut ? g->lut_offset[offset[i]] : 0;
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, g->lut_buf);
 }
 
@@ -936,7 +954,7 @@ static void dispatch(vv__gl *g, GLuint gx, GLuint gy, size_t fb_bytes, int reset
 
 /* Reads back what the last dispatch wrote: the image, the outline ids, the feedback (each
  * when asked for). */
-static int read_back(vv__gl *g, size_t fb_bytes, float *rgba_out, float *ids_out,
+static int read_back(vv__gl *g, size_t fb_bytes, float *rgba_out, uint32_t *ids_out,
                      uint32_t *feedback, vv_error *err)
 {
     if (rgba_out) {
@@ -945,7 +963,17 @@ static int read_back(vv__gl *g, size_t fb_bytes, float *rgba_out, float *ids_out
     }
     if (ids_out) {
         glBindTexture(GL_TEXTURE_2D, g->ids_image);
-        glGetTexImage(GL_TEXTURE_2D, 0, GL_RED, GL_FLOAT, ids_out);
+        glGetTexImage(GL_TEXTURE_2D, 0, GL_RG_INTEGER, GL_UNSIGNED_INT, ids_out);
+        /* The shader names a table by its offset in the buffer; the caller by its index. */
+        for (size_t i = 0; i < (size_t)g->iw * g->ih; i++) {
+            uint32_t *q = ids_out + 2 * i;
+            if (q[0] < VV_OUTLINE_TABLE)
+                continue;
+            int k = 0;
+            while (k < g->nluts && (uint32_t)g->lut_offset[k] != q[0] - VV_OUTLINE_TABLE)
+                k++;
+            q[0] = k < g->nluts ? VV_OUTLINE_TABLE + (uint32_t)k : VV_OUTLINE_NONE;
+        }
     }
     if (feedback) {
         glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->fb_buf);
@@ -1318,7 +1346,7 @@ static int records_upload(vv__gl *g, const vv__gl_frame *f, const int *tf_first,
         o->b[3] = lut_offset[k];
         o->c[0] = shin_int_of(sh->shininess);
         memcpy(&o->c[1], &near[k], sizeof near[k]);
-        o->c[2] = wv->label_table != NULL && sh->labels != VV_LABELS_NONE;
+        o->c[2] = wv->label_lut != NULL && sh->labels != VV_LABELS_NONE;
         *spec_int &= o->c[0] >= 0 || !sh->shading;
         for (int i = 0; i < sh->cuts.n; i++, at++) {
             col_major(sh->cuts.m[i], 4, cuts[at].m);
@@ -1469,7 +1497,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     if (!nvol1 && (rc = tile_lists(g, f, near, &tiles_x, err)) != VV_OK)
         return rc;
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
-    glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_R32F);
+    glBindImageTexture(1, g->ids_image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RG32UI);
     glActiveTexture(GL_TEXTURE1);
     glBindTexture(GL_TEXTURE_3D, g->grad_atlas ? g->grad_atlas : g->atlas);
     int parc = bind_parc_atlas(g, c, f->parc);
@@ -1477,7 +1505,7 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     int shaded = 0, lab_all = 1;
     for (int k = 0; k < f->nvol; k++) {
         shaded += f->vols[k].sh.shading != 0;
-        lab_all &= f->vols[k].label_table != NULL && f->vols[k].sh.labels != VV_LABELS_NONE;
+        lab_all &= f->vols[k].label_lut != NULL && f->vols[k].sh.labels != VV_LABELS_NONE;
     }
     int shading = shaded == 0 ? 0 : shaded == f->nvol ? 2 : 1;
     variant v = {.mode = sh->mode & 3,
@@ -1506,10 +1534,10 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, g->blocks_buf);
     if (!all) {
         /* The pixels of no block: clear, with no label. */
-        static const float none = -1;
+        static const uint32_t none[2] = {VV_OUTLINE_NONE, 0};
         glClearTexImage(g->image, 0, GL_RGBA, GL_FLOAT, NULL);
         if (v.labels == 3)
-            glClearTexImage(g->ids_image, 0, GL_RED, GL_FLOAT, &none);
+            glClearTexImage(g->ids_image, 0, GL_RG_INTEGER, GL_UNSIGNED_INT, none);
     }
     if (f->gradients && g->grad_atlas)
         /* The last frame's feedback (still in the array) says which leaves the rays

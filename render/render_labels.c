@@ -1,6 +1,7 @@
-/* Label tables for rendering: a colour and an opacity for every 16-bit id, from the store's
+/* Label tables for rendering: a colour and an opacity for every 32-bit id, from the store's
  * table, a names file or a default palette, with visibility, opacity and colour overrides
- * by id, id range or name. */
+ * by id, id range or name. Ids below VV_LABEL_IDS have a dense table; above it, sorted
+ * spans of overrides, and every id outside them its palette colour at opacity 1. */
 #define _GNU_SOURCE
 #include "render_private.h"
 
@@ -13,35 +14,191 @@
 
 #include "vv_preprocess.h"
 
+/* Overrides of ids lo..hi (all >= VV_LABEL_IDS): a colour (set & 1), an opacity (set & 2). */
+typedef struct span {
+    uint32_t lo, hi, set;
+    float rgba[4];
+} span;
+
 struct vv_label_lut {
-    float rgba[VV_LABEL_IDS * 4];
-    uint32_t visible[VV_LABEL_IDS + 1]; /* prefix counts of ids with opacity > 0 */
+    float rgba[VV_LABEL_IDS * 4]; /* the dense table */
+    /* The GPU's view of the spans: a header of 4 floats (the span count, as bits) and per
+     * span 8 (lo, hi, set as bits, 0, rgba). */
+    float *gspans;
+    size_t gspan_floats, gspan_cap;
+    uint32_t visible[VV_LABEL_IDS + 1]; /* prefix counts of dense ids with opacity > 0 */
+    span *spans;
+    size_t nspans, cap_spans;
     uint64_t version; /* bumped by every change, so that the GPU copy is refreshed */
     vv_label *names; /* owned copy of the table the names come from */
     size_t count;
     char source[256];
 };
 
-static void update_prefix(vv_label_lut *l)
+static void put_bits(float *f, uint32_t u)
+{
+    memcpy(f, &u, 4);
+}
+
+static int update_prefix(vv_label_lut *l)
 {
     l->version++;
     l->visible[0] = 0;
     for (uint32_t id = 0; id < VV_LABEL_IDS; id++)
         l->visible[id + 1] = l->visible[id] + (l->rgba[4 * id + 3] > 0);
+    size_t need = 4 + 8 * l->nspans;
+    if (need > l->gspan_cap) {
+        float *b = realloc(l->gspans, need * sizeof *b);
+        if (b == NULL)
+            return -1;
+        l->gspans = b;
+        l->gspan_cap = need;
+    }
+    float *h = l->gspans;
+    memset(h, 0, 4 * sizeof *h);
+    put_bits(h, (uint32_t)l->nspans);
+    for (size_t i = 0; i < l->nspans; i++) {
+        float *e = h + 4 + 8 * i;
+        put_bits(e, l->spans[i].lo);
+        put_bits(e + 1, l->spans[i].hi);
+        put_bits(e + 2, l->spans[i].set);
+        e[3] = 0;
+        memcpy(e + 4, l->spans[i].rgba, 4 * sizeof(float));
+    }
+    l->gspan_floats = need;
+    return 0;
 }
 
 /* Hue steps by the golden ratio, so that neighbouring ids land far apart on the colour
- * wheel; saturation and value alternate as well. */
+ * wheel; saturation and value alternate as well. Ids past 16 bits take the hue from an
+ * integer hash of the id (the same in the shader, exactly). */
 void vv_label_palette(uint32_t id, float rgb[3])
 {
-    double h = fmod((double)id * 0.6180339887498949, 1.0) * 6.0;
-    double s = (id & 1) ? 0.55 : 0.85, v = (id & 2) ? 0.78 : 0.96;
+    double h;
+    uint32_t sv = id;
+    if (id < VV_LABEL_IDS) {
+        h = fmod((double)id * 0.6180339887498949, 1.0) * 6.0;
+    } else {
+        uint32_t x = vv_label_hash(id);
+        h = (double)(x >> 8) / 16777216.0 * 6.0;
+        sv = x;
+    }
+    double s = (sv & 1) ? 0.55 : 0.85, v = (sv & 2) ? 0.78 : 0.96;
     int i = (int)h;
     double f = h - i, p = v * (1 - s), q = v * (1 - s * f), t = v * (1 - s * (1 - f));
     double r[6] = {v, q, p, p, t, v}, g[6] = {t, v, v, q, p, p}, b[6] = {p, p, t, v, v, q};
     rgb[0] = (float)r[i % 6];
     rgb[1] = (float)g[i % 6];
     rgb[2] = (float)b[i % 6];
+}
+
+uint32_t vv_label_hash(uint32_t x)
+{
+    x ^= x >> 16;
+    x *= 0x7feb352du;
+    x ^= x >> 15;
+    x *= 0x846ca68bu;
+    x ^= x >> 16;
+    return x;
+}
+
+/* The first span whose hi is at or past id (nspans when none). */
+static size_t span_find(const vv_label_lut *l, uint32_t id)
+{
+    size_t lo = 0, hi = l->nspans;
+    while (lo < hi) {
+        size_t m = lo + (hi - lo) / 2;
+        if (l->spans[m].hi < id)
+            lo = m + 1;
+        else
+            hi = m;
+    }
+    return lo;
+}
+
+void vv_label_lut_color(const vv_label_lut *l, uint32_t id, float rgba[4])
+{
+    if (id < VV_LABEL_IDS) {
+        memcpy(rgba, l->rgba + 4 * (size_t)id, 4 * sizeof *rgba);
+        return;
+    }
+    vv_label_palette(id, rgba);
+    rgba[3] = 1;
+    size_t i = span_find(l, id);
+    if (i < l->nspans && l->spans[i].lo <= id) {
+        const span *sp = &l->spans[i];
+        if (sp->set & 1)
+            memcpy(rgba, sp->rgba, 3 * sizeof *rgba);
+        if (sp->set & 2)
+            rgba[3] = sp->rgba[3];
+    }
+}
+
+float vv_label_lut_opacity(const vv_label_lut *l, uint32_t id)
+{
+    float c[4];
+    if (id < VV_LABEL_IDS)
+        return l->rgba[4 * (size_t)id + 3];
+    vv_label_lut_color(l, id, c);
+    return c[3];
+}
+
+/* Applies an override (set & 1: rgb, set & 2: opacity) to ids lo..hi, all past the dense
+ * table: spans that overlap are split, the uncovered gaps get spans of their own. */
+static int spans_apply(vv_label_lut *l, uint32_t lo, uint32_t hi, uint32_t set,
+                       const float rgba[4])
+{
+    size_t cap = l->nspans * 2 + 2 + (l->nspans + 1);
+    span *out = malloc(cap * sizeof *out);
+    if (out == NULL)
+        return -1;
+    size_t n = 0;
+    uint64_t cur = lo; /* the next id of [lo, hi] not yet covered */
+    for (size_t i = 0; i < l->nspans; i++) {
+        span sp = l->spans[i];
+        if (sp.hi < lo || sp.lo > hi) {
+            if (sp.lo > hi && cur <= hi) { /* the gap before the first span past hi */
+                out[n++] = (span){(uint32_t)cur, hi, set, {rgba[0], rgba[1], rgba[2], rgba[3]}};
+                cur = (uint64_t)hi + 1;
+            }
+            out[n++] = sp;
+            continue;
+        }
+        if (sp.lo < lo) { /* the part before lo keeps its own */
+            out[n] = sp;
+            out[n++].hi = lo - 1;
+        }
+        uint32_t a = sp.lo > lo ? sp.lo : lo, b = sp.hi < hi ? sp.hi : hi;
+        if (cur < a)
+            out[n++] = (span){(uint32_t)cur, a - 1, set, {rgba[0], rgba[1], rgba[2], rgba[3]}};
+        span mid = sp;
+        mid.lo = a;
+        mid.hi = b;
+        mid.set |= set;
+        if (set & 1)
+            memcpy(mid.rgba, rgba, 3 * sizeof *rgba);
+        if (set & 2)
+            mid.rgba[3] = rgba[3];
+        out[n++] = mid;
+        cur = (uint64_t)b + 1;
+        if (sp.hi > hi) { /* the part after hi */
+            out[n] = sp;
+            out[n++].lo = hi + 1;
+        }
+    }
+    if (cur <= hi)
+        out[n++] = (span){(uint32_t)cur, hi, set, {rgba[0], rgba[1], rgba[2], rgba[3]}};
+    free(l->spans);
+    l->spans = out;
+    l->nspans = n;
+    l->cap_spans = cap;
+    return 0;
+}
+
+static int cmp_label_id(const void *a, const void *b)
+{
+    uint32_t x = ((const vv_label *)a)->id, y = ((const vv_label *)b)->id;
+    return x < y ? -1 : x > y;
 }
 
 int vv_label_lut_create(vv_label_lut **out, const vv_store_meta *m, const char *names_path,
@@ -70,6 +227,10 @@ int vv_label_lut_create(vv_label_lut **out, const vv_store_meta *m, const char *
         snprintf(l->source, sizeof l->source, "the label table (the store has none)");
     }
     vv_label_lut_reset(l);
+    if (l->gspans == NULL) {
+        vv_label_lut_destroy(l);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
     *out = l;
     return VV_OK;
 }
@@ -81,10 +242,41 @@ void vv_label_lut_reset(vv_label_lut *l)
         vv_label_palette(id, p);
         p[3] = id == 0 ? 0.0f : 1.0f; /* the background is hidden */
     }
+    /* Table colours past 16 bits: one span each, in id order (the names stay as read). */
+    free(l->spans);
+    l->spans = NULL;
+    l->nspans = 0;
+    size_t high = 0;
+    for (size_t i = 0; i < l->count; i++)
+        high += l->names[i].has_rgb && l->names[i].id >= VV_LABEL_IDS;
+    vv_label *sorted = high ? malloc(high * sizeof *sorted) : NULL;
+    l->spans = high ? malloc(high * sizeof *l->spans) : NULL;
+    if (high && (sorted == NULL || l->spans == NULL)) {
+        free(sorted);
+        high = 0;
+    }
+    size_t k = 0;
+    for (size_t i = 0; i < l->count && high; i++)
+        if (l->names[i].has_rgb && l->names[i].id >= VV_LABEL_IDS)
+            sorted[k++] = l->names[i];
+    if (high)
+        qsort(sorted, high, sizeof *sorted, cmp_label_id);
+    for (size_t i = 0; i < high; i++) {
+        if (l->nspans && l->spans[l->nspans - 1].lo == sorted[i].id)
+            l->nspans--; /* the same id twice: one of them */
+        span *sp = &l->spans[l->nspans++];
+        sp->lo = sp->hi = sorted[i].id;
+        sp->set = 1;
+        for (int c = 0; c < 3; c++)
+            sp->rgba[c] = sorted[i].rgb[c] / 255.0f;
+        sp->rgba[3] = 1;
+    }
+    l->cap_spans = high;
+    free(sorted);
     for (size_t i = 0; i < l->count; i++)
         if (l->names[i].has_rgb && l->names[i].id < VV_LABEL_IDS)
-            for (int k = 0; k < 3; k++)
-                l->rgba[4 * l->names[i].id + k] = l->names[i].rgb[k] / 255.0f;
+            for (int c = 0; c < 3; c++)
+                l->rgba[4 * l->names[i].id + c] = l->names[i].rgb[c] / 255.0f;
     update_prefix(l);
 }
 
@@ -93,12 +285,20 @@ void vv_label_lut_destroy(vv_label_lut *l)
     if (l == NULL)
         return;
     free(l->names);
+    free(l->gspans);
+    free(l->spans);
     free(l);
 }
 
 const float *vv_label_lut_table(const vv_label_lut *l)
 {
     return l->rgba;
+}
+
+const float *vv__label_lut_spans(const vv_label_lut *l, size_t *floats)
+{
+    *floats = l->gspan_floats;
+    return l->gspans;
 }
 
 uint64_t vv__label_lut_version(const vv_label_lut *l)
@@ -116,8 +316,15 @@ const char *vv_label_lut_name(const vv_label_lut *l, uint32_t id)
 
 void vv_label_lut_set(vv_label_lut *l, uint32_t id, const float rgb[3], float opacity)
 {
-    if (id >= VV_LABEL_IDS)
+    if (id >= VV_LABEL_IDS) {
+        float c[4] = {0, 0, 0, opacity};
+        if (rgb)
+            memcpy(c, rgb, 3 * sizeof *c);
+        if (rgb || opacity >= 0)
+            spans_apply(l, id, id, (rgb ? 1u : 0u) | (opacity >= 0 ? 2u : 0u), c);
+        update_prefix(l);
         return;
+    }
     float *p = l->rgba + 4 * id;
     if (rgb)
         memcpy(p, rgb, 3 * sizeof *p);
@@ -174,13 +381,21 @@ static int parse_action(const char *a, size_t n, action *act, const char *spec, 
     return VV_OK;
 }
 
-static void apply_one(vv_label_lut *l, uint32_t id, const action *act)
+/* The action over ids lo..hi: the dense part entry by entry, the rest as a span. */
+static int apply_range(vv_label_lut *l, uint64_t lo, uint64_t hi, const action *act)
 {
-    float *p = l->rgba + 4 * id;
-    if (act->set_rgb)
-        memcpy(p, act->rgb, 3 * sizeof *p);
-    if (act->set_alpha)
-        p[3] = act->alpha;
+    for (uint64_t id = lo; id <= hi && id < VV_LABEL_IDS; id++) {
+        float *p = l->rgba + 4 * id;
+        if (act->set_rgb)
+            memcpy(p, act->rgb, 3 * sizeof *p);
+        if (act->set_alpha)
+            p[3] = act->alpha;
+    }
+    if (hi < VV_LABEL_IDS || !(act->set_rgb || act->set_alpha))
+        return 0;
+    float c[4] = {act->rgb[0], act->rgb[1], act->rgb[2], act->alpha};
+    return spans_apply(l, (uint32_t)(lo > VV_LABEL_IDS ? lo : VV_LABEL_IDS), (uint32_t)hi,
+                       (act->set_rgb ? 1u : 0u) | (act->set_alpha ? 2u : 0u), c);
 }
 
 /* A selector of digits, or of digits-digits; 0 when it is a name. */
@@ -200,7 +415,8 @@ static int parse_ids(const char *s, uint64_t *lo, uint64_t *hi)
     return *end == '\0';
 }
 
-int vv_label_lut_apply(vv_label_lut *l, const char *spec, vv_error *err)
+/* The items of a spec in order, up to the first bad one. */
+static int apply_spec(vv_label_lut *l, const char *spec, vv_error *err)
 {
     const char *p = spec;
     while (*p) {
@@ -228,39 +444,65 @@ int vv_label_lut_apply(vv_label_lut *l, const char *spec, vv_error *err)
             a += an + (c != NULL);
         }
         uint64_t lo, hi;
+        int bad = 0;
         if (strcmp(item, "*") == 0) {
-            for (uint32_t id = 1; id < VV_LABEL_IDS; id++)
-                apply_one(l, id, &act);
+            bad = apply_range(l, 1, UINT32_MAX, &act);
         } else if (parse_ids(item, &lo, &hi)) {
-            if (hi >= VV_LABEL_IDS || lo > hi)
+            if (hi > UINT32_MAX || lo > hi)
                 return vv_error_set(err, VV_ERANGE, 0,
-                                    "--labels: ids '%s' outside 0..65535 (or backwards)", item);
-            for (uint64_t id = lo; id <= hi; id++)
-                apply_one(l, (uint32_t)id, &act);
+                                    "--labels: ids '%s' outside 0..4294967295 (or backwards)",
+                                    item);
+            bad = apply_range(l, lo, hi, &act);
         } else {
             int hits = 0;
-            for (size_t i = 0; i < l->count; i++)
-                if (l->names[i].id < VV_LABEL_IDS &&
-                    fnmatch(item, l->names[i].name, FNM_CASEFOLD) == 0) {
-                    apply_one(l, l->names[i].id, &act);
+            for (size_t i = 0; i < l->count && !bad; i++)
+                if (fnmatch(item, l->names[i].name, FNM_CASEFOLD) == 0) {
+                    bad = apply_range(l, l->names[i].id, l->names[i].id, &act);
                     hits++;
                 }
             if (hits == 0)
                 return vv_error_set(err, VV_ENOTFOUND, 0,
                                     "--labels: no label named '%s' in %s", item, l->source);
         }
+        if (bad)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         p += n + (e != NULL);
     }
-    update_prefix(l);
     return VV_OK;
+}
+
+int vv_label_lut_apply(vv_label_lut *l, const char *spec, vv_error *err)
+{
+    int rc = apply_spec(l, spec, err);
+    /* What was applied, the items before a bad one too, is counted. */
+    if (update_prefix(l) && rc == VV_OK)
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    return rc;
 }
 
 int vv_label_lut_any_visible(const vv_label_lut *l, uint32_t lo, uint32_t hi)
 {
-    if (lo > hi || lo >= VV_LABEL_IDS)
+    if (lo > hi)
         return 0;
-    hi = hi < VV_LABEL_IDS ? hi : VV_LABEL_IDS - 1;
-    return l->visible[hi + 1] > l->visible[lo];
+    if (lo < VV_LABEL_IDS) {
+        uint32_t h = hi < VV_LABEL_IDS ? hi : VV_LABEL_IDS - 1;
+        if (l->visible[h + 1] > l->visible[lo])
+            return 1;
+        if (hi < VV_LABEL_IDS)
+            return 0;
+        lo = VV_LABEL_IDS;
+    }
+    /* Past the dense table: a gap between spans is visible (opacity 1), a span by its own. */
+    uint64_t cur = lo;
+    for (size_t i = span_find(l, lo); i < l->nspans && cur <= hi; i++) {
+        const span *sp = &l->spans[i];
+        if (sp->lo > cur)
+            return 1;
+        if (!(sp->set & 2) || sp->rgba[3] > 0)
+            return 1;
+        cur = (uint64_t)sp->hi + 1;
+    }
+    return cur <= hi;
 }
 
 const float vv_compare_colors[4][3] = {
@@ -270,39 +512,39 @@ const float vv_compare_colors[4][3] = {
     {0.95f, 0.80f, 0.15f}, /* both labelled, different ids */
 };
 
-int vv__compare_class(const float *lut, uint32_t a, uint32_t b)
+int vv__compare_class(const vv_label_lut *lut, uint32_t a, uint32_t b)
 {
-    int va = lut[4 * a + 3] > 0, vb = lut[4 * b + 3] > 0;
+    int va = vv_label_lut_opacity(lut, a) > 0, vb = vv_label_lut_opacity(lut, b) > 0;
     if (va && vb)
         return a == b ? 1 : 4;
     return va ? 2 : vb ? 3 : 0;
 }
 
-void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *const *luts,
+void vv__outline_apply(vv_image *img, const uint32_t *ids, const vv_label_lut *const *luts,
                        int nluts)
 {
     const int w = img->width, h = img->height;
     static const int dx[4] = {1, -1, 0, 0}, dy[4] = {0, 0, 1, -1};
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
-            float id = ids[(size_t)y * w + x];
-            if (!(id >= 0))
+            const uint32_t *q = ids + 2 * ((size_t)y * w + x);
+            if (q[0] < VV_OUTLINE_TABLE)
                 continue;
             int edge = 0;
             for (int k = 0; k < 4 && !edge; k++) {
                 int xx = x + dx[k], yy = y + dy[k];
                 if (xx < 0 || yy < 0 || xx >= w || yy >= h)
                     continue;
-                float n = ids[(size_t)yy * w + xx];
-                edge = !isnan(n) && n != id;
+                const uint32_t *n = ids + 2 * ((size_t)yy * w + xx);
+                edge = n[0] != VV_OUTLINE_OUTSIDE && (n[0] != q[0] || n[1] != q[1]);
             }
             if (!edge)
                 continue;
-            uint32_t k = (uint32_t)id / VV_LABEL_IDS;
+            uint32_t k = q[0] - VV_OUTLINE_TABLE;
             if (k >= (uint32_t)nluts)
                 continue;
-            float *p = img->rgba + ((size_t)y * w + x) * 4;
-            const float *c = vv_label_lut_table(luts[k]) + 4 * ((uint32_t)id % VV_LABEL_IDS);
+            float *p = img->rgba + ((size_t)y * w + x) * 4, c[4];
+            vv_label_lut_color(luts[k], q[1], c);
             p[0] = c[0];
             p[1] = c[1];
             p[2] = c[2];

@@ -26,6 +26,7 @@ struct vv__loader {
     int S, E, A;         /* brick edge with apron, occupancy cell edge (0: none), apron */
     int labels;          /* ids handed over per voxel: 0, 1 (label) or 2 (label, label2) */
     int label2;          /* the store has label2 (else the second id is 0) */
+    int id_bytes;        /* bytes of an id handed over: 2 or 4 */
     int gradients;       /* level-0 entries carry the gradient brick last */
     pthread_mutex_t mu;
     pthread_cond_t work_cv, done_cv;
@@ -105,7 +106,7 @@ static void cell_ranges(const vv__loader *l, vv__brick *b)
     for (int c = 0; c < 64; c++) {
         int cx = c & 3, cy = (c >> 2) & 3, cz = c >> 4;
         uint32_t lo = UINT32_MAX, hi = 0;
-        uint16_t llo[2] = {UINT16_MAX, UINT16_MAX}, lhi[2] = {0, 0};
+        uint32_t llo[2] = {UINT32_MAX, UINT32_MAX}, lhi[2] = {0, 0};
         for (int z = A + cz * E - 1; z <= A + (cz + 1) * E; z++)
             for (int y = A + cy * E - 1; y <= A + (cy + 1) * E; y++)
                 for (int x = A + cx * E - 1; x <= A + (cx + 1) * E; x++) {
@@ -114,7 +115,7 @@ static void cell_ranges(const vv__loader *l, vv__brick *b)
                     lo = v < lo ? v : lo;
                     hi = v > hi ? v : hi;
                     for (int k = 0; k < b->nlabels; k++) {
-                        uint16_t q = b->pairs[b->nlabels * i + k];
+                        uint32_t q = vv__brick_label(b, i, k);
                         llo[k] = q < llo[k] ? q : llo[k];
                         lhi[k] = q > lhi[k] ? q : lhi[k];
                     }
@@ -154,43 +155,38 @@ static int load_brick(vv__loader *l, uint32_t id, void **out, vv_error *err)
             scalar[i] = (uint16_t)(b8[i] * 257u);
     }
     b->scalar = scalar;
-    /* Label ids as u16 whatever the stored type, one per voxel with one channel, pairs with
-     * two: label is decoded into the area's upper half and spread forwards (each id written
-     * lies at or before what is still to read); label2 goes through a scratch brick. */
-    uint16_t *pairs = (uint16_t *)(vox + l->scalar_bytes);
+    /* Label ids as u16 or u32 (id_bytes) whatever the stored type, one per voxel with one
+     * channel, pairs with two (a missing label2 reads as 0); each channel is decoded into a
+     * scratch brick and spread. */
+    uint8_t *pairs = vox + l->scalar_bytes;
     const vv_store_meta *m = vv_store_meta_get(l->store);
-    uint16_t *scratch = NULL;
-    const int nl = l->labels;
+    const int nl = l->labels, ib = l->id_bytes;
+    uint8_t *scratch = nl ? malloc(n * 4) : NULL;
+    if (nl && scratch == NULL)
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    if (rc == VV_OK && nl == 2 && !l->label2)
+        memset(pairs, 0, (size_t)2 * n * (size_t)ib);
     for (int ch = 0; rc == VV_OK && ch < nl && (ch == 0 || l->label2); ch++) {
         int channel = ch == 0 ? VV_CH_LABEL : VV_CH_LABEL2;
         vv_brick_key lk = {(uint32_t)channel, (uint32_t)level, c[0], c[1], c[2]};
-        uint16_t *tmp = ch == 0 ? pairs + (size_t)(nl - 1) * n : (scratch = malloc(n * 2));
-        if (tmp == NULL) {
-            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-            break;
-        }
-        rc = vv_store_brick_get(l->store, &lk, tmp, n * 2, NULL, err);
+        rc = vv_store_brick_get(l->store, &lk, scratch, n * 4, NULL, err);
         if (rc != VV_OK)
             break;
-        if (m->ch[channel].type == VV_TYPE_U8) {
-            const uint8_t *b8 = (const uint8_t *)tmp;
-            for (size_t i = n; i-- > 0;) /* back to front: in place */
-                tmp[i] = b8[i];
-        }
-        if (nl == 1)
-            continue; /* decoded in place */
+        const size_t es = vv_type_size(m->ch[channel].type);
         for (size_t i = 0; i < n; i++) {
-            uint16_t v = tmp[i];
-            if (ch == 0) {
-                pairs[2 * i] = v;
-                pairs[2 * i + 1] = 0;
-            } else {
-                pairs[2 * i + 1] = v;
-            }
+            uint32_t v = es == 1   ? scratch[i]
+                         : es == 2 ? ((const uint16_t *)scratch)[i]
+                                   : ((const uint32_t *)scratch)[i];
+            size_t j = (size_t)nl * i + (size_t)ch;
+            if (ib == 4)
+                ((uint32_t *)pairs)[j] = v;
+            else
+                ((uint16_t *)pairs)[j] = (uint16_t)v; /* ids below 65536 (the caller's rule) */
         }
     }
     free(scratch);
     b->nlabels = nl;
+    b->id_bytes = ib;
     if (l->labels)
         b->pairs = pairs;
     if (rc == VV_OK && l->gradients && level == 0) {
@@ -279,7 +275,7 @@ static void *worker(void *arg)
 }
 
 int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
-                      int threads, int labels, int gradients, vv_error *err)
+                      int threads, int labels, int id_bytes, int gradients, vv_error *err)
 {
     vv__loader *l = calloc(1, sizeof *l);
     if (l == NULL)
@@ -297,7 +293,9 @@ int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64
         l->labels = labels > 1 ? 2 : 1;
         l->label2 = m->ch[VV_CH_LABEL2].present;
     }
-    l->label_bytes = ((size_t)l->labels * vv_store_brick_voxels(s) * 2 + 7) & ~(size_t)7;
+    l->id_bytes = id_bytes == 4 ? 4 : 2;
+    l->label_bytes =
+        ((size_t)l->labels * vv_store_brick_voxels(s) * (size_t)l->id_bytes + 7) & ~(size_t)7;
     l->brick_bytes = sizeof(vv__brick) + l->scalar_bytes + l->label_bytes +
                      (l->gradients ? vv_store_brick_voxels(s) * 4 : 0);
     l->budget = budget;

@@ -291,13 +291,13 @@ static int node_uniform(const selector *S, uint32_t id, float data[4])
     if (!u)
         return 0;
     uint32_t a = la->lo[id], b = lb ? lb->lo[id] : 0;
-    data[1] = (float)a;
-    data[2] = (float)b;
-    const float *t = vv_label_lut_table(d->lut);
+    /* The ids as bits: a float holds only 24 of them. */
+    memcpy(&data[1], &a, 4);
+    memcpy(&data[2], &b, 4);
     if (d->labels == VV_LABELS_SURFACE)
-        return t[4 * (d->label_comp ? b : a) + 3] <= 0;
+        return vv_label_lut_opacity(d->lut, d->label_comp ? b : a) <= 0;
     if (d->labels == VV_LABELS_COMPARE)
-        return vv__compare_class(t, a, b) == 0;
+        return vv__compare_class(d->lut, a, b) == 0;
     return 1;
 }
 

@@ -280,9 +280,11 @@ int vv__parc_boxes(vv__parc *p, const vv__parc_desc *d, float **boxes, int *nbox
 typedef struct vv__loader vv__loader;
 
 /* labels: ids handed over per voxel (0 none, 1 label, 2 label and label2, 0 where the store
- * has no label2); gradients: read the gradient channel of level 0 (where the store has one). */
+ * has no label2), each id_bytes wide (2 or 4); gradients: read the gradient channel of level
+ * 0 (where the store has one). */
 int vv__loader_create(vv__loader **out, vv_store *s, const vv__octree *o, uint64_t budget,
-                      int threads, int labels, int gradients, vv_error *err);
+                      int threads, int labels, int id_bytes, int gradients, vv_error *err);
+
 void vv__loader_destroy(vv__loader *l);
 /* Orders wants coarsest first, then nearest: the order of uploads and of loads. */
 void vv__want_sort(vv__want *w, int n);
@@ -292,15 +294,22 @@ void vv__loader_request(vv__loader *l, const vv__want *w, int n);
  * the brick with its apron. */
 typedef struct vv__brick {
     const uint16_t *scalar;   /* widened to u16 (u8 values times 257) */
-    const uint16_t *pairs;    /* nlabels u16 ids per voxel: label (and label2); NULL with
-                               * none */
+    const void *pairs;        /* nlabels ids per voxel, label (and label2), each id_bytes wide
+                               * (2: u16, 4: u32); NULL with none */
     int nlabels;              /* label channels read: 0, 1 or 2 */
+    int id_bytes;
     const uint32_t *gradient; /* packed gradients (level 0 of a store that has them), or NULL */
     int cells;                /* the ranges below are set (brick edge a multiple of 4, apron) */
     uint32_t cell_lo[64], cell_hi[64]; /* per 4x4x4 cell (bit x + 4y + 16z), the one-voxel
                                         * neighbourhood included: stored value range */
-    uint16_t label_lo[2][64], label_hi[2][64]; /* label and label2 id ranges, likewise */
+    uint32_t label_lo[2][64], label_hi[2][64]; /* label and label2 id ranges, likewise */
 } vv__brick;
+/* Id i of component k (0 label, 1 label2) of a brick's pairs. */
+static inline uint32_t vv__brick_label(const vv__brick *b, size_t i, int k)
+{
+    size_t j = (size_t)b->nlabels * i + (size_t)k;
+    return b->id_bytes == 4 ? ((const uint32_t *)b->pairs)[j] : ((const uint16_t *)b->pairs)[j];
+}
 /* Pins a cached brick (NULL when not cached); it stays valid until vv__loader_unpin. */
 const vv__brick *vv__loader_pin(vv__loader *l, uint32_t brick_id);
 void vv__loader_unpin(vv__loader *l, uint32_t brick_id);
@@ -351,13 +360,13 @@ int vv__gl_atlas_grow(vv__gl *g, int slots, vv_error *err);
 /* Uploads a brick into a slot: its u16 scalars, and its label pairs and packed gradients
  * where the atlases have them and the brick does (NULL: the slot's old ones stay, unread).
  * VV_EGL with the GL error when GL refused it (the slot's contents are then undefined). */
-int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const uint16_t *pairs,
+int vv__gl_upload(vv__gl *g, int slot, const uint16_t *scalar, const void *pairs,
                   const uint32_t *gradient, vv_error *err);
 /* With gradients: a second atlas of RGBA8 packed gradients, slot for slot. */
 int vv__gl_gradient_atlas(vv__gl *g, vv_error *err);
-/* With labels: an atlas of the ids of n label channels (R16UI for one, RG16UI for two), slot
- * for slot (nearest, exact ids; a missing label2 reads as 0). */
-int vv__gl_label_atlas(vv__gl *g, int n, vv_error *err);
+/* With labels: an atlas of the ids of n label channels (R16UI for one, RG16UI for two; R32UI
+ * and RG32UI when wide), slot for slot (nearest, exact ids; a missing label2 reads as 0). */
+int vv__gl_label_atlas(vv__gl *g, int n, int wide, vv_error *err);
 /* Tests: the next n uploads fail as GL_OUT_OF_MEMORY would. */
 void vv__gl_fail_uploads(vv__gl *g, int n);
 /* Tests: a renderer's GL backend. */
@@ -378,8 +387,8 @@ typedef struct vv__gl_vol {
     const vv__place *place;
     vv__shade sh;             /* shading, TF range, light, cuts, label mode */
     const float *tf_table;    /* VV_TF_SIZE RGBA */
-    const float *label_table; /* VV_LABEL_IDS RGBA when it draws the label mode, else NULL */
-    uint64_t label_version;   /* uploaded again only when the table or its version changes */
+    const vv_label_lut *label_lut; /* when it draws the label mode, else NULL (uploaded again
+                                    * when the table or its version changes) */
     float dims[3];
     float gradient_scale;     /* stored magnitude byte 1.0 -> value units per voxel */
     int priority, bound;      /* overlaps; 1 + the surface bounding its data, 0 none */
@@ -403,8 +412,8 @@ typedef struct vv__gl_frame {
                     * has one) */
     uint32_t total_bricks;
     uint32_t frame;
-    float *ids_out;           /* outline mode: per pixel the first visible label as table
-                               * offset + id (-1: none) */
+    uint32_t *ids_out;        /* outline mode: per pixel the first visible label (two u32,
+                               * as vv__outline_apply reads them) */
     int brute;                /* sample every step from entry to exit (no skipping) */
     int parc;                 /* rays bounded by the PARC depth buffers (vv__gl_parc) */
     float parc_tmax;          /* world distance of depth 1 */
@@ -432,15 +441,22 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
 
 /* Changes with every edit of the table. */
 uint64_t vv__label_lut_version(const vv_label_lut *l);
+/* The GPU's view of a label table's spans, which follows its dense table in the buffer
+ * (render_labels.c). */
+const float *vv__label_lut_spans(const vv_label_lut *l, size_t *floats);
+/* Outline ids: two u32 per pixel, the first VV_OUTLINE_OUTSIDE (not a neighbour: outside a
+ * slice's volume), VV_OUTLINE_NONE (no visible label) or VV_OUTLINE_TABLE + k for a label
+ * of table luts[k], the second that label's id. */
+#define VV_OUTLINE_OUTSIDE 0u
+#define VV_OUTLINE_NONE 1u
+#define VV_OUTLINE_TABLE 2u
 /* Outline mode: paints, over img, the label colour on every pixel whose first visible label
- * (ids, -1 for none) differs from a 4-neighbour's, on the label's side; NaN marks pixels that
- * are not neighbours (outside a slice's volume). An id is k * VV_LABEL_IDS + label, drawn in
- * luts[k] (nluts tables). Shared by both renderers and slices. */
-void vv__outline_apply(vv_image *img, const float *ids, const vv_label_lut *const *luts,
+ * differs from a 4-neighbour's, on the label's side. Shared by both renderers and slices. */
+void vv__outline_apply(vv_image *img, const uint32_t *ids, const vv_label_lut *const *luts,
                        int nluts);
 /* The comparison class of a label pair under a label table: 0 none, 1 agree, 2 only A,
  * 3 only B, 4 different ids. */
-int vv__compare_class(const float *lut, uint32_t a, uint32_t b);
+int vv__compare_class(const vv_label_lut *lut, uint32_t a, uint32_t b);
 
 /* The world shader's sample distance for surfaces: step times the finest world voxel. */
 float vv__surf_step(const vv_world *w, double step_vox);

@@ -13,9 +13,9 @@ typedef struct refvol {
     int64_t n[3];
     const uint32_t *grad; /* packed level-0 gradients, or NULL */
     float grad_scale;     /* magnitude byte 1.0 -> value units per voxel */
-    const uint16_t *la, *lb; /* label channels as u16 (lb may be NULL) */
+    const uint32_t *la, *lb; /* label channels as u32 (lb may be NULL) */
     int64_t B, A;            /* brick payload and apron, for the GPU's clamping */
-    const float *lut;        /* label table, VV_LABEL_IDS RGBA */
+    const vv_label_lut *lut; /* label table */
 } refvol;
 
 /* Label lookups clamp to a box: the volume, or for surfaces the brick (with its apron) the
@@ -146,6 +146,9 @@ static void shade(const vv__shade *sh, const float rgb[3], const float g[3], con
 
 /* ---- labels: nearest voxels, exact ids ---- */
 
+/* The label key of no sample (a cut one, or before the first): past every 32-bit key. */
+#define KEY_NONE ((uint64_t)1 << 32)
+
 /* Tint mode: the colour moves towards a visible label's. */
 static void tint(const vv__shade *sh, const float *lc, float c[4])
 {
@@ -196,7 +199,7 @@ static void key_color(const refvol *r, const vv__shade *sh, uint32_t k, float c[
         c[3] = 1;
         return;
     }
-    memcpy(c, r->lut + 4 * k, 4 * sizeof *c);
+    vv_label_lut_color(r->lut, k, c);
 }
 
 /* The key's indicator, trilinear over voxel centres (as the shader's). */
@@ -266,14 +269,14 @@ typedef struct rvol {
     refvol r;
     void *data;
     uint32_t *gdata;
-    uint16_t *labs[2];
+    uint32_t *labs[2];
     vv__shade sh;      /* sh.labels: the frame's label mode where it draws it, else none */
     vv__place pl;
     const vv_tf *tf;
     float step_tf[2 * VV_TF_SIZE * 4]; /* the table and the opacities of one step */
     int priority, bound;
     float dims[3];
-    uint32_t lut_base; /* outline ids: k * VV_LABEL_IDS for the k-th distinct label table */
+    uint32_t lut_k; /* outline ids: the index of its label table among the frame's */
 } rvol;
 
 /* The world's surfaces, as the shader sees them. */
@@ -287,7 +290,7 @@ typedef struct wsurf {
 typedef struct rray {
     float acc[4];
     int hit;          /* iso: a surface was hit */
-    float first_id;   /* outline: table offset + id of the first visible label, -1 none */
+    uint32_t first[2]; /* outline: the first visible label (VV_OUTLINE_* and its id) */
     float best_mip, best_val;
     int best_vol;
     int labels;       /* the frame's label mode */
@@ -312,7 +315,7 @@ static void over(float acc[4], const float c[4])
 static int ray_done(const rray *R)
 {
     return (R->hit || R->acc[3] >= R->ert) &&
-           (R->labels != VV_LABELS_OUTLINE || R->first_id >= 0);
+           (R->labels != VV_LABELS_OUTLINE || R->first[0] != VV_OUTLINE_NONE);
 }
 
 /* One sample of volume W (world index vi) at p = o + u t, the ray in the volume's level-0
@@ -323,14 +326,14 @@ static int ray_done(const rray *R)
  * for a volume bounded by a surface (NULL: not checked). */
 static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o[3],
                    const float u[3], float t, float dt, float dtv, int single,
-                   const float view[3], const float *pw, uint32_t *prev, float c[4])
+                   const float view[3], const float *pw, uint64_t *prev, float c[4])
 {
     const refvol *r = &W->r;
     const vv__shade *sh = &W->sh;
     float p[3];
     ray_at(o, u, t, p);
     if (sh->cuts.n > 0 && vv__cut_away(&sh->cuts, p)) {
-        *prev = VV_LABEL_IDS;
+        *prev = KEY_NONE;
         return 0;
     }
     if (pw && W->bound > 0 && vv_surface_eval(S->w, W->bound - 1, pw) < 0)
@@ -369,18 +372,22 @@ static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o
         return 1;
     }
     if (lm == VV_LABELS_OUTLINE) {
-        if (R->first_id < 0) {
+        if (R->first[0] == VV_OUTLINE_NONE) {
             uint32_t id = key_at(r, sh, p);
-            if (r->lut[4 * id + 3] > 0)
-                R->first_id = (float)(W->lut_base + id);
+            if (vv_label_lut_opacity(r->lut, id) > 0) {
+                R->first[0] = VV_OUTLINE_TABLE + W->lut_k;
+                R->first[1] = id;
+            }
         }
         if (R->hit || R->acc[3] >= R->ert)
             return 0;
     }
     int keep = 1;
     const float *lc = NULL;
+    float lrgba[4];
     if (lm == VV_LABELS_TINT || lm == VV_LABELS_MASK) {
-        lc = r->lut + 4 * key_at(r, sh, p);
+        vv_label_lut_color(r->lut, key_at(r, sh, p), lrgba);
+        lc = lrgba;
         keep = lm == VV_LABELS_TINT || lc[3] > 0;
     }
     float v = sample(r, p);
@@ -509,7 +516,7 @@ typedef struct rlist {
     int n;
     int act[MAXA];
     float ta[MAXA], tb[MAXA], vo[MAXA][3], vl[MAXA][3], len[MAXA];
-    uint32_t prev[MAXA];
+    uint64_t prev[MAXA];
 } rlist;
 
 static void ray_volumes(const rvol *V, int nv, const float o[3], const float d[3], rlist *L)
@@ -550,15 +557,15 @@ static void ray_volumes(const rvol *V, int nv, const float o[3], const float d[3
         L->len[j] = sqrtf(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
     }
     for (int i = 0; i < L->n; i++)
-        L->prev[i] = VV_LABEL_IDS;
+        L->prev[i] = KEY_NONE;
 }
 
 static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_settings *s,
                      int labels, const float o[3], const float d[3], int px, int py,
-                     float out[4], float *first_id)
+                     float out[4], uint32_t first[2])
 {
     const float step = (float)(s->step_vox > 0 ? s->step_vox : 0.5);
-    rray R = {.first_id = -1, .best_mip = -1, .best_vol = -1, .labels = labels,
+    rray R = {.first = {VV_OUTLINE_NONE, 0}, .best_mip = -1, .best_vol = -1, .labels = labels,
               .ert = (float)(s->ert > 0 ? s->ert : 0.99), .mode = (int)s->mode};
     rlist L;
     ray_volumes(V, nv, o, d, &L);
@@ -592,7 +599,8 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
     if (dtj > 1e29f)
         dtj = S->step;
     memset(out, 0, 4 * sizeof(float));
-    *first_id = -1;
+    first[0] = VV_OUTLINE_NONE;
+    first[1] = 0;
     if (tmax < tmin)
         return;
     float view[3] = {-d[0], -d[1], -d[2]};
@@ -637,7 +645,7 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
             float tv = t * len, t1 = te * len;
             for (; tv < t1; tv += dt) {
                 if ((R.hit || R.acc[3] >= R.ert) &&
-                    (W->sh.labels != VV_LABELS_OUTLINE || R.first_id >= 0))
+                    (W->sh.labels != VV_LABELS_OUTLINE || R.first[0] != VV_OUTLINE_NONE))
                     break;
                 float c[4];
                 if (vsample(W, L.act[one], &R, S, L.vo[one], u, tv, dt, dt, 1, view, NULL,
@@ -715,16 +723,16 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
     } else {
         memcpy(out, R.acc, sizeof R.acc);
     }
-    *first_id = R.first_id;
+    memcpy(first, R.first, sizeof R.first);
 }
 
-/* Reads level 0 of a channel into memory (labels widened to u16). */
+/* Reads level 0 of a channel into memory (labels widened to u32). */
 static int read_channel(const vv_volume_desc *vd, int ch, int widen, void **out, vv_error *err)
 {
     const vv_store_meta *m = vv_store_meta_get(vd->store);
     size_t n = m->dims[0] * m->dims[1] * m->dims[2];
     size_t es = vv_type_size(m->ch[ch].type);
-    *out = malloc(n * (widen && es < 2 ? 2 : es));
+    *out = malloc(n * (widen ? 4 : es));
     if (*out == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "reference renderer: no memory for %zu voxels", n);
     uint64_t lo[3] = {0, 0, 0};
@@ -736,7 +744,10 @@ static int read_channel(const vv_volume_desc *vd, int ch, int widen, void **out,
     }
     if (widen && es == 1)
         for (size_t i = n; i-- > 0;)
-            ((uint16_t *)*out)[i] = ((const uint8_t *)*out)[i];
+            ((uint32_t *)*out)[i] = ((const uint8_t *)*out)[i];
+    else if (widen && es == 2)
+        for (size_t i = n; i-- > 0;)
+            ((uint32_t *)*out)[i] = ((const uint16_t *)*out)[i];
     return VV_OK;
 }
 
@@ -793,13 +804,13 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
         if (draws) {
             W->r.la = W->labs[0];
             W->r.lb = W->labs[1];
-            W->r.lut = vv_label_lut_table(vd->lut);
+            W->r.lut = vd->lut;
             int j = 0;
             while (j < nluts && luts[j] != vd->lut)
                 j++;
             if (j == nluts)
                 luts[nluts++] = vd->lut;
-            W->lut_base = (uint32_t)j * VV_LABEL_IDS;
+            W->lut_k = (uint32_t)j;
         }
         vv__place_make(&W->pl, vd, m);
         W->tf = vd->tf;
@@ -813,12 +824,12 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     vv__cam cam;
     vv__cam_setup(&cam, v);
     wsurf S = {.w = w, .step = vv__surf_step(w, s->step_vox), .light = &V[0].sh};
-    float *ids = NULL;
+    uint32_t *ids = NULL;
     out->width = v->width;
     out->height = v->height;
     if (rc == VV_OK) {
         out->rgba = calloc((size_t)v->width * v->height * 4, sizeof(float));
-        ids = malloc((size_t)v->width * v->height * sizeof *ids);
+        ids = malloc((size_t)v->width * v->height * 2 * sizeof *ids);
         if (out->rgba == NULL || ids == NULL)
             rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
@@ -827,7 +838,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
             float o[3], d[3];
             vv__cam_ray(&cam, px, py, o, d);
             size_t i = (size_t)py * v->width + px;
-            cast_ray(V, nv, &S, s, labels, o, d, px, py, out->rgba + 4 * i, ids + i);
+            cast_ray(V, nv, &S, s, labels, o, d, px, py, out->rgba + 4 * i, ids + 2 * i);
         }
     if (rc == VV_OK && labels == VV_LABELS_OUTLINE)
         vv__outline_apply(out, ids, luts, nluts);

@@ -120,13 +120,15 @@ typedef struct fill_ctx {
     const uint32_t *grid;
     double spl[3]; /* voxel size at the level */
     float *val;    /* NAN outside the volume */
-    uint16_t *lab;
+    uint32_t *lab;
 } fill_ctx;
 
 static double voxel_at(const void *b, int vsize, int S, int x, int y, int z)
 {
     size_t i = ((size_t)z * S + y) * S + x;
-    return vsize == 1 ? ((const uint8_t *)b)[i] : ((const uint16_t *)b)[i];
+    return vsize == 1   ? ((const uint8_t *)b)[i]
+           : vsize == 2 ? ((const uint16_t *)b)[i]
+                        : ((const uint32_t *)b)[i];
 }
 
 /* Fills the pixels whose nearest voxel lies in brick bc's payload. */
@@ -202,7 +204,7 @@ static void fill_brick(fill_ctx *c, const uint32_t bc[3], const void *sv, int sv
             }
             c->val[pi] = (float)v;
             if (lv)
-                c->lab[pi] = (uint16_t)voxel_at(lv, lvsize, S, (int)(nv[0] - b0[0] + A),
+                c->lab[pi] = (uint32_t)voxel_at(lv, lvsize, S, (int)(nv[0] - b0[0] + A),
                                                 (int)(nv[1] - b0[1] + A),
                                                 (int)(nv[2] - b0[2] + A));
         }
@@ -220,7 +222,7 @@ static int plane_crosses(const frame *f, const double lo[3], const double hi[3])
     return fabs(c) <= r;
 }
 
-int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t **labels_out,
+int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint32_t **labels_out,
                     vv_slice_stats *st, vv_error *err)
 {
     memset(out, 0, sizeof *out);
@@ -246,7 +248,8 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
     c.val = malloc(np * sizeof *c.val);
     c.lab = calloc(np, sizeof *c.lab);
     size_t bv = vv_store_brick_voxels(s);
-    void *sb = malloc(bv * 2), *lb = malloc(bv * 2);
+    void *sb = malloc(bv * 2), *lb = malloc(bv * 4);
+    uint32_t *oid = NULL;
     out->rgba = malloc(np * 4 * sizeof(float));
     if (!c.val || !c.lab || !sb || !lb || !out->rgba) {
         rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory for a %d x %d slice", f.w, f.h);
@@ -274,7 +277,7 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
                 rc = vv_store_brick_get(s, &k, sb, bv * 2, NULL, err);
                 if (rc == VV_OK && lc >= 0) {
                     k.channel = (uint32_t)lc;
-                    rc = vv_store_brick_get(s, &k, lb, bv * 2, NULL, err);
+                    rc = vv_store_brick_get(s, &k, lb, bv * 4, NULL, err);
                 }
                 if (rc != VV_OK)
                     goto done;
@@ -284,7 +287,7 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
             }
     /* Compose: the TF's colour of the scan, the label fill, then outlines on the label side
      * of every boundary between different ids. */
-    const float *lut = d->lut ? vv_label_lut_table(d->lut) : NULL;
+    const vv_label_lut *lut = d->lut;
     int fill = d->overlay == VV_OVERLAY_FILL || d->overlay == VV_OVERLAY_BOTH;
     int outline = d->overlay == VV_OVERLAY_OUTLINE || d->overlay == VV_OVERLAY_BOTH;
     for (int r = 0; r < f.h; r++)
@@ -303,7 +306,8 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
             o[3] = 1;
             if (lc < 0 || lut == NULL)
                 continue;
-            const float *lr = lut + 4 * c.lab[i];
+            float lr[4];
+            vv_label_lut_color(lut, c.lab[i], lr);
             if (fill && lr[3] > 0) {
                 float a = (float)d->opacity * lr[3];
                 for (int k = 0; k < 3; k++)
@@ -313,12 +317,20 @@ int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t
     out->width = f.w;
     out->height = f.h;
     if (outline && lc >= 0 && lut) {
-        /* The renderer's outline pass: each pixel's visible label, -1 for none, NaN outside
-         * the volume (not a neighbour). The scan's values are no longer needed. */
-        for (size_t i = 0; i < np; i++)
-            if (!isnan(c.val[i]))
-                c.val[i] = lut[4 * c.lab[i] + 3] > 0 ? (float)c.lab[i] : -1.0f;
-        vv__outline_apply(out, c.val, &d->lut, 1);
+        /* The renderer's outline pass: each pixel's visible label, none, or outside the
+         * volume (not a neighbour). */
+        oid = malloc(np * 2 * sizeof *oid);
+        if (oid == NULL) {
+            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory for a %d x %d slice", f.w, f.h);
+            goto done;
+        }
+        for (size_t i = 0; i < np; i++) {
+            oid[2 * i] = isnan(c.val[i])                          ? VV_OUTLINE_OUTSIDE
+                         : vv_label_lut_opacity(lut, c.lab[i]) > 0 ? VV_OUTLINE_TABLE
+                                                                   : VV_OUTLINE_NONE;
+            oid[2 * i + 1] = c.lab[i];
+        }
+        vv__outline_apply(out, oid, &d->lut, 1);
     }
     if (st) {
         st->pixel = f.px;
@@ -335,6 +347,7 @@ done:
         vv_image_free(out);
     free(c.val);
     free(c.lab);
+    free(oid);
     free(sb);
     free(lb);
     return rc;

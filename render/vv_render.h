@@ -59,7 +59,7 @@ uint32_t vv_tf_type_max(const vv_tf *tf);
 
 #define VV_LABEL_IDS 65536
 
-/* A colour and an opacity for every 16-bit label id (opacity 0: hidden). */
+/* A colour and an opacity for every 32-bit label id (opacity 0: hidden). */
 typedef struct vv_label_lut vv_label_lut;
 
 /* Names and colours from names_path (a label table file, see `volvault help ingest`) when
@@ -73,18 +73,24 @@ void vv_label_lut_reset(vv_label_lut *l);
 /* Overrides, applied in order: comma-separated SELECTOR:ACTION[:ACTION...] items. Selector:
  * an id, a range LO-HI, '*' (every id but 0) or a name pattern ('hippocampus*', matched
  * without regard to case). Actions: on, off, opacity=F, color=RRGGBB. Errors: VV_EINVAL
- * (syntax), VV_ERANGE (ids beyond 65535), VV_ENOTFOUND (a name no label has). */
+ * (syntax), VV_ERANGE (ids beyond 4294967295), VV_ENOTFOUND (a name no label has). */
 int vv_label_lut_apply(vv_label_lut *l, const char *spec, vv_error *err);
 /* One id's colour (rgb may be NULL to keep it) and opacity (< 0 keeps it). */
 void vv_label_lut_set(vv_label_lut *l, uint32_t id, const float rgb[3], float opacity);
-/* VV_LABEL_IDS * 4 floats: rgb, opacity. */
+/* The dense part: VV_LABEL_IDS * 4 floats (rgb, opacity) for the ids below VV_LABEL_IDS. */
 const float *vv_label_lut_table(const vv_label_lut *l);
+/* Any id's colour and opacity. */
+void vv_label_lut_color(const vv_label_lut *l, uint32_t id, float rgba[4]);
+float vv_label_lut_opacity(const vv_label_lut *l, uint32_t id);
 /* Name of an id, or NULL. */
 const char *vv_label_lut_name(const vv_label_lut *l, uint32_t id);
-/* Non-zero when some id in [lo, hi] is visible (O(1)). */
+/* Non-zero when some id in [lo, hi] is visible (O(1) below VV_LABEL_IDS, else the spans'
+ * overrides it meets). */
 int vv_label_lut_any_visible(const vv_label_lut *l, uint32_t lo, uint32_t hi);
-/* The default palette: neighbouring ids get distant hues. */
+/* The default palette: neighbouring ids get distant hues; ids past 16 bits a hue from
+ * vv_label_hash, so that every id has a stable colour. */
 void vv_label_palette(uint32_t id, float rgb[3]);
+uint32_t vv_label_hash(uint32_t x);
 
 /* ---- view ------------------------------------------------------------------------------- */
 
@@ -393,7 +399,7 @@ typedef struct vv_slice_stats {
  * oblique plane has the projection of +z (of +y when it faces z) up. labels_out (may be
  * NULL) receives the label id of every pixel (malloc'd). Reads only the bricks the plane
  * crosses. Messages do not name the store (the caller does). */
-int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint16_t **labels_out,
+int vv_slice_render(vv_store *s, const vv_slice_desc *d, vv_image *out, uint32_t **labels_out,
                     vv_slice_stats *st, vv_error *err);
 
 /* ---- light-field displays (docs/LIGHTFIELD.md) ------------------------------------------- */

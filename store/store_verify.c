@@ -37,7 +37,9 @@ static int channel_type_ok(int ch, vv_type t)
 {
     if (ch == VV_CH_GRADIENT)
         return t == VV_TYPE_U32;
-    return t == VV_TYPE_U8 || t == VV_TYPE_U16;
+    if (ch == VV_CH_SCALAR)
+        return t == VV_TYPE_U8 || t == VV_TYPE_U16;
+    return t == VV_TYPE_U8 || t == VV_TYPE_U16 || t == VV_TYPE_U32;
 }
 
 static void check_meta(checker *c)

@@ -18,7 +18,9 @@
 #include "vv_common.h"
 
 /* The format this build writes, and the oldest it reads (format 1: no world transform). */
-#define VV_STORE_FORMAT_VERSION 2
+/* The newest format this build reads; it writes 3 only for a store with 32-bit label ids
+ * (docs/FORMAT.md, "Versions"), else 2. */
+#define VV_STORE_FORMAT_VERSION 3
 #define VV_STORE_FORMAT_MIN 1
 #define VV_MAX_LEVELS 24
 #define VV_BRICK_HEADER_BYTES 32

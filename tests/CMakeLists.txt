@@ -29,7 +29,7 @@ vv_test_suite(ingest preprocess/test_ingest.c TIMEOUT 300
 target_include_directories(test_ingest PRIVATE ${NIFTI2_INC}/nifti)
 
 vv_test_suite(stats analysis/test_stats.c TIMEOUT 300
-  CASES brute_compare refusals real_aal)
+  CASES brute_compare brute_wide refusals real_aal)
 target_include_directories(test_stats PRIVATE ${NIFTI2_INC}/nifti)
 
 vv_test_suite(faults reliability/test_faults.c TIMEOUT 300 LABELS "gl"
@@ -53,7 +53,7 @@ vv_test_suite(render render/test_render.c TIMEOUT 600 LABELS "gl"
         upload_failure cut_slots)
 target_include_directories(test_render PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(labels render/test_labels.c TIMEOUT 600 LABELS "gl"
-  CASES lut_spec slice_aniso slice_hippocampus psnr_label_modes nearest_exact compare_self
+  CASES lut_spec lut_wide psnr_wide_labels slice_aniso slice_hippocampus psnr_label_modes nearest_exact compare_self
         compose_views)
 vv_test_suite(parc render/test_parc.c TIMEOUT 600 LABELS "gl"
   CASES parc_levels)
@@ -83,6 +83,8 @@ set_tests_properties(cli.selfcontained PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.zarr COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/zarr.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.zarr PROPERTIES TIMEOUT 300 LABELS unit)
 add_test(NAME cli.dicom COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/dicom.sh $<TARGET_FILE:volvault>)
+add_test(NAME cli.labels32 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/labels32.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.labels32 PROPERTIES TIMEOUT 300 LABELS "gl")
 set_tests_properties(cli.dicom PROPERTIES TIMEOUT 300 LABELS unit)
 add_test(NAME cli.format1 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/format1.sh $<TARGET_FILE:volvault>
   $<TARGET_FILE:vv_psnr> ${CMAKE_CURRENT_SOURCE_DIR}/store/fixtures/format1.tar.xz)

@@ -13,6 +13,7 @@
   let stores = [], presets = [], info = null;
   let state = null;         // the view state (what the server renders; docs/SERVE.md)
   let labelEdits = {};      // id -> {on, opacity, color}: the label table's overrides
+  let labelBulk = [];       // {q, on}: all / none over the labels a search matched, in order
   let tfSel = -1;           // selected TF control point
   const box = { lo: [0, 0, 0], hi: [1, 1, 1] };
 
@@ -71,6 +72,10 @@
   // The label table's edits as the server's override list (vv_label_lut_apply).
   function labelSpec() {
     const items = [];
+    for (const b of labelBulk) {
+      const sel = b.q === '' ? '*' : /^[0-9]+$/.test(b.q) ? b.q : '*' + b.q.replace(/[*?[\],:]/g, '?') + '*';
+      items.push(sel + ':' + (b.on ? 'on' : 'off'));
+    }
     for (const [id, e] of Object.entries(labelEdits)) {
       const acts = [];
       if (e.on === false) acts.push('off');
@@ -83,8 +88,13 @@
 
   function parseSpec(spec) {
     labelEdits = {};
+    labelBulk = [];
     for (const item of (spec || '').split(',').filter(Boolean)) {
       const [id, ...acts] = item.split(':');
+      if (!/^[0-9]+$/.test(id) && (acts[0] === 'on' || acts[0] === 'off') && acts.length === 1) {
+        labelBulk.push({ q: id === '*' ? '' : id.replace(/^\*|\*$/g, '').toLowerCase(), on: acts[0] === 'on' });
+        continue;
+      }
       const e = (labelEdits[id] = {});
       for (const a of acts) {
         if (a === 'off') e.on = false;
@@ -459,58 +469,103 @@
   });
 
   // ---- labels ---------------------------------------------------------------------------------
-  function buildLabels() {
-    const tb = $('labels').tBodies[0], s = stores[state.store];
-    tb.textContent = '';
-    for (const l of s.labels) {
-      const tr = document.createElement('tr');
-      tr.dataset.id = l.id;
-      tr.dataset.name = l.name.toLowerCase();
-      const e = labelEdits[l.id] || {};
-      const on = document.createElement('input');
-      on.type = 'checkbox'; on.checked = e.on !== false && l.id !== 0;
-      on.className = 'label-on';
-      on.title = 'visible';
-      const col = document.createElement('input');
-      col.type = 'color'; col.value = e.color || hex(...l.rgb.map((x) => x / 255));
-      const op = document.createElement('input');
-      op.type = 'range'; op.min = 0; op.max = 1; op.step = 0.05;
-      op.value = e.opacity !== undefined ? e.opacity : 1;
-      const edit = () => {
-        const x = (labelEdits[l.id] = labelEdits[l.id] || {});
-        x.on = on.checked;
-        x.opacity = Number(op.value);
-        if (col.value !== hex(...l.rgb.map((v) => v / 255))) x.color = col.value;
-        changed();
-        refreshSlices();
-      };
-      on.addEventListener('change', edit);
-      col.addEventListener('input', edit);
-      op.addEventListener('input', edit);
-      const cells = [on, String(l.id), l.name, col, op];
-      for (const c of cells) {
-        const td = document.createElement('td');
-        if (typeof c === 'string') td.textContent = c; else td.appendChild(c);
-        tr.appendChild(td);
-      }
-      tb.appendChild(tr);
+  // The store's label list arrives a page at a time: the first with the store, the rest (and
+  // searches, when the list is longer than what was sent) from api/labels.
+  let labelRows = [], labelTotal = 0, labelQuery = '', labelSeq = 0, labelTimer = 0;
+  function labelRow(l) {
+    const tr = document.createElement('tr');
+    tr.dataset.id = l.id;
+    tr.dataset.name = l.name.toLowerCase();
+    const e = labelEdits[l.id] || {};
+    const on = document.createElement('input');
+    on.type = 'checkbox'; on.checked = e.on !== undefined ? e.on : labelBulkOn(l) && l.id !== 0;
+    on.className = 'label-on';
+    on.title = 'visible';
+    const col = document.createElement('input');
+    col.type = 'color'; col.value = e.color || hex(...l.rgb.map((x) => x / 255));
+    const op = document.createElement('input');
+    op.type = 'range'; op.min = 0; op.max = 1; op.step = 0.05;
+    op.value = e.opacity !== undefined ? e.opacity : 1;
+    const edit = () => {
+      const x = (labelEdits[l.id] = labelEdits[l.id] || {});
+      x.on = on.checked;
+      x.name = l.name;
+      x.opacity = Number(op.value);
+      if (col.value !== hex(...l.rgb.map((v) => v / 255))) x.color = col.value;
+      changed();
+      refreshSlices();
+    };
+    on.addEventListener('change', edit);
+    col.addEventListener('input', edit);
+    op.addEventListener('input', edit);
+    const cells = [on, String(l.id), l.name, col, op];
+    for (const c of cells) {
+      const td = document.createElement('td');
+      if (typeof c === 'string') td.textContent = c; else td.appendChild(c);
+      tr.appendChild(td);
     }
+    return tr;
+  }
+  function showLabels(list, total, append) {
+    const tb = $('labels').tBodies[0];
+    if (!append) { tb.textContent = ''; labelRows = []; }
+    for (const l of list) { tb.appendChild(labelRow(l)); labelRows.push(l); }
+    labelTotal = total;
+    const more = $('labels-more');
+    more.hidden = labelRows.length >= total;
+    more.textContent = 'more (' + labelRows.length + ' of ' + total + ')';
+  }
+  function buildLabels() {
+    const s = stores[state.store];
+    labelQuery = '';
+    showLabels(s.labels, s.label_total !== undefined ? s.label_total : s.labels.length, false);
     filterLabels();
   }
+  async function fetchLabels(q, offset) {
+    const seqNow = ++labelSeq;
+    const url = 'api/labels?store=' + state.store + '&q=' + encodeURIComponent(q) +
+                '&offset=' + offset + '&limit=200';
+    const r = await fetch(url, { headers: authHeaders });
+    if (!r.ok) return showError(await r.text());
+    const page = await r.json();
+    if (seqNow !== labelSeq) return; // a newer search went out
+    labelQuery = q;
+    showLabels(page.labels, page.total, offset > 0);
+  }
+  // The search: the rows at hand at once; the server's answer when the list is longer.
   function filterLabels() {
     const q = $('label-search').value.trim().toLowerCase();
     for (const tr of $('labels').tBodies[0].rows)
       tr.hidden = q !== '' && !tr.dataset.name.includes(q) && tr.dataset.id !== q;
+    const s = stores[state.store];
+    const partial = (s.label_total || 0) > s.labels.length;
+    if (partial && q !== labelQuery) {
+      clearTimeout(labelTimer);
+      labelTimer = setTimeout(() => fetchLabels(q, 0), 150);
+    }
   }
   $('label-search').addEventListener('input', filterLabels);
+  $('labels-more').addEventListener('click', () => fetchLabels(labelQuery, labelRows.length));
+  // all / none: every label that matches the search, listed or not, as one spec item (a
+  // name pattern, or the id) ahead of the single edits, which it replaces where they match.
+  function labelBulkOn(l) {
+    let on = true;
+    for (const b of labelBulk)
+      if (b.q === '' || l.name.toLowerCase().includes(b.q) || String(l.id) === b.q) on = b.on;
+    return on;
+  }
   for (const [id, on] of [['labels-all', true], ['labels-none', false]])
     $(id).addEventListener('click', () => {
-      for (const tr of $('labels').tBodies[0].rows) {
-        if (tr.hidden) continue;
-        const x = (labelEdits[tr.dataset.id] = labelEdits[tr.dataset.id] || {});
-        x.on = on;
-        tr.querySelector('.label-on').checked = on;
-      }
+      const q = $('label-search').value.trim().toLowerCase();
+      // A search that matches nothing has nothing to switch (and a name pattern that names
+      // no label would be refused).
+      if (q !== '' && ![...$('labels').tBodies[0].rows].some((tr) => !tr.hidden)) return;
+      for (const [k, e] of Object.entries(labelEdits))
+        if (q === '' || k === q || (e.name && e.name.toLowerCase().includes(q))) delete labelEdits[k];
+      if (q === '') labelBulk = [];
+      labelBulk.push({ q, on });
+      for (const tr of $('labels').tBodies[0].rows)
+        if (!tr.hidden) tr.querySelector('.label-on').checked = on && tr.dataset.id !== '0';
       changed();
       refreshSlices();
     });
@@ -751,6 +806,7 @@
 
   $('store').addEventListener('change', () => {
     labelEdits = {};
+    labelBulk = [];
     applyState({ store: Number($('store').value) });
   });
 

@@ -62,8 +62,14 @@ static int close_to(double a, double b)
     return fabs(a - b) <= 1e-9 * fmax(1.0, fabs(b));
 }
 
-static void check_stats(const vv_stats_result *r, const brute *bf, const uint64_t d[3],
-                        const double sp[3], int compared)
+/* 32-bit ids of the wide case: every 16-bit id but 0 moved past 2^31, apart. */
+static uint32_t wide_id(uint32_t v)
+{
+    return v ? 0x80000000u + v * 30000u : 0;
+}
+
+static void check_stats_ids(const vv_stats_result *r, const brute *bf, const uint64_t d[3],
+                            const double sp[3], int compared, int wide)
 {
     size_t want = 0;
     for (uint32_t i = 1; i < 65536; i++)
@@ -72,8 +78,11 @@ static void check_stats(const vv_stats_result *r, const brute *bf, const uint64_
     uint64_t ta = 0, tb = 0, agree = 0;
     for (size_t k = 0; k < r->count; k++) {
         const vv_label_stats *l = &r->labels[k];
-        const brute *e = &bf[l->id];
+        uint32_t id16 = wide ? (l->id - 0x80000000u) / 30000u : l->id;
+        REQUIRE(id16 < 65536 && (!wide || wide_id(id16) == l->id));
+        const brute *e = &bf[id16];
         CHECK(l->id != 0);
+        CHECK(k == 0 || r->labels[k - 1].id < l->id);
         CHECK_EQ(l->count, e->count);
         CHECK(close_to(l->volume, (double)e->count * sp[0] * sp[1] * sp[2]));
         if (e->count > 0) {
@@ -112,6 +121,12 @@ static void check_stats(const vv_stats_result *r, const brute *bf, const uint64_
         CHECK(fabs(r->jaccard - (double)agree / (double)(ta + tb - agree)) < 1e-9);
     }
     (void)d;
+}
+
+static void check_stats(const vv_stats_result *r, const brute *bf, const uint64_t d[3],
+                        const double sp[3], int compared)
+{
+    check_stats_ids(r, bf, d, sp, compared, 0);
 }
 
 /* 45x38x37 in bricks of 8, spacing 0.5 x 0.7 x 1.2: z < 9 is background (absent label
@@ -175,6 +190,22 @@ static void make_case(uint64_t d[3], uint16_t **v, uint16_t **la, uint16_t **lb,
     desc->threads = 2;
 }
 
+/* Bins of a histogram inside label id that differ from brute force over n voxels. */
+static size_t hist_errors(const vv_stats_result *r, const uint16_t *v, const uint16_t *la,
+                          size_t n, uint16_t id)
+{
+    size_t bad = 0;
+    uint64_t *want = calloc(65536, sizeof *want);
+    if (want == NULL)
+        return 65536;
+    for (size_t i = 0; i < n; i++)
+        want[v[i]] += la[i] == id;
+    for (size_t i = 0; i < 65536; i++)
+        bad += want[i] != r->hist[i];
+    free(want);
+    return bad;
+}
+
 static void brute_compare(void)
 {
     uint64_t d[3];
@@ -222,19 +253,73 @@ static void brute_compare(void)
         vv_stats_result r;
         REQUIRE_OK(vv_stats_compute(s, &sd, &r, &e), &e);
         REQUIRE(r.hist != NULL && r.hist_bins == 65536);
-        size_t n = d[0] * d[1] * d[2], bad = 0;
-        uint64_t *want = calloc(65536, sizeof *want);
-        for (size_t i = 0; i < n; i++)
-            want[v[i]] += la[i] == hl[k];
-        for (size_t i = 0; i < 65536; i++)
-            bad += want[i] != r.hist[i];
-        CHECK_EQ(bad, 0);
-        free(want);
+        CHECK_EQ(hist_errors(&r, v, la, d[0] * d[1] * d[2], (uint16_t)hl[k]), 0);
         vv_stats_result_free(&r);
     }
     vv_store_close(s);
     free(ab);
     free(ba);
+    free(v);
+    free(la);
+    free(lb);
+}
+
+/* The same case with 32-bit ids past 2^31 (sparse accumulators), against brute force. */
+static void brute_wide(void)
+{
+    uint64_t d[3];
+    uint16_t *v, *la, *lb;
+    vv_ingest_desc desc;
+    make_case(d, &v, &la, &lb, &desc);
+    size_t n = d[0] * d[1] * d[2];
+    uint32_t *wa = malloc(n * 4), *wb = malloc(n * 4);
+    REQUIRE(wa && wb);
+    for (size_t i = 0; i < n; i++) {
+        wa[i] = wide_id(la[i]);
+        wb[i] = wide_id(lb[i]);
+    }
+    write_file(desc.labels.path, wa, n * 4);
+    write_file(desc.labels2.path, wb, n * 4);
+    desc.labels.type = desc.labels2.type = VV_TYPE_U32;
+    desc.out = vv_test_path("wide.vv");
+    vv_error e = {0};
+    vv_ingest_report rep;
+    REQUIRE_OK(vv_ingest_run(&desc, &rep, &e), &e);
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, desc.out, VV_STORE_RDONLY, 0, &e), &e);
+    const vv_store_meta *m = vv_store_meta_get(s);
+    CHECK(m->ch[VV_CH_LABEL].type == VV_TYPE_U32 && m->ch[VV_CH_LABEL].vmax == wide_id(65535));
+    /* Stored exactly. */
+    uint32_t *back = malloc(n * 4);
+    uint64_t lo[3] = {0, 0, 0};
+    REQUIRE_OK(vv_store_region_read(s, VV_CH_LABEL, 0, lo, m->dims, back, &e), &e);
+    CHECK(memcmp(back, wa, n * 4) == 0);
+    free(back);
+    brute *ab = brute_force(d, la, lb, v);
+    for (int threads = 1; threads <= 3; threads += 2) {
+        vv_stats_desc sd;
+        vv_stats_desc_default(&sd);
+        sd.threads = threads;
+        sd.compare = VV_CH_LABEL2;
+        vv_stats_result r;
+        REQUIRE_OK(vv_stats_compute(s, &sd, &r, &e), &e);
+        check_stats_ids(&r, ab, d, m->spacing, 1, 1);
+        vv_stats_result_free(&r);
+    }
+    /* A histogram inside a 32-bit id. */
+    vv_stats_desc sd;
+    vv_stats_desc_default(&sd);
+    sd.intensity = 0;
+    sd.hist_label = wide_id(300);
+    vv_stats_result r;
+    REQUIRE_OK(vv_stats_compute(s, &sd, &r, &e), &e);
+    REQUIRE(r.hist != NULL);
+    CHECK_EQ(hist_errors(&r, v, la, n, 300), 0);
+    vv_stats_result_free(&r);
+    vv_store_close(s);
+    free(ab);
+    free(wa);
+    free(wb);
     free(v);
     free(la);
     free(lb);
@@ -268,7 +353,7 @@ static void refusals(void)
     CHECK(strstr(e.msg, "not a label channel") != NULL);
     vv_error_clear(&e);
     sd.channel = VV_CH_LABEL;
-    sd.hist_label = 70000;
+    sd.hist_label = 4294967296LL;
     CHECK_EQ(vv_stats_compute(s, &sd, &r, &e), VV_ERANGE);
     vv_error_clear(&e);
     sd.hist_label = 0;
@@ -342,6 +427,7 @@ int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
         {"brute_compare", brute_compare},
+        {"brute_wide", brute_wide},
         {"refusals", refusals},
         {"real_aal", real_aal},
     };

@@ -1,7 +1,7 @@
 // Shared by the server and browser tests of `volvault serve`: a test store, a server
 // process, PNG decoding and image comparison.
 import { spawn, execFileSync } from 'node:child_process';
-import { mkdtempSync, readFileSync, rmSync } from 'node:fs';
+import { mkdtempSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { inflateSync } from 'node:zlib';
@@ -24,6 +24,25 @@ export function makeStore(vv, size = 64) {
   run('ingest', 'p.nhdr', '--labels', 'p-labels.nhdr', '--label-names', 'p-labels.txt',
       '--brick', '16', '-o', 'p.vv', '--quiet');
   return { dir, store: join(dir, 'p.vv'), run, cleanup: () => rmSync(dir, { recursive: true, force: true }) };
+}
+
+// In a makeStore folder, w.vv: a 32^3 phantom whose labels are 32-bit ids from 3000000000
+// (one per 32-voxel run, every other run background) under a table of 100 000 names
+// cell_00000.. beside '7 Hippocampus_L'.
+export function makeWideStore(st) {
+  const n = 32 ** 3, lab = Buffer.alloc(4 * n);
+  for (let i = 0; i < n; i++) lab.writeUInt32LE(i % 32 < 16 ? 0 : 3000000000 + (i >> 5) % 1000, 4 * i);
+  writeFileSync(join(st.dir, 'wlab.raw'), lab);
+  writeFileSync(join(st.dir, 'wl.nhdr'), 'NRRD0004\ntype: uint32\ndimension: 3\nsizes: 32 32 32\n' +
+                'encoding: raw\nendian: little\ndata file: wlab.raw\n\n');
+  const names = [];
+  for (let k = 0; k < 100000; k++) names.push(`${3000000000 + k} cell_${String(k).padStart(5, '0')}`);
+  names.push('7 Hippocampus_L');
+  writeFileSync(join(st.dir, 'w.txt'), names.join('\n') + '\n');
+  st.run('phantom', '--size', '32', '-o', 'w', '--quiet');
+  st.run('ingest', 'w.nhdr', '--labels', 'wl.nhdr', '--label-names', 'w.txt', '-o', 'w.vv',
+         '--quiet');
+  return join(st.dir, 'w.vv');
 }
 
 // Servers still running when the test exits (a failure) are killed with it.

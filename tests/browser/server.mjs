@@ -4,13 +4,13 @@
 // traversal, bad ids and missing or wrong tokens are refused with the right status while a
 // client keeps getting frames; a non-loopback bind without a token, a missing store and a
 // store named twice are refused at start; two stores and a world of both are served side by
-// side.
+// side; a label table of 100 000 32-bit ids is paged and searched.
 // Usage: node server.mjs VOLVAULT
 import { spawnSync } from 'node:child_process';
 import { readFileSync, writeFileSync } from 'node:fs';
 import { connect } from 'node:net';
 import { join, resolve } from 'node:path';
-import { check, decodePng, fail, makeStore, psnr, rss, shown, startServer } from './lib.mjs';
+import { check, decodePng, fail, makeStore, makeWideStore, psnr, rss, shown, startServer } from './lib.mjs';
 
 const vv = process.argv[2] && resolve(process.argv[2]); // commands run in a temporary folder
 if (!vv) fail('usage: server.mjs VOLVAULT');
@@ -229,6 +229,31 @@ try {
   const missing = spawnSync(vv, ['serve', join(st.dir, 'nope.vv'), '--port', '0'], { encoding: 'utf8' });
   check(missing.status !== 0 && /nope\.vv/.test(missing.stderr) && missing.stderr.trim().split('\n').length === 1,
         `a store that is not there is refused at start: ${missing.stderr.trim()}`);
+
+  // 32-bit ids and a table of 100 000 names: the store lists its first page, /api/labels
+  // pages through the rest by id and searches names and ids; probes report ids past 2^31.
+  makeWideStore(st);
+  const wsrv = await startServer(vv, [join(st.dir, 'w.vv')], st.dir);
+  servers.push(wsrv);
+  const wl0 = (await (await fetch(wsrv.url + 'api/stores')).json()).stores[0];
+  check(wl0.label_total === 100001 && wl0.labels.length === 256 && wl0.label_ids === 32 &&
+        wl0.labels[0].id === 7 && wl0.labels[1].id === 3000000000,
+        `a table of ${wl0.label_total} labels: the first ${wl0.labels.length} listed with the store, by id`);
+  const lp = async (q) => (await fetch(wsrv.url + 'api/labels?store=0&' + q)).json();
+  const p2 = await lp('offset=99990&limit=50');
+  check(p2.total === 100001 && p2.labels.length === 11 && p2.labels[10].id === 3000099999 &&
+        p2.labels[10].name === 'cell_99999', `the last page: ${p2.labels.length} labels from 99990`);
+  const sq = await lp('q=CELL_0123');
+  check(sq.total === 10 && sq.labels.every((l) => l.name.startsWith('cell_0123')),
+        `a name search, case aside: ${sq.total} labels`);
+  const si = await lp('q=3000054321');
+  check(si.total === 1 && si.labels[0].name === 'cell_54321', 'a search by id');
+  const bad = await fetch(wsrv.url + 'api/labels?store=0&limit=100000');
+  check(bad.status === 400, `a page too long is refused (${bad.status})`);
+  const pr = await (await fetch(wsrv.url + 'api/probe?store=0&voxel=20,3,4')).json();
+  const want = 3000000000 + ((4 * 1024 + 3 * 32 + 20) >> 5) % 1000;
+  check(pr.label.id === want && pr.label.name === `cell_${String(want - 3000000000).padStart(5, '0')}`,
+        `a probe reads the 32-bit id ${pr.label.id} and its name`);
 } catch (e) {
   for (const s of servers) console.error(s.stderr());
   fail(e.stack || String(e));

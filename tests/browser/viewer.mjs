@@ -2,12 +2,13 @@
 // `volvault serve`: the page loads and converges; a drag, a key press and a transfer-function
 // edit change the image; a stand-in 3D mouse orbits; hiding a label removes its colour; a
 // slice click reports the voxel `volvault extract` reads; side by side doubles the width; a
-// saved view state reloads the same image; a 2048x2048 screenshot is produced.
+// saved view state reloads the same image; a 2048x2048 screenshot is produced; a table of
+// 100 000 32-bit label ids is paged and searched through the server.
 // Usage: node viewer.mjs VOLVAULT
 import { chromium } from 'playwright-core';
 import { readFileSync } from 'node:fs';
 import { join, resolve } from 'node:path';
-import { check, fail, makeStore, psnr, startServer } from './lib.mjs';
+import { check, fail, makeStore, makeWideStore, psnr, startServer } from './lib.mjs';
 
 const vv = process.argv[2] && resolve(process.argv[2]); // commands run in a temporary folder
 if (!vv) fail('usage: viewer.mjs VOLVAULT');
@@ -209,6 +210,35 @@ try {
   const shot = await page.evaluate(() => window.vv.lastShot);
   check(shot.width === 2048 && shot.height === 2048 && shot.bytes > 20000,
         `a 2048x2048 screenshot is produced (${shot.width}x${shot.height}, ${shot.bytes} bytes)`);
+  // A table of 100 000 32-bit ids: a page of rows, more on demand, a search answered by the
+  // server, and 'none' over its matches as one spec item.
+  makeWideStore(st);
+  const wsrv = await startServer(vv, [join(st.dir, 'w.vv')], st.dir);
+  try {
+    const p3 = await ctx.newPage();
+    p3.on('pageerror', (e) => errors.push(String(e)));
+    await p3.goto(wsrv.url);
+    await p3.waitForFunction(() => window.vv && window.vv.ready, null, { timeout: 30000 });
+    const wrows = () => p3.locator('#labels tbody tr:not([hidden])').count();
+    check(await wrows() === 256 && await p3.isVisible('#labels-more'),
+          `a table of 100 001 labels shows its first page (${await wrows()} rows) and 'more'`);
+    await p3.click('#labels-more');
+    await p3.waitForFunction(() => document.querySelectorAll('#labels tbody tr').length === 456, null,
+                             { timeout: 30000 });
+    check(true, "'more' adds the next 200 rows");
+    await p3.fill('#label-search', 'cell_0123');
+    await p3.waitForFunction(() => document.querySelectorAll('#labels tbody tr').length === 10, null,
+                             { timeout: 30000 });
+    check(await wrows() === 10, "a search beyond the listed rows is answered by the server (10 rows)");
+    await p3.selectOption('#label-mode', 'surface');
+    await p3.click('#labels-none');
+    const spec = await p3.evaluate(() => window.vv.state().labels.spec);
+    check(spec === '*cell_0123*:off', `'none' over a search is one spec item (${spec})`);
+    await idle(p3);
+    await p3.close();
+  } finally {
+    await wsrv.stop();
+  }
   check(errors.length === 0, `no script errors (${errors.join('; ')})`);
 } catch (e) {
   if (page) await page.screenshot({ path: join(st.dir, '..', 'vv-viewer-failure.png') }).catch(() => {});

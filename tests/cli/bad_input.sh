@@ -129,16 +129,16 @@ expect render_tiny_gpu_cache "gpu-cache" -- render keep.vv --gpu-cache 100K -o r
 expect render_bad_gpu "--gpu 7" -- render keep.vv --gpu 7 -o r.png
 expect render_unwritable "no-such-dir/r.png" -- render keep.vv --size 16x16 -o no-such-dir/r.png
 [ ! -e r.png ] || { echo "FAIL: r.png written by a failed render"; fails=$((fails + 1)); }
-# Segmentations: label channels the store lacks, unknown label names, ids past 16 bits.
+# Segmentations: label channels the store lacks, unknown label names, ids past 32 bits.
 printf '\x07' > one.raw
-printf '\x70\x11\x01\x00' > bigid.raw
-expect label_id_16bit "does not fit in 16 bits" -- ingest one.raw --dims 1,1,1 --type u8 --labels bigid.raw --labels-type u32 -o out.vv
+printf '\x00\x00\x00\x00\x01\x00\x00\x00' > bigid.raw
+expect label_id_32bit "label 4294967296 at voxel (0,0,0) does not fit in 32 bits" -- ingest one.raw --dims 1,1,1 --type u8 --labels bigid.raw --labels-type u64 -o out.vv
 rm -rf lab.vv
 "$vv" ingest good.nii.gz --labels good.nii.gz -o lab.vv --quiet >/dev/null 2>&1 || { echo "FAIL: labelled input refused"; fails=$((fails + 1)); }
 expect render_no_labels "no label channel" -- render keep.vv --labels-mode surface --size 16x16 -o r.png
 expect render_no_label2 "no label2 channel" -- render lab.vv --labels-mode compare --size 16x16 -o r.png
 expect render_unknown_label "lab.vv: --labels: no label named 'thalamus'" -- render lab.vv --labels-mode surface --labels thalamus:on --size 16x16 -o r.png
-expect render_label_range "outside 0..65535" -- render lab.vv --labels-mode surface --labels 70000:off --size 16x16 -o r.png
+expect render_label_range "outside 0..4294967295" -- render lab.vv --labels-mode surface --labels 4294967296:off --size 16x16 -o r.png
 expect render_bad_label_action "unknown action" -- render lab.vv --labels-mode surface --labels 5:blue --size 16x16 -o r.png
 expect render_bad_labels_mode "--labels-mode" -- render lab.vv --labels-mode xray -o r.png
 expect render_bad_compare_view "--compare-view" -- render lab.vv --compare-view quad -o r.png
@@ -153,7 +153,7 @@ expect stats_no_labels "no label channel" -- stats keep.vv
 expect stats_no_label2 "no label2 channel" -- stats lab.vv --compare label2
 expect stats_bad_channel "--channel" -- stats lab.vv --channel scalar
 expect histogram_unknown_label "no label 'nosuch'" -- histogram lab.vv --label nosuch
-expect histogram_label_range "no label '70000'" -- histogram lab.vv --label 70000
+expect histogram_label_range "no label '4294967296'" -- histogram lab.vv --label 4294967296
 expect histogram_background "lab.vv: label 0 is the background" -- histogram lab.vv --label 0
 "$vv" verify keep.vv --deep >/dev/null 2>&1 || { echo "FAIL verify: a good store has faults"; fails=$((fails + 1)); }
 expect verify_not_store "nothere.vv" -- verify nothere.vv

@@ -1,6 +1,8 @@
 /* libFuzzer target: label tables and label overrides. The first byte splits the input: the
  * rest is a label table file (id name [r g b] lines) when it is even, an override spec
- * ("hippocampus*:on,0:off") applied to a table with names when it is odd. */
+ * ("hippocampus*:on,0:off") applied to a table with names when it is odd; then
+ * vv_label_lut_any_visible must agree with the ids' own opacities over windows across the
+ * 16-bit edge and at the top of the 32-bit range (a disagreement aborts). */
 #define _GNU_SOURCE
 #include <stdio.h>
 #include <stdlib.h>
@@ -39,10 +41,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             free(labels);
         return 0;
     }
-    static vv_label names[3] = {{.id = 37, .name = "Hippocampus_L"},
+    static vv_label names[4] = {{.id = 37, .name = "Hippocampus_L"},
                                 {.id = 38, .name = "Hippocampus_R"},
-                                {.id = 65535, .name = "top"}};
-    vv_store_meta m = {.labels = names, .label_count = 3};
+                                {.id = 65535, .name = "top"},
+                                {.id = 4000000000u, .name = "far", .rgb = {1, 2, 3}, .has_rgb = 1}};
+    vv_store_meta m = {.labels = names, .label_count = 4};
     vv_label_lut *l;
     if (vv_label_lut_create(&l, &m, NULL, &e) != VV_OK)
         return 0;
@@ -52,6 +55,20 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         spec[size - 1] = '\0';
         vv_label_lut_apply(l, spec, &e);
         free(spec);
+    }
+    static const uint32_t base[3] = {65536 - 40, 4000000000u - 40, UINT32_MAX - 79};
+    for (int w = 0; w < 3; w++) {
+        float op[80];
+        for (uint32_t i = 0; i < 80; i++)
+            op[i] = vv_label_lut_opacity(l, base[w] + i);
+        for (uint32_t a = 0; a < 80; a += 7)
+            for (uint32_t b = a; b < 80; b += 5) {
+                int want = 0;
+                for (uint32_t i = a; i <= b; i++)
+                    want |= op[i] > 0;
+                if (vv_label_lut_any_visible(l, base[w] + a, base[w] + b) != want)
+                    abort();
+            }
     }
     vv_label_lut_destroy(l);
     return 0;

@@ -16,7 +16,8 @@ static inline void label_store_write(const char *path, const void *a, size_t n)
 enum {
     LS_SAME = 1, /* label2 equals label */
     LS_PLAIN = 2, /* no value ramp along z, no gradient channel */
-    LS_ONE = 4    /* no label2 channel */
+    LS_ONE = 4,   /* no label2 channel */
+    LS_WIDE = 8   /* 32-bit ids: 7 and 8 become 70007 and 70008, 65535 4000000000 */
 };
 
 /* A 40 x 36 x 32 scan with two segmentations and its gradient channel, bricks of 16: two
@@ -43,19 +44,34 @@ static inline int make_label_store_with(const char *name, int flags, char *out, 
                           (flags & LS_PLAIN ? 0 : (uint16_t)(20 * z)));
     }
     static char in[3][4300];
-    const uint16_t *src[3] = {v, la, lb};
+    const void *src[3] = {v, la, lb};
+    uint32_t *wide[2] = {NULL, NULL};
+    for (int k = 0; k < 2 && (flags & LS_WIDE); k++) {
+        const uint16_t *l16 = k ? lb : la;
+        wide[k] = malloc(n * 4);
+        if (wide[k] == NULL)
+            return vv_error_set(e, VV_ENOMEM, 0, "out of memory");
+        for (size_t i = 0; i < n; i++)
+            wide[k][i] = l16[i] == 65535 ? 4000000000u
+                         : l16[i] >= 7   ? 70000u + l16[i]
+                                         : l16[i];
+        src[1 + k] = wide[k];
+    }
     vv_ingest_desc desc = {0};
     vv_reader_desc *rd[3] = {&desc.scalar, &desc.labels, &desc.labels2};
     for (int k = 0; k < (flags & LS_ONE ? 2 : 3); k++) {
         char f[96];
         snprintf(f, sizeof f, "%s-%d.raw", name, k);
         snprintf(in[k], sizeof in[k], "%s", vv_test_path(f));
-        label_store_write(in[k], src[k], n * 2);
+        int w = k > 0 && (flags & LS_WIDE);
+        label_store_write(in[k], src[k], n * (w ? 4 : 2));
         rd[k]->path = in[k];
         rd[k]->raw = 1;
         memcpy(rd[k]->dims, d, sizeof d);
-        rd[k]->type = VV_TYPE_U16;
+        rd[k]->type = w ? VV_TYPE_U32 : VV_TYPE_U16;
     }
+    free(wide[0]);
+    free(wide[1]);
     free(v);
     free(la);
     free(lb);

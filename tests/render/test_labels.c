@@ -87,7 +87,7 @@ static void lut_spec(void)
     CHECK_EQ(vv_label_lut_apply(l, "thalamus:on", &e), VV_ENOTFOUND);
     CHECK(strstr(e.msg, "no label named 'thalamus'") != NULL);
     vv_error_clear(&e);
-    CHECK_EQ(vv_label_lut_apply(l, "70000:off", &e), VV_ERANGE);
+    CHECK_EQ(vv_label_lut_apply(l, "4294967296:off", &e), VV_ERANGE);
     vv_error_clear(&e);
     CHECK_EQ(vv_label_lut_apply(l, "20-10:off", &e), VV_ERANGE);
     vv_error_clear(&e);
@@ -126,7 +126,7 @@ static void slice_aniso(void)
     vv_slice_desc sd = {.axis = 1, .index = 9, .tf = tf, .label_channel = VV_CH_LABEL,
                         .lut = lut, .overlay = VV_OVERLAY_FILL, .opacity = 1};
     vv_image img;
-    uint16_t *ids;
+    uint32_t *ids;
     vv_slice_stats st;
     REQUIRE_OK(vv_slice_render(s, &sd, &img, &ids, &st, &e), &e);
     CHECK_EQ(img.width, 20);
@@ -229,7 +229,7 @@ static void slice_hippocampus(void)
     vv_slice_desc sd = {.axis = 2, .index = z, .tf = tf, .label_channel = VV_CH_LABEL,
                         .lut = lut, .overlay = VV_OVERLAY_OUTLINE};
     vv_image img;
-    uint16_t *ids;
+    uint32_t *ids;
     vv_slice_stats st;
     REQUIRE_OK(vv_slice_render(s, &sd, &img, &ids, &st, &e), &e);
     REQUIRE(img.width == atlas->nx && img.height == atlas->ny);
@@ -493,10 +493,153 @@ static void compose_views(void)
     CHECK_EQ(vv_image_compose(&o, &A, &C, VV_COMPOSE_SIDE, 0, &e), VV_EINVAL);
 }
 
+/* The label modes over 32-bit ids (R32UI atlas, spans past 16 bits on the GPU): GPU against
+ * the reference, not blank; a span override hides one id. */
+static void psnr_wide_labels(void)
+{
+    char path[4300];
+    vv_error e = {0};
+    REQUIRE_OK(make_label_store_with("wide", LS_PLAIN | LS_WIDE, path, sizeof path, &e), &e);
+    lfix f;
+    lfix_open(&f, path, 64);
+    const vv_store_meta *m = vv_store_meta_get(f.s);
+    CHECK(m->ch[VV_CH_LABEL].type == VV_TYPE_U32 && m->ch[VV_CH_LABEL].vmax == 4000000000u);
+    static const char *names[] = {"", "surface", "tint", "outline", "mask", "compare"};
+    for (int mode = VV_LABELS_SURFACE; mode <= VV_LABELS_COMPARE; mode++) {
+        vv_render_settings s;
+        vv_render_settings_default(&s);
+        s.pixel_error = 0;
+        s.labels = mode;
+        vv_image g, r;
+        char png[64];
+        snprintf(png, sizeof png, "wide-%s", names[mode]);
+        render_both(&f, &s, &g, &r, png);
+        CHECK_SHOWN(&g);
+        CHECK_SHOWN(&r);
+        double p = vv_image_psnr(&g, &r, f.w.background);
+        fprintf(stderr, "32-bit labels %s: PSNR %.2f dB\n", names[mode], p);
+        CHECK(p >= 35.0);
+        vv_image_free(&g);
+        vv_image_free(&r);
+    }
+    /* Only the far id shown: its ball in its hash colour, the same on both. */
+    REQUIRE_OK(vv_label_lut_apply(f.lut, "*:off,4000000000:on", &e), &e);
+    vv_render_settings s;
+    vv_render_settings_default(&s);
+    s.pixel_error = 0;
+    s.labels = VV_LABELS_SURFACE;
+    vv_image g, r;
+    render_both(&f, &s, &g, &r, "wide-far");
+    CHECK_SHOWN(&g);
+    double p = vv_image_psnr(&g, &r, f.w.background);
+    fprintf(stderr, "32-bit label 4000000000 alone: PSNR %.2f dB\n", p);
+    CHECK(p >= 35.0);
+    vv_image_free(&g);
+    vv_image_free(&r);
+    lfix_close(&f);
+}
+
+/* 32-bit ids: table colours past 16 bits, hash colours for the rest, overrides by range,
+ * id and name, checked against a brute-force table over a window of ids, with
+ * vv_label_lut_any_visible over random ranges. */
+static void lut_wide(void)
+{
+    vv_store_meta m = {0};
+    vv_label names[3] = {{.id = 70010, .name = "cell_a", .rgb = {255, 0, 0}, .has_rgb = 1},
+                         {.id = 4000000000u, .name = "cell_b", .rgb = {0, 0, 255}, .has_rgb = 1},
+                         {.id = 70020, .name = "cell_c"}};
+    m.labels = names;
+    m.label_count = 3;
+    vv_label_lut *l;
+    vv_error e = {0};
+    REQUIRE_OK(vv_label_lut_create(&l, &m, NULL, &e), &e);
+    float c[4], d[4];
+    vv_label_lut_color(l, 70010, c);
+    CHECK(c[0] == 1 && c[1] == 0 && c[2] == 0 && c[3] == 1);
+    vv_label_lut_color(l, 4000000000u, c);
+    CHECK(c[2] == 1 && c[0] == 0 && c[3] == 1);
+    /* Without a table colour: the palette's (stable), visible, neighbours apart. */
+    int close = 0;
+    for (uint32_t id = 65536; id < 65536 + 1000; id++) {
+        vv_label_lut_color(l, id, c);
+        vv_label_lut_color(l, id + 1, d);
+        float p[3];
+        vv_label_palette(id, p);
+        CHECK(c[3] == 1 && c[0] == p[0] && c[1] == p[1] && c[2] == p[2]);
+        close += (c[0] - d[0]) * (c[0] - d[0]) + (c[1] - d[1]) * (c[1] - d[1]) +
+                     (c[2] - d[2]) * (c[2] - d[2]) <
+                 1e-4;
+    }
+    CHECK(close < 10);
+    CHECK(vv_label_lut_any_visible(l, 65536, UINT32_MAX));
+    /* Random overrides over a window of ids across the 16-bit edge, against brute force. */
+    enum { LO = 65536 - 100, N = 400 };
+    float ref[N][4];
+    for (int i = 0; i < N; i++)
+        vv_label_lut_color(l, LO + (uint32_t)i, ref[i]);
+    uint32_t seed = 7;
+    for (int round = 0; round < 200; round++) {
+        seed = seed * 1664525u + 1013904223u;
+        uint32_t a = (seed >> 8) % N, b = a + (seed >> 20) % 40;
+        b = b < N ? b : N - 1;
+        int kind = (int)(seed % 3);
+        char spec[96];
+        float col[3] = {(float)(round % 5) / 4.0f, 0.5f, 1.0f};
+        if (kind == 0)
+            snprintf(spec, sizeof spec, "%u-%u:off", LO + a, LO + b);
+        else if (kind == 1)
+            snprintf(spec, sizeof spec, "%u-%u:opacity=0.25", LO + a, LO + b);
+        else
+            snprintf(spec, sizeof spec, "%u:on:color=%02x80ff", LO + a, (round % 5) * 255 / 4);
+        REQUIRE_OK(vv_label_lut_apply(l, spec, &e), &e);
+        for (uint32_t i = a; i <= (kind == 2 ? a : b); i++) {
+            ref[i][3] = kind == 0 ? 0.0f : kind == 1 ? 0.25f : 1.0f;
+            if (kind == 2) {
+                ref[i][0] = (float)((round % 5) * 255 / 4) / 255.0f;
+                ref[i][1] = 128 / 255.0f;
+                ref[i][2] = col[2];
+            }
+        }
+        int bad = 0;
+        for (int i = 0; i < N; i++) {
+            vv_label_lut_color(l, LO + (uint32_t)i, c);
+            for (int k = 0; k < 4; k++)
+                bad += fabsf(c[k] - ref[i][k]) > 1e-6f;
+        }
+        CHECK_EQ(bad, 0);
+        for (int q = 0; q < 20; q++) {
+            seed = seed * 1664525u + 1013904223u;
+            uint32_t x = (seed >> 4) % N, y = x + (seed >> 16) % 60;
+            y = y < N ? y : N - 1;
+            int want = 0;
+            for (uint32_t i = x; i <= y; i++)
+                want |= ref[i][3] > 0;
+            /* Inside the window, or reaching past it (the ids there are visible). */
+            CHECK_EQ(vv_label_lut_any_visible(l, LO + x, LO + y), want);
+        }
+    }
+    CHECK(vv_label_lut_any_visible(l, LO + N, LO + N + 5));
+    /* Every id off, then one far id and a name on. */
+    REQUIRE_OK(vv_label_lut_apply(l, "*:off", &e), &e);
+    CHECK(!vv_label_lut_any_visible(l, 1, UINT32_MAX));
+    REQUIRE_OK(vv_label_lut_apply(l, "4294967295:on,cell_c:on", &e), &e);
+    CHECK(vv_label_lut_any_visible(l, 3000000000u, UINT32_MAX));
+    CHECK(!vv_label_lut_any_visible(l, 3000000000u, UINT32_MAX - 1));
+    CHECK(vv_label_lut_opacity(l, 70020) == 1 && vv_label_lut_opacity(l, 70021) == 0);
+    CHECK(vv_label_lut_any_visible(l, 70000, 70030) && !vv_label_lut_any_visible(l, 70021, 80000));
+    /* A reset brings the table's colours back. */
+    vv_label_lut_reset(l);
+    vv_label_lut_color(l, 4000000000u, c);
+    CHECK(c[2] == 1 && c[3] == 1 && vv_label_lut_opacity(l, 70021) == 1);
+    vv_label_lut_destroy(l);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
         {"lut_spec", lut_spec},
+        {"lut_wide", lut_wide},
+        {"psnr_wide_labels", psnr_wide_labels},
         {"slice_aniso", slice_aniso},
         {"slice_hippocampus", slice_hippocampus},
         {"psnr_label_modes", psnr_label_modes},
