@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Ingest benchmark (issue: foundation). In one run, for each input:
+# Ingest benchmark (issue: foundation). In one run, for each input (the phantom, a smooth
+# 512^3 u16 volume, ch2better):
 #   read limit:      cat FILE > /dev/null
 #   LZO limit:       lzop -1 -c FILE > /dev/null   (one thread)
 #   zstd reference:  zstd -1 -c FILE               (size only, timed too)
@@ -33,9 +34,9 @@ cd "$dir"
 # shellcheck source=bench/lib.sh
 . "$here/bench/lib.sh"
 
-report() { # NAME FILE [ingest args...]
-    local name=$1 file=$2
-    shift 2
+report() { # NAME FILE TARGET [ingest args...]: TARGET, the time target against lzop -1
+    local name=$1 file=$2 target=$3
+    shift 3
     local bytes t_cat t_lzo t_zstd s_lzo s_zstd t_vv s_vv rss line
     bytes=$(stat -c %s "$file")
     cat "$file" >/dev/null # warm the page cache: every contender reads from memory
@@ -63,7 +64,7 @@ report() { # NAME FILE [ingest args...]
     printf '%-34s %10.3f %10.0f %12.1f\n' "lzop -1 (one thread)" "$t_lzo" "$(echo "$bytes / $t_lzo / 1000000" | bc -l)" "$(echo "$s_lzo / 1048576" | bc -l)"
     printf '%-34s %10.3f %10.0f %12.1f\n' "zstd -1 (one thread)" "$t_zstd" "$(echo "$bytes / $t_zstd / 1000000" | bc -l)" "$(echo "$s_zstd / 1048576" | bc -l)"
     printf '%-34s %10.3f %10.0f %12.1f\n' "volvault ingest, full pyramid" "$t_vv" "$(echo "$bytes / $t_vv / 1000000" | bc -l)" "$(echo "$s_vv / 1048576" | bc -l)"
-    printf 'ingest / lzop -1 time   %.2fx   (target <= 1.25x)\n' "$(echo "$t_vv / $t_lzo" | bc -l)"
+    printf 'ingest / lzop -1 time   %.2fx   (target <= %sx)\n' "$(echo "$t_vv / $t_lzo" | bc -l)" "$target"
     printf 'store / lzop -1 size    %.2fx   (target <= 1.10x); store / zstd -1 size %.2fx\n' \
         "$(echo "$s_vv / $s_lzo" | bc -l)" "$(echo "$s_vv / $s_zstd" | bc -l)"
     printf 'peak RSS                %s   (target <= 600 MiB)\n' "$rss"
@@ -74,15 +75,29 @@ echo "VolVault ingest benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs, $(uname -m
 if [ ! -f "phantom$size.raw" ]; then
     "$vv" phantom --size "$size" -o "phantom$size" --quiet >/dev/null
 fi
-report "phantom$size" "phantom$size.raw" --dims "$size,$size,$size" --type u16
+report "phantom$size" "phantom$size.raw" 1.25 --dims "$size,$size,$size" --type u16
+# A smooth 512^3 u16 volume (low waves around 1000, no noise: runs of equal values), what
+# compresses best and fastest.
+if [ ! -f smooth512.raw ]; then
+    /usr/bin/python3 - <<'PY'
+import numpy as np
+y, x = np.ogrid[0:512, 0:512]
+with open('smooth512.raw', 'wb') as f:
+    for k in range(512):
+        v = np.rint(1000 + 40 * np.sin(x / 37.0) * np.cos(y / 53.0) +
+                    30 * np.sin(k / 41.0 + x / 97.0) + 20 * np.cos(k / 29.0 - y / 71.0))
+        f.write(np.asarray(v, dtype='<u2').reshape(512, 512).tobytes())
+PY
+fi
+report smooth512 smooth512.raw 2 --dims 512,512,512 --type u16
 tpl=/usr/share/mricron/templates
 if [ -f "$tpl/ch2better.nii.gz" ]; then
     [ -f ch2better.nii ] || zcat "$tpl/ch2better.nii.gz" >ch2better.nii
-    report ch2better ch2better.nii
+    report ch2better ch2better.nii 2
 else
     echo "(mricron-data is not installed: ch2better skipped)"
 fi
 if [ "$keep" = 0 ]; then
     # Only the stores this script wrote: the folder holds the other benchmarks' stores too.
-    rm -rf "phantom$size.vv" ch2better.vv
+    rm -rf "phantom$size.vv" smooth512.vv ch2better.vv
 fi

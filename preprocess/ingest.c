@@ -180,6 +180,8 @@ typedef struct source {
     int integral;    /* the range pass saw only whole numbers */
     void *native;    /* one slice in the file's type (a column's part of it) */
     void *conv;      /* one slice in the stored type */
+    void *native_buf; /* what native points to but while a stored-as-read slice is read
+                       * straight into its level stream's ring */
     vv__lstream *ls;
     /* Column reading: the file read at offsets (the input's own or its scratch copy). */
     int box_fd;
@@ -304,10 +306,8 @@ static int convert_slice(source *s, uint64_t n, uint64_t nx, uint64_t x0, uint64
                          uint64_t z, vv_error *err)
 {
     vv_type t = s->info->type;
-    if (s->map == MAP_IDENT) {
-        memcpy(s->conv, s->native, n * vv_type_size(t));
-        return VV_OK;
-    }
+    if (s->map == MAP_IDENT)
+        return VV_OK; /* conv is native */
     if (s->channel != VV_CH_SCALAR)
         return convert_labels(s, n, nx, x0, y0, z, err);
     for (uint64_t i = 0; i < n; i++) {
@@ -814,8 +814,9 @@ static int alloc_buffers(ingest *g, vv_error *err)
     }
     for (int i = 0; i < g->nsrc; i++) {
         source *s = &g->src[i];
-        s->native = malloc(slice * vv_type_size(s->info->type));
-        s->conv = malloc(slice * vv_type_size(s->stored));
+        s->native = s->native_buf = malloc(slice * vv_type_size(s->info->type));
+        /* Stored as read: the slice is converted in place (no copy). */
+        s->conv = s->map == MAP_IDENT ? s->native : malloc(slice * vv_type_size(s->stored));
         if (s->native == NULL || s->conv == NULL)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         if (g->tile_l) {
@@ -1325,8 +1326,14 @@ static int setup(ingest *g, const char *partial, vv_error *err)
             memset(g->skip_prefix, 0, sizeof g->skip_prefix);
         }
     }
-    if (!g->resumed)
-        rc = vv_store_open(&g->store, partial, VV_STORE_CREATE, DB_CACHE_BYTES, err);
+    if (!g->resumed) {
+        /* Large pages where records are large: bricks of 64 KiB and more (u16 scans in
+         * bricks of 32), whose records stay tens of KiB after compression. */
+        uint64_t S = (uint64_t)g->B + 2 * g->A;
+        int large = S * S * S * vv_type_size(g->src[0].stored) >= (64u << 10);
+        rc = vv_store_open(&g->store, partial, VV_STORE_CREATE | (large ? VV_STORE_LARGE_PAGES : 0),
+                           DB_CACHE_BYTES, err);
+    }
     if (rc != VV_OK)
         return rc;
     for (int i = 0; i < g->nsrc; i++) {
@@ -1559,6 +1566,12 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
             for (uint64_t z = 0; z < dims[2] && rc == VV_OK; z++) {
                 for (int i = 0; i < nsrc && rc == VV_OK; i++) {
                     source *s = &g->src[i];
+                    /* Stored as read: straight into the ring of level 0 (no copy). */
+                    s->native = kind == COLUMNS_MAIN && s->map == MAP_IDENT
+                                    ? vv__lstream_next_slot(s->ls)
+                                    : s->native_buf;
+                    if (s->map == MAP_IDENT)
+                        s->conv = s->native;
                     rc = read_box(g, s, z, err);
                     if (rc == VV_OK)
                         rc = convert_slice(s, n, g->size[0], g->org[0], g->org[1], z, err);
@@ -1914,8 +1927,9 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     rep->bricks_skipped = g->skipped;
     for (int i = 0; i < g->nsrc; i++) {
         vv_reader_close(g->src[i].r);
-        free(g->src[i].native);
-        free(g->src[i].conv);
+        if (g->src[i].conv != g->src[i].native)
+            free(g->src[i].conv);
+        free(g->src[i].native_buf);
         free(g->src[i].rowbuf);
         free(g->src[i].coarse);
         vv__lstream_destroy(g->src[i].ls);

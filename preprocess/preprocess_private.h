@@ -116,6 +116,9 @@ vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsiz
                                 void *ctx);
 /* Pushes the next level-0 slice (dims[0] * dims[1] voxels; a window's size[0] * size[1]). */
 int vv__lstream_push(vv__lstream *ls, const void *slice);
+/* Where the next pushed slice is kept: a caller that fills this buffer and pushes it saves
+ * the copy (valid until that push). */
+void *vv__lstream_next_slot(vv__lstream *ls);
 void vv__lstream_destroy(vv__lstream *ls);
 /* Bytes the chain holds. */
 uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uint32_t A,

@@ -72,17 +72,21 @@ static uint32_t mode_of(uint32_t *v, int n)
     return best;
 }
 
-static void reduce_avg16_interior(const uint16_t *a, const uint16_t *b, uint16_t *o, uint64_t nx,
-                                  uint64_t y, uint64_t ox_end)
-{
-    const uint16_t *a0 = a + 2 * y * nx, *a1 = a0 + nx, *b0 = b + 2 * y * nx, *b1 = b0 + nx;
-    for (uint64_t x = 0; x < ox_end; x++) {
-        uint64_t i = 2 * x;
-        uint32_t s = (uint32_t)a0[i] + a0[i + 1] + a1[i] + a1[i + 1] + b0[i] + b0[i + 1] + b1[i] +
-                     b1[i + 1];
-        o[x] = (uint16_t)((s + 4) >> 3);
+/* The mean of 8 children, rounded half up, for the output x below ox_end of row y (every one
+ * with two x children): the common case, in a loop the compiler vectorises. */
+#define AVG_INTERIOR(NAME, T)                                                               \
+    static void NAME(const T *a, const T *b, T *o, uint64_t nx, uint64_t y, uint64_t ox_end) \
+    {                                                                                       \
+        const T *a0 = a + 2 * y * nx, *a1 = a0 + nx, *b0 = b + 2 * y * nx, *b1 = b0 + nx;   \
+        for (uint64_t x = 0; x < ox_end; x++) {                                             \
+            uint64_t i = 2 * x;                                                             \
+            uint32_t s = (uint32_t)a0[i] + a0[i + 1] + a1[i] + a1[i + 1] + b0[i] +          \
+                         b0[i + 1] + b1[i] + b1[i + 1];                                     \
+            o[x] = (T)((s + 4) >> 3);                                                       \
+        }                                                                                   \
     }
-}
+AVG_INTERIOR(reduce_avg8_interior, uint8_t)
+AVG_INTERIOR(reduce_avg16_interior, uint16_t)
 
 void vv__reduce_slices(const void *a, const void *b, void *out, uint64_t nx, uint64_t ny,
                        size_t vsize, vv__reduce reduce)
@@ -93,9 +97,12 @@ void vv__reduce_slices(const void *a, const void *b, void *out, uint64_t nx, uin
     for (uint64_t y = 0; y < oy; y++) {
         uint64_t x_start = 0;
         int full_y = 2 * y + 1 < ny;
-        if (reduce == VV__REDUCE_AVERAGE && vsize == 2 && ns == 2 && full_y) {
+        if (reduce == VV__REDUCE_AVERAGE && vsize <= 2 && ns == 2 && full_y) {
             x_start = nx / 2; /* every output x below nx/2 has two x children */
-            reduce_avg16_interior(a, b, (uint16_t *)out + y * ox, nx, y, x_start);
+            if (vsize == 2)
+                reduce_avg16_interior(a, b, (uint16_t *)out + y * ox, nx, y, x_start);
+            else
+                reduce_avg8_interior(a, b, (uint8_t *)out + y * ox, nx, y, x_start);
         }
         for (uint64_t x = x_start; x < ox; x++) {
             uint32_t v[8];
@@ -239,7 +246,9 @@ static int emit_row(vv__lstream *ls, uint32_t bz)
             /* Apron voxels clamp at the volume's border; within a window they lie in the
              * window (its caller gives it the margin). */
             int64_t x0 = (int64_t)bx * ls->B - ls->A;
-            int fast = x0 >= 0 && x0 + S <= gx;
+            /* Of a row, [lo, hi) lies in the volume; voxels left and right of it repeat the
+             * volume's first and last. */
+            int64_t lo = x0 < 0 ? -x0 : 0, hi = x0 + S > gx ? gx - x0 : S;
             uint8_t *o = buf;
             for (int64_t k = 0; k < S; k++) {
                 const uint8_t *src = slot(ls, (uint64_t)clampi((int64_t)bz * ls->B - ls->A + k,
@@ -247,13 +256,12 @@ static int emit_row(vv__lstream *ls, uint32_t bz)
                 for (int64_t j = 0; j < S; j++) {
                     int64_t yy = clampi((int64_t)by * ls->B - ls->A + j, gy - 1) - oy;
                     const uint8_t *row = src + (size_t)(yy * nx) * vs;
-                    if (fast) {
-                        memcpy(o, row + (size_t)(x0 - ox) * vs, (size_t)S * vs);
-                    } else {
-                        for (int64_t i = 0; i < S; i++)
-                            memcpy(o + (size_t)i * vs,
-                                   row + (size_t)(clampi(x0 + i, gx - 1) - ox) * vs, vs);
-                    }
+                    memcpy(o + (size_t)lo * vs, row + (size_t)(x0 + lo - ox) * vs,
+                           (size_t)(hi - lo) * vs);
+                    for (int64_t i = 0; i < lo; i++)
+                        memcpy(o + (size_t)i * vs, row + (size_t)(0 - ox) * vs, vs);
+                    for (int64_t i = hi; i < S; i++)
+                        memcpy(o + (size_t)i * vs, row + (size_t)(gx - 1 - ox) * vs, vs);
                     o += (size_t)S * vs;
                 }
             }
@@ -265,18 +273,27 @@ static int emit_row(vv__lstream *ls, uint32_t bz)
     return VV_OK;
 }
 
+void *vv__lstream_next_slot(vv__lstream *ls)
+{
+    return ls->ring + (ls->next_z % ls->R) * ls->slice_bytes;
+}
+
 int vv__lstream_push(vv__lstream *ls, const void *slice)
 {
     uint64_t z = ls->next_z++;
-    memcpy(ls->ring + (z % ls->R) * ls->slice_bytes, slice, ls->slice_bytes);
+    uint8_t *dst = ls->ring + (z % ls->R) * ls->slice_bytes;
+    if (slice != dst)
+        memcpy(dst, slice, ls->slice_bytes);
     int rc = VV_OK;
     if (ls->child || ls->sink) {
         if (z % 2 == 1 || z + 1 == ls->dims[2]) {
             const uint8_t *a = z % 2 == 1 ? slot(ls, z - 1) : slot(ls, z);
             const uint8_t *b = z % 2 == 1 ? slot(ls, z) : NULL;
-            vv__reduce_slices(a, b, ls->down, ls->dims[0], ls->dims[1], ls->vsize, ls->reduce);
+            /* Into the next level's ring directly when there is one. */
+            void *down = ls->child ? vv__lstream_next_slot(ls->child) : ls->down;
+            vv__reduce_slices(a, b, down, ls->dims[0], ls->dims[1], ls->vsize, ls->reduce);
             if (ls->child) {
-                rc = vv__lstream_push(ls->child, ls->down);
+                rc = vv__lstream_push(ls->child, down);
             } else {
                 uint64_t org[2] = {ls->org[0] / 2, ls->org[1] / 2};
                 uint64_t size[2] = {level_dim(ls->dims[0], 1), level_dim(ls->dims[1], 1)};

@@ -223,7 +223,8 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
     }
     if (create) {
         const char *ps = getenv("VV_PAGE_BYTES"); /* for page-size experiments (bench/) */
-        s->brick_db->set_pagesize(s->brick_db, ps ? (u_int32_t)atoi(ps) : BRICK_PAGE_BYTES);
+        u_int32_t page = (flags & VV_STORE_LARGE_PAGES) ? 4 * BRICK_PAGE_BYTES : BRICK_PAGE_BYTES;
+        s->brick_db->set_pagesize(s->brick_db, ps ? (u_int32_t)atoi(ps) : page);
     }
     rc = s->brick_db->open(s->brick_db, NULL, BRICK_DB_FILE, NULL, DB_BTREE, db_flags, 0644);
     if (rc != 0) {

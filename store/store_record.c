@@ -275,46 +275,49 @@ static size_t cube_edge(size_t count)
     return s >= 2 && s <= 1024 && s * s * s == count ? s : 0;
 }
 
-static inline uint32_t zigzag(uint32_t r, int bits)
-{
-    uint32_t sign = (r >> (bits - 1)) & 1, m = bits == 8 ? 0xffu : 0xffffu;
-    return ((r << 1) ^ (sign ? m : 0)) & m;
-}
-
-static inline uint32_t voxel_at(const void *v, size_t i, size_t ts)
-{
-    return ts == 1 ? ((const uint8_t *)v)[i] : ((const uint16_t *)v)[i];
-}
-
-/* The prediction of voxel i at (x, y) of its plane from the voxels before it. */
-static inline uint32_t prediction(const void *v, size_t i, size_t x, size_t y, size_t s,
-                                  size_t ts)
-{
-    uint32_t l = x ? voxel_at(v, i - 1, ts) : 0;
-    uint32_t u = y ? voxel_at(v, i - s, ts) : 0;
-    uint32_t ul = x && y ? voxel_at(v, i - s - 1, ts) : 0;
-    return l + u - ul;
-}
-
 /* Residuals of voxels into dst: one byte a voxel (u8), or the low bytes then the high bytes
- * (u16, shuffled as the payload is). */
+ * (u16, shuffled as the payload is). Per row the residual is v - left - up + up-left with
+ * the missing neighbours 0 (the first row and column of a plane), computed in the voxel
+ * type's wrap-around arithmetic in loops the compiler vectorises. */
+#define PREDICT_ROWS(T, PUT)                                                             \
+    do {                                                                                  \
+        const T *v = voxels;                                                              \
+        T *r = scratch;                                                                   \
+        for (size_t z = 0; z < s; z++)                                                    \
+            for (size_t y = 0; y < s; y++) {                                              \
+                size_t row = (z * s + y) * s;                                             \
+                const T *c = v + row, *u = y ? c - s : NULL;                              \
+                if (u) {                                                                  \
+                    r[0] = (T)(c[0] - u[0]);                                              \
+                    for (size_t x = 1; x < s; x++)                                        \
+                        r[x] = (T)(c[x] - c[x - 1] - u[x] + u[x - 1]);                    \
+                } else {                                                                  \
+                    r[0] = c[0];                                                          \
+                    for (size_t x = 1; x < s; x++)                                        \
+                        r[x] = (T)(c[x] - c[x - 1]);                                      \
+                }                                                                         \
+                for (size_t x = 0; x < s; x++) {                                          \
+                    T q = r[x];                                                           \
+                    T zz = (T)((T)(q << 1) ^ (T)(0u - (T)(q >> (8 * sizeof(T) - 1))));    \
+                    PUT(row + x, zz);                                                     \
+                }                                                                         \
+            }                                                                             \
+    } while (0)
+
 static void predict(uint8_t *dst, const void *voxels, size_t s, size_t ts)
 {
-    int bits = (int)ts * 8;
-    uint32_t m = ts == 1 ? 0xffu : 0xffffu;
     size_t count = s * s * s;
-    for (size_t z = 0; z < s; z++)
-        for (size_t y = 0; y < s; y++) {
-            size_t row = (z * s + y) * s;
-            for (size_t x = 0; x < s; x++) {
-                size_t i = row + x;
-                uint32_t p = prediction(voxels, i, x, y, s, ts);
-                uint32_t r = zigzag((voxel_at(voxels, i, ts) - p) & m, bits);
-                dst[i] = (uint8_t)r;
-                if (ts == 2)
-                    dst[count + i] = (uint8_t)(r >> 8);
-            }
-        }
+    if (ts == 1) {
+        uint8_t scratch[1024];
+#define PUT8(i, q) (dst[i] = (q))
+        PREDICT_ROWS(uint8_t, PUT8);
+#undef PUT8
+    } else {
+        uint16_t scratch[1024];
+#define PUT16(i, q) (dst[i] = (uint8_t)(q), dst[count + (i)] = (uint8_t)((q) >> 8))
+        PREDICT_ROWS(uint16_t, PUT16);
+#undef PUT16
+    }
 }
 
 /* The inverse of predict: residual planes in src, voxels into out. Per row, the part that

@@ -147,6 +147,10 @@ enum {
      * alone, whatever region files the directory holds (stale, copied with the store, from
      * another machine); as a store this process may not write is always read. */
     VV_STORE_DISK = 4,
+    /* With VV_STORE_CREATE: 16 KiB pages for the brick database instead of 4 KiB, for records
+     * of tens of KiB (a put then walks a quarter of the overflow pages; docs/BENCHMARKS.md,
+     * "Page size of the brick database"). */
+    VV_STORE_LARGE_PAGES = 8,
 };
 
 /* Opens the store at path. VV_STORE_RDONLY joins the environment for reading (several
