@@ -93,6 +93,7 @@ add_library(volvault_core STATIC
   preprocess/writer_zarr.c
   preprocess/labels.c
   preprocess/pyramid.c
+  preprocess/filter.c
   preprocess/gradient.c
   preprocess/ingest.c
   datasets/phantom.c

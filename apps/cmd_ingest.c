@@ -47,6 +47,10 @@ const char vv_usage_ingest[] =
     "mapped to u16 from their range (one extra pass), exactly when the range spans at most\n"
     "65536 integers; the scale and offset are recorded so values show in original units.\n"
     "  --window LO,HI        map [LO,HI] to 0..65535 instead (no extra pass)\n"
+    "  --filter F            filter the scan as it streams in, after that mapping:\n"
+    "                        gaussian:SIGMA (voxels, up to 8; reach ceil(3 SIGMA)) or\n"
+    "                        median:3|5 (of the 3^3 or 5^3 voxels around); borders clamp,\n"
+    "                        labels are not filtered; recorded in the store (info)\n"
     "\n"
     "Layout and resources:\n"
     "  --brick N             brick payload edge (default 32)\n"
@@ -169,7 +173,11 @@ int vv_cmd_ingest(int argc, char **argv)
             d.gradients = 1;
         else if (vv_args_opt(&a, arg, "--series"))
             d.scalar.series = a.value;
-        else if (vv_args_opt(&a, arg, "--codec")) {
+        else if (vv_args_opt(&a, arg, "--filter")) {
+            vv_error fe = {0};
+            if (a.value && vv_filter_parse(a.value, &d.filter, &fe) != VV_OK)
+                vv_args_fail(&a, "%s", fe.msg);
+        } else if (vv_args_opt(&a, arg, "--codec")) {
             if (a.value && vv_codec_parse(a.value, &d.codec) != VV_OK)
                 vv_args_fail(&a, "--codec wants lzo, lz4 or zstd, got '%s'", a.value);
         }

@@ -166,6 +166,8 @@ static int info_json(vv_store *s)
     json_object_set_new(o, "brick", json_integer(m->brick));
     json_object_set_new(o, "apron", json_integer(m->apron));
     json_object_set_new(o, "codec", json_string(vv_codec_name(m->codec)));
+    if (m->filter[0])
+        json_object_set_new(o, "filter", json_string(m->filter));
     json_object_set_new(o, "levels", json_integer(m->levels));
     json_t *chs = json_array();
     for (int c = 0; c < VV_CH_COUNT; c++) {
@@ -254,6 +256,8 @@ static void info_text(vv_store *s)
     }
     printf("bricks     %u^3 + apron %u (%u^3 voxels each), %d levels, codec %s\n", m->brick,
            m->apron, m->brick + 2 * m->apron, m->levels, vv_codec_name(m->codec));
+    if (m->filter[0])
+        printf("filter     %s (applied to the scan at ingest)\n", m->filter);
     uint64_t all_raw = 0, all_db = 0;
     for (int c = 0; c < VV_CH_COUNT; c++) {
         const vv_channel_info *ci = &m->ch[c];

@@ -921,6 +921,7 @@ static uint64_t whole_need(const vv_ingest_desc *d, const vv_volume_info *info,
         need += vv__lstream_bytes(info->dims, z->vs[i], B, A, levels) + slice * (8 + z->vs[i]);
     if (d->gradients)
         need += vv__grad_bytes(info->dims) + vv__lstream_bytes(info->dims, 4, B, A, 1) + slice * 4;
+    need += vv__filter_bytes(&d->filter, info->dims[0], info->dims[1], z->vs[0]);
     return need + fixed_need(d, info, z->n);
 }
 
@@ -934,11 +935,12 @@ uint64_t vv_ingest_memory_need(const vv_ingest_desc *d, const vv_volume_info *in
  * levels below L (A voxels of level L-1 are A * 2^(L-1) of level 0), the gradient's reach
  * (2 voxels beyond an apron), rounded up to a multiple of 2^L so that the column's voxels
  * pair up at every level as the volume's do. */
-static uint64_t column_halo(uint32_t A, int L, int gradients)
+static uint64_t column_halo(uint32_t A, int L, int gradients, int filter_reach)
 {
     uint64_t need = (uint64_t)A << (L - 1), unit = 1ull << L;
     if (gradients && need < A + 2)
         need = A + 2;
+    need += (uint64_t)filter_reach; /* the filtered voxels those read */
     return (need + unit - 1) / unit * unit;
 }
 
@@ -957,7 +959,8 @@ static uint64_t column_need(const vv_ingest_desc *d, const vv_volume_info *info,
     uint32_t B = d->brick ? d->brick : 32;
     uint32_t A = d->apron_set ? d->apron : 1;
     int levels = vv_store_levels_for(info->dims, B);
-    uint64_t H = column_halo(A, L, d->gradients), w = ((uint64_t)B << L) + 2 * H;
+    uint64_t H = column_halo(A, L, d->gradients, vv_filter_reach(&d->filter)),
+             w = ((uint64_t)B << L) + 2 * H;
     uint64_t sub[3] = {info->dims[0] < w || band ? info->dims[0] : w,
                        info->dims[1] < w ? info->dims[1] : w, info->dims[2]};
     uint64_t cd[3] = {level_dim(info->dims[0], L), level_dim(info->dims[1], L),
@@ -971,6 +974,7 @@ static uint64_t column_need(const vv_ingest_desc *d, const vv_volume_info *info,
     }
     if (d->gradients)
         need += vv__grad_bytes(sub) + vv__lstream_bytes(sub, 4, B, A, 1) + slice * 4;
+    need += vv__filter_bytes(&d->filter, sub[0], sub[1], z->vs[0]);
     return need + fixed_need(d, info, z->n);
 }
 
@@ -1049,7 +1053,7 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
     g->span[1] = chosen ? 1u << chosen : l0->grid[1];
     while (band && g->span[0] < l0->grid[0])
         g->span[0] *= 2;
-    g->halo = chosen ? column_halo(g->A, chosen, d->gradients) : 0;
+    g->halo = chosen ? column_halo(g->A, chosen, d->gradients, vv_filter_reach(&d->filter)) : 0;
     for (int a = 0; a < 2; a++)
         g->ntiles[a] = (l0->grid[a] + g->span[a] - 1) / g->span[a];
     for (int a = 0; a < 3 && chosen; a++)
@@ -1149,6 +1153,11 @@ static json_t *make_identity(const ingest *g)
         json_object_set_new(o, "label_names", json_string(d->label_names));
     if (d->codec && d->codec != VV_CODEC_LZO1X1)
         json_object_set_new(o, "codec", json_string(vv_codec_name(d->codec)));
+    if (d->filter.kind != VV_FILTER_NONE) {
+        char f[64];
+        vv_filter_name(&d->filter, f, sizeof f);
+        json_object_set_new(o, "filter", json_string(f));
+    }
     if (g->tile_l)
         json_object_set_new(o, "tile", json_pack("[ii]", (int)g->span[0], (int)g->span[1]));
     if (d->scalar.time_set || d->scalar.channel_set)
@@ -1163,7 +1172,7 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
                           vv_error *err)
 {
     static const char *params[] = {"version", "brick", "apron", "gradients", "window",
-                                   "label_names", "pick", "codec", "tile"};
+                                   "label_names", "pick", "codec", "tile", "filter"};
     for (size_t i = 0; i < sizeof params / sizeof params[0]; i++) {
         json_t *a = json_object_get(was, params[i]), *b = json_object_get(now, params[i]);
         if ((a == NULL) != (b == NULL) || (a && !json_equal(a, b)))
@@ -1260,6 +1269,8 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     m->brick = g->B;
     m->apron = g->A;
     m->codec = d->codec ? d->codec : VV_CODEC_LZO1X1;
+    if (d->filter.kind != VV_FILTER_NONE)
+        vv_filter_name(&d->filter, m->filter, sizeof m->filter);
     m->levels = vv_store_levels_for(m->dims, g->B);
     for (int k = 0; k < 3; k++)
         if ((m->dims[k] + g->B - 1) / g->B > 65535)
@@ -1507,6 +1518,18 @@ enum { COLUMNS_GRAD_MAX, COLUMNS_MAIN };
 /* One pass over the columns: the gradient's largest magnitude (the scan only), or the
  * bricks of levels 0..L-1 of every channel and level L into the level-L volumes (whole
  * slices: one column, every level). */
+/* One slice of a source to its level stream (the main pass) and, for the scan, to the
+ * gradient. */
+static int push_scan(ingest *g, source *s, int kind, const void *slice)
+{
+    int rc = VV_OK;
+    if (kind == COLUMNS_MAIN)
+        rc = vv__lstream_push(s->ls, slice);
+    if (rc == VV_OK && s->channel == VV_CH_SCALAR && g->grad)
+        rc = vv__grad_push(g->grad, slice);
+    return rc;
+}
+
 static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_error *err)
 {
     const vv_ingest_desc *d = g->d;
@@ -1563,11 +1586,17 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
                         rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
                 }
             }
+            vv__filter *filt = NULL;
+            if (d->filter.kind != VV_FILTER_NONE && rc == VV_OK &&
+                (filt = vv__filter_create(&d->filter, g->size[0], g->size[1], dims[2],
+                                          vv_type_size(g->src[0].stored), g->threads)) == NULL)
+                rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
             for (uint64_t z = 0; z < dims[2] && rc == VV_OK; z++) {
                 for (int i = 0; i < nsrc && rc == VV_OK; i++) {
                     source *s = &g->src[i];
+                    int filtered = filt && s->channel == VV_CH_SCALAR;
                     /* Stored as read: straight into the ring of level 0 (no copy). */
-                    s->native = kind == COLUMNS_MAIN && s->map == MAP_IDENT
+                    s->native = kind == COLUMNS_MAIN && s->map == MAP_IDENT && !filtered
                                     ? vv__lstream_next_slot(s->ls)
                                     : s->native_buf;
                     if (s->map == MAP_IDENT)
@@ -1580,10 +1609,14 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
                             vv_error_prefix(err, "%s", s->path);
                         break;
                     }
-                    if (kind == COLUMNS_MAIN && (rc = vv__lstream_push(s->ls, s->conv)) != VV_OK)
-                        break;
-                    if (s->channel == VV_CH_SCALAR && g->grad)
-                        rc = vv__grad_push(g->grad, s->conv);
+                    if (filtered) {
+                        /* The filter's output lags its input by its reach. */
+                        rc = vv__filter_push(filt, s->conv);
+                        for (const void *o; rc == VV_OK && (o = vv__filter_next(filt));)
+                            rc = push_scan(g, s, kind, o);
+                    } else {
+                        rc = push_scan(g, s, kind, s->conv);
+                    }
                     *done += own * vv_type_size(s->info->type);
                 }
                 if (has_failed(g) && rc == VV_OK)
@@ -1591,6 +1624,7 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
                 if (!d->quiet)
                     vv_progress_update(p, *done);
             }
+            vv__filter_destroy(filt);
             for (int i = 0; i < g->nsrc; i++) {
                 vv__lstream_destroy(g->src[i].ls);
                 g->src[i].ls = NULL;

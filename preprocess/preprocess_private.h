@@ -123,6 +123,19 @@ void vv__lstream_destroy(vv__lstream *ls);
 /* Bytes the chain holds. */
 uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uint32_t A,
                            int levels);
+/* The ingest's filter over a stream of nz slices of nx * ny voxels (u8 or u16, vs bytes):
+ * push each slice, then take every output slice that is ready (vv__filter_next, NULL when
+ * none is) before the next push (after the last push, the last r come out); an output's buffer lasts until the next call. threads
+ * share each slice's rows. */
+typedef struct vv__filter vv__filter;
+vv__filter *vv__filter_create(const vv_filter *f, uint64_t nx, uint64_t ny, uint64_t nz,
+                              size_t vs, int threads);
+int vv__filter_push(vv__filter *q, const void *slice);
+const void *vv__filter_next(vv__filter *q);
+void vv__filter_destroy(vv__filter *q);
+/* Bytes a filter over slices of nx * ny voxels holds. */
+uint64_t vv__filter_bytes(const vv_filter *f, uint64_t nx, uint64_t ny, size_t vs);
+
 /* Reduces two slices (b may be NULL at an odd end) of nx * ny voxels into one of
  * ceil(nx/2) * ceil(ny/2): average rounds half up; mode takes the most frequent value, ties to
  * the smallest. Exposed for the tests' naive pyramid. */

@@ -114,6 +114,21 @@ int vv_zarr_export(vv_store *s, const vv_zarr_export_desc *d, vv_error *err);
 int vv_label_table_read(const char *txt_path, const char *lut_path, vv_label **out,
                         size_t *count, vv_error *err);
 
+/* A filter applied to the scan as it streams in: a Gaussian of sigma voxels (its reach
+ * ceil(3 sigma), sigma up to 8) or a median of size^3 voxels (3 or 5); the borders clamp. */
+typedef enum { VV_FILTER_NONE = 0, VV_FILTER_GAUSSIAN, VV_FILTER_MEDIAN } vv_filter_kind;
+typedef struct vv_filter {
+    vv_filter_kind kind;
+    double sigma;
+    int size;
+} vv_filter;
+/* "gaussian:SIGMA" or "median:3|5"; VV_EINVAL otherwise. */
+int vv_filter_parse(const char *text, vv_filter *f, vv_error *err);
+/* The text vv_filter_parse reads ("none" for none). */
+void vv_filter_name(const vv_filter *f, char *buf, size_t cap);
+/* Voxels a filtered voxel reads on each side. */
+int vv_filter_reach(const vv_filter *f);
+
 typedef struct vv_ingest_desc {
     vv_reader_desc scalar;
     vv_reader_desc labels;  /* used when labels.path != NULL */
@@ -131,6 +146,7 @@ typedef struct vv_ingest_desc {
                               * columns that do */
     int threads;             /* compress workers; 0 = number of CPUs */
     int gradients;           /* add the gradient channel */
+    vv_filter filter;        /* applied to the scan before anything else (stored in the meta) */
     vv_codec codec;          /* record codec (0 = LZO1X-1, the format's own) */
     int have_window;         /* map [window[0], window[1]] of a signed/float scan to u16 */
     double window[2];

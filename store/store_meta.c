@@ -106,6 +106,8 @@ char *vv__meta_to_json(const vv_store_meta *m)
     json_object_set_new(root, "apron", json_integer(m->apron));
     json_object_set_new(root, "codec", json_string(vv_codec_name(m->codec ? m->codec
                                                                           : VV_CODEC_LZO1X1)));
+    if (m->filter[0])
+        json_object_set_new(root, "filter", json_string(m->filter));
     json_object_set_new(root, "levels", json_integer(m->levels));
     json_object_set_new(root, "state", json_string(m->state));
     json_t *chs = json_array();
@@ -215,6 +217,9 @@ int vv__meta_from_json(vv_store_meta *m, const char *text, size_t len, vv_error 
     if (json_object_get(root, "codec") != NULL &&
         (get_str(root, "codec", codec, sizeof codec) || vv_codec_parse(codec, &m->codec)))
         bad = 1;
+    m->filter[0] = '\0';
+    if (json_object_get(root, "filter") != NULL)
+        bad |= get_str(root, "filter", m->filter, sizeof m->filter);
     m->complete = strcmp(m->state, "complete") == 0;
     /* Format 2 adds the index-to-world transform; a store without one (format 1, or a scan
      * that gave only voxel sizes) is placed by its spacing. */

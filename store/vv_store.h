@@ -130,6 +130,8 @@ typedef struct vv_store_meta {
     uint32_t brick; /* B */
     uint32_t apron; /* A */
     vv_codec codec; /* the codec of the ingest's records (LZO1X-1 when the meta names none) */
+    char filter[32]; /* the filter the scan went through at ingest ("gaussian:1.5",
+                      * "median:3"), empty for none */
     int levels;     /* levels of the pyramid; the last holds one brick */
     int complete;   /* 0 while an ingest is under way or was interrupted */
     char state[32]; /* "complete" or "ingesting" */

@@ -25,7 +25,7 @@ vv_test_suite(store store/test_store.c
 vv_test_suite(ingest preprocess/test_ingest.c TIMEOUT 300
   CASES readers_raw readers_nrrd readers_nifti readers_nifti_nd readers_mhd readers_tiff
         readers_tiff_formats pyramid_levels label_rule odd_sizes uniform_absent gradients
-        refusals label_tables real_mricron nibabel_files)
+        refusals filters label_tables real_mricron nibabel_files)
 target_include_directories(test_ingest PRIVATE ${NIFTI2_INC}/nifti)
 
 vv_test_suite(stats analysis/test_stats.c TIMEOUT 300

@@ -4,8 +4,9 @@
 # RESUME_SEED to replay a run). After each kill, render and stats refuse the store with
 # "incomplete ingest", `ingest --resume` finishes it, and every decoded brick of every channel
 # and level (and the node index and histograms) equals an uninterrupted ingest's. Then the
-# same with the disk "full" (a file size limit) instead of a kill, and a changed input that
-# --resume must refuse. Usage: resume.sh VOLVAULT CMP_STORES [SIZE]
+# same with the disk "full" (a file size limit) instead of a kill, the same for a filtered
+# ingest (whose --resume with another filter is refused), and a changed input that --resume
+# must refuse. Usage: resume.sh VOLVAULT CMP_STORES [SIZE]
 set -u
 vv=$1
 cmp_stores=$2
@@ -84,6 +85,24 @@ else
     "$cmp_stores" ref.vv k.vv >cmp.log 2>&1 || fail "disk full: the resumed store differs"
 fi
 
+# A filtered ingest stopped part way the same way: --resume with another filter is refused,
+# with its own it ends equal to an uninterrupted filtered ingest.
+rm -rf k.vv k.vv.partial fref.vv
+"$vv" "${args[@]}" --filter gaussian:1 -o fref.vv >/dev/null 2>&1 || fail "filtered: the reference ingest failed"
+if (trap '' XFSZ; ulimit -f 40000; "$vv" "${args[@]}" --filter gaussian:1 -o k.vv) >/dev/null 2>&1; then
+    fail "filtered: the ingest succeeded under a 40 MB file size limit"
+else
+    [ -d k.vv.partial ] || fail "filtered: the partial store was not kept"
+    msg=$("$vv" "${args[@]}" --filter median:3 -o k.vv --resume 2>&1 >/dev/null) &&
+        fail "filtered: --resume with another filter was accepted"
+    case "$msg" in *"'filter' differs"*) ;; *) fail "filtered: another filter: $msg" ;; esac
+    "$vv" "${args[@]}" --filter gaussian:1 -o k.vv --resume >/dev/null 2>&1 ||
+        fail "filtered: --resume failed"
+    "$cmp_stores" fref.vv k.vv >cmp.log 2>&1 || fail "filtered: the resumed store differs"
+    echo "filtered: another filter refused ($msg); resumed equal"
+fi
+rm -rf fref.vv
+
 # A changed input is refused, and the partial store stays for the right input.
 rm -rf k.vv k.vv.partial
 "$vv" "${args[@]}" -o k.vv >/dev/null 2>&1 &
@@ -99,5 +118,5 @@ if [ -d k.vv.partial ]; then
     [ -d k.vv.partial ] || fail "changed input: the partial store was removed"
     echo "changed input: $msg"
 fi
-[ "$fails" -eq 0 ] && echo "ok: 10 kills resumed, disk full resumed, changed input refused"
+[ "$fails" -eq 0 ] && echo "ok: 10 kills resumed, disk full resumed, a filtered ingest resumed, changed input refused"
 [ "$fails" -eq 0 ]

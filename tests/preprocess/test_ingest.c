@@ -961,6 +961,182 @@ static void gradients(void)
     free(v);
 }
 
+/* The filters written out naively over the whole volume in memory (the streaming code's
+ * arithmetic: separable x, y then z sums in float of offsets -r..r, borders clamped, rounded
+ * half up; the median of the clamped k^3 neighbourhood). */
+static int64_t clamp64(int64_t v, int64_t hi)
+{
+    return v < 0 ? 0 : v > hi ? hi : v;
+}
+
+static uint16_t *naive_filter(const uint16_t *v, const uint64_t d[3], const vv_filter *f)
+{
+    const int64_t nx = (int64_t)d[0], ny = (int64_t)d[1], nz = (int64_t)d[2];
+    size_t n = (size_t)(nx * ny * nz);
+    uint16_t *out = malloc(n * 2);
+    int r = vv_filter_reach(f);
+#define AT(a, x, y, z) (a)[((size_t)(z) * (size_t)ny + (size_t)(y)) * (size_t)nx + (size_t)(x)]
+    if (f->kind == VV_FILTER_GAUSSIAN) {
+        float w[64], *a = malloc(n * sizeof *a), *b = malloc(n * sizeof *b);
+        double sum = 0;
+        for (int j = -r; j <= r; j++)
+            sum += exp(-(double)j * j / (2 * f->sigma * f->sigma));
+        for (int j = -r; j <= r; j++)
+            w[j + r] = (float)(exp(-(double)j * j / (2 * f->sigma * f->sigma)) / sum);
+        for (int64_t z = 0; z < nz; z++)
+            for (int64_t y = 0; y < ny; y++)
+                for (int64_t x = 0; x < nx; x++) {
+                    float t = 0;
+                    for (int j = -r; j <= r; j++)
+                        t += w[j + r] * (float)AT(v, clamp64(x + j, nx - 1), y, z);
+                    AT(a, x, y, z) = t;
+                }
+        for (int64_t z = 0; z < nz; z++)
+            for (int64_t y = 0; y < ny; y++)
+                for (int64_t x = 0; x < nx; x++) {
+                    float t = 0;
+                    for (int j = -r; j <= r; j++)
+                        t += w[j + r] * AT(a, x, clamp64(y + j, ny - 1), z);
+                    AT(b, x, y, z) = t;
+                }
+        for (int64_t z = 0; z < nz; z++)
+            for (int64_t y = 0; y < ny; y++)
+                for (int64_t x = 0; x < nx; x++) {
+                    float t = 0;
+                    for (int j = -r; j <= r; j++)
+                        t += w[j + r] * AT(b, x, y, clamp64(z + j, nz - 1));
+                    float q = floorf(t + 0.5f);
+                    AT(out, x, y, z) = (uint16_t)(q < 0 ? 0 : q > 65535 ? 65535 : q);
+                }
+        free(a);
+        free(b);
+    } else {
+        int k = 2 * r + 1, m = k * k * k;
+        uint32_t nb[125];
+        for (int64_t z = 0; z < nz; z++)
+            for (int64_t y = 0; y < ny; y++)
+                for (int64_t x = 0; x < nx; x++) {
+                    int c = 0;
+                    for (int dz = -r; dz <= r; dz++)
+                        for (int dy = -r; dy <= r; dy++)
+                            for (int dx = -r; dx <= r; dx++)
+                                nb[c++] = AT(v, clamp64(x + dx, nx - 1), clamp64(y + dy, ny - 1),
+                                             clamp64(z + dz, nz - 1));
+                    for (int i = 1; i < m; i++) /* insertion sort: a different way there */
+                        for (int j = i; j > 0 && nb[j - 1] > nb[j]; j--) {
+                            uint32_t t = nb[j];
+                            nb[j] = nb[j - 1];
+                            nb[j - 1] = t;
+                        }
+                    AT(out, x, y, z) = (uint16_t)nb[m / 2];
+                }
+    }
+#undef AT
+    return out;
+}
+
+/* Every level of the scan and the gradient channel of two stores, equal. */
+static size_t stores_differ(const char *a, const char *b)
+{
+    vv_store *sa, *sb;
+    vv_error e = {0};
+    if (vv_store_open(&sa, a, VV_STORE_RDONLY, 0, &e) != VV_OK)
+        return 1;
+    if (vv_store_open(&sb, b, VV_STORE_RDONLY, 0, &e) != VV_OK) {
+        vv_store_close(sa);
+        return 1;
+    }
+    size_t bad = 0;
+    const vv_store_meta *m = vv_store_meta_get(sa);
+    for (int c = 0; c < VV_CH_COUNT; c++)
+        for (int l = 0; m->ch[c].present && l < m->ch[c].levels; l++) {
+            uint64_t da[3], db[3];
+            uint32_t *x = read_level(sa, c, l, da), *y = read_level(sb, c, l, db);
+            size_t n = da[0] * da[1] * da[2];
+            if (x == NULL || y == NULL || memcmp(da, db, sizeof da) != 0)
+                bad++;
+            else
+                for (size_t i = 0; i < n; i++)
+                    bad += x[i] != y[i];
+            free(x);
+            free(y);
+        }
+    vv_store_close(sa);
+    vv_store_close(sb);
+    return bad;
+}
+
+/* Filters at ingest: level 0 equals the naive filter of the input, exactly; the store of a
+ * filtered ingest equals the plain ingest of the filtered volume in every level and in the
+ * gradient channel; reading in columns (--tile 2) gives the same store; the meta records
+ * the filter; bad filters are refused. */
+static void filters(void)
+{
+    const uint64_t dims[3] = {45, 38, 37};
+    size_t n = dims[0] * dims[1] * dims[2];
+    uint16_t *v = make_volume(dims, VV_TYPE_U16, 91, 0);
+    static const char *specs[] = {"gaussian:1.2", "median:3", "median:5", "gaussian:0.6"};
+    for (int k = 0; k < 4; k++) {
+        vv_filter f;
+        vv_error e = {0};
+        REQUIRE_OK(vv_filter_parse(specs[k], &f, &e), &e);
+        char name[32], ref[32], col[32];
+        snprintf(name, sizeof name, "flt%d", k);
+        vv_ingest_desc d;
+        ingest_raw_u16(name, dims, v, 8, &d);
+        d.filter = f;
+        d.gradients = 1;
+        vv_ingest_report rep;
+        REQUIRE_OK(vv_ingest_run(&d, &rep, &e), &e);
+        vv_store *s;
+        REQUIRE_OK(vv_store_open(&s, d.out, VV_STORE_RDONLY, 0, &e), &e);
+        CHECK(strcmp(vv_store_meta_get(s)->filter, specs[k]) == 0);
+        uint64_t ld[3];
+        uint32_t *got = read_level(s, VV_CH_SCALAR, 0, ld);
+        vv_store_close(s);
+        uint16_t *want = naive_filter(v, dims, &f);
+        REQUIRE(got != NULL && want != NULL);
+        size_t bad = 0, changed = 0;
+        for (size_t i = 0; i < n; i++) {
+            bad += got[i] != want[i];
+            changed += want[i] != v[i];
+        }
+        CHECK_EQ(bad, 0);
+        CHECK(changed > n / 4); /* the filter did something */
+        /* The filtered volume ingested plainly: the same store. */
+        snprintf(ref, sizeof ref, "fref%d", k);
+        vv_ingest_desc dr;
+        ingest_raw_u16(ref, dims, want, 8, &dr);
+        dr.gradients = 1;
+        REQUIRE_OK(vv_ingest_run(&dr, &rep, &e), &e);
+        char pa[4300], pb[4300];
+        snprintf(pa, sizeof pa, "%s", d.out);
+        snprintf(pb, sizeof pb, "%s", dr.out);
+        CHECK_EQ(stores_differ(pa, pb), 0);
+        /* In columns of 2x2 bricks (the margin grows by the filter's reach). */
+        snprintf(col, sizeof col, "fcol%d", k);
+        vv_ingest_desc dc;
+        ingest_raw_u16(col, dims, v, 8, &dc);
+        dc.filter = f;
+        dc.gradients = 1;
+        dc.tile = 2;
+        REQUIRE_OK(vv_ingest_run(&dc, &rep, &e), &e);
+        CHECK(rep.tile[0] == 2 && rep.tile[1] == 2);
+        snprintf(pb, sizeof pb, "%s", dc.out);
+        CHECK_EQ(stores_differ(pa, pb), 0);
+        free(got);
+        free(want);
+    }
+    vv_filter f;
+    vv_error e = {0};
+    CHECK_EQ(vv_filter_parse("gaussian:9", &f, &e), VV_EINVAL);
+    CHECK_EQ(vv_filter_parse("median:4", &f, &e), VV_EINVAL);
+    vv_error_clear(&e);
+    CHECK_EQ(vv_filter_parse("box:3", &f, &e), VV_EINVAL);
+    CHECK(strstr(e.msg, "gaussian:SIGMA or median:3|5") != NULL);
+    free(v);
+}
+
 static void refusals(void)
 {
     const uint64_t dims[3] = {64, 64, 8};
@@ -1196,7 +1372,8 @@ int main(int argc, char **argv)
         {"readers_tiff", readers_tiff},     {"pyramid_levels", pyramid_levels},
         {"label_rule", label_rule},         {"odd_sizes", odd_sizes},
         {"uniform_absent", uniform_absent}, {"gradients", gradients},
-        {"refusals", refusals},             {"label_tables", label_tables},
+        {"refusals", refusals},
+        {"filters", filters},             {"label_tables", label_tables},
         {"real_mricron", real_mricron},     {"nibabel_files", nibabel_files},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
