@@ -189,11 +189,6 @@ static inline uint32_t get(const void *p, size_t vs, size_t i)
     return vs == 1 ? ((const uint8_t *)p)[i] : ((const uint16_t *)p)[i];
 }
 
-static inline int64_t clampi(int64_t v, int64_t hi)
-{
-    return v < 0 ? 0 : v > hi ? hi : v;
-}
-
 /* Gaussian, in-plane: along x into tmp, then along y into the ring, each sum from -r to r. */
 static void rows_x(vv__filter *q, int64_t y0, int64_t y1, int t)
 {
@@ -203,7 +198,7 @@ static void rows_x(vv__filter *q, int64_t y0, int64_t y1, int t)
         for (int64_t x = 0; x < nx; x++) {
             float s = 0;
             for (int64_t j = -r; j <= r; j++)
-                s += q->w[j + r] * (float)get(q->in, q->vs, (size_t)(y * nx + clampi(x + j, nx - 1)));
+                s += q->w[j + r] * (float)get(q->in, q->vs, (size_t)(y * nx + vv__clampi(x + j, nx - 1)));
             q->tmp[y * nx + x] = s;
         }
 }
@@ -216,7 +211,7 @@ static void rows_y(vv__filter *q, int64_t y0, int64_t y1, int t)
         for (int64_t x = 0; x < nx; x++) {
             float s = 0;
             for (int64_t j = -r; j <= r; j++)
-                s += q->w[j + r] * q->tmp[clampi(y + j, ny - 1) * nx + x];
+                s += q->w[j + r] * q->tmp[vv__clampi(y + j, ny - 1) * nx + x];
             q->dst[y * nx + x] = s;
         }
 }
@@ -284,7 +279,7 @@ static void rows_z(vv__filter *q, int64_t y0, int64_t y1, int t)
     for (size_t i = (size_t)y0 * q->nx; i < (size_t)y1 * q->nx; i++) {
         float s = 0;
         for (int64_t j = -r; j <= r; j++)
-            s += q->w[j + r] * ring[(size_t)(clampi(z + j, nz - 1) % q->n) * slice + i];
+            s += q->w[j + r] * ring[(size_t)(vv__clampi(z + j, nz - 1) % q->n) * slice + i];
         float v = floorf(s + 0.5f);
         put(q, i, v < 0 ? 0 : v > (float)top ? top : (uint32_t)v);
     }
@@ -303,11 +298,11 @@ static void rows_median(vv__filter *q, int64_t y0, int64_t y1, int t)
             int k = 0;
             for (int64_t dz = -r; dz <= r; dz++) {
                 const uint8_t *sl = (const uint8_t *)q->ring +
-                                    (size_t)(clampi(z + dz, nz - 1) % q->n) * slice * q->vs;
+                                    (size_t)(vv__clampi(z + dz, nz - 1) % q->n) * slice * q->vs;
                 for (int64_t dy = -r; dy <= r; dy++) {
-                    size_t row = (size_t)(clampi(y + dy, ny - 1) * nx);
+                    size_t row = (size_t)(vv__clampi(y + dy, ny - 1) * nx);
                     for (int64_t dx = -r; dx <= r; dx++)
-                        nb[k++] = get(sl, q->vs, row + (size_t)clampi(x + dx, nx - 1));
+                        nb[k++] = get(sl, q->vs, row + (size_t)vv__clampi(x + dx, nx - 1));
                 }
             }
             put(q, (size_t)(y * nx + x), select_kth(nb, m, m / 2));

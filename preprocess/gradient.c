@@ -10,17 +10,12 @@
 static const int32_t kD[5] = {-1, -2, 0, 2, 1};
 static const int32_t kS[5] = {1, 4, 6, 4, 1};
 
-static int64_t clampi(int64_t v, int64_t hi)
-{
-    return v < 0 ? 0 : v > hi ? hi : v;
-}
-
 static int32_t voxel(const void *vol, size_t vsize, const uint64_t d[3], int64_t x, int64_t y,
                      int64_t z)
 {
-    uint64_t i = ((uint64_t)clampi(z, (int64_t)d[2] - 1) * d[1] +
-                  (uint64_t)clampi(y, (int64_t)d[1] - 1)) * d[0] +
-                 (uint64_t)clampi(x, (int64_t)d[0] - 1);
+    uint64_t i = ((uint64_t)vv__clampi(z, (int64_t)d[2] - 1) * d[1] +
+                  (uint64_t)vv__clampi(y, (int64_t)d[1] - 1)) * d[0] +
+                 (uint64_t)vv__clampi(x, (int64_t)d[0] - 1);
     return vsize == 1 ? ((const uint8_t *)vol)[i] : ((const uint16_t *)vol)[i];
 }
 
@@ -121,7 +116,7 @@ static void slice_planes(vv__grad *g, const void *slice, int32_t *p)
         for (int64_t x = 0; x < nx; x++) {
             int32_t d = 0, s = 0;
             for (int i = 0; i < 5; i++) {
-                int64_t xx = clampi(x + i - 2, nx - 1);
+                int64_t xx = vv__clampi(x + i - 2, nx - 1);
                 int32_t f = g->vsize == 1 ? ((const uint8_t *)slice)[y * nx + xx]
                                           : ((const uint16_t *)slice)[y * nx + xx];
                 d += kD[i] * f;
@@ -136,7 +131,7 @@ static void slice_planes(vv__grad *g, const void *slice, int32_t *p)
         for (int64_t x = 0; x < nx; x++) {
             int32_t a = 0, b = 0, c = 0;
             for (int j = 0; j < 5; j++) {
-                int64_t yy = clampi(y + j - 2, ny - 1);
+                int64_t yy = vv__clampi(y + j - 2, ny - 1);
                 a += kS[j] * g->tmp_d[yy * nx + x];
                 b += kD[j] * g->tmp_s[yy * nx + x];
                 c += kS[j] * g->tmp_s[yy * nx + x];
@@ -154,7 +149,7 @@ static int produce(vv__grad *g, uint64_t o)
     int32_t *gx = g->out, *gy = g->out + g->n, *gz = g->out + 2 * g->n;
     memset(g->out, 0, g->n * 3 * sizeof(int32_t));
     for (int k = 0; k < 5; k++) {
-        const int32_t *p = planes(g, (uint64_t)clampi((int64_t)o + k - 2, last));
+        const int32_t *p = planes(g, (uint64_t)vv__clampi((int64_t)o + k - 2, last));
         const int32_t *px = p, *py = p + g->n, *pz = p + 2 * g->n;
         for (size_t i = 0; i < g->n; i++) {
             gx[i] += kS[k] * px[i];

@@ -123,6 +123,12 @@ void vv__lstream_destroy(vv__lstream *ls);
 /* Bytes the chain holds. */
 uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uint32_t A,
                            int levels);
+/* v clamped to 0..hi: an index past a border reads the border's voxel. */
+static inline int64_t vv__clampi(int64_t v, int64_t hi)
+{
+    return v < 0 ? 0 : v > hi ? hi : v;
+}
+
 /* The ingest's filter over a stream of nz slices of nx * ny voxels (u8 or u16, vs bytes):
  * push each slice, then take every output slice that is ready (vv__filter_next, NULL when
  * none is) before the next push (after the last push, the last r come out); an output's buffer lasts until the next call. threads

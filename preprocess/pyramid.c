@@ -225,11 +225,6 @@ static const uint8_t *slot(const vv__lstream *ls, uint64_t z)
     return ls->ring + (z % ls->R) * ls->slice_bytes;
 }
 
-static int64_t clampi(int64_t v, int64_t hi)
-{
-    return v < 0 ? 0 : v > hi ? hi : v;
-}
-
 static int emit_row(vv__lstream *ls, uint32_t bz)
 {
     const int64_t S = ls->B + 2 * (int64_t)ls->A;
@@ -251,10 +246,10 @@ static int emit_row(vv__lstream *ls, uint32_t bz)
             int64_t lo = x0 < 0 ? -x0 : 0, hi = x0 + S > gx ? gx - x0 : S;
             uint8_t *o = buf;
             for (int64_t k = 0; k < S; k++) {
-                const uint8_t *src = slot(ls, (uint64_t)clampi((int64_t)bz * ls->B - ls->A + k,
+                const uint8_t *src = slot(ls, (uint64_t)vv__clampi((int64_t)bz * ls->B - ls->A + k,
                                                                nz - 1));
                 for (int64_t j = 0; j < S; j++) {
-                    int64_t yy = clampi((int64_t)by * ls->B - ls->A + j, gy - 1) - oy;
+                    int64_t yy = vv__clampi((int64_t)by * ls->B - ls->A + j, gy - 1) - oy;
                     const uint8_t *row = src + (size_t)(yy * nx) * vs;
                     memcpy(o + (size_t)lo * vs, row + (size_t)(x0 + lo - ox) * vs,
                            (size_t)(hi - lo) * vs);
