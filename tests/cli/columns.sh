@@ -5,7 +5,8 @@
 # a mapped float scan in big-endian order and a gzip input (copied to a scratch file that is
 # gone afterwards); a budget below the whole-slice need picks bands across the width and peak RSS stays
 # within it; an ingest killed while reading squares or bands resumes to the same store; a resume
-# with other columns is refused. Usage: columns.sh VOLVAULT CMP_STORES
+# with other columns is refused. Under a sanitizer (VV_SANITIZED set) a subset that takes
+# every path once. Usage: columns.sh VOLVAULT CMP_STORES
 set -u
 vv=$1
 cmp_stores=$2
@@ -22,12 +23,21 @@ same() { # NAME A B
 
 "$vv" phantom --size 300,257,130 -o p --quiet >/dev/null || { echo "FAIL phantom"; exit 1; }
 in=(p.nhdr --labels p-labels.nhdr --labels2 p-labels.nhdr --quiet)
-for layout in "--brick 32 --apron 1 --gradients" "--brick 16 --apron 2" "--brick 8 --apron 4" \
-    "--brick 16 --apron 3 --gradients" "--brick 32 --apron 0"; do
+layouts=("--brick 32 --apron 1 --gradients" "--brick 16 --apron 2" "--brick 8 --apron 4"
+    "--brick 16 --apron 3 --gradients" "--brick 32 --apron 0")
+kills=("30 --tile 4" "70 --tile 4" "45 --memory 150M" "85 --memory 150M")
+if [ -n "${VV_SANITIZED:-}" ]; then
+    # Under the sanitizers (ten times slower) every path once: squares and bands, gradients,
+    # a deep apron, a kill in each reading; the plain build runs the whole matrix.
+    layouts=("--brick 32 --apron 1 --gradients" "--brick 8 --apron 4")
+    kills=("30 --tile 4" "85 --memory 150M")
+fi
+for layout in "${layouts[@]}"; do
     # shellcheck disable=SC2086
     "$vv" ingest "${in[@]}" $layout -o ref.vv --force >/dev/null || { fail "$layout: whole slices"; continue; }
     tiles="2 8"
     [ "$layout" = "--brick 32 --apron 1 --gradients" ] && tiles="2 4 8"
+    [ -n "${VV_SANITIZED:-}" ] && [ "$layout" = "--brick 32 --apron 1 --gradients" ] && tiles="2 4"
     for t in $tiles; do
         # shellcheck disable=SC2086
         out=$("$vv" ingest "${in[@]}" $layout --tile "$t" -o t.vv --force) || { fail "$layout --tile $t"; continue; }
@@ -77,7 +87,7 @@ t0=$(date +%s.%N)
 "$vv" ingest "${win[@]}" --tile 4 -o k0.vv >/dev/null || fail "--tile 4"
 full=$(echo "$(date +%s.%N) - $t0" | bc -l)
 skipped_any=0
-for run in "30 --tile 4" "70 --tile 4" "45 --memory 150M" "85 --memory 150M"; do
+for run in "${kills[@]}"; do
     frac=${run%% *}
     read -r -a how <<<"${run#* }"
     rm -rf k.vv k.vv.partial
