@@ -28,7 +28,7 @@ struct vv_label_lut {
     size_t gspan_floats, gspan_cap;
     uint32_t visible[VV_LABEL_IDS + 1]; /* prefix counts of dense ids with opacity > 0 */
     span *spans;
-    size_t nspans, cap_spans;
+    size_t nspans;
     uint64_t version; /* bumped by every change, so that the GPU copy is refreshed */
     vv_label *names; /* owned copy of the table the names come from */
     size_t count;
@@ -191,7 +191,65 @@ static int spans_apply(vv_label_lut *l, uint32_t lo, uint32_t hi, uint32_t set,
     free(l->spans);
     l->spans = out;
     l->nspans = n;
-    l->cap_spans = cap;
+    return 0;
+}
+
+static int cmp_u32(const void *a, const void *b)
+{
+    uint32_t x = *(const uint32_t *)a, y = *(const uint32_t *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* The override (as spans_apply) for each of n single ids past the dense table, in one sweep
+ * over the spans: ids sorted, each splitting the span it falls in or making its own. */
+static int spans_apply_ids(vv_label_lut *l, uint32_t *ids, size_t n, uint32_t set,
+                           const float rgba[4])
+{
+    qsort(ids, n, sizeof *ids, cmp_u32);
+    span *out = malloc((3 * l->nspans + 2 * n + 1) * sizeof *out);
+    if (out == NULL)
+        return -1;
+    size_t k = 0, j = 0;
+    const span fresh = {0, 0, set, {rgba[0], rgba[1], rgba[2], rgba[3]}};
+    for (size_t i = 0; i <= l->nspans; i++) {
+        const span *sp = i < l->nspans ? &l->spans[i] : NULL;
+        /* The ids before this span: spans of their own. */
+        for (; j < n && (sp == NULL || ids[j] < sp->lo); j++) {
+            if (j && ids[j] == ids[j - 1])
+                continue;
+            out[k] = fresh;
+            out[k].lo = out[k].hi = ids[j];
+            k++;
+        }
+        if (sp == NULL)
+            break;
+        uint64_t cur = sp->lo;
+        for (; j < n && ids[j] <= sp->hi; j++) {
+            if (ids[j] < cur)
+                continue; /* the same id again */
+            if (ids[j] > cur) {
+                out[k] = *sp;
+                out[k].lo = (uint32_t)cur;
+                out[k++].hi = ids[j] - 1;
+            }
+            span mid = *sp;
+            mid.lo = mid.hi = ids[j];
+            mid.set |= set;
+            if (set & 1)
+                memcpy(mid.rgba, rgba, 3 * sizeof *rgba);
+            if (set & 2)
+                mid.rgba[3] = rgba[3];
+            out[k++] = mid;
+            cur = (uint64_t)ids[j] + 1;
+        }
+        if (cur <= sp->hi) {
+            out[k] = *sp;
+            out[k++].lo = (uint32_t)cur;
+        }
+    }
+    free(l->spans);
+    l->spans = out;
+    l->nspans = k;
     return 0;
 }
 
@@ -271,7 +329,6 @@ void vv_label_lut_reset(vv_label_lut *l)
             sp->rgba[c] = sorted[i].rgb[c] / 255.0f;
         sp->rgba[3] = 1;
     }
-    l->cap_spans = high;
     free(sorted);
     for (size_t i = 0; i < l->count; i++)
         if (l->names[i].has_rgb && l->names[i].id < VV_LABEL_IDS)
@@ -454,13 +511,32 @@ static int apply_spec(vv_label_lut *l, const char *spec, vv_error *err)
                                     item);
             bad = apply_range(l, lo, hi, &act);
         } else {
-            int hits = 0;
+            /* The dense ids one by one; those past it gathered, to go in in one sweep. */
+            size_t hits = 0, nhigh = 0;
+            uint32_t *high = NULL;
             for (size_t i = 0; i < l->count && !bad; i++)
                 if (fnmatch(item, l->names[i].name, FNM_CASEFOLD) == 0) {
-                    bad = apply_range(l, l->names[i].id, l->names[i].id, &act);
+                    uint32_t id = l->names[i].id;
                     hits++;
+                    if (id < VV_LABEL_IDS) {
+                        bad = apply_range(l, id, id, &act);
+                    } else if (act.set_rgb || act.set_alpha) {
+                        if ((nhigh & (nhigh - 1)) == 0) { /* 0, 1, 2, 4, ...: grow */
+                            uint32_t *h = realloc(high, (nhigh ? 2 * nhigh : 1) * sizeof *h);
+                            bad = h == NULL;
+                            high = h ? h : high;
+                        }
+                        if (!bad)
+                            high[nhigh++] = id;
+                    }
                 }
-            if (hits == 0)
+            if (!bad && nhigh) {
+                float c[4] = {act.rgb[0], act.rgb[1], act.rgb[2], act.alpha};
+                bad = spans_apply_ids(l, high, nhigh,
+                                      (act.set_rgb ? 1u : 0u) | (act.set_alpha ? 2u : 0u), c);
+            }
+            free(high);
+            if (hits == 0 && !bad)
                 return vv_error_set(err, VV_ENOTFOUND, 0,
                                     "--labels: no label named '%s' in %s", item, l->source);
         }

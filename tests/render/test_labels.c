@@ -627,6 +627,37 @@ static void lut_wide(void)
     CHECK(!vv_label_lut_any_visible(l, 3000000000u, UINT32_MAX - 1));
     CHECK(vv_label_lut_opacity(l, 70020) == 1 && vv_label_lut_opacity(l, 70021) == 0);
     CHECK(vv_label_lut_any_visible(l, 70000, 70030) && !vv_label_lut_any_visible(l, 70021, 80000));
+    vv_label_lut_destroy(l);
+    /* A name pattern over 20 000 names past 16 bits (one sweep, not one per name), some of
+     * them inside an override span. */
+    enum { NN = 20000 };
+    vv_label *many = calloc(NN, sizeof *many);
+    REQUIRE(many != NULL);
+    for (int i = 0; i < NN; i++) {
+        many[i].id = 100000u + 3u * (uint32_t)i;
+        snprintf(many[i].name, sizeof many[i].name, "cell_%05d", i);
+    }
+    m.labels = many;
+    m.label_count = NN;
+    REQUIRE_OK(vv_label_lut_create(&l, &m, NULL, &e), &e);
+    REQUIRE_OK(vv_label_lut_apply(l, "100000-100100:opacity=0.5,cell_1*:off,cell_00001:color=ff0000", &e), &e);
+    int wrong = 0;
+    for (int i = 0; i < NN; i++) {
+        uint32_t id = many[i].id;
+        float want = many[i].name[5] == '1' ? 0.0f : id <= 100100 ? 0.5f : 1.0f;
+        wrong += vv_label_lut_opacity(l, id) != want;
+        wrong += vv_label_lut_opacity(l, id + 1) != (id + 1 <= 100100 ? 0.5f : 1.0f);
+    }
+    CHECK_EQ(wrong, 0);
+    vv_label_lut_color(l, 100003, c); /* cell_00001, inside the span: red, half opaque */
+    CHECK(c[0] == 1 && c[1] == 0 && c[2] == 0 && c[3] == 0.5f);
+    CHECK(!vv_label_lut_any_visible(l, many[10000].id, many[10000].id) &&
+          vv_label_lut_any_visible(l, many[10000].id, many[10000].id + 1));
+    vv_label_lut_destroy(l);
+    free(many);
+    m.labels = names;
+    m.label_count = 3;
+    REQUIRE_OK(vv_label_lut_create(&l, &m, NULL, &e), &e);
     /* A reset brings the table's colours back. */
     vv_label_lut_reset(l);
     vv_label_lut_color(l, 4000000000u, c);
