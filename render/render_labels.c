@@ -143,6 +143,19 @@ float vv_label_lut_opacity(const vv_label_lut *l, uint32_t id)
     return c[3];
 }
 
+/* sp over ids lo..hi with an override (set & 1: rgb, set & 2: opacity) on top. */
+static span overridden(span sp, uint32_t lo, uint32_t hi, uint32_t set, const float rgba[4])
+{
+    sp.lo = lo;
+    sp.hi = hi;
+    sp.set |= set;
+    if (set & 1)
+        memcpy(sp.rgba, rgba, 3 * sizeof *rgba);
+    if (set & 2)
+        sp.rgba[3] = rgba[3];
+    return sp;
+}
+
 /* Applies an override (set & 1: rgb, set & 2: opacity) to ids lo..hi, all past the dense
  * table: spans that overlap are split, the uncovered gaps get spans of their own. */
 static int spans_apply(vv_label_lut *l, uint32_t lo, uint32_t hi, uint32_t set,
@@ -153,12 +166,13 @@ static int spans_apply(vv_label_lut *l, uint32_t lo, uint32_t hi, uint32_t set,
     if (out == NULL)
         return -1;
     size_t n = 0;
+    const span none = {0}; /* an id outside every span: nothing overridden */
     uint64_t cur = lo; /* the next id of [lo, hi] not yet covered */
     for (size_t i = 0; i < l->nspans; i++) {
         span sp = l->spans[i];
         if (sp.hi < lo || sp.lo > hi) {
             if (sp.lo > hi && cur <= hi) { /* the gap before the first span past hi */
-                out[n++] = (span){(uint32_t)cur, hi, set, {rgba[0], rgba[1], rgba[2], rgba[3]}};
+                out[n++] = overridden(none, (uint32_t)cur, hi, set, rgba);
                 cur = (uint64_t)hi + 1;
             }
             out[n++] = sp;
@@ -170,16 +184,8 @@ static int spans_apply(vv_label_lut *l, uint32_t lo, uint32_t hi, uint32_t set,
         }
         uint32_t a = sp.lo > lo ? sp.lo : lo, b = sp.hi < hi ? sp.hi : hi;
         if (cur < a)
-            out[n++] = (span){(uint32_t)cur, a - 1, set, {rgba[0], rgba[1], rgba[2], rgba[3]}};
-        span mid = sp;
-        mid.lo = a;
-        mid.hi = b;
-        mid.set |= set;
-        if (set & 1)
-            memcpy(mid.rgba, rgba, 3 * sizeof *rgba);
-        if (set & 2)
-            mid.rgba[3] = rgba[3];
-        out[n++] = mid;
+            out[n++] = overridden(none, (uint32_t)cur, a - 1, set, rgba);
+        out[n++] = overridden(sp, a, b, set, rgba);
         cur = (uint64_t)b + 1;
         if (sp.hi > hi) { /* the part after hi */
             out[n] = sp;
@@ -187,7 +193,7 @@ static int spans_apply(vv_label_lut *l, uint32_t lo, uint32_t hi, uint32_t set,
         }
     }
     if (cur <= hi)
-        out[n++] = (span){(uint32_t)cur, hi, set, {rgba[0], rgba[1], rgba[2], rgba[3]}};
+        out[n++] = overridden(none, (uint32_t)cur, hi, set, rgba);
     free(l->spans);
     l->spans = out;
     l->nspans = n;
@@ -210,16 +216,14 @@ static int spans_apply_ids(vv_label_lut *l, uint32_t *ids, size_t n, uint32_t se
     if (out == NULL)
         return -1;
     size_t k = 0, j = 0;
-    const span fresh = {0, 0, set, {rgba[0], rgba[1], rgba[2], rgba[3]}};
+    const span none = {0};
     for (size_t i = 0; i <= l->nspans; i++) {
         const span *sp = i < l->nspans ? &l->spans[i] : NULL;
         /* The ids before this span: spans of their own. */
         for (; j < n && (sp == NULL || ids[j] < sp->lo); j++) {
             if (j && ids[j] == ids[j - 1])
                 continue;
-            out[k] = fresh;
-            out[k].lo = out[k].hi = ids[j];
-            k++;
+            out[k++] = overridden(none, ids[j], ids[j], set, rgba);
         }
         if (sp == NULL)
             break;
@@ -232,14 +236,7 @@ static int spans_apply_ids(vv_label_lut *l, uint32_t *ids, size_t n, uint32_t se
                 out[k].lo = (uint32_t)cur;
                 out[k++].hi = ids[j] - 1;
             }
-            span mid = *sp;
-            mid.lo = mid.hi = ids[j];
-            mid.set |= set;
-            if (set & 1)
-                memcpy(mid.rgba, rgba, 3 * sizeof *rgba);
-            if (set & 2)
-                mid.rgba[3] = rgba[3];
-            out[k++] = mid;
+            out[k++] = overridden(*sp, ids[j], ids[j], set, rgba);
             cur = (uint64_t)ids[j] + 1;
         }
         if (cur <= sp->hi) {
