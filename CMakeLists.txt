@@ -29,7 +29,9 @@ if(VV_FUZZ)
   add_link_options(-fsanitize=address,undefined)
 endif()
 if(VV_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  # -O1 (after the build type's flags, so it wins over Debug's -O0) as the sanitizers' own
+  # documentation advises: the CI's sanitizer stage runs about three times faster, asserts kept.
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all -O1)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

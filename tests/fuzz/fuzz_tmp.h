@@ -4,21 +4,39 @@
 #ifndef VV_FUZZ_TMP_H
 #define VV_FUZZ_TMP_H
 
+#include <ftw.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <unistd.h>
 
 static char fuzz_path[4096];
+static char fuzz_dir[4000];
+
+static int fuzz_rm_one(const char *path, const struct stat *st, int flag, struct FTW *ftw)
+{
+    (void)st;
+    (void)flag;
+    (void)ftw;
+    remove(path);
+    return 0;
+}
+
+/* At exit the scratch folder goes, with whatever the last input left in it. */
+static void fuzz_tmp_cleanup(void)
+{
+    if (fuzz_dir[0])
+        nftw(fuzz_dir, fuzz_rm_one, 16, FTW_DEPTH | FTW_PHYS);
+}
 
 static void fuzz_tmp_init(const char *file_name)
 {
     const char *tmp = getenv("TMPDIR");
-    char dir[4000];
-    snprintf(dir, sizeof dir, "%s/vvfuzz-XXXXXX", tmp ? tmp : "/tmp");
-    if (mkdtemp(dir) == NULL)
+    snprintf(fuzz_dir, sizeof fuzz_dir, "%s/vvfuzz-XXXXXX", tmp ? tmp : "/tmp");
+    if (mkdtemp(fuzz_dir) == NULL)
         abort();
-    snprintf(fuzz_path, sizeof fuzz_path, "%s/%s", dir, file_name);
+    atexit(fuzz_tmp_cleanup);
+    snprintf(fuzz_path, sizeof fuzz_path, "%s/%s", fuzz_dir, file_name);
 }
 
 /* Writes n bytes to path (fuzz_path for the one-file targets). */
