@@ -100,6 +100,8 @@ add_library(volvault_core STATIC
   preprocess/ingest.c
   datasets/phantom.c
   analysis/analysis_stats.c
+  analysis/analysis_mesh.c
+  analysis/analysis_region.c
   render/render_tf.c
   render/render_labels.c
   render/render_slice.c
@@ -146,6 +148,8 @@ target_link_libraries(volvault_serve PUBLIC volvault_core JPEG::JPEG)
 
 add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c
   apps/cmd_stats.c
+  apps/cmd_mesh.c
+  apps/cmd_measure.c
   apps/cmd_slice.c
   apps/cmd_parc.c
   apps/cmd_lightfield.c

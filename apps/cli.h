@@ -55,10 +55,18 @@ int vv_cmd_parc_calibrate(int argc, char **argv);
 int vv_cmd_lightfield(int argc, char **argv);
 int vv_cmd_world(int argc, char **argv);
 int vv_cmd_serve(int argc, char **argv);
+int vv_cmd_mesh(int argc, char **argv);
+int vv_cmd_measure(int argc, char **argv);
+
+/* A label list for --label: "all" (*ids = NULL), ids, names of the label table and ranges
+ * A-B, comma separated; sorted, without repeats. Prints the error; 0 on success. */
+int vv_cli_label_set(const char *cmd, const vv_store_meta *m, const char *spec, uint32_t **ids,
+                     size_t *n);
 
 extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usage_export[], vv_usage_phantom[],
     vv_usage_render[], vv_usage_stats[], vv_usage_histogram[],
     vv_usage_slice[], vv_usage_verify[], vv_usage_parc[],
-    vv_usage_lightfield[], vv_usage_world[], vv_usage_serve[];
+    vv_usage_lightfield[], vv_usage_world[], vv_usage_serve[], vv_usage_mesh[],
+    vv_usage_measure[];
 
 #endif

@@ -31,6 +31,7 @@ target_include_directories(test_ingest PRIVATE ${NIFTI2_INC}/nifti)
 vv_test_suite(stats analysis/test_stats.c TIMEOUT 300
   CASES brute_compare brute_wide refusals real_aal)
 target_include_directories(test_stats PRIVATE ${NIFTI2_INC}/nifti)
+vv_test_suite(mesh analysis/test_mesh.c CASES table closed sphere)
 
 vv_test_suite(faults reliability/test_faults.c TIMEOUT 300 LABELS "gl"
   CASES flipped_bytes truncated_db)
@@ -83,6 +84,8 @@ set_tests_properties(cli.selfcontained PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.zarr COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/zarr.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.zarr PROPERTIES TIMEOUT 300 LABELS unit)
 add_test(NAME cli.dicom COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/dicom.sh $<TARGET_FILE:volvault>)
+add_test(NAME cli.mesh COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/mesh.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.mesh PROPERTIES TIMEOUT 300 LABELS unit)
 add_test(NAME cli.labels32 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/labels32.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.labels32 PROPERTIES TIMEOUT 300 LABELS "gl")
 set_tests_properties(cli.dicom PROPERTIES TIMEOUT 300 LABELS unit)

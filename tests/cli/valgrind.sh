@@ -33,6 +33,7 @@ for c in readers_raw readers_nrrd readers_nifti readers_mhd readers_tiff pyramid
     run "ingest.$c" "$t/test_ingest" "$c"
 done
 for c in brute_compare refusals real_aal; do run "stats.$c" "$t/test_stats" "$c"; done
+for c in table closed; do run "mesh.$c" "$t/test_mesh" "$c"; done
 for c in lut_spec slice_aniso slice_hippocampus compose_views; do run "labels.$c" "$t/test_labels" "$c"; done
 for f in "$t"/fuzz/fuzz_*; do
     n=$(basename "$f")
@@ -47,6 +48,9 @@ run cli.verify "$vv" verify "$tmp/p.vv" --deep
 run cli.stats "$vv" stats "$tmp/p.vv" --json --quiet
 run cli.slice "$vv" slice "$tmp/p.vv" --plane 24,24,24,1,1,1 --overlay both -o "$tmp/s.png"
 run cli.histogram "$vv" histogram "$tmp/p.vv" --label bone -o "$tmp/h" --quiet
+run cli.mesh_ply "$vv" mesh "$tmp/p.vv" --label all -o "$tmp/m.ply" --quiet
+run cli.mesh_stl "$vv" mesh "$tmp/p.vv" --iso 1200 -o "$tmp/m.stl" --quiet
+run cli.measure_volume "$vv" measure "$tmp/p.vv" volume --ball 20,20,20,9 --label bone --histogram 8 --json --quiet
 # Formats: OME-Zarr out and in (v2 and v3 with shards), NIfTI out, a JPEG-lossless DICOM in.
 run cli.export_zarr2 "$vv" export "$tmp/p.vv" -o "$tmp/e2.zarr" --quiet
 run cli.export_zarr3 "$vv" export "$tmp/p.vv" -o "$tmp/e3.zarr" --zarr 3 --chunk 16 --quiet
