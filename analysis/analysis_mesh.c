@@ -252,7 +252,10 @@ typedef struct walker {
     size_t nxp, nyp;    /* padded plane */
     vv_transform to;    /* level index to output coordinates */
     int flip;           /* the transform mirrors: wind the other way */
-    double ref[3];      /* volumes are summed about this point */
+    double ref[3];      /* volumes are summed about this point (level index) */
+    double cof[9], det; /* the cofactor matrix and determinant of the map's linear part:
+                         * areas and volumes are mapped by them */
+    vv_mesh_region *last; /* the region of the last triangle */
     float thr;
     /* Vertex numbers + 1 of the edges of the two planes a layer spans (x and y edges, two
      * sides each) and of the z edges between them; the entries set, to clear them. */
@@ -321,19 +324,22 @@ static void add_triangle(walker *w, uint32_t id, uint32_t a, uint32_t b, uint32_
         pb = pc;
         pc = t;
     }
-    vv_mesh_region *r = region_get(&w->reg, id);
-    if (r == NULL) {
-        w->oom = 1;
-        return;
+    if (w->last == NULL || w->last->id != id) {
+        w->last = region_get(&w->reg, id);
+        if (w->last == NULL) {
+            w->oom = 1;
+            return;
+        }
     }
+    vv_mesh_region *r = w->last;
+    /* In level index coordinates (about the middle of the grid), then mapped: a linear map
+     * M takes the area vector n to cof(M) n and volumes to det(M) times theirs. */
     double q[3][3];
     const double *src[3] = {pa, pb, pc};
-    for (int k = 0; k < 3; k++) {
-        vv_transform_apply(&w->to, src[k], q[k]);
+    for (int k = 0; k < 3; k++)
         for (int i = 0; i < 3; i++)
-            q[k][i] -= w->ref[i];
-    }
-    double u[3], v[3], n[3];
+            q[k][i] = src[k][i] - w->ref[i];
+    double u[3], v[3], n[3], nw[3];
     for (int i = 0; i < 3; i++) {
         u[i] = q[1][i] - q[0][i];
         v[i] = q[2][i] - q[0][i];
@@ -341,13 +347,12 @@ static void add_triangle(walker *w, uint32_t id, uint32_t a, uint32_t b, uint32_
     n[0] = u[1] * v[2] - u[2] * v[1];
     n[1] = u[2] * v[0] - u[0] * v[2];
     n[2] = u[0] * v[1] - u[1] * v[0];
-    r->area += 0.5 * sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    for (int i = 0; i < 3; i++)
+        nw[i] = w->cof[3 * i] * n[0] + w->cof[3 * i + 1] * n[1] + w->cof[3 * i + 2] * n[2];
+    r->area += 0.5 * sqrt(nw[0] * nw[0] + nw[1] * nw[1] + nw[2] * nw[2]);
     /* Signed volume of the tetrahedron (ref, a, b, c): the sums of a closed surface give
      * the volume it encloses. */
-    r->volume += (q[0][0] * (q[1][1] * q[2][2] - q[1][2] * q[2][1]) -
-                  q[0][1] * (q[1][0] * q[2][2] - q[1][2] * q[2][0]) +
-                  q[0][2] * (q[1][0] * q[2][1] - q[1][1] * q[2][0])) /
-                 6.0;
+    r->volume += w->det * (q[0][0] * n[0] + q[0][1] * n[1] + q[0][2] * n[2]) / 6.0;
     r->triangles++;
     if (w->sink == NULL)
         return;
@@ -426,10 +431,15 @@ static void layer(walker *w, const void *lo, const void *hi, int64_t cz)
         const uint32_t *a = (const uint32_t *)lo + o, *b = a + nxp,
                        *c = (const uint32_t *)hi + o, *d = c + nxp;
         for (size_t xx = 0; xx + 1 < nxp; xx++) {
-            uint32_t v0 = a[xx];
-            if (a[xx + 1] == v0 && b[xx] == v0 && b[xx + 1] == v0 && c[xx] == v0 &&
-                c[xx + 1] == v0 && d[xx] == v0 && d[xx + 1] == v0)
+            /* Two neighbours of a row at once: a cell with one value has no surface. */
+            uint64_t ra, rb, rc, rd;
+            memcpy(&ra, a + xx, 8);
+            memcpy(&rb, b + xx, 8);
+            memcpy(&rc, c + xx, 8);
+            memcpy(&rd, d + xx, 8);
+            if (ra == rb && ra == rc && ra == rd && (uint32_t)ra == (uint32_t)(ra >> 32))
                 continue;
+            uint32_t v0 = a[xx];
             uint32_t v[8] = {v0, a[xx + 1], b[xx], b[xx + 1], c[xx], c[xx + 1], d[xx], d[xx + 1]};
             for (int k = 0; k < 8; k++) {
                 uint32_t r = v[k];
@@ -517,6 +527,14 @@ static int id_wanted(const vv_mesh_desc *d, uint32_t id)
     return lo < d->nids && d->ids[lo] == id;
 }
 
+/* The region a stored label id belongs to (0: not meshed). */
+static uint32_t region_of(const vv_mesh_desc *d, uint32_t merged, uint32_t v)
+{
+    if (v == 0 || !id_wanted(d, v))
+        return 0;
+    return merged ? merged : v;
+}
+
 void vv_mesh_desc_default(vv_mesh_desc *d)
 {
     memset(d, 0, sizeof *d);
@@ -563,8 +581,20 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
     double det = t[0] * (t[5] * t[10] - t[6] * t[9]) - t[1] * (t[4] * t[10] - t[6] * t[8]) +
                  t[2] * (t[4] * t[9] - t[5] * t[8]);
     w.flip = det < 0;
-    double mid[3] = {(double)w.n[0] / 2, (double)w.n[1] / 2, (double)w.n[2] / 2};
-    vv_transform_apply(&w.to, mid, w.ref);
+    w.det = det; /* with the winding flipped for a mirroring map, the sign comes out right */
+    /* cof(M) = det(M) M^-T */
+    w.cof[0] = (t[5] * t[10] - t[6] * t[9]);
+    w.cof[1] = (t[6] * t[8] - t[4] * t[10]);
+    w.cof[2] = (t[4] * t[9] - t[5] * t[8]);
+    w.cof[3] = (t[2] * t[9] - t[1] * t[10]);
+    w.cof[4] = (t[0] * t[10] - t[2] * t[8]);
+    w.cof[5] = (t[1] * t[8] - t[0] * t[9]);
+    w.cof[6] = (t[1] * t[6] - t[2] * t[5]);
+    w.cof[7] = (t[2] * t[4] - t[0] * t[6]);
+    w.cof[8] = (t[0] * t[5] - t[1] * t[4]);
+    w.ref[0] = (double)w.n[0] / 2;
+    w.ref[1] = (double)w.n[1] / 2;
+    w.ref[2] = (double)w.n[2] / 2;
 
     const size_t plane = w.nxp * w.nyp, es = vv_type_size(ci->type);
     const uint64_t S = m->brick;
@@ -574,6 +604,7 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
     w.emap[0] = calloc(plane * 4, sizeof(uint32_t));
     w.emap[1] = calloc(plane * 4, sizeof(uint32_t));
     w.zmap = calloc(plane * 2, sizeof(uint32_t));
+    uint32_t *lut = NULL;
     int rc = VV_OK;
     if (!planes || !raw || !w.emap[0] || !w.emap[1] || !w.zmap) {
         rc = vv_error_set(err, VV_ENOMEM, 0, "%s: out of memory for a %llux%llu slab", path,
@@ -586,8 +617,25 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
     memcpy(&pad, w.scalar ? (void *)&pad_f : (void *)&pad_u, 4);
     for (size_t i = 0; i < plane; i++)
         planes[i] = pad;
-    /* Labels not meshed read as background; merged ones as the first listed. */
+    /* Labels not meshed read as background; merged ones as the first listed. Stored values
+     * of 8 and 16 bits go through a table (the scan's as float bits). */
     uint32_t merged = d->merge && d->ids && d->nids ? d->ids[0] : 0;
+    if (es <= 2) {
+        size_t nl = es == 1 ? 256 : 65536;
+        lut = malloc(nl * sizeof *lut);
+        if (lut == NULL) {
+            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+            goto done;
+        }
+        for (size_t v = 0; v < nl; v++) {
+            if (w.scalar) {
+                float f = (float)((double)v * ci->scale + ci->offset);
+                memcpy(&lut[v], &f, 4);
+            } else {
+                lut[v] = region_of(d, merged, (uint32_t)v);
+            }
+        }
+    }
     vv_progress pr;
     if (d->progress) {
         vv_progress_begin(&pr, "mesh", w.n[2]);
@@ -610,25 +658,26 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
         }
         for (uint64_t p = 0; p < np; p++) {
             uint32_t *dst = planes + (p + 1) * plane;
-            for (size_t i = 0; i < plane; i++)
-                dst[i] = pad;
-            if (p >= zr)
+            if (p >= zr) {
+                for (size_t i = 0; i < plane; i++)
+                    dst[i] = pad;
                 continue;
+            }
+            for (size_t i = 0; i < w.nxp; i++)
+                dst[i] = dst[plane - w.nxp + i] = pad;
             for (uint64_t y = 0; y < w.n[1]; y++) {
                 uint32_t *row = dst + (y + 1) * w.nxp + 1;
                 const uint8_t *src = (const uint8_t *)raw + ((p * w.n[1] + y) * w.n[0]) * es;
-                for (uint64_t x = 0; x < w.n[0]; x++) {
-                    uint32_t v = es == 1   ? src[x]
-                                 : es == 2 ? ((const uint16_t *)src)[x]
-                                           : ((const uint32_t *)src)[x];
-                    if (w.scalar) {
-                        float f = (float)(v * ci->scale + ci->offset);
-                        memcpy(&row[x], &f, 4);
-                    } else {
-                        row[x] = merged ? (id_wanted(d, v) ? merged : 0)
-                                        : (v && id_wanted(d, v) ? v : 0);
-                    }
-                }
+                row[-1] = row[w.n[0]] = pad;
+                if (es == 1)
+                    for (uint64_t x = 0; x < w.n[0]; x++)
+                        row[x] = lut[src[x]];
+                else if (es == 2)
+                    for (uint64_t x = 0; x < w.n[0]; x++)
+                        row[x] = lut[((const uint16_t *)src)[x]];
+                else
+                    for (uint64_t x = 0; x < w.n[0]; x++)
+                        row[x] = region_of(d, merged, ((const uint32_t *)src)[x]);
             }
         }
         for (uint64_t p = 0; p < np; p++) {
@@ -665,6 +714,7 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
             out->triangles += out->regions[i].triangles;
     }
 done:
+    free(lut);
     free(planes);
     free(raw);
     free(w.emap[0]);
