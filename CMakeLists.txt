@@ -113,6 +113,7 @@ add_library(volvault_core STATIC
   render/render_frame.c
   render/render_parc.c
   render/render_lightfield.c
+  render/render_mesh.c
   render/render_world.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c
   ${CMAKE_BINARY_DIR}/raycast_common_glsl.c

@@ -90,6 +90,27 @@ int vv_cmd_world(int argc, char **argv)
     for (int k = 0; k < w->cut_count; k++)
         printf("  cuts[%d]: %s, keeps the %s\n", k, cut_name(&w->cuts[k]),
                w->cuts[k].keep_outside ? "outside" : "inside");
+    for (int k = 0; k < w->mesh_count; k++) {
+        const vv_world_mesh *ms = &w->meshes[k];
+        const vv_mesh_geom *g = ms->geom;
+        double ml[3] = {INFINITY, INFINITY, INFINITY}, mh[3] = {-INFINITY, -INFINITY, -INFINITY};
+        for (size_t i = 0; i < g->nv; i++)
+            for (int c = 0; c < 3; c++) {
+                const double *m = ms->matrix;
+                double q = m[4 * c] * g->pos[3 * i] + m[4 * c + 1] * g->pos[3 * i + 1] +
+                           m[4 * c + 2] * g->pos[3 * i + 2] + m[4 * c + 3];
+                ml[c] = fmin(ml[c], q);
+                mh[c] = fmax(mh[c], q);
+            }
+        printf("  meshes[%d]%s%s: %s, %zu triangles, %zu vertices, world box (%g, %g, %g) .. (%g, "
+               "%g, %g), opacity %g, priority %d%s\n",
+               k, ms->name[0] ? " " : "", ms->name, wf->mesh_path[k], g->nt, g->nv, ml[0], ml[1],
+               ml[2], mh[0], mh[1], mh[2], ms->opacity, ms->priority,
+               ms->hidden ? ", hidden" : "");
+        for (int c = 0; c < ms->cut_count; c++)
+            printf("    cut %d: %s, keeps the %s\n", c, cut_name(&ms->cuts[c]),
+                   ms->cuts[c].keep_outside ? "outside" : "inside");
+    }
     for (int k = 0; k < w->light_count; k++) {
         const vv_light *l = &w->lights[k];
         printf("  lights[%d]: %s (%g, %g, %g), intensity %g\n", k,

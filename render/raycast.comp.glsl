@@ -106,6 +106,10 @@ uniform vec3 surf_light, surf_lcolor;
 #ifndef WSURF
 #define WSURF 0
 #endif
+// WMESH: the world has meshes (a hierarchy of boxes over their triangles, render_mesh.c).
+#ifndef WMESH
+#define WMESH 0
+#endif
 const int mode = MODE;
 const int shading = SHADING;
 const int labels = LABELS;
@@ -562,6 +566,106 @@ float surf_hit(int s, vec3 o, vec3 d, float t, float dt, vec3 view, out vec4 c)
     c = vec4(rgb, csg[20 * s + 3]);
     return b;
 }
+
+#if WMESH
+// ---- meshes: per node 8 floats (lo, skip, hi, first * 8 + count or -1), per triangle 20
+// (positions, normals, mesh), per mesh 16 (material, first cut, cuts), cuts of 20 floats;
+// vv__mesh_trace() and vv__mesh_shade() in render_mesh.c are the same.
+layout(std430, binding = 8) readonly buffer Mesh { float mf[]; };
+uniform int mesh_tri0, mesh_mat0, mesh_nodes;
+
+vec3 mf3(int i)
+{
+    return vec3(mf[i], mf[i + 1], mf[i + 2]);
+}
+
+// The nearest hit with tmin < t <= tmax that no cut removes (ties: the higher priority),
+// shaded into c; 1e30 when none.
+float mesh_next(vec3 o, vec3 d, float tmin, float tmax, vec3 view, out vec4 c)
+{
+    c = vec4(0.0);
+    vec3 inv = 1.0 / d;
+    for (int pass = 0; pass < 8; pass++) {
+        float best = tmax, bu = 0.0, bv = 0.0;
+        int found = -1, prio = 0;
+        for (int i = 0; i < mesh_nodes;) {
+            int b = 8 * i;
+            vec3 ta = (mf3(b) - o) * inv, tb = (mf3(b + 4) - o) * inv;
+            vec3 lo = min(ta, tb), hi = max(ta, tb);
+            float t0 = max(tmin, max(lo.x, max(lo.y, lo.z)));
+            float t1 = min(best, min(hi.x, min(hi.y, hi.z)));
+            if (t0 > t1) {
+                i = floatBitsToInt(mf[b + 3]);
+                continue;
+            }
+            int fc = floatBitsToInt(mf[b + 7]);
+            for (int k = 0; fc >= 0 && k < (fc & 7); k++) {
+                int tr = mesh_tri0 + 20 * ((fc >> 3) + k);
+                vec3 p0 = mf3(tr), e1 = mf3(tr + 3) - p0, e2 = mf3(tr + 6) - p0;
+                vec3 pv = cross(d, e2);
+                float det = dot(e1, pv);
+                if (abs(det) < 1e-20)
+                    continue;
+                float id = 1.0 / det;
+                vec3 tv = o - p0;
+                float u = dot(tv, pv) * id;
+                if (u < 0.0 || u > 1.0)
+                    continue;
+                vec3 qv = cross(tv, e1);
+                float v = dot(d, qv) * id;
+                if (v < 0.0 || u + v > 1.0)
+                    continue;
+                float t = dot(e2, qv) * id;
+                if (!(t > tmin && t <= best))
+                    continue;
+                int m = floatBitsToInt(mf[tr + 18]);
+                int pr = int(mf[mesh_mat0 + 16 * m + 8]);
+                if (found >= 0 && t == best && pr <= prio)
+                    continue;
+                best = t;
+                found = tr;
+                prio = pr;
+                bu = u;
+                bv = v;
+            }
+            i++;
+        }
+        if (found < 0)
+            return 1e30;
+        int m = floatBitsToInt(mf[found + 18]), mb = mesh_mat0 + 16 * m;
+        vec3 p = o + d * best;
+        bool away = false;
+        int c0 = int(mf[mb + 9]), nc = int(mf[mb + 10]);
+        for (int k = 0; k < nc && !away; k++) {
+            int q = c0 + 20 * k;
+            vec3 pc = vec3(dot(vec4(mf[q], mf[q + 1], mf[q + 2], mf[q + 3]), vec4(p, 1.0)),
+                           dot(vec4(mf[q + 4], mf[q + 5], mf[q + 6], mf[q + 7]), vec4(p, 1.0)),
+                           dot(vec4(mf[q + 8], mf[q + 9], mf[q + 10], mf[q + 11]), vec4(p, 1.0)));
+            away = cut_removes(pc, ivec2(int(mf[q + 12]), int(mf[q + 13])), mf3(q + 14),
+                               mf3(q + 17));
+        }
+        if (away) {
+            tmin = best;
+            continue;
+        }
+        vec3 n = (1.0 - bu - bv) * mf3(found + 9) + bu * mf3(found + 12) + bv * mf3(found + 15);
+        vec3 rgb = mf3(mb);
+        float nl = length(n);
+        if (nl > 0.0) {
+            n /= nl;
+            vec3 L = surf_headlight != 0 ? view : surf_light;
+            vec3 H = L + view;
+            float hn = length(H);
+            float dd = abs(dot(n, L)), dh = hn > 0.0 ? abs(dot(n, H) / hn) : 0.0;
+            rgb = (rgb * (mf[mb + 4] + mf[mb + 5] * dd) + vec3(mf[mb + 6] * pow(dh, mf[mb + 7]))) *
+                  surf_lcolor;
+        }
+        c = vec4(rgb, mf[mb + 3]);
+        return best;
+    }
+    return 1e30;
+}
+#endif
 
 // The leaf holding p, from the leaf n the volume was in (-1: none yet): ropes across the
 // faces p lies beyond, then down to a leaf.
@@ -1189,6 +1293,10 @@ void main()
     int ns = 0;
 #endif
     float s = pn, t = -1e30;
+#if WMESH
+    vec4 mc;
+    float mt = mesh_next(ray_o, ray_d, pn, pf, ray_view, mc);
+#endif
     pull(s);
     for (int seg = 0; seg < 4096 && s < pf && !ray_done(); seg++) {
         compact(s);
@@ -1221,8 +1329,14 @@ void main()
                 te = min(te, sb[k]);
             }
         }
+#if WMESH
+        te = mt < te ? max(mt, s) : te; // the segment ends at the next mesh hit
+        if (na == 0 && tl_next >= tl_count && !surf && !ahead && mt > pf)
+            break;
+#else
         if (na == 0 && tl_next >= tl_count && !surf && !ahead)
             break;
+#endif
         if ((nact > 0 || surf) && t < s)
             t = (ceil(s / dtj - jit) + jit) * dtj;
         if (nact == 1 && !surf && (WSURF == 0 || vols[act[one]].b.z == 0))
@@ -1230,8 +1344,21 @@ void main()
         else if (nact > 0 || surf)
             overlap(s, t, te);
         s = te;
+#if WMESH
+        // The mesh hits reached, in depth order after the samples before them.
+        for (int k = 0; k < 64 && mt <= s && !ray_done(); k++) {
+            acc = over(acc, mc);
+            mt = mesh_next(ray_o, ray_d, mt, pf, ray_view, mc);
+        }
+#endif
         pull(s);
     }
+#if WMESH
+    for (int k = 0; k < 64 && mt < pf && !ray_done(); k++) {
+        acc = over(acc, mc);
+        mt = mesh_next(ray_o, ray_d, mt, pf, ray_view, mc);
+    }
+#endif
 #endif
     if (mode == 1) {
         acc = vec4(0.0);

@@ -60,6 +60,7 @@ struct vv_renderer {
     uint32_t *wfeedback;
     size_t wfb_cap;
     int draft; /* frames inside vv_renderer_converge: one with holes is followed by another */
+    vv__mesh_bvh bvh; /* the world's meshes (none: no triangles) */
 };
 
 static vv__slot_id slot_of(void *ctx, uint32_t id)
@@ -228,6 +229,10 @@ int vv_renderer_create(vv_renderer **out, const vv_world *w, const vv_renderer_d
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     r->world = *w;
     r->desc = *d;
+    if (vv__mesh_bvh_build(&r->bvh, &r->world, err) != VV_OK) {
+        free(r);
+        return err->code;
+    }
     if (r->desc.cpu_cache_bytes == 0)
         r->desc.cpu_cache_bytes = 1ull << 30;
     if (r->desc.gpu_cache_bytes == 0)
@@ -358,6 +363,7 @@ void vv_renderer_destroy(vv_renderer *r)
     free(r->rgba);
     free(r->wnodes);
     free(r->wfeedback);
+    vv__mesh_bvh_free(&r->bvh);
     free(r);
 }
 
@@ -375,6 +381,12 @@ int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err)
         if (a->tf == NULL)
             return vv_error_set(err, VV_EINVAL, 0, "volume %d has no transfer function", i);
     }
+    vv__mesh_bvh bvh;
+    int rc = vv__mesh_bvh_build(&bvh, w, err);
+    if (rc != VV_OK)
+        return rc;
+    vv__mesh_bvh_free(&r->bvh);
+    r->bvh = bvh;
     r->world = *w;
     for (int k = 0; k < r->nvol; k++) {
         vv__vol *vo = &r->vols[k];
@@ -591,9 +603,9 @@ static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_setting
                      float *tmax, vv_frame_stats *st, vv_error *err)
 {
     const vv_world *w = &r->world;
-    int nsets = r->nvol + w->surface_count, rc = VV_OK;
+    int nsets = r->nvol + w->surface_count + 1, rc = VV_OK;
     vv__parc_set *sets = calloc((size_t)nsets, sizeof *sets);
-    float *sboxes = calloc((size_t)(w->surface_count > 0 ? w->surface_count : 1), 8 * sizeof(float));
+    float *sboxes = calloc((size_t)w->surface_count + 1, 8 * sizeof(float));
     if (sets == NULL || sboxes == NULL) {
         free(sets);
         free(sboxes);
@@ -635,16 +647,30 @@ static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_setting
                                        .w2v = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0},
                                        .max_voxel = 1,
                                        .scale = 1};
-    for (int k = 0; k < w->surface_count && rc == VV_OK; k++) {
-        const vv_surface *sf = &w->surfaces[k];
-        if (sf->hidden)
-            continue;
+    /* Surfaces are looked for within their bounds, meshes within their box: those go in
+     * whole. */
+    for (int k = 0; k <= w->surface_count && rc == VV_OK; k++) {
+        double lo[3], hi[3];
+        if (k < w->surface_count) {
+            const vv_surface *sf = &w->surfaces[k];
+            if (sf->hidden)
+                continue;
+            memcpy(lo, sf->lo, sizeof lo);
+            memcpy(hi, sf->hi, sizeof hi);
+        } else {
+            if (r->bvh.nnodes == 0)
+                continue;
+            for (int a = 0; a < 3; a++) {
+                lo[a] = r->bvh.nodes[0].lo[a];
+                hi[a] = r->bvh.nodes[0].hi[a];
+            }
+        }
         float *b = sboxes + 8 * k;
         int inside = 1;
         for (int a = 0; a < 3; a++) {
-            b[a] = (float)sf->lo[a];
-            b[4 + a] = (float)sf->hi[a];
-            inside &= cam->eye[a] >= sf->lo[a] - 1 && cam->eye[a] <= sf->hi[a] + 1;
+            b[a] = (float)lo[a];
+            b[4 + a] = (float)hi[a];
+            inside &= cam->eye[a] >= lo[a] - 1 && cam->eye[a] <= hi[a] + 1;
         }
         b[3] = (float)(63 | (inside ? 64 : 0));
         sets[n++] = (vv__parc_set){&identity, b, 1};
@@ -652,7 +678,7 @@ static int parc_pass(vv_renderer *r, const vv__cam *cam, const vv_render_setting
         for (int c = 0; c < 8; c++) {
             double q2 = 0;
             for (int a = 0; a < 3; a++) {
-                double q = (c >> a) & 1 ? sf->hi[a] : sf->lo[a];
+                double q = (c >> a) & 1 ? hi[a] : lo[a];
                 q2 += (q - cam->eye[a]) * (q - cam->eye[a]);
             }
             far2 = q2 > far2 ? q2 : far2;
@@ -1048,6 +1074,7 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .draft = r->draft,
                       .unshaded = &unshaded,
                       .world = &r->world,
+                      .bvh = &r->bvh,
                       .surf_step = vv__surf_step(&r->world, s->step_vox)};
     st->ms_encode = (vv_now() - t0) * 1e3;
     rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, feedback, &st->ms_gpu, err);

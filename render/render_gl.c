@@ -58,6 +58,10 @@ struct vv__gl {
     int z_max;          /* layers of slots the atlas may grow to (slots[2]: those it has) */
     /* The per-volume records, cuts and surfaces. */
     GLuint vols_buf, cuts_buf, csg_buf;
+    /* The world's meshes (render_mesh.c), uploaded when they change. */
+    GLuint mesh_buf;
+    uint64_t mesh_gen;
+    int mesh_tri0, mesh_mat0, mesh_nodes;
     /* PARC: the face program, its box buffer, the near and far depth buffers. */
     GLuint parc_prog, parc_vao, parc_fbo, parc_boxes, parc_depth[2];
     int pw, ph;
@@ -351,12 +355,14 @@ typedef struct variant {
     int nvol1;    /* a world of one volume and no surfaces */
     int wsurf;    /* the world has surfaces */
     int lab_all;  /* every volume draws the label mode */
+    int wmesh;    /* the world has meshes */
 } variant;
 
 static int variant_key(const variant *v)
 {
     return v->mode | v->labels << 2 | v->cuts << 5 | v->grad << 6 | v->spec_int << 8 |
-           v->nvol1 << 9 | v->wsurf << 10 | v->shading << 11 | v->lab_all << 13;
+           v->nvol1 << 9 | v->wsurf << 10 | v->shading << 11 | v->lab_all << 13 |
+           v->wmesh << 14;
 }
 
 /* The program of a variant, compiled on first use; when the cache is full the oldest goes. */
@@ -372,9 +378,9 @@ static int variant_program(vv__gl *g, const variant *v, GLuint *out, vv_error *e
     snprintf(defs, sizeof defs,
              "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n#define CUTS %d\n"
              "#define GRAD %d\n#define SPEC_INT %d\n#define NVOL1 %d\n#define WSURF %d\n"
-             "#define LAB_ALL %d\n#define VV_MAX_VOLUMES %d\n",
+             "#define LAB_ALL %d\n#define WMESH %d\n#define VV_MAX_VOLUMES %d\n",
              v->mode, v->shading, v->labels, v->cuts, v->grad, v->spec_int, v->nvol1, v->wsurf,
-             v->lab_all, VV_MAX_VOLUMES);
+             v->lab_all, v->wmesh, VV_MAX_VOLUMES);
     GLuint prog = 0;
     int rc = compute_program(vv__raycast_glsl, defs, &prog, err);
     if (rc != VV_OK)
@@ -474,8 +480,8 @@ void vv__gl_destroy(vv__gl *g)
         if (g->tf_tex)
             glDeleteTextures(1, &g->tf_tex);
         if (g->vols_buf) {
-            GLuint wb[4] = {g->vols_buf, g->cuts_buf, g->csg_buf, g->tiles_buf};
-            glDeleteBuffers(4, wb);
+            GLuint wb[5] = {g->vols_buf, g->cuts_buf, g->csg_buf, g->tiles_buf, g->mesh_buf};
+            glDeleteBuffers(g->mesh_buf ? 5 : 4, wb);
         }
         if (g->parc_prog) {
             glDeleteProgram(g->parc_prog);
@@ -1066,17 +1072,19 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int split, long *nfirst
     uint8_t *mask = g->block_mask;
     int every = 0;
     memset(mask, 0, (size_t)bw * (size_t)bh);
-    /* The leaves of every volume, then the bounds of every surface (as a cube). */
+    /* The leaves of every volume, then the bounds of every surface and the box of the
+     * meshes (as cubes). */
     static const double identity[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
     int nsurf = f->world ? f->world->surface_count : 0;
-    for (int k = 0; k < f->nvol + nsurf && !every; k++) {
+    int mesh = f->bvh && f->bvh->nnodes > 0;
+    for (int k = 0; k < f->nvol + nsurf + mesh && !every; k++) {
         int lo = 0, hi = 1;
         const double *v2w = identity;
         if (k < f->nvol) {
             lo = f->vols[k].root;
             hi = lo + f->vols[k].nnodes;
             v2w = f->vols[k].place->v2w;
-        } else if (f->world->surfaces[k - f->nvol].hidden) {
+        } else if (k < f->nvol + nsurf && f->world->surfaces[k - f->nvol].hidden) {
             continue;
         }
         for (int i = lo; i < hi; i++) {
@@ -1087,6 +1095,13 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int split, long *nfirst
                     (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
                     continue;
                 memcpy(box, nd->box, sizeof box);
+            } else if (k == f->nvol + nsurf) {
+                const vv__mesh_node *root = &f->bvh->nodes[0];
+                box[3] = 0;
+                for (int a = 0; a < 3; a++) {
+                    box[a] = root->lo[a];
+                    box[3] = fmaxf(box[3], root->hi[a] - root->lo[a]);
+                }
             } else {
                 const vv_surface *sf = &f->world->surfaces[k - f->nvol];
                 box[3] = 0;
@@ -1107,7 +1122,7 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int split, long *nfirst
             if (!(x0 <= x1 && y0 <= y1))
                 continue;
             int bx0 = (int)x0 / 4, bx1 = (int)x1 / 4;
-            uint8_t bit = k < f->nvol ? 1 : 2;
+            uint8_t bit = k < f->nvol || k == f->nvol + nsurf ? 1 : 2;
             for (int by = (int)y0 / 2; by <= (int)y1 / 2; by++)
                 for (int bx = bx0; bx <= bx1; bx++)
                     mask[(size_t)by * (size_t)bw + bx] |= bit;
@@ -1381,6 +1396,30 @@ static int records_upload(vv__gl *g, const vv__gl_frame *f, const int *tf_first,
                  GL_STREAM_DRAW);
     free(csg);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 7, g->csg_buf);
+    /* The meshes: nodes, triangles, materials and cuts in one buffer. */
+    if (f->bvh && f->bvh->ntris > 0) {
+        if (g->mesh_buf == 0)
+            glGenBuffers(1, &g->mesh_buf);
+        if (g->mesh_gen != f->bvh->gen) {
+            size_t nf = vv__mesh_floats(f->bvh, f->world, NULL, &g->mesh_tri0, &g->mesh_mat0);
+            float *mf = malloc(nf * sizeof *mf);
+            if (mf == NULL)
+                return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the meshes");
+            vv__mesh_floats(f->bvh, f->world, mf, &g->mesh_tri0, &g->mesh_mat0);
+            glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->mesh_buf);
+            glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)(nf * sizeof *mf), mf,
+                         GL_STATIC_DRAW);
+            free(mf);
+            if (glGetError() != GL_NO_ERROR) {
+                g->mesh_gen = 0;
+                return vv_error_set(err, VV_ENOMEM, 0, "GL: no room for the meshes' %zu floats",
+                                    nf);
+            }
+            g->mesh_gen = f->bvh->gen;
+            g->mesh_nodes = f->bvh->nnodes;
+        }
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 8, g->mesh_buf);
+    }
     csg_at[0] = quad0;
     csg_at[1] = pert0;
     csg_at[2] = op0;
@@ -1432,6 +1471,11 @@ static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, in
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
     glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
     u1i(p, "nsurf", f->world ? f->world->surface_count : 0);
+    if (v->wmesh) {
+        u1i(p, "mesh_tri0", g->mesh_tri0);
+        u1i(p, "mesh_mat0", g->mesh_mat0);
+        u1i(p, "mesh_nodes", g->mesh_nodes);
+    }
     u1i(p, "csg_quad0", csg_at[0]);
     u1i(p, "csg_pert0", csg_at[1]);
     u1i(p, "csg_op0", csg_at[2]);
@@ -1493,7 +1537,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                              err)) != VV_OK)
         return rc;
     int surf = f->world && f->world->surface_count > 0;
-    int nvol1 = f->nvol == 1 && !surf, tiles_x = 0;
+    int mesh = f->bvh && f->bvh->ntris > 0;
+    int nvol1 = f->nvol == 1 && !surf && !mesh, tiles_x = 0;
     if (!nvol1 && (rc = tile_lists(g, f, near, &tiles_x, err)) != VV_OK)
         return rc;
     glBindImageTexture(0, g->image, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
@@ -1516,7 +1561,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                  .spec_int = spec_int,
                  .nvol1 = nvol1,
                  .wsurf = surf,
-                 .lab_all = labels != 0 && lab_all};
+                 .lab_all = labels != 0 && lab_all,
+                 .wmesh = mesh};
     /* With surfaces, the rays whose blocks no surface's bounds cover are cast by the variant
      * without surfaces (a volume bounded by a surface needs it everywhere). */
     int split = surf;

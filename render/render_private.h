@@ -97,6 +97,49 @@ void vv__cuts_setup(vv__cuts *c, const vv_world *w, int i);
  * may say 0 for a box that is). */
 int vv__box_cut_away(const vv__cuts *c, const double lo[3], const double hi[3]);
 
+/* Meshes (render_mesh.c): one hierarchy of boxes over every visible mesh's triangles in
+ * world coordinates, in depth-first order (skip: the node after a node's subtree); leaves
+ * hold up to 4 triangles. Both renderers walk it alike. */
+typedef struct vv__mesh_node {
+    float lo[3], hi[3];
+    int32_t skip, first, count; /* count 0: an inner node, its first child follows it */
+} vv__mesh_node;
+
+typedef struct vv__mesh_tri {
+    float p[3][3]; /* world positions */
+    float n[3][3]; /* unit vertex normals */
+    int mesh;
+} vv__mesh_tri;
+
+typedef struct vv__mesh_bvh {
+    vv__mesh_node *nodes;
+    int nnodes;
+    vv__mesh_tri *tris;
+    size_t ntris;
+    vv__cuts cuts[VV_MAX_MESHES]; /* per mesh: the world's cuts and its own, world -> cut */
+    uint64_t gen; /* differs for every build (the GL copy follows it) */
+} vv__mesh_bvh;
+
+typedef struct vv__mesh_hit {
+    float t;     /* ray distance */
+    int mesh;
+    float n[3];  /* interpolated normal (not unit) */
+} vv__mesh_hit;
+
+int vv__mesh_bvh_build(vv__mesh_bvh *b, const vv_world *w, vv_error *err);
+void vv__mesh_bvh_free(vv__mesh_bvh *b);
+/* The nearest hit with tmin < t <= tmax that no cut removes (ties: the higher priority);
+ * 0 when none. */
+int vv__mesh_trace(const vv__mesh_bvh *b, const vv_world *w, const float o[3],
+                   const float d[3], float tmin, float tmax, vv__mesh_hit *h);
+/* A hit's colour and opacity (shaded as the surfaces are). */
+void vv__mesh_shade(const vv_world_mesh *m, const float n[3], const float view[3],
+                    const float light[3], const float lcolor[3], int headlight, float out[4]);
+/* The shader's buffer (out NULL: its size in floats): nodes from 0, triangles from *tri0,
+ * materials from *mat0. */
+size_t vv__mesh_floats(const vv__mesh_bvh *b, const vv_world *w, float *out, int *tri0,
+                       int *mat0);
+
 /* Shared shading and compositing parameters, in the form both renderers use. */
 typedef struct vv__shade {
     int mode;
@@ -422,6 +465,7 @@ typedef struct vv__gl_frame {
                                * unshaded (stored-gradient frames), saying so in *unshaded */
     int *unshaded;
     const vv_world *world;    /* its surfaces (may be NULL) */
+    const vv__mesh_bvh *bvh;  /* its meshes (may be NULL) */
     float surf_step;          /* sample distance where only surfaces are */
 } vv__gl_frame;
 /* PARC: rasterises the boxes' faces (vv__parc_boxes) for the camera into the near buffer

@@ -284,7 +284,20 @@ typedef struct wsurf {
     const vv_world *w;
     float step;            /* sample distance where only surfaces are */
     const vv__shade *light;
+    const vv__mesh_bvh *bvh; /* the meshes (ntris 0: none) */
 } wsurf;
+
+/* mesh_next() of the shader: the next mesh hit after tmin, shaded; 1e30 when none. */
+static float mesh_next(const wsurf *S, const float o[3], const float d[3], float tmin,
+                       const float view[3], float c[4])
+{
+    vv__mesh_hit h;
+    if (S->bvh->ntris == 0 || !vv__mesh_trace(S->bvh, S->w, o, d, tmin, 1e30f, &h))
+        return 1e30f;
+    vv__mesh_shade(&S->w->meshes[h.mesh], h.n, view, S->light->light_dir,
+                   S->light->light_color, S->light->headlight, c);
+    return h.t;
+}
 
 /* What a ray has gathered. */
 typedef struct rray {
@@ -601,18 +614,24 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
     memset(out, 0, 4 * sizeof(float));
     first[0] = VV_OUTLINE_NONE;
     first[1] = 0;
+    float view[3] = {-d[0], -d[1], -d[2]};
+    float mc[4];
+    float mt = mesh_next(S, o, d, 0.0f, view, mc);
+    if (mt < 1e29f) {
+        tmin = fminf(tmin, mt);
+        tmax = fmaxf(tmax, mt);
+    }
     if (tmax < tmin)
         return;
-    float view[3] = {-d[0], -d[1], -d[2]};
     /* One volume: samples from its entry. Several or surfaces: on a grid from the eye of the
      * step of the finest voxel, which each segment takes up where it starts. */
     const float jit = s->jitter ? vv__jitter((uint32_t)px, (uint32_t)py) : 0.0f;
-    const int of_one = nv == 1 && w->surface_count == 0;
+    const int of_one = nv == 1 && w->surface_count == 0 && S->bvh->ntris == 0;
     float t = of_one ? tmin + dtj * jit : -1e30f;
     if (!of_one)
         dtj = S->step;
     float sg = tmin;
-    for (int seg = 0; seg < 2 * (MAXA + MAXS) + 4 && sg < tmax && !ray_done(&R); seg++) {
+    for (int seg = 0; seg < 2 * (MAXA + MAXS) + 132 && sg < tmax && !ray_done(&R); seg++) {
         float te = tmax;
         int nact = 0, one = 0, surf = 0;
         for (int i = 0; i < L.n; i++) {
@@ -632,6 +651,8 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
                 te = fminf(te, sb[k]);
             }
         }
+        if (mt < te)
+            te = fmaxf(mt, sg); /* the segment ends at the next mesh hit */
         if ((nact > 0 || surf) && t < sg)
             t = (ceilf(sg / dtj - jit) + jit) * dtj;
         if (nact == 0 && !surf) {
@@ -714,6 +735,15 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
             }
         }
         sg = te;
+        /* The mesh hits reached, in depth order after the samples before them. */
+        for (int k = 0; k < 64 && mt <= sg && !ray_done(&R); k++) {
+            over(R.acc, mc);
+            mt = mesh_next(S, o, d, mt, view, mc);
+        }
+    }
+    for (int k = 0; k < 64 && mt < 1e29f && !ray_done(&R); k++) {
+        over(R.acc, mc);
+        mt = mesh_next(S, o, d, mt, view, mc);
     }
     if (R.mode == VV_MODE_MIP) {
         if (R.best_vol >= 0 && R.best_val > 0) {
@@ -823,7 +853,10 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     int labels = nluts > 0 ? s->labels : VV_LABELS_NONE;
     vv__cam cam;
     vv__cam_setup(&cam, v);
-    wsurf S = {.w = w, .step = vv__surf_step(w, s->step_vox), .light = &V[0].sh};
+    vv__mesh_bvh bvh = {0};
+    if (rc == VV_OK)
+        rc = vv__mesh_bvh_build(&bvh, w, err);
+    wsurf S = {.w = w, .step = vv__surf_step(w, s->step_vox), .light = &V[0].sh, .bvh = &bvh};
     uint32_t *ids = NULL;
     out->width = v->width;
     out->height = v->height;
@@ -851,6 +884,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     free(V);
     free(luts);
     free(ids);
+    vv__mesh_bvh_free(&bvh);
     if (rc != VV_OK)
         vv_image_free(out);
     return rc;

@@ -630,6 +630,100 @@ static void resolve(wctx *c, const char *rel, char *out, size_t cap)
         snprintf(out, cap, "%.2000s/%.2000s", c->dir, rel);
 }
 
+/* Material fields shared by surfaces and meshes: "shading": {ka, kd, ks, shininess}. */
+static int parse_material(wctx *c, json_t *o, const char *path, double *ka, double *kd,
+                          double *ks, double *shininess)
+{
+    json_t *sh = json_object_get(o, "shading");
+    char p[512];
+    snprintf(p, sizeof p, "%.400s.shading", path);
+    if (sh == NULL)
+        return VV_OK;
+    static const char *const skeys[] = {"ka", "kd", "ks", "shininess", NULL};
+    if (!json_is_object(sh))
+        return fail(c, p, "wants {ka, kd, ks, shininess}");
+    int rc;
+    if ((rc = only_keys(c, sh, p, skeys)) != VV_OK ||
+        (rc = get_num(c, sh, "ka", p, 0, 10, 0, ka)) != VV_OK ||
+        (rc = get_num(c, sh, "kd", p, 0, 10, 0, kd)) != VV_OK ||
+        (rc = get_num(c, sh, "ks", p, 0, 10, 0, ks)) != VV_OK ||
+        (rc = get_num(c, sh, "shininess", p, 0, 10000, 0, shininess)) != VV_OK)
+        return rc;
+    return VV_OK;
+}
+
+/* "meshes": triangle mesh files placed in the world (read by vv_world_open). */
+static int parse_meshes(vv_world_file *wf, wctx *c, json_t *root)
+{
+    vv_world *w = &wf->world;
+    json_t *list = json_object_get(root, "meshes");
+    if (list == NULL)
+        return VV_OK;
+    if (!json_is_array(list) || json_array_size(list) > VV_MAX_MESHES)
+        return fail(c, "meshes", "wants a list of at most %d meshes", VV_MAX_MESHES);
+    static const char *const keys[] = {"file", "name", "transform", "unit", "color", "opacity",
+                                       "shading", "cuts", "visible", "priority", NULL};
+    for (size_t i = 0; i < json_array_size(list); i++) {
+        json_t *o = json_array_get(list, i);
+        char path[64], p[512];
+        snprintf(path, sizeof path, "meshes[%zu]", i);
+        if (!json_is_object(o))
+            return fail(c, path, "wants an object");
+        int rc = only_keys(c, o, path, keys);
+        if (rc != VV_OK)
+            return rc;
+        vv_world_mesh *m = &w->meshes[i];
+        const char *file = json_string_value(json_object_get(o, "file"));
+        snprintf(p, sizeof p, "%s.file", path);
+        if (file == NULL)
+            return fail(c, p, "wants the path of an .obj, .ply or .stl file");
+        resolve(c, file, wf->mesh_path[i], sizeof wf->mesh_path[i]);
+        const char *name = json_string_value(json_object_get(o, "name"));
+        snprintf(m->name, sizeof m->name, "%s", name ? name : "");
+        double t[16];
+        if ((rc = parse_transform(c, o, path, t)) != VV_OK)
+            return rc;
+        /* The file's unit (default the world's) to the world's, then the transform. */
+        double umm = wf->world_mm;
+        json_t *u = json_object_get(o, "unit");
+        snprintf(p, sizeof p, "%s.unit", path);
+        if (u && (!json_is_string(u) || vv_unit_mm(json_string_value(u), &umm) != VV_OK))
+            return fail(c, p, "unknown unit '%s' (nm, micron, um, mm, cm, m, km, inch, in, foot, ft)",
+                        json_is_string(u) ? json_string_value(u) : "?");
+        double f = umm / wf->world_mm;
+        for (int r = 0; r < 3; r++)
+            for (int k = 0; k < 4; k++)
+                m->matrix[4 * r + k] = k < 3 ? t[4 * r + k] * f : t[4 * r + k];
+        m->color[0] = m->color[1] = m->color[2] = 0.85;
+        m->opacity = 1;
+        m->ka = 0.3;
+        m->kd = 0.7;
+        m->ks = 0.4;
+        m->shininess = 32;
+        if ((rc = get_vec(c, o, "color", path, 3, 0, m->color)) != VV_OK ||
+            (rc = get_num(c, o, "opacity", path, 0, 1, 0, &m->opacity)) != VV_OK ||
+            (rc = parse_material(c, o, path, &m->ka, &m->kd, &m->ks, &m->shininess)) != VV_OK ||
+            (rc = parse_cuts(c, o, path, m->cuts, &m->cut_count)) != VV_OK)
+            return rc;
+        for (int a = 0; a < 3; a++)
+            if (m->color[a] < 0 || m->color[a] > 1) {
+                snprintf(p, sizeof p, "%s.color", path);
+                return fail(c, p, "wants [r, g, b] in 0..1");
+            }
+        json_t *vis = json_object_get(o, "visible");
+        snprintf(p, sizeof p, "%s.visible", path);
+        if (vis && !json_is_boolean(vis))
+            return fail(c, p, "wants true or false");
+        m->hidden = json_is_false(vis);
+        double prio = 0;
+        if ((rc = get_num(c, o, "priority", path, -1000000, 1000000, 0, &prio)) != VV_OK)
+            return rc;
+        m->priority = (int)prio;
+        w->mesh_count = (int)i + 1;
+    }
+    return VV_OK;
+}
+
 static int parse_volume(vv_world_file *wf, wctx *c, json_t *o, int i, double world_mm)
 {
     static const char *const keys[] = {"name", "store", "channel", "transform", "unit", "tf",
@@ -836,6 +930,8 @@ static int parse_view(vv_world_file *wf, wctx *c, json_t *o)
 
 void vv_world_file_free(vv_world_file *wf)
 {
+    for (int i = 0; i < VV_MAX_MESHES; i++)
+        vv_mesh_geom_free(&wf->geoms[i]);
     for (int i = 0; i < VV_MAX_VOLUMES; i++) {
         vv_tf_destroy(wf->tfs[i]);
         vv_store_close(wf->stores[i]);
@@ -859,7 +955,8 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
     if (root == NULL)
         return vv_error_set(err, VV_EFORMAT, 0, "%s: line %d: %s", file, je.line, je.text);
     static const char *const keys[] = {"units", "space", "background", "ambient", "lights",
-                                       "cuts", "volumes", "surfaces", "shapes", "view", NULL};
+                                       "cuts", "volumes", "surfaces", "shapes", "meshes", "view",
+                                       NULL};
     int rc = VV_OK;
     if (!json_is_object(root)) {
         rc = fail(&c, "(top)", "wants an object");
@@ -897,7 +994,8 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
     w->light_count = lights ? (int)json_array_size(lights) : 0;
     if ((rc = parse_cuts(&c, root, "", w->cuts, &w->cut_count)) != VV_OK)
         goto done;
-    if ((rc = parse_surfaces(wf, &c, root)) != VV_OK)
+    if ((rc = parse_surfaces(wf, &c, root)) != VV_OK ||
+        (rc = parse_meshes(wf, &c, root)) != VV_OK)
         goto done;
     json_t *vols = json_object_get(root, "volumes");
     if (!json_is_array(vols) || json_array_size(vols) == 0) {
@@ -1057,6 +1155,13 @@ int vv_world_open_shared(vv_world_file *wf, const char *file, vv_store *const *s
         v->tf = wf->tfs[i];
     }
     free(hist);
+    /* The meshes' files. */
+    for (int k = 0; rc == VV_OK && k < w->mesh_count; k++) {
+        rc = vv_mesh_geom_read(&wf->geoms[k], wf->mesh_path[k], err);
+        if (rc != VV_OK)
+            vv_error_prefix(err, "%s: meshes[%d].file", file, k);
+        w->meshes[k].geom = &wf->geoms[k];
+    }
     /* Surfaces without bounds are looked for in the world box. */
     double blo[3], bhi[3];
     if (rc == VV_OK)

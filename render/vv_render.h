@@ -212,6 +212,34 @@ typedef struct vv_surface {
     int hidden;             /* only bounds a volume */
 } vv_surface;
 
+/* Triangle meshes (docs/WORLD.md, "Meshes"): what a mesh file holds. */
+typedef struct vv_mesh_geom {
+    float *pos;     /* 3 per vertex, the file's coordinates */
+    size_t nv;
+    uint32_t *tri;  /* 3 vertex numbers per triangle (polygons as fans) */
+    size_t nt;
+} vv_mesh_geom;
+/* Reads OBJ, PLY (ascii or binary) or STL (binary or ASCII) by the name's ending. Errors
+ * (VV_EFORMAT) name the file and the face, vertex or line: an index out of range, a
+ * coordinate that is not finite, a truncated file. */
+int vv_mesh_geom_read(vv_mesh_geom *g, const char *path, vv_error *err);
+void vv_mesh_geom_free(vv_mesh_geom *g);
+
+#define VV_MAX_MESHES 16
+
+/* A mesh placed in a world. */
+typedef struct vv_world_mesh {
+    char name[64];
+    const vv_mesh_geom *geom; /* borrowed */
+    double matrix[12];        /* file coordinates to world, row-major 3x4 */
+    double color[3], opacity;
+    double ka, kd, ks, shininess;
+    int priority;             /* where two meshes' surfaces coincide, the higher is drawn */
+    vv_cut cuts[VV_MAX_CUTS]; /* its own cuts, in the file's coordinates */
+    int cut_count;
+    int hidden;
+} vv_world_mesh;
+
 /* One volume of a world: a store's scalar channel with its TF and placement. */
 typedef struct vv_volume_desc {
     vv_store *store;   /* borrowed; must stay open while the world is used */
@@ -246,6 +274,8 @@ typedef struct vv_world {
     vv_surface surfaces[VV_MAX_SURFACES];
     int surface_count;
     vv_csg csg;
+    vv_world_mesh meshes[VV_MAX_MESHES];
+    int mesh_count;
 } vv_world;
 
 /* F' of surface s at world point p (inside where >= 0), in float as the shader computes it. */
@@ -281,6 +311,8 @@ typedef struct vv_world_file {
     int own_transform[VV_MAX_VOLUMES];
     int placed[VV_MAX_VOLUMES];        /* placed by its store's transform */
     char space[4];                     /* "RAS", "LPS" or "" */
+    char mesh_path[VV_MAX_MESHES][4096];
+    vv_mesh_geom geoms[VV_MAX_MESHES]; /* the meshes' files (world.meshes[i].geom) */
 } vv_world_file;
 
 /* Parses a world document (stores are not opened); errors name the file and the JSON path

@@ -61,7 +61,7 @@ vv_test_suite(parc render/test_parc.c TIMEOUT 600 LABELS "gl"
 target_include_directories(test_parc PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(world render/test_world.c TIMEOUT 600 LABELS "gl"
   CASES side_by_side rotated overlap_priority plane_cut sixteen csg shell parc_world occlusion
-        features label_channels placed_oblique)
+        features label_channels placed_oblique meshes)
 target_include_directories(test_world PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(one render/test_one.c TIMEOUT 600 LABELS "gl"
   CASES world_of_one)

@@ -1033,9 +1033,234 @@ static void label_channels(void)
     vv_store_close(s2);
 }
 
+
+/* ---- meshes ---- */
+
+/* An icosphere of radius r about c, subdivided k times (20 * 4^k triangles), as OBJ. */
+static void write_icosphere(const char *path, const double c[3], double r, int k)
+{
+    const double g = (1 + sqrt(5.0)) / 2;
+    double v0[12][3] = {{-1, g, 0}, {1, g, 0}, {-1, -g, 0}, {1, -g, 0}, {0, -1, g}, {0, 1, g},
+                        {0, -1, -g}, {0, 1, -g}, {g, 0, -1}, {g, 0, 1}, {-g, 0, -1}, {-g, 0, 1}};
+    static const int f0[20][3] = {{0, 11, 5}, {0, 5, 1},  {0, 1, 7},   {0, 7, 10}, {0, 10, 11},
+                                  {1, 5, 9},  {5, 11, 4}, {11, 10, 2}, {10, 7, 6}, {7, 1, 8},
+                                  {3, 9, 4},  {3, 4, 2},  {3, 2, 6},   {3, 6, 8},  {3, 8, 9},
+                                  {4, 9, 5},  {2, 4, 11}, {6, 2, 10},  {8, 6, 7},  {9, 8, 1}};
+    size_t nt = 20;
+    double (*tri)[3][3] = malloc(20 * sizeof *tri * (size_t)pow(4, k));
+    for (int i = 0; i < 20; i++)
+        for (int j = 0; j < 3; j++)
+            memcpy(tri[i][j], v0[f0[i][j]], sizeof v0[0]);
+    for (int l = 0; l < k; l++) {
+        size_t n2 = 0;
+        double (*nx)[3][3] = malloc(nt * 4 * sizeof *nx);
+        for (size_t i = 0; i < nt; i++) {
+            double m[3][3];
+            for (int j = 0; j < 3; j++)
+                for (int a = 0; a < 3; a++)
+                    m[j][a] = (tri[i][j][a] + tri[i][(j + 1) % 3][a]) / 2;
+            const double *q[4][3] = {{tri[i][0], m[0], m[2]}, {m[0], tri[i][1], m[1]},
+                                     {m[2], m[1], tri[i][2]}, {m[0], m[1], m[2]}};
+            for (int s = 0; s < 4; s++, n2++)
+                for (int j = 0; j < 3; j++)
+                    memcpy(nx[n2][j], q[s][j], sizeof nx[0][0]);
+        }
+        free(tri);
+        tri = nx;
+        nt = n2;
+    }
+    FILE *f = fopen(path, "w");
+    for (size_t i = 0; i < nt; i++)
+        for (int j = 0; j < 3; j++) {
+            double *p = tri[i][j], l = sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
+            fprintf(f, "v %.9g %.9g %.9g\n", c[0] + r * p[0] / l, c[1] + r * p[1] / l,
+                    c[2] + r * p[2] / l);
+        }
+    for (size_t i = 0; i < nt; i++)
+        fprintf(f, "f %zu %zu %zu\n", 3 * i + 1, 3 * i + 2, 3 * i + 3);
+    fclose(f);
+    free(tri);
+}
+
+static int open_world_text(vv_world_file *wf, const char *name, const char *json, vv_error *e)
+{
+    const char *path = vv_test_path(name);
+    FILE *f = fopen(path, "w");
+    fputs(json, f);
+    fclose(f);
+    return vv_world_open(wf, path, e);
+}
+
+/* A mesh of a sphere against the functional sphere of the same radius (silhouette, shading,
+ * and ray distances against the analytic ones); meshes with a volume, cut, semi-transparent,
+ * of two priorities, against the CPU reference; bad mesh files. */
+static void meshes(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_store(&e), &e);
+    const double c[3] = {32, 32, 32};
+    write_icosphere(vv_test_path("ball.obj"), c, 20, 4); /* 5120 triangles */
+    char doc[8192];
+    const char *clear = "{\"points\": [[0, 0, 0, 0, 0], [65535, 0, 0, 0, 0]]}";
+    snprintf(doc, sizeof doc,
+             "{\"volumes\": [{\"store\": \"%s\", \"tf\": %s}], \"meshes\": [{\"file\": "
+             "\"ball.obj\", \"color\": [0.9, 0.7, 0.3]}]}",
+             store_path, clear);
+    vv_world_file *wm = calloc(1, sizeof *wm), *ws = calloc(1, sizeof *ws);
+    REQUIRE_OK(open_world_text(wm, "mesh.world.json", doc, &e), &e);
+    CHECK_EQ(wm->world.mesh_count, 1);
+    CHECK_EQ(wm->geoms[0].nt, 5120);
+    snprintf(doc, sizeof doc,
+             "{\"volumes\": [{\"store\": \"%s\", \"tf\": %s}], \"surfaces\": [{\"shape\": "
+             "{\"sphere\": {\"center\": [32, 32, 32], \"radius\": 20}}, \"color\": [0.9, 0.7, "
+             "0.3], \"bounds\": {\"min\": [0, 0, 0], \"max\": [64, 64, 64]}}]}",
+             store_path, clear);
+    REQUIRE_OK(open_world_text(ws, "surf.world.json", doc, &e), &e);
+    vv_render_settings st;
+    settings(&st);
+    vv_view v = {.width = 96, .height = 96, .fov_deg = 30};
+    double lo[3] = {0, 0, 0}, hi[3] = {64, 64, 64};
+    vv_view_orbit(&v, lo, hi, 30, 20, 1.5);
+    vv_image im = {0}, is = {0}, ref = {0};
+    REQUIRE_OK(draw(&wm->world, &v, &st, &im, NULL, NULL), &e);
+    REQUIRE_OK(draw(&ws->world, &v, &st, &is, NULL, NULL), &e);
+    REQUIRE_OK(vv_render_reference(&ref, &wm->world, &v, &st, &e), &e);
+    CHECK_SHOWN(&im);
+    CHECK_SHOWN(&ref);
+    int inter = 0, uni = 0, n = 0;
+    for (int i = 0; i < 96 * 96; i++) {
+        inter += lit(&im, i) && lit(&is, i);
+        uni += lit(&im, i) || lit(&is, i);
+        n += lit(&im, i);
+    }
+    double iou = uni ? (double)inter / uni : 0;
+    double pf = vv_image_psnr(&im, &is, wm->world.background);
+    double pr = vv_image_psnr(&im, &ref, wm->world.background);
+    printf("mesh sphere: %d pixels, silhouette IoU %.4f and %.1f dB against the functional "
+           "sphere, %.1f dB against the CPU reference\n", n, iou, pf, pr);
+    CHECK(n > 1000);
+    CHECK(iou >= 0.99);
+    CHECK(pf >= 40);
+    CHECK(pr >= 40);
+    /* Ray distances against the analytic sphere's, within the tessellation's sagitta. */
+    vv__mesh_bvh b;
+    REQUIRE_OK(vv__mesh_bvh_build(&b, &wm->world, &e), &e);
+    vv__cam cam;
+    vv__cam_setup(&cam, &v);
+    double worst = 0;
+    int hits = 0, misses = 0;
+    for (int py = 0; py < 96; py += 3)
+        for (int px = 0; px < 96; px += 3) {
+            float o[3], d[3];
+            vv__cam_ray(&cam, px, py, o, d);
+            double oc[3] = {o[0] - c[0], o[1] - c[1], o[2] - c[2]};
+            double bq = oc[0] * d[0] + oc[1] * d[1] + oc[2] * d[2];
+            double cq = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2] - 400;
+            double disc = bq * bq - cq;
+            vv__mesh_hit h;
+            int got = vv__mesh_trace(&b, &wm->world, o, d, 0, 1e30f, &h);
+            if (disc > 0.5 * 20) { /* well inside the silhouette */
+                double ta = -bq - sqrt(disc);
+                CHECK(got);
+                if (got) {
+                    worst = fmax(worst, fabs(h.t - ta));
+                    hits++;
+                }
+            } else if (disc < -0.5 * 20) {
+                misses += !got;
+                CHECK(!got);
+            }
+        }
+    printf("ray distances: %d hits, worst %.4f voxels from the sphere's (radius 20, the "
+           "flat triangles' sagitta); %d misses\n", hits, worst, misses);
+    CHECK(hits > 100 && worst < 0.15);
+    vv__mesh_bvh_free(&b);
+    vv_image_free(&im);
+    vv_image_free(&is);
+    vv_image_free(&ref);
+    /* With the phantom drawn: a semi-transparent sphere cut by a plane and an opaque box
+     * around its middle, of higher priority, against the CPU reference. */
+    FILE *f = fopen(vv_test_path("box.obj"), "w");
+    fputs("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n"
+          "f 1 4 3 2\nf 5 6 7 8\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 4 1 5 8\n", f);
+    fclose(f);
+    snprintf(doc, sizeof doc,
+             "{\"volumes\": [{\"store\": \"%s\", \"tf\": {\"points\": [[0, 0, 0, 0, 0], [900, 0, 0, "
+             "0, 0], [1100, 0.9, 0.6, 0.5, 0.03], [1900, 0.9, 0.6, 0.5, 0.03], [2100, 1, 1, 0.9, "
+             "0.2], [65535, 1, 1, 0.9, 0.2]]}}], \"meshes\": ["
+             "{\"file\": \"ball.obj\", \"opacity\": 0.5, \"color\": [0.2, 0.6, 0.9], "
+             "\"cuts\": [{\"type\": \"plane\", \"point\": [40, 0, 0], \"normal\": [1, 0, 0]}]},"
+             "{\"file\": \"box.obj\", \"priority\": 2, \"transform\": [{\"scale\": [10, 70, 10]}, "
+             "{\"translate\": [27, -3, 27]}], \"shading\": {\"ka\": 0.5, \"kd\": 0.5, \"ks\": 0, "
+             "\"shininess\": 1}}]}",
+             store_path);
+    vv_world_file *wv = calloc(1, sizeof *wv);
+    REQUIRE_OK(open_world_text(wv, "both.world.json", doc, &e), &e);
+    vv_image ia = {0}, ra = {0};
+    REQUIRE_OK(draw(&wv->world, &v, &st, &ia, NULL, NULL), &e);
+    REQUIRE_OK(vv_render_reference(&ra, &wv->world, &v, &st, &e), &e);
+    CHECK_SHOWN(&ia);
+    CHECK_SHOWN(&ra);
+    double pv = vv_image_psnr(&ia, &ra, wv->world.background);
+    printf("phantom with a cut semi-transparent sphere and an opaque bar: %.1f dB against the "
+           "CPU reference\n", pv);
+    CHECK(pv >= 40);
+    if (getenv("VV_TEST_KEEP")) {
+        vv_image_write_png(&ia, wv->world.background, vv_test_path("meshes.png"), NULL);
+        vv_image_write_png(&ra, wv->world.background, vv_test_path("meshes-ref.png"), NULL);
+    }
+    vv_image_free(&ia);
+    vv_image_free(&ra);
+    vv_world_file_free(wv);
+    /* Bad mesh files: one error naming the file and what is wrong. */
+    static const struct {
+        const char *name, *text, *want;
+    } badm[] = {
+        {"idx.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", "vertex 4 is not one of 1..3"},
+        {"nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", "vertex 2: coordinate"},
+        {"idx.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float "
+                    "y\nproperty float z\nelement face 1\nproperty list uchar int "
+                    "vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 3\n",
+         "face 0: vertex index 3 is not in 0..2"},
+        {"short.stl", "0123456789", "binary STL shorter than its 84-byte header"},
+        {"none.obj", "v 0 0 0\n", "no triangles"},
+        {"x.off", "OFF\n", "ends in .obj, .ply or .stl"},
+    };
+    for (size_t k = 0; k < sizeof badm / sizeof badm[0]; k++) {
+        f = fopen(vv_test_path(badm[k].name), "w");
+        fputs(badm[k].text, f);
+        fclose(f);
+        snprintf(doc, sizeof doc,
+                 "{\"volumes\": [{\"store\": \"%s\"}], \"meshes\": [{\"file\": \"%s\"}]}",
+                 store_path, badm[k].name);
+        vv_world_file *wb = calloc(1, sizeof *wb);
+        vv_error be = {0};
+        CHECK_EQ(open_world_text(wb, "bad.world.json", doc, &be), VV_EFORMAT);
+        CHECK(strstr(be.msg, badm[k].name) != NULL && strstr(be.msg, badm[k].want) != NULL &&
+              strstr(be.msg, "meshes[0].file") != NULL);
+        if (!strstr(be.msg, badm[k].want))
+            printf("  %s: %s\n", badm[k].name, be.msg);
+        free(wb);
+    }
+    /* A field a mesh does not have is named. */
+    snprintf(doc, sizeof doc,
+             "{\"volumes\": [{\"store\": \"%s\"}], \"meshes\": [{\"file\": \"ball.obj\", "
+             "\"colour\": [1, 0, 0]}]}",
+             store_path);
+    vv_world_file *wb = calloc(1, sizeof *wb);
+    CHECK(open_world_text(wb, "bad.world.json", doc, &e) != VV_OK &&
+          strstr(e.msg, "meshes[0]") && strstr(e.msg, "colour"));
+    free(wb);
+    vv_world_file_free(wm);
+    vv_world_file_free(ws);
+    free(wm);
+    free(ws);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
+        {"meshes", meshes},
         {"side_by_side", side_by_side},
         {"rotated", rotated},
         {"overlap_priority", overlap_priority},
