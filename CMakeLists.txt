@@ -57,6 +57,11 @@ vv_find_lib(TEEM teem teem/nrrd.h)
 vv_find_lib(NIFTI2 nifti2 nifti/nifti2_io.h)
 vv_find_lib(ZNZ znz nifti/znzlib.h)
 vv_find_lib(JANSSON jansson jansson.h)
+# Movies (volvault animate): H.264 in MP4 through Debian's FFmpeg libraries.
+vv_find_lib(AVCODEC avcodec libavcodec/avcodec.h)
+vv_find_lib(AVFORMAT avformat libavformat/avformat.h)
+vv_find_lib(AVUTIL avutil libavutil/avutil.h)
+vv_find_lib(SWSCALE swscale libswscale/swscale.h)
 
 find_package(PNG REQUIRED)
 find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
@@ -114,6 +119,7 @@ add_library(volvault_core STATIC
   render/render_parc.c
   render/render_lightfield.c
   render/render_mesh.c
+  render/render_anim.c
   render/render_world.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c
   ${CMAKE_BINARY_DIR}/raycast_common_glsl.c
@@ -151,14 +157,16 @@ add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/
   apps/cmd_stats.c
   apps/cmd_mesh.c
   apps/cmd_measure.c
+  apps/cmd_animate.c
   apps/cmd_slice.c
   apps/cmd_parc.c
   apps/cmd_lightfield.c
   apps/cmd_world.c
   apps/cmd_serve.c
   ${web_assets})
-target_include_directories(volvault PRIVATE ${MHD_INC} ${JANSSON_INC})
-target_link_libraries(volvault PRIVATE volvault_serve volvault_core ${MHD_LIB})
+target_include_directories(volvault PRIVATE ${MHD_INC} ${JANSSON_INC} ${AVCODEC_INC})
+target_link_libraries(volvault PRIVATE volvault_serve volvault_core ${MHD_LIB} ${AVFORMAT_LIB}
+  ${AVCODEC_LIB} ${SWSCALE_LIB} ${AVUTIL_LIB})
 
 enable_testing()
 add_subdirectory(tests)

@@ -57,6 +57,7 @@ int vv_cmd_world(int argc, char **argv);
 int vv_cmd_serve(int argc, char **argv);
 int vv_cmd_mesh(int argc, char **argv);
 int vv_cmd_measure(int argc, char **argv);
+int vv_cmd_animate(int argc, char **argv);
 
 /* A label list for --label: "all" (*ids = NULL), ids, names of the label table and ranges
  * A-B, comma separated; sorted, without repeats. Prints the error; 0 on success. */
@@ -67,6 +68,6 @@ extern const char vv_usage_ingest[], vv_usage_info[], vv_usage_extract[], vv_usa
     vv_usage_render[], vv_usage_stats[], vv_usage_histogram[],
     vv_usage_slice[], vv_usage_verify[], vv_usage_parc[],
     vv_usage_lightfield[], vv_usage_world[], vv_usage_serve[], vv_usage_mesh[],
-    vv_usage_measure[];
+    vv_usage_measure[], vv_usage_animate[];
 
 #endif

@@ -36,6 +36,8 @@ static const vv_cmd commands[] = {
      vv_usage_stats, vv_cmd_stats},
     {"histogram", "histogram of the scan, or of the scan inside a label (CSV and PNG)",
      vv_usage_histogram, vv_cmd_histogram},
+    {"animate", "render an animation (key frames, flight paths) to an MP4 or PNG frames",
+     vv_usage_animate, vv_cmd_animate},
     {"mesh", "label surfaces or an iso-surface by marching cubes, as OBJ, PLY or STL",
      vv_usage_mesh, vv_cmd_mesh},
     {"measure", "distances, paths, angles, surface areas, volumes and histograms of regions",

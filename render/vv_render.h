@@ -331,6 +331,72 @@ void vv_world_file_free(vv_world_file *wf);
  * name name and the item. */
 int vv_cuts_parse(const char *json, size_t len, const char *name, vv_cut *cuts, int *n,
                   vv_error *err);
+/* ---- key-frame animation (docs/ANIMATION.md) ---- */
+
+/* A volume's animated transform: scale, then rotation q (w, x, y, z), about the volume's
+ * centre, then translation t; applied after the scene's own placement. */
+typedef struct vv_anim_xform {
+    int set;
+    double t[3], q[4], s[3];
+} vv_anim_xform;
+
+typedef struct vv_anim_key {
+    double eye[3], center[3], up[3], fov;
+    double orbit[3];
+    int have_orbit;          /* until vv_anim_resolve */
+    int steps;               /* frames to the next key (0 on the last) */
+    int easing;              /* 0 linear, 1 smooth (3u^2 - 2u^3) */
+    int have_tf, tf_n, tf_normalized;
+    double tf[256][5];       /* TF points: value, r, g, b, alpha */
+    char *labels;            /* label overrides, or NULL */
+    int have_cuts, cut_count;
+    vv_cut cuts[VV_MAX_CUTS];
+    int have_lights, light_count;
+    vv_light lights[VV_MAX_LIGHTS];
+    int nxf;                 /* volume transforms given (one per volume, in order) */
+    vv_anim_xform xf[VV_MAX_VOLUMES];
+} vv_anim_key;
+
+typedef struct vv_anim {
+    char file[4096];
+    char scene[4096];        /* the store or world file, relative paths resolved */
+    int fps, width, height;
+    vv_anim_key *keys;
+    int nkeys;
+    int frames;              /* 1 + the steps of every key */
+} vv_anim;
+
+/* What a frame shows beside its view: the fields of the last key that gave them,
+ * interpolated towards the next key when it gives them too (same count and kinds). */
+typedef struct vv_anim_state_t {
+    int have_tf, tf_n, tf_normalized;
+    double tf[256][5];
+    const char *labels;
+    int have_cuts, cut_count;
+    vv_cut cuts[VV_MAX_CUTS];
+    int have_lights, light_count;
+    vv_light lights[VV_MAX_LIGHTS];
+    int nxf;
+    vv_anim_xform xf[VV_MAX_VOLUMES];
+} vv_anim_state_t;
+
+/* Parses an animation file; errors name the file and the JSON path of the bad field. */
+int vv_anim_parse(vv_anim *a, const char *json, size_t len, const char *file, vv_error *err);
+void vv_anim_free(vv_anim *a);
+/* Turns orbit views into eye, centre and up about the scene box. */
+void vv_anim_resolve(vv_anim *a, const double lo[3], const double hi[3]);
+/* The key frame a frame follows and how far towards the next (eased, 0 at the key). */
+int vv_anim_key_at(const vv_anim *a, int frame, double *u);
+/* The view of a frame (key frames exactly at their frames). */
+void vv_anim_view(const vv_anim *a, int frame, vv_view *v);
+/* The rest of a frame's state; returns its key. */
+int vv_anim_state(const vv_anim *a, int frame, vv_anim_state_t *st);
+/* The row-major 4x4 of an animated transform about the origin (the caller moves it to the
+ * volume's centre). */
+void vv_anim_xform_matrix(const vv_anim_xform *x, double m[16]);
+/* Spherical interpolation of unit quaternions (w, x, y, z), the shorter way. */
+void vv_quat_slerp(const double a[4], const double b[4], double u, double out[4]);
+
 /* Length of a unit in mm (nm, micron, um, mm, cm, m, km, inch, in, foot, ft); VV_EINVAL for
  * others. */
 int vv_unit_mm(const char *name, double *mm);

@@ -63,6 +63,7 @@ vv_test_suite(world render/test_world.c TIMEOUT 600 LABELS "gl"
   CASES side_by_side rotated overlap_priority plane_cut sixteen csg shell parc_world occlusion
         features label_channels placed_oblique meshes)
 target_include_directories(test_world PRIVATE ${CMAKE_SOURCE_DIR}/render)
+vv_test_suite(anim render/test_anim.c CASES interpolation refusals)
 vv_test_suite(one render/test_one.c TIMEOUT 600 LABELS "gl"
   CASES world_of_one)
 target_compile_definitions(test_one PRIVATE VV_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
@@ -86,6 +87,8 @@ set_tests_properties(cli.zarr PROPERTIES TIMEOUT 300 LABELS unit)
 add_test(NAME cli.dicom COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/dicom.sh $<TARGET_FILE:volvault>)
 add_test(NAME cli.mesh COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/mesh.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.mesh PROPERTIES TIMEOUT 300 LABELS unit)
+add_test(NAME cli.animate COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/animate.sh $<TARGET_FILE:volvault>)
+set_tests_properties(cli.animate PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.labels32 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/labels32.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.labels32 PROPERTIES TIMEOUT 300 LABELS "gl")
 set_tests_properties(cli.dicom PROPERTIES TIMEOUT 300 LABELS unit)
