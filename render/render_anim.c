@@ -413,8 +413,8 @@ int vv_anim_parse(vv_anim *an, const char *json, size_t len, const char *file, v
     an->width = (int)size[0];
     an->height = (int)size[1];
     json_t *ks = json_object_get(root, "keyframes");
-    if (!json_is_array(ks) || json_array_size(ks) < 1 || json_array_size(ks) > 10000) {
-        rc = fail(err, file, "keyframes", "wants a list of 1..10000 key frames");
+    if (!json_is_array(ks) || json_array_size(ks) < 1 || json_array_size(ks) > 1000) {
+        rc = fail(err, file, "keyframes", "wants a list of 1..1000 key frames");
         goto done;
     }
     an->nkeys = (int)json_array_size(ks);

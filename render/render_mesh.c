@@ -13,6 +13,7 @@
 #include <string.h>
 #include <stdarg.h>
 #include <strings.h>
+#include <sys/stat.h>
 
 #define MESH_MAX_TRIS (8u << 20)
 
@@ -467,7 +468,13 @@ int vv_mesh_geom_read(vv_mesh_geom *g, const char *path, vv_error *err)
     memset(g, 0, sizeof *g);
     char *text;
     size_t len;
-    int rc = vv_read_file(path, (size_t)4 << 30, &text, &len, err);
+    /* Read whole, with a buffer of the file's size (at most 4 GiB). */
+    struct stat sb;
+    if (stat(path, &sb) != 0)
+        return vv_error_set(err, VV_EIO, errno, "%s: cannot open: %s", path, strerror(errno));
+    if (!S_ISREG(sb.st_mode) || (uint64_t)sb.st_size > ((uint64_t)4 << 30))
+        return vv_error_set(err, VV_EFORMAT, 0, "%s: not a regular file of at most 4 GiB", path);
+    int rc = vv_read_file(path, (size_t)sb.st_size, &text, &len, err);
     if (rc != VV_OK)
         return rc;
     size_t n = strlen(path);

@@ -1,5 +1,6 @@
 /* libFuzzer target: world files (the parser and the surfaces' CSG programs; no store is
- * opened) and light-field display descriptions. */
+ * opened), light-field display descriptions and animation files (every frame's state). */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -18,6 +19,23 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             (void)vv_surface_eval(&wf.world, s, p);
         }
         vv_world_file_free(&wf);
+    }
+    vv_anim an;
+    vv_error e3 = {0};
+    if (vv_anim_parse(&an, (const char *)data, size, "fuzz.anim.json", &e3) == VV_OK) {
+        static const double lo[3] = {0, 0, 0}, hi[3] = {10, 20, 30};
+        vv_anim_resolve(&an, lo, hi);
+        vv_anim_state_t *st = malloc(sizeof *st);
+        for (int f = 0; st && f < an.frames && f < 64; f++) {
+            vv_view v;
+            vv_anim_view(&an, f, &v);
+            vv_anim_state(&an, f, st);
+            for (int a = 0; a < 3; a++)
+                if (!isfinite(v.eye[a]) || !isfinite(v.center[a]))
+                    abort();
+        }
+        free(st);
+        vv_anim_free(&an);
     }
     vv_display d;
     vv_error e2 = {0};
