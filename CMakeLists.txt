@@ -57,7 +57,8 @@ vv_find_lib(TEEM teem teem/nrrd.h)
 vv_find_lib(NIFTI2 nifti2 nifti/nifti2_io.h)
 vv_find_lib(ZNZ znz nifti/znzlib.h)
 vv_find_lib(JANSSON jansson jansson.h)
-# Movies (volvault animate): H.264 in MP4 through Debian's FFmpeg libraries.
+# Movies (volvault animate): H.264 in MP4 through Debian's FFmpeg libraries (their headers
+# here; the libraries are opened when a movie is written).
 vv_find_lib(AVCODEC avcodec libavcodec/avcodec.h)
 vv_find_lib(AVFORMAT avformat libavformat/avformat.h)
 vv_find_lib(AVUTIL avutil libavutil/avutil.h)
@@ -165,8 +166,8 @@ add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/
   apps/cmd_serve.c
   ${web_assets})
 target_include_directories(volvault PRIVATE ${MHD_INC} ${JANSSON_INC} ${AVCODEC_INC})
-target_link_libraries(volvault PRIVATE volvault_serve volvault_core ${MHD_LIB} ${AVFORMAT_LIB}
-  ${AVCODEC_LIB} ${SWSCALE_LIB} ${AVUTIL_LIB})
+# FFmpeg's libraries are opened at run time by `animate` alone (apps/cmd_animate.c).
+target_link_libraries(volvault PRIVATE volvault_serve volvault_core ${MHD_LIB} ${CMAKE_DL_LIBS})
 
 enable_testing()
 add_subdirectory(tests)

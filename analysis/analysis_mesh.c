@@ -705,7 +705,8 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
     if (d->progress)
         vv_progress_end(&pr);
     if (rc == VV_OK) {
-        qsort(w.reg.r, w.reg.n, sizeof *w.reg.r, region_cmp);
+        if (w.reg.n > 1)
+            qsort(w.reg.r, w.reg.n, sizeof *w.reg.r, region_cmp);
         out->regions = w.reg.r;
         out->count = w.reg.n;
         w.reg.r = NULL;

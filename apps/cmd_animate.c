@@ -15,7 +15,95 @@
 #include <strings.h>
 #include <sys/stat.h>
 
+#include <dlfcn.h>
+
 #include "render_cli.h"
+
+/* FFmpeg's libraries are opened by `animate` alone (dlopen), so that the other commands do
+ * not load them and the dozens of codec libraries they pull in (a process's resident memory
+ * and start-up time). The headers give the types and the libraries' major versions. */
+#define FF_FUNCS(X)                                                                            \
+    X(0, avformat_alloc_output_context2) X(0, avformat_new_stream) X(0, avio_open)             \
+    X(0, avformat_write_header) X(0, av_interleaved_write_frame) X(0, av_write_trailer)        \
+    X(0, avio_closep) X(0, avformat_free_context) X(1, avcodec_find_encoder_by_name)           \
+    X(1, avcodec_find_encoder) X(1, avcodec_alloc_context3) X(1, avcodec_open2)                \
+    X(1, avcodec_parameters_from_context) X(1, avcodec_send_frame)                             \
+    X(1, avcodec_receive_packet) X(1, av_packet_alloc) X(1, av_packet_free)                    \
+    X(1, av_packet_rescale_ts) X(1, avcodec_free_context) X(2, av_frame_alloc)                 \
+    X(2, av_frame_free) X(2, av_frame_get_buffer) X(2, av_frame_make_writable) X(2, av_opt_set) \
+    X(2, av_strerror) X(2, av_log_set_level) X(3, sws_getContext) X(3, sws_scale)              \
+    X(3, sws_freeContext)
+
+static struct {
+#define X(lib, fn) __typeof__(&fn) p_##fn;
+    FF_FUNCS(X)
+#undef X
+} ff;
+
+/* Opens the four libraries once; 0 and an error line when one is missing. */
+static int ff_load(void)
+{
+    static int done, ok;
+    if (done)
+        return ok;
+    done = 1;
+    char names[4][64];
+    snprintf(names[0], sizeof names[0], "libavformat.so.%d", LIBAVFORMAT_VERSION_MAJOR);
+    snprintf(names[1], sizeof names[1], "libavcodec.so.%d", LIBAVCODEC_VERSION_MAJOR);
+    snprintf(names[2], sizeof names[2], "libavutil.so.%d", LIBAVUTIL_VERSION_MAJOR);
+    snprintf(names[3], sizeof names[3], "libswscale.so.%d", LIBSWSCALE_VERSION_MAJOR);
+    void *h[4];
+    for (int i = 0; i < 4; i++)
+        if ((h[i] = dlopen(names[i], RTLD_NOW | RTLD_LOCAL)) == NULL) {
+            vv_log_error("animate: cannot load %s (FFmpeg's libraries, for movies): %s",
+                         names[i], dlerror());
+            return 0;
+        }
+#define X(lib, fn)                                                                             \
+    {                                                                                          \
+        void *sym = dlsym(h[lib], #fn);                                                        \
+        if (sym == NULL) {                                                                     \
+            vv_log_error("animate: %s has no %s", names[lib], #fn);                            \
+            return 0;                                                                          \
+        }                                                                                      \
+        memcpy(&ff.p_##fn, &sym, sizeof sym);                                                  \
+    }
+    FF_FUNCS(X)
+#undef X
+    ok = 1;
+    return 1;
+}
+
+/* From here the calls go through the loaded table. */
+#define avformat_alloc_output_context2 ff.p_avformat_alloc_output_context2
+#define avformat_new_stream ff.p_avformat_new_stream
+#define avio_open ff.p_avio_open
+#define avformat_write_header ff.p_avformat_write_header
+#define av_interleaved_write_frame ff.p_av_interleaved_write_frame
+#define av_write_trailer ff.p_av_write_trailer
+#define avio_closep ff.p_avio_closep
+#define avformat_free_context ff.p_avformat_free_context
+#define avcodec_find_encoder_by_name ff.p_avcodec_find_encoder_by_name
+#define avcodec_find_encoder ff.p_avcodec_find_encoder
+#define avcodec_alloc_context3 ff.p_avcodec_alloc_context3
+#define avcodec_open2 ff.p_avcodec_open2
+#define avcodec_parameters_from_context ff.p_avcodec_parameters_from_context
+#define avcodec_send_frame ff.p_avcodec_send_frame
+#define avcodec_receive_packet ff.p_avcodec_receive_packet
+#define av_packet_alloc ff.p_av_packet_alloc
+#define av_packet_free ff.p_av_packet_free
+#define av_packet_rescale_ts ff.p_av_packet_rescale_ts
+#define avcodec_free_context ff.p_avcodec_free_context
+#define av_frame_alloc ff.p_av_frame_alloc
+#define av_frame_free ff.p_av_frame_free
+#define av_frame_get_buffer ff.p_av_frame_get_buffer
+#define av_frame_make_writable ff.p_av_frame_make_writable
+#define av_opt_set ff.p_av_opt_set
+#define av_strerror ff.p_av_strerror
+#define av_log_set_level ff.p_av_log_set_level
+#define sws_getContext ff.p_sws_getContext
+#define sws_scale ff.p_sws_scale
+#define sws_freeContext ff.p_sws_freeContext
 
 const char vv_usage_animate[] =
     "usage: volvault animate ANIM.json -o OUT.mp4|DIR/%04d.png [options] [render options]\n"
@@ -134,6 +222,8 @@ static int av_fail(const char *path, const char *what, int code)
 static int movie_open(movie *mv, const char *path, int w, int h, int fps, int crf)
 {
     memset(mv, 0, sizeof *mv);
+    if (!ff_load())
+        return 1;
     av_log_set_level(AV_LOG_ERROR); /* the encoder's statistics are not for the user */
     int rc = avformat_alloc_output_context2(&mv->fmt, NULL, "mp4", path);
     if (rc < 0 || mv->fmt == NULL)

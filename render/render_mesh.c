@@ -199,6 +199,25 @@ static double ply_value(const uint8_t *p, int t, int swap)
     }
 }
 
+/* The next number of a PLY body: text (format 0) or binary of type t; 0 when none is left. */
+static int ply_number(const char **p, const char *end, int format, int t, int swap,
+                      double *out)
+{
+    if (format == 0) {
+        char *q;
+        *out = strtod(*p, &q);
+        if (q == *p)
+            return 0;
+        *p = q;
+        return 1;
+    }
+    if ((size_t)(end - *p) < ply_size(t))
+        return 0;
+    *out = ply_value((const uint8_t *)*p, t, swap);
+    *p += ply_size(t);
+    return 1;
+}
+
 static int read_ply(const char *path, const char *text, size_t len, growf *v, growu *t,
                     vv_error *err)
 {
@@ -315,20 +334,10 @@ static int read_ply(const char *path, const char *text, size_t len, growf *v, gr
                 uint64_t cnt = 1;
                 if (pp->list) {
                     double c;
-                    if (format == 0) {
-                        char *q;
-                        c = strtod(p, &q);
-                        if (q == p)
-                            return bad(err, path, "element %s %llu: a list count is missing",
-                                       e->name, (unsigned long long)r);
-                        p = q;
-                    } else {
-                        if ((size_t)(end - p) < ply_size(pp->ctype))
-                            return bad(err, path, "truncated in element %s %llu", e->name,
-                                       (unsigned long long)r);
-                        c = ply_value((const uint8_t *)p, pp->ctype, swap);
-                        p += ply_size(pp->ctype);
-                    }
+                    if (!ply_number(&p, end, format, pp->ctype, swap, &c))
+                        return bad(err, path, "element %s %llu: %s", e->name,
+                                   (unsigned long long)r,
+                                   format ? "truncated" : "a list count is missing");
                     if (c < 0 || c > 65535 || c != floor(c))
                         return bad(err, path, "element %s %llu: list count %g", e->name,
                                    (unsigned long long)r, c);
@@ -336,20 +345,10 @@ static int read_ply(const char *path, const char *text, size_t len, growf *v, gr
                 }
                 for (uint64_t j = 0; j < cnt; j++) {
                     double val;
-                    if (format == 0) {
-                        char *q;
-                        val = strtod(p, &q);
-                        if (q == p)
-                            return bad(err, path, "element %s %llu: a value is missing",
-                                       e->name, (unsigned long long)r);
-                        p = q;
-                    } else {
-                        if ((size_t)(end - p) < ply_size(pp->type))
-                            return bad(err, path, "truncated in element %s %llu", e->name,
-                                       (unsigned long long)r);
-                        val = ply_value((const uint8_t *)p, pp->type, swap);
-                        p += ply_size(pp->type);
-                    }
+                    if (!ply_number(&p, end, format, pp->type, swap, &val))
+                        return bad(err, path, "element %s %llu: %s", e->name,
+                                   (unsigned long long)r,
+                                   format ? "truncated" : "a value is missing");
                     if (isv && k == px)
                         xyz[0] = val;
                     if (isv && k == py)

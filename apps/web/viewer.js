@@ -114,7 +114,8 @@
   // ---- frames ---------------------------------------------------------------------------
   let seq = 0, shownSeq = 0, inflight = 0, queued = null, idleTimer = 0, frameUrl = null;
   const vv = (window.vv = { converged: false, frameInfo: null, frames: 0, errors: [],
-                            clientId, lastProbe: null, lastShot: null, lastSlice: {} });
+                            clientId, lastProbe: null, lastShot: null, lastSlice: {},
+                            measure: null });
 
   function changed() {
     vv.converged = false;
@@ -624,6 +625,7 @@
         ` (stored ${pr.stored})` + lab(pr.label) + (pr.label2 ? ' · label2 ' + pr.label2.id : '') +
         ` · position (${pr.position.map((x) => x.toFixed(2)).join(', ')}) ${pr.unit}` +
         (pr.space ? ' ' + pr.space : '');
+      if ($('measure-on').checked) addMeasurePoint(pr, a);
       // Linked views: the other slices move through the voxel.
       for (let k = 0; k < 3; k++) {
         if (k === a) continue;
@@ -634,6 +636,52 @@
       drawOverlay();
     });
   }
+
+  // ---- measurement on the slices: points probed in order; the distance of the last two (2D
+  // when both lie on one slice of the axis clicked), the polyline's length, the angle of the
+  // last three, in world units with the voxels beside them (volvault measure's figures).
+  const mpoints = [];
+  function addMeasurePoint(pr, axis) {
+    mpoints.push({ voxel: pr.voxel.slice(), world: pr.position.slice(), axis, unit: pr.unit });
+    showMeasure();
+  }
+  function showMeasure() {
+    const n = mpoints.length;
+    const d = (p, q) => Math.hypot(q[0] - p[0], q[1] - p[1], q[2] - p[2]);
+    const out = { points: mpoints.map((p) => ({ voxel: p.voxel, world: p.world })) };
+    const lines = [];
+    if (n > 0) {
+      const u = mpoints[n - 1].unit;
+      const last = mpoints[n - 1];
+      lines.push(`${n} point${n > 1 ? 's' : ''}; last at voxel (${last.voxel.join(', ')}), ` +
+                 `world (${last.world.map((x) => x.toFixed(2)).join(', ')}) ${u}`);
+      if (n >= 2) {
+        const a = mpoints[n - 2], b = mpoints[n - 1];
+        out.distance = d(a.world, b.world);
+        out.distance_voxels = d(a.voxel, b.voxel);
+        out.planar = a.axis === b.axis && a.voxel[a.axis] === b.voxel[a.axis];
+        lines.push(`${out.planar ? '2D distance (on one slice)' : '3D distance'} ` +
+                   `${out.distance.toFixed(3)} ${u} (${out.distance_voxels.toFixed(2)} voxels)`);
+        let len = 0;
+        for (let i = 1; i < n; i++) len += d(mpoints[i - 1].world, mpoints[i].world);
+        out.length = len;
+        if (n > 2) lines.push(`path of ${n} points ${len.toFixed(3)} ${u}`);
+      }
+      if (n >= 3) {
+        const [a, b, c] = mpoints.slice(n - 3).map((p) => p.world);
+        const u1 = [0, 1, 2].map((k) => a[k] - b[k]), u2 = [0, 1, 2].map((k) => c[k] - b[k]);
+        const l1 = Math.hypot(...u1), l2 = Math.hypot(...u2);
+        if (l1 > 0 && l2 > 0) {
+          const cs = Math.max(-1, Math.min(1, (u1[0] * u2[0] + u1[1] * u2[1] + u1[2] * u2[2]) / (l1 * l2)));
+          out.angle = Math.acos(cs) * 180 / Math.PI;
+          lines.push(`angle at the middle of the last three ${out.angle.toFixed(2)}°`);
+        }
+      }
+    }
+    vv.measure = out;
+    $('measure').textContent = lines.join(' · ');
+  }
+  $('measure-clear').addEventListener('click', () => { mpoints.length = 0; showMeasure(); });
 
   // ---- cuts, compare, render settings ----------------------------------------------------------
   function cutsFromUi() {

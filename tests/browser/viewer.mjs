@@ -173,6 +173,34 @@ try {
   const linked = await page.evaluate(() => window.vv.state().slices);
   check(linked[0] === want[0] && linked[1] === want[1], 'the other two slices move to the clicked voxel');
 
+  // Measurement on the slices: three clicks on the axial slice; the 2D distance of the last
+  // two, the path's length and the angle, from the voxels x spacing (this store's placement).
+  await page.check('#measure-on');
+  const clicks = [[0.3, 0.3], [0.6, 0.35], [0.5, 0.7]];
+  for (let i = 0; i < clicks.length; i++) {
+    // (Ticking the box may have scrolled the page: the click is placed on the canvas itself.)
+    await page.locator('#canvas-z').click({ position: { x: sz.width * clicks[i][0],
+                                                        y: sz.height * clicks[i][1] } });
+    await page.waitForFunction((n) => window.vv.measure && window.vv.measure.points.length === n,
+                               i + 1, { timeout: 30000 });
+  }
+  const ms = await page.evaluate(() => window.vv.measure);
+  const wpt = ms.points.map((q) => q.voxel.map((v, k) => v * info.spacing[k]));
+  const dd = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+  const u1 = wpt[0].map((x, k) => x - wpt[1][k]), u2 = wpt[2].map((x, k) => x - wpt[1][k]);
+  const ang = Math.acos((u1[0] * u2[0] + u1[1] * u2[1] + u1[2] * u2[2]) /
+                        (Math.hypot(...u1) * Math.hypot(...u2))) * 180 / Math.PI;
+  check(ms.planar && Math.abs(ms.distance - dd(wpt[1], wpt[2])) < 1e-9 &&
+        Math.abs(ms.length - dd(wpt[0], wpt[1]) - dd(wpt[1], wpt[2])) < 1e-9 &&
+        Math.abs(ms.angle - ang) < 1e-9 && ms.points.every((q) => q.voxel[2] === slice.index),
+        `measured on slice ${slice.index}: 2D distance ${ms.distance.toFixed(3)}, path ` +
+        `${ms.length.toFixed(3)}, angle ${ms.angle.toFixed(2)} (${ang.toFixed(2)} from the voxels)`);
+  const mtext = await page.textContent('#measure');
+  check(mtext.includes('2D distance (on one slice)') && mtext.includes('angle'),
+        `the measurement readout: "${mtext}"`);
+  await page.click('#measure-clear');
+  await page.uncheck('#measure-on');
+
   // Comparison views: side by side is twice as wide; split shows the two sides' halves.
   await page.click('details:has(#cmp-view) > summary');
   await page.selectOption('#cmp-view', 'side');
@@ -241,6 +269,7 @@ try {
   }
   check(errors.length === 0, `no script errors (${errors.join('; ')})`);
 } catch (e) {
+  if (errors.length) console.error('script errors: ' + errors.join('; '));
   if (page) await page.screenshot({ path: join(st.dir, '..', 'vv-viewer-failure.png') }).catch(() => {});
   console.error(srv.stderr());
   fail(e.stack || String(e));

@@ -1212,6 +1212,7 @@ static void meshes(void)
     vv_image_free(&ia);
     vv_image_free(&ra);
     vv_world_file_free(wv);
+    free(wv);
     /* Bad mesh files: one error naming the file and what is wrong. */
     static const struct {
         const char *name, *text, *want;
