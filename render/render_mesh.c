@@ -27,30 +27,36 @@ typedef struct growu {
     size_t n, cap;
 } growu;
 
+/* Room for one more element of size bytes in *p (n used of *cap); 0 when out of memory. */
+static int room(void **p, size_t n, size_t *cap, size_t size)
+{
+    if (n < *cap)
+        return 1;
+    size_t nc = *cap ? *cap * 2 : 1024;
+    void *q = realloc(*p, nc * size);
+    if (q == NULL)
+        return 0;
+    *p = q;
+    *cap = nc;
+    return 1;
+}
+
 static int pushf(growf *g, float v)
 {
-    if (g->n == g->cap) {
-        size_t nc = g->cap ? g->cap * 2 : 1024;
-        float *p = realloc(g->p, nc * sizeof *p);
-        if (p == NULL)
-            return 0;
-        g->p = p;
-        g->cap = nc;
-    }
+    void *p = g->p;
+    if (!room(&p, g->n, &g->cap, sizeof *g->p))
+        return 0;
+    g->p = p;
     g->p[g->n++] = v;
     return 1;
 }
 
 static int pushu(growu *g, uint32_t v)
 {
-    if (g->n == g->cap) {
-        size_t nc = g->cap ? g->cap * 2 : 1024;
-        uint32_t *p = realloc(g->p, nc * sizeof *p);
-        if (p == NULL)
-            return 0;
-        g->p = p;
-        g->cap = nc;
-    }
+    void *p = g->p;
+    if (!room(&p, g->n, &g->cap, sizeof *g->p))
+        return 0;
+    g->p = p;
     g->p[g->n++] = v;
     return 1;
 }
