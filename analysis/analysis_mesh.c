@@ -11,6 +11,8 @@
  * loop is a fan of triangles. */
 #include "vv_analysis.h"
 
+#include "analysis_private.h"
+
 #include <math.h>
 #include <pthread.h>
 #include <stdlib.h>
@@ -171,12 +173,6 @@ int vv_mesh_case_triangles(int cs, uint8_t *edges)
 
 /* ---- per-region sums, found by id ---- */
 
-static size_t mix(uint32_t id)
-{
-    uint64_t x = (uint64_t)id * 0x9e3779b97f4a7c15ULL;
-    return (size_t)(x ^ x >> 29);
-}
-
 typedef struct regions {
     vv_mesh_region *r;
     size_t n, cap;
@@ -197,7 +193,7 @@ static vv_mesh_region *region_get(regions *g, uint32_t id)
             return NULL;
         }
         for (size_t i = 0; i < g->n; i++) {
-            size_t h = mix(g->r[i].id) & (nc - 1);
+            size_t h = vv_hash32(g->r[i].id) & (nc - 1);
             while (k[h])
                 h = (h + 1) & (nc - 1);
             k[h] = (uint64_t)g->r[i].id + 1;
@@ -209,7 +205,7 @@ static vv_mesh_region *region_get(regions *g, uint32_t id)
         g->slot = s;
         g->tcap = nc;
     }
-    size_t h = mix(id) & (g->tcap - 1);
+    size_t h = vv_hash32(id) & (g->tcap - 1);
     while (g->keys[h]) {
         if (g->keys[h] == (uint64_t)id + 1)
             return &g->r[g->slot[h]];
@@ -244,6 +240,12 @@ typedef struct tri {
     uint32_t v[3];
 } tri;
 
+/* Vertex numbers + 1 by edge, and the entries set (to clear only those). */
+typedef struct edge_map {
+    uint32_t *slot;
+    size_t *set, nset, cap;
+} edge_map;
+
 typedef struct walker {
     const vv_mesh_desc *d;
     const vv_mesh_sink *sink;
@@ -258,9 +260,8 @@ typedef struct walker {
     vv_mesh_region *last; /* the region of the last triangle */
     float thr;
     /* Vertex numbers + 1 of the edges of the two planes a layer spans (x and y edges, two
-     * sides each) and of the z edges between them; the entries set, to clear them. */
-    uint32_t *emap[2], *zmap;
-    size_t *touched[3], ntouched[3], cap_touched[3];
+     * sides each) and of the z edges between them (only with a sink). */
+    edge_map em[3];
     uint64_t nvert;
     float *vbuf;
     size_t nvbuf, cap_vbuf;
@@ -270,46 +271,29 @@ typedef struct walker {
     int oom;
 } walker;
 
-static int push_touched(walker *w, int which, size_t at)
-{
-    if (w->ntouched[which] == w->cap_touched[which]) {
-        size_t nc = w->cap_touched[which] ? w->cap_touched[which] * 2 : 4096;
-        size_t *p = realloc(w->touched[which], nc * sizeof *p);
-        if (p == NULL)
-            return 0;
-        w->touched[which] = p;
-        w->cap_touched[which] = nc;
-    }
-    w->touched[which][w->ntouched[which]++] = at;
-    return 1;
-}
-
 /* The vertex on an edge, made at p (level index coordinates) when new. which: 0, 1 the
  * layer's lower and upper plane maps, 2 the z edges. */
 static uint32_t vertex(walker *w, int which, size_t at, const double p[3])
 {
-    uint32_t *map = which == 2 ? w->zmap : w->emap[which];
-    if (map[at])
-        return map[at] - 1;
-    if (w->nvert >= UINT32_MAX - 1 || !push_touched(w, which, at)) {
+    edge_map *em = &w->em[which];
+    if (em->slot[at])
+        return em->slot[at] - 1;
+    size_t *set = vv_reserve(em->set, &em->cap, em->nset + 1, sizeof *set);
+    float *b = set ? vv_reserve(w->vbuf, &w->cap_vbuf, w->nvbuf + 3, sizeof *b) : NULL;
+    if (set)
+        em->set = set;
+    if (b)
+        w->vbuf = b;
+    if (w->nvert >= UINT32_MAX - 1 || !set || !b) {
         w->oom = 1;
         return 0;
     }
-    if (w->nvbuf + 3 > w->cap_vbuf) {
-        size_t nc = w->cap_vbuf ? w->cap_vbuf * 2 : 3 * 65536;
-        float *b = realloc(w->vbuf, nc * sizeof *b);
-        if (b == NULL) {
-            w->oom = 1;
-            return 0;
-        }
-        w->vbuf = b;
-        w->cap_vbuf = nc;
-    }
+    em->set[em->nset++] = at;
     double q[3];
     vv_transform_apply(&w->to, p, q);
     for (int c = 0; c < 3; c++)
         w->vbuf[w->nvbuf++] = (float)q[c];
-    map[at] = (uint32_t)(w->nvert + 1);
+    em->slot[at] = (uint32_t)(w->nvert + 1);
     return (uint32_t)w->nvert++;
 }
 
@@ -356,16 +340,12 @@ static void add_triangle(walker *w, uint32_t id, uint32_t a, uint32_t b, uint32_
     r->triangles++;
     if (w->sink == NULL)
         return;
-    if (w->ntbuf == w->cap_tbuf) {
-        size_t nc = w->cap_tbuf ? w->cap_tbuf * 2 : 65536;
-        tri *t = realloc(w->tbuf, nc * sizeof *t);
-        if (t == NULL) {
-            w->oom = 1;
-            return;
-        }
-        w->tbuf = t;
-        w->cap_tbuf = nc;
+    tri *t = vv_reserve(w->tbuf, &w->cap_tbuf, w->ntbuf + 1, sizeof *t);
+    if (t == NULL) {
+        w->oom = 1;
+        return;
     }
+    w->tbuf = t;
     w->tbuf[w->ntbuf++] = (tri){id, {a, b, c}};
 }
 
@@ -375,7 +355,7 @@ static void cell(walker *w, const uint32_t *v, const float *f, uint32_t r, int c
                  size_t yy, int64_t cx, int64_t cy, int64_t cz)
 {
     const uint8_t *t = case_tris[cs];
-    uint32_t ids[3];
+    uint32_t ids[3] = {0, 0, 0};
     double p[3][3];
     for (int k = 0; k < 3 * case_ntri[cs]; k++) {
         int e = t[k], axis = e / 4, a = edge_a[e], b = a + (1 << axis);
@@ -393,16 +373,18 @@ static void cell(walker *w, const uint32_t *v, const float *f, uint32_t r, int c
         q[1] = (double)(cy + dj);
         q[2] = (double)(cz + dk);
         q[axis] += tt;
-        size_t at, cell_xy = (yy + (size_t)dj) * w->nxp + xx + (size_t)di;
-        int which;
-        if (axis == 2) {
-            which = 2;
-            at = cell_xy * 2 + (size_t)side;
-        } else {
-            which = dk;
-            at = (cell_xy * 2 + (size_t)axis) * 2 + (size_t)side;
+        if (w->sink) { /* areas and volumes alone need no shared vertices */
+            size_t at, cell_xy = (yy + (size_t)dj) * w->nxp + xx + (size_t)di;
+            int which;
+            if (axis == 2) {
+                which = 2;
+                at = cell_xy * 2 + (size_t)side;
+            } else {
+                which = dk;
+                at = (cell_xy * 2 + (size_t)axis) * 2 + (size_t)side;
+            }
+            ids[k % 3] = vertex(w, which, at, q);
         }
-        ids[k % 3] = vertex(w, which, at, q);
         if (k % 3 == 2)
             add_triangle(w, r, ids[0], ids[1], ids[2], p[0], p[1], p[2]);
     }
@@ -457,6 +439,17 @@ static void layer(walker *w, const void *lo, const void *hi, int64_t cz)
     }
 }
 
+static int tri_cmp(const void *pa, const void *pb)
+{
+    const tri *a = pa, *b = pb;
+    if (a->id != b->id)
+        return a->id < b->id ? -1 : 1;
+    for (int k = 0; k < 3; k++)
+        if (a->v[k] != b->v[k])
+            return a->v[k] < b->v[k] ? -1 : 1;
+    return 0;
+}
+
 /* Hands the slab's vertices, then its triangles by region, to the sink. */
 static int flush(walker *w, vv_error *err)
 {
@@ -471,60 +464,41 @@ static int flush(walker *w, vv_error *err)
     if (w->nvbuf)
         rc = w->sink->vertices(w->sink->ctx, w->vbuf, w->nvbuf / 3, err);
     w->nvbuf = 0;
-    /* Triangles of one region together (a stable pass per region seen in the slab). */
-    size_t i = 0;
+    /* Triangles of one region together: sorted by region, then by their vertices (the
+     * order of the walk, as the vertices are numbered). */
+    qsort(w->tbuf, w->ntbuf, sizeof *w->tbuf, tri_cmp);
     uint32_t *idx = NULL;
     size_t cap = 0;
-    while (rc == VV_OK && i < w->ntbuf) {
-        uint32_t id = w->tbuf[i].id;
-        size_t n = 0;
-        for (size_t k = i; k < w->ntbuf; k++)
-            if (w->tbuf[k].id == id)
-                n++;
-        if (n * 3 > cap) {
-            free(idx);
-            cap = n * 3;
-            if (!(idx = malloc(cap * sizeof *idx))) {
-                rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory for the mesh");
-                break;
-            }
+    for (size_t i = 0; rc == VV_OK && i < w->ntbuf;) {
+        size_t j = i;
+        while (j < w->ntbuf && w->tbuf[j].id == w->tbuf[i].id)
+            j++;
+        uint32_t *q = vv_reserve(idx, &cap, 3 * (j - i), sizeof *q);
+        if (q == NULL) {
+            rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory for the mesh");
+            break;
         }
-        size_t m = 0, keep = i;
-        for (size_t k = i; k < w->ntbuf; k++) {
-            if (w->tbuf[k].id == id)
-                memcpy(idx + 3 * m++, w->tbuf[k].v, sizeof w->tbuf[k].v);
-            else
-                w->tbuf[keep++] = w->tbuf[k];
-        }
-        w->ntbuf = keep;
-        rc = w->sink->triangles(w->sink->ctx, id, idx, n, err);
+        idx = q;
+        for (size_t k = i; k < j; k++)
+            memcpy(idx + 3 * (k - i), w->tbuf[k].v, sizeof w->tbuf[k].v);
+        rc = w->sink->triangles(w->sink->ctx, w->tbuf[i].id, idx, j - i, err);
+        i = j;
     }
     free(idx);
     w->ntbuf = 0;
     return rc;
 }
 
-static void clear_map(walker *w, int which)
+static void clear_map(edge_map *em)
 {
-    uint32_t *map = which == 2 ? w->zmap : w->emap[which];
-    for (size_t i = 0; i < w->ntouched[which]; i++)
-        map[w->touched[which][i]] = 0;
-    w->ntouched[which] = 0;
+    for (size_t i = 0; i < em->nset; i++)
+        em->slot[em->set[i]] = 0;
+    em->nset = 0;
 }
 
 static int id_wanted(const vv_mesh_desc *d, uint32_t id)
 {
-    if (d->ids == NULL)
-        return 1;
-    size_t lo = 0, hi = d->nids;
-    while (lo < hi) {
-        size_t mid = (lo + hi) / 2;
-        if (d->ids[mid] < id)
-            lo = mid + 1;
-        else
-            hi = mid;
-    }
-    return lo < d->nids && d->ids[lo] == id;
+    return d->ids == NULL || vv__ids_has(d->ids, d->nids, id);
 }
 
 /* The region a stored label id belongs to (0: not meshed). */
@@ -577,21 +551,15 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
         vv_transform_from_spacing(&id, one);
         vv_transform_level(&id, d->level, zero, &w.to);
     }
-    const double *t = w.to.m;
-    double det = t[0] * (t[5] * t[10] - t[6] * t[9]) - t[1] * (t[4] * t[10] - t[6] * t[8]) +
-                 t[2] * (t[4] * t[9] - t[5] * t[8]);
+    /* cof(M) = det(M) M^-T; with the winding flipped for a mirroring map, the volumes' sign
+     * comes out right. */
+    double inv[12] = {0};
+    double det = vv_affine_inverse(w.to.m, inv);
     w.flip = det < 0;
-    w.det = det; /* with the winding flipped for a mirroring map, the sign comes out right */
-    /* cof(M) = det(M) M^-T */
-    w.cof[0] = (t[5] * t[10] - t[6] * t[9]);
-    w.cof[1] = (t[6] * t[8] - t[4] * t[10]);
-    w.cof[2] = (t[4] * t[9] - t[5] * t[8]);
-    w.cof[3] = (t[2] * t[9] - t[1] * t[10]);
-    w.cof[4] = (t[0] * t[10] - t[2] * t[8]);
-    w.cof[5] = (t[1] * t[8] - t[0] * t[9]);
-    w.cof[6] = (t[1] * t[6] - t[2] * t[5]);
-    w.cof[7] = (t[2] * t[4] - t[0] * t[6]);
-    w.cof[8] = (t[0] * t[5] - t[1] * t[4]);
+    w.det = det;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            w.cof[3 * i + j] = det * inv[4 * j + i];
     w.ref[0] = (double)w.n[0] / 2;
     w.ref[1] = (double)w.n[1] / 2;
     w.ref[2] = (double)w.n[2] / 2;
@@ -601,12 +569,12 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
     /* Planes 0..S: the slice before the slab, then the slab (padded). */
     uint32_t *planes = malloc((S + 1) * plane * 4);
     void *raw = malloc((size_t)(w.n[0] * w.n[1]) * S * es);
-    w.emap[0] = calloc(plane * 4, sizeof(uint32_t));
-    w.emap[1] = calloc(plane * 4, sizeof(uint32_t));
-    w.zmap = calloc(plane * 2, sizeof(uint32_t));
+    int maps = 1;
+    for (int k = 0; sink && k < 3; k++)
+        maps &= (w.em[k].slot = calloc(plane * (k < 2 ? 4 : 2), sizeof(uint32_t))) != NULL;
     uint32_t *lut = NULL;
     int rc = VV_OK;
-    if (!planes || !raw || !w.emap[0] || !w.emap[1] || !w.zmap) {
+    if (!planes || !raw || !maps) {
         rc = vv_error_set(err, VV_ENOMEM, 0, "%s: out of memory for a %llux%llu slab", path,
                           (unsigned long long)w.n[0], (unsigned long long)w.n[1]);
         goto done;
@@ -682,18 +650,14 @@ int vv_mesh_extract(vv_store *s, const vv_mesh_desc *d, const vv_mesh_sink *sink
         }
         for (uint64_t p = 0; p < np; p++) {
             layer(&w, planes + p * plane, planes + (p + 1) * plane, (int64_t)(z0 + p) - 1);
-            clear_map(&w, 0);
-            clear_map(&w, 2);
-            uint32_t *sw = w.emap[0];
-            w.emap[0] = w.emap[1];
-            w.emap[1] = sw;
-            size_t *st = w.touched[0], sc = w.cap_touched[0];
-            w.touched[0] = w.touched[1];
-            w.cap_touched[0] = w.cap_touched[1];
-            w.ntouched[0] = w.ntouched[1];
-            w.touched[1] = st;
-            w.cap_touched[1] = sc;
-            w.ntouched[1] = 0;
+            /* The upper plane's edges are the next layer's lower ones. */
+            if (sink) {
+                clear_map(&w.em[0]);
+                clear_map(&w.em[2]);
+                edge_map lower = w.em[0];
+                w.em[0] = w.em[1];
+                w.em[1] = lower;
+            }
         }
         if (np)
             memcpy(planes, planes + np * plane, plane * 4);
@@ -718,11 +682,10 @@ done:
     free(lut);
     free(planes);
     free(raw);
-    free(w.emap[0]);
-    free(w.emap[1]);
-    free(w.zmap);
-    for (int k = 0; k < 3; k++)
-        free(w.touched[k]);
+    for (int k = 0; k < 3; k++) {
+        free(w.em[k].slot);
+        free(w.em[k].set);
+    }
     free(w.vbuf);
     free(w.tbuf);
     free(w.reg.r);

@@ -3,54 +3,15 @@
  * brick row of the shape's box at a time. */
 #include "vv_analysis.h"
 
+#include "analysis_private.h"
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
 static int wanted(const uint32_t *ids, size_t n, uint32_t id)
 {
-    if (ids == NULL)
-        return id != 0;
-    size_t lo = 0, hi = n;
-    while (lo < hi) {
-        size_t mid = (lo + hi) / 2;
-        if (ids[mid] < id)
-            lo = mid + 1;
-        else
-            hi = mid;
-    }
-    return lo < n && ids[lo] == id;
-}
-
-/* The inverse of the transform's 3x3 part; 0 when singular. */
-static int invert3(const double *m, double inv[9])
-{
-    double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6], g = m[8], h = m[9],
-           i = m[10];
-    double det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g);
-    if (det == 0 || !isfinite(det))
-        return 0;
-    inv[0] = (e * i - f * h) / det;
-    inv[1] = (c * h - b * i) / det;
-    inv[2] = (b * f - c * e) / det;
-    inv[3] = (f * g - d * i) / det;
-    inv[4] = (a * i - c * g) / det;
-    inv[5] = (c * d - a * f) / det;
-    inv[6] = (d * h - e * g) / det;
-    inv[7] = (b * g - a * h) / det;
-    inv[8] = (a * e - b * d) / det;
-    return 1;
-}
-
-int vv_world_to_index(const vv_transform *t, const double xyz[3], double ijk[3])
-{
-    double inv[9];
-    if (!invert3(t->m, inv))
-        return VV_EINVAL;
-    double r[3] = {xyz[0] - t->m[3], xyz[1] - t->m[7], xyz[2] - t->m[11]};
-    for (int a = 0; a < 3; a++)
-        ijk[a] = inv[3 * a] * r[0] + inv[3 * a + 1] * r[1] + inv[3 * a + 2] * r[2];
-    return VV_OK;
+    return ids == NULL ? id != 0 : vv__ids_has(ids, n, id);
 }
 
 void vv_region_desc_default(vv_region_desc *d)
@@ -99,21 +60,21 @@ int vv_region_measure(vv_store *s, const vv_region_desc *d, vv_region_result *ou
             hi[a] = d->box_hi[a];
         }
     }
-    double inv[9];
+    double inv[12];
     if (d->shape == VV_REGION_SPHERE) {
         if (!(d->radius > 0) || !isfinite(d->radius))
             return vv_error_set(err, VV_EINVAL, 0, "%s: a ball needs a radius > 0", path);
-        if (!invert3(m->world.m, inv))
+        double c[3];
+        if (vv_transform_unapply(&m->world, d->centre, c) != VV_OK)
             return vv_error_set(err, VV_EINVAL, 0, "%s: the index-to-world map is singular",
                                 path);
-        double c[3];
-        vv_world_to_index(&m->world, d->centre, c);
+        vv_affine_inverse(m->world.m, inv);
         /* The ball's extent along index axis a: radius times the length of row a of the
          * inverse. */
         for (int a = 0; a < 3; a++) {
-            double ext = d->radius * sqrt(inv[3 * a] * inv[3 * a] +
-                                          inv[3 * a + 1] * inv[3 * a + 1] +
-                                          inv[3 * a + 2] * inv[3 * a + 2]);
+            double ext = d->radius * sqrt(inv[4 * a] * inv[4 * a] +
+                                          inv[4 * a + 1] * inv[4 * a + 1] +
+                                          inv[4 * a + 2] * inv[4 * a + 2]);
             double l = ceil(c[a] - ext), h = floor(c[a] + ext) + 1;
             l = l < 0 ? 0 : l;
             h = h > (double)n[a] ? (double)n[a] : h;
@@ -223,9 +184,8 @@ int vv_region_measure(vv_store *s, const vv_region_desc *d, vv_region_result *ou
         out->seconds = vv_now() - t_start;
         return rc;
     }
-    const double *t = m->world.m;
-    double det = fabs(t[0] * (t[5] * t[10] - t[6] * t[9]) - t[1] * (t[4] * t[10] - t[6] * t[8]) +
-                      t[2] * (t[4] * t[9] - t[5] * t[8]));
+    double scratch[12];
+    double det = fabs(vv_affine_inverse(m->world.m, scratch));
     out->voxel_volume = det;
     out->volume = (double)out->voxels * det;
     out->shape_volume = (double)out->shape_voxels * det;

@@ -146,15 +146,6 @@ static int grow(void **p, size_t n, size_t size)
     return 0;
 }
 
-static uint32_t id_hash(uint32_t x)
-{
-    x ^= x >> 16;
-    x *= 0x7feb352du;
-    x ^= x >> 15;
-    x *= 0x846ca68bu;
-    return x ^ (x >> 16);
-}
-
 /* The accumulator slot of an id (made when new); UINT32_MAX, and oom set, when out of
  * memory. */
 static uint32_t slot_of(worker *w, uint32_t id)
@@ -179,7 +170,7 @@ static uint32_t slot_make(worker *w, uint32_t id)
         }
         for (size_t i = 0; i < w->table_cap; i++)
             if (w->keys[i]) {
-                size_t h = id_hash((uint32_t)(w->keys[i] - 1)) & (cap - 1);
+                size_t h = vv_hash32((uint32_t)(w->keys[i] - 1)) & (cap - 1);
                 while (k[h])
                     h = (h + 1) & (cap - 1);
                 k[h] = w->keys[i];
@@ -191,7 +182,7 @@ static uint32_t slot_make(worker *w, uint32_t id)
         w->vals = v;
         w->table_cap = cap;
     }
-    size_t h = id_hash(id) & (w->table_cap - 1);
+    size_t h = vv_hash32(id) & (w->table_cap - 1);
     while (w->keys[h]) {
         if (w->keys[h] == (uint64_t)id + 1)
             return w->vals[h];

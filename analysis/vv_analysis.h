@@ -99,7 +99,7 @@ typedef struct vv_mesh_region {
 typedef struct vv_mesh_result {
     vv_mesh_region *regions; /* ascending ids */
     size_t count;
-    uint64_t vertices, triangles;
+    uint64_t vertices, triangles; /* vertices: those given to the sink (0 without one) */
     double seconds;
 } vv_mesh_result;
 
@@ -152,7 +152,5 @@ void vv_region_desc_default(vv_region_desc *d);
 int vv_region_measure(vv_store *s, const vv_region_desc *d, vv_region_result *out,
                       vv_error *err);
 void vv_region_result_free(vv_region_result *r);
-/* ijk = the inverse of the index-to-world map at xyz; VV_EINVAL when it is singular. */
-int vv_world_to_index(const vv_transform *t, const double xyz[3], double ijk[3]);
 
 #endif /* VV_ANALYSIS_H */

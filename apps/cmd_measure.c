@@ -51,7 +51,7 @@ static int parse_point(vv_args *a, const char *text, const vv_store_meta *m, int
     }
     if (world) {
         memcpy(p->w, c, sizeof c);
-        if (vv_world_to_index(&m->world, c, p->v) != VV_OK)
+        if (vv_transform_unapply(&m->world, c, p->v) != VV_OK)
             return vv_args_fail(a, "the store's index-to-world map is singular");
     } else {
         memcpy(p->v, c, sizeof c);

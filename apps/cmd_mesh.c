@@ -97,16 +97,13 @@ int vv_cli_label_set(const char *cmd, const vv_store_meta *m, const char *spec, 
             }
         }
         for (unsigned long long id = lo; id <= hi && !rc; id++) {
-            if (*n == cap) {
-                uint32_t *g = realloc(v, cap * 2 * sizeof *v);
-                if (g == NULL) {
-                    vv_log_error("%s: out of memory", cmd);
-                    rc = 2;
-                    break;
-                }
-                v = g;
-                cap *= 2;
+            uint32_t *g = vv_reserve(v, &cap, *n + 1, sizeof *v);
+            if (g == NULL) {
+                vv_log_error("%s: out of memory", cmd);
+                rc = 2;
+                break;
             }
+            v = g;
             v[(*n)++] = (uint32_t)id;
         }
     }
@@ -140,7 +137,8 @@ typedef struct writer {
     int64_t group;       /* OBJ: the region of the last group line (-1 none) */
     /* STL: the vertices of this slab and the one before (triangles use no older ones). */
     float *win;
-    uint64_t win_first, win_n, win_cap, prev_first;
+    uint64_t win_first, win_n, prev_first;
+    size_t win_cap; /* floats */
     long count_at;       /* where the counts go */
 } writer;
 
@@ -170,14 +168,10 @@ static int put_vertices(void *ctx, const float *xyz, size_t n, vv_error *err)
             w->win_n = keep;
         }
         w->prev_first = w->nv;
-        if (w->win_n + n > w->win_cap) {
-            uint64_t nc = (w->win_n + n) * 2;
-            float *p = realloc(w->win, (size_t)nc * 3 * sizeof *p);
-            if (p == NULL)
-                return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the STL window");
-            w->win = p;
-            w->win_cap = nc;
-        }
+        float *p = vv_reserve(w->win, &w->win_cap, (size_t)(w->win_n + n) * 3, sizeof *p);
+        if (p == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the STL window");
+        w->win = p;
         memcpy(w->win + 3 * w->win_n, xyz, n * 3 * sizeof *xyz);
         w->win_n += n;
     }

@@ -423,6 +423,58 @@ void vv_transform_from_spacing(vv_transform *t, const double spacing[3])
         t->m[5 * a] = spacing[a] > 0 ? spacing[a] : 1.0;
 }
 
+double vv_affine_inverse(const double a[12], double inv[12])
+{
+    double c[9] = {a[5] * a[10] - a[6] * a[9], a[2] * a[9] - a[1] * a[10], a[1] * a[6] - a[2] * a[5],
+                   a[6] * a[8] - a[4] * a[10], a[0] * a[10] - a[2] * a[8], a[2] * a[4] - a[0] * a[6],
+                   a[4] * a[9] - a[5] * a[8],  a[1] * a[8] - a[0] * a[9],  a[0] * a[5] - a[1] * a[4]};
+    double det = a[0] * c[0] + a[1] * c[3] + a[2] * c[6];
+    if (det == 0 || !isfinite(det))
+        return det;
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++)
+            inv[4 * i + j] = c[3 * i + j] / det;
+        inv[4 * i + 3] = -(inv[4 * i] * a[3] + inv[4 * i + 1] * a[7] + inv[4 * i + 2] * a[11]);
+    }
+    return det;
+}
+
+int vv_transform_unapply(const vv_transform *t, const double xyz[3], double ijk[3])
+{
+    double inv[12];
+    double det = vv_affine_inverse(t->m, inv);
+    if (det == 0 || !isfinite(det))
+        return VV_EINVAL;
+    vv_transform ti = {.known = 1};
+    memcpy(ti.m, inv, sizeof inv);
+    vv_transform_apply(&ti, xyz, ijk);
+    return VV_OK;
+}
+
+void *vv_reserve(void *p, size_t *cap, size_t need, size_t size)
+{
+    if (need <= *cap && p != NULL)
+        return p;
+    size_t nc = *cap * 2 > need ? *cap * 2 : need;
+    nc = nc < 16 ? 16 : nc;
+    if (size && nc > SIZE_MAX / size)
+        return NULL;
+    void *q = realloc(p, nc * size);
+    if (q != NULL)
+        *cap = nc;
+    return q;
+}
+
+uint32_t vv_hash32(uint32_t x)
+{
+    x ^= x >> 16;
+    x *= 0x7feb352du;
+    x ^= x >> 15;
+    x *= 0x846ca68bu;
+    x ^= x >> 16;
+    return x;
+}
+
 void vv_transform_apply(const vv_transform *t, const double ijk[3], double xyz[3])
 {
     double r[3];

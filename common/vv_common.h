@@ -129,6 +129,17 @@ typedef struct vv_transform {
 void vv_transform_from_spacing(vv_transform *t, const double spacing[3]);
 /* xyz = m * (ijk, 1). */
 void vv_transform_apply(const vv_transform *t, const double ijk[3], double xyz[3]);
+/* ijk = the inverse map at xyz; VV_EINVAL when the map is singular. */
+int vv_transform_unapply(const vv_transform *t, const double xyz[3], double ijk[3]);
+/* The inverse of a row-major 3x4 affine (cofactors of its 3x3 part, then the offset) and
+ * the determinant of that part; inv is left alone when it is 0 or not finite. */
+double vv_affine_inverse(const double a[12], double inv[12]);
+/* Room for need elements of size bytes in the array p holds (*cap of them): p itself, or
+ * a larger copy (at least twice the room) with *cap updated; NULL when out of memory (p and
+ * *cap unchanged, p still to be freed). */
+void *vv_reserve(void *p, size_t *cap, size_t need, size_t size);
+/* A hash of 32-bit ids (for tables keyed by label id; the shaders' hash colour too). */
+uint32_t vv_hash32(uint32_t x);
 /* The voxel size along each axis (the column lengths). */
 void vv_transform_spacing(const vv_transform *t, double spacing[3]);
 /* Scales the columns to the given voxel sizes, keeping directions and origin. */

@@ -522,6 +522,17 @@ float surf_eval(int s, vec3 p)
     return sp > 0 ? st[0] : -1.0;
 }
 
+// Blinn-Phong of a surface or mesh point, both sides lit, with the surfaces' light: unit
+// normal n, k = (ka, kd, ks, shininess); vv__surface_lit() in render_mesh.c is the same.
+vec3 surface_lit(vec3 rgb, vec3 n, vec3 view, vec4 k)
+{
+    vec3 L = surf_headlight != 0 ? view : surf_light;
+    vec3 H = L + view;
+    float hn = length(H);
+    float dd = abs(dot(n, L)), dh = hn > 0.0 ? abs(dot(n, H) / hn) : 0.0;
+    return (rgb * (k.x + k.y * dd) + vec3(k.z * pow(dh, k.w))) * surf_lcolor;
+}
+
 // A surface hit between t - dt and t: bisection to the crossing, shaded with the gradient
 // of F' (central differences); returns the crossing's t and the colour with its opacity.
 float surf_hit(int s, vec3 o, vec3 d, float t, float dt, vec3 view, out vec4 c)
@@ -555,13 +566,8 @@ float surf_hit(int s, vec3 o, vec3 d, float t, float dt, vec3 view, out vec4 c)
     vec3 rgb = vec3(csg[20 * s], csg[20 * s + 1], csg[20 * s + 2]);
     float gl = length(g);
     if (gl > 0.0) {
-        vec3 n = -g / gl; // outward: F' falls outside
-        vec3 L = surf_headlight != 0 ? view : surf_light;
-        vec3 H = L + view;
-        float hn = length(H);
-        float dd = abs(dot(n, L)), dh = hn > 0.0 ? abs(dot(n, H) / hn) : 0.0;
-        rgb = (rgb * (csg[20 * s + 4] + csg[20 * s + 5] * dd) +
-               vec3(csg[20 * s + 6] * pow(dh, csg[20 * s + 7]))) * surf_lcolor;
+        rgb = surface_lit(rgb, -g / gl, view, // outward: F' falls outside
+                          vec4(csg[20 * s + 4], csg[20 * s + 5], csg[20 * s + 6], csg[20 * s + 7]));
     }
     c = vec4(rgb, csg[20 * s + 3]);
     return b;
@@ -651,15 +657,8 @@ float mesh_next(vec3 o, vec3 d, float tmin, float tmax, vec3 view, out vec4 c)
         vec3 n = (1.0 - bu - bv) * mf3(found + 9) + bu * mf3(found + 12) + bv * mf3(found + 15);
         vec3 rgb = mf3(mb);
         float nl = length(n);
-        if (nl > 0.0) {
-            n /= nl;
-            vec3 L = surf_headlight != 0 ? view : surf_light;
-            vec3 H = L + view;
-            float hn = length(H);
-            float dd = abs(dot(n, L)), dh = hn > 0.0 ? abs(dot(n, H) / hn) : 0.0;
-            rgb = (rgb * (mf[mb + 4] + mf[mb + 5] * dd) + vec3(mf[mb + 6] * pow(dh, mf[mb + 7]))) *
-                  surf_lcolor;
-        }
+        if (nl > 0.0)
+            rgb = surface_lit(rgb, n / nl, view, vec4(mf[mb + 4], mf[mb + 5], mf[mb + 6], mf[mb + 7]));
         c = vec4(rgb, mf[mb + 3]);
         return best;
     }

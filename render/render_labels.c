@@ -94,12 +94,7 @@ void vv_label_palette(uint32_t id, float rgb[3])
 
 uint32_t vv_label_hash(uint32_t x)
 {
-    x ^= x >> 16;
-    x *= 0x7feb352du;
-    x ^= x >> 15;
-    x *= 0x846ca68bu;
-    x ^= x >> 16;
-    return x;
+    return vv_hash32(x);
 }
 
 /* The first span whose hi is at or past id (nspans when none). */

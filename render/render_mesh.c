@@ -27,24 +27,10 @@ typedef struct growu {
     size_t n, cap;
 } growu;
 
-/* Room for one more element of size bytes in *p (n used of *cap); 0 when out of memory. */
-static int room(void **p, size_t n, size_t *cap, size_t size)
-{
-    if (n < *cap)
-        return 1;
-    size_t nc = *cap ? *cap * 2 : 1024;
-    void *q = realloc(*p, nc * size);
-    if (q == NULL)
-        return 0;
-    *p = q;
-    *cap = nc;
-    return 1;
-}
-
 static int pushf(growf *g, float v)
 {
-    void *p = g->p;
-    if (!room(&p, g->n, &g->cap, sizeof *g->p))
+    float *p = vv_reserve(g->p, &g->cap, g->n + 1, sizeof *p);
+    if (p == NULL)
         return 0;
     g->p = p;
     g->p[g->n++] = v;
@@ -53,8 +39,8 @@ static int pushf(growf *g, float v)
 
 static int pushu(growu *g, uint32_t v)
 {
-    void *p = g->p;
-    if (!room(&p, g->n, &g->cap, sizeof *g->p))
+    uint32_t *p = vv_reserve(g->p, &g->cap, g->n + 1, sizeof *p);
+    if (p == NULL)
         return 0;
     g->p = p;
     g->p[g->n++] = v;
@@ -582,46 +568,14 @@ static int build(vv__mesh_bvh *b, btri *t, size_t first, size_t n)
     return at;
 }
 
-/* The inverse of a row-major 3x4 affine; 0 when singular. */
-static int invert34(const double *m, double *inv)
-{
-    double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6], g = m[8], h = m[9],
-           i = m[10];
-    double det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g);
-    if (det == 0 || !isfinite(det))
-        return 0;
-    double r[9] = {(e * i - f * h) / det, (c * h - b * i) / det, (b * f - c * e) / det,
-                   (f * g - d * i) / det, (a * i - c * g) / det, (c * d - a * f) / det,
-                   (d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det};
-    for (int k = 0; k < 3; k++) {
-        inv[4 * k] = r[3 * k];
-        inv[4 * k + 1] = r[3 * k + 1];
-        inv[4 * k + 2] = r[3 * k + 2];
-        inv[4 * k + 3] = -(r[3 * k] * m[3] + r[3 * k + 1] * m[7] + r[3 * k + 2] * m[11]);
-    }
-    return 1;
-}
-
 /* A mesh's cuts: the world's (in world coordinates) and its own (in the file's). */
 static void mesh_cuts(vv__cuts *c, const vv_world *w, const vv_world_mesh *m)
 {
-    double inv[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
-    invert34(m->matrix, inv);
-    memset(c, 0, sizeof *c);
-    for (int k = 0; k < w->cut_count + m->cut_count; k++) {
-        int world = k < w->cut_count;
-        const vv_cut *cut = world ? &w->cuts[k] : &m->cuts[k - w->cut_count];
-        for (int r = 0; r < 3; r++)
-            for (int q = 0; q < 4; q++)
-                c->m[c->n][4 * r + q] = world ? (q == r ? 1.0f : 0.0f) : (float)inv[4 * r + q];
-        c->type[c->n] = cut->type;
-        c->keep_outside[c->n] = cut->keep_outside;
-        for (int a = 0; a < 3; a++) {
-            c->a[c->n][a] = (float)cut->a[a];
-            c->b[c->n][a] = (float)cut->b[a];
-        }
-        c->n++;
-    }
+    static const double id[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
+    double inv[12];
+    memcpy(inv, id, sizeof inv);
+    vv_affine_inverse(m->matrix, inv);
+    vv__cuts_make(c, w, id, m->cuts, m->cut_count, inv);
 }
 
 int vv__mesh_bvh_build(vv__mesh_bvh *b, const vv_world *w, vv_error *err)
@@ -829,27 +783,41 @@ int vv__mesh_trace(const vv__mesh_bvh *b, const vv_world *w, const float o[3],
     return 0;
 }
 
-/* The shader's mesh_shade(): Blinn-Phong with the surfaces' light, both sides lit. */
-void vv__mesh_shade(const vv_world_mesh *m, const float n_in[3], const float view[3],
-                    const float light[3], const float lcolor[3], int headlight, float out[4])
+/* The shader's surface_lit(): Blinn-Phong with the surfaces' light (the first volume's),
+ * both sides lit; n is a unit normal. */
+void vv__surface_lit(const float rgb[3], const float n[3], const float view[3],
+                     const vv__shade *light, float ka, float kd, float ks, float shininess,
+                     float out[3])
 {
-    float n[3], l = sqrtf(n_in[0] * n_in[0] + n_in[1] * n_in[1] + n_in[2] * n_in[2]);
-    float rgb[3] = {(float)m->color[0], (float)m->color[1], (float)m->color[2]};
-    if (l > 0) {
-        for (int a = 0; a < 3; a++)
-            n[a] = n_in[a] / l;
-        const float *L = headlight ? view : light;
-        float H[3] = {L[0] + view[0], L[1] + view[1], L[2] + view[2]};
-        float hn = sqrtf(H[0] * H[0] + H[1] * H[1] + H[2] * H[2]);
-        float dd = fabsf(n[0] * L[0] + n[1] * L[1] + n[2] * L[2]);
-        float dh = hn > 0 ? fabsf((n[0] * H[0] + n[1] * H[1] + n[2] * H[2]) / hn) : 0;
-        float sp = (float)m->ks * powf(dh, (float)m->shininess);
-        for (int a = 0; a < 3; a++)
-            rgb[a] = (rgb[a] * ((float)m->ka + (float)m->kd * dd) + sp) * lcolor[a];
+    float L[3], H[3], hn = 0, dd = 0, dh = 0;
+    for (int a = 0; a < 3; a++) {
+        L[a] = light->headlight ? view[a] : light->light_dir[a];
+        H[a] = L[a] + view[a];
+        hn += H[a] * H[a];
     }
-    out[0] = rgb[0];
-    out[1] = rgb[1];
-    out[2] = rgb[2];
+    hn = sqrtf(hn);
+    for (int a = 0; a < 3; a++) {
+        dd += n[a] * L[a];
+        dh += n[a] * H[a];
+    }
+    dd = fabsf(dd);
+    dh = hn > 0 ? fabsf(dh / hn) : 0;
+    float sp = ks * powf(dh, shininess);
+    for (int a = 0; a < 3; a++)
+        out[a] = (rgb[a] * (ka + kd * dd) + sp) * light->light_color[a];
+}
+
+void vv__mesh_shade(const vv_world_mesh *m, const float n_in[3], const float view[3],
+                    const vv__shade *light, float out[4])
+{
+    float l = sqrtf(n_in[0] * n_in[0] + n_in[1] * n_in[1] + n_in[2] * n_in[2]);
+    float rgb[3] = {(float)m->color[0], (float)m->color[1], (float)m->color[2]};
+    memcpy(out, rgb, sizeof rgb);
+    if (l > 0) {
+        float n[3] = {n_in[0] / l, n_in[1] / l, n_in[2] / l};
+        vv__surface_lit(rgb, n, view, light, (float)m->ka, (float)m->kd, (float)m->ks,
+                        (float)m->shininess, out);
+    }
     out[3] = (float)m->opacity;
 }
 

@@ -93,6 +93,10 @@ static inline int vv__cut_away(const vv__cuts *c, const float p[3])
 
 /* Fills the cuts of volume i of a world. */
 void vv__cuts_setup(vv__cuts *c, const vv_world *w, int i);
+/* The world's cuts, mapped by world_m (row-major 3x4: the caller's points to world
+ * coordinates), then own cuts, mapped by own_m (the caller's points to theirs). */
+void vv__cuts_make(vv__cuts *c, const vv_world *w, const double world_m[12],
+                   const vv_cut *own, int nown, const double own_m[12]);
 /* Non-zero when every point of the voxel-space box [lo, hi] is cut away (conservative: it
  * may say 0 for a box that is). */
 int vv__box_cut_away(const vv__cuts *c, const double lo[3], const double hi[3]);
@@ -132,9 +136,6 @@ void vv__mesh_bvh_free(vv__mesh_bvh *b);
  * 0 when none. */
 int vv__mesh_trace(const vv__mesh_bvh *b, const vv_world *w, const float o[3],
                    const float d[3], float tmin, float tmax, vv__mesh_hit *h);
-/* A hit's colour and opacity (shaded as the surfaces are). */
-void vv__mesh_shade(const vv_world_mesh *m, const float n[3], const float view[3],
-                    const float light[3], const float lcolor[3], int headlight, float out[4]);
 /* The shader's buffer (out NULL: its size in floats): nodes from 0, triangles from *tri0,
  * materials from *mat0. */
 size_t vv__mesh_floats(const vv__mesh_bvh *b, const vv_world *w, float *out, int *tri0,
@@ -162,6 +163,15 @@ typedef struct vv__shade {
     float tint;
     vv__cuts cuts;
 } vv__shade;
+
+/* Blinn-Phong of a surface or mesh point with the surfaces' light (light: the first
+ * volume's shading), both sides lit, n a unit normal (the shader's surface_lit()). */
+void vv__surface_lit(const float rgb[3], const float n[3], const float view[3],
+                     const vv__shade *light, float ka, float kd, float ks, float shininess,
+                     float out[3]);
+/* A mesh hit's colour and opacity: its material lit at normal n (not unit). */
+void vv__mesh_shade(const vv_world_mesh *m, const float n[3], const float view[3],
+                    const vv__shade *light, float out[4]);
 
 void vv__shade_setup(vv__shade *sh, const vv_world *w, int vi, const vv_render_settings *s);
 /* The label mode a volume draws: the settings' where it has a label table and the label

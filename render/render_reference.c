@@ -294,8 +294,7 @@ static float mesh_next(const wsurf *S, const float o[3], const float d[3], float
     vv__mesh_hit h;
     if (S->bvh->ntris == 0 || !vv__mesh_trace(S->bvh, S->w, o, d, tmin, 1e30f, &h))
         return 1e30f;
-    vv__mesh_shade(&S->w->meshes[h.mesh], h.n, view, S->light->light_dir,
-                   S->light->light_color, S->light->headlight, c);
+    vv__mesh_shade(&S->w->meshes[h.mesh], h.n, view, S->light, c);
     return h.t;
 }
 
@@ -500,24 +499,9 @@ static float surf_hit(const wsurf *S, int s, const float o[3], const float d[3],
     for (int k = 0; k < 3; k++)
         c[k] = (float)sf->color[k];
     if (gl > 0) {
-        float n[3], L[3], H[3], hn = 0, dd = 0, dh = 0;
-        for (int k = 0; k < 3; k++) {
-            n[k] = -g[k] / gl;
-            L[k] = S->light->headlight ? view[k] : S->light->light_dir[k];
-            H[k] = L[k] + view[k];
-            hn += H[k] * H[k];
-        }
-        hn = sqrtf(hn);
-        for (int k = 0; k < 3; k++) {
-            dd += n[k] * L[k];
-            dh += n[k] * H[k];
-        }
-        dd = fabsf(dd);
-        dh = hn > 0 ? fabsf(dh / hn) : 0;
-        for (int k = 0; k < 3; k++)
-            c[k] = (c[k] * ((float)sf->ka + (float)sf->kd * dd) +
-                    (float)sf->ks * powf(dh, (float)sf->shininess)) *
-                   S->light->light_color[k];
+        float n[3] = {-g[0] / gl, -g[1] / gl, -g[2] / gl}, rgb[3] = {c[0], c[1], c[2]};
+        vv__surface_lit(rgb, n, view, S->light, (float)sf->ka, (float)sf->kd, (float)sf->ks,
+                        (float)sf->shininess, c);
     }
     c[3] = (float)sf->opacity;
     return b;

@@ -231,18 +231,9 @@ void vv__place_make(vv__place *p, const vv_volume_desc *v, const vv_store_meta *
             p->v2w[4 * i + j] = M[4 * i + j] * m->spacing[j];
         p->v2w[4 * i + 3] = M[4 * i + 3] + v->translate[i];
     }
-    /* Inverse of the 3x3 part by cofactors, then of the offset. */
     const double *a = p->v2w;
-    double c[9] = {a[5] * a[10] - a[6] * a[9],  a[2] * a[9] - a[1] * a[10], a[1] * a[6] - a[2] * a[5],
-                   a[6] * a[8] - a[4] * a[10],  a[0] * a[10] - a[2] * a[8], a[2] * a[4] - a[0] * a[6],
-                   a[4] * a[9] - a[5] * a[8],   a[1] * a[8] - a[0] * a[9],  a[0] * a[5] - a[1] * a[4]};
-    double det = a[0] * c[0] + a[1] * c[3] + a[2] * c[6];
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++)
-            p->w2v[4 * i + j] = c[3 * i + j] / det;
-        p->w2v[4 * i + 3] = -(p->w2v[4 * i] * a[3] + p->w2v[4 * i + 1] * a[7] +
-                              p->w2v[4 * i + 2] * a[11]);
-    }
+    memset(p->w2v, 0, sizeof p->w2v);
+    double det = vv_affine_inverse(a, p->w2v);
     p->max_voxel = 0;
     for (int j = 0; j < 3; j++) {
         double l = sqrt(a[j] * a[j] + a[4 + j] * a[4 + j] + a[8 + j] * a[8 + j]);
@@ -345,22 +336,16 @@ void vv_world_volume_box(const vv_world *w, int i, double lo[3], double hi[3])
     }
 }
 
-void vv__cuts_setup(vv__cuts *c, const vv_world *w, int vi)
+void vv__cuts_make(vv__cuts *c, const vv_world *w, const double world_m[12],
+                   const vv_cut *own, int nown, const double own_m[12])
 {
-    const vv_volume_desc *v = &w->volumes[vi];
-    const vv_store_meta *m = vv_store_meta_get(v->store);
-    vv__place pl;
-    vv__place_make(&pl, v, m);
     memset(c, 0, sizeof *c);
-    for (int k = 0; k < w->cut_count + v->cut_count; k++) {
+    for (int k = 0; k < w->cut_count + nown; k++) {
         int world = k < w->cut_count;
-        const vv_cut *cut = world ? &w->cuts[k] : &v->cuts[k - w->cut_count];
-        /* World cuts see world coordinates (v2w); the volume's own its coordinates. */
-        for (int r = 0; r < 3; r++)
-            for (int q = 0; q < 4; q++)
-                c->m[c->n][4 * r + q] = world ? (float)pl.v2w[4 * r + q]
-                                        : q == r ? (float)m->spacing[r]
-                                                 : 0.0f;
+        const vv_cut *cut = world ? &w->cuts[k] : &own[k - w->cut_count];
+        const double *m = world ? world_m : own_m;
+        for (int i = 0; i < 12; i++)
+            c->m[c->n][i] = (float)m[i];
         c->type[c->n] = cut->type;
         c->keep_outside[c->n] = cut->keep_outside;
         for (int a = 0; a < 3; a++) {
@@ -369,6 +354,19 @@ void vv__cuts_setup(vv__cuts *c, const vv_world *w, int vi)
         }
         c->n++;
     }
+}
+
+void vv__cuts_setup(vv__cuts *c, const vv_world *w, int vi)
+{
+    const vv_volume_desc *v = &w->volumes[vi];
+    const vv_store_meta *m = vv_store_meta_get(v->store);
+    vv__place pl;
+    vv__place_make(&pl, v, m);
+    /* World cuts see world coordinates (v2w); the volume's own its coordinates. */
+    double own[12] = {0};
+    for (int r = 0; r < 3; r++)
+        own[5 * r] = m->spacing[r];
+    vv__cuts_make(c, w, pl.v2w, v->cuts, v->cut_count, own);
 }
 
 /* A box goes when what the cut keeps of it has no volume: faces touching the kept region

@@ -533,6 +533,28 @@ static int csg_node(csgctx *x, json_t *o, const char *path)
     return csg_op(x, path, VV_CSG_PRIM, qi);
 }
 
+/* Material fields shared by volumes, surfaces and meshes: "shading": {ka, kd, ks, shininess}. */
+static int parse_material(wctx *c, json_t *o, const char *path, double *ka, double *kd,
+                          double *ks, double *shininess)
+{
+    json_t *sh = json_object_get(o, "shading");
+    char p[512];
+    snprintf(p, sizeof p, "%.400s.shading", path);
+    if (sh == NULL)
+        return VV_OK;
+    static const char *const skeys[] = {"ka", "kd", "ks", "shininess", NULL};
+    if (!json_is_object(sh))
+        return fail(c, p, "wants {ka, kd, ks, shininess}");
+    int rc;
+    if ((rc = only_keys(c, sh, p, skeys)) != VV_OK ||
+        (rc = get_num(c, sh, "ka", p, 0, 10, 0, ka)) != VV_OK ||
+        (rc = get_num(c, sh, "kd", p, 0, 10, 0, kd)) != VV_OK ||
+        (rc = get_num(c, sh, "ks", p, 0, 10, 0, ks)) != VV_OK ||
+        (rc = get_num(c, sh, "shininess", p, 0, 10000, 0, shininess)) != VV_OK)
+        return rc;
+    return VV_OK;
+}
+
 static int parse_surfaces(vv_world_file *wf, wctx *c, json_t *root)
 {
     vv_world *w = &wf->world;
@@ -585,19 +607,8 @@ static int parse_surfaces(vv_world_file *wf, wctx *c, json_t *root)
         if ((rc = get_vec(c, o, "color", path, 3, 0, s->color)) != VV_OK ||
             (rc = get_num(c, o, "opacity", path, 0, 1, 0, &s->opacity)) != VV_OK)
             return rc;
-        json_t *sh = json_object_get(o, "shading");
-        snprintf(p, sizeof p, "%s.shading", path);
-        if (sh) {
-            static const char *const skeys[] = {"ka", "kd", "ks", "shininess", NULL};
-            if (!json_is_object(sh))
-                return fail(c, p, "wants {ka, kd, ks, shininess}");
-            if ((rc = only_keys(c, sh, p, skeys)) != VV_OK ||
-                (rc = get_num(c, sh, "ka", p, 0, 10, 0, &s->ka)) != VV_OK ||
-                (rc = get_num(c, sh, "kd", p, 0, 10, 0, &s->kd)) != VV_OK ||
-                (rc = get_num(c, sh, "ks", p, 0, 10, 0, &s->ks)) != VV_OK ||
-                (rc = get_num(c, sh, "shininess", p, 0, 10000, 0, &s->shininess)) != VV_OK)
-                return rc;
-        }
+        if ((rc = parse_material(c, o, path, &s->ka, &s->kd, &s->ks, &s->shininess)) != VV_OK)
+            return rc;
         json_t *b = json_object_get(o, "bounds");
         snprintf(p, sizeof p, "%s.bounds", path);
         s->lo[0] = NAN; /* the world box, once the volumes are placed */
@@ -628,28 +639,6 @@ static void resolve(wctx *c, const char *rel, char *out, size_t cap)
         snprintf(out, cap, "%s", rel);
     else
         snprintf(out, cap, "%.2000s/%.2000s", c->dir, rel);
-}
-
-/* Material fields shared by surfaces and meshes: "shading": {ka, kd, ks, shininess}. */
-static int parse_material(wctx *c, json_t *o, const char *path, double *ka, double *kd,
-                          double *ks, double *shininess)
-{
-    json_t *sh = json_object_get(o, "shading");
-    char p[512];
-    snprintf(p, sizeof p, "%.400s.shading", path);
-    if (sh == NULL)
-        return VV_OK;
-    static const char *const skeys[] = {"ka", "kd", "ks", "shininess", NULL};
-    if (!json_is_object(sh))
-        return fail(c, p, "wants {ka, kd, ks, shininess}");
-    int rc;
-    if ((rc = only_keys(c, sh, p, skeys)) != VV_OK ||
-        (rc = get_num(c, sh, "ka", p, 0, 10, 0, ka)) != VV_OK ||
-        (rc = get_num(c, sh, "kd", p, 0, 10, 0, kd)) != VV_OK ||
-        (rc = get_num(c, sh, "ks", p, 0, 10, 0, ks)) != VV_OK ||
-        (rc = get_num(c, sh, "shininess", p, 0, 10000, 0, shininess)) != VV_OK)
-        return rc;
-    return VV_OK;
 }
 
 /* "meshes": triangle mesh files placed in the world (read by vv_world_open). */
@@ -801,12 +790,7 @@ static int parse_volume(vv_world_file *wf, wctx *c, json_t *o, int i, double wor
     if (json_is_false(sh)) {
         v->shading = 0;
     } else if (json_is_object(sh)) {
-        static const char *const skeys[] = {"ka", "kd", "ks", "shininess", NULL};
-        if ((rc = only_keys(c, sh, p, skeys)) != VV_OK ||
-            (rc = get_num(c, sh, "ka", p, 0, 10, 0, &v->ka)) != VV_OK ||
-            (rc = get_num(c, sh, "kd", p, 0, 10, 0, &v->kd)) != VV_OK ||
-            (rc = get_num(c, sh, "ks", p, 0, 10, 0, &v->ks)) != VV_OK ||
-            (rc = get_num(c, sh, "shininess", p, 0, 10000, 0, &v->shininess)) != VV_OK)
+        if ((rc = parse_material(c, o, path, &v->ka, &v->kd, &v->ks, &v->shininess)) != VV_OK)
             return rc;
     } else if (sh && !json_is_true(sh)) {
         return fail(c, p, "wants true, false or {ka, kd, ks, shininess}");
