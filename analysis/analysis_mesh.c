@@ -466,7 +466,8 @@ static int flush(walker *w, vv_error *err)
     w->nvbuf = 0;
     /* Triangles of one region together: sorted by region, then by their vertices (the
      * order of the walk, as the vertices are numbered). */
-    qsort(w->tbuf, w->ntbuf, sizeof *w->tbuf, tri_cmp);
+    if (w->ntbuf > 1)
+        qsort(w->tbuf, w->ntbuf, sizeof *w->tbuf, tri_cmp);
     uint32_t *idx = NULL;
     size_t cap = 0;
     for (size_t i = 0; rc == VV_OK && i < w->ntbuf;) {
