@@ -120,6 +120,7 @@ add_library(volvault_core STATIC
   render/render_parc.c
   render/render_lightfield.c
   render/render_mesh.c
+  render/render_trace.c
   render/render_anim.c
   render/render_world.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c

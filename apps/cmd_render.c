@@ -41,7 +41,8 @@ const char vv_usage_render[] =
     "  --ert A               early ray termination opacity (default 0.99)\n"
     "  --no-jitter, --no-shading\n"
     "  --light DX,DY,DZ      a white directional light from that direction (world axes)\n"
-    "                        instead of the headlight\n"
+    "                        instead of the headlight (a world's lights); repeat for more\n"
+    "                        (up to 8; the ray caster shades with the first, --trace with all)\n"
     "  --cpu-cache SIZE      decoded bricks kept in memory (default 1G)\n"
     "  --gpu-cache SIZE      brick atlas size (default 512M)\n"
     "  --max-wait S          stop refining after S seconds (default: until converged)\n"
@@ -77,7 +78,16 @@ const char vv_usage_render[] =
     "                        depth buffers (rays with no cell are not cast); auto takes the\n"
     "                        level parc-calibrate recorded for this GL renderer (default off)\n"
     "  --brute               brute-force ray casting: sample every step through empty space\n"
-    "                        too (the baseline PARC is measured against)\n";
+    "                        too (the baseline PARC is measured against)\n"
+    "\n"
+    "Ray tracing (dvr or iso; labels off, tint or outline; docs/WORLD.md):\n"
+    "  --trace               every light of the world, shadows through the volumes, surfaces\n"
+    "                        and meshes, reflections on surfaces and meshes with reflectance\n"
+    "                        (a world file's \"render\": \"trace\" sets it; --no-trace clears)\n"
+    "  --bounces N           reflections followed per ray, 0..8 (default 2)\n"
+    "  --shadow-res N        shadow grid cells along the world box's longest edge, 8..512\n"
+    "                        (default 64)\n"
+    "  --no-shadows          lights without shadows\n";
 
 
 
@@ -194,11 +204,33 @@ int vv_render_opts_parse(render_opts *o, vv_args *a, vv_extra_opt_fn extra, void
         } else if (vv_args_flag(a, arg, "--no-jitter")) {
             o->s.jitter = 0;
         } else if (vv_args_opt(a, arg, "--light")) {
-            if (a->value && (vv_parse_doubles(a->value, o->light, 3) != VV_OK ||
-                             o->light[0] * o->light[0] + o->light[1] * o->light[1] +
-                                     o->light[2] * o->light[2] == 0))
+            double *l = o->light[o->have_light < VV_MAX_LIGHTS ? o->have_light : 0];
+            if (a->value && o->have_light == VV_MAX_LIGHTS)
+                return vv_args_fail(a, "--light: at most %d lights", VV_MAX_LIGHTS);
+            if (a->value && (vv_parse_doubles(a->value, l, 3) != VV_OK ||
+                             l[0] * l[0] + l[1] * l[1] + l[2] * l[2] == 0))
                 return vv_args_fail(a, "--light wants a direction DX,DY,DZ, got '%s'", a->value);
-            o->have_light = 1;
+            if (a->value)
+                o->have_light++;
+        } else if (vv_args_flag(a, arg, "--trace")) {
+            o->s.trace = 1;
+            o->set_trace = 1;
+        } else if (vv_args_flag(a, arg, "--no-trace")) {
+            o->s.trace = 0;
+            o->set_trace = 1;
+        } else if (vv_args_flag(a, arg, "--no-shadows")) {
+            o->s.shadows = 0;
+            o->set_shadows = 1;
+        } else if (vv_args_opt(a, arg, "--bounces")) {
+            if (vv_args_u64(a, "--bounces", 0, VV_TRACE_MAX_BOUNCES, &v) == 0) {
+                o->s.bounces = (int)v;
+                o->set_bounces = 1;
+            }
+        } else if (vv_args_opt(a, arg, "--shadow-res")) {
+            if (vv_args_u64(a, "--shadow-res", 8, 512, &v) == 0) {
+                o->s.shadow_res = (int)v;
+                o->set_shadow_res = 1;
+            }
         } else if (vv_args_flag(a, arg, "--no-shading")) {
             o->no_shading = 1;
         } else if (vv_args_opt(a, arg, "--cpu-cache")) {
@@ -472,6 +504,24 @@ static int world_scene_open(render_scene *sc, render_opts *o, const char *cmd)
     if (o->no_shading)
         for (int i = 0; i < sc->w.volume_count; i++)
             sc->w.volumes[i].shading = 0;
+    /* The world's "render" and "trace" unless the command line says otherwise; --light
+     * replaces its lights. */
+    if (sc->wf->trace >= 0 && !o->set_trace)
+        o->s.trace = sc->wf->trace;
+    if (sc->wf->bounces >= 0 && !o->set_bounces)
+        o->s.bounces = sc->wf->bounces;
+    if (sc->wf->shadows >= 0 && !o->set_shadows)
+        o->s.shadows = sc->wf->shadows;
+    if (sc->wf->shadow_res >= 0 && !o->set_shadow_res)
+        o->s.shadow_res = sc->wf->shadow_res;
+    if (o->have_light) {
+        sc->w.light_count = o->have_light;
+        for (int i = 0; i < o->have_light; i++)
+            sc->w.lights[i] = (vv_light){.directional = 1,
+                                         .vec = {o->light[i][0], o->light[i][1], o->light[i][2]},
+                                         .color = {1, 1, 1},
+                                         .intensity = 1};
+    }
     vv_world_box(&sc->w, sc->lo, sc->hi);
     int own_camera = o->have_camera || o->view_name || o->have_orbit;
     if (sc->wf->have_view && !own_camera) {
@@ -541,13 +591,12 @@ int vv_render_scene_open(render_scene *sc, render_opts *o, const char *cmd)
     }
     if (o->no_shading)
         sc->w.volumes[0].shading = 0;
-    if (o->have_light) {
-        sc->w.light_count = 1;
-        sc->w.lights[0] = (vv_light){.directional = 1,
-                                     .vec = {o->light[0], o->light[1], o->light[2]},
+    sc->w.light_count = o->have_light;
+    for (int i = 0; i < o->have_light; i++)
+        sc->w.lights[i] = (vv_light){.directional = 1,
+                                     .vec = {o->light[i][0], o->light[i][1], o->light[i][2]},
                                      .color = {1, 1, 1},
                                      .intensity = 1};
-    }
     vv_world_volume_box(&sc->w, 0, sc->lo, sc->hi);
     if (scene_view(sc, o, cmd))
         goto fail;
@@ -629,6 +678,8 @@ int vv_cmd_render(int argc, char **argv)
             if (st.parc_level >= 0)
                 vv_log_info("PARC level %d: %d boxes, cells %.1f ms, faces %.1f ms", st.parc_level,
                             st.parc_boxes, st.ms_cells, st.ms_poly);
+            if (o.s.trace)
+                vv_log_info("ray tracer: shadow grids %.1f ms", st.ms_shadows);
         }
     }
     if (o.reference) {

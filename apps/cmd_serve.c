@@ -375,6 +375,8 @@ static void render_job(sstore *ss, job *j)
     const vv_channel_info *ci = &ss->m->ch[VV_CH_SCALAR];
     s.iso = st->have_iso ? (st->iso_value - ci->offset) / (ci->scale != 0 ? ci->scale : 1)
                          : ss->iso_default;
+    /* The ray tracer draws the still frames; moving ones are cast. */
+    s.trace = st->trace && st->quality != VV_Q_INTERACTIVE;
     if (st->quality == VV_Q_INTERACTIVE) {
         /* Half the pixels each way, and a coarser cut of the octree. */
         v.width = v.width / 2 > 16 ? v.width / 2 : 16;

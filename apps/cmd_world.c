@@ -59,6 +59,14 @@ int vv_cmd_world(int argc, char **argv)
            file, w->volume_count, w->light_count, w->light_count ? "" : " (a headlight)",
            w->cut_count, lo[0], lo[1], lo[2], hi[0], hi[1], hi[2], wf->space[0] ? " " : "",
            wf->space);
+    if (wf->trace == 1) {
+        vv_render_settings d;
+        vv_render_settings_default(&d);
+        printf("  ray traced: %d bounce(s), %s, shadow grid %d\n",
+               wf->bounces >= 0 ? wf->bounces : d.bounces,
+               wf->shadows == 0 ? "no shadows" : "shadows",
+               wf->shadow_res >= 0 ? wf->shadow_res : d.shadow_res);
+    }
     for (int i = 0; i < w->volume_count; i++) {
         const vv_volume_desc *v = &w->volumes[i];
         const vv_store_meta *m = vv_store_meta_get(v->store);

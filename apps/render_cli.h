@@ -10,8 +10,9 @@ typedef struct render_opts {
     const char *store, *out, *tf, *view_name;
     int width, height, ortho, frames, have_camera, have_orbit, reference, verbose, have_wl;
     double orbit[3], camera[9], fov, spin, iso, max_wait, wl[2];
-    int have_iso, camera_n, no_shading, have_light;
-    double light[3];
+    int have_iso, camera_n, no_shading, have_light; /* have_light: --light given, times */
+    double light[VV_MAX_LIGHTS][3];
+    int set_trace, set_bounces, set_shadows, set_shadow_res; /* given on the command line */
     uint64_t cpu_cache, gpu_cache;
     int gpu;
     vv_render_settings s;

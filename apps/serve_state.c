@@ -171,7 +171,7 @@ int vv_serve_state_parse(vv_serve_state *st, const char *json, size_t len, int n
     static const char *const keys[] = {
         "store",   "camera",      "orbit",        "size",   "mode",    "iso",
         "shading", "pixel_error", "tf",           "labels", "compare", "cuts",
-        "quality", "format",      "jpeg_quality", "slices", NULL};
+        "quality", "format",      "jpeg_quality", "slices", "trace", NULL};
     static const char *const modes[] = {"dvr", "mip", "iso", "boundary", NULL};
     static const char *const qualities[] = {"interactive", "final", "screenshot", NULL};
     static const char *const formats[] = {"jpeg", "png", NULL};
@@ -231,6 +231,8 @@ int vv_serve_state_parse(vv_serve_state *st, const char *json, size_t len, int n
     }
     if (rc == VV_OK)
         rc = get_bool(o, "shading", &st->shading, err);
+    if (rc == VV_OK)
+        rc = get_bool(o, "trace", &st->trace, err);
     if (rc == VV_OK)
         rc = get_num(o, "pixel_error", 0, 64, &st->s.pixel_error, err);
     json_t *tf = json_object_get(o, "tf");

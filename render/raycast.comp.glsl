@@ -49,7 +49,7 @@ layout(std430, binding = 3) readonly buffer Labels { vec4 lut[]; };
 // offsets (tiles + 1 of them) followed by the volume indices.
 layout(std430, binding = 6) readonly buffer Tiles { uint tiles[]; };
 // Surfaces (vv_csg): per surface 20 floats (rgb, opacity, ka, kd, ks, shininess, bounds
-// min, max, first op, ops, hidden, -), then per quadric 12 (10 coefficients, first
+// min, max, first op, ops, hidden, reflectance), then per quadric 12 (10 coefficients, first
 // perturbation, perturbations), per perturbation 2 (f, quadric), per op 2 (opcode, argument).
 layout(std430, binding = 7) readonly buffer Csg { float csg[]; };
 layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
@@ -110,6 +110,14 @@ uniform vec3 surf_light, surf_lcolor;
 #ifndef WMESH
 #define WMESH 0
 #endif
+// TRACE: the ray tracer (render_trace.c): every light, shadows from the transmittance grid,
+// reflections. SHADOW_PASS: this program fills that grid, one front of planes per dispatch.
+#ifndef TRACE
+#define TRACE 0
+#endif
+#ifndef SHADOW_PASS
+#define SHADOW_PASS 0
+#endif
 const int mode = MODE;
 const int shading = SHADING;
 const int labels = LABELS;
@@ -132,6 +140,9 @@ const int SLOT_UNIFORM = -2;
 const float EPS = 1e-3;
 const int MAXA = 16; // volumes one ray takes part in (the nearest by entry)
 const int MAXS = 8;
+
+// The ray: origin, unit direction and -direction (world).
+vec3 ray_o, ray_d, ray_view;
 
 // The volume being sampled (vol_use()), and the ray's light direction L (the headlight's is
 // the view direction V) and unit half vector H = (L + V) / |L + V| (zero where L = -V) for it.
@@ -197,6 +208,83 @@ float spec_pow(float x)
     return pow(x, V.shade.w);
 #endif
 }
+
+#if TRACE || SHADOW_PASS
+// ---- the ray tracer's lights and shadow grid (vv__trace in render_private.h) ----
+uniform int ntl;           // lights; 0: a headlight, no shadows
+uniform vec4 tl_v[8];      // direction towards the light, or its position; w: 1 point light
+uniform vec3 tl_c[8];      // colour times intensity
+uniform vec3 tl_att[8];    // point lights: 1 / (c + l d + q d^2)
+uniform int tr_shadows;
+uniform vec3 sg_lo;        // grid point (i, j, k) at sg_lo + sg_h (i, j, k)
+uniform float sg_h;
+uniform ivec3 sg_n;
+#endif
+#if TRACE
+uniform sampler3D shadow_tex; // the lights' grids stacked along z
+uniform int tr_bounces;
+uniform vec3 tr_bg;
+uniform float tr_eps;
+uniform int all_first;        // the tile list of every volume, for reflected rays
+
+// Transmittance towards light l at world point x (trilinear; 1 off the grid;
+// vv__trace_shadow()).
+float shadow_at(int l, vec3 x)
+{
+    vec3 u = (x - sg_lo) / sg_h;
+    if (any(lessThan(u, vec3(0.0))) || any(greaterThan(u, vec3(sg_n - 1))))
+        return 1.0;
+    vec3 tc = (u + 0.5) / vec3(sg_n);
+    tc.z = (u.z + 0.5 + float(l * sg_n.z)) / float(sg_n.z * ntl);
+    return textureLod(shadow_tex, tc, 0.0).r;
+}
+
+// Blinn-Phong, both sides, with every light and its shadow (vv__trace_lit()).
+vec3 trace_lit(vec3 rgb, vec3 n, vec3 view, vec4 k, vec3 x, bool hard)
+{
+    vec3 o = rgb * k.x;
+    bool oriented = n != vec3(0.0);
+    for (int l = 0; l < max(ntl, 1); l++) {
+        vec3 L = view, col = vec3(1.0);
+        float att = 1.0;
+        if (ntl > 0) {
+            col = tl_c[l];
+            if (tl_v[l].w != 0.0) {
+                vec3 dl = tl_v[l].xyz - x;
+                float dd = length(dl);
+                if (dd <= 0.0)
+                    continue;
+                L = dl / dd;
+                float q = tl_att[l].x + tl_att[l].y * dd + tl_att[l].z * dd * dd;
+                att = q > 0.0 ? 1.0 / q : 1.0;
+            } else {
+                L = tl_v[l].xyz;
+            }
+        }
+        float d = 1.0, sp = 0.0, nl = 0.0;
+        if (oriented) {
+            nl = dot(n, L);
+            d = abs(nl);
+            vec3 H = L + view;
+            float hn = length(H);
+            sp = hn > 0.0 ? k.z * pow(abs(dot(n, H) / hn), k.w) : 0.0;
+        }
+        float S = 1.0;
+        if (tr_shadows != 0 && ntl > 0)
+            S = shadow_at(l, hard && oriented ? x + n * ((nl >= 0.0 ? 1.75 : -1.75) * sg_h)
+                                              : x + L * sg_h);
+        o += S * att * col * (rgb * k.y * d + sp);
+    }
+    return o;
+}
+
+// Where the volume samples being shaded lie (world), and whether on a surface.
+vec3 samp_w;
+bool samp_hard;
+#define AT(tw, hard_) samp_w = ray_o + ray_d * (tw); samp_hard = hard_;
+#else
+#define AT(tw, hard_)
+#endif
 
 // Sampling state of the current leaf: texture coordinate = p * tc_scale + tc_off, clamped to
 // the slot; a uniform leaf holds its value instead.
@@ -460,6 +548,12 @@ vec3 shade(vec3 rgb, vec3 g)
 {
     vec3 gw = mat3(V.g2w) * g;
     float g2 = dot(gw, gw), gmin = 1e-6 * V.dims.w;
+#if TRACE
+    if (shading == 0 || (shading == 1 && V.a.w == 0))
+        return rgb;
+    return trace_lit(rgb, g2 < gmin * gmin ? vec3(0.0) : gw * inversesqrt(g2), ray_view,
+                     V.shade, samp_w, samp_hard);
+#endif
     if (shading == 0 || (shading == 1 && V.a.w == 0) || g2 < gmin * gmin)
         return rgb;
     float inv = inversesqrt(g2);
@@ -524,14 +618,21 @@ float surf_eval(int s, vec3 p)
 
 // Blinn-Phong of a surface or mesh point, both sides lit, with the surfaces' light: unit
 // normal n, k = (ka, kd, ks, shininess); vv__surface_lit() in render_mesh.c is the same.
-vec3 surface_lit(vec3 rgb, vec3 n, vec3 view, vec4 k)
+vec3 surface_lit(vec3 rgb, vec3 n, vec3 view, vec4 k, vec3 x)
 {
+#if TRACE
+    return trace_lit(rgb, n, view, k, x, true);
+#endif
     vec3 L = surf_headlight != 0 ? view : surf_light;
     vec3 H = L + view;
     float hn = length(H);
     float dd = abs(dot(n, L)), dh = hn > 0.0 ? abs(dot(n, H) / hn) : 0.0;
     return (rgb * (k.x + k.y * dd) + vec3(k.z * pow(dh, k.w))) * surf_lcolor;
 }
+
+// The last surface or mesh hit's unit normal (zero: none) and reflectance.
+vec3 hit_n;
+float hit_r;
 
 // A surface hit between t - dt and t: bisection to the crossing, shaded with the gradient
 // of F' (central differences); returns the crossing's t and the colour with its opacity.
@@ -565,17 +666,20 @@ float surf_hit(int s, vec3 o, vec3 d, float t, float dt, vec3 view, out vec4 c)
     }
     vec3 rgb = vec3(csg[20 * s], csg[20 * s + 1], csg[20 * s + 2]);
     float gl = length(g);
-    if (gl > 0.0) {
-        rgb = surface_lit(rgb, -g / gl, view, // outward: F' falls outside
-                          vec4(csg[20 * s + 4], csg[20 * s + 5], csg[20 * s + 6], csg[20 * s + 7]));
-    }
+    hit_n = gl > 0.0 ? -g / gl : vec3(0.0); // outward: F' falls outside
+    hit_r = csg[20 * s + 19];
+    if (gl > 0.0 || TRACE != 0)
+        rgb = surface_lit(rgb, hit_n, view,
+                          vec4(csg[20 * s + 4], csg[20 * s + 5], csg[20 * s + 6], csg[20 * s + 7]),
+                          p);
     c = vec4(rgb, csg[20 * s + 3]);
     return b;
 }
 
 #if WMESH
 // ---- meshes: per node 8 floats (lo, skip, hi, first * 8 + count or -1), per triangle 20
-// (positions, normals, mesh), per mesh 16 (material, first cut, cuts), cuts of 20 floats;
+// (positions, normals, mesh), per mesh 16 (material, first cut, cuts, reflectance), cuts of
+// 20 floats;
 // vv__mesh_trace() and vv__mesh_shade() in render_mesh.c are the same.
 layout(std430, binding = 8) readonly buffer Mesh { float mf[]; };
 uniform int mesh_tri0, mesh_mat0, mesh_nodes;
@@ -657,8 +761,13 @@ float mesh_next(vec3 o, vec3 d, float tmin, float tmax, vec3 view, out vec4 c)
         vec3 n = (1.0 - bu - bv) * mf3(found + 9) + bu * mf3(found + 12) + bv * mf3(found + 15);
         vec3 rgb = mf3(mb);
         float nl = length(n);
-        if (nl > 0.0)
-            rgb = surface_lit(rgb, n / nl, view, vec4(mf[mb + 4], mf[mb + 5], mf[mb + 6], mf[mb + 7]));
+        hit_n = nl > 0.0 ? n / nl : vec3(0.0);
+        hit_r = mf[mb + 11];
+#if !SHADOW_PASS
+        if (nl > 0.0 || TRACE != 0)
+            rgb = surface_lit(rgb, hit_n, view,
+                              vec4(mf[mb + 4], mf[mb + 5], mf[mb + 6], mf[mb + 7]), p);
+#endif
         c = vec4(rgb, mf[mb + 3]);
         return best;
     }
@@ -688,7 +797,6 @@ int locate(int n, int root, vec3 p)
 
 // ---- the ray ----------------------------------------------------------------------------
 
-vec3 ray_o, ray_d, ray_view;
 vec4 acc;
 bool hit;           // iso: a surface was hit
 uvec2 first_id;     // outline: 2 + label table offset and id of the first visible label; x 1: none
@@ -712,6 +820,36 @@ bool ray_done()
 {
     return (hit || acc.a >= ert) && (labels != 3 || first_id.x != 1u);
 }
+
+#if TRACE
+// Reflections: this ray's weight in the pixel, whether it may leave a reflected ray, and the
+// one it left (origin, direction, weight).
+float cur_w;
+bool may_bounce, pend;
+vec3 pend_o, pend_d;
+float pend_w;
+
+// A surface or mesh hit composited: a reflective one gives (1 - reflectance) of its colour
+// and, the first on a ray that may still bounce, leaves its reflected ray (over_hit() in
+// render_reference.c).
+void over_hit(vec4 c, vec3 n, float r, vec3 x)
+{
+    if (r > 0.0) {
+        if (may_bounce && !pend) {
+            float dn = dot(ray_d, n);
+            pend_d = ray_d - 2.0 * dn * n;
+            pend_o = x + (dn < 0.0 ? 1.0 : -1.0) * n * tr_eps;
+            pend_w = cur_w * (1.0 - acc.a) * c.a * r;
+            pend = true;
+        }
+        c.rgb *= 1.0 - r;
+    }
+    acc = over(acc, c);
+}
+#define OVER_MESH() over_hit(mc, mc_nr.xyz, mc_nr.w, ray_o + ray_d * mt)
+#else
+#define OVER_MESH() acc = over(acc, mc)
+#endif
 
 // A segment [tcur_w, t1_w) of the ray where volume act[i] alone is, its samples from t_w on:
 // the stackless traversal of its rope octree, leaf by leaf.
@@ -812,6 +950,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                         vec3 g = vec3(0.0);
                         if (shading == 2 || (shading == 1 && V.a.w != 0))
                             g = crossing_normal(vo, vu, t, dt, k);
+                        AT(t / len, true)
                         acc = over(acc, vec4(shade(c.rgb, g), c.a));
                         if (acc.a >= ert)
                             break;
@@ -849,6 +988,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                             c.a = 0.0;
                     }
                     if (c.a > 0.0) {
+                        AT(t / len, false)
                         acc = over(acc, dvr_sample(c, p, h, dt, view));
                         if (acc.a >= ert)
                             break;
@@ -880,6 +1020,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                         vec4 c = tf_lookup(iso);
                         if (lab_on && labels == 2 && lc.a > 0.0)
                             c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
+                        AT(hi / len, true)
                         acc = vec4(shade(c.rgb, gradient(ph, h)), 1.0);
                         hit = true;
                         if (!outl || first_id.x != 1u)
@@ -892,6 +1033,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                     if (!keep)
                         c.a = 0.0;
                     if (c.a > 0.0) {
+                        AT(t / len, false)
                         acc = over(acc, dvr_sample(c, p, h, dt, view));
                         if (acc.a >= ert && (!outl || first_id.x != 1u))
                             break;
@@ -988,6 +1130,9 @@ void overlap(float s, inout float t, float te)
 #if WSURF
         float ht[MAXS];
         vec4 hc[MAXS];
+#if TRACE
+        vec4 hnr[MAXS]; // normal, reflectance
+#endif
         int nh = 0;
         for (int k = 0; k < nsurf; k++) {
             if (t < sa[k] || t >= sb[k])
@@ -1000,15 +1145,25 @@ void overlap(float s, inout float t, float te)
                 while (j > 0 && ht[j - 1] > th) {
                     ht[j] = ht[j - 1];
                     hc[j] = hc[j - 1];
+#if TRACE
+                    hnr[j] = hnr[j - 1];
+#endif
                     j--;
                 }
                 ht[j] = th;
                 hc[j] = c;
+#if TRACE
+                hnr[j] = vec4(hit_n, hit_r);
+#endif
             }
             sprev[k] = f;
         }
         for (int j = 0; j < nh; j++)
+#if TRACE
+            over_hit(hc[j], hnr[j].xyz, hnr[j].w, ray_o + ray_d * ht[j]);
+#else
             acc = over(acc, hc[j]);
+#endif
 #endif
         int top = -2147483647;
         vec3 csum = vec3(0.0);
@@ -1065,6 +1220,7 @@ void overlap(float s, inout float t, float te)
                 vec3 g = vec3(0.0);
                 if (shading == 2 || (shading == 1 && V.a.w != 0))
                     g = crossing_normal(vo, vl, t, dt, k);
+                AT(t, true)
                 c = vec4(shade(c.rgb, g), c.a);
             } else {
                 if (lab_on && labels == 3) {
@@ -1106,6 +1262,7 @@ void overlap(float s, inout float t, float te)
                     c = tf_lookup(iso);
                     if (lab_on && labels == 2 && lc.a > 0.0)
                         c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
+                    AT(hi, true)
                     c = vec4(shade(c.rgb, gradient(ph, h)), 1.0);
                     hit = true;
                 } else {
@@ -1120,6 +1277,7 @@ void overlap(float s, inout float t, float te)
                         continue;
                     if (mode == 0 && !own)
                         c.a = 1.0 - pow(1.0 - c.a, dtv);
+                    AT(t, false)
                     c = dvr_sample(c, p, h, dtv, view);
                 }
             }
@@ -1147,10 +1305,11 @@ void overlap(float s, inout float t, float te)
 // volume is intersected only once the ray has come that far (pull()), and dropped once the
 // ray has left it (compact()).
 int tl_first, tl_count, tl_next;
+bool bounce_ray; // a reflected ray: every volume from its start
 
 float near_of(int k)
 {
-    return intBitsToFloat(vols[int(tiles[tl_first + k])].c.y);
+    return bounce_ray ? -1e30 : intBitsToFloat(vols[int(tiles[tl_first + k])].c.y);
 }
 
 void pull(float s)
@@ -1214,62 +1373,24 @@ void compact(float s)
     }
     na = j;
 }
-#endif
 
-void main()
+// The ray from distance pn to pf through the world: the pixel px's tile list, or (a
+// reflected ray) every volume.
+void world_ray(ivec2 px, float pn, float pf, float jit)
 {
-    uint code = blocks[block0 + (gl_GlobalInvocationID.x >> 3)];
-    uint lane = gl_GlobalInvocationID.x & 7u;
-    ivec2 px = ivec2(code & 0xffffu, code >> 16) * ivec2(4, 2) + ivec2(lane & 3u, lane >> 2);
-    if (code == 0xffffffffu || px.x >= image_size.x || px.y >= image_size.y)
-        return;
-    camera_ray(px, ray_o, ray_d);
-    ray_view = -ray_d;
-    acc = vec4(0.0);
-    hit = false;
-    first_id = uvec2(1u, 0u);
-    nsamples = 0u;
-    best_mip = -1.0;
-    best_vol = -1;
-    best_val = 0.0;
-    na = 0;
-    float jit = jitter != 0 ? jitter_hash(uint(px.x), uint(px.y)) : 0.0;
-    // PARC: the ray runs from the near to the far distance.
-    float pn = 0.0, pf = 1e30;
-    if (parc != 0) {
-        ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
-        float zn = texelFetch(parc_near, q, 0).r;
-        pn = zn * parc_tmax;
-        pf = zn >= 1.0 ? 0.0 : texelFetch(parc_far, q, 0).r * parc_tmax;
-    }
-#if NVOL1
-    // One volume: no lists, every array index constant (so that they stay in registers); the
-    // samples from its entry on.
-    vec3 a = (vols[0].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[0].w2v) * ray_d;
-    float t0, t1;
-    if (ray_box(a, u, vec3(0.0), vols[0].dims.xyz, t0, t1) && t1 > max(t0, 0.0)) {
-        act[0] = 0;
-        ta[0] = max(t0, 0.0);
-        tb[0] = min(t1, pf);
-        vo_[0] = a;
-        vl_[0] = u;
-        vlen[0] = length(u);
-        pk[0] = KEY_NONE;
-        float dtj = step_vox / vlen[0];
-        float t = ta[0] + dtj * jit;
-        // PARC: the first sample of the same grid at or after the near distance.
-        if (parc != 0 && t < pn)
-            t += ceil((pn - t) / dtj) * dtj;
-        float s = max(ta[0], pn);
-        if (s < tb[0])
-            march_one(0, s, t, tb[0]);
-    }
-#else
     // Several volumes: the tile's list, surfaces from their bounds; samples on a grid from the
     // eye (dtj: the step of the finest voxel), which each segment takes up where it starts.
-    int tile = (px.x >> 4) + (px.y >> 4) * tiles_x;
-    tl_first = int(tiles[tile]);
-    tl_count = int(tiles[tile + 1]) - tl_first;
+#if TRACE
+    if (bounce_ray) {
+        tl_first = all_first;
+        tl_count = nvol;
+    } else
+#endif
+    {
+        int tile = (px.x >> 4) + (px.y >> 4) * tiles_x;
+        tl_first = int(tiles[tile]);
+        tl_count = int(tiles[tile + 1]) - tl_first;
+    }
     tl_next = 0;
     float dtj = surf_step;
 #if WSURF
@@ -1293,8 +1414,9 @@ void main()
 #endif
     float s = pn, t = -1e30;
 #if WMESH
-    vec4 mc;
+    vec4 mc, mc_nr;
     float mt = mesh_next(ray_o, ray_d, pn, pf, ray_view, mc);
+    mc_nr = vec4(hit_n, hit_r);
 #endif
     pull(s);
     for (int seg = 0; seg < 4096 && s < pf && !ray_done(); seg++) {
@@ -1346,17 +1468,254 @@ void main()
 #if WMESH
         // The mesh hits reached, in depth order after the samples before them.
         for (int k = 0; k < 64 && mt <= s && !ray_done(); k++) {
-            acc = over(acc, mc);
+            OVER_MESH();
             mt = mesh_next(ray_o, ray_d, mt, pf, ray_view, mc);
+            mc_nr = vec4(hit_n, hit_r);
         }
 #endif
         pull(s);
     }
 #if WMESH
     for (int k = 0; k < 64 && mt < pf && !ray_done(); k++) {
-        acc = over(acc, mc);
+        OVER_MESH();
         mt = mesh_next(ray_o, ray_d, mt, pf, ray_view, mc);
+        mc_nr = vec4(hit_n, hit_r);
     }
+#endif
+}
+#endif
+
+#if SHADOW_PASS
+// ---- the shadow grid: one front of planes per dispatch (vv__trace_sweep() in
+// render_trace.c does the same for the reference renderer) ----
+layout(r32f, binding = 2) uniform image3D shadow_img;
+uniform int sp_light, sp_front, sp_axis, sp_i0;
+
+int seg_samples(float len)
+{
+    return int(clamp(ceil(len / (0.5 * sg_h)), 1.0, 32.0));
+}
+
+// Where the grid point p of plane ip looks back to (vv__trace_back()): q, and the plane index
+// of q, or -1 when q is the light or off the grid.
+int trace_back(int l, int ip, vec3 p, out vec3 q)
+{
+    int a = sp_axis, jp;
+    if (tl_v[l].w != 0.0) {
+        float da = tl_v[l][a] - p[a];
+        if (abs(da) <= sg_h) {
+            q = tl_v[l].xyz;
+            return -1;
+        }
+        q = p + (tl_v[l].xyz - p) * (sg_h / abs(da));
+        jp = ip + (da > 0.0 ? 1 : -1);
+    } else {
+        q = p + tl_v[l].xyz * (sg_h / abs(tl_v[l][a]));
+        jp = ip + (tl_v[l][a] > 0.0 ? 1 : -1);
+    }
+    if (jp < 0 || jp >= sg_n[a])
+        return -1;
+    for (int k = 0; k < 3; k++) {
+        if (k == a)
+            continue;
+        float u = (q[k] - sg_lo[k]) / sg_h;
+        if (!(u >= 0.0 && u <= float(sg_n[k] - 1)))
+            return -1;
+    }
+    return jp;
+}
+
+float grid_at(ivec3 g)
+{
+    return imageLoad(shadow_img, ivec3(g.x, g.y, g.z + sp_light * sg_n.z)).r;
+}
+
+// The volumes' transmittance of the segment p -> q (seg_volumes() in render_reference.c).
+float seg_volumes(vec3 p, vec3 q)
+{
+    vec3 d = q - p;
+    float len = length(d);
+    if (len <= 0.0)
+        return 1.0;
+    int m = seg_samples(len);
+    float ds = len / float(m), T = 1.0;
+    for (int v = 0; v < nvol; v++) {
+        vol_use(v, vec3(0.0, 0.0, 1.0));
+        float vl = length(mat3(V.w2v) * d) / len;
+        for (int j = 0; j < m && T > 0.0; j++) {
+            vec3 x = p + d * ((float(j) + 0.5) / float(m));
+            vec3 pv = (V.w2v * vec4(x, 1.0)).xyz;
+            if (any(lessThan(pv, vec3(0.0))) || any(greaterThanEqual(pv, V.dims.xyz)))
+                continue;
+            if (CUTS != 0 && cut_away(pv))
+                continue;
+#if WSURF
+            if (V.b.z > 0 && surf_eval(V.b.z - 1, x) < 0.0)
+                continue;
+#endif
+            Node nd = node_at(descend(V.a.x, pv));
+            if (nd.a.y == SLOT_EMPTY)
+                continue;
+            leaf_setup(nd);
+            float val = sample_leaf(pv), al;
+            if (mode == 2) {
+                al = val >= iso ? 1.0 : 0.0;
+            } else {
+                float a0 = tf_row(val, 0).a;
+                al = a0 > 0.0 ? 1.0 - pow(1.0 - a0, ds * vl) : 0.0;
+            }
+            T *= 1.0 - al;
+        }
+    }
+    return T;
+}
+
+// The surfaces' and meshes' share (vv__trace_geometry()).
+float seg_geometry(vec3 p, vec3 q)
+{
+    float T = 1.0;
+#if WSURF
+    for (int s = 0; s < nsurf; s++) {
+        if (csg[20 * s + 18] != 0.0)
+            continue;
+        vec3 lo = vec3(csg[20 * s + 8], csg[20 * s + 9], csg[20 * s + 10]);
+        vec3 hi = vec3(csg[20 * s + 11], csg[20 * s + 12], csg[20 * s + 13]);
+        if (any(lessThan(min(p, q), lo)) || any(greaterThan(max(p, q), hi)))
+            continue;
+        if ((surf_eval(s, p) >= 0.0) != (surf_eval(s, q) >= 0.0))
+            T *= 1.0 - csg[20 * s + 3];
+    }
+#endif
+#if WMESH
+    vec3 d = q - p;
+    float len = length(d);
+    if (len > 0.0) {
+        d /= len;
+        float tmin = 0.0;
+        vec4 c;
+        for (int k = 0; k < 16 && T > 0.0; k++) {
+            float t = mesh_next(p, d, tmin, len, vec3(0.0, 0.0, 1.0), c);
+            if (t > 1e29)
+                break;
+            T *= 1.0 - c.a;
+            tmin = t;
+        }
+    }
+#endif
+    return T;
+}
+
+void main()
+{
+    int a = sp_axis, b = (a + 1) % 3, c = (a + 2) % 3;
+    int nb = sg_n[b], nc = sg_n[c];
+    int id = int(gl_GlobalInvocationID.x), side = id / (nb * nc), r = id - side * nb * nc;
+    if (side > 1 || (sp_front == 0 && side == 1))
+        return;
+    int ip = sp_i0 + (side == 1 ? sp_front : -sp_front);
+    if (ip < 0 || ip >= sg_n[a])
+        return;
+    ivec3 g;
+    g[a] = ip;
+    g[b] = r % nb;
+    g[c] = r / nb;
+    vec3 p = sg_lo + sg_h * vec3(g), q;
+    int jp = trace_back(sp_light, ip, p, q);
+    float prev = 1.0;
+    if (jp >= 0) {
+        float ub = (q[b] - sg_lo[b]) / sg_h, uc = (q[c] - sg_lo[c]) / sg_h;
+        int ib = min(int(floor(ub)), sg_n[b] - 2), ic = min(int(floor(uc)), sg_n[c] - 2);
+        float fb = ub - float(ib), fc = uc - float(ic);
+        prev = 0.0;
+        for (int e = 0; e < 4; e++) {
+            ivec3 k;
+            k[a] = jp;
+            k[b] = ib + (e & 1);
+            k[c] = ic + (e >> 1);
+            prev += ((e & 1) != 0 ? fb : 1.0 - fb) * ((e >> 1) != 0 ? fc : 1.0 - fc) * grid_at(k);
+        }
+    }
+    float T = prev * seg_volumes(p, q) * seg_geometry(p, q);
+    imageStore(shadow_img, ivec3(g.x, g.y, g.z + sp_light * sg_n.z), vec4(T));
+}
+#else
+void main()
+{
+    uint code = blocks[block0 + (gl_GlobalInvocationID.x >> 3)];
+    uint lane = gl_GlobalInvocationID.x & 7u;
+    ivec2 px = ivec2(code & 0xffffu, code >> 16) * ivec2(4, 2) + ivec2(lane & 3u, lane >> 2);
+    if (code == 0xffffffffu || px.x >= image_size.x || px.y >= image_size.y)
+        return;
+    camera_ray(px, ray_o, ray_d);
+    ray_view = -ray_d;
+    acc = vec4(0.0);
+    hit = false;
+    first_id = uvec2(1u, 0u);
+    nsamples = 0u;
+    best_mip = -1.0;
+    best_vol = -1;
+    best_val = 0.0;
+    na = 0;
+    float jit = jitter != 0 ? jitter_hash(uint(px.x), uint(px.y)) : 0.0;
+    // PARC: the ray runs from the near to the far distance.
+    float pn = 0.0, pf = 1e30;
+    if (parc != 0) {
+        ivec2 q = ivec2(px.x, image_size.y - 1 - px.y);
+        float zn = texelFetch(parc_near, q, 0).r;
+        pn = zn * parc_tmax;
+        pf = zn >= 1.0 ? 0.0 : texelFetch(parc_far, q, 0).r * parc_tmax;
+    }
+#if NVOL1
+    // One volume: no lists, every array index constant (so that they stay in registers); the
+    // samples from its entry on.
+    vec3 a = (vols[0].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[0].w2v) * ray_d;
+    float t0, t1;
+    if (ray_box(a, u, vec3(0.0), vols[0].dims.xyz, t0, t1) && t1 > max(t0, 0.0)) {
+        act[0] = 0;
+        ta[0] = max(t0, 0.0);
+        tb[0] = min(t1, pf);
+        vo_[0] = a;
+        vl_[0] = u;
+        vlen[0] = length(u);
+        pk[0] = KEY_NONE;
+        float dtj = step_vox / vlen[0];
+        float t = ta[0] + dtj * jit;
+        // PARC: the first sample of the same grid at or after the near distance.
+        if (parc != 0 && t < pn)
+            t += ceil((pn - t) / dtj) * dtj;
+        float s = max(ta[0], pn);
+        if (s < tb[0])
+            march_one(0, s, t, tb[0]);
+    }
+#else
+    bounce_ray = false;
+#if TRACE
+    cur_w = 1.0;
+    may_bounce = tr_bounces > 0;
+    pend = false;
+#endif
+    world_ray(px, pn, pf, jit);
+#if TRACE
+    // Reflections: each reflected ray adds its colour over the background at its weight.
+    vec4 prim = acc;
+    uvec2 fid = first_id;
+    for (int b = 1; b <= tr_bounces && pend && pend_w > 0.0; b++) {
+        float wgt = pend_w;
+        ray_o = pend_o;
+        ray_d = pend_d;
+        ray_view = -ray_d;
+        cur_w = wgt;
+        may_bounce = b < tr_bounces;
+        pend = false;
+        bounce_ray = true;
+        acc = vec4(0.0);
+        hit = false;
+        na = 0;
+        world_ray(px, 0.0, 1e30, jit);
+        prim.rgb += wgt * (acc.rgb + (1.0 - acc.a) * tr_bg);
+    }
+    acc = prim;
+    first_id = fid;
 #endif
 #endif
     if (mode == 1) {
@@ -1372,3 +1731,4 @@ void main()
     if (labels == 3)
         imageStore(ids_image, px, uvec4(first_id, 0u, 0u));
 }
+#endif

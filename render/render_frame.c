@@ -742,6 +742,7 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
                        .mode = (int)s->mode,
                        .iso = (float)s->iso,
                        .brute = s->brute,
+                       .all = s->trace,
                        .pixel_error = s->pixel_error,
                        .view = v,
                        .place = &vo->place,
@@ -922,6 +923,9 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
     int rc = labels_check(r, s, need, err);
     if (rc != VV_OK)
         return rc;
+    vv__trace tr;
+    if (s->trace && (rc = vv__trace_setup(&tr, &r->world, &r->bvh, s, err)) != VV_OK)
+        return rc;
     /* Every volume's working set: uploads shared out, at least 4 each. */
     int uploads = 0, missing = 0, full = 0, failed = 0, nreq = 0, total_nodes = 0;
     uint32_t total_fb = 0;
@@ -1075,7 +1079,9 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .unshaded = &unshaded,
                       .world = &r->world,
                       .bvh = &r->bvh,
-                      .surf_step = vv__surf_step(&r->world, s->step_vox)};
+                      .surf_step = vv__surf_step(&r->world, s->step_vox),
+                      .trace = s->trace ? &tr : NULL,
+                      .shadow_ms = &st->ms_shadows};
     st->ms_encode = (vv_now() - t0) * 1e3;
     rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, feedback, &st->ms_gpu, err);
     if (rc != VV_OK)

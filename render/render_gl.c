@@ -65,6 +65,12 @@ struct vv__gl {
     /* PARC: the face program, its box buffer, the near and far depth buffers. */
     GLuint parc_prog, parc_vao, parc_fbo, parc_boxes, parc_depth[2];
     int pw, ph;
+    /* The ray tracer's shadow grids (R32F, the lights' grids stacked along z) and the tile
+     * list of every volume (reflected rays). */
+    GLuint shadow_tex;
+    int shadow_dims[3];
+    uint64_t shadow_key; /* what the grids were filled from (shadow_key()); 0: nothing */
+    int all_first;
 };
 
 /* PARC faces: one instance per box, 36 vertices (6 faces of 2 triangles); faces not in the
@@ -186,11 +192,16 @@ static int compile_shader(GLenum type, GLsizei n, const char *const *parts, cons
     GLint ok = 0;
     glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
     if (!ok) {
-        char log[1024] = "";
+        char log[4096] = "";
         glGetShaderInfoLog(sh, sizeof log, NULL, log);
-        log[strcspn(log, "\n")] = '\0';
+        /* The first error line (warnings may come before it). */
+        char *line = strstr(log, "error");
+        while (line && line > log && line[-1] != '\n')
+            line--;
+        line = line ? line : log;
+        line[strcspn(line, "\n")] = '\0';
         glDeleteShader(sh);
-        return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: %s does not compile: %s", what, log);
+        return vv_error_set(err, VV_EUNSUPPORTED, 0, "GL: %s does not compile: %s", what, line);
     }
     *out = sh;
     return VV_OK;
@@ -356,13 +367,15 @@ typedef struct variant {
     int wsurf;    /* the world has surfaces */
     int lab_all;  /* every volume draws the label mode */
     int wmesh;    /* the world has meshes */
+    int trace;    /* the ray tracer: every light, shadows, reflections */
+    int shadow;   /* the shadow grid's pass instead of the caster */
 } variant;
 
 static int variant_key(const variant *v)
 {
     return v->mode | v->labels << 2 | v->cuts << 5 | v->grad << 6 | v->spec_int << 8 |
            v->nvol1 << 9 | v->wsurf << 10 | v->shading << 11 | v->lab_all << 13 |
-           v->wmesh << 14;
+           v->wmesh << 14 | v->trace << 15 | v->shadow << 16;
 }
 
 /* The program of a variant, compiled on first use; when the cache is full the oldest goes. */
@@ -374,13 +387,14 @@ static int variant_program(vv__gl *g, const variant *v, GLuint *out, vv_error *e
             *out = g->progs[i].prog;
             return VV_OK;
         }
-    char defs[256];
+    char defs[320];
     snprintf(defs, sizeof defs,
              "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n#define CUTS %d\n"
              "#define GRAD %d\n#define SPEC_INT %d\n#define NVOL1 %d\n#define WSURF %d\n"
-             "#define LAB_ALL %d\n#define WMESH %d\n#define VV_MAX_VOLUMES %d\n",
+             "#define LAB_ALL %d\n#define WMESH %d\n#define TRACE %d\n#define SHADOW_PASS %d\n"
+             "#define VV_MAX_VOLUMES %d\n",
              v->mode, v->shading, v->labels, v->cuts, v->grad, v->spec_int, v->nvol1, v->wsurf,
-             v->lab_all, v->wmesh, VV_MAX_VOLUMES);
+             v->lab_all, v->wmesh, v->trace, v->shadow, VV_MAX_VOLUMES);
     GLuint prog = 0;
     int rc = compute_program(vv__raycast_glsl, defs, &prog, err);
     if (rc != VV_OK)
@@ -479,6 +493,8 @@ void vv__gl_destroy(vv__gl *g)
             glDeleteTextures(1, &g->nodes_tex);
         if (g->tf_tex)
             glDeleteTextures(1, &g->tf_tex);
+        if (g->shadow_tex)
+            glDeleteTextures(1, &g->shadow_tex);
         if (g->vols_buf) {
             GLuint wb[5] = {g->vols_buf, g->cuts_buf, g->csg_buf, g->tiles_buf, g->mesh_buf};
             glDeleteBuffers(g->mesh_buf ? 5 : 4, wb);
@@ -1224,7 +1240,8 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *
         if (q[2] >= q[0] && q[3] >= q[1])
             total += (size_t)(q[2] - q[0] + 1) * (size_t)(q[3] - q[1] + 1);
     }
-    size_t need = (size_t)nt + 1 + total;
+    /* Then the list of every volume, for reflected rays. */
+    size_t need = (size_t)nt + 1 + total + (size_t)f->nvol;
     if (g->tiles_cap < need) {
         uint32_t *t = realloc(g->tiles, need * sizeof *t);
         if (t == NULL) {
@@ -1267,6 +1284,9 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *
     for (int i = nt; i > 0; i--)
         t[i] = t[i - 1];
     t[0] = (uint32_t)nt + 1;
+    g->all_first = (int)(need - (size_t)f->nvol);
+    for (int k = 0; k < f->nvol; k++)
+        t[g->all_first + k] = (uint32_t)k;
     free(rect);
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->tiles_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)(need * sizeof *t), t, GL_STREAM_DRAW);
@@ -1429,17 +1449,37 @@ static int records_upload(vv__gl *g, const vv__gl_frame *f, const int *tf_first,
 /* One dispatch of the ray caster's variant v over nblocks listed blocks from block0 (the
  * frame's textures and buffers bound; reset: the sample counter starts from 0);
  * read_back() fetches the results. */
-static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, int tiles_x,
-                const int *csg_at, GLuint block0, GLuint nblocks, int reset, size_t fb_bytes,
-                double *gpu_ms, vv_error *err)
+/* The ray tracer's uniforms: lights, the shadow grid, bounces. */
+static void trace_uniforms(vv__gl *g, GLuint p, const vv__trace *t)
+{
+    float lv[VV_MAX_LIGHTS][4] = {{0}}, lc[VV_MAX_LIGHTS][3] = {{0}}, la[VV_MAX_LIGHTS][3] = {{0}};
+    for (int l = 0; l < t->nl; l++) {
+        memcpy(lv[l], t->l[l].v, 3 * sizeof(float));
+        lv[l][3] = (float)t->l[l].point;
+        memcpy(lc[l], t->l[l].color, sizeof lc[l]);
+        memcpy(la[l], t->l[l].att, sizeof la[l]);
+    }
+    u1i(p, "ntl", t->nl);
+    glUniform4fv(glGetUniformLocation(p, "tl_v"), VV_MAX_LIGHTS, &lv[0][0]);
+    glUniform3fv(glGetUniformLocation(p, "tl_c"), VV_MAX_LIGHTS, &lc[0][0]);
+    glUniform3fv(glGetUniformLocation(p, "tl_att"), VV_MAX_LIGHTS, &la[0][0]);
+    u1i(p, "tr_shadows", t->shadows);
+    u3(p, "sg_lo", t->lo);
+    u1f(p, "sg_h", t->h);
+    glUniform3iv(glGetUniformLocation(p, "sg_n"), 1, t->n);
+    u1i(p, "shadow_tex", 7);
+    u1i(p, "tr_bounces", t->bounces);
+    u3(p, "tr_bg", t->bg);
+    u1f(p, "tr_eps", t->eps);
+    u1i(p, "all_first", g->all_first);
+}
+
+/* The uniforms every program of the caster's family reads. */
+static void frame_uniforms(vv__gl *g, const vv__gl_frame *f, GLuint p, int parc, int tiles_x,
+                           const int *csg_at, int wmesh)
 {
     const vv__cam *c = f->cam;
     const vv__shade *sh = &f->vols[0].sh;
-    GLuint p;
-    int rc = variant_program(g, v, &p, err);
-    if (rc != VV_OK)
-        return rc;
-    glUseProgram(p);
     u1i(p, "atlas", 0);
     u1i(p, "grad_atlas", 1);
     u1i(p, "label_atlas", 2);
@@ -1471,7 +1511,7 @@ static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, in
     glUniform1ui(glGetUniformLocation(p, "frame"), f->frame);
     glUniform1ui(glGetUniformLocation(p, "total_bricks"), f->total_bricks);
     u1i(p, "nsurf", f->world ? f->world->surface_count : 0);
-    if (v->wmesh) {
+    if (wmesh) {
         u1i(p, "mesh_tri0", g->mesh_tri0);
         u1i(p, "mesh_mat0", g->mesh_mat0);
         u1i(p, "mesh_nodes", g->mesh_nodes);
@@ -1483,8 +1523,135 @@ static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, in
     u1i(p, "surf_headlight", sh->headlight);
     u3(p, "surf_light", sh->light_dir);
     u3(p, "surf_lcolor", sh->light_color);
+    if (f->trace)
+        trace_uniforms(g, p, f->trace);
+}
+
+static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, int tiles_x,
+                const int *csg_at, GLuint block0, GLuint nblocks, int reset, size_t fb_bytes,
+                double *gpu_ms, vv_error *err)
+{
+    GLuint p;
+    int rc = variant_program(g, v, &p, err);
+    if (rc != VV_OK)
+        return rc;
+    glUseProgram(p);
+    frame_uniforms(g, f, p, parc, tiles_x, csg_at, v->wmesh);
     glUniform1ui(glGetUniformLocation(p, "block0"), block0);
     dispatch(g, nblocks / 32, 1, fb_bytes, reset, gpu_ms);
+    return VV_OK;
+}
+
+static uint64_t fnv(uint64_t h, const void *p, size_t n)
+{
+    const unsigned char *b = p;
+    for (size_t i = 0; i < n; i++)
+        h = (h ^ b[i]) * 0x100000001b3ULL;
+    return h;
+}
+
+/* A hash of everything the shadow grids depend on: the working sets (nodes and their slots),
+ * each volume's TF, placement, cuts and mode, the lights and grid, the surfaces and meshes.
+ * The grids are filled again only when it changes (a still view of a converged frame reuses
+ * them). */
+static uint64_t shadow_key(const vv__gl_frame *f)
+{
+    uint64_t h = 0xcbf29ce484222325ULL;
+    h = fnv(h, f->nodes, (size_t)f->nnodes * sizeof *f->nodes);
+    for (int k = 0; k < f->nvol; k++) {
+        const vv__gl_vol *v = &f->vols[k];
+        h = fnv(h, v->tf_table, VV_TF_SIZE * 4 * sizeof(float));
+        h = fnv(h, v->place->w2v, sizeof v->place->w2v);
+        h = fnv(h, &v->sh.cuts, sizeof v->sh.cuts);
+        h = fnv(h, &v->sh.iso, sizeof v->sh.iso);
+        h = fnv(h, &v->sh.mode, sizeof v->sh.mode);
+        h = fnv(h, &v->root, sizeof v->root);
+        h = fnv(h, &v->bound, sizeof v->bound);
+    }
+    const vv__trace *t = f->trace;
+    h = fnv(h, t->l, sizeof t->l);
+    h = fnv(h, &t->nl, sizeof t->nl);
+    h = fnv(h, t->lo, sizeof t->lo);
+    h = fnv(h, &t->h, sizeof t->h);
+    h = fnv(h, t->n, sizeof t->n);
+    h = fnv(h, &f->A, sizeof f->A);
+    if (f->world) {
+        h = fnv(h, f->world->surfaces, sizeof f->world->surfaces);
+        h = fnv(h, &f->world->csg, sizeof f->world->csg);
+        h = fnv(h, &f->world->surface_count, sizeof f->world->surface_count);
+        h = fnv(h, f->world->meshes, sizeof f->world->meshes);
+    }
+    if (f->bvh)
+        h = fnv(h, &f->bvh->gen, sizeof f->bvh->gen);
+    return h ? h : 1;
+}
+
+/* The ray tracer's shadow grids: per light, one dispatch per front of planes away from the
+ * light's (render_trace.c, vv__trace_sweep), into shadow_tex, which the caster then reads on
+ * unit 7. */
+static int shadow_pass(vv__gl *g, const vv__gl_frame *f, const variant *cv, int tiles_x,
+                       const int *csg_at, double *ms, vv_error *err)
+{
+    const vv__trace *t = f->trace;
+    double t0 = vv_now();
+    int dims[3] = {t->n[0], t->n[1], t->n[2] * (t->nl > 0 ? t->nl : 1)};
+    if (g->shadow_tex == 0 || memcmp(dims, g->shadow_dims, sizeof dims) != 0) {
+        if (g->shadow_tex)
+            glDeleteTextures(1, &g->shadow_tex);
+        glGenTextures(1, &g->shadow_tex);
+        glActiveTexture(GL_TEXTURE7);
+        glBindTexture(GL_TEXTURE_3D, g->shadow_tex);
+        glTexStorage3D(GL_TEXTURE_3D, 1, GL_R32F, dims[0], dims[1], dims[2]);
+        linear_clamped();
+        if (glGetError() != GL_NO_ERROR) {
+            glDeleteTextures(1, &g->shadow_tex);
+            g->shadow_tex = 0;
+            return vv_error_set(err, VV_ENOMEM, 0, "GL: no room for a %d x %d x %d shadow grid",
+                                dims[0], dims[1], dims[2]);
+        }
+        memcpy(g->shadow_dims, dims, sizeof dims);
+        g->shadow_key = 0;
+    }
+    uint64_t key = t->shadows ? shadow_key(f) : 0;
+    if (t->shadows && key != g->shadow_key) {
+        g->shadow_key = 0;
+        variant sv = *cv;
+        sv.trace = 0;
+        sv.shadow = 1;
+        sv.labels = 0;
+        sv.lab_all = 0;
+        sv.grad = 0;
+        GLuint p;
+        int rc = variant_program(g, &sv, &p, err);
+        if (rc != VV_OK)
+            return rc;
+        glUseProgram(p);
+        frame_uniforms(g, f, p, 0, tiles_x, csg_at, sv.wmesh);
+        glBindImageTexture(2, g->shadow_tex, 0, GL_TRUE, 0, GL_READ_WRITE, GL_R32F);
+        GLint lf = glGetUniformLocation(p, "sp_front"), ll = glGetUniformLocation(p, "sp_light");
+        for (int l = 0; l < t->nl; l++) {
+            int a = t->axis[l], nbc = t->n[(a + 1) % 3] * t->n[(a + 2) % 3];
+            glUniform1i(ll, l);
+            u1i(p, "sp_axis", a);
+            u1i(p, "sp_i0", t->i0[l]);
+            for (int fr = 0; fr < t->fronts[l]; fr++) {
+                glUniform1i(lf, fr);
+                glDispatchCompute((GLuint)((2 * nbc + 255) / 256), 1, 1);
+                glMemoryBarrier(GL_SHADER_IMAGE_ACCESS_BARRIER_BIT);
+            }
+        }
+        glMemoryBarrier(GL_TEXTURE_FETCH_BARRIER_BIT);
+        glFinish();
+        g->shadow_key = key;
+    }
+    glActiveTexture(GL_TEXTURE7);
+    glBindTexture(GL_TEXTURE_3D, g->shadow_tex);
+    glActiveTexture(GL_TEXTURE0);
+    GLenum e = glGetError();
+    if (e != GL_NO_ERROR)
+        return vv_error_set(err, VV_EGPU, (int)e, "GL: error 0x%x in the shadow pass", e);
+    if (ms)
+        *ms = (vv_now() - t0) * 1e3;
     return VV_OK;
 }
 
@@ -1562,7 +1729,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                  .nvol1 = nvol1,
                  .wsurf = surf,
                  .lab_all = labels != 0 && lab_all,
-                 .wmesh = mesh};
+                 .wmesh = mesh,
+                 .trace = f->trace != NULL};
     /* With surfaces, the rays whose blocks no surface's bounds cover are cast by the variant
      * without surfaces (a volume bounded by a surface needs it everywhere). */
     int split = surf;
@@ -1589,6 +1757,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         /* The last frame's feedback (still in the array) says which leaves the rays
          * reach; a leaf whose own brick went in since then draws level 0 now. */
         v.grad = feedback && !coarse_reached(f, feedback, f->frame - 1) ? 1 : 2;
+    if (f->trace && (rc = shadow_pass(g, f, &v, tiles_x, csg_at, f->shadow_ms, err)) != VV_OK)
+        return rc;
     rc = cast_all(g, f, &v, parc, tiles_x, csg_at, nfirst, nb, split, fb_bytes, gpu_ms, err);
     uint32_t *fb_out = feedback; /* still to be read back */
     if (rc == VV_OK && v.grad != 0 && feedback) {

@@ -830,7 +830,8 @@ size_t vv__mesh_floats(const vv__mesh_bvh *b, const vv_world *w, float *out, int
     *tri0 = (int)n;
     n += b->ntris * 20;
     *mat0 = (int)n;
-    /* Per mesh: rgb, opacity, ka, kd, ks, shininess, priority, first cut, cuts, 5 spare;
+    /* Per mesh: rgb, opacity, ka, kd, ks, shininess, priority, first cut, cuts, reflectance,
+     * 4 spare;
      * then its cuts, 20 floats each (m 12, type, keep outside, a 3, b 3). */
     size_t cut0 = n + (size_t)w->mesh_count * 16;
     size_t ncut = 0;
@@ -873,6 +874,7 @@ size_t vv__mesh_floats(const vv__mesh_bvh *b, const vv_world *w, float *out, int
         o[9] = (float)c;
         const vv__cuts *cs = &b->cuts[m];
         o[10] = (float)cs->n;
+        o[11] = (float)wm->reflectance;
         for (int k = 0; k < cs->n; k++, c += 20) {
             float *q = out + c;
             memcpy(q, cs->m[k], 12 * sizeof *q);

@@ -349,11 +349,12 @@ static int classify(const selector *S, int level, const uint32_t co[3], const fl
         return NODE_EMPTY;
     float ctr[3], radius;
     *dist = node_geometry(S, box, ctr, &radius);
-    if (!sphere_visible(&S->fr, ctr, radius))
+    int off = !sphere_visible(&S->fr, ctr, radius);
+    if (off && !S->d->all)
         return NODE_EMPTY;
     if (node_uniform(S, *id, uni))
         return NODE_UNIFORM;
-    float vox = S->max_spacing * (float)(1u << level);
+    float vox = S->max_spacing * (float)(1u << level) / (off ? VV__OFF_VIEW : 1.0f);
     if (S->cam.ortho)
         *proj = vox * (float)S->cam.height / (2.0f * S->cam.ortho_half_h);
     else

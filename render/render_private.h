@@ -3,6 +3,8 @@
 #ifndef VV_RENDER_PRIVATE_H
 #define VV_RENDER_PRIVATE_H
 
+#include <math.h>
+
 #include "vv_render.h"
 
 /* Camera in float, set up identically for the GLSL shader and the CPU reference. */
@@ -184,6 +186,65 @@ static inline void vv__grad_world(const vv__shade *sh, const float g[3], float g
         gw[i] = sh->g2w[3 * i] * g[0] + sh->g2w[3 * i + 1] * g[1] + sh->g2w[3 * i + 2] * g[2];
 }
 
+/* ---- the ray tracer (render_trace.c; docs/ALGORITHMS.md, "Ray tracing") ---- */
+
+typedef struct vv__tlight {
+    int point;        /* 0 directional, 1 point */
+    float v[3];       /* unit direction towards the light, or its position */
+    float color[3];   /* colour times intensity */
+    float att[3];     /* point: 1 / (c + l d + q d^2) */
+} vv__tlight;
+
+/* Lights, the shadow grid and the bounces, as both renderers use them. The grid holds, per
+ * light, the transmittance from each of its points towards the light: point (i, j, k) at
+ * lo + h (i, j, k), n[0] x n[1] x n[2] points. It is filled plane by plane along axis[l],
+ * away from plane i0[l] (the light's, clamped to the grid) in fronts[l] fronts: a point
+ * takes the value where its ray to the light crosses the plane before (bilinear), times the
+ * segment's own transmittance. */
+typedef struct vv__trace {
+    int nl;                     /* 0: a headlight, no shadows */
+    vv__tlight l[VV_MAX_LIGHTS];
+    int shadows;
+    float lo[3], h;
+    int n[3];
+    int axis[VV_MAX_LIGHTS], i0[VV_MAX_LIGHTS], fronts[VV_MAX_LIGHTS];
+    int bounces;
+    float bg[3];                /* what reflected rays that leave the world see */
+    float eps;                  /* a reflected ray's offset from its mirror */
+    float *T;                   /* the reference renderer's grids (nl of them) */
+} vv__trace;
+
+/* Lights, grid and plans for the world and its meshes' hierarchy under the settings;
+ * VV_EINVAL for a mode or label mode the tracer does not draw (names in err). */
+int vv__trace_setup(vv__trace *t, const vv_world *w, const vv__mesh_bvh *bvh,
+                    const vv_render_settings *s, vv_error *err);
+/* Where grid point (plane index ip along the light's axis, in-plane b, c) looks back to:
+ * sets q (the point on the plane before, or the light) and returns the plane index of q, or
+ * -1 when q is the light itself or lies off the grid (its transmittance is 1). */
+int vv__trace_back(const vv__trace *t, int l, const float p[3], float q[3]);
+/* Transmittance of grid l at world point x (trilinear; 1 off the grid). */
+float vv__trace_shadow(const vv__trace *t, int l, const float x[3]);
+/* The surfaces' and meshes' share of a segment's transmittance (both renderers). */
+float vv__trace_geometry(const vv_world *w, const vv__mesh_bvh *bvh, const float p[3],
+                         const float q[3]);
+/* Fills t->T (allocating it): seg gives the volumes' transmittance of a segment. */
+int vv__trace_sweep(vv__trace *t, const vv_world *w, const vv__mesh_bvh *bvh,
+                    float (*seg)(void *ctx, const float p[3], const float q[3]), void *ctx,
+                    vv_error *err);
+/* Blinn-Phong, both sides, with every light and its shadow at world point x: n a unit
+ * normal or zero (no orientation: diffuse as facing the light, no highlight); k = ka, kd,
+ * ks, shininess; hard: x lies on a surface (the grid is read off it along the normal). */
+void vv__trace_lit(const vv__trace *t, const float rgb[3], const float n[3],
+                   const float view[3], const float k[4], const float x[3], int hard,
+                   float out[3]);
+void vv__trace_free(vv__trace *t);
+/* The samples a shadow segment of world length len takes (at its sub-segments' middles). */
+static inline int vv__trace_samples(const vv__trace *t, float len)
+{
+    float m = ceilf(len / (0.5f * t->h));
+    return m < 1 ? 1 : m > 32 ? 32 : (int)m;
+}
+
 /* ---- octree metadata -------------------------------------------------------------------- */
 
 typedef struct vv__octree {
@@ -230,6 +291,9 @@ typedef struct vv__slot_id {
     uint32_t gen;
 } vv__slot_id;
 
+/* The ray tracer keeps the nodes outside the view at this many times the pixel error. */
+#define VV__OFF_VIEW 4.0f
+
 /* Inputs of a cut selection. */
 typedef struct vv__cut_desc {
     const vv__octree *o;
@@ -242,6 +306,8 @@ typedef struct vv__cut_desc {
     int mode;
     float iso;
     int brute;   /* no culling by the TF or mode: every node in the frustum is drawn */
+    int all;     /* ray tracer: nodes outside the frustum are kept too (secondary rays reach
+                  * them), at a quarter of the detail (VV__OFF_VIEW times the pixel error) */
     double pixel_error;
     const vv_view *view;
     const vv__place *place;
@@ -477,6 +543,8 @@ typedef struct vv__gl_frame {
     const vv_world *world;    /* its surfaces (may be NULL) */
     const vv__mesh_bvh *bvh;  /* its meshes (may be NULL) */
     float surf_step;          /* sample distance where only surfaces are */
+    const vv__trace *trace;   /* the ray tracer, or NULL */
+    double *shadow_ms;        /* receives the shadow pass's time (may be NULL) */
 } vv__gl_frame;
 /* PARC: rasterises the boxes' faces (vv__parc_boxes) for the camera into the near buffer
  * (front faces, less; eye boxes' back faces at 0) and the far buffer (back faces, greater),

@@ -117,14 +117,24 @@ static void grad(const refvol *r, const float p[3], float v, float h, float g[3]
     }
 }
 
+/* Shading of a volume sample; with the ray tracer (tr) every light and its shadow at world
+ * point x (hard: x lies on a surface). */
 static void shade(const vv__shade *sh, const float rgb[3], const float g[3], const float view[3],
-                  float out[3])
+                  const vv__trace *tr, const float x[3], int hard, float out[3])
 {
     float gw[3], gl = 0;
     vv__grad_world(sh, g, gw);
     for (int a = 0; a < 3; a++)
         gl += gw[a] * gw[a];
     gl = sqrtf(gl);
+    if (tr && sh->shading) {
+        float n[3] = {0, 0, 0}, k[4] = {sh->ka, sh->kd, sh->ks, sh->shininess};
+        if (gl >= 1e-6f * sh->type_max)
+            for (int a = 0; a < 3; a++)
+                n[a] = gw[a] / gl;
+        vv__trace_lit(tr, rgb, n, view, k, x, hard, out);
+        return;
+    }
     if (!sh->shading || gl < 1e-6f * sh->type_max) {
         memcpy(out, rgb, 3 * sizeof(float));
         return;
@@ -285,16 +295,37 @@ typedef struct wsurf {
     float step;            /* sample distance where only surfaces are */
     const vv__shade *light;
     const vv__mesh_bvh *bvh; /* the meshes (ntris 0: none) */
+    const vv__trace *tr;     /* the ray tracer, or NULL */
 } wsurf;
+
+/* The hit a surface or mesh leaves for the ray tracer: its unit normal, reflectance and
+ * world point. */
+typedef struct rhit {
+    float n[3], refl, x[3];
+} rhit;
 
 /* mesh_next() of the shader: the next mesh hit after tmin, shaded; 1e30 when none. */
 static float mesh_next(const wsurf *S, const float o[3], const float d[3], float tmin,
-                       const float view[3], float c[4])
+                       const float view[3], float c[4], rhit *hi)
 {
     vv__mesh_hit h;
     if (S->bvh->ntris == 0 || !vv__mesh_trace(S->bvh, S->w, o, d, tmin, 1e30f, &h))
         return 1e30f;
-    vv__mesh_shade(&S->w->meshes[h.mesh], h.n, view, S->light, c);
+    const vv_world_mesh *m = &S->w->meshes[h.mesh];
+    float l = sqrtf(h.n[0] * h.n[0] + h.n[1] * h.n[1] + h.n[2] * h.n[2]);
+    hi->refl = (float)m->reflectance;
+    for (int a = 0; a < 3; a++) {
+        hi->n[a] = l > 0 ? h.n[a] / l : 0;
+        hi->x[a] = o[a] + d[a] * h.t;
+    }
+    if (S->tr) {
+        float rgb[3] = {(float)m->color[0], (float)m->color[1], (float)m->color[2]};
+        float k[4] = {(float)m->ka, (float)m->kd, (float)m->ks, (float)m->shininess};
+        vv__trace_lit(S->tr, rgb, hi->n, view, k, hi->x, 1, c);
+        c[3] = (float)m->opacity;
+    } else {
+        vv__mesh_shade(m, h.n, view, S->light, c);
+    }
     return h.t;
 }
 
@@ -308,7 +339,14 @@ typedef struct rray {
     int labels;       /* the frame's label mode */
     float ert;
     int mode;
+    const float *wo, *wd; /* the ray in world coordinates */
+    /* Ray tracer: the weight of this ray in the pixel; whether it may leave a reflection;
+     * the reflected ray it left (pend) and that ray's weight. */
+    float wcur, pw;
+    int allow, pend;
+    float po[3], pd[3];
 } rray;
+
 
 static void ray_at(const float o[3], const float d[3], float t, float p[3])
 {
@@ -330,6 +368,38 @@ static int ray_done(const rray *R)
            (R->labels != VV_LABELS_OUTLINE || R->first[0] != VV_OUTLINE_NONE);
 }
 
+/* A surface or mesh hit composited: a reflective one gives (1 - reflectance) of its colour
+ * and, the first on a ray that may still bounce, leaves its reflected ray. */
+static void over_hit(rray *R, const wsurf *S, const float c[4], const rhit *h)
+{
+    float cc[4] = {c[0], c[1], c[2], c[3]};
+    if (S->tr && h->refl > 0) {
+        if (R->allow && !R->pend) {
+            float dn = 0;
+            for (int a = 0; a < 3; a++)
+                dn += R->wd[a] * h->n[a];
+            float side = dn < 0 ? 1.0f : -1.0f;
+            for (int a = 0; a < 3; a++) {
+                R->pd[a] = R->wd[a] - 2 * dn * h->n[a];
+                R->po[a] = h->x[a] + side * h->n[a] * S->tr->eps;
+            }
+            R->pw = R->wcur * (1 - R->acc[3]) * c[3] * h->refl;
+            R->pend = 1;
+        }
+        for (int a = 0; a < 3; a++)
+            cc[a] *= 1 - h->refl;
+    }
+    over(R->acc, cc);
+}
+
+/* The world point of W's level-0 voxel position p. */
+static void world_of(const rvol *W, const float p[3], float x[3])
+{
+    const double *m = W->pl.v2w;
+    for (int a = 0; a < 3; a++)
+        x[a] = (float)(m[4 * a] * p[0] + m[4 * a + 1] * p[1] + m[4 * a + 2] * p[2] + m[4 * a + 3]);
+}
+
 /* One sample of volume W (world index vi) at p = o + u t, the ray in the volume's level-0
  * voxel coordinates; dt is the distance back to the last sample in t, dtv the same in voxels.
  * Returns 1 with the colour and opacity to composite in c; updates the ray's MIP, iso hit and
@@ -342,7 +412,8 @@ static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o
 {
     const refvol *r = &W->r;
     const vv__shade *sh = &W->sh;
-    float p[3];
+    const vv__trace *tr = S->tr;
+    float p[3], x[3];
     ray_at(o, u, t, p);
     if (sh->cuts.n > 0 && vv__cut_away(&sh->cuts, p)) {
         *prev = KEY_NONE;
@@ -379,7 +450,8 @@ static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o
             }
             key_normal(r, sh, ps, k, &kb, g);
         }
-        shade(sh, c, g, view, rgb);
+        world_of(W, p, x);
+        shade(sh, c, g, view, tr, x, 1, rgb);
         memcpy(c, rgb, sizeof rgb);
         return 1;
     }
@@ -428,7 +500,8 @@ static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o
         vv_tf_lookup(W->tf, sh->iso, c);
         tint(sh, lc, c);
         grad(r, ph, sample(r, ph), 0.5f, g);
-        shade(sh, c, g, view, rgb);
+        world_of(W, ph, x);
+        shade(sh, c, g, view, tr, x, 1, rgb);
         memcpy(c, rgb, sizeof rgb);
         c[3] = 1;
         R->hit = 1;
@@ -467,14 +540,15 @@ static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o
                      1.0f);
         c[3] = 1.0f - powf(1.0f - c[3], dtv);
     }
-    shade(sh, c, g, view, rgb);
+    world_of(W, p, x);
+    shade(sh, c, g, view, tr, x, 0, rgb);
     memcpy(c, rgb, sizeof rgb);
     return 1;
 }
 
 /* surf_hit() of the shader. */
 static float surf_hit(const wsurf *S, int s, const float o[3], const float d[3], float t,
-                      float dt, const float view[3], float c[4])
+                      float dt, const float view[3], float c[4], rhit *hi)
 {
     const vv_surface *sf = &S->w->surfaces[s];
     float a = t - dt, b = t, p[3];
@@ -496,11 +570,18 @@ static float surf_hit(const wsurf *S, int s, const float o[3], const float d[3],
         gl += g[k] * g[k];
     }
     gl = sqrtf(gl);
-    for (int k = 0; k < 3; k++)
+    for (int k = 0; k < 3; k++) {
         c[k] = (float)sf->color[k];
-    if (gl > 0) {
-        float n[3] = {-g[0] / gl, -g[1] / gl, -g[2] / gl}, rgb[3] = {c[0], c[1], c[2]};
-        vv__surface_lit(rgb, n, view, S->light, (float)sf->ka, (float)sf->kd, (float)sf->ks,
+        hi->n[k] = gl > 0 ? -g[k] / gl : 0;
+        hi->x[k] = p[k];
+    }
+    hi->refl = (float)sf->reflectance;
+    float rgb[3] = {c[0], c[1], c[2]};
+    if (S->tr) {
+        float k4[4] = {(float)sf->ka, (float)sf->kd, (float)sf->ks, (float)sf->shininess};
+        vv__trace_lit(S->tr, rgb, hi->n, view, k4, p, 1, c);
+    } else if (gl > 0) {
+        vv__surface_lit(rgb, hi->n, view, S->light, (float)sf->ka, (float)sf->kd, (float)sf->ks,
                         (float)sf->shininess, c);
     }
     c[3] = (float)sf->opacity;
@@ -557,13 +638,23 @@ static void ray_volumes(const rvol *V, int nv, const float o[3], const float d[3
         L->prev[i] = KEY_NONE;
 }
 
-static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_settings *s,
-                     int labels, const float o[3], const float d[3], int px, int py,
-                     float out[4], uint32_t first[2])
+/* One ray of the pixel: the camera's, or a reflected one (B: its weight and whether it may
+ * reflect again; receives the reflection it leaves). */
+typedef struct rbounce {
+    float wcur;
+    int allow, pend;
+    float po[3], pd[3], pw;
+} rbounce;
+
+static void cast_once(const rvol *V, int nv, const wsurf *S, const vv_render_settings *s,
+                      int labels, const float o[3], const float d[3], int px, int py,
+                      float out[4], uint32_t first[2], rbounce *B)
 {
     const float step = (float)(s->step_vox > 0 ? s->step_vox : 0.5);
     rray R = {.first = {VV_OUTLINE_NONE, 0}, .best_mip = -1, .best_vol = -1, .labels = labels,
-              .ert = (float)(s->ert > 0 ? s->ert : 0.99), .mode = (int)s->mode};
+              .ert = (float)(s->ert > 0 ? s->ert : 0.99), .mode = (int)s->mode, .wo = o,
+              .wd = d, .wcur = B->wcur, .allow = B->allow};
+    B->pend = 0;
     rlist L;
     ray_volumes(V, nv, o, d, &L);
     float tmin = 1e30f, tmax = -1e30f, dtj = 1e30f;
@@ -600,7 +691,8 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
     first[1] = 0;
     float view[3] = {-d[0], -d[1], -d[2]};
     float mc[4];
-    float mt = mesh_next(S, o, d, 0.0f, view, mc);
+    rhit mh, hh[MAXS];
+    float mt = mesh_next(S, o, d, 0.0f, view, mc, &mh);
     if (mt < 1e29f) {
         tmin = fminf(tmin, mt);
         tmax = fmaxf(tmax, mt);
@@ -676,19 +768,22 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
                     float f = vv_surface_eval(w, k, pw);
                     if (sprev[k] < 0 && f >= 0 && t - dt >= sa[k]) {
                         float c[4];
-                        float th = surf_hit(S, k, o, d, t, dt, view, c);
+                        rhit h;
+                        float th = surf_hit(S, k, o, d, t, dt, view, c, &h);
                         int j = nh++;
                         for (; j > 0 && ht[j - 1] > th; j--) {
                             ht[j] = ht[j - 1];
                             memcpy(hc[j], hc[j - 1], sizeof hc[j]);
+                            hh[j] = hh[j - 1];
                         }
                         ht[j] = th;
                         memcpy(hc[j], c, sizeof c);
+                        hh[j] = h;
                     }
                     sprev[k] = f;
                 }
                 for (int j = 0; j < nh; j++)
-                    over(R.acc, hc[j]);
+                    over_hit(&R, S, hc[j], &hh[j]);
                 int top = INT32_MIN;
                 float csum[3] = {0, 0, 0}, asum = 0, keep = 1;
                 for (int i = 0; i < L.n; i++) {
@@ -721,13 +816,13 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
         sg = te;
         /* The mesh hits reached, in depth order after the samples before them. */
         for (int k = 0; k < 64 && mt <= sg && !ray_done(&R); k++) {
-            over(R.acc, mc);
-            mt = mesh_next(S, o, d, mt, view, mc);
+            over_hit(&R, S, mc, &mh);
+            mt = mesh_next(S, o, d, mt, view, mc, &mh);
         }
     }
     for (int k = 0; k < 64 && mt < 1e29f && !ray_done(&R); k++) {
-        over(R.acc, mc);
-        mt = mesh_next(S, o, d, mt, view, mc);
+        over_hit(&R, S, mc, &mh);
+        mt = mesh_next(S, o, d, mt, view, mc, &mh);
     }
     if (R.mode == VV_MODE_MIP) {
         if (R.best_vol >= 0 && R.best_val > 0) {
@@ -738,6 +833,92 @@ static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_sett
         memcpy(out, R.acc, sizeof R.acc);
     }
     memcpy(first, R.first, sizeof R.first);
+    B->pend = R.pend;
+    B->pw = R.pw;
+    memcpy(B->po, R.po, sizeof B->po);
+    memcpy(B->pd, R.pd, sizeof B->pd);
+}
+
+/* The pixel: its camera ray and, with the ray tracer, the reflections it leaves, each
+ * adding its colour over the background at its weight. */
+static void cast_ray(const rvol *V, int nv, const wsurf *S, const vv_render_settings *s,
+                     int labels, const float o[3], const float d[3], int px, int py,
+                     float out[4], uint32_t first[2])
+{
+    const int nb = S->tr ? S->tr->bounces : 0;
+    rbounce B = {.wcur = 1, .allow = nb > 0};
+    cast_once(V, nv, S, s, labels, o, d, px, py, out, first, &B);
+    for (int b = 1; b <= nb && B.pend && B.pw > 0; b++) {
+        float ro[3], rd[3], c[4];
+        uint32_t f2[2];
+        memcpy(ro, B.po, sizeof ro);
+        memcpy(rd, B.pd, sizeof rd);
+        float wgt = B.pw;
+        B.wcur = wgt;
+        B.allow = b < nb;
+        cast_once(V, nv, S, s, labels, ro, rd, px, py, c, f2, &B);
+        for (int a = 0; a < 3; a++)
+            out[a] += wgt * (c[a] + (1 - c[3]) * S->tr->bg[a]);
+    }
+}
+
+/* The volumes' transmittance of the segment p -> q for the shadow grid (the shader's
+ * seg_volumes()): vv__trace_samples() samples, every volume's opacity at each. */
+typedef struct segctx {
+    const rvol *V;
+    int nv;
+    const vv_world *w;
+    const vv__trace *tr;
+    int iso;
+} segctx;
+
+static float seg_volumes(void *ctx, const float p[3], const float q[3])
+{
+    const segctx *c = ctx;
+    float d[3], len = 0;
+    for (int a = 0; a < 3; a++) {
+        d[a] = q[a] - p[a];
+        len += d[a] * d[a];
+    }
+    len = sqrtf(len);
+    if (len <= 0)
+        return 1;
+    int m = vv__trace_samples(c->tr, len);
+    float ds = len / (float)m, T = 1;
+    for (int v = 0; v < c->nv; v++) {
+        const rvol *W = &c->V[v];
+        const double *w2v = W->pl.w2v;
+        float vl = 0;
+        for (int a = 0; a < 3; a++) {
+            float e = (float)(w2v[4 * a] * d[0] + w2v[4 * a + 1] * d[1] + w2v[4 * a + 2] * d[2]);
+            vl += e * e;
+        }
+        vl = sqrtf(vl) / len; /* voxels per world unit along the segment */
+        for (int j = 0; j < m && T > 0; j++) {
+            float x[3], pv[3];
+            for (int a = 0; a < 3; a++)
+                x[a] = p[a] + d[a] * ((float)j + 0.5f) / (float)m;
+            int in = 1;
+            for (int a = 0; a < 3; a++) {
+                pv[a] = (float)(w2v[4 * a] * x[0] + w2v[4 * a + 1] * x[1] +
+                                w2v[4 * a + 2] * x[2] + w2v[4 * a + 3]);
+                in &= pv[a] >= 0 && pv[a] < W->dims[a];
+            }
+            if (!in || (W->sh.cuts.n > 0 && vv__cut_away(&W->sh.cuts, pv)) ||
+                (W->bound > 0 && vv_surface_eval(c->w, W->bound - 1, x) < 0))
+                continue;
+            float val = sample(&W->r, pv), a;
+            if (c->iso) {
+                a = val >= W->sh.iso ? 1.0f : 0.0f;
+            } else {
+                float rgba[4];
+                vv_tf_lookup(W->tf, val, rgba);
+                a = rgba[3] > 0 ? 1.0f - powf(1.0f - rgba[3], ds * vl) : 0.0f;
+            }
+            T *= 1.0f - a;
+        }
+    }
+    return T;
 }
 
 /* Reads level 0 of a channel into memory (labels widened to u32). */
@@ -841,6 +1022,12 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     if (rc == VV_OK)
         rc = vv__mesh_bvh_build(&bvh, w, err);
     wsurf S = {.w = w, .step = vv__surf_step(w, s->step_vox), .light = &V[0].sh, .bvh = &bvh};
+    vv__trace tr = {0};
+    if (rc == VV_OK && s->trace && (rc = vv__trace_setup(&tr, w, &bvh, s, err)) == VV_OK) {
+        segctx sc = {V, nv, w, &tr, s->mode == VV_MODE_ISO};
+        rc = vv__trace_sweep(&tr, w, &bvh, seg_volumes, &sc, err);
+        S.tr = &tr;
+    }
     uint32_t *ids = NULL;
     out->width = v->width;
     out->height = v->height;
@@ -869,6 +1056,7 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     free(luts);
     free(ids);
     vv__mesh_bvh_free(&bvh);
+    vv__trace_free(&tr);
     if (rc != VV_OK)
         vv_image_free(out);
     return rc;

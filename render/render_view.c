@@ -297,6 +297,9 @@ void vv_render_settings_default(vv_render_settings *s)
     s->label_channel = VV_CH_LABEL;
     s->tint = 0.6;
     s->parc = -1;
+    s->bounces = 2;
+    s->shadows = 1;
+    s->shadow_res = 64;
 }
 
 void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf)

@@ -567,7 +567,7 @@ static int parse_surfaces(vv_world_file *wf, wctx *c, json_t *root)
     if (!json_is_array(list) || json_array_size(list) > VV_MAX_SURFACES)
         return fail(c, "surfaces", "wants a list of at most %d surfaces", VV_MAX_SURFACES);
     static const char *const keys[] = {"name", "shape", "color", "opacity", "shading", "bounds",
-                                       "visible", NULL};
+                                       "visible", "reflectance", NULL};
     csgctx x = {.c = c, .w = w, .shapes = shapes};
     for (size_t i = 0; i < json_array_size(list); i++) {
         json_t *o = json_array_get(list, i);
@@ -605,7 +605,8 @@ static int parse_surfaces(vv_world_file *wf, wctx *c, json_t *root)
         s->ks = 0.4;
         s->shininess = 32;
         if ((rc = get_vec(c, o, "color", path, 3, 0, s->color)) != VV_OK ||
-            (rc = get_num(c, o, "opacity", path, 0, 1, 0, &s->opacity)) != VV_OK)
+            (rc = get_num(c, o, "opacity", path, 0, 1, 0, &s->opacity)) != VV_OK ||
+            (rc = get_num(c, o, "reflectance", path, 0, 1, 0, &s->reflectance)) != VV_OK)
             return rc;
         if ((rc = parse_material(c, o, path, &s->ka, &s->kd, &s->ks, &s->shininess)) != VV_OK)
             return rc;
@@ -651,7 +652,8 @@ static int parse_meshes(vv_world_file *wf, wctx *c, json_t *root)
     if (!json_is_array(list) || json_array_size(list) > VV_MAX_MESHES)
         return fail(c, "meshes", "wants a list of at most %d meshes", VV_MAX_MESHES);
     static const char *const keys[] = {"file", "name", "transform", "unit", "color", "opacity",
-                                       "shading", "cuts", "visible", "priority", NULL};
+                                       "shading", "cuts", "visible", "priority", "reflectance",
+                                       NULL};
     for (size_t i = 0; i < json_array_size(list); i++) {
         json_t *o = json_array_get(list, i);
         char path[64], p[512];
@@ -691,6 +693,7 @@ static int parse_meshes(vv_world_file *wf, wctx *c, json_t *root)
         m->shininess = 32;
         if ((rc = get_vec(c, o, "color", path, 3, 0, m->color)) != VV_OK ||
             (rc = get_num(c, o, "opacity", path, 0, 1, 0, &m->opacity)) != VV_OK ||
+            (rc = get_num(c, o, "reflectance", path, 0, 1, 0, &m->reflectance)) != VV_OK ||
             (rc = parse_material(c, o, path, &m->ka, &m->kd, &m->ks, &m->shininess)) != VV_OK ||
             (rc = parse_cuts(c, o, path, m->cuts, &m->cut_count)) != VV_OK)
             return rc;
@@ -710,6 +713,44 @@ static int parse_meshes(vv_world_file *wf, wctx *c, json_t *root)
         m->priority = (int)prio;
         w->mesh_count = (int)i + 1;
     }
+    return VV_OK;
+}
+
+/* "render": "cast" or "trace", and "trace": {bounces, shadows, shadow_res}. */
+static int parse_render(vv_world_file *wf, wctx *c, json_t *root)
+{
+    json_t *r = json_object_get(root, "render");
+    wf->trace = -1;
+    wf->bounces = wf->shadow_res = wf->shadows = -1;
+    if (r) {
+        const char *m = json_string_value(r);
+        if (m == NULL || (strcmp(m, "cast") != 0 && strcmp(m, "trace") != 0))
+            return fail(c, "render", "wants \"cast\" or \"trace\"");
+        wf->trace = strcmp(m, "trace") == 0;
+    }
+    json_t *t = json_object_get(root, "trace");
+    if (t == NULL)
+        return VV_OK;
+    static const char *const keys[] = {"bounces", "shadows", "shadow_res", NULL};
+    if (!json_is_object(t))
+        return fail(c, "trace", "wants {\"bounces\", \"shadows\", \"shadow_res\"}");
+    int rc = only_keys(c, t, "trace", keys);
+    if (rc != VV_OK)
+        return rc;
+    double b = -1, res = -1;
+    if ((rc = get_num(c, t, "bounces", "trace", 0, VV_TRACE_MAX_BOUNCES, 0, &b)) != VV_OK ||
+        (rc = get_num(c, t, "shadow_res", "trace", 8, 512, 0, &res)) != VV_OK)
+        return rc;
+    if (json_object_get(t, "bounces") && b != floor(b))
+        return fail(c, "trace.bounces", "wants a whole number");
+    if (json_object_get(t, "shadow_res") && res != floor(res))
+        return fail(c, "trace.shadow_res", "wants a whole number");
+    wf->bounces = json_object_get(t, "bounces") ? (int)b : -1;
+    wf->shadow_res = json_object_get(t, "shadow_res") ? (int)res : -1;
+    json_t *sh = json_object_get(t, "shadows");
+    if (sh && !json_is_boolean(sh))
+        return fail(c, "trace.shadows", "wants true or false");
+    wf->shadows = sh ? json_is_true(sh) : -1;
     return VV_OK;
 }
 
@@ -940,7 +981,7 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
         return vv_error_set(err, VV_EFORMAT, 0, "%s: line %d: %s", file, je.line, je.text);
     static const char *const keys[] = {"units", "space", "background", "ambient", "lights",
                                        "cuts", "volumes", "surfaces", "shapes", "meshes", "view",
-                                       NULL};
+                                       "render", "trace", NULL};
     int rc = VV_OK;
     if (!json_is_object(root)) {
         rc = fail(&c, "(top)", "wants an object");
@@ -995,6 +1036,8 @@ int vv_world_parse(vv_world_file *wf, const char *json, size_t len, const char *
         if ((rc = parse_volume(wf, &c, json_array_get(vols, i), (int)i, wf->world_mm)) != VV_OK)
             goto done;
     w->volume_count = (int)json_array_size(vols);
+    if ((rc = parse_render(wf, &c, root)) != VV_OK)
+        goto done;
     rc = parse_view(wf, &c, json_object_get(root, "view"));
 done:
     json_decref(root);
@@ -1242,7 +1285,7 @@ size_t vv__csg_floats(const vv_world *w, float *out, int *quad0, int *pert0, int
         o[16] = (float)sf->op0;
         o[17] = (float)sf->nops;
         o[18] = sf->hidden ? 1.0f : 0.0f;
-        o[19] = 0;
+        o[19] = (float)sf->reflectance;
     }
     for (int q = 0; q < g->nq; q++) {
         float *o = out + *quad0 + 12 * q;

@@ -210,6 +210,7 @@ typedef struct vv_surface {
     double ka, kd, ks, shininess;
     double lo[3], hi[3];    /* where rays look for it (world) */
     int hidden;             /* only bounds a volume */
+    double reflectance;     /* mirror share of its colour (ray tracer) */
 } vv_surface;
 
 /* Triangle meshes (docs/WORLD.md, "Meshes"): what a mesh file holds. */
@@ -235,6 +236,7 @@ typedef struct vv_world_mesh {
     double color[3], opacity;
     double ka, kd, ks, shininess;
     int priority;             /* where two meshes' surfaces coincide, the higher is drawn */
+    double reflectance;       /* mirror share of its colour (ray tracer) */
     vv_cut cuts[VV_MAX_CUTS]; /* its own cuts, in the file's coordinates */
     int cut_count;
     int hidden;
@@ -261,6 +263,7 @@ typedef struct vv_volume_desc {
 
 #define VV_MAX_VOLUMES 128
 #define VV_MAX_LIGHTS 8
+#define VV_TRACE_MAX_BOUNCES 8
 
 typedef struct vv_world {
     vv_volume_desc volumes[VV_MAX_VOLUMES];
@@ -313,6 +316,9 @@ typedef struct vv_world_file {
     char space[4];                     /* "RAS", "LPS" or "" */
     char mesh_path[VV_MAX_MESHES][4096];
     vv_mesh_geom geoms[VV_MAX_MESHES]; /* the meshes' files (world.meshes[i].geom) */
+    /* "render" and "trace" (-1: not given): the ray tracer on, its bounces, shadows and
+     * shadow grid resolution; they set vv_render_settings' defaults for the world. */
+    int trace, bounces, shadows, shadow_res;
 } vv_world_file;
 
 /* Parses a world document (stores are not opened); errors name the file and the JSON path
@@ -422,6 +428,15 @@ typedef struct vv_render_settings {
                           * and camera rays only (light-field projector rays ignore it). */
     int brute;           /* brute force: every step from entry to exit is sampled, empty
                           * space included (the baseline PARC is measured against) */
+    /* The ray tracer (docs/ALGORITHMS.md, "Ray tracing"): every light of the world, shadows
+     * through a per-light transmittance grid, mirrors on reflective surfaces and meshes.
+     * DVR or iso, labels off, tint or outline. */
+    int trace;
+    int bounces;         /* reflections followed per ray (default 2, at most
+                          * VV_TRACE_MAX_BOUNCES) */
+    int shadows;         /* shadows on (default 1) */
+    int shadow_res;      /* shadow grid cells along the world box's longest edge (default
+                          * 64) */
 } vv_render_settings;
 
 /* Fills settings with the defaults. */
@@ -627,6 +642,7 @@ typedef struct vv_frame_stats {
     int parc_boxes;
     double ms_select, ms_upload, ms_encode, ms_gpu, ms_total;
     double ms_cells, ms_poly; /* PARC: cell classification (CPU) and face rasterisation */
+    double ms_shadows;   /* ray tracer: filling the shadow grids (in ms_gpu's frame too) */
 } vv_frame_stats;
 
 /* Creates the EGL context, the loader threads and the GPU resources for a world (its visible

@@ -59,6 +59,7 @@
       size: [512, 512],
       mode: 'dvr',
       shading: true,
+      trace: false,
       pixel_error: 1,
       tf: { space: 'value', points: [[l - w / 2, 0.2, 0.2, 0.2, 0], [l, 0.9, 0.6, 0.45, 0.02],
                                      [l + w / 2, 1, 1, 1, 0.15]] },
@@ -736,6 +737,7 @@
   }
   $('iso').addEventListener('change', () => { state.iso = Number($('iso').value); changed(); });
   $('shading').addEventListener('change', () => { state.shading = $('shading').checked; changed(); });
+  $('trace').addEventListener('change', () => { state.trace = $('trace').checked; changed(); });
   $('quality').addEventListener('input', () => {
     state.pixel_error = Number($('quality').value);
     $('quality-v').textContent = state.pixel_error;
@@ -828,6 +830,7 @@
     $('frame-size').value = state.size[0] === state.size[1] && sizes.includes(String(state.size[0]))
       ? String(state.size[0]) : 'fit';
     $('shading').checked = state.shading;
+    $('trace').checked = !!state.trace;
     $('quality').value = state.pixel_error;
     $('quality-v').textContent = state.pixel_error;
     $('ortho').checked = !!state.camera.ortho;

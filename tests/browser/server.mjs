@@ -47,7 +47,8 @@ try {
   st.run('phantom', '--size', '48', '-o', 'q', '--quiet');
   st.run('ingest', 'q.nhdr', '--brick', '16', '-o', 'q.vv', '--quiet');
   // A world of both, served as a third entry.
-  writeFileSync(join(st.dir, 'pq.world.json'), JSON.stringify({ volumes: [
+  writeFileSync(join(st.dir, 'pq.world.json'), JSON.stringify({
+    lights: [{ type: 'directional', direction: [1, -1, 1] }], volumes: [
     { store: 'p.vv', tf: 'ct-bone' },
     { store: 'q.vv', tf: 'ct-bone', transform: { translate: [40, 10, 0] } }] }));
   const srv = await startServer(vv, [st.store, join(st.dir, 'q.vv'), join(st.dir, 'pq.world.json'),
@@ -90,6 +91,21 @@ try {
   const dbWl = wlImg ? psnr(wlImg.rgb, decodePng(readFileSync(join(st.dir, 'pql.png'))).rgb) : -1;
   check(dbWl >= 40 && shown(wlImg) >= 0.01 && psnr(wlImg.rgb, wImg.rgb) < 30,
         `label surfaces in the served world equal 'volvault render --labels-mode surface' (${dbWl.toFixed(1)} dB)`);
+  // The ray tracer: a final frame equals 'volvault render --trace' of the world; an
+  // interactive one is cast; a mode it does not draw is refused with 400.
+  const wt = await render(base, 'feed0004', view(0, { store: 2, trace: true }));
+  st.run('render', 'pq.world.json', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`,
+         '--trace', '-o', 'pqt.png');
+  const wtImg = wt.status === 200 ? decodePng(wt.buf) : null;
+  const dbT = wtImg ? psnr(wtImg.rgb, decodePng(readFileSync(join(st.dir, 'pqt.png'))).rgb) : -1;
+  const wti = await render(base, 'feed0004', view(0, { store: 2, trace: true, quality: 'interactive' }));
+  const wtm = await render(base, 'feed0004', view(0, { store: 2, trace: true, mode: 'mip' }));
+  const dbTC = wtImg && wImg ? psnr(wtImg.rgb, wImg.rgb) : 99;
+  check(dbT >= 40 && shown(wtImg) >= 0.01 && dbTC < 35 && wti.status === 200 && wti.info.quality === 'interactive' &&
+        wtm.status === 400 && /dvr or iso/.test(wtm.buf.toString()),
+        `a traced frame of the world equals 'volvault render --trace' (${dbT.toFixed(1)} dB; ` +
+        `${dbTC.toFixed(1)} dB against the cast one); ` +
+        `interactive frames ${wti.status}, mip refused ${wtm.status}`);
   const q = await render(base, 'feed0001', view(0, { store: 1 }));
   st.run('render', 'q.vv', '--orbit', '0,10,1.7', '--size', `${SIZE}x${SIZE}`, '--tf', 'ct-bone',
          '-o', 'q.png');

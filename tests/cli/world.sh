@@ -108,5 +108,31 @@ cat >implant.world.json <<'JSON'
  "view": {"orbit": [30, 25, 1.7], "size": [80, 60]}}
 JSON
 "$vv" world check implant.world.json >implant.out 2>&1 || { cat implant.out; fail "check of the implant world"; }
+# The ray tracer: "render": "trace" in the file (world check says so; render fills shadow
+# grids), --no-trace overrides it; refusals.
+cat >traced.world.json <<'JSON'
+{"render": "trace", "trace": {"bounces": 1, "shadow_res": 32},
+ "lights": [{"type": "directional", "direction": [1, -1, 1]}, {"type": "point", "position": [24, -60, 80]}],
+ "volumes": [{"store": "p.vv", "tf": "ct-bone"}],
+ "surfaces": [{"shape": {"sphere": {"center": [70, 24, 24], "radius": 14}}, "reflectance": 0.6,
+               "bounds": {"min": [55, 9, 9], "max": [85, 39, 39]}}],
+ "view": {"orbit": [-30, 20, 1.5], "size": [64, 48]}}
+JSON
+"$vv" world check traced.world.json >traced.out 2>&1 || { cat traced.out; fail "check of the traced world"; }
+grep -q "ray traced: 1 bounce(s), shadows, shadow grid 32" traced.out || fail "traced check: $(cat traced.out)"
+"$vv" render traced.world.json -o traced.png --verbose >traced.out 2>&1 || { cat traced.out; fail "render of the traced world"; }
+grep -q "ray tracer: shadow grids" traced.out || fail "the world's render: trace was not used: $(cat traced.out)"
+file traced.png | grep -q "64 x 48" || fail "traced.png: $(file traced.png)"
+"$vv" render traced.world.json --no-trace -o cast.png --verbose >cast.out 2>&1 || { cat cast.out; fail "--no-trace"; }
+grep -q "ray tracer" cast.out && fail "--no-trace still traced"
+cmp -s traced.png cast.png && fail "the traced and cast images are the same"
+"$vv" render traced.world.json --mode mip -o x.png >err.txt 2>&1; rc=$?
+[ $rc -eq 1 ] && [ "$(wc -l <err.txt)" -eq 1 ] && grep -q "dvr or iso" err.txt || fail "trace in mip mode: rc $rc, $(cat err.txt)"
+"$vv" render p.vv --trace --bounces 9 -o x.png >err.txt 2>&1; rc=$?
+[ $rc -eq 2 ] && grep -q "bounces" err.txt || fail "--bounces 9: rc $rc, $(cat err.txt)"
+bad render 'render: wants "cast" or "trace"' '{"volumes": [{"store": "p.vv"}], "render": "raytrace"}'
+bad bounces 'trace.bounces: 9 is outside 0..8' '{"volumes": [{"store": "p.vv"}], "trace": {"bounces": 9}}'
+bad reflectance 'meshes[0].reflectance: 2 is outside 0..1' '{"volumes": [{"store": "p.vv"}], "meshes": [{"file": "m.obj", "reflectance": 2}]}'
+
 "$vv" render implant.world.json -o implant.png >implant.out 2>&1 || { cat implant.out; fail "render of the implant world"; }
-echo "ok: check and render of worlds with two volumes, an implant and a shell; label modes, a comparison view and a quilt of a world; 19 bad worlds refused with their JSON paths"
+echo "ok: check and render of worlds with two volumes, an implant and a shell; label modes, a comparison view and a quilt of a world; 22 bad worlds refused with their JSON paths; a traced world"
