@@ -63,7 +63,27 @@ done
 read -r ms sh < <(run tm.world.json --trace)
 printf '%-40s %12.1f %10.2f %14.1f %12.2f\n' "--trace, mirror sphere, 2 bounces" "$ms" \
     "$(echo "$ms / $base" | bc -l)" "$sh" "$(echo "($ms - $sh) / $base" | bc -l)"
+cp tm_0000.png tm-trace.png 2>/dev/null || true
 read -r ms _ < <(run tm.world.json)
 printf '%-40s %12.1f %10.2f %14s %12s\n' "ray caster, the same mirror scene" "$ms" \
     "$(echo "$ms / $base" | bc -l)" - -
-echo "(images: t1.png .. t3.png, tm.png in $dir)"
+# The VolVis figure: an MRI head (MRIcron's ch2better, bench/render_data.sh makes its store)
+# beside a mirror sphere: its reflection in the sphere and its shadow on it.
+if [ -d ch2better.vv ]; then
+    cat >head.world.json <<'EOF'
+{"background": [0.08, 0.08, 0.12],
+ "lights": [{"type": "directional", "direction": [-1, -0.35, 0.35]},
+            {"type": "directional", "direction": [0.3, -1, 0.6], "color": [0.5, 0.55, 0.6]}],
+ "volumes": [{"store": "ch2better.vv", "tf": "mri"}],
+ "surfaces": [{"shape": {"sphere": {"center": [215, 92, 79], "radius": 55}},
+               "color": [0.8, 0.8, 0.85], "reflectance": 0.75,
+               "bounds": {"min": [158, 35, 22], "max": [272, 149, 136]}}],
+ "view": {"eye": [60, -330, 150], "center": [140, 92, 79], "up": [0, 0, 1], "fov": 30,
+          "size": [512, 384]}}
+EOF
+    out=$("$vv" render head.world.json --trace -o trace-head.png 2>&1 | tail -1)
+    ms=$(echo "$out" | sed -n 's/.*final frames \([0-9.]*\) ms.*/\1/p')
+    printf '%-40s %12.1f   (the MRI head and a mirror sphere, 512x384: trace-head.png)\n' \
+        "--trace, ch2better and a mirror sphere" "$ms"
+fi
+echo "(images: t1_*.png .. t3_*.png, tm-trace.png, tm_*.png in $dir)"
