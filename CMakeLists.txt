@@ -121,6 +121,7 @@ add_library(volvault_core STATIC
   render/render_lightfield.c
   render/render_mesh.c
   render/render_trace.c
+  render/render_pick.c
   render/render_anim.c
   render/render_world.c
   ${CMAKE_BINARY_DIR}/raycast_glsl.c

@@ -372,7 +372,7 @@ static int frame_world(anim_run *ar, int f, vv_world *w, vv_error *err)
     *w = ar->base;
     int rc = VV_OK;
     if (st->have_tf) {
-        char *t = tf_text(st);
+        char *t = st->tf_json ? strdup(st->tf_json) : tf_text(st);
         vv_tf *nt = NULL;
         rc = t ? vv_tf_parse(&nt, t, strlen(t), "tf", vv_store_meta_get(w->volumes[0].store),
                              NULL, err)
@@ -477,6 +477,24 @@ int vv_cmd_animate(int argc, char **argv)
     }
     if (ao.fps)
         an.fps = ao.fps;
+    if (an.from_log) {
+        /* An interaction log: its first view state's mode, label mode, shading and ray
+         * tracer, unless the command line gives them. */
+        if (an.set.mode >= 0 && !o.set_mode)
+            o.s.mode = (vv_render_mode)an.set.mode;
+        if (!isnan(an.set.iso) && !o.have_iso) {
+            o.iso = an.set.iso;
+            o.have_iso = 1;
+        }
+        if (an.set.shading == 0)
+            o.no_shading = 1;
+        if (an.set.trace >= 0 && !o.set_trace)
+            o.s.trace = an.set.trace;
+        if (an.set.labels >= 0 && !o.set_labels_mode)
+            o.s.labels = an.set.labels;
+        if (an.set.label2 >= 0 && !o.set_label_channel)
+            o.s.label_channel = an.set.label2 ? VV_CH_LABEL2 : VV_CH_LABEL;
+    }
     if (o.have_size) {
         an.width = o.width;
         an.height = o.height;

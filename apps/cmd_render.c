@@ -155,6 +155,7 @@ int vv_render_opts_parse(render_opts *o, vv_args *a, vv_extra_opt_fn extra, void
                 return vv_args_fail(a, "--mode wants dvr, mip, iso or boundary, got '%s'",
                                     a->value ? a->value : "");
             o->s.mode = (vv_render_mode)m;
+            o->set_mode = 1;
         } else if (vv_args_opt(a, arg, "--iso")) {
             if (a->value && vv_parse_doubles(a->value, &o->iso, 1) != VV_OK)
                 return vv_args_fail(a, "--iso wants a number, got '%s'", a->value);
@@ -255,6 +256,7 @@ int vv_render_opts_parse(render_opts *o, vv_args *a, vv_extra_opt_fn extra, void
                 return vv_args_fail(a, "--labels-mode wants surface, tint, outline, mask or "
                                     "compare, got '%s'", a->value ? a->value : "");
             o->s.labels = m;
+            o->set_labels_mode = 1;
         } else if (vv_args_opt(a, arg, "--labels")) {
             o->labels_spec = a->value;
         } else if (vv_args_opt(a, arg, "--label-names")) {
@@ -265,6 +267,7 @@ int vv_render_opts_parse(render_opts *o, vv_args *a, vv_extra_opt_fn extra, void
                 return vv_args_fail(a, "--label-channel wants label or label2, got '%s'",
                                     a->value ? a->value : "");
             o->s.label_channel = c;
+            o->set_label_channel = 1;
         } else if (vv_args_opt(a, arg, "--tint")) {
             if (a->value && (vv_parse_doubles(a->value, &o->s.tint, 1) != VV_OK ||
                              !(o->s.tint >= 0 && o->s.tint <= 1)))

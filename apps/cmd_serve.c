@@ -61,6 +61,7 @@ typedef struct job {
     size_t len;
     const char *ctype;
     char info[640];   /* X-VV-Frame: the frame's JSON summary */
+    int pick, px, py; /* /api/pick: what pixel (px, py) of the view shows, not a frame */
     struct job *next; /* in its store's queue */
 } job;
 
@@ -333,6 +334,51 @@ static int world_job(sstore *ss, const vv_serve_state *st, vv_world *w, vv_tf **
     return rc;
 }
 
+/* /api/pick's answer: what the pixel shows, as JSON (docs/SERVE.md). */
+static void pick_job(sstore *ss, job *j, const vv_world *w, const vv_view *v, vv_error *err,
+                     int *rc)
+{
+    vv_pick pk;
+    if ((*rc = vv_renderer_pick(ss->r, v, j->px, j->py, 0.5, &pk, err)) != VV_OK)
+        return;
+    static const char *const kinds[] = {"none", "volume", "surface", "mesh"};
+    json_t *o = json_pack("{s:s,s:i}", "hit", kinds[pk.kind], "index", pk.index);
+    if (pk.kind != VV_PICK_NONE) {
+        json_object_set_new(o, "world", json_pack("[f,f,f]", pk.world[0], pk.world[1],
+                                                  pk.world[2]));
+        json_object_set_new(o, "distance", json_real(pk.distance));
+    }
+    const char *name = "";
+    if (pk.kind == VV_PICK_VOLUME) {
+        const vv_store_meta *m = vv_store_meta_get(w->volumes[pk.index].store);
+        const vv_channel_info *ci = &m->ch[VV_CH_SCALAR];
+        json_object_set_new(o, "voxel", json_pack("[I,I,I]", (json_int_t)pk.voxel[0],
+                                                  (json_int_t)pk.voxel[1],
+                                                  (json_int_t)pk.voxel[2]));
+        json_object_set_new(o, "value", json_real(pk.value * ci->scale + ci->offset));
+        name = ss->wf ? ss->wf->name[pk.index] : "";
+    } else if (pk.kind == VV_PICK_SURFACE) {
+        name = w->surfaces[pk.index].name;
+    } else if (pk.kind == VV_PICK_MESH) {
+        name = w->meshes[pk.index].name;
+        json_object_set_new(o, "triangles",
+                            json_integer((json_int_t)(w->meshes[pk.index].geom
+                                                          ? w->meshes[pk.index].geom->nt
+                                                          : 0)));
+    }
+    json_object_set_new(o, "name", json_string(name));
+    char *txt = json_dumps(o, JSON_COMPACT);
+    json_decref(o);
+    if (txt == NULL) {
+        *rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        return;
+    }
+    j->len = strlen(txt);
+    j->body = (uint8_t *)txt;
+    j->ctype = "application/json";
+    j->status = 200;
+}
+
 static void render_job(sstore *ss, job *j)
 {
     vv_serve_state *st = &j->st;
@@ -382,6 +428,15 @@ static void render_job(sstore *ss, job *j)
         v.width = v.width / 2 > 16 ? v.width / 2 : 16;
         v.height = v.height / 2 > 16 ? v.height / 2 : 16;
         s.pixel_error = s.pixel_error > 0 ? s.pixel_error * 2 : 1;
+    }
+    if (rc == VV_OK && j->pick) {
+        pick_job(ss, j, &w, &v, &err, &rc);
+        vv_tf_destroy(tf);
+        for (int i = 0; i < VV_MAX_VOLUMES; i++)
+            vv_tf_destroy(tfs[i]);
+        if (rc != VV_OK)
+            job_fail(j, rc == VV_EINVAL ? 400 : 500, err.msg);
+        return;
     }
     vv_frame_stats fst = {0};
     uint8_t *rgb = NULL;
@@ -971,6 +1026,43 @@ static enum MHD_Result api_render(server *srv, struct MHD_Connection *conn, cons
     return ok;
 }
 
+/* POST /api/pick?client=ID&x=PX&y=PY with a view state: what that pixel shows. Answered
+ * by the store's render thread (its world as the view state sets it), as a frame is. */
+static enum MHD_Result api_pick(server *srv, struct MHD_Connection *conn, const request *rq)
+{
+    const char *id = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "client");
+    const char *xs = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "x");
+    const char *ys = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "y");
+    char *e1 = NULL, *e2 = NULL;
+    long x = xs ? strtol(xs, &e1, 10) : -1, y = ys ? strtol(ys, &e2, 10) : -1;
+    if (!xs || !ys || *e1 || *e2 || x < 0 || y < 0 || x > 1 << 16 || y > 1 << 16)
+        return reply_text(conn, 400, "pick: wants x and y, the pixel (whole numbers)\n");
+    int slot = client_slot(srv, id);
+    if (slot == -1)
+        return reply_text(conn, 400, "pick: client wants an id of 8 to 32 hex digits\n");
+    if (slot == -2)
+        return reply_text(conn, 503, "pick: %d clients are busy; try again\n", srv->max_clients);
+    job *j = calloc(1, sizeof *j);
+    if (j == NULL)
+        return reply_text(conn, 500, "out of memory\n");
+    vv_error err = {0};
+    if (vv_serve_state_parse(&j->st, rq->body ? rq->body : "", rq->len, srv->nstores, &err) !=
+        VV_OK) {
+        free(j);
+        return reply_text(conn, 400, "%s\n", err.msg);
+    }
+    j->client = slot;
+    j->pick = 1;
+    j->px = (int)x;
+    j->py = (int)y;
+    j->st.quality = VV_Q_FINAL;
+    submit(srv, j);
+    enum MHD_Result ok = reply(conn, j->status, j->ctype, j->body, j->len, 1, NULL);
+    vv_serve_state_free(&j->st);
+    free(j);
+    return ok;
+}
+
 static enum MHD_Result api_stores(server *srv, struct MHD_Connection *conn)
 {
     json_t *a = json_array();
@@ -1075,6 +1167,8 @@ static enum MHD_Result handle(void *cls, struct MHD_Connection *conn, const char
                                     : api_probe(srv, conn);
     } else if (strcmp(url, "/api/render") == 0) {
         res = post ? api_render(srv, conn, rq) : reply_text(conn, 405, "%s: use POST\n", url);
+    } else if (strcmp(url, "/api/pick") == 0) {
+        res = post ? api_pick(srv, conn, rq) : reply_text(conn, 405, "%s: use POST\n", url);
     } else if (strcmp(url, "/api/slice") == 0) {
         res = post ? api_slice(srv, conn, rq) : reply_text(conn, 405, "%s: use POST\n", url);
     } else if (strcmp(url, "/api/stats") == 0) {

@@ -13,6 +13,7 @@ typedef struct render_opts {
     int have_iso, camera_n, no_shading, have_light; /* have_light: --light given, times */
     double light[VV_MAX_LIGHTS][3];
     int set_trace, set_bounces, set_shadows, set_shadow_res; /* given on the command line */
+    int set_mode, set_labels_mode, set_label_channel;
     uint64_t cpu_cache, gpu_cache;
     int gpu;
     vv_render_settings s;

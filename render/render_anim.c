@@ -169,7 +169,10 @@ static int parse_key(vv_anim *an, json_t *o, int i, int last, vv_error *err)
                                        "steps", "easing", NULL};
     const char *file = an->file;
     char path[64], p[512];
-    snprintf(path, sizeof path, "keyframes[%d]", i);
+    if (an->log_index)
+        snprintf(path, sizeof path, "log[%d].state", an->log_index[i]);
+    else
+        snprintf(path, sizeof path, "keyframes[%d]", i);
     if (!json_is_object(o))
         return fail(err, file, path, "wants an object");
     int rc = only_keys(err, file, o, path, keys);
@@ -235,17 +238,27 @@ static int parse_key(vv_anim *an, json_t *o, int i, int last, vv_error *err)
     /* TF: a TF object; its points are interpolated with the next key's. */
     json_t *tf = json_object_get(o, "tf");
     snprintf(p, sizeof p, "%s.tf", path);
+    json_t *pts = json_is_object(tf) ? json_object_get(tf, "points") : NULL;
+    if (tf && pts == NULL && json_is_object(tf) &&
+        (json_object_get(tf, "preset") || json_object_get(tf, "window"))) {
+        /* A preset or a window (docs/TRANSFER_FUNCTIONS.md): kept as text, not interpolated;
+         * vv_tf_parse checks it when the frame is drawn. */
+        if ((k->tf_json = json_dumps(tf, JSON_COMPACT)) == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        k->have_tf = 1;
+        tf = NULL;
+    }
     if (tf) {
-        json_t *pts = json_is_object(tf) ? json_object_get(tf, "points") : NULL;
         if (!json_is_array(pts) || json_array_size(pts) < 2 || json_array_size(pts) > 256)
-            return fail(err, file, p, "wants a TF object with 2..256 points");
+            return fail(err, file, p, "wants a TF object with 2..256 points, a preset or a window");
         static const char *const tkeys[] = {"points", "space", NULL};
         if ((rc = only_keys(err, file, tf, p, tkeys)) != VV_OK)
             return rc;
         json_t *sp = json_object_get(tf, "space");
         if (sp && (!json_is_string(sp) || (strcmp(json_string_value(sp), "normalized") != 0 &&
+                                           strcmp(json_string_value(sp), "value") != 0 &&
                                            strcmp(json_string_value(sp), "original") != 0)))
-            return fail(err, file, p, "space wants \"normalized\" or \"original\"");
+            return fail(err, file, p, "space wants \"value\" (original units) or \"normalized\"");
         k->tf_normalized = sp && strcmp(json_string_value(sp), "normalized") == 0;
         k->tf_n = (int)json_array_size(pts);
         for (int j = 0; j < k->tf_n; j++) {
@@ -367,15 +380,130 @@ static int parse_key(vv_anim *an, json_t *o, int i, int last, vv_error *err)
     return VV_OK;
 }
 
+/* The render settings of a log's first view state: mode, iso, shading, label mode and
+ * channel, the ray tracer (-1 / NAN: not given). */
+static int log_settings(vv_anim *an, json_t *st, const char *path, vv_error *err)
+{
+    static const char *const modes[] = {"dvr", "mip", "iso", "boundary", NULL};
+    static const char *const lmodes[] = {"none", "surface", "tint", "outline", "mask", "compare",
+                                         NULL};
+    char p[128];
+    an->set.mode = an->set.labels = an->set.label2 = an->set.shading = an->set.trace = -1;
+    an->set.iso = NAN;
+    const char *m = json_string_value(json_object_get(st, "mode"));
+    for (int i = 0; m && modes[i]; i++)
+        if (strcmp(m, modes[i]) == 0)
+            an->set.mode = i;
+    snprintf(p, sizeof p, "%s.state.mode", path);
+    if (m && an->set.mode < 0)
+        return fail(err, an->file, p, "unknown mode '%s' (dvr, mip, iso, boundary)", m);
+    json_t *iso = json_object_get(st, "iso");
+    if (json_is_number(iso))
+        an->set.iso = json_number_value(iso);
+    json_t *sh = json_object_get(st, "shading"), *tr = json_object_get(st, "trace");
+    if (json_is_boolean(sh))
+        an->set.shading = json_is_true(sh);
+    if (json_is_boolean(tr))
+        an->set.trace = json_is_true(tr);
+    json_t *lab = json_object_get(st, "labels");
+    const char *lm = json_string_value(json_object_get(lab, "mode"));
+    for (int i = 0; lm && lmodes[i]; i++)
+        if (strcmp(lm, lmodes[i]) == 0)
+            an->set.labels = i;
+    snprintf(p, sizeof p, "%s.state.labels.mode", path);
+    if (lm && an->set.labels < 0)
+        return fail(err, an->file, p, "unknown label mode '%s'", lm);
+    const char *ch = json_string_value(json_object_get(lab, "channel"));
+    if (ch)
+        an->set.label2 = strcmp(ch, "label2") == 0;
+    return VV_OK;
+}
+
+/* An interaction log (the viewer's record: every view-state change with its time in ms) as
+ * key frames: entry i lands on frame round(t_i fps / 1000), the last of the entries that land
+ * on one frame wins; its camera (or orbit), TF points, label overrides and cuts make the key
+ * (the view state's other fields are the viewer's own and are not replayed). */
+static int log_keys(vv_anim *an, json_t *lg, json_t **out, vv_error *err)
+{
+    const char *file = an->file;
+    size_t n = json_is_array(lg) ? json_array_size(lg) : 0;
+    if (n < 1 || n > 100000)
+        return fail(err, file, "log", "wants a list of 1..100000 entries {\"t\", \"state\"}");
+    json_t *ks = json_array();
+    an->log_index = calloc(n, sizeof *an->log_index);
+    if (ks == NULL || an->log_index == NULL) {
+        json_decref(ks);
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    }
+    long prev_frame = -1;
+    double prev_t = -1;
+    int rc;
+    for (size_t i = 0; i < n; i++) {
+        json_t *e = json_array_get(lg, i), *st = json_object_get(e, "state");
+        json_t *t = json_object_get(e, "t");
+        char path[64];
+        snprintf(path, sizeof path, "log[%zu]", i);
+        if (!json_is_object(e) || !json_is_number(t) || !json_is_object(st)) {
+            json_decref(ks);
+            return fail(err, file, path, "wants {\"t\": milliseconds, \"state\": a view state}");
+        }
+        double tm = json_number_value(t);
+        if (!(tm >= 0 && tm >= prev_t && tm <= 1e9)) {
+            json_decref(ks);
+            return fail(err, file, path, "t: %g ms goes back in time or out of 0..1e9", tm);
+        }
+        prev_t = tm;
+        json_t *k = json_object(), *cam = json_object_get(st, "camera");
+        if (json_is_object(cam)) {
+            json_t *v = json_object();
+            static const char *const vk[] = {"eye", "center", "up", "fov"};
+            for (int q = 0; q < 4; q++)
+                if (json_object_get(cam, vk[q]))
+                    json_object_set(v, vk[q], json_object_get(cam, vk[q]));
+            json_object_set_new(k, "view", v);
+        } else if (json_object_get(st, "orbit")) {
+            json_object_set_new(k, "view", json_pack("{s:O}", "orbit", json_object_get(st, "orbit")));
+        }
+        json_t *tf = json_object_get(st, "tf");
+        if (json_is_object(tf))
+            json_object_set(k, "tf", tf);
+        if (i == 0 && (rc = log_settings(an, st, path, err)) != VV_OK) {
+            json_decref(k);
+            json_decref(ks);
+            return rc;
+        }
+        json_t *spec = json_object_get(json_object_get(st, "labels"), "spec");
+        if (json_is_string(spec) && json_string_length(spec) > 0)
+            json_object_set(k, "labels", spec);
+        if (json_is_array(json_object_get(st, "cuts")))
+            json_object_set(k, "cuts", json_object_get(st, "cuts"));
+        long f = lround(tm * an->fps / 1000.0);
+        size_t m = json_array_size(ks);
+        if (m > 0 && f == prev_frame) {
+            json_array_set_new(ks, m - 1, k); /* the later state of the same frame */
+            an->log_index[m - 1] = (int)i;
+            continue;
+        }
+        if (m > 0)
+            json_object_set_new(json_array_get(ks, m - 1), "steps",
+                                json_integer(f - prev_frame));
+        json_array_append_new(ks, k);
+        an->log_index[m] = (int)i;
+        prev_frame = f;
+    }
+    *out = ks;
+    return VV_OK;
+}
+
 int vv_anim_parse(vv_anim *an, const char *json, size_t len, const char *file, vv_error *err)
 {
     memset(an, 0, sizeof *an);
     snprintf(an->file, sizeof an->file, "%s", file);
     json_error_t je;
-    json_t *root = json_loadb(json, len, 0, &je);
+    json_t *root = json_loadb(json, len, 0, &je), *made = NULL;
     if (root == NULL)
         return vv_error_set(err, VV_EFORMAT, 0, "%s: line %d: %s", file, je.line, je.text);
-    static const char *const keys[] = {"scene", "fps", "size", "keyframes", NULL};
+    static const char *const keys[] = {"scene", "fps", "size", "keyframes", "log", NULL};
     int rc = VV_OK;
     if (!json_is_object(root)) {
         rc = fail(err, file, "(top)", "wants an object");
@@ -412,8 +540,20 @@ int vv_anim_parse(vv_anim *an, const char *json, size_t len, const char *file, v
     }
     an->width = (int)size[0];
     an->height = (int)size[1];
-    json_t *ks = json_object_get(root, "keyframes");
-    if (!json_is_array(ks) || json_array_size(ks) < 1 || json_array_size(ks) > 1000) {
+    json_t *ks = json_object_get(root, "keyframes"), *lg = json_object_get(root, "log");
+    if (ks && lg) {
+        rc = fail(err, file, "log", "give keyframes or an interaction log, not both");
+        goto done;
+    }
+    if (lg) {
+        /* An interaction log becomes key frames at its times; ks is then owned here. */
+        an->from_log = 1;
+        if ((rc = log_keys(an, lg, &ks, err)) != VV_OK)
+            goto done;
+        made = ks;
+    }
+    if (!json_is_array(ks) || json_array_size(ks) < 1 ||
+        json_array_size(ks) > (lg ? 100000 : 1000)) {
         rc = fail(err, file, "keyframes", "wants a list of 1..1000 key frames");
         goto done;
     }
@@ -430,6 +570,9 @@ int vv_anim_parse(vv_anim *an, const char *json, size_t len, const char *file, v
     if (rc == VV_OK && an->frames > 1000000)
         rc = fail(err, file, "keyframes", "%d frames; at most 1000000", an->frames);
 done:
+    json_decref(made);
+    free(an->log_index);
+    an->log_index = NULL;
     json_decref(root);
     if (rc != VV_OK)
         vv_anim_free(an);
@@ -438,8 +581,10 @@ done:
 
 void vv_anim_free(vv_anim *an)
 {
-    for (int i = 0; i < an->nkeys && an->keys; i++)
+    for (int i = 0; i < an->nkeys && an->keys; i++) {
         free(an->keys[i].labels);
+        free(an->keys[i].tf_json);
+    }
     free(an->keys);
     memset(an, 0, sizeof *an);
 }
@@ -547,8 +692,9 @@ int vv_anim_state(const vv_anim *an, int frame, vv_anim_state_t *st)
         st->have_tf = 1;
         st->tf_n = a->tf_n;
         st->tf_normalized = a->tf_normalized;
-        int lerp = b && b->have_tf && b->tf_n == a->tf_n && b->tf_normalized == a->tf_normalized &&
-                   u > 0;
+        st->tf_json = a->tf_json;
+        int lerp = b && b->have_tf && !a->tf_json && !b->tf_json && b->tf_n == a->tf_n &&
+                   b->tf_normalized == a->tf_normalized && u > 0;
         for (int j = 0; j < a->tf_n; j++)
             for (int c = 0; c < 5; c++)
                 st->tf[j][c] = lerp ? a->tf[j][c] + (b->tf[j][c] - a->tf[j][c]) * u : a->tf[j][c];

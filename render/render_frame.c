@@ -397,6 +397,12 @@ int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err)
     return VV_OK;
 }
 
+int vv_renderer_pick(vv_renderer *r, const vv_view *v, int px, int py, double alpha,
+                     vv_pick *out, vv_error *err)
+{
+    return vv__world_pick(&r->world, &r->bvh, v, px, py, alpha, out, err);
+}
+
 int vv_renderer_failures(vv_renderer *r, vv_error *msgs, int max)
 {
     int n = 0;

@@ -245,6 +245,10 @@ static inline int vv__trace_samples(const vv__trace *t, float len)
     return m < 1 ? 1 : m > 32 ? 32 : (int)m;
 }
 
+/* vv_renderer_pick of a world and its meshes' hierarchy (render_pick.c). */
+int vv__world_pick(const vv_world *w, const vv__mesh_bvh *bvh, const vv_view *v, int px, int py,
+                   double alpha, vv_pick *out, vv_error *err);
+
 /* ---- octree metadata -------------------------------------------------------------------- */
 
 typedef struct vv__octree {

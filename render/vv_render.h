@@ -354,6 +354,7 @@ typedef struct vv_anim_key {
     int easing;              /* 0 linear, 1 smooth (3u^2 - 2u^3) */
     int have_tf, tf_n, tf_normalized;
     double tf[256][5];       /* TF points: value, r, g, b, alpha */
+    char *tf_json;           /* a TF given as a preset or window instead (its JSON text) */
     char *labels;            /* label overrides, or NULL */
     int have_cuts, cut_count;
     vv_cut cuts[VV_MAX_CUTS];
@@ -370,6 +371,12 @@ typedef struct vv_anim {
     vv_anim_key *keys;
     int nkeys;
     int frames;              /* 1 + the steps of every key */
+    int *log_index;          /* while parsing a log: the entry of each key (error paths) */
+    int from_log;            /* made from an interaction log: set holds its first state's */
+    struct {
+        int mode, labels, label2, shading, trace; /* -1: not given */
+        double iso;                               /* NAN: not given (original units) */
+    } set;
 } vv_anim;
 
 /* What a frame shows beside its view: the fields of the last key that gave them,
@@ -377,6 +384,7 @@ typedef struct vv_anim {
 typedef struct vv_anim_state_t {
     int have_tf, tf_n, tf_normalized;
     double tf[256][5];
+    const char *tf_json;     /* the key's preset or window TF (then no points) */
     const char *labels;
     int have_cuts, cut_count;
     vv_cut cuts[VV_MAX_CUTS];
@@ -613,6 +621,17 @@ typedef struct vv_renderer_desc {
                                * shade with them (label surfaces, MIP, unshaded) */
 } vv_renderer_desc;
 
+/* What a pixel shows (vv_renderer_pick). */
+enum { VV_PICK_NONE = 0, VV_PICK_VOLUME, VV_PICK_SURFACE, VV_PICK_MESH };
+typedef struct vv_pick {
+    int kind;          /* VV_PICK_* */
+    int index;         /* the volume, surface or mesh of the world (-1: none) */
+    double world[3];   /* the point picked, world coordinates */
+    double distance;   /* along the pixel's ray */
+    int64_t voxel[3];  /* a volume's level-0 voxel there */
+    double value;      /* its stored value */
+} vv_pick;
+
 /* Counters of the last frame. */
 typedef struct vv_frame_stats {
     int frame;
@@ -674,6 +693,12 @@ int vv_renderer_converge(vv_renderer *r, const vv_view *v, const vv_render_setti
  * tables, shading, placements and cuts, and the world's lights, background and cuts. The
  * working sets and caches stay. VV_EINVAL otherwise. */
 int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err);
+/* What pixel (px, py) of view v shows in the renderer's world: along its camera ray, the
+ * nearest of the first point where a volume's composited TF opacity reaches alpha (0: one
+ * half; level-0 voxels read from the store), the first crossing of a surface and the first
+ * mesh hit. kind VV_PICK_NONE when the ray meets none. */
+int vv_renderer_pick(vv_renderer *r, const vv_view *v, int px, int py, double alpha,
+                     vv_pick *out, vv_error *err);
 /* Bricks that could not be read or decoded since the last call, one message each (naming
  * the store and the brick), at most max into msgs; returns how many. Each bad brick is
  * reported once and drawn from its nearest good ancestor (vv_frame_stats.failed counts

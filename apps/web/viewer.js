@@ -116,10 +116,14 @@
   let seq = 0, shownSeq = 0, inflight = 0, queued = null, idleTimer = 0, frameUrl = null;
   const vv = (window.vv = { converged: false, frameInfo: null, frames: 0, errors: [],
                             clientId, lastProbe: null, lastShot: null, lastSlice: {},
-                            measure: null });
+                            measure: null, lastPick: null });
+  // Key frames, the recorded flight and the interaction log (every view-state change with
+  // its time in ms), which `volvault animate` renders or replays (docs/ANIMATION.md).
+  const anim = (vv.anim = { keys: [], log: [], recording: false, t0: 0, playing: false });
 
   function changed() {
     vv.converged = false;
+    if (anim.recording) anim.log.push({ t: Math.round(performance.now() - anim.t0), state: viewState() });
     request('interactive');
     clearTimeout(idleTimer);
     idleTimer = setTimeout(() => request('final'), 180);
@@ -232,7 +236,8 @@
   view.addEventListener('pointerdown', (e) => {
     view.focus();
     view.setPointerCapture(e.pointerId);
-    pointers.set(e.pointerId, { x: e.clientX, y: e.clientY, b: e.button, shift: e.shiftKey });
+    pointers.set(e.pointerId, { x: e.clientX, y: e.clientY, b: e.button, shift: e.shiftKey,
+                                x0: e.clientX, y0: e.clientY, moved: 0 });
     if (pointers.size === 2) {
       const [a, b] = [...pointers.values()];
       pinch = Math.hypot(a.x - b.x, a.y - b.y);
@@ -244,6 +249,8 @@
     const dx = e.clientX - p.x, dy = e.clientY - p.y;
     p.x = e.clientX;
     p.y = e.clientY;
+    p.moved = Math.max(p.moved, Math.hypot(e.clientX - p.x0, e.clientY - p.y0));
+    if (p.moved < 3) return; // a click picks (below), it does not turn the view
     if (pointers.size === 2) { // two fingers: pinch zooms, moving together pans
       const [a, b] = [...pointers.values()];
       const d = Math.hypot(a.x - b.x, a.y - b.y);
@@ -257,7 +264,11 @@
     }
   });
   const release = (e) => { pointers.delete(e.pointerId); pinch = 0; };
-  view.addEventListener('pointerup', release);
+  view.addEventListener('pointerup', (e) => {
+    const p = pointers.get(e.pointerId);
+    release(e);
+    if (p && p.moved < 3 && p.b === 0 && !p.shift && pointers.size === 0) pick3d(e);
+  });
   view.addEventListener('pointercancel', release);
   view.addEventListener('wheel', (e) => {
     e.preventDefault();
@@ -643,7 +654,8 @@
   // last three, in world units with the voxels beside them (volvault measure's figures).
   const mpoints = [];
   function addMeasurePoint(pr, axis) {
-    mpoints.push({ voxel: pr.voxel.slice(), world: pr.position.slice(), axis, unit: pr.unit });
+    mpoints.push({ voxel: pr.voxel ? pr.voxel.slice() : null, world: pr.position.slice(), axis,
+                   unit: pr.unit });
     showMeasure();
   }
   function showMeasure() {
@@ -654,15 +666,17 @@
     if (n > 0) {
       const u = mpoints[n - 1].unit;
       const last = mpoints[n - 1];
-      lines.push(`${n} point${n > 1 ? 's' : ''}; last at voxel (${last.voxel.join(', ')}), ` +
+      lines.push(`${n} point${n > 1 ? 's' : ''}; last at ` +
+                 (last.voxel ? `voxel (${last.voxel.join(', ')}), ` : '') +
                  `world (${last.world.map((x) => x.toFixed(2)).join(', ')}) ${u}`);
       if (n >= 2) {
         const a = mpoints[n - 2], b = mpoints[n - 1];
         out.distance = d(a.world, b.world);
-        out.distance_voxels = d(a.voxel, b.voxel);
-        out.planar = a.axis === b.axis && a.voxel[a.axis] === b.voxel[a.axis];
+        out.distance_voxels = a.voxel && b.voxel ? d(a.voxel, b.voxel) : null;
+        out.planar = a.axis >= 0 && a.axis === b.axis && a.voxel[a.axis] === b.voxel[a.axis];
         lines.push(`${out.planar ? '2D distance (on one slice)' : '3D distance'} ` +
-                   `${out.distance.toFixed(3)} ${u} (${out.distance_voxels.toFixed(2)} voxels)`);
+                   `${out.distance.toFixed(3)} ${u}` +
+                   (out.distance_voxels !== null ? ` (${out.distance_voxels.toFixed(2)} voxels)` : ''));
         let len = 0;
         for (let i = 1; i < n; i++) len += d(mpoints[i - 1].world, mpoints[i].world);
         out.length = len;
@@ -683,6 +697,154 @@
     $('measure').textContent = lines.join(' · ');
   }
   $('measure-clear').addEventListener('click', () => { mpoints.length = 0; showMeasure(); });
+
+  // ---- picking in the 3D view: what the clicked pixel shows (a volume where its opacity
+  // reaches one half, a surface or a mesh; /api/pick), read out and, when measuring, added as
+  // a point (a volume's through the voxel probe, as the slices add theirs).
+  const pickClient = clientId.slice(0, -1) + (clientId.endsWith('0') ? '1' : '0');
+  async function pick3d(e) {
+    const img = $('frame'), r = img.getBoundingClientRect();
+    if (!r.width || !r.height) return;
+    const px = Math.floor((e.clientX - r.left) * state.size[0] / r.width);
+    const py = Math.floor((e.clientY - r.top) * state.size[1] / r.height);
+    if (px < 0 || py < 0 || px >= state.size[0] || py >= state.size[1]) return;
+    const q = await fetch(`api/pick?client=${pickClient}&x=${px}&y=${py}`,
+                          { method: 'POST', headers: authHeaders,
+                            body: JSON.stringify(Object.assign(viewState(), { quality: 'final' })) });
+    if (!q.ok) return showError(await q.text());
+    const pk = await q.json();
+    vv.lastPick = pk;
+    if (pk.hit === 'none') { $('probe').textContent = 'The ray of that pixel meets nothing.'; return; }
+    const at = `(${pk.world.map((x) => x.toFixed(2)).join(', ')})`;
+    const named = pk.name ? ` '${pk.name}'` : '';
+    let pr = null;
+    if (pk.hit === 'volume') {
+      const p2 = await fetch(`api/probe?store=${state.store}&voxel=${pk.voxel.join(',')}`,
+                             { headers: authHeaders });
+      pr = p2.ok && pk.index === 0 ? await p2.json() : null;
+    }
+    $('probe').textContent = pk.hit === 'volume'
+      ? `3D pick: volume ${pk.index}${named} at voxel (${pk.voxel.join(', ')}), value ` +
+        `${+pk.value.toFixed(4)}, world ${at}`
+      : pk.hit === 'mesh'
+        ? `3D pick: mesh ${pk.index}${named} (${pk.triangles} triangles) at ${at}`
+        : `3D pick: surface ${pk.index}${named} at ${at}`;
+    if ($('measure-on').checked)
+      addMeasurePoint(pr || { voxel: pk.voxel || null, position: pk.world,
+                              unit: stores[state.store].unit }, -1);
+  }
+
+  // ---- key frames, flights and the interaction log ---------------------------------------
+  const ANIM_FPS = 25;
+  function keyOf(st) {
+    const c = st.camera, k = { view: { eye: c.eye, center: c.center, up: c.up, fov: c.fov } };
+    if (st.tf && st.tf.points) k.tf = st.tf;
+    if (st.labels && st.labels.spec) k.labels = st.labels.spec;
+    k.cuts = st.cuts || [];
+    return k;
+  }
+  function animDoc() {
+    const keys = anim.keys.map((k, i) => {
+      const o = Object.assign({}, k);
+      if (i === anim.keys.length - 1) delete o.steps;
+      return o;
+    });
+    return { scene: stores[state.store].name, fps: ANIM_FPS, size: state.size, keyframes: keys };
+  }
+  function logDoc() {
+    return { scene: stores[state.store].name, fps: ANIM_FPS, size: state.size, log: anim.log };
+  }
+  vv.animJson = () => JSON.stringify(animDoc(), null, 1);
+  vv.logJson = () => JSON.stringify(logDoc());
+  function animInfo() {
+    const frames = 1 + anim.keys.slice(0, -1).reduce((n, k) => n + k.steps, 0);
+    $('anim-info').textContent = anim.recording
+      ? `recording: ${anim.log.length} view changes`
+      : `${anim.keys.length} key frame${anim.keys.length === 1 ? '' : 's'}` +
+        (anim.keys.length ? `, ${frames} frames at ${ANIM_FPS} fps` : '') +
+        (anim.log.length ? `; log of ${anim.log.length} changes over ` +
+                           `${(anim.log[anim.log.length - 1].t / 1000).toFixed(1)} s` : '');
+  }
+  $('key-add').addEventListener('click', () => {
+    const steps = Math.max(1, Math.min(100000, Math.round(Number($('key-steps').value) || 50)));
+    anim.keys.push(Object.assign(keyOf(viewState()), { steps }));
+    animInfo();
+  });
+  // Recording: every view change goes in the log with its time; stopping makes the flight's
+  // key frames, one per frame of 1 / 25 s the log has changes in (the last of them).
+  $('rec').addEventListener('click', () => {
+    if (!anim.recording) {
+      anim.recording = true;
+      anim.t0 = performance.now();
+      anim.log = [{ t: 0, state: viewState() }];
+      $('rec').textContent = 'Stop';
+    } else {
+      anim.recording = false;
+      $('rec').textContent = 'Record flight';
+      anim.log.push({ t: Math.round(performance.now() - anim.t0), state: viewState() });
+      const keys = [];
+      let last = -1;
+      for (const e of anim.log) {
+        const f = Math.round(e.t * ANIM_FPS / 1000);
+        if (keys.length && f === last) keys[keys.length - 1] = keyOf(e.state);
+        else {
+          if (keys.length) keys[keys.length - 1].steps = f - last;
+          keys.push(keyOf(e.state));
+          last = f;
+        }
+      }
+      keys[keys.length - 1].steps = 1;
+      anim.keys = keys;
+    }
+    animInfo();
+  });
+  // Play: the key frames' cameras (positions and up interpolated, up renormalised) at 25
+  // frames a second, interactive frames on the way (a coarser level of detail), a final one
+  // at the end.
+  $('play').addEventListener('click', () => {
+    if (anim.playing || anim.keys.length < 2) return;
+    anim.playing = true;
+    const seq = [];
+    for (let i = 0; i + 1 < anim.keys.length; i++) {
+      const a = anim.keys[i].view, b = anim.keys[i + 1].view, n = anim.keys[i].steps;
+      for (let s = 0; s < n; s++) {
+        const u = s / n, l = (p, q) => p.map((x, k) => x + (q[k] - x) * u);
+        seq.push({ eye: l(a.eye, b.eye), center: l(a.center, b.center), up: norm(l(a.up, b.up)),
+                   fov: a.fov + (b.fov - a.fov) * u, key: s === 0 ? anim.keys[i] : null });
+      }
+    }
+    seq.push(Object.assign({ key: anim.keys[anim.keys.length - 1] },
+                           anim.keys[anim.keys.length - 1].view));
+    let i = 0;
+    const step = () => {
+      const f = seq[i++];
+      Object.assign(state.camera, { eye: f.eye, center: f.center, up: f.up, fov: f.fov });
+      if (f.key && f.key.tf) state.tf = JSON.parse(JSON.stringify(f.key.tf));
+      vv.converged = false;
+      if (i < seq.length) {
+        request('interactive');
+        setTimeout(step, 1000 / ANIM_FPS);
+      } else {
+        anim.playing = false;
+        request('final');
+      }
+    };
+    step();
+  });
+  $('anim-clear').addEventListener('click', () => {
+    anim.keys = [];
+    anim.log = [];
+    animInfo();
+  });
+  function download(name, text) {
+    const a = document.createElement('a');
+    a.href = URL.createObjectURL(new Blob([text], { type: 'application/json' }));
+    a.download = name;
+    a.click();
+    setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+  }
+  $('anim-export').addEventListener('click', () => download('animation.json', vv.animJson()));
+  $('log-export').addEventListener('click', () => download('interaction-log.json', vv.logJson()));
 
   // ---- cuts, compare, render settings ----------------------------------------------------------
   function cutsFromUi() {

@@ -6,9 +6,9 @@
 // 100 000 32-bit label ids is paged and searched through the server.
 // Usage: node viewer.mjs VOLVAULT
 import { chromium } from 'playwright-core';
-import { readFileSync } from 'node:fs';
+import { readdirSync, readFileSync, writeFileSync } from 'node:fs';
 import { join, resolve } from 'node:path';
-import { check, fail, makeStore, makeWideStore, psnr, startServer } from './lib.mjs';
+import { check, decodePng, fail, makeStore, makeWideStore, psnr, startServer } from './lib.mjs';
 
 const vv = process.argv[2] && resolve(process.argv[2]); // commands run in a temporary folder
 if (!vv) fail('usage: viewer.mjs VOLVAULT');
@@ -20,10 +20,10 @@ const browser = await chromium.launch({
          '--disable-background-networking', '--disable-component-update', '--disable-sync'],
 });
 let page = null;
+const errors = [];
 try {
   const ctx = await browser.newContext({ viewport: { width: 1280, height: 1000 } });
   page = await ctx.newPage();
-  const errors = [];
   page.on('pageerror', (e) => errors.push(String(e)));
   // Chromium logs every 4xx response as a console error; a render request superseded by a
   // newer view is answered 409 by design (the page drops it), so that one is not an error.
@@ -199,7 +199,101 @@ try {
   check(mtext.includes('2D distance (on one slice)') && mtext.includes('angle'),
         `the measurement readout: "${mtext}"`);
   await page.click('#measure-clear');
+
+  // Picking in 3D: a click on the middle of the frame reads the volume where the ray's
+  // opacity reaches one half (its voxel's value as the store holds it), and, measuring, adds
+  // the point; a second click elsewhere gives a 3D distance.
+  await idle();
+  const fb = await page.locator('#frame').boundingBox();
+  await page.mouse.click(fb.x + fb.width * 0.5, fb.y + fb.height * 0.5);
+  await page.waitForFunction(() => window.vv.measure && window.vv.measure.points.length === 1,
+                             null, { timeout: 30000 });
+  const pk = await page.evaluate(() => window.vv.lastPick);
+  const pbox = `${pk.voxel.join(',')},${pk.voxel.map((v) => v + 1).join(',')}`;
+  st.run('extract', 'p.vv', '--box', pbox, '-o', 'pk.raw');
+  const pval = readFileSync(join(st.dir, 'pk.raw')).readUInt16LE(0);
+  const inside = pk.world.every((x, k) => x >= 0 && x <= info.dims[k] * info.spacing[k]);
+  check(pk.hit === 'volume' && inside && pk.value === pval && pk.distance > 0,
+        `a click on the 3D view picks the volume at voxel (${pk.voxel}), value ${pk.value} ` +
+        `(the store holds ${pval}), world (${pk.world.map((x) => x.toFixed(2))})`);
+  // The second point: a lit pixel of the frame some way from the first.
+  const fp = await pixels();
+  let sx = 0.5, sy = 0.5;
+  for (let k = 40; k < 200 && sx === 0.5; k += 4)
+    for (const [ox, oy] of [[k, 0], [-k, 0], [0, k], [0, -k]]) {
+      const x = fp.width / 2 + ox, y = fp.height / 2 + oy, i = 4 * (y * fp.width + x);
+      if (fp.px[i] + fp.px[i + 1] + fp.px[i + 2] > 120) { sx = x / fp.width; sy = y / fp.height; break; }
+    }
+  await page.mouse.click(fb.x + fb.width * sx, fb.y + fb.height * sy);
+  await page.waitForFunction(() => window.vv.measure && window.vv.measure.points.length === 2,
+                             null, { timeout: 30000 });
+  const m3 = await page.evaluate(() => window.vv.measure);
+  const [qa, qb] = m3.points.map((q) => q.world);
+  check(!m3.planar && Math.abs(m3.distance - Math.hypot(qa[0] - qb[0], qa[1] - qb[1], qa[2] - qb[2])) < 1e-9 &&
+        m3.distance > 0, `two 3D picks measure a 3D distance of ${m3.distance.toFixed(3)}`);
+  const miss = await page.evaluate(async () => {
+    const q = await fetch(`api/pick?client=${window.vv.clientId}&x=1&y=1`, { method: 'POST',
+      body: JSON.stringify(Object.assign(window.vv.state(), { quality: 'final' })) });
+    return q.json();
+  });
+  check(miss.hit === 'none', `a corner pixel picks nothing (${miss.hit})`);
+  await page.click('#measure-clear');
   await page.uncheck('#measure-on');
+
+  // Key frames, a recorded flight and its interaction log: exported, then rendered by
+  // `volvault animate`; the log's first frame is the image `volvault render` draws for its
+  // first view. Play walks the path in interactive frames and ends converged.
+  await page.click('details:has(#key-add) > summary');
+  await page.fill('#key-steps', '3');
+  await page.click('#key-add');
+  const drag = async (dx, dy) => {
+    await page.mouse.move(cx, cy);
+    await page.mouse.down();
+    for (let i = 1; i <= 6; i++) await page.mouse.move(cx + i * dx, cy + i * dy);
+    await page.mouse.up();
+  };
+  await drag(10, 2);
+  await page.click('#key-add');
+  const nkeys = await page.evaluate(() => window.vv.anim.keys.length);
+  check(nkeys === 2, `two key frames added (${nkeys})`);
+  await page.click('#rec');
+  await drag(-8, 4);
+  await page.waitForTimeout(300);
+  await drag(6, -3);
+  await page.click('#rec');
+  const rec = await page.evaluate(() => ({ log: window.vv.anim.log, keys: window.vv.anim.keys.length }));
+  const increasing = rec.log.every((e, i) => i === 0 || e.t >= rec.log[i - 1].t);
+  check(rec.log.length >= 4 && increasing && rec.keys >= 2,
+        `a recorded flight: ${rec.log.length} view changes over ${rec.log[rec.log.length - 1].t} ms, ${rec.keys} key frames`);
+  writeFileSync(join(st.dir, 'flight.json'), await page.evaluate(() => window.vv.animJson()));
+  writeFileSync(join(st.dir, 'ilog.json'), await page.evaluate(() => window.vv.logJson()));
+  const flight = JSON.parse(readFileSync(join(st.dir, 'flight.json'), 'utf8'));
+  const nf = 1 + flight.keyframes.slice(0, -1).reduce((n, k) => n + k.steps, 0);
+  st.run('animate', 'flight.json', '--size', '48x48', '-o', 'fl/%04d.png', '--quiet');
+  st.run('animate', 'ilog.json', '--size', '48x48', '-o', 'lg/%04d.png', '--quiet');
+  const nfl = readdirSync(join(st.dir, 'fl')).length, nlg = readdirSync(join(st.dir, 'lg')).length;
+  const lg = JSON.parse(readFileSync(join(st.dir, 'ilog.json'), 'utf8'));
+  const c0 = lg.log[0].state.camera;
+  writeFileSync(join(st.dir, 'ltf.json'), JSON.stringify(lg.log[0].state.tf));
+  // The same settings as the logged state (animate takes them from the log's first entry).
+  const s0 = lg.log[0].state;
+  st.run('render', 'p.vv', '--camera', [...c0.eye, ...c0.center, ...c0.up].join(','), '--fov',
+         String(c0.fov), '--tf', 'ltf.json', '--size', '48x48', '-o', 'l0.png', '--mode', s0.mode,
+         ...(s0.labels.mode !== 'none' ? ['--labels-mode', s0.labels.mode] : []),
+         ...(s0.labels.spec ? ['--labels', s0.labels.spec] : []),
+         ...(s0.shading ? [] : ['--no-shading']));
+  const lf0 = decodePng(readFileSync(join(st.dir, 'lg', '0000.png')));
+  const lr0 = decodePng(readFileSync(join(st.dir, 'l0.png')));
+  const same = Buffer.compare(lf0.rgb, lr0.rgb) === 0;
+  check(nfl === nf && nlg >= 2 && same,
+        `volvault animate renders the exported flight (${nfl} frames of ${nf}) and replays the log ` +
+        `(${nlg} frames; its first equals 'volvault render' of the first logged view: ${same})`);
+  const framesBefore = await page.evaluate(() => window.vv.frames);
+  await page.click('#play');
+  await page.waitForFunction(() => !window.vv.anim.playing, null, { timeout: 60000 });
+  await idle();
+  const after = await page.evaluate(() => window.vv.frames);
+  check(after - framesBefore >= 2, `play shows the path (${after - framesBefore} frames)`);
 
   // Comparison views: side by side is twice as wide; split shows the two sides' halves.
   await page.click('details:has(#cmp-view) > summary');

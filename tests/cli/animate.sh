@@ -67,6 +67,47 @@ assert len(set(raw)) > 20, 'frame 2 looks blank'
 assert png('full/002.png') != png('full/000.png') and png('full/007.png') != png('full/005.png')
 print('key frames 0, 5 and 9 equal the renders of their views')
 PY
+# An interaction log (as the viewer exports it): entries at 0, 1000 and 2400 ms (and one at
+# 1020 ms, the same frame at 10 fps, which replaces the one at 1000) replay as frames 0, 10
+# and 24, each the image `volvault render` draws for the logged camera and TF.
+cam() { echo "{\"eye\": [$1], \"center\": [24, 24, 24], \"up\": [0, 0, 1], \"fov\": 30, \"ortho\": false, \"height\": 83}"; }
+cat >log.json <<EOF
+{"scene": "p.vv", "fps": 10, "size": [64, 48],
+ "log": [
+  {"t": 0, "state": {"store": 0, "camera": $(cam 120,-60,60), "mode": "dvr", "tf": $tf1, "labels": {"mode": "none", "spec": ""}, "cuts": []}},
+  {"t": 1000, "state": {"camera": $(cam 0,-90,40), "tf": $tf1, "cuts": []}},
+  {"t": 1020, "state": {"camera": $(cam -60,-80,50), "tf": $tf2, "cuts": []}},
+  {"t": 2400, "state": {"camera": $(cam -100,30,70), "tf": $tf2,
+                        "cuts": [{"type": "plane", "point": [24, 24, 24], "normal": [1, 0, 0]}]}}]}
+EOF
+"$vv" animate log.json -o replay/%03d.png --quiet || fail "animate log.json"
+[ "$(ls replay | wc -l)" = 25 ] || fail "$(ls replay | wc -l) frames replayed, not 25"
+"$vv" render p.vv --camera 120,-60,60,24,24,24,0,0,1 --tf tf1.json --size 64x48 -o l0.png >/dev/null 2>&1 || fail "render log 0"
+"$vv" render p.vv --camera -60,-80,50,24,24,24,0,0,1 --tf tf2.json --size 64x48 -o l1.png >/dev/null 2>&1 || fail "render log 2"
+echo '{"cuts": [{"type": "plane", "point": [24, 24, 24], "normal": [1, 0, 0]}], "volumes": [{"store": "p.vv", "tf": "tf2.json"}]}' >lc.world.json
+"$vv" render lc.world.json --camera -100,30,70,24,24,24,0,0,1 --size 64x48 -o l2.png >/dev/null 2>&1 || fail "render log 3"
+"$py" - <<'PY' || fail "replayed log"
+import zlib, struct
+def png(path):
+    data = open(path, 'rb').read()
+    i, idat, w = 8, b'', 0
+    while i < len(data):
+        n = struct.unpack('>I', data[i:i + 4])[0]
+        t = data[i + 4:i + 8]
+        if t == b'IHDR':
+            w, h = struct.unpack('>II', data[i + 8:i + 16])
+        if t == b'IDAT':
+            idat += data[i + 8:i + 8 + n]
+        i += 12 + n
+    return w, h, zlib.decompress(idat)
+for f, k in ((0, 0), (10, 1), (24, 2)):
+    assert png('replay/%03d.png' % f) == png('l%d.png' % k), 'replayed frame %d differs from the logged view %d' % (f, k)
+assert len(set(png('replay/005.png')[2])) > 20, 'frame 5 looks blank'
+print('the log replays its views at frames 0, 10 and 24')
+PY
+echo '{"scene": "p.vv", "log": [{"t": 10, "state": {"camera": {"eye": [1, 2, 3], "center": [0, 0, 0]}}}, {"t": 5, "state": {}}]}' >back.json
+"$vv" animate back.json -o z.mp4 --quiet 2>err.txt && fail "a log going back in time was accepted"
+grep -q "back.json: log\[1\]: t: 5 ms goes back in time" err.txt || fail "log back in time: $(cat err.txt)"
 # Interrupted: frames 0-3, then the rest by --resume.
 "$vv" animate a.json -o part/%03d.png --frames 0-3 --quiet || fail "--frames 0-3"
 [ "$(ls part | wc -l)" = 4 ] || fail "--frames 0-3 wrote $(ls part | wc -l) files"

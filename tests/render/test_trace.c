@@ -2,7 +2,7 @@
  * voxels against its analytic ellipse; a mirror's reflection against a render from the
  * mirrored camera; two lights' contributions add; a scene of a volume, a mirror sphere, a
  * mesh, a point and a directional light against the CPU reference; out-of-core against
- * in-core. */
+ * in-core; picking what a pixel shows. */
 #include "../vv_test.h"
 #include "test_image.h"
 
@@ -445,6 +445,53 @@ static void out_of_core(void)
     free(wf);
 }
 
+/* Picking: along a pixel's ray the nearest of a volume (where its opacity reaches one half),
+ * a surface and a mesh; their world points against the analytic ones. */
+static void pick(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_phantom(&e), &e);
+    write_octahedron_ball(vv_test_path("ball.obj")); /* centre (32, 32, 88), radius 14 */
+    vv_world_file *wf = calloc(1, sizeof *wf);
+    REQUIRE_OK(scene(wf, "pick.world.json", "[]", &e), &e);
+    vv_renderer *r;
+    vv_renderer_desc rd = {.gpu_index = -1};
+    REQUIRE_OK(vv_renderer_create(&r, &wf->world, &rd, &e), &e);
+    /* Looking down -z through the ball's centre, then through the mirror sphere's (centre
+     * (100, 32, 32), radius 24), then at the phantom from the side, then past everything. */
+    vv_view v = {.width = 64, .height = 64, .ortho = 1, .ortho_height = 64,
+                 .eye = {32, 32, 300}, .center = {32, 32, 0}, .up = {0, 1, 0}};
+    vv_pick pk;
+    REQUIRE_OK(vv_renderer_pick(r, &v, 32, 32, 0.5, &pk, &e), &e);
+    printf("pick: mesh %d at (%.2f, %.2f, %.2f)\n", pk.index, pk.world[0], pk.world[1],
+           pk.world[2]);
+    CHECK_EQ(pk.kind, VV_PICK_MESH);
+    CHECK_EQ(pk.index, 0);
+    CHECK(fabs(pk.world[2] - (88 + 14)) < 0.5); /* the ball's top (a coarse mesh: within 0.5) */
+    v.eye[0] = v.center[0] = 100;
+    REQUIRE_OK(vv_renderer_pick(r, &v, 32, 32, 0.5, &pk, &e), &e);
+    printf("pick: surface %d at (%.3f, %.3f, %.3f)\n", pk.index, pk.world[0], pk.world[1],
+           pk.world[2]);
+    CHECK_EQ(pk.kind, VV_PICK_SURFACE);
+    double dx = pk.world[0] - 100, dy = pk.world[1] - 32; /* the pixel's centre */
+    CHECK(fabs(pk.world[2] - (32 + sqrt(24 * 24 - dx * dx - dy * dy))) < 0.01);
+    vv_view side = {.width = 64, .height = 64, .ortho = 1, .ortho_height = 64,
+                    .eye = {32, -300, 32}, .center = {32, 32, 32}, .up = {0, 0, 1}};
+    REQUIRE_OK(vv_renderer_pick(r, &side, 32, 32, 0.5, &pk, &e), &e);
+    printf("pick: volume %d at voxel (%lld, %lld, %lld), value %.0f, world y %.2f\n", pk.index,
+           (long long)pk.voxel[0], (long long)pk.voxel[1], (long long)pk.voxel[2], pk.value,
+           pk.world[1]);
+    CHECK_EQ(pk.kind, VV_PICK_VOLUME);
+    CHECK(pk.world[1] > 0 && pk.world[1] < 32 && pk.value > 0);
+    CHECK(pk.voxel[1] == (int64_t)floor(pk.world[1]));
+    REQUIRE_OK(vv_renderer_pick(r, &side, 0, 0, 0.5, &pk, &e), &e);
+    CHECK_EQ(pk.kind, VV_PICK_NONE);
+    CHECK(vv_renderer_pick(r, &side, 64, 0, 0.5, &pk, &e) == VV_EINVAL);
+    vv_renderer_destroy(r);
+    vv_world_file_free(wf);
+    free(wf);
+}
+
 /* Modes the tracer does not draw, refused with a clear message. */
 static void refusals(void)
 {
@@ -468,8 +515,8 @@ static void refusals(void)
         "{\"volumes\": [{\"store\": \"x.vv\"}], \"render\": \"raytrace\"}",
         "{\"volumes\": [{\"store\": \"x.vv\"}], \"trace\": {\"bounces\": 9}}",
         "{\"volumes\": [{\"store\": \"x.vv\"}], \"trace\": {\"bounce\": 1}}",
-        "{\"volumes\": [{\"store\": \"x.vv\"}], \"surfaces\": [{\"shape\": {\"sphere\": "
-        "{\"center\": [0, 0, 0], \"radius\": 1}}, \"reflectance\": 2}]}",
+        ("{\"volumes\": [{\"store\": \"x.vv\"}], \"surfaces\": [{\"shape\": {\"sphere\": "
+         "{\"center\": [0, 0, 0], \"radius\": 1}}, \"reflectance\": 2}]}"),
     };
     static const char *field[] = {"render", "trace.bounces", "trace.bounce", "reflectance"};
     for (int i = 0; i < 4; i++) {
@@ -485,7 +532,7 @@ int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
         {"shadow_shape", shadow_shape}, {"mirror", mirror},     {"lights_add", lights_add},
-        {"out_of_core", out_of_core},   {"refusals", refusals},
+        {"out_of_core", out_of_core},   {"refusals", refusals},           {"pick", pick},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
