@@ -331,6 +331,9 @@ static int world_job(sstore *ss, const vv_serve_state *st, vv_world *w, vv_tf **
                           "channel");
     for (int k = 0; k < st->cut_count && w->cut_count < VV_MAX_CUTS; k++)
         w->cuts[w->cut_count++] = st->cuts[k];
+    for (int k = 0; k < w->mesh_count; k++)
+        if (st->mesh_off >> k & 1)
+            w->meshes[k].hidden = 1;
     return rc;
 }
 
@@ -687,6 +690,15 @@ static char *store_info(sstore *ss)
     json_object_set_new(o, "index", json_integer(ss->index));
     json_object_set_new(o, "name", json_string(vv_path_base(ss->path)));
     json_object_set_new(o, "volumes", json_integer(ss->wf ? ss->wf->world.volume_count : 1));
+    json_t *ms = json_array();
+    for (int k = 0; ss->wf && k < ss->wf->world.mesh_count; k++) {
+        const vv_world_mesh *wm = &ss->wf->world.meshes[k];
+        json_array_append_new(ms, json_pack("{s:s,s:s,s:I,s:b}", "name", wm->name, "file",
+                                            vv_path_base(ss->wf->mesh_path[k]), "triangles",
+                                            (json_int_t)(wm->geom ? wm->geom->nt : 0),
+                                            "visible", !wm->hidden));
+    }
+    json_object_set_new(o, "meshes", ms);
     json_object_set_new(
         o, "dims",
         json_pack("[III]", (json_int_t)m->dims[0], (json_int_t)m->dims[1], (json_int_t)m->dims[2]));

@@ -27,6 +27,7 @@ typedef struct vv_serve_state {
     double iso_value; /* iso mode: in original units */
     int shading;
     int trace;     /* the ray tracer for frames that are not interactive */
+    unsigned mesh_off; /* a world's meshes hidden by the viewer (bit per mesh) */
     char *tf_json; /* the TF document (docs/TRANSFER_FUNCTIONS.md), NULL: the default */
     char labels_spec[VV_SERVE_MAX_SPEC]; /* vv_label_lut_apply overrides, "" none */
     int compare;                         /* 0 none, else 1 + vv_compose_mode */

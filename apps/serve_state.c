@@ -171,7 +171,7 @@ int vv_serve_state_parse(vv_serve_state *st, const char *json, size_t len, int n
     static const char *const keys[] = {
         "store",   "camera",      "orbit",        "size",   "mode",    "iso",
         "shading", "pixel_error", "tf",           "labels", "compare", "cuts",
-        "quality", "format",      "jpeg_quality", "slices", "trace", NULL};
+        "quality", "format",      "jpeg_quality", "slices", "trace", "hidden_meshes", NULL};
     static const char *const modes[] = {"dvr", "mip", "iso", "boundary", NULL};
     static const char *const qualities[] = {"interactive", "final", "screenshot", NULL};
     static const char *const formats[] = {"jpeg", "png", NULL};
@@ -233,6 +233,20 @@ int vv_serve_state_parse(vv_serve_state *st, const char *json, size_t len, int n
         rc = get_bool(o, "shading", &st->shading, err);
     if (rc == VV_OK)
         rc = get_bool(o, "trace", &st->trace, err);
+    json_t *hm = json_object_get(o, "hidden_meshes");
+    if (rc == VV_OK && hm) {
+        if (!json_is_array(hm) || json_array_size(hm) > VV_MAX_MESHES)
+            rc = bad(err, "hidden_meshes", "wants a list of mesh indices 0..%d", VV_MAX_MESHES - 1);
+        for (size_t i = 0; rc == VV_OK && i < json_array_size(hm); i++) {
+            json_t *mi = json_array_get(hm, i);
+            if (!json_is_integer(mi) || json_integer_value(mi) < 0 ||
+                json_integer_value(mi) >= VV_MAX_MESHES)
+                rc = bad(err, "hidden_meshes", "wants a list of mesh indices 0..%d",
+                         VV_MAX_MESHES - 1);
+            else
+                st->mesh_off |= 1u << json_integer_value(mi);
+        }
+    }
     if (rc == VV_OK)
         rc = get_num(o, "pixel_error", 0, 64, &st->s.pixel_error, err);
     json_t *tf = json_object_get(o, "tf");

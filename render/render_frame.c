@@ -381,12 +381,18 @@ int vv_renderer_set_world(vv_renderer *r, const vv_world *w, vv_error *err)
         if (a->tf == NULL)
             return vv_error_set(err, VV_EINVAL, 0, "volume %d has no transfer function", i);
     }
-    vv__mesh_bvh bvh;
-    int rc = vv__mesh_bvh_build(&bvh, w, err);
-    if (rc != VV_OK)
-        return rc;
-    vv__mesh_bvh_free(&r->bvh);
-    r->bvh = bvh;
+    /* The meshes' hierarchy again only when they or the world's cuts changed. */
+    int same = w->mesh_count == r->world.mesh_count && w->cut_count == r->world.cut_count &&
+               memcmp(w->meshes, r->world.meshes, sizeof w->meshes) == 0 &&
+               memcmp(w->cuts, r->world.cuts, sizeof w->cuts) == 0;
+    if (!same) {
+        vv__mesh_bvh bvh;
+        int rc = vv__mesh_bvh_build(&bvh, w, err);
+        if (rc != VV_OK)
+            return rc;
+        vv__mesh_bvh_free(&r->bvh);
+        r->bvh = bvh;
+    }
     r->world = *w;
     for (int k = 0; k < r->nvol; k++) {
         vv__vol *vo = &r->vols[k];

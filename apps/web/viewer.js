@@ -60,6 +60,7 @@
       mode: 'dvr',
       shading: true,
       trace: false,
+      hidden_meshes: [],
       pixel_error: 1,
       tf: { space: 'value', points: [[l - w / 2, 0.2, 0.2, 0.2, 0], [l, 0.9, 0.6, 0.45, 0.02],
                                      [l + w / 2, 1, 1, 1, 0.15]] },
@@ -1015,6 +1016,29 @@
     $('wl-l').value = +s.window[1].toFixed(3);
     $('store').value = state.store;
     buildLabels();
+    buildMeshes();
+  }
+
+  // A world's meshes (label meshes from `volvault mesh` among them): shown or hidden each.
+  function buildMeshes() {
+    const ms = stores[state.store].meshes || [], list = $('mesh-list');
+    list.textContent = '';
+    $('meshes-panel').hidden = ms.length === 0;
+    ms.forEach((m, i) => {
+      const row = document.createElement('label'), cb = document.createElement('input');
+      cb.type = 'checkbox';
+      cb.id = 'mesh-' + i;
+      cb.checked = !(state.hidden_meshes || []).includes(i) && m.visible;
+      cb.addEventListener('change', () => {
+        const off = new Set(state.hidden_meshes || []);
+        if (cb.checked) off.delete(i); else off.add(i);
+        state.hidden_meshes = [...off].sort((a, b) => a - b);
+        changed();
+      });
+      row.appendChild(cb);
+      row.appendChild(document.createTextNode(` ${m.name || m.file} (${m.triangles} triangles)`));
+      list.appendChild(row);
+    });
   }
 
   $('store').addEventListener('change', () => {

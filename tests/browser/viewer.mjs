@@ -361,6 +361,41 @@ try {
   } finally {
     await wsrv.stop();
   }
+  // A world with a label mesh: listed in the Meshes panel, picked by name in 3D, hidden by
+  // its check box (the image changes and the pixel shows the volume instead).
+  st.run('mesh', 'p.vv', '--label', '1-5', '--merge', '--level', '1', '-o', 'lm.ply', '--quiet');
+  writeFileSync(join(st.dir, 'm.world.json'), JSON.stringify({
+    volumes: [{ store: 'p.vv', tf: 'ct-soft' }],
+    meshes: [{ file: 'lm.ply', name: 'head', color: [0.9, 0.7, 0.5] }] }));
+  const msrv = await startServer(vv, [join(st.dir, 'm.world.json')], st.dir);
+  try {
+    const p4 = await ctx.newPage();
+    p4.on('pageerror', (e) => errors.push(String(e)));
+    await p4.goto(msrv.url);
+    await p4.waitForFunction(() => window.vv && window.vv.ready, null, { timeout: 30000 });
+    await idle(p4);
+    const label = await p4.textContent('#mesh-list');
+    const mb = await p4.locator('#frame').boundingBox();
+    const pickAt = async () => {
+      await p4.evaluate(() => { window.vv.lastPick = null; });
+      await p4.mouse.click(mb.x + mb.width / 2, mb.y + mb.height / 2);
+      await p4.waitForFunction(() => window.vv.lastPick, null, { timeout: 30000 });
+      return p4.evaluate(() => window.vv.lastPick);
+    };
+    const on = await pickAt();
+    const withMesh = await pixels(p4);
+    await p4.uncheck('#mesh-0');
+    await idle(p4);
+    const without = await pixels(p4);
+    const off = await pickAt();
+    check(/head \(\d+ triangles\)/.test(label) && on.hit === 'mesh' && on.name === 'head' &&
+          differs(withMesh, without) && off.hit !== 'mesh',
+          `a world's label mesh is listed ("${label.trim()}"), picked in 3D (${on.hit} '${on.name}'), ` +
+          `and hidden by its box (then ${off.hit})`);
+    await p4.close();
+  } finally {
+    await msrv.stop();
+  }
   check(errors.length === 0, `no script errors (${errors.join('; ')})`);
 } catch (e) {
   if (errors.length) console.error('script errors: ' + errors.join('; '));
