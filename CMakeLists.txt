@@ -14,6 +14,18 @@ option(VV_WERROR "Treat warnings as errors" ON)
 option(VV_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(VV_TSAN "Build with ThreadSanitizer" OFF)
 option(VV_FUZZ "Build the fuzz targets for libFuzzer (clang), everything instrumented" OFF)
+# MPI (docs/SCALE.md): on when an MPI is installed (scripts/deps installs Open MPI), except
+# in the instrumented builds (MPI's own allocations would read as leaks there).
+find_package(MPI COMPONENTS C QUIET)
+if(MPI_C_FOUND AND NOT VV_SANITIZE AND NOT VV_TSAN AND NOT VV_FUZZ)
+  set(VV_MPI_DEFAULT ON)
+else()
+  set(VV_MPI_DEFAULT OFF)
+endif()
+option(VV_MPI "volvault runs under mpirun: sort-last rendering across ranks" ${VV_MPI_DEFAULT})
+if(VV_MPI AND NOT MPI_C_FOUND)
+  message(FATAL_ERROR "VV_MPI=ON, but no MPI was found (install libopenmpi-dev and openmpi-bin)")
+endif()
 
 add_compile_options(-Wall -Wextra -Wshadow $<$<COMPILE_LANGUAGE:C>:-Wstrict-prototypes>)
 if(VV_WERROR)
@@ -166,10 +178,15 @@ add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/
   apps/cmd_lightfield.c
   apps/cmd_world.c
   apps/cmd_serve.c
+  apps/vv_mpi.c
   ${web_assets})
 target_include_directories(volvault PRIVATE ${MHD_INC} ${JANSSON_INC} ${AVCODEC_INC})
 # FFmpeg's libraries are opened at run time by `animate` alone (apps/cmd_animate.c).
 target_link_libraries(volvault PRIVATE volvault_serve volvault_core ${MHD_LIB} ${CMAKE_DL_LIBS})
+if(VV_MPI)
+  target_compile_definitions(volvault PRIVATE VV_WITH_MPI)
+  target_link_libraries(volvault PRIVATE MPI::MPI_C)
+endif()
 
 enable_testing()
 add_subdirectory(tests)

@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "vv_mpi.h"
 #include "render_cli.h"
 
 const char vv_usage_render[] =
@@ -643,11 +644,36 @@ int vv_cmd_render(int argc, char **argv)
         return vv_args_fail(&a, "needs STORE and -o OUT.png (see 'volvault help render')");
     vv_error err = {0};
     render_scene sc;
-    if (vv_render_scene_open(&sc, &o, "render"))
+    if (vv_render_scene_open(&sc, &o, "render")) {
+        vv_mpi_abort(1);
         return 1;
+    }
     int rc = 1;
     const vv_world *w = &sc.w;
     double t0 = vv_now();
+    /* Under MPI: this rank draws its region of the world (rays clipped to its box), the
+     * images are composited sort-last and rank 0 writes them. */
+    const int ranks = vv_mpi_size(), rank = vv_mpi_rank();
+    vv_mpi_part part;
+    uint64_t sent = 0;
+    double comp_ms = 0;
+    if (ranks > 1) {
+        if (o.reference || o.s.trace || sc.w.surface_count > 0 || o.compare_view ||
+            o.s.labels == VV_LABELS_OUTLINE || o.s.mode == VV_MODE_MIP) {
+            vv_log_error("render: %s: on %d ranks the reference renderer, the ray tracer, MIP, "
+                         "surfaces, comparison views and outlines are not drawn (run alone)",
+                         o.store, ranks);
+            goto fail_all;
+        }
+        if (vv_mpi_partition(&sc.w, &part, &err) != VV_OK) {
+            vv_log_error("render: %s: %s", o.store, err.msg);
+            goto fail_all;
+        }
+        /* Rays clipped to the region, and only its bricks loaded. */
+        o.s.clip = 1;
+        memcpy(o.s.clip_lo, part.lo, sizeof part.lo);
+        memcpy(o.s.clip_hi, part.hi, sizeof part.hi);
+    }
     drawer dr = {.w = w, .r = sc.r, .reference = o.reference, .max_wait = o.max_wait};
     for (int i = 0; i < o.frames; i++) {
         vv_view vi = sc.v;
@@ -660,17 +686,28 @@ int vv_cmd_render(int argc, char **argv)
             vv_image_free(&img);
             goto done;
         }
+        if (ranks > 1) {
+            uint64_t b = 0;
+            double ms = 0;
+            if (vv_mpi_composite(&part, &vi, &img, &b, &ms, &err) != VV_OK) {
+                vv_log_error("render: %s", err.msg);
+                vv_image_free(&img);
+                goto fail_all;
+            }
+            sent += b;
+            comp_ms += ms;
+        }
         dr.total_ms += (vv_now() - f0) * 1e3;
         char path[4096];
         frame_path(path, sizeof path, o.out, o.frames, i);
-        if (vv_image_write_png(&img, w->background, path, &err) != VV_OK) {
+        if (rank == 0 && vv_image_write_png(&img, w->background, path, &err) != VV_OK) {
             vv_log_error("render: %s", err.msg);
             vv_image_free(&img);
             goto done;
         }
         vv_image_free(&img);
         const vv_frame_stats st = dr.st;
-        if (o.verbose && !o.reference) {
+        if (o.verbose && !o.reference && rank == 0) {
             vv_log_info("frame %d: %d leaves (%d empty), %d desired, %d resident, levels %d..%d, "
                         "%d uploads, %d pending, select %.1f ms, upload %.1f ms, gpu %.1f ms, "
                         "total %.1f ms%s",
@@ -694,6 +731,21 @@ int vv_cmd_render(int argc, char **argv)
     const vv_frame_stats st = dr.st;
     double total_ms = dr.total_ms, last_ms = dr.last_ms, gpu_ms = dr.gpu_ms,
            samples = dr.samples;
+    if (ranks > 1) {
+        /* Every rank's figures beside each other, rank 0 first. */
+        printf("rank %d of %d: region (%g, %g, %g) .. (%g, %g, %g), %d bricks drawn, final "
+               "frames %.1f ms (GPU %.1f ms, %.2f Msamples), compositing %.1f ms and %llu bytes "
+               "sent per image\n",
+               rank, ranks, part.lo[0], part.lo[1], part.lo[2], part.hi[0], part.hi[1],
+               part.hi[2], st.resident, last_ms / o.frames, gpu_ms / o.frames,
+               (double)st.samples / 1e6, comp_ms / o.frames,
+               (unsigned long long)(sent / (uint64_t)o.frames));
+        fflush(stdout);
+        if (rank != 0) {
+            rc = 0;
+            goto done;
+        }
+    }
     char b1[32], b2[32];
     printf("rendered %s -> %s: %dx%d, %d image(s), levels %d..%d (pixel error %g), %d holes, "
            "%d bricks drawn of %d wanted%s, "
@@ -714,4 +766,9 @@ int vv_cmd_render(int argc, char **argv)
 done:
     vv_render_scene_close(&sc);
     return rc;
+fail_all:
+    /* One rank's failure ends all of them (the others would wait in the compositing). */
+    vv_render_scene_close(&sc);
+    vv_mpi_abort(1);
+    return 1;
 }

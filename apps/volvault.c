@@ -6,6 +6,7 @@
 #include <sys/stat.h>
 
 #include "cli.h"
+#include "vv_mpi.h"
 #include "vv_common.h"
 
 static int cmd_help(int argc, char **argv);
@@ -207,6 +208,8 @@ int vv_cli_open_store(const char *path, vv_store **s)
 int main(int argc, char **argv)
 {
     vv_log_set_program("volvault");
+    /* Under mpirun every rank runs the command (docs/SCALE.md). */
+    vv_mpi_start(&argc, &argv);
     if (argc < 2) {
         overview(stderr);
         return 2;
@@ -227,5 +230,7 @@ int main(int argc, char **argv)
             fputs(c->usage, stdout);
             return 0;
         }
-    return c->run(argc - 1, argv + 1);
+    int rc = c->run(argc - 1, argv + 1);
+    vv_mpi_end();
+    return rc;
 }

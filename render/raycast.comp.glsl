@@ -131,6 +131,10 @@ uniform uint frame;
 uniform int parc;
 uniform sampler2D parc_near, parc_far;
 uniform float parc_tmax;
+// Sort-last (render_frame.c, vv_render_settings.clip): the ray's segment inside this world
+// box, on the grid of the whole ray.
+uniform int clip_on;
+uniform vec3 clip_lo, clip_hi;
 // Brute force: empty leaves are sampled like uniform ones and bricks are not leapt.
 uniform int brute;
 uniform uint total_bricks; // feedback[total_bricks] counts the samples taken
@@ -1665,6 +1669,15 @@ void main()
         pn = zn * parc_tmax;
         pf = zn >= 1.0 ? 0.0 : texelFetch(parc_far, q, 0).r * parc_tmax;
     }
+    if (clip_on != 0) {
+        float c0, c1;
+        if (ray_box(ray_o, ray_d, clip_lo, clip_hi, c0, c1)) {
+            pn = max(pn, c0);
+            pf = min(pf, c1);
+        } else {
+            pf = -1.0;
+        }
+    }
 #if NVOL1
     // One volume: no lists, every array index constant (so that they stay in registers); the
     // samples from its entry on.
@@ -1680,8 +1693,8 @@ void main()
         pk[0] = KEY_NONE;
         float dtj = step_vox / vlen[0];
         float t = ta[0] + dtj * jit;
-        // PARC: the first sample of the same grid at or after the near distance.
-        if (parc != 0 && t < pn)
+        // PARC or a clip box: the first sample of the same grid at or after the near distance.
+        if (t < pn)
             t += ceil((pn - t) / dtj) * dtj;
         float s = max(ta[0], pn);
         if (s < tb[0])

@@ -755,6 +755,8 @@ static int vol_select(vv__vol *vo, const vv_view *v, const vv_render_settings *s
                        .iso = (float)s->iso,
                        .brute = s->brute,
                        .all = s->trace,
+                       .clip_lo = s->clip ? s->clip_lo : NULL,
+                       .clip_hi = s->clip ? s->clip_hi : NULL,
                        .pixel_error = s->pixel_error,
                        .view = v,
                        .place = &vo->place,
@@ -1093,6 +1095,8 @@ int vv_renderer_frame(vv_renderer *r, const vv_view *v, const vv_render_settings
                       .bvh = &r->bvh,
                       .surf_step = vv__surf_step(&r->world, s->step_vox),
                       .trace = s->trace ? &tr : NULL,
+                      .clip_lo = s->clip ? s->clip_lo : NULL,
+                      .clip_hi = s->clip ? s->clip_hi : NULL,
                       .shadow_ms = &st->ms_shadows};
     st->ms_encode = (vv_now() - t0) * 1e3;
     rc = vv__gl_render(r->gl, &f, out ? r->rgba : NULL, feedback, &st->ms_gpu, err);

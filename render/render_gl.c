@@ -1525,6 +1525,16 @@ static void frame_uniforms(vv__gl *g, const vv__gl_frame *f, GLuint p, int parc,
     u3(p, "surf_lcolor", sh->light_color);
     if (f->trace)
         trace_uniforms(g, p, f->trace);
+    u1i(p, "clip_on", f->clip_lo != NULL);
+    if (f->clip_lo) {
+        float lo[3], hi[3];
+        for (int a = 0; a < 3; a++) {
+            lo[a] = (float)fmax(f->clip_lo[a], -1e30);
+            hi[a] = (float)fmin(f->clip_hi[a], 1e30);
+        }
+        u3(p, "clip_lo", lo);
+        u3(p, "clip_hi", hi);
+    }
 }
 
 static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, int tiles_x,

@@ -237,9 +237,40 @@ static int scalar_empty(const selector *S, uint32_t lo, uint32_t hi)
 
 /* Nothing of the node shows: by the scan's TF and mode, and in label modes by which labels
  * the table shows. */
+/* Whether the voxel box [lo, hi] lies wholly outside the world box [clo, chi]. */
+static int outside_clip(const vv__place *pl, const double lo[3], const double hi[3],
+                        const double *clo, const double *chi)
+{
+    double a[3] = {INFINITY, INFINITY, INFINITY}, b[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (int c = 0; c < 8; c++) {
+        double p[3] = {c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2]}, q[3];
+        vv__place_point(pl->v2w, p, q);
+        for (int k = 0; k < 3; k++) {
+            a[k] = fmin(a[k], q[k]);
+            b[k] = fmax(b[k], q[k]);
+        }
+    }
+    for (int k = 0; k < 3; k++)
+        if (b[k] < clo[k] || a[k] > chi[k])
+            return 1;
+    return 0;
+}
+
 static int node_empty(const selector *S, uint32_t id)
 {
     const vv__cut_desc *d = S->d;
+    if (d->clip_lo) {
+        int level;
+        uint32_t c[3];
+        vv__brick_coords(d->o, id, &level, c);
+        double size = (double)d->o->B * (double)(1u << level), lo[3], hi[3];
+        for (int a = 0; a < 3; a++) {
+            lo[a] = c[a] * size;
+            hi[a] = fmin(lo[a] + size, (double)d->o->dims[a]);
+        }
+        if (outside_clip(d->place, lo, hi, d->clip_lo, d->clip_hi))
+            return 1;
+    }
     if (d->cuts && d->cuts->n > 0) {
         int level;
         uint32_t c[3];

@@ -312,6 +312,8 @@ typedef struct vv__cut_desc {
     int brute;   /* no culling by the TF or mode: every node in the frustum is drawn */
     int all;     /* ray tracer: nodes outside the frustum are kept too (secondary rays reach
                   * them), at a quarter of the detail (VV__OFF_VIEW times the pixel error) */
+    const double *clip_lo, *clip_hi; /* sort-last: nodes wholly outside this world box are
+                                      * empty (NULL: none) */
     double pixel_error;
     const vv_view *view;
     const vv__place *place;
@@ -548,6 +550,7 @@ typedef struct vv__gl_frame {
     const vv__mesh_bvh *bvh;  /* its meshes (may be NULL) */
     float surf_step;          /* sample distance where only surfaces are */
     const vv__trace *trace;   /* the ray tracer, or NULL */
+    const double *clip_lo, *clip_hi; /* sort-last: rays clipped to this world box (or NULL) */
     double *shadow_ms;        /* receives the shadow pass's time (may be NULL) */
 } vv__gl_frame;
 /* PARC: rasterises the boxes' faces (vv__parc_boxes) for the camera into the near buffer

@@ -445,6 +445,11 @@ typedef struct vv_render_settings {
     int shadows;         /* shadows on (default 1) */
     int shadow_res;      /* shadow grid cells along the world box's longest edge (default
                           * 64) */
+    /* Sort-last rendering (docs/SCALE.md): only what lies in the world box [clip_lo,
+     * clip_hi] is drawn, each ray's segment clipped to it on the sampling grid of the whole
+     * ray, and only the bricks that reach into it are loaded. */
+    int clip;
+    double clip_lo[3], clip_hi[3];
 } vv_render_settings;
 
 /* Fills settings with the defaults. */

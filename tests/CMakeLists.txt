@@ -91,6 +91,11 @@ add_test(NAME cli.dicom COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/dicom.sh $<TARGE
 add_test(NAME cli.mesh COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/mesh.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.mesh PROPERTIES TIMEOUT 300 LABELS unit)
 add_test(NAME cli.animate COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/animate.sh $<TARGET_FILE:volvault>)
+# Sort-last rendering under mpirun (built with VV_MPI: Open MPI installed).
+if(VV_MPI)
+  add_test(NAME cli.mpi COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/mpi.sh $<TARGET_FILE:volvault>)
+  set_tests_properties(cli.mpi PROPERTIES TIMEOUT 900 LABELS "gl")
+endif()
 set_tests_properties(cli.animate PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.labels32 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/labels32.sh $<TARGET_FILE:volvault>)
 set_tests_properties(cli.labels32 PROPERTIES TIMEOUT 300 LABELS "gl")

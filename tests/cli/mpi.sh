@@ -1,0 +1,106 @@
+#!/usr/bin/env bash
+# Sort-last rendering on MPI (docs/SCALE.md), oversubscribed on this machine's cores:
+# `mpirun -np 1, 2, 4 volvault render` of the 64^3 phantom (DVR and label surfaces) and of a
+# world of two overlapping semi-transparent volumes (the compositing order across ranks)
+# against the single-process image (PSNR >= 45 dB, not blank); a rank count that is not a
+# power of two and a rank that fails end the run with one clear line and a non-zero exit,
+# not a hang.
+# Usage: mpi.sh VOLVAULT
+set -u
+vv=$1
+py=/usr/bin/python3
+dir=$(mktemp -d "${TMPDIR:-/tmp}/vvmpi-XXXXXX")
+trap '[ -n "${KEEP:-}" ] || rm -rf "$dir"' EXIT
+cd "$dir" || exit 1
+fail() { echo "FAIL: $*"; exit 1; }
+command -v mpirun >/dev/null || fail "mpirun is needed (openmpi-bin; run scripts/deps)"
+# As root (CI), more ranks than cores; nothing but shared memory and loopback TCP.
+mpi() { timeout 300 mpirun --allow-run-as-root --oversubscribe --mca btl self,vader,tcp \
+    --mca btl_tcp_if_include lo -np "$@"; }
+"$vv" phantom --size 64 -o p --quiet >/dev/null || fail "phantom"
+"$vv" ingest p.nhdr --labels p-labels.nhdr --brick 16 -o p.vv --quiet >/dev/null || fail "ingest"
+cat >ov.world.json <<'JSON'
+{"volumes": [{"store": "p.vv", "tf": {"points": [[0,0,0,0,0],[900,0,0,0,0],[1100,0.9,0.5,0.3,0.03],[2200,1,1,0.9,0.06],[65535,1,1,0.9,0.06]]}},
+             {"store": "p.vv", "transform": {"translate": [30, 10, 5]},
+              "tf": {"points": [[0,0,0,0,0],[900,0,0,0,0],[1100,0.3,0.5,0.9,0.03],[2200,0.6,0.9,1,0.06],[65535,0.6,0.9,1,0.06]]}}],
+ "view": {"orbit": [35, 20, 1.5], "size": [128, 96]}}
+JSON
+psnr() { # A.png B.png: the PSNR of the two, failing when either is blank
+    "$py" - "$1" "$2" <<'PY'
+import math, struct, sys, zlib
+def png(path):
+    data = open(path, 'rb').read()
+    i, idat = 8, b''
+    while i < len(data):
+        n = struct.unpack('>I', data[i:i + 4])[0]
+        t = data[i + 4:i + 8]
+        if t == b'IHDR':
+            w, h, bd, ct = struct.unpack('>IIBB', data[i + 8:i + 18])
+        if t == b'IDAT':
+            idat += data[i + 8:i + 8 + n]
+        i += 12 + n
+    bpp = 4 if ct == 6 else 3
+    raw, stride = zlib.decompress(idat), w * bpp
+    out, prev = bytearray(), bytearray(stride)
+    for y in range(h):
+        f, row = raw[y * (stride + 1)], bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
+        for x in range(stride):
+            a = row[x - bpp] if x >= bpp else 0
+            b = prev[x]
+            c = prev[x - bpp] if x >= bpp else 0
+            if f == 1: row[x] = (row[x] + a) & 255
+            elif f == 2: row[x] = (row[x] + b) & 255
+            elif f == 3: row[x] = (row[x] + (a + b) // 2) & 255
+            elif f == 4:
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                row[x] = (row[x] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
+        out += row
+        prev = row
+    return w, h, bpp, out
+wa, ha, ba, A = png(sys.argv[1])
+wb, hb, bb, B = png(sys.argv[2])
+assert (wa, ha) == (wb, hb), 'sizes differ'
+def shown(img, bpp):
+    bg = img[:3]
+    return sum(1 for i in range(0, len(img), bpp) if max(abs(img[i + k] - bg[k]) for k in range(3)) > 2) / (len(img) // bpp)
+if shown(A, ba) < 0.01 or shown(B, bb) < 0.01:
+    print('blank'); sys.exit(1)
+se = sum((A[i * ba + k] - B[i * bb + k]) ** 2 for i in range(wa * ha) for k in range(3))
+print('inf' if se == 0 else '%.1f' % (10 * math.log10(255 * 255 * 3 * wa * ha / se)))
+PY
+}
+check() { # NAME REFERENCE IMAGE
+    local db
+    db=$(psnr "$2" "$3") || fail "$1: $db"
+    [ "$db" = inf ] || "$py" -c "import sys; sys.exit(0 if float('$db') >= 45 else 1)" ||
+        fail "$1: $db dB against the single-process image"
+    echo "  $1: $db dB"
+}
+opts=(--size 128x128 --no-jitter --orbit 30,20,1.8)
+"$vv" render p.vv --tf ct-bone "${opts[@]}" -o d1.png >/dev/null || fail "render alone"
+"$vv" render p.vv --tf ct-bone --labels-mode surface "${opts[@]}" -o l1.png >/dev/null || fail "labels alone"
+"$vv" render ov.world.json --no-jitter -o w1.png >/dev/null || fail "world alone"
+for n in 1 2 4; do
+    mpi "$n" "$vv" render p.vv --tf ct-bone "${opts[@]}" -o d$n-mpi.png >out.txt 2>&1 ||
+        { cat out.txt; fail "mpirun -np $n render"; }
+    [ "$n" = 1 ] || [ "$(grep -c '^rank [0-9]* of' out.txt)" = "$n" ] || fail "np $n: $(cat out.txt)"
+    check "dvr, $n rank(s)" d1.png d$n-mpi.png
+    mpi "$n" "$vv" render p.vv --tf ct-bone --labels-mode surface "${opts[@]}" -o l$n-mpi.png \
+        >out.txt 2>&1 || { cat out.txt; fail "mpirun -np $n label surfaces"; }
+    check "label surfaces, $n rank(s)" l1.png l$n-mpi.png
+    mpi "$n" "$vv" render ov.world.json --no-jitter -o w$n-mpi.png >out.txt 2>&1 ||
+        { cat out.txt; fail "mpirun -np $n world"; }
+    check "two overlapping semi-transparent volumes, $n rank(s)" w1.png w$n-mpi.png
+done
+# The regions of 4 ranks differ (each draws its own bricks).
+mpi 4 "$vv" render p.vv --tf ct-bone "${opts[@]}" -o x.png >out.txt 2>&1 || fail "np 4 again"
+[ "$(grep -o 'region ([^)]*) .. ([^)]*)' out.txt | sort -u | wc -l)" = 4 ] || fail "4 ranks, not 4 regions: $(cat out.txt)"
+# Refusals end every rank with one line, no hang.
+mpi 3 "$vv" render p.vv -o x.png >out.txt 2>&1 && fail "3 ranks accepted"
+grep -q "power of two of ranks, not 3" out.txt || fail "3 ranks: $(cat out.txt)"
+mpi 2 "$vv" render p.vv --mode mip -o x.png >out.txt 2>&1 && fail "MIP on 2 ranks accepted"
+grep -q "MIP" out.txt || fail "MIP on 2 ranks: $(cat out.txt)"
+mpi 2 "$vv" render nothere.vv -o x.png >out.txt 2>&1 && fail "a missing store accepted"
+grep -q "nothere.vv" out.txt || fail "missing store: $(cat out.txt)"
+echo "mpi: ok"
