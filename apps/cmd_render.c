@@ -461,6 +461,17 @@ static int scene_view(render_scene *sc, const render_opts *o, const char *cmd)
 }
 
 /* A world file: its volumes, lights, cuts and (unless the options give a camera) its view. */
+/* The --light options as the world's lights (white, directional; none: a headlight). */
+static void set_lights(const render_opts *o, vv_world *w)
+{
+    w->light_count = o->have_light;
+    for (int i = 0; i < o->have_light; i++)
+        w->lights[i] = (vv_light){.directional = 1,
+                                  .vec = {o->light[i][0], o->light[i][1], o->light[i][2]},
+                                  .color = {1, 1, 1},
+                                  .intensity = 1};
+}
+
 static int world_scene_open(render_scene *sc, render_opts *o, const char *cmd)
 {
     vv_error err = {0};
@@ -518,14 +529,8 @@ static int world_scene_open(render_scene *sc, render_opts *o, const char *cmd)
         o->s.shadows = sc->wf->shadows;
     if (sc->wf->shadow_res >= 0 && !o->set_shadow_res)
         o->s.shadow_res = sc->wf->shadow_res;
-    if (o->have_light) {
-        sc->w.light_count = o->have_light;
-        for (int i = 0; i < o->have_light; i++)
-            sc->w.lights[i] = (vv_light){.directional = 1,
-                                         .vec = {o->light[i][0], o->light[i][1], o->light[i][2]},
-                                         .color = {1, 1, 1},
-                                         .intensity = 1};
-    }
+    if (o->have_light)
+        set_lights(o, &sc->w);
     vv_world_box(&sc->w, sc->lo, sc->hi);
     int own_camera = o->have_camera || o->view_name || o->have_orbit;
     if (sc->wf->have_view && !own_camera) {
@@ -595,12 +600,7 @@ int vv_render_scene_open(render_scene *sc, render_opts *o, const char *cmd)
     }
     if (o->no_shading)
         sc->w.volumes[0].shading = 0;
-    sc->w.light_count = o->have_light;
-    for (int i = 0; i < o->have_light; i++)
-        sc->w.lights[i] = (vv_light){.directional = 1,
-                                     .vec = {o->light[i][0], o->light[i][1], o->light[i][2]},
-                                     .color = {1, 1, 1},
-                                     .intensity = 1};
+    set_lights(o, &sc->w);
     vv_world_volume_box(&sc->w, 0, sc->lo, sc->hi);
     if (scene_view(sc, o, cmd))
         goto fail;

@@ -1013,66 +1013,73 @@ static enum MHD_Result api_probe(server *srv, struct MHD_Connection *conn)
     return reply_json(conn, o);
 }
 
-static enum MHD_Result api_render(server *srv, struct MHD_Connection *conn, const request *rq)
+/* A frame's or a pick's job from a request (the client id and the view state); NULL after
+ * answering the request's error into *res. pick >= 0: the pixel (x, y) of a pick. */
+static job *request_job(server *srv, struct MHD_Connection *conn, const request *rq,
+                        const char *what, int pick, int x, int y, enum MHD_Result *res)
 {
     const char *id = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "client");
     int slot = client_slot(srv, id);
-    if (slot == -1)
-        return reply_text(conn, 400, "render: client wants an id of 8 to 32 hex digits\n");
-    if (slot == -2)
-        return reply_text(conn, 503, "render: %d clients are busy; try again\n", srv->max_clients);
+    if (slot < 0) {
+        *res = slot == -1
+                   ? reply_text(conn, 400, "%s: client wants an id of 8 to 32 hex digits\n", what)
+                   : reply_text(conn, 503, "%s: %d clients are busy; try again\n", what,
+                                srv->max_clients);
+        return NULL;
+    }
     job *j = calloc(1, sizeof *j);
-    if (j == NULL)
-        return reply_text(conn, 500, "out of memory\n");
+    if (j == NULL) {
+        *res = reply_text(conn, 500, "out of memory\n");
+        return NULL;
+    }
     vv_error err = {0};
     if (vv_serve_state_parse(&j->st, rq->body ? rq->body : "", rq->len, srv->nstores, &err) !=
         VV_OK) {
         free(j);
-        return reply_text(conn, 400, "%s\n", err.msg);
+        *res = reply_text(conn, 400, "%s\n", err.msg);
+        return NULL;
     }
     j->client = slot;
+    if (pick) {
+        j->pick = 1;
+        j->px = x;
+        j->py = y;
+        j->st.quality = VV_Q_FINAL;
+    }
+    return j;
+}
+
+/* Runs a job on its store's render thread and answers with what it made. */
+static enum MHD_Result run_job(server *srv, struct MHD_Connection *conn, job *j)
+{
     submit(srv, j);
-    enum MHD_Result ok = reply(conn, j->status, j->ctype, j->body, j->len, 1, j->info);
+    enum MHD_Result ok =
+        reply(conn, j->status, j->ctype, j->body, j->len, 1, j->pick ? NULL : j->info);
     vv_serve_state_free(&j->st);
     free(j);
     return ok;
+}
+
+static enum MHD_Result api_render(server *srv, struct MHD_Connection *conn, const request *rq)
+{
+    enum MHD_Result res = MHD_NO;
+    job *j = request_job(srv, conn, rq, "render", 0, 0, 0, &res);
+    return j ? run_job(srv, conn, j) : res;
 }
 
 /* POST /api/pick?client=ID&x=PX&y=PY with a view state: what that pixel shows. Answered
  * by the store's render thread (its world as the view state sets it), as a frame is. */
 static enum MHD_Result api_pick(server *srv, struct MHD_Connection *conn, const request *rq)
 {
-    const char *id = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "client");
     const char *xs = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "x");
     const char *ys = MHD_lookup_connection_value(conn, MHD_GET_ARGUMENT_KIND, "y");
     char *e1 = NULL, *e2 = NULL;
     long x = xs ? strtol(xs, &e1, 10) : -1, y = ys ? strtol(ys, &e2, 10) : -1;
     if (!xs || !ys || *e1 || *e2 || x < 0 || y < 0 || x > 1 << 16 || y > 1 << 16)
         return reply_text(conn, 400, "pick: wants x and y, the pixel (whole numbers)\n");
-    int slot = client_slot(srv, id);
-    if (slot == -1)
-        return reply_text(conn, 400, "pick: client wants an id of 8 to 32 hex digits\n");
-    if (slot == -2)
-        return reply_text(conn, 503, "pick: %d clients are busy; try again\n", srv->max_clients);
-    job *j = calloc(1, sizeof *j);
-    if (j == NULL)
-        return reply_text(conn, 500, "out of memory\n");
-    vv_error err = {0};
-    if (vv_serve_state_parse(&j->st, rq->body ? rq->body : "", rq->len, srv->nstores, &err) !=
-        VV_OK) {
-        free(j);
-        return reply_text(conn, 400, "%s\n", err.msg);
-    }
-    j->client = slot;
-    j->pick = 1;
-    j->px = (int)x;
-    j->py = (int)y;
-    j->st.quality = VV_Q_FINAL;
-    submit(srv, j);
-    enum MHD_Result ok = reply(conn, j->status, j->ctype, j->body, j->len, 1, NULL);
-    vv_serve_state_free(&j->st);
-    free(j);
-    return ok;
+    enum MHD_Result res = MHD_NO;
+    job *j = request_job(srv, conn, rq, "pick", 1, (int)x, (int)y, &res);
+    return j ? run_job(srv, conn, j) : res;
 }
 
 static enum MHD_Result api_stores(server *srv, struct MHD_Connection *conn)

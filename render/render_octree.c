@@ -259,7 +259,8 @@ static int outside_clip(const vv__place *pl, const double lo[3], const double hi
 static int node_empty(const selector *S, uint32_t id)
 {
     const vv__cut_desc *d = S->d;
-    if (d->clip_lo) {
+    if (d->clip_lo || (d->cuts && d->cuts->n > 0)) {
+        /* The node's voxel box, against the clip box and the cuts. */
         int level;
         uint32_t c[3];
         vv__brick_coords(d->o, id, &level, c);
@@ -268,19 +269,9 @@ static int node_empty(const selector *S, uint32_t id)
             lo[a] = c[a] * size;
             hi[a] = fmin(lo[a] + size, (double)d->o->dims[a]);
         }
-        if (outside_clip(d->place, lo, hi, d->clip_lo, d->clip_hi))
+        if (d->clip_lo && outside_clip(d->place, lo, hi, d->clip_lo, d->clip_hi))
             return 1;
-    }
-    if (d->cuts && d->cuts->n > 0) {
-        int level;
-        uint32_t c[3];
-        vv__brick_coords(d->o, id, &level, c);
-        double size = (double)d->o->B * (double)(1u << level), lo[3], hi[3];
-        for (int a = 0; a < 3; a++) {
-            lo[a] = c[a] * size;
-            hi[a] = fmin(lo[a] + size, (double)d->o->dims[a]);
-        }
-        if (vv__box_cut_away(d->cuts, lo, hi))
+        if (d->cuts && d->cuts->n > 0 && vv__box_cut_away(d->cuts, lo, hi))
             return 1;
     }
     if (d->brute)

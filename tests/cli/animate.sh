@@ -18,6 +18,23 @@ command -v ffprobe >/dev/null || fail "ffprobe is needed (the ffmpeg package; ru
 "$vv" ingest p.nhdr --labels p-labels.nhdr -o p.vv --brick 16 --quiet >/dev/null || fail "ingest"
 tf1='{"points": [[0, 0, 0, 0, 0], [900, 0, 0, 0, 0], [1100, 0.9, 0.6, 0.5, 0.05], [2100, 1, 1, 0.9, 0.4], [65535, 1, 1, 0.9, 0.4]]}'
 tf2='{"points": [[0, 0, 0, 0, 0], [900, 0, 0, 0, 0], [1100, 0.3, 0.6, 0.9, 0.1], [2100, 1, 0.8, 0.5, 0.8], [65535, 1, 0.8, 0.5, 0.8]]}'
+# PNG rows as stored (filtered): equal bytes, equal images.
+cat >pngrows.py <<'PY'
+import struct, zlib
+def png(path):
+    data = open(path, 'rb').read()
+    assert data[:8] == b'\x89PNG\r\n\x1a\n'
+    i, idat, w = 8, b'', 0
+    while i < len(data):
+        n = struct.unpack('>I', data[i:i + 4])[0]
+        t = data[i + 4:i + 8]
+        if t == b'IHDR':
+            w, h = struct.unpack('>II', data[i + 8:i + 16])
+        if t == b'IDAT':
+            idat += data[i + 8:i + 8 + n]
+        i += 12 + n
+    return w, h, zlib.decompress(idat)
+PY
 echo "$tf1" >tf1.json
 echo "$tf2" >tf2.json
 cat >a.json <<EOF
@@ -43,20 +60,7 @@ r=$(ffprobe -v error -select_streams v:0 -show_entries stream=width,height,r_fra
 "$vv" render p.vv --orbit 120,35,1.8 --tf tf1.json --size 64x48 -o k1.png >/dev/null 2>&1 || fail "render key 1"
 "$vv" render p.vv --orbit 200,-10,1.5 --tf tf2.json --size 64x48 -o k2.png >/dev/null 2>&1 || fail "render key 2"
 "$py" - <<'PY' || fail "key frames"
-import zlib, struct
-def png(path):
-    data = open(path, 'rb').read()
-    assert data[:8] == b'\x89PNG\r\n\x1a\n'
-    i, idat, w = 8, b'', 0
-    while i < len(data):
-        n = struct.unpack('>I', data[i:i + 4])[0]
-        t = data[i + 4:i + 8]
-        if t == b'IHDR':
-            w, h = struct.unpack('>II', data[i + 8:i + 16])
-        if t == b'IDAT':
-            idat += data[i + 8:i + 8 + n]
-        i += 12 + n
-    return w, h, zlib.decompress(idat)  # filtered rows: equal bytes, equal images
+from pngrows import png
 for f, k in ((0, 0), (5, 1), (9, 2)):
     a, b = png('full/%03d.png' % f), png('k%d.png' % k)
     assert a[:2] == (64, 48), a[:2]
@@ -87,19 +91,7 @@ EOF
 echo '{"cuts": [{"type": "plane", "point": [24, 24, 24], "normal": [1, 0, 0]}], "volumes": [{"store": "p.vv", "tf": "tf2.json"}]}' >lc.world.json
 "$vv" render lc.world.json --camera -100,30,70,24,24,24,0,0,1 --size 64x48 -o l2.png >/dev/null 2>&1 || fail "render log 3"
 "$py" - <<'PY' || fail "replayed log"
-import zlib, struct
-def png(path):
-    data = open(path, 'rb').read()
-    i, idat, w = 8, b'', 0
-    while i < len(data):
-        n = struct.unpack('>I', data[i:i + 4])[0]
-        t = data[i + 4:i + 8]
-        if t == b'IHDR':
-            w, h = struct.unpack('>II', data[i + 8:i + 16])
-        if t == b'IDAT':
-            idat += data[i + 8:i + 8 + n]
-        i += 12 + n
-    return w, h, zlib.decompress(idat)
+from pngrows import png
 for f, k in ((0, 0), (10, 1), (24, 2)):
     assert png('replay/%03d.png' % f) == png('l%d.png' % k), 'replayed frame %d differs from the logged view %d' % (f, k)
 assert len(set(png('replay/005.png')[2])) > 20, 'frame 5 looks blank'

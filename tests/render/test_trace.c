@@ -9,6 +9,7 @@
 #include <math.h>
 
 #include "label_store.h"
+#include "phantom_store.h"
 #include "render_private.h"
 #include "vv_datasets.h"
 #include "vv_preprocess.h"
@@ -16,21 +17,9 @@
 
 static char phantom_path[4400];
 
-/* The 64^3 phantom in bricks of 16. */
 static int make_phantom(vv_error *e)
 {
-    char prefix[4200], in[4300];
-    snprintf(prefix, sizeof prefix, "%s", vv_test_path("head"));
-    vv_phantom_desc pd = {.dims = {64, 64, 64}, .seed = 11, .prefix = prefix, .quiet = 1};
-    int rc = vv_phantom_write(&pd, e);
-    if (rc != VV_OK)
-        return rc;
-    snprintf(in, sizeof in, "%s.nhdr", prefix);
-    snprintf(phantom_path, sizeof phantom_path, "%s.vv", prefix);
-    vv_ingest_desc d = {.out = phantom_path, .brick = 16, .quiet = 1};
-    d.scalar.path = in;
-    vv_ingest_report rep;
-    return vv_ingest_run(&d, &rep, e);
+    return phantom_store_make(phantom_path, sizeof phantom_path, e);
 }
 
 static int draw_with(const vv_world *w, const vv_view *v, const vv_render_settings *s,
@@ -269,6 +258,16 @@ static int scene(vv_world_file *wf, const char *name, const char *lights, vv_err
     return open_world_text(wf, name, doc, e);
 }
 
+/* The scene's camera: from the front left, a little above, 96 x 72. */
+static vv_view scene_view(const vv_world *w)
+{
+    vv_view v = {.width = 96, .height = 72, .fov_deg = 30};
+    double lo[3], hi[3];
+    vv_world_box(w, lo, hi);
+    vv_view_orbit(&v, lo, hi, -25, 20, 1.2);
+    return v;
+}
+
 static void write_octahedron_ball(const char *path)
 {
     /* A coarse ball (an octahedron subdivided twice, 128 triangles) at (32, 32, 90). */
@@ -353,10 +352,7 @@ static void lights_add(void)
     vv_render_settings s;
     settings(&s);
     s.bounces = 1;
-    vv_view v = {.width = 96, .height = 72, .fov_deg = 30};
-    double lo[3], hi[3];
-    vv_world_box(&w[0]->world, lo, hi);
-    vv_view_orbit(&v, lo, hi, -25, 20, 1.2);
+    vv_view v = scene_view(&w[0]->world);
     vv_image im[4] = {{0}}, ref = {0};
     for (int k = 0; k < 4; k++)
         REQUIRE_OK(draw(&w[k]->world, &v, &s, &im[k]), &e);
@@ -412,10 +408,7 @@ static void out_of_core(void)
                &e);
     vv_render_settings s;
     settings(&s);
-    vv_view v = {.width = 96, .height = 72, .fov_deg = 30};
-    double lo[3], hi[3];
-    vv_world_box(&wf->world, lo, hi);
-    vv_view_orbit(&v, lo, hi, -25, 20, 1.2);
+    vv_view v = scene_view(&wf->world);
     vv_renderer_desc big = {.gpu_index = -1},
                      small = {.gpu_index = -1, .gpu_cache_bytes = 24 * 18 * 18 * 18 * 2};
     vv_image in = {0}, ooc = {0}, cin = {0}, cooc = {0};

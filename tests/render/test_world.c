@@ -9,6 +9,7 @@
 #include <math.h>
 
 #include "label_store.h"
+#include "phantom_store.h"
 #include "render_private.h"
 #include "vv_datasets.h"
 #include "vv_preprocess.h"
@@ -19,21 +20,7 @@ static char store_path[4400];
 /* The 64^3 phantom in bricks of 16, once per case. */
 static int make_store(vv_error *e)
 {
-    char prefix[4200], in[4300];
-    snprintf(prefix, sizeof prefix, "%s", vv_test_path("head"));
-    vv_phantom_desc pd = {.dims = {64, 64, 64}, .seed = 11, .prefix = prefix, .quiet = 1};
-    int rc = vv_phantom_write(&pd, e);
-    if (rc != VV_OK)
-        return rc;
-    snprintf(in, sizeof in, "%s.nhdr", prefix);
-    snprintf(store_path, sizeof store_path, "%s.vv", prefix);
-    vv_ingest_desc d = {0};
-    d.scalar.path = in;
-    d.out = store_path;
-    d.brick = 16;
-    d.quiet = 1;
-    vv_ingest_report rep;
-    return vv_ingest_run(&d, &rep, e);
+    return phantom_store_make(store_path, sizeof store_path, e);
 }
 
 /* The case's store, and a TF preset for it. */
