@@ -8,6 +8,7 @@
 #include <sys/stat.h>
 
 #include "render_cli.h"
+#include "vv_mpi.h"
 
 const char vv_usage_lightfield[] =
     "usage: volvault lightfield STORE|WORLD.json --display FILE -o DIR [options]\n"
@@ -96,6 +97,7 @@ typedef struct lf_render {
     int independent;
     uint64_t loads; /* bricks read, over all renderers */
     double ms;
+    const vv_mpi_part *part; /* under MPI: this rank's region (sort-last), else NULL */
 } lf_render;
 
 static int view_rgb(lf_render *L, const vv_view *v, uint8_t *rgb, vv_error *err)
@@ -115,6 +117,11 @@ static int view_rgb(lf_render *L, const vv_view *v, uint8_t *rgb, vv_error *err)
     double t0 = vv_now();
     int rc = vv_renderer_converge(r, v, &L->o->s, L->o->max_wait, &img, &st, err);
     vv_print_failures(r);
+    if (rc == VV_OK && L->part) {
+        uint64_t bytes;
+        double ms;
+        rc = vv_mpi_composite(L->part, v, &img, &bytes, &ms, err);
+    }
     L->ms += (vv_now() - t0) * 1e3;
     L->loads += vv_renderer_loads(r) - before;
     if (rc == VV_OK)
@@ -163,14 +170,49 @@ int vv_cmd_lightfield(int argc, char **argv)
         vv_display_free(&d);
         return 1;
     }
+    /* Under MPI (quilts): each rank its region of every view, composited sort-last; rank 0
+     * writes. A projector's rays start along a line, so a split plane has no one order for
+     * them: displays are drawn by one process. */
+    const int ranks = vv_mpi_size(), rank = vv_mpi_rank();
+    if (rank != 0)
+        l.quiet = 1; /* one progress bar, rank 0's */
+    if (ranks > 1 && (l.display || o.s.trace || o.s.mode == VV_MODE_MIP ||
+                      o.s.labels == VV_LABELS_OUTLINE)) {
+        vv_log_error("lightfield: %s: on %d ranks only quilts are drawn (not displays), and not "
+                     "MIP, outlines or the ray tracer (run alone)", o.store, ranks);
+        vv_display_free(&d);
+        vv_mpi_abort(1);
+        return 1;
+    }
     render_scene sc;
     if (vv_render_scene_open(&sc, &o, "lightfield")) {
         vv_display_free(&d);
+        vv_mpi_abort(1);
         return 1;
+    }
+    vv_mpi_part part;
+    if (ranks > 1) {
+        if (sc.w.surface_count > 0 &&
+            vv_error_set(&err, VV_EINVAL, 0, "surfaces are drawn by one process") != VV_OK) {
+            vv_log_error("lightfield: %s: %s", o.store, err.msg);
+            vv_render_scene_close(&sc);
+            vv_mpi_abort(1);
+            return 1;
+        }
+        if (vv_mpi_partition(&sc.w, &part, &err) != VV_OK) {
+            vv_log_error("lightfield: %s: %s", o.store, err.msg);
+            vv_render_scene_close(&sc);
+            vv_mpi_abort(1);
+            return 1;
+        }
+        o.s.clip = 1;
+        memcpy(o.s.clip_lo, part.lo, sizeof part.lo);
+        memcpy(o.s.clip_hi, part.hi, sizeof part.hi);
     }
     int rc = 1;
     uint8_t **proj = NULL, *frame = NULL, *quilt = NULL, *view = NULL;
-    lf_render L = {.sc = &sc, .o = &o, .independent = l.independent};
+    lf_render L = {.sc = &sc, .o = &o, .independent = l.independent,
+                   .part = ranks > 1 ? &part : NULL};
     vv_progress pg;
     char path[4400];
     double t0 = vv_now();
@@ -230,11 +272,15 @@ int vv_cmd_lightfield(int argc, char **argv)
                 vv_progress_update(&pg, (uint64_t)++done_views);
         }
         snprintf(path, sizeof path, "%s/quilt.png", o.out);
-        if (vv_png_write_rgb8(path, C * w, R * h, quilt, &err) != VV_OK)
+        if (rank == 0 && vv_png_write_rgb8(path, C * w, R * h, quilt, &err) != VV_OK)
             goto fail;
     }
     if (!l.quiet)
         vv_progress_end(&pg);
+    if (rank != 0) {
+        rc = 0;
+        goto done;
+    }
     double secs = vv_now() - t0;
     char rss[32];
     printf("light field of %s -> %s:", o.store, o.out);
@@ -257,6 +303,7 @@ fail:
     if (!l.quiet)
         vv_progress_end(&pg);
     vv_log_error("lightfield: %s", err.msg);
+    vv_mpi_abort(1);
 done:
     if (proj)
         for (int i = 0; i < d.projectors; i++)

@@ -2,9 +2,9 @@
 # Sort-last rendering on MPI (docs/SCALE.md), oversubscribed on this machine's cores:
 # `mpirun -np 1, 2, 4 volvault render` of the 64^3 phantom (DVR and label surfaces) and of a
 # world of two overlapping semi-transparent volumes (the compositing order across ranks)
-# against the single-process image (PSNR >= 45 dB, not blank); a rank count that is not a
-# power of two and a rank that fails end the run with one clear line and a non-zero exit,
-# not a hang.
+# and a light-field quilt against the single-process image (PSNR >= 45 dB, not blank); a
+# rank count that is not a power of two and a rank that fails end the run with one clear
+# line and a non-zero exit, not a hang.
 # Usage: mpi.sh VOLVAULT
 set -u
 vv=$1
@@ -92,6 +92,13 @@ for n in 1 2 4; do
     mpi "$n" "$vv" render ov.world.json --no-jitter -o w$n-mpi.png >out.txt 2>&1 ||
         { cat out.txt; fail "mpirun -np $n world"; }
     check "two overlapping semi-transparent volumes, $n rank(s)" w1.png w$n-mpi.png
+done
+# A light-field quilt (6 views) on 2 and 4 ranks against the single process's.
+"$vv" lightfield p.vv --tf ct-bone --quilt 3x2 --size 48x48 -o lf1 --quiet >/dev/null || fail "lightfield alone"
+for n in 2 4; do
+    mpi "$n" "$vv" lightfield p.vv --tf ct-bone --quilt 3x2 --size 48x48 -o lf$n --quiet \
+        >out.txt 2>&1 || { cat out.txt; fail "mpirun -np $n lightfield"; }
+    check "a 3x2 quilt, $n ranks" lf1/quilt.png lf$n/quilt.png
 done
 # The regions of 4 ranks differ (each draws its own bricks).
 mpi 4 "$vv" render p.vv --tf ct-bone "${opts[@]}" -o x.png >out.txt 2>&1 || fail "np 4 again"
