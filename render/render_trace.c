@@ -112,6 +112,12 @@ int vv__trace_setup(vv__trace *t, const vv_world *w, const vv__mesh_bvh *bvh,
         t->n[k] = (int)ceil((hi[k] - lo[k]) / t->h - 1e-6) + 3;
     }
     t->eps = (float)(1e-4 * sqrt(diag));
+    double bytes = 4.0 * t->n[0] * t->n[1] * t->n[2] * (t->nl > 0 ? t->nl : 1);
+    if (t->shadows && bytes > 1024.0 * 1024 * 1024)
+        return vv_error_set(err, VV_EBUDGET, 0,
+                            "shadow grids of %.0f MiB (%d x %d x %d points, %d lights): lower "
+                            "--shadow-res",
+                            bytes / (1024.0 * 1024), t->n[0], t->n[1], t->n[2], t->nl);
     for (int l = 0; l < t->nl; l++)
         plan(t, l);
     return VV_OK;
