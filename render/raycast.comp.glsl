@@ -1138,10 +1138,13 @@ void overlap(float s, inout float t, float te)
         vec4 hnr[MAXS]; // normal, reflectance
 #endif
         int nh = 0;
+        float skip = 1e30; // grid steps no surface can cross from here (vv__surf_skip)
         for (int k = 0; k < nsurf; k++) {
             if (t < sa[k] || t >= sb[k])
                 continue;
             float f = surf_eval(k, ray_o + ray_d * t);
+            float L = csg[20 * k + 14];
+            skip = min(skip, L > 0.0 ? floor(0.9 * abs(f) / (L * dt)) : 0.0);
             if (sprev[k] < 0.0 && f >= 0.0 && t - dt >= sa[k]) {
                 vec4 c;
                 float th = surf_hit(k, ray_o, ray_d, t, dt, view, c);
@@ -1300,7 +1303,17 @@ void overlap(float s, inout float t, float te)
         }
         if (asum > 0.0)
             acc = over(acc, vec4(csum / asum, 1.0 - keep));
-        t += dt;
+        float n = 1.0;
+#if WSURF
+        // No volume's box holds t: surface-only samples that no surface can cross between are
+        // skipped, up to the segment's end (the grid stays the same).
+        bool inside = false;
+        for (int i = 0; i < na; i++)
+            inside = inside || (ta[i] <= t && t < tb[i]);
+        if (!inside && skip < 1e29)
+            n = max(1.0, min(skip, floor((te - t) / dt)));
+#endif
+        t += n * dt;
     }
 }
 

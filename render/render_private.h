@@ -587,6 +587,16 @@ void vv__outline_apply(vv_image *img, const uint32_t *ids, const vv_label_lut *c
  * 3 only B, 4 different ids. */
 int vv__compare_class(const vv_label_lut *lut, uint32_t a, uint32_t b);
 
+/* A bound of |grad F'| of surface s over its bounds (0: none, no skipping). Where only
+ * surfaces are (no volume box holds the sample), both renderers skip the samples of the
+ * grid that lie within |F'| / bound of the last one: there no surface can cross. */
+float vv__surf_lipschitz(const vv_world *w, int s);
+/* The samples of the step dt such a sample may skip: floor(0.9 |F'| / (L dt)), 0 when L is
+ * 0 (then every sample is taken). */
+static inline float vv__surf_skip(float f, float L, float dt)
+{
+    return L > 0 ? floorf(0.9f * fabsf(f) / (L * dt)) : 0.0f;
+}
 /* The world shader's sample distance for surfaces: step times the finest world voxel. */
 float vv__surf_step(const vv_world *w, double step_vox);
 /* The surfaces' table as the world shader reads it (vv__csg_floats: count, then fill). */

@@ -296,6 +296,7 @@ typedef struct wsurf {
     const vv__shade *light;
     const vv__mesh_bvh *bvh; /* the meshes (ntris 0: none) */
     const vv__trace *tr;     /* the ray tracer, or NULL */
+    float lip[MAXS];         /* vv__surf_lipschitz of each surface */
 } wsurf;
 
 /* The hit a surface or mesh leaves for the ray tracer: its unit normal, reflectance and
@@ -758,14 +759,15 @@ static void cast_once(const rvol *V, int nv, const wsurf *S, const vv_render_set
                     dt = fminf(dt, step / L.len[i]);
             if (dt > 1e29f)
                 dt = S->step;
-            for (; t < te && !ray_done(&R); t += dt) {
-                float ht[MAXS], hc[MAXS][4], pw[3];
+            for (float n = 1; t < te && !ray_done(&R); t += n * dt) {
+                float ht[MAXS], hc[MAXS][4], pw[3], skip = 1e30f;
                 int nh = 0;
                 ray_at(o, d, t, pw);
                 for (int k = 0; k < w->surface_count; k++) {
                     if (t < sa[k] || t >= sb[k])
                         continue;
                     float f = vv_surface_eval(w, k, pw);
+                    skip = fminf(skip, vv__surf_skip(f, S->lip[k], dt));
                     if (sprev[k] < 0 && f >= 0 && t - dt >= sa[k]) {
                         float c[4];
                         rhit h;
@@ -811,6 +813,14 @@ static void cast_once(const rvol *V, int nv, const wsurf *S, const vv_render_set
                     float c[4] = {csum[0] / asum, csum[1] / asum, csum[2] / asum, 1.0f - keep};
                     over(R.acc, c);
                 }
+                /* Where no volume's box holds t, the samples no surface can cross are
+                 * skipped (as the shader does). */
+                int inside = 0;
+                for (int i = 0; i < L.n; i++)
+                    inside |= L.ta[i] <= t && t < L.tb[i];
+                n = 1;
+                if (!inside && skip < 1e29f)
+                    n = fmaxf(1.0f, fminf(skip, floorf((te - t) / dt)));
             }
         }
         sg = te;
@@ -1022,6 +1032,8 @@ int vv_render_reference(vv_image *out, const vv_world *w, const vv_view *v,
     if (rc == VV_OK)
         rc = vv__mesh_bvh_build(&bvh, w, err);
     wsurf S = {.w = w, .step = vv__surf_step(w, s->step_vox), .light = &V[0].sh, .bvh = &bvh};
+    for (int k = 0; k < w->surface_count && k < MAXS; k++)
+        S.lip[k] = vv__surf_lipschitz(w, k);
     vv__trace tr = {0};
     if (rc == VV_OK && s->trace && (rc = vv__trace_setup(&tr, w, &bvh, s, err)) == VV_OK) {
         segctx sc = {V, nv, w, &tr, s->mode == VV_MODE_ISO};

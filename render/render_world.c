@@ -1259,6 +1259,34 @@ float vv_surface_eval(const vv_world *w, int s, const float p[3])
     return sp > 0 ? st[0] : -1.0f;
 }
 
+/* A bound of |grad F'| of surface s over its bounds box (the skip of surface-only samples,
+ * vv__surf_lipschitz in render_private.h); 0 when there is none (perturbed primitives). The
+ * gradient of a quadric is linear, so its length is largest at a corner of the box; min, max
+ * and negation keep the largest of their operands' bounds. */
+float vv__surf_lipschitz(const vv_world *w, int s)
+{
+    const vv_surface *sf = &w->surfaces[s];
+    const vv_csg *g = &w->csg;
+    double L = 0;
+    for (int i = sf->op0; i < sf->op0 + sf->nops; i++) {
+        if (g->op[i][0] != VV_CSG_PRIM)
+            continue;
+        int q = g->op[i][1];
+        if (g->qpert[q][1] > 0)
+            return 0;
+        const double *c = g->q[q];
+        for (int k = 0; k < 8; k++) {
+            double x = k & 1 ? sf->hi[0] : sf->lo[0], y = k & 2 ? sf->hi[1] : sf->lo[1],
+                   z = k & 4 ? sf->hi[2] : sf->lo[2];
+            double gx = 2 * c[0] * x + c[3] * y + c[5] * z + c[6];
+            double gy = 2 * c[1] * y + c[3] * x + c[4] * z + c[7];
+            double gz = 2 * c[2] * z + c[4] * y + c[5] * x + c[8];
+            L = fmax(L, sqrt(gx * gx + gy * gy + gz * gz));
+        }
+    }
+    return isfinite(L) ? (float)L : 0.0f;
+}
+
 size_t vv__csg_floats(const vv_world *w, float *out, int *quad0, int *pert0, int *op0)
 {
     const vv_csg *g = &w->csg;
@@ -1281,7 +1309,8 @@ size_t vv__csg_floats(const vv_world *w, float *out, int *quad0, int *pert0, int
         o[5] = (float)sf->kd;
         o[6] = (float)sf->ks;
         o[7] = (float)sf->shininess;
-        o[14] = o[15] = 0;
+        o[14] = vv__surf_lipschitz(w, s);
+        o[15] = 0;
         o[16] = (float)sf->op0;
         o[17] = (float)sf->nops;
         o[18] = sf->hidden ? 1.0f : 0.0f;
