@@ -149,6 +149,7 @@ int vv_cmd_ingest(int argc, char **argv)
     vv_args_init(&a, argc, argv, "ingest");
     vv_ingest_desc d = {0};
     const char *ltype = NULL, *l2type = NULL, *arg;
+    int verbose = 0;
     uint64_t v;
     while ((arg = vv_args_next(&a)) != NULL && !a.bad) {
         int matched;
@@ -188,7 +189,7 @@ int vv_cmd_ingest(int argc, char **argv)
         else if (vv_args_flag(&a, arg, "--quiet"))
             d.quiet = 1;
         else if (vv_args_flag(&a, arg, "--verbose"))
-            vv_log_set_verbose(1);
+            verbose = 1;
         else if (vv_args_opt(&a, arg, "--window")) {
             if (a.value && (vv_parse_doubles(a.value, d.window, 2) != VV_OK ||
                             !(d.window[1] > d.window[0])))
@@ -239,6 +240,12 @@ int vv_cmd_ingest(int argc, char **argv)
         printf("nothing to resume: %s is complete\n", d.out);
         return 0;
     }
+    if (verbose)
+        vv_log_info("ingest stages: bricker waited %.2f s for workers; workers waited %.2f s "
+                    "for bricks and %.2f s for the writer; writer idle %.2f s, puts %.2f s, "
+                    "commits %.2f s",
+                    rep.wait_bricker, rep.wait_workers, rep.wait_workers_writer, rep.writer_idle,
+                    rep.seconds_put, rep.seconds_commit);
     if (rep.resumed)
         printf("resumed: %llu bricks were already committed\n",
                (unsigned long long)rep.bricks_skipped);

@@ -1911,11 +1911,12 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
             pthread_join(g->writer, NULL);
             __atomic_store_n(&g->stop_trickle, 1, __ATOMIC_RELEASE);
             pthread_join(g->trickler, NULL);
-            vv_log_debug("ingest stages: bricker waited %.2f s for workers; workers waited "
-                         "%.2f s for bricks and %.2f s for the writer; writer idle %.2f s, "
-                         "puts %.2f s, commits %.2f s",
-                         g->work.wait_push, g->work.wait_pop, g->done.wait_push,
-                         g->done.wait_pop, g->t_put, g->t_commit);
+            rep->wait_bricker = g->work.wait_push;
+            rep->wait_workers = g->work.wait_pop;
+            rep->wait_workers_writer = g->done.wait_push;
+            rep->writer_idle = g->done.wait_pop;
+            rep->seconds_put = g->t_put;
+            rep->seconds_commit = g->t_commit;
         }
         free(wa);
         if (!d->quiet)

@@ -168,6 +168,10 @@ typedef struct vv_ingest_report {
     int resumed;             /* an interrupted ingest was finished */
     uint64_t bricks_skipped; /* bricks it had committed, not written again */
     int already_complete;    /* --resume found OUT complete and nothing interrupted */
+    /* Where the pipeline's stages waited (s): the bricker for the workers, the workers for
+     * bricks and for the writer, the writer for compressed bricks; its puts and commits. */
+    double wait_bricker, wait_workers, wait_workers_writer, writer_idle;
+    double seconds_put, seconds_commit;
 } vv_ingest_report;
 
 /* Memory an ingest of this grid needs when it reads whole slices: the sliding windows of

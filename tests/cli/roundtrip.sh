@@ -38,6 +38,8 @@ check labels_bit_exact cmp l.raw ph-labels.raw
 check extract_nrrd "$vv" extract ph.vv -o s.nrrd
 check nrrd_payload sh -c "tail -c $((70 * 50 * 41 * 2)) s.nrrd | cmp - ph.raw"
 check nrrd_reingest "$vv" ingest s.nrrd -o s.vv --quiet
+# --verbose: the stages' waits, printed by the command (the library only reports them).
+check ingest_verbose sh -c "'$vv' ingest s.nrrd -o sv.vv --quiet --verbose 2>&1 | grep -q 'ingest stages: bricker waited'"
 check extract_again "$vv" extract s.vv -o s2.raw
 check reingest_bit_exact cmp s2.raw ph.raw
 # A box: rows 10..19 of slices 5..6, the whole x range.
