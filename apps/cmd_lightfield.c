@@ -199,15 +199,12 @@ int vv_cmd_lightfield(int argc, char **argv)
             vv_mpi_abort(1);
             return 1;
         }
-        if (vv_mpi_partition(&sc.w, &part, &err) != VV_OK) {
+        if (vv_mpi_partition(&sc.w, &part, &o.s, &err) != VV_OK) {
             vv_log_error("lightfield: %s: %s", o.store, err.msg);
             vv_render_scene_close(&sc);
             vv_mpi_abort(1);
             return 1;
         }
-        o.s.clip = 1;
-        memcpy(o.s.clip_lo, part.lo, sizeof part.lo);
-        memcpy(o.s.clip_hi, part.hi, sizeof part.hi);
     }
     int rc = 1;
     uint8_t **proj = NULL, *frame = NULL, *quilt = NULL, *view = NULL;

@@ -665,14 +665,10 @@ int vv_cmd_render(int argc, char **argv)
                          o.store, ranks);
             goto fail_all;
         }
-        if (vv_mpi_partition(&sc.w, &part, &err) != VV_OK) {
+        if (vv_mpi_partition(&sc.w, &part, &o.s, &err) != VV_OK) {
             vv_log_error("render: %s: %s", o.store, err.msg);
             goto fail_all;
         }
-        /* Rays clipped to the region, and only its bricks loaded. */
-        o.s.clip = 1;
-        memcpy(o.s.clip_lo, part.lo, sizeof part.lo);
-        memcpy(o.s.clip_hi, part.hi, sizeof part.hi);
     }
     drawer dr = {.w = w, .r = sc.r, .reference = o.reference, .max_wait = o.max_wait};
     for (int i = 0; i < o.frames; i++) {

@@ -137,21 +137,17 @@ static int brick_points(const vv_world *w, bpoint **out, size_t *n, vv_error *er
             }
             uint64_t c[3] = {k % g[0], k / g[0] % g[1], k / (g[0] * g[1])};
             double vc[3];
-            for (int a = 0; a < 3; a++) {
-                double hi = fmin((double)((c[a] + 1) * B), (double)m->dims[a]);
-                vc[a] = 0.5 * ((double)(c[a] * B) + hi) * m->spacing[a];
-            }
-            bpoint *q = &(*out)[(*n)++];
-            for (int r = 0; r < 3; r++)
-                q->p[r] = v->matrix[4 * r] * vc[0] + v->matrix[4 * r + 1] * vc[1] +
-                          v->matrix[4 * r + 2] * vc[2] + v->matrix[4 * r + 3] + v->translate[r];
+            for (int a = 0; a < 3; a++)
+                vc[a] = 0.5 * ((double)(c[a] * B) + fmin((double)((c[a] + 1) * B),
+                                                         (double)m->dims[a]));
+            vv_world_voxel_point(w, i, vc, (*out)[(*n)++].p);
         }
         free(nodes);
     }
     return VV_OK;
 }
 
-int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_error *err)
+int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_render_settings *s, vv_error *err)
 {
     int n = vv_mpi_size(), r = vv_mpi_rank();
     memset(p, 0, sizeof *p);
@@ -201,6 +197,9 @@ int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_error *err)
         cnt = half;
     }
     free(pts);
+    s->clip = 1;
+    memcpy(s->clip_lo, p->lo, sizeof p->lo);
+    memcpy(s->clip_hi, p->hi, sizeof p->hi);
     return VV_OK;
 }
 

@@ -30,8 +30,9 @@ typedef struct vv_mpi_part {
     double pos[VV_MPI_MAX_DEPTH];
 } vv_mpi_part;
 
-/* The part of this rank (size a power of two); VV_EINVAL otherwise. */
-int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_error *err);
+/* The part of this rank (size a power of two; VV_EINVAL otherwise), and s clipped to it:
+ * rays clipped to the region, only its bricks loaded (vv_render_settings.clip). */
+int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_render_settings *s, vv_error *err);
 
 /* Composites the ranks' premultiplied images of view v (each the render of its region) by
  * binary swap in the kd-tree's view order; rank 0 receives the whole image in img, the others

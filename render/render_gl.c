@@ -1746,6 +1746,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     int split = surf;
     for (int k = 0; k < f->nvol; k++)
         split &= f->vols[k].bound == 0;
+    /* (Nor when rays reflect: a reflected ray may reach a surface from any block.) */
+    split &= !(f->trace && f->trace->bounces > 0);
     int all = 0;
     long nfirst = 0;
     long nb = block_list(g, f, split, &nfirst, &all);

@@ -51,10 +51,8 @@ static int pick_volume(const vv_world *w, int vi, const float o[3], const float 
     const vv_store_meta *m = vv_store_meta_get(vd->store);
     vv__place pl;
     vv__place_make(&pl, vd, m);
-    vv_render_settings s;
-    vv_render_settings_default(&s);
-    vv__shade sh;
-    vv__shade_setup(&sh, w, vi, &s);
+    vv__cuts cuts;
+    vv__cuts_setup(&cuts, w, vi);
     float a[3], u[3], lo[3] = {0, 0, 0}, hi[3], t0, t1;
     for (int i = 0; i < 3; i++) {
         const double *r = pl.w2v + 4 * i;
@@ -85,7 +83,7 @@ static int pick_volume(const vv_world *w, int vi, const float o[3], const float 
             q[k] = (int64_t)floorf(p[k]);
             q[k] = q[k] < 0 ? 0 : q[k] >= (int64_t)m->dims[k] ? (int64_t)m->dims[k] - 1 : q[k];
         }
-        if (sh.cuts.n > 0 && vv__cut_away(&sh.cuts, p))
+        if (cuts.n > 0 && vv__cut_away(&cuts, p))
             continue;
         float v, rgba[4];
         if (voxel_at(&c, q, &v, err) != VV_OK) {

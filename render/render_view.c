@@ -242,6 +242,13 @@ void vv__place_make(vv__place *p, const vv_volume_desc *v, const vv_store_meta *
     p->scale = cbrt(fabs(det) / (m->spacing[0] * m->spacing[1] * m->spacing[2]));
 }
 
+void vv_world_voxel_point(const vv_world *w, int i, const double p[3], double out[3])
+{
+    vv__place pl;
+    vv__place_make(&pl, &w->volumes[i], vv_store_meta_get(w->volumes[i].store));
+    vv__place_point(pl.v2w, p, out);
+}
+
 void vv__vray_make(vv__vray *r, const float o[3], const float d[3], const vv__place *p)
 {
     const double *w = p->w2v;

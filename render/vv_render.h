@@ -456,6 +456,8 @@ typedef struct vv_render_settings {
 void vv_render_settings_default(vv_render_settings *s);
 /* Fills a world of one volume with default shading and a headlight. */
 void vv_world_single(vv_world *w, vv_store *store, const vv_tf *tf);
+/* The world point of volume i's level-0 voxel position p (voxel i's centre at i + 0.5). */
+void vv_world_voxel_point(const vv_world *w, int i, const double p[3], double out[3]);
 /* World box of volume i (the bounding box of its transformed corners). */
 void vv_world_volume_box(const vv_world *w, int i, double box_min[3], double box_max[3]);
 

@@ -65,7 +65,7 @@ vv_test_suite(world render/test_world.c TIMEOUT 600 LABELS "gl"
 target_include_directories(test_world PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(anim render/test_anim.c CASES interpolation refusals)
 vv_test_suite(trace render/test_trace.c TIMEOUT 600 LABELS "gl"
-  CASES shadow_shape mirror lights_add out_of_core refusals pick)
+  CASES shadow_shape mirror lights_add out_of_core refusals pick many_volumes)
 target_include_directories(test_trace PRIVATE ${CMAKE_SOURCE_DIR}/render)
 vv_test_suite(one render/test_one.c TIMEOUT 600 LABELS "gl"
   CASES world_of_one)

@@ -438,6 +438,49 @@ static void out_of_core(void)
     free(wf);
 }
 
+/* A world of three volumes (two overlapping) beside a mirror sphere, two lights with
+ * shadows: against the CPU reference; the reflected rays reach every volume. */
+static void many_volumes(void)
+{
+    vv_error e = {0};
+    REQUIRE_OK(make_phantom(&e), &e);
+    char doc[8192];
+    snprintf(doc, sizeof doc,
+             "{\"background\": [0.1, 0.1, 0.15], \"lights\": [{\"type\": \"directional\", "
+             "\"direction\": [0.3, -1, 0.5]}, {\"type\": \"point\", \"position\": [40, -80, "
+             "120], \"color\": [0.5, 0.6, 1]}], \"volumes\": [{\"store\": \"%s\", \"tf\": "
+             "\"ct-soft\"}, {\"store\": \"%s\", \"tf\": \"ct-bone\", \"transform\": "
+             "{\"translate\": [30, 20, 0]}}, {\"store\": \"%s\", \"tf\": \"ct-bone\", "
+             "\"transform\": {\"translate\": [0, 0, 80]}}], \"surfaces\": [{\"shape\": "
+             "{\"sphere\": {\"center\": [130, 32, 40], \"radius\": 26}}, \"reflectance\": "
+             "0.8, \"bounds\": {\"min\": [103, 5, 13], \"max\": [157, 59, 67]}}]}",
+             phantom_path, phantom_path, phantom_path);
+    vv_world_file *wf = calloc(1, sizeof *wf);
+    REQUIRE_OK(open_world_text(wf, "many.world.json", doc, &e), &e);
+    vv_render_settings s;
+    settings(&s);
+    vv_view v = scene_view(&wf->world);
+    vv_image img = {0}, ref = {0}, flat = {0};
+    REQUIRE_OK(draw(&wf->world, &v, &s, &img), &e);
+    REQUIRE_OK(vv_render_reference(&ref, &wf->world, &v, &s, &e), &e);
+    s.bounces = 0;
+    REQUIRE_OK(draw(&wf->world, &v, &s, &flat), &e);
+    CHECK_SHOWN(&img);
+    CHECK_SHOWN(&ref);
+    double pr = vv_image_psnr(&img, &ref, wf->world.background);
+    double pb = vv_image_psnr(&img, &flat, wf->world.background);
+    printf("three volumes and a mirror: %.1f dB against the CPU reference; %.1f dB against the "
+           "image without reflections\n",
+           pr, pb);
+    CHECK(pr >= 40);
+    CHECK(pb < 35);
+    vv_image_free(&img);
+    vv_image_free(&ref);
+    vv_image_free(&flat);
+    vv_world_file_free(wf);
+    free(wf);
+}
+
 /* Picking: along a pixel's ray the nearest of a volume (where its opacity reaches one half),
  * a surface and a mesh; their world points against the analytic ones. */
 static void pick(void)
@@ -452,8 +495,13 @@ static void pick(void)
     REQUIRE_OK(vv_renderer_create(&r, &wf->world, &rd, &e), &e);
     /* Looking down -z through the ball's centre, then through the mirror sphere's (centre
      * (100, 32, 32), radius 24), then at the phantom from the side, then past everything. */
-    vv_view v = {.width = 64, .height = 64, .ortho = 1, .ortho_height = 64,
-                 .eye = {32, 32, 300}, .center = {32, 32, 0}, .up = {0, 1, 0}};
+    vv_view v = {.width = 64,
+                 .height = 64,
+                 .ortho = 1,
+                 .ortho_height = 64,
+                 .eye = {32, 32, 300},
+                 .center = {32, 32, 0},
+                 .up = {0, 1, 0}};
     vv_pick pk;
     REQUIRE_OK(vv_renderer_pick(r, &v, 32, 32, 0.5, &pk, &e), &e);
     printf("pick: mesh %d at (%.2f, %.2f, %.2f)\n", pk.index, pk.world[0], pk.world[1],
@@ -468,8 +516,13 @@ static void pick(void)
     CHECK_EQ(pk.kind, VV_PICK_SURFACE);
     double dx = pk.world[0] - 100, dy = pk.world[1] - 32; /* the pixel's centre */
     CHECK(fabs(pk.world[2] - (32 + sqrt(24 * 24 - dx * dx - dy * dy))) < 0.01);
-    vv_view side = {.width = 64, .height = 64, .ortho = 1, .ortho_height = 64,
-                    .eye = {32, -300, 32}, .center = {32, 32, 32}, .up = {0, 0, 1}};
+    vv_view side = {.width = 64,
+                    .height = 64,
+                    .ortho = 1,
+                    .ortho_height = 64,
+                    .eye = {32, -300, 32},
+                    .center = {32, 32, 32},
+                    .up = {0, 0, 1}};
     REQUIRE_OK(vv_renderer_pick(r, &side, 32, 32, 0.5, &pk, &e), &e);
     printf("pick: volume %d at voxel (%lld, %lld, %lld), value %.0f, world y %.2f\n", pk.index,
            (long long)pk.voxel[0], (long long)pk.voxel[1], (long long)pk.voxel[2], pk.value,
@@ -525,7 +578,8 @@ int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
         {"shadow_shape", shadow_shape}, {"mirror", mirror},     {"lights_add", lights_add},
-        {"out_of_core", out_of_core},   {"refusals", refusals},           {"pick", pick},
+        {"out_of_core", out_of_core},   {"refusals", refusals}, {"pick", pick},
+        {"many_volumes", many_volumes},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
