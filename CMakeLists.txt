@@ -101,6 +101,7 @@ add_library(volvault_core STATIC
   store/store_meta.c
   store/store_bdb.c
   store/store_region.c
+  store/store_shard.c
   store/store_verify.c
   preprocess/reader.c
   preprocess/reader_nrrd.c

@@ -4,6 +4,7 @@
 
 #include "cli.h"
 #include "vv_datasets.h"
+#include "vv_mpi.h"
 #include "vv_preprocess.h"
 
 const char vv_usage_ingest[] =
@@ -76,7 +77,14 @@ const char vv_usage_ingest[] =
     "                        bricks already committed are not written again, and the store\n"
     "                        comes out the same as an uninterrupted ingest's\n"
     "  --quiet               no progress bar\n"
-    "  --verbose             also print where the pipeline's stages waited\n";
+    "  --verbose             also print where the pipeline's stages waited\n"
+    "\n"
+    "Under mpirun (mpirun -np N volvault ingest ..., docs/SCALE.md) the ranks split the grid\n"
+    "into columns of bricks, at least one per rank, and write a sharded store: rank 0's\n"
+    "store holds the meta, the coarser levels and its columns, and STORE/shard-K rank K's\n"
+    "columns. Every command opens it as one store, brick for brick the same as a single\n"
+    "process's ingest. Each shard resumes on its own (--resume with the same N); rank 0\n"
+    "shows the progress of its part; a rank that fails ends every rank with its error.\n";
 
 const char vv_usage_phantom[] =
     "usage: volvault phantom --size N|X,Y,Z -o PREFIX [--kind head|neuron] [--seed S]\n"
@@ -232,10 +240,23 @@ int vv_cmd_ingest(int argc, char **argv)
         return 2;
     vv_error err = {0};
     vv_ingest_report rep;
+    vv_group grp;
+    vv_mpi_group(&grp);
+    int rank = grp.rank;
+    if (grp.size > 1) {
+        d.group = &grp;
+        d.quiet |= rank > 0; /* rank 0 shows its part's progress */
+    }
     if (vv_ingest_run(&d, &rep, &err) != VV_OK) {
-        vv_log_error("ingest: %s", err.msg);
+        /* One line: from the rank that failed (the others only say that it did). */
+        if (grp.size == 1)
+            vv_log_error("ingest: %s", err.msg);
+        else if (rep.failed_rank < 0 || rep.failed_rank == rank)
+            vv_log_error("ingest: rank %d of %d: %s", rank, grp.size, err.msg);
         return 1;
     }
+    if (rank > 0)
+        return 0;
     if (rep.already_complete) {
         printf("nothing to resume: %s is complete\n", d.out);
         return 0;
@@ -265,6 +286,11 @@ int vv_cmd_ingest(int argc, char **argv)
            vv_format_bytes(b2, sizeof b2, rep.store_bytes), rep.seconds,
            rep.seconds > 0 ? (double)rep.input_bytes / rep.seconds / 1e6 : 0.0,
            vv_format_bytes(b3, sizeof b3, rep.peak_rss));
+    if (grp.size > 1)
+        printf("%d ranks, %d shards; rank 0 spent %.2f s in the collective steps (waiting for "
+               "the others, exchanging %s)\n",
+               grp.size, rep.shards, rep.seconds_waiting,
+               vv_format_bytes(b1, sizeof b1, rep.bytes_exchanged));
     return 0;
 }
 

@@ -1,4 +1,5 @@
 /* volvault info, volvault extract. */
+#define _DEFAULT_SOURCE
 #include <dirent.h>
 #include <errno.h>
 #include <jansson.h>
@@ -166,6 +167,7 @@ static int info_json(vv_store *s)
     json_object_set_new(o, "brick", json_integer(m->brick));
     json_object_set_new(o, "apron", json_integer(m->apron));
     json_object_set_new(o, "codec", json_string(vv_codec_name(m->codec)));
+    json_object_set_new(o, "shards", json_integer(vv_store_shard_count(s)));
     if (m->filter[0])
         json_object_set_new(o, "filter", json_string(m->filter));
     json_object_set_new(o, "levels", json_integer(m->levels));
@@ -258,6 +260,9 @@ static void info_text(vv_store *s)
            m->apron, m->brick + 2 * m->apron, m->levels, vv_codec_name(m->codec));
     if (m->filter[0])
         printf("filter     %s (applied to the scan at ingest)\n", m->filter);
+    if (vv_store_shard_count(s) > 1)
+        printf("shards     %d (a parallel ingest's: this directory and shard-1 ... shard-%d in it)\n",
+               vv_store_shard_count(s), vv_store_shard_count(s) - 1);
     uint64_t all_raw = 0, all_db = 0;
     for (int c = 0; c < VV_CH_COUNT; c++) {
         const vv_channel_info *ci = &m->ch[c];
@@ -333,29 +338,39 @@ int vv_cmd_info(int argc, char **argv)
         info_json(s);
     else
         info_text(s);
+    int parts = vv_store_shard_count(s);
+    char **dirs = calloc((size_t)parts, sizeof *dirs);
+    for (int k = 0; dirs && k < parts; k++)
+        dirs[k] = strdup(vv_store_shard_path(s, k));
     vv_store_close(s);
     if (!json) {
-        /* The whole directory: the databases, the log and the environment's region files. */
-        DIR *d = opendir(path);
+        /* The whole directory: the databases, the log and the environment's region files,
+         * and a sharded store's shards. */
         uint64_t disk = 0, bytes = 0;
         int files = 0;
-        struct dirent *e;
-        while (d && (e = readdir(d)) != NULL) {
-            char f[4096];
-            struct stat st;
-            snprintf(f, sizeof f, "%s/%s", path, e->d_name);
-            if (e->d_name[0] == '.' || stat(f, &st) != 0 || !S_ISREG(st.st_mode))
-                continue;
-            files++;
-            bytes += (uint64_t)st.st_size;
-            disk += (uint64_t)st.st_blocks * 512;
+        for (int k = 0; dirs && k < parts; k++) {
+            DIR *d = dirs[k] ? opendir(dirs[k]) : NULL;
+            struct dirent *e;
+            while (d && (e = readdir(d)) != NULL) {
+                char f[4096];
+                struct stat st;
+                snprintf(f, sizeof f, "%s/%s", dirs[k], e->d_name);
+                if (e->d_name[0] == '.' || stat(f, &st) != 0 || !S_ISREG(st.st_mode))
+                    continue;
+                files++;
+                bytes += (uint64_t)st.st_size;
+                disk += (uint64_t)st.st_blocks * 512;
+            }
+            if (d)
+                closedir(d);
         }
-        if (d)
-            closedir(d);
         char b1[32], b2[32];
         printf("directory  %d files, %s on disk (%s apparent)\n", files,
                vv_format_bytes(b1, sizeof b1, disk), vv_format_bytes(b2, sizeof b2, bytes));
     }
+    for (int k = 0; dirs && k < parts; k++)
+        free(dirs[k]);
+    free(dirs);
     return 0;
 }
 

@@ -197,6 +197,11 @@ int vv_cli_open_store(const char *path, vv_store **s)
             vv_log_error("%s", err.msg);
         return 1;
     }
+    if (strcmp(vv_store_meta_get(*s)->state, "shard") == 0) {
+        vv_store_close(*s);
+        vv_log_error("%s: a shard of the sharded store that holds it; open that store", path);
+        return 1;
+    }
     if (!vv_store_meta_get(*s)->complete) {
         vv_store_close(*s);
         incomplete(path, path);

@@ -58,6 +58,47 @@ void vv_mpi_abort(int code)
     if (started && size_ > 1)
         MPI_Abort(MPI_COMM_WORLD, code);
 }
+
+static int group_reduce(void *ctx, void *buf, size_t count, vv_group_op op, int to_root)
+{
+    (void)ctx;
+    MPI_Datatype t = MPI_BYTE;
+    MPI_Op o = MPI_BOR;
+    size_t sz = 1;
+    switch (op) {
+    case VV_GROUP_SUM_U64: t = MPI_UINT64_T; o = MPI_SUM; sz = 8; break;
+    case VV_GROUP_MAX_U32: t = MPI_UINT32_T; o = MPI_MAX; sz = 4; break;
+    case VV_GROUP_MIN_U32: t = MPI_UINT32_T; o = MPI_MIN; sz = 4; break;
+    case VV_GROUP_MAX_F64: t = MPI_DOUBLE; o = MPI_MAX; sz = 8; break;
+    case VV_GROUP_MIN_F64: t = MPI_DOUBLE; o = MPI_MIN; sz = 8; break;
+    case VV_GROUP_OR_U8: t = MPI_BYTE; o = MPI_BOR; sz = 1; break;
+    }
+    /* In pieces that an int counts. */
+    const size_t piece = (size_t)1 << 26;
+    for (size_t i = 0; i < count; i += piece) {
+        int n = (int)(count - i < piece ? count - i : piece);
+        char *p = (char *)buf + i * sz;
+        int rc = to_root ? MPI_Reduce(rank_ == 0 ? MPI_IN_PLACE : p, p, n, t, o, 0, MPI_COMM_WORLD)
+                         : MPI_Allreduce(MPI_IN_PLACE, p, n, t, o, MPI_COMM_WORLD);
+        if (rc != MPI_SUCCESS)
+            return VV_EIO;
+    }
+    return VV_OK;
+}
+
+static int group_agree(void *ctx, int status)
+{
+    (void)ctx;
+    int mine = status == VV_OK ? size_ : rank_, low = size_;
+    if (MPI_Allreduce(&mine, &low, 1, MPI_INT, MPI_MIN, MPI_COMM_WORLD) != MPI_SUCCESS)
+        vv_mpi_abort(1);
+    return low < size_ ? low : -1;
+}
+
+void vv_mpi_group(vv_group *g)
+{
+    *g = (vv_group){rank_, size_, group_reduce, group_agree, NULL};
+}
 #else
 int vv_mpi_start(int *argc, char ***argv)
 {
@@ -83,6 +124,11 @@ void vv_mpi_end(void)
 void vv_mpi_abort(int code)
 {
     (void)code;
+}
+
+void vv_mpi_group(vv_group *g)
+{
+    *g = (vv_group){0, 1, NULL, NULL, NULL};
 }
 #endif
 

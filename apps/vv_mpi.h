@@ -7,6 +7,7 @@
 
 #include <stdint.h>
 
+#include "vv_preprocess.h"
 #include "vv_render.h"
 
 #define VV_MPI_MAX_DEPTH 16
@@ -19,6 +20,10 @@ int vv_mpi_size(void);
 void vv_mpi_end(void);
 /* Ends every rank (a failed rank must not leave the others waiting). */
 void vv_mpi_abort(int code);
+
+/* The ranks as a parallel ingest's group (vv_ingest_desc.group): reductions and the
+ * agreement on failures over MPI_COMM_WORLD. Alone: one rank. */
+void vv_mpi_group(vv_group *g);
 
 /* This rank's region: a leaf of a kd-tree over the world box, each split at the weighted
  * median of the non-empty level-0 bricks' centres along the box's longest axis, the lower

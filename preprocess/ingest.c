@@ -241,7 +241,19 @@ typedef struct ingest {
     uint64_t cdims[3];       /* level L of the volume */
     uint64_t gslice;         /* voxels of a slice the gradient engine gets */
     uint64_t spilled;        /* bytes copied to scratch files */
+    /* A parallel ingest (d->group of more than one rank): this rank, the ranks, the rank
+     * that makes each column, the first rank that failed and the time spent waiting at the
+     * collective steps. Rank 0 also makes the levels from L up. */
+    int rank, ranks;
+    uint16_t *owner;
+    int failed_rank;
+    double t_wait;
+    uint64_t exchanged; /* bytes this rank gave to the reductions */
 } ingest;
+
+static int group_agree(ingest *g, int rc, vv_error *err);
+static int group_reduce(ingest *g, void *buf, size_t n, vv_group_op op, int to_root,
+                        vv_error *err);
 
 static void fail_with(ingest *g, const vv_error *e)
 {
@@ -377,10 +389,13 @@ static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_e
     int integral = 1;
     int rc = VV_OK;
     if (g->tile_l) {
-        /* Columns: the file in pieces of ROWBUF_BYTES, no slice in memory. */
+        /* Columns: the file in pieces of ROWBUF_BYTES, no slice in memory; in a parallel
+         * ingest, this rank's share of it. */
         uint64_t total = n * in->dims[2], per = ROWBUF_BYTES / ts;
-        for (uint64_t i = 0; i < total && rc == VV_OK; i += per) {
-            uint64_t k = total - i < per ? total - i : per;
+        uint64_t first = total / (uint64_t)g->ranks * (uint64_t)g->rank;
+        uint64_t end = g->rank + 1 == g->ranks ? total : total / (uint64_t)g->ranks * (g->rank + 1);
+        for (uint64_t i = first; i < end && rc == VV_OK; i += per) {
+            uint64_t k = end - i < per ? end - i : per;
             rc = pread_full(s->box_fd, s->rowbuf, k * ts, s->box_off + i * ts, box_path(s), err);
             if (rc != VV_OK)
                 break;
@@ -402,8 +417,15 @@ static int range_pass(ingest *g, source *s, vv_progress *p, uint64_t *done, vv_e
                 vv_progress_update(p, *done);
         }
     }
+    rc = group_agree(g, rc, err);
+    double v[3] = {lo, -hi, integral ? 0 : -1};
+    if (rc == VV_OK)
+        rc = group_reduce(g, v, 3, VV_GROUP_MIN_F64, 0, err);
     if (rc != VV_OK)
         return rc;
+    lo = v[0];
+    hi = -v[1];
+    integral = v[2] == 0;
     if (!(lo <= hi))
         lo = hi = 0;
     s->lo = lo;
@@ -452,6 +474,51 @@ static int grad_out_cb(void *ctx, uint64_t z, const int32_t *gx, const int32_t *
     return vv__lstream_push(g->grad_ls, g->grad_slice);
 }
 
+/* ---- ranks ------------------------------------------------------------------------------- */
+
+static int parallel(const ingest *g)
+{
+    return g->ranks > 1;
+}
+
+static int owns_column(const ingest *g, uint32_t t)
+{
+    return !parallel(g) || g->owner[t] == g->rank;
+}
+
+/* A collective step: every rank's status. VV_OK when every rank's is; else this rank's own
+ * error, or one that names the rank that failed. */
+static int group_agree(ingest *g, int rc, vv_error *err)
+{
+    if (!parallel(g))
+        return rc;
+    double t0 = vv_now();
+    int bad = g->d->group->agree(g->d->group->ctx, rc);
+    g->t_wait += vv_now() - t0;
+    if (bad < 0)
+        return VV_OK;
+    if (g->failed_rank < 0)
+        g->failed_rank = bad;
+    if (rc == VV_OK) {
+        vv_error_clear(err);
+        rc = vv_error_set(err, VV_EIO, 0, "stopped: rank %d of the ingest failed", bad);
+    }
+    return rc;
+}
+
+static int group_reduce(ingest *g, void *buf, size_t n, vv_group_op op, int to_root,
+                        vv_error *err)
+{
+    if (!parallel(g) || n == 0)
+        return VV_OK;
+    double t0 = vv_now();
+    int rc = g->d->group->reduce(g->d->group->ctx, buf, n, op, to_root);
+    g->t_wait += vv_now() - t0;
+    g->exchanged += n * (op == VV_GROUP_OR_U8 ? 1 : op == VV_GROUP_MAX_U32 || op == VV_GROUP_MIN_U32 ? 4 : 8);
+    return rc == VV_OK ? VV_OK
+                       : vv_error_set(err, rc, 0, "exchanging results between the ranks failed");
+}
+
 /* ---- progress units ---------------------------------------------------------------------- */
 
 /* A level's bricks are committed in units: z-slabs of bricks, or with columns, a column's
@@ -477,12 +544,15 @@ static uint32_t unit_of(const ingest *g, const vv_brick_key *k)
     return t * g->meta.ch[k->channel].level[k->level].grid[2] + k->z;
 }
 
+/* Bricks a unit has (none where another rank makes them). */
 static uint32_t unit_bricks(const ingest *g, int c, int l, uint32_t unit)
 {
     const vv_level_info *li = &g->meta.ch[c].level[l];
     if (!column_level(g, (uint32_t)l))
-        return li->grid[0] * li->grid[1];
+        return g->rank == 0 ? li->grid[0] * li->grid[1] : 0;
     uint32_t t = unit / li->grid[2], sx = g->span[0] >> l, sy = g->span[1] >> l;
+    if (!owns_column(g, t))
+        return 0;
     uint32_t tx = t % g->ntiles[0], ty = t / g->ntiles[0];
     uint32_t x1 = (tx + 1) * sx < li->grid[0] ? (tx + 1) * sx : li->grid[0];
     uint32_t y1 = (ty + 1) * sy < li->grid[1] ? (ty + 1) * sy : li->grid[1];
@@ -821,7 +891,8 @@ static int alloc_buffers(ingest *g, vv_error *err)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         if (g->tile_l) {
             s->rowbuf = malloc(ROWBUF_BYTES);
-            s->coarse = malloc(g->cdims[0] * g->cdims[1] * g->cdims[2] * vv_type_size(s->stored));
+            /* Zeros where other ranks' columns go (a parallel ingest gathers them by OR). */
+            s->coarse = calloc(g->cdims[0] * g->cdims[1] * g->cdims[2], vv_type_size(s->stored));
             if (s->rowbuf == NULL || s->coarse == NULL)
                 return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         }
@@ -1022,6 +1093,26 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
             chosen = L;
             need = column_need(d, in, &z, L, 0, copy_slice);
         }
+    } else if (g->ranks > 1) {
+        /* A parallel ingest reads square columns, at least one per rank: the deepest that
+         * fit the budget (the fewer the columns, the less the halos read twice and the
+         * smaller the levels left to rank 0). */
+        const vv_level_info *l0 = &g->meta.ch[VV_CH_SCALAR].level[0];
+        for (int L = 1; L < g->meta.levels && ((uint64_t)g->B << L) < nmax; L++) {
+            uint64_t cols = (uint64_t)((l0->grid[0] + (1u << L) - 1) >> L) *
+                            ((l0->grid[1] + (1u << L) - 1) >> L);
+            if (cols < (uint64_t)g->ranks)
+                break;
+            uint64_t n = column_need(d, in, &z, L, 0, copy_slice);
+            if (chosen == 0 || n <= budget) {
+                chosen = L;
+                need = n;
+            }
+        }
+        if (chosen == 0)
+            return vv_error_set(err, VV_EINVAL, 0, "%s: a grid of %ux%u bricks cannot be split "
+                                "into %d columns (one per rank): use fewer ranks or a smaller "
+                                "--brick", d->scalar.path, l0->grid[0], l0->grid[1], g->ranks);
     } else if (whole > budget) {
         for (int b = 1; b >= 0 && chosen == 0; b--)
             for (int L = 1; L < g->meta.levels &&
@@ -1058,6 +1149,17 @@ static int choose_columns(ingest *g, uint64_t budget, vv_error *err)
         g->ntiles[a] = (l0->grid[a] + g->span[a] - 1) / g->span[a];
     for (int a = 0; a < 3 && chosen; a++)
         g->cdims[a] = level_dim(in->dims[a], chosen);
+    if (g->ranks > 1) {
+        /* Contiguous runs of columns (rows of them, as the file's rows lie) per rank. */
+        uint32_t n = g->ntiles[0] * g->ntiles[1];
+        if (!chosen || n < (uint32_t)g->ranks)
+            return vv_error_set(err, VV_EINVAL, 0, "%s: --tile %u gives %u columns, fewer than "
+                                "the %d ranks", d->scalar.path, d->tile, n, g->ranks);
+        if ((g->owner = malloc(n * sizeof *g->owner)) == NULL)
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        for (uint32_t t = 0; t < n; t++)
+            g->owner[t] = (uint16_t)((uint64_t)t * (uint64_t)g->ranks / n);
+    }
     return VV_OK;
 }
 
@@ -1160,6 +1262,8 @@ static json_t *make_identity(const ingest *g)
     }
     if (g->tile_l)
         json_object_set_new(o, "tile", json_pack("[ii]", (int)g->span[0], (int)g->span[1]));
+    if (parallel(g))
+        json_object_set_new(o, "ranks", json_pack("[ii]", g->rank, g->ranks));
     if (d->scalar.time_set || d->scalar.channel_set)
         json_object_set_new(o, "pick",
                             json_pack("[II]", (json_int_t)d->scalar.time,
@@ -1172,9 +1276,16 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
                           vv_error *err)
 {
     static const char *params[] = {"version", "brick", "apron", "gradients", "window",
-                                   "label_names", "pick", "codec", "tile", "filter"};
+                                   "label_names", "pick", "codec", "tile", "filter", "ranks"};
     for (size_t i = 0; i < sizeof params / sizeof params[0]; i++) {
         json_t *a = json_object_get(was, params[i]), *b = json_object_get(now, params[i]);
+        if (strcmp(params[i], "ranks") == 0 && ((a == NULL) != (b == NULL) || (a && !json_equal(a, b)))) {
+            json_int_t n = a ? json_integer_value(json_array_get(a, 1)) : 1;
+            return vv_error_set(err, VV_EMISMATCH, 0,
+                                "%s: cannot resume: the interrupted ingest ran on %lld rank%s; "
+                                "resume it on as many (mpirun -np %lld)",
+                                partial, (long long)n, n == 1 ? "" : "s", (long long)n);
+        }
         if ((a == NULL) != (b == NULL) || (a && !json_equal(a, b)))
             return vv_error_set(err, VV_EMISMATCH, 0,
                                 "%s: cannot resume: '%s' differs from the interrupted ingest "
@@ -1539,6 +1650,8 @@ static int column_pass(ingest *g, int kind, vv_progress *p, uint64_t *done, vv_e
     int rc = VV_OK;
     for (uint32_t ty = 0; ty < g->ntiles[1] && rc == VV_OK; ty++)
         for (uint32_t tx = 0; tx < g->ntiles[0] && rc == VV_OK; tx++) {
+            if (!owns_column(g, ty * g->ntiles[0] + tx))
+                continue; /* another rank's */
             uint32_t t[2] = {tx, ty};
             for (int a = 0; a < 2; a++) {
                 g->in_lo[a] = t[a] * span[a];
@@ -1708,6 +1821,9 @@ static int run_passes(ingest *g, const char *partial, vv_progress *p, vv_error *
             rc = spill_source(g, s, partial, p, &done, err);
         }
     }
+    /* In a parallel ingest every rank takes the steps below in this order, failed or not:
+     * each ends in a collective step. */
+    rc = group_agree(g, rc, err);
     if (rc == VV_OK && sc->map == MAP_LINEAR && !d->have_window)
         rc = range_pass(g, sc, p, &done, err);
     if (rc != VV_OK)
@@ -1717,21 +1833,125 @@ static int run_passes(ingest *g, const char *partial, vv_progress *p, vv_error *
         rc = column_pass(g, COLUMNS_GRAD_MAX, p, &done, err);
         if (rc == VV_OK && !g->tile_l)
             rc = vv_reader_rewind(sc->r, err);
+        rc = group_agree(g, rc, err);
+        if (rc == VV_OK)
+            rc = group_reduce(g, &g->grad_max, 1, VV_GROUP_MAX_F64, 0, err);
         if (rc != VV_OK)
             return rc;
         g->meta.ch[VV_CH_GRADIENT].gradient_max = g->grad_max;
     }
     rc = column_pass(g, COLUMNS_MAIN, p, &done, err);
-    if (rc == VV_OK && g->tile_l && !has_failed(g))
+    if (rc == VV_OK && has_failed(g))
+        rc = VV_EIO;
+    if (parallel(g)) {
+        /* The level-L parts of the other ranks' columns, to rank 0. */
+        rc = group_agree(g, rc, err);
+        for (int i = 0; i < g->nsrc && rc == VV_OK; i++)
+            rc = group_reduce(g, g->src[i].coarse,
+                              g->cdims[0] * g->cdims[1] * g->cdims[2] *
+                                  vv_type_size(g->src[i].stored),
+                              VV_GROUP_OR_U8, 1, err);
+    }
+    if (rc == VV_OK && g->tile_l && !has_failed(g) && g->rank == 0)
         rc = coarse_levels(g, err);
     if (rc != VV_OK && err->code == VV_OK)
         vv_error_set(err, rc, 0, "ingest stopped: %s", vv_strerror(rc));
     return rc;
 }
 
+/* Whether this rank makes brick (x, y) of level l. */
+static int makes(const ingest *g, int l, uint32_t x, uint32_t y)
+{
+    if (!column_level(g, (uint32_t)l))
+        return g->rank == 0;
+    uint32_t t = (y / (g->span[1] >> l)) * g->ntiles[0] + x / (g->span[0] >> l);
+    return owns_column(g, t);
+}
+
+/* A parallel ingest: what every rank counted, to rank 0 (collective): the node index
+ * entries of the bricks each made, the level counters, histograms and id ranges. */
+static int gather_results(ingest *g, vv_error *err)
+{
+    vv_store_meta *m = &g->meta;
+    int rc = VV_OK;
+    for (int c = 0; c < VV_CH_COUNT && rc == VV_OK; c++)
+        for (int l = 0; m->ch[c].present && l < m->ch[c].levels && rc == VV_OK; l++) {
+            vv_level_info *li = &m->ch[c].level[l];
+            size_t n = (size_t)li->grid[0] * li->grid[1] * li->grid[2];
+            uint32_t *e = malloc(n * 3 * sizeof *e);
+            if (e == NULL)
+                return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+            vv_node_info *ni = g->nodes[c][l];
+            for (size_t i = 0; i < n; i++) {
+                int mine = makes(g, l, (uint32_t)(i % li->grid[0]),
+                                 (uint32_t)(i / li->grid[0] % li->grid[1]));
+                e[3 * i] = mine ? ni[i].state : 0;
+                e[3 * i + 1] = mine ? ni[i].vmin : 0;
+                e[3 * i + 2] = mine ? ni[i].vmax : 0;
+            }
+            rc = group_reduce(g, e, n * 3, VV_GROUP_MAX_U32, 1, err);
+            for (size_t i = 0; i < n && g->rank == 0 && rc == VV_OK; i++)
+                ni[i] = (vv_node_info){(uint8_t)e[3 * i], e[3 * i + 1], e[3 * i + 2]};
+            free(e);
+            uint64_t k[4] = {li->stored, li->uniform, li->raw_bytes, li->db_bytes};
+            if (rc == VV_OK)
+                rc = group_reduce(g, k, 4, VV_GROUP_SUM_U64, 1, err);
+            li->stored = k[0];
+            li->uniform = k[1];
+            li->raw_bytes = k[2];
+            li->db_bytes = k[3];
+        }
+    /* Each rank's workers' histograms and id ranges in its first worker's, then across. */
+    for (int w = 1; w < g->threads; w++)
+        for (int c = 0; c < VV_CH_COUNT; c++) {
+            for (int i = 0; i < HIST_BINS; i++)
+                g->hist[0][c][i] += g->hist[w][c][i];
+            memset(g->hist[w][c], 0, sizeof g->hist[w][c]);
+            g->ids[0][c][0] = g->ids[w][c][0] < g->ids[0][c][0] ? g->ids[w][c][0] : g->ids[0][c][0];
+            g->ids[0][c][1] = g->ids[w][c][1] > g->ids[0][c][1] ? g->ids[w][c][1] : g->ids[0][c][1];
+            g->ids[w][c][0] = UINT32_MAX;
+            g->ids[w][c][1] = 0;
+        }
+    uint32_t lo[VV_CH_COUNT], hi[VV_CH_COUNT];
+    for (int c = 0; c < VV_CH_COUNT; c++) {
+        lo[c] = g->ids[0][c][0];
+        hi[c] = g->ids[0][c][1];
+    }
+    if (rc == VV_OK)
+        rc = group_reduce(g, g->hist[0], (size_t)VV_CH_COUNT * HIST_BINS, VV_GROUP_SUM_U64, 1,
+                          err);
+    if (rc == VV_OK)
+        rc = group_reduce(g, lo, VV_CH_COUNT, VV_GROUP_MIN_U32, 1, err);
+    if (rc == VV_OK)
+        rc = group_reduce(g, hi, VV_CH_COUNT, VV_GROUP_MAX_U32, 1, err);
+    for (int c = 0; c < VV_CH_COUNT; c++) {
+        g->ids[0][c][0] = lo[c];
+        g->ids[0][c][1] = hi[c];
+    }
+    return rc;
+}
+
+/* Where the shards are, for the shard record: the columns, and each one's owner. */
+static int put_shards(ingest *g, vv_error *err)
+{
+    vv_shard_layout l = {g->ranks, g->tile_l, {g->span[0], g->span[1]},
+                         {g->ntiles[0], g->ntiles[1]}, g->owner};
+    return vv_store_shards_put(g->store, &l, err);
+}
+
 static int finish_meta(ingest *g, vv_error *err)
 {
     vv_store_meta *m = &g->meta;
+    if (g->rank > 0) {
+        /* A shard: its bricks alone, read through the store of rank 0. */
+        snprintf(m->state, sizeof m->state, "shard");
+        int rc = vv_store_txn_begin(g->store, err);
+        if (rc == VV_OK)
+            rc = vv_store_meta_put(g->store, m, err);
+        if (rc == VV_OK)
+            rc = vv_store_txn_commit(g->store, err);
+        return rc;
+    }
     for (int c = 0; c < VV_CH_COUNT; c++) {
         vv_channel_info *ci = &m->ch[c];
         if (!ci->present)
@@ -1782,6 +2002,8 @@ static int finish_meta(ingest *g, vv_error *err)
         }
     snprintf(m->state, sizeof m->state, "complete");
     m->complete = 1;
+    if (rc == VV_OK && parallel(g))
+        rc = put_shards(g, err);
     if (rc == VV_OK)
         rc = vv_store_meta_put(g->store, m, err);
     if (rc == VV_OK)
@@ -1816,35 +2038,49 @@ static int place_store(const char *partial, const char *out, int force, vv_error
 int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
 {
     memset(rep, 0, sizeof *rep);
+    rep->failed_rank = -1;
     double t0 = vv_now();
-    if (d->out == NULL)
-        return vv_error_set(err, VV_EINVAL, 0, "no output store given (-o STORE)");
+    const vv_group *grp = d->group && d->group->size > 1 ? d->group : NULL;
+    int rank = grp ? grp->rank : 0;
     struct stat st;
-    char *partial = NULL;
-    if (asprintf(&partial, "%s.partial", d->out) < 0)
-        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    int have_partial = stat(partial, &st) == 0;
-    if (d->resume && !have_partial && stat(d->out, &st) == 0) {
-        free(partial);
+    char *partial = NULL, *mine = NULL; /* the store's partial folder, and this rank's */
+    int have_partial = 0, rc = VV_OK;
+    if (d->out == NULL)
+        rc = vv_error_set(err, VV_EINVAL, 0, "no output store given (-o STORE)");
+    else if (asprintf(&partial, "%s.partial", d->out) < 0 ||
+             (rank > 0 ? asprintf(&mine, "%s/shard-%d", partial, rank) < 0
+                       : (mine = strdup(partial)) == NULL))
+        rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    else if ((have_partial = stat(partial, &st) == 0, d->resume && !have_partial &&
+                                                          stat(d->out, &st) == 0))
         rep->already_complete = 1; /* nothing was interrupted */
-        return VV_OK;
+    else if (!d->force && stat(d->out, &st) == 0)
+        rc = vv_error_set(err, VV_EEXIST, 0, "%s already exists (use --force to replace it)",
+                          d->out);
+    else if (have_partial && !d->resume && !d->force)
+        rc = vv_error_set(err, VV_EEXIST, 0,
+                          "%s.partial holds an interrupted ingest: add --resume to finish it, "
+                          "or --force to start over",
+                          d->out);
+    if (grp) {
+        /* Every rank has looked before any changes anything. */
+        int bad = grp->agree(grp->ctx, rc);
+        if (bad >= 0 && rc == VV_OK)
+            rc = vv_error_set(err, VV_EIO, 0, "stopped: rank %d of the ingest failed", bad);
+        rep->failed_rank = bad;
     }
-    if (!d->force && stat(d->out, &st) == 0) {
+    ingest *g = rc == VV_OK && !rep->already_complete ? calloc(1, sizeof *g) : NULL;
+    if (g == NULL) {
         free(partial);
-        return vv_error_set(err, VV_EEXIST, 0, "%s already exists (use --force to replace it)",
-                            d->out);
+        free(mine);
+        return rc != VV_OK || rep->already_complete
+                   ? rc
+                   : vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
-    if (have_partial && !d->resume && !d->force) {
-        free(partial);
-        return vv_error_set(err, VV_EEXIST, 0,
-                            "%s.partial holds an interrupted ingest: add --resume to finish it, "
-                            "or --force to start over",
-                            d->out);
-    }
-    ingest *g = calloc(1, sizeof *g);
-    if (g == NULL)
-        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     g->d = d;
+    g->rank = rank;
+    g->ranks = grp ? grp->size : 1;
+    g->failed_rank = -1;
     g->B = d->brick ? d->brick : 32;
     g->A = d->apron_set ? d->apron : 1;
     if (g->B < 4 || g->B > 256 || g->A > 4 || g->A * 2 > g->B) {
@@ -1857,9 +2093,18 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     g->threads = d->threads > 0 ? d->threads : vv_cpu_count();
     pthread_mutex_init(&g->err_mu, NULL);
     g->resumed = d->resume && have_partial;
-    if (have_partial && !g->resumed)
+    if (rank == 0 && have_partial && !g->resumed)
         remove_tree(partial); /* --force: start over */
-    int started = 0, rc = setup(g, partial, err);
+    int started = 0;
+    /* Rank 0 makes the store's partial folder, then the others their shards inside it. */
+    if (rank == 0)
+        rc = setup(g, partial, err);
+    rc = group_agree(g, rc, err);
+    if (rank > 0 && rc == VV_OK) {
+        g->resumed = d->resume && stat(mine, &st) == 0;
+        rc = setup(g, mine, err);
+    }
+    rc = group_agree(g, rc, err);
     int store_made = g->store != NULL;
     vv_progress prog;
     if (rc == VV_OK) {
@@ -1875,10 +2120,25 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
                           vv_type_size(g->src[i].info->type);
         rep->input_bytes = one;
         rep->memory_need = g->need;
-        vv_progress_begin(&prog, "ingest", one + copies +
-                                               (uint64_t)passes_extra * in->dims[0] *
-                                                   in->dims[1] * in->dims[2] *
-                                                   vv_type_size(in->type));
+        /* A parallel ingest's rank shows its part: its columns' share of the grid. */
+        double part = 1.0;
+        if (parallel(g)) {
+            uint64_t own = 0;
+            for (uint32_t t = 0; t < g->ntiles[0] * g->ntiles[1]; t++)
+                if (owns_column(g, t)) {
+                    uint64_t x0 = (uint64_t)(t % g->ntiles[0]) * g->span[0] * g->B;
+                    uint64_t y0 = (uint64_t)(t / g->ntiles[0]) * g->span[1] * g->B;
+                    uint64_t x1 = x0 + (uint64_t)g->span[0] * g->B, y1 = y0 + (uint64_t)g->span[1] * g->B;
+                    own += ((x1 < in->dims[0] ? x1 : in->dims[0]) - x0) *
+                           ((y1 < in->dims[1] ? y1 : in->dims[1]) - y0);
+                }
+            part = (double)own / (double)(in->dims[0] * in->dims[1]);
+        }
+        vv_progress_begin(&prog, "ingest",
+                          (uint64_t)(part * (double)(one + copies +
+                                                     (uint64_t)passes_extra * in->dims[0] *
+                                                         in->dims[1] * in->dims[2] *
+                                                         vv_type_size(in->type))));
         size_t qcap = 4 * (size_t)g->threads + 8;
         g->hist = calloc((size_t)g->threads, sizeof *g->hist);
         g->ids = malloc((size_t)g->threads * sizeof *g->ids);
@@ -1892,9 +2152,9 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         size_t brick_bytes = g->brick_voxels * 4;
         if (!g->hist || !g->ids || !g->workers || !wa || queue_init(&g->work, qcap) ||
             queue_init(&g->done, qcap) || pool_init(&g->bricks, brick_bytes, 2 * qcap + 8) ||
-            pool_init(&g->records, vv_brick_encode_bound(brick_bytes), 2 * qcap + 8)) {
+            pool_init(&g->records, vv_brick_encode_bound(brick_bytes), 2 * qcap + 8))
             rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-        } else {
+        if ((rc = group_agree(g, rc, err)) == VV_OK) {
             started = 1;
             pthread_create(&g->writer, NULL, writer_main, g);
             pthread_create(&g->trickler, NULL, trickle_main, g);
@@ -1902,7 +2162,7 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
                 wa[i] = (worker_arg){g, i};
                 pthread_create(&g->workers[i], NULL, worker_main, &wa[i]);
             }
-            rc = run_passes(g, partial, &prog, err);
+            rc = run_passes(g, mine, &prog, err);
             drop_spills(g);
             queue_close(&g->work);
             for (int i = 0; i < g->threads; i++)
@@ -1927,14 +2187,18 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
             rc = err->code ? err->code : VV_EIO;
             vv_error_prefix(err, "%s", d->out);
         }
+        /* A parallel ingest's counts, to rank 0; every rank's bricks are in. */
+        if (started && (rc = group_agree(g, rc, err)) == VV_OK && parallel(g))
+            rc = gather_results(g, err);
         if (rc == VV_OK && (rc = finish_meta(g, err)) != VV_OK)
             g->store_fault = 1;
         /* Pages still in the cache go to disk now, so that a full disk shows here and not
          * as a silently short file. */
         if (rc == VV_OK && (rc = vv_store_flush(g->store, err)) != VV_OK)
             g->store_fault = 1;
+        if (started)
+            rc = group_agree(g, rc, err);
     }
-    rep->bricks_written = g->written;
     rep->levels = g->meta.levels;
     for (int a = 0; a < 2 && g->tile_l; a++) {
         uint32_t grid = g->meta.ch[VV_CH_SCALAR].level[0].grid[a];
@@ -1942,22 +2206,44 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     }
     rep->spilled_bytes = g->spilled;
     vv_store_close(g->store);
-    if (rc == VV_OK) {
-        rep->store_bytes = dir_bytes(partial, "bricks.db") + dir_bytes(partial, "meta.db");
-        rc = place_store(partial, d->out, d->force, err);
-    }
+    g->store = NULL;
     /* A store that ran out of space, or one being resumed, is kept for --resume; any other
-     * failure leaves nothing behind. */
+     * failure leaves nothing behind. In a parallel ingest, so is every shard when any
+     * rank's is. */
     int full = g->store_fault || err->sys == ENOSPC || err->sys == EFBIG;
+    uint64_t sums[5] = {(uint64_t)full, (uint64_t)g->resumed, 0, g->written, g->skipped};
+    if (rc == VV_OK)
+        sums[2] = dir_bytes(mine, "bricks.db") + dir_bytes(mine, "meta.db");
+    if (parallel(g)) {
+        vv_error e = {0};
+        if (group_reduce(g, sums, 5, VV_GROUP_SUM_U64, 0, &e) != VV_OK && rc == VV_OK)
+            rc = vv_error_set(err, e.code, 0, "%s", e.msg);
+        full = sums[0] > 0;
+        g->resumed = sums[1] > 0;
+        g->written = sums[3];
+        g->skipped = sums[4];
+    }
+    if (rc == VV_OK) {
+        rep->store_bytes = sums[2];
+        if (rank == 0)
+            rc = place_store(partial, d->out, d->force, err);
+        rc = group_agree(g, rc, err);
+    }
+    rep->shards = g->ranks;
     if (rc != VV_OK && store_made && (full || (g->resumed && err->code != VV_EMISMATCH))) {
         char tail[200];
         snprintf(tail, sizeof tail, "; %s.partial is kept: %srun the same command with --resume",
                  d->out, full ? "make space (a full disk or a file size limit?) and " : "");
         size_t n = strlen(err->msg);
         snprintf(err->msg + n, sizeof err->msg - n, "%s", tail);
-    } else if (rc != VV_OK && !(g->resumed && err->code == VV_EMISMATCH)) {
+    } else if (rc != VV_OK && !(g->resumed && err->code == VV_EMISMATCH) && rank == 0 &&
+               !(parallel(g) && g->resumed)) {
         remove_tree(partial);
     }
+    rep->failed_rank = g->failed_rank;
+    rep->seconds_waiting = g->t_wait;
+    rep->bytes_exchanged = g->exchanged;
+    rep->bricks_written = g->written;
     rep->resumed = g->resumed;
     rep->bricks_skipped = g->skipped;
     for (int i = 0; i < g->nsrc; i++) {
@@ -1989,7 +2275,9 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     json_decref(g->identity);
     vv_store_meta_free(&g->meta);
     pthread_mutex_destroy(&g->err_mu);
+    free(g->owner);
     free(partial);
+    free(mine);
     free(g);
     rep->seconds = vv_now() - t0;
     rep->peak_rss = vv_peak_rss_bytes();

@@ -129,6 +129,31 @@ void vv_filter_name(const vv_filter *f, char *buf, size_t cap);
 /* Voxels a filtered voxel reads on each side. */
 int vv_filter_reach(const vv_filter *f);
 
+/* A parallel ingest's ranks (README, "Parallel ingest"): every rank runs vv_ingest_run with the
+ * same description and its own rank; the ranks split the columns of bricks, each writes its
+ * columns' bricks of the finer levels into its own shard, and rank 0 builds the coarser
+ * levels from what the others send and writes the meta, the node index and the shard
+ * record. The result reads brick for brick as a single process's ingest. The calls are
+ * collective: every rank makes the same ones in the same order. */
+typedef enum {
+    VV_GROUP_SUM_U64,
+    VV_GROUP_MAX_U32,
+    VV_GROUP_MIN_U32,
+    VV_GROUP_MAX_F64,
+    VV_GROUP_MIN_F64,
+    VV_GROUP_OR_U8,
+} vv_group_op;
+typedef struct vv_group {
+    int rank, size;
+    /* Combines buf (count items) across the ranks in place: on every rank, or with to_root
+     * on rank 0 only (the others' buf is then unspecified). */
+    int (*reduce)(void *ctx, void *buf, size_t count, vv_group_op op, int to_root);
+    /* Every rank gives its status; returns the lowest rank whose status is not VV_OK, or
+     * -1 when none. */
+    int (*agree)(void *ctx, int status);
+    void *ctx;
+} vv_group;
+
 typedef struct vv_ingest_desc {
     vv_reader_desc scalar;
     vv_reader_desc labels;  /* used when labels.path != NULL */
@@ -153,6 +178,7 @@ typedef struct vv_ingest_desc {
     int quiet;               /* no progress bar */
     int resume;              /* finish the interrupted ingest at OUT.partial (same inputs and
                               * options), or start afresh when there is none */
+    const vv_group *group;   /* a parallel ingest's ranks (NULL: one process) */
 } vv_ingest_desc;
 
 typedef struct vv_ingest_report {
@@ -172,6 +198,14 @@ typedef struct vv_ingest_report {
      * bricks and for the writer, the writer for compressed bricks; its puts and commits. */
     double wait_bricker, wait_workers, wait_workers_writer, writer_idle;
     double seconds_put, seconds_commit;
+    /* A parallel ingest: the shards written, the rank whose failure stopped it (-1: none;
+     * that rank's error is its own, the others' say which rank failed), this rank's
+     * seconds in the collective steps (waiting for the others and exchanging) and the bytes
+     * it gave to them. */
+    int shards;
+    int failed_rank;
+    double seconds_waiting;
+    uint64_t bytes_exchanged;
 } vv_ingest_report;
 
 /* Memory an ingest of this grid needs when it reads whole slices: the sliding windows of

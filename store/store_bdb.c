@@ -231,7 +231,7 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         db_fail(err, rc, "opening " BRICK_DB_FILE);
         goto fail;
     }
-    if (!create && meta_load(s, err) != VV_OK)
+    if (!create && (meta_load(s, err) != VV_OK || vv__shards_open(s, flags, cache_bytes, err)))
         goto fail;
     *out = s;
     return VV_OK;
@@ -245,6 +245,7 @@ void vv_store_close(vv_store *s)
 {
     if (s == NULL)
         return;
+    vv__shards_close(s);
     if (s->batch)
         s->batch->abort(s->batch);
     if (s->brick_db)
@@ -335,6 +336,7 @@ size_t vv_store_brick_voxels(const vv_store *s)
 int vv_store_record_put(vv_store *s, const vv_brick_key *k, const uint8_t *rec, size_t len,
                         vv_error *err)
 {
+    s = vv__store_route(s, k);
     uint8_t kb[8];
     vv_brick_key_pack(k, kb);
     DBT key = {0}, val = {0};
@@ -380,7 +382,8 @@ int vv_store_brick_put(vv_store *s, const vv_brick_key *k, const void *voxels, v
         DBT key = {0};
         key.data = kb;
         key.size = 8;
-        int dr = s->brick_db->del(s->brick_db, s->batch, &key, 0);
+        vv_store *in = vv__store_route(s, k);
+        int dr = in->brick_db->del(in->brick_db, in->batch, &key, 0);
         if (dr != 0 && dr != DB_NOTFOUND)
             rc = db_fail(err, dr, "deleting brick");
     } else if (rc == VV_OK) {
@@ -407,7 +410,8 @@ int vv_store_brick_get(vv_store *s, const vv_brick_key *k, void *out, size_t cap
     key.data = kb;
     key.size = 8;
     val.flags = DB_DBT_MALLOC;
-    rc = s->brick_db->get(s->brick_db, NULL, &key, &val, 0);
+    vv_store *in = vv__store_route(s, k);
+    rc = in->brick_db->get(in->brick_db, NULL, &key, &val, 0);
     if (rc == DB_NOTFOUND) {
         memset(out, 0, raw);
         if (hdr) {
@@ -440,6 +444,9 @@ int vv_store_brick_get(vv_store *s, const vv_brick_key *k, void *out, size_t cap
 
 int vv_store_flush(vv_store *s, vv_error *err)
 {
+    for (int k = 0; k < s->nshards; k++)
+        if (vv_store_flush(s->shard[k], err) != VV_OK)
+            return err->code;
     int rc = s->brick_db->sync(s->brick_db, 0);
     if (rc != 0)
         return db_fail(err, rc, "writing bricks.db");
@@ -461,7 +468,8 @@ int vv_store_record_get(vv_store *s, const vv_brick_key *k, uint8_t **rec, size_
     val.flags = DB_DBT_MALLOC;
     *rec = NULL;
     *len = 0;
-    int rc = s->brick_db->get(s->brick_db, s->batch, &key, &val, 0);
+    vv_store *in = vv__store_route(s, k);
+    int rc = in->brick_db->get(in->brick_db, in->batch, &key, &val, 0);
     if (rc == DB_NOTFOUND)
         return vv_error_set(err, VV_ENOTFOUND, 0, "%s level %u brick (%u,%u,%u): no record",
                             vv_channel_name((int)k->channel), k->level, k->x, k->y, k->z);
@@ -474,40 +482,72 @@ int vv_store_record_get(vv_store *s, const vv_brick_key *k, uint8_t **rec, size_
     return VV_OK;
 }
 
+/* A cursor over one store's records of a key range, for the walk below. */
+typedef struct walk {
+    DBC *cur;
+    uint8_t key[8];
+    DBT k, v;
+    int rc; /* 0 while the cursor holds a record of the range */
+} walk;
+
+static void walk_step(walk *w, const uint8_t hi[8], u_int32_t how)
+{
+    w->rc = w->cur->get(w->cur, &w->k, &w->v, how);
+    if (w->rc == 0 && (w->k.size != 8 || memcmp(w->key, hi, 8) > 0))
+        w->rc = DB_NOTFOUND;
+}
+
 int vv_store_range_iter(vv_store *s, int channel, int level, uint64_t morton_lo,
                         uint64_t morton_hi, vv_store_record_fn fn, void *ctx, vv_error *err)
 {
-    DBC *cur = NULL;
-    int rc = s->brick_db->cursor(s->brick_db, NULL, &cur, 0);
-    if (rc != 0)
-        return db_fail(err, rc, "opening cursor");
+    /* Every store that may hold the level's records (a sharded store's shards below its
+     * shard level), merged in key order. */
+    int n = s->nshards && level < s->shard_level ? s->nshards + 1 : 1;
+    walk *w = calloc((size_t)n, sizeof *w);
+    if (w == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     const uint64_t top = (1ull << 48) - 1;
     uint64_t base = (uint64_t)(channel & 255) << 56 | (uint64_t)(level & 255) << 48;
-    uint8_t kbuf[8], khi[8];
-    vv_be64_put(kbuf, base | (morton_lo & top));
+    uint8_t khi[8];
     vv_be64_put(khi, base | (morton_hi < top ? morton_hi : top));
-    DBT key = {0}, val = {0};
-    key.data = kbuf;
-    key.size = 8;
-    key.ulen = 8;
-    key.flags = DB_DBT_USERMEM;
-    val.flags = DB_DBT_REALLOC;
     int out = VV_OK;
-    rc = cur->get(cur, &key, &val, DB_SET_RANGE);
-    while (rc == 0) {
-        if (key.size != 8 || memcmp(kbuf, khi, 8) > 0)
+    for (int i = 0; i < n && out == VV_OK; i++) {
+        vv_store *in = i ? s->shard[i - 1] : s;
+        int rc = in->brick_db->cursor(in->brick_db, NULL, &w[i].cur, 0);
+        if (rc != 0) {
+            w[i].cur = NULL;
+            out = db_fail(err, rc, "opening cursor");
+            break;
+        }
+        vv_be64_put(w[i].key, base | (morton_lo & top));
+        w[i].k.data = w[i].key;
+        w[i].k.size = 8;
+        w[i].k.ulen = 8;
+        w[i].k.flags = DB_DBT_USERMEM;
+        w[i].v.flags = DB_DBT_REALLOC;
+        walk_step(&w[i], khi, DB_SET_RANGE);
+    }
+    while (out == VV_OK) {
+        int best = -1;
+        for (int i = 0; i < n; i++)
+            if (w[i].rc == 0 && (best < 0 || memcmp(w[i].key, w[best].key, 8) < 0))
+                best = i;
+        if (best < 0)
             break;
         vv_brick_key k;
-        vv_brick_key_unpack(kbuf, &k);
-        out = fn(ctx, &k, val.data, val.size);
-        if (out != VV_OK)
-            break;
-        rc = cur->get(cur, &key, &val, DB_NEXT);
+        vv_brick_key_unpack(w[best].key, &k);
+        out = fn(ctx, &k, w[best].v.data, w[best].v.size);
+        if (out == VV_OK)
+            walk_step(&w[best], khi, DB_NEXT);
     }
-    if (out == VV_OK && rc != 0 && rc != DB_NOTFOUND)
-        out = db_fail(err, rc, "walking bricks");
-    free(val.data);
-    cur->close(cur);
+    for (int i = 0; i < n; i++) {
+        if (out == VV_OK && w[i].cur && w[i].rc != 0 && w[i].rc != DB_NOTFOUND)
+            out = db_fail(err, w[i].rc, "walking bricks");
+        free(w[i].v.data);
+        if (w[i].cur)
+            w[i].cur->close(w[i].cur);
+    }
+    free(w);
     return out;
 }
 

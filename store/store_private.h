@@ -15,7 +15,24 @@ struct vv_store {
     DB_TXN *batch; /* open batch transaction, or NULL */
     vv_store_meta meta;
     int have_meta;
+    /* A sharded store (a parallel ingest's, README "Parallel ingest"): the bricks of levels
+     * below shard_level lie in columns of span bricks (at level 0; halved per level), and
+     * column t's bricks in the store of owner[t] (0: this one, k: shard[k - 1], the
+     * directory shard-k inside this one). Levels from shard_level up are all here. */
+    int nshards;
+    struct vv_store **shard;
+    int shard_level;
+    uint32_t span[2], ntiles[2];
+    uint16_t *owner;
 };
+
+/* The store that holds key's record: s itself, or the shard of its column. */
+vv_store *vv__store_route(vv_store *s, const vv_brick_key *k);
+/* Reads the shard record and opens the shards (flags and a share of cache_bytes). */
+int vv__shards_open(vv_store *s, int flags, uint64_t cache_bytes, vv_error *err);
+void vv__shards_close(vv_store *s);
+/* The number of s's store (0 for s, k for shard k). */
+int vv__store_index(const vv_store *s, const vv_store *part);
 
 /* Meta record <-> JSON text (malloc'd). */
 char *vv__meta_to_json(const vv_store_meta *m);

@@ -98,8 +98,8 @@ static const char *state_name(int st)
     return st == VV_BRICK_STORED ? "stored" : st == VV_BRICK_UNIFORM ? "uniform" : "absent";
 }
 
-static void check_record(checker *c, const DBT *key, const DBT *val, int deep, void *buf,
-                         size_t cap)
+static void check_record(checker *c, vv_store *in, const DBT *key, const DBT *val, int deep,
+                         void *buf, size_t cap)
 {
     vv_verify_report *rep = c->rep;
     const vv_store_meta *m = c->m;
@@ -128,6 +128,13 @@ static void check_record(checker *c, const DBT *key, const DBT *val, int deep, v
         return;
     }
     size_t idx = ((size_t)k.z * g[1] + k.y) * g[0] + k.x;
+    vv_store *home = vv__store_route(c->s, &k);
+    if (home != in) {
+        /* A sharded store reads each record from its column's shard alone. */
+        fault(c, "%s level %u brick (%u,%u,%u): its record is in %s, but its column's is %s",
+              chn, k.level, k.x, k.y, k.z, in->path, home->path);
+        return;
+    }
     const vv_node_info *ni = c->nodes[k.channel][k.level];
     if (ni)
         c->seen[k.channel][k.level][idx] = 1;
@@ -174,18 +181,20 @@ int vv_store_verify(vv_store *s, int deep, vv_verify_fn fn, void *ctx, vv_verify
     DBC *cur = NULL;
     if (rc == VV_OK && buf == NULL)
         rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    if (rc == VV_OK) {
-        int dr = s->brick_db->cursor(s->brick_db, NULL, &cur, 0);
+    for (int part = 0; rc == VV_OK && part <= s->nshards; part++) {
+        vv_store *in = part ? s->shard[part - 1] : s;
+        int dr = in->brick_db->cursor(in->brick_db, NULL, &cur, 0);
         if (dr != 0) {
-            fault(&c, "bricks database: cannot open a cursor: %s", db_strerror(dr));
+            fault(&c, "bricks database of %s: cannot open a cursor: %s", in->path,
+                  db_strerror(dr));
         } else {
             DBT key = {0}, val = {0};
             key.flags = val.flags = DB_DBT_REALLOC;
             while ((dr = cur->get(cur, &key, &val, DB_NEXT)) == 0)
-                check_record(&c, &key, &val, deep, buf, cap);
+                check_record(&c, in, &key, &val, deep, buf, cap);
             if (dr != DB_NOTFOUND)
-                fault(&c, "bricks database: the walk stopped after %llu records: %s",
-                      (unsigned long long)rep->records, db_strerror(dr));
+                fault(&c, "bricks database of %s: the walk stopped after %llu records: %s",
+                      in->path, (unsigned long long)rep->records, db_strerror(dr));
             free(key.data);
             free(val.data);
             cur->close(cur);

@@ -270,6 +270,27 @@ int vv_store_histogram_put(vv_store *s, int channel, const uint64_t *bins, size_
 /* Reads up to n bins into bins (missing bins are zero); VV_ENOTFOUND when none stored. */
 int vv_store_histogram_get(vv_store *s, int channel, uint64_t *bins, size_t n, vv_error *err);
 
+/* Sharded stores (README, "Parallel ingest"): a parallel ingest writes the bricks of the
+ * finer levels into one store per rank, by columns of bricks; the store in the directory
+ * keeps the meta, the node index, the coarse levels and its own columns, and the shards,
+ * the directories shard-1 ... shard-(count - 1) inside it, the others. Opening the store
+ * opens its shards (the same flags; the cache is shared out), and every call below reads
+ * and walks them as one store. */
+typedef struct vv_shard_layout {
+    int count;             /* stores, this one included (2..65535) */
+    int level;             /* the levels below it are split by column */
+    uint32_t span[2];      /* bricks a column spans per axis at level 0 (a power of two) */
+    uint32_t columns[2];   /* columns per axis */
+    const uint16_t *owner; /* per column (x fastest): the store that holds it, 0 this one */
+} vv_shard_layout;
+/* Writes the layout record (inside the open batch, if any); the shards must exist when the
+ * store is next opened. */
+int vv_store_shards_put(vv_store *s, const vv_shard_layout *l, vv_error *err);
+/* Stores that hold the bricks: 1 for a plain store. */
+int vv_store_shard_count(const vv_store *s);
+/* The directory of store k (0: the store's own). */
+const char *vv_store_shard_path(const vv_store *s, int k);
+
 /* Writes every dirty page and the log to disk, reporting a failed write (disk full, file
  * size limit) that a close would not. */
 int vv_store_flush(vv_store *s, vv_error *err);
@@ -295,6 +316,8 @@ typedef struct vv_verify_report {
     uint64_t faults;
 } vv_verify_report;
 typedef void (*vv_verify_fn)(void *ctx, const char *fault);
+/* (A sharded store is verified shard by shard: every record must also lie in the shard
+ * its column belongs to.) */
 int vv_store_verify(vv_store *s, int deep, vv_verify_fn fn, void *ctx, vv_verify_report *rep,
                     vv_error *err);
 

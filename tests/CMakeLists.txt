@@ -95,6 +95,8 @@ add_test(NAME cli.animate COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/animate.sh $<T
 if(VV_MPI)
   add_test(NAME cli.mpi COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/mpi.sh $<TARGET_FILE:volvault>)
   set_tests_properties(cli.mpi PROPERTIES TIMEOUT 900 LABELS "gl")
+  add_test(NAME cli.mpi_ingest COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/mpi_ingest.sh $<TARGET_FILE:volvault> $<TARGET_FILE:vv_cmp_stores>)
+  set_tests_properties(cli.mpi_ingest PROPERTIES TIMEOUT 900)
 endif()
 set_tests_properties(cli.animate PROPERTIES TIMEOUT 300 LABELS "gl")
 add_test(NAME cli.labels32 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/labels32.sh $<TARGET_FILE:volvault>)
