@@ -50,6 +50,11 @@ t0=$(now)
 "$vv" "${args[@]}" -o alone.vv >alone.log
 t1=$(now)
 row "alone ($cpus threads)" - "$in" alone.log "$(echo "$t1 - $t0" | bc)" -
+rm -rf alone1.vv
+t0=$(now)
+"$vv" "${args[@]}" --threads 1 -o alone1.vv >alone1.log
+t1=$(now)
+row "alone (1 thread)" - "$in" alone1.log "$(echo "$t1 - $t0" | bc)" -
 for n in 1 2 4; do
     rm -rf "s$n.vv"
     th=$(( cpus / n > 0 ? cpus / n : 1 ))

@@ -1573,8 +1573,10 @@ static int read_box(ingest *g, source *s, uint64_t z, vv_error *err)
     int rc = VV_OK;
     if (w == nx) {
         rc = pread_full(s->box_fd, out, h * nx * ts, base + y0 * nx * ts, path, err);
-    } else if (nx * ts > 16384 || nx * ts > ROWBUF_BYTES) {
-        /* Long rows: the column's part of each. */
+    } else if (nx * ts > 16384 || nx * ts > ROWBUF_BYTES || (parallel(g) && nx > 2 * w)) {
+        /* Long rows, or ranks sharing a file whose rows are more than twice the column's
+         * width (whole rows would read the file several times over): the column's part of
+         * each. */
         for (uint64_t y = 0; y < h && rc == VV_OK; y++)
             rc = pread_full(s->box_fd, out + y * w * ts, w * ts, base + ((y0 + y) * nx + x0) * ts,
                             path, err);
