@@ -4,7 +4,9 @@
  * Threads: libmicrohttpd runs a thread per connection; each store has one render thread
  * owning its GPU renderer (one working set shared by every client of that store). A client
  * has at most one frame waiting: a newer request supersedes the waiting one, which is
- * answered 409 at once. Slices and probes are read on the connection's thread. */
+ * answered 409 at once. Slices and probes are read on the connection's thread.
+ * Under mpirun, rank 0 serves; the other ranks' main threads take each frame rank 0 sends
+ * and hand it to that store's render thread, and all ranks draw and composite it. */
 #define _GNU_SOURCE
 #include <arpa/inet.h>
 #include <errno.h>
@@ -24,6 +26,7 @@
 #include "cli.h"
 #include "render_cli.h"
 #include "serve.h"
+#include "vv_mpi.h"
 
 const char vv_usage_serve[] =
     "usage: volvault serve STORE|WORLD.json [STORE2|WORLD2.json ...] [options]\n"
@@ -46,7 +49,10 @@ const char vv_usage_serve[] =
     "  --max-wait S       longest a refined frame waits for its bricks (default 10)\n"
     "  --clients N        most clients with a view at once (default 64)\n"
     "  --gpu N            EGL device index (default: the first)\n"
-    "  --verbose          a line per request on stderr\n";
+    "  --verbose          a line per request on stderr\n"
+    "Under mpirun (mpirun -np N volvault serve ..., N a power of two) rank 0 serves and every\n"
+    "rank draws its region of each frame, composited sort-last (docs/SCALE.md); MIP, the ray\n"
+    "tracer, surfaces, comparison views and outlines are refused there.\n";
 
 extern const char vv__web_index_html[], vv__web_viewer_js[], vv__web_viewer_css[];
 
@@ -62,6 +68,8 @@ typedef struct job {
     const char *ctype;
     char info[640];   /* X-VV-Frame: the frame's JSON summary */
     int pick, px, py; /* /api/pick: what pixel (px, py) of the view shows, not a frame */
+    char *state_json; /* on several ranks: the view state as sent, for the other ranks */
+    size_t state_len;
     struct job *next; /* in its store's queue */
 } job;
 
@@ -98,6 +106,11 @@ typedef struct sstore {
     vv_label_lut *lut; /* the render thread's, NULL without labels */
     vv_tf *tf_default;
     double iso_default;
+    /* On several ranks: this rank's region of the frame being drawn (render thread). */
+    vv_mpi_part part;
+    int split;
+    uint64_t sent;
+    double comp_ms;
 } sstore;
 
 typedef struct server {
@@ -112,7 +125,14 @@ typedef struct server {
     int stop;
     client *clients;
     uint64_t requests, superseded;
+    /* Under mpirun (docs/SCALE.md): rank 0 serves HTTP and its render threads send each
+     * frame's view state to the other ranks, which draw their regions of it; one frame at a
+     * time (mpi_mu, rank 0). */
+    int rank, ranks;
+    pthread_mutex_t mpi_mu;
 } server;
+
+enum { MPI_CMD_STOP = 0, MPI_CMD_FRAME = 1 };
 
 /* Frames and slices are composited over black. */
 static const double black[3] = {0, 0, 0};
@@ -165,12 +185,62 @@ static int others_waiting(server *srv, const sstore *ss)
     return w;
 }
 
+/* On several ranks, after each rank drew its region: every rank's status, then the images
+ * composited into rank 0's; converged when every rank's region is. */
+static int mpi_finish(sstore *ss, const vv_view *v, int rc, vv_image *img, vv_frame_stats *fst,
+                      vv_error *err)
+{
+    int f[2] = {rc != VV_OK, !fst->converged};
+    if (vv_mpi_max_ints(f, 2) != VV_OK)
+        vv_mpi_abort(1);
+    if (f[0])
+        return rc != VV_OK ? rc
+                           : vv_error_set(err, VV_EIO, 0, "another rank failed to draw the frame");
+    uint64_t b = 0;
+    double ms = 0;
+    rc = vv_mpi_composite(&ss->part, v, img, &b, &ms, err);
+    ss->sent += b;
+    ss->comp_ms += ms;
+    fst->converged = !f[1];
+    return rc;
+}
+
+/* Rank 0's choice, on every rank. */
+static int mpi_choice(int v)
+{
+    if (vv_mpi_bcast(&v, sizeof v) != VV_OK)
+        vv_mpi_abort(1);
+    return v;
+}
+
 /* One image of the job's view with settings s: a single frame while interacting, else
- * frames until the working set converged, the time is up or a newer view waits. */
+ * frames until the working set converged, the time is up or a newer view waits. On several
+ * ranks each turn is drawn by every rank and composited, and rank 0 decides whether another
+ * follows. */
 static int draw_frames(sstore *ss, const job *j, const vv_view *v, const vv_render_settings *s,
                        vv_image *img, vv_frame_stats *fst, vv_error *err)
 {
     server *srv = ss->srv;
+    if (ss->split) {
+        if (j->st.quality != VV_Q_FINAL) {
+            int rc = j->st.quality == VV_Q_INTERACTIVE
+                         ? vv_renderer_frame(ss->r, v, s, img, fst, err)
+                         : vv_renderer_converge(ss->r, v, s, srv->max_wait, img, fst, err);
+            return mpi_finish(ss, v, rc, img, fst, err);
+        }
+        double t0 = vv_now();
+        for (;;) {
+            int quick = mpi_choice(srv->rank == 0 && others_waiting(srv, ss));
+            int rc = vv_renderer_converge(ss->r, v, s, quick ? 0.25 : 1.0, img, fst, err);
+            rc = mpi_finish(ss, v, rc, img, fst, err);
+            int stop = srv->rank == 0 && (rc != VV_OK || fst->converged ||
+                                          vv_now() - t0 >= srv->max_wait ||
+                                          others_waiting(srv, ss) || superseded(srv, j));
+            if (mpi_choice(stop) || rc != VV_OK)
+                return rc;
+            vv_image_free(img);
+        }
+    }
     if (j->st.quality == VV_Q_INTERACTIVE)
         return vv_renderer_frame(ss->r, v, s, img, fst, err);
     if (j->st.quality == VV_Q_SCREENSHOT)
@@ -252,8 +322,10 @@ static int draw_tiled(sstore *ss, const job *j, const vv_view *v, const vv_rende
             vv_image img = {0};
             rc = draw_view(ss, j, &t, s, &img, fst, err);
             converged &= fst->converged;
-            if (rc != VV_OK)
-                break;
+            if (rc != VV_OK || ss->srv->rank > 0) {
+                vv_image_free(&img); /* the other ranks keep a part of the rows */
+                continue;
+            }
             uint8_t *part = malloc((size_t)img.width * (size_t)img.height * 3);
             if (part == NULL) {
                 vv_image_free(&img);
@@ -432,6 +504,25 @@ static void render_job(sstore *ss, job *j)
         v.height = v.height / 2 > 16 ? v.height / 2 : 16;
         s.pixel_error = s.pixel_error > 0 ? s.pixel_error * 2 : 1;
     }
+    server *srv = ss->srv;
+    ss->split = srv->ranks > 1 && !j->pick;
+    if (ss->split) {
+        /* Every rank draws its region of this frame (the same checks give the same answer on
+         * each; a failure of one is every rank's). */
+        if (rc == VV_OK && (s.trace || w.surface_count > 0 || st->compare ||
+                            s.labels == VV_LABELS_OUTLINE || s.mode == VV_MODE_MIP))
+            rc = vv_error_set(&err, VV_EINVAL, 0,
+                              "on %d ranks the ray tracer, MIP, surfaces, comparison views and "
+                              "outlines are not drawn (serve it alone)",
+                              srv->ranks);
+        if (rc == VV_OK)
+            rc = vv_mpi_partition(&w, &ss->part, &s, &err);
+        int f = rc != VV_OK;
+        if (vv_mpi_max_ints(&f, 1) != VV_OK)
+            vv_mpi_abort(1);
+        if (f && rc == VV_OK)
+            rc = vv_error_set(&err, VV_EIO, 0, "another rank could not set up the frame");
+    }
     if (rc == VV_OK && j->pick) {
         pick_job(ss, j, &w, &v, &err, &rc);
         vv_tf_destroy(tf);
@@ -447,13 +538,13 @@ static void render_job(sstore *ss, job *j)
     double t0 = vv_now();
     if (rc == VV_OK && st->quality == VV_Q_SCREENSHOT) {
         size_t n = (size_t)v.width * (st->compare == 1 ? 2 : 1) * (size_t)v.height * 3;
-        rgb = calloc(n, 1);
-        rc = rgb ? draw_tiled(ss, j, &v, &s, rgb, &out_w, &fst, &err)
-                 : vv_error_set(&err, VV_ENOMEM, 0, "out of memory");
+        rgb = srv->rank == 0 ? calloc(n, 1) : NULL; /* the other ranks only draw */
+        rc = rgb || srv->rank > 0 ? draw_tiled(ss, j, &v, &s, rgb, &out_w, &fst, &err)
+                                  : vv_error_set(&err, VV_ENOMEM, 0, "out of memory");
     } else if (rc == VV_OK) {
         vv_image img = {0};
         rc = draw_view(ss, j, &v, &s, &img, &fst, &err);
-        if (rc == VV_OK) {
+        if (rc == VV_OK && srv->rank == 0) {
             out_w = img.width;
             out_h = img.height;
             rgb = malloc((size_t)img.width * (size_t)img.height * 3);
@@ -465,6 +556,15 @@ static void render_job(sstore *ss, job *j)
         vv_image_free(&img);
     }
     double ms = (vv_now() - t0) * 1e3;
+    if (srv->rank > 0) {
+        /* Rank 0 answers. */
+        free(rgb);
+        vv_tf_destroy(tf);
+        for (int i = 0; i < VV_MAX_VOLUMES; i++)
+            vv_tf_destroy(tfs[i]);
+        job_fail(j, rc == VV_OK ? 200 : 500, rc == VV_OK ? "" : err.msg);
+        return;
+    }
     if (rc == VV_OK) {
         int png = st->png || st->quality == VV_Q_SCREENSHOT;
         rc = png ? vv_encode_png(rgb, out_w, out_h, &j->body, &j->len, &err)
@@ -488,11 +588,11 @@ static void render_job(sstore *ss, job *j)
              "{\"quality\":\"%s\",\"width\":%d,\"height\":%d,\"ms\":%.1f,\"converged\":%s,"
              "\"pending\":%d,\"finest_level\":%d,\"coarsest_level\":%d,\"pixel_error\":%g,"
              "\"leaves\":%d,\"desired\":%d,\"resident\":%d,\"loads\":%llu,\"gpu_slots_used\":%d,"
-             "\"gpu_slots\":%d,\"cpu_bytes\":%llu,\"samples\":%llu}",
+             "\"gpu_slots\":%d,\"cpu_bytes\":%llu,\"samples\":%llu,\"ranks\":%d}",
              q[st->quality], out_w, out_h, ms, fst.converged ? "true" : "false", fst.pending,
              fst.finest_level, fst.coarsest_level, fst.pixel_error, fst.leaves, fst.desired,
              fst.resident, (unsigned long long)fst.loads, fst.gpu_slots_used, fst.gpu_slots,
-             (unsigned long long)fst.cpu_bytes, (unsigned long long)fst.samples);
+             (unsigned long long)fst.cpu_bytes, (unsigned long long)fst.samples, srv->ranks);
 }
 
 static void *render_main(void *arg)
@@ -521,7 +621,18 @@ static void *render_main(void *arg)
         c->running = 1;
         j->state = J_RUNNING;
         pthread_mutex_unlock(&srv->mu);
-        render_job(ss, j);
+        if (srv->ranks > 1 && srv->rank == 0 && !j->pick) {
+            /* The other ranks draw the same frame: its store and view state first. */
+            pthread_mutex_lock(&srv->mpi_mu);
+            int hdr[3] = {MPI_CMD_FRAME, ss->index, (int)j->state_len};
+            if (vv_mpi_bcast(hdr, sizeof hdr) != VV_OK ||
+                vv_mpi_bcast(j->state_json, j->state_len) != VV_OK)
+                vv_mpi_abort(1);
+            render_job(ss, j);
+            pthread_mutex_unlock(&srv->mpi_mu);
+        } else {
+            render_job(ss, j);
+        }
         pthread_mutex_lock(&srv->mu);
         c->running = 0;
         c->frames++;
@@ -1040,6 +1151,18 @@ static job *request_job(server *srv, struct MHD_Connection *conn, const request 
         return NULL;
     }
     j->client = slot;
+    if (srv->ranks > 1 && !pick) {
+        j->state_len = rq->body ? rq->len : 0;
+        j->state_json = malloc(j->state_len + 1);
+        if (j->state_json == NULL) {
+            vv_serve_state_free(&j->st);
+            free(j);
+            *res = reply_text(conn, 500, "out of memory\n");
+            return NULL;
+        }
+        if (j->state_len)
+            memcpy(j->state_json, rq->body, j->state_len);
+    }
     if (pick) {
         j->pick = 1;
         j->px = x;
@@ -1056,8 +1179,39 @@ static enum MHD_Result run_job(server *srv, struct MHD_Connection *conn, job *j)
     enum MHD_Result ok =
         reply(conn, j->status, j->ctype, j->body, j->len, 1, j->pick ? NULL : j->info);
     vv_serve_state_free(&j->st);
+    free(j->state_json);
     free(j);
     return ok;
+}
+
+/* A rank other than 0: draws its region of every frame rank 0 sends, on that store's render
+ * thread, until rank 0 says stop. */
+static int follow(server *srv)
+{
+    for (;;) {
+        int hdr[3] = {0, 0, 0};
+        if (vv_mpi_bcast(hdr, sizeof hdr) != VV_OK)
+            return 1;
+        if (hdr[0] == MPI_CMD_STOP)
+            return 0;
+        job *j = calloc(1, sizeof *j);
+        char *text = malloc((size_t)hdr[2] + 1);
+        vv_error err = {0};
+        if (j == NULL || text == NULL || hdr[1] < 0 || hdr[1] >= srv->nstores ||
+            vv_mpi_bcast(text, (size_t)hdr[2]) != VV_OK ||
+            vv_serve_state_parse(&j->st, text, (size_t)hdr[2], srv->nstores, &err) != VV_OK) {
+            vv_log_error("serve: rank %d: a frame from rank 0 could not be read%s%s", srv->rank,
+                         err.msg[0] ? ": " : "", err.msg);
+            vv_mpi_abort(1);
+            return 1;
+        }
+        free(text);
+        j->st.store = hdr[1];
+        submit(srv, j);
+        vv_serve_state_free(&j->st);
+        free(j->body);
+        free(j);
+    }
 }
 
 static enum MHD_Result api_render(server *srv, struct MHD_Connection *conn, const request *rq)
@@ -1305,7 +1459,16 @@ int vv_cmd_serve(int argc, char **argv)
     }
     pthread_mutex_init(&srv.mu, NULL);
     pthread_cond_init(&srv.done, NULL);
+    pthread_mutex_init(&srv.mpi_mu, NULL);
+    srv.rank = vv_mpi_rank();
+    srv.ranks = vv_mpi_size();
     int status = 0;
+    if (srv.ranks > 1 && ((srv.ranks & (srv.ranks - 1)) != 0 || !vv_mpi_threads_ok())) {
+        if (srv.rank == 0)
+            vv_log_error("serve: on MPI the ranks must be a power of two (got %d) and MPI must "
+                         "allow calls from several threads", srv.ranks);
+        status = 1;
+    }
     /* Stores first, then worlds, which take the stores open already (one handle each). */
     vv_store **open = calloc((size_t)npaths, sizeof *open);
     int nopen = 0;
@@ -1381,6 +1544,17 @@ int vv_cmd_serve(int argc, char **argv)
         ss->info_json = store_info(ss);
     }
     struct MHD_Daemon *d = NULL;
+    int following = 0; /* the other ranks wait for frames */
+    if (srv.ranks > 1) {
+        /* Every rank set up, or every rank stops. */
+        if (vv_mpi_max_ints(&status, 1) != VV_OK)
+            vv_mpi_abort(1);
+        following = status == 0;
+        if (status == 0 && srv.rank > 0) {
+            status = follow(&srv);
+            goto stop;
+        }
+    }
     if (status == 0) {
         d = MHD_start_daemon(
             MHD_USE_THREAD_PER_CONNECTION | MHD_USE_INTERNAL_POLLING_THREAD | MHD_USE_ERROR_LOG,
@@ -1398,9 +1572,12 @@ int vv_cmd_serve(int argc, char **argv)
     if (status == 0) {
         const union MHD_DaemonInfo *info = MHD_get_daemon_info(d, MHD_DAEMON_INFO_BIND_PORT);
         unsigned p = info ? info->port : (unsigned)port;
-        printf("volvault serve: http://%s:%u/%s%s (%d store%s, %s; Ctrl-C stops)\n", bind, p,
+        char ranks[48] = "";
+        if (srv.ranks > 1)
+            snprintf(ranks, sizeof ranks, ", %d ranks drawing every frame", srv.ranks);
+        printf("volvault serve: http://%s:%u/%s%s (%d store%s, %s%s; Ctrl-C stops)\n", bind, p,
                token ? "?token=" : "", token ? token : "", npaths, npaths == 1 ? "" : "s",
-               vv_renderer_gl_name(srv.stores[0].r));
+               vv_renderer_gl_name(srv.stores[0].r), ranks);
         fflush(stdout);
         int sig = 0;
         sigwait(&sigs, &sig);
@@ -1408,6 +1585,15 @@ int vv_cmd_serve(int argc, char **argv)
                 (unsigned long long)srv.requests, (unsigned long long)srv.superseded);
         MHD_stop_daemon(d);
     }
+    if (srv.ranks > 1 && srv.rank == 0) {
+        /* After the last frame: the other ranks stop too. */
+        pthread_mutex_lock(&srv.mpi_mu);
+        int hdr[3] = {MPI_CMD_STOP, 0, 0};
+        if (following)
+            vv_mpi_bcast(hdr, sizeof hdr);
+        pthread_mutex_unlock(&srv.mpi_mu);
+    }
+stop:
     pthread_mutex_lock(&srv.mu);
     srv.stop = 1;
     for (int i = 0; i < npaths; i++)
@@ -1434,5 +1620,6 @@ int vv_cmd_serve(int argc, char **argv)
     free(srv.clients);
     pthread_cond_destroy(&srv.done);
     pthread_mutex_destroy(&srv.mu);
+    pthread_mutex_destroy(&srv.mpi_mu);
     return status;
 }

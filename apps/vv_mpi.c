@@ -19,16 +19,19 @@
 #ifdef VV_WITH_MPI
 #include <mpi.h>
 
-static int started, rank_, size_ = 1;
+static int started, rank_, size_ = 1, threads_ok;
 
 int vv_mpi_start(int *argc, char ***argv)
 {
     /* Launched by mpirun: Open MPI, MPICH/Hydra or a PMI-2 launcher set these. */
     if (!getenv("OMPI_COMM_WORLD_SIZE") && !getenv("PMI_SIZE") && !getenv("PMIX_RANK"))
         return 1;
-    if (MPI_Init(argc, argv) != MPI_SUCCESS)
+    /* Serialized: `serve` calls MPI from its render threads, one frame at a time. */
+    int provided = MPI_THREAD_SINGLE;
+    if (MPI_Init_thread(argc, argv, MPI_THREAD_SERIALIZED, &provided) != MPI_SUCCESS)
         return 1;
     started = 1;
+    threads_ok = provided >= MPI_THREAD_SERIALIZED;
     MPI_Comm_rank(MPI_COMM_WORLD, &rank_);
     MPI_Comm_size(MPI_COMM_WORLD, &size_);
     /* A rank that fails ends the run (MPI_Abort), never a hang: errors return, not abort. */
@@ -99,6 +102,28 @@ void vv_mpi_group(vv_group *g)
 {
     *g = (vv_group){rank_, size_, group_reduce, group_agree, NULL};
 }
+
+int vv_mpi_threads_ok(void)
+{
+    return threads_ok;
+}
+
+int vv_mpi_bcast(void *buf, size_t n)
+{
+    const size_t piece = (size_t)1 << 30;
+    for (size_t i = 0; i < n; i += piece)
+        if (MPI_Bcast((char *)buf + i, (int)(n - i < piece ? n - i : piece), MPI_BYTE, 0,
+                      MPI_COMM_WORLD) != MPI_SUCCESS)
+            return VV_EIO;
+    return VV_OK;
+}
+
+int vv_mpi_max_ints(int *v, int n)
+{
+    return MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_INT, MPI_MAX, MPI_COMM_WORLD) == MPI_SUCCESS
+               ? VV_OK
+               : VV_EIO;
+}
 #else
 int vv_mpi_start(int *argc, char ***argv)
 {
@@ -129,6 +154,25 @@ void vv_mpi_abort(int code)
 void vv_mpi_group(vv_group *g)
 {
     *g = (vv_group){0, 1, NULL, NULL, NULL};
+}
+
+int vv_mpi_threads_ok(void)
+{
+    return 1;
+}
+
+int vv_mpi_bcast(void *buf, size_t n)
+{
+    (void)buf;
+    (void)n;
+    return VV_OK;
+}
+
+int vv_mpi_max_ints(int *v, int n)
+{
+    (void)v;
+    (void)n;
+    return VV_OK;
 }
 #endif
 

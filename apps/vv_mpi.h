@@ -21,6 +21,13 @@ void vv_mpi_end(void);
 /* Ends every rank (a failed rank must not leave the others waiting). */
 void vv_mpi_abort(int code);
 
+/* Whether MPI lets several threads call it, one at a time (serve's render threads). */
+int vv_mpi_threads_ok(void);
+/* Rank 0's n bytes at buf to every rank (collective). */
+int vv_mpi_bcast(void *buf, size_t n);
+/* The largest of each of v's n ints across the ranks, on every rank (collective). */
+int vv_mpi_max_ints(int *v, int n);
+
 /* The ranks as a parallel ingest's group (vv_ingest_desc.group): reductions and the
  * agreement on failures over MPI_COMM_WORLD. Alone: one rank. */
 void vv_mpi_group(vv_group *g);

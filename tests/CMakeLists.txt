@@ -136,3 +136,9 @@ foreach(t server viewer)
   endif()
   set_tests_properties(serve.${t} PROPERTIES TIMEOUT 600 LABELS "gl;browser")
 endforeach()
+# serve under mpirun: rank 0 serves, every rank draws (docs/SCALE.md).
+if(VV_MPI AND VV_NODE)
+  add_test(NAME serve.mpi COMMAND ${VV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/mpi_serve.mjs
+           $<TARGET_FILE:volvault> WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/browser)
+  set_tests_properties(serve.mpi PROPERTIES TIMEOUT 600 LABELS "gl")
+endif()

@@ -50,13 +50,16 @@ const running = new Set();
 process.on('exit', () => { for (const p of running) p.kill('SIGKILL'); });
 
 // Starts `volvault serve` on a free port; resolves with its address once it listens.
-export function startServer(vv, args, cwd) {
+// launch: a command line the server runs under (mpirun and its options), or none.
+export function startServer(vv, args, cwd, launch = []) {
   return new Promise((resolve, reject) => {
     // Under AddressSanitizer a small quarantine, so that RSS tracks what the server holds.
     const env = Object.assign({}, process.env);
     if (env.ASAN_OPTIONS !== undefined)
       env.ASAN_OPTIONS += ':quarantine_size_mb=4:thread_local_quarantine_size_kb=64';
-    const p = spawn(vv, ['serve', ...args, '--port', '0'], { cwd, env, stdio: ['ignore', 'pipe', 'pipe'] });
+    const cmd = launch.length ? launch[0] : vv;
+    const argv = [...launch.slice(1), ...(launch.length ? [vv] : []), 'serve', ...args, '--port', '0'];
+    const p = spawn(cmd, argv, { cwd, env, stdio: ['ignore', 'pipe', 'pipe'] });
     running.add(p);
     p.once('exit', () => running.delete(p));
     let out = '', err = '';
@@ -66,7 +69,7 @@ export function startServer(vv, args, cwd) {
       const m = out.match(/http:\/\/([0-9.]+):(\d+)\//);
       if (m) {
         clearTimeout(timer);
-        resolve({ proc: p, host: m[1], port: Number(m[2]), url: m[0], stderr: () => err,
+        resolve({ proc: p, host: m[1], port: Number(m[2]), url: m[0], stderr: () => err, stdout: () => out,
                   stop: () => new Promise((ok) => {
                     if (p.exitCode !== null) return ok(p.exitCode);
                     p.once('exit', (code) => ok(code));
