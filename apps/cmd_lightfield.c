@@ -170,16 +170,14 @@ int vv_cmd_lightfield(int argc, char **argv)
         vv_display_free(&d);
         return 1;
     }
-    /* Under MPI (quilts): each rank its region of every view, composited sort-last; rank 0
-     * writes. A projector's rays start along a line, so a split plane has no one order for
-     * them: displays are drawn by one process. */
+    /* Under MPI: each rank its region of every view (quilt views and projector views),
+     * composited sort-last; rank 0 writes. */
     const int ranks = vv_mpi_size(), rank = vv_mpi_rank();
     if (rank != 0)
         l.quiet = 1; /* one progress bar, rank 0's */
-    if (ranks > 1 && (l.display || o.s.trace || o.s.mode == VV_MODE_MIP ||
-                      o.s.labels == VV_LABELS_OUTLINE)) {
-        vv_log_error("lightfield: %s: on %d ranks only quilts are drawn (not displays), and not "
-                     "MIP, outlines or the ray tracer (run alone)", o.store, ranks);
+    if (ranks > 1 && (o.s.trace || o.s.mode == VV_MODE_MIP || o.s.labels == VV_LABELS_OUTLINE)) {
+        vv_log_error("lightfield: %s: on %d ranks MIP, outlines and the ray tracer are not "
+                     "drawn (run alone)", o.store, ranks);
         vv_display_free(&d);
         vv_mpi_abort(1);
         return 1;
@@ -237,12 +235,12 @@ int vv_cmd_lightfield(int argc, char **argv)
             if (view_rgb(&L, &v, proj[i], &err) != VV_OK)
                 goto fail;
             snprintf(path, sizeof path, "%s/projector_%03d.png", o.out, i);
-            if (vv_png_write_rgb8(path, d.width, d.height, proj[i], &err) != VV_OK)
+            if (rank == 0 && vv_png_write_rgb8(path, d.width, d.height, proj[i], &err) != VV_OK)
                 goto fail;
             if (!l.quiet)
                 vv_progress_update(&pg, (uint64_t)++done_views);
         }
-        for (int f = 0; f < vv_display_frame_count(&d); f++) {
+        for (int f = 0; f < vv_display_frame_count(&d) && rank == 0; f++) {
             vv_display_pack(&d, f, (const uint8_t *const *)proj, frame);
             snprintf(path, sizeof path, "%s/frame_%d.png", o.out, f);
             if (vv_png_write_rgb8(path, d.frame_w, d.frame_h, frame, &err) != VV_OK)

@@ -295,11 +295,15 @@ int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_render_settings *s, v
 
 #ifdef VV_WITH_MPI
 /* out = front over back, premultiplied, n pixels. */
-static void over_rows(float *mine, const float *other, size_t n, int mine_front)
+/* mine over other (or under it) for n pixels of rows w wide; front_low (per column, or NULL
+ * for all of them: low_front) says whether the low side of the split is in front. */
+static void over_rows(float *mine, const float *other, size_t n, int w, int low,
+                      const uint8_t *front_low, int low_front)
 {
     for (size_t i = 0; i < n; i++) {
         float *a = mine + 4 * i;
         const float *b = other + 4 * i;
+        int mine_front = low == (front_low ? front_low[i % (size_t)w] : low_front);
         if (mine_front) {
             float k = 1 - a[3];
             for (int c = 0; c < 4; c++)
@@ -338,8 +342,22 @@ int vv_mpi_composite(const vv_mpi_part *p, const vv_view *v, vv_image *img, uint
     for (int a = 0; a < 3; a++)
         f[a] = v->center[a] - v->eye[a];
     float *tmp = malloc((size_t)W * (size_t)(H / 2 + 1) * 4 * sizeof *tmp);
-    if (tmp == NULL)
+    /* A projector view's rays start along a line: which side of a split a ray meets first
+     * goes by its origin, column by column (the origins do not change along a column). */
+    uint8_t *cols = v->hpo.on ? malloc((size_t)W * (size_t)(stages > 0 ? stages : 1)) : NULL;
+    if (tmp == NULL || (v->hpo.on && cols == NULL)) {
+        free(tmp);
+        free(cols);
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory for compositing");
+    }
+    for (int k = 0; cols && k < stages; k++) {
+        int d = stages - 1 - k, ax = p->axis[d];
+        for (int x = 0; x < W; x++) {
+            double o[3], dir[3];
+            vv_view_ray(v, x, H / 2, o, dir);
+            cols[(size_t)k * W + x] = o[ax] < p->pos[d] || (o[ax] == p->pos[d] && dir[ax] > 0);
+        }
+    }
     int y0 = 0, y1 = H, rc = VV_OK;
     for (int k = 0; k < stages && rc == VV_OK; k++) {
         int partner = r ^ (1 << k), d = stages - 1 - k, ax = p->axis[d];
@@ -357,11 +375,13 @@ int vv_mpi_composite(const vv_mpi_part *p, const vv_view *v, vv_image *img, uint
             break;
         }
         *bytes += send * sizeof(float);
-        over_rows(img->rgba + (size_t)k0 * W * 4, tmp, keep / 4, low == front_low);
+        over_rows(img->rgba + (size_t)k0 * W * 4, tmp, keep / 4, W, low,
+                  cols ? cols + (size_t)k * W : NULL, front_low);
         y0 = k0;
         y1 = k1;
     }
     free(tmp);
+    free(cols);
     /* Rank 0 gathers every rank's rows. */
     int *cnt = NULL, *disp = NULL;
     if (rc == VV_OK && r == 0) {

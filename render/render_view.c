@@ -153,6 +153,18 @@ void vv__cam_ray(const vv__cam *c, int px, int py, float o[3], float d[3])
         d[a] /= n;
 }
 
+void vv_view_ray(const vv_view *v, int px, int py, double o[3], double d[3])
+{
+    vv__cam c;
+    vv__cam_setup(&c, v);
+    float fo[3], fd[3];
+    vv__cam_ray(&c, px, py, fo, fd);
+    for (int a = 0; a < 3; a++) {
+        o[a] = fo[a];
+        d[a] = fd[a];
+    }
+}
+
 int vv__cam_box_rect(const vv__cam *c, const double v2w[12], const float box[4], float rect[4])
 {
     if (c->type == 2)

@@ -130,6 +130,10 @@ typedef struct vv_view {
  * the box diagonal. Keeps width, height, ortho and fov. */
 void vv_view_orbit(vv_view *v, const double box_min[3], const double box_max[3], double az_deg,
                    double el_deg, double dist);
+/* The ray the renderers cast through pixel (px, py) of v (0, 0 at the top left): its origin
+ * (the eye; a point of an orthographic view's plane; a projector view's viewer line) and
+ * unit direction, in world coordinates. */
+void vv_view_ray(const vv_view *v, int px, int py, double o[3], double d[3]);
 /* front back left right top bottom; VV_EINVAL for other names. */
 int vv_view_named(vv_view *v, const char *name, const double box_min[3], const double box_max[3],
                   vv_error *err);

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Sort-last rendering on MPI (docs/SCALE.md), oversubscribed on this machine's cores:
 # `mpirun -np 1, 2, 4 volvault render` of the 64^3 phantom (DVR and label surfaces) and of a
-# world of two overlapping semi-transparent volumes (the compositing order across ranks)
-# and a light-field quilt against the single-process image (PSNR >= 45 dB, not blank); a
+# world of two overlapping semi-transparent volumes (the compositing order across ranks),
+# a light-field quilt and a display's projector views of that world against the
+# single-process images (PSNR >= 45 dB, not blank); a
 # rank count that is not a power of two and a rank that fails end the run with one clear
 # line and a non-zero exit, not a hang.
 # Usage: mpi.sh VOLVAULT
@@ -70,11 +71,11 @@ se = sum((A[i * ba + k] - B[i * bb + k]) ** 2 for i in range(wa * ha) for k in r
 print('inf' if se == 0 else '%.1f' % (10 * math.log10(255 * 255 * 3 * wa * ha / se)))
 PY
 }
-check() { # NAME REFERENCE IMAGE
+check() { # NAME REFERENCE IMAGE [MIN_DB, default 45]
     local db
     db=$(psnr "$2" "$3") || fail "$1: $db"
-    [ "$db" = inf ] || "$py" -c "import sys; sys.exit(0 if float('$db') >= 45 else 1)" ||
-        fail "$1: $db dB against the single-process image"
+    [ "$db" = inf ] || "$py" -c "import sys; sys.exit(0 if float('$db') >= ${4:-45} else 1)" ||
+        fail "$1: $db dB against the single-process image (at least ${4:-45})"
     echo "  $1: $db dB"
 }
 opts=(--size 128x128 --no-jitter --orbit 30,20,1.8)
@@ -99,6 +100,24 @@ for n in 2 4; do
     mpi "$n" "$vv" lightfield p.vv --tf ct-bone --quilt 3x2 --size 48x48 -o lf$n --quiet \
         >out.txt 2>&1 || { cat out.txt; fail "mpirun -np $n lightfield"; }
     check "a 3x2 quilt, $n ranks" lf1/quilt.png lf$n/quilt.png
+done
+# A light-field display's projector views (rays from a line of origins: the order of the
+# regions goes column by column; seen from the front, the line crosses the first split) on 2
+# and 4 ranks, of the overlapping semi-transparent world.
+cat >five.json <<'JSON'
+{"name": "five projectors", "projectors": 5, "projector_size": [64, 48],
+ "screen_pixel_mm": 4, "angular_accuracy_deg": 6, "emitter_distance_mm": 500,
+ "viewer_distance_mm": 900, "frame_size": [256, 208], "header_rows": 16}
+JSON
+"$vv" lightfield ov.world.json --display five.json --orbit 0,10,1.5 -o d1 --quiet >/dev/null || fail "display alone"
+for n in 2 4; do
+    mpi "$n" "$vv" lightfield ov.world.json --display five.json --orbit 0,10,1.5 -o d$n --quiet \
+        >out.txt 2>&1 || { cat out.txt; fail "mpirun -np $n lightfield --display"; }
+    # 55 dB: ordered by the eye alone, projector 0 came out at 49 dB.
+    for i in 000 002 004; do
+        check "projector $i of a display, world, $n ranks" d1/projector_$i.png d$n/projector_$i.png 55
+    done
+    cmp -s d1/frame_0.png d$n/frame_0.png || check "packed frame 0, $n ranks" d1/frame_0.png d$n/frame_0.png
 done
 # The regions of 4 ranks differ (each draws its own bricks).
 mpi 4 "$vv" render p.vv --tf ct-bone "${opts[@]}" -o x.png >out.txt 2>&1 || fail "np 4 again"
