@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# Sort-last rendering on MPI (issue: beyond one machine, part 3). In one run: the 256^3
-# phantom (ct-bone, 512x512, one view, converged) rendered alone and by `mpirun -np 1, 2, 4`
-# (oversubscribed beyond this machine's cores): each rank's converged frame (the slowest
-# rank's is the frame), the binary-swap compositing's time and bytes sent per frame, and the
-# whole run's wall time; the images against the single-process one (PSNR).
+# Sort-last rendering on MPI (issue: beyond one machine, part 3). In one run, strong scaling:
+# the 256^3 phantom (ct-bone, 512x512, one view, converged) rendered alone and by
+# `mpirun -np 1, 2, 4` (oversubscribed beyond this machine's cores): each rank's converged
+# frame (the slowest rank's is the frame), the binary-swap compositing's time and bytes sent
+# per frame, and the whole run's wall time; the images against the single-process one
+# (PSNR). Weak scaling: a row of N phantoms on N ranks, alone and on N ranks.
 # Usage: bench/mpi.sh [--dir DIR] [--size WxH]
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -50,3 +51,36 @@ for n in 1 2 4; do
 done
 echo "(frame: the slowest rank's converged frame; compositing: the fastest rank's, the others"
 echo " include waiting for their partners; bytes: all ranks' sends of one frame)"
+
+# Weak scaling: a world of N phantoms side by side (N = 1, 2, 4: one per rank) in an image N
+# times as wide (the same camera distance: each phantom covers as many pixels as one alone),
+# alone and on N ranks.
+echo
+h=${size#*x}
+echo "== weak scaling: a row of N 256^3 phantoms (ct-bone), (N x ${size%x*})x$h, converged; $(nproc) CPUs =="
+printf '%-22s %6s %12s %14s %14s %16s %10s\n' run volumes image "frame (ms)" "compositing" "bytes sent" "PSNR"
+for n in 1 2 4; do
+    {
+        printf '{"volumes": ['
+        for k in $(seq 0 $((n - 1))); do
+            [ "$k" -gt 0 ] && printf ', '
+            printf '{"store": "phantom256.vv", "tf": "ct-bone", "transform": {"translate": [%d, 0, 0]}}' $((k * 272))
+        done
+        printf ']}\n'
+    } >weak$n.world.json
+    xc=$((128 + 136 * (n - 1)))
+    wopts=(--size "$(( ${size%x*} * n ))x$h" --no-jitter --camera "$xc,-530,367,$xc,128,128,0,0,1")
+    alone=$("$vv" render weak$n.world.json "${wopts[@]}" -o weak$n-1.png |
+        sed -n 's/.*final frames \([0-9.]*\) ms.*/\1/p')
+    printf '%-22s %6d %12s %14.1f %14s %16s %10s\n' "alone" "$n" "${wopts[1]}" "$alone" - - -
+    [ "$n" = 1 ] && continue
+    out=$(mpirun --allow-run-as-root --oversubscribe --bind-to none --mca btl self,vader,tcp \
+        --mca btl_tcp_if_include lo -np "$n" "$vv" render weak$n.world.json "${wopts[@]}" \
+        -o weak$n-np.png 2>&1)
+    fr=$(echo "$out" | sed -n 's/^rank .*final frames \([0-9.]*\) ms.*/\1/p' | sort -g | tail -1)
+    cm=$(echo "$out" | sed -n 's/^rank .*compositing \([0-9.]*\) ms.*/\1/p' | sort -g | head -1)
+    by=$(echo "$out" | sed -n 's/^rank .* \([0-9]*\) bytes sent.*/\1/p' | paste -sd+ | bc)
+    db=$(ffmpeg -hide_banner -i weak$n-1.png -i weak$n-np.png -lavfi psnr -f null - 2>&1 |
+        sed -n 's/.*average:\([0-9.inf]*\).*/\1/p')
+    printf '%-22s %6d %12s %14.1f %11.1f ms %16s %10s\n' "mpirun -np $n" "$n" "${wopts[1]}" "$fr" "$cm" "$by" "$db"
+done
