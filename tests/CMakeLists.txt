@@ -21,7 +21,7 @@ endfunction()
 vv_test_suite(common common/test_common.c
   CASES crc32c morton byte_order parsing errors)
 vv_test_suite(store store/test_store.c
-  CASES record_roundtrip record_predict key_order store_roundtrip level_iteration region_read open_errors)
+  CASES record_roundtrip record_predict key_order store_roundtrip level_iteration region_read open_errors sharded)
 vv_test_suite(ingest preprocess/test_ingest.c TIMEOUT 300
   CASES readers_raw readers_nrrd readers_nifti readers_nifti_nd readers_mhd readers_tiff
         readers_tiff_formats pyramid_levels label_rule odd_sizes uniform_absent gradients

@@ -426,6 +426,156 @@ static void open_errors(void)
     vv_store_close(NULL); /* closing NULL is a no-op */
 }
 
+/* A sharded store built by hand: level 0 of the 5x3x2 grid in columns of 2x2 bricks owned
+ * by stores 0, 0, 1, 1, 2, 2 (the layout a parallel ingest writes), level 1 in the store
+ * itself. Read back as one store: every brick bit-exact through its shard, a level walk merged
+ * in key order, a Morton range, a region across columns, verify walking every shard; a
+ * record put into the wrong shard is found; a missing shard and a bad record are refused. */
+typedef struct wrong_ctx {
+    int wrong, faults;
+} wrong_ctx;
+
+static void count_wrong(void *ctx, const char *fault)
+{
+    wrong_ctx *w = ctx;
+    w->faults++;
+    w->wrong += strstr(fault, "but its column's is") != NULL && strstr(fault, "shard-2") != NULL;
+}
+
+static void brick_of(uint16_t *vox, size_t n, const vv_brick_key *k)
+{
+    for (size_t i = 0; i < n; i++)
+        vox[i] = (uint16_t)(1 + k->level * 1000 + k->x * 100 + k->y * 10 + k->z + (i % 5));
+}
+
+static void sharded(void)
+{
+    vv_error e = {0};
+    char main_path[4200], part[3][4300];
+    snprintf(main_path, sizeof main_path, "%s", vv_test_path("sh.vv"));
+    vv_store *st[3];
+    vv_store_meta m = small_meta();
+    REQUIRE_OK(vv_store_open(&st[0], main_path, VV_STORE_CREATE, 0, &e), &e);
+    snprintf(part[0], sizeof part[0], "%s", main_path);
+    for (int k = 1; k < 3; k++) {
+        snprintf(part[k], sizeof part[k], "%s/shard-%d", main_path, k);
+        REQUIRE_OK(vv_store_open(&st[k], part[k], VV_STORE_CREATE, 0, &e), &e);
+    }
+    for (int k = 0; k < 3; k++) {
+        vv_store_meta mk = m;
+        if (k)
+            snprintf(mk.state, sizeof mk.state, "shard");
+        REQUIRE_OK(vv_store_meta_put(st[k], &mk, &e), &e);
+    }
+    const uint16_t owner[6] = {0, 0, 1, 1, 2, 2};
+    vv_shard_layout lay = {3, 1, {2, 2}, {3, 2}, owner};
+    REQUIRE_OK(vv_store_shards_put(st[0], &lay, &e), &e);
+    size_t n = vv_store_brick_voxels(st[0]);
+    uint16_t *vox = malloc(n * 2), *back = malloc(n * 2);
+    int count0 = 0;
+    for (uint32_t z = 0; z < 2; z++)
+        for (uint32_t y = 0; y < 3; y++)
+            for (uint32_t x = 0; x < 5; x++) {
+                vv_brick_key k = {VV_CH_SCALAR, 0, x, y, z};
+                brick_of(vox, n, &k);
+                int o = owner[(y / 2) * 3 + x / 2];
+                REQUIRE_OK(vv_store_brick_put(st[o], &k, vox, &e), &e);
+                count0++;
+            }
+    for (uint32_t y = 0; y < 2; y++)
+        for (uint32_t x = 0; x < 3; x++) {
+            vv_brick_key k = {VV_CH_SCALAR, 1, x, y, 0};
+            brick_of(vox, n, &k);
+            REQUIRE_OK(vv_store_brick_put(st[0], &k, vox, &e), &e);
+        }
+    for (int k = 2; k >= 0; k--)
+        vv_store_close(st[k]);
+
+    vv_store *s;
+    REQUIRE_OK(vv_store_open(&s, main_path, VV_STORE_RDONLY, 0, &e), &e);
+    CHECK_EQ(vv_store_shard_count(s), 3);
+    CHECK(strstr(vv_store_shard_path(s, 2), "shard-2") != NULL);
+    int bad = 0;
+    for (uint32_t z = 0; z < 2; z++)
+        for (uint32_t y = 0; y < 3; y++)
+            for (uint32_t x = 0; x < 5; x++) {
+                vv_brick_key k = {VV_CH_SCALAR, 0, x, y, z};
+                vv_brick_header h;
+                brick_of(vox, n, &k);
+                REQUIRE_OK(vv_store_brick_get(s, &k, back, n * 2, &h, &e), &e);
+                bad += h.state == VV_BRICK_ABSENT || memcmp(vox, back, n * 2) != 0;
+            }
+    CHECK_EQ(bad, 0);
+    walk w = {.ordered = 1};
+    REQUIRE_OK(vv_store_level_iter(s, VV_CH_SCALAR, 1, walk_fn, &w, &e), &e);
+    CHECK_EQ(w.count, 6);
+    /* Level 0 merged from three stores, in key order. */
+    walk w0 = {.ordered = 1};
+    vv_store_level_iter(s, VV_CH_SCALAR, 0, walk_fn, &w0, &e);
+    CHECK_EQ(w0.count, count0);
+    CHECK(w0.ordered);
+    CHECK_EQ(w0.wrong, count0); /* walk_fn counts level-0 records as not level 1 */
+    /* A Morton range: bricks with codes 0..7 (x, y, z < 2). */
+    walk wr = {.ordered = 1};
+    vv_store_range_iter(s, VV_CH_SCALAR, 0, 0, 7, walk_fn, &wr, &e);
+    CHECK_EQ(wr.count, 8);
+    CHECK(wr.ordered);
+    /* A region across the columns equals the bricks' own voxels. */
+    uint64_t lo[3] = {0, 0, 0}, hi[3] = {40, 20, 9};
+    uint16_t *reg = malloc(40 * 20 * 9 * 2);
+    REQUIRE_OK(vv_store_region_read(s, VV_CH_SCALAR, 0, lo, hi, reg, &e), &e);
+    size_t mism = 0;
+    const int S = 10;
+    for (uint64_t z = 0; z < 9; z++)
+        for (uint64_t y = 0; y < 20; y++)
+            for (uint64_t x = 0; x < 40; x++) {
+                vv_brick_key k = {VV_CH_SCALAR, 0, (uint32_t)(x / 8), (uint32_t)(y / 8),
+                                  (uint32_t)(z / 8)};
+                size_t i = ((z % 8 + 1) * S + y % 8 + 1) * S + x % 8 + 1;
+                uint16_t want = (uint16_t)(1 + k.x * 100 + k.y * 10 + k.z + (i % 5));
+                mism += reg[(z * 20 + y) * 40 + x] != want;
+            }
+    CHECK_EQ(mism, 0);
+    free(reg);
+    vv_verify_report rep;
+    wrong_ctx wc = {0, 0};
+    REQUIRE_OK(vv_store_verify(s, 1, count_wrong, &wc, &rep, &e), &e);
+    CHECK_EQ(rep.records, (uint64_t)count0 + 6);
+    CHECK_EQ(rep.decoded, (uint64_t)count0 + 6);
+    CHECK_EQ(wc.wrong, 0);
+    vv_store_close(s);
+
+    /* A record of column 0 (store 0's) put into shard 2: verify names it. */
+    REQUIRE_OK(vv_store_open(&st[2], part[2], VV_STORE_RDWR, 0, &e), &e);
+    vv_brick_key stray = {VV_CH_SCALAR, 0, 0, 0, 1};
+    brick_of(vox, n, &stray);
+    REQUIRE_OK(vv_store_brick_put(st[2], &stray, vox, &e), &e);
+    vv_store_close(st[2]);
+    REQUIRE_OK(vv_store_open(&s, main_path, VV_STORE_RDONLY, 0, &e), &e);
+    wc = (wrong_ctx){0, 0};
+    REQUIRE_OK(vv_store_verify(s, 0, count_wrong, &wc, &rep, &e), &e);
+    CHECK_EQ(wc.wrong, 1);
+    vv_store_close(s);
+
+    /* A missing shard is named; a shard record that names a store past its count is refused. */
+    char moved[4400];
+    snprintf(moved, sizeof moved, "%s.away", part[1]);
+    CHECK(rename(part[1], moved) == 0);
+    CHECK(vv_store_open(&s, main_path, VV_STORE_RDONLY, 0, &e) == VV_ENOTFOUND);
+    CHECK(strstr(e.msg, "shard-1") != NULL);
+    vv_error_clear(&e);
+    CHECK(rename(moved, part[1]) == 0);
+    REQUIRE_OK(vv_store_open(&st[0], main_path, VV_STORE_RDWR, 0, &e), &e);
+    const uint16_t bad_owner[6] = {0, 0, 1, 1, 2, 7};
+    vv_shard_layout badlay = {3, 1, {2, 2}, {3, 2}, bad_owner};
+    REQUIRE_OK(vv_store_shards_put(st[0], &badlay, &e), &e);
+    vv_store_close(st[0]);
+    CHECK(vv_store_open(&s, main_path, VV_STORE_RDONLY, 0, &e) == VV_EFORMAT);
+    CHECK(strstr(e.msg, "shard record") != NULL);
+    free(vox);
+    free(back);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
@@ -433,6 +583,7 @@ int main(int argc, char **argv)
         {"key_order", key_order},
         {"store_roundtrip", store_roundtrip},   {"level_iteration", level_iteration},
         {"region_read", region_read},           {"open_errors", open_errors},
+        {"sharded", sharded},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
