@@ -190,13 +190,6 @@ int vv_cmd_lightfield(int argc, char **argv)
     }
     vv_mpi_part part;
     if (ranks > 1) {
-        if (sc.w.surface_count > 0 &&
-            vv_error_set(&err, VV_EINVAL, 0, "surfaces are drawn by one process") != VV_OK) {
-            vv_log_error("lightfield: %s: %s", o.store, err.msg);
-            vv_render_scene_close(&sc);
-            vv_mpi_abort(1);
-            return 1;
-        }
         if (vv_mpi_partition(&sc.w, &part, &o.s, &err) != VV_OK) {
             vv_log_error("lightfield: %s: %s", o.store, err.msg);
             vv_render_scene_close(&sc);

@@ -1143,6 +1143,12 @@ void overlap(float s, inout float t, float te)
             if (t < sa[k] || t >= sb[k])
                 continue;
             float f = surf_eval(k, ray_o + ray_d * t);
+            // A ray clipped to a region (sort-last on several ranks) may start inside the
+            // surface's bounds: the grid sample before its first lies in the region before,
+            // whose rank does not draw a crossing after its last sample; its sign is taken
+            // here, so that such a crossing is drawn once, by this rank.
+            if (clip_on != 0 && sprev[k] == 0.0 && t - dt >= sa[k])
+                sprev[k] = surf_eval(k, ray_o + ray_d * (t - dt));
             float L = csg[20 * k + 14];
             skip = min(skip, L > 0.0 ? floor(0.9 * abs(f) / (L * dt)) : 0.0);
             if (sprev[k] < 0.0 && f >= 0.0 && t - dt >= sa[k]) {

@@ -2,9 +2,9 @@
 # Sort-last rendering on MPI (docs/SCALE.md), oversubscribed on this machine's cores:
 # `mpirun -np 1, 2, 4 volvault render` of the 64^3 phantom (DVR and label surfaces) and of a
 # world of two overlapping semi-transparent volumes (the compositing order across ranks),
-# a light-field quilt and a display's projector views of that world against the
-# single-process images (PSNR >= 45 dB, not blank); a
-# rank count that is not a power of two and a rank that fails end the run with one clear
+# a light-field quilt, a display's projector views of that world and functionally defined
+# surfaces across the splits against the single-process images (PSNR >= 45 dB, not blank);
+# a rank count that is not a power of two and a rank that fails end the run with one clear
 # line and a non-zero exit, not a hang.
 # Usage: mpi.sh VOLVAULT
 set -u
@@ -93,6 +93,24 @@ for n in 1 2 4; do
     mpi "$n" "$vv" render ov.world.json --no-jitter -o w$n-mpi.png >out.txt 2>&1 ||
         { cat out.txt; fail "mpirun -np $n world"; }
     check "two overlapping semi-transparent volumes, $n rank(s)" w1.png w$n-mpi.png
+done
+# Functionally defined surfaces crossing the regions' splits: a semi-transparent sphere
+# around the phantom's middle and an opaque rod through it, beside the volume.
+cat >surf.world.json <<'JSON'
+{"volumes": [{"store": "p.vv", "tf": "ct-bone"}],
+ "surfaces": [{"name": "ball", "shape": {"sphere": {"center": [32, 32, 32], "radius": 22}},
+               "color": [0.9, 0.5, 0.3], "opacity": 0.45},
+              {"name": "rod", "shape": {"intersection": [{"cylinder": {"center": [32, 32, 32], "axis": "x", "radius": 5}},
+                                                         {"halfspace": {"point": [74, 0, 0], "normal": [1, 0, 0]}},
+                                                         {"halfspace": {"point": [-10, 0, 0], "normal": [-1, 0, 0]}}]},
+               "color": [0.6, 0.7, 1.0]}],
+ "view": {"orbit": [35, 20, 1.6], "size": [128, 96]}}
+JSON
+"$vv" render surf.world.json --no-jitter -o s1.png >/dev/null || fail "surfaces alone"
+for n in 2 4; do
+    mpi "$n" "$vv" render surf.world.json --no-jitter -o s$n-mpi.png >out.txt 2>&1 ||
+        { cat out.txt; fail "mpirun -np $n surfaces"; }
+    check "surfaces across the splits, $n ranks" s1.png s$n-mpi.png
 done
 # A light-field quilt (6 views) on 2 and 4 ranks against the single process's.
 "$vv" lightfield p.vv --tf ct-bone --quilt 3x2 --size 48x48 -o lf1 --quiet >/dev/null || fail "lightfield alone"
