@@ -69,6 +69,9 @@ const char vv_usage_ingest[] =
     "  --tile N              read in columns of NxN bricks (N a power of two >= 2)\n"
     "                        whatever the budget\n"
     "  --threads N           compression workers (default: number of CPUs)\n"
+    "  --writers N           writer threads, 1..8, each writing its own shard of the store\n"
+    "                        (STORE/shard-K; default 2 for inputs of 64 MiB and more, else\n"
+    "                        1); --resume needs the same number\n"
     "  --force               replace an existing STORE (once the new one is complete), or\n"
     "                        discard an interrupted STORE.partial and start over\n"
     "  --resume              finish the ingest interrupted at STORE.partial (killed, or out\n"
@@ -214,6 +217,9 @@ int vv_cmd_ingest(int argc, char **argv)
         } else if (vv_args_opt(&a, arg, "--threads")) {
             if (vv_args_u64(&a, "--threads", 1, 256, &v) == 0)
                 d.threads = (int)v;
+        } else if (vv_args_opt(&a, arg, "--writers")) {
+            if (vv_args_u64(&a, "--writers", 1, 8, &v) == 0)
+                d.writers = (int)v;
         } else if (vv_args_opt(&a, arg, "--tile")) {
             uint64_t t;
             if (vv_args_u64(&a, "--tile", 2, 65536, &t) == 0)

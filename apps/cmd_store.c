@@ -261,7 +261,7 @@ static void info_text(vv_store *s)
     if (m->filter[0])
         printf("filter     %s (applied to the scan at ingest)\n", m->filter);
     if (vv_store_shard_count(s) > 1)
-        printf("shards     %d (a parallel ingest's: this directory and shard-1 ... shard-%d in it)\n",
+        printf("shards     %d (written side by side: this directory and shard-1 ... shard-%d in it)\n",
                vv_store_shard_count(s), vv_store_shard_count(s) - 1);
     uint64_t all_raw = 0, all_db = 0;
     for (int c = 0; c < VV_CH_COUNT; c++) {

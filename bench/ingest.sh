@@ -54,7 +54,8 @@ report() { # NAME FILE TARGET [ingest args...]: TARGET, the time target against 
         if [ -z "$best" ] || [ "$(echo "$t < $best" | bc -l)" = 1 ]; then best=$t; out=$line; fi
     done
     t_vv=$best
-    s_vv=$(( $(stat -c %s "$name.vv/bricks.db") + $(stat -c %s "$name.vv/meta.db") ))
+    # The databases of the store and of its shards (the writers' own, STORE/shard-K).
+    s_vv=$(find "$name.vv" -name bricks.db -o -name meta.db | xargs stat -c %s | paste -sd+ | bc)
     rss=$(echo "$out" | sed -n 's/.*peak RSS \(.*\)$/\1/p')
     local mb=$((bytes / 1048576))
     echo

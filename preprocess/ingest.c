@@ -28,6 +28,7 @@
 #define BATCH_BYTES (32u << 20)
 #define DB_CACHE_BYTES (32u << 20)
 #define HIST_BINS 65536
+#define MAX_WRITERS 8
 #define ROWBUF_BYTES (1u << 20) /* column reads: rows read together */
 
 /* ---- bounded queue ---------------------------------------------------------------------- */
@@ -192,10 +193,35 @@ typedef struct source {
     uint8_t *coarse;   /* level L of the whole volume, filled by the columns */
 } source;
 
+struct ingest;
+
+/* A writer thread and the store it writes: the first the store's own, the others its shards
+ * (shard-K inside it), each its own Berkeley DB environment, so that puts, their logs and
+ * commits run side by side (README "Parallel writes"). Each keeps its own progress: bricks
+ * seen per unit (a z-slab of bricks, of a column's with columns) of those it writes, the
+ * leading complete units (committed with the batch that completes them) and on resume the
+ * units committed before. */
+typedef struct writer {
+    struct ingest *g;
+    int index;
+    vv_store *store;
+    queue done; /* compressed bricks for it */
+    pthread_t thread, trickler;
+    int stop_trickle;
+    double t_put, t_commit; /* seconds in puts and in commits */
+    uint64_t written, skipped;
+    int store_fault; /* a write to the store failed (disk full, file size limit, I/O) */
+    uint32_t *slab_count[VV_CH_COUNT][VV_MAX_LEVELS];
+    uint32_t *unit_need[VV_CH_COUNT][VV_MAX_LEVELS]; /* bricks of each unit it writes */
+    uint32_t done_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
+    uint32_t skip_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
+} writer;
+
 typedef struct ingest {
     const vv_ingest_desc *d;
     int rescaled; /* the scan's file has a rescale (slope, intercept) */
-    vv_store *store;
+    writer wr[MAX_WRITERS];
+    int nw;
     vv_store_meta meta;
     uint32_t B, A;
     size_t brick_voxels;
@@ -205,30 +231,18 @@ typedef struct ingest {
     vv__lstream *grad_ls;
     uint32_t *grad_slice;
     double grad_max;
-    queue work, done;
+    queue work;
     pool bricks, records;
     int threads;
     pthread_t *workers;
-    pthread_t writer, trickler;
-    int stop_trickle;
     uint64_t (*hist)[VV_CH_COUNT][HIST_BINS]; /* per worker */
     uint32_t (*ids)[VV_CH_COUNT][2];          /* per worker: u32 label channels' id range */
     pthread_mutex_t err_mu;
     vv_error err;
     int failed;
-    uint64_t written;
-    double t_put, t_commit; /* writer: seconds in puts and in commits */
-    vv_node_info *nodes[VV_CH_COUNT][VV_MAX_LEVELS]; /* node index, filled by the writer */
-    /* Progress: bricks seen per unit (a z-slab of bricks, of a column's with columns), the
-     * leading complete units (committed with the batch that completes them), and on resume
-     * the units committed before. */
-    uint32_t *slab_count[VV_CH_COUNT][VV_MAX_LEVELS];
-    uint32_t done_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
-    uint32_t skip_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
+    vv_node_info *nodes[VV_CH_COUNT][VV_MAX_LEVELS]; /* node index, filled by the writers */
     json_t *identity; /* inputs and parameters, checked on resume */
-    int store_fault;  /* a write to the store failed (disk full, file size limit, I/O) */
     int resumed;
-    uint64_t skipped;
     uint64_t need; /* the memory bound of the mode chosen */
     /* Columns (tile_l 0: whole slices). */
     int tile_l;              /* L: columns 2^L bricks deep make levels 0..L-1 */
@@ -544,19 +558,43 @@ static uint32_t unit_of(const ingest *g, const vv_brick_key *k)
     return t * g->meta.ch[k->channel].level[k->level].grid[2] + k->z;
 }
 
-/* Bricks a unit has (none where another rank makes them). */
-static uint32_t unit_bricks(const ingest *g, int c, int l, uint32_t unit)
+/* The writer of a brick: with several, level 0 goes by columns of 2x2 bricks, alternating
+ * in x and y (so that every stretch of the grid the bricker makes keeps all of them busy);
+ * the rest is the first's. */
+static int writer_of(const ingest *g, const vv_brick_key *k)
+{
+    if (g->nw == 1 || k->level != 0)
+        return 0;
+    return (int)((k->x / 2 + k->y / 2) % (uint32_t)g->nw);
+}
+
+/* Bricks of a unit that writer w writes (none where another rank makes them). */
+static uint32_t unit_bricks(const ingest *g, int w, int c, int l, uint32_t unit)
 {
     const vv_level_info *li = &g->meta.ch[c].level[l];
-    if (!column_level(g, (uint32_t)l))
-        return g->rank == 0 ? li->grid[0] * li->grid[1] : 0;
-    uint32_t t = unit / li->grid[2], sx = g->span[0] >> l, sy = g->span[1] >> l;
-    if (!owns_column(g, t))
-        return 0;
-    uint32_t tx = t % g->ntiles[0], ty = t / g->ntiles[0];
-    uint32_t x1 = (tx + 1) * sx < li->grid[0] ? (tx + 1) * sx : li->grid[0];
-    uint32_t y1 = (ty + 1) * sy < li->grid[1] ? (ty + 1) * sy : li->grid[1];
-    return (x1 - tx * sx) * (y1 - ty * sy);
+    uint32_t x0 = 0, x1 = li->grid[0], y0 = 0, y1 = li->grid[1];
+    if (!column_level(g, (uint32_t)l)) {
+        if (g->rank != 0)
+            return 0;
+    } else {
+        uint32_t t = unit / li->grid[2], sx = g->span[0] >> l, sy = g->span[1] >> l;
+        if (!owns_column(g, t))
+            return 0;
+        uint32_t tx = t % g->ntiles[0], ty = t / g->ntiles[0];
+        x0 = tx * sx;
+        y0 = ty * sy;
+        x1 = (tx + 1) * sx < li->grid[0] ? (tx + 1) * sx : li->grid[0];
+        y1 = (ty + 1) * sy < li->grid[1] ? (ty + 1) * sy : li->grid[1];
+    }
+    if (g->nw == 1 || l != 0)
+        return w == 0 ? (x1 - x0) * (y1 - y0) : 0;
+    uint32_t n = 0;
+    for (uint32_t y = y0; y < y1; y++)
+        for (uint32_t x = x0; x < x1; x++) {
+            vv_brick_key k = {(uint32_t)c, 0, x, y, 0};
+            n += writer_of(g, &k) == w;
+        }
+    return n;
 }
 
 /* ---- pipeline --------------------------------------------------------------------------- */
@@ -579,7 +617,7 @@ static int on_brick(void *ctx, int channel, int level, uint32_t bx, uint32_t by,
     j->key = (vv_brick_key){(uint32_t)channel, (uint32_t)level, bx, by, bz};
     j->voxels = buf;
     j->type = g->meta.ch[channel].type;
-    j->skip = unit_of(g, &j->key) < g->skip_prefix[channel][level];
+    j->skip = unit_of(g, &j->key) < g->wr[writer_of(g, &j->key)].skip_prefix[channel][level];
     queue_push(&g->work, j);
     return VV_OK;
 }
@@ -659,27 +697,29 @@ static void *worker_main(void *arg)
         }
         pool_put(&g->bricks, j->voxels);
         j->voxels = NULL;
-        queue_push(&g->done, j);
+        queue_push(&g->wr[writer_of(g, &j->key)].done, j);
     }
     free(wrk);
     return NULL;
 }
 
-/* A brick reached the writer: its slab's count, and the leading slabs now complete. */
-static void count_slab(ingest *g, const vv_brick_key *k)
+/* A brick reached its writer: its slab's count, and the leading slabs now complete. */
+static void count_slab(writer *w, const vv_brick_key *k)
 {
+    ingest *g = w->g;
     int ch = (int)k->channel, l = (int)k->level;
-    uint32_t *c = g->slab_count[ch][l];
-    uint32_t *p = &g->done_prefix[ch][l];
+    uint32_t *c = w->slab_count[ch][l], *need = w->unit_need[ch][l];
+    uint32_t *p = &w->done_prefix[ch][l];
     uint32_t units = level_units(g, ch, l);
     c[unit_of(g, k)]++;
-    while (*p < units && c[*p] == unit_bricks(g, ch, l, *p))
+    while (*p < units && c[*p] == need[*p])
         (*p)++;
 }
 
-/* The progress record, put inside the batch that it describes. */
-static int put_progress(ingest *g, vv_error *err)
+/* A writer's progress record, put inside the batch that it describes. */
+static int put_progress(writer *w, vv_error *err)
 {
+    ingest *g = w->g;
     json_t *o = json_deep_copy(g->identity), *done = json_object();
     for (int c = 0; c < VV_CH_COUNT; c++) {
         if (!g->meta.ch[c].present)
@@ -687,8 +727,8 @@ static int put_progress(ingest *g, vv_error *err)
         json_t *a = json_array();
         /* Slabs committed before a resume count as done until the replay passes them. */
         for (int l = 0; l < g->meta.ch[c].levels; l++) {
-            uint32_t v = g->done_prefix[c][l];
-            json_array_append_new(a, json_integer(v > g->skip_prefix[c][l] ? v : g->skip_prefix[c][l]));
+            uint32_t v = w->done_prefix[c][l];
+            json_array_append_new(a, json_integer(v > w->skip_prefix[c][l] ? v : w->skip_prefix[c][l]));
         }
         json_object_set_new(done, vv_channel_name(c), a);
     }
@@ -697,7 +737,7 @@ static int put_progress(ingest *g, vv_error *err)
     json_decref(o);
     if (t == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    int rc = vv_store_aux_put(g->store, "resume", t, strlen(t), err);
+    int rc = vv_store_aux_put(w->store, "resume", t, strlen(t), err);
     free(t);
     return rc;
 }
@@ -716,12 +756,10 @@ static void note_brick(ingest *g, const job *j)
                         : VV_BRICK_STORED;
     if (ni->state == VV_BRICK_ABSENT)
         return;
-    if (uniform)
-        li->uniform++;
-    else
-        li->stored++;
-    li->raw_bytes += j->hdr.raw_bytes;
-    li->db_bytes += j->rec_len;
+    /* (Several writers count into the same level.) */
+    __atomic_fetch_add(uniform ? &li->uniform : &li->stored, 1, __ATOMIC_RELAXED);
+    __atomic_fetch_add(&li->raw_bytes, j->hdr.raw_bytes, __ATOMIC_RELAXED);
+    __atomic_fetch_add(&li->db_bytes, j->rec_len, __ATOMIC_RELAXED);
 }
 
 /* Free space an ingest keeps on the store's file system: a batch of records, and the growth
@@ -746,13 +784,16 @@ static int room_left(const char *dir, vv_error *err)
 
 static void *writer_main(void *arg)
 {
-    ingest *g = arg;
-    pthread_setname_np(pthread_self(), "vv-writer");
+    writer *w = arg;
+    ingest *g = w->g;
+    char name[16];
+    snprintf(name, sizeof name, "vv-writer%d", w->index);
+    pthread_setname_np(pthread_self(), name);
     vv_error e = {0};
     size_t batch_n = 0, batch_bytes = 0;
     double t0;
     job *j;
-    while ((j = queue_pop(&g->done)) != NULL) {
+    while ((j = queue_pop(&w->done)) != NULL) {
         if (has_failed(g)) {
             /* drained */
         } else if (j->skip) {
@@ -760,44 +801,44 @@ static void *writer_main(void *arg)
              * record. */
             uint8_t *rec = NULL;
             if (j->zero) {
-                count_slab(g, &j->key);
-            } else if (vv_store_record_get(g->store, &j->key, &rec, &j->rec_len, &e) != VV_OK ||
+                count_slab(w, &j->key);
+            } else if (vv_store_record_get(w->store, &j->key, &rec, &j->rec_len, &e) != VV_OK ||
                        vv_brick_header_parse(rec, j->rec_len, &j->hdr, &e) != VV_OK) {
                 vv_error_prefix(&e, "resume: a brick of a committed slab");
                 fail_with(g, &e);
             } else {
                 note_brick(g, j);
-                count_slab(g, &j->key);
-                g->skipped++;
+                count_slab(w, &j->key);
+                w->skipped++;
             }
             free(rec);
         } else if (j->rec) {
             note_brick(g, j);
             if ((j->hdr.flags & VV_BRICK_FLAG_UNIFORM) && j->hdr.vmin == 0) {
                 /* All background: left out of the database (counted as absent at the end). */
-                count_slab(g, &j->key);
-            } else if (batch_n == 0 && (room_left(vv_store_path(g->store), &e) != VV_OK ||
-                                        vv_store_txn_begin(g->store, &e) != VV_OK)) {
-                g->store_fault = 1;
+                count_slab(w, &j->key);
+            } else if (batch_n == 0 && (room_left(vv_store_path(w->store), &e) != VV_OK ||
+                                        vv_store_txn_begin(w->store, &e) != VV_OK)) {
+                w->store_fault = 1;
                 fail_with(g, &e);
             } else if (t0 = vv_now(),
-                       vv_store_record_put(g->store, &j->key, j->rec, j->rec_len, &e) != VV_OK) {
-                g->store_fault = 1;
+                       vv_store_record_put(w->store, &j->key, j->rec, j->rec_len, &e) != VV_OK) {
+                w->store_fault = 1;
                 fail_with(g, &e);
             } else {
-                g->t_put += vv_now() - t0;
-                count_slab(g, &j->key);
-                g->written++;
+                w->t_put += vv_now() - t0;
+                count_slab(w, &j->key);
+                w->written++;
                 batch_n++;
                 batch_bytes += j->rec_len;
                 if (batch_n >= BATCH_RECORDS || batch_bytes >= BATCH_BYTES) {
                     t0 = vv_now();
-                    if (put_progress(g, &e) != VV_OK ||
-                        vv_store_txn_commit(g->store, &e) != VV_OK) {
-                        g->store_fault = 1;
+                    if (put_progress(w, &e) != VV_OK ||
+                        vv_store_txn_commit(w->store, &e) != VV_OK) {
+                        w->store_fault = 1;
                         fail_with(g, &e);
                     }
-                    g->t_commit += vv_now() - t0;
+                    w->t_commit += vv_now() - t0;
                     batch_n = batch_bytes = 0;
                 }
             }
@@ -806,22 +847,22 @@ static void *writer_main(void *arg)
         free(j);
     }
     if (batch_n && !has_failed(g) &&
-        (put_progress(g, &e) != VV_OK || vv_store_txn_commit(g->store, &e) != VV_OK)) {
-        g->store_fault = 1;
+        (put_progress(w, &e) != VV_OK || vv_store_txn_commit(w->store, &e) != VV_OK)) {
+        w->store_fault = 1;
         fail_with(g, &e);
     }
     return NULL;
 }
 
-/* Keeps part of the database cache clean while the writer puts, so that the writer does not
- * stop to evict dirty pages itself. */
+/* Keeps part of a writer's database cache clean while it puts, so that it does not stop to
+ * evict dirty pages itself. */
 static void *trickle_main(void *arg)
 {
-    ingest *g = arg;
+    writer *w = arg;
     pthread_setname_np(pthread_self(), "vv-trickle");
-    while (!__atomic_load_n(&g->stop_trickle, __ATOMIC_ACQUIRE)) {
+    while (!__atomic_load_n(&w->stop_trickle, __ATOMIC_ACQUIRE)) {
         vv_error e = {0};
-        if (vv_store_trickle(g->store, 20, &e) == 0)
+        if (vv_store_trickle(w->store, 20, &e) == 0)
             usleep(5000);
     }
     return NULL;
@@ -948,15 +989,30 @@ static void finish_mapping(source *s, int have_window)
 
 /* What every ingest holds beside its slices: the queues and pools of bricks and records,
  * the database cache, the workers' histograms and the readers' own buffers. */
+/* Writer threads: as asked, else two for scans of 64 MiB and more (one per rank under MPI). */
+static int writers_for(const vv_ingest_desc *d, const vv_volume_info *info)
+{
+    if (d->writers > 0)
+        return d->writers;
+    if (d->group && d->group->size > 1)
+        return 1;
+    uint64_t bytes = info->dims[0] * info->dims[1] * info->dims[2] * vv_type_size(info->type);
+    return bytes >= (64ull << 20) ? 2 : 1;
+}
+
 static uint64_t fixed_need(const vv_ingest_desc *d, const vv_volume_info *info, int inputs)
 {
     uint32_t B = d->brick ? d->brick : 32;
     uint32_t A = d->apron_set ? d->apron : 1;
     int threads = d->threads > 0 ? d->threads : vv_cpu_count();
-    uint64_t S = B + 2 * A;
+    uint64_t S = B + 2 * A, nw = (uint64_t)writers_for(d, info);
     uint64_t qcap = 4 * (uint64_t)threads + 8;
-    return info->read_bytes * (uint64_t)inputs +
-           2 * qcap * vv_brick_encode_bound(S * S * S * 4) + DB_CACHE_BYTES + (16u << 20) +
+    /* The bricks queued for the workers and the records for each writer, each writer's
+     * database cache and other regions (its log buffer: 8 MiB), each input's mapped
+     * window. */
+    return info->read_bytes * (uint64_t)inputs + (4u << 20) * (uint64_t)inputs +
+           (1 + nw) * qcap * vv_brick_encode_bound(S * S * S * 4) + nw * DB_CACHE_BYTES +
+           (16u << 20) + (nw - 1) * (10u << 20) +
            (uint64_t)threads * ((uint64_t)VV_CH_COUNT * HIST_BINS * 8 + (64u << 10));
 }
 
@@ -1178,7 +1234,7 @@ static void remove_tree(const char *path)
 
 static uint64_t dir_bytes(const char *path, const char *name)
 {
-    char p[4096];
+    char p[4400];
     snprintf(p, sizeof p, "%s/%s", path, name);
     struct stat st;
     return stat(p, &st) == 0 ? (uint64_t)st.st_size : 0;
@@ -1264,6 +1320,8 @@ static json_t *make_identity(const ingest *g)
         json_object_set_new(o, "tile", json_pack("[ii]", (int)g->span[0], (int)g->span[1]));
     if (parallel(g))
         json_object_set_new(o, "ranks", json_pack("[ii]", g->rank, g->ranks));
+    if (g->nw > 1)
+        json_object_set_new(o, "writers", json_integer(g->nw));
     if (d->scalar.time_set || d->scalar.channel_set)
         json_object_set_new(o, "pick",
                             json_pack("[II]", (json_int_t)d->scalar.time,
@@ -1276,7 +1334,8 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
                           vv_error *err)
 {
     static const char *params[] = {"version", "brick", "apron", "gradients", "window",
-                                   "label_names", "pick", "codec", "tile", "filter", "ranks"};
+                                   "label_names", "pick", "codec", "tile", "filter", "ranks",
+                                   "writers"};
     for (size_t i = 0; i < sizeof params / sizeof params[0]; i++) {
         json_t *a = json_object_get(was, params[i]), *b = json_object_get(now, params[i]);
         if (strcmp(params[i], "ranks") == 0 && ((a == NULL) != (b == NULL) || (a && !json_equal(a, b)))) {
@@ -1315,16 +1374,17 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
     return VV_OK;
 }
 
-/* Opens the interrupted store (recovery runs), checks it is the same ingest and takes the
- * slabs its last committed batch completed. */
-static int open_resumed(ingest *g, const char *partial, vv_error *err)
+/* Opens a writer's interrupted store (recovery runs), checks it is the same ingest and takes
+ * the slabs its last committed batch completed. */
+static int open_resumed(ingest *g, writer *w, const char *partial, vv_error *err)
 {
-    int rc = vv_store_open(&g->store, partial, VV_STORE_RDWR, DB_CACHE_BYTES, err);
+    int rc = vv_store_open(&w->store, partial, VV_STORE_RDWR | VV_STORE_ALONE, DB_CACHE_BYTES,
+                           err);
     if (rc != VV_OK)
         return rc;
     void *text = NULL;
     size_t len = 0;
-    rc = vv_store_aux_get(g->store, "resume", &text, &len, err);
+    rc = vv_store_aux_get(w->store, "resume", &text, &len, err);
     if (rc != VV_OK) {
         vv_error_prefix(err, "%s: cannot resume", partial);
         return rc;
@@ -1344,7 +1404,7 @@ static int open_resumed(ingest *g, const char *partial, vv_error *err)
         for (int l = 0; l < g->meta.ch[c].levels; l++) {
             json_int_t v = json_integer_value(json_array_get(a, (size_t)l));
             uint32_t gz = level_units(g, c, l);
-            g->skip_prefix[c][l] = v > 0 ? (uint32_t)(v < (json_int_t)gz ? v : gz) : 0;
+            w->skip_prefix[c][l] = v > 0 ? (uint32_t)(v < (json_int_t)gz ? v : gz) : 0;
         }
     }
     json_decref(was);
@@ -1422,39 +1482,78 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         ci->scale = 1.0;
         snprintf(ci->source, sizeof ci->source, "%s", vv_path_base(d->scalar.path));
     }
+    g->nw = writers_for(d, in);
+    if (parallel(g))
+        g->nw = 1; /* a rank writes its own shard */
+    if (g->nw > MAX_WRITERS)
+        return vv_error_set(err, VV_EINVAL, 0, "--writers wants 1 to %d, got %d", MAX_WRITERS,
+                            g->nw);
     for (int c = 0; c < VV_CH_COUNT; c++)
         for (int l = 0; m->ch[c].present && l < m->ch[c].levels; l++) {
             const vv_level_info *li = &m->ch[c].level[l];
             size_t n = (size_t)li->grid[0] * li->grid[1] * li->grid[2];
+            uint32_t units = level_units(g, c, l);
             g->nodes[c][l] = calloc(n, sizeof(vv_node_info));
-            g->slab_count[c][l] = calloc(level_units(g, c, l), sizeof(uint32_t));
-            if (g->nodes[c][l] == NULL || g->slab_count[c][l] == NULL)
+            if (g->nodes[c][l] == NULL)
                 return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
             for (size_t i = 0; i < n; i++)
                 g->nodes[c][l][i].state = VV_BRICK_ABSENT;
+            for (int k = 0; k < g->nw; k++) {
+                writer *w = &g->wr[k];
+                w->slab_count[c][l] = calloc(units, sizeof(uint32_t));
+                w->unit_need[c][l] = malloc(units * sizeof(uint32_t));
+                if (w->slab_count[c][l] == NULL || w->unit_need[c][l] == NULL)
+                    return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+                for (uint32_t u = 0; u < units; u++)
+                    w->unit_need[c][l][u] = unit_bricks(g, k, c, l, u);
+            }
         }
     g->identity = make_identity(g);
     if (g->identity == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-    if (g->resumed) {
-        rc = open_resumed(g, partial, err);
-        if (rc == VV_ENOTFOUND || rc == VV_EFORMAT) {
-            /* Killed before the store or its first commit existed: nothing to keep. */
-            vv_store_close(g->store);
-            g->store = NULL;
-            remove_tree(partial);
-            vv_error_clear(err);
-            g->resumed = 0;
-            memset(g->skip_prefix, 0, sizeof g->skip_prefix);
+    /* Large pages where records are large: bricks of 64 KiB and more (u16 scans in bricks of
+     * 32), whose records stay tens of KiB after compression. */
+    uint64_t S = (uint64_t)g->B + 2 * g->A;
+    int large = S * S * S * vv_type_size(g->src[0].stored) >= (64u << 10);
+    for (int k = 0; k < g->nw && rc == VV_OK; k++) {
+        writer *w = &g->wr[k];
+        w->g = g;
+        w->index = k;
+        char path[4200];
+        snprintf(path, sizeof path, k ? "%s/shard-%d" : "%s", partial, k);
+        struct stat st;
+        int resumed = g->resumed && (k == 0 || stat(path, &st) == 0);
+        if (resumed) {
+            rc = open_resumed(g, w, path, err);
+            if (rc == VV_ENOTFOUND || rc == VV_EFORMAT) {
+                /* Killed before this store or its first commit existed: nothing to keep (of
+                 * the whole ingest when it is the first writer's). */
+                vv_store_close(w->store);
+                w->store = NULL;
+                remove_tree(k ? path : partial);
+                vv_error_clear(err);
+                resumed = 0;
+                memset(w->skip_prefix, 0, sizeof w->skip_prefix);
+                if (k == 0)
+                    g->resumed = 0;
+                rc = VV_OK;
+            }
         }
-    }
-    if (!g->resumed) {
-        /* Large pages where records are large: bricks of 64 KiB and more (u16 scans in
-         * bricks of 32), whose records stay tens of KiB after compression. */
-        uint64_t S = (uint64_t)g->B + 2 * g->A;
-        int large = S * S * S * vv_type_size(g->src[0].stored) >= (64u << 10);
-        rc = vv_store_open(&g->store, partial, VV_STORE_CREATE | (large ? VV_STORE_LARGE_PAGES : 0),
-                           DB_CACHE_BYTES, err);
+        if (rc == VV_OK && !resumed)
+            rc = vv_store_open(&w->store, path,
+                               VV_STORE_CREATE | (large ? VV_STORE_LARGE_PAGES : 0),
+                               DB_CACHE_BYTES, err);
+        /* The meta record and the progress record (nothing done yet, or what a resumed
+         * ingest found) go in before any brick, so that an interrupted store can be
+         * resumed. */
+        if (rc == VV_OK)
+            rc = vv_store_txn_begin(w->store, err);
+        if (rc == VV_OK)
+            rc = vv_store_meta_put(w->store, m, err);
+        if (rc == VV_OK)
+            rc = put_progress(w, err);
+        if (rc == VV_OK)
+            rc = vv_store_txn_commit(w->store, err);
     }
     if (rc != VV_OK)
         return rc;
@@ -1464,17 +1563,7 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         scratch_name(path, sizeof path, partial, g->src[i].role);
         unlink(path);
     }
-    /* The meta record and the progress record (nothing done yet, or what a resumed ingest
-     * found) go in before any brick, so that an interrupted store can be resumed. */
-    rc = vv_store_txn_begin(g->store, err);
-    if (rc == VV_OK)
-        rc = vv_store_meta_put(g->store, m, err);
-    if (rc == VV_OK) {
-        rc = put_progress(g, err);
-    }
-    if (rc == VV_OK)
-        rc = vv_store_txn_commit(g->store, err);
-    return rc;
+    return VV_OK;
 }
 
 /* ---- columns ---------------------------------------------------------------------------- */
@@ -1531,7 +1620,7 @@ static int spill_source(ingest *g, source *s, const char *partial, vv_progress *
         }
         if (rc == VV_OK && (rc = write_full(s->box_fd, buf, k, off, path, err)) != VV_OK &&
             (err->sys == ENOSPC || err->sys == EFBIG))
-            g->store_fault = 1;
+            g->wr[0].store_fault = 1;
         off += k;
         *done += k;
         if (!g->d->quiet)
@@ -1933,27 +2022,53 @@ static int gather_results(ingest *g, vv_error *err)
     return rc;
 }
 
-/* Where the shards are, for the shard record: the columns, and each one's owner. */
+/* Where the shards are, for the shard record: the ranks' columns, or the writers' columns
+ * of 2x2 bricks at level 0; and each one's owner. */
 static int put_shards(ingest *g, vv_error *err)
 {
-    vv_shard_layout l = {g->ranks, g->tile_l, {g->span[0], g->span[1]},
-                         {g->ntiles[0], g->ntiles[1]}, g->owner};
-    return vv_store_shards_put(g->store, &l, err);
+    if (parallel(g)) {
+        vv_shard_layout l = {g->ranks, g->tile_l, {g->span[0], g->span[1]},
+                             {g->ntiles[0], g->ntiles[1]}, g->owner};
+        return vv_store_shards_put(g->wr[0].store, &l, err);
+    }
+    const uint32_t *g0 = g->meta.ch[VV_CH_SCALAR].level[0].grid;
+    uint32_t cx = (g0[0] + 1) / 2, cy = (g0[1] + 1) / 2;
+    uint16_t *owner = malloc((size_t)cx * cy * sizeof *owner);
+    if (owner == NULL)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+    for (uint32_t y = 0; y < cy; y++)
+        for (uint32_t x = 0; x < cx; x++) {
+            vv_brick_key k = {0, 0, 2 * x, 2 * y, 0};
+            owner[(size_t)y * cx + x] = (uint16_t)writer_of(g, &k);
+        }
+    vv_shard_layout l = {g->nw, 1, {2, 2}, {cx, cy}, owner};
+    int rc = vv_store_shards_put(g->wr[0].store, &l, err);
+    free(owner);
+    return rc;
+}
+
+/* A shard's meta record: its bricks alone, read through the store that holds it. */
+static int finish_shard(ingest *g, vv_store *s, vv_error *err)
+{
+    vv_store_meta m = g->meta;
+    snprintf(m.state, sizeof m.state, "shard");
+    m.complete = 0;
+    int rc = vv_store_txn_begin(s, err);
+    if (rc == VV_OK)
+        rc = vv_store_meta_put(s, &m, err);
+    if (rc == VV_OK)
+        rc = vv_store_txn_commit(s, err);
+    return rc;
 }
 
 static int finish_meta(ingest *g, vv_error *err)
 {
     vv_store_meta *m = &g->meta;
-    if (g->rank > 0) {
-        /* A shard: its bricks alone, read through the store of rank 0. */
-        snprintf(m->state, sizeof m->state, "shard");
-        int rc = vv_store_txn_begin(g->store, err);
-        if (rc == VV_OK)
-            rc = vv_store_meta_put(g->store, m, err);
-        if (rc == VV_OK)
-            rc = vv_store_txn_commit(g->store, err);
-        return rc;
-    }
+    int rc = VV_OK;
+    for (int k = 1; k < g->nw && rc == VV_OK; k++)
+        rc = finish_shard(g, g->wr[k].store, err);
+    if (rc != VV_OK || g->rank > 0)
+        return rc == VV_OK ? finish_shard(g, g->wr[0].store, err) : rc;
     for (int c = 0; c < VV_CH_COUNT; c++) {
         vv_channel_info *ci = &m->ch[c];
         if (!ci->present)
@@ -1964,7 +2079,7 @@ static int finish_meta(ingest *g, vv_error *err)
             li->absent = total - li->stored - li->uniform;
         }
     }
-    int rc = vv_store_txn_begin(g->store, err);
+    rc = vv_store_txn_begin(g->wr[0].store, err);
     for (int c = 0; c < VV_CH_COUNT && rc == VV_OK; c++) {
         if (!m->ch[c].present || c == VV_CH_GRADIENT)
             continue;
@@ -1992,24 +2107,24 @@ static int finish_meta(ingest *g, vv_error *err)
         m->ch[c].vmin = (uint32_t)(lo <= hi ? lo : 0);
         m->ch[c].vmax = (uint32_t)(lo <= hi ? hi : 0);
         size_t bins = m->ch[c].type == VV_TYPE_U8 ? 256 : HIST_BINS;
-        rc = vv_store_histogram_put(g->store, c, h, bins, err);
+        rc = vv_store_histogram_put(g->wr[0].store, c, h, bins, err);
         free(h);
     }
     m->ch[VV_CH_SCALAR].value_type = value_type(&m->ch[VV_CH_SCALAR], g->rescaled);
     for (int c = 0; c < VV_CH_COUNT && rc == VV_OK; c++)
         for (int l = 0; m->ch[c].present && l < m->ch[c].levels && rc == VV_OK; l++) {
             const vv_level_info *li = &m->ch[c].level[l];
-            rc = vv_store_nodes_put(g->store, c, l, g->nodes[c][l],
+            rc = vv_store_nodes_put(g->wr[0].store, c, l, g->nodes[c][l],
                                     (size_t)li->grid[0] * li->grid[1] * li->grid[2], err);
         }
     snprintf(m->state, sizeof m->state, "complete");
     m->complete = 1;
-    if (rc == VV_OK && parallel(g))
+    if (rc == VV_OK && (parallel(g) || g->nw > 1))
         rc = put_shards(g, err);
     if (rc == VV_OK)
-        rc = vv_store_meta_put(g->store, m, err);
+        rc = vv_store_meta_put(g->wr[0].store, m, err);
     if (rc == VV_OK)
-        rc = vv_store_txn_commit(g->store, err);
+        rc = vv_store_txn_commit(g->wr[0].store, err);
     return rc;
 }
 
@@ -2107,7 +2222,7 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         rc = setup(g, mine, err);
     }
     rc = group_agree(g, rc, err);
-    int store_made = g->store != NULL;
+    int store_made = g->wr[0].store != NULL;
     vv_progress prog;
     if (rc == VV_OK) {
         const vv_volume_info *in = g->src[0].info;
@@ -2153,13 +2268,19 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         worker_arg *wa = calloc((size_t)g->threads, sizeof *wa);
         size_t brick_bytes = g->brick_voxels * 4;
         if (!g->hist || !g->ids || !g->workers || !wa || queue_init(&g->work, qcap) ||
-            queue_init(&g->done, qcap) || pool_init(&g->bricks, brick_bytes, 2 * qcap + 8) ||
-            pool_init(&g->records, vv_brick_encode_bound(brick_bytes), 2 * qcap + 8))
+            pool_init(&g->bricks, brick_bytes, 2 * qcap + 8) ||
+            pool_init(&g->records, vv_brick_encode_bound(brick_bytes),
+                      (2 + (size_t)g->nw) * qcap + 8))
             rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        for (int k = 0; k < g->nw && rc == VV_OK; k++)
+            if (queue_init(&g->wr[k].done, qcap))
+                rc = vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         if ((rc = group_agree(g, rc, err)) == VV_OK) {
             started = 1;
-            pthread_create(&g->writer, NULL, writer_main, g);
-            pthread_create(&g->trickler, NULL, trickle_main, g);
+            for (int k = 0; k < g->nw; k++) {
+                pthread_create(&g->wr[k].thread, NULL, writer_main, &g->wr[k]);
+                pthread_create(&g->wr[k].trickler, NULL, trickle_main, &g->wr[k]);
+            }
             for (int i = 0; i < g->threads; i++) {
                 wa[i] = (worker_arg){g, i};
                 pthread_create(&g->workers[i], NULL, worker_main, &wa[i]);
@@ -2169,16 +2290,22 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
             queue_close(&g->work);
             for (int i = 0; i < g->threads; i++)
                 pthread_join(g->workers[i], NULL);
-            queue_close(&g->done);
-            pthread_join(g->writer, NULL);
-            __atomic_store_n(&g->stop_trickle, 1, __ATOMIC_RELEASE);
-            pthread_join(g->trickler, NULL);
+            for (int k = 0; k < g->nw; k++)
+                queue_close(&g->wr[k].done);
             rep->wait_bricker = g->work.wait_push;
             rep->wait_workers = g->work.wait_pop;
-            rep->wait_workers_writer = g->done.wait_push;
-            rep->writer_idle = g->done.wait_pop;
-            rep->seconds_put = g->t_put;
-            rep->seconds_commit = g->t_commit;
+            for (int k = 0; k < g->nw; k++) {
+                writer *w = &g->wr[k];
+                pthread_join(w->thread, NULL);
+                __atomic_store_n(&w->stop_trickle, 1, __ATOMIC_RELEASE);
+                pthread_join(w->trickler, NULL);
+                /* Over the writers: the workers' waits added, the writers' the longest. */
+                rep->wait_workers_writer += w->done.wait_push;
+                rep->writer_idle = w->done.wait_pop > rep->writer_idle ? w->done.wait_pop
+                                                                       : rep->writer_idle;
+                rep->seconds_put = w->t_put > rep->seconds_put ? w->t_put : rep->seconds_put;
+                rep->seconds_commit += w->t_commit;
+            }
         }
         free(wa);
         if (!d->quiet)
@@ -2193,11 +2320,12 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         if (started && (rc = group_agree(g, rc, err)) == VV_OK && parallel(g))
             rc = gather_results(g, err);
         if (rc == VV_OK && (rc = finish_meta(g, err)) != VV_OK)
-            g->store_fault = 1;
+            g->wr[0].store_fault = 1;
         /* Pages still in the cache go to disk now, so that a full disk shows here and not
          * as a silently short file. */
-        if (rc == VV_OK && (rc = vv_store_flush(g->store, err)) != VV_OK)
-            g->store_fault = 1;
+        for (int k = 0; k < g->nw && rc == VV_OK; k++)
+            if ((rc = vv_store_flush(g->wr[k].store, err)) != VV_OK)
+                g->wr[k].store_fault = 1;
         if (started)
             rc = group_agree(g, rc, err);
     }
@@ -2207,23 +2335,33 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         rep->tile[a] = g->span[a] < grid ? g->span[a] : grid;
     }
     rep->spilled_bytes = g->spilled;
-    vv_store_close(g->store);
-    g->store = NULL;
+    int full = err->sys == ENOSPC || err->sys == EFBIG;
+    uint64_t written = 0, skipped = 0, bytes = 0;
+    for (int k = 0; k < g->nw; k++) {
+        writer *w = &g->wr[k];
+        full |= w->store_fault;
+        written += w->written;
+        skipped += w->skipped;
+        if (w->store && rc == VV_OK) {
+            char path[4200];
+            snprintf(path, sizeof path, "%s", vv_store_path(w->store));
+            vv_store_close(w->store);
+            bytes += dir_bytes(path, "bricks.db") + dir_bytes(path, "meta.db");
+        } else {
+            vv_store_close(w->store);
+        }
+        w->store = NULL;
+    }
     /* A store that ran out of space, or one being resumed, is kept for --resume; any other
      * failure leaves nothing behind. In a parallel ingest, so is every shard when any
      * rank's is. */
-    int full = g->store_fault || err->sys == ENOSPC || err->sys == EFBIG;
-    uint64_t sums[5] = {(uint64_t)full, (uint64_t)g->resumed, 0, g->written, g->skipped};
-    if (rc == VV_OK)
-        sums[2] = dir_bytes(mine, "bricks.db") + dir_bytes(mine, "meta.db");
+    uint64_t sums[5] = {(uint64_t)full, (uint64_t)g->resumed, bytes, written, skipped};
     if (parallel(g)) {
         vv_error e = {0};
         if (group_reduce(g, sums, 5, VV_GROUP_SUM_U64, 0, &e) != VV_OK && rc == VV_OK)
             rc = vv_error_set(err, e.code, 0, "%s", e.msg);
         full = sums[0] > 0;
         g->resumed = sums[1] > 0;
-        g->written = sums[3];
-        g->skipped = sums[4];
     }
     if (rc == VV_OK) {
         rep->store_bytes = sums[2];
@@ -2245,9 +2383,10 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     rep->failed_rank = g->failed_rank;
     rep->seconds_waiting = g->t_wait;
     rep->bytes_exchanged = g->exchanged;
-    rep->bricks_written = g->written;
+    rep->bricks_written = sums[3];
     rep->resumed = g->resumed;
-    rep->bricks_skipped = g->skipped;
+    rep->bricks_skipped = sums[4];
+    rep->writers = g->nw;
     for (int i = 0; i < g->nsrc; i++) {
         vv_reader_close(g->src[i].r);
         if (g->src[i].conv != g->src[i].native)
@@ -2260,10 +2399,11 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     vv__grad_destroy(g->grad);
     vv__lstream_destroy(g->grad_ls);
     free(g->grad_slice);
-    if (started) {
+    if (started)
         queue_free(&g->work);
-        queue_free(&g->done);
-    }
+    for (int k = 0; k < g->nw; k++)
+        if (g->wr[k].done.items)
+            queue_free(&g->wr[k].done);
     pool_free(&g->bricks);
     pool_free(&g->records);
     free(g->hist);
@@ -2272,7 +2412,10 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     for (int c = 0; c < VV_CH_COUNT; c++)
         for (int l = 0; l < VV_MAX_LEVELS; l++) {
             free(g->nodes[c][l]);
-            free(g->slab_count[c][l]);
+            for (int k = 0; k < MAX_WRITERS; k++) {
+                free(g->wr[k].slab_count[c][l]);
+                free(g->wr[k].unit_need[c][l]);
+            }
         }
     json_decref(g->identity);
     vv_store_meta_free(&g->meta);

@@ -178,6 +178,8 @@ typedef struct vv_ingest_desc {
     int quiet;               /* no progress bar */
     int resume;              /* finish the interrupted ingest at OUT.partial (same inputs and
                               * options), or start afresh when there is none */
+    int writers;             /* writer threads, each its own shard of the store (0: two for
+                              * inputs of 64 MiB and more, else one; one per rank under MPI) */
     const vv_group *group;   /* a parallel ingest's ranks (NULL: one process) */
 } vv_ingest_desc;
 
@@ -203,6 +205,7 @@ typedef struct vv_ingest_report {
      * seconds in the collective steps (waiting for the others and exchanging) and the bytes
      * it gave to them. */
     int shards;
+    int writers; /* writer threads (shards of this rank's store) */
     int failed_rank;
     double seconds_waiting;
     uint64_t bytes_exchanged;

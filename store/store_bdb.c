@@ -231,7 +231,8 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         db_fail(err, rc, "opening " BRICK_DB_FILE);
         goto fail;
     }
-    if (!create && (meta_load(s, err) != VV_OK || vv__shards_open(s, flags, cache_bytes, err)))
+    if (!create && (meta_load(s, err) != VV_OK ||
+                    (!(flags & VV_STORE_ALONE) && vv__shards_open(s, flags, cache_bytes, err))))
         goto fail;
     *out = s;
     return VV_OK;

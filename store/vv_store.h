@@ -153,6 +153,9 @@ enum {
      * of tens of KiB (a put then walks a quarter of the overflow pages; docs/BENCHMARKS.md,
      * "Page size of the brick database"). */
     VV_STORE_LARGE_PAGES = 8,
+    /* The directory's own databases only, not a sharded store's shards (an ingest resuming
+     * them each on its own). */
+    VV_STORE_ALONE = 16,
 };
 
 /* Opens the store at path. VV_STORE_RDONLY joins the environment for reading (several
