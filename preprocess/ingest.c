@@ -1000,13 +1000,29 @@ static int writers_for(const vv_ingest_desc *d, const vv_volume_info *info)
     return bytes >= (64ull << 20) ? 2 : 1;
 }
 
+/* Bricks the queues hold (each queue: to the workers, and to each writer): deep enough
+ * that the bricker goes on reading while the workers compress the bricks of a slab (which
+ * come all at once), up to 128, within an eighth of the memory budget; at least 4 per
+ * worker. */
+static size_t queue_cap(const vv_ingest_desc *d, const vv_volume_info *info)
+{
+    uint32_t B = d->brick ? d->brick : 32;
+    uint32_t A = d->apron_set ? d->apron : 1;
+    uint64_t S = B + 2 * A, nw = (uint64_t)writers_for(d, info);
+    int threads = d->threads > 0 ? d->threads : vv_cpu_count();
+    uint64_t budget = d->memory_bytes ? d->memory_bytes : (512u << 20);
+    uint64_t fit = budget / 8 / ((1 + nw) * vv_brick_encode_bound(S * S * S * 4));
+    uint64_t least = 4 * (uint64_t)threads + 8, q = fit < 128 ? fit : 128;
+    return (size_t)(q > least ? q : least);
+}
+
 static uint64_t fixed_need(const vv_ingest_desc *d, const vv_volume_info *info, int inputs)
 {
     uint32_t B = d->brick ? d->brick : 32;
     uint32_t A = d->apron_set ? d->apron : 1;
     int threads = d->threads > 0 ? d->threads : vv_cpu_count();
     uint64_t S = B + 2 * A, nw = (uint64_t)writers_for(d, info);
-    uint64_t qcap = 4 * (uint64_t)threads + 8;
+    uint64_t qcap = queue_cap(d, info);
     /* The bricks queued for the workers and the records for each writer, each writer's
      * database cache and other regions (its log buffer: 8 MiB), each input's mapped
      * window. */
@@ -2256,7 +2272,7 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
                                                      (uint64_t)passes_extra * in->dims[0] *
                                                          in->dims[1] * in->dims[2] *
                                                          vv_type_size(in->type))));
-        size_t qcap = 4 * (size_t)g->threads + 8;
+        size_t qcap = queue_cap(d, g->src[0].info);
         g->hist = calloc((size_t)g->threads, sizeof *g->hist);
         g->ids = malloc((size_t)g->threads * sizeof *g->ids);
         for (int w = 0; g->ids && w < g->threads; w++)
