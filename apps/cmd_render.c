@@ -658,9 +658,8 @@ int vv_cmd_render(int argc, char **argv)
     uint64_t sent = 0;
     double comp_ms = 0;
     if (ranks > 1) {
-        if (o.reference || o.s.trace || o.compare_view || o.s.labels == VV_LABELS_OUTLINE ||
-            o.s.mode == VV_MODE_MIP) {
-            vv_log_error("render: %s: on %d ranks the reference renderer, the ray tracer, MIP, "
+        if (o.reference || o.s.trace || o.compare_view || o.s.labels == VV_LABELS_OUTLINE) {
+            vv_log_error("render: %s: on %d ranks the reference renderer, the ray tracer, "
                          "comparison views and outlines are not drawn (run alone)",
                          o.store, ranks);
             goto fail_all;

@@ -51,7 +51,7 @@ const char vv_usage_serve[] =
     "  --gpu N            EGL device index (default: the first)\n"
     "  --verbose          a line per request on stderr\n"
     "Under mpirun (mpirun -np N volvault serve ..., N a power of two) rank 0 serves and every\n"
-    "rank draws its region of each frame, composited sort-last (docs/SCALE.md); MIP, the ray\n"
+    "rank draws its region of each frame, composited sort-last (docs/SCALE.md); the ray\n"
     "tracer, comparison views and outlines are refused there.\n";
 
 extern const char vv__web_index_html[], vv__web_viewer_js[], vv__web_viewer_css[];
@@ -509,11 +509,10 @@ static void render_job(sstore *ss, job *j)
     if (ss->split) {
         /* Every rank draws its region of this frame (the same checks give the same answer on
          * each; a failure of one is every rank's). */
-        if (rc == VV_OK && (s.trace || st->compare || s.labels == VV_LABELS_OUTLINE ||
-                            s.mode == VV_MODE_MIP))
+        if (rc == VV_OK && (s.trace || st->compare || s.labels == VV_LABELS_OUTLINE))
             rc = vv_error_set(&err, VV_EINVAL, 0,
-                              "on %d ranks the ray tracer, MIP, comparison views and outlines "
-                              "are not drawn (serve it alone)",
+                              "on %d ranks the ray tracer, comparison views and outlines are "
+                              "not drawn (serve it alone)",
                               srv->ranks);
         if (rc == VV_OK)
             rc = vv_mpi_partition(&w, &ss->part, &s, &err);

@@ -287,6 +287,7 @@ int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_render_settings *s, v
         cnt = half;
     }
     free(pts);
+    p->mip = s->mode == VV_MODE_MIP;
     s->clip = 1;
     memcpy(s->clip_lo, p->lo, sizeof p->lo);
     memcpy(s->clip_hi, p->hi, sizeof p->hi);
@@ -298,11 +299,17 @@ int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_render_settings *s, v
 /* mine over other (or under it) for n pixels of rows w wide; front_low (per column, or NULL
  * for all of them: low_front) says whether the low side of the split is in front. */
 static void over_rows(float *mine, const float *other, size_t n, int w, int low,
-                      const uint8_t *front_low, int low_front)
+                      const uint8_t *front_low, int low_front, int mip)
 {
     for (size_t i = 0; i < n; i++) {
         float *a = mine + 4 * i;
         const float *b = other + 4 * i;
+        if (mip) {
+            /* The larger maximum (1 + value in alpha; 0 none); order does not matter. */
+            if (b[3] > a[3])
+                memcpy(a, b, 4 * sizeof *a);
+            continue;
+        }
         int mine_front = low == (front_low ? front_low[i % (size_t)w] : low_front);
         if (mine_front) {
             float k = 1 - a[3];
@@ -376,7 +383,7 @@ int vv_mpi_composite(const vv_mpi_part *p, const vv_view *v, vv_image *img, uint
         }
         *bytes += send * sizeof(float);
         over_rows(img->rgba + (size_t)k0 * W * 4, tmp, keep / 4, W, low,
-                  cols ? cols + (size_t)k * W : NULL, front_low);
+                  cols ? cols + (size_t)k * W : NULL, front_low, p->mip);
         y0 = k0;
         y1 = k1;
     }
@@ -403,6 +410,9 @@ int vv_mpi_composite(const vv_mpi_part *p, const vv_view *v, vv_image *img, uint
         rc = vv_error_set(err, VV_EIO, 0, "compositing: rank %d could not send its rows", r);
     if (r != 0)
         *bytes += (uint64_t)(y1 - y0) * (uint64_t)W * 4 * sizeof(float);
+    if (rc == VV_OK && r == 0 && p->mip)
+        for (size_t i = 0; i < (size_t)W * (size_t)H; i++)
+            img->rgba[4 * i + 3] = img->rgba[4 * i + 3] > 0 ? 1.0f : 0.0f; /* opaque where hit */
     free(cnt);
     free(disp);
     *ms = (vv_now() - t0) * 1e3;

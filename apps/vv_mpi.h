@@ -37,6 +37,7 @@ void vv_mpi_group(vv_group *g);
  * half of the ranks below it; and the splits on the way down (depth 0 first). */
 typedef struct vv_mpi_part {
     int ranks, depth;
+    int mip; /* MIP: pixels composited by the larger maximum (in alpha, 1 + value) */
     double lo[3], hi[3];
     int axis[VV_MPI_MAX_DEPTH];
     double pos[VV_MPI_MAX_DEPTH];

@@ -1755,6 +1755,10 @@ void main()
         if (best_vol >= 0 && best_val > 0.0) {
             vol_use(best_vol, ray_view);
             acc = vec4(tf_lookup(best_val).rgb, 1.0);
+            // A ray clipped to a region (sort-last on several ranks): its maximum rides in
+            // alpha, and the ranks' pixels are composited by the larger (apps/vv_mpi.c).
+            if (clip_on != 0)
+                acc.a = 1.0 + best_mip;
         }
     }
     if (nsamples > 0u)

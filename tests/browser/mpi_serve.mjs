@@ -1,12 +1,13 @@
 // `volvault serve` under mpirun (docs/SCALE.md, "serve on MPI"), oversubscribed on this
 // machine's cores: rank 0 serves HTTP and every rank draws its region of every frame. On 2
-// and 4 ranks, final frames of a store in DVR and label-surface mode and of a world of two
-// overlapping semi-transparent volumes equal the single-process server's (PSNR >= 45 dB,
-// not blank); an interactive frame is half size; a tiled screenshot (2x2 tiles) equals the
-// single process's; clients of the store and of the world at once each get their own
-// frames (the ranks draw one frame at a time); picks and slices are answered by rank 0; MIP
-// is refused with 400 naming the ranks; the frame's summary counts the ranks. Then a rank is
-// killed while serving: the server ends (mpirun names the rank) instead of hanging.
+// and 4 ranks, final frames of a store in DVR, label-surface and MIP mode and of a world of
+// two overlapping semi-transparent volumes equal the single-process server's (PSNR >= 45
+// dB, not blank); an interactive frame is half size; a tiled screenshot (2x2 tiles) equals
+// the single process's; clients of the store and of the world at once each get their own
+// frames (the ranks draw one frame at a time); picks and slices are answered by rank 0; the
+// ray tracer is refused with 400 naming the ranks; the frame's summary counts the ranks.
+// Then a rank is killed while serving: the server ends (mpirun names the rank) instead of
+// hanging.
 // Usage: node mpi_serve.mjs VOLVAULT
 import { writeFileSync } from 'node:fs';
 import { join, resolve } from 'node:path';
@@ -29,9 +30,11 @@ const views = [
   { name: 'store, DVR', store: 0, orbit: [30, 20, 1.7], tf: { preset: 'ct-bone' } },
   { name: 'store, label surfaces', store: 0, orbit: [120, 10, 1.7], labels: { mode: 'surface' } },
   { name: 'world of two overlapping volumes', store: 1, orbit: [35, 20, 1.5] },
+  { name: 'store, MIP', store: 0, orbit: [60, 15, 1.7], tf: { preset: 'ct-bone' }, mode: 'mip' },
 ];
 const frame = (v, extra = {}) => Object.assign({ store: v.store, orbit: v.orbit, size: [128, 96],
-  format: 'png', quality: 'final' }, v.tf ? { tf: v.tf } : {}, v.labels ? { labels: v.labels } : {}, extra);
+  format: 'png', quality: 'final' }, v.tf ? { tf: v.tf } : {}, v.labels ? { labels: v.labels } : {},
+  v.mode ? { mode: v.mode } : {}, extra);
 
 async function frames(base) {
   const out = [];
@@ -83,9 +86,9 @@ try {
       const dbs = both.map((r, c) => (r.status === 200 ? psnr(refs[c % 2 ? 2 : 0].img.rgb, decodePng(r.buf).rgb) : 0));
       check(dbs.every((d) => d >= 45), `4 clients of the store and the world at once: ` +
             dbs.map((d) => (d === Infinity ? 'identical' : d.toFixed(1))).join(', '));
-      const mip = await render(srv.url, 'feed0000', frame(views[0], { mode: 'mip' }));
-      check(mip.status === 400 && /on 2 ranks/.test(mip.buf.toString()),
-            `MIP refused: ${mip.status} ${mip.buf.toString().trim()}`);
+      const tr = await render(srv.url, 'feed0000', frame(views[0], { trace: true }));
+      check(tr.status === 400 && /on 2 ranks/.test(tr.buf.toString()),
+            `the ray tracer refused: ${tr.status} ${tr.buf.toString().trim()}`);
       const pk = await fetch(`${srv.url}api/pick?client=feed0000&x=64&y=48`,
                              { method: 'POST', body: JSON.stringify(frame(views[0])) });
       const pj = await pk.json();
@@ -102,7 +105,7 @@ try {
       let victim = 0;
       for (const pid of pids) {
         try {
-          const env = execSync(`tr '\\0' '\\n' < /proc/${pid}/environ 2>/dev/null`).toString();
+          const env = execSync(`tr '\\0' '\\n' 2>/dev/null < /proc/${pid}/environ`).toString();
           if (/^OMPI_COMM_WORLD_RANK=2$/m.test(env)) victim = Number(pid);
         } catch (e) { /* gone */ }
       }

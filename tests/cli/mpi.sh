@@ -2,6 +2,7 @@
 # Sort-last rendering on MPI (docs/SCALE.md), oversubscribed on this machine's cores:
 # `mpirun -np 1, 2, 4 volvault render` of the 64^3 phantom (DVR and label surfaces) and of a
 # world of two overlapping semi-transparent volumes (the compositing order across ranks),
+# MIP of both,
 # a light-field quilt, a display's projector views of that world and functionally defined
 # surfaces across the splits against the single-process images (PSNR >= 45 dB, not blank);
 # a rank count that is not a power of two and a rank that fails end the run with one clear
@@ -112,6 +113,17 @@ for n in 2 4; do
         { cat out.txt; fail "mpirun -np $n surfaces"; }
     check "surfaces across the splits, $n ranks" s1.png s$n-mpi.png
 done
+# MIP: the ranks' maxima composited by the larger (the phantom, and the two-volume world).
+"$vv" render p.vv --mode mip --tf ct-bone "${opts[@]}" -o m1.png >/dev/null || fail "MIP alone"
+"$vv" render ov.world.json --mode mip --no-jitter -o mw1.png >/dev/null || fail "world MIP alone"
+for n in 2 4; do
+    mpi "$n" "$vv" render p.vv --mode mip --tf ct-bone "${opts[@]}" -o m$n-mpi.png >out.txt 2>&1 ||
+        { cat out.txt; fail "mpirun -np $n MIP"; }
+    check "MIP, $n ranks" m1.png m$n-mpi.png
+    mpi "$n" "$vv" render ov.world.json --mode mip --no-jitter -o mw$n-mpi.png >out.txt 2>&1 ||
+        { cat out.txt; fail "mpirun -np $n world MIP"; }
+    check "MIP of the two-volume world, $n ranks" mw1.png mw$n-mpi.png
+done
 # A light-field quilt (6 views) on 2 and 4 ranks against the single process's.
 "$vv" lightfield p.vv --tf ct-bone --quilt 3x2 --size 48x48 -o lf1 --quiet >/dev/null || fail "lightfield alone"
 for n in 2 4; do
@@ -143,8 +155,8 @@ mpi 4 "$vv" render p.vv --tf ct-bone "${opts[@]}" -o x.png >out.txt 2>&1 || fail
 # Refusals end every rank with one line, no hang.
 mpi 3 "$vv" render p.vv -o x.png >out.txt 2>&1 && fail "3 ranks accepted"
 grep -q "power of two of ranks, not 3" out.txt || fail "3 ranks: $(cat out.txt)"
-mpi 2 "$vv" render p.vv --mode mip -o x.png >out.txt 2>&1 && fail "MIP on 2 ranks accepted"
-grep -q "MIP" out.txt || fail "MIP on 2 ranks: $(cat out.txt)"
+mpi 2 "$vv" render p.vv --trace -o x.png >out.txt 2>&1 && fail "the ray tracer on 2 ranks accepted"
+grep -q "ray tracer" out.txt || fail "the ray tracer on 2 ranks: $(cat out.txt)"
 mpi 2 "$vv" render nothere.vv -o x.png >out.txt 2>&1 && fail "a missing store accepted"
 grep -q "nothere.vv" out.txt || fail "missing store: $(cat out.txt)"
 echo "mpi: ok"
