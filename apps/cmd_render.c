@@ -341,6 +341,11 @@ typedef struct drawer {
     double max_wait;
     vv_frame_stats st;
     double total_ms, last_ms, gpu_ms, samples;
+    /* Under MPI: this rank's region; each image (each side of a comparison) is composited
+     * sort-last into rank 0's. */
+    const vv_mpi_part *part;
+    uint64_t sent;
+    double comp_ms;
 } drawer;
 
 static int draw(void *ctx, const vv_view *v, const vv_render_settings *s, vv_image *img,
@@ -354,6 +359,19 @@ static int draw(void *ctx, const vv_view *v, const vv_render_settings *s, vv_ima
     d->last_ms += d->st.ms_total;
     d->gpu_ms += d->st.ms_gpu;
     d->samples += (double)d->st.samples;
+    if (d->part) {
+        /* A failed rank ends all (the others would wait in the compositing). */
+        if (rc != VV_OK) {
+            vv_log_error("render: %s", err->msg);
+            vv_mpi_abort(1);
+            return rc;
+        }
+        uint64_t b = 0;
+        double ms = 0;
+        rc = vv_mpi_composite(d->part, v, img, &b, &ms, err);
+        d->sent += b;
+        d->comp_ms += ms;
+    }
     return rc;
 }
 
@@ -655,12 +673,13 @@ int vv_cmd_render(int argc, char **argv)
      * images are composited sort-last and rank 0 writes them. */
     const int ranks = vv_mpi_size(), rank = vv_mpi_rank();
     vv_mpi_part part;
-    uint64_t sent = 0;
-    double comp_ms = 0;
     if (ranks > 1) {
-        if (o.reference || o.s.trace || o.compare_view || o.s.labels == VV_LABELS_OUTLINE) {
-            vv_log_error("render: %s: on %d ranks the reference renderer, the ray tracer, "
-                         "comparison views and outlines are not drawn (run alone)",
+        int outline = o.s.labels == VV_LABELS_OUTLINE ||
+                      (o.compare_view && (o.side[0] == VV_LABELS_OUTLINE ||
+                                          o.side[1] == VV_LABELS_OUTLINE));
+        if (o.reference || o.s.trace || outline) {
+            vv_log_error("render: %s: on %d ranks the reference renderer, the ray tracer and "
+                         "outlines are not drawn (run alone)",
                          o.store, ranks);
             goto fail_all;
         }
@@ -669,7 +688,8 @@ int vv_cmd_render(int argc, char **argv)
             goto fail_all;
         }
     }
-    drawer dr = {.w = w, .r = sc.r, .reference = o.reference, .max_wait = o.max_wait};
+    drawer dr = {.w = w, .r = sc.r, .reference = o.reference, .max_wait = o.max_wait,
+                 .part = ranks > 1 ? &part : NULL};
     for (int i = 0; i < o.frames; i++) {
         vv_view vi = sc.v;
         if (o.frames > 1 && !o.have_camera)
@@ -680,17 +700,6 @@ int vv_cmd_render(int argc, char **argv)
             vv_log_error("render: %s", err.msg);
             vv_image_free(&img);
             goto done;
-        }
-        if (ranks > 1) {
-            uint64_t b = 0;
-            double ms = 0;
-            if (vv_mpi_composite(&part, &vi, &img, &b, &ms, &err) != VV_OK) {
-                vv_log_error("render: %s", err.msg);
-                vv_image_free(&img);
-                goto fail_all;
-            }
-            sent += b;
-            comp_ms += ms;
         }
         dr.total_ms += (vv_now() - f0) * 1e3;
         char path[4096];
@@ -733,8 +742,8 @@ int vv_cmd_render(int argc, char **argv)
                "sent per image\n",
                rank, ranks, part.lo[0], part.lo[1], part.lo[2], part.hi[0], part.hi[1],
                part.hi[2], st.resident, last_ms / o.frames, gpu_ms / o.frames,
-               (double)st.samples / 1e6, comp_ms / o.frames,
-               (unsigned long long)(sent / (uint64_t)o.frames));
+               (double)st.samples / 1e6, dr.comp_ms / o.frames,
+               (unsigned long long)(dr.sent / (uint64_t)o.frames));
         fflush(stdout);
         if (rank != 0) {
             rc = 0;

@@ -52,7 +52,7 @@ const char vv_usage_serve[] =
     "  --verbose          a line per request on stderr\n"
     "Under mpirun (mpirun -np N volvault serve ..., N a power of two) rank 0 serves and every\n"
     "rank draws its region of each frame, composited sort-last (docs/SCALE.md); the ray\n"
-    "tracer, comparison views and outlines are refused there.\n";
+    "tracer and outlines are refused there.\n";
 
 extern const char vv__web_index_html[], vv__web_viewer_js[], vv__web_viewer_css[];
 
@@ -509,10 +509,13 @@ static void render_job(sstore *ss, job *j)
     if (ss->split) {
         /* Every rank draws its region of this frame (the same checks give the same answer on
          * each; a failure of one is every rank's). */
-        if (rc == VV_OK && (s.trace || st->compare || s.labels == VV_LABELS_OUTLINE))
+        int outline = s.labels == VV_LABELS_OUTLINE ||
+                      (st->compare && (st->side[0] == VV_LABELS_OUTLINE ||
+                                       st->side[1] == VV_LABELS_OUTLINE));
+        if (rc == VV_OK && (s.trace || outline))
             rc = vv_error_set(&err, VV_EINVAL, 0,
-                              "on %d ranks the ray tracer, comparison views and outlines are "
-                              "not drawn (serve it alone)",
+                              "on %d ranks the ray tracer and outlines are not drawn (serve it "
+                              "alone)",
                               srv->ranks);
         if (rc == VV_OK)
             rc = vv_mpi_partition(&w, &ss->part, &s, &err);

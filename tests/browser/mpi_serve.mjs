@@ -1,8 +1,8 @@
 // `volvault serve` under mpirun (docs/SCALE.md, "serve on MPI"), oversubscribed on this
 // machine's cores: rank 0 serves HTTP and every rank draws its region of every frame. On 2
-// and 4 ranks, final frames of a store in DVR, label-surface and MIP mode and of a world of
-// two overlapping semi-transparent volumes equal the single-process server's (PSNR >= 45
-// dB, not blank); an interactive frame is half size; a tiled screenshot (2x2 tiles) equals
+// and 4 ranks, final frames of a store in DVR, label-surface and MIP mode and side by side
+// with its label surfaces, and of a world of two overlapping semi-transparent volumes equal
+// the single-process server's (PSNR >= 45 dB, not blank); an interactive frame is half size; a tiled screenshot (2x2 tiles) equals
 // the single process's; clients of the store and of the world at once each get their own
 // frames (the ranks draw one frame at a time); picks and slices are answered by rank 0; the
 // ray tracer is refused with 400 naming the ranks; the frame's summary counts the ranks.
@@ -31,10 +31,12 @@ const views = [
   { name: 'store, label surfaces', store: 0, orbit: [120, 10, 1.7], labels: { mode: 'surface' } },
   { name: 'world of two overlapping volumes', store: 1, orbit: [35, 20, 1.5] },
   { name: 'store, MIP', store: 0, orbit: [60, 15, 1.7], tf: { preset: 'ct-bone' }, mode: 'mip' },
+  { name: 'store, scan beside label surfaces', store: 0, orbit: [200, 20, 1.7], tf: { preset: 'ct-bone' },
+    compare: { view: 'side', left: 'scan', right: 'surface' } },
 ];
 const frame = (v, extra = {}) => Object.assign({ store: v.store, orbit: v.orbit, size: [128, 96],
   format: 'png', quality: 'final' }, v.tf ? { tf: v.tf } : {}, v.labels ? { labels: v.labels } : {},
-  v.mode ? { mode: v.mode } : {}, extra);
+  v.mode ? { mode: v.mode } : {}, v.compare ? { compare: v.compare } : {}, extra);
 
 async function frames(base) {
   const out = [];

@@ -2,7 +2,7 @@
 # Sort-last rendering on MPI (docs/SCALE.md), oversubscribed on this machine's cores:
 # `mpirun -np 1, 2, 4 volvault render` of the 64^3 phantom (DVR and label surfaces) and of a
 # world of two overlapping semi-transparent volumes (the compositing order across ranks),
-# MIP of both,
+# MIP of both, a comparison view,
 # a light-field quilt, a display's projector views of that world and functionally defined
 # surfaces across the splits against the single-process images (PSNR >= 45 dB, not blank);
 # a rank count that is not a power of two and a rank that fails end the run with one clear
@@ -112,6 +112,14 @@ for n in 2 4; do
     mpi "$n" "$vv" render surf.world.json --no-jitter -o s$n-mpi.png >out.txt 2>&1 ||
         { cat out.txt; fail "mpirun -np $n surfaces"; }
     check "surfaces across the splits, $n ranks" s1.png s$n-mpi.png
+done
+# A comparison view: each side composited on its own (the scan beside its label surfaces).
+"$vv" render p.vv --tf ct-bone "${opts[@]}" --compare-view side --left scan --right surface \
+    -o c1.png >/dev/null || fail "comparison alone"
+for n in 2 4; do
+    mpi "$n" "$vv" render p.vv --tf ct-bone "${opts[@]}" --compare-view side --left scan \
+        --right surface -o c$n-mpi.png >out.txt 2>&1 || { cat out.txt; fail "mpirun -np $n comparison"; }
+    check "scan beside label surfaces, $n ranks" c1.png c$n-mpi.png
 done
 # MIP: the ranks' maxima composited by the larger (the phantom, and the two-volume world).
 "$vv" render p.vv --mode mip --tf ct-bone "${opts[@]}" -o m1.png >/dev/null || fail "MIP alone"
