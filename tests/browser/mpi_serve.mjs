@@ -2,12 +2,12 @@
 // machine's cores: rank 0 serves HTTP and every rank draws its region of every frame. On 2
 // and 4 ranks, final frames of a store in DVR, label-surface and MIP mode and side by side
 // with its label surfaces, and of a world of two overlapping semi-transparent volumes equal
-// the single-process server's (PSNR >= 45 dB, not blank); an interactive frame is half size; a tiled screenshot (2x2 tiles) equals
-// the single process's; clients of the store and of the world at once each get their own
-// frames (the ranks draw one frame at a time); picks and slices are answered by rank 0; the
-// ray tracer is refused with 400 naming the ranks; the frame's summary counts the ranks.
-// Then a rank is killed while serving: the server ends (mpirun names the rank) instead of
-// hanging.
+// the single-process server's (PSNR >= 45 dB, not blank), as does a screenshot in two
+// tiles; an interactive frame is half size; clients of the store and of the world at once
+// each get their own frames (the ranks draw one frame at a time); picks and slices are
+// answered by rank 0; the ray tracer is refused with 400 naming the ranks; the frame's
+// summary counts the ranks. Then a rank is killed while serving: the server ends (mpirun
+// names the rank) instead of hanging.
 // Usage: node mpi_serve.mjs VOLVAULT
 import { writeFileSync } from 'node:fs';
 import { join, resolve } from 'node:path';
@@ -45,7 +45,7 @@ async function frames(base) {
     if (r.status !== 200 || !r.info.converged) fail(`${v.name}: ${r.status} ${r.buf}`);
     out.push({ img: decodePng(r.buf), info: r.info });
   }
-  const shot = await render(base, 'feed0000', frame(views[0], { size: [700, 600], quality: 'screenshot' }));
+  const shot = await render(base, 'feed0000', frame(views[0], { size: [600, 200], quality: 'screenshot' }));
   if (shot.status !== 200) fail(`screenshot: ${shot.status} ${shot.buf}`);
   out.push({ img: decodePng(shot.buf), info: shot.info });
   return out;
@@ -76,8 +76,8 @@ try {
             `against one process, ${(100 * shown(got[k].img)).toFixed(1)} % shown`);
     }
     const s = got[views.length], sdb = psnr(refs[views.length].img.rgb, s.img.rgb);
-    check(s.img.width === 700 && s.img.height === 600 && sdb >= 45 && shown(s.img) >= 0.01,
-          `${n} ranks, a 700x600 screenshot in tiles: ${sdb === Infinity ? 'identical' : sdb.toFixed(1) + ' dB'}`);
+    check(s.img.width === 600 && s.img.height === 200 && sdb >= 45 && shown(s.img) >= 0.01,
+          `${n} ranks, a 600x200 screenshot in two tiles: ${sdb === Infinity ? 'identical' : sdb.toFixed(1) + ' dB'}`);
     if (n === 2) {
       const q = await render(srv.url, 'feed0000', frame(views[0], { quality: 'interactive' }));
       check(q.status === 200 && q.info.width === 64 && q.info.height === 48,

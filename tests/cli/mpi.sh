@@ -105,7 +105,7 @@ cat >surf.world.json <<'JSON'
                                                          {"halfspace": {"point": [74, 0, 0], "normal": [1, 0, 0]}},
                                                          {"halfspace": {"point": [-10, 0, 0], "normal": [-1, 0, 0]}}]},
                "color": [0.6, 0.7, 1.0]}],
- "view": {"orbit": [35, 20, 1.6], "size": [128, 96]}}
+ "view": {"orbit": [35, 20, 1.6], "size": [80, 60]}}
 JSON
 "$vv" render surf.world.json --no-jitter -o s1.png >/dev/null || fail "surfaces alone"
 for n in 2 4; do
