@@ -175,9 +175,9 @@ int vv_cmd_lightfield(int argc, char **argv)
     const int ranks = vv_mpi_size(), rank = vv_mpi_rank();
     if (rank != 0)
         l.quiet = 1; /* one progress bar, rank 0's */
-    if (ranks > 1 && (o.s.trace || o.s.labels == VV_LABELS_OUTLINE)) {
-        vv_log_error("lightfield: %s: on %d ranks outlines and the ray tracer are not drawn "
-                     "(run alone)", o.store, ranks);
+    if (ranks > 1 && !vv_mpi_draws(&o.s, 0, NULL)) {
+        vv_log_error("lightfield: %s: on %d ranks %s (run alone)", o.store, ranks,
+                     VV_MPI_UNDRAWN);
         vv_display_free(&d);
         vv_mpi_abort(1);
         return 1;

@@ -674,13 +674,9 @@ int vv_cmd_render(int argc, char **argv)
     const int ranks = vv_mpi_size(), rank = vv_mpi_rank();
     vv_mpi_part part;
     if (ranks > 1) {
-        int outline = o.s.labels == VV_LABELS_OUTLINE ||
-                      (o.compare_view && (o.side[0] == VV_LABELS_OUTLINE ||
-                                          o.side[1] == VV_LABELS_OUTLINE));
-        if (o.reference || o.s.trace || outline) {
-            vv_log_error("render: %s: on %d ranks the reference renderer, the ray tracer and "
-                         "outlines are not drawn (run alone)",
-                         o.store, ranks);
+        if (o.reference || !vv_mpi_draws(&o.s, o.compare_view, o.side)) {
+            vv_log_error("render: %s: on %d ranks %s, nor is the CPU reference (run alone)",
+                         o.store, ranks, VV_MPI_UNDRAWN);
             goto fail_all;
         }
         if (vv_mpi_partition(&sc.w, &part, &o.s, &err) != VV_OK) {

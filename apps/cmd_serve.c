@@ -109,8 +109,6 @@ typedef struct sstore {
     /* On several ranks: this rank's region of the frame being drawn (render thread). */
     vv_mpi_part part;
     int split;
-    uint64_t sent;
-    double comp_ms;
 } sstore;
 
 typedef struct server {
@@ -199,8 +197,6 @@ static int mpi_finish(sstore *ss, const vv_view *v, int rc, vv_image *img, vv_fr
     uint64_t b = 0;
     double ms = 0;
     rc = vv_mpi_composite(&ss->part, v, img, &b, &ms, err);
-    ss->sent += b;
-    ss->comp_ms += ms;
     fst->converged = !f[1];
     return rc;
 }
@@ -509,14 +505,9 @@ static void render_job(sstore *ss, job *j)
     if (ss->split) {
         /* Every rank draws its region of this frame (the same checks give the same answer on
          * each; a failure of one is every rank's). */
-        int outline = s.labels == VV_LABELS_OUTLINE ||
-                      (st->compare && (st->side[0] == VV_LABELS_OUTLINE ||
-                                       st->side[1] == VV_LABELS_OUTLINE));
-        if (rc == VV_OK && (s.trace || outline))
-            rc = vv_error_set(&err, VV_EINVAL, 0,
-                              "on %d ranks the ray tracer and outlines are not drawn (serve it "
-                              "alone)",
-                              srv->ranks);
+        if (rc == VV_OK && !vv_mpi_draws(&s, st->compare, st->side))
+            rc = vv_error_set(&err, VV_EINVAL, 0, "on %d ranks %s (serve it alone)", srv->ranks,
+                              VV_MPI_UNDRAWN);
         if (rc == VV_OK)
             rc = vv_mpi_partition(&w, &ss->part, &s, &err);
         int f = rc != VV_OK;

@@ -176,6 +176,13 @@ int vv_mpi_max_ints(int *v, int n)
 }
 #endif
 
+int vv_mpi_draws(const vv_render_settings *s, int compare, const int side[2])
+{
+    if (s->trace || s->labels == VV_LABELS_OUTLINE)
+        return 0;
+    return !compare || (side[0] != VV_LABELS_OUTLINE && side[1] != VV_LABELS_OUTLINE);
+}
+
 /* A non-empty level-0 brick's centre in world coordinates. */
 typedef struct bpoint {
     double p[3];

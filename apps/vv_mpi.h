@@ -47,6 +47,12 @@ typedef struct vv_mpi_part {
  * rays clipped to the region, only its bricks loaded (vv_render_settings.clip). */
 int vv_mpi_partition(const vv_world *w, vv_mpi_part *p, vv_render_settings *s, vv_error *err);
 
+/* Whether several ranks draw these settings (and a comparison view's sides, compare != 0):
+ * not the ray tracer, whose shadows and reflections cross regions, nor outlines, an
+ * image-space pass over ids that are not composited. VV_MPI_UNDRAWN says so in a message. */
+#define VV_MPI_UNDRAWN "the ray tracer and label outlines are not drawn"
+int vv_mpi_draws(const vv_render_settings *s, int compare, const int side[2]);
+
 /* Composites the ranks' premultiplied images of view v (each the render of its region) by
  * binary swap in the kd-tree's view order; rank 0 receives the whole image in img, the others
  * keep a slice of rows. bytes: what this rank sent; ms: the time the compositing took. */

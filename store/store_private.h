@@ -31,8 +31,6 @@ vv_store *vv__store_route(vv_store *s, const vv_brick_key *k);
 /* Reads the shard record and opens the shards (flags and a share of cache_bytes). */
 int vv__shards_open(vv_store *s, int flags, uint64_t cache_bytes, vv_error *err);
 void vv__shards_close(vv_store *s);
-/* The number of s's store (0 for s, k for shard k). */
-int vv__store_index(const vv_store *s, const vv_store *part);
 
 /* Meta record <-> JSON text (malloc'd). */
 char *vv__meta_to_json(const vv_store_meta *m);

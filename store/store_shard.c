@@ -41,14 +41,6 @@ const char *vv_store_shard_path(const vv_store *s, int k)
     return k <= 0 || k > s->nshards ? s->path : s->shard[k - 1]->path;
 }
 
-int vv__store_index(const vv_store *s, const vv_store *part)
-{
-    for (int k = 0; k < s->nshards; k++)
-        if (s->shard[k] == part)
-            return k + 1;
-    return 0;
-}
-
 vv_store *vv__store_route(vv_store *s, const vv_brick_key *k)
 {
     if (s->nshards == 0 || (int)k->level >= s->shard_level)
