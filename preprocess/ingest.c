@@ -24,9 +24,12 @@
 #include <sys/statvfs.h>
 #include <unistd.h>
 
-#define BATCH_RECORDS 256
+/* A batch: its commit syncs its pages to the database file (a bulk transaction), so that
+ * large batches cost fewer syncs (docs/RELIABILITY.md). */
+#define BATCH_MIN 256
+#define BATCH_RECORDS 2048
 #define BATCH_BYTES (32u << 20)
-#define DB_CACHE_BYTES (32u << 20)
+#define DB_CACHE_BYTES (32u << 20) /* a writer's database cache at most */
 #define HIST_BINS 65536
 #define MAX_WRITERS 8
 #define ROWBUF_BYTES (1u << 20) /* column reads: rows read together */
@@ -210,7 +213,8 @@ typedef struct writer {
     int stop_trickle;
     double t_put, t_commit; /* seconds in puts and in commits */
     uint64_t written, skipped;
-    int store_fault; /* a write to the store failed (disk full, file size limit, I/O) */
+    uint32_t batch_records; /* records a batch commits at most */
+    int store_fault;        /* a write to the store failed (disk full, file size limit, I/O) */
     uint32_t *slab_count[VV_CH_COUNT][VV_MAX_LEVELS];
     uint32_t *unit_need[VV_CH_COUNT][VV_MAX_LEVELS]; /* bricks of each unit it writes */
     uint32_t done_prefix[VV_CH_COUNT][VV_MAX_LEVELS];
@@ -768,6 +772,15 @@ static void note_brick(ingest *g, const job *j)
  * of failing a write; so the writer stops, as on a full disk, before the space runs out. */
 #define ROOM_BYTES ((uint64_t)DB_CACHE_BYTES + BATCH_BYTES)
 
+/* A writer's database cache: an eighth of the scan, from 4 MiB to DB_CACHE_BYTES. A small
+ * scan's store needs little of it, and the cache is written whole when the environment is
+ * made (DB_REGION_INIT), which for a scan of tens of MiB costs as much as its puts. */
+static uint64_t db_cache_bytes(const vv_volume_info *info)
+{
+    uint64_t c = info->dims[0] * info->dims[1] * info->dims[2] * vv_type_size(info->type) / 8;
+    return c < (4u << 20) ? (4u << 20) : c > DB_CACHE_BYTES ? DB_CACHE_BYTES : c;
+}
+
 static int room_left(const char *dir, vv_error *err)
 {
     struct statvfs sv;
@@ -831,7 +844,7 @@ static void *writer_main(void *arg)
                 w->written++;
                 batch_n++;
                 batch_bytes += j->rec_len;
-                if (batch_n >= BATCH_RECORDS || batch_bytes >= BATCH_BYTES) {
+                if (batch_n >= w->batch_records || batch_bytes >= BATCH_BYTES) {
                     t0 = vv_now();
                     if (put_progress(w, &e) != VV_OK ||
                         vv_store_txn_commit(w->store, &e) != VV_OK) {
@@ -854,15 +867,15 @@ static void *writer_main(void *arg)
     return NULL;
 }
 
-/* Keeps part of a writer's database cache clean while it puts, so that it does not stop to
- * evict dirty pages itself. */
+/* Keeps most of a writer's database cache clean while it puts (and the pages written on
+ * their way to the disk), so that neither its puts nor its commits stop to write pages. */
 static void *trickle_main(void *arg)
 {
     writer *w = arg;
     pthread_setname_np(pthread_self(), "vv-trickle");
     while (!__atomic_load_n(&w->stop_trickle, __ATOMIC_ACQUIRE)) {
         vv_error e = {0};
-        if (vv_store_trickle(w->store, 20, &e) == 0)
+        if (vv_store_trickle(w->store, 90, &e) == 0)
             usleep(5000);
     }
     return NULL;
@@ -1027,7 +1040,7 @@ static uint64_t fixed_need(const vv_ingest_desc *d, const vv_volume_info *info, 
      * database cache and other regions (its log buffer: 8 MiB), each input's mapped
      * window. */
     return info->read_bytes * (uint64_t)inputs + (4u << 20) * (uint64_t)inputs +
-           (1 + nw) * qcap * vv_brick_encode_bound(S * S * S * 4) + nw * DB_CACHE_BYTES +
+           (1 + nw) * qcap * vv_brick_encode_bound(S * S * S * 4) + nw * db_cache_bytes(info) +
            (16u << 20) + (nw - 1) * (10u << 20) +
            (uint64_t)threads * ((uint64_t)VV_CH_COUNT * HIST_BINS * 8 + (64u << 10));
 }
@@ -1394,8 +1407,8 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
  * the slabs its last committed batch completed. */
 static int open_resumed(ingest *g, writer *w, const char *partial, vv_error *err)
 {
-    int rc = vv_store_open(&w->store, partial, VV_STORE_RDWR | VV_STORE_ALONE, DB_CACHE_BYTES,
-                           err);
+    int rc = vv_store_open(&w->store, partial, VV_STORE_RDWR | VV_STORE_ALONE,
+                           db_cache_bytes(g->src[0].info), err);
     if (rc != VV_OK)
         return rc;
     void *text = NULL;
@@ -1520,10 +1533,18 @@ static int setup(ingest *g, const char *partial, vv_error *err)
                 w->unit_need[c][l] = malloc(units * sizeof(uint32_t));
                 if (w->slab_count[c][l] == NULL || w->unit_need[c][l] == NULL)
                     return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
-                for (uint32_t u = 0; u < units; u++)
+                for (uint32_t u = 0; u < units; u++) {
                     w->unit_need[c][l][u] = unit_bricks(g, k, c, l, u);
+                    w->batch_records += w->unit_need[c][l][u];
+                }
             }
         }
+    /* A batch: a sixteenth of the bricks a writer writes (so that an interrupted ingest keeps
+     * most of what it did), BATCH_MIN to BATCH_RECORDS records. */
+    for (int k = 0; k < g->nw; k++) {
+        uint32_t b = g->wr[k].batch_records / 16;
+        g->wr[k].batch_records = b < BATCH_MIN ? BATCH_MIN : b > BATCH_RECORDS ? BATCH_RECORDS : b;
+    }
     g->identity = make_identity(g);
     if (g->identity == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
@@ -1558,7 +1579,7 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         if (rc == VV_OK && !resumed)
             rc = vv_store_open(&w->store, path,
                                VV_STORE_CREATE | (large ? VV_STORE_LARGE_PAGES : 0),
-                               DB_CACHE_BYTES, err);
+                               db_cache_bytes(in), err);
         /* The meta record and the progress record (nothing done yet, or what a resumed
          * ingest found) go in before any brick, so that an interrupted store can be
          * resumed. */

@@ -6,6 +6,7 @@
 
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 
 struct vv__lstream {
     int channel;
@@ -147,6 +148,22 @@ uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uin
     return total;
 }
 
+/* A ring of slices: tens of MiB read across, a row of each slice per brick row, so in huge
+ * pages where the system gives them (fewer page faults and TLB misses). Freed with free(). */
+static void *ring_alloc(size_t bytes)
+{
+    const size_t huge = (size_t)2 << 20;
+    if (bytes < huge)
+        return malloc(bytes);
+    size_t n = (bytes + huge - 1) & ~(huge - 1);
+    void *p = aligned_alloc(huge, n);
+#ifdef MADV_HUGEPAGE
+    if (p != NULL)
+        (void)madvise(p, n, MADV_HUGEPAGE);
+#endif
+    return p;
+}
+
 vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsize, uint32_t B,
                                 uint32_t A, int levels, vv__reduce reduce,
                                 const vv__lwindow *w, vv__brick_fn fn, vv__alloc_fn alloc,
@@ -194,7 +211,7 @@ vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsiz
         ls->alloc = alloc;
         ls->ctx = ctx;
         ls->slice_bytes = ls->dims[0] * ls->dims[1] * vsize;
-        ls->ring = malloc(ls->slice_bytes * ls->R);
+        ls->ring = ring_alloc(ls->slice_bytes * ls->R);
         if (ls->ring == NULL)
             goto fail;
         if (l + 1 < levels || ls->sink) {
@@ -225,6 +242,11 @@ static const uint8_t *slot(const vv__lstream *ls, uint64_t z)
     return ls->ring + (z % ls->R) * ls->slice_bytes;
 }
 
+/* Bricks of a row are filled EMIT_CHUNK at a time: each source row is read once, left to
+ * right, into every brick of the chunk, instead of once per brick with a jump of a row at
+ * every S voxels (the copies are bound by memory, not by the bytes moved). */
+#define EMIT_CHUNK 16
+
 static int emit_row(vv__lstream *ls, uint32_t bz)
 {
     const int64_t S = ls->B + 2 * (int64_t)ls->A;
@@ -233,39 +255,57 @@ static int emit_row(vv__lstream *ls, uint32_t bz)
     const int64_t nx = (int64_t)ls->dims[0];
     const int64_t ox = (int64_t)ls->org[0], oy = (int64_t)ls->org[1];
     const size_t vs = ls->vsize;
-    for (uint32_t by = ls->by0; by < ls->by1; by++) {
-        for (uint32_t bx = ls->bx0; bx < ls->bx1; bx++) {
-            uint8_t *buf = ls->alloc ? ls->alloc(ls->ctx) : malloc((size_t)(S * S * S) * vs);
-            if (buf == NULL)
-                return VV_ENOMEM;
-            /* Apron voxels clamp at the volume's border; within a window they lie in the
-             * window (its caller gives it the margin). */
-            int64_t x0 = (int64_t)bx * ls->B - ls->A;
-            /* Of a row, [lo, hi) lies in the volume; voxels left and right of it repeat the
-             * volume's first and last. */
-            int64_t lo = x0 < 0 ? -x0 : 0, hi = x0 + S > gx ? gx - x0 : S;
-            uint8_t *o = buf;
-            for (int64_t k = 0; k < S; k++) {
-                const uint8_t *src = slot(ls, (uint64_t)vv__clampi((int64_t)bz * ls->B - ls->A + k,
-                                                               nz - 1));
-                for (int64_t j = 0; j < S; j++) {
-                    int64_t yy = vv__clampi((int64_t)by * ls->B - ls->A + j, gy - 1) - oy;
-                    const uint8_t *row = src + (size_t)(yy * nx) * vs;
-                    memcpy(o + (size_t)lo * vs, row + (size_t)(x0 + lo - ox) * vs,
-                           (size_t)(hi - lo) * vs);
-                    for (int64_t i = 0; i < lo; i++)
-                        memcpy(o + (size_t)i * vs, row + (size_t)(0 - ox) * vs, vs);
-                    for (int64_t i = hi; i < S; i++)
-                        memcpy(o + (size_t)i * vs, row + (size_t)(gx - 1 - ox) * vs, vs);
-                    o += (size_t)S * vs;
+    int rc = VV_OK;
+    for (uint32_t by = ls->by0; by < ls->by1 && rc == VV_OK; by++) {
+        for (uint32_t c0 = ls->bx0; c0 < ls->bx1 && rc == VV_OK; c0 += EMIT_CHUNK) {
+            uint32_t n = ls->bx1 - c0 < EMIT_CHUNK ? ls->bx1 - c0 : EMIT_CHUNK;
+            uint8_t *buf[EMIT_CHUNK];
+            int64_t x0[EMIT_CHUNK], lo[EMIT_CHUNK], hi[EMIT_CHUNK];
+            uint32_t got = 0;
+            for (; got < n; got++) {
+                buf[got] = ls->alloc ? ls->alloc(ls->ctx) : malloc((size_t)(S * S * S) * vs);
+                if (buf[got] == NULL)
+                    break;
+                /* Apron voxels clamp at the volume's border; within a window they lie in
+                 * the window (its caller gives it the margin). Of a row, [lo, hi) lies in
+                 * the volume; voxels left and right of it repeat the volume's first and
+                 * last. */
+                x0[got] = (int64_t)(c0 + got) * ls->B - ls->A;
+                lo[got] = x0[got] < 0 ? -x0[got] : 0;
+                hi[got] = x0[got] + S > gx ? gx - x0[got] : S;
+            }
+            if (got < n) {
+                rc = VV_ENOMEM;
+                n = got; /* the ones it has still go to fn, which owns them */
+            } else {
+                for (int64_t k = 0; k < S; k++) {
+                    const uint8_t *src =
+                        slot(ls, (uint64_t)vv__clampi((int64_t)bz * ls->B - ls->A + k, nz - 1));
+                    for (int64_t j = 0; j < S; j++) {
+                        int64_t yy = vv__clampi((int64_t)by * ls->B - ls->A + j, gy - 1) - oy;
+                        const uint8_t *row = src + (size_t)(yy * nx) * vs;
+                        size_t at = (size_t)((k * S + j) * S) * vs;
+                        for (uint32_t t = 0; t < n; t++) {
+                            uint8_t *o = buf[t] + at;
+                            memcpy(o + (size_t)lo[t] * vs, row + (size_t)(x0[t] + lo[t] - ox) * vs,
+                                   (size_t)(hi[t] - lo[t]) * vs);
+                            for (int64_t i = 0; i < lo[t]; i++)
+                                memcpy(o + (size_t)i * vs, row + (size_t)(0 - ox) * vs, vs);
+                            for (int64_t i = hi[t]; i < S; i++)
+                                memcpy(o + (size_t)i * vs, row + (size_t)(gx - 1 - ox) * vs, vs);
+                        }
+                    }
                 }
             }
-            int rc = ls->fn(ls->ctx, ls->channel, ls->level, bx, by, bz, buf);
-            if (rc != VV_OK)
-                return rc;
+            /* fn owns each buffer it is given, also after an error (it frees or queues it). */
+            for (uint32_t t = 0; t < n; t++) {
+                int r = ls->fn(ls->ctx, ls->channel, ls->level, c0 + t, by, bz, buf[t]);
+                if (rc == VV_OK)
+                    rc = r;
+            }
         }
     }
-    return VV_OK;
+    return rc;
 }
 
 void *vv__lstream_next_slot(vv__lstream *ls)

@@ -1,8 +1,10 @@
 /* The Berkeley DB side of a store: environment, databases, batch transactions, gets, puts
  * and cursors. Berkeley DB errors are translated here, keeping their code and text. */
+#define _GNU_SOURCE /* sync_file_range */
 #include "store_private.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -166,6 +168,7 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     s->path = strdup(path);
     s->flags = flags;
+    s->brick_fd = -1;
     int rc = db_env_create(&s->env, 0);
     if (rc != 0) {
         db_fail(err, rc, "creating environment");
@@ -247,6 +250,8 @@ void vv_store_close(vv_store *s)
     if (s == NULL)
         return;
     vv__shards_close(s);
+    if (s->brick_fd >= 0)
+        close(s->brick_fd);
     if (s->batch)
         s->batch->abort(s->batch);
     if (s->brick_db)
@@ -300,7 +305,10 @@ int vv_store_txn_begin(vv_store *s, vv_error *err)
 {
     if (s->batch)
         return vv_error_set(err, VV_EINVAL, 0, "a batch transaction is already open");
-    int rc = s->env->txn_begin(s->env, NULL, &s->batch, 0);
+    /* A bulk transaction: its commit writes the pages it dirtied to the database file and
+     * syncs the file, so that the log need not be flushed page by page before the pages
+     * that the writer's cache evicts are written (which cost a sync of the log each). */
+    int rc = s->env->txn_begin(s->env, NULL, &s->batch, DB_TXN_BULK);
     if (rc != 0) {
         s->batch = NULL;
         return db_fail(err, rc, "beginning transaction");
@@ -325,6 +333,19 @@ int vv_store_trickle(vv_store *s, int percent, vv_error *err)
     int rc = s->env->memp_trickle(s->env, percent, &wrote);
     if (rc != 0)
         return db_fail(err, rc, "writing cache pages");
+#ifdef SYNC_FILE_RANGE_WRITE
+    /* The pages written go on to the disk now, in the background, instead of all at the
+     * next commit's or the close's sync. */
+    if (wrote > 0) {
+        if (s->brick_fd < 0) {
+            char f[4200];
+            snprintf(f, sizeof f, "%s/" BRICK_DB_FILE, s->path);
+            s->brick_fd = open(f, O_RDONLY | O_CLOEXEC);
+        }
+        if (s->brick_fd >= 0)
+            (void)sync_file_range(s->brick_fd, 0, 0, SYNC_FILE_RANGE_WRITE);
+    }
+#endif
     return wrote;
 }
 

@@ -13,6 +13,7 @@ struct vv_store {
     DB *meta_db;
     DB *brick_db;
     DB_TXN *batch; /* open batch transaction, or NULL */
+    int brick_fd;  /* the brick file, opened by vv_store_trickle to start its writeback */
     vv_store_meta meta;
     int have_meta;
     /* A sharded store (a parallel ingest's, README "Parallel ingest"): the bricks of levels

@@ -184,13 +184,16 @@ int vv_store_levels_for(const uint64_t dims[3], uint32_t brick);
 const vv_label *vv_store_label_find(const vv_store_meta *m, uint32_t id);
 
 /* Batch transactions: puts between begin and commit are one atomic, durable unit. Only one
- * batch may be open per handle; puts outside a batch commit one by one. */
+ * batch may be open per handle; puts outside a batch commit one by one. A commit writes the
+ * batch's pages to the database file and syncs it (a bulk transaction): batches of many
+ * megabytes, not of a record. */
 int vv_store_txn_begin(vv_store *s, vv_error *err);
 int vv_store_txn_commit(vv_store *s, vv_error *err);
 
 /* Writes dirty cache pages until percent of the cache is clean, so that a writer thread
- * finds free buffers without evicting pages itself. For a background thread during bulk
- * writes; thread safe. Returns the number of pages written (or a negative error). */
+ * finds free buffers without evicting pages itself, and starts the disk writes of the
+ * pages written (Linux: sync_file_range). For one background thread per handle during bulk
+ * writes, beside the writer. Returns the number of pages written (or a negative error). */
 int vv_store_trickle(vv_store *s, int percent, vv_error *err);
 
 /* The transform as JSON: {"matrix": [12 numbers, row-major 3 x 4], "space", "known"}, as
