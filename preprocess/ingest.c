@@ -631,7 +631,10 @@ typedef struct worker_arg {
     int index;
 } worker_arg;
 
-static void histogram_core(ingest *g, int w, const job *j)
+/* A brick's own voxels into worker w's histogram of its channel: every other voxel into h2
+ * (the worker's second table, added in when it ends), so that runs of equal values, common
+ * in scans, do not make each count wait for the one before. */
+static void histogram_core(ingest *g, int w, const job *j, uint64_t *h2)
 {
     const vv_store_meta *m = &g->meta;
     uint64_t *h = g->hist[w][j->key.channel];
@@ -644,19 +647,28 @@ static void histogram_core(ingest *g, int w, const job *j)
     for (uint32_t k = 0; k < n[2]; k++)
         for (uint32_t jj = 0; jj < n[1]; jj++) {
             size_t base = ((size_t)(k + g->A) * S + (jj + g->A)) * S + g->A;
+            uint32_t i = 0;
             if (j->type == VV_TYPE_U8) {
                 const uint8_t *v = (const uint8_t *)j->voxels + base;
-                for (uint32_t i = 0; i < n[0]; i++)
+                for (; i + 1 < n[0]; i += 2) {
+                    h[v[i]]++;
+                    h2[v[i + 1]]++;
+                }
+                if (i < n[0])
                     h[v[i]]++;
             } else if (j->type == VV_TYPE_U16) {
                 const uint16_t *v = (const uint16_t *)j->voxels + base;
-                for (uint32_t i = 0; i < n[0]; i++)
+                for (; i + 1 < n[0]; i += 2) {
+                    h[v[i]]++;
+                    h2[v[i + 1]]++;
+                }
+                if (i < n[0])
                     h[v[i]]++;
             } else {
                 /* 32-bit ids: no histogram, their range only. */
                 const uint32_t *v = (const uint32_t *)j->voxels + base;
                 uint32_t *r = g->ids[w][j->key.channel];
-                for (uint32_t i = 0; i < n[0]; i++) {
+                for (; i < n[0]; i++) {
                     r[0] = v[i] < r[0] ? v[i] : r[0];
                     r[1] = v[i] > r[1] ? v[i] : r[1];
                 }
@@ -670,11 +682,13 @@ static void *worker_main(void *arg)
     ingest *g = wa->g;
     pthread_setname_np(pthread_self(), "vv-compress");
     void *wrk = malloc(vv_brick_workmem_bytes(g->brick_voxels * 4));
+    uint64_t(*h2)[HIST_BINS] = calloc(VV_CH_COUNT, sizeof *h2);
     job *j;
     while ((j = queue_pop(&g->work)) != NULL) {
         if (!has_failed(g) && wrk != NULL) {
             if (j->key.level == 0 && j->key.channel != VV_CH_GRADIENT)
-                histogram_core(g, wa->index, j);
+                histogram_core(g, wa->index, j,
+                               h2 ? h2[j->key.channel] : g->hist[wa->index][j->key.channel]);
         }
         if (j->skip) {
             /* Already in the store: only whether it is all background matters here. */
@@ -703,6 +717,10 @@ static void *worker_main(void *arg)
         j->voxels = NULL;
         queue_push(&g->wr[writer_of(g, &j->key)].done, j);
     }
+    for (int c = 0; h2 && c < VV_CH_COUNT; c++)
+        for (int b = 0; b < HIST_BINS; b++)
+            g->hist[wa->index][c][b] += h2[c][b];
+    free(h2);
     free(wrk);
     return NULL;
 }
@@ -1042,7 +1060,7 @@ static uint64_t fixed_need(const vv_ingest_desc *d, const vv_volume_info *info, 
     return info->read_bytes * (uint64_t)inputs + (4u << 20) * (uint64_t)inputs +
            (1 + nw) * qcap * vv_brick_encode_bound(S * S * S * 4) + nw * db_cache_bytes(info) +
            (16u << 20) + (nw - 1) * (10u << 20) +
-           (uint64_t)threads * ((uint64_t)VV_CH_COUNT * HIST_BINS * 8 + (64u << 10));
+           (uint64_t)threads * ((uint64_t)VV_CH_COUNT * HIST_BINS * 8 * 2 + (64u << 10));
 }
 
 static int desc_inputs(const vv_ingest_desc *d)
