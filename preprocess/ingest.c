@@ -631,9 +631,10 @@ typedef struct worker_arg {
     int index;
 } worker_arg;
 
-/* A brick's own voxels into worker w's histogram of its channel: every other voxel into h2
- * (the worker's second table, added in when it ends), so that runs of equal values, common
- * in scans, do not make each count wait for the one before. */
+/* A brick's own voxels into worker w's histogram of its channel, after the brick was
+ * encoded (a uniform one counts at once); every other voxel into h2 (the worker's second
+ * table, added in when it ends), so that runs of equal values, common in scans, do not
+ * make each count wait for the one before. */
 static void histogram_core(ingest *g, int w, const job *j, uint64_t *h2)
 {
     const vv_store_meta *m = &g->meta;
@@ -643,6 +644,17 @@ static void histogram_core(ingest *g, int w, const job *j, uint64_t *h2)
     for (int a = 0; a < 3; a++) {
         uint64_t left = m->dims[a] - (uint64_t)o[a] * g->B;
         n[a] = left < g->B ? (uint32_t)left : g->B;
+    }
+    if (j->rec && (j->hdr.flags & VV_BRICK_FLAG_UNIFORM)) {
+        /* Encoded as one value (apron included): its own voxels are all that value. */
+        if (j->type == VV_TYPE_U32) {
+            uint32_t *r = g->ids[w][j->key.channel];
+            r[0] = j->hdr.vmin < r[0] ? j->hdr.vmin : r[0];
+            r[1] = j->hdr.vmin > r[1] ? j->hdr.vmin : r[1];
+        } else {
+            h[j->hdr.vmin] += (uint64_t)n[0] * n[1] * n[2];
+        }
+        return;
     }
     for (uint32_t k = 0; k < n[2]; k++)
         for (uint32_t jj = 0; jj < n[1]; jj++) {
@@ -685,11 +697,8 @@ static void *worker_main(void *arg)
     uint64_t(*h2)[HIST_BINS] = calloc(VV_CH_COUNT, sizeof *h2);
     job *j;
     while ((j = queue_pop(&g->work)) != NULL) {
-        if (!has_failed(g) && wrk != NULL) {
-            if (j->key.level == 0 && j->key.channel != VV_CH_GRADIENT)
-                histogram_core(g, wa->index, j,
-                               h2 ? h2[j->key.channel] : g->hist[wa->index][j->key.channel]);
-        }
+        int hist = !has_failed(g) && wrk != NULL && j->key.level == 0 &&
+                   j->key.channel != VV_CH_GRADIENT;
         if (j->skip) {
             /* Already in the store: only whether it is all background matters here. */
             size_t bytes = g->brick_voxels * vv_type_size(j->type);
@@ -713,6 +722,9 @@ static void *worker_main(void *arg)
             vv_error_set(&e, VV_ENOMEM, 0, "out of memory");
             fail_with(g, &e);
         }
+        if (hist && !has_failed(g))
+            histogram_core(g, wa->index, j,
+                           h2 ? h2[j->key.channel] : g->hist[wa->index][j->key.channel]);
         pool_put(&g->bricks, j->voxels);
         j->voxels = NULL;
         queue_push(&g->wr[writer_of(g, &j->key)].done, j);
@@ -896,6 +908,13 @@ static void *trickle_main(void *arg)
         if (vv_store_trickle(w->store, 90, &e) == 0)
             usleep(5000);
     }
+    return NULL;
+}
+
+static void *close_main(void *arg)
+{
+    pthread_setname_np(pthread_self(), "vv-close");
+    vv_store_close(arg);
     return NULL;
 }
 
@@ -2392,19 +2411,29 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     rep->spilled_bytes = g->spilled;
     int full = err->sys == ENOSPC || err->sys == EFBIG;
     uint64_t written = 0, skipped = 0, bytes = 0;
+    /* The writers' stores close side by side (each a final checkpoint: its last pages
+     * written and synced). */
+    char *paths[MAX_WRITERS] = {0};
+    pthread_t closer[MAX_WRITERS];
+    int closing[MAX_WRITERS] = {0};
     for (int k = 0; k < g->nw; k++) {
         writer *w = &g->wr[k];
         full |= w->store_fault;
         written += w->written;
         skipped += w->skipped;
-        if (w->store && rc == VV_OK) {
-            char path[4200];
-            snprintf(path, sizeof path, "%s", vv_store_path(w->store));
+        paths[k] = w->store ? strdup(vv_store_path(w->store)) : NULL;
+        if (k > 0 && w->store)
+            closing[k] = pthread_create(&closer[k], NULL, close_main, w->store) == 0;
+        if (!closing[k])
             vv_store_close(w->store);
-            bytes += dir_bytes(path, "bricks.db") + dir_bytes(path, "meta.db");
-        } else {
-            vv_store_close(w->store);
-        }
+    }
+    for (int k = 0; k < g->nw; k++) {
+        writer *w = &g->wr[k];
+        if (closing[k])
+            pthread_join(closer[k], NULL);
+        if (paths[k] && rc == VV_OK)
+            bytes += dir_bytes(paths[k], "bricks.db") + dir_bytes(paths[k], "meta.db");
+        free(paths[k]);
         w->store = NULL;
     }
     /* A store that ran out of space, or one being resumed, is kept for --resume; any other
