@@ -877,7 +877,8 @@ static void *writer_main(void *arg)
                 if (batch_n >= w->batch_records || batch_bytes >= BATCH_BYTES) {
                     t0 = vv_now();
                     if (put_progress(w, &e) != VV_OK ||
-                        vv_store_txn_commit(w->store, &e) != VV_OK) {
+                        vv_store_txn_commit(w->store, &e) != VV_OK ||
+                        vv_store_checkpoint(w->store, &e) != VV_OK) {
                         w->store_fault = 1;
                         fail_with(g, &e);
                     }

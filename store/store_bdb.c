@@ -327,6 +327,14 @@ int vv_store_txn_commit(vv_store *s, vv_error *err)
     return VV_OK;
 }
 
+int vv_store_checkpoint(vv_store *s, vv_error *err)
+{
+    int rc = s->env->txn_checkpoint(s->env, 0, 0, 0);
+    if (rc != 0)
+        return db_fail(err, rc, "checkpoint");
+    return VV_OK;
+}
+
 int vv_store_trickle(vv_store *s, int percent, vv_error *err)
 {
     int wrote = 0;

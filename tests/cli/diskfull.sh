@@ -52,7 +52,7 @@ else
     rmsg=$("$vv" render "$mnt/k.vv" --size 8x8 -o r.png 2>&1 >/dev/null) && fail "render took the partial store"
     case "$rmsg" in *"incomplete ingest of "*) ;; *) fail "render said: $rmsg" ;; esac
     # Room again: the same file system, larger.
-    mount -o remount,size=$((small + need * 3))k "$mnt" || fail "cannot remount the tmpfs larger"
+    mount -o remount,size=$((small + need * 2))k "$mnt" || fail "cannot remount the tmpfs larger"
     out=$("$vv" "${args[@]}" -o "$mnt/k.vv" --resume 2>&1) || fail "--resume failed: $out"
     skipped=$(echo "$out" | sed -n 's/^resumed: \([0-9]*\) bricks.*/\1/p')
     echo "resumed with ${skipped:-0} bricks already committed"
