@@ -29,6 +29,9 @@
 #define BATCH_MIN 256
 #define BATCH_RECORDS 2048
 #define BATCH_BYTES (32u << 20)
+/* After a commit, a checkpoint once this much log was written since the last (the log files
+ * before it are removed): small ingests take none before the end. */
+#define CHECKPOINT_KIB (64u << 10)
 #define DB_CACHE_BYTES (32u << 20) /* a writer's database cache at most */
 #define HIST_BINS 65536
 #define MAX_WRITERS 8
@@ -878,7 +881,7 @@ static void *writer_main(void *arg)
                     t0 = vv_now();
                     if (put_progress(w, &e) != VV_OK ||
                         vv_store_txn_commit(w->store, &e) != VV_OK ||
-                        vv_store_checkpoint(w->store, &e) != VV_OK) {
+                        vv_store_checkpoint(w->store, CHECKPOINT_KIB, &e) != VV_OK) {
                         w->store_fault = 1;
                         fail_with(g, &e);
                     }

@@ -327,9 +327,9 @@ int vv_store_txn_commit(vv_store *s, vv_error *err)
     return VV_OK;
 }
 
-int vv_store_checkpoint(vv_store *s, vv_error *err)
+int vv_store_checkpoint(vv_store *s, uint32_t min_log_kib, vv_error *err)
 {
-    int rc = s->env->txn_checkpoint(s->env, 0, 0, 0);
+    int rc = s->env->txn_checkpoint(s->env, min_log_kib, 0, 0);
     if (rc != 0)
         return db_fail(err, rc, "checkpoint");
     return VV_OK;

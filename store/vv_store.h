@@ -190,9 +190,10 @@ const vv_label *vv_store_label_find(const vv_store_meta *m, uint32_t id);
 int vv_store_txn_begin(vv_store *s, vv_error *err);
 int vv_store_txn_commit(vv_store *s, vv_error *err);
 
-/* A checkpoint: the pages the log describes are on disk, so that the log files before it
- * are removed (a writer's log stays about a batch long instead of growing with the store). */
-int vv_store_checkpoint(vv_store *s, vv_error *err);
+/* A checkpoint, once more than min_log_kib KiB of log were written since the last: the pages
+ * the log describes are on disk, so that the log files before it are removed (a writer's
+ * log stays that long instead of growing with the store). */
+int vv_store_checkpoint(vv_store *s, uint32_t min_log_kib, vv_error *err);
 
 /* Writes dirty cache pages until percent of the cache is clean, so that a writer thread
  * finds free buffers without evicting pages itself, and starts the disk writes of the
