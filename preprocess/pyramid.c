@@ -275,29 +275,29 @@ static int emit_row(vv__lstream *ls, uint32_t bz)
                 hi[got] = x0[got] + S > gx ? gx - x0[got] : S;
             }
             if (got < n) {
+                /* Out of memory: the bricks it has are still made and go to fn. */
                 rc = VV_ENOMEM;
-                n = got; /* the ones it has still go to fn, which owns them */
-            } else {
-                for (int64_t k = 0; k < S; k++) {
-                    const uint8_t *src =
-                        slot(ls, (uint64_t)vv__clampi((int64_t)bz * ls->B - ls->A + k, nz - 1));
-                    for (int64_t j = 0; j < S; j++) {
-                        int64_t yy = vv__clampi((int64_t)by * ls->B - ls->A + j, gy - 1) - oy;
-                        const uint8_t *row = src + (size_t)(yy * nx) * vs;
-                        size_t at = (size_t)((k * S + j) * S) * vs;
-                        for (uint32_t t = 0; t < n; t++) {
-                            uint8_t *o = buf[t] + at;
-                            memcpy(o + (size_t)lo[t] * vs, row + (size_t)(x0[t] + lo[t] - ox) * vs,
-                                   (size_t)(hi[t] - lo[t]) * vs);
-                            for (int64_t i = 0; i < lo[t]; i++)
-                                memcpy(o + (size_t)i * vs, row + (size_t)(0 - ox) * vs, vs);
-                            for (int64_t i = hi[t]; i < S; i++)
-                                memcpy(o + (size_t)i * vs, row + (size_t)(gx - 1 - ox) * vs, vs);
-                        }
+                n = got;
+            }
+            for (int64_t k = 0; k < S; k++) {
+                const uint8_t *src =
+                    slot(ls, (uint64_t)vv__clampi((int64_t)bz * ls->B - ls->A + k, nz - 1));
+                for (int64_t j = 0; j < S; j++) {
+                    int64_t yy = vv__clampi((int64_t)by * ls->B - ls->A + j, gy - 1) - oy;
+                    const uint8_t *row = src + (size_t)(yy * nx) * vs;
+                    size_t at = (size_t)((k * S + j) * S) * vs;
+                    for (uint32_t t = 0; t < n; t++) {
+                        uint8_t *o = buf[t] + at;
+                        memcpy(o + (size_t)lo[t] * vs, row + (size_t)(x0[t] + lo[t] - ox) * vs,
+                               (size_t)(hi[t] - lo[t]) * vs);
+                        for (int64_t i = 0; i < lo[t]; i++)
+                            memcpy(o + (size_t)i * vs, row + (size_t)(0 - ox) * vs, vs);
+                        for (int64_t i = hi[t]; i < S; i++)
+                            memcpy(o + (size_t)i * vs, row + (size_t)(gx - 1 - ox) * vs, vs);
                     }
                 }
             }
-            /* fn owns each buffer it is given, also after an error (it frees or queues it). */
+            /* fn owns each buffer it is given (it queues or frees it), also after an error. */
             for (uint32_t t = 0; t < n; t++) {
                 int r = ls->fn(ls->ctx, ls->channel, ls->level, c0 + t, by, bz, buf[t]);
                 if (rc == VV_OK)
