@@ -700,8 +700,6 @@ static void *worker_main(void *arg)
     uint64_t(*h2)[HIST_BINS] = calloc(VV_CH_COUNT, sizeof *h2);
     job *j;
     while ((j = queue_pop(&g->work)) != NULL) {
-        int hist = !has_failed(g) && wrk != NULL && j->key.level == 0 &&
-                   j->key.channel != VV_CH_GRADIENT;
         if (j->skip) {
             /* Already in the store: only whether it is all background matters here. */
             size_t bytes = g->brick_voxels * vv_type_size(j->type);
@@ -725,7 +723,8 @@ static void *worker_main(void *arg)
             vv_error_set(&e, VV_ENOMEM, 0, "out of memory");
             fail_with(g, &e);
         }
-        if (hist && !has_failed(g))
+        if (!has_failed(g) && wrk != NULL && j->key.level == 0 &&
+            j->key.channel != VV_CH_GRADIENT)
             histogram_core(g, wa->index, j,
                            h2 ? h2[j->key.channel] : g->hist[wa->index][j->key.channel]);
         pool_put(&g->bricks, j->voxels);
@@ -1558,6 +1557,7 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     if (g->nw > MAX_WRITERS)
         return vv_error_set(err, VV_EINVAL, 0, "--writers wants 1 to %d, got %d", MAX_WRITERS,
                             g->nw);
+    uint64_t bricks[MAX_WRITERS] = {0}; /* of each writer, for its batch size */
     for (int c = 0; c < VV_CH_COUNT; c++)
         for (int l = 0; m->ch[c].present && l < m->ch[c].levels; l++) {
             const vv_level_info *li = &m->ch[c].level[l];
@@ -1576,15 +1576,16 @@ static int setup(ingest *g, const char *partial, vv_error *err)
                     return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
                 for (uint32_t u = 0; u < units; u++) {
                     w->unit_need[c][l][u] = unit_bricks(g, k, c, l, u);
-                    w->batch_records += w->unit_need[c][l][u];
+                    bricks[k] += w->unit_need[c][l][u];
                 }
             }
         }
     /* A batch: a sixteenth of the bricks a writer writes (so that an interrupted ingest keeps
      * most of what it did), BATCH_MIN to BATCH_RECORDS records. */
     for (int k = 0; k < g->nw; k++) {
-        uint32_t b = g->wr[k].batch_records / 16;
-        g->wr[k].batch_records = b < BATCH_MIN ? BATCH_MIN : b > BATCH_RECORDS ? BATCH_RECORDS : b;
+        uint64_t b = bricks[k] / 16;
+        g->wr[k].batch_records =
+            b < BATCH_MIN ? BATCH_MIN : b > BATCH_RECORDS ? BATCH_RECORDS : (uint32_t)b;
     }
     g->identity = make_identity(g);
     if (g->identity == NULL)
@@ -2416,7 +2417,8 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     int full = err->sys == ENOSPC || err->sys == EFBIG;
     uint64_t written = 0, skipped = 0, bytes = 0;
     /* The writers' stores close side by side (each a final checkpoint: its last pages
-     * written and synced). */
+     * written and synced): the shards' on threads of their own, started first, the first
+     * store (and any whose thread did not start) on this one. */
     char *paths[MAX_WRITERS] = {0};
     pthread_t closer[MAX_WRITERS];
     int closing[MAX_WRITERS] = {0};
@@ -2428,9 +2430,10 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         paths[k] = w->store ? strdup(vv_store_path(w->store)) : NULL;
         if (k > 0 && w->store)
             closing[k] = pthread_create(&closer[k], NULL, close_main, w->store) == 0;
-        if (!closing[k])
-            vv_store_close(w->store);
     }
+    for (int k = 0; k < g->nw; k++)
+        if (!closing[k])
+            vv_store_close(g->wr[k].store);
     for (int k = 0; k < g->nw; k++) {
         writer *w = &g->wr[k];
         if (closing[k])
