@@ -19,12 +19,6 @@ typedef struct vv__stream {
     uint8_t *in;
     size_t in_cap;
     uint64_t got; /* data bytes delivered since the start */
-    /* A plain file is read through a window mapped into memory (a copy from the page cache
-     * without a read call's: several times faster), from pos; read() where mapping fails. */
-    int use_map;
-    uint8_t *map;
-    uint64_t map_off, pos, file_size;
-    size_t map_len;
 } vv__stream;
 
 int vv__stream_open(vv__stream *st, const char *path, uint64_t file_offset, int compressed,

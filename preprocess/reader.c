@@ -12,12 +12,10 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #define STREAM_IN_BYTES (1u << 20)
-#define STREAM_MAP_BYTES (4u << 20)
 
 int vv__stream_open(vv__stream *st, const char *path, uint64_t file_offset, int compressed,
                     uint64_t skip, vv_error *err)
@@ -30,11 +28,6 @@ int vv__stream_open(vv__stream *st, const char *path, uint64_t file_offset, int 
     st->file_offset = file_offset;
     st->compressed = compressed;
     st->skip = skip;
-    struct stat sb;
-    if (!compressed && fstat(st->fd, &sb) == 0 && S_ISREG(sb.st_mode)) {
-        st->use_map = 1;
-        st->file_size = (uint64_t)sb.st_size;
-    }
     return vv__stream_rewind(st, err);
 }
 
@@ -49,48 +42,9 @@ static int stream_fill(vv__stream *st, vv_error *err)
     return (int)n;
 }
 
-/* The mapped window holding pos (up to STREAM_MAP_BYTES from a page boundary, its pages
- * read in at once); 0 when none can be mapped (then read() goes on from pos). */
-static int stream_map(vv__stream *st)
-{
-    if (st->map && st->pos >= st->map_off && st->pos < st->map_off + st->map_len)
-        return 1;
-    if (st->map)
-        munmap(st->map, st->map_len);
-    st->map = NULL;
-    long page = sysconf(_SC_PAGESIZE);
-    st->map_off = st->pos / (uint64_t)page * (uint64_t)page;
-    uint64_t left = st->file_size - st->map_off;
-    st->map_len = left < STREAM_MAP_BYTES ? (size_t)left : STREAM_MAP_BYTES;
-    void *m = mmap(NULL, st->map_len, PROT_READ, MAP_PRIVATE | MAP_POPULATE, st->fd,
-                   (off_t)st->map_off);
-    if (m == MAP_FAILED) {
-        st->use_map = 0;
-        return lseek(st->fd, (off_t)st->pos, SEEK_SET) >= 0 ? 0 : -1;
-    }
-    madvise(m, st->map_len, MADV_SEQUENTIAL);
-    st->map = m;
-    return 1;
-}
-
 static int stream_raw_read(vv__stream *st, uint8_t *buf, size_t n, size_t *got, vv_error *err)
 {
     *got = 0;
-    while (st->use_map && *got < n && st->pos < st->file_size) {
-        int m = stream_map(st);
-        if (m < 0)
-            return vv_error_set(err, VV_EIO, errno, "%s: seek failed: %s", st->path,
-                                strerror(errno));
-        if (m == 0)
-            break;
-        uint64_t in_map = st->map_off + st->map_len - st->pos;
-        size_t k = n - *got < in_map ? n - *got : (size_t)in_map;
-        memcpy(buf + *got, st->map + (st->pos - st->map_off), k);
-        *got += k;
-        st->pos += k;
-    }
-    if (st->use_map)
-        return VV_OK; /* (the end of the file) */
     if (!st->compressed) {
         while (*got < n) {
             ssize_t r = read(st->fd, buf + *got, n - *got);
@@ -142,7 +96,6 @@ int vv__stream_read(vv__stream *st, void *buf, size_t n, vv_error *err)
 int vv__stream_rewind(vv__stream *st, vv_error *err)
 {
     st->got = 0;
-    st->pos = st->file_offset;
     if (lseek(st->fd, (off_t)st->file_offset, SEEK_SET) < 0)
         return vv_error_set(err, VV_EIO, errno, "%s: seek failed: %s", st->path,
                             strerror(errno));
@@ -178,8 +131,6 @@ int vv__stream_rewind(vv__stream *st, vv_error *err)
 
 void vv__stream_close(vv__stream *st)
 {
-    if (st->map)
-        munmap(st->map, st->map_len);
     if (st->zinit)
         inflateEnd(&st->zs);
     if (st->path)
