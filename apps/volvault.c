@@ -178,9 +178,12 @@ static void incomplete(const char *shown, const char *path)
         src = buf[0] ? buf : src;
         vv_store_close(p);
     }
-    vv_log_error("%s: incomplete ingest of %s; run `volvault ingest --resume` (with the same "
-                 "inputs and options)",
-                 shown, src);
+    if (vv_store_busy(path))
+        vv_log_error("%s: incomplete ingest of %s, being written by an ingest now", shown, src);
+    else
+        vv_log_error("%s: incomplete ingest of %s; run `volvault ingest --resume` (with the "
+                     "same inputs and options)",
+                     shown, src);
 }
 
 int vv_cli_open_store(const char *path, vv_store **s)

@@ -20,6 +20,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <sys/statvfs.h>
 #include <unistd.h>
@@ -32,7 +33,7 @@
 /* After a commit, a checkpoint once this much log was written since the last (the log files
  * before it are removed): small ingests take none before the end. */
 #define CHECKPOINT_KIB (64u << 10)
-#define DB_CACHE_BYTES (32u << 20) /* a writer's database cache at most */
+#define DB_CACHE_BYTES (8u << 20) /* a writer's database cache at most */
 #define HIST_BINS 65536
 #define MAX_WRITERS 8
 #define ROWBUF_BYTES (1u << 20) /* column reads: rows read together */
@@ -121,21 +122,40 @@ static void queue_close(queue *q)
 }
 
 /* A free list of equal-sized buffers: bricks and records are recycled rather than returned
- * to malloc, which would hand them back to the kernel and fault them in again. */
+ * to malloc, which would hand them back to the kernel and fault them in again. The first cap
+ * buffers are cut from one block in huge pages, touched only as they are handed out (one
+ * fault for each 2 MiB instead of one for each 4 KiB page); further ones come from malloc. */
 typedef struct pool {
     pthread_mutex_t mu;
     void **items;
     size_t n, cap, size;
+    uint8_t *slab;
+    size_t slab_bytes, cut; /* the block, and how many buffers were cut from it */
 } pool;
+
+#define HUGE_BYTES ((size_t)2 << 20)
 
 static int pool_init(pool *p, size_t size, size_t cap)
 {
+    memset(p, 0, sizeof *p);
     pthread_mutex_init(&p->mu, NULL);
-    p->size = size;
+    p->size = (size + 63) & ~(size_t)63;
     p->cap = cap;
-    p->n = 0;
-    p->items = calloc(cap, sizeof *p->items);
+    /* Room for every buffer of the block and as many from malloc. */
+    p->items = calloc(2 * cap, sizeof *p->items);
+    p->slab_bytes = (p->size * cap + HUGE_BYTES - 1) & ~(HUGE_BYTES - 1);
+    p->slab = aligned_alloc(HUGE_BYTES, p->slab_bytes);
+#ifdef MADV_HUGEPAGE
+    if (p->slab != NULL)
+        (void)madvise(p->slab, p->slab_bytes, MADV_HUGEPAGE);
+#endif
     return p->items ? 0 : -1;
+}
+
+static int in_slab(const pool *p, const void *b)
+{
+    return p->slab && (const uint8_t *)b >= p->slab &&
+           (const uint8_t *)b < p->slab + p->slab_bytes;
 }
 
 static void *pool_get(pool *p)
@@ -144,6 +164,8 @@ static void *pool_get(pool *p)
     pthread_mutex_lock(&p->mu);
     if (p->n)
         b = p->items[--p->n];
+    else if (p->slab && p->cut < p->cap)
+        b = p->slab + p->size * p->cut++;
     pthread_mutex_unlock(&p->mu);
     return b ? b : malloc(p->size);
 }
@@ -153,7 +175,7 @@ static void pool_put(pool *p, void *b)
     if (b == NULL)
         return;
     pthread_mutex_lock(&p->mu);
-    if (p->n < p->cap) {
+    if (in_slab(p, b) || p->n < p->cap) {
         p->items[p->n++] = b;
         b = NULL;
     }
@@ -163,12 +185,13 @@ static void pool_put(pool *p, void *b)
 
 static void pool_free(pool *p)
 {
-    if (p->items == NULL)
-        return;
-    for (size_t i = 0; i < p->n; i++)
-        free(p->items[i]);
+    for (size_t i = 0; p->items && i < p->n; i++)
+        if (!in_slab(p, p->items[i]))
+            free(p->items[i]);
     free(p->items);
-    pthread_mutex_destroy(&p->mu);
+    free(p->slab);
+    if (p->cap)
+        pthread_mutex_destroy(&p->mu);
 }
 
 /* ---- value mapping ---------------------------------------------------------------------- */
@@ -214,6 +237,10 @@ typedef struct writer {
     queue done; /* compressed bricks for it */
     pthread_t thread, trickler;
     int stop_trickle;
+    /* The trickle thread's failure (set before trickle_failed): on a full disk its page
+     * writes are the first to fail, and the puts only find the cache full after them. */
+    vv_error trickle_err;
+    int trickle_failed;
     double t_put, t_commit; /* seconds in puts and in commits */
     uint64_t written, skipped;
     uint32_t batch_records; /* records a batch commits at most */
@@ -232,6 +259,7 @@ typedef struct ingest {
     vv_store_meta meta;
     uint32_t B, A;
     size_t brick_voxels;
+    size_t voxel_bytes; /* of the widest channel stored: the size of the brick buffers */
     source src[3];
     int nsrc;
     vv__grad *grad;
@@ -629,6 +657,17 @@ static int on_brick(void *ctx, int channel, int level, uint32_t bx, uint32_t by,
     return VV_OK;
 }
 
+/* The bins of channel c's histogram in use: 256 for u8, all for u16, none for 32-bit ids,
+ * the gradient or a channel the store does not have. The tables are laid out for the
+ * largest, but only these are touched (each page of the rest would cost a fault). */
+static size_t hist_bins(const ingest *g, int c)
+{
+    const vv_channel_info *ci = &g->meta.ch[c];
+    if (!ci->present || c == VV_CH_GRADIENT)
+        return 0;
+    return ci->type == VV_TYPE_U8 ? 256 : ci->type == VV_TYPE_U16 ? HIST_BINS : 0;
+}
+
 typedef struct worker_arg {
     ingest *g;
     int index;
@@ -696,7 +735,7 @@ static void *worker_main(void *arg)
     worker_arg *wa = arg;
     ingest *g = wa->g;
     pthread_setname_np(pthread_self(), "vv-compress");
-    void *wrk = malloc(vv_brick_workmem_bytes(g->brick_voxels * 4));
+    void *wrk = malloc(vv_brick_workmem_bytes(g->brick_voxels * g->voxel_bytes));
     uint64_t(*h2)[HIST_BINS] = calloc(VV_CH_COUNT, sizeof *h2);
     job *j;
     while ((j = queue_pop(&g->work)) != NULL) {
@@ -732,7 +771,7 @@ static void *worker_main(void *arg)
         queue_push(&g->wr[writer_of(g, &j->key)].done, j);
     }
     for (int c = 0; h2 && c < VV_CH_COUNT; c++)
-        for (int b = 0; b < HIST_BINS; b++)
+        for (size_t b = 0; b < hist_bins(g, c); b++)
             g->hist[wa->index][c][b] += h2[c][b];
     free(h2);
     free(wrk);
@@ -798,19 +837,20 @@ static void note_brick(ingest *g, const job *j)
     __atomic_fetch_add(&li->db_bytes, j->rec_len, __ATOMIC_RELAXED);
 }
 
-/* Free space an ingest keeps on the store's file system: a batch of records, and the growth
- * of the database's shared regions up to its cache. Those regions are files mapped into
- * memory, and a page of them first touched on a full disk kills the process (SIGBUS) instead
- * of failing a write; so the writer stops, as on a full disk, before the space runs out. */
+/* Free space an ingest keeps on the store's file system: a batch of records and a cache of
+ * pages, so that the writer stops with the message of a full disk before a write fails
+ * part way through a batch. */
 #define ROOM_BYTES ((uint64_t)DB_CACHE_BYTES + BATCH_BYTES)
 
-/* A writer's database cache: an eighth of the scan, from 4 MiB to DB_CACHE_BYTES. A small
- * scan's store needs little of it, and the cache is written whole when the environment is
- * made (DB_REGION_INIT), which for a scan of tens of MiB costs as much as its puts. */
+/* A writer's database cache: 1/256 of the scan, from 1 to DB_CACHE_BYTES (8 MiB). A small
+ * one is faster (each commit and each trickle go through the whole cache's buffers), as long
+ * as it holds the pages a put touches: mean internal times of 10 alternating runs, ch2better
+ * (34 MiB) 0.148 s with 1 MiB against 0.163 s with 4.4 MiB and 0.180 s with 8 MiB; the
+ * smooth 512^3 volume 0.56 s with 1 MiB against 0.64 s with 8 and 0.78 s with 32 MiB. */
 static uint64_t db_cache_bytes(const vv_volume_info *info)
 {
-    uint64_t c = info->dims[0] * info->dims[1] * info->dims[2] * vv_type_size(info->type) / 8;
-    return c < (4u << 20) ? (4u << 20) : c > DB_CACHE_BYTES ? DB_CACHE_BYTES : c;
+    uint64_t c = info->dims[0] * info->dims[1] * info->dims[2] * vv_type_size(info->type) / 256;
+    return c < (1u << 20) ? (1u << 20) : c > DB_CACHE_BYTES ? DB_CACHE_BYTES : c;
 }
 
 static int room_left(const char *dir, vv_error *err)
@@ -825,6 +865,16 @@ static int room_left(const char *dir, vv_error *err)
                         "the store's file system is full (%.1f MiB free; an ingest keeps %u MiB "
                         "free for a batch and the database cache)",
                         (double)avail / 1048576.0, (unsigned)(ROOM_BYTES >> 20));
+}
+
+/* The writer's store failed: the ingest stops, keeping the partial store for --resume. Its
+ * error, or the trickle thread's when that one was the disk's (the cause of this). */
+static void store_failed(writer *w, const vv_error *e)
+{
+    w->store_fault = 1;
+    int full = __atomic_load_n(&w->trickle_failed, __ATOMIC_ACQUIRE) &&
+               (w->trickle_err.sys == ENOSPC || w->trickle_err.sys == EFBIG);
+    fail_with(w->g, full ? &w->trickle_err : e);
 }
 
 static void *writer_main(void *arg)
@@ -864,12 +914,10 @@ static void *writer_main(void *arg)
                 count_slab(w, &j->key);
             } else if (batch_n == 0 && (room_left(vv_store_path(w->store), &e) != VV_OK ||
                                         vv_store_txn_begin(w->store, &e) != VV_OK)) {
-                w->store_fault = 1;
-                fail_with(g, &e);
+                store_failed(w, &e);
             } else if (t0 = vv_now(),
                        vv_store_record_put(w->store, &j->key, j->rec, j->rec_len, &e) != VV_OK) {
-                w->store_fault = 1;
-                fail_with(g, &e);
+                store_failed(w, &e);
             } else {
                 w->t_put += vv_now() - t0;
                 count_slab(w, &j->key);
@@ -881,8 +929,7 @@ static void *writer_main(void *arg)
                     if (put_progress(w, &e) != VV_OK ||
                         vv_store_txn_commit(w->store, &e) != VV_OK ||
                         vv_store_checkpoint(w->store, CHECKPOINT_KIB, &e) != VV_OK) {
-                        w->store_fault = 1;
-                        fail_with(g, &e);
+                        store_failed(w, &e);
                     }
                     w->t_commit += vv_now() - t0;
                     batch_n = batch_bytes = 0;
@@ -894,8 +941,7 @@ static void *writer_main(void *arg)
     }
     if (batch_n && !has_failed(g) &&
         (put_progress(w, &e) != VV_OK || vv_store_txn_commit(w->store, &e) != VV_OK)) {
-        w->store_fault = 1;
-        fail_with(g, &e);
+        store_failed(w, &e);
     }
     return NULL;
 }
@@ -908,7 +954,13 @@ static void *trickle_main(void *arg)
     pthread_setname_np(pthread_self(), "vv-trickle");
     while (!__atomic_load_n(&w->stop_trickle, __ATOMIC_ACQUIRE)) {
         vv_error e = {0};
-        if (vv_store_trickle(w->store, 90, &e) == 0)
+        int wrote = vv_store_trickle(w->store, 90, &e);
+        if (wrote < 0) {
+            w->trickle_err = e;
+            __atomic_store_n(&w->trickle_failed, 1, __ATOMIC_RELEASE);
+            break;
+        }
+        if (wrote == 0)
             usleep(5000);
     }
     return NULL;
@@ -1077,8 +1129,8 @@ static uint64_t fixed_need(const vv_ingest_desc *d, const vv_volume_info *info, 
     uint64_t S = B + 2 * A, nw = (uint64_t)writers_for(d, info);
     uint64_t qcap = queue_cap(d, info);
     /* The bricks queued for the workers and the records for each writer, each writer's
-     * database cache and other regions (its log buffer: 8 MiB), each input's mapped
-     * window. */
+     * database cache and other regions (its log buffer: a quarter of the cache, 1 MiB at
+     * least), each input's reader. */
     return info->read_bytes * (uint64_t)inputs + (4u << 20) * (uint64_t)inputs +
            (1 + nw) * qcap * vv_brick_encode_bound(S * S * S * 4) + nw * db_cache_bytes(info) +
            (16u << 20) + (nw - 1) * (10u << 20) +
@@ -1329,23 +1381,26 @@ static int check_grids(const source *a, const source *b, vv_error *err)
 static void file_ends(const char *path, uint64_t size, uint32_t *head, uint32_t *tail)
 {
     *head = *tail = 0;
-    FILE *f = fopen(path, "rb");
-    if (f == NULL)
+    int fd = open(path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0)
         return;
-    enum { MIB = 1 << 20 };
-    uint8_t *buf = malloc(MIB);
-    if (buf) {
-        size_t n = fread(buf, 1, MIB, f);
-        *head = vv_crc32c(0, buf, n);
-        if (size > MIB && fseeko(f, (off_t)(size - MIB), SEEK_SET) == 0) {
-            n = fread(buf, 1, MIB, f);
-            *tail = vv_crc32c(0, buf, n);
-        } else {
-            *tail = *head;
+    /* Read in pieces through one small buffer: a fresh 1 MiB one costs more in page faults
+     * than the reading does. */
+    enum { MIB = 1 << 20, PIECE = 64 << 10 };
+    static _Thread_local uint8_t buf[PIECE];
+    for (int end = 0; end < 2; end++) {
+        uint64_t off = end == 0 || size <= MIB ? 0 : size - MIB;
+        uint32_t crc = 0;
+        for (uint64_t done = 0; done < MIB;) {
+            ssize_t n = pread(fd, buf, PIECE, (off_t)(off + done));
+            if (n <= 0)
+                break;
+            crc = vv_crc32c(crc, buf, (size_t)n);
+            done += (uint64_t)n;
         }
+        *(end == 0 ? head : tail) = crc;
     }
-    free(buf);
-    fclose(f);
+    close(fd);
 }
 
 /* What a resumed ingest must find unchanged: its inputs (path, size, modification time, the
@@ -1447,7 +1502,7 @@ static int check_identity(const json_t *was, const json_t *now, const char *part
  * the slabs its last committed batch completed. */
 static int open_resumed(ingest *g, writer *w, const char *partial, vv_error *err)
 {
-    int rc = vv_store_open(&w->store, partial, VV_STORE_RDWR | VV_STORE_ALONE,
+    int rc = vv_store_open(&w->store, partial, VV_STORE_RDWR | VV_STORE_ALONE | VV_STORE_PRIVATE,
                            db_cache_bytes(g->src[0].info), err);
     if (rc != VV_OK)
         return rc;
@@ -1620,7 +1675,8 @@ static int setup(ingest *g, const char *partial, vv_error *err)
         }
         if (rc == VV_OK && !resumed)
             rc = vv_store_open(&w->store, path,
-                               VV_STORE_CREATE | (large ? VV_STORE_LARGE_PAGES : 0),
+                               VV_STORE_CREATE | VV_STORE_PRIVATE |
+                                   (large ? VV_STORE_LARGE_PAGES : 0),
                                db_cache_bytes(in), err);
         /* The meta record and the progress record (nothing done yet, or what a resumed
          * ingest found) go in before any brick, so that an interrupted store can be
@@ -2074,9 +2130,9 @@ static int gather_results(ingest *g, vv_error *err)
     /* Each rank's workers' histograms and id ranges in its first worker's, then across. */
     for (int w = 1; w < g->threads; w++)
         for (int c = 0; c < VV_CH_COUNT; c++) {
-            for (int i = 0; i < HIST_BINS; i++)
+            for (size_t i = 0; i < hist_bins(g, c); i++)
                 g->hist[0][c][i] += g->hist[w][c][i];
-            memset(g->hist[w][c], 0, sizeof g->hist[w][c]);
+            memset(g->hist[w][c], 0, hist_bins(g, c) * sizeof g->hist[w][c][0]);
             g->ids[0][c][0] = g->ids[w][c][0] < g->ids[0][c][0] ? g->ids[w][c][0] : g->ids[0][c][0];
             g->ids[0][c][1] = g->ids[w][c][1] > g->ids[0][c][1] ? g->ids[w][c][1] : g->ids[0][c][1];
             g->ids[w][c][0] = UINT32_MAX;
@@ -2172,20 +2228,22 @@ static int finish_meta(ingest *g, vv_error *err)
             m->ch[c].vmax = lo <= hi ? hi : 0;
             continue;
         }
-        uint64_t *h = calloc(HIST_BINS, sizeof *h);
+        size_t bins = hist_bins(g, c);
+        if (bins == 0)
+            continue;
+        uint64_t *h = calloc(bins, sizeof *h);
         if (h == NULL)
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         for (int w = 0; w < g->threads; w++)
-            for (int i = 0; i < HIST_BINS; i++)
+            for (size_t i = 0; i < bins; i++)
                 h[i] += g->hist[w][c][i];
-        int lo = 0, hi = HIST_BINS - 1;
-        while (lo < HIST_BINS - 1 && h[lo] == 0)
+        size_t lo = 0, hi = bins - 1;
+        while (lo < bins - 1 && h[lo] == 0)
             lo++;
         while (hi > 0 && h[hi] == 0)
             hi--;
         m->ch[c].vmin = (uint32_t)(lo <= hi ? lo : 0);
         m->ch[c].vmax = (uint32_t)(lo <= hi ? hi : 0);
-        size_t bins = m->ch[c].type == VV_TYPE_U8 ? 256 : HIST_BINS;
         rc = vv_store_histogram_put(g->wr[0].store, c, h, bins, err);
         free(h);
     }
@@ -2252,6 +2310,10 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         rep->already_complete = 1; /* nothing was interrupted */
     else if (!d->force && stat(d->out, &st) == 0)
         rc = vv_error_set(err, VV_EEXIST, 0, "%s already exists (use --force to replace it)",
+                          d->out);
+    else if (have_partial && vv_store_busy(partial))
+        rc = vv_error_set(err, VV_EEXIST, 0,
+                          "%s.partial is being written by another ingest now (wait for it to end)",
                           d->out);
     else if (have_partial && !d->resume && !d->force)
         rc = vv_error_set(err, VV_EEXIST, 0,
@@ -2345,7 +2407,11 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
             }
         g->workers = calloc((size_t)g->threads, sizeof *g->workers);
         worker_arg *wa = calloc((size_t)g->threads, sizeof *wa);
-        size_t brick_bytes = g->brick_voxels * 4;
+        g->voxel_bytes = 1;
+        for (int c = 0; c < VV_CH_COUNT; c++)
+            if (g->meta.ch[c].present && vv_type_size(g->meta.ch[c].type) > g->voxel_bytes)
+                g->voxel_bytes = vv_type_size(g->meta.ch[c].type);
+        size_t brick_bytes = g->brick_voxels * g->voxel_bytes;
         if (!g->hist || !g->ids || !g->workers || !wa || queue_init(&g->work, qcap) ||
             pool_init(&g->bricks, brick_bytes, 2 * qcap + 8) ||
             pool_init(&g->records, vv_brick_encode_bound(brick_bytes),
@@ -2458,6 +2524,7 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         rep->store_bytes = sums[2];
         if (rank == 0)
             rc = place_store(partial, d->out, d->force, err);
+
         rc = group_agree(g, rc, err);
     }
     rep->shards = g->ranks;
@@ -2468,7 +2535,8 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         size_t n = strlen(err->msg);
         snprintf(err->msg + n, sizeof err->msg - n, "%s", tail);
     } else if (rc != VV_OK && !(g->resumed && err->code == VV_EMISMATCH) && rank == 0 &&
-               !(parallel(g) && g->resumed)) {
+               !(parallel(g) && g->resumed) && err->code != VV_EEXIST) {
+        /* (VV_EEXIST: another ingest has the partial store; it is that one's.) */
         remove_tree(partial);
     }
     rep->failed_rank = g->failed_rank;

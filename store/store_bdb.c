@@ -8,6 +8,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -127,18 +128,66 @@ static int env_in_use(const char *path)
  * databases and its last log file. Berkeley DB refuses (and nothing is removed) while another
  * process still has the environment open; that process's own files then stay until the next
  * writer closes. */
-static void env_remove(const char *path)
+static void env_remove_flags(const char *path, u_int32_t flags)
 {
     DB_ENV *e;
     if (db_env_create(&e, 0) != 0)
         return;
     e->set_errcall(e, db_errcall);
-    if (e->remove(e, path, 0) == 0) {
+    if (e->remove(e, path, flags) == 0) {
         char f[4200];
         snprintf(f, sizeof f, "%s/__db.register", path);
         unlink(f);
     }
     db_last_msg[0] = '\0';
+}
+
+static void env_remove(const char *path)
+{
+    env_remove_flags(path, 0);
+}
+
+/* Even while a process is counted in the environment (a dead one; or a reader that joined:
+ * its mapping stays valid after the files go). */
+static void env_remove_forced(const char *path)
+{
+    env_remove_flags(path, DB_FORCE);
+}
+
+int vv_store_busy(const char *path)
+{
+    int fd = open(path, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    int busy = fd >= 0 && flock(fd, LOCK_SH | LOCK_NB) != 0 && errno == EWOULDBLOCK;
+    if (fd >= 0)
+        close(fd);
+    return busy;
+}
+
+/* Why a reader found no meta record it could read, when the store is an ingest's own while it
+ * writes or after it was stopped: that ingest keeps its environment in its memory and its
+ * directory locked (VV_STORE_PRIVATE), so a reader sees the files as they are, not yet
+ * recovered. Returns nonzero (the error, reworded where it is one of those). */
+static int unreadable_why(const char *path, vv_error *err)
+{
+    int busy = vv_store_busy(path);
+    size_t n = strlen(path);
+    while (n > 1 && path[n - 1] == '/')
+        n--;
+    int partial = n > 8 && strncmp(path + n - 8, ".partial", 8) == 0;
+    if (err == NULL || !(busy || partial))
+        return 1;
+    char was[sizeof err->msg];
+    snprintf(was, sizeof was, "%s", err->msg);
+    vv_error_clear(err);
+    if (busy)
+        vv_error_set(err, VV_EINCOMPLETE, 0,
+                     "being written by an ingest right now (nothing to read yet: %s)", was);
+    else if (partial)
+        vv_error_set(err, VV_EINCOMPLETE, 0,
+                     "the store of an interrupted ingest, not readable until it is resumed "
+                     "(%s): run `volvault ingest --resume` with the same arguments",
+                     was);
+    return 1;
 }
 
 int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_bytes,
@@ -169,6 +218,24 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
     s->path = strdup(path);
     s->flags = flags;
     s->brick_fd = -1;
+    s->lock_fd = -1;
+    int priv_w = write && (flags & VV_STORE_PRIVATE);
+    if (priv_w) {
+        s->lock_fd = open(path, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+        if (s->lock_fd < 0 || flock(s->lock_fd, LOCK_EX | LOCK_NB) != 0) {
+            int e = errno;
+            if (e == EWOULDBLOCK)
+                vv_error_set(err, VV_EEXIST, 0,
+                             "being written by another process (an ingest still running?)");
+            else
+                vv_error_set(err, VV_EIO, e, "cannot lock the directory: %s", strerror(e));
+            goto fail;
+        }
+        /* Region files of an earlier writer that shared its environment (one that died in
+         * it): this writer recovers from the log alone, and they would be stale. */
+        if (env_in_use(path))
+            env_remove_forced(path);
+    }
     int rc = db_env_create(&s->env, 0);
     if (rc != 0) {
         db_fail(err, rc, "creating environment");
@@ -182,13 +249,17 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
     /* Large log buffer and no sync at each commit: a batch is durable once the log is
      * flushed at close or the next checkpoint; recovery brings the store back to the last
      * flushed commit. */
-    s->env->set_lg_bsize(s->env, 8u << 20);
+    /* The log buffer is a quarter of the cache, 1 to 8 MiB: a small store (a small cache)
+     * does not fault in the pages of a buffer larger than its log. */
+    uint64_t lg = cache_bytes / 4;
+    lg = lg < (1u << 20) ? (1u << 20) : lg > (8u << 20) ? (8u << 20) : lg;
+    s->env->set_lg_bsize(s->env, (u_int32_t)lg);
     s->env->set_lg_max(s->env, 16u << 20);
     s->env->set_flags(s->env, DB_TXN_WRITE_NOSYNC, 1);
     /* A writer has every page of the shared regions written when it creates or joins them:
      * their files are mapped into memory, and a page first touched on a full disk would
      * kill the process (SIGBUS) instead of failing a write with ENOSPC. */
-    if (write)
+    if (write && !priv_w)
         s->env->set_flags(s->env, DB_REGION_INIT, 1);
     s->env->log_set_config(s->env, DB_LOG_AUTO_REMOVE, 1);
     /* Every process registers with the environment; whoever opens it after a process died
@@ -207,6 +278,10 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
     u_int32_t env_flags = private_ro ? DB_CREATE | DB_PRIVATE | DB_INIT_MPOOL | DB_THREAD
                                      : DB_CREATE | DB_INIT_MPOOL | DB_INIT_TXN | DB_INIT_LOG |
                                            DB_INIT_LOCK | DB_THREAD | DB_REGISTER | DB_RECOVER;
+    /* A private writer's regions are in its memory: nothing to register with, and recovery
+     * at each open (cheap when the log is short, as after a clean close). */
+    if (priv_w)
+        env_flags = (env_flags & ~(u_int32_t)DB_REGISTER) | DB_PRIVATE;
     rc = s->env->open(s->env, path, env_flags, 0644);
     if (rc != 0) {
         db_fail(err, rc, "opening environment");
@@ -234,7 +309,7 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         db_fail(err, rc, "opening " BRICK_DB_FILE);
         goto fail;
     }
-    if (!create && (meta_load(s, err) != VV_OK ||
+    if (!create && ((meta_load(s, err) != VV_OK && (write || unreadable_why(path, err))) ||
                     (!(flags & VV_STORE_ALONE) && vv__shards_open(s, flags, cache_bytes, err))))
         goto fail;
     *out = s;
@@ -267,9 +342,11 @@ void vv_store_close(vv_store *s)
             s->env->log_archive(s->env, NULL, DB_ARCH_REMOVE);
         }
         s->env->close(s->env, 0);
-        if (writer)
+        if (writer && !(s->flags & VV_STORE_PRIVATE))
             env_remove(s->path);
     }
+    if (s->lock_fd >= 0)
+        close(s->lock_fd); /* (its lock goes with it) */
     vv_store_meta_free(&s->meta);
     free(s->path);
     free(s);

@@ -14,6 +14,7 @@ struct vv_store {
     DB *brick_db;
     DB_TXN *batch; /* open batch transaction, or NULL */
     int brick_fd;  /* the brick file, opened by vv_store_trickle to start its writeback */
+    int lock_fd;   /* the directory, locked while a VV_STORE_PRIVATE writer has it */
     vv_store_meta meta;
     int have_meta;
     /* A sharded store (a parallel ingest's, README "Parallel ingest"): the bricks of levels

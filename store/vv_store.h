@@ -156,6 +156,12 @@ enum {
     /* The directory's own databases only, not a sharded store's shards (an ingest resuming
      * them each on its own). */
     VV_STORE_ALONE = 16,
+    /* With VV_STORE_CREATE or VV_STORE_RDWR: this process alone opens the store while it
+     * writes (an ingest's partial store). Its environment lives in this process's memory: no
+     * region file is made, recovery runs at every open, and the directory is locked
+     * (flock) until the close, so that a second writer is refused with VV_EEXIST instead of
+     * joining. Readers that open it meanwhile read the files as they are. */
+    VV_STORE_PRIVATE = 32,
 };
 
 /* Opens the store at path. VV_STORE_RDONLY joins the environment for reading (several
@@ -200,6 +206,10 @@ int vv_store_checkpoint(vv_store *s, uint32_t min_log_kib, vv_error *err);
  * pages written (Linux: sync_file_range). For one background thread per handle during bulk
  * writes, beside the writer. Returns the number of pages written (or a negative error). */
 int vv_store_trickle(vv_store *s, int percent, vv_error *err);
+
+/* Whether a process has the store at path open as its VV_STORE_PRIVATE writer now (an
+ * ingest running in its partial store). */
+int vv_store_busy(const char *path);
 
 /* The transform as JSON: {"matrix": [12 numbers, row-major 3 x 4], "space", "known"}, as
  * info --json, the viewer's store list and OME-Zarr exports print it (a new reference). */

@@ -3,8 +3,8 @@
 # killed with SIGKILL at 10 random points (seeded; the seed and each point are printed; set
 # RESUME_SEED to replay a run). After each kill, render and stats refuse the store with
 # "incomplete ingest", `ingest --resume` finishes it, and every decoded brick of every channel
-# and level (and the node index and histograms) equals an uninterrupted ingest's. Then the
-# same with the disk "full" (a file size limit) instead of a kill, the same for a filtered
+# and level (and the node index and histograms) equals an uninterrupted ingest's. A second
+# ingest into a store being written is refused. Then the same with the disk "full" (a file size limit) instead of a kill, the same for a filtered
 # ingest (whose --resume with another filter is refused), and a changed input that --resume
 # must refuse. Usage: resume.sh VOLVAULT CMP_STORES [SIZE]
 set -u
@@ -53,13 +53,16 @@ for i in $(seq 10); do
     [ -d k.vv.partial ] || [ -d k.vv ] || state="killed before the store existed"
     if [ -d k.vv.partial ]; then
         # The store is not in place: render names the interrupted ingest. The partial store
-        # itself is refused by stats unless the kill came after its last commit.
+        # itself is refused by stats unless the kill came after its last commit: as an
+        # incomplete ingest when its meta record can be read, else (its files not yet
+        # recovered: the ingest kept its environment in its memory) as an interrupted one.
         # (A kill before the meta record existed leaves no name to give: "of its input".)
         msg=$("$vv" render k.vv --size 8x8 -o r.png 2>&1 >/dev/null)
         case "$msg" in *"incomplete ingest of "*"; run \`volvault ingest --resume\`"*) ;;
             *) fail "kill $i: render said: $msg" ;; esac
         if ! "$vv" stats k.vv.partial --quiet >/dev/null 2>stats.err; then
-            case "$(cat stats.err)" in *"incomplete ingest of p.nhdr"* | *"is not a VolVault store"*) ;;
+            case "$(cat stats.err)" in *"incomplete ingest of p.nhdr"* | *"is not a VolVault store"* | \
+                *"the store of an interrupted ingest, not readable until it is resumed"*) ;;
                 *) fail "kill $i: stats said: $(cat stats.err)" ;; esac
         fi
     fi
@@ -68,6 +71,40 @@ for i in $(seq 10); do
     echo "kill $i at ${frac}% (${delay%???????} s): $state; resumed with ${skipped:-0} bricks already committed"
     "$cmp_stores" ref.vv k.vv >cmp.log 2>&1 || { cat cmp.log | head -5; fail "kill $i: the resumed store differs"; }
 done
+
+# While an ingest runs, a second one into the same store is refused (with --resume, and
+# with --force, which would otherwise start over in the first one's files), a reader of
+# the partial store is refused, and the running ingest ends equal to the reference.
+rm -rf k.vv k.vv.partial
+"$vv" "${args[@]}" -o k.vv >/dev/null 2>&1 &
+pid=$!
+for _ in $(seq 1 1000); do
+    [ -e k.vv.partial/meta.db ] && break
+    sleep 0.005
+done
+rmsg=$("$vv" "${args[@]}" -o k.vv --resume 2>&1 >/dev/null)
+rrc=$?
+fmsg=$("$vv" "${args[@]}" -o k.vv --force 2>&1 >/dev/null)
+frc=$?
+smsg=$("$vv" stats k.vv.partial --quiet 2>&1 >/dev/null)
+src=$?
+if kill -0 "$pid" 2>/dev/null; then
+    [ "$rrc" -ne 0 ] || fail "running: a second ingest with --resume was accepted"
+    case "$rmsg" in *"k.vv.partial is being written by another ingest now"*) ;;
+        *) fail "running: --resume said: $rmsg" ;; esac
+    [ "$frc" -ne 0 ] || fail "running: a second ingest with --force was accepted"
+    case "$fmsg" in *"k.vv.partial is being written by another ingest now"*) ;;
+        *) fail "running: --force said: $fmsg" ;; esac
+    [ "$src" -ne 0 ] || fail "running: stats read the partial store"
+    case "$smsg" in *"incomplete ingest of p.nhdr, being written by an ingest now"* | \
+                    *"being written by an ingest right now"*) ;;
+        *) fail "running: stats said: $smsg" ;; esac
+    echo "running: a second ingest refused ($rmsg); stats refused ($smsg)"
+else
+    echo "note: the ingest ended before the second one started; nothing checked while it ran"
+fi
+wait "$pid" || fail "running: the first ingest failed"
+"$cmp_stores" ref.vv k.vv >cmp.log 2>&1 || fail "running: the first ingest's store differs"
 
 # Disk full: a file size limit stops the ingest part way; the partial store is kept with a
 # message, and --resume finishes it once the limit is gone.
@@ -118,5 +155,5 @@ if [ -d k.vv.partial ]; then
     [ -d k.vv.partial ] || fail "changed input: the partial store was removed"
     echo "changed input: $msg"
 fi
-[ "$fails" -eq 0 ] && echo "ok: 10 kills resumed, disk full resumed, a filtered ingest resumed, changed input refused"
+[ "$fails" -eq 0 ] && echo "ok: 10 kills resumed, a second ingest refused while one ran, disk full resumed, a filtered ingest resumed, changed input refused"
 [ "$fails" -eq 0 ]
