@@ -285,11 +285,12 @@ int vv_cmd_ingest(int argc, char **argv)
                    vv_format_bytes(b1, sizeof b1, rep.spilled_bytes));
         printf("; memory need %s\n", vv_format_bytes(b2, sizeof b2, rep.memory_need));
     }
-    printf("ingested %s -> %s: %d levels, %llu bricks, %s read, store %s, %.2f s (%.0f MB/s), "
+    /* Three significant digits at least: a small scan takes a tenth of a second. */
+    printf("ingested %s -> %s: %d levels, %llu bricks, %s read, store %s, %.*f s (%.0f MB/s), "
            "peak RSS %s\n",
            d.scalar.path, d.out, rep.levels, (unsigned long long)rep.bricks_written,
            vv_format_bytes(b1, sizeof b1, rep.input_bytes),
-           vv_format_bytes(b2, sizeof b2, rep.store_bytes), rep.seconds,
+           vv_format_bytes(b2, sizeof b2, rep.store_bytes), rep.seconds < 1 ? 3 : 2, rep.seconds,
            rep.seconds > 0 ? (double)rep.input_bytes / rep.seconds / 1e6 : 0.0,
            vv_format_bytes(b3, sizeof b3, rep.peak_rss));
     if (grp.size > 1)

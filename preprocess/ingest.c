@@ -260,6 +260,15 @@ typedef struct ingest {
     uint32_t B, A;
     size_t brick_voxels;
     size_t voxel_bytes; /* of the widest channel stored: the size of the brick buffers */
+    /* A fresh ingest's stores are made by the opener thread while the first slices are read
+     * (opened: set when it is done, under open_mu; open_err its failure). */
+    int deferred, opener_started, opened, large_pages;
+    pthread_t opener;
+    pthread_mutex_t open_mu;
+    pthread_cond_t open_cv;
+    vv_error open_err;
+    vv_store_meta open_meta; /* the meta record as setup left it, for the opener */
+    char *open_partial;
     source src[3];
     int nsrc;
     vv__grad *grad;
@@ -301,6 +310,7 @@ typedef struct ingest {
 } ingest;
 
 static int group_agree(ingest *g, int rc, vv_error *err);
+static int wait_open(ingest *g);
 static int group_reduce(ingest *g, void *buf, size_t n, vv_group_op op, int to_root,
                         vv_error *err);
 
@@ -888,6 +898,10 @@ static void *writer_main(void *arg)
     size_t batch_n = 0, batch_bytes = 0;
     double t0;
     job *j;
+    if (wait_open(g) != VV_OK) {
+        w->store_fault = g->open_err.sys == ENOSPC || g->open_err.sys == EFBIG;
+        fail_with(g, &g->open_err);
+    }
     while ((j = queue_pop(&w->done)) != NULL) {
         if (has_failed(g)) {
             /* drained */
@@ -952,6 +966,8 @@ static void *trickle_main(void *arg)
 {
     writer *w = arg;
     pthread_setname_np(pthread_self(), "vv-trickle");
+    if (wait_open(w->g) != VV_OK || w->store == NULL)
+        return NULL;
     while (!__atomic_load_n(&w->stop_trickle, __ATOMIC_ACQUIRE)) {
         vv_error e = {0};
         int wrote = vv_store_trickle(w->store, 90, &e);
@@ -1535,6 +1551,59 @@ static int open_resumed(ingest *g, writer *w, const char *partial, vv_error *err
     return rc;
 }
 
+/* Makes writer w's store: STORE.partial, or its shard-K inside. */
+static int make_store(ingest *g, writer *w, const char *partial, vv_error *err)
+{
+    char path[4200];
+    snprintf(path, sizeof path, w->index ? "%s/shard-%d" : "%s", partial, w->index);
+    return vv_store_open(&w->store, path,
+                         VV_STORE_CREATE | VV_STORE_PRIVATE |
+                             (g->large_pages ? VV_STORE_LARGE_PAGES : 0),
+                         db_cache_bytes(g->src[0].info), err);
+}
+
+/* The meta record and the progress record (nothing done yet, or what a resumed ingest found)
+ * go in before any brick, so that an interrupted store can be resumed. */
+static int first_records(writer *w, const vv_store_meta *m, vv_error *err)
+{
+    int rc = vv_store_txn_begin(w->store, err);
+    if (rc == VV_OK)
+        rc = vv_store_meta_put(w->store, m, err);
+    if (rc == VV_OK)
+        rc = put_progress(w, err);
+    if (rc == VV_OK)
+        rc = vv_store_txn_commit(w->store, err);
+    return rc;
+}
+
+static void *opener_main(void *arg)
+{
+    ingest *g = arg;
+    pthread_setname_np(pthread_self(), "vv-open");
+    vv_error e = {0};
+    for (int k = 0; k < g->nw && e.code == VV_OK; k++)
+        if (make_store(g, &g->wr[k], g->open_partial, &e) == VV_OK)
+            first_records(&g->wr[k], &g->open_meta, &e);
+    pthread_mutex_lock(&g->open_mu);
+    g->open_err = e;
+    g->opened = 1;
+    pthread_cond_broadcast(&g->open_cv);
+    pthread_mutex_unlock(&g->open_mu);
+    return NULL;
+}
+
+/* Waits for the stores (at once when setup made them); VV_OK or the opener's error. */
+static int wait_open(ingest *g)
+{
+    if (!g->deferred)
+        return VV_OK;
+    pthread_mutex_lock(&g->open_mu);
+    while (!g->opened)
+        pthread_cond_wait(&g->open_cv, &g->open_mu);
+    pthread_mutex_unlock(&g->open_mu);
+    return g->open_err.code;
+}
+
 static int setup(ingest *g, const char *partial, vv_error *err)
 {
     const vv_ingest_desc *d = g->d;
@@ -1648,8 +1717,22 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     /* Large pages where records are large: bricks of 64 KiB and more (u16 scans in bricks of
      * 32), whose records stay tens of KiB after compression. */
     uint64_t S = (uint64_t)g->B + 2 * g->A;
-    int large = S * S * S * vv_type_size(g->src[0].stored) >= (64u << 10);
-    for (int k = 0; k < g->nw && rc == VV_OK; k++) {
+    g->large_pages = S * S * S * vv_type_size(g->src[0].stored) >= (64u << 10);
+    /* A fresh ingest in one process: the opener thread makes the stores (their environments,
+     * databases and first records take as long as reading the first slices). */
+    g->deferred = !g->resumed && !parallel(g);
+    if (g->deferred) {
+        for (int k = 0; k < g->nw; k++) {
+            g->wr[k].g = g;
+            g->wr[k].index = k;
+        }
+        g->open_partial = strdup(partial);
+        if (g->open_partial == NULL || vv_store_meta_copy(&g->open_meta, m) != VV_OK) {
+            g->deferred = 0; /* (nothing will wait for an opener) */
+            return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
+        }
+    }
+    for (int k = 0; k < g->nw && rc == VV_OK && !g->deferred; k++) {
         writer *w = &g->wr[k];
         w->g = g;
         w->index = k;
@@ -1674,21 +1757,9 @@ static int setup(ingest *g, const char *partial, vv_error *err)
             }
         }
         if (rc == VV_OK && !resumed)
-            rc = vv_store_open(&w->store, path,
-                               VV_STORE_CREATE | VV_STORE_PRIVATE |
-                                   (large ? VV_STORE_LARGE_PAGES : 0),
-                               db_cache_bytes(in), err);
-        /* The meta record and the progress record (nothing done yet, or what a resumed
-         * ingest found) go in before any brick, so that an interrupted store can be
-         * resumed. */
+            rc = make_store(g, w, partial, err);
         if (rc == VV_OK)
-            rc = vv_store_txn_begin(w->store, err);
-        if (rc == VV_OK)
-            rc = vv_store_meta_put(w->store, m, err);
-        if (rc == VV_OK)
-            rc = put_progress(w, err);
-        if (rc == VV_OK)
-            rc = vv_store_txn_commit(w->store, err);
+            rc = first_records(w, m, err);
     }
     if (rc != VV_OK)
         return rc;
@@ -2043,6 +2114,10 @@ static int run_passes(ingest *g, const char *partial, vv_progress *p, vv_error *
             s->box_fd = s->r->st.fd;
             s->box_off = s->r->st.file_offset;
             s->box_swap = s->r->swap;
+        } else if (wait_open(g) != VV_OK) {
+            /* (the scratch copy goes into the store's folder) */
+            fail_with(g, &g->open_err);
+            rc = VV_EIO;
         } else {
             rc = spill_source(g, s, partial, p, &done, err);
         }
@@ -2350,6 +2425,8 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     g->brick_voxels = (size_t)(S * S * S);
     g->threads = d->threads > 0 ? d->threads : vv_cpu_count();
     pthread_mutex_init(&g->err_mu, NULL);
+    pthread_mutex_init(&g->open_mu, NULL);
+    pthread_cond_init(&g->open_cv, NULL);
     g->resumed = d->resume && have_partial;
     if (rank == 0 && have_partial && !g->resumed)
         remove_tree(partial); /* --force: start over */
@@ -2357,13 +2434,17 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     /* Rank 0 makes the store's partial folder, then the others their shards inside it. */
     if (rank == 0)
         rc = setup(g, partial, err);
+    if (rc == VV_OK && g->deferred) {
+        g->opener_started = pthread_create(&g->opener, NULL, opener_main, g) == 0;
+        if (!g->opener_started)
+            opener_main(g);
+    }
     rc = group_agree(g, rc, err);
     if (rank > 0 && rc == VV_OK) {
         g->resumed = d->resume && stat(mine, &st) == 0;
         rc = setup(g, mine, err);
     }
     rc = group_agree(g, rc, err);
-    int store_made = g->wr[0].store != NULL;
     vv_progress prog;
     if (rc == VV_OK) {
         const vv_volume_info *in = g->src[0].info;
@@ -2480,6 +2561,11 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         rep->tile[a] = g->span[a] < grid ? g->span[a] : grid;
     }
     rep->spilled_bytes = g->spilled;
+    if (g->opener_started)
+        pthread_join(g->opener, NULL);
+    if (g->deferred && !g->opened && rc == VV_OK)
+        rc = vv_error_set(err, VV_EIO, 0, "the store was not made");
+    int store_made = g->wr[0].store != NULL;
     int full = err->sys == ENOSPC || err->sys == EFBIG;
     uint64_t written = 0, skipped = 0, bytes = 0;
     /* The writers' stores close side by side (each a final checkpoint: its last pages
@@ -2578,7 +2664,11 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         }
     json_decref(g->identity);
     vv_store_meta_free(&g->meta);
+    vv_store_meta_free(&g->open_meta);
+    free(g->open_partial);
     pthread_mutex_destroy(&g->err_mu);
+    pthread_mutex_destroy(&g->open_mu);
+    pthread_cond_destroy(&g->open_cv);
     free(g->owner);
     free(partial);
     free(mine);
