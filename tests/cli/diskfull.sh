@@ -26,11 +26,11 @@ fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
 "$vv" phantom --size "$size,$size,$size" -o p --quiet >/dev/null || { echo "FAIL: phantom"; exit 1; }
 args=(ingest p.nhdr --labels p-labels.nhdr --label-names p-labels.txt --threads 2 --quiet)
 "$vv" "${args[@]}" -o ref.vv >/dev/null || { echo "FAIL: reference ingest"; exit 1; }
-# The store directory as it stands after an ingest: the region files (written whole when a
-# writer opens them), the databases and the log. An ingest stops with 64 MiB still free (room
-# for a batch and for the database cache's regions to grow; README, "Disk full"): the tmpfs
-# holds the regions, that room and about half of the rest, so that it fills up to the room
-# while bricks are being committed.
+# The store directory as it stands after an ingest: the databases and the log (an ingest
+# keeps its environment's regions in its memory, so there are none; any would be counted).
+# An ingest stops with 40 MiB still free (room for a batch and a cache of pages; README,
+# "Disk full"): the tmpfs holds 64 MiB and about half of the rest, so that it fills up to
+# the room while bricks are being committed.
 need=$(du -sk ref.vv | cut -f1)
 regions=$(du -ck ref.vv/__db.0* | tail -1 | cut -f1)
 small=$((regions + 65536 + (need - regions) * 45 / 100))

@@ -116,6 +116,7 @@ if [ "$rc" -eq 0 ]; then
 else
     echo "disk full: $msg"
     case "$msg" in *"--resume"*) ;; *) fail "disk full: the message does not say --resume" ;; esac
+    case "$msg" in *"file size limit reached"*) ;; *) fail "disk full: the message does not name the cause" ;; esac
     [ "$(echo "$msg" | wc -l)" -eq 1 ] || fail "disk full: more than one line on stderr"
     [ -d k.vv.partial ] || fail "disk full: the partial store was not kept"
     "$vv" "${args[@]}" -o k.vv --resume >/dev/null 2>&1 || fail "disk full: --resume failed"
