@@ -442,56 +442,58 @@ float indicator(vec3 p, uvec2 k)
 
 // Smooth normal of a label surface: a 3x3x3 Sobel gradient of the key's indicator at the 8
 // voxel centres around p, blended trilinearly (a 4^3 block of fetches, clamped to the slot),
-// in value units like gradient().
+// in value units like gradient(). Sobel and blend are both separable, so the sum is one of
+// per-axis weights over the block: along an axis, the difference weights D (the blended
+// -1 / +1 taps) and the smoothing weights S (the blended 1 2 1 taps), and voxel (x, y, z)
+// inside adds (Dx Sy Sz, Sx Dy Sz, Sx Sy Dz) there (render_reference.c sums the stencils
+// themselves: the same up to rounding).
 vec3 key_normal(vec3 p, uvec2 k)
 {
     vec3 u = p * tc_scale + tx_off - 0.5;
     vec3 fl = floor(u);
     ivec3 i0 = ivec3(fl) - 1;
-    vec3 f = u - fl;
-    float I[64];
-    for (int z = 0; z < 4; z++)
-        for (int y = 0; y < 4; y++)
-            for (int x = 0; x < 4; x++)
-                I[x + 4 * y + 16 * z] =
-                    key_of(pair_texel(i0 + ivec3(x, y, z))) == k ? 1.0 : 0.0;
+    vec3 f = u - fl, w = 1.0 - f;
+    vec4 Dx = vec4(-w.x, -f.x, w.x, f.x), Dy = vec4(-w.y, -f.y, w.y, f.y),
+         Dz = vec4(-w.z, -f.z, w.z, f.z);
+    vec4 Sx = vec4(w.x, 2.0 * w.x + f.x, w.x + 2.0 * f.x, f.x),
+         Sy = vec4(w.y, 2.0 * w.y + f.y, w.y + 2.0 * f.y, f.y),
+         Sz = vec4(w.z, 2.0 * w.z + f.z, w.z + 2.0 * f.z, f.z);
     vec3 g = vec3(0.0);
-    for (int c = 0; c < 8; c++) {
-        ivec3 d = ivec3(c & 1, (c >> 1) & 1, c >> 2);
-        ivec3 q = d + 1;
-        vec3 w3 = mix(1.0 - f, f, vec3(d));
-        vec3 s = vec3(0.0);
-        for (int b = -1; b <= 1; b++)
-            for (int a = -1; a <= 1; a++) {
-                float wt = float((2 - abs(a)) * (2 - abs(b)));
-                s.x += wt * (I[(q.x + 1) + 4 * (q.y + a) + 16 * (q.z + b)] -
-                             I[(q.x - 1) + 4 * (q.y + a) + 16 * (q.z + b)]);
-                s.y += wt * (I[(q.x + a) + 4 * (q.y + 1) + 16 * (q.z + b)] -
-                             I[(q.x + a) + 4 * (q.y - 1) + 16 * (q.z + b)]);
-                s.z += wt * (I[(q.x + a) + 4 * (q.y + b) + 16 * (q.z + 1)] -
-                             I[(q.x + a) + 4 * (q.y + b) + 16 * (q.z - 1)]);
-            }
-        g += w3.x * w3.y * w3.z * s;
-    }
+    for (int z = 0; z < 4; z++)
+        for (int y = 0; y < 4; y++) {
+            // This row's voxels inside, summed with the x weights.
+            float dsum = 0.0, ssum = 0.0;
+            for (int x = 0; x < 4; x++)
+                if (key_of(pair_texel(i0 + ivec3(x, y, z))) == k) {
+                    dsum += Dx[x];
+                    ssum += Sx[x];
+                }
+            g += vec3(dsum * Sy[y] * Sz[z], ssum * Dy[y] * Sz[z], ssum * Sy[y] * Dz[z]);
+        }
     return g * (V.dims.w / 32.0);
 }
 
 // The normal of the surface of key k entered between the samples at t - dt and t of the ray
-// o + u t: where the smoothed indicator crosses 1/2 (bisected), so that it does not depend on
-// where the sample fell.
+// o + u t: where the smoothed indicator crosses 1/2, so that it does not depend on where the
+// sample fell: one step of false position between the two samples, then the linear estimate
+// between the ends it left (render_reference.c does the same). Six bisections instead made
+// the quick start's label frame 204 ms against 161 (llvmpipe), for an image 72.6 dB from this.
 vec3 crossing_normal(vec3 o, vec3 u, float t, float dt, uvec2 k)
 {
     vec3 ps = o + u * t;
     float a0 = t - dt, b0 = t;
-    if (indicator(ps, k) >= 0.5 && indicator(o + u * a0, k) < 0.5) {
-        for (int it = 0; it < 6; it++) {
-            float mid = 0.5 * (a0 + b0);
-            if (indicator(o + u * mid, k) >= 0.5)
-                b0 = mid;
-            else
-                a0 = mid;
+    float ib = indicator(ps, k), ia = indicator(o + u * a0, k);
+    if (ib >= 0.5 && ia < 0.5) {
+        float mid = a0 + (b0 - a0) * (0.5 - ia) / (ib - ia);
+        float im = indicator(o + u * mid, k);
+        if (im >= 0.5) {
+            b0 = mid;
+            ib = im;
+        } else {
+            a0 = mid;
+            ia = im;
         }
-        ps = o + u * b0;
+        ps = o + u * (a0 + (b0 - a0) * (0.5 - ia) / (ib - ia));
     }
     return key_normal(ps, k);
 }

@@ -433,21 +433,25 @@ static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o
             return 0;
         float g[3] = {0, 0, 0}, rgb[3];
         if (sh->shading) {
-            /* The normal where the smoothed indicator crosses 1/2 (as the shader does). */
+            /* The normal where the smoothed indicator crosses 1/2 (as the shader does: one
+             * step of false position, then the linear estimate between the ends). */
             float ps[3] = {p[0], p[1], p[2]}, a = t - dt, b = t, pa[3];
             ray_at(o, u, a, pa);
             kbox kb;
             kbox_brick(r, p, &kb);
-            if (indicator(r, sh, p, k, &kb) >= 0.5f && indicator(r, sh, pa, k, &kb) < 0.5f) {
-                for (int it = 0; it < 6; it++) {
-                    float mid = 0.5f * (a + b), q[3];
-                    ray_at(o, u, mid, q);
-                    if (indicator(r, sh, q, k, &kb) >= 0.5f)
-                        b = mid;
-                    else
-                        a = mid;
+            float ib = indicator(r, sh, p, k, &kb), ia = indicator(r, sh, pa, k, &kb);
+            if (ib >= 0.5f && ia < 0.5f) {
+                float mid = a + (b - a) * (0.5f - ia) / (ib - ia), q[3];
+                ray_at(o, u, mid, q);
+                float im = indicator(r, sh, q, k, &kb);
+                if (im >= 0.5f) {
+                    b = mid;
+                    ib = im;
+                } else {
+                    a = mid;
+                    ia = im;
                 }
-                ray_at(o, u, b, ps);
+                ray_at(o, u, a + (b - a) * (0.5f - ia) / (ib - ia), ps);
             }
             key_normal(r, sh, ps, k, &kb, g);
         }
