@@ -20,7 +20,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/mman.h>
 #include <sys/stat.h>
 #include <sys/statvfs.h>
 #include <unistd.h>
@@ -133,8 +132,6 @@ typedef struct pool {
     size_t slab_bytes, cut; /* the block, and how many buffers were cut from it */
 } pool;
 
-#define HUGE_BYTES ((size_t)2 << 20)
-
 static int pool_init(pool *p, size_t size, size_t cap)
 {
     memset(p, 0, sizeof *p);
@@ -143,12 +140,8 @@ static int pool_init(pool *p, size_t size, size_t cap)
     p->cap = cap;
     /* Room for every buffer of the block and as many from malloc. */
     p->items = calloc(2 * cap, sizeof *p->items);
-    p->slab_bytes = (p->size * cap + HUGE_BYTES - 1) & ~(HUGE_BYTES - 1);
-    p->slab = aligned_alloc(HUGE_BYTES, p->slab_bytes);
-#ifdef MADV_HUGEPAGE
-    if (p->slab != NULL)
-        (void)madvise(p->slab, p->slab_bytes, MADV_HUGEPAGE);
-#endif
+    p->slab_bytes = p->size * cap;
+    p->slab = vv__huge_alloc(p->slab_bytes);
     return p->items ? 0 : -1;
 }
 

@@ -107,6 +107,9 @@ typedef struct vv__lwindow {
     vv__slice_fn sink;        /* receives the reduction below the last level (or NULL) */
 } vv__lwindow;
 
+/* bytes of memory, 2 MiB-aligned and in huge pages from 2 MiB up (malloc below); free(). */
+void *vv__huge_alloc(size_t bytes);
+
 /* Creates the chain for levels 0..levels-1 of a channel whose level 0 (the store's level
  * w->level0) has dims, over the window w (NULL: the whole volume from level 0). Brick
  * buffers come from alloc (malloc when NULL) and pass to fn. */

@@ -148,9 +148,10 @@ uint64_t vv__lstream_bytes(const uint64_t dims[3], size_t vsize, uint32_t B, uin
     return total;
 }
 
-/* A ring of slices: tens of MiB read across, a row of each slice per brick row, so in huge
- * pages where the system gives them (fewer page faults and TLB misses). Freed with free(). */
-static void *ring_alloc(size_t bytes)
+/* Memory in huge pages where the system gives them (fewer page faults and TLB misses): for a
+ * ring of slices (tens of MiB read across, a row of each slice per brick row) and for the
+ * ingest's brick pools. Freed with free(). */
+void *vv__huge_alloc(size_t bytes)
 {
     const size_t huge = (size_t)2 << 20;
     if (bytes < huge)
@@ -211,7 +212,7 @@ vv__lstream *vv__lstream_create(int channel, const uint64_t dims[3], size_t vsiz
         ls->alloc = alloc;
         ls->ctx = ctx;
         ls->slice_bytes = ls->dims[0] * ls->dims[1] * vsize;
-        ls->ring = ring_alloc(ls->slice_bytes * ls->R);
+        ls->ring = vv__huge_alloc(ls->slice_bytes * ls->R);
         if (ls->ring == NULL)
             goto fail;
         if (l + 1 < levels || ls->sink) {

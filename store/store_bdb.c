@@ -127,8 +127,9 @@ static int env_in_use(const char *path)
 /* After the last writer closes, the region files and the register go: a closed store is its
  * databases and its last log file. Berkeley DB refuses (and nothing is removed) while another
  * process still has the environment open; that process's own files then stay until the next
- * writer closes. */
-static void env_remove_flags(const char *path, u_int32_t flags)
+ * writer closes. With DB_FORCE, even while a process is counted in it (a dead one; or a
+ * reader that joined: its mapping stays valid after the files go). */
+static void env_remove(const char *path, u_int32_t flags)
 {
     DB_ENV *e;
     if (db_env_create(&e, 0) != 0)
@@ -140,18 +141,6 @@ static void env_remove_flags(const char *path, u_int32_t flags)
         unlink(f);
     }
     db_last_msg[0] = '\0';
-}
-
-static void env_remove(const char *path)
-{
-    env_remove_flags(path, 0);
-}
-
-/* Even while a process is counted in the environment (a dead one; or a reader that joined:
- * its mapping stays valid after the files go). */
-static void env_remove_forced(const char *path)
-{
-    env_remove_flags(path, DB_FORCE);
 }
 
 int vv_store_busy(const char *path)
@@ -166,8 +155,8 @@ int vv_store_busy(const char *path)
 /* Why a reader found no meta record it could read, when the store is an ingest's own while it
  * writes or after it was stopped: that ingest keeps its environment in its memory and its
  * directory locked (VV_STORE_PRIVATE), so a reader sees the files as they are, not yet
- * recovered. Returns nonzero (the error, reworded where it is one of those). */
-static int unreadable_why(const char *path, vv_error *err)
+ * recovered. The error is reworded where it is one of those. */
+static void unreadable_why(const char *path, vv_error *err)
 {
     int busy = vv_store_busy(path);
     size_t n = strlen(path);
@@ -175,7 +164,7 @@ static int unreadable_why(const char *path, vv_error *err)
         n--;
     int partial = n > 8 && strncmp(path + n - 8, ".partial", 8) == 0;
     if (err == NULL || !(busy || partial))
-        return 1;
+        return;
     char was[sizeof err->msg];
     snprintf(was, sizeof was, "%s", err->msg);
     vv_error_clear(err);
@@ -187,7 +176,6 @@ static int unreadable_why(const char *path, vv_error *err)
                      "the store of an interrupted ingest, not readable until it is resumed "
                      "(%s): run `volvault ingest --resume` with the same arguments",
                      was);
-    return 1;
 }
 
 int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_bytes,
@@ -234,7 +222,7 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         /* Region files of an earlier writer that shared its environment (one that died in
          * it): this writer recovers from the log alone, and they would be stale. */
         if (env_in_use(path))
-            env_remove_forced(path);
+            env_remove(path, DB_FORCE);
     }
     int rc = db_env_create(&s->env, 0);
     if (rc != 0) {
@@ -246,11 +234,10 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         cache_bytes = 64u << 20;
     s->env->set_cachesize(s->env, (u_int32_t)(cache_bytes >> 30),
                           (u_int32_t)(cache_bytes & ((1u << 30) - 1)), 1);
-    /* Large log buffer and no sync at each commit: a batch is durable once the log is
-     * flushed at close or the next checkpoint; recovery brings the store back to the last
-     * flushed commit. */
-    /* The log buffer is a quarter of the cache, 1 to 8 MiB: a small store (a small cache)
-     * does not fault in the pages of a buffer larger than its log. */
+    /* A log buffer of a quarter of the cache, 1 to 8 MiB (a small store does not fault in
+     * the pages of a buffer larger than its log), and no sync at each commit: a batch is
+     * durable once the log is flushed at close or the next checkpoint; recovery brings the
+     * store back to the last flushed commit. */
     uint64_t lg = cache_bytes / 4;
     lg = lg < (1u << 20) ? (1u << 20) : lg > (8u << 20) ? (8u << 20) : lg;
     s->env->set_lg_bsize(s->env, (u_int32_t)lg);
@@ -309,8 +296,12 @@ int vv_store_open(vv_store **out, const char *path, int flags, uint64_t cache_by
         db_fail(err, rc, "opening " BRICK_DB_FILE);
         goto fail;
     }
-    if (!create && ((meta_load(s, err) != VV_OK && (write || unreadable_why(path, err))) ||
-                    (!(flags & VV_STORE_ALONE) && vv__shards_open(s, flags, cache_bytes, err))))
+    if (!create && meta_load(s, err) != VV_OK) {
+        if (!write)
+            unreadable_why(path, err);
+        goto fail;
+    }
+    if (!create && !(flags & VV_STORE_ALONE) && vv__shards_open(s, flags, cache_bytes, err))
         goto fail;
     *out = s;
     return VV_OK;
@@ -343,7 +334,7 @@ void vv_store_close(vv_store *s)
         }
         s->env->close(s->env, 0);
         if (writer && !(s->flags & VV_STORE_PRIVATE))
-            env_remove(s->path);
+            env_remove(s->path, 0);
     }
     if (s->lock_fd >= 0)
         close(s->lock_fd); /* (its lock goes with it) */
