@@ -261,7 +261,7 @@ typedef struct ingest {
     pthread_cond_t open_cv;
     vv_error open_err;
     vv_store_meta open_meta; /* the meta record as setup left it, for the opener */
-    char *open_partial;
+    const char *open_partial; /* (vv_ingest_run's, alive until the opener is joined) */
     source src[3];
     int nsrc;
     vv__grad *grad;
@@ -774,7 +774,7 @@ static void *worker_main(void *arg)
         queue_push(&g->wr[writer_of(g, &j->key)].done, j);
     }
     for (int c = 0; h2 && c < VV_CH_COUNT; c++)
-        for (size_t b = 0; b < hist_bins(g, c); b++)
+        for (size_t b = 0, nb = hist_bins(g, c); b < nb; b++)
             g->hist[wa->index][c][b] += h2[c][b];
     free(h2);
     free(wrk);
@@ -891,10 +891,8 @@ static void *writer_main(void *arg)
     size_t batch_n = 0, batch_bytes = 0;
     double t0;
     job *j;
-    if (wait_open(g) != VV_OK) {
-        w->store_fault = g->open_err.sys == ENOSPC || g->open_err.sys == EFBIG;
+    if (wait_open(g) != VV_OK)
         fail_with(g, &g->open_err);
-    }
     while ((j = queue_pop(&w->done)) != NULL) {
         if (has_failed(g)) {
             /* drained */
@@ -959,7 +957,7 @@ static void *trickle_main(void *arg)
 {
     writer *w = arg;
     pthread_setname_np(pthread_self(), "vv-trickle");
-    if (wait_open(w->g) != VV_OK || w->store == NULL)
+    if (wait_open(w->g) != VV_OK)
         return NULL;
     while (!__atomic_load_n(&w->stop_trickle, __ATOMIC_ACQUIRE)) {
         vv_error e = {0};
@@ -1396,8 +1394,8 @@ static void file_ends(const char *path, uint64_t size, uint32_t *head, uint32_t 
     /* Read in pieces through one small buffer: a fresh 1 MiB one costs more in page faults
      * than the reading does. */
     enum { MIB = 1 << 20, PIECE = 64 << 10 };
-    static _Thread_local uint8_t buf[PIECE];
-    for (int end = 0; end < 2; end++) {
+    uint8_t *buf = malloc(PIECE);
+    for (int end = 0; buf && end < 2; end++) {
         uint64_t off = end == 0 || size <= MIB ? 0 : size - MIB;
         uint32_t crc = 0;
         for (uint64_t done = 0; done < MIB;) {
@@ -1409,6 +1407,7 @@ static void file_ends(const char *path, uint64_t size, uint32_t *head, uint32_t 
         }
         *(end == 0 ? head : tail) = crc;
     }
+    free(buf);
     close(fd);
 }
 
@@ -1544,11 +1543,17 @@ static int open_resumed(ingest *g, writer *w, const char *partial, vv_error *err
     return rc;
 }
 
-/* Makes writer w's store: STORE.partial, or its shard-K inside. */
+/* Writer k's store: STORE.partial, or its shard-K inside. */
+static void store_dir(char *out, size_t cap, const char *partial, int k)
+{
+    snprintf(out, cap, k ? "%s/shard-%d" : "%s", partial, k);
+}
+
+/* Makes writer w's store. */
 static int make_store(ingest *g, writer *w, const char *partial, vv_error *err)
 {
     char path[4200];
-    snprintf(path, sizeof path, w->index ? "%s/shard-%d" : "%s", partial, w->index);
+    store_dir(path, sizeof path, partial, w->index);
     return vv_store_open(&w->store, path,
                          VV_STORE_CREATE | VV_STORE_PRIVATE |
                              (g->large_pages ? VV_STORE_LARGE_PAGES : 0),
@@ -1714,23 +1719,21 @@ static int setup(ingest *g, const char *partial, vv_error *err)
     /* A fresh ingest in one process: the opener thread makes the stores (their environments,
      * databases and first records take as long as reading the first slices). */
     g->deferred = !g->resumed && !parallel(g);
+    for (int k = 0; k < g->nw; k++) {
+        g->wr[k].g = g;
+        g->wr[k].index = k;
+    }
     if (g->deferred) {
-        for (int k = 0; k < g->nw; k++) {
-            g->wr[k].g = g;
-            g->wr[k].index = k;
-        }
-        g->open_partial = strdup(partial);
-        if (g->open_partial == NULL || vv_store_meta_copy(&g->open_meta, m) != VV_OK) {
+        g->open_partial = partial;
+        if (vv_store_meta_copy(&g->open_meta, m) != VV_OK) {
             g->deferred = 0; /* (nothing will wait for an opener) */
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         }
     }
     for (int k = 0; k < g->nw && rc == VV_OK && !g->deferred; k++) {
         writer *w = &g->wr[k];
-        w->g = g;
-        w->index = k;
         char path[4200];
-        snprintf(path, sizeof path, k ? "%s/shard-%d" : "%s", partial, k);
+        store_dir(path, sizeof path, partial, k);
         struct stat st;
         int resumed = g->resumed && (k == 0 || stat(path, &st) == 0);
         if (resumed) {
@@ -2198,9 +2201,10 @@ static int gather_results(ingest *g, vv_error *err)
     /* Each rank's workers' histograms and id ranges in its first worker's, then across. */
     for (int w = 1; w < g->threads; w++)
         for (int c = 0; c < VV_CH_COUNT; c++) {
-            for (size_t i = 0; i < hist_bins(g, c); i++)
+            size_t nb = hist_bins(g, c);
+            for (size_t i = 0; i < nb; i++)
                 g->hist[0][c][i] += g->hist[w][c][i];
-            memset(g->hist[w][c], 0, hist_bins(g, c) * sizeof g->hist[w][c][0]);
+            memset(g->hist[w][c], 0, nb * sizeof g->hist[w][c][0]);
             g->ids[0][c][0] = g->ids[w][c][0] < g->ids[0][c][0] ? g->ids[w][c][0] : g->ids[0][c][0];
             g->ids[0][c][1] = g->ids[w][c][1] > g->ids[0][c][1] ? g->ids[w][c][1] : g->ids[0][c][1];
             g->ids[w][c][0] = UINT32_MAX;
@@ -2556,8 +2560,6 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     rep->spilled_bytes = g->spilled;
     if (g->opener_started)
         pthread_join(g->opener, NULL);
-    if (g->deferred && !g->opened && rc == VV_OK)
-        rc = vv_error_set(err, VV_EIO, 0, "the store was not made");
     int store_made = g->wr[0].store != NULL;
     int full = err->sys == ENOSPC || err->sys == EFBIG;
     uint64_t written = 0, skipped = 0, bytes = 0;
@@ -2603,7 +2605,6 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
         rep->store_bytes = sums[2];
         if (rank == 0)
             rc = place_store(partial, d->out, d->force, err);
-
         rc = group_agree(g, rc, err);
     }
     rep->shards = g->ranks;
@@ -2658,7 +2659,6 @@ int vv_ingest_run(const vv_ingest_desc *d, vv_ingest_report *rep, vv_error *err)
     json_decref(g->identity);
     vv_store_meta_free(&g->meta);
     vv_store_meta_free(&g->open_meta);
-    free(g->open_partial);
     pthread_mutex_destroy(&g->err_mu);
     pthread_mutex_destroy(&g->open_mu);
     pthread_cond_destroy(&g->open_cv);
