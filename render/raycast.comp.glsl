@@ -440,61 +440,62 @@ float indicator(vec3 p, uvec2 k)
     return s;
 }
 
-// Smooth normal of a label surface: a 3x3x3 Sobel gradient of the key's indicator at the 8
-// voxel centres around p, blended trilinearly (a 4^3 block of fetches, clamped to the slot),
-// in value units like gradient(). Sobel and blend are both separable, so the sum is one of
-// per-axis weights over the block: along an axis, the difference weights D (the blended
-// -1 / +1 taps) and the smoothing weights S (the blended 1 2 1 taps), and voxel (x, y, z)
-// inside adds (Dx Sy Sz, Sx Dy Sz, Sx Sy Dz) there (render_reference.c sums the stencils
-// themselves: the same up to rounding).
+// Smooth normal of a label surface: central differences, one voxel either side, of the key's
+// indicator (trilinear over voxel centres), in value units like gradient(). The six trilinear
+// values share their texels: the 2^3 cell around p and, along each axis, the 2 x 2 faces one
+// voxel beyond it on either side, 32 fetches in all (clamped to the slot; render_reference.c
+// takes the six values themselves: the same up to rounding). A 4^3 Sobel blended trilinearly
+// (64 fetches) made the quick start's label frame 1.7 times the DVR frame on llvmpipe.
+float key_in(ivec3 c, uvec2 k)
+{
+    return key_of(pair_texel(c)) == k ? 1.0 : 0.0;
+}
+
+// The difference along axis e at the line of the cell through voxel c, whose values there
+// are lo (at c) and hi (at c + e): we (hi - in(c - e)) + fe (in(c + 2e) - lo).
+float key_line(ivec3 c, ivec3 e, float lo, float hi, float we, float fe, uvec2 k)
+{
+    return we * (hi - key_in(c - e, k)) + fe * (key_in(c + 2 * e, k) - lo);
+}
+
 vec3 key_normal(vec3 p, uvec2 k)
 {
     vec3 u = p * tc_scale + tx_off - 0.5;
     vec3 fl = floor(u);
-    ivec3 i0 = ivec3(fl) - 1;
+    ivec3 i = ivec3(fl);
     vec3 f = u - fl, w = 1.0 - f;
-    vec4 Dx = vec4(-w.x, -f.x, w.x, f.x), Dy = vec4(-w.y, -f.y, w.y, f.y),
-         Dz = vec4(-w.z, -f.z, w.z, f.z);
-    vec4 Sx = vec4(w.x, 2.0 * w.x + f.x, w.x + 2.0 * f.x, f.x),
-         Sy = vec4(w.y, 2.0 * w.y + f.y, w.y + 2.0 * f.y, f.y),
-         Sz = vec4(w.z, 2.0 * w.z + f.z, w.z + 2.0 * f.z, f.z);
-    vec3 g = vec3(0.0);
-    for (int z = 0; z < 4; z++)
-        for (int y = 0; y < 4; y++) {
-            // This row's voxels inside, summed with the x weights.
-            float dsum = 0.0, ssum = 0.0;
-            for (int x = 0; x < 4; x++)
-                if (key_of(pair_texel(i0 + ivec3(x, y, z))) == k) {
-                    dsum += Dx[x];
-                    ssum += Sx[x];
-                }
-            g += vec3(dsum * Sy[y] * Sz[z], ssum * Dy[y] * Sz[z], ssum * Sy[y] * Dz[z]);
-        }
-    return g * (V.dims.w / 32.0);
+    const ivec3 X = ivec3(1, 0, 0), Y = ivec3(0, 1, 0), Z = ivec3(0, 0, 1);
+    // The cell's voxels: cXYZ.
+    float c000 = key_in(i, k), c100 = key_in(i + X, k), c010 = key_in(i + Y, k),
+          c110 = key_in(i + X + Y, k), c001 = key_in(i + Z, k), c101 = key_in(i + X + Z, k),
+          c011 = key_in(i + Y + Z, k), c111 = key_in(i + X + Y + Z, k);
+    vec3 g;
+    g.x = w.y * w.z * key_line(i, X, c000, c100, w.x, f.x, k) +
+          f.y * w.z * key_line(i + Y, X, c010, c110, w.x, f.x, k) +
+          w.y * f.z * key_line(i + Z, X, c001, c101, w.x, f.x, k) +
+          f.y * f.z * key_line(i + Y + Z, X, c011, c111, w.x, f.x, k);
+    g.y = w.x * w.z * key_line(i, Y, c000, c010, w.y, f.y, k) +
+          f.x * w.z * key_line(i + X, Y, c100, c110, w.y, f.y, k) +
+          w.x * f.z * key_line(i + Z, Y, c001, c011, w.y, f.y, k) +
+          f.x * f.z * key_line(i + X + Z, Y, c101, c111, w.y, f.y, k);
+    g.z = w.x * w.y * key_line(i, Z, c000, c001, w.z, f.z, k) +
+          f.x * w.y * key_line(i + X, Z, c100, c101, w.z, f.z, k) +
+          w.x * f.y * key_line(i + Y, Z, c010, c011, w.z, f.z, k) +
+          f.x * f.y * key_line(i + X + Y, Z, c110, c111, w.z, f.z, k);
+    return g * (0.5 * V.dims.w);
 }
 
 // The normal of the surface of key k entered between the samples at t - dt and t of the ray
-// o + u t: where the smoothed indicator crosses 1/2, so that it does not depend on where the
-// sample fell: one step of false position between the two samples, then the linear estimate
-// between the ends it left (render_reference.c does the same). Six bisections instead made
-// the quick start's label frame 204 ms against 161 (llvmpipe), for an image 72.6 dB from this.
+// o + u t: where the smoothed indicator crosses 1/2 by the linear estimate between the two
+// samples, so that it does not depend on where the sample fell (render_reference.c does the
+// same). Six bisections instead made the quick start's label frame 204 ms against 157
+// (llvmpipe, with the 4^3 Sobel normal), for an image 67.8 dB from this.
 vec3 crossing_normal(vec3 o, vec3 u, float t, float dt, uvec2 k)
 {
     vec3 ps = o + u * t;
-    float a0 = t - dt, b0 = t;
-    float ib = indicator(ps, k), ia = indicator(o + u * a0, k);
-    if (ib >= 0.5 && ia < 0.5) {
-        float mid = a0 + (b0 - a0) * (0.5 - ia) / (ib - ia);
-        float im = indicator(o + u * mid, k);
-        if (im >= 0.5) {
-            b0 = mid;
-            ib = im;
-        } else {
-            a0 = mid;
-            ia = im;
-        }
-        ps = o + u * (a0 + (b0 - a0) * (0.5 - ia) / (ib - ia));
-    }
+    float ib = indicator(ps, k), ia = indicator(o + u * (t - dt), k);
+    if (ib >= 0.5 && ia < 0.5)
+        ps = o + u * (t - dt + dt * (0.5 - ia) / (ib - ia));
     return key_normal(ps, k);
 }
 

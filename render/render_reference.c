@@ -225,43 +225,18 @@ static float indicator(const refvol *r, const vv__shade *sh, const float p[3], u
     return s;
 }
 
-/* Sobel gradient of the indicator at the 8 voxel centres around p, blended trilinearly. */
+/* Central differences, one voxel either side, of the indicator (as the shader's, which sums
+ * the same 32 voxels in another order). */
 static void key_normal(const refvol *r, const vv__shade *sh, const float p[3], uint32_t k,
                        const kbox *b, float g[3])
 {
-    float f[3], I[64];
-    int64_t i0[3];
     for (int a = 0; a < 3; a++) {
-        float u = p[a] - 0.5f, fl = floorf(u);
-        i0[a] = (int64_t)fl - 1;
-        f[a] = u - fl;
+        float q[3] = {p[0], p[1], p[2]};
+        q[a] = p[a] + 1;
+        float hi = indicator(r, sh, q, k, b);
+        q[a] = p[a] - 1;
+        g[a] = (hi - indicator(r, sh, q, k, b)) * 0.5f * sh->type_max;
     }
-    for (int z = 0; z < 4; z++)
-        for (int y = 0; y < 4; y++)
-            for (int x = 0; x < 4; x++) {
-                int64_t q[3] = {i0[0] + x, i0[1] + y, i0[2] + z};
-                I[x + 4 * y + 16 * z] = key_voxel(r, sh, q, b) == k ? 1.0f : 0.0f;
-            }
-    g[0] = g[1] = g[2] = 0;
-    for (int c = 0; c < 8; c++) {
-        int d[3] = {c & 1, (c >> 1) & 1, c >> 2};
-        int q[3] = {d[0] + 1, d[1] + 1, d[2] + 1};
-        float w = (d[0] ? f[0] : 1 - f[0]) * (d[1] ? f[1] : 1 - f[1]) * (d[2] ? f[2] : 1 - f[2]);
-        float s[3] = {0, 0, 0};
-        for (int bb = -1; bb <= 1; bb++)
-            for (int a = -1; a <= 1; a++) {
-                float wt = (float)((2 - abs(a)) * (2 - abs(bb)));
-#define IX(x, y, z) I[(x) + 4 * (y) + 16 * (z)]
-                s[0] += wt * (IX(q[0] + 1, q[1] + a, q[2] + bb) - IX(q[0] - 1, q[1] + a, q[2] + bb));
-                s[1] += wt * (IX(q[0] + a, q[1] + 1, q[2] + bb) - IX(q[0] + a, q[1] - 1, q[2] + bb));
-                s[2] += wt * (IX(q[0] + a, q[1] + bb, q[2] + 1) - IX(q[0] + a, q[1] + bb, q[2] - 1));
-#undef IX
-            }
-        for (int a = 0; a < 3; a++)
-            g[a] += w * s[a];
-    }
-    for (int a = 0; a < 3; a++)
-        g[a] *= sh->type_max / 32.0f;
 }
 
 /* ---- the caster ---------------------------------------------------------------------------
@@ -433,26 +408,15 @@ static int vsample(const rvol *W, int vi, rray *R, const wsurf *S, const float o
             return 0;
         float g[3] = {0, 0, 0}, rgb[3];
         if (sh->shading) {
-            /* The normal where the smoothed indicator crosses 1/2 (as the shader does: one
-             * step of false position, then the linear estimate between the ends). */
-            float ps[3] = {p[0], p[1], p[2]}, a = t - dt, b = t, pa[3];
+            /* The normal where the smoothed indicator crosses 1/2 (as the shader does: the
+             * linear estimate between the two samples). */
+            float ps[3] = {p[0], p[1], p[2]}, a = t - dt, pa[3];
             ray_at(o, u, a, pa);
             kbox kb;
             kbox_brick(r, p, &kb);
             float ib = indicator(r, sh, p, k, &kb), ia = indicator(r, sh, pa, k, &kb);
-            if (ib >= 0.5f && ia < 0.5f) {
-                float mid = a + (b - a) * (0.5f - ia) / (ib - ia), q[3];
-                ray_at(o, u, mid, q);
-                float im = indicator(r, sh, q, k, &kb);
-                if (im >= 0.5f) {
-                    b = mid;
-                    ib = im;
-                } else {
-                    a = mid;
-                    ia = im;
-                }
-                ray_at(o, u, a + (b - a) * (0.5f - ia) / (ib - ia), ps);
-            }
+            if (ib >= 0.5f && ia < 0.5f)
+                ray_at(o, u, a + dt * (0.5f - ia) / (ib - ia), ps);
             key_normal(r, sh, ps, k, &kb, g);
         }
         world_of(W, p, x);

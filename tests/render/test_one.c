@@ -1,8 +1,12 @@
 /* render/: the frame path against fixed images. tests/render/fixtures/one-*.png were drawn by
  * the single-volume ray caster that the one frame path replaced (every mode and label mode,
  * stored and computed gradients, cuts, coarse levels, PARC, brute force); a world of one
- * volume must draw them again (PSNR >= 45 dB, neither image blank). `test_one make_fixtures`
- * writes them anew into VV_FIXTURES (a folder). */
+ * volume must draw them again (PSNR >= 45 dB, neither image blank). The shaded label-surface
+ * images (surface, surface-label2, compare) were drawn again by the one frame path when the
+ * label surfaces' normal became central differences of the indicator (against the images of
+ * the Sobel normal before it, the new one gave 41.8, 45.0 and 40.4 dB); the flat ones are
+ * unchanged.
+ * `test_one make_fixtures` writes them anew into VV_FIXTURES (a folder). */
 #include "../vv_test.h"
 #include "test_image.h"
 
