@@ -1090,6 +1090,24 @@ float box_exit(vec3 vo, vec3 vl, vec3 lo, float e)
     return tx;
 }
 
+// The first sample after t on the grid t + k dt (world distances along the ray p = vo + vl t)
+// that may show, within the current leaf and before te: the volume's TF makes the samples
+// before it transparent (or they are cut away), so the volume sleeps until then and the
+// others are cast without it. The leaf's sampling state and the volume's record are set.
+float clear_until(vec3 vo, vec3 vl, Node nd, float t, float dt, float te)
+{
+    float end = min(te, box_exit(vo, vl, nd.box.xyz, nd.box.w));
+    float t2 = t + dt;
+    while (t2 < end) {
+        vec3 p = vo + vl * t2;
+        if (tf_row(sample_leaf(p), 0).a > 0.0 && !(CUTS != 0 && cut_away(p)))
+            break; // (taken again when the volume wakes)
+        nsamples++;
+        t2 += dt;
+    }
+    return t2;
+}
+
 // A segment [s, te) where several volumes or a surface are, its samples from t on: one grid as
 // fine as the finest volume there; at each sample every volume finds its leaf, visible
 // samples of the highest priority blend, surfaces entered since the last sample go in nearest
@@ -1289,8 +1307,15 @@ void overlap(float s, inout float t, float te)
                     c = tf_row(v, own ? 1 : 0);
                     if (lab_on && labels == 2 && lc.a > 0.0)
                         c.rgb = mix(c.rgb, lc.rgb, tint * lc.a);
-                    if (!kp || c.a <= 0.0)
+                    if (!kp || c.a <= 0.0) {
+                        // Transparent here: asleep up to its next sample that may show, so
+                        // that a volume alone awake is cast by march() meanwhile (half a step
+                        // before it: that sample is then taken here, whatever the rounding of
+                        // march()'s distances).
+                        if (!lab_on && nd.a.y >= 0 && brute == 0)
+                            wake[i] = clear_until(vo, vl, nd, t, dt, te) - 0.5 * dt;
                         continue;
+                    }
                     if (mode == 0 && !own)
                         c.a = 1.0 - pow(1.0 - c.a, dtv);
                     AT(t, false)
