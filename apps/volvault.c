@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include "cli.h"
 #include "vv_mpi.h"
@@ -213,9 +214,51 @@ int vv_cli_open_store(const char *path, vv_store **s)
     return 0;
 }
 
+/* The progress of long work as a bar on stderr (percent, MB/s or a count, ETA), at most five
+ * times a second, when stderr is a terminal; nothing otherwise. */
+static void draw_progress(vv_progress *p, int end)
+{
+    static int tty = -1;
+    if (tty < 0)
+        tty = isatty(STDERR_FILENO);
+    if (!tty)
+        return;
+    if (end) {
+        if (p->shown) {
+            fprintf(stderr, "\r%*s\r", 79, "");
+            fflush(stderr);
+        }
+        return;
+    }
+    double now = vv_now();
+    if (p->shown && now - p->t_last < 0.2 && p->done < p->total)
+        return;
+    p->t_last = now;
+    p->shown = 1;
+    double el = now - p->t_start;
+    double frac = p->total ? (double)p->done / (double)p->total : 0.0;
+    if (frac > 1)
+        frac = 1;
+    double mbs = el > 0 ? (double)p->done / el / 1e6 : 0.0;
+    double eta = frac > 0 ? el * (1 - frac) / frac : 0.0;
+    char bar[31];
+    int fill = (int)(frac * 30);
+    for (int i = 0; i < 30; i++)
+        bar[i] = i < fill ? '#' : '.';
+    bar[30] = '\0';
+    if (p->unit)
+        fprintf(stderr, "\r%s [%s] %llu/%llu %s ETA %4.0fs ", p->label, bar,
+                (unsigned long long)p->done, (unsigned long long)p->total, p->unit, eta);
+    else
+        fprintf(stderr, "\r%s [%s] %5.1f%% %7.1f MB/s ETA %4.0fs ", p->label, bar, frac * 100,
+                mbs, eta);
+    fflush(stderr);
+}
+
 int main(int argc, char **argv)
 {
     vv_log_set_program("volvault");
+    vv_progress_set_drawer(draw_progress);
     /* Under mpirun every rank runs the command (docs/SCALE.md). */
     vv_mpi_start(&argc, &argv);
     if (argc < 2) {

@@ -342,51 +342,32 @@ const char *vv_format_bytes(char *buf, size_t cap, uint64_t bytes)
     return buf;
 }
 
+static vv_progress_drawer progress_draw;
+
+void vv_progress_set_drawer(vv_progress_drawer draw)
+{
+    progress_draw = draw;
+}
+
 void vv_progress_begin(vv_progress *p, const char *label, uint64_t total_bytes)
 {
     memset(p, 0, sizeof *p);
     p->label = label;
     p->total = total_bytes;
     p->t_start = vv_now();
-    p->tty = isatty(STDERR_FILENO);
 }
 
 void vv_progress_update(vv_progress *p, uint64_t done_bytes)
 {
     p->done = done_bytes;
-    if (!p->tty)
-        return;
-    double now = vv_now();
-    if (p->shown && now - p->t_last < 0.2 && done_bytes < p->total)
-        return;
-    p->t_last = now;
-    p->shown = 1;
-    double el = now - p->t_start;
-    double frac = p->total ? (double)done_bytes / (double)p->total : 0.0;
-    if (frac > 1)
-        frac = 1;
-    double mbs = el > 0 ? (double)done_bytes / el / 1e6 : 0.0;
-    double eta = frac > 0 ? el * (1 - frac) / frac : 0.0;
-    char bar[31];
-    int fill = (int)(frac * 30);
-    for (int i = 0; i < 30; i++)
-        bar[i] = i < fill ? '#' : '.';
-    bar[30] = '\0';
-    if (p->unit)
-        fprintf(stderr, "\r%s [%s] %llu/%llu %s ETA %4.0fs ", p->label, bar,
-                (unsigned long long)done_bytes, (unsigned long long)p->total, p->unit, eta);
-    else
-        fprintf(stderr, "\r%s [%s] %5.1f%% %7.1f MB/s ETA %4.0fs ", p->label, bar, frac * 100,
-                mbs, eta);
-    fflush(stderr);
+    if (progress_draw)
+        progress_draw(p, 0);
 }
 
 void vv_progress_end(vv_progress *p)
 {
-    if (p->tty && p->shown) {
-        fprintf(stderr, "\r%*s\r", 79, "");
-        fflush(stderr);
-    }
+    if (progress_draw)
+        progress_draw(p, 1);
 }
 
 int vv_read_file(const char *path, size_t max, char **buf, size_t *len, vv_error *err)

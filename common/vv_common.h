@@ -166,22 +166,27 @@ void vv_log_debug(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 /* Prints "PROGRAM: message" as one line on stderr. */
 void vv_log_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 
-/* Progress bar on stderr when it is a terminal (percent, MB/s, ETA); silent otherwise.
- * Not thread safe: update it from one thread. */
+/* Progress of long work: bytes (or items) done of a total. The library never prints: each
+ * update goes to the program's drawer, if it installed one (vv_progress_set_drawer; the
+ * volvault program draws a bar on stderr when it is a terminal). Not thread safe: update it
+ * from one thread. */
 typedef struct vv_progress {
     const char *label;
     uint64_t total;
     uint64_t done;
-    double t_start;
-    double t_last;
-    int tty;
-    int shown;
+    double t_start; /* vv_now() at begin */
+    double t_last;  /* the drawer's own: when it last drew */
+    int shown;      /* the drawer's own: it has drawn */
     const char *unit; /* set after begin to count items ("views") instead of bytes */
 } vv_progress;
 
+/* end: 0 for an update, 1 when the work is over (erase what was drawn; the caller prints
+ * its own summary line). */
+typedef void (*vv_progress_drawer)(vv_progress *p, int end);
+void vv_progress_set_drawer(vv_progress_drawer draw);
+
 void vv_progress_begin(vv_progress *p, const char *label, uint64_t total_bytes);
 void vv_progress_update(vv_progress *p, uint64_t done_bytes);
-/* Erases the bar (if drawn); the caller prints its own summary line. */
 void vv_progress_end(vv_progress *p);
 
 #endif /* VV_COMMON_H */

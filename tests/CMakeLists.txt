@@ -19,7 +19,7 @@ function(vv_test_suite suite source)
 endfunction()
 
 vv_test_suite(common common/test_common.c
-  CASES crc32c morton byte_order parsing errors)
+  CASES crc32c morton byte_order parsing errors progress)
 vv_test_suite(store store/test_store.c
   CASES record_roundtrip record_predict key_order store_roundtrip level_iteration region_read open_errors sharded)
 vv_test_suite(ingest preprocess/test_ingest.c TIMEOUT 300

@@ -103,11 +103,47 @@ static void error_records(void)
     CHECK_EQ(e.code, VV_OK);
 }
 
+/* Progress reaches the program's drawer, and nothing is drawn without one. */
+static int draws, ends;
+static uint64_t last_done;
+
+static void count_draw(vv_progress *p, int end)
+{
+    if (end) {
+        ends++;
+    } else {
+        draws++;
+        last_done = p->done;
+    }
+}
+
+static void progress_drawer(void)
+{
+    vv_progress p;
+    vv_progress_begin(&p, "work", 100);
+    vv_progress_update(&p, 10);
+    vv_progress_end(&p);
+    CHECK_EQ(p.done, 10);
+    CHECK_EQ(draws + ends, 0);
+    vv_progress_set_drawer(count_draw);
+    vv_progress_begin(&p, "work", 100);
+    CHECK(p.t_start > 0 && p.total == 100 && p.done == 0 && !p.shown);
+    vv_progress_update(&p, 40);
+    vv_progress_update(&p, 100);
+    vv_progress_end(&p);
+    CHECK_EQ(draws, 2);
+    CHECK_EQ(ends, 1);
+    CHECK_EQ(last_done, 100);
+    vv_progress_set_drawer(NULL);
+    vv_progress_update(&p, 50);
+    CHECK_EQ(draws, 2);
+}
+
 int main(int argc, char **argv)
 {
     static const vv_test_case cases[] = {
         {"crc32c", crc32c_vectors}, {"morton", morton_roundtrip}, {"byte_order", byte_order},
-        {"parsing", parsing},       {"errors", error_records},
+        {"parsing", parsing},       {"errors", error_records},     {"progress", progress_drawer},
     };
     return vv_test_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }
