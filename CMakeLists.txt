@@ -169,7 +169,7 @@ add_library(volvault_serve STATIC apps/serve_state.c apps/serve_encode.c apps/co
 target_include_directories(volvault_serve PUBLIC apps PRIVATE ${JANSSON_INC})
 target_link_libraries(volvault_serve PUBLIC volvault_core JPEG::JPEG)
 
-add_executable(volvault apps/volvault.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c
+add_executable(volvault apps/volvault.c apps/log.c apps/cmd_ingest.c apps/cmd_store.c apps/cmd_render.c
   apps/cmd_stats.c
   apps/cmd_mesh.c
   apps/cmd_measure.c

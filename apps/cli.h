@@ -6,6 +6,16 @@
 
 #include "vv_store.h"
 
+/* Logging to stderr (apps/log.c; the library never prints): a program-wide prefix
+ * ("volvault") and a verbosity level. */
+void vv_log_set_program(const char *name);
+void vv_log_set_verbose(int level);
+int vv_log_verbose(void);
+void vv_log_info(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+void vv_log_debug(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+/* Prints "PROGRAM: message" as one line on stderr. */
+void vv_log_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+
 typedef struct vv_cmd {
     const char *name;
     const char *summary;

@@ -1,4 +1,4 @@
-/* Error table, error records and logging. */
+/* Error table and error records. */
 #include "vv_common.h"
 
 #include <stdio.h>
@@ -72,55 +72,4 @@ void vv_error_clear(vv_error *err)
     err->code = VV_OK;
     err->sys = 0;
     err->msg[0] = '\0';
-}
-
-static const char *log_program = "volvault";
-static int log_verbose_level;
-
-void vv_log_set_program(const char *name)
-{
-    log_program = name;
-}
-
-void vv_log_set_verbose(int level)
-{
-    log_verbose_level = level;
-}
-
-int vv_log_verbose(void)
-{
-    return log_verbose_level;
-}
-
-static void log_line(const char *fmt, va_list ap)
-{
-    char line[1024];
-    vsnprintf(line, sizeof line, fmt, ap);
-    fprintf(stderr, "%s: %s\n", log_program, line);
-}
-
-void vv_log_info(const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    log_line(fmt, ap);
-    va_end(ap);
-}
-
-void vv_log_debug(const char *fmt, ...)
-{
-    if (log_verbose_level <= 0)
-        return;
-    va_list ap;
-    va_start(ap, fmt);
-    log_line(fmt, ap);
-    va_end(ap);
-}
-
-void vv_log_error(const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    log_line(fmt, ap);
-    va_end(ap);
 }

@@ -157,15 +157,6 @@ int vv_transform_oblique(const vv_transform *t);
 /* VV_EINVAL unless every entry is finite and the 3 x 3 part is not singular. */
 int vv_transform_check(const vv_transform *t);
 
-/* Logging to stderr: a program-wide prefix ("volvault") and a verbosity level. */
-void vv_log_set_program(const char *name);
-void vv_log_set_verbose(int level);
-int vv_log_verbose(void);
-void vv_log_info(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
-void vv_log_debug(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
-/* Prints "PROGRAM: message" as one line on stderr. */
-void vv_log_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
-
 /* Progress of long work: bytes (or items) done of a total. The library never prints: each
  * update goes to the program's drawer, if it installed one (vv_progress_set_drawer; the
  * volvault program draws a bar on stderr when it is a terminal). Not thread safe: update it
