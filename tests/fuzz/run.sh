@@ -25,6 +25,9 @@ run_one() {
     else
         {
             echo "fuzz $t: FINDING"
+            # The error's own lines first (an out-of-memory report is followed by a long
+            # allocation stack that the log's end alone would show instead).
+            grep -E '^==[0-9]+== ?ERROR|ERROR: libFuzzer|^SUMMARY' "$work/$t.log" | head -5 || true
             tail -40 "$work/$t.log"
             for f in "$work/$t-findings"/*; do
                 [ -f "$f" ] && { echo "input ($f):"; od -c "$f" | head -20; }
