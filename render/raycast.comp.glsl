@@ -880,15 +880,6 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
     vec3 vinv = vec3(vu.x != 0.0 ? 1.0 / vu.x : 1e30, vu.y != 0.0 ? 1.0 / vu.y : 1e30,
                      vu.z != 0.0 ? 1.0 / vu.z : 1e30);
     int row = 1; // TF row of the current sampling step (level 0)
-    // Shaded DVR: the leaf loop stops at each visible sample, which is shaded and composited
-    // here, outside it. On llvmpipe every loop body runs at least once with its lanes masked
-    // off, so a shading inside the leaf loop would be paid at every leaf step.
-    vec4 pc = vec4(0.0); // the visible sample: its TF colour, position, half step, step
-    vec3 pp = vec3(0.0);
-    float ph = 0.0, pdt = 0.0;
-    bool more = true;
-    for (int vis = 0; vis < 65536 && more; vis++) {
-    bool found = false;
     for (int guard = 0; guard < 65536; guard++) {
         Node nd = node_at(n);
         // The first axis (x, y, z) of the nearest exit wins ties.
@@ -1004,12 +995,10 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                             c.a = 0.0;
                     }
                     if (c.a > 0.0) {
-                        found = true;
-                        pc = c;
-                        pp = p;
-                        ph = h;
-                        pdt = dt;
-                        break;
+                        AT(t / len, false)
+                        acc = over(acc, dvr_sample(c, p, h, dt, view));
+                        if (acc.a >= ert)
+                            break;
                     }
                     t += dt;
                     continue;
@@ -1061,22 +1050,13 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
             }
         }
         bool done = (hit || acc.a >= ert) && (!outl || first_id.x != 1u);
-        if (found || done || tx >= t1 || face < 0)
+        if (done || tx >= t1 || face < 0)
             break;
         int M = face < 4 ? nd.r0[face] : nd.r1[face - 4];
         if (M < 0)
             break;
         tcur = tx;
         n = descend(M, vo + vu * (tcur + EPS));
-    }
-    more = found;
-    if (found) {
-        // (leaf_setup() of the sample's leaf still holds: the leaf loop stopped in it.)
-        AT(t / len, false)
-        acc = over(acc, dvr_sample(pc, pp, ph, pdt, view));
-        more = acc.a < ert;
-        t += pdt;
-    }
     }
     pk[i] = prev_key;
     t_w = t / len;
