@@ -882,6 +882,27 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
     int row = 1; // TF row of the current sampling step (level 0)
     for (int guard = 0; guard < 65536; guard++) {
         Node nd = node_at(n);
+        // Empty leaves followed by another leaf are crossed in a loop of their own: on
+        // llvmpipe every pass of the loop below costs its whole body, sampling and shading
+        // included, whichever lanes need it.
+        for (int e = 0; e < 65536 && nd.a.y == SLOT_EMPTY && brute == 0; e++) {
+            vec3 tv = (nd.box.xyz + dsel * nd.box.w - vo) * vinv;
+            float tx = min(tv.x, min(tv.y, tv.z));
+            int fa = tv.x <= tv.y && tv.x <= tv.z ? 0 : tv.y <= tv.z ? 1 : 2;
+            int face = tx < 1e29 ? 2 * fa + int(vu[fa] > 0.0) : -1;
+            tx = max(tx, tcur);
+            int M = face < 0 ? -1 : face < 4 ? nd.r0[face] : nd.r1[face - 4];
+            if (tx >= t1 || M < 0)
+                break; // (the leaf is drawn below, as the last)
+            if (nd.a.z >= 0 && acc.a < ert)
+                feedback[nd.a.z] = frame;
+            if (t < tx)
+                t += ceil((tx - t) / dt) * dt;
+            prev_key = KEY_NONE;
+            tcur = tx;
+            n = descend(M, vo + vu * (tcur + EPS));
+            nd = node_at(n);
+        }
         // The first axis (x, y, z) of the nearest exit wins ties.
         vec3 tv = (nd.box.xyz + dsel * nd.box.w - vo) * vinv;
         float tx = min(tv.x, min(tv.y, tv.z));
@@ -1114,8 +1135,12 @@ float clear_until(vec3 vo, vec3 vl, Node nd, float t, float dt, float te)
 // first. A volume in an empty leaf or cell sleeps until the ray leaves it; while one volume
 // alone is awake (and no surface is near) it is cast alone (march()) until another wakes, and
 // while none is the ray leaps to the first that does.
-void overlap(float s, inout float t, float te)
+float wake[MAXA]; // overlap(): the volume is empty before this distance
+
+void overlap(float s, inout float t, float te, out int alone, out float until)
 {
+    alone = -1;
+    until = te;
     float dt = 1e30;
     for (int i = 0; i < na; i++)
         if (ta[i] <= s && s < tb[i])
@@ -1123,9 +1148,6 @@ void overlap(float s, inout float t, float te)
     if (dt > 1e29)
         dt = surf_step;
     vec3 view = ray_view;
-    float wake[MAXA]; // the volume is empty before this distance
-    for (int i = 0; i < na; i++)
-        wake[i] = -1e30;
     for (int guard = 0; guard < 1000000 && t < te && !ray_done(); guard++) {
         bool surf_here = false;
 #if WSURF
@@ -1133,6 +1155,7 @@ void overlap(float s, inout float t, float te)
             surf_here = surf_here || (sa[k] <= t && t < sb[k]);
 #endif
         int nawake = 0, one = 0;
+        int aw[MAXA]; // the awake volumes: only they take the sample's full code
         float tw = te;
         for (int i = 0; i < na; i++) {
             if (t < ta[i] || t >= tb[i])
@@ -1141,7 +1164,7 @@ void overlap(float s, inout float t, float te)
                 tw = min(tw, wake[i]);
                 continue;
             }
-            nawake++;
+            aw[nawake++] = i;
             one = i;
         }
         if (!surf_here && nawake == 0) {
@@ -1149,8 +1172,11 @@ void overlap(float s, inout float t, float te)
             continue;
         }
         if (!surf_here && nawake == 1 && (WSURF == 0 || vols[act[one]].b.z == 0)) {
-            march_one(one, t, t, tw);
-            continue;
+            // Cast alone by the caller, which comes back here after (march() is not inlined
+            // in this loop: on llvmpipe it would cost every step a masked pass).
+            alone = one;
+            until = tw;
+            break;
         }
 #if WSURF
         float ht[MAXS];
@@ -1202,9 +1228,13 @@ void overlap(float s, inout float t, float te)
         int top = -2147483647;
         vec3 csum = vec3(0.0);
         float asum = 0.0, keep = 1.0;
-        for (int i = 0; i < na; i++) {
-            if (t < ta[i] || t >= tb[i] || wake[i] > t)
-                continue;
+        // Visible DVR samples are shaded after this loop, in one of their own (a shading here
+        // would cost every volume's pass on llvmpipe, visible or not).
+        int nv = 0;
+        int vis_i[MAXA];
+        vec4 vis_c[MAXA];
+        for (int j = 0; j < nawake; j++) {
+            int i = aw[j];
             // The volume's record is read only for a sample it takes.
             vec3 vo = vo_[i], vl = vl_[i];
             vec3 p = vo + vl * t;
@@ -1318,10 +1348,32 @@ void overlap(float s, inout float t, float te)
                     }
                     if (mode == 0 && !own)
                         c.a = 1.0 - pow(1.0 - c.a, dtv);
-                    AT(t, false)
-                    c = dvr_sample(c, p, h, dtv, view);
+                    vis_i[nv] = i;
+                    vis_c[nv++] = c;
+                    continue;
                 }
             }
+            int prio = V.a.z;
+            if (prio < top)
+                continue;
+            if (prio > top) {
+                top = prio;
+                csum = vec3(0.0);
+                asum = 0.0;
+                keep = 1.0;
+            }
+            csum += c.a * c.rgb;
+            asum += c.a;
+            keep *= 1.0 - c.a;
+        }
+        for (int j = 0; j < nv; j++) {
+            int i = vis_i[j];
+            vol_use(act[i], view);
+            Node nd = node_at(cur[i]);
+            leaf_setup(nd);
+            float h = 0.5 * (nd.a.y < 0 ? 1.0 : nd.data.w);
+            AT(t, false)
+            vec4 c = dvr_sample(vis_c[j], vo_[i] + vl_[i] * t, h, dt * vlen[i], view);
             int prio = V.a.z;
             if (prio < top)
                 continue;
@@ -1511,10 +1563,25 @@ void world_ray(ivec2 px, float pn, float pf, float jit)
 #endif
         if ((nact > 0 || surf) && t < s)
             t = (ceil(s / dtj - jit) + jit) * dtj;
-        if (nact == 1 && !surf && (WSURF == 0 || vols[act[one]].b.z == 0))
-            march_one(one, s, t, te);
-        else if (nact > 0 || surf)
-            overlap(s, t, te);
+        // A volume alone is cast by march(); where several are (or a surface), overlap() steps
+        // until one alone is awake, which march() casts up to where another wakes, and so on.
+        bool single = nact == 1 && !surf && (WSURF == 0 || vols[act[one]].b.z == 0);
+        int alone = single ? one : -1;
+        float from = s, until = te;
+        if (!single && (nact > 0 || surf))
+            for (int i = 0; i < na; i++)
+                wake[i] = -1e30;
+        for (int k = 0; k < 1000000 && (single || nact > 0 || surf); k++) {
+            if (alone >= 0) {
+                march_one(alone, from, t, until);
+                if (single || t >= te || ray_done())
+                    break;
+            }
+            overlap(s, t, te, alone, until);
+            if (alone < 0)
+                break;
+            from = t;
+        }
         s = te;
 #if WMESH
         // The mesh hits reached, in depth order after the samples before them.
