@@ -1004,17 +1004,21 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                     // Transparent samples take the value and the TF alone, in a loop of their
                     // own, so that on llvmpipe only samples that show pay for the gradient and
                     // the shading. The same samples as below, cut ones counted transparent.
-                    float v = sample_leaf(p);
-                    vec4 c = tf_row(v, mode == 3 ? 0 : row);
-                    while (c.a <= 0.0 && t + dt < te) {
-                        t += dt;
-                        p = vo + vu * t;
-                        nsamples++;
-                        v = sample_leaf(p);
-                        c = tf_row(v, mode == 3 ? 0 : row);
-                        if (CUTS != 0 && cut_away(p))
+                    // (A do-while: its first pass is the sample at p, so that a visible one
+                    // does not also pay a masked pass of the loop on llvmpipe.)
+                    vec4 c;
+                    int k = 0;
+                    do {
+                        if (k > 0) {
+                            t += dt;
+                            p = vo + vu * t;
+                            nsamples++;
+                        }
+                        c = tf_row(sample_leaf(p), mode == 3 ? 0 : row);
+                        if (k > 0 && CUTS != 0 && cut_away(p))
                             c.a = 0.0;
-                    }
+                        k++;
+                    } while (c.a <= 0.0 && t + dt < te);
                     if (c.a > 0.0) {
                         AT(t / len, false)
                         acc = over(acc, dvr_sample(c, p, h, dt, view));
