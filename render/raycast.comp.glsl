@@ -784,22 +784,21 @@ float mesh_next(vec3 o, vec3 d, float tmin, float tmax, vec3 view, out vec4 c)
 
 // The leaf holding p, from the leaf n the volume was in (-1: none yet): ropes across the
 // faces p lies beyond, then down to a leaf.
+// (One descent at the end: on llvmpipe each inlined descent costs a pass whether taken or not.)
 int locate(int n, int root, vec3 p)
 {
-    if (n < 0)
-        return descend(root, p);
-    for (int g = 0; g < 64; g++) {
+    int from = root;
+    for (int g = 0; g < 64 && n >= 0; g++) {
         vec4 b = node_box(n);
         bvec3 lo = lessThan(p, b.xyz), hi = greaterThanEqual(p, b.xyz + b.w);
-        if (!any(lo) && !any(hi))
-            return descend(n, p);
+        if (!any(lo) && !any(hi)) {
+            from = n;
+            break;
+        }
         int f = lo.x ? 0 : hi.x ? 1 : lo.y ? 2 : hi.y ? 3 : lo.z ? 4 : 5;
-        int m = node_rope(n, f);
-        if (m < 0)
-            return descend(root, p);
-        n = m;
+        n = node_rope(n, f);
     }
-    return descend(root, p);
+    return descend(from, p);
 }
 
 // ---- the ray ----------------------------------------------------------------------------
@@ -1234,8 +1233,8 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
         float asum = 0.0, keep = 1.0;
         // Visible DVR samples are shaded after this loop, in one of their own (a shading here
         // would cost every volume's pass on llvmpipe, visible or not).
-        int nv = 0;
-        int vis_i[MAXA];
+        int nv = 0, nl = 0;
+        int vis_i[MAXA], la_i[MAXA]; // (and the transparent ones look ahead in one after)
         vec4 vis_c[MAXA];
         for (int j = 0; j < nawake; j++) {
             int i = aw[j];
@@ -1347,7 +1346,7 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
                         // before it: that sample is then taken here, whatever the rounding of
                         // march()'s distances).
                         if (!lab_on && nd.a.y >= 0 && brute == 0)
-                            wake[i] = clear_until(vo, vl, nd, t, dt, te) - 0.5 * dt;
+                            la_i[nl++] = i;
                         continue;
                     }
                     if (mode == 0 && !own)
@@ -1369,6 +1368,13 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
             csum += c.a * c.rgb;
             asum += c.a;
             keep *= 1.0 - c.a;
+        }
+        for (int j = 0; j < nl; j++) {
+            int i = la_i[j];
+            vol_use(act[i], view);
+            Node nd = node_at(cur[i]);
+            leaf_setup(nd);
+            wake[i] = clear_until(vo_[i], vl_[i], nd, t, dt, te) - 0.5 * dt;
         }
         for (int j = 0; j < nv; j++) {
             int i = vis_i[j];
