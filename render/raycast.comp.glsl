@@ -1140,6 +1140,24 @@ float clear_until(vec3 vo, vec3 vl, Node nd, float t, float dt, float te)
 // while none is the ray leaps to the first that does.
 float wake[MAXA]; // overlap(): the volume is empty before this distance
 
+// An overlap sample's visible sample c of a volume of priority prio: the highest priority
+// seen so far at this sample wins, equal ones blend (the colour weighted by opacity, the
+// transparencies multiplied).
+void blend(vec4 c, int prio, inout int top, inout vec3 csum, inout float asum, inout float keep)
+{
+    if (prio < top)
+        return;
+    if (prio > top) {
+        top = prio;
+        csum = vec3(0.0);
+        asum = 0.0;
+        keep = 1.0;
+    }
+    csum += c.a * c.rgb;
+    asum += c.a;
+    keep *= 1.0 - c.a;
+}
+
 void overlap(float s, inout float t, float te, out int alone, out float until)
 {
     alone = -1;
@@ -1356,18 +1374,7 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
                     continue;
                 }
             }
-            int prio = V.a.z;
-            if (prio < top)
-                continue;
-            if (prio > top) {
-                top = prio;
-                csum = vec3(0.0);
-                asum = 0.0;
-                keep = 1.0;
-            }
-            csum += c.a * c.rgb;
-            asum += c.a;
-            keep *= 1.0 - c.a;
+            blend(c, V.a.z, top, csum, asum, keep);
         }
         for (int j = 0; j < nl; j++) {
             int i = la_i[j];
@@ -1383,19 +1390,8 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
             leaf_setup(nd);
             float h = 0.5 * (nd.a.y < 0 ? 1.0 : nd.data.w);
             AT(t, false)
-            vec4 c = dvr_sample(vis_c[j], vo_[i] + vl_[i] * t, h, dt * vlen[i], view);
-            int prio = V.a.z;
-            if (prio < top)
-                continue;
-            if (prio > top) {
-                top = prio;
-                csum = vec3(0.0);
-                asum = 0.0;
-                keep = 1.0;
-            }
-            csum += c.a * c.rgb;
-            asum += c.a;
-            keep *= 1.0 - c.a;
+            blend(dvr_sample(vis_c[j], vo_[i] + vl_[i] * t, h, dt * vlen[i], view), V.a.z, top,
+                  csum, asum, keep);
         }
         if (asum > 0.0)
             acc = over(acc, vec4(csum / asum, 1.0 - keep));
