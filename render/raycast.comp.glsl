@@ -1132,12 +1132,6 @@ float clear_until(vec3 vo, vec3 vl, Node nd, float t, float dt, float te)
     return t2;
 }
 
-// A segment [s, te) where several volumes or a surface are, its samples from t on: one grid as
-// fine as the finest volume there; at each sample every volume finds its leaf, visible
-// samples of the highest priority blend, surfaces entered since the last sample go in nearest
-// first. A volume in an empty leaf or cell sleeps until the ray leaves it; while one volume
-// alone is awake (and no surface is near) it is cast alone (march()) until another wakes, and
-// while none is the ray leaps to the first that does.
 float wake[MAXA]; // overlap(): the volume is empty before this distance
 
 // An overlap sample's visible sample c of a volume of priority prio: the highest priority
@@ -1158,6 +1152,13 @@ void blend(vec4 c, int prio, inout int top, inout vec3 csum, inout float asum, i
     keep *= 1.0 - c.a;
 }
 
+// A segment [s, te) where several volumes or a surface are, its samples from t on: one grid as
+// fine as the finest volume there; at each sample every volume finds its leaf, visible
+// samples of the highest priority blend, surfaces entered since the last sample go in nearest
+// first. A volume in an empty leaf or cell sleeps until the ray leaves it (wake[], kept over
+// the segment); once one volume alone is awake (and no surface is near), it returns that
+// volume in alone and where another wakes in until, for the caller to cast it alone (march())
+// and come back; while none is, the ray leaps to the first that does.
 void overlap(float s, inout float t, float te, out int alone, out float until)
 {
     alone = -1;
