@@ -857,6 +857,25 @@ void over_hit(vec4 c, vec3 n, float r, vec3 x)
 #define OVER_MESH() acc = over(acc, mc)
 #endif
 
+// The exit distance of leaf nd along p = vo + vu t (level-0 voxels), not before tcur, and
+// the face it leaves by (0 -x, 1 +x, ... 5 +z; -1 where the ray never leaves it), the first
+// axis (x, y, z) of the nearest exit winning ties. dsel: 1 where vu >= 0; vinv: 1 / vu, huge
+// where vu is 0 (by multiplication: that axis never wins).
+float leaf_exit(Node nd, vec3 vo, vec3 vu, vec3 dsel, vec3 vinv, float tcur, out int face)
+{
+    vec3 tv = (nd.box.xyz + dsel * nd.box.w - vo) * vinv;
+    float tx = min(tv.x, min(tv.y, tv.z));
+    int fa = tv.x <= tv.y && tv.x <= tv.z ? 0 : tv.y <= tv.z ? 1 : 2;
+    face = tx < 1e29 ? 2 * fa + int(vu[fa] > 0.0) : -1;
+    return max(tx, tcur);
+}
+
+// The rope of a fetched node across face f (-1: none, or no face).
+int rope_at(Node nd, int f)
+{
+    return f < 0 ? -1 : f < 4 ? nd.r0[f] : nd.r1[f - 4];
+}
+
 // A segment [tcur_w, t1_w) of the ray where volume act[i] alone is, its samples from t_w on:
 // the stackless traversal of its rope octree, leaf by leaf.
 void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
@@ -885,12 +904,9 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
         // llvmpipe every pass of the loop below costs its whole body, sampling and shading
         // included, whichever lanes need it.
         for (int e = 0; e < 65536 && nd.a.y == SLOT_EMPTY && brute == 0; e++) {
-            vec3 tv = (nd.box.xyz + dsel * nd.box.w - vo) * vinv;
-            float tx = min(tv.x, min(tv.y, tv.z));
-            int fa = tv.x <= tv.y && tv.x <= tv.z ? 0 : tv.y <= tv.z ? 1 : 2;
-            int face = tx < 1e29 ? 2 * fa + int(vu[fa] > 0.0) : -1;
-            tx = max(tx, tcur);
-            int M = face < 0 ? -1 : face < 4 ? nd.r0[face] : nd.r1[face - 4];
+            int face;
+            float tx = leaf_exit(nd, vo, vu, dsel, vinv, tcur, face);
+            int M = rope_at(nd, face);
             if (tx >= t1 || M < 0)
                 break; // (the leaf is drawn below, as the last)
             if (nd.a.z >= 0 && acc.a < ert)
@@ -902,12 +918,8 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
             n = descend(M, vo + vu * (tcur + EPS));
             nd = node_at(n);
         }
-        // The first axis (x, y, z) of the nearest exit wins ties.
-        vec3 tv = (nd.box.xyz + dsel * nd.box.w - vo) * vinv;
-        float tx = min(tv.x, min(tv.y, tv.z));
-        int fa = tv.x <= tv.y && tv.x <= tv.z ? 0 : tv.y <= tv.z ? 1 : 2;
-        int face = tx < 1e29 ? 2 * fa + int(vu[fa] > 0.0) : -1;
-        tx = max(tx, tcur);
+        int face;
+        float tx = leaf_exit(nd, vo, vu, dsel, vinv, tcur, face);
         float te = min(tx, t1);
         if (nd.a.z >= 0 && acc.a < ert)
             feedback[nd.a.z] = frame;
@@ -1076,7 +1088,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
         bool done = (hit || acc.a >= ert) && (!outl || first_id.x != 1u);
         if (done || tx >= t1 || face < 0)
             break;
-        int M = face < 4 ? nd.r0[face] : nd.r1[face - 4];
+        int M = rope_at(nd, face);
         if (M < 0)
             break;
         tcur = tx;
@@ -1150,6 +1162,16 @@ void blend(vec4 c, int prio, inout int top, inout vec3 csum, inout float asum, i
     csum += c.a * c.rgb;
     asum += c.a;
     keep *= 1.0 - c.a;
+}
+
+// The ray's volume i and the leaf it was last in, made current (its record and the leaf's
+// sampling state), for the passes of an overlap step after the volumes' loop.
+Node volume_leaf(int i, vec3 view)
+{
+    vol_use(act[i], view);
+    Node nd = node_at(cur[i]);
+    leaf_setup(nd);
+    return nd;
 }
 
 // A segment [s, te) where several volumes or a surface are, its samples from t on: one grid as
@@ -1379,16 +1401,12 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
         }
         for (int j = 0; j < nl; j++) {
             int i = la_i[j];
-            vol_use(act[i], view);
-            Node nd = node_at(cur[i]);
-            leaf_setup(nd);
+            Node nd = volume_leaf(i, view);
             wake[i] = clear_until(vo_[i], vl_[i], nd, t, dt, te) - 0.5 * dt;
         }
         for (int j = 0; j < nv; j++) {
             int i = vis_i[j];
-            vol_use(act[i], view);
-            Node nd = node_at(cur[i]);
-            leaf_setup(nd);
+            Node nd = volume_leaf(i, view);
             float h = 0.5 * (nd.a.y < 0 ? 1.0 : nd.data.w);
             AT(t, false)
             blend(dvr_sample(vis_c[j], vo_[i] + vl_[i] * t, h, dt * vlen[i], view), V.a.z, top,
