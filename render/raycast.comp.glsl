@@ -98,11 +98,14 @@ uniform vec3 surf_light, surf_lcolor;
 #ifndef SPEC_INT
 #define SPEC_INT 1
 #endif
-// NVOL1: a world of one volume and no surfaces (no tile lists, no overlaps). WSURF: the
-// world has surfaces.
+// NVOL1: the rays meet one volume only, one_vol (no tile lists, no overlaps): a world of one
+// volume and no surfaces, or the blocks of a world whose tiles list that volume alone.
+// WSURF: the world has surfaces.
 #ifndef NVOL1
 #define NVOL1 0
 #endif
+uniform int one_vol;
+uniform int world_grid; // NVOL1 in a world of several volumes: the world's sample grid
 #ifndef WSURF
 #define WSURF 0
 #endif
@@ -159,7 +162,7 @@ void vol_use(int v, vec3 view)
 #if NVOL1
     // One volume: its record stays uniform across the lanes (on llvmpipe a record read with
     // an index that differs per lane would be a gather at every use).
-    V = vols[0];
+    V = vols[one_vol];
 #else
     V = vols[v];
 #endif
@@ -1107,7 +1110,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
 void march_one(int i, float tcur_w, inout float t_w, float t1_w)
 {
 #if NVOL1
-    march(i, 0, tcur_w, t_w, t1_w);
+    march(i, one_vol, tcur_w, t_w, t1_w);
 #else
     march(i, act[i], tcur_w, t_w, t1_w);
 #endif
@@ -1145,6 +1148,97 @@ float clear_until(vec3 vo, vec3 vl, Node nd, float t, float dt, float te)
 }
 
 float wake[MAXA]; // overlap(): the volume is empty before this distance
+
+// The origin of the 4x4x4 cell of leaf nd's brick that holds p (clamped to the brick), and
+// whether the volume's TF makes that cell empty.
+vec3 cell_lo(Node nd, vec3 p, float cell)
+{
+    return nd.data.xyz + vec3(clamp(ivec3(floor((p - nd.data.xyz) / cell)), ivec3(0), ivec3(3))) * cell;
+}
+
+bool empty_cell(Node nd, vec3 p)
+{
+    if (nd.a.y < 0 || cell_edge <= 0)
+        return false;
+    float cell = float(cell_edge) * nd.data.w;
+    ivec3 ci = ivec3(round((cell_lo(nd, p, cell) - nd.data.xyz) / cell));
+    int bit = ci.x + 4 * ci.y + 16 * ci.z;
+    uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
+    return ((bits >> uint(bit & 31)) & 1u) == 0u;
+}
+
+// Whether a run of empty space may cross leaf nd without a sample marking it wanted: it holds
+// nothing, or it is drawn with its own brick (resident; the cells say where it is empty).
+// Holes, leaves drawn coarser and uniform leaves are sampled, so that a ray that gets there
+// marks their bricks (occlusion culling: bricks behind what the ray meets stay unloaded).
+bool crossable(Node nd)
+{
+    if (nd.a.y == SLOT_EMPTY)
+        return nd.a.z < 0;
+    return nd.a.y >= 0 && cell_edge > 0 && nd.box.w == float(slot_edge - 2 * brick_apron) * nd.data.w;
+}
+
+int run_leaf; // empty_run(): the leaf the run ended in
+
+// From t in leaf n along p = vo + vl t (a volume's level-0 voxels; root: its octree): where
+// the run of empty leaves and cells (under its TF) that holds t ends, not past te (at most 32
+// of them). The run crosses the leaf it starts in and the crossable() leaves after it; its
+// last leaf is left in run_leaf.
+float empty_run(int n, int root, vec3 vo, vec3 vl, float t, float te)
+{
+    float eps = EPS / length(vl);
+    Node nd = node_at(n);
+    float tw = t;
+    for (int g = 0; g < 32 && tw < te; g++) {
+        vec3 p = vo + vl * (tw + eps);
+        float tx = box_exit(vo, vl, nd.box.xyz, nd.box.w);
+        if (nd.a.y != SLOT_EMPTY) {
+            if (!empty_cell(nd, p))
+                break;
+            float cell = float(cell_edge) * nd.data.w;
+            tx = min(tx, box_exit(vo, vl, cell_lo(nd, p, cell), cell));
+        }
+        tw = max(tw, tx);
+        p = vo + vl * (tw + eps);
+        if (tw >= te || all(greaterThanEqual(p, nd.box.xyz)) && all(lessThan(p, nd.box.xyz + nd.box.w)))
+            continue;
+        int m = locate(n, root, p);
+        Node nm = node_at(m);
+        if (!crossable(nm))
+            break;
+        n = m;
+        nd = nm;
+    }
+    run_leaf = n;
+    return min(tw, te);
+}
+
+// Volume i, in an empty leaf or an empty cell at t (its leaf cur[i], which its sample marked):
+// asleep to the end of that run, its leaf there made current.
+float sleep_until(int i, float t, float te)
+{
+    float tw = empty_run(cur[i], vols[act[i]].a.x, vo_[i], vl_[i], t, te);
+    cur[i] = run_leaf;
+    return tw;
+}
+
+// The part [t0, t1) of the ray p = vo + vl t through volume v's box that may show: the empty
+// runs at either end are dropped (t0 >= t1: nothing along the ray), from crossable() leaves
+// only. It is found before the ray gets there: the leaves it crosses are not marked.
+void trim(int v, vec3 vo, vec3 vl, inout float t0, inout float t1)
+{
+    int root = vols[v].a.x;
+    float eps = EPS / length(vl);
+    int n = descend(root, vo + vl * (t0 + eps));
+    if (crossable(node_at(n)))
+        t0 = empty_run(n, root, vo, vl, t0, t1);
+    if (t0 >= t1)
+        return;
+    vec3 ve = vo + vl * t1;
+    n = descend(root, ve - vl * eps);
+    if (crossable(node_at(n)))
+        t1 -= empty_run(n, root, ve, -vl, 0.0, t1 - t0);
+}
 
 // An overlap sample's visible sample c of a volume of priority prio: the highest priority
 // seen so far at this sample wins, equal ones blend (the colour weighted by opacity, the
@@ -1274,8 +1368,9 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
         float asum = 0.0, keep = 1.0;
         // Visible DVR samples are shaded after this loop, in one of their own (a shading here
         // would cost every volume's pass on llvmpipe, visible or not).
-        int nv = 0, nl = 0;
+        int nv = 0, nl = 0, nsl = 0;
         int vis_i[MAXA], la_i[MAXA]; // (and the transparent ones look ahead in one after)
+        int sl_i[MAXA];              // (the empty ones too)
         vec4 vis_c[MAXA];
         for (int j = 0; j < nawake; j++) {
             int i = aw[j];
@@ -1288,22 +1383,12 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
                 feedback[nd.a.z] = frame; // once per leaf entered
             cur[i] = n;
             leaf_setup(nd);
-            if (nd.a.y == SLOT_EMPTY && brute == 0) {
-                wake[i] = box_exit(vo, vl, nd.box.xyz, nd.box.w);
+            // An empty leaf, or an empty 4x4x4 cell of the brick under this volume's TF: the
+            // volume sleeps to the end of the run of them, found in a loop after this one.
+            if (brute == 0 && (nd.a.y == SLOT_EMPTY || empty_cell(nd, p))) {
+                sl_i[nsl++] = i;
                 pk[i] = KEY_NONE;
                 continue;
-            }
-            if (nd.a.y >= 0 && cell_edge > 0) {
-                // An empty 4x4x4 cell of the brick under this volume's TF: nothing here either.
-                float cell = float(cell_edge) * nd.data.w;
-                ivec3 ci = clamp(ivec3(floor((p - nd.data.xyz) / cell)), ivec3(0), ivec3(3));
-                int bit = ci.x + 4 * ci.y + 16 * ci.z;
-                uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
-                if (((bits >> uint(bit & 31)) & 1u) == 0u) {
-                    wake[i] = box_exit(vo, vl, nd.data.xyz + vec3(ci) * cell, cell);
-                    pk[i] = KEY_NONE;
-                    continue;
-                }
             }
             nsamples++;
             vol_use(act[i], view);
@@ -1399,6 +1484,10 @@ void overlap(float s, inout float t, float te, out int alone, out float until)
             }
             blend(c, V.a.z, top, csum, asum, keep);
         }
+        for (int j = 0; j < nsl; j++) {
+            int i = sl_i[j];
+            wake[i] = sleep_until(i, t, te);
+        }
         for (int j = 0; j < nl; j++) {
             int i = la_i[j];
             Node nd = volume_leaf(i, view);
@@ -1450,6 +1539,11 @@ void pull(float s)
         if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, s))
             continue;
         t0 = max(t0, 0.0);
+        if (brute == 0) {
+            trim(v, a, u, t0, t1);
+            if (t1 <= max(t0, s))
+                continue;
+        }
         // Sorted by entry; past MAXA the farthest entry goes.
         int j = na;
         if (na == MAXA) {
@@ -1820,10 +1914,10 @@ void main()
 #if NVOL1
     // One volume: no lists, every array index constant (so that they stay in registers); the
     // samples from its entry on.
-    vec3 a = (vols[0].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[0].w2v) * ray_d;
+    vec3 a = (vols[one_vol].w2v * vec4(ray_o, 1.0)).xyz, u = mat3(vols[one_vol].w2v) * ray_d;
     float t0, t1;
-    if (ray_box(a, u, vec3(0.0), vols[0].dims.xyz, t0, t1) && t1 > max(t0, 0.0)) {
-        act[0] = 0;
+    if (ray_box(a, u, vec3(0.0), vols[one_vol].dims.xyz, t0, t1) && t1 > max(t0, 0.0)) {
+        act[0] = one_vol;
         ta[0] = max(t0, 0.0);
         tb[0] = min(t1, pf);
         vo_[0] = a;
@@ -1832,6 +1926,12 @@ void main()
         pk[0] = KEY_NONE;
         float dtj = step_vox / vlen[0];
         float t = ta[0] + dtj * jit;
+        if (world_grid != 0) {
+            // Blocks of a world of several volumes: the world's grid from the eye (its finest
+            // step), as world_ray() samples where this volume is alone.
+            dtj = surf_step;
+            t = (ceil(ta[0] / dtj - jit) + jit) * dtj;
+        }
         // PARC or a clip box: the first sample of the same grid at or after the near distance.
         if (t < pn)
             t += ceil((pn - t) / dtj) * dtj;

@@ -50,6 +50,8 @@ struct vv__gl {
     uint32_t *blocks;
     uint8_t *block_mask;
     size_t blocks_cap;
+    uint32_t *gblocks; /* the blocks regrouped by one_volume_groups() */
+    size_t gblocks_cap;
     char renderer[256];
     int fail_uploads; /* tests: uploads still to fail (vv__gl_fail_uploads) */
     int label_channels; /* ids per voxel in the label atlas: 1 or 2 */
@@ -369,6 +371,7 @@ typedef struct variant {
     int wmesh;    /* the world has meshes */
     int trace;    /* the ray tracer: every light, shadows, reflections */
     int shadow;   /* the shadow grid's pass instead of the caster */
+    int one_vol;  /* nvol1: the volume the rays meet (a uniform, not part of the key) */
 } variant;
 
 static int variant_key(const variant *v)
@@ -522,6 +525,7 @@ void vv__gl_destroy(vv__gl *g)
     free(g->tiles);
     free(g->blocks);
     free(g->block_mask);
+    free(g->gblocks);
     free(g);
 }
 
@@ -1173,6 +1177,77 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int split, long *nfirst
     return n;
 }
 
+/* The blocks of one volume's dispatch by the variant of one volume (one_volume_groups). */
+typedef struct {
+    int vol;
+    long first, count;
+} vol_group;
+
+/* A world's blocks whose 16 x 16 tile lists one volume alone, regrouped to be cast by the
+ * variant of one volume (NVOL1: no lists, every array index constant) with that volume's
+ * record: on llvmpipe the lists' and overlaps' code costs each ray of the variant of several
+ * volumes passes of its own, whether the ray needs them or not. The blocks of [from, *nb) go
+ * to g->gblocks after those before from (kept as they are): each such volume's first (a group
+ * padded to whole work groups of 32 blocks; a volume with fewer keeps them with the others),
+ * then the others, from *rest0. Returns the number of groups in grp (at most
+ * VV_MAX_VOLUMES; 0: none, g->blocks stays), -1 out of memory; *nb becomes the new length. */
+static int one_volume_groups(vv__gl *g, const vv__gl_frame *f, int tiles_x, long from, long *nb,
+                             long *rest0, vol_group *grp)
+{
+    const uint32_t *t = g->tiles;
+    long n = *nb, cnt[VV_MAX_VOLUMES] = {0};
+    for (long i = from; i < n; i++) {
+        uint32_t b = g->blocks[i];
+        if (b == UINT32_MAX)
+            continue;
+        long tile = (long)((b & 0xffffu) >> 2) + (long)(b >> 19) * tiles_x;
+        if (t[tile + 1] - t[tile] == 1)
+            cnt[t[t[tile]]]++;
+    }
+    int ng = 0;
+    long at = from;
+    for (int k = 0; k < f->nvol; k++)
+        if (cnt[k] >= 32) {
+            grp[ng] = (vol_group){k, at, (cnt[k] + 31) / 32 * 32};
+            at += grp[ng++].count;
+        }
+    if (ng == 0)
+        return 0;
+    size_t need = (size_t)(at + n);
+    if (g->gblocks_cap < need) {
+        uint32_t *p = realloc(g->gblocks, need * sizeof *p);
+        if (p == NULL)
+            return -1;
+        g->gblocks = p;
+        g->gblocks_cap = need;
+    }
+    memcpy(g->gblocks, g->blocks, (size_t)from * sizeof *g->blocks);
+    long fill[VV_MAX_VOLUMES], rest = at;
+    int gi[VV_MAX_VOLUMES];
+    for (int k = 0; k < f->nvol; k++)
+        gi[k] = -1;
+    for (int j = 0; j < ng; j++) {
+        gi[grp[j].vol] = j;
+        fill[j] = grp[j].first;
+    }
+    for (long i = from; i < n; i++) {
+        uint32_t b = g->blocks[i];
+        if (b == UINT32_MAX)
+            continue;
+        long tile = (long)((b & 0xffffu) >> 2) + (long)(b >> 19) * tiles_x;
+        int j = t[tile + 1] - t[tile] == 1 ? gi[t[t[tile]]] : -1;
+        g->gblocks[j >= 0 ? fill[j]++ : rest++] = b;
+    }
+    for (int j = 0; j < ng; j++)
+        while (fill[j] < grp[j].first + grp[j].count)
+            g->gblocks[fill[j]++] = UINT32_MAX;
+    while ((rest - at) % 32)
+        g->gblocks[rest++] = UINT32_MAX;
+    *rest0 = at;
+    *nb = rest;
+    return ng;
+}
+
 /* The least distance along any ray of the camera at which it can enter volume k's box (a
  * lower bound: the distance to the box of its world corners; -1e30 for light-field rays). */
 static float near_distance(const vv__gl_frame *f, int k)
@@ -1207,45 +1282,56 @@ static float near_distance(const vv__gl_frame *f, int k)
     return (float)(sqrt(d2) * (1 - 1e-5)) - 1e-3f;
 }
 
-/* Per 16 x 16 tile, the volumes whose root boxes its pixels can see (all tiles for a box
- * with a corner at or behind the eye), into tiles_buf (binding 6): tile offsets into the
- * buffer (tiles + 1 of them), then the volume indices, tile by tile, each tile's by near
- * distance (near[]). *tiles_x receives the tiles across. */
+/* Marks in cov (tw x th tiles) the tiles whose pixels can see box (a cube in the volume's
+ * coordinates, placed by v2w): every tile for a box with a corner at or behind the eye. */
+static void cover_box(const vv__cam *c, const double v2w[12], const float box[4], int tw, int th,
+                      uint8_t *cov)
+{
+    float r[4];
+    if (vv__cam_box_rect(c, v2w, box, r) != 0) {
+        memset(cov, 1, (size_t)tw * (size_t)th);
+        return;
+    }
+    int x0 = (int)fmaxf(floorf((r[0] - 1) / 16), 0), y0 = (int)fmaxf(floorf((r[1] - 1) / 16), 0);
+    float x1 = fminf(floorf((r[2] + 1) / 16), (float)(tw - 1));
+    float y1 = fminf(floorf((r[3] + 1) / 16), (float)(th - 1));
+    for (int y = y0; y <= (int)y1 && y1 >= 0; y++)
+        for (int x = x0; x <= (int)x1 && x1 >= 0; x++)
+            cov[y * tw + x] = 1;
+}
+
+/* Per 16 x 16 tile, the volumes whose leaves with something to draw its pixels can see (the
+ * leaves block_list() draws; all tiles for a leaf with a corner at or behind the eye), into
+ * tiles_buf (binding 6): tile offsets into the buffer (tiles + 1 of them), then the volume
+ * indices, tile by tile, each tile's by near distance (near[]). *tiles_x receives the tiles
+ * across. */
 static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *tiles_x,
                       vv_error *err)
 {
     const vv__cam *c = f->cam;
     int tw = (c->width + 15) / 16, th = (c->height + 15) / 16, nt = tw * th;
-    int (*rect)[4] = malloc((size_t)(f->nvol > 0 ? f->nvol : 1) * sizeof *rect);
-    if (rect == NULL)
+    uint8_t *cov = calloc((size_t)(f->nvol > 0 ? f->nvol : 1) * (size_t)nt, 1);
+    if (cov == NULL)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     size_t total = 0;
     for (int k = 0; k < f->nvol; k++) {
         const vv__gl_vol *vol = &f->vols[k];
-        float r[4];
-        int *q = rect[k];
-        if (vv__cam_box_rect(c, vol->place->v2w, f->nodes[vol->root].box, r) != 0) {
-            q[0] = q[1] = 0;
-            q[2] = tw - 1;
-            q[3] = th - 1;
-        } else {
-            float x0 = fmaxf(floorf((r[0] - 1) / 16), 0), y0 = fmaxf(floorf((r[1] - 1) / 16), 0);
-            float x1 = fminf(floorf((r[2] + 1) / 16), (float)(tw - 1));
-            float y1 = fminf(floorf((r[3] + 1) / 16), (float)(th - 1));
-            q[0] = (int)x0;
-            q[1] = (int)y0;
-            q[2] = x1 >= x0 ? (int)x1 : -1;
-            q[3] = y1 >= y0 ? (int)y1 : -1;
+        uint8_t *ck = cov + (size_t)k * (size_t)nt;
+        for (int i = vol->root; i < vol->root + vol->nnodes; i++) {
+            const vv__wsnode *nd = &f->nodes[i];
+            if (nd->child >= 0 || (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
+                continue;
+            cover_box(c, vol->place->v2w, nd->box, tw, th, ck);
         }
-        if (q[2] >= q[0] && q[3] >= q[1])
-            total += (size_t)(q[2] - q[0] + 1) * (size_t)(q[3] - q[1] + 1);
+        for (int i = 0; i < nt; i++)
+            total += ck[i];
     }
     /* Then the list of every volume, for reflected rays. */
     size_t need = (size_t)nt + 1 + total + (size_t)f->nvol;
     if (g->tiles_cap < need) {
         uint32_t *t = realloc(g->tiles, need * sizeof *t);
         if (t == NULL) {
-            free(rect);
+            free(cov);
             return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
         }
         g->tiles = t;
@@ -1254,9 +1340,8 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *
     uint32_t *t = g->tiles;
     memset(t, 0, ((size_t)nt + 1) * sizeof *t);
     for (int k = 0; k < f->nvol; k++)
-        for (int y = rect[k][1]; y <= rect[k][3]; y++)
-            for (int x = rect[k][0]; x <= rect[k][2]; x++)
-                t[y * tw + x + 1]++;
+        for (int i = 0; i < nt; i++)
+            t[i + 1] += cov[(size_t)k * (size_t)nt + (size_t)i];
     t[0] = (uint32_t)nt + 1;
     for (int i = 0; i < nt; i++)
         t[i + 1] += t[i];
@@ -1264,7 +1349,7 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *
      * world order), the offsets moving on and set back after. */
     int *order = malloc((size_t)(f->nvol > 0 ? f->nvol : 1) * sizeof *order);
     if (order == NULL) {
-        free(rect);
+        free(cov);
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory");
     }
     /* Insertion by near distance, ties in world order (at most VV_MAX_VOLUMES). */
@@ -1276,9 +1361,9 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *
     }
     for (int o = 0; o < f->nvol; o++) {
         int k = order[o];
-        for (int y = rect[k][1]; y <= rect[k][3]; y++)
-            for (int x = rect[k][0]; x <= rect[k][2]; x++)
-                t[t[y * tw + x]++] = (uint32_t)k;
+        for (int i = 0; i < nt; i++)
+            if (cov[(size_t)k * (size_t)nt + (size_t)i])
+                t[t[i]++] = (uint32_t)k;
     }
     free(order);
     for (int i = nt; i > 0; i--)
@@ -1287,7 +1372,7 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *
     g->all_first = (int)(need - (size_t)f->nvol);
     for (int k = 0; k < f->nvol; k++)
         t[g->all_first + k] = (uint32_t)k;
-    free(rect);
+    free(cov);
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->tiles_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER, (GLsizeiptr)(need * sizeof *t), t, GL_STREAM_DRAW);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 6, g->tiles_buf);
@@ -1548,6 +1633,8 @@ static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, in
     glUseProgram(p);
     frame_uniforms(g, f, p, parc, tiles_x, csg_at, v->wmesh);
     glUniform1ui(glGetUniformLocation(p, "block0"), block0);
+    glUniform1i(glGetUniformLocation(p, "one_vol"), v->one_vol);
+    glUniform1i(glGetUniformLocation(p, "world_grid"), v->nvol1 && f->nvol > 1);
     dispatch(g, nblocks / 32, 1, fb_bytes, reset, gpu_ms);
     return VV_OK;
 }
@@ -1667,21 +1754,38 @@ static int shadow_pass(vv__gl *g, const vv__gl_frame *f, const variant *cv, int 
 
 /* The frame's dispatches: with split, the blocks of the surfaces' bounds (the first nfirst
  * entries) by the variant with surfaces and the rest by the one without; *gpu_ms their sum. */
+/* The frame's dispatches: with surfaces (split), the blocks [0, nfirst) their bounds cover by
+ * v and the others by v without surfaces; of those, the groups of one volume by the variant of
+ * one volume, then [rest0, nb). */
 static int cast_all(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, int tiles_x,
-                    const int *csg_at, long nfirst, long nb, int split, size_t fb_bytes,
-                    double *gpu_ms, vv_error *err)
+                    const int *csg_at, long nfirst, long nb, int split, const vol_group *grp,
+                    int ngrp, long rest0, size_t fb_bytes, double *gpu_ms, vv_error *err)
 {
-    if (!split)
-        return cast(g, f, v, parc, tiles_x, csg_at, 0, (GLuint)nb, 1, fb_bytes, gpu_ms, err);
-    double a = 0, b = 0;
+    double sum = 0, ms = 0;
+    int rc = VV_OK, reset = 1;
     variant w = *v;
-    w.wsurf = 0;
-    int rc = cast(g, f, v, parc, tiles_x, csg_at, 0, (GLuint)nfirst, 1, fb_bytes, &a, err);
-    if (rc == VV_OK)
-        rc = cast(g, f, &w, parc, tiles_x, csg_at, (GLuint)nfirst, (GLuint)(nb - nfirst), 0,
-                  fb_bytes, &b, err);
+    if (split) {
+        rc = cast(g, f, v, parc, tiles_x, csg_at, 0, (GLuint)nfirst, 1, fb_bytes, &ms, err);
+        sum += ms;
+        reset = 0;
+        w.wsurf = 0;
+    }
+    variant o = w;
+    o.nvol1 = 1;
+    for (int j = 0; j < ngrp && rc == VV_OK; j++) {
+        o.one_vol = grp[j].vol;
+        rc = cast(g, f, &o, parc, tiles_x, csg_at, (GLuint)grp[j].first, (GLuint)grp[j].count,
+                  reset, fb_bytes, &ms, err);
+        sum += ms;
+        reset = 0;
+    }
+    if (rc == VV_OK && (nb > rest0 || reset)) {
+        rc = cast(g, f, &w, parc, tiles_x, csg_at, (GLuint)rest0, (GLuint)(nb - rest0), reset,
+                  fb_bytes, &ms, err);
+        sum += ms;
+    }
     if (gpu_ms)
-        *gpu_ms = a + b;
+        *gpu_ms = sum;
     return rc;
 }
 
@@ -1753,10 +1857,20 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
     long nb = block_list(g, f, split, &nfirst, &all);
     if (nb < 0)
         return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the image blocks");
+    /* Without meshes, the ray tracer or a volume bounded by a surface, the blocks that meet
+     * one volume alone (and no surface's bounds) are cast by the variant of one volume. */
+    vol_group grp[VV_MAX_VOLUMES];
+    int ngrp = 0, bound = 0;
+    for (int k = 0; k < f->nvol; k++)
+        bound |= f->vols[k].bound != 0;
+    long rest0 = split ? nfirst : 0;
+    if (!nvol1 && !mesh && !f->trace && !bound && (split || !surf) &&
+        (ngrp = one_volume_groups(g, f, tiles_x, rest0, &nb, &rest0, grp)) < 0)
+        return vv_error_set(err, VV_ENOMEM, 0, "out of memory for the image blocks");
     glBindBuffer(GL_SHADER_STORAGE_BUFFER, g->blocks_buf);
     glBufferData(GL_SHADER_STORAGE_BUFFER,
-                 (GLsizeiptr)((nb > 0 ? (size_t)nb : 1) * sizeof(uint32_t)), g->blocks,
-                 GL_STREAM_DRAW);
+                 (GLsizeiptr)((nb > 0 ? (size_t)nb : 1) * sizeof(uint32_t)),
+                 ngrp > 0 ? g->gblocks : g->blocks, GL_STREAM_DRAW);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, g->blocks_buf);
     if (!all) {
         /* The pixels of no block: clear, with no label. */
@@ -1771,7 +1885,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         v.grad = feedback && !coarse_reached(f, feedback, f->frame - 1) ? 1 : 2;
     if (f->trace && (rc = shadow_pass(g, f, &v, tiles_x, csg_at, f->shadow_ms, err)) != VV_OK)
         return rc;
-    rc = cast_all(g, f, &v, parc, tiles_x, csg_at, nfirst, nb, split, fb_bytes, gpu_ms, err);
+    rc = cast_all(g, f, &v, parc, tiles_x, csg_at, nfirst, nb, split, grp, ngrp, rest0, fb_bytes,
+                  gpu_ms, err);
     uint32_t *fb_out = feedback; /* still to be read back */
     if (rc == VV_OK && v.grad != 0 && feedback) {
         /* Which leaves the rays reached decides whether GRAD 1 was enough. */
@@ -1789,8 +1904,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
              * the first coarser one both passes accumulate the same). */
             double first = gpu_ms ? *gpu_ms : 0;
             v.grad = 2;
-            rc = cast_all(g, f, &v, parc, tiles_x, csg_at, nfirst, nb, split, fb_bytes, gpu_ms,
-                          err);
+            rc = cast_all(g, f, &v, parc, tiles_x, csg_at, nfirst, nb, split, grp, ngrp,
+                          rest0, fb_bytes, gpu_ms, err);
             if (gpu_ms)
                 *gpu_ms += first;
             fb_out = feedback;
