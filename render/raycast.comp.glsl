@@ -944,7 +944,9 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
             // smallest of ct0 + ci ctc.
             vec3 cq0 = (vo - nd.data.xyz) * inv_cell, cqu = vu * inv_cell;
             vec3 ct0 = (nd.data.xyz + dsel * cell - vo) * vinv, ctc = cell * vinv;
-            while (t < te) {
+            // A do-while under an if: on llvmpipe a loop that tests at its top costs one more
+            // pass of its body (here the sampling and shading), the one where every ray leaves.
+            if (t < te) do {
                 // Empty-space leaping inside the brick: a 4x4x4 grid of cells whose value
                 // range the TF makes transparent is crossed without sampling, in a loop of its
                 // own so that the lanes that leap do not carry the sampling code with them.
@@ -1086,7 +1088,7 @@ void march(int i, int vol, float tcur_w, inout float t_w, float t1_w)
                     }
                 }
                 t += dt;
-            }
+            } while (t < te);
         }
         bool done = (hit || acc.a >= ert) && (!outl || first_id.x != 1u);
         if (done || tx >= t1 || face < 0)
@@ -1642,38 +1644,57 @@ void world_ray(ivec2 px, float pn, float pf, float jit)
 #endif
     pull(s);
     for (int seg = 0; seg < 4096 && s < pf && !ray_done(); seg++) {
-        compact(s);
-        float te = pf;
-        int nact = 0, one = 0;
-        for (int i = 0; i < na; i++) {
-            if (ta[i] > s) {
-                te = min(te, ta[i]);
-            } else {
-                nact++;
-                one = i;
-                te = min(te, tb[i]);
-            }
-        }
-        // The volumes the ray could enter before te: pulled now, so that their near
-        // distances are no segment boundaries.
-        while (tl_next < tl_count && near_of(tl_next) < te) {
-            pull(near_of(tl_next)); // (they enter after s: the active ones keep their places)
-            for (int i = 0; i < na; i++)
-                if (ta[i] > s)
+        float te;
+        int nact, one;
+        bool surf, ahead;
+        // The segment from s; a gap before the next volume or surface is crossed in the same
+        // pass (on llvmpipe each pass of this loop costs its whole body, the casts included,
+        // whichever rays need it).
+        for (int gap = 0; gap < 2; gap++) {
+            compact(s);
+            te = pf;
+            nact = 0;
+            one = 0;
+            for (int i = 0; i < na; i++) {
+                if (ta[i] > s) {
                     te = min(te, ta[i]);
-        }
-        bool surf = false, ahead = false;
-        for (int k = 0; k < ns; k++) {
-            if (sa[k] > s) {
-                te = min(te, sa[k]);
-                ahead = true;
-            } else if (s < sb[k]) {
-                surf = true;
-                te = min(te, sb[k]);
+                } else {
+                    nact++;
+                    one = i;
+                    te = min(te, tb[i]);
+                }
             }
+            // The volumes the ray could enter before te: pulled now, so that their near
+            // distances are no segment boundaries.
+            while (tl_next < tl_count && near_of(tl_next) < te) {
+                pull(near_of(tl_next)); // (they enter after s: the active ones keep their places)
+                for (int i = 0; i < na; i++)
+                    if (ta[i] > s)
+                        te = min(te, ta[i]);
+            }
+            surf = false;
+            ahead = false;
+            for (int k = 0; k < ns; k++) {
+                if (sa[k] > s) {
+                    te = min(te, sa[k]);
+                    ahead = true;
+                } else if (s < sb[k]) {
+                    surf = true;
+                    te = min(te, sb[k]);
+                }
+            }
+#if WMESH
+            te = mt < te ? max(mt, s) : te; // the segment ends at the next mesh hit
+            bool skip = nact == 0 && !surf && te < pf && mt > te;
+#else
+            bool skip = nact == 0 && !surf && te < pf;
+#endif
+            if (!skip || gap == 1)
+                break;
+            s = te;
+            pull(s);
         }
 #if WMESH
-        te = mt < te ? max(mt, s) : te; // the segment ends at the next mesh hit
         if (na == 0 && tl_next >= tl_count && !surf && !ahead && mt > pf)
             break;
 #else
@@ -1711,6 +1732,17 @@ void world_ray(ivec2 px, float pn, float pf, float jit)
         }
 #endif
         pull(s);
+        // The ray's end, found in this pass rather than at the top of another (which would
+        // cost the body once more on llvmpipe).
+        compact(s);
+        bool more = na > 0 || tl_next < tl_count;
+        for (int k = 0; k < ns; k++)
+            more = more || s < sb[k];
+#if WMESH
+        more = more || mt <= pf;
+#endif
+        if (!more || s >= pf || ray_done())
+            break;
     }
 #if WMESH
     for (int k = 0; k < 64 && mt < pf && !ray_done(); k++) {
