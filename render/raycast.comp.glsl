@@ -1169,77 +1169,27 @@ bool empty_cell(Node nd, vec3 p)
     return ((bits >> uint(bit & 31)) & 1u) == 0u;
 }
 
-// Whether a run of empty space may cross leaf nd without a sample marking it wanted: it holds
-// nothing, or it is drawn with its own brick (resident; the cells say where it is empty).
-// Holes, leaves drawn coarser and uniform leaves are sampled, so that a ray that gets there
-// marks their bricks (occlusion culling: bricks behind what the ray meets stay unloaded).
-bool crossable(Node nd)
-{
-    if (nd.a.y == SLOT_EMPTY)
-        return nd.a.z < 0;
-    return nd.a.y >= 0 && cell_edge > 0 && nd.box.w == float(slot_edge - 2 * brick_apron) * nd.data.w;
-}
-
-int run_leaf; // empty_run(): the leaf the run ended in
-
-// From t in leaf n along p = vo + vl t (a volume's level-0 voxels; root: its octree): where
-// the run of empty leaves and cells (under its TF) that holds t ends, not past te (at most 32
-// of them). The run crosses the leaf it starts in and the crossable() leaves after it; its
-// last leaf is left in run_leaf.
-float empty_run(int n, int root, vec3 vo, vec3 vl, float t, float te)
-{
-    float eps = EPS / length(vl);
-    Node nd = node_at(n);
-    float tw = t;
-    for (int g = 0; g < 32 && tw < te; g++) {
-        vec3 p = vo + vl * (tw + eps);
-        float tx = box_exit(vo, vl, nd.box.xyz, nd.box.w);
-        if (nd.a.y != SLOT_EMPTY) {
-            if (!empty_cell(nd, p))
-                break;
-            float cell = float(cell_edge) * nd.data.w;
-            tx = min(tx, box_exit(vo, vl, cell_lo(nd, p, cell), cell));
-        }
-        tw = max(tw, tx);
-        p = vo + vl * (tw + eps);
-        if (tw >= te || all(greaterThanEqual(p, nd.box.xyz)) && all(lessThan(p, nd.box.xyz + nd.box.w)))
-            continue;
-        int m = locate(n, root, p);
-        Node nm = node_at(m);
-        if (!crossable(nm))
-            break;
-        n = m;
-        nd = nm;
-    }
-    run_leaf = n;
-    return min(tw, te);
-}
-
-// Volume i, in an empty leaf or an empty cell at t (its leaf cur[i], which its sample marked):
-// asleep to the end of that run, its leaf there made current.
+// Volume i, in an empty leaf or an empty cell at t (its leaf cur[i]): where the run of empty
+// cells that holds t ends within the leaf (an empty leaf: its exit), not past te (at most 16
+// cells). The run stops at the leaf's exit: the next leaf is marked wanted by the sample that
+// finds it, so only if the ray gets there (occlusion culling), and finding it here would
+// cost every overlap step a masked pass of the ropes' walk on llvmpipe.
 float sleep_until(int i, float t, float te)
 {
-    float tw = empty_run(cur[i], vols[act[i]].a.x, vo_[i], vl_[i], t, te);
-    cur[i] = run_leaf;
-    return tw;
-}
-
-// The part [t0, t1) of the ray p = vo + vl t through volume v's box that may show: the empty
-// runs at either end are dropped (t0 >= t1: nothing along the ray), from crossable() leaves
-// only. It is found before the ray gets there: the leaves it crosses are not marked.
-void trim(int v, vec3 vo, vec3 vl, inout float t0, inout float t1)
-{
-    int root = vols[v].a.x;
-    float eps = EPS / length(vl);
-    int n = descend(root, vo + vl * (t0 + eps));
-    if (crossable(node_at(n)))
-        t0 = empty_run(n, root, vo, vl, t0, t1);
-    if (t0 >= t1)
-        return;
-    vec3 ve = vo + vl * t1;
-    n = descend(root, ve - vl * eps);
-    if (crossable(node_at(n)))
-        t1 -= empty_run(n, root, ve, -vl, 0.0, t1 - t0);
+    vec3 vo = vo_[i], vl = vl_[i];
+    float eps = EPS / vlen[i];
+    Node nd = node_at(cur[i]);
+    float tx = min(box_exit(vo, vl, nd.box.xyz, nd.box.w), te), tw = t;
+    if (nd.a.y == SLOT_EMPTY)
+        return tx;
+    float cell = float(cell_edge) * nd.data.w;
+    for (int g = 0; g < 16 && tw < tx; g++) {
+        vec3 p = vo + vl * (tw + eps);
+        if (!empty_cell(nd, p))
+            break;
+        tw = max(tw, box_exit(vo, vl, cell_lo(nd, p, cell), cell));
+    }
+    return min(tw, tx);
 }
 
 // An overlap sample's visible sample c of a volume of priority prio: the highest priority
@@ -1541,11 +1491,6 @@ void pull(float s)
         if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, s))
             continue;
         t0 = max(t0, 0.0);
-        if (brute == 0) {
-            trim(v, a, u, t0, t1);
-            if (t1 <= max(t0, s))
-                continue;
-        }
         // Sorted by entry; past MAXA the farthest entry goes.
         int j = na;
         if (na == MAXA) {
