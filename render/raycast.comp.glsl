@@ -109,6 +109,11 @@ uniform int world_grid; // NVOL1 in a world of several volumes: the world's samp
 #ifndef WSURF
 #define WSURF 0
 #endif
+// TRIM: a volume the ray takes in drops the empty runs at either end of its box along the
+// ray (worlds of large volumes; each one costs its walks on llvmpipe, whatever they skip).
+#ifndef TRIM
+#define TRIM 0
+#endif
 // WMESH: the world has meshes (a hierarchy of boxes over their triangles, render_mesh.c).
 #ifndef WMESH
 #define WMESH 0
@@ -1151,19 +1156,18 @@ float clear_until(vec3 vo, vec3 vl, Node nd, float t, float dt, float te)
 
 float wake[MAXA]; // overlap(): the volume is empty before this distance
 
-// The origin of the 4x4x4 cell of leaf nd's brick that holds p (clamped to the brick), and
-// whether the volume's TF makes that cell empty.
-vec3 cell_lo(Node nd, vec3 p, float cell)
+// The 4x4x4 cell of leaf nd's brick (edge cell) that holds p, clamped to the brick, and
+// whether the volume's TF makes the cell that holds p empty.
+ivec3 cell_of(Node nd, vec3 p, float cell)
 {
-    return nd.data.xyz + vec3(clamp(ivec3(floor((p - nd.data.xyz) / cell)), ivec3(0), ivec3(3))) * cell;
+    return clamp(ivec3(floor((p - nd.data.xyz) / cell)), ivec3(0), ivec3(3));
 }
 
 bool empty_cell(Node nd, vec3 p)
 {
     if (nd.a.y < 0 || cell_edge <= 0)
         return false;
-    float cell = float(cell_edge) * nd.data.w;
-    ivec3 ci = ivec3(round((cell_lo(nd, p, cell) - nd.data.xyz) / cell));
+    ivec3 ci = cell_of(nd, p, float(cell_edge) * nd.data.w);
     int bit = ci.x + 4 * ci.y + 16 * ci.z;
     uint bits = uint(bit < 32 ? nd.r1.z : nd.r1.w);
     return ((bits >> uint(bit & 31)) & 1u) == 0u;
@@ -1187,10 +1191,74 @@ float sleep_until(int i, float t, float te)
         vec3 p = vo + vl * (tw + eps);
         if (!empty_cell(nd, p))
             break;
-        tw = max(tw, box_exit(vo, vl, cell_lo(nd, p, cell), cell));
+        tw = max(tw, box_exit(vo, vl, nd.data.xyz + vec3(cell_of(nd, p, cell)) * cell, cell));
     }
     return min(tw, tx);
 }
+
+#if TRIM
+// Whether a run of empty space may cross leaf nd without a sample marking it wanted: it holds
+// nothing, or it is drawn with its own brick (resident; the cells say where it is empty).
+// Holes, leaves drawn coarser and uniform leaves are sampled, so that a ray that gets there
+// marks their bricks (occlusion culling: bricks behind what the ray meets stay unloaded).
+bool crossable(Node nd)
+{
+    if (nd.a.y == SLOT_EMPTY)
+        return nd.a.z < 0;
+    return nd.a.y >= 0 && cell_edge > 0 &&
+           nd.box.w == float(slot_edge - 2 * brick_apron) * nd.data.w;
+}
+
+// From t in leaf n along p = vo + vl t (a volume's level-0 voxels; root: its octree): where
+// the run of empty leaves and cells (under its TF) that holds t ends, not past te (at most 32
+// of them). The run crosses the leaf it starts in and the crossable() leaves after it.
+float empty_run(int n, int root, vec3 vo, vec3 vl, float t, float te)
+{
+    float eps = EPS / length(vl);
+    Node nd = node_at(n);
+    float tw = t;
+    for (int g = 0; g < 32 && tw < te; g++) {
+        vec3 p = vo + vl * (tw + eps);
+        float tx = box_exit(vo, vl, nd.box.xyz, nd.box.w);
+        if (nd.a.y != SLOT_EMPTY) {
+            if (!empty_cell(nd, p))
+                break;
+            float cell = float(cell_edge) * nd.data.w;
+            tx = min(tx, box_exit(vo, vl, nd.data.xyz + vec3(cell_of(nd, p, cell)) * cell, cell));
+        }
+        tw = max(tw, tx);
+        p = vo + vl * (tw + eps);
+        if (tw >= te ||
+            all(greaterThanEqual(p, nd.box.xyz)) && all(lessThan(p, nd.box.xyz + nd.box.w)))
+            continue;
+        int m = locate(n, root, p);
+        Node nm = node_at(m);
+        if (!crossable(nm))
+            break;
+        n = m;
+        nd = nm;
+    }
+    return min(tw, te);
+}
+
+// The part [t0, t1) of the ray p = vo + vl t through volume v's box that may show: the empty
+// runs at either end are dropped (t0 >= t1: nothing along the ray), from crossable() leaves
+// only. It is found before the ray gets there: the leaves it crosses are not marked.
+void trim(int v, vec3 vo, vec3 vl, inout float t0, inout float t1)
+{
+    int root = vols[v].a.x;
+    float eps = EPS / length(vl);
+    int n = descend(root, vo + vl * (t0 + eps));
+    if (crossable(node_at(n)))
+        t0 = empty_run(n, root, vo, vl, t0, t1);
+    if (t0 >= t1)
+        return;
+    vec3 ve = vo + vl * t1;
+    n = descend(root, ve - vl * eps);
+    if (crossable(node_at(n)))
+        t1 -= empty_run(n, root, ve, -vl, 0.0, t1 - t0);
+}
+#endif
 
 // An overlap sample's visible sample c of a volume of priority prio: the highest priority
 // seen so far at this sample wins, equal ones blend (the colour weighted by opacity, the
@@ -1491,6 +1559,13 @@ void pull(float s)
         if (!ray_box(a, u, vec3(0.0), vols[v].dims.xyz, t0, t1) || t1 <= max(t0, s))
             continue;
         t0 = max(t0, 0.0);
+#if TRIM
+        if (brute == 0) {
+            trim(v, a, u, t0, t1);
+            if (t1 <= max(t0, s))
+                continue;
+        }
+#endif
         // Sorted by entry; past MAXA the farthest entry goes.
         int j = na;
         if (na == MAXA) {

@@ -371,6 +371,7 @@ typedef struct variant {
     int wmesh;    /* the world has meshes */
     int trace;    /* the ray tracer: every light, shadows, reflections */
     int shadow;   /* the shadow grid's pass instead of the caster */
+    int trim;     /* volumes drop the empty ends of their boxes along each ray */
     int one_vol;  /* nvol1: the volume the rays meet (a uniform, not part of the key) */
 } variant;
 
@@ -378,7 +379,7 @@ static int variant_key(const variant *v)
 {
     return v->mode | v->labels << 2 | v->cuts << 5 | v->grad << 6 | v->spec_int << 8 |
            v->nvol1 << 9 | v->wsurf << 10 | v->shading << 11 | v->lab_all << 13 |
-           v->wmesh << 14 | v->trace << 15 | v->shadow << 16;
+           v->wmesh << 14 | v->trace << 15 | v->shadow << 16 | v->trim << 17;
 }
 
 /* The program of a variant, compiled on first use; when the cache is full the oldest goes. */
@@ -390,14 +391,14 @@ static int variant_program(vv__gl *g, const variant *v, GLuint *out, vv_error *e
             *out = g->progs[i].prog;
             return VV_OK;
         }
-    char defs[320];
+    char defs[352];
     snprintf(defs, sizeof defs,
              "\n#define MODE %d\n#define SHADING %d\n#define LABELS %d\n#define CUTS %d\n"
              "#define GRAD %d\n#define SPEC_INT %d\n#define NVOL1 %d\n#define WSURF %d\n"
              "#define LAB_ALL %d\n#define WMESH %d\n#define TRACE %d\n#define SHADOW_PASS %d\n"
-             "#define VV_MAX_VOLUMES %d\n",
+             "#define TRIM %d\n#define VV_MAX_VOLUMES %d\n",
              v->mode, v->shading, v->labels, v->cuts, v->grad, v->spec_int, v->nvol1, v->wsurf,
-             v->lab_all, v->wmesh, v->trace, v->shadow, VV_MAX_VOLUMES);
+             v->lab_all, v->wmesh, v->trace, v->shadow, v->trim, VV_MAX_VOLUMES);
     GLuint prog = 0;
     int rc = compute_program(vv__raycast_glsl, defs, &prog, err);
     if (rc != VV_OK)
@@ -1772,6 +1773,7 @@ static int cast_all(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc
     }
     variant o = w;
     o.nvol1 = 1;
+    o.trim = 0; /* (no lists to trim: the same program as a world of one's) */
     for (int j = 0; j < ngrp && rc == VV_OK; j++) {
         o.one_vol = grp[j].vol;
         rc = cast(g, f, &o, parc, tiles_x, csg_at, (GLuint)grp[j].first, (GLuint)grp[j].count,
@@ -1834,6 +1836,14 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
         lab_all &= f->vols[k].label_lut != NULL && f->vols[k].sh.labels != VV_LABELS_NONE;
     }
     int shading = shaded == 0 ? 0 : shaded == f->nvol ? 2 : 1;
+    /* Trimming the empty ends of each volume along the ray pays where most volumes are large:
+     * 16 phantoms of 256^3 (8 bricks across) draw in 291-298 ms with it, 480-510 without;
+     * 125 of 64^3 (2 across) in 979-1 012 ms with it, 813-819 without. */
+    int large = 0;
+    for (int k = 0; k < f->nvol; k++) {
+        float edge = fmaxf(f->vols[k].dims[0], fmaxf(f->vols[k].dims[1], f->vols[k].dims[2]));
+        large += edge >= 4.0f * (float)(g->S - 2 * f->A);
+    }
     variant v = {.mode = sh->mode & 3,
                  .shading = shading,
                  .labels = labels >= 0 && labels < 6 ? labels : 0,
@@ -1844,7 +1854,8 @@ int vv__gl_render(vv__gl *g, const vv__gl_frame *f, float *rgba_out, uint32_t *f
                  .wsurf = surf,
                  .lab_all = labels != 0 && lab_all,
                  .wmesh = mesh,
-                 .trace = f->trace != NULL};
+                 .trace = f->trace != NULL,
+                 .trim = !nvol1 && 2 * large >= f->nvol};
     /* With surfaces, the rays whose blocks no surface's bounds cover are cast by the variant
      * without surfaces (a volume bounded by a surface needs it everywhere). */
     int split = surf;
