@@ -2,9 +2,11 @@
 # First-image benchmark (issue: one renderer; the first sharp image fast). In one run, on
 # this machine:
 #  - one 512x512 shaded image of ch2better with the same transfer function (brain.json) and
-#    camera, process start to PNG: `volvault render` of the store against VTK 9's
-#    fixed-point and GPU mappers scripted in Python (start-up and reading the NIfTI
-#    included), each the median and the best of RUNS runs;
+#    camera, process start to PNG: `volvault render` of the store as `volvault ingest`
+#    makes it by default (gradients from central differences, as VTK's mappers compute
+#    them), and of one ingested with --gradients, against VTK 9's fixed-point and GPU
+#    mappers scripted in Python (start-up and reading the NIfTI included), each the median
+#    and the best of RUNS runs;
 #  - the quick start's label image (`render --labels-mode surface` of the 256^3 phantom):
 #    wall time and peak RSS, and its converged frame against the shaded DVR frame of the
 #    same store.
@@ -27,6 +29,7 @@ mkdir -p "$dir"
 cd "$dir"
 echo "VolVault first-image benchmark, $(date -u +%Y-%m-%d), $(nproc) CPUs"
 nii=/usr/share/mricron/templates/ch2better.nii.gz
+[ -d ch2better.vv ] || "$vv" ingest "$nii" -o ch2better.vv --quiet >/dev/null
 [ -d ch2betterg.vv ] || "$vv" ingest "$nii" --gradients -o ch2betterg.vv --quiet >/dev/null
 [ -f phantom256.nhdr ] || "$vv" phantom --size 256 -o phantom256 --quiet >/dev/null
 [ -d phantom256l.vv ] || "$vv" ingest phantom256.nhdr --labels phantom256-labels.nhdr \
@@ -57,8 +60,10 @@ timed() {
 echo
 echo "ch2better, 512x512, shaded, brain.json, orbit 30,20,1.8, step 0.5 voxel: process start to PNG"
 printf '%-34s %10s %8s %10s\n' program "median s" "best s" "peak MiB"
-ours=$(timed "$vv" render ch2betterg.vv --tf brain.json -o "$dir/first-vv.png")
+ours=$(timed "$vv" render ch2better.vv --tf brain.json -o "$dir/first-vv.png")
 printf '%-34s %10s %8s %10s\n' "volvault render" $ours
+oursg=$(timed "$vv" render ch2betterg.vv --tf brain.json -o "$dir/first-vvg.png")
+printf '%-34s %10s %8s %10s\n' "volvault render, stored gradients" $oursg
 for m in fixed gpu; do
     out=$(xvfb-run -a -s "-screen 0 1024x768x24" bash -c "$(declare -f timed); runs=$runs; timed /usr/bin/python3 $here/bench/vtk_first_image.py $m $nii brain.json 0.5 $dir/first-vtk-$m.png")
     name=vtkFixedPointVolumeRayCastMapper
@@ -67,7 +72,8 @@ for m in fixed gpu; do
     eval "vtk_$m=\"$out\""
 done
 best_vtk=$(printf '%s\n%s\n' "${vtk_fixed%% *}" "${vtk_gpu%% *}" | sort -g | head -1)
-awk -v a="${ours%% *}" -v b="$best_vtk" 'BEGIN { printf "volvault / faster VTK mapper (medians): %.2fx (target <= 0.5x)\n", a / b }'
+awk -v a="${ours%% *}" -v g="${oursg%% *}" -v b="$best_vtk" 'BEGIN {
+    printf "volvault / faster VTK mapper (medians): %.2fx (target <= 0.5x); stored gradients %.2fx\n", a / b, g / b }'
 
 echo
 echo "Quick start's label image: render phantom256 --labels-mode surface --labels 1:off,2:opacity=0.3"
