@@ -105,7 +105,6 @@ uniform vec3 surf_light, surf_lcolor;
 #define NVOL1 0
 #endif
 uniform int one_vol;
-uniform int world_grid; // NVOL1 in a world of several volumes: the world's sample grid
 #ifndef WSURF
 #define WSURF 0
 #endif
@@ -1173,6 +1172,13 @@ bool empty_cell(Node nd, vec3 p)
     return ((bits >> uint(bit & 31)) & 1u) == 0u;
 }
 
+// The exit distance, along p = vo + vl t, of the cell of leaf nd's brick that holds p.
+float cell_exit(Node nd, vec3 vo, vec3 vl, vec3 p)
+{
+    float cell = float(cell_edge) * nd.data.w;
+    return box_exit(vo, vl, nd.data.xyz + vec3(cell_of(nd, p, cell)) * cell, cell);
+}
+
 // Volume i, in an empty leaf or an empty cell at t (its leaf cur[i]): where the run of empty
 // cells that holds t ends within the leaf (an empty leaf: its exit), not past te (at most 16
 // cells). The run stops at the leaf's exit: the next leaf is marked wanted by the sample that
@@ -1186,12 +1192,11 @@ float sleep_until(int i, float t, float te)
     float tx = min(box_exit(vo, vl, nd.box.xyz, nd.box.w), te), tw = t;
     if (nd.a.y == SLOT_EMPTY)
         return tx;
-    float cell = float(cell_edge) * nd.data.w;
     for (int g = 0; g < 16 && tw < tx; g++) {
         vec3 p = vo + vl * (tw + eps);
         if (!empty_cell(nd, p))
             break;
-        tw = max(tw, box_exit(vo, vl, nd.data.xyz + vec3(cell_of(nd, p, cell)) * cell, cell));
+        tw = max(tw, cell_exit(nd, vo, vl, p));
     }
     return min(tw, tx);
 }
@@ -1223,8 +1228,7 @@ float empty_run(int n, int root, vec3 vo, vec3 vl, float t, float te)
         if (nd.a.y != SLOT_EMPTY) {
             if (!empty_cell(nd, p))
                 break;
-            float cell = float(cell_edge) * nd.data.w;
-            tx = min(tx, box_exit(vo, vl, nd.data.xyz + vec3(cell_of(nd, p, cell)) * cell, cell));
+            tx = min(tx, cell_exit(nd, vo, vl, p));
         }
         tw = max(tw, tx);
         p = vo + vl * (tw + eps);
@@ -1978,7 +1982,7 @@ void main()
         pk[0] = KEY_NONE;
         float dtj = step_vox / vlen[0];
         float t = ta[0] + dtj * jit;
-        if (world_grid != 0) {
+        if (nvol > 1) {
             // Blocks of a world of several volumes: the world's grid from the eye (its finest
             // step), as world_ray() samples where this volume is alone.
             dtj = surf_step;

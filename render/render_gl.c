@@ -1062,6 +1062,13 @@ static int box_behind(const vv__cam *c, const float box[4])
     return 1;
 }
 
+/* A leaf of the working set with something to draw: a brick (its own or an ancestor's), or
+ * a hole waiting for one; with --brute, empty leaves too. */
+static int drawn_leaf(const vv__gl_frame *f, const vv__wsnode *nd)
+{
+    return nd->child < 0 && (nd->slot != VV__SLOT_EMPTY || nd->brick_id >= 0 || f->brute);
+}
+
 /* The blocks of 4 x 2 pixels that rays can draw in: those the screen rectangle of a leaf
  * overlaps (with a pixel to spare) where the leaf is sampled (not empty) or waits for its
  * brick (a hole, which the feedback must reach), and those of the surfaces' bounds; all of
@@ -1112,8 +1119,7 @@ static long block_list(vv__gl *g, const vv__gl_frame *f, int split, long *nfirst
             float box[4], r[4];
             if (k < f->nvol) {
                 const vv__wsnode *nd = &f->nodes[i];
-                if (nd->child >= 0 ||
-                    (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
+                if (!drawn_leaf(f, nd))
                     continue;
                 memcpy(box, nd->box, sizeof box);
             } else if (k == f->nvol + nsurf) {
@@ -1320,9 +1326,8 @@ static int tile_lists(vv__gl *g, const vv__gl_frame *f, const float *near, int *
         uint8_t *ck = cov + (size_t)k * (size_t)nt;
         for (int i = vol->root; i < vol->root + vol->nnodes; i++) {
             const vv__wsnode *nd = &f->nodes[i];
-            if (nd->child >= 0 || (nd->slot == VV__SLOT_EMPTY && nd->brick_id < 0 && !f->brute))
-                continue;
-            cover_box(c, vol->place->v2w, nd->box, tw, th, ck);
+            if (drawn_leaf(f, nd))
+                cover_box(c, vol->place->v2w, nd->box, tw, th, ck);
         }
         for (int i = 0; i < nt; i++)
             total += ck[i];
@@ -1635,7 +1640,6 @@ static int cast(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, in
     frame_uniforms(g, f, p, parc, tiles_x, csg_at, v->wmesh);
     glUniform1ui(glGetUniformLocation(p, "block0"), block0);
     glUniform1i(glGetUniformLocation(p, "one_vol"), v->one_vol);
-    glUniform1i(glGetUniformLocation(p, "world_grid"), v->nvol1 && f->nvol > 1);
     dispatch(g, nblocks / 32, 1, fb_bytes, reset, gpu_ms);
     return VV_OK;
 }
@@ -1753,11 +1757,9 @@ static int shadow_pass(vv__gl *g, const vv__gl_frame *f, const variant *cv, int 
     return VV_OK;
 }
 
-/* The frame's dispatches: with split, the blocks of the surfaces' bounds (the first nfirst
- * entries) by the variant with surfaces and the rest by the one without; *gpu_ms their sum. */
 /* The frame's dispatches: with surfaces (split), the blocks [0, nfirst) their bounds cover by
  * v and the others by v without surfaces; of those, the groups of one volume by the variant of
- * one volume, then [rest0, nb). */
+ * one volume, then [rest0, nb). *gpu_ms: their sum. */
 static int cast_all(vv__gl *g, const vv__gl_frame *f, const variant *v, int parc, int tiles_x,
                     const int *csg_at, long nfirst, long nb, int split, const vol_group *grp,
                     int ngrp, long rest0, size_t fb_bytes, double *gpu_ms, vv_error *err)
